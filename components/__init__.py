@@ -1,0 +1,35 @@
+"""frictwin components: every model of the paper, declared once (see components/core/).
+
+Each module in this package that binds ``COMPONENT`` is a model; adding a model is adding
+a module.
+"""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+from functools import cache
+
+from components.core.declare import Component
+
+
+@cache
+def all_components() -> dict[str, Component]:
+    """Every declared component by model name, in module order."""
+    found: dict[str, Component] = {}
+    for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
+        if info.ispkg:
+            continue
+        component = getattr(importlib.import_module(f"{__name__}.{info.name}"), "COMPONENT", None)
+        if isinstance(component, Component):
+            component.validate()
+            found[component.name] = component
+    return found
+
+
+def load(name: str) -> Component:
+    """The component with this model name; KeyError lists the known ones."""
+    components = all_components()
+    if name not in components:
+        raise KeyError(f"unknown model {name!r}; known: {', '.join(components)}")
+    return components[name]

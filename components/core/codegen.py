@@ -1,0 +1,258 @@
+"""Generate the equations of a component as C (for the FMU) and as Python (for the stepper).
+
+Both come from one common-subexpression-eliminated form of the declaration and are printed
+by printers that keep the same floating-point operations, so the two agree bit for bit.
+The value array layout (value reference = index) and the internal slots are defined here.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from dataclasses import dataclass
+from functools import cache, cached_property
+
+import sympy as sp
+
+from components.core.declare import DEFAULT_TOLERANCE, Component, Variable
+from components.core.printers import to_c, to_python
+
+INTEGRATOR_CODES = {"none": 0, "dopri5": 1, "euler": 2}
+KIND_CODES = {"input": "i", "output": "o", "local": "l", "independent": "x"}
+
+
+def _ref(name: str) -> sp.Symbol:
+    return sp.Symbol(name, real=True)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where every value lives in the value array ``v``."""
+
+    n_variables: int
+    n_extrapolated: int
+
+    @property
+    def hprop(self) -> int:
+        return self.n_variables
+
+    @property
+    def tolerance(self) -> int:
+        return self.n_variables + 1
+
+    @property
+    def have_prev(self) -> int:
+        return self.n_variables + 2
+
+    @property
+    def t_prev(self) -> int:
+        return self.n_variables + 3
+
+    @property
+    def extrap(self) -> int:
+        """Pairs (previous sample, slope) per extrapolated input start here."""
+        return self.n_variables + 4
+
+    @property
+    def n_values(self) -> int:
+        return self.extrap + 2 * self.n_extrapolated
+
+
+@dataclass
+class Block:
+    """Straight-line code: temporaries then assignments (target text, expression)."""
+
+    temporaries: list[tuple[sp.Symbol, sp.Expr]]
+    assignments: list[tuple[str, sp.Expr]]
+
+
+class Generated:
+    """Everything generated from one component declaration."""
+
+    def __init__(self, component: Component) -> None:
+        component.validate()
+        self.c = component
+        self.extrapolated = [v for v in component.inputs if v.extrapolate]
+        self.layout = Layout(len(component.variables), len(self.extrapolated))
+        self.states = component.continuous_states
+        self._algebraic = self._resolve_algebraic()
+
+    # -- structure ---------------------------------------------------------------------
+
+    def kind(self, var: Variable) -> str:
+        if var.causality == "parameter":
+            return "f" if var in self.fixed_parameters else "t"
+        return KIND_CODES[var.causality]
+
+    @cached_property
+    def fixed_parameters(self) -> list[Variable]:
+        """Parameters that enter initial values: settable only before initialisation."""
+        used: set[sp.Symbol] = set()
+        for v in self.c.variables:
+            if v.initial is not None:
+                used |= self.expand(v.initial).free_symbols
+        return [v for v in self.c.parameters if v.symbol in used]
+
+    def expand(self, expr: sp.Expr) -> sp.Expr:
+        """Expression in terms of parameters, inputs, states and time only."""
+        return expr.xreplace(self._algebraic)
+
+    def dependencies(self, var: Variable, at_init: bool = False) -> list[Variable]:
+        """Inputs (and, at initialisation, parameters) a variable depends on directly."""
+        expr = self.expand(var.expr if var.expr is not None else var.symbol)
+        if at_init:
+            expr = expr.xreplace({s.symbol: self.expand(s.initial) for s in self.c.variables
+                                  if s.is_state})
+        symbols = expr.free_symbols
+        wanted = ("input", "parameter") if at_init else ("input",)
+        return [v for v in self.c.variables if v.causality in wanted and v.symbol in symbols]
+
+    def _resolve_algebraic(self) -> dict[sp.Symbol, sp.Expr]:
+        resolved: dict[sp.Symbol, sp.Expr] = {}
+        pending = {v.symbol: v.expr for v in self.c.algebraic}
+        while pending:
+            progress = False
+            for sym, expr in list(pending.items()):
+                if not (expr.free_symbols & set(pending)):
+                    resolved[sym] = expr.xreplace(resolved)
+                    del pending[sym]
+                    progress = True
+            if not progress:
+                names = sorted(self.c.of(s).name for s in pending)
+                raise ValueError(f"{self.c.name}: algebraic loop among {names}")
+        return resolved
+
+    # -- symbol maps for each generated function -----------------------------------------
+
+    def _base_map(self, time: sp.Expr) -> dict[sp.Symbol, sp.Expr]:
+        mapping: dict[sp.Symbol, sp.Expr] = {self.c.time: time}
+        for v in self.c.variables[1:]:
+            mapping[v.symbol] = _ref(f"v[{v.vr}]")
+        return mapping
+
+    def _derivative_map(self) -> dict[sp.Symbol, sp.Expr]:
+        mapping = self._base_map(_ref("t0") + _ref("s"))
+        for i, v in enumerate(self.extrapolated):
+            slope = _ref(f"v[{self.layout.extrap + 2 * i + 1}]")
+            mapping[v.symbol] = _ref(f"v[{v.vr}]") + slope * _ref("s")
+        for i, v in enumerate(self.states):
+            mapping[v.symbol] = _ref(f"x[{i}]")
+        return mapping
+
+    # -- blocks ------------------------------------------------------------------------
+
+    @staticmethod
+    def _block(targets: list[str], exprs: list[sp.Expr], mapping: dict) -> Block:
+        exprs = [sp.sympify(e).xreplace(mapping) for e in exprs]
+        temps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("w", real=True))
+        return Block(temps, list(zip(targets, reduced, strict=False)))
+
+    @cached_property
+    def derivatives(self) -> Block:
+        exprs = [self.expand(v.derivative) for v in self.states]
+        return self._block([f"dx[{i}]" for i in range(len(exprs))], exprs, self._derivative_map())
+
+    @cached_property
+    def outputs(self) -> Block:
+        alg = self.c.algebraic
+        return self._block([f"v[{v.vr}]" for v in alg], [self._algebraic[v.symbol] for v in alg],
+                           self._base_map(_ref("t")))
+
+    @cached_property
+    def initialize(self) -> Block:
+        states = [v for v in self.c.variables if v.is_state]
+        return self._block([f"v[{v.vr}]" for v in states], [self.expand(v.initial) for v in states],
+                           self._base_map(_ref("t")))
+
+    @cached_property
+    def update(self) -> Block:
+        states = self.c.discrete_states
+        block = self._block([f"v[{v.vr}]" for v in states], [self.expand(v.update) for v in states],
+                            self._base_map(_ref("t")))
+        # simultaneous update: evaluate every new value before assigning any
+        fresh = [(_ref(f"n{i}"), e) for i, (_, e) in enumerate(block.assignments)]
+        return Block(block.temporaries + fresh,
+                     [(t, s) for (t, _), (s, _) in zip(block.assignments, fresh, strict=False)])
+
+    # -- text --------------------------------------------------------------------------
+
+    @cached_property
+    def token(self) -> str:
+        """Instantiation token: a GUID that changes whenever the declaration changes."""
+        text = "\n".join([self.c.name, self.c.integrator, repr(DEFAULT_TOLERANCE)] + [
+            sp.srepr((v.name, v.causality, v.unit, v.description, v.start, v.integer, v.expr,
+                      v.derivative, v.update, v.initial, v.extrapolate)) for v in self.c.variables])
+        h = hashlib.sha256(text.encode()).hexdigest()
+        return f"{{{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}}}"
+
+    def c_source(self) -> str:
+        c, lay = self.c, self.layout
+        rows = ",\n".join(f'    {{"{v.name}", \'{self.kind(v)}\', {int(v.integer)}}}' for v in c.variables)
+        states = ", ".join(str(v.vr) for v in self.states)
+        extrap = ", ".join(str(v.vr) for v in self.extrapolated)
+        starts = "\n".join(f"    v[{v.vr}] = {float(v.start)!r};" for v in c.variables
+                           if v.start is not None)
+        parts = [
+            f"/* {c.name}: generated by frictwin from its declaration. Do not edit. */",
+            '#include <math.h>\n#include "fw_runtime.h"\n',
+            f"static const FwVariable variables[] = {{\n{rows}\n}};",
+            f"static const unsigned states[] = {{{states or '0'}}};",
+            f"static const unsigned extrapolated[] = {{{extrap or '0'}}};\n",
+            f"static void start_values(double *v) {{\n{starts or '    (void)v;'}\n}}\n",
+            _c_function("static void outputs(double *v, double t)", self.outputs, ["v", "t"]),
+            _c_function("static void initialize(double *v, double t)", self.initialize,
+                        ["v", "t"], tail="    outputs(v, t);"),
+            _c_function("static void derivatives(const double *v, double t0, double s, "
+                        "const double *x, double *dx)", self.derivatives, ["v", "t0", "s", "x", "dx"]),
+            _c_function("static void update(double *v, double t)", self.update, ["v", "t"]),
+            "FW_HIDDEN const FwModel fw_model = {",
+            f'    "{c.name}", "{self.token}", {len(c.variables)}, {lay.n_values}, variables,',
+            f"    {len(self.states)}, {'states' if self.states else 'NULL'},"
+            f" {len(self.extrapolated)}, {'extrapolated' if self.extrapolated else 'NULL'},",
+            f"    {INTEGRATOR_CODES[c.integrator]}, {DEFAULT_TOLERANCE!r},",
+            f"    0, {lay.hprop}, {lay.tolerance}, {lay.have_prev}, {lay.t_prev}, {lay.extrap},",
+            "    start_values, initialize, derivatives, outputs, update",
+            "};",
+        ]
+        return "\n".join(parts) + "\n"
+
+    def python_source(self) -> str:
+        c = self.c
+        starts = "\n".join(f"    v[{v.vr}] = {float(v.start)!r}" for v in c.variables
+                           if v.start is not None)
+        return "\n".join([
+            f'"""{c.name}: generated by frictwin. Do not edit."""',
+            "import math",
+            "from components.core.pyruntime import fw_gauss, fw_lncosh, fw_quantize, fw_saturate, fw_sign",
+            "",
+            f"def start_values(v):\n{starts or '    pass'}\n",
+            _py_function("def outputs(v, t):", self.outputs),
+            _py_function("def initialize(v, t):", self.initialize, tail="    outputs(v, t)"),
+            _py_function("def derivatives(v, t0, s, x, dx):", self.derivatives),
+            _py_function("def update(v, t):", self.update),
+        ]) + "\n"
+
+
+def _c_function(signature: str, block: Block, args: list[str], tail: str = "") -> str:
+    body = [f"    const double {s} = {to_c(e)};" for s, e in block.temporaries]
+    body += [f"    {target} = {to_c(e)};" for target, e in block.assignments]
+    used = "\n".join(body + [tail])
+    voids = [f"    (void){a};" for a in args if not _uses(used, a)]
+    return "\n".join([signature + " {"] + voids + body + ([tail] if tail else []) + ["}", ""])
+
+
+def _py_function(signature: str, block: Block, tail: str = "") -> str:
+    body = [f"    {s} = {to_python(e)}" for s, e in block.temporaries]
+    body += [f"    {target} = {to_python(e)}" for target, e in block.assignments]
+    body += [tail] if tail else []
+    return "\n".join([signature] + (body or ["    pass"]) + [""])
+
+
+def _uses(code: str, name: str) -> bool:
+    return re.search(rf"\b{name}\b", code) is not None
+
+
+@cache
+def generate(component: Component) -> Generated:
+    """The (cached) generated form of a component."""
+    return Generated(component)

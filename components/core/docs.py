@@ -1,0 +1,72 @@
+"""Reference tables of every component, generated from the declarations.
+
+``python -m components.core.docs README.md`` rewrites the part of the README between the
+markers; a test checks that the README is current.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from components import all_components
+from components.core.codegen import generate
+from components.core.declare import Component
+
+BEGIN = "<!-- BEGIN GENERATED FMU TABLES (python -m components.core.docs README.md) -->"
+END = "<!-- END GENERATED FMU TABLES -->"
+ORDER = {"input": 0, "output": 1, "parameter": 2, "local": 3}
+STEPPING = {
+    "dopri5": "continuous states integrated inside each step by error-controlled Dormand-Prince 5(4)",
+    "euler": "discrete-time: one explicit Euler step per communication step",
+    "none": "static: outputs are functions of the current inputs and time",
+}
+
+
+def _start(v) -> str:
+    if v.start is None:
+        return ""
+    return str(int(v.start)) if v.integer else f"{v.start:g}"
+
+
+def table(component: Component) -> str:
+    gen = generate(component)
+    extrapolated = [v.name for v in gen.extrapolated]
+    lines = [f"### `{component.name}`", "", f"{component.description}. "
+             f"{STEPPING[component.integrator][0].upper()}{STEPPING[component.integrator][1:]}"
+             + (f"; `{'`, `'.join(extrapolated)}` extrapolated linearly within a step" if extrapolated
+                else "") + ".", "",
+             "| variable | causality | unit | start | description |", "|---|---|---|---|---|"]
+    rows = sorted((v for v in component.variables if v.causality in ORDER),
+                  key=lambda v: ORDER[v.causality])
+    for v in rows:
+        causality = v.causality
+        if causality == "parameter":
+            causality += " (fixed)" if v in gen.fixed_parameters else " (tunable)"
+        elif causality == "output":
+            deps = gen.dependencies(v)
+            causality += f" ← {', '.join(d.name for d in deps)}" if deps else ""
+        lines.append(f"| `{v.name}` | {causality} | {v.unit or '–'} | {_start(v)} | {v.description} |")
+    return "\n".join(lines)
+
+
+def tables() -> str:
+    intro = ("Generated from the declarations in `components/`. \"output ← u\" marks direct "
+             "feedthrough (the model structure in modelDescription.xml); fixed parameters can only be "
+             "set before initialisation ends.")
+    return "\n\n".join([intro] + [table(c) for c in all_components().values()])
+
+
+def update_readme(path: Path) -> bool:
+    """Rewrite the generated section; True if the file changed."""
+    text = path.read_text()
+    head, _, rest = text.partition(BEGIN)
+    _, _, tail = rest.partition(END)
+    new = f"{head}{BEGIN}\n{tables()}\n{END}{tail}"
+    if new != text:
+        path.write_text(new)
+    return new != text
+
+
+if __name__ == "__main__":
+    print("updated" if update_readme(Path(sys.argv[1])) else "up to date")

@@ -1,0 +1,338 @@
+/* FMI 2.0 Co-Simulation interface on top of the frictwin runtime (shared by every model). */
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+#include "fw_runtime.h"
+
+#define INST ((FwInstance *)c)
+#define CHECK_INSTANCE \
+    if (!c) return fmi2Error
+#define MAX_BATCH 64
+
+static void fmi2_log(FwInstance *inst, FwStatus status, const char *category, const char *message) {
+    const fmi2CallbackFunctions *f = (const fmi2CallbackFunctions *)inst->callbacks;
+    char escaped[2048];
+    size_t i, j = 0;
+    for (i = 0; message[i] && j + 2 < sizeof escaped; i++) {
+        if (message[i] == '%') escaped[j++] = '%';
+        escaped[j++] = message[i];
+    }
+    escaped[j] = '\0';
+    if (f && f->logger) f->logger(f->componentEnvironment, inst->name, (fmi2Status)status, category, escaped);
+}
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[]) {
+    (void)nCategories;
+    (void)categories;
+    CHECK_INSTANCE;
+    INST->logging_on = loggingOn;
+    return fmi2OK;
+}
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn) {
+    FwInstance *inst;
+    fmi2CallbackFunctions *copy;
+    (void)fmuResourceLocation;
+    (void)visible;
+    if (!functions || !functions->logger) return NULL;
+    copy = (fmi2CallbackFunctions *)malloc(sizeof *copy);
+    if (!copy) return NULL;
+    *copy = *functions;
+    inst = fw_instantiate(instanceName, fmi2_log, functions->componentEnvironment, copy, loggingOn);
+    if (!inst) {
+        free(copy);
+        return NULL;
+    }
+    if (fmuType != fmi2CoSimulation) {
+        fw_log(inst, FW_ERROR, "logStatusError", "%s supports Co-Simulation only", fw_model.name);
+        fmi2FreeInstance(inst);
+        return NULL;
+    }
+    if (fw_check_token(inst, fmuGUID) != FW_OK) {
+        fmi2FreeInstance(inst);
+        return NULL;
+    }
+    return inst;
+}
+
+void fmi2FreeInstance(fmi2Component c) {
+    if (!c) return;
+    free(INST->callbacks);
+    fw_free(INST);
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
+    (void)stopTimeDefined;
+    (void)stopTime;
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_setup(INST, toleranceDefined, tolerance, startTime);
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_enter_initialization(INST);
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_exit_initialization(INST);
+}
+
+fmi2Status fmi2Terminate(fmi2Component c) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_terminate(INST);
+}
+
+fmi2Status fmi2Reset(fmi2Component c) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_reset(INST);
+}
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_get(INST, vr, nvr, value, 0);
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_set(INST, vr, nvr, value, 0);
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
+    double buffer[MAX_BATCH];
+    size_t i, done;
+    CHECK_INSTANCE;
+    for (done = 0; done < nvr; done += MAX_BATCH) {
+        size_t n = nvr - done < MAX_BATCH ? nvr - done : MAX_BATCH;
+        if (fw_get(INST, vr + done, n, buffer, 1) != FW_OK) return fmi2Error;
+        for (i = 0; i < n; i++) value[done + i] = (fmi2Integer)buffer[i];
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Integer value[]) {
+    double buffer[MAX_BATCH];
+    size_t i, done;
+    CHECK_INSTANCE;
+    for (done = 0; done < nvr; done += MAX_BATCH) {
+        size_t n = nvr - done < MAX_BATCH ? nvr - done : MAX_BATCH;
+        for (i = 0; i < n; i++) buffer[i] = (double)value[done + i];
+        if (fw_set(INST, vr + done, n, buffer, 1) != FW_OK) return fmi2Error;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
+    (void)vr;
+    (void)value;
+    CHECK_INSTANCE;
+    return nvr == 0 ? fmi2OK : (fmi2Status)fw_not_supported(INST, "fmi2GetBoolean");
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
+    (void)vr;
+    (void)value;
+    CHECK_INSTANCE;
+    return nvr == 0 ? fmi2OK : (fmi2Status)fw_not_supported(INST, "fmi2GetString");
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Boolean value[]) {
+    (void)vr;
+    (void)value;
+    CHECK_INSTANCE;
+    return nvr == 0 ? fmi2OK : (fmi2Status)fw_not_supported(INST, "fmi2SetBoolean");
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                         const fmi2String value[]) {
+    (void)vr;
+    (void)value;
+    CHECK_INSTANCE;
+    return nvr == 0 ? fmi2OK : (fmi2Status)fw_not_supported(INST, "fmi2SetString");
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_state_get(INST, (FwState **)FMUstate);
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_state_set(INST, (const FwState *)FMUstate);
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
+    CHECK_INSTANCE;
+    if (FMUstate) {
+        fw_state_free((FwState *)*FMUstate);
+        *FMUstate = NULL;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
+    (void)FMUstate;
+    CHECK_INSTANCE;
+    *size = fw_state_size(INST);
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[],
+                                 size_t size) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_state_serialize(INST, (const FwState *)FMUstate,
+                                          (unsigned char *)serializedState, size);
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
+                                   fmi2FMUstate *FMUstate) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_state_deserialize(INST, (const unsigned char *)serializedState, size,
+                                            (FwState **)FMUstate);
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
+                                        size_t nUnknown, const fmi2ValueReference vKnown_ref[],
+                                        size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
+    (void)vUnknown_ref;
+    (void)nUnknown;
+    (void)vKnown_ref;
+    (void)nKnown;
+    (void)dvKnown;
+    (void)dvUnknown;
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_not_supported(INST, "fmi2GetDirectionalDerivative");
+}
+
+/* Model Exchange is not provided; the functions exist so that every importer can load us. */
+fmi2Status fmi2EnterEventMode(fmi2Component c) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_not_supported(INST, "fmi2EnterEventMode");
+}
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
+    (void)info;
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_not_supported(INST, "fmi2NewDiscreteStates");
+}
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_not_supported(INST, "fmi2EnterContinuousTimeMode");
+}
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
+    (void)noSetFMUStatePriorToCurrentPoint;
+    (void)enterEventMode;
+    (void)terminateSimulation;
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_not_supported(INST, "fmi2CompletedIntegratorStep");
+}
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
+    (void)time;
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_not_supported(INST, "fmi2SetTime");
+}
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
+    (void)x;
+    (void)nx;
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_not_supported(INST, "fmi2SetContinuousStates");
+}
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
+    (void)derivatives;
+    (void)nx;
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_not_supported(INST, "fmi2GetDerivatives");
+}
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
+    (void)eventIndicators;
+    (void)ni;
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_not_supported(INST, "fmi2GetEventIndicators");
+}
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    (void)x;
+    (void)nx;
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_not_supported(INST, "fmi2GetContinuousStates");
+}
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
+    (void)x_nominal;
+    (void)nx;
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_not_supported(INST, "fmi2GetNominalsOfContinuousStates");
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                       const fmi2Integer order[], const fmi2Real value[]) {
+    (void)vr;
+    (void)order;
+    (void)value;
+    CHECK_INSTANCE;
+    return nvr == 0 ? fmi2OK : (fmi2Status)fw_not_supported(INST, "fmi2SetRealInputDerivatives");
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                        const fmi2Integer order[], fmi2Real value[]) {
+    (void)vr;
+    (void)order;
+    (void)value;
+    CHECK_INSTANCE;
+    return nvr == 0 ? fmi2OK : (fmi2Status)fw_not_supported(INST, "fmi2GetRealOutputDerivatives");
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentCommunicationPoint) {
+    (void)noSetFMUStatePriorToCurrentCommunicationPoint;
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_do_step(INST, currentCommunicationPoint, communicationStepSize);
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_not_supported(INST, "fmi2CancelStep");
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
+    (void)s;
+    CHECK_INSTANCE;
+    *value = INST->mode == FW_MODE_ERROR ? fmi2Error : fmi2OK;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
+    CHECK_INSTANCE;
+    if (s != fmi2LastSuccessfulTime) return (fmi2Status)fw_not_supported(INST, "fmi2GetRealStatus");
+    *value = INST->v[0];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
+    (void)s;
+    (void)value;
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_not_supported(INST, "fmi2GetIntegerStatus");
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
+    CHECK_INSTANCE;
+    if (s != fmi2Terminated) return (fmi2Status)fw_not_supported(INST, "fmi2GetBooleanStatus");
+    *value = fmi2False;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
+    (void)s;
+    (void)value;
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_not_supported(INST, "fmi2GetStringStatus");
+}

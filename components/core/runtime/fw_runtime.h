@@ -1,0 +1,119 @@
+/* frictwin runtime: the FMI-independent part shared by every generated model.
+ *
+ * A model is a value array v[] indexed by value reference, plus internal slots after the
+ * declared variables (time, step-size proposal, extrapolation memory). Everything an FMU
+ * state snapshot needs lives in v[], so get/set/serialize are copies of it.
+ * Generated model code (model.c) provides one FwModel; the FMI 2 and FMI 3 layers
+ * (fw_fmi2.c, fw_fmi3.c) translate the standard calls onto the functions below.
+ * The Python stepper (components/core/stepper.py) implements the same algorithm with the
+ * same floating-point operations in the same order; tests check they agree bit for bit.
+ */
+#ifndef FW_RUNTIME_H
+#define FW_RUNTIME_H
+
+#include <stddef.h>
+
+#if defined(__GNUC__) || defined(__clang__)
+#define FW_HIDDEN __attribute__((visibility("hidden")))
+#else
+#define FW_HIDDEN
+#endif
+
+typedef enum { FW_OK = 0, FW_WARNING = 1, FW_DISCARD = 2, FW_ERROR = 3, FW_FATAL = 4 } FwStatus;
+
+typedef enum {
+    FW_MODE_INSTANTIATED, FW_MODE_INITIALIZATION, FW_MODE_STEP, FW_MODE_TERMINATED, FW_MODE_ERROR
+} FwMode;
+
+typedef enum { FW_INTEGRATOR_NONE = 0, FW_INTEGRATOR_DOPRI5 = 1, FW_INTEGRATOR_EULER = 2 } FwIntegrator;
+
+/* kind of a variable: what may set it and when */
+#define FW_KIND_FIXED 'f'      /* parameter, settable before initialisation ends */
+#define FW_KIND_TUNABLE 't'    /* parameter, settable at any communication point */
+#define FW_KIND_INPUT 'i'
+#define FW_KIND_OUTPUT 'o'
+#define FW_KIND_LOCAL 'l'
+#define FW_KIND_TIME 'x'
+
+typedef struct {
+    const char *name;
+    char kind;
+    char integer; /* 1: Integer (FMI 2) / Int32 (FMI 3), 0: Real / Float64 */
+} FwVariable;
+
+typedef struct {
+    const char *name;
+    const char *token;
+    size_t n_variables; /* declared variables, value references 0 .. n_variables-1 */
+    size_t n_values;    /* n_variables plus internal slots */
+    const FwVariable *variables;
+    size_t n_states;
+    const unsigned *states; /* value references of the continuous states */
+    size_t n_extrapolated;
+    const unsigned *extrapolated; /* value references of extrapolated inputs */
+    int integrator;
+    double default_tolerance;
+    /* internal slots */
+    unsigned slot_time, slot_hprop, slot_tolerance, slot_have_prev, slot_t_prev, slot_extrap;
+    /* generated equations */
+    void (*start_values)(double *v);
+    void (*initialize)(double *v, double t);
+    void (*derivatives)(const double *v, double t0, double s, const double *x, double *dx);
+    void (*outputs)(double *v, double t);
+    void (*update)(double *v, double t);
+} FwModel;
+
+typedef struct FwInstance FwInstance;
+typedef void (*FwLogFunction)(FwInstance *inst, FwStatus status, const char *category,
+                              const char *message);
+
+struct FwInstance {
+    const FwModel *model;
+    double *v;
+    double *work; /* integrator scratch */
+    char *name;
+    FwMode mode;
+    int dirty; /* inputs or parameters changed since outputs were computed */
+    int logging_on;
+    FwLogFunction log;
+    void *env;      /* importer's environment pointer */
+    void *callbacks; /* FMI-version specific */
+};
+
+typedef struct {
+    FwMode mode;
+    int dirty;
+    double *v;
+} FwState;
+
+FW_HIDDEN extern const FwModel fw_model;
+
+FW_HIDDEN FwInstance *fw_instantiate(const char *name, FwLogFunction log, void *env, void *callbacks,
+                                     int logging_on);
+FW_HIDDEN void fw_free(FwInstance *inst);
+FW_HIDDEN void fw_log(FwInstance *inst, FwStatus status, const char *category, const char *fmt, ...);
+FW_HIDDEN FwStatus fw_check_token(FwInstance *inst, const char *token);
+FW_HIDDEN FwStatus fw_setup(FwInstance *inst, int tolerance_defined, double tolerance, double start_time);
+FW_HIDDEN FwStatus fw_enter_initialization(FwInstance *inst);
+FW_HIDDEN FwStatus fw_exit_initialization(FwInstance *inst);
+FW_HIDDEN FwStatus fw_terminate(FwInstance *inst);
+FW_HIDDEN FwStatus fw_reset(FwInstance *inst);
+FW_HIDDEN FwStatus fw_get(FwInstance *inst, const unsigned vr[], size_t n, double values[], int integer);
+FW_HIDDEN FwStatus fw_set(FwInstance *inst, const unsigned vr[], size_t n, const double values[], int integer);
+FW_HIDDEN FwStatus fw_do_step(FwInstance *inst, double t, double h);
+FW_HIDDEN FwStatus fw_state_get(FwInstance *inst, FwState **state);
+FW_HIDDEN FwStatus fw_state_set(FwInstance *inst, const FwState *state);
+FW_HIDDEN void fw_state_free(FwState *state);
+FW_HIDDEN size_t fw_state_size(const FwInstance *inst);
+FW_HIDDEN FwStatus fw_state_serialize(FwInstance *inst, const FwState *state, unsigned char *out, size_t size);
+FW_HIDDEN FwStatus fw_state_deserialize(FwInstance *inst, const unsigned char *in, size_t size, FwState **state);
+FW_HIDDEN FwStatus fw_not_supported(FwInstance *inst, const char *function);
+
+/* helpers called by generated equations (same definitions in components/core/pyruntime.py) */
+FW_HIDDEN double fw_sign(double x);
+FW_HIDDEN double fw_lncosh(double x);
+FW_HIDDEN double fw_saturate(double u, double limit);
+FW_HIDDEN double fw_quantize(double x, double quantum);
+FW_HIDDEN double fw_gauss(double seed, double k);
+
+#endif

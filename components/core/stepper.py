@@ -1,0 +1,307 @@
+"""The Python implementation of a component: the same equations and the same integrators as
+the FMU binaries (``runtime/fw_runtime.c``), operation for operation, with FMI semantics.
+
+    from components import load
+    plant = load("Pendulum").stepper("plant")
+    plant.set("u", 5.0); plant.initialize(); plant.do_step(0.0, 1e-3); plant.get("x2")
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from functools import cache
+
+from components.core.codegen import Generated, generate
+from components.core.declare import DEFAULT_TOLERANCE, Component
+
+MAX_SUBSTEPS = 1_000_000
+
+# Dormand-Prince 5(4) tableau, as the C compiler folds the literal fractions in fw_runtime.c
+C2, C3, C4, C5 = 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0
+A21 = 1.0 / 5.0
+A31, A32 = 3.0 / 40.0, 9.0 / 40.0
+A41, A42, A43 = 44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0
+A51, A52, A53, A54 = 19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0
+A61, A62, A63, A64, A65 = (9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0,
+                           -5103.0 / 18656.0)
+B1, B3, B4, B5, B6 = 35.0 / 384.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0
+E1, E3, E4, E5, E6, E7 = (71.0 / 57600.0, -71.0 / 16695.0, 71.0 / 1920.0, -17253.0 / 339200.0,
+                          22.0 / 525.0, -1.0 / 40.0)
+
+INSTANTIATED, INITIALIZATION, STEP, TERMINATED, ERROR = range(5)
+
+
+class StepError(RuntimeError):
+    """An FMI error status: the message is what the FMU would log."""
+
+
+@cache
+def _compiled(component: Component) -> tuple[Generated, dict]:
+    gen = generate(component)
+    namespace: dict = {}
+    exec(compile(gen.python_source(), f"<{component.name} equations>", "exec"), namespace)
+    return gen, namespace
+
+
+class Stepper:
+    """One instance of a component, stepped like an FMI 2/3 co-simulation slave."""
+
+    def __init__(self, component: Component, name: str = "instance") -> None:
+        self.gen, ns = _compiled(component)
+        self.component = component
+        self.name = name
+        self._start_values = ns["start_values"]
+        self._initialize = ns["initialize"]
+        self._derivatives = ns["derivatives"]
+        self._outputs = ns["outputs"]
+        self._update = ns["update"]
+        self.vr = {v.name: v.vr for v in component.variables}
+        self._kinds = [self.gen.kind(v) for v in component.variables]
+        self._integer = [v.integer for v in component.variables]
+        self._checked_inputs = [v.vr for v in component.variables if self._kinds[v.vr] in "fti"]
+        self._checked_outputs = [v.vr for v in component.variables if self._kinds[v.vr] in "ol"]
+        self._states = [v.vr for v in self.gen.states]
+        self._extrap = [v.vr for v in self.gen.extrapolated]
+        lay = self.gen.layout
+        self._slot_hprop, self._slot_tol = lay.hprop, lay.tolerance
+        self._slot_have_prev, self._slot_t_prev, self._slot_extrap = lay.have_prev, lay.t_prev, lay.extrap
+        self.reset()
+
+    # -- life cycle --------------------------------------------------------------------
+
+    def reset(self) -> None:
+        self.v = [0.0] * self.gen.layout.n_values
+        self._start_values(self.v)
+        self.v[self._slot_tol] = DEFAULT_TOLERANCE
+        self.mode = INSTANTIATED
+        self.dirty = True
+
+    def setup(self, start_time: float = 0.0, tolerance: float | None = None) -> None:
+        if self.mode != INSTANTIATED:
+            self._fail(f"setup: the experiment can only be set up after instantiation (t={start_time:g})")
+        if tolerance is not None and tolerance > 0.0 and math.isfinite(tolerance):
+            self.v[self._slot_tol] = tolerance
+        self.v[0] = start_time
+
+    def enter_initialization(self) -> None:
+        if self.mode != INSTANTIATED:
+            self._fail("enterInitializationMode: initialization mode can only be entered after "
+                       f"instantiation (t={self.v[0]:g})")
+        self.mode = INITIALIZATION
+
+    def exit_initialization(self) -> None:
+        if self.mode != INITIALIZATION:
+            self._fail(f"exitInitializationMode: not in initialization mode (t={self.v[0]:g})")
+        self._check(self._checked_inputs, "exitInitializationMode")
+        self._call(self._initialize, self.v, self.v[0])
+        self.dirty = False
+        self._check(self._checked_outputs, "exitInitializationMode")
+        self.mode = STEP
+
+    def initialize(self, start_time: float = 0.0, tolerance: float | None = None) -> None:
+        """setup + enter + exit initialization, for direct use."""
+        self.setup(start_time, tolerance)
+        self.enter_initialization()
+        self.exit_initialization()
+
+    def terminate(self) -> None:
+        self.mode = TERMINATED
+
+    # -- values ------------------------------------------------------------------------
+
+    def get_values(self, vrs: Sequence[int]) -> list[float]:
+        if self.dirty and self.mode in (STEP, INITIALIZATION):
+            fn = self._initialize if self.mode == INITIALIZATION else self._outputs
+            self._call(fn, self.v, self.v[0])
+            self.dirty = False
+        n = len(self.component.variables)
+        for vr in vrs:
+            if not 0 <= vr < n:
+                raise StepError(f"get: {self.component.name} has no value reference {vr}")
+        return [self.v[vr] for vr in vrs]
+
+    def set_values(self, vrs: Sequence[int], values: Sequence[float]) -> None:
+        n = len(self.component.variables)
+        for vr, value in zip(vrs, values, strict=False):
+            if not 0 <= vr < n:
+                raise StepError(f"set: {self.component.name} has no value reference {vr}")
+            kind = self._kinds[vr]
+            if kind in "it":
+                ok = self.mode not in (TERMINATED, ERROR)
+            elif kind == "f":
+                ok = self.mode in (INSTANTIATED, INITIALIZATION)
+            else:
+                ok = False
+            if not ok:
+                why = ("after initialization (it is a fixed parameter)" if kind == "f"
+                       else "(it is not a parameter or input)")
+                name = self.component.variables[vr].name
+                raise StepError(f"set: variable '{name}' (vr {vr}) cannot be set {why}")
+            self.v[vr] = float(value)
+        if len(vrs):
+            self.dirty = True
+
+    def get(self, name: str) -> float:
+        return self.get_values([self._vr(name)])[0]
+
+    def set(self, name: str, value: float) -> None:
+        self.set_values([self._vr(name)], [value])
+
+    @property
+    def time(self) -> float:
+        return self.v[0]
+
+    # -- stepping ----------------------------------------------------------------------
+
+    def do_step(self, t: float, h: float) -> None:
+        v = self.v
+        name = self.component.name
+        if self.mode != STEP:
+            self._fail(f"{name}: doStep called outside step mode (t={t:.9g})")
+        if not (h > 0.0) or not math.isfinite(t):
+            self._fail(f"{name}: doStep needs a finite time and a positive step (t={t:.9g})")
+        v[0] = t
+        self._check(self._checked_inputs, "doStep")
+        for i, vr in enumerate(self._extrap):
+            slot = self._slot_extrap + 2 * i
+            if v[self._slot_have_prev] != 0.0 and t > v[self._slot_t_prev]:
+                v[slot + 1] = (v[vr] - v[slot]) / (t - v[self._slot_t_prev])
+            else:
+                v[slot + 1] = 0.0
+        if self._states:
+            x = [v[vr] for vr in self._states]
+            if self.component.integrator == "euler":
+                rc = self._call(self._euler, t, h, x)
+            else:
+                rc = self._call(self._dopri5, t, h, x)
+            if rc != 0:
+                self._fail(f"{name}: the integrator failed (step size too small or too many "
+                           f"sub-steps) in the step from t={t:.9g}")
+            for i, vr in enumerate(self._states):
+                if not math.isfinite(x[i]):
+                    state = self.component.variables[vr].name
+                    self._fail(f"doStep: state '{state}' became non-finite in the step from t={t:.9g}")
+            for i, vr in enumerate(self._states):
+                v[vr] = x[i]
+        for i, vr in enumerate(self._extrap):
+            v[self._slot_extrap + 2 * i] = v[vr]
+        v[self._slot_t_prev] = t
+        v[self._slot_have_prev] = 1.0
+        self._call(self._update, v, t)
+        v[0] = t + h
+        self._call(self._outputs, v, t + h)
+        self.dirty = False
+        self._check(self._checked_outputs, "doStep")
+
+    def _euler(self, t0: float, h: float, x: list[float]) -> int:
+        n = len(x)
+        dx = [0.0] * n
+        self._derivatives(self.v, t0, 0.0, x, dx)
+        for i in range(n):
+            x[i] = x[i] + h * dx[i]
+        return 0
+
+    def _dopri5(self, t0: float, H: float, x: list[float]) -> int:
+        v, f = self.v, self._derivatives
+        n = len(x)
+        rn = range(n)
+        tol = v[self._slot_tol]
+        hp = v[self._slot_hprop]
+        s = 0.0
+        count = 0
+        if not (hp > 0.0):
+            hp = H
+        k1, k2, k3, k4, k5, k6, k7 = ([0.0] * n for _ in range(7))
+        y = [0.0] * n
+        y5 = [0.0] * n
+        f(v, t0, 0.0, x, k1)
+        while s < H:
+            hh = hp
+            err = 0.0
+            last = False
+            count += 1
+            if count > MAX_SUBSTEPS:
+                return 1
+            if s + 1.01 * hh >= H:
+                hh = H - s
+                last = True
+            for i in rn:
+                y[i] = x[i] + hh * (A21 * k1[i])
+            f(v, t0, s + C2 * hh, y, k2)
+            for i in rn:
+                y[i] = x[i] + hh * (A31 * k1[i] + A32 * k2[i])
+            f(v, t0, s + C3 * hh, y, k3)
+            for i in rn:
+                y[i] = x[i] + hh * (A41 * k1[i] + A42 * k2[i] + A43 * k3[i])
+            f(v, t0, s + C4 * hh, y, k4)
+            for i in rn:
+                y[i] = x[i] + hh * (A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i])
+            f(v, t0, s + C5 * hh, y, k5)
+            for i in rn:
+                y[i] = x[i] + hh * (A61 * k1[i] + A62 * k2[i] + A63 * k3[i] + A64 * k4[i]
+                                    + A65 * k5[i])
+            f(v, t0, s + hh, y, k6)
+            for i in rn:
+                y5[i] = x[i] + hh * (B1 * k1[i] + B3 * k3[i] + B4 * k4[i] + B5 * k5[i] + B6 * k6[i])
+            f(v, t0, s + hh, y5, k7)
+            for i in rn:
+                e = hh * (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i]
+                          + E7 * k7[i])
+                sc = tol + tol * max(abs(x[i]), abs(y5[i]))
+                err += (e / sc) * (e / sc)
+            err = math.sqrt(err / n)
+            if err <= 1.0:
+                fac = 0.9 * math.pow(err, -0.2) if err > 0.0 else 5.0
+                fac = min(5.0, max(0.2, fac))
+                if not last or hh >= hp:
+                    hp = hh * fac
+                elif fac < 1.0:
+                    hp = min(hp, hh * fac)
+                s = H if last else s + hh
+                x[:] = y5
+                k1[:] = k7
+            else:
+                fac = max(0.2, 0.9 * math.pow(err, -0.2)) if math.isfinite(err) else 0.2
+                hp = hh * fac
+                if hp < 1e-14 * H:
+                    return 2
+        v[self._slot_hprop] = hp
+        return 0
+
+    # -- FMU state ---------------------------------------------------------------------
+
+    def get_state(self) -> tuple:
+        return (list(self.v), self.mode, self.dirty)
+
+    def set_state(self, state: tuple) -> None:
+        values, self.mode, self.dirty = state
+        self.v = list(values)
+
+    # -- helpers -----------------------------------------------------------------------
+
+    def _vr(self, name: str) -> int:
+        try:
+            return self.vr[name]
+        except KeyError:
+            raise StepError(f"{self.component.name} has no variable {name!r}") from None
+
+    def _fail(self, message: str) -> None:
+        self.mode = ERROR
+        raise StepError(f"{self.name}: {message}")
+
+    def _check(self, vrs: list[int], what: str) -> None:
+        for vr in vrs:
+            value = self.v[vr]
+            if not math.isfinite(value):
+                var = self.component.variables[vr]
+                kind = ("input" if var.causality == "input" else
+                        "parameter" if var.causality == "parameter" else "variable")
+                self._fail(f"{what}: {kind} '{var.name}' is not finite ({value:g}) at t={self.v[0]:.9g}")
+
+    def _call(self, fn, *args):
+        """Python's math raises where C returns inf or nan: report it as C would."""
+        try:
+            return fn(*args)
+        except (OverflowError, ValueError, ZeroDivisionError) as exc:
+            self._fail(f"{self.component.name}: non-finite arithmetic ({exc}) at t={self.v[0]:.9g}")

@@ -1,0 +1,1 @@
+"""frictwin orchestrator: master algorithm, scenarios, recording and the command line."""

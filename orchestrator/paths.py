@@ -1,0 +1,9 @@
+"""Where the repository keeps FMUs, scenarios, studies and results."""
+
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+FMU_DIR = ROOT / "fmus"
+DATA_DIR = ROOT / "data"
+SCENARIO_DIR = DATA_DIR / "scenarios"
+STUDY_DIR = DATA_DIR / "studies"

@@ -1,0 +1,96 @@
+"""A deliberately plain FMU driver for the tests: fmpy's FMU2Slave / FMU3Slave, by name.
+
+Independent of the orchestrator, so the tests check the FMUs with nothing of ours in between.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi3 import FMU3Slave
+
+from orchestrator.paths import FMU_DIR
+
+
+def fmu_file(name: str, fmi: int) -> Path:
+    return FMU_DIR / f"fmi{fmi}" / f"{name}.fmu"
+
+
+@cache
+def _unzipped(path: Path) -> tuple:
+    return read_model_description(path), extract(path)
+
+
+class Fmu:
+    """One FMU instance; ``messages`` collects everything it logs."""
+
+    def __init__(self, name: str, fmi: int, instance: str = "a", path: Path | None = None,
+                 **params: float) -> None:
+        self.fmi = fmi
+        self.md, unzipdir = _unzipped(path or fmu_file(name, fmi))
+        self.messages: list[str] = []
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        cls = FMU2Slave if fmi == 2 else FMU3Slave
+        self.slave = cls(guid=self.md.guid, unzipDirectory=unzipdir,
+                         modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance)
+        if fmi == 2:
+            def log2(env, instance_name, status, category, message):
+                self.messages.append(message.decode())
+
+            from ctypes import byref
+
+            from fmpy.logging import addLoggerProxy
+
+            self._callbacks = fmi2CallbackFunctions()
+            self._callbacks.logger = fmi2CallbackLoggerTYPE(log2)
+            addLoggerProxy(byref(self._callbacks))
+            self.slave.instantiate(callbacks=self._callbacks)
+            self.slave.setupExperiment(startTime=0.0)
+            self.slave.enterInitializationMode()
+        else:
+            def log3(env, status, category, message):
+                self.messages.append(message.decode())
+
+            self.slave.instantiate(logMessage=log3)
+            self.slave.enterInitializationMode(startTime=0.0)
+        for key, value in params.items():
+            self.set(key, value)
+
+    def start(self) -> Fmu:
+        self.slave.exitInitializationMode()
+        return self
+
+    def _integer(self, name: str) -> bool:
+        return self.vars[name].type in ("Integer", "Int32")
+
+    def set(self, name: str, value: float) -> None:
+        vr = [self.vars[name].valueReference]
+        if self._integer(name):
+            (self.slave.setInteger if self.fmi == 2 else self.slave.setInt32)(vr, [int(value)])
+        else:
+            (self.slave.setReal if self.fmi == 2 else self.slave.setFloat64)(vr, [float(value)])
+
+    def get(self, name: str) -> float:
+        vr = [self.vars[name].valueReference]
+        if self._integer(name):
+            return (self.slave.getInteger if self.fmi == 2 else self.slave.getInt32)(vr)[0]
+        return (self.slave.getReal if self.fmi == 2 else self.slave.getFloat64)(vr)[0]
+
+    def get_many(self, names: list[str]) -> list[float]:
+        return [self.get(n) for n in names]
+
+    def do_step(self, t: float, h: float) -> None:
+        self.slave.doStep(t, h)
+
+    def free(self) -> None:
+        self.slave.terminate()
+        self.slave.freeInstance()
+
+
+def rms(values) -> float:
+    values = list(values)
+    return math.sqrt(sum(v * v for v in values) / len(values))

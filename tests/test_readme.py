@@ -1,0 +1,24 @@
+"""The README's generated tables are current and its Python example runs."""
+
+from __future__ import annotations
+
+import re
+import textwrap
+
+from components.core.docs import BEGIN, END, tables
+from orchestrator.paths import ROOT
+
+README = (ROOT / "README.md").read_text()
+
+
+def test_fmu_tables_are_generated_from_the_declarations():
+    section = README.split(BEGIN)[1].split(END)[0].strip()
+    assert section == tables().strip(), "run: make readme"
+
+
+def test_readme_stepper_example_runs():
+    block = re.search(r"```python\n( *from components import load\n.*?)\n *```", README, re.S).group(1)
+    code = textwrap.dedent(block)
+    namespace: dict = {}
+    exec(code, namespace)
+    assert namespace["plant"].get("x2") > 0.0
