@@ -9,13 +9,17 @@ from __future__ import annotations
 import importlib
 import pkgutil
 from functools import cache
+from typing import TYPE_CHECKING
 
-from components.core.declare import Component
+if TYPE_CHECKING:
+    from components.core.declare import Component
 
 
 @cache
 def all_components() -> dict[str, Component]:
     """Every declared component by model name, in module order."""
+    from components.core.declare import Component
+
     found: dict[str, Component] = {}
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
         if info.ispkg:

@@ -1,19 +1,108 @@
-"""The ``frictwin`` command line: one entry point, one sub-command per job."""
+"""frictwin: co-simulation and digital-twin components for mechanical systems with friction.
+
+Exit codes: 0 success, 1 a run that did not reach its stop time or a comparison above
+tolerance, 2 a mistake in the input (the message names the file and the field), 130
+interrupted.
+"""
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 from tqdm import tqdm
 
-from orchestrator.paths import FMU_DIR
+from orchestrator.errors import RunIncomplete, UserError
+from orchestrator.paths import FMU_DIR, ROOT
 
 
-class UserError(Exception):
-    """A mistake in the user's input: reported as one line, exit code 2."""
+class Progress:
+    """A progress bar over simulated time, shown only for runs longer than a second on a terminal."""
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+
+    def begin(self, info) -> None:
+        s = info.scenario
+        self.bar = tqdm(total=round((s.stop_ns - s.start_ns) / 1e9, 6), desc=self.label, unit="s",
+                        delay=1.0, disable=None, leave=False, bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s "
+                        "simulated [{elapsed}<{remaining}]")
+        self.start_ns = s.start_ns
+
+    def samples(self, times_ns, values) -> None:
+        self.bar.update(round(times_ns[-1] - self.start_ns) / 1e9 - self.bar.n)
+
+    def end(self, result) -> None:
+        self.bar.close()
+
+
+def _sigterm(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
+def run_scenario(path: Path, out: Path, overrides: dict, quiet: bool = False):
+    """Load, override, run with recording and progress; returns the Result."""
+    from orchestrator import scenario as sc
+    from orchestrator.master import run
+    from orchestrator.recording import McapRecorder
+
+    s = sc.load(path)
+    sc.apply_overrides(s, **overrides)
+    observers = [McapRecorder(out)] + ([] if quiet else [Progress(s.name)])
+    return run(s, observers)
+
+
+def _run(args: argparse.Namespace) -> int:
+    out = Path(args.output) if args.output else ROOT / "results" / f"{Path(args.scenario).stem}.mcap"
+    if out.suffix != ".mcap":
+        raise UserError(f"-o {out}: the log must be an .mcap file")
+    signal.signal(signal.SIGTERM, _sigterm)
+    result = run_scenario(Path(args.scenario), out, dict(stop_time=args.stop_time, step=args.step,
+                                                       sets=args.set, coupling=args.coupling, seed=args.seed))
+    where = f"{result.samples} samples up to t={result.end_ns / 1e9:g} s in {out}"
+    if result.completed:
+        print(f"completed in {result.wall_seconds:.2f} s: {where}")
+        return 0
+    print(f"frictwin: run {result.status}: {result.message}", file=sys.stderr)
+    print(f"log kept: {where}", file=sys.stderr)
+    return 130 if result.status == "interrupted" else 1
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from orchestrator import compare as cmp
+    from orchestrator.logs import read_log
+
+    a, b = read_log(Path(args.a)), read_log(Path(args.b))
+    diffs = cmp.compare(a, b, args.signals, rtol=args.rtol, atol=args.atol)
+    print(cmp.table(diffs))
+    if args.plot:
+        cmp.plot(a, b, diffs, Path(args.plot))
+        print(f"plot: {args.plot}")
+    failed = [d.signal for d in diffs if not d.passed]
+    if failed:
+        print(f"{len(failed)} of {len(diffs)} signals above tolerance (rtol {args.rtol:g}, atol {args.atol:g})",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def _logs_info(args: argparse.Namespace) -> int:
+    from orchestrator.logs import info, read_log
+
+    print(info(read_log(Path(args.file))))
+    return 0
+
+
+def _logs_export(args: argparse.Namespace) -> int:
+    from orchestrator.logs import export_csv, read_log
+
+    for path in export_csv(read_log(Path(args.file)), Path(args.csv)):
+        print(path)
+    return 0
 
 
 def _build(args: argparse.Namespace) -> int:
@@ -22,7 +111,7 @@ def _build(args: argparse.Namespace) -> int:
 
     total = len(all_components()) * len(VERSIONS)
     start = time.perf_counter()
-    with tqdm(total=total, desc="build", unit="fmu", disable=None) as bar:
+    with tqdm(total=total, desc="build", unit="fmu", disable=None, leave=False) as bar:
         results = build_all(FMU_DIR, force=args.force, jobs=args.jobs, progress=lambda b: bar.update())
     rebuilt = sum(r.rebuilt for r in results)
     print(f"{len(results)} FMUs in {FMU_DIR} ({rebuilt} rebuilt, {len(results) - rebuilt} up to date) "
@@ -31,12 +120,44 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="frictwin", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
+    p = argparse.ArgumentParser(prog="frictwin", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
     b = sub.add_parser("build", help="build every FMU (FMI 2.0 and 3.0) into fmus/, incrementally")
     b.add_argument("--force", action="store_true", help="rebuild even unchanged FMUs")
     b.add_argument("--jobs", type=int, default=2, help="parallel compilations (default 2)")
     b.set_defaults(func=_build)
+
+    r = sub.add_parser("run", help="co-simulate a scenario into an MCAP log")
+    r.add_argument("scenario", help="scenario file (.toml)")
+    r.add_argument("-o", "--output", help="log file (.mcap; default results/<scenario>.mcap)")
+    r.add_argument("--stop-time", type=float, help="override the stop time [s]")
+    r.add_argument("--step", type=float, help="override the communication step [s]")
+    r.add_argument("--set", action="append", default=[], metavar="INST.VAR=VALUE",
+                   help="override a parameter (repeatable)")
+    r.add_argument("--coupling", choices=["ordered", "jacobi"], help="override the coupling")
+    r.add_argument("--seed", type=int, help="override the noise seed")
+    r.set_defaults(func=_run)
+
+    c = sub.add_parser("compare", help="compare two logs; non-zero exit above tolerance")
+    c.add_argument("a")
+    c.add_argument("b")
+    c.add_argument("--signals", nargs="+", metavar="INST.VAR", help="signals to compare (default: all common)")
+    c.add_argument("--rtol", type=float, default=1e-9, help="relative tolerance (default 1e-9)")
+    c.add_argument("--atol", type=float, default=1e-12, help="absolute tolerance (default 1e-12)")
+    c.add_argument("--plot", metavar="FILE.png", help="write an overlay plot")
+    c.set_defaults(func=_compare)
+
+    lg = sub.add_parser("logs", help="inspect, export or import logs")
+    lsub = lg.add_subparsers(dest="logs_command", required=True, metavar="ACTION")
+    i = lsub.add_parser("info", help="summarise a log")
+    i.add_argument("file")
+    i.set_defaults(func=_logs_info)
+    e = lsub.add_parser("export", help="write one CSV per topic")
+    e.add_argument("file")
+    e.add_argument("--csv", required=True, metavar="DIR", help="output folder")
+    e.set_defaults(func=_logs_export)
     return p
 
 
@@ -47,6 +168,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UserError as exc:
         print(f"frictwin: error: {exc}", file=sys.stderr)
         return 2
+    except RunIncomplete as exc:
+        print(f"frictwin: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("frictwin: interrupted", file=sys.stderr)
         return 130

@@ -6,18 +6,25 @@ Independent of the orchestrator, so the tests check the FMUs with nothing of our
 from __future__ import annotations
 
 import math
+from ctypes import byref
 from functools import cache
 from pathlib import Path
 
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.fmi3 import FMU3Slave
+from fmpy.logging import addLoggerProxy
 
 from orchestrator.paths import FMU_DIR
 
 
 def fmu_file(name: str, fmi: int) -> Path:
     return FMU_DIR / f"fmi{fmi}" / f"{name}.fmu"
+
+
+_LOGS: dict[int, list[str]] = {}
+_LOGGER = fmi2CallbackLoggerTYPE(
+    lambda env, name, status, category, message: _LOGS.setdefault(env or 0, []).append(message.decode()))
 
 
 @cache
@@ -38,15 +45,11 @@ class Fmu:
         self.slave = cls(guid=self.md.guid, unzipDirectory=unzipdir,
                          modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance)
         if fmi == 2:
-            def log2(env, instance_name, status, category, message):
-                self.messages.append(message.decode())
-
-            from ctypes import byref
-
-            from fmpy.logging import addLoggerProxy
-
+            # fmpy's logger proxy holds one logger per process: route by componentEnvironment
+            _LOGS[id(self)] = self.messages
             self._callbacks = fmi2CallbackFunctions()
-            self._callbacks.logger = fmi2CallbackLoggerTYPE(log2)
+            self._callbacks.logger = _LOGGER
+            self._callbacks.componentEnvironment = id(self)
             addLoggerProxy(byref(self._callbacks))
             self.slave.instantiate(callbacks=self._callbacks)
             self.slave.setupExperiment(startTime=0.0)

@@ -23,6 +23,7 @@ from components import all_components
 from components.core import model_description
 from components.core.codegen import generate
 from components.core.declare import Component
+from components.core.version import package_version
 
 #: no fused multiply-add: the binaries must round exactly as the Python stepper does
 C_FLAGS = "-O2 -ffp-contract=off"
@@ -39,15 +40,6 @@ class BuildError(RuntimeError):
 class Built:
     path: Path
     rebuilt: bool
-
-
-def package_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("frictwin")
-    except PackageNotFoundError:
-        return "0+unknown"
 
 
 RUNTIME_DIR = Path(__file__).parent / "runtime"
