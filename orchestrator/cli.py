@@ -149,6 +149,15 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--plot", metavar="FILE.png", help="write an overlay plot")
     c.set_defaults(func=_compare)
 
+    import importlib.util
+
+    if importlib.util.find_spec("orchestrator.studies"):  # TODO(issue 4): unconditional once it lands
+        from orchestrator import studies
+
+        st = sub.add_parser("study", help="run a paper study (or all) with figures, metrics and a report")
+        studies.add_arguments(st)
+        st.set_defaults(func=studies.command)
+
     lg = sub.add_parser("logs", help="inspect, export or import logs")
     lsub = lg.add_subparsers(dest="logs_command", required=True, metavar="ACTION")
     i = lsub.add_parser("info", help="summarise a log")

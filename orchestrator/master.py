@@ -101,7 +101,10 @@ class Master:
 
     def run(self) -> Result:
         s = self.scenario
-        system = System(s)
+        try:
+            system = System(s)
+        except UserError as exc:
+            raise UserError(f"{s.label}: {exc}") from None
         try:
             return self._run(system)
         finally:

@@ -17,6 +17,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from lxml import etree
+
 from orchestrator.errors import UserError
 
 OK_STATUS = 1  # fmi2OK/fmi3OK = 0, warning = 1: anything above is a failure
@@ -99,12 +101,16 @@ def _check_archive(path: Path, where: str):
     with zipfile.ZipFile(path) as zf:
         if "modelDescription.xml" not in zf.namelist():
             raise UserError(f"{where}: {path} is not an FMU (no modelDescription.xml)")
+        try:
+            version = etree.fromstring(zf.read("modelDescription.xml")).get("fmiVersion", "?")
+        except etree.XMLSyntaxError as exc:
+            raise UserError(f"{where}: {path}: modelDescription.xml is not XML ({exc})") from None
+    if version != "2.0" and not version.startswith("3."):
+        raise UserError(f"{where}: {path} has FMI version {version}; frictwin runs FMI 2.0 and 3.0")
     try:
         md = read_model_description(str(path), validate=False)
     except Exception as exc:  # fmpy raises plain Exceptions for bad XML
         raise UserError(f"{where}: {path}: unreadable modelDescription.xml ({exc})") from None
-    if md.fmiVersion not in ("2.0",) and not md.fmiVersion.startswith("3."):
-        raise UserError(f"{where}: {path} has FMI version {md.fmiVersion}; frictwin runs FMI 2.0 and 3.0")
     if md.coSimulation is None:
         raise UserError(f"{where}: {path} has no Co-Simulation interface")
     return md

@@ -1,0 +1,250 @@
+"""The command line as a user meets it: bad input, interrupted and killed runs, logs, compare."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from orchestrator.logs import read_log
+from orchestrator.paths import FMU_DIR, ROOT, SCENARIO_DIR
+
+T1 = SCENARIO_DIR / "t1-sine-ii.toml"
+T2 = SCENARIO_DIR / "t2-tracking-ii.toml"
+
+
+def frictwin(*args, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *map(str, args)], capture_output=True,
+                          text=True, cwd=ROOT, **kw)
+
+
+def write(tmp: Path, text: str, name: str = "s.toml") -> Path:
+    path = tmp / name
+    path.write_text(text)
+    return path
+
+
+BASE = T1.read_text()
+
+
+def bad_inputs(tmp: Path) -> list[tuple[list, str]]:
+    """(arguments, text the one-line message must contain)."""
+    not_zip = write(tmp, "not a zip", "broken.fmu")
+    fmi1 = tmp / "old.fmu"
+    with zipfile.ZipFile(fmi1, "w") as zf:
+        zf.writestr("modelDescription.xml", '<?xml version="1.0"?><fmiModelDescription fmiVersion="1.0" '
+                    'modelName="Old" modelIdentifier="Old" guid="{x}"><ModelVariables/></fmiModelDescription>')
+    return [
+        ([tmp / "missing.toml"], "missing.toml: no such scenario file"),
+        ([write(tmp, BASE.replace('stop_time = 40.0', 'stop_time == 40.0'), "syntax.toml")],
+         "syntax.toml: TOML syntax error"),
+        ([write(tmp, BASE.replace('"source.u -> plant.u"', '"sourse.u -> plant.u"'), "inst.toml")],
+         "inst.toml: connections[0]: unknown instance 'sourse'"),
+        ([write(tmp, BASE.replace('"plant.x1 -> sensor.x"', '"plant.x9 -> sensor.x"'), "var.toml")],
+         "var.toml: connections[1]: plant (Pendulum) has no output 'x9' (outputs: x1, x2, u_applied)"),
+        ([write(tmp, BASE.replace('"source.u -> plant.u"', '"source.u -> plant.x1"'), "caus.toml")],
+         "caus.toml: connections[0]: plant (Pendulum) has no input 'x1'"),
+        ([write(tmp, BASE.replace("kind = 0,", "kind = 0.5,"), "int.toml")],
+         "int.toml: instances.source.parameters.kind: kind is an integer parameter, got 0.5"),
+        ([write(tmp, BASE.replace("A = 25.0", 'A = "big"'), "type.toml")],
+         "type.toml: instances.source.parameters.A: expected a number, got 'big'"),
+        ([write(tmp, BASE.replace("vartheta = 50.0 }\n\n[instances.sensor]",
+                                  "vartheta9 = 50.0 }\n\n[instances.sensor]"), "param.toml")],
+         "param.toml: instances.plant.parameters.vartheta9: Pendulum has no parameter"),
+        ([write(tmp, BASE.replace('model = "Pendulum"', 'model = "Pendulun"'), "model.toml")],
+         "model.toml: instances.plant.model: unknown model 'Pendulun'"),
+        ([write(tmp, BASE.replace('model = "Pendulum"', f'fmu = "{not_zip}"'), "zip.toml")],
+         "zip.toml: instances.plant.fmu: " + str(not_zip) + " is not an FMU (not a zip archive)"),
+        ([write(tmp, BASE.replace('model = "Pendulum"', f'fmu = "{fmi1}"'), "fmi1.toml")],
+         "fmi1.toml: instances.plant.fmu: " + str(fmi1) + " has FMI version 1.0"),
+        ([write(tmp, BASE.replace("step = 0.001", "step = -0.001"), "step.toml")],
+         "step.toml: step: must be positive"),
+        ([write(tmp, BASE.replace("stop_time = 40.0", "stop_time = 0.0"), "stop.toml")],
+         "stop.toml: stop_time: 0.0 s is not after the start"),
+        ([T1, "--step", "-0.001"], "--step: must be positive"),
+        ([T1, "--stop-time", "-1"], "--stop-time: -1.0 s is not after the start"),
+        ([T1, "--set", "plantt.vartheta=3"], "--set 'plantt.vartheta=3': unknown instance 'plantt'"),
+        ([T1, "--set", "plant.vartheta"], "--set 'plant.vartheta': expected instance.variable=value"),
+        ([T1, "--set", "plant.vartheta=abc"], "--set 'plant.vartheta=abc': 'abc' is not a number"),
+        ([write(tmp, BASE.replace('"source.u -> observer.u",', '"source.u -> observer.u", "sensor.y -> sensor.x",')
+                .replace('"plant.x1 -> sensor.x",', ''), "loop.toml")],
+         "loop.toml: connections: algebraic loop (direct feedthrough cycle): sensor.y -> sensor.x -> sensor.y"),
+        ([write(tmp, BASE.replace('"sensor.y -> observer.y",', '"sensor.y -> observer.y", "plant.x2 -> observer.y",'),
+                "twice.toml")], "twice.toml: connections[3]: observer.y is already connected by connections[2]"),
+    ]
+
+
+def test_every_bad_input_is_one_line_and_exit_code_2(tmp_path):
+    for args, expected in bad_inputs(tmp_path):
+        proc = frictwin("run", *args, "-o", tmp_path / "out.mcap")
+        assert proc.returncode == 2, (args, proc.stderr)
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+        assert lines[0].startswith("frictwin: error: "), lines[0]
+        assert expected in lines[0], (expected, lines[0])
+        assert not (tmp_path / "out.mcap").exists()
+
+
+def test_a_log_reads_back_with_the_mcap_library_alone(tmp_path):
+    out = tmp_path / "t1.mcap"
+    proc = frictwin("run", T1, "-o", out, "--stop-time", "2")
+    assert proc.returncode == 0, proc.stderr
+    assert "\r" not in proc.stderr  # no progress bar when not on a terminal
+    from fmpy import read_model_description
+
+    with open(out, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        channels = {c.topic: c for c in summary.channels.values()}
+        assert set(channels) == {"/source", "/plant", "/sensor", "/observer"}
+        for c in channels.values():
+            assert c.message_encoding == "json"
+            schema = summary.schemas[c.schema_id]
+            assert schema.encoding == "jsonschema"
+            props = json.loads(schema.data)["properties"]
+            assert all(p["type"] == "number" for p in props.values())
+        assert all(n == 2001 for n in summary.statistics.channel_message_counts.values())
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        run = meta["frictwin.run"]
+        assert (run["scenario"], run["step_size"], run["stop_time"], run["seed"]) == ("t1-sine-ii", "0.001", "2.0", "1")
+        assert run["frictwin_version"]
+        for inst, model in [("plant", "Pendulum"), ("observer", "IIObserverPendulum")]:
+            fmu = FMU_DIR / "fmi2" / f"{model}.fmu"
+            assert run[f"{inst}.path"] == str(fmu) and run[f"{inst}.fmi_version"] == "2.0"
+            assert run[f"{inst}.token"] == read_model_description(fmu).guid
+        assert meta["frictwin.result"]["status"] == "completed"
+        [attachment] = list(reader.iter_attachments())
+        assert attachment.name == "t1-sine-ii.toml" and attachment.data == T1.read_bytes()
+        last = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            body = json.loads(message.data)
+            assert message.log_time == message.publish_time == round(body["t"] * 1e9)
+            assert set(body) == set(json.loads(schema.data)["properties"])
+            last[channel.topic] = body
+        assert last["/observer"]["t"] == 2.0
+
+
+def _start_long_run(out: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(T2), "-o", str(out),
+                             "--stop-time", "600"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def _wait_for_chunks(part: Path, size: int = 400_000, timeout: float = 60) -> None:
+    deadline = time.time() + timeout
+    while not (part.exists() and part.stat().st_size > size):
+        assert time.time() < deadline, "the run wrote nothing"
+        time.sleep(0.05)
+
+
+def test_ctrl_c_finishes_the_log_properly(tmp_path):
+    out = tmp_path / "t2.mcap"
+    proc = _start_long_run(out)
+    _wait_for_chunks(out.with_name("t2.mcap.part"))
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "log kept" in err
+    assert out.exists() and not out.with_name("t2.mcap.part").exists()
+    with open(out, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        assert {m.name: m.metadata for m in reader.iter_metadata()}["frictwin.result"]["status"] == "interrupted"
+        count = reader.get_summary().statistics.message_count
+    log = read_log(out)
+    assert log.finished and count == 5 * len(log.topic("plant").times_ns) > 5 * 1000
+
+
+def test_a_killed_run_loses_at_most_one_second(tmp_path):
+    """SIGKILL: no chance to finish. The .part file still holds every completed second, and
+    those samples are exactly the ones a complete run produces."""
+    out = tmp_path / "t2.mcap"
+    proc = _start_long_run(out)
+    part = out.with_name("t2.mcap.part")
+    _wait_for_chunks(part, 900_000)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=30)
+    log = read_log(part)
+    assert not log.finished and log.status.startswith("incomplete")
+    plant = log.topic("plant")
+    n = len(plant.times_ns)
+    assert n >= 2000 and n % 1000 == 0  # whole flushed seconds only
+    full = tmp_path / "full.mcap"
+    assert frictwin("run", T2, "-o", full, "--stop-time", str(n / 1000)).returncode == 0
+    reference = read_log(full).topic("plant")
+    assert np.array_equal(plant["x1"], reference["x1"][:n])
+
+
+def test_every_simulated_second_is_on_disk_before_the_next(tmp_path):
+    from orchestrator import scenario as sc
+    from orchestrator.master import Observer, run
+    from orchestrator.recording import McapRecorder
+
+    out = tmp_path / "t1.mcap"
+    seen = []
+
+    class Peek(Observer):  # runs after the recorder: reads the unfinished file from disk
+        def samples(self, times_ns, values):
+            seen.append((int(times_ns[-1]), len(read_log(out.with_name("t1.mcap.part")).topic("plant").times_ns)))
+
+    s = sc.load(T1)
+    s.stop_ns = 5 * 10**9
+    assert run(s, [McapRecorder(out), Peek()]).completed
+    assert [count for _, count in seen] == [1000, 2000, 3000, 4000, 5000, 5001]
+
+
+def _noisy_scenario(tmp: Path) -> Path:
+    return write(tmp, (SCENARIO_DIR / "hydro-1-ii.toml").read_text().replace(
+        '"plant.x1 -> sensor.x",', '{ from = "plant.x1", to = "sensor.x", noise_variance = 1e-4 },'), "noisy.toml")
+
+
+def test_same_seed_same_log_other_seed_other_log(tmp_path):
+    scenario = _noisy_scenario(tmp_path)
+    for name, seed in [("a", 3), ("b", 3), ("c", 4)]:
+        assert frictwin("run", scenario, "-o", tmp_path / f"{name}.mcap", "--seed", seed).returncode == 0
+    a, b, c = (read_log(tmp_path / f"{n}.mcap") for n in "abc")
+    for topic in a.topics:
+        for field in a.topics[topic].fields:
+            assert np.array_equal(a.topics[topic][field], b.topics[topic][field])
+    assert not np.array_equal(a.topic("sensor")["y"], c.topic("sensor")["y"])
+    assert a.run["seed"] == "3" and c.run["seed"] == "4"
+
+
+def test_compare_logs_info_and_csv_export(tmp_path):
+    scenario = _noisy_scenario(tmp_path)
+    for name, seed in [("a", 1), ("b", 1), ("c", 2)]:
+        assert frictwin("run", scenario, "-o", tmp_path / f"{name}.mcap", "--seed", seed).returncode == 0
+    same = frictwin("compare", tmp_path / "a.mcap", tmp_path / "b.mcap")
+    assert same.returncode == 0 and "observer.x2_hat" in same.stdout
+    plot = tmp_path / "diff.png"
+    other = frictwin("compare", tmp_path / "a.mcap", tmp_path / "c.mcap", "--signals", "sensor.y", "plant.x1",
+                     "--plot", plot)
+    assert other.returncode == 1 and "ABOVE TOLERANCE" in other.stdout
+    rows = {line.split()[0]: line for line in other.stdout.splitlines()[1:]}
+    assert rows["plant.x1"].endswith("ok") and "ABOVE" in rows["sensor.y"]
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    missing = frictwin("compare", tmp_path / "a.mcap", tmp_path / "c.mcap", "--signals", "plant.x7")
+    assert missing.returncode == 2 and "topic /plant has no field 'x7'" in missing.stderr
+    info = frictwin("logs", "info", tmp_path / "a.mcap")
+    assert info.returncode == 0 and "status    completed" in info.stdout and "/observer: 2001 messages" in info.stdout
+    export = frictwin("logs", "export", tmp_path / "a.mcap", "--csv", tmp_path / "csv")
+    assert export.returncode == 0
+    lines = (tmp_path / "csv" / "observer.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    assert header[0] == "t" and "x2_hat" in header and len(lines) == 2002
+    log = read_log(tmp_path / "a.mcap")
+    assert float(lines[-1].split(",")[header.index("x2_hat")]) == log.topic("observer")["x2_hat"][-1]
+
+
+@pytest.mark.parametrize("command", [["logs", "info", "nope.mcap"], ["compare", "nope.mcap", "nope2.mcap"]])
+def test_missing_logs_are_user_errors(command):
+    proc = frictwin(*command)
+    assert proc.returncode == 2 and "nope.mcap: no such log file" in proc.stderr
