@@ -5,7 +5,7 @@ get/set/doStep each step, json.dumps + mcap Writer.add_message per instance), ch
 compute the same trajectory, and breaks our per-step time into FMI calls, recording and
 Python overhead.
 
-    .venv/bin/python benchmarks/master_speed.py [--repeat 3]
+    .venv/bin/python -m benchmarks.master_speed [--repeat 3]
 """
 
 from __future__ import annotations

@@ -48,3 +48,25 @@ def test_build_is_incremental(tmp_path):
     assert [b.path.stat().st_mtime_ns for b in again] == mtimes
     changed = build_all(tmp_path, components=[mass_spring_damper(stiffness=41.0)])
     assert [b.rebuilt for b in changed] == [True, True]
+
+
+def test_sources_inside_the_fmu_rebuild_with_fmpy_alone(tmp_path):
+    """What a user on another platform does: unzip, drop the binary, `fmpy.build`, simulate."""
+    import zipfile
+
+    import fmpy.build
+
+    from orchestrator.paths import FMU_DIR
+
+    for fmi in (2, 3):
+        unzipped = tmp_path / f"fmi{fmi}"
+        with zipfile.ZipFile(FMU_DIR / f"fmi{fmi}" / "Pendulum.fmu") as zf:
+            zf.extractall(unzipped)
+        for binary in (unzipped / "binaries").rglob("*.so"):
+            binary.unlink()
+        fmpy.build.build_platform_binary(unzipped)  # its own temporary build folder
+        rebuilt = simulate_fmu(str(unzipped), stop_time=1.0, output_interval=1e-3, output=["x2"],
+                               start_values={"x1_start": 1.0, "theta2": 0.0})
+        original = simulate_fmu(str(FMU_DIR / f"fmi{fmi}" / "Pendulum.fmu"), stop_time=1.0, output_interval=1e-3,
+                                output=["x2"], start_values={"x1_start": 1.0, "theta2": 0.0})
+        assert np.array_equal(rebuilt["x2"], original["x2"]) and np.abs(original["x2"]).max() > 1.0

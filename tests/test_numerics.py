@@ -39,11 +39,9 @@ def open_loop(observer: str, fmi: int, steps: int, source: dict, plant: dict, ob
     return np.array(rows)
 
 
-@pytest.mark.parametrize("fmi", [2, 3])
-def test_pendulum_square_wave_matches_stiff_reference(fmi):
-    """T1 square wave, vartheta = 500: 1 ms co-simulated plant vs Radau (rtol 1e-12) with the
-    same held input, over 12 s (four switches and the stick phases at zero speed)."""
-    steps = 12_000
+def square_wave_error(fmi: int, T: float) -> float:
+    """max |x2 - Radau| of the 1 ms co-simulated pendulum on the T1 square wave (vartheta = 500)."""
+    steps = int(round(T / H))
     src = Fmu("SignalSource", fmi, kind=1, A=14.0, omega=math.pi / 3).start()
     plant = Fmu("Pendulum", fmi, vartheta=500.0).start()
     inputs, x2 = [], [plant.get("x2")]
@@ -57,7 +55,14 @@ def test_pendulum_square_wave_matches_stiff_reference(fmi):
     mismatched = [k for k in range(steps) if inputs[k] != square(k * H)]
     assert all(k % 3000 == 0 for k in mismatched)  # only exactly at a switching instant
     reference = ref.pendulum_zoh(inputs, H, 500.0)
-    error = np.max(np.abs(np.array(x2) - reference[:, 1]))
+    return float(np.max(np.abs(np.array(x2) - reference[:, 1])))
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_pendulum_square_wave_matches_stiff_reference(fmi):
+    """T1 square wave, vartheta = 500: 1 ms co-simulated plant vs Radau (rtol 1e-12) with the
+    same held input, over 12 s (four switches and the stick phases at zero speed)."""
+    error = square_wave_error(fmi, 12.0)
     assert error < 1e-5, f"max |x2 - reference| = {error:.3g} rad/s"
 
 
