@@ -8,7 +8,6 @@ interrupted.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -40,10 +39,6 @@ class Progress:
         self.bar.close()
 
 
-def _sigterm(signum, frame) -> None:
-    raise KeyboardInterrupt
-
-
 def run_scenario(path: Path, out: Path, overrides: dict, quiet: bool = False):
     """Load, override, run with recording and progress; returns the Result."""
     from orchestrator import scenario as sc
@@ -60,7 +55,6 @@ def _run(args: argparse.Namespace) -> int:
     out = Path(args.output) if args.output else ROOT / "results" / f"{Path(args.scenario).stem}.mcap"
     if out.suffix != ".mcap":
         raise UserError(f"-o {out}: the log must be an .mcap file")
-    signal.signal(signal.SIGTERM, _sigterm)
     result = run_scenario(Path(args.scenario), out, dict(stop_time=args.stop_time, step=args.step,
                                                        sets=args.set, coupling=args.coupling, seed=args.seed))
     where = f"{result.samples} samples up to t={result.end_ns / 1e9:g} s in {out}"

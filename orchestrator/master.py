@@ -14,6 +14,8 @@ from __future__ import annotations
 import ctypes
 import json
 import math
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -98,6 +100,7 @@ class Master:
     def __init__(self, scenario: Scenario, observers: list[Observer] = ()) -> None:
         self.scenario = scenario
         self.observers = list(observers)
+        self._stop = [False]
 
     def run(self) -> Result:
         s = self.scenario
@@ -105,10 +108,22 @@ class Master:
             system = System(s)
         except UserError as exc:
             raise UserError(f"{s.label}: {exc}") from None
+        previous = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                previous[sig] = signal.signal(sig, self._request_stop)
         try:
             return self._run(system)
         finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
             system.close()
+
+    def _request_stop(self, signum, frame) -> None:
+        """Ctrl-C or SIGTERM: stop at the end of the current step; a second one stops at once."""
+        if self._stop[0]:
+            raise KeyboardInterrupt
+        self._stop[0] = True
 
     def _run(self, system: System) -> Result:
         s = self.scenario
@@ -132,6 +147,7 @@ class Master:
         t_cell, h_cell = ctypes.c_double(), ctypes.c_double(s.step_ns / NS)
         steps = [(*slave.stepper(t_cell, h_cell), slave) for slave in system.slaves.values()]
         state = {"row": 0, "k": 0}
+        stop = self._stop
 
         def fail(slave, what: str, t: float) -> SlaveError:
             return SlaveError(f"instance '{slave.name}' ({slave.model}): {what} failed at t={t:.9g} s: "
@@ -204,11 +220,12 @@ class Master:
                 row += 1
                 state["row"] = row
                 if row == rows:
-                    flush(row)
-                    row = 0
-                    state["row"] = 0
+                    row = state["row"] = 0
+                    flush(rows)
                 if k == n:
                     break
+                if stop[0]:
+                    raise KeyboardInterrupt
                 t_cell.value = t
                 for f, args, slave in steps:
                     if f(*args) > OK_STATUS:

@@ -146,11 +146,12 @@ def _wait_for_chunks(part: Path, size: int = 400_000, timeout: float = 60) -> No
         time.sleep(0.05)
 
 
-def test_ctrl_c_finishes_the_log_properly(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_finishes_the_log_properly(tmp_path, sig):
     out = tmp_path / "t2.mcap"
     proc = _start_long_run(out)
     _wait_for_chunks(out.with_name("t2.mcap.part"))
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "interrupted" in err and "log kept" in err
