@@ -45,10 +45,74 @@ def run_scenario(path: Path, out: Path, overrides: dict, quiet: bool = False):
     from orchestrator.master import run
     from orchestrator.recording import McapRecorder
 
-    s = sc.load(path)
+    s = _load(path)
     sc.apply_overrides(s, **overrides)
     observers = [McapRecorder(out)] + ([] if quiet else [Progress(s.name)])
     return run(s, observers)
+
+
+def _load(path: Path):
+    """A scenario from a .toml file or an SSP archive (.ssp)."""
+    from orchestrator import scenario as sc
+
+    if Path(path).suffix == ".ssp":
+        from orchestrator import ssp
+
+        return ssp.load(path)
+    return sc.load(path)
+
+
+def _exported(args: argparse.Namespace, suffix: str):
+    """The scenario to export with the command line's overrides, and the checked output path."""
+    from orchestrator import scenario as sc
+
+    out = Path(args.output)
+    if out.suffix != suffix:
+        raise UserError(f"-o {out}: the output must be a {suffix} file")
+    s = _load(Path(args.scenario))
+    sc.apply_overrides(s, stop_time=args.stop_time, step=args.step, sets=args.set, coupling=args.coupling)
+    return s, out
+
+
+def _export_ssp(args: argparse.Namespace) -> int:
+    from orchestrator import ssp
+
+    s, out = _exported(args, ".ssp")
+    fmi = args.fmi or (3 if args.ssp_version == "2.0" else 2)
+    version = args.ssp_version or {2: "1.0", 3: "2.0"}[fmi]
+    print(f"{ssp.export(s, out, fmi=fmi, version=version)}: SSP {version}, FMI {fmi}.0, "
+          f"{len(s.instances)} components, {len(s.connections)} connections")
+    return 0
+
+
+def _export_fmu(args: argparse.Namespace) -> int:
+    from orchestrator.container import export_fmu
+
+    s, out = _exported(args, ".fmu")
+    print(f"{export_fmu(s, out)}: FMI 2.0 co-simulation FMU, {len(s.instances)} nested FMUs")
+    return 0
+
+
+def _logs_import(args: argparse.Namespace) -> int:
+    from orchestrator.log_import import read_results, write_log
+
+    out = Path(args.output)
+    if out.suffix != ".mcap":
+        raise UserError(f"-o {out}: the log must be an .mcap file")
+    results = read_results([Path(f) for f in args.files], args.format, args.step)
+    write_log(out, results)
+    print(f"{out}: {len(results.times_ns)} samples of {len(results.values)} signals")
+    return 0
+
+
+def _export_options(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("scenario", help="scenario file (.toml or .ssp)")
+    p.add_argument("-o", "--output", required=True, help=f"the {what} to write")
+    p.add_argument("--stop-time", type=float, help="override the stop time [s]")
+    p.add_argument("--step", type=float, help="override the communication step [s]")
+    p.add_argument("--set", action="append", default=[], metavar="INST.VAR=VALUE",
+                   help="override a parameter (repeatable)")
+    p.add_argument("--coupling", choices=["ordered", "jacobi"], help="override the coupling")
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -124,7 +188,7 @@ def parser() -> argparse.ArgumentParser:
     b.set_defaults(func=_build)
 
     r = sub.add_parser("run", help="co-simulate a scenario into an MCAP log")
-    r.add_argument("scenario", help="scenario file (.toml)")
+    r.add_argument("scenario", help="scenario file (.toml) or SSP archive (.ssp)")
     r.add_argument("-o", "--output", help="log file (.mcap; default results/<scenario>.mcap)")
     r.add_argument("--stop-time", type=float, help="override the stop time [s]")
     r.add_argument("--step", type=float, help="override the communication step [s]")
@@ -152,6 +216,16 @@ def parser() -> argparse.ArgumentParser:
         studies.add_arguments(st)
         st.set_defaults(func=studies.command)
 
+    x = sub.add_parser("export-ssp", help="write a scenario as an SSP archive (SSP 1.0 + FMI 2.0 by default)")
+    _export_options(x, "SSP archive (.ssp)")
+    x.add_argument("--fmi", type=int, choices=[2, 3], help="FMI version of the FMUs (default 2; 3 with SSP 2.0)")
+    x.add_argument("--ssp-version", choices=["1.0", "2.0"], help="SSP version (default 1.0 for FMI 2, 2.0 for FMI 3)")
+    x.set_defaults(func=_export_ssp)
+
+    f = sub.add_parser("export-fmu", help="write a scenario as one co-simulation FMU (an FMU container)")
+    _export_options(f, "FMU (.fmu)")
+    f.set_defaults(func=_export_fmu)
+
     lg = sub.add_parser("logs", help="inspect, export or import logs")
     lsub = lg.add_subparsers(dest="logs_command", required=True, metavar="ACTION")
     i = lsub.add_parser("info", help="summarise a log")
@@ -161,6 +235,14 @@ def parser() -> argparse.ArgumentParser:
     e.add_argument("file")
     e.add_argument("--csv", required=True, metavar="DIR", help="output folder")
     e.set_defaults(func=_logs_export)
+    m = lsub.add_parser("import", help="turn another tool's results (CSV, .npz) into an MCAP log")
+    m.add_argument("files", nargs="+", help="result files (libcosim: one CSV per instance)")
+    m.add_argument("--format", required=True, choices=["columns", "fmpy-ssp", "libcosim", "ecos"],
+                   help="columns: time + instance.variable columns (CSV or .npz); fmpy-ssp: fmpy.ssp.simulate_ssp "
+                        "rows (stamped at the step start); libcosim: create_to_dir CSVs; ecos: add_csv_writer CSV")
+    m.add_argument("--step", type=float, help="the step [s] (fmpy-ssp; default: from the time column)")
+    m.add_argument("-o", "--output", required=True, help="log file (.mcap)")
+    m.set_defaults(func=_logs_import)
     return p
 
 

@@ -4,6 +4,9 @@ Coupling ``ordered`` (default) propagates values at each communication point in 
 of the declared direct feedthrough, so sensor -> observer -> controller -> plant sees the
 current sample, as a digital controller that samples, computes and holds within one period.
 ``jacobi`` sets every input from the outputs of the previous step, as libcosim and Ecos do.
+A Jacobi sample holds the outputs read right after the step, before the transfer (libcosim's
+and fmpy's sampling point); ``sample="after_transfer"`` reads them again after the transfer,
+as Ecos reports them (only direct-feedthrough outputs differ; the trajectory is the same).
 
 Observers (recording, progress) receive the samples once per batch (one simulated second),
 never inside the per-step loop, which only copies the bus into a preallocated buffer.
@@ -27,6 +30,7 @@ from orchestrator.slaves import OK_STATUS, SlaveError
 from orchestrator.system import SET, System
 
 COMPLETED, DIVERGED, ERROR, INTERRUPTED = "completed", "diverged", "error", "interrupted"
+AFTER_STEP, AFTER_TRANSFER = "after_step", "after_transfer"  # where a Jacobi sample is taken
 
 
 @dataclass
@@ -97,9 +101,12 @@ def metadata(scenario: Scenario, system: System) -> dict[str, str]:
 class Master:
     """Runs one scenario; ``run()`` returns a Result and never raises for a failing model."""
 
-    def __init__(self, scenario: Scenario, observers: list[Observer] = ()) -> None:
+    def __init__(self, scenario: Scenario, observers: list[Observer] = (), sample: str = AFTER_STEP) -> None:
+        if sample not in (AFTER_STEP, AFTER_TRANSFER):
+            raise ValueError(f"sample: expected {AFTER_STEP!r} or {AFTER_TRANSFER!r}, got {sample!r}")
         self.scenario = scenario
         self.observers = list(observers)
+        self.sample = sample
         self._stop = [False]
 
     def run(self) -> Result:
@@ -205,8 +212,8 @@ class Master:
                     raise fail(slave, "exitInitializationMode", s.start_ns / NS) from None
             if jacobi:
                 exchange([x for x in acts if not x[0]], 0, s.start_ns / NS)
-                acts_before = [x for x in acts if x[0]]
                 acts_after = [x for x in acts if not x[0]]
+                acts_before = [x for x in acts if x[0]] + (acts_after if self.sample == AFTER_TRANSFER else [])
             else:
                 acts_before, acts_after = acts, []
             t_ns = s.start_ns
@@ -264,6 +271,6 @@ class _NonFinite(Exception):
     pass
 
 
-def run(scenario: Scenario, observers: list[Observer] = ()) -> Result:
-    """Co-simulate a scenario with the given observers."""
-    return Master(scenario, observers).run()
+def run(scenario: Scenario, observers: list[Observer] = (), sample: str = AFTER_STEP) -> Result:
+    """Co-simulate a scenario with the given observers (``sample``: see the module docstring)."""
+    return Master(scenario, observers, sample).run()

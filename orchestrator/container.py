@@ -1,0 +1,124 @@
+"""A whole scenario as one FMI 2.0 co-simulation FMU: an FMU container built with fmpy's
+``container_fmu`` (a Rust runtime that instantiates the nested FMUs and steps them at the
+scenario's step, then passes the connections' values one connection after the other, in the
+order of the direct feedthrough: the container computes what our ``ordered`` coupling does).
+
+The container's variables are named ``<instance>.<variable>``: every recorded output as an
+output, every tunable parameter (and every parameter the scenario sets) as a parameter whose
+start value is the scenario's, so a Simulink or OpenModelica user drops the closed loop in as
+one block.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import uuid
+from pathlib import Path
+
+import attrs
+
+from orchestrator.errors import UserError
+from orchestrator.scenario import NS, Scenario
+from orchestrator.ssp import _fmu_of
+
+
+def _number(value: float | int, integer: bool) -> str:
+    return str(int(value)) if integer else repr(float(value))
+
+
+def _causal_order(scenario: Scenario) -> list:
+    """The connections in the order of the direct feedthrough (the runtime transfers them one by
+    one in the given order after each step, so this order makes it match our ``ordered`` coupling)."""
+    from orchestrator.system import SET, System
+
+    system = System(scenario)
+    try:
+        return sorted(scenario.connections, key=lambda c: system.levels[(SET, *c.target)])
+    finally:
+        system.close()
+
+
+def export_fmu(scenario: Scenario, out: Path) -> Path:
+    """Write ``scenario`` as one FMI 2.0 co-simulation FMU (nested FMI 2.0 FMUs) at ``out``."""
+    from fmpy import read_model_description
+    from fmpy.container_fmu import Configuration
+    from fmpy.container_fmu.cli import create_container_fmu
+    from fmpy.container_fmu.config import Component, Connection
+    from fmpy.model_description import CoSimulation, DefaultExperiment, ModelDescription, ModelVariable, Unknown
+
+    for c in scenario.connections:
+        if c.factor != 1.0 or c.offset != 0.0 or c.noise_variance or c.quantum:
+            raise UserError(f"{scenario.label}: {c.where}: the FMU container passes values unchanged; "
+                            f"factor, offset, noise and quantum on a connection are not supported")
+    components: dict[str, Component] = {}
+    variables: dict[str, dict[str, ModelVariable]] = {}
+    for name, inst in scenario.instances.items():
+        path = _fmu_of(inst, 2)
+        md = read_model_description(str(path), validate=False)
+        components[name] = Component(name=name, filename=path, modelDescription=md)
+        variables[name] = {v.name: v for v in md.modelVariables}
+        for key in inst.parameters:
+            if key not in variables[name] or variables[name][key].causality != "parameter":
+                raise UserError(f"{scenario.label}: instances.{name}.parameters.{key}: "
+                                f"{md.modelName} has no parameter {key!r}")
+    if len({c.filename.name for c in components.values()}) < len({c.filename for c in components.values()}):
+        raise UserError(f"{scenario.label}: two different FMU files share a name; the container keeps one per name")
+
+    recorded = scenario.record or {n: [v for v, mv in vs.items() if mv.causality == "output"]
+                                   for n, vs in variables.items()}
+    container_vars = [ModelVariable(name="time", type="Real", causality="independent", variability="continuous",
+                                    description="Simulation time")]
+    mappings = {}
+    for name, names in recorded.items():
+        for var in names:
+            inner = variables.get(name, {}).get(var)
+            if inner is None or inner.causality != "output":
+                raise UserError(f"{scenario.label}: record.{name}: {var!r} is not an output of {name}")
+            outer = ModelVariable(name=f"{name}.{var}", type=inner.type, causality="output",
+                                  variability=inner.variability, initial="calculated",
+                                  description=inner.description, unit=inner.unit)
+            container_vars.append(outer)
+            mappings[outer] = [(components[name], inner)]
+    for name, inst in scenario.instances.items():
+        for var, inner in variables[name].items():
+            if inner.causality != "parameter" or (inner.variability != "tunable" and var not in inst.parameters):
+                continue
+            integer = inner.type == "Integer"
+            start = _number(inst.parameters.get(var, inner.start), integer)
+            outer = ModelVariable(name=f"{name}.{var}", type=inner.type, causality="parameter",
+                                  variability=inner.variability, initial="exact", start=start,
+                                  description=inner.description, unit=inner.unit)
+            container_vars.append(outer)
+            mappings[outer] = [(components[name], inner)]
+    step = scenario.step_ns / NS
+    md = ModelDescription(
+        fmiVersion="2.0", modelName=scenario.name, instantiationToken=f"{{{uuid.uuid4()}}}",
+        description=f"frictwin scenario {scenario.name} as one co-simulation FMU"
+                    + (f": {scenario.description}" if scenario.description else ""),
+        generationTool="frictwin export-fmu (fmpy container_fmu)",
+        defaultExperiment=DefaultExperiment(startTime=repr(scenario.start_ns / NS),
+                                            stopTime=repr(scenario.stop_ns / NS), stepSize=repr(step)),
+        coSimulation=CoSimulation(modelIdentifier="container_fmu", fixedInternalStepSize=step),
+        modelVariables=container_vars,
+        unitDefinitions=list({u.name: u for c in components.values() for u in c.modelDescription.unitDefinitions
+                              if u.name in {v.unit for v in container_vars}}.values()))
+    md.outputs = [Unknown(index=i + 1, variable=v) for i, v in enumerate(container_vars) if v.causality == "output"]
+    md.initialUnknowns = list(md.outputs)
+    connections = []
+    for c in _causal_order(scenario):
+        src = attrs.evolve(variables[c.source[0]][c.source[1]], type="Float64")  # the runtime's type names
+        dst = attrs.evolve(variables[c.target[0]][c.target[1]], type="Float64")
+        connections.append(Connection(components[c.source[0]], [src], components[c.target[0]], [dst]))
+    config = Configuration(parallelDoStep=False, modelDescription=md, components=list(components.values()),
+                           connections=connections, variableMappings=mappings)
+    out = Path(out).resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="frictwin-container-"))
+    try:
+        part = work.parent / f"{work.name}.fmu"
+        create_container_fmu(config, work, part)  # deletes and refills `work`
+        shutil.move(part, out)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return out

@@ -1,0 +1,52 @@
+"""Third-party co-simulation engines running our SSP archives, results in our MCAP layout.
+
+One runner per engine (``fmpy_ssp``, ``libcosim``, ``ecos``), each ``run(ssp_path, stop_time=None)
+-> Results``: every output connector of the SSD at full double precision, stamped with the
+communication point it belongs to (integer ns), so ``frictwin compare`` aligns it with our master.
+All three couple by pure Jacobi; where they sample differs (FINDINGS in the README section "Use
+frictwin parts in other tools"):
+
+- fmpy and libcosim: the outputs right after the step, before the transfer — our master's
+  ``jacobi`` samples;
+- Ecos: after the transfer and a re-read — our master's ``jacobi`` with ``sample="after_transfer"``.
+
+An engine that cannot run a case gives ``status="error"`` and the engine's own message.
+"""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+from orchestrator.log_import import Results, write_log
+from orchestrator.master import AFTER_STEP, AFTER_TRANSFER
+
+ENGINES = {"fmpy": "fmpy_ssp", "libcosim": "libcosim", "ecos": "ecos"}
+SAMPLE = {"fmpy": AFTER_STEP, "libcosim": AFTER_STEP, "ecos": AFTER_TRANSFER}  # our master's equivalent
+PACKAGES = {"fmpy": "fmpy.ssp.simulation", "libcosim": "libcosimpy.CosimExecution", "ecos": "ecospy"}
+
+
+def missing(engine: str) -> str | None:
+    """Why ``engine`` cannot be imported here (None when it can)."""
+    try:
+        importlib.import_module(PACKAGES[engine])
+    except Exception as exc:  # ImportError, or OSError for a missing shared library (libtbb.so.12)
+        return f"{PACKAGES[engine].split('.')[0]} is not usable: {type(exc).__name__}: {exc}"
+    return None
+
+
+def run(engine: str, ssp_path: Path, stop_time: float | None = None) -> Results:
+    """Run an SSP archive in ``engine`` (one of ``ENGINES``) up to ``stop_time`` (default: the SSD's)."""
+    module = importlib.import_module(f"orchestrator.engines.{ENGINES[engine]}")
+    results = module.run(Path(ssp_path), stop_time)
+    results.metadata.setdefault("engine", engine)
+    results.metadata.setdefault("ssp", str(ssp_path))
+    return results
+
+
+def to_log(results: Results, path: Path, ssp_path: Path) -> Path:
+    """Write an engine's results as an MCAP log, topics named after the SSD's components."""
+    from orchestrator.ssp import read
+
+    system = read(ssp_path)
+    return write_log(path, results, models={i: Path(src).stem for i, src in system.components.items()})

@@ -1,0 +1,271 @@
+"""Cross-checks in three engines none of us wrote: fmpy's simulate_ssp, libcosim and Ecos run our
+scenarios exported to SSP; their results, brought into MCAP, must match our master's ``jacobi``
+runs (1e-9 relative to each signal's largest value for the smooth systems; for the sliding-mode
+observer bit for bit where two engines share a time base, else RMS errors within 1%). Where an
+engine cannot run a case, the test checks and records the engine's own message. The README's
+engine snippets are executed here too."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator import compare as cmp
+from orchestrator import engines, ssp
+from orchestrator import scenario as sc
+from orchestrator.logs import read_log
+from orchestrator.master import AFTER_STEP, AFTER_TRANSFER, run
+from orchestrator.paths import ROOT, SCENARIO_DIR
+from orchestrator.recording import McapRecorder
+
+SMOOTH = ["t1-sine-ii", "hydro-1-ii"]
+SM = "t1-sine-sm-good-prior"
+T2 = "t2-tracking-ii"
+RUNS = [("fmpy", 2), ("libcosim", 2), ("ecos", 2), ("ecos", 3)]
+FEEDTHROUGH = {"t1-sine-ii": ["plant.u_applied", "sensor.y", "observer.x2_hat", "observer.theta1_hat"]}
+
+
+def need(engine: str) -> None:
+    reason = engines.missing(engine)
+    if reason:
+        pytest.skip(reason)
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("engines")
+
+
+@cache
+def _archive(work: Path, name: str, fmi: int, version: str = "1.0") -> Path:
+    return ssp.export(sc.load(SCENARIO_DIR / f"{name}.toml"), work / f"{name}-fmi{fmi}-ssp{version}.ssp", fmi=fmi,
+                      version=version)
+
+
+@cache
+def _master(work: Path, name: str, fmi: int, sample: str) -> Path:
+    """Our master's jacobi run of the exported archive (the same FMU files the engines load)."""
+    s = ssp.load(_archive(work, name, fmi))
+    s.coupling = "jacobi"
+    out = work / f"{name}-fmi{fmi}-master-{sample}.mcap"
+    run(s, [McapRecorder(out)], sample=sample)
+    return out
+
+
+@cache
+def _engine(work: Path, engine: str, name: str, fmi: int, stop_time: float | None = None):
+    archive = _archive(work, name, fmi)
+    results = engines.run(engine, archive, stop_time)
+    path = engines.to_log(results, work / f"{name}-fmi{fmi}-{engine}-{stop_time}.mcap", archive)
+    return results, path
+
+
+def max_rel(a: Path, b: Path, until_ns: int | None = None) -> dict[str, float]:
+    """max |a-b| / max |b| per signal on the common stamps (up to ``until_ns``)."""
+    la, lb = read_log(a), read_log(b)
+    if until_ns is None:
+        return {d.signal: d.max_rel for d in cmp.compare(la, lb)}
+    out = {}
+    for spec in cmp.common_signals(la, lb):
+        (ta, va), (tb, vb) = la.signal(spec), lb.signal(spec)
+        common, ia, ib = np.intersect1d(ta, tb, return_indices=True)
+        keep = common <= until_ns
+        out[spec] = float(np.max(np.abs(va[ia][keep] - vb[ib][keep])) / np.max(np.abs(vb[ib][keep])))
+    return out
+
+
+@pytest.mark.parametrize("name", SMOOTH)
+@pytest.mark.parametrize("engine,fmi", RUNS)
+def test_smooth_systems_agree_to_1e_9_on_every_signal(work, engine, fmi, name, record_property):
+    need(engine)
+    results, log = _engine(work, engine, name, fmi)
+    assert results.status == "completed", results.message
+    master = _master(work, name, fmi, engines.SAMPLE[engine])
+    diffs = max_rel(log, master)
+    record_property("max_rel", max(diffs.values()))
+    assert set(diffs) == {f"{n.strip('/')}.{f}" for n, t in read_log(master).topics.items() for f in t.fields}
+    assert max(diffs.values()) <= 1e-9, {k: v for k, v in diffs.items() if v > 1e-9}
+    steps = sc.load(SCENARIO_DIR / f"{name}.toml").n_steps
+    assert len(read_log(log).topic("plant").times_ns) == steps + (engine != "fmpy")  # fmpy has no t = 0 row
+
+
+def test_ecos_reports_feedthrough_outputs_after_the_transfer(work):
+    """Against our after-step samples Ecos differs exactly in the direct-feedthrough outputs."""
+    need("ecos")
+    _, log = _engine(work, "ecos", "t1-sine-ii", 2)
+    diffs = max_rel(log, _master(work, "t1-sine-ii", 2, AFTER_STEP))
+    assert all(diffs[s] > 1e-6 for s in FEEDTHROUGH["t1-sine-ii"])
+    assert all(diffs[s] <= 1e-9 for s in ("source.u", "plant.x1", "plant.x2"))
+
+
+def _rms(log: Path, a: str, b: str) -> float:
+    lg = read_log(log)
+    return float(np.sqrt(np.mean((lg.signal(a)[1] - lg.signal(b)[1]) ** 2)))
+
+
+SM_METRICS = [("observer.x2_hat", "plant.x2"), ("observer.x1_hat", "plant.x1")]
+
+
+@pytest.mark.parametrize("engine,fmi", RUNS)
+def test_sliding_mode_observer_metrics_agree_within_1_percent(work, engine, fmi, record_property):
+    """No engine shares our master's time base exactly (libcosim passes h = t_{k+1} - t_k, we pass
+    the step; fmpy and Ecos accumulate t += h), so the metrics criterion applies here."""
+    need(engine)
+    results, log = _engine(work, engine, SM, fmi)
+    assert results.status == "completed", results.message
+    master = _master(work, SM, fmi, engines.SAMPLE[engine])
+    for a, b in SM_METRICS:
+        ours, theirs = _rms(master, a, b), _rms(log, a, b)
+        assert abs(theirs - ours) <= 0.01 * ours, (a, ours, theirs)
+    record_property("max_rel", max(max_rel(log, master).values()))
+
+
+def test_sliding_mode_runs_are_bit_for_bit_where_time_bases_agree(work):
+    """fmpy and Ecos both accumulate t += h: identical on every output that is not direct
+    feedthrough (the SM observer's are not); Ecos on FMI 2 and FMI 3 FMUs: identical everywhere."""
+    for engine in ("fmpy", "ecos"):
+        need(engine)
+    fm, ec2, ec3 = (read_log(_engine(work, e, SM, f)[1]) for e, f in [("fmpy", 2), ("ecos", 2), ("ecos", 3)])
+    assert fm.topic("observer").times_ns[0] == ec2.topic("observer").times_ns[1]
+    for inst, var in [("source", "u"), ("plant", "x1"), ("plant", "x2"), ("observer", "x1_hat"),
+                      ("observer", "x2_hat"), ("observer", "theta1_hat"), ("observer", "theta2_hat")]:
+        assert np.array_equal(fm.topic(inst)[var], ec2.topic(inst)[var][1:]), (inst, var)
+    for topic, data in ec2.topics.items():
+        for var, values in data.fields.items():
+            assert np.array_equal(values, ec3.topics[topic][var]), (topic, var)
+
+
+def test_t2_under_jacobi_fails_at_the_same_step_in_every_engine(work, record_property):
+    """kv = 1100 at 1 ms is unstable under pure Jacobi coupling: our master stops when the
+    observer's integrator fails on the step from t = 1.096 s; so do libcosim and fmpy. Ecos does
+    not notice the failed doStep and goes on. Up to t = 1 s all agree to 1e-9 (the last 96 ms
+    amplify last-bit time differences together with the diverging states)."""
+    logs = {}
+    for fmi in (2, 3):
+        master = read_log(_master(work, T2, fmi, AFTER_STEP))
+        assert master.status == "diverged" and "integrator failed" in master.metadata["frictwin.result"]["message"]
+        assert master.topic("plant").times_ns[-1] == 1_096_000_000
+    if not engines.missing("libcosim"):
+        results, logs["libcosim"] = _engine(work, "libcosim", T2, 2)
+        assert results.status == "error" and "integrator failed" in results.message and "t=1.096" in results.message
+        assert results.times_ns[-1] == 1_096_000_000
+        record_property("libcosim", results.message)
+    results, _ = _engine(work, "fmpy", T2, 2)
+    assert results.status == "error" and "fmi2DoStep failed with status 3" in results.message
+    record_property("fmpy", results.message)
+    _, logs["fmpy"] = _engine(work, "fmpy", T2, 2, 1.096)  # the part before the failure
+    if not engines.missing("ecos"):
+        for fmi in (2, 3):
+            results, logs[f"ecos{fmi}"] = _engine(work, "ecos", T2, fmi)
+            assert results.status == "completed" and results.times_ns[-1] == 60_000_000_000  # no failure seen
+    for key, log in logs.items():
+        fmi = 3 if key == "ecos3" else 2
+        sample = AFTER_TRANSFER if key.startswith("ecos") else AFTER_STEP
+        diffs = max_rel(log, _master(work, T2, fmi, sample), until_ns=1_000_000_000)
+        assert max(diffs.values()) <= 1e-9, (key, max(diffs.items(), key=lambda kv: kv[1]))
+
+
+UNSUPPORTED = [
+    ("fmpy", 3, "1.0", "Cannot find shared library"),
+    ("fmpy", 3, "2.0", "The value '2.0' is not accepted by the pattern"),
+    ("libcosim", 3, "1.0", "Unsupported FMI version for FMU"),
+    ("ecos", 3, "2.0", "Unsupported SSP version: '2.0'!"),
+]
+
+
+@pytest.mark.parametrize("engine,fmi,version,message", UNSUPPORTED)
+def test_what_an_engine_cannot_run_is_reported_with_its_own_message(work, engine, fmi, version, message,
+                                                                    record_property):
+    need(engine)
+    results = engines.run(engine, _archive(work, "hydro-1-ii", fmi, version))
+    record_property("engine_message", results.message)
+    assert results.status == "error" and len(results.times_ns) == 0
+    assert message in results.message, results.message
+
+
+def test_logs_import_reads_each_engines_csv(work, tmp_path):
+    """fmpy's CSV (full precision) matches at 1e-9; libcosim's and Ecos' CSV files hold 6 digits."""
+    import glob
+
+    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import read_ssv
+    from fmpy.util import write_csv
+
+    archive = _archive(work, "hydro-1-ii", 2)
+    master = _master(work, "hydro-1-ii", 2, AFTER_STEP)
+    result = simulate_ssp(str(archive), stop_time=2.0 - 5e-4, step_size=1e-3,
+                          parameter_set=read_ssv(str(archive), resource="resources/params.ssv"))
+    write_csv(tmp_path / "fmpy.csv", result)
+    frictwin = [str(ROOT / ".venv/bin/frictwin")]
+    proc = subprocess.run(frictwin + ["logs", "import", tmp_path / "fmpy.csv", "--format", "fmpy-ssp", "-o",
+                                      tmp_path / "fmpy.mcap"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert max(max_rel(tmp_path / "fmpy.mcap", master).values()) <= 1e-9
+    bad = subprocess.run(frictwin + ["logs", "import", tmp_path / "fmpy.csv", "--format", "ecos", "-o",
+                                     tmp_path / "x.mcap"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "expected the columns iterations, time" in bad.stderr
+    csvs = {}
+    if not engines.missing("libcosim"):
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+        from libcosimpy.CosimObserver import CosimObserver
+
+        log_output_level(CosimLogLevel.FATAL)
+        execution = CosimExecution.from_ssp_file(ssp_path=str(archive))
+        (tmp_path / "lc").mkdir()
+        observer = CosimObserver.create_to_dir(str(tmp_path / "lc"))
+        execution.add_observer(observer)
+        assert execution.simulate_until(target_time=2 * 10**9)
+        del execution, observer  # flushes the files
+        csvs["libcosim"] = sorted(glob.glob(str(tmp_path / "lc" / "*.csv")))
+    if not engines.missing("ecos"):
+        from ecospy import EcosSimulation
+
+        sim = EcosSimulation(ssp_path=str(archive), step_size=1e-3)
+        sim.add_csv_writer(str(tmp_path / "ecos.csv"))
+        sim.init(parameter_set="params")
+        sim.step(2000)
+        sim.terminate()
+        csvs["ecos"] = [str(tmp_path / "ecos.csv")]
+    for fmt, files in csvs.items():
+        out = tmp_path / f"{fmt}.mcap"
+        proc = subprocess.run(frictwin + ["logs", "import", *files, "--format", fmt, "-o", out],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        reference = _master(work, "hydro-1-ii", 2, engines.SAMPLE[fmt])
+        plant, ours = read_log(out).topic("plant"), read_log(reference).topic("plant")
+        assert np.array_equal(plant.times_ns, ours.times_ns)
+        # libcosim prints 6 significant digits, Ecos 6 decimals
+        rtol, atol = (5.01e-6, 1e-300) if fmt == "libcosim" else (0.0, 5.01e-7)
+        assert np.allclose(plant["x1"], ours["x1"], rtol=rtol, atol=atol), fmt
+        assert not np.array_equal(plant["x1"], ours["x1"])
+
+
+# -- the README's snippets --------------------------------------------------------------------
+
+SECTION = (ROOT / "README.md").read_text().split("## Use frictwin parts in other tools")[1].split("\n## ")[0]
+BLOCKS = re.findall(r"```(sh|python)\n(.*?)```", SECTION, re.S)
+
+
+def _blocks(tag: str) -> list[tuple[str, str]]:
+    return [(lang, code) for lang, code in BLOCKS if code.startswith(f"# {tag}")]
+
+
+@pytest.mark.parametrize("engine", ["fmpy", "libcosim", "ecos"])
+def test_readme_snippets_run(engine, tmp_path):
+    need(engine)
+    assert _blocks("setup") and _blocks(engine), f"README has no '# {engine}' snippet"
+    for name in (".venv", "data", "fmus"):
+        os.symlink(ROOT / name, tmp_path / name)
+    for lang, code in _blocks("setup") + _blocks(engine):
+        command = ["bash", "-e", "-c", code] if lang == "sh" else [str(ROOT / ".venv/bin/python"), "-c", code]
+        proc = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True,
+                              env={**os.environ, "PYTHONPATH": str(ROOT)})
+        assert proc.returncode == 0, (code, proc.stdout[-2000:], proc.stderr[-2000:])
+    assert "ABOVE TOLERANCE" not in proc.stdout and " ok" in proc.stdout  # the last block compares

@@ -1,0 +1,261 @@
+"""SSP export/import and the one-FMU container, against the standard's XSD, fmpy's own SSP reader,
+hand-computed values and our master's runs of the same scenarios."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from lxml import etree
+
+from orchestrator import scenario as sc
+from orchestrator import ssp
+from orchestrator.errors import UserError
+from orchestrator.master import Observer, run
+from orchestrator.paths import FMU_DIR, ROOT, SCENARIO_DIR
+
+T1 = SCENARIO_DIR / "t1-sine-ii.toml"
+T2 = SCENARIO_DIR / "t2-tracking-ii.toml"
+
+
+class Capture(Observer):
+    def begin(self, info):
+        self.columns = {inst: dict(cols) for inst, cols in info.columns.items()}
+        self.chunks = []
+
+    def samples(self, times_ns, values):
+        self.chunks.append((times_ns.copy(), values.copy()))
+
+    def end(self, result):
+        self.result = result
+        self.t_ns = np.concatenate([t for t, _ in self.chunks])
+        self.all = np.concatenate([v for _, v in self.chunks])
+
+    def __getitem__(self, spec: str) -> np.ndarray:
+        inst, var = spec.split(".")
+        return self.all[:, self.columns[inst][var]]
+
+
+def simulate(s: sc.Scenario, **kw) -> Capture:
+    cap = Capture()
+    run(s, [cap], **kw)
+    return cap
+
+
+def short(path: Path, seconds: float = 2.0, **overrides) -> sc.Scenario:
+    s = sc.load(path)
+    sc.apply_overrides(s, stop_time=seconds, **overrides)
+    return s
+
+
+@pytest.mark.parametrize("fmi,version", [(2, "1.0"), (3, "2.0")])
+def test_exported_ssd_and_ssv_validate_against_the_standard(tmp_path, fmi, version):
+    archive = ssp.export(sc.load(T2), tmp_path / "t2.ssp", fmi=fmi)
+    with zipfile.ZipFile(archive) as z:
+        names = set(z.namelist())
+        ssd = z.read("SystemStructure.ssd")
+        ssvs = {n: z.read(n) for n in names if n.endswith(".ssv")}
+        fmu_version = {n: etree.fromstring(zipfile.ZipFile(z.open(n)).read("modelDescription.xml")).get("fmiVersion")
+                       for n in names if n.endswith(".fmu")}
+    assert ssp.validate(ssd, version) == []
+    assert ssvs and all(ssp.validate(x, version, "SystemStructureParameterValues") == [] for x in ssvs.values())
+    root = etree.fromstring(ssd)
+    assert root.get("version") == version
+    assert set(fmu_version.values()) == {f"{fmi}.0"} and len(fmu_version) == 5
+    osp = root.find(f".//{{{ssp.OSP}}}FixedStepAlgorithm")
+    assert osp.get("baseStepSize") == "0.001" and osp.getparent().tag == f"{{{ssp.OSP}}}Algorithm"
+    assert root.nsmap["osp"] == ssp.OSP  # libcosim reads the annotation only with xmlns:osp on the root
+    # the schema is not a rubber stamp: a component without a name is refused
+    broken = ssd.replace(b'<ssd:Component name="plant"', b'<ssd:Component')
+    assert any("name" in p for p in ssp.validate(broken, version))
+    if version == "2.0":  # and SSP 1.0's schema refuses version="2.0"
+        assert ssp.validate(ssd, "1.0")
+
+
+def test_fmpy_reads_our_archive_with_its_own_schema_and_parser(tmp_path):
+    from fmpy.ssp.ssd import read_ssd, read_ssv
+
+    archive = ssp.export(sc.load(T1), tmp_path / "t1.ssp")
+    ssd = read_ssd(str(archive))  # validates against fmpy's bundled SSP 1.0 XSD
+    assert [c.name for c in ssd.system.elements] == ["source", "plant", "sensor", "observer"]
+    assert {(c.startElement, c.startConnector, c.endElement, c.endConnector) for c in ssd.system.connections} == {
+        ("source", "u", "plant", "u"), ("plant", "x1", "sensor", "x"), ("sensor", "y", "observer", "y"),
+        ("source", "u", "observer", "u")}
+    params = {p.name: (p.type, float(p.value)) for p in
+              read_ssv(str(archive), resource="resources/params.ssv").parameters}
+    assert params["source.kind"] == ("Integer", 0) and params["source.A"] == ("Real", 25.0)
+    assert params["observer.k1"] == ("Real", 1.0) and len(params) == 8
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+@pytest.mark.parametrize("name", ["t1-sine-ii", "t2-tracking-ii"])
+def test_an_exported_archive_runs_exactly_like_its_scenario(tmp_path, name, fmi):
+    toml = short(SCENARIO_DIR / f"{name}.toml")
+    for inst in toml.instances.values():
+        inst.fmi_version = fmi
+    archive = ssp.export(toml, tmp_path / "s.ssp", fmi=fmi)
+    back = ssp.load(archive)
+    assert (back.step_ns, back.stop_ns, back.coupling, back.seed) == (toml.step_ns, toml.stop_ns, "ordered", 1)
+    assert {k: v.parameters for k, v in back.instances.items()} == {k: v.parameters for k, v in toml.instances.items()}
+    a, b = simulate(toml), simulate(back)
+    assert a.result.completed and b.result.completed
+    assert a.columns == b.columns and np.array_equal(a.all, b.all)
+
+
+FOREIGN_SSD = """<?xml version="1.0" encoding="UTF-8"?>
+<ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
+    xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
+    xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" name="foreign" version="1.0">
+  <ssd:System name="foreign">
+    <ssd:ParameterBindings>{system_binding}</ssd:ParameterBindings>
+    <ssd:Elements>
+      <ssd:Component name="src" source="./resources/SignalSource.fmu">
+        <ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>
+          <ssv:ParameterSet version="1.0" name="mine"><ssv:Parameters>
+            <ssv:Parameter name="kind"><ssv:Integer value="2"/></ssv:Parameter>
+            <ssv:Parameter name="A"><ssv:Real value="7"/></ssv:Parameter>
+          </ssv:Parameters></ssv:ParameterSet>
+        </ssd:ParameterValues></ssd:ParameterBinding></ssd:ParameterBindings>
+      </ssd:Component>
+      <ssd:Component name="sen" type="application/x-fmu-sharedlibrary" source="resources/Sensor.fmu">
+        <ssd:ParameterBindings><ssd:ParameterBinding source="resources/sen.ssv" prefix="sen."/></ssd:ParameterBindings>
+      </ssd:Component>
+    </ssd:Elements>
+    <ssd:Connections>
+      <ssd:Connection startElement="src" startConnector="u" endElement="sen" endConnector="x">
+        <ssc:LinearTransformation factor="2" offset="1"/>
+      </ssd:Connection>
+    </ssd:Connections>
+  </ssd:System>
+  <ssd:DefaultExperiment startTime="0" stopTime="0.01"/>
+</ssd:SystemStructureDescription>
+"""
+SEN_SSV = """<?xml version="1.0" encoding="UTF-8"?>
+<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0" name="mine">
+  <ssv:Parameters><ssv:Parameter name="sen.quantum"><ssv:Real value="0.5"/></ssv:Parameter>
+  <ssv:Parameter name="other.quantum"><ssv:Real value="9"/></ssv:Parameter></ssv:Parameters>
+</ssv:ParameterSet>
+"""
+
+
+def foreign_archive(path: Path, system_binding: str = "", ssd: str | None = None) -> Path:
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("SystemStructure.ssd", ssd or FOREIGN_SSD.format(system_binding=system_binding))
+        z.writestr("resources/sen.ssv", SEN_SSV)
+        for model in ("SignalSource", "Sensor"):
+            z.write(FMU_DIR / "fmi2" / f"{model}.fmu", f"resources/{model}.fmu")
+    return path
+
+
+def test_a_foreign_archive_with_bindings_and_a_linear_transformation(tmp_path):
+    """Inline component binding (A = 7, constant), a prefixed .ssv (quantum 0.5), factor 2, offset 1:
+    sen.x = 2*7 + 1 = 15 and sen.y = 15 quantised to 0.5 = 15; a system-level binding overrides."""
+    s = ssp.load(foreign_archive(tmp_path / "f.ssp"))
+    assert s.instances["src"].parameters == {"kind": 2, "A": 7.0}
+    assert s.instances["sen"].parameters == {"quantum": 0.5}
+    assert s.step_ns == 1_000_000 and s.stop_ns == 10_000_000  # the FMUs' default experiment step
+    s.record = {"src": ["u"], "sen": ["x", "y"]}
+    cap = simulate(s)
+    assert np.all(cap["src.u"] == 7.0) and np.all(cap["sen.x"] == 15.0) and np.all(cap["sen.y"] == 15.0)
+    override = ('<ssd:ParameterBinding><ssd:ParameterValues><ssv:ParameterSet version="1.0" name="sys">'
+                '<ssv:Parameters><ssv:Parameter name="src.A"><ssv:Real value="7.2"/></ssv:Parameter>'
+                '</ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues></ssd:ParameterBinding>')
+    s = ssp.load(foreign_archive(tmp_path / "g.ssp", override))
+    s.record = {"sen": ["x", "y"]}
+    cap = simulate(s)
+    assert np.allclose(cap["sen.x"], 15.4, rtol=0, atol=1e-12) and np.all(cap["sen.y"] == 15.5)
+
+
+def test_frictwin_run_takes_an_ssp_archive_and_attaches_it_as_a_scenario(tmp_path):
+    import tomllib
+
+    from orchestrator.logs import read_log
+
+    archive = ssp.export(short(T1, seconds=1.0), tmp_path / "t1.ssp")
+    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", archive, "-o", tmp_path / "t1.mcap",
+                           "--coupling", "jacobi"], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    log = read_log(tmp_path / "t1.mcap")
+    assert log.run["coupling"] == "jacobi" and log.run["scenario"] == "t1-sine-ii"
+    assert len(log.topic("observer").times_ns) == 1001
+    scenario = tomllib.loads(log.attachments[0].data.decode())
+    assert scenario["connections"][0] == {"from": "source.u", "to": "plant.u"}
+    assert scenario["instances"]["observer"]["parameters"]["k1"] == 1.0
+
+
+def test_bad_archives_are_one_line_errors_naming_the_place(tmp_path):
+    not_zip = tmp_path / "nozip.ssp"
+    not_zip.write_text("no")
+    empty = tmp_path / "empty.ssp"
+    with zipfile.ZipFile(empty, "w") as z:
+        z.writestr("readme.txt", "")
+    cases = [
+        (tmp_path / "missing.ssp", "missing.ssp: no such SSP archive"),
+        (not_zip, "nozip.ssp: not an SSP archive (not a zip file)"),
+        (empty, "empty.ssp: not an SSP archive (no SystemStructure.ssd)"),
+        (foreign_archive(tmp_path / "fmu.ssp", ssd=FOREIGN_SSD.format(system_binding="").replace(
+            "resources/Sensor.fmu", "resources/Sensr.fmu")), "Component 'sen': its FMU 'resources/Sensr.fmu' is not"),
+        (foreign_archive(tmp_path / "map.ssp", ssd=FOREIGN_SSD.format(system_binding="").replace(
+            '<ssc:LinearTransformation factor="2" offset="1"/>', '<ssc:BooleanMappingTransformation/>')),
+         "Connection 1 (src.u -> sen.x): BooleanMappingTransformation is not supported"),
+        (foreign_archive(tmp_path / "conn.ssp", ssd=FOREIGN_SSD.format(system_binding="").replace(
+            'endConnector="x"', 'endConnector="z"')),
+         "Connection 1 (src.u -> sen.z): sen (Sensor) has no input 'z'"),
+        (foreign_archive(tmp_path / "par.ssp", ssd=FOREIGN_SSD.format(system_binding="").replace(
+            '<ssv:Real value="7"/>', '<ssv:Real value="seven"/>')), "parameter A: 'seven' is not a number"),
+    ]
+    for path, expected in cases:
+        proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", path, "-o", tmp_path / "x.mcap"],
+                              capture_output=True, text=True, cwd=ROOT)
+        lines = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and len(lines) == 1, (path, proc.stderr)
+        assert expected in lines[0] and str(path.name) in lines[0], (expected, lines[0])
+
+
+def test_export_refuses_what_ssp_cannot_say(tmp_path):
+    s = short(T1)
+    s.connections[1].noise_variance = 1e-6
+    with pytest.raises(UserError, match=r"connections\[1\]: noise_variance and quantum .* no SSP equivalent"):
+        ssp.export(s, tmp_path / "x.ssp")
+    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "export-ssp", T1, "-o", tmp_path / "x.zip"],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2 and "-o " in proc.stderr and "must be a .ssp file" in proc.stderr
+
+
+def test_the_system_as_one_fmu_validates_and_matches_the_master(tmp_path):
+    """The container FMU in fmpy's simulate_fmu against our master's ordered run, also with a
+    parameter changed on the container's side and on ours; the connections listed backwards
+    show that the container follows the feedthrough order, not the listed one."""
+    from fmpy import read_model_description, simulate_fmu
+    from fmpy.validation import validate_fmu
+
+    s = short(T2, seconds=3.0)
+    s.connections.reverse()
+    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "export-fmu", T2, "-o", tmp_path / "t2.fmu",
+                           "--stop-time", "3"], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    from orchestrator.container import export_fmu
+
+    fmu = export_fmu(s, tmp_path / "t2-reversed.fmu")
+    assert validate_fmu(str(fmu)) == []
+    md = read_model_description(str(fmu))
+    variables = {v.name: v for v in md.modelVariables}
+    assert {v.name for v in md.modelVariables if v.causality == "output"} == {
+        "reference.xd", "reference.xd_dot", "reference.xd_ddot", "plant.x1", "plant.x2", "plant.u_applied",
+        "sensor.y", "observer.x2_hat", "observer.theta1_hat", "observer.theta2_hat", "controller.u"}
+    assert variables["controller.kv"].causality == "parameter" and float(variables["controller.kv"].start) == 1100
+    assert float(variables["plant.vartheta"].start) == 330.0
+    runs = {}
+    for kv in (1100.0, 900.0):
+        result = simulate_fmu(str(fmu), stop_time=3.0, output_interval=1e-3,
+                              start_values={} if kv == 1100.0 else {"controller.kv": kv})
+        runs[kv] = cap = simulate(short(T2, seconds=3.0, sets=[f"controller.kv={kv}"]))
+        assert len(result) == len(cap.t_ns) == 3001
+        for name in result.dtype.names[1:]:
+            ours = cap[name]
+            assert np.max(np.abs(result[name] - ours)) <= 1e-9 * np.max(np.abs(ours)), name
+    assert np.max(np.abs(runs[900.0]["plant.x1"] - runs[1100.0]["plant.x1"])) > 1e-4  # kv reached the controller
