@@ -20,7 +20,7 @@ import attrs
 
 from orchestrator.errors import UserError
 from orchestrator.scenario import NS, Scenario
-from orchestrator.ssp import _fmu_of
+from orchestrator.ssp import fmu_file
 
 
 def _number(value: float | int, integer: bool) -> str:
@@ -54,7 +54,7 @@ def export_fmu(scenario: Scenario, out: Path) -> Path:
     components: dict[str, Component] = {}
     variables: dict[str, dict[str, ModelVariable]] = {}
     for name, inst in scenario.instances.items():
-        path = _fmu_of(inst, 2)
+        path = fmu_file(inst, 2)
         md = read_model_description(str(path), validate=False)
         components[name] = Component(name=name, filename=path, modelDescription=md)
         variables[name] = {v.name: v for v in md.modelVariables}

@@ -77,7 +77,8 @@ def _model_variables(path: Path) -> dict[str, tuple[str, str]]:
     return out
 
 
-def _fmu_of(inst, fmi: int) -> Path:
+def fmu_file(inst, fmi: int) -> Path:
+    """The FMU file of a scenario instance for an export with FMI ``fmi``; UserError if there is none."""
     where = f"instances.{inst.name}"
     if inst.fmu is not None:
         path = Path(inst.fmu)
@@ -120,7 +121,7 @@ def export(scenario: Scenario, out: Path, fmi: int = 2, version: str | None = No
     fmus: dict[str, Path] = {}  # instance -> FMU file
     names: dict[Path, str] = {}  # FMU file -> its name in resources/
     for inst in scenario.instances.values():
-        path = _fmu_of(inst, fmi)
+        path = fmu_file(inst, fmi)
         fmus[inst.name] = path
         if path not in names:
             taken = set(names.values())

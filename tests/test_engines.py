@@ -20,7 +20,7 @@ from orchestrator import compare as cmp
 from orchestrator import engines, ssp
 from orchestrator import scenario as sc
 from orchestrator.logs import read_log
-from orchestrator.master import AFTER_STEP, AFTER_TRANSFER, run
+from orchestrator.master import AFTER_STEP, run
 from orchestrator.paths import ROOT, SCENARIO_DIR
 from orchestrator.recording import McapRecorder
 
@@ -28,6 +28,7 @@ SMOOTH = ["t1-sine-ii", "hydro-1-ii"]
 SM = "t1-sine-sm-good-prior"
 T2 = "t2-tracking-ii"
 RUNS = [("fmpy", 2), ("libcosim", 2), ("ecos", 2), ("ecos", 3)]
+FRICTWIN = [str(ROOT / ".venv/bin/frictwin")]
 FEEDTHROUGH = {"t1-sine-ii": ["plant.u_applied", "sensor.y", "observer.x2_hat", "observer.theta1_hat"]}
 
 
@@ -141,34 +142,32 @@ def test_sliding_mode_runs_are_bit_for_bit_where_time_bases_agree(work):
             assert np.array_equal(values, ec3.topics[topic][var]), (topic, var)
 
 
-def test_t2_under_jacobi_fails_at_the_same_step_in_every_engine(work, record_property):
-    """kv = 1100 at 1 ms is unstable under pure Jacobi coupling: our master stops when the
-    observer's integrator fails on the step from t = 1.096 s; so do libcosim and fmpy. Ecos does
-    not notice the failed doStep and goes on. Up to t = 1 s all agree to 1e-9 (the last 96 ms
-    amplify last-bit time differences together with the diverging states)."""
-    logs = {}
+def test_t2_under_jacobi_diverges_in_our_master(work):
     for fmi in (2, 3):
         master = read_log(_master(work, T2, fmi, AFTER_STEP))
         assert master.status == "diverged" and "integrator failed" in master.metadata["frictwin.result"]["message"]
         assert master.topic("plant").times_ns[-1] == 1_096_000_000
-    if not engines.missing("libcosim"):
-        results, logs["libcosim"] = _engine(work, "libcosim", T2, 2)
+
+
+@pytest.mark.parametrize("engine,fmi", RUNS)
+def test_t2_under_jacobi_fails_at_the_same_step_in_every_engine(work, engine, fmi, record_property):
+    """kv = 1100 at 1 ms is unstable under pure Jacobi coupling: our master stops when the
+    observer's integrator fails on the step from t = 1.096 s; so do libcosim and fmpy. Ecos does
+    not notice the failed doStep and goes on. Up to t = 1 s all agree to 1e-9 (the last 96 ms
+    amplify last-bit time differences together with the diverging states)."""
+    need(engine)
+    results, log = _engine(work, engine, T2, fmi)
+    record_property("engine_message", results.message)
+    if engine == "libcosim":
         assert results.status == "error" and "integrator failed" in results.message and "t=1.096" in results.message
         assert results.times_ns[-1] == 1_096_000_000
-        record_property("libcosim", results.message)
-    results, _ = _engine(work, "fmpy", T2, 2)
-    assert results.status == "error" and "fmi2DoStep failed with status 3" in results.message
-    record_property("fmpy", results.message)
-    _, logs["fmpy"] = _engine(work, "fmpy", T2, 2, 1.096)  # the part before the failure
-    if not engines.missing("ecos"):
-        for fmi in (2, 3):
-            results, logs[f"ecos{fmi}"] = _engine(work, "ecos", T2, fmi)
-            assert results.status == "completed" and results.times_ns[-1] == 60_000_000_000  # no failure seen
-    for key, log in logs.items():
-        fmi = 3 if key == "ecos3" else 2
-        sample = AFTER_TRANSFER if key.startswith("ecos") else AFTER_STEP
-        diffs = max_rel(log, _master(work, T2, fmi, sample), until_ns=1_000_000_000)
-        assert max(diffs.values()) <= 1e-9, (key, max(diffs.items(), key=lambda kv: kv[1]))
+    elif engine == "fmpy":
+        assert results.status == "error" and "fmi2DoStep failed with status 3" in results.message
+        _, log = _engine(work, "fmpy", T2, 2, 1.096)  # the part before the failure
+    else:
+        assert results.status == "completed" and results.times_ns[-1] == 60_000_000_000  # no failure seen
+    diffs = max_rel(log, _master(work, T2, fmi, engines.SAMPLE[engine]), until_ns=1_000_000_000)
+    assert max(diffs.values()) <= 1e-9, max(diffs.items(), key=lambda kv: kv[1])
 
 
 UNSUPPORTED = [
@@ -189,29 +188,32 @@ def test_what_an_engine_cannot_run_is_reported_with_its_own_message(work, engine
     assert message in results.message, results.message
 
 
-def test_logs_import_reads_each_engines_csv(work, tmp_path):
-    """fmpy's CSV (full precision) matches at 1e-9; libcosim's and Ecos' CSV files hold 6 digits."""
-    import glob
-
+def test_logs_import_reads_fmpys_csv_at_full_precision(work, tmp_path):
     from fmpy.ssp.simulation import simulate_ssp
     from fmpy.ssp.ssd import read_ssv
     from fmpy.util import write_csv
 
     archive = _archive(work, "hydro-1-ii", 2)
-    master = _master(work, "hydro-1-ii", 2, AFTER_STEP)
     result = simulate_ssp(str(archive), stop_time=2.0 - 5e-4, step_size=1e-3,
                           parameter_set=read_ssv(str(archive), resource="resources/params.ssv"))
     write_csv(tmp_path / "fmpy.csv", result)
-    frictwin = [str(ROOT / ".venv/bin/frictwin")]
-    proc = subprocess.run(frictwin + ["logs", "import", tmp_path / "fmpy.csv", "--format", "fmpy-ssp", "-o",
+    proc = subprocess.run(FRICTWIN + ["logs", "import", tmp_path / "fmpy.csv", "--format", "fmpy-ssp", "-o",
                                       tmp_path / "fmpy.mcap"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    assert max(max_rel(tmp_path / "fmpy.mcap", master).values()) <= 1e-9
-    bad = subprocess.run(frictwin + ["logs", "import", tmp_path / "fmpy.csv", "--format", "ecos", "-o",
+    assert max(max_rel(tmp_path / "fmpy.mcap", _master(work, "hydro-1-ii", 2, AFTER_STEP)).values()) <= 1e-9
+    bad = subprocess.run(FRICTWIN + ["logs", "import", tmp_path / "fmpy.csv", "--format", "ecos", "-o",
                                      tmp_path / "x.mcap"], capture_output=True, text=True)
     assert bad.returncode == 2 and "expected the columns iterations, time" in bad.stderr
-    csvs = {}
-    if not engines.missing("libcosim"):
+
+
+@pytest.mark.parametrize("fmt", ["libcosim", "ecos"])
+def test_logs_import_reads_libcosims_and_ecos_csv(work, tmp_path, fmt):
+    """Their CSV files hold 6 digits: libcosim 6 significant ones, Ecos 6 decimals."""
+    import glob
+
+    need(fmt)
+    archive = _archive(work, "hydro-1-ii", 2)
+    if fmt == "libcosim":
         from libcosimpy.CosimExecution import CosimExecution
         from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
         from libcosimpy.CosimObserver import CosimObserver
@@ -223,8 +225,9 @@ def test_logs_import_reads_each_engines_csv(work, tmp_path):
         execution.add_observer(observer)
         assert execution.simulate_until(target_time=2 * 10**9)
         del execution, observer  # flushes the files
-        csvs["libcosim"] = sorted(glob.glob(str(tmp_path / "lc" / "*.csv")))
-    if not engines.missing("ecos"):
+        files = sorted(glob.glob(str(tmp_path / "lc" / "*.csv")))
+        rtol, atol = 5.01e-6, 1e-300
+    else:
         from ecospy import EcosSimulation
 
         sim = EcosSimulation(ssp_path=str(archive), step_size=1e-3)
@@ -232,19 +235,17 @@ def test_logs_import_reads_each_engines_csv(work, tmp_path):
         sim.init(parameter_set="params")
         sim.step(2000)
         sim.terminate()
-        csvs["ecos"] = [str(tmp_path / "ecos.csv")]
-    for fmt, files in csvs.items():
-        out = tmp_path / f"{fmt}.mcap"
-        proc = subprocess.run(frictwin + ["logs", "import", *files, "--format", fmt, "-o", out],
-                              capture_output=True, text=True)
-        assert proc.returncode == 0, proc.stderr
-        reference = _master(work, "hydro-1-ii", 2, engines.SAMPLE[fmt])
-        plant, ours = read_log(out).topic("plant"), read_log(reference).topic("plant")
-        assert np.array_equal(plant.times_ns, ours.times_ns)
-        # libcosim prints 6 significant digits, Ecos 6 decimals
-        rtol, atol = (5.01e-6, 1e-300) if fmt == "libcosim" else (0.0, 5.01e-7)
-        assert np.allclose(plant["x1"], ours["x1"], rtol=rtol, atol=atol), fmt
-        assert not np.array_equal(plant["x1"], ours["x1"])
+        files = [str(tmp_path / "ecos.csv")]
+        rtol, atol = 0.0, 5.01e-7
+    out = tmp_path / f"{fmt}.mcap"
+    proc = subprocess.run(FRICTWIN + ["logs", "import", *files, "--format", fmt, "-o", out],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    plant, ours = read_log(out).topic("plant"), read_log(_master(work, "hydro-1-ii", 2, engines.SAMPLE[fmt])).topic(
+        "plant")
+    assert np.array_equal(plant.times_ns, ours.times_ns)
+    assert np.allclose(plant["x1"], ours["x1"], rtol=rtol, atol=atol)
+    assert not np.array_equal(plant["x1"], ours["x1"])
 
 
 # -- the README's snippets --------------------------------------------------------------------

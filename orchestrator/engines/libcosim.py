@@ -63,11 +63,6 @@ def run(ssp_path: Path, stop_time: float | None = None) -> Results:
     ok = execution.simulate_until(target_time=round(stop * NS))
     meta["wall_seconds"] = f"{time.perf_counter() - clock:.3f}"
     status, message = ("completed", "") if ok else ("error", get_last_error_message())
-    times, values = None, {}
-    for key, slave, vr in signals:
-        points, vals = _samples(observer, slave, vr, n + 5)
-        times = points if times is None else times
-        values[key] = vals[:len(times)]
-    times = times if times is not None else np.empty(0, np.int64)
-    values = {k: v[:len(times)] for k, v in values.items()}
-    return Results(times[:min(map(len, values.values()), default=0)], values, meta, status, message)
+    series = {key: _samples(observer, slave, vr, n + 5) for key, slave, vr in signals}  # same time points
+    times = next(iter(series.values()))[0] if series else np.empty(0, np.int64)
+    return Results(times, {key: values for key, (_, values) in series.items()}, meta, status, message)
