@@ -202,7 +202,8 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("a")
     c.add_argument("b")
     c.add_argument("--signals", nargs="+", metavar="INST.VAR", help="signals to compare (default: all common)")
-    c.add_argument("--rtol", type=float, default=1e-9, help="relative tolerance (default 1e-9)")
+    c.add_argument("--rtol", type=float, default=1e-9,
+                   help="tolerance relative to each signal's largest magnitude (default 1e-9)")
     c.add_argument("--atol", type=float, default=1e-12, help="absolute tolerance (default 1e-12)")
     c.add_argument("--plot", metavar="FILE.png", help="write an overlay plot")
     c.set_defaults(func=_compare)

@@ -1,4 +1,9 @@
-"""Compare two logs signal by signal on their common log times."""
+"""Compare two logs signal by signal on their common log times.
+
+A signal passes when max |a - b| <= atol + rtol * max |b| over the common samples: the
+tolerance is relative to the signal's range, so a zero crossing does not fail a comparison
+that agrees to the last digits everywhere else.
+"""
 
 from __future__ import annotations
 
@@ -18,7 +23,7 @@ class SignalDiff:
     max_abs: float
     rms: float
     max_rel: float  # max |a-b| / max(|b|) over the common samples
-    worst_time: float  # where |a-b| - (atol + rtol |b|) is largest, s
+    worst_time: float  # where |a-b| is largest, s
     passed: bool
 
 
@@ -32,7 +37,7 @@ def common_signals(a: Log, b: Log) -> list[str]:
 
 def compare(a: Log, b: Log, signals: list[str] | None = None, rtol: float = 1e-9,
             atol: float = 1e-12) -> list[SignalDiff]:
-    """Per-signal differences; a signal passes when |a-b| <= atol + rtol |b| everywhere."""
+    """Per-signal differences; a signal passes when max |a-b| <= atol + rtol max |b|."""
     signals = signals or common_signals(a, b)
     if not signals:
         raise UserError(f"{a.path} and {b.path} have no signal in common")
@@ -45,11 +50,11 @@ def compare(a: Log, b: Log, signals: list[str] | None = None, rtol: float = 1e-9
             raise UserError(f"{spec}: no common log times in {a.path} and {b.path}")
         x, y = va[ia], vb[ib]
         d = np.abs(x - y)
-        excess = d - (atol + rtol * np.abs(y))
         scale = float(np.max(np.abs(y)))
-        diffs.append(SignalDiff(spec, len(ia), float(d.max()), float(np.sqrt(np.mean(d * d))),
-                                float(d.max() / scale) if scale > 0 else float(d.max()),
-                                float(ta[ia][int(np.argmax(excess))] / 1e9), bool(np.all(excess <= 0))))
+        worst = int(np.argmax(d))
+        diffs.append(SignalDiff(spec, len(ia), float(d[worst]), float(np.sqrt(np.mean(d * d))),
+                                float(d[worst] / scale) if scale > 0 else float(d[worst]),
+                                float(ta[ia][worst] / 1e9), bool(d[worst] <= atol + rtol * scale)))
     return diffs
 
 
