@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup libtbb fmus test study readme lint clean
+.PHONY: setup libtbb fmus test study figures readme lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -32,6 +32,16 @@ test: fmus
 
 study: fmus
 	$(BIN)/frictwin study all
+
+# The README's key figures (docs/figures/<study>-<figure>.png), from a full run of the studies.
+KEY_FIGURES := t1-sine/fig06-speed-estimates.png t1-square/fig10-estimation-errors.png \
+	t2-tracking/fig14-tracking-errors.png t2-tracking/fig15-ii-control.png t2-tracking/fig16-sm-control.png \
+	hydro-1/fig20-estimation-errors.png hydro-2/fig21-estimation-errors.png
+
+figures: fmus
+	$(BIN)/frictwin study all -o results
+	mkdir -p docs/figures
+	for f in $(KEY_FIGURES); do cp results/$$f docs/figures/$$(echo $$f | tr / -); done
 
 readme: setup
 	$(BIN)/python -m components.core.docs README.md

@@ -1,0 +1,240 @@
+"""The signals of a study run, taken from its MCAP log, and the metrics computed from them.
+
+``signals(log)`` names what the figures and metrics need (speed error, parameter errors,
+tracking error, control, ...) whatever the observer; ``compute(...)`` gives the metrics of
+INTERFACES.md over an evaluation window. Definitions (``w`` = evaluation window):
+
+- ``rms_speed_error``: RMS over w of x̂2 − x2 (ζ̂2 − x2 for the hydro SM observer);
+- ``final_theta1_error``, ``final_theta2_error``: θ̂ − θ at the last sample of the run;
+- ``rms_tracking_error``: RMS over w of e1 = x1 − xd (closed loop); ``mean_tracking_error``
+  its mean (a drift away from the reference shows here);
+- ``max_abs_u``: max |u| over w, ``peak_abs_u`` over the whole run (u: the command);
+- ``u_total_variation``: Σ|Δu| over w divided by the length of w [unit of u per second];
+- ``chattering_index``: fraction of the power above 50 Hz (Hann-windowed periodogram of the
+  mean-removed signal over w) of the control in closed loop, of the speed estimate in open
+  loop (where the input is prescribed); ``speed_chattering_index`` and
+  ``control_chattering_index`` name the signal;
+- ``speed_error_chattering_index``: the same power fraction of the speed error x̂2 − x2;
+- ``excitation_lambda_min``: median over w of the smallest eigenvalue of (1/T)∫φφᵀ over the
+  sliding window [t − T, t], φ = [x̂2, tanh(ϑ x̂2)] (Assumption 1, condition (14)); divided by
+  T so that studies with different windows compare; ``excitation_ratio``: median of
+  λmin/λmax (0: the two components of φ are collinear, nothing separates θ1 from θ2);
+- hydro: ``rms_x3_error`` (I&I x̂3 − x3), ``rms_accel_error`` (SM ζ̂3 − ẋ2),
+  ``max_abs_estimate`` (largest |output| of the observer over the run).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from orchestrator.logs import Log
+
+CHATTER_HZ = 50.0
+PENDULUM, HYDRO = "pendulum", "hydro"
+II, SM = "ii", "sm"
+
+
+@dataclass
+class RunSignals:
+    """Aligned time series of one run, named by what they mean."""
+
+    name: str
+    label: str
+    system: str  # PENDULUM or HYDRO
+    family: str  # II or SM
+    closed_loop: bool
+    t: np.ndarray
+    series: dict[str, np.ndarray]
+    units: dict[str, str]
+    truth: dict[str, float]  # the plant's theta1, theta2 and the observer's vartheta
+    status: str = "completed"
+    message: str = ""
+    stop_time: float = math.nan
+    extra: dict[str, float] = field(default_factory=dict)
+
+    def has(self, name: str) -> bool:
+        return name in self.series
+
+
+def _parameter(log: Log, instance: str, name: str) -> float:
+    """A parameter's value in the run: the scenario's (with overrides) or the model's start value."""
+    values = json.loads(log.run.get(f"{instance}.parameters", "{}") or "{}")
+    if name in values:
+        return float(values[name])
+    return float(_component(log.run[f"{instance}.model"]).variable(name).start)
+
+
+def _component(model: str):
+    from components import load
+
+    return load(model)
+
+
+def _unit(model: str, name: str) -> str:
+    return _component(model).variable(name).unit
+
+
+def signals(log: Log, name: str = "", label: str = "") -> RunSignals:
+    """The named signals of a pendulum or hydro run with a plant, a sensor and an observer."""
+    plant_model, obs_model = log.run.get("plant.model", ""), log.run.get("observer.model", "")
+    system = HYDRO if plant_model == "HydroMechanical" else PENDULUM
+    family = SM if obs_model.startswith("SM") else II
+    closed = "/controller" in log.topics
+    plant, obs = log.topic("plant"), log.topic("observer")
+    drive = log.topic("controller") if closed else log.topic("source")
+    n = min(len(plant.t), len(obs.t), len(drive.t))
+    cut = slice(0, n)
+    s: dict[str, np.ndarray] = {"x1": plant["x1"][cut], "x2": plant["x2"][cut], "u": drive["u"][cut]}
+    units = {"x1": _unit(plant_model, "x1"), "x2": _unit(plant_model, "x2"), "u": _unit(plant_model, "u")}
+    speed = "zeta2_hat" if system == HYDRO and family == SM else "x2_hat"
+    s["x2_hat"] = obs[speed][cut]
+    s["x2_error"] = s["x2_hat"] - s["x2"]
+    truth = {k: _parameter(log, "plant", k) for k in ("theta1", "theta2")}
+    obs_vars = {v.name for v in _component(obs_model).variables}
+    truth["vartheta"] = _parameter(log, "observer" if "vartheta" in obs_vars else "plant", "vartheta")
+    if "theta1_hat" in obs.fields:
+        for k in ("theta1", "theta2"):
+            s[f"{k}_hat"] = obs[f"{k}_hat"][cut]
+            s[f"{k}_error"] = s[f"{k}_hat"] - truth[k]
+            units[f"{k}_error"] = _unit(plant_model, k)
+    if closed:
+        s["xd"] = log.topic("reference")["xd"][cut]
+        s["e1"] = s["x1"] - s["xd"]
+        units["e1"] = units["x1"]
+    if "u_applied" in plant.fields:
+        s["u_applied"] = plant["u_applied"][cut]
+    if system == HYDRO:
+        s["x3"], s["x2_dot"] = plant["x3"][cut], plant["x2_dot"][cut]
+        units["x3"], units["x2_dot"] = _unit(plant_model, "x3"), _unit(plant_model, "x2_dot")
+        if "x3_hat" in obs.fields:
+            s["x3_error"] = obs["x3_hat"][cut] - s["x3"]
+            units["x3_error"] = units["x3"]
+        if "zeta3_hat" in obs.fields:
+            s["accel_error"] = obs["zeta3_hat"][cut] - s["x2_dot"]
+            units["accel_error"] = units["x2_dot"]
+    units["x2_error"] = units["x2_hat"] = units["x2"]
+    estimates = np.column_stack([obs[k][cut] for k in obs.fields]) if obs.fields else np.zeros((n, 1))
+    result = log.metadata.get("frictwin.result", {})
+    return RunSignals(name=name, label=label or name, system=system, family=family, closed_loop=closed,
+                      t=plant.t[cut], series=s, units=units, truth=truth, status=log.status,
+                      message=result.get("message", ""), stop_time=float(log.run.get("stop_time", "nan")),
+                      extra={"max_abs_estimate": float(np.max(np.abs(estimates))) if n else math.nan})
+
+
+def window_mask(t: np.ndarray, window: tuple[float, float]) -> np.ndarray:
+    """Samples with window[0] <= t <= window[1]."""
+    return (t >= window[0] - 1e-12) & (t <= window[1] + 1e-12)
+
+
+def rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x)))) if len(x) else math.nan
+
+
+def high_frequency_fraction(x: np.ndarray, dt: float, cutoff_hz: float = CHATTER_HZ) -> float:
+    """Fraction of the power of x (mean removed, Hann window) above cutoff_hz."""
+    if len(x) < 4:
+        return math.nan
+    y = (x - np.mean(x)) * np.hanning(len(x))
+    power = np.abs(np.fft.rfft(y)) ** 2
+    power[1:len(x) - len(power) + 1] *= 2  # one-sided: every bin but DC (and Nyquist, for even length)
+    freq = np.fft.rfftfreq(len(x), dt)
+    total = float(power.sum())
+    return float(power[freq > cutoff_hz].sum() / total) if total > 0 else 0.0
+
+
+def total_variation_rate(x: np.ndarray, duration: float) -> float:
+    """Σ|Δx| per second."""
+    return float(np.abs(np.diff(x)).sum() / duration) if len(x) > 1 and duration > 0 else math.nan
+
+
+def _sliding_integral(t: np.ndarray, f: np.ndarray, span: float) -> tuple[np.ndarray, np.ndarray]:
+    """(∫_{t−span}^{t} f ds by the trapezoidal rule, mask of the samples with a full window)."""
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(t))])
+    start = np.searchsorted(t, t - span - 1e-9)  # first sample at or after t − span
+    return cum - cum[start], t - t[0] >= span - 1e-9
+
+
+def excitation(t: np.ndarray, x2_hat: np.ndarray, vartheta: float, span: float) -> tuple[np.ndarray, np.ndarray]:
+    """(λmin, λmax) of (1/span)∫_{t−span}^{t} φφᵀ ds, φ = [x̂2, tanh(ϑ x̂2)], at every sample; NaN before
+    t = span."""
+    lam_min, lam_max = np.full(len(t), math.nan), np.full(len(t), math.nan)
+    if len(t) < 2:
+        return lam_min, lam_max
+    phi1, phi2 = x2_hat, np.tanh(vartheta * x2_hat)
+    a, ok = _sliding_integral(t, phi1 * phi1, span)
+    b, _ = _sliding_integral(t, phi1 * phi2, span)
+    c, _ = _sliding_integral(t, phi2 * phi2, span)
+    a, b, c = a[ok] / span, b[ok] / span, c[ok] / span
+    top = (a + c) / 2 + np.hypot((a - c) / 2, b)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        bottom = np.where(top > 0, (a * c - b * b) / top, 0.0)  # det/λmax: no cancellation in the mean
+    lam_min[ok], lam_max[ok] = np.maximum(bottom, 0.0), top
+    return lam_min, lam_max
+
+
+def effective_window(window: tuple[float, float], stop_time: float) -> tuple[float, float]:
+    """The window clipped to the run; a run shorter than the window's start uses its second half."""
+    start, end = window
+    end = min(end, stop_time)
+    if start >= end:
+        start = stop_time / 2
+    return start, end
+
+
+def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float) -> dict[str, float | str]:
+    """The metrics of one run over its evaluation window (module docstring); also stores λmin(t)
+    and λmin/λmax as the series ``excitation`` and ``excitation_ratio``."""
+    w = effective_window(window, sig.stop_time)
+    m = window_mask(sig.t, w)
+    t = sig.t[m]
+    dt = float(np.median(np.diff(sig.t))) if len(sig.t) > 1 else math.nan
+    duration = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    s = sig.series
+    out: dict[str, float | str] = {"status": sig.status, "window_start": w[0], "window_end": w[1],
+                                   "rms_speed_error": rms(s["x2_error"][m])}
+    if sig.has("theta1_error"):
+        for k in ("theta1", "theta2"):
+            out[f"final_{k}_error"] = float(s[f"{k}_error"][-1]) if len(sig.t) else math.nan
+    if sig.closed_loop:
+        out["rms_tracking_error"] = rms(s["e1"][m])
+        out["mean_tracking_error"] = float(np.mean(s["e1"][m])) if m.any() else math.nan
+    u = s["u"][m]
+    out["max_abs_u"] = float(np.max(np.abs(u))) if len(u) else math.nan
+    out["peak_abs_u"] = float(np.max(np.abs(s["u"]))) if len(s["u"]) else math.nan
+    out["u_total_variation"] = total_variation_rate(u, duration)
+    out["speed_chattering_index"] = high_frequency_fraction(s["x2_hat"][m], dt)
+    out["speed_error_chattering_index"] = high_frequency_fraction(s["x2_error"][m], dt)
+    if sig.closed_loop:
+        out["control_chattering_index"] = high_frequency_fraction(u, dt)
+    out["chattering_index"] = out["control_chattering_index" if sig.closed_loop else "speed_chattering_index"]
+    lam_min, lam_max = excitation(sig.t, s["x2_hat"], sig.truth["vartheta"], excitation_span)
+    s["excitation"] = lam_min  # kept for the excitation figure
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s["excitation_ratio"] = np.where(lam_max > 0, lam_min / lam_max, np.nan)
+    sel = m & np.isfinite(lam_min)
+    out["excitation_lambda_min"] = float(np.median(lam_min[sel])) if sel.any() else math.nan
+    ratio = s["excitation_ratio"][sel]
+    out["excitation_ratio"] = float(np.median(ratio[np.isfinite(ratio)])) if np.isfinite(ratio).any() else math.nan
+    if sig.has("x3_error"):
+        out["rms_x3_error"] = rms(s["x3_error"][m])
+    if sig.has("accel_error"):
+        out["rms_accel_error"] = rms(s["accel_error"][m])
+    if sig.system == HYDRO:
+        out["max_abs_estimate"] = sig.extra["max_abs_estimate"]
+    return out
+
+
+RATIO_METRICS = ("rms_speed_error", "rms_x3_error", "rms_accel_error")
+
+
+def add_baseline_ratios(metrics: dict, baseline: dict, baseline_name: str) -> None:
+    """``<metric>_ratio``: this run's RMS error over the baseline run's (e.g. noisy / noise-free)."""
+    metrics["baseline"] = baseline_name
+    for key in RATIO_METRICS:
+        if key in metrics and key in baseline:
+            a, b = metrics[key], baseline[key]
+            metrics[f"{key}_ratio"] = a / b if b and math.isfinite(a) and math.isfinite(b) else math.nan
