@@ -208,14 +208,11 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--plot", metavar="FILE.png", help="write an overlay plot")
     c.set_defaults(func=_compare)
 
-    import importlib.util
+    from orchestrator import studies
 
-    if importlib.util.find_spec("orchestrator.studies"):  # TODO(issue 4): unconditional once it lands
-        from orchestrator import studies
-
-        st = sub.add_parser("study", help="run a paper study (or all) with figures, metrics and a report")
-        studies.add_arguments(st)
-        st.set_defaults(func=studies.command)
+    st = sub.add_parser("study", help="run a paper study (or all) with figures, metrics and a report")
+    studies.add_arguments(st)
+    st.set_defaults(func=studies.command)
 
     x = sub.add_parser("export-ssp", help="write a scenario as an SSP archive (SSP 1.0 + FMI 2.0 by default)")
     _export_options(x, "SSP archive (.ssp)")
