@@ -57,18 +57,19 @@ def pretty_unit(unit: str) -> str:
 def label(run: RunSignals, signal: str) -> tuple[str, str]:
     """(quantity, unit) of a signal of a run, for the axis label."""
     hydro_sm = run.system == HYDRO and run.family == SM
-    speed_hat = "ζ̂2" if hydro_sm else "x̂2"
+    speed_hat = r"\hat{\zeta}_2" if hydro_sm else r"\hat{x}_2"  # mathtext: combining accents render badly
     names = {
-        "x2_error": (f"{speed_hat} − x2", run.units["x2"]),
-        "theta1_error": ("θ̂1 − θ1", run.units.get("theta1_error", "")),
-        "theta2_error": ("θ̂2 − θ2", run.units.get("theta2_error", "")),
-        "speed": (f"x2, {speed_hat}", run.units["x2"]),
-        "e1": ("e1 = x1 − xd", run.units["x1"]),
-        "u": ("u", run.units["u"]),
-        "x3_error": ("x̂3 − x3", run.units.get("x3", "")),
-        "accel_error": ("ζ̂3 − ẋ2", run.units.get("x2_dot", "")),
-        "excitation": ("λmin((1/T)∫φφᵀ)", f"({pretty_unit(run.units['x2'])})², φ2 in 1"),
-        "excitation_ratio": ("λmin/λmax", ""),
+        "x2_error": (f"${speed_hat} - x_2$", run.units["x2"]),
+        "theta1_error": (r"$\hat{\theta}_1 - \theta_1$", run.units.get("theta1_error", "")),
+        "theta2_error": (r"$\hat{\theta}_2 - \theta_2$", run.units.get("theta2_error", "")),
+        "speed": (f"$x_2$, ${speed_hat}$", run.units["x2"]),
+        "e1": (r"$e_1 = x_1 - x_d$", run.units["x1"]),
+        "u": ("$u$", run.units["u"]),
+        "x3_error": (r"$\hat{x}_3 - x_3$", run.units.get("x3", "")),
+        "accel_error": (r"$\hat{\zeta}_3 - \dot{x}_2$", run.units.get("x2_dot", "")),
+        "excitation": (r"$\lambda_{min}((1/T)\int\varphi\varphi^T)$",
+                       f"({pretty_unit(run.units['x2'])})², φ2 in 1"),
+        "excitation_ratio": (r"$\lambda_{min}/\lambda_{max}$", ""),
     }
     return names[signal]
 
