@@ -6,6 +6,7 @@ Units follow the footnote's physical reading (a1 = A/m, a2 = 4EA/V_t, a3 = 4EC_q
 
 import sympy as sp
 
+from components import shared_parameters
 from components.core.declare import Component
 
 COMPONENT = c = Component(
@@ -15,9 +16,7 @@ COMPONENT = c = Component(
     stop_time=2.0,
 )
 u = c.input("u", "Pa/s", "Valve command (pressure rate)")
-a1 = c.parameter("a1", 1.0, "m2/kg", "Piston area over moving mass, A/m")
-a2 = c.parameter("a2", 1.0, "Pa/m", "Pressure stiffness, 4EA/V_t")
-a3 = c.parameter("a3", 1.0, "1/s", "Leakage coefficient, 4EC_qp/V_t")
+a1, a2, a3 = shared_parameters.hydraulics(c)
 theta1 = c.parameter("theta1", 0.01, "1/s", "Viscous friction coefficient")
 theta2 = c.parameter("theta2", 0.01, "m/s2", "Coulomb friction coefficient")
 vartheta = c.parameter("vartheta", 100.0, "s/m", "Steepness of the tanh model of Coulomb friction")

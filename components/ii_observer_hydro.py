@@ -7,6 +7,7 @@ Sampled like the pendulum observer: the measured x1 is extrapolated inside a ste
 
 import sympy as sp
 
+from components import shared_parameters
 from components.core.declare import Component
 from components.core.functions import lncosh
 
@@ -20,9 +21,7 @@ y = c.input("y", "m", "Measured displacement x1", extrapolate=True)
 u = c.input("u", "Pa/s", "Valve command")
 k1 = c.parameter("k1", 0.005, "1/s", "Observer gain k1")
 vartheta = c.parameter("vartheta", 100.0, "s/m", "Steepness of the tanh friction model")
-a1 = c.parameter("a1", 1.0, "m2/kg", "Piston area over moving mass, A/m")
-a2 = c.parameter("a2", 1.0, "Pa/m", "Pressure stiffness, 4EA/V_t")
-a3 = c.parameter("a3", 1.0, "1/s", "Leakage coefficient, 4EC_qp/V_t")
+a1, a2, a3 = shared_parameters.hydraulics(c)
 x2_hat_start = c.parameter("x2_hat_start", 0.0, "m/s", "Initial velocity estimate")
 x3_hat_start = c.parameter("x3_hat_start", 0.0, "Pa", "Initial pressure estimate")
 theta1_hat_start = c.parameter("theta1_hat_start", 0.0, "1/s", "Initial theta1 estimate")

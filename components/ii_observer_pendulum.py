@@ -9,6 +9,7 @@ measured increments and the 1 ms observer reproduces the continuous-time one
 
 import sympy as sp
 
+from components import shared_parameters
 from components.core.declare import Component
 from components.core.functions import lncosh
 
@@ -23,10 +24,7 @@ k1 = c.parameter("k1", 1.0, "N.m.s/rad", "Observer gain k1")
 gamma1 = c.parameter("gamma1", 1.0, "", "Adaptation gain for theta1")
 gamma2 = c.parameter("gamma2", 1.0, "", "Adaptation gain for theta2")
 vartheta = c.parameter("vartheta", 50.0, "s/rad", "Steepness of the tanh friction model")
-J = c.parameter("J", 0.7013, "kg.m2", "Link inertia")
-m = c.parameter("m", 22.4466, "kg", "Link mass")
-l_b = c.parameter("l_b", 0.0641, "m", "Distance from the joint to the centre of mass")
-g = c.parameter("g", 9.81, "m/s2", "Gravity acceleration")
+J, m, l_b, g = shared_parameters.link(c)
 x2_hat_start = c.parameter("x2_hat_start", 0.0, "rad/s", "Initial speed estimate")
 theta1_hat_start = c.parameter("theta1_hat_start", 0.0, "N.m.s/rad", "Initial theta1 estimate")
 theta2_hat_start = c.parameter("theta2_hat_start", 0.0, "N.m", "Initial theta2 estimate")

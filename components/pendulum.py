@@ -7,6 +7,7 @@ communication step by the error-controlled Dormand-Prince method.
 
 import sympy as sp
 
+from components import shared_parameters
 from components.core.declare import Component
 from components.core.functions import saturate
 
@@ -16,10 +17,7 @@ COMPONENT = c = Component(
     integrator="dopri5",
 )
 u = c.input("u", "N.m", "Torque command")
-J = c.parameter("J", 0.7013, "kg.m2", "Link inertia")
-m = c.parameter("m", 22.4466, "kg", "Link mass")
-l_b = c.parameter("l_b", 0.0641, "m", "Distance from the joint to the centre of mass")
-g = c.parameter("g", 9.81, "m/s2", "Gravity acceleration")
+J, m, l_b, g = shared_parameters.link(c)
 theta1 = c.parameter("theta1", 5.317, "N.m.s/rad", "Viscous friction coefficient")
 theta2 = c.parameter("theta2", 11.6403, "N.m", "Coulomb friction coefficient")
 vartheta = c.parameter("vartheta", 50.0, "s/rad", "Steepness of the tanh model of Coulomb friction")

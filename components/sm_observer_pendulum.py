@@ -11,6 +11,7 @@ experiment ran it at its 1 ms sample rate; chattering is part of the behaviour.
 
 import sympy as sp
 
+from components import shared_parameters
 from components.core.declare import Component
 from components.core.functions import fsign
 
@@ -27,10 +28,7 @@ theta1_bar = c.parameter("theta1_bar", 7.0, "1/s", "Prior of theta1/J")
 theta2_bar = c.parameter("theta2_bar", 15.0, "rad/s2", "Prior of theta2/J")
 gamma0 = c.parameter("gamma0", 1.0, "", "Initial adaptation gain, Gamma(0) = gamma0 I")
 vartheta = c.parameter("vartheta", 50.0, "s/rad", "Steepness of the tanh friction model")
-J = c.parameter("J", 0.7013, "kg.m2", "Link inertia")
-m = c.parameter("m", 22.4466, "kg", "Link mass")
-l_b = c.parameter("l_b", 0.0641, "m", "Distance from the joint to the centre of mass")
-g = c.parameter("g", 9.81, "m/s2", "Gravity acceleration")
+J, m, l_b, g = shared_parameters.link(c)
 x1_hat_start = c.parameter("x1_hat_start", 0.0, "rad", "Initial angle estimate")
 x2_hat_start = c.parameter("x2_hat_start", 0.0, "rad/s", "Initial speed estimate")
 

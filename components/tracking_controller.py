@@ -6,6 +6,7 @@ Static: computes, holds and outputs u at each sample, with x̂2 and θ̂ from ei
 
 import sympy as sp
 
+from components import shared_parameters
 from components.core.declare import Component
 
 COMPONENT = c = Component(
@@ -22,10 +23,7 @@ xd_ddot = c.input("xd_ddot", "rad/s2", "Reference acceleration")
 kp = c.parameter("kp", 1600.0, "1/s2", "Position gain")
 kv = c.parameter("kv", 1100.0, "1/s", "Speed gain")
 vartheta = c.parameter("vartheta", 330.0, "s/rad", "Steepness of the tanh friction model")
-J = c.parameter("J", 0.7013, "kg.m2", "Link inertia")
-m = c.parameter("m", 22.4466, "kg", "Link mass")
-l_b = c.parameter("l_b", 0.0641, "m", "Distance from the joint to the centre of mass")
-g = c.parameter("g", 9.81, "m/s2", "Gravity acceleration")
+J, m, l_b, g = shared_parameters.link(c)
 
 e1 = c.local("e1", y - xd, "rad", "Tracking error x1 - xd")
 c.output("u", theta1_hat * x2_hat + theta2_hat * sp.tanh(vartheta * x2_hat) + m * l_b * g * sp.sin(y)
