@@ -115,6 +115,8 @@ def load(path: Path) -> Scenario:
         raise UserError(f"{path}: no such scenario file") from None
     except OSError as exc:
         raise UserError(f"{path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise UserError(f"{path}: not a text file (a scenario is TOML; an SSP archive ends in .ssp)") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

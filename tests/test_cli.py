@@ -39,12 +39,15 @@ BASE = T1.read_text()
 def bad_inputs(tmp: Path) -> list[tuple[list, str]]:
     """(arguments, text the one-line message must contain)."""
     not_zip = write(tmp, "not a zip", "broken.fmu")
+    binary = tmp / "binary.toml"
+    binary.write_bytes(b"\x89MCAP0\r\n")
     fmi1 = tmp / "old.fmu"
     with zipfile.ZipFile(fmi1, "w") as zf:
         zf.writestr("modelDescription.xml", '<?xml version="1.0"?><fmiModelDescription fmiVersion="1.0" '
                     'modelName="Old" modelIdentifier="Old" guid="{x}"><ModelVariables/></fmiModelDescription>')
     return [
         ([tmp / "missing.toml"], "missing.toml: no such scenario file"),
+        ([binary], "binary.toml: not a text file"),
         ([write(tmp, BASE.replace('stop_time = 40.0', 'stop_time == 40.0'), "syntax.toml")],
          "syntax.toml: TOML syntax error"),
         ([write(tmp, BASE.replace('"source.u -> plant.u"', '"sourse.u -> plant.u"'), "inst.toml")],
