@@ -254,6 +254,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RunIncomplete as exc:
         print(f"frictwin: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:  # an output path that cannot be written, a full disk
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"frictwin: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("frictwin: interrupted", file=sys.stderr)
         return 130

@@ -248,6 +248,14 @@ def test_compare_logs_info_and_csv_export(tmp_path):
     assert float(lines[-1].split(",")[header.index("x2_hat")]) == log.topic("observer")["x2_hat"][-1]
 
 
+def test_an_output_that_cannot_be_written_is_a_user_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    proc = frictwin("run", T1, "-o", blocker / "sub" / "out.mcap", "--stop-time", "1")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().startswith(f"frictwin: error: {blocker}")
+
+
 @pytest.mark.parametrize("command", [["logs", "info", "nope.mcap"], ["compare", "nope.mcap", "nope2.mcap"]])
 def test_missing_logs_are_user_errors(command):
     proc = frictwin(*command)
