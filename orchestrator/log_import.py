@@ -27,8 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.errors import UserError
-from orchestrator.mcap_writer import BatchWriter
-from orchestrator.recording import RESULT_METADATA, schema
+from orchestrator.recording import LogFile
 from orchestrator.scenario import NS
 
 IMPORT_METADATA = "frictwin.import"
@@ -77,34 +76,17 @@ def write_log(path: Path, results: Results, models: dict[str, str] | None = None
             raise UserError(f"{path}: column {key!r} is not instance.variable")
         topics.setdefault(inst, []).append(var)
     units = units or {}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    part = path.with_name(path.name + ".part")
-    with open(part, "wb") as stream:
-        writer = BatchWriter(stream)
-        writer.start(library="frictwin")
-        channels = []
-        for inst, names in topics.items():
-            model = (models or {}).get(inst, inst)
-            signals = [_Signal(n, *units.get(f"{inst}.{n}", ("", ""))) for n in names]
-            sid = writer.register_schema(f"frictwin.{model}", "jsonschema", schema(inst, model, signals))
-            channels.append((writer.register_channel(f"/{inst}", "json", sid), [columns[f"{inst}.{n}"] for n in names],
-                             "{\"t\":%r," + ",".join(f"\"{n}\":%r" for n in names) + "}"))
-        writer.add_metadata(IMPORT_METADATA, results.metadata)
-        for start in range(0, len(times), _ROWS_PER_CHUNK):
-            stop = min(start + _ROWS_PER_CHUNK, len(times))
-            seconds = (times[start:stop] / NS).tolist()
-            payloads = []
-            for _, cols, template in channels:
-                rows = zip(seconds, *(c[start:stop].tolist() for c in cols), strict=True)
-                payloads.append([(template % row).encode() for row in rows])
-            writer.add_batch(times[start:stop], [cid for cid, _, _ in channels], payloads)
-        end = repr(float(times[-1] / NS)) if len(times) else "nan"
-        writer.add_metadata(RESULT_METADATA, {"status": status, "message": message, "samples": str(len(times)),
-                                              "end_time": end})
-        writer.finish()
-    part.replace(path)
-    return path
+    names = list(columns)
+    channels = [(inst, (models or {}).get(inst, inst),
+                 [_Signal(n, *units.get(f"{inst}.{n}", ("", ""))) for n in fields],
+                 [names.index(f"{inst}.{n}") for n in fields]) for inst, fields in topics.items()]
+    table = np.column_stack([columns[n] for n in names]) if names else np.empty((len(times), 0))
+    log = LogFile(Path(path), channels, {IMPORT_METADATA: results.metadata})
+    for start in range(0, len(times), _ROWS_PER_CHUNK):
+        log.write(times[start:start + _ROWS_PER_CHUNK], table[start:start + _ROWS_PER_CHUNK])
+    end = repr(float(times[-1] / NS)) if len(times) else "nan"
+    log.close({"status": status, "message": message, "samples": str(len(times)), "end_time": end})
+    return Path(path)
 
 
 def _stamps(seconds: np.ndarray, where: str) -> np.ndarray:

@@ -31,50 +31,76 @@ def schema(instance: str, model: str, signals) -> bytes:
                        "required": list(props)}).encode()
 
 
-class McapRecorder(Observer):
-    def __init__(self, path: Path) -> None:
+class LogFile:
+    """A frictwin log being written: ``OUT.mcap.part`` until ``close`` renames it.
+
+    ``channels`` are (instance, model, signals, columns): one topic per instance whose fields
+    are the signals, taken from those columns of the value rows handed to ``write``.
+    """
+
+    def __init__(self, path: Path, channels: list[tuple[str, str, list, list[int]]],
+                 metadata: dict[str, dict[str, str]], attachments: list[tuple[str, str, bytes]] = ()) -> None:
         self.path = Path(path)
         self.part = self.path.with_name(self.path.name + ".part")
-
-    def begin(self, info: RunInfo) -> None:
         self.part.parent.mkdir(parents=True, exist_ok=True)
         self.stream = open(self.part, "wb")
         self.writer = BatchWriter(self.stream)
         self.writer.start(library="frictwin")
-        signals = info.system.signals()
         self.channels = []
-        for instance, cols in info.columns.items():
-            model = info.system.slaves[instance].model
-            sid = self.writer.register_schema(f"frictwin.{model}", "jsonschema",
-                                              schema(instance, model, signals[instance]))
+        for instance, model, signals, columns in channels:
+            sid = self.writer.register_schema(f"frictwin.{model}", "jsonschema", schema(instance, model, signals))
             cid = self.writer.register_channel(f"/{instance}", "json", sid)
-            template = "{\"t\":%s," + ",".join(f"\"{name}\":%r" for name, _ in cols) + "}\n"
-            self.channels.append((cid, template, [slot for _, slot in cols]))
-        self.writer.add_metadata(RUN_METADATA, info.metadata)
-        s = info.scenario
-        name = s.path.name if s.path else f"{s.name}.toml"
-        self.writer.add_attachment(name=name, media_type="application/toml", data=s.text.encode())
+            template = "{\"t\":%s," + ",".join(f"\"{sig.name}\":%r" for sig in signals) + "}\n"
+            self.channels.append((cid, template, list(columns)))
+        for name, data in metadata.items():
+            self.writer.add_metadata(name, data)
+        for name, media_type, data in attachments:
+            self.writer.add_attachment(name=name, media_type=media_type, data=data)
         self.writer.flush()
 
-    def samples(self, times_ns: np.ndarray, values: np.ndarray) -> None:
-        """One chunk per batch, messages in time order, then flushed to the file.
-        Each channel's JSON is formatted in one operation; the time is formatted once per row."""
+    def write(self, times_ns: np.ndarray, values: np.ndarray) -> None:
+        """One chunk: the rows' messages in time order, then flushed to the file. Each channel's
+        JSON is formatted in one operation; the time is formatted once per row."""
         rows = len(times_ns)
+        if rows == 0:
+            return
         seconds = list(map(repr, (times_ns / 1e9).tolist()))
         payloads = []
-        for _, template, slots in self.channels:
-            table = np.empty((rows, 1 + len(slots)), dtype=object)
+        for _, template, columns in self.channels:
+            table = np.empty((rows, 1 + len(columns)), dtype=object)
             table[:, 0] = seconds
-            table[:, 1:] = values[:, slots]
+            table[:, 1:] = values[:, columns]
             text = (template * rows) % tuple(table.ravel())
             payloads.append(text.encode().split(b"\n")[:-1])
         self.writer.add_batch(times_ns, [cid for cid, _, _ in self.channels], payloads)
         self.writer.flush()
 
-    def end(self, result: Result) -> None:
-        self.writer.add_metadata(RESULT_METADATA, {
-            "status": result.status, "message": result.message, "samples": str(result.samples),
-            "end_time": repr(result.end_ns / 1e9), "wall_seconds": f"{result.wall_seconds:.3f}"})
+    def close(self, result: dict[str, str]) -> None:
+        """Add the result metadata, finish the file and give it its final name."""
+        self.writer.add_metadata(RESULT_METADATA, result)
         self.writer.finish()
         self.stream.close()
         self.part.replace(self.path)
+
+
+class McapRecorder(Observer):
+    """Records a run of the master (an observer)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+
+    def begin(self, info: RunInfo) -> None:
+        signals = info.system.signals()
+        channels = [(inst, info.system.slaves[inst].model, signals[inst], [slot for _, slot in cols])
+                    for inst, cols in info.columns.items()]
+        s = info.scenario
+        name = s.path.name if s.path else f"{s.name}.toml"
+        self.log = LogFile(self.path, channels, {RUN_METADATA: info.metadata},
+                           [(name, "application/toml", s.text.encode())])
+
+    def samples(self, times_ns: np.ndarray, values: np.ndarray) -> None:
+        self.log.write(times_ns, values)
+
+    def end(self, result: Result) -> None:
+        self.log.close({"status": result.status, "message": result.message, "samples": str(result.samples),
+                        "end_time": repr(result.end_ns / 1e9), "wall_seconds": f"{result.wall_seconds:.3f}"})
