@@ -25,12 +25,12 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from mcap.writer import Writer
 
-from orchestrator import scenario as sc
-from orchestrator.logs import read_log
-from orchestrator.master import run
+from orchestrator.cosim import scenario as sc
+from orchestrator.cosim.master import run
+from orchestrator.cosim.system import SET, System
+from orchestrator.logs.reader import read_log
+from orchestrator.logs.recorder import McapRecorder
 from orchestrator.paths import FMU_DIR, ROOT, SCENARIO_DIR
-from orchestrator.recording import McapRecorder
-from orchestrator.system import SET, System
 
 SCENARIO = SCENARIO_DIR / "t2-tracking-ii.toml"
 

@@ -41,9 +41,9 @@ class Progress:
 
 def run_scenario(path: Path, out: Path, overrides: dict, quiet: bool = False):
     """Load, override, run with recording and progress; returns the Result."""
-    from orchestrator import scenario as sc
-    from orchestrator.master import run
-    from orchestrator.recording import McapRecorder
+    from orchestrator.cosim import scenario as sc
+    from orchestrator.cosim.master import run
+    from orchestrator.logs.recorder import McapRecorder
 
     s = _load(path)
     sc.apply_overrides(s, **overrides)
@@ -53,10 +53,10 @@ def run_scenario(path: Path, out: Path, overrides: dict, quiet: bool = False):
 
 def _load(path: Path):
     """A scenario from a .toml file or an SSP archive (.ssp)."""
-    from orchestrator import scenario as sc
+    from orchestrator.cosim import scenario as sc
 
     if Path(path).suffix == ".ssp":
-        from orchestrator import ssp
+        from orchestrator.interop import ssp
 
         return ssp.load(path)
     return sc.load(path)
@@ -64,7 +64,7 @@ def _load(path: Path):
 
 def _exported(args: argparse.Namespace, suffix: str):
     """The scenario to export with the command line's overrides, and the checked output path."""
-    from orchestrator import scenario as sc
+    from orchestrator.cosim import scenario as sc
 
     out = Path(args.output)
     if out.suffix != suffix:
@@ -75,7 +75,7 @@ def _exported(args: argparse.Namespace, suffix: str):
 
 
 def _export_ssp(args: argparse.Namespace) -> int:
-    from orchestrator import ssp
+    from orchestrator.interop import ssp
 
     s, out = _exported(args, ".ssp")
     fmi = args.fmi or (3 if args.ssp_version == "2.0" else 2)
@@ -86,7 +86,7 @@ def _export_ssp(args: argparse.Namespace) -> int:
 
 
 def _export_fmu(args: argparse.Namespace) -> int:
-    from orchestrator.container import export_fmu
+    from orchestrator.interop.container import export_fmu
 
     s, out = _exported(args, ".fmu")
     print(f"{export_fmu(s, out)}: FMI 2.0 co-simulation FMU, {len(s.instances)} nested FMUs")
@@ -94,7 +94,7 @@ def _export_fmu(args: argparse.Namespace) -> int:
 
 
 def _logs_import(args: argparse.Namespace) -> int:
-    from orchestrator.log_import import read_results, write_log
+    from orchestrator.logs.importers import read_results, write_log
 
     out = Path(args.output)
     if out.suffix != ".mcap":
@@ -131,8 +131,8 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from orchestrator import compare as cmp
-    from orchestrator.logs import read_log
+    from orchestrator.logs import compare as cmp
+    from orchestrator.logs.reader import read_log
 
     a, b = read_log(Path(args.a)), read_log(Path(args.b))
     diffs = cmp.compare(a, b, args.signals, rtol=args.rtol, atol=args.atol)
@@ -149,14 +149,14 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _logs_info(args: argparse.Namespace) -> int:
-    from orchestrator.logs import info, read_log
+    from orchestrator.logs.reader import info, read_log
 
     print(info(read_log(Path(args.file))))
     return 0
 
 
 def _logs_export(args: argparse.Namespace) -> int:
-    from orchestrator.logs import export_csv, read_log
+    from orchestrator.logs.reader import export_csv, read_log
 
     for path in export_csv(read_log(Path(args.file)), Path(args.csv)):
         print(path)
@@ -208,7 +208,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--plot", metavar="FILE.png", help="write an overlay plot")
     c.set_defaults(func=_compare)
 
-    from orchestrator import studies
+    from orchestrator.studies import runner as studies
 
     st = sub.add_parser("study", help="run a paper study (or all) with figures, metrics and a report")
     studies.add_arguments(st)

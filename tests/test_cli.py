@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from orchestrator.logs import read_log
+from orchestrator.logs.reader import read_log
 from orchestrator.paths import FMU_DIR, ROOT, SCENARIO_DIR
 
 T1 = SCENARIO_DIR / "t1-sine-ii.toml"
@@ -188,9 +188,9 @@ def test_a_killed_run_loses_at_most_one_second(tmp_path):
 
 
 def test_every_simulated_second_is_on_disk_before_the_next(tmp_path):
-    from orchestrator import scenario as sc
-    from orchestrator.master import Observer, run
-    from orchestrator.recording import McapRecorder
+    from orchestrator.cosim import scenario as sc
+    from orchestrator.cosim.master import Observer, run
+    from orchestrator.logs.recorder import McapRecorder
 
     out = tmp_path / "t1.mcap"
     seen = []

@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator import compare as cmp
-from orchestrator import engines, ssp
-from orchestrator import scenario as sc
-from orchestrator.logs import read_log
-from orchestrator.master import AFTER_STEP, run
+from orchestrator.cosim import scenario as sc
+from orchestrator.cosim.master import AFTER_STEP, run
+from orchestrator.interop import engines, ssp
+from orchestrator.logs import compare as cmp
+from orchestrator.logs.reader import read_log
+from orchestrator.logs.recorder import McapRecorder
 from orchestrator.paths import ROOT, SCENARIO_DIR
-from orchestrator.recording import McapRecorder
 
 SMOOTH = ["t1-sine-ii", "hydro-1-ii"]
 SM = "t1-sine-sm-good-prior"

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from lxml import etree
 
-from orchestrator import scenario as sc
-from orchestrator import ssp
+from orchestrator.cosim import scenario as sc
+from orchestrator.cosim.master import Observer, run
 from orchestrator.errors import UserError
-from orchestrator.master import Observer, run
+from orchestrator.interop import ssp
 from orchestrator.paths import FMU_DIR, ROOT, SCENARIO_DIR
 
 T1 = SCENARIO_DIR / "t1-sine-ii.toml"
@@ -173,7 +173,7 @@ def test_a_foreign_archive_with_bindings_and_a_linear_transformation(tmp_path):
 def test_frictwin_run_takes_an_ssp_archive_and_attaches_it_as_a_scenario(tmp_path):
     import tomllib
 
-    from orchestrator.logs import read_log
+    from orchestrator.logs.reader import read_log
 
     archive = ssp.export(short(T1, seconds=1.0), tmp_path / "t1.ssp")
     proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", archive, "-o", tmp_path / "t1.mcap",
@@ -238,7 +238,7 @@ def test_the_system_as_one_fmu_validates_and_matches_the_master(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "export-fmu", T2, "-o", tmp_path / "t2.fmu",
                            "--stop-time", "3"], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
-    from orchestrator.container import export_fmu
+    from orchestrator.interop.container import export_fmu
 
     fmu = export_fmu(s, tmp_path / "t2-reversed.fmu")
     assert validate_fmu(str(fmu)) == []

@@ -1,7 +1,7 @@
 """The paper's studies, shortened: every study runs from the command line, writes its logs,
 metrics, report and figures, and its qualitative findings are asserted from the logs.
 
-The logs are decoded here with mcap's own reader (not orchestrator.logs), and the metrics are
+The logs are decoded here with mcap's own reader (not orchestrator.logs.reader), and the metrics are
 recomputed from them with independent code (two-sided FFT, direct eigenvalues).
 """
 
@@ -19,8 +19,9 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from orchestrator import cli, studies
+from orchestrator import cli
 from orchestrator.paths import ROOT, SCENARIO_DIR, STUDY_DIR
+from orchestrator.studies import runner as studies
 
 SHORT = 10.0  # seconds: every run capped at this (the hydro runs last 2 s anyway)
 TRUE_THETA = {"Pendulum": (5.317, 11.6403), "HydroMechanical": (0.01, 0.01)}  # paper Table 1, Sec. 6.2
@@ -195,7 +196,7 @@ def test_metrics_match_a_direct_recomputation_from_the_log(results, study, run):
 
 
 def test_excitation_is_the_smallest_eigenvalue_of_the_windowed_regressor_gram():
-    from orchestrator.metrics import excitation
+    from orchestrator.studies.metrics import excitation
 
     t = np.arange(0.0, 6.0, 1e-3)
     x2 = 2.0 * np.sin(5 * t) + 0.3 * np.sin(13 * t)

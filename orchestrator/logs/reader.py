@@ -22,7 +22,7 @@ from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from orchestrator.errors import UserError
-from orchestrator.recording import RESULT_METADATA, RUN_METADATA
+from orchestrator.logs.recorder import RESULT_METADATA, RUN_METADATA
 
 MAGIC = b"\x89MCAP0\r\n"
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel, sequence, log time, publish time

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.log_import import Results
-from orchestrator.scenario import NS
-from orchestrator.ssp import read
+from orchestrator.cosim.scenario import NS
+from orchestrator.interop.ssp import read
+from orchestrator.logs.importers import Results
 
 
 def run(ssp_path: Path, stop_time: float | None = None) -> Results:

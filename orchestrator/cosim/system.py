@@ -15,10 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from orchestrator.cosim.scenario import Connection, Scenario
+from orchestrator.cosim.slaves import PythonSlave, Slave, open_fmu
 from orchestrator.errors import UserError
 from orchestrator.paths import FMU_DIR
-from orchestrator.scenario import Connection, Scenario
-from orchestrator.slaves import PythonSlave, Slave, open_fmu
 
 GET, SET = "get", "set"
 

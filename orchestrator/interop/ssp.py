@@ -27,9 +27,9 @@ from pathlib import Path
 
 from lxml import etree
 
+from orchestrator.cosim.scenario import NS, Scenario, from_dict
 from orchestrator.errors import UserError
 from orchestrator.paths import FMU_DIR
-from orchestrator.scenario import NS, Scenario, from_dict
 
 SSD, SSC, SSV = (f"http://ssp-standard.org/SSP1/SystemStructure{n}" for n in
                  ("Description", "Common", "ParameterValues"))

@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from orchestrator.cosim.scenario import NS
 from orchestrator.errors import UserError
-from orchestrator.recording import LogFile
-from orchestrator.scenario import NS
+from orchestrator.logs.recorder import LogFile
 
 IMPORT_METADATA = "frictwin.import"
 FORMATS = ("columns", "fmpy-ssp", "libcosim", "ecos")

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from orchestrator.errors import UserError
-from orchestrator.figures import SIGNALS, FigureSpec, Panel, excitation_spec
 from orchestrator.paths import SCENARIO_DIR, STUDY_DIR
+from orchestrator.studies.figures import SIGNALS, FigureSpec, Panel, excitation_spec
 
 ORDER = ("t1-sine", "t1-square", "t2-tracking", "t2-rich", "hydro-1", "hydro-2")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
@@ -105,7 +105,7 @@ def load_study(spec: str | Path) -> Study:
 
 
 def _study(data: dict, path: Path) -> Study:
-    from orchestrator import scenario as sc
+    from orchestrator.cosim import scenario as sc
 
     _keys(data, {"name", "title", "paper", "paper_findings", "window", "excitation_window", "runs", "figures"},
           "top level")

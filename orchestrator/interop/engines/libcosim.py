@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.log_import import Results
-from orchestrator.scenario import NS
-from orchestrator.ssp import read
+from orchestrator.cosim.scenario import NS
+from orchestrator.interop.ssp import read
+from orchestrator.logs.importers import Results
 
 
 def _samples(observer, slave: int, vr: int, count: int) -> tuple[np.ndarray, np.ndarray]:

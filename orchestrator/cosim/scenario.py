@@ -3,7 +3,7 @@
 A scenario names instances (an FMU by model name or path, or a component's Python
 implementation), parameter values, connections, the step, the stop time, the coupling,
 noise injections and what to record. See the README for the format. Names are checked
-against model descriptions later, in ``orchestrator.system``.
+against model descriptions later, in ``orchestrator.cosim.system``.
 """
 
 from __future__ import annotations

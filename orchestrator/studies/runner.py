@@ -1,8 +1,8 @@
 """The paper's studies from one command: ``frictwin study NAME|all|FILE.toml [-o DIR]``.
 
-A study (``data/studies/<name>.toml``, see ``orchestrator.study_definitions``) lists runs
+A study (``data/studies/<name>.toml``, see ``orchestrator.studies.definitions``) lists runs
 and figures. Every run is co-simulated into ``DIR/<study>/<run>.mcap``; its metrics are
-computed from the log it wrote (``orchestrator.metrics``); then the figures, ``metrics.json``
+computed from the log it wrote (``orchestrator.studies.metrics``); then the figures, ``metrics.json``
 and ``report.md`` are written, and for ``all`` the summary table ``DIR/summary.md``.
 Independent runs and figures are spread over ``--jobs`` worker processes. A run that
 diverges keeps its log and is reported as diverged: a finding, not a failure. Exit code 1
@@ -25,24 +25,25 @@ from typing import TYPE_CHECKING
 from tqdm import tqdm
 
 from orchestrator.errors import UserError
-from orchestrator.figures import FigureSpec
 from orchestrator.paths import ROOT
-from orchestrator.study_definitions import ORDER, RunDef, Study, load_study, names
+from orchestrator.studies.definitions import ORDER, RunDef, Study, load_study, names
+from orchestrator.studies.figures import FigureSpec
 
 __all__ = ["ORDER", "RunDef", "Study", "add_arguments", "command", "load_study", "names", "run_studies", "simulate"]
 
 if TYPE_CHECKING:
-    from orchestrator.metrics import RunSignals
+    from orchestrator.studies.metrics import RunSignals
 
 
 # ---------------------------------------------------------------- work done in the worker processes
 
 def simulate(run: RunDef, mcap: Path, span: float, stop_cap: float | None = None) -> tuple[dict, RunSignals]:
     """Co-simulate one run into its log, read the log back, compute its metrics: (metrics, signals)."""
-    from orchestrator import metrics, scenario
-    from orchestrator.logs import read_log
-    from orchestrator.master import run as run_master
-    from orchestrator.recording import McapRecorder
+    from orchestrator.cosim import scenario
+    from orchestrator.cosim.master import run as run_master
+    from orchestrator.logs.reader import read_log
+    from orchestrator.logs.recorder import McapRecorder
+    from orchestrator.studies import metrics
 
     s = scenario.load(run.scenario)
     stop = run.stop_time if run.stop_time is not None else s.stop_ns / scenario.NS
@@ -59,7 +60,7 @@ def simulate(run: RunDef, mcap: Path, span: float, stop_cap: float | None = None
 
 def draw(spec: FigureSpec, runs: dict[str, RunSignals], directory: Path) -> Path:
     """Render one figure (in a worker)."""
-    from orchestrator.figures import render
+    from orchestrator.studies.figures import render
 
     return render(spec, runs, directory)
 
@@ -88,7 +89,7 @@ def _needed(spec: FigureSpec) -> set[str]:
 
 
 def _cost(run: RunDef) -> float:
-    from orchestrator import scenario
+    from orchestrator.cosim import scenario
 
     s = scenario.load(run.scenario)
     stop = run.stop_time if run.stop_time is not None else s.stop_ns / scenario.NS
@@ -139,8 +140,8 @@ def run_studies(studies: list[Study], out: Path, jobs: int = 2, stop_cap: float 
     finally:
         bar.close()
     pool.shutdown()
-    from orchestrator import metrics as mt
-    from orchestrator.report import write_metrics, write_report
+    from orchestrator.studies import metrics as mt
+    from orchestrator.studies.report import write_metrics, write_report
 
     report: dict[str, dict[str, dict]] = {}
     for st in studies:
@@ -169,7 +170,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def command(args: argparse.Namespace) -> int:
     """``frictwin study``: run, report, print the summary; the exit code."""
-    from orchestrator.report import summary_table
+    from orchestrator.studies.report import summary_table
 
     if args.jobs < 1:
         raise UserError(f"--jobs: expected at least 1, got {args.jobs}")

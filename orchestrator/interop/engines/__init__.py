@@ -18,8 +18,8 @@ from __future__ import annotations
 import importlib
 from pathlib import Path
 
-from orchestrator.log_import import Results, write_log
-from orchestrator.master import AFTER_STEP, AFTER_TRANSFER
+from orchestrator.cosim.master import AFTER_STEP, AFTER_TRANSFER
+from orchestrator.logs.importers import Results, write_log
 
 ENGINES = {"fmpy": "fmpy_ssp", "libcosim": "libcosim", "ecos": "ecos"}
 SAMPLE = {"fmpy": AFTER_STEP, "libcosim": AFTER_STEP, "ecos": AFTER_TRANSFER}  # our master's equivalent
@@ -37,7 +37,7 @@ def missing(engine: str) -> str | None:
 
 def run(engine: str, ssp_path: Path, stop_time: float | None = None) -> Results:
     """Run an SSP archive in ``engine`` (one of ``ENGINES``) up to ``stop_time`` (default: the SSD's)."""
-    module = importlib.import_module(f"orchestrator.engines.{ENGINES[engine]}")
+    module = importlib.import_module(f"orchestrator.interop.engines.{ENGINES[engine]}")
     results = module.run(Path(ssp_path), stop_time)
     results.metadata.setdefault("engine", engine)
     results.metadata.setdefault("ssp", str(ssp_path))
@@ -46,7 +46,7 @@ def run(engine: str, ssp_path: Path, stop_time: float | None = None) -> Results:
 
 def to_log(results: Results, path: Path, ssp_path: Path) -> Path:
     """Write an engine's results as an MCAP log, topics named after the SSD's components."""
-    from orchestrator.ssp import read
+    from orchestrator.interop.ssp import read
 
     system = read(ssp_path)
     return write_log(path, results, models={i: Path(src).stem for i, src in system.components.items()})

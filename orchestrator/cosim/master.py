@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from orchestrator.cosim.scenario import NS, Scenario
+from orchestrator.cosim.slaves import OK_STATUS, SlaveError
+from orchestrator.cosim.system import SET, System
 from orchestrator.errors import UserError
-from orchestrator.scenario import NS, Scenario
-from orchestrator.slaves import OK_STATUS, SlaveError
-from orchestrator.system import SET, System
 
 COMPLETED, DIVERGED, ERROR, INTERRUPTED = "completed", "diverged", "error", "interrupted"
 AFTER_STEP, AFTER_TRANSFER = "after_step", "after_transfer"  # where a Jacobi sample is taken

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.master import Observer, Result, RunInfo
-from orchestrator.mcap_writer import BatchWriter
+from orchestrator.cosim.master import Observer, Result, RunInfo
+from orchestrator.logs.mcap_writer import BatchWriter
 
 RUN_METADATA, RESULT_METADATA = "frictwin.run", "frictwin.result"
 

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import attrs
 
+from orchestrator.cosim.scenario import NS, Scenario
 from orchestrator.errors import UserError
-from orchestrator.scenario import NS, Scenario
-from orchestrator.ssp import fmu_file
+from orchestrator.interop.ssp import fmu_file
 
 
 def _number(value: float | int, integer: bool) -> str:
@@ -30,7 +30,7 @@ def _number(value: float | int, integer: bool) -> str:
 def _causal_order(scenario: Scenario) -> list:
     """The connections in the order of the direct feedthrough (the runtime transfers them one by
     one in the given order after each step, so this order makes it match our ``ordered`` coupling)."""
-    from orchestrator.system import SET, System
+    from orchestrator.cosim.system import SET, System
 
     system = System(scenario)
     try:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.errors import UserError
-from orchestrator.logs import Log
+from orchestrator.logs.reader import Log
 
 
 @dataclass

@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from orchestrator.metrics import HYDRO, II, SM, RunSignals  # noqa: E402
+from orchestrator.studies.metrics import HYDRO, II, SM, RunSignals  # noqa: E402
 
 COLOURS = {II: "#1f77b4", SM: "#d62728"}
 FAMILY = {II: "I&I", SM: "SM"}

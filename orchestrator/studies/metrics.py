@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from orchestrator.logs import Log
+from orchestrator.logs.reader import Log
 
 CHATTER_HZ = 50.0
 PENDULUM, HYDRO = "pendulum", "hydro"
