@@ -273,6 +273,7 @@ class PythonSlave(Slave):
     def __init__(self, name: str, model: str, where: str) -> None:
         from components import load
         from components.core.codegen import generate
+        from components.core.stepper import Stepper
 
         super().__init__(name)
         try:
@@ -283,7 +284,7 @@ class PythonSlave(Slave):
         self.model = model
         self.path = f"components ({model})"
         self.token = gen.token
-        self.stepper_ = component.stepper(name)
+        self.stepper_ = Stepper(component, name)
         for v in component.variables:
             deps = [d.name for d in gen.dependencies(v)] if v.causality == "output" else None
             self.variables[v.name] = VarInfo(v.name, v.vr, v.causality, "integer" if v.integer else "real",
