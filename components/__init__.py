@@ -1,7 +1,7 @@
 """frictwin components: every model of the paper, declared once (see components/core/).
 
 Each module in this package that binds ``COMPONENT`` is a model; adding a model is adding
-a module.
+a module. ``stepper("Pendulum", "plant")`` is a Python instance of one.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from components.core.declare import Component
+    from components.core.stepper import Stepper
 
 
 @cache
@@ -37,3 +38,10 @@ def load(name: str) -> Component:
     if name not in components:
         raise KeyError(f"unknown model {name!r}; known: {', '.join(components)}")
     return components[name]
+
+
+def stepper(model: str, name: str = "instance") -> Stepper:
+    """A new Python instance of the model (components/core/stepper.py)."""
+    from components.core.stepper import Stepper
+
+    return Stepper(load(model), name)

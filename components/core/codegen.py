@@ -10,15 +10,16 @@ from __future__ import annotations
 import hashlib
 import re
 from dataclasses import dataclass
-from functools import cache, cached_property
+from functools import cache, cached_property, partial
 
 import sympy as sp
 
 from components.core.declare import DEFAULT_TOLERANCE, Component, Variable
+from components.core.fmi import VariableKind
 from components.core.printers import to_c, to_python
 
-INTEGRATOR_CODES = {"none": 0, "dopri5": 1, "euler": 2}
-KIND_CODES = {"input": "i", "output": "o", "local": "l", "independent": "x"}
+KINDS = {"input": VariableKind.INPUT, "output": VariableKind.OUTPUT, "local": VariableKind.LOCAL,
+         "independent": VariableKind.TIME}
 
 
 def _ref(name: str) -> sp.Symbol:
@@ -27,25 +28,30 @@ def _ref(name: str) -> sp.Symbol:
 
 @dataclass(frozen=True)
 class Layout:
-    """Where every value lives in the value array ``v``."""
+    """Where every value lives in the value array ``v``: the variables (index = value
+    reference), then the internal slots."""
 
     n_variables: int
     n_extrapolated: int
 
     @property
     def hprop(self) -> int:
+        """Step size the integrator proposes for the next step."""
         return self.n_variables
 
     @property
     def tolerance(self) -> int:
+        """Local error tolerance."""
         return self.n_variables + 1
 
     @property
     def have_prev(self) -> int:
+        """1 once the extrapolated inputs have a previous sample."""
         return self.n_variables + 2
 
     @property
     def t_prev(self) -> int:
+        """Time of that sample."""
         return self.n_variables + 3
 
     @property
@@ -79,10 +85,10 @@ class Generated:
 
     # -- structure ---------------------------------------------------------------------
 
-    def kind(self, var: Variable) -> str:
+    def kind(self, var: Variable) -> VariableKind:
         if var.causality == "parameter":
-            return "f" if var in self.fixed_parameters else "t"
-        return KIND_CODES[var.causality]
+            return VariableKind.FIXED if var in self.fixed_parameters else VariableKind.TUNABLE
+        return KINDS[var.causality]
 
     @cached_property
     def fixed_parameters(self) -> list[Variable]:
@@ -185,36 +191,80 @@ class Generated:
         h = hashlib.sha256(text.encode()).hexdigest()
         return f"{{{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}}}"
 
+    @cached_property
+    def c_names(self) -> dict[str, str]:
+        """The C spelling of each array element the equations use: ``v[3]`` -> ``v[VR_J]``."""
+        names = {f"v[{i}]": f"v[{name}]" for name, i, _ in self._c_variables() + self._c_slots()}
+        for i, v in enumerate(self.states):
+            names[f"x[{i}]"], names[f"dx[{i}]"] = f"x[X_{_c_id(v.name)}]", f"dx[X_{_c_id(v.name)}]"
+        return names
+
+    def _c_variables(self) -> list[tuple[str, int, str]]:
+        """(C name, index in v, comment) of every variable."""
+        return [(f"VR_{_c_id(v.name)}", v.vr, "") for v in self.c.variables]
+
+    def _c_slots(self) -> list[tuple[str, int, str]]:
+        """(C name, index in v, comment) of every internal slot."""
+        lay = self.layout
+        rows = []
+        for name in ("hprop", "tolerance", "have_prev", "t_prev", "extrap"):
+            doc = getattr(Layout, name).__doc__.rstrip(".")
+            rows.append((f"SLOT_{name.upper()}", getattr(lay, name), doc[0].lower() + doc[1:]))
+        for i, v in enumerate(self.extrapolated):
+            rows += [(f"PREV_{_c_id(v.name)}", lay.extrap + 2 * i, f"{v.name}: previous sample"),
+                     (f"SLOPE_{_c_id(v.name)}", lay.extrap + 2 * i + 1, f"{v.name}: slope")]
+        return rows
+
     def c_source(self) -> str:
-        c, lay = self.c, self.layout
-        rows = ",\n".join(f'    {{"{v.name}", \'{self.kind(v)}\', {int(v.integer)}}}' for v in c.variables)
-        states = ", ".join(str(v.vr) for v in self.states)
-        extrap = ", ".join(str(v.vr) for v in self.extrapolated)
-        starts = "\n".join(f"    v[{v.vr}] = {float(v.start)!r};" for v in c.variables
-                           if v.start is not None)
-        parts = [
+        """model.c: the equations and the FwModel descriptor the runtime (fw_runtime.h) steps."""
+        c = self.c
+        enums = [_c_enum("value references: the index of each variable in v[]", self._c_variables(),
+                         ("N_VARIABLES", len(c.variables))),
+                 _c_enum("internal slots, after the variables", self._c_slots(),
+                         ("N_VALUES", self.layout.n_values))]
+        tables = [f'    [VR_{_c_id(v.name)}] = {{.name = "{v.name}", .kind = FW_KIND_{self.kind(v).name}'
+                  f'{", .integer = 1" if v.integer else ""}}},' for v in c.variables]
+        tables = ["static const FwVariable variables[N_VARIABLES] = {", *tables, "};"]
+        if self.states:
+            enums.append(_c_enum("continuous states: the index of each in x[] and dx[]",
+                                 [(f"X_{_c_id(v.name)}", i, "") for i, v in enumerate(self.states)],
+                                 ("N_STATES", len(self.states))))
+            tables.append(f"static const unsigned states[N_STATES] = {{{_c_vrs(self.states)}}};")
+        if self.extrapolated:
+            tables.append(f"static const unsigned extrapolated[] = {{{_c_vrs(self.extrapolated)}}};")
+        starts = [f"    v[VR_{_c_id(v.name)}] = {float(v.start)!r};" for v in c.variables if v.start is not None]
+        function = partial(_c_function, names=self.c_names)
+        return "\n".join([
             f"/* {c.name}: generated by frictwin from its declaration. Do not edit. */",
             '#include <math.h>\n#include "fw_runtime.h"\n',
-            f"static const FwVariable variables[] = {{\n{rows}\n}};",
-            f"static const unsigned states[] = {{{states or '0'}}};",
-            f"static const unsigned extrapolated[] = {{{extrap or '0'}}};\n",
-            f"static void start_values(double *v) {{\n{starts or '    (void)v;'}\n}}\n",
-            _c_function("static void outputs(double *v, double t)", self.outputs, ["v", "t"]),
-            _c_function("static void initialize(double *v, double t)", self.initialize,
-                        ["v", "t"], tail="    outputs(v, t);"),
-            _c_function("static void derivatives(const double *v, double t0, double s, "
-                        "const double *x, double *dx)", self.derivatives, ["v", "t0", "s", "x", "dx"]),
-            _c_function("static void update(double *v, double t)", self.update, ["v", "t"]),
+            *enums,
+            *tables, "",
+            "static void start_values(double *v) {", *(starts or ["    (void)v;"]), "}", "",
+            function("static void outputs(double *v, double t)", self.outputs, ["v", "t"]),
+            function("static void initialize(double *v, double t)", self.initialize, ["v", "t"],
+                     tail="    outputs(v, t);"),
+            function("static void derivatives(const double *v, double t0, double s, const double *x, double *dx)",
+                     self.derivatives, ["v", "t0", "s", "x", "dx"]),
+            function("static void update(double *v, double t)", self.update, ["v", "t"]),
             "FW_HIDDEN const FwModel fw_model = {",
-            f'    "{c.name}", "{self.token}", {len(c.variables)}, {lay.n_values}, variables,',
-            f"    {len(self.states)}, {'states' if self.states else 'NULL'},"
-            f" {len(self.extrapolated)}, {'extrapolated' if self.extrapolated else 'NULL'},",
-            f"    {INTEGRATOR_CODES[c.integrator]}, {DEFAULT_TOLERANCE!r},",
-            f"    0, {lay.hprop}, {lay.tolerance}, {lay.have_prev}, {lay.t_prev}, {lay.extrap},",
-            "    start_values, initialize, derivatives, outputs, update",
+            *(f"    .{key} = {value}," for key, value in self._c_descriptor().items()),
             "};",
-        ]
-        return "\n".join(parts) + "\n"
+        ]) + "\n"
+
+    def _c_descriptor(self) -> dict[str, str]:
+        c, states, extrapolated = self.c, self.states, self.extrapolated
+        return {
+            "name": f'"{c.name}"', "token": f'"{self.token}"',
+            "n_variables": "N_VARIABLES", "n_values": "N_VALUES", "variables": "variables",
+            "n_states": "N_STATES" if states else "0", "states": "states" if states else "NULL",
+            "n_extrapolated": str(len(extrapolated)),
+            "extrapolated": "extrapolated" if extrapolated else "NULL",
+            "integrator": f"FW_INTEGRATOR_{c.integrator.upper()}",
+            "default_tolerance": repr(DEFAULT_TOLERANCE),
+            "slot_time": "VR_time", "slot_hprop": "SLOT_HPROP", "slot_tolerance": "SLOT_TOLERANCE",
+            "slot_have_prev": "SLOT_HAVE_PREV", "slot_t_prev": "SLOT_T_PREV", "slot_extrap": "SLOT_EXTRAP",
+            **{f: f for f in ("start_values", "initialize", "derivatives", "outputs", "update")},
+        }
 
     def python_source(self) -> str:
         c = self.c
@@ -233,9 +283,24 @@ class Generated:
         ]) + "\n"
 
 
-def _c_function(signature: str, block: Block, args: list[str], tail: str = "") -> str:
-    body = [f"    const double {s} = {to_c(e)};" for s, e in block.temporaries]
-    body += [f"    {target} = {to_c(e)};" for target, e in block.assignments]
+def _c_id(name: str) -> str:
+    return re.sub(r"\W", "_", name)
+
+
+def _c_vrs(variables: list[Variable]) -> str:
+    return ", ".join(f"VR_{_c_id(v.name)}" for v in variables)
+
+
+def _c_enum(comment: str, rows: list[tuple[str, int, str]], count: tuple[str, int]) -> str:
+    """An enum of named indices (comments aligned), closed by the count."""
+    width = max(len(f"{name} = {i},") for name, i, _ in rows)
+    lines = [f"    {f'{name} = {i},':<{width}} /* {doc} */" if doc else f"    {name} = {i}," for name, i, doc in rows]
+    return "\n".join([f"/* {comment} */", "enum {", *lines, f"    {count[0]} = {count[1]}", "};", ""])
+
+
+def _c_function(signature: str, block: Block, args: list[str], names: dict[str, str], tail: str = "") -> str:
+    body = [f"    const double {s} = {to_c(e, names)};" for s, e in block.temporaries]
+    body += [f"    {names.get(target, target)} = {to_c(e, names)};" for target, e in block.assignments]
     used = "\n".join(body + [tail])
     voids = [f"    (void){a};" for a in args if not _uses(used, a)]
     return "\n".join([signature + " {"] + voids + body + ([tail] if tail else []) + ["}", ""])

@@ -2,7 +2,7 @@
 
 A model module builds a :class:`Component` and binds it to ``COMPONENT``. Everything else
 (the Python stepper, the generated C, the modelDescription, the README tables) is derived
-from it.
+from it; this module imports nothing from those.
 """
 
 from __future__ import annotations
@@ -108,12 +108,6 @@ class Component:
     def next(self, state: sp.Symbol, expr: sp.Expr) -> None:
         """Set the value a discrete state takes at the end of every step."""
         self._state(state).update = sp.sympify(expr)
-
-    def stepper(self, name: str = "instance"):
-        """A new Python instance of this component (see components/core/stepper.py)."""
-        from components.core.stepper import Stepper
-
-        return Stepper(self, name)
 
     # -- queries -----------------------------------------------------------------------
 

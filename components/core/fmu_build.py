@@ -12,6 +12,7 @@ import hashlib
 import subprocess
 import tempfile
 import zipfile
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,12 +24,15 @@ from components import all_components
 from components.core import model_description
 from components.core.codegen import generate
 from components.core.declare import Component
+from components.core.fmi import c_header
 from components.core.version import package_version
 
 #: no fused multiply-add: the binaries must round exactly as the Python stepper does
 C_FLAGS = "-O2 -ffp-contract=off"
 RUNTIME_FILES = {2: ["fw_runtime.h", "fw_runtime.c", "fw_fmi2.c"],
                  3: ["fw_runtime.h", "fw_runtime.c", "fw_fmi3.c"]}
+#: generated next to the runtime: the tables it shares with the Python stepper
+TABLES_HEADER = "fw_fmi.h"
 VERSIONS = (2, 3)
 
 
@@ -57,6 +61,7 @@ def stage(component: Component, fmi: int, directory: Path) -> list[str]:
     compiled = [f for f in RUNTIME_FILES[fmi] if f.endswith(".c")] + ["model.c"]
     for name in RUNTIME_FILES[fmi]:
         (sources_dir / name).write_text(_runtime_source(name))
+    (sources_dir / TABLES_HEADER).write_text(c_header())
     (sources_dir / "model.c").write_text(gen.c_source())
     model_description.write(gen, fmi, package_version(), directory / "modelDescription.xml", compiled)
     if fmi == 3:
@@ -102,7 +107,7 @@ def _zip(directory: Path, target: Path) -> None:
     tmp.replace(target)
 
 
-def build_all(out_dir: Path, force: bool = False, jobs: int = 2, progress=None,
+def build_all(out_dir: Path, force: bool = False, jobs: int = 2, progress: Callable[[Built], None] | None = None,
               components: list[Component] | None = None) -> list[Built]:
     """Build every component for FMI 2 and 3 into ``out_dir/fmi<v>/<Model>.fmu``.
 

@@ -17,6 +17,7 @@ from lxml import etree
 
 from components.core.codegen import Generated
 from components.core.declare import DEFAULT_STEP, DEFAULT_TOLERANCE, Variable
+from components.core.fmi import CATEGORY_DESCRIPTIONS
 from components.core.units import unit_definitions
 
 GENERATION_TOOL = "frictwin"
@@ -51,8 +52,7 @@ def build(gen: Generated, fmi: int, version: str) -> ModelDescription:
         ),
         defaultExperiment=DefaultExperiment(startTime="0.0", stopTime=repr(float(c.stop_time)),
                                             stepSize=repr(DEFAULT_STEP)),
-        logCategories=[Category("logStatusError", "Errors: non-finite values, misuse of the API"),
-                       Category("logAll", "Everything")],
+        logCategories=[Category(name, text) for name, text in CATEGORY_DESCRIPTIONS.items()],
     )
     md.unitDefinitions = unit_definitions({v.unit for v in c.variables if v.unit})
     by_var: dict[int, ModelVariable] = {}

@@ -45,7 +45,15 @@ class _SameArithmetic:
 
 
 class CPrinter(_SameArithmetic, C99CodePrinter):
-    """Generated C (C99, libm)."""
+    """Generated C (C99, libm); ``names`` renames symbols (``v[3]`` -> ``v[VR_J]``)."""
+
+    def __init__(self, names: dict[str, str]) -> None:
+        super().__init__()
+        self._names = names
+
+    def _print_Symbol(self, e) -> str:
+        text = super()._print_Symbol(e)
+        return self._names.get(text, text)
 
     def _print_Abs(self, e) -> str:
         return f"fabs({self._print(e.args[0])})"
@@ -61,8 +69,8 @@ class PyPrinter(_SameArithmetic, PythonCodePrinter):
         super().__init__({"fully_qualified_modules": True})
 
 
-def to_c(expr: sp.Expr) -> str:
-    return CPrinter().doprint(expr)
+def to_c(expr: sp.Expr, names: dict[str, str]) -> str:
+    return CPrinter(names).doprint(expr)
 
 
 def to_python(expr: sp.Expr) -> str:

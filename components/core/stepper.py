@@ -1,8 +1,8 @@
 """The Python implementation of a component: the same equations and the same integrators as
 the FMU binaries (``runtime/fw_runtime.c``), operation for operation, with FMI semantics.
 
-    from components import load
-    plant = load("Pendulum").stepper("plant")
+    from components import stepper
+    plant = stepper("Pendulum", "plant")
     plant.set("u", 5.0); plant.initialize(); plant.do_step(0.0, 1e-3); plant.get("x2")
 """
 
@@ -14,6 +14,7 @@ from functools import cache
 
 from components.core.codegen import Generated, generate
 from components.core.declare import DEFAULT_TOLERANCE, Component
+from components.core.fmi import ALLOWED, Call, Mode, VariableKind, settable_in
 
 MAX_SUBSTEPS = 1_000_000
 
@@ -29,11 +30,15 @@ B1, B3, B4, B5, B6 = 35.0 / 384.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784
 E1, E3, E4, E5, E6, E7 = (71.0 / 57600.0, -71.0 / 16695.0, 71.0 / 1920.0, -17253.0 / 339200.0,
                           22.0 / 525.0, -1.0 / 40.0)
 
-INSTANTIATED, INITIALIZATION, STEP, TERMINATED, ERROR = range(5)
-
 
 class StepError(RuntimeError):
-    """An FMI error status: the message is what the FMU would log."""
+    """An FMI error status: the message is what the FMU would log. ``diverged`` is True when
+    the FMU logs it under ``logDivergence``: a state or variable became non-finite, or the
+    integrator failed."""
+
+    def __init__(self, message: str, diverged: bool = False) -> None:
+        super().__init__(message)
+        self.diverged = diverged
 
 
 @cache
@@ -42,6 +47,17 @@ def _compiled(component: Component) -> tuple[Generated, dict]:
     namespace: dict = {}
     exec(compile(gen.python_source(), f"<{component.name} equations>", "exec"), namespace)
     return gen, namespace
+
+
+def _next_proposal(err: float, hh: float, hp: float, last: bool) -> float:
+    """The step size to try next after an accepted step of ``hh`` (``hp`` was proposed)."""
+    fac = 0.9 * math.pow(err, -0.2) if err > 0.0 else 5.0
+    fac = min(5.0, max(0.2, fac))
+    if not last or hh >= hp:
+        return hh * fac
+    if fac < 1.0:
+        return min(hp, hh * fac)
+    return hp
 
 
 class Stepper:
@@ -57,10 +73,11 @@ class Stepper:
         self._outputs = ns["outputs"]
         self._update = ns["update"]
         self.vr = {v.name: v.vr for v in component.variables}
-        self._kinds = [self.gen.kind(v) for v in component.variables]
-        self._integer = [v.integer for v in component.variables]
-        self._checked_inputs = [v.vr for v in component.variables if self._kinds[v.vr] in "fti"]
-        self._checked_outputs = [v.vr for v in component.variables if self._kinds[v.vr] in "ol"]
+        kinds = [self.gen.kind(v) for v in component.variables]
+        self._settable = [settable_in(kind) for kind in kinds]
+        self._checked_inputs = [v.vr for v in component.variables if kinds[v.vr].set_by_importer]
+        self._checked_outputs = [v.vr for v in component.variables
+                                 if kinds[v.vr] in (VariableKind.OUTPUT, VariableKind.LOCAL)]
         self._states = [v.vr for v in self.gen.states]
         self._extrap = [v.vr for v in self.gen.extrapolated]
         lay = self.gen.layout
@@ -74,30 +91,30 @@ class Stepper:
         self.v = [0.0] * self.gen.layout.n_values
         self._start_values(self.v)
         self.v[self._slot_tol] = DEFAULT_TOLERANCE
-        self.mode = INSTANTIATED
+        self.mode = Mode.INSTANTIATED
         self.dirty = True
 
     def setup(self, start_time: float = 0.0, tolerance: float | None = None) -> None:
-        if self.mode != INSTANTIATED:
+        if self.mode not in ALLOWED[Call.SETUP]:
             self._fail(f"setup: the experiment can only be set up after instantiation (t={start_time:g})")
         if tolerance is not None and tolerance > 0.0 and math.isfinite(tolerance):
             self.v[self._slot_tol] = tolerance
         self.v[0] = start_time
 
     def enter_initialization(self) -> None:
-        if self.mode != INSTANTIATED:
+        if self.mode not in ALLOWED[Call.ENTER_INITIALIZATION]:
             self._fail("enterInitializationMode: initialization mode can only be entered after "
                        f"instantiation (t={self.v[0]:g})")
-        self.mode = INITIALIZATION
+        self.mode = Mode.INITIALIZATION
 
     def exit_initialization(self) -> None:
-        if self.mode != INITIALIZATION:
+        if self.mode not in ALLOWED[Call.EXIT_INITIALIZATION]:
             self._fail(f"exitInitializationMode: not in initialization mode (t={self.v[0]:g})")
         self._check(self._checked_inputs, "exitInitializationMode")
         self._call(self._initialize, self.v, self.v[0])
         self.dirty = False
         self._check(self._checked_outputs, "exitInitializationMode")
-        self.mode = STEP
+        self.mode = Mode.STEP
 
     def initialize(self, start_time: float = 0.0, tolerance: float | None = None) -> None:
         """setup + enter + exit initialization, for direct use."""
@@ -106,13 +123,13 @@ class Stepper:
         self.exit_initialization()
 
     def terminate(self) -> None:
-        self.mode = TERMINATED
+        self.mode = Mode.TERMINATED
 
     # -- values ------------------------------------------------------------------------
 
     def get_values(self, vrs: Sequence[int]) -> list[float]:
-        if self.dirty and self.mode in (STEP, INITIALIZATION):
-            fn = self._initialize if self.mode == INITIALIZATION else self._outputs
+        if self.dirty and self.mode in (Mode.STEP, Mode.INITIALIZATION):
+            fn = self._initialize if self.mode == Mode.INITIALIZATION else self._outputs
             self._call(fn, self.v, self.v[0])
             self.dirty = False
         n = len(self.component.variables)
@@ -126,15 +143,9 @@ class Stepper:
         for vr, value in zip(vrs, values, strict=False):
             if not 0 <= vr < n:
                 raise StepError(f"set: {self.component.name} has no value reference {vr}")
-            kind = self._kinds[vr]
-            if kind in "it":
-                ok = self.mode not in (TERMINATED, ERROR)
-            elif kind == "f":
-                ok = self.mode in (INSTANTIATED, INITIALIZATION)
-            else:
-                ok = False
-            if not ok:
-                why = ("after initialization (it is a fixed parameter)" if kind == "f"
+            if self.mode not in self._settable[vr]:
+                fixed = self.gen.kind(self.component.variables[vr]) == VariableKind.FIXED
+                why = ("after initialization (it is a fixed parameter)" if fixed
                        else "(it is not a parameter or input)")
                 name = self.component.variables[vr].name
                 raise StepError(f"set: variable '{name}' (vr {vr}) cannot be set {why}")
@@ -157,7 +168,7 @@ class Stepper:
     def do_step(self, t: float, h: float) -> None:
         v = self.v
         name = self.component.name
-        if self.mode != STEP:
+        if self.mode not in ALLOWED[Call.DO_STEP]:
             self._fail(f"{name}: doStep called outside step mode (t={t:.9g})")
         if not (h > 0.0) or not math.isfinite(t):
             self._fail(f"{name}: doStep needs a finite time and a positive step (t={t:.9g})")
@@ -177,11 +188,12 @@ class Stepper:
                 rc = self._call(self._dopri5, t, h, x)
             if rc != 0:
                 self._fail(f"{name}: the integrator failed (step size too small or too many "
-                           f"sub-steps) in the step from t={t:.9g}")
+                           f"sub-steps) in the step from t={t:.9g}", diverged=True)
             for i, vr in enumerate(self._states):
                 if not math.isfinite(x[i]):
                     state = self.component.variables[vr].name
-                    self._fail(f"doStep: state '{state}' became non-finite in the step from t={t:.9g}")
+                    self._fail(f"doStep: state '{state}' became non-finite in the step from t={t:.9g}",
+                               diverged=True)
             for i, vr in enumerate(self._states):
                 v[vr] = x[i]
         for i, vr in enumerate(self._extrap):
@@ -252,12 +264,7 @@ class Stepper:
                 err += (e / sc) * (e / sc)
             err = math.sqrt(err / n)
             if err <= 1.0:
-                fac = 0.9 * math.pow(err, -0.2) if err > 0.0 else 5.0
-                fac = min(5.0, max(0.2, fac))
-                if not last or hh >= hp:
-                    hp = hh * fac
-                elif fac < 1.0:
-                    hp = min(hp, hh * fac)
+                hp = _next_proposal(err, hh, hp, last)
                 s = H if last else s + hh
                 x[:] = y5
                 k1[:] = k7
@@ -286,22 +293,25 @@ class Stepper:
         except KeyError:
             raise StepError(f"{self.component.name} has no variable {name!r}") from None
 
-    def _fail(self, message: str) -> None:
-        self.mode = ERROR
-        raise StepError(f"{self.name}: {message}")
+    def _fail(self, message: str, diverged: bool = False) -> None:
+        self.mode = Mode.ERROR
+        raise StepError(f"{self.name}: {message}", diverged)
 
     def _check(self, vrs: list[int], what: str) -> None:
+        """Inputs and parameters (an importer's error) or computed variables (divergence)."""
         for vr in vrs:
             value = self.v[vr]
             if not math.isfinite(value):
                 var = self.component.variables[vr]
                 kind = ("input" if var.causality == "input" else
                         "parameter" if var.causality == "parameter" else "variable")
-                self._fail(f"{what}: {kind} '{var.name}' is not finite ({value:g}) at t={self.v[0]:.9g}")
+                self._fail(f"{what}: {kind} '{var.name}' is not finite ({value:g}) at t={self.v[0]:.9g}",
+                           diverged=kind == "variable")
 
     def _call(self, fn, *args):
         """Python's math raises where C returns inf or nan: report it as C would."""
         try:
             return fn(*args)
         except (OverflowError, ValueError, ZeroDivisionError) as exc:
-            self._fail(f"{self.component.name}: non-finite arithmetic ({exc}) at t={self.v[0]:.9g}")
+            self._fail(f"{self.component.name}: non-finite arithmetic ({exc}) at t={self.v[0]:.9g}",
+                       diverged=True)

@@ -51,7 +51,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     if (fmuType != fmi2CoSimulation) {
-        fw_log(inst, FW_ERROR, "logStatusError", "%s supports Co-Simulation only", fw_model.name);
+        fw_log(inst, FW_ERROR, FW_LOG_ERROR, "%s supports Co-Simulation only", fw_model.name);
         fmi2FreeInstance(inst);
         return NULL;
     }
@@ -131,36 +131,6 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     return fmi2OK;
 }
 
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
-    (void)vr;
-    (void)value;
-    CHECK_INSTANCE;
-    return nvr == 0 ? fmi2OK : (fmi2Status)fw_not_supported(INST, "fmi2GetBoolean");
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
-    (void)vr;
-    (void)value;
-    CHECK_INSTANCE;
-    return nvr == 0 ? fmi2OK : (fmi2Status)fw_not_supported(INST, "fmi2GetString");
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Boolean value[]) {
-    (void)vr;
-    (void)value;
-    CHECK_INSTANCE;
-    return nvr == 0 ? fmi2OK : (fmi2Status)fw_not_supported(INST, "fmi2SetBoolean");
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[]) {
-    (void)vr;
-    (void)value;
-    CHECK_INSTANCE;
-    return nvr == 0 ? fmi2OK : (fmi2Status)fw_not_supported(INST, "fmi2SetString");
-}
-
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     CHECK_INSTANCE;
     return (fmi2Status)fw_state_get(INST, (FwState **)FMUstate);
@@ -201,105 +171,11 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
                                             (FwState **)FMUstate);
 }
 
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
-                                        size_t nUnknown, const fmi2ValueReference vKnown_ref[],
-                                        size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
-    (void)vUnknown_ref;
-    (void)nUnknown;
-    (void)vKnown_ref;
-    (void)nKnown;
-    (void)dvKnown;
-    (void)dvUnknown;
-    CHECK_INSTANCE;
-    return (fmi2Status)fw_not_supported(INST, "fmi2GetDirectionalDerivative");
-}
-
-/* Model Exchange is not provided; the functions exist so that every importer can load us. */
-fmi2Status fmi2EnterEventMode(fmi2Component c) {
-    CHECK_INSTANCE;
-    return (fmi2Status)fw_not_supported(INST, "fmi2EnterEventMode");
-}
-fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
-    (void)info;
-    CHECK_INSTANCE;
-    return (fmi2Status)fw_not_supported(INST, "fmi2NewDiscreteStates");
-}
-fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
-    CHECK_INSTANCE;
-    return (fmi2Status)fw_not_supported(INST, "fmi2EnterContinuousTimeMode");
-}
-fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
-                                       fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
-    (void)noSetFMUStatePriorToCurrentPoint;
-    (void)enterEventMode;
-    (void)terminateSimulation;
-    CHECK_INSTANCE;
-    return (fmi2Status)fw_not_supported(INST, "fmi2CompletedIntegratorStep");
-}
-fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
-    (void)time;
-    CHECK_INSTANCE;
-    return (fmi2Status)fw_not_supported(INST, "fmi2SetTime");
-}
-fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
-    (void)x;
-    (void)nx;
-    CHECK_INSTANCE;
-    return (fmi2Status)fw_not_supported(INST, "fmi2SetContinuousStates");
-}
-fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
-    (void)derivatives;
-    (void)nx;
-    CHECK_INSTANCE;
-    return (fmi2Status)fw_not_supported(INST, "fmi2GetDerivatives");
-}
-fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
-    (void)eventIndicators;
-    (void)ni;
-    CHECK_INSTANCE;
-    return (fmi2Status)fw_not_supported(INST, "fmi2GetEventIndicators");
-}
-fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
-    (void)x;
-    (void)nx;
-    CHECK_INSTANCE;
-    return (fmi2Status)fw_not_supported(INST, "fmi2GetContinuousStates");
-}
-fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
-    (void)x_nominal;
-    (void)nx;
-    CHECK_INSTANCE;
-    return (fmi2Status)fw_not_supported(INST, "fmi2GetNominalsOfContinuousStates");
-}
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                       const fmi2Integer order[], const fmi2Real value[]) {
-    (void)vr;
-    (void)order;
-    (void)value;
-    CHECK_INSTANCE;
-    return nvr == 0 ? fmi2OK : (fmi2Status)fw_not_supported(INST, "fmi2SetRealInputDerivatives");
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                        const fmi2Integer order[], fmi2Real value[]) {
-    (void)vr;
-    (void)order;
-    (void)value;
-    CHECK_INSTANCE;
-    return nvr == 0 ? fmi2OK : (fmi2Status)fw_not_supported(INST, "fmi2GetRealOutputDerivatives");
-}
-
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentCommunicationPoint) {
     (void)noSetFMUStatePriorToCurrentCommunicationPoint;
     CHECK_INSTANCE;
     return (fmi2Status)fw_do_step(INST, currentCommunicationPoint, communicationStepSize);
-}
-
-fmi2Status fmi2CancelStep(fmi2Component c) {
-    CHECK_INSTANCE;
-    return (fmi2Status)fw_not_supported(INST, "fmi2CancelStep");
 }
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
@@ -316,13 +192,6 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *
     return fmi2OK;
 }
 
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    (void)s;
-    (void)value;
-    CHECK_INSTANCE;
-    return (fmi2Status)fw_not_supported(INST, "fmi2GetIntegerStatus");
-}
-
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
     CHECK_INSTANCE;
     if (s != fmi2Terminated) return (fmi2Status)fw_not_supported(INST, "fmi2GetBooleanStatus");
@@ -330,9 +199,59 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
     return fmi2OK;
 }
 
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    (void)s;
-    (void)value;
-    CHECK_INSTANCE;
-    return (fmi2Status)fw_not_supported(INST, "fmi2GetStringStatus");
-}
+/* ---------------------------------------------------------------- not supported - */
+
+/* UNSUPPORTED(name, parameter list, the parameters it ignores): logs "<name> is not supported" */
+#define UNSUPPORTED(NAME, PARAMETERS, UNUSED)             \
+    fmi2Status NAME PARAMETERS {                          \
+        UNUSED;                                           \
+        CHECK_INSTANCE;                                   \
+        return (fmi2Status)fw_not_supported(INST, #NAME); \
+    }
+
+/* variables of types this library has none of, and input/output derivatives: only empty
+ * requests succeed */
+#define UNSUPPORTED_IF_ANY(NAME, PARAMETERS, UNUSED)                          \
+    fmi2Status NAME PARAMETERS {                                              \
+        UNUSED;                                                               \
+        CHECK_INSTANCE;                                                       \
+        return nvr == 0 ? fmi2OK : (fmi2Status)fw_not_supported(INST, #NAME); \
+    }
+
+#define VALUES(CONST, TYPE) (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, CONST TYPE value[])
+#define IO_DERIVATIVES(CONST) \
+    (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer order[], \
+     CONST fmi2Real value[])
+#define ARRAY(CONST) (fmi2Component c, CONST fmi2Real values[], size_t n)
+#define STATUS(TYPE) (fmi2Component c, const fmi2StatusKind s, TYPE *value)
+#define NONE (fmi2Component c)
+
+UNSUPPORTED_IF_ANY(fmi2GetBoolean, VALUES(, fmi2Boolean), ((void)vr, (void)value))
+UNSUPPORTED_IF_ANY(fmi2GetString, VALUES(, fmi2String), ((void)vr, (void)value))
+UNSUPPORTED_IF_ANY(fmi2SetBoolean, VALUES(const, fmi2Boolean), ((void)vr, (void)value))
+UNSUPPORTED_IF_ANY(fmi2SetString, VALUES(const, fmi2String), ((void)vr, (void)value))
+UNSUPPORTED_IF_ANY(fmi2SetRealInputDerivatives, IO_DERIVATIVES(const), ((void)vr, (void)order, (void)value))
+UNSUPPORTED_IF_ANY(fmi2GetRealOutputDerivatives, IO_DERIVATIVES(), ((void)vr, (void)order, (void)value))
+UNSUPPORTED(fmi2GetIntegerStatus, STATUS(fmi2Integer), ((void)s, (void)value))
+UNSUPPORTED(fmi2GetStringStatus, STATUS(fmi2String), ((void)s, (void)value))
+UNSUPPORTED(fmi2CancelStep, NONE, (void)0)
+UNSUPPORTED(fmi2GetDirectionalDerivative,
+            (fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
+             const fmi2ValueReference vKnown_ref[], size_t nKnown, const fmi2Real dvKnown[],
+             fmi2Real dvUnknown[]),
+            ((void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown))
+
+/* Model Exchange is not provided; the functions exist so that every importer can load us. */
+UNSUPPORTED(fmi2EnterEventMode, NONE, (void)0)
+UNSUPPORTED(fmi2EnterContinuousTimeMode, NONE, (void)0)
+UNSUPPORTED(fmi2NewDiscreteStates, (fmi2Component c, fmi2EventInfo *info), (void)info)
+UNSUPPORTED(fmi2CompletedIntegratorStep,
+            (fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint, fmi2Boolean *enterEventMode,
+             fmi2Boolean *terminateSimulation),
+            ((void)noSetFMUStatePriorToCurrentPoint, (void)enterEventMode, (void)terminateSimulation))
+UNSUPPORTED(fmi2SetTime, (fmi2Component c, fmi2Real time), (void)time)
+UNSUPPORTED(fmi2SetContinuousStates, ARRAY(const), ((void)values, (void)n))
+UNSUPPORTED(fmi2GetDerivatives, ARRAY(), ((void)values, (void)n))
+UNSUPPORTED(fmi2GetEventIndicators, ARRAY(), ((void)values, (void)n))
+UNSUPPORTED(fmi2GetContinuousStates, ARRAY(), ((void)values, (void)n))
+UNSUPPORTED(fmi2GetNominalsOfContinuousStates, ARRAY(), ((void)values, (void)n))

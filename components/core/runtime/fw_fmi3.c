@@ -44,7 +44,7 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
     (void)resourcePath;
     (void)visible;
     (void)loggingOn;
-    if (logMessage) logMessage(instanceEnvironment, fmi3Error, "logStatusError", "Model Exchange is not supported");
+    if (logMessage) logMessage(instanceEnvironment, fmi3Error, FW_LOG_ERROR, "Model Exchange is not supported");
     return NULL;
 }
 
@@ -73,7 +73,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
         return NULL;
     }
     if (eventModeUsed) {
-        fw_log(inst, FW_ERROR, "logStatusError", "%s has no event mode", fw_model.name);
+        fw_log(inst, FW_ERROR, FW_LOG_ERROR, "%s has no event mode", fw_model.name);
         fmi3FreeInstance(inst);
         return NULL;
     }
@@ -100,7 +100,7 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3Stri
     (void)lockPreemption;
     (void)unlockPreemption;
     if (logMessage)
-        logMessage(instanceEnvironment, fmi3Error, "logStatusError", "Scheduled Execution is not supported");
+        logMessage(instanceEnvironment, fmi3Error, FW_LOG_ERROR, "Scheduled Execution is not supported");
     return NULL;
 }
 

@@ -61,14 +61,16 @@ void fw_log(FwInstance *inst, FwStatus status, const char *category, const char 
     inst->log(inst, status, category, message);
 }
 
-static FwStatus fail(FwInstance *inst, const char *fmt, const char *a, double t) {
-    fw_log(inst, FW_ERROR, "logStatusError", fmt, a, t);
+/* log an error under `category` (FW_LOG_DIVERGENCE: a computed value became non-finite or the
+ * integrator failed; FW_LOG_ERROR: anything else) and leave the instance in error mode */
+static FwStatus fail(FwInstance *inst, const char *category, const char *fmt, const char *a, double t) {
+    fw_log(inst, FW_ERROR, category, fmt, a, t);
     inst->mode = FW_MODE_ERROR;
     return FW_ERROR;
 }
 
 FwStatus fw_not_supported(FwInstance *inst, const char *function) {
-    fw_log(inst, FW_ERROR, "logStatusError", "%s is not supported by %s", function, M->name);
+    fw_log(inst, FW_ERROR, FW_LOG_ERROR, "%s is not supported by %s", function, M->name);
     return FW_ERROR;
 }
 
@@ -115,7 +117,7 @@ void fw_free(FwInstance *inst) {
 
 FwStatus fw_check_token(FwInstance *inst, const char *token) {
     if (!token || strcmp(token, M->token) != 0) {
-        fw_log(inst, FW_ERROR, "logStatusError",
+        fw_log(inst, FW_ERROR, FW_LOG_ERROR,
                "instantiation token \"%s\" does not match this %s binary (\"%s\")",
                token ? token : "(null)", M->name, M->token);
         return FW_ERROR;
@@ -124,9 +126,10 @@ FwStatus fw_check_token(FwInstance *inst, const char *token) {
 }
 
 FwStatus fw_setup(FwInstance *inst, int tolerance_defined, double tolerance, double start_time) {
-    if (inst->mode != FW_MODE_INSTANTIATED)
-        return fail(inst, "%s: the experiment can only be set up after instantiation (t=%g)",
-                    "setup", start_time);
+    if (!FW_ALLOWED(inst, SETUP))
+        return fail(inst, FW_LOG_ERROR,
+                    "%s: the experiment can only be set up after instantiation (t=%g)", "setup",
+                    start_time);
     if (tolerance_defined && tolerance > 0.0 && isfinite(tolerance))
         inst->v[M->slot_tolerance] = tolerance;
     inst->v[M->slot_time] = start_time;
@@ -134,33 +137,36 @@ FwStatus fw_setup(FwInstance *inst, int tolerance_defined, double tolerance, dou
 }
 
 FwStatus fw_enter_initialization(FwInstance *inst) {
-    if (inst->mode != FW_MODE_INSTANTIATED)
-        return fail(inst, "%s: initialization mode can only be entered after instantiation (t=%g)",
+    if (!FW_ALLOWED(inst, ENTER_INITIALIZATION))
+        return fail(inst, FW_LOG_ERROR,
+                    "%s: initialization mode can only be entered after instantiation (t=%g)",
                     "enterInitializationMode", inst->v[M->slot_time]);
     inst->mode = FW_MODE_INITIALIZATION;
     return FW_OK;
 }
 
-static FwStatus check_finite(FwInstance *inst, const char *what, int kinds_inputs) {
+/* inputs and parameters (set_by_importer = 1), else the computed outputs and locals */
+static FwStatus check_finite(FwInstance *inst, const char *what, int set_by_importer) {
     size_t i;
     for (i = 0; i < M->n_variables; i++) {
         char kind = M->variables[i].kind;
         int is_input = kind == FW_KIND_INPUT || kind == FW_KIND_FIXED || kind == FW_KIND_TUNABLE;
-        if (is_input == kinds_inputs && kind != FW_KIND_TIME && !isfinite(inst->v[i])) {
+        if (is_input == set_by_importer && kind != FW_KIND_TIME && !isfinite(inst->v[i])) {
             char text[256];
             snprintf(text, sizeof text, "%s: %s '%s' is not finite (%g)", what,
                      kind == FW_KIND_INPUT ? "input" : (is_input ? "parameter" : "variable"),
                      M->variables[i].name, inst->v[i]);
-            return fail(inst, "%s at t=%.9g", text, inst->v[M->slot_time]);
+            return fail(inst, is_input ? FW_LOG_ERROR : FW_LOG_DIVERGENCE, "%s at t=%.9g", text,
+                        inst->v[M->slot_time]);
         }
     }
     return FW_OK;
 }
 
 FwStatus fw_exit_initialization(FwInstance *inst) {
-    if (inst->mode != FW_MODE_INITIALIZATION)
-        return fail(inst, "%s: not in initialization mode (t=%g)", "exitInitializationMode",
-                    inst->v[M->slot_time]);
+    if (!FW_ALLOWED(inst, EXIT_INITIALIZATION))
+        return fail(inst, FW_LOG_ERROR, "%s: not in initialization mode (t=%g)",
+                    "exitInitializationMode", inst->v[M->slot_time]);
     if (check_finite(inst, "exitInitializationMode", 1) != FW_OK) return FW_ERROR;
     M->initialize(inst->v, inst->v[M->slot_time]);
     inst->dirty = 0;
@@ -183,11 +189,11 @@ FwStatus fw_reset(FwInstance *inst) {
 
 static int valid_vr(FwInstance *inst, unsigned vr, int integer, const char *what) {
     if (vr >= M->n_variables) {
-        fw_log(inst, FW_ERROR, "logStatusError", "%s: %s has no value reference %u", what, M->name, vr);
+        fw_log(inst, FW_ERROR, FW_LOG_ERROR, "%s: %s has no value reference %u", what, M->name, vr);
         return 0;
     }
     if (M->variables[vr].integer != integer) {
-        fw_log(inst, FW_ERROR, "logStatusError", "%s: variable '%s' (vr %u) is of type %s", what,
+        fw_log(inst, FW_ERROR, FW_LOG_ERROR, "%s: variable '%s' (vr %u) is of type %s", what,
                M->variables[vr].name, vr, M->variables[vr].integer ? "Integer" : "Real");
         return 0;
     }
@@ -216,17 +222,10 @@ FwStatus fw_set(FwInstance *inst, const unsigned vr[], size_t n, const double va
     if (n > 0 && (!vr || !values)) return FW_ERROR;
     for (i = 0; i < n; i++) {
         char kind;
-        int ok;
         if (!valid_vr(inst, vr[i], integer, "set")) return FW_ERROR;
         kind = M->variables[vr[i]].kind;
-        if (kind == FW_KIND_INPUT || kind == FW_KIND_TUNABLE)
-            ok = inst->mode != FW_MODE_TERMINATED && inst->mode != FW_MODE_ERROR;
-        else if (kind == FW_KIND_FIXED)
-            ok = inst->mode == FW_MODE_INSTANTIATED || inst->mode == FW_MODE_INITIALIZATION;
-        else
-            ok = 0;
-        if (!ok) {
-            fw_log(inst, FW_ERROR, "logStatusError",
+        if (!FW_SETTABLE(inst, kind)) {
+            fw_log(inst, FW_ERROR, FW_LOG_ERROR,
                    "set: variable '%s' (vr %u) cannot be set %s", M->variables[vr[i]].name, vr[i],
                    kind == FW_KIND_FIXED ? "after initialization (it is a fixed parameter)"
                                          : "(it is not a parameter or input)");
@@ -239,6 +238,15 @@ FwStatus fw_set(FwInstance *inst, const unsigned vr[], size_t n, const double va
 }
 
 /* ---------------------------------------------------------------- integrators - */
+
+/* the step size to try next after an accepted step of hh (hp was proposed) */
+static double next_proposal(double err, double hh, double hp, int last) {
+    double fac = err > 0.0 ? 0.9 * pow(err, -0.2) : 5.0;
+    fac = fmin(5.0, fmax(0.2, fac));
+    if (!last || hh >= hp) return hh * fac;
+    if (fac < 1.0) return fmin(hp, hh * fac);
+    return hp;
+}
 
 /* Dormand-Prince 5(4) with local error control, from s = 0 to s = H. Same operations in
  * the same order as components/core/stepper.py. Returns 0 on success. */
@@ -292,12 +300,7 @@ static int dopri5(FwInstance *inst, double t0, double H, double *x) {
         }
         err = sqrt(err / (double)n);
         if (err <= 1.0) {
-            fac = err > 0.0 ? 0.9 * pow(err, -0.2) : 5.0;
-            fac = fmin(5.0, fmax(0.2, fac));
-            if (!last || hh >= hp)
-                hp = hh * fac;
-            else if (fac < 1.0)
-                hp = fmin(hp, hh * fac);
+            hp = next_proposal(err, hh, hp, last);
             s = last ? H : s + hh;
             for (i = 0; i < n; i++) {
                 x[i] = y5[i];
@@ -328,10 +331,11 @@ FwStatus fw_do_step(FwInstance *inst, double t, double h) {
     double *x = inst->work + 9 * n; /* the candidate, committed only when finite */
     size_t i;
     int rc = 0;
-    if (inst->mode != FW_MODE_STEP)
-        return fail(inst, "%s: doStep called outside step mode (t=%.9g)", M->name, t);
+    if (!FW_ALLOWED(inst, DO_STEP))
+        return fail(inst, FW_LOG_ERROR, "%s: doStep called outside step mode (t=%.9g)", M->name, t);
     if (!(h > 0.0) || !isfinite(t))
-        return fail(inst, "%s: doStep needs a finite time and a positive step (t=%.9g)", M->name, t);
+        return fail(inst, FW_LOG_ERROR, "%s: doStep needs a finite time and a positive step (t=%.9g)",
+                    M->name, t);
     v[M->slot_time] = t;
     if (check_finite(inst, "doStep", 1) != FW_OK) return FW_ERROR;
     for (i = 0; i < M->n_extrapolated; i++) {
@@ -344,11 +348,12 @@ FwStatus fw_do_step(FwInstance *inst, double t, double h) {
         for (i = 0; i < n; i++) x[i] = v[M->states[i]];
         rc = M->integrator == FW_INTEGRATOR_EULER ? euler(inst, t, h, x) : dopri5(inst, t, h, x);
         if (rc != 0)
-            return fail(inst, "%s: the integrator failed (step size too small or too many sub-steps) "
-                              "in the step from t=%.9g", M->name, t);
+            return fail(inst, FW_LOG_DIVERGENCE, "%s: the integrator failed (step size too small or "
+                        "too many sub-steps) in the step from t=%.9g", M->name, t);
         for (i = 0; i < n; i++) {
             if (!isfinite(x[i]))
-                return fail(inst, "doStep: state '%s' became non-finite in the step from t=%.9g",
+                return fail(inst, FW_LOG_DIVERGENCE,
+                            "doStep: state '%s' became non-finite in the step from t=%.9g",
                             M->variables[M->states[i]].name, t);
         }
         for (i = 0; i < n; i++) v[M->states[i]] = x[i];
@@ -420,13 +425,13 @@ FwStatus fw_state_deserialize(FwInstance *inst, const unsigned char *in, size_t 
     uint32_t header[4];
     FwState *s = NULL;
     if (size != fw_state_size(inst)) {
-        fw_log(inst, FW_ERROR, "logStatusError", "deserialize: %s expects %lu bytes, got %lu",
+        fw_log(inst, FW_ERROR, FW_LOG_ERROR, "deserialize: %s expects %lu bytes, got %lu",
                M->name, (unsigned long)fw_state_size(inst), (unsigned long)size);
         return FW_ERROR;
     }
     memcpy(header, in, sizeof header);
     if (header[0] != STATE_MAGIC || header[1] != M->n_values) {
-        fw_log(inst, FW_ERROR, "logStatusError", "deserialize: not a serialized %s state", M->name);
+        fw_log(inst, FW_ERROR, FW_LOG_ERROR, "deserialize: not a serialized %s state", M->name);
         return FW_ERROR;
     }
     if (fw_state_get(inst, &s) != FW_OK) return FW_ERROR;

@@ -4,7 +4,9 @@
  * declared variables (time, step-size proposal, extrapolation memory). Everything an FMU
  * state snapshot needs lives in v[], so get/set/serialize are copies of it.
  * Generated model code (model.c) provides one FwModel; the FMI 2 and FMI 3 layers
- * (fw_fmi2.c, fw_fmi3.c) translate the standard calls onto the functions below.
+ * (fw_fmi2.c, fw_fmi3.c) translate the standard calls onto the functions below, which check
+ * the call against the mode with the one table in fw_fmi.h (generated at build time from
+ * components/core/fmi.py, like the variable kinds and log categories).
  * The Python stepper (components/core/stepper.py) implements the same algorithm with the
  * same floating-point operations in the same order; tests check they agree bit for bit.
  */
@@ -12,6 +14,8 @@
 #define FW_RUNTIME_H
 
 #include <stddef.h>
+
+#include "fw_fmi.h"
 
 #if defined(__GNUC__) || defined(__clang__)
 #define FW_HIDDEN __attribute__((visibility("hidden")))
@@ -21,23 +25,11 @@
 
 typedef enum { FW_OK = 0, FW_WARNING = 1, FW_DISCARD = 2, FW_ERROR = 3, FW_FATAL = 4 } FwStatus;
 
-typedef enum {
-    FW_MODE_INSTANTIATED, FW_MODE_INITIALIZATION, FW_MODE_STEP, FW_MODE_TERMINATED, FW_MODE_ERROR
-} FwMode;
-
 typedef enum { FW_INTEGRATOR_NONE = 0, FW_INTEGRATOR_DOPRI5 = 1, FW_INTEGRATOR_EULER = 2 } FwIntegrator;
-
-/* kind of a variable: what may set it and when */
-#define FW_KIND_FIXED 'f'      /* parameter, settable before initialisation ends */
-#define FW_KIND_TUNABLE 't'    /* parameter, settable at any communication point */
-#define FW_KIND_INPUT 'i'
-#define FW_KIND_OUTPUT 'o'
-#define FW_KIND_LOCAL 'l'
-#define FW_KIND_TIME 'x'
 
 typedef struct {
     const char *name;
-    char kind;
+    char kind;    /* FW_KIND_* */
     char integer; /* 1: Integer (FMI 2) / Int32 (FMI 3), 0: Real / Float64 */
 } FwVariable;
 
@@ -51,7 +43,7 @@ typedef struct {
     const unsigned *states; /* value references of the continuous states */
     size_t n_extrapolated;
     const unsigned *extrapolated; /* value references of extrapolated inputs */
-    int integrator;
+    FwIntegrator integrator;
     double default_tolerance;
     /* internal slots */
     unsigned slot_time, slot_hprop, slot_tolerance, slot_have_prev, slot_t_prev, slot_extrap;
