@@ -1,1 +1,82 @@
-"""frictwin orchestrator: master algorithm, scenarios, recording and the command line."""
+"""frictwin orchestrator: co-simulate scenarios of FMUs, record and compare MCAP logs.
+
+The Python API for one run (each function imports what it needs only when called)::
+
+    from orchestrator import load_scenario, run_scenario, read_log, compare_logs, export_ssp
+
+    s = load_scenario("data/scenarios/t2-tracking-ii.toml")    # a TOML scenario or an SSP archive
+    result = run_scenario(s, "t2.mcap", stop_time=10.0, sets=["controller.kv=900"])
+    log = read_log("t2.mcap")                                     # log.signal("plant.x1") -> (t_ns, x1)
+    diffs = compare_logs("t2.mcap", "other.mcap", signals=["plant.x1"])
+    export_ssp(s, "t2.ssp")
+
+Rooms: ``cosim`` (scenarios, systems, slaves, the master), ``logs`` (MCAP layout, writer,
+recorder, reader, importers, compare), ``studies`` (the paper's studies), ``interop`` (SSP,
+FMU containers, third-party engines); ``cli`` is the ``frictwin`` command.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from orchestrator.cosim.interfaces import Observer, Result
+    from orchestrator.cosim.scenario import Scenario
+    from orchestrator.logs.compare import SignalDiff
+    from orchestrator.logs.reader import Log
+
+__all__ = ["compare_logs", "export_ssp", "load_scenario", "read_log", "run_scenario"]
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """A scenario from a TOML file or an SSP archive (``.ssp``), checked field by field."""
+    if Path(path).suffix == ".ssp":
+        from orchestrator.interop.ssp_import import load
+
+        return load(Path(path))
+    from orchestrator.cosim.scenario import load
+
+    return load(Path(path))
+
+
+def run_scenario(scenario: Scenario | str | Path, log: str | Path | None = None,
+                 observers: list[Observer] = (), *, stop_time: float | None = None, step: float | None = None,
+                 sets: list[str] = (), coupling: str | None = None, seed: int | None = None) -> Result:
+    """Co-simulate a scenario (or the file at that path), recorded into ``log`` (.mcap) unless
+    None, with the command line's overrides; the Result says how it ended."""
+    from orchestrator.cosim.master import run
+    from orchestrator.cosim.scenario import apply_overrides
+
+    s = load_scenario(scenario) if isinstance(scenario, str | Path) else scenario
+    apply_overrides(s, stop_time=stop_time, step=step, sets=list(sets), coupling=coupling, seed=seed)
+    recorders = []
+    if log is not None:
+        from orchestrator.logs.recorder import McapRecorder
+
+        recorders.append(McapRecorder(Path(log)))
+    return run(s, recorders + list(observers))
+
+
+def read_log(path: str | Path, topics: list[str] | None = None) -> Log:
+    """Every message of every (or the given) topic of an MCAP log, as arrays."""
+    from orchestrator.logs.reader import read_log as read
+
+    return read(Path(path), topics)
+
+
+def compare_logs(a: str | Path | Log, b: str | Path | Log, signals: list[str] | None = None,
+                 rtol: float = 1e-9, atol: float = 1e-12) -> list[SignalDiff]:
+    """Signal-by-signal differences of two logs on their common times (``passed`` per signal)."""
+    from orchestrator.logs.compare import compare
+
+    return compare(*(read_log(x) if isinstance(x, str | Path) else x for x in (a, b)), signals,
+                   rtol=rtol, atol=atol)
+
+
+def export_ssp(scenario: Scenario | str | Path, out: str | Path, fmi: int = 2, version: str | None = None) -> Path:
+    """Write a scenario as an SSP archive (SSP 1.0 with FMI 2.0 FMUs by default, 2.0 with FMI 3.0)."""
+    from orchestrator.interop.ssp_export import export
+
+    s = load_scenario(scenario) if isinstance(scenario, str | Path) else scenario
+    return export(s, Path(out), fmi=fmi, version=version)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from components.core.version import package_version
 from orchestrator.errors import RunIncomplete, UserError
 from orchestrator.paths import FMU_DIR, ROOT
 
@@ -39,43 +40,21 @@ class Progress:
         self.bar.close()
 
 
-def run_scenario(path: Path, out: Path, overrides: dict, quiet: bool = False):
-    """Load, override, run with recording and progress; returns the Result."""
-    from orchestrator.cosim import scenario as sc
-    from orchestrator.cosim.master import run
-    from orchestrator.logs.recorder import McapRecorder
-
-    s = _load(path)
-    sc.apply_overrides(s, **overrides)
-    observers = [McapRecorder(out)] + ([] if quiet else [Progress(s.name)])
-    return run(s, observers)
-
-
-def _load(path: Path):
-    """A scenario from a .toml file or an SSP archive (.ssp)."""
-    from orchestrator.cosim import scenario as sc
-
-    if Path(path).suffix == ".ssp":
-        from orchestrator.interop import ssp
-
-        return ssp.load(path)
-    return sc.load(path)
-
-
 def _exported(args: argparse.Namespace, suffix: str):
     """The scenario to export with the command line's overrides, and the checked output path."""
-    from orchestrator.cosim import scenario as sc
+    from orchestrator import load_scenario
+    from orchestrator.cosim.scenario import apply_overrides
 
     out = Path(args.output)
     if out.suffix != suffix:
         raise UserError(f"-o {out}: the output must be a {suffix} file")
-    s = _load(Path(args.scenario))
-    sc.apply_overrides(s, stop_time=args.stop_time, step=args.step, sets=args.set, coupling=args.coupling)
+    s = load_scenario(args.scenario)
+    apply_overrides(s, **_overrides(args))
     return s, out
 
 
 def _export_ssp(args: argparse.Namespace) -> int:
-    from orchestrator.interop import ssp
+    from orchestrator.interop import ssp_export as ssp
 
     s, out = _exported(args, ".ssp")
     fmi = args.fmi or (3 if args.ssp_version == "2.0" else 2)
@@ -105,29 +84,36 @@ def _logs_import(args: argparse.Namespace) -> int:
     return 0
 
 
-def _export_options(p: argparse.ArgumentParser, what: str) -> None:
-    p.add_argument("scenario", help="scenario file (.toml or .ssp)")
-    p.add_argument("-o", "--output", required=True, help=f"the {what} to write")
+def _scenario_options(p: argparse.ArgumentParser, output: str, required: bool = True) -> None:
+    """The scenario argument, ``-o`` and the overrides shared by run and the exports."""
+    p.add_argument("scenario", help="scenario file (.toml) or SSP archive (.ssp)")
+    p.add_argument("-o", "--output", required=required, help=output)
     p.add_argument("--stop-time", type=float, help="override the stop time [s]")
     p.add_argument("--step", type=float, help="override the communication step [s]")
     p.add_argument("--set", action="append", default=[], metavar="INST.VAR=VALUE",
                    help="override a parameter (repeatable)")
     p.add_argument("--coupling", choices=["ordered", "jacobi"], help="override the coupling")
+    p.add_argument("--seed", type=int, help="override the noise seed")
+
+
+def _overrides(args: argparse.Namespace) -> dict:
+    return dict(stop_time=args.stop_time, step=args.step, sets=args.set, coupling=args.coupling, seed=args.seed)
 
 
 def _run(args: argparse.Namespace) -> int:
     out = Path(args.output) if args.output else ROOT / "results" / f"{Path(args.scenario).stem}.mcap"
     if out.suffix != ".mcap":
         raise UserError(f"-o {out}: the log must be an .mcap file")
-    result = run_scenario(Path(args.scenario), out, dict(stop_time=args.stop_time, step=args.step,
-                                                       sets=args.set, coupling=args.coupling, seed=args.seed))
+    from orchestrator import run_scenario
+
+    result = run_scenario(args.scenario, out, [Progress(Path(args.scenario).stem)], **_overrides(args))
     where = f"{result.samples} samples up to t={result.end_ns / 1e9:g} s in {out}"
     if result.completed:
         print(f"completed in {result.wall_seconds:.2f} s: {where}")
         return 0
     print(f"frictwin: run {result.status}: {result.message}", file=sys.stderr)
     print(f"log kept: {where}", file=sys.stderr)
-    return 130 if result.status == "interrupted" else 1
+    return result.status.exit_code
 
 
 def _compare(args: argparse.Namespace) -> int:
@@ -149,14 +135,16 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _logs_info(args: argparse.Namespace) -> int:
-    from orchestrator.logs.reader import info, read_log
+    from orchestrator.logs.reader import read_log
+    from orchestrator.logs.summary import info
 
     print(info(read_log(Path(args.file))))
     return 0
 
 
 def _logs_export(args: argparse.Namespace) -> int:
-    from orchestrator.logs.reader import export_csv, read_log
+    from orchestrator.logs.csv_export import export_csv
+    from orchestrator.logs.reader import read_log
 
     for path in export_csv(read_log(Path(args.file)), Path(args.csv)):
         print(path)
@@ -180,6 +168,7 @@ def _build(args: argparse.Namespace) -> int:
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="frictwin", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"frictwin {package_version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     b = sub.add_parser("build", help="build every FMU (FMI 2.0 and 3.0) into fmus/, incrementally")
@@ -188,14 +177,7 @@ def parser() -> argparse.ArgumentParser:
     b.set_defaults(func=_build)
 
     r = sub.add_parser("run", help="co-simulate a scenario into an MCAP log")
-    r.add_argument("scenario", help="scenario file (.toml) or SSP archive (.ssp)")
-    r.add_argument("-o", "--output", help="log file (.mcap; default results/<scenario>.mcap)")
-    r.add_argument("--stop-time", type=float, help="override the stop time [s]")
-    r.add_argument("--step", type=float, help="override the communication step [s]")
-    r.add_argument("--set", action="append", default=[], metavar="INST.VAR=VALUE",
-                   help="override a parameter (repeatable)")
-    r.add_argument("--coupling", choices=["ordered", "jacobi"], help="override the coupling")
-    r.add_argument("--seed", type=int, help="override the noise seed")
+    _scenario_options(r, "log file (.mcap; default results/<scenario>.mcap)", required=False)
     r.set_defaults(func=_run)
 
     c = sub.add_parser("compare", help="compare two logs; non-zero exit above tolerance")
@@ -208,20 +190,20 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--plot", metavar="FILE.png", help="write an overlay plot")
     c.set_defaults(func=_compare)
 
-    from orchestrator.studies import runner as studies
+    from orchestrator.studies import command as studies
 
     st = sub.add_parser("study", help="run a paper study (or all) with figures, metrics and a report")
     studies.add_arguments(st)
     st.set_defaults(func=studies.command)
 
     x = sub.add_parser("export-ssp", help="write a scenario as an SSP archive (SSP 1.0 + FMI 2.0 by default)")
-    _export_options(x, "SSP archive (.ssp)")
+    _scenario_options(x, "the SSP archive (.ssp) to write")
     x.add_argument("--fmi", type=int, choices=[2, 3], help="FMI version of the FMUs (default 2; 3 with SSP 2.0)")
     x.add_argument("--ssp-version", choices=["1.0", "2.0"], help="SSP version (default 1.0 for FMI 2, 2.0 for FMI 3)")
     x.set_defaults(func=_export_ssp)
 
     f = sub.add_parser("export-fmu", help="write a scenario as one co-simulation FMU (an FMU container)")
-    _export_options(f, "FMU (.fmu)")
+    _scenario_options(f, "the FMU (.fmu) to write")
     f.set_defaults(func=_export_fmu)
 
     lg = sub.add_parser("logs", help="inspect, export or import logs")

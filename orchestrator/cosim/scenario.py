@@ -8,16 +8,15 @@ against model descriptions later, in ``orchestrator.cosim.system``.
 
 from __future__ import annotations
 
-import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from orchestrator.cosim.fields import check_keys, number, read_toml, string, string_list, table
+from orchestrator.cosim.timebase import NS, seconds_to_ns
 from orchestrator.errors import UserError
 from orchestrator.paths import ROOT
 
-NS = 1_000_000_000
 COUPLINGS = ("ordered", "jacobi")
 _CONNECTION = re.compile(r"^\s*([A-Za-z_]\w*)\.(\S+)\s*->\s*([A-Za-z_]\w*)\.(\S+)\s*$")
 
@@ -70,35 +69,6 @@ class Scenario:
         return str(self.path) if self.path else self.name
 
 
-def seconds_to_ns(value: float, where: str) -> int:
-    """Seconds to integer nanoseconds (the master's time base)."""
-    if not math.isfinite(value):
-        raise UserError(f"{where}: expected a finite time, got {value!r}")
-    return round(value * NS)
-
-
-def _number(value, where: str, integer: bool = False) -> float | int:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise UserError(f"{where}: expected a number, got {value!r}")
-    if integer and not float(value).is_integer():
-        raise UserError(f"{where}: expected an integer, got {value!r}")
-    if not math.isfinite(value):
-        raise UserError(f"{where}: expected a finite number, got {value!r}")
-    return int(value) if integer else value
-
-
-def _table(value, where: str) -> dict:
-    if not isinstance(value, dict):
-        raise UserError(f"{where}: expected a table, got {value!r}")
-    return value
-
-
-def _check_keys(table: dict, allowed: set[str], where: str) -> None:
-    unknown = sorted(set(table) - allowed)
-    if unknown:
-        raise UserError(f"{where}: unknown field {unknown[0]!r} (allowed: {', '.join(sorted(allowed))})")
-
-
 def parse_connection(text: str, where: str) -> tuple[tuple[str, str], tuple[str, str]]:
     match = _CONNECTION.match(text) if isinstance(text, str) else None
     if not match:
@@ -109,118 +79,106 @@ def parse_connection(text: str, where: str) -> tuple[tuple[str, str], tuple[str,
 def load(path: Path) -> Scenario:
     """Read and check a scenario file; UserError names the file and the offending field."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such scenario file") from None
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise UserError(f"{path}: not a text file (a scenario is TOML; an SSP archive ends in .ssp)") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"{path}: TOML syntax error: {exc}") from None
+    data, text = read_toml(path, "scenario")
     try:
         return from_dict(data, path=path, text=text)
     except UserError as exc:
         raise UserError(f"{path}: {exc}") from None
 
 
+_TOP = {"name", "description", "start_time", "stop_time", "step", "coupling", "seed", "fmi_version", "instances",
+        "connections", "record"}
+_INSTANCE = {"model", "fmu", "implementation", "fmi_version", "parameters"}
+_TRANSFER = ("factor", "offset", "noise_variance", "quantum")
+
+
 def from_dict(data: dict, path: Path | None = None, text: str = "") -> Scenario:
-    _check_keys(data, {"name", "description", "start_time", "stop_time", "step", "coupling", "seed",
-                       "fmi_version", "instances", "connections", "record"}, "top level")
-    head = data
-    name = head.get("name", path.stem if path else "scenario")
+    """A scenario from its TOML table; UserError names the offending field."""
+    check_keys(data, _TOP, "top level")
+    name = data.get("name", path.stem if path else "scenario")
     if not isinstance(name, str) or not name:
         raise UserError(f"name: expected a non-empty string, got {name!r}")
-    s = Scenario(name=name, path=path, text=text, description=str(head.get("description", "")))
-    s.start_ns = seconds_to_ns(_number(head.get("start_time", 0.0), "start_time"),
-                               "start_time")
-    s.stop_ns = seconds_to_ns(_number(head.get("stop_time", 10.0), "stop_time"),
-                              "stop_time")
-    s.step_ns = seconds_to_ns(_number(head.get("step", 1e-3), "step"), "step")
-    s.coupling = head.get("coupling", "ordered")
+    s = Scenario(name=name, path=path, text=text, description=str(data.get("description", "")))
+    for key, attr, default in (("start_time", "start_ns", 0.0), ("stop_time", "stop_ns", 10.0),
+                               ("step", "step_ns", 1e-3)):
+        setattr(s, attr, seconds_to_ns(number(data.get(key, default), key), key))
+    s.coupling = data.get("coupling", "ordered")
     if s.coupling not in COUPLINGS:
         raise UserError(f"coupling: expected one of {', '.join(COUPLINGS)}, got {s.coupling!r}")
-    s.seed = _number(head.get("seed", 1), "seed", integer=True)
-    default_fmi = _number(head.get("fmi_version", 2), "fmi_version", integer=True)
-    if default_fmi not in (2, 3):
-        raise UserError(f"fmi_version: expected 2 or 3, got {default_fmi}")
-
-    instances = _table(data.get("instances", {}), "instances")
+    s.seed = number(data.get("seed", 1), "seed", integer=True)
+    default_fmi = _fmi_version(data.get("fmi_version", 2), "fmi_version")
+    instances = table(data.get("instances", {}), "instances")
     if not instances:
         raise UserError("instances: a scenario needs at least one instance")
     base = path.parent if path else ROOT
     for iname, spec in instances.items():
-        where = f"instances.{iname}"
-        if not re.fullmatch(r"[A-Za-z_]\w*", iname):
-            raise UserError(f"{where}: instance names must be identifiers")
-        spec = _table(spec, where)
-        _check_keys(spec, {"model", "fmu", "implementation", "fmi_version", "parameters"}, where)
-        inst = Instance(name=iname)
-        if ("model" in spec) == ("fmu" in spec):
-            raise UserError(f"{where}: give exactly one of 'model' (a model name) or 'fmu' (a path)")
-        if "model" in spec:
-            if not isinstance(spec["model"], str):
-                raise UserError(f"{where}.model: expected a model name, got {spec['model']!r}")
-            inst.model = spec["model"]
-        else:
-            if not isinstance(spec["fmu"], str):
-                raise UserError(f"{where}.fmu: expected a path, got {spec['fmu']!r}")
-            inst.fmu = (base / spec["fmu"]).resolve()
-        inst.implementation = spec.get("implementation", "fmu")
-        if inst.implementation not in ("fmu", "python"):
-            raise UserError(f"{where}.implementation: expected 'fmu' or 'python', got {inst.implementation!r}")
-        if inst.implementation == "python" and inst.model is None:
-            raise UserError(f"{where}.implementation: 'python' needs 'model', not 'fmu'")
-        inst.fmi_version = _number(spec.get("fmi_version", default_fmi), f"{where}.fmi_version", integer=True)
-        if inst.fmi_version not in (2, 3):
-            raise UserError(f"{where}.fmi_version: expected 2 or 3, got {inst.fmi_version}")
-        for key, value in _table(spec.get("parameters", {}), f"{where}.parameters").items():
-            inst.parameters[key] = _number(value, f"{where}.parameters.{key}")
-        s.instances[iname] = inst
-
+        s.instances[iname] = _instance(iname, spec, base, default_fmi)
     connections = data.get("connections", [])
     if not isinstance(connections, list):
         raise UserError("connections: expected a list")
-    for i, item in enumerate(connections):
-        where = f"connections[{i}]"
-        if isinstance(item, dict):
-            _check_keys(item, {"from", "to", "factor", "offset", "noise_variance", "quantum"}, where)
-            if "from" not in item or "to" not in item:
-                raise UserError(f"{where}: needs 'from' and 'to'")
-            source, target = parse_connection(f"{item['from']} -> {item['to']}", where)
-            c = Connection(source, target, where=where)
-            for key in ("factor", "offset", "noise_variance", "quantum"):
-                if key in item:
-                    setattr(c, key, float(_number(item[key], f"{where}.{key}")))
-            if c.noise_variance < 0 or c.quantum < 0:
-                raise UserError(f"{where}: noise_variance and quantum must not be negative")
-        else:
-            source, target = parse_connection(item, where)
-            c = Connection(source, target, where=where)
-        s.connections.append(c)
-
+    s.connections = [_connection(item, f"connections[{i}]") for i, item in enumerate(connections)]
     if "record" in data:
-        record = _table(data["record"], "record")
-        s.record = {}
-        for iname, names in record.items():
-            if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
-                raise UserError(f"record.{iname}: expected a list of variable names")
-            s.record[iname] = names
+        s.record = {iname: string_list(names, f"record.{iname}", "variable names")
+                    for iname, names in table(data["record"], "record").items()}
     check_times(s)
     return s
 
 
-def check_times(s: Scenario) -> None:
+def _fmi_version(value, where: str) -> int:
+    version = number(value, where, integer=True)
+    if version not in (2, 3):
+        raise UserError(f"{where}: expected 2 or 3, got {version}")
+    return version
+
+
+def _instance(name: str, spec, base: Path, default_fmi: int) -> Instance:
+    where = f"instances.{name}"
+    if not re.fullmatch(r"[A-Za-z_]\w*", name):
+        raise UserError(f"{where}: instance names must be identifiers")
+    spec = table(spec, where)
+    check_keys(spec, _INSTANCE, where)
+    inst = Instance(name=name)
+    if ("model" in spec) == ("fmu" in spec):
+        raise UserError(f"{where}: give exactly one of 'model' (a model name) or 'fmu' (a path)")
+    if "model" in spec:
+        inst.model = string(spec, "model", where)
+    else:
+        inst.fmu = (base / string(spec, "fmu", where)).resolve()
+    inst.implementation = spec.get("implementation", "fmu")
+    if inst.implementation not in ("fmu", "python"):
+        raise UserError(f"{where}.implementation: expected 'fmu' or 'python', got {inst.implementation!r}")
+    if inst.implementation == "python" and inst.model is None:
+        raise UserError(f"{where}.implementation: 'python' needs 'model', not 'fmu'")
+    inst.fmi_version = _fmi_version(spec.get("fmi_version", default_fmi), f"{where}.fmi_version")
+    for key, value in table(spec.get("parameters", {}), f"{where}.parameters").items():
+        inst.parameters[key] = number(value, f"{where}.parameters.{key}")
+    return inst
+
+
+def _connection(item, where: str) -> Connection:
+    if not isinstance(item, dict):
+        return Connection(*parse_connection(item, where), where=where)
+    check_keys(item, {"from", "to", *_TRANSFER}, where)
+    if "from" not in item or "to" not in item:
+        raise UserError(f"{where}: needs 'from' and 'to'")
+    c = Connection(*parse_connection(f"{item['from']} -> {item['to']}", where), where=where)
+    for key in _TRANSFER:
+        if key in item:
+            setattr(c, key, float(number(item[key], f"{where}.{key}")))
+    if c.noise_variance < 0 or c.quantum < 0:
+        raise UserError(f"{where}: noise_variance and quantum must not be negative")
+    return c
+
+
+def check_times(s: Scenario, stop: str = "stop_time", step: str = "step") -> None:
+    """The run is a positive whole number of positive steps; ``stop`` and ``step`` name the
+    fields (or options) the times came from."""
     if s.step_ns <= 0:
-        raise UserError(f"step: must be positive, got {s.step_ns / NS!r} s")
+        raise UserError(f"{step}: must be positive, got {s.step_ns / NS!r} s")
     if s.stop_ns <= s.start_ns:
-        raise UserError(f"stop_time: {s.stop_ns / NS!r} s is not after the start "
-                        f"({s.start_ns / NS!r} s)")
+        raise UserError(f"{stop}: {s.stop_ns / NS!r} s is not after the start ({s.start_ns / NS!r} s)")
     if (s.stop_ns - s.start_ns) % s.step_ns:
-        raise UserError(f"stop_time: the run of {(s.stop_ns - s.start_ns) / NS!r} s is not a "
+        raise UserError(f"{stop}: the run of {(s.stop_ns - s.start_ns) / NS!r} s is not a "
                         f"whole number of {s.step_ns / NS!r} s steps")
 
 
@@ -238,19 +196,21 @@ def apply_overrides(s: Scenario, stop_time: float | None = None, step: float | N
     if seed is not None:
         s.seed = seed
     for item in sets:
-        key, eq, value = item.partition("=")
-        inst, dot, var = key.strip().partition(".")
-        if not eq or not dot or not var:
-            raise UserError(f"--set {item!r}: expected instance.variable=value")
-        if inst not in s.instances:
-            raise UserError(f"--set {item!r}: unknown instance {inst!r} (known: {', '.join(s.instances)})")
-        try:
-            number = float(value)
-        except ValueError:
-            raise UserError(f"--set {item!r}: {value.strip()!r} is not a number") from None
-        s.instances[inst].parameters[var] = number
+        inst, var, value = parse_set(item, s)
+        s.instances[inst].parameters[var] = value
+    check_times(s, stop="--stop-time" if stop_time is not None else "stop_time",
+                step="--step" if step is not None else "step")
+
+
+def parse_set(item: str, s: Scenario) -> tuple[str, str, float]:
+    """``instance.variable=value`` of ``--set``: (instance, variable, value)."""
+    key, eq, value = item.partition("=")
+    inst, dot, var = key.strip().partition(".")
+    if not eq or not dot or not var:
+        raise UserError(f"--set {item!r}: expected instance.variable=value")
+    if inst not in s.instances:
+        raise UserError(f"--set {item!r}: unknown instance {inst!r} (known: {', '.join(s.instances)})")
     try:
-        check_times(s)
-    except UserError as exc:
-        raise UserError(str(exc).replace("stop_time", "--stop-time").replace(
-            "step", "--step")) from None
+        return inst, var, float(value)
+    except ValueError:
+        raise UserError(f"--set {item!r}: {value.strip()!r} is not a number") from None

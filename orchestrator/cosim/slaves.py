@@ -12,16 +12,17 @@ from __future__ import annotations
 import ctypes
 import shutil
 import tempfile
-import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from lxml import etree
-
+from orchestrator.cosim.fmu import describe, major
+from orchestrator.cosim.status import FmiStatus
 from orchestrator.errors import UserError
 
-OK_STATUS = 1  # fmi2OK/fmi3OK = 0, warning = 1: anything above is a failure
+#: the log category under which our FMUs (and the Python stepper) report a divergence: a
+#: non-finite state or a failing integrator (components/core/runtime)
+DIVERGENCE_CATEGORY = "logDivergence"
 
 
 @dataclass
@@ -36,7 +37,12 @@ class VarInfo:
 
 
 class SlaveError(Exception):
-    """A slave returned an error status; the message includes what it logged."""
+    """A slave returned an error status; the message includes what it logged. ``diverged``: the
+    slave reported the failure as a divergence (a non-finite value, a failing integrator)."""
+
+    def __init__(self, message: str, diverged: bool = False) -> None:
+        super().__init__(message)
+        self.diverged = diverged
 
 
 class Slave:
@@ -48,9 +54,16 @@ class Slave:
         self.name = name
         self.variables: dict[str, VarInfo] = {}
         self.messages: list[str] = []
+        self.diverged = False  # the slave logged a divergence
         self.model = ""
         self.path = ""
         self.token = ""
+
+    def log(self, category: bytes | None, message: bytes | None) -> None:
+        """A message the FMU logged (FMI logger callback)."""
+        self.messages.append(_text(message))
+        if _text(category) == DIVERGENCE_CATEGORY:
+            self.diverged = True
 
     def last_message(self) -> str:
         return self.messages[-1] if self.messages else "no message logged"
@@ -91,35 +104,12 @@ class Slave:
         """Terminate and free; never raises."""
 
 
-def _check_archive(path: Path, where: str):
-    from fmpy import read_model_description
-
-    if not path.exists():
-        raise UserError(f"{where}: {path} does not exist (run 'make fmus' to build the FMUs)")
-    if not zipfile.is_zipfile(path):
-        raise UserError(f"{where}: {path} is not an FMU (not a zip archive)")
-    with zipfile.ZipFile(path) as zf:
-        if "modelDescription.xml" not in zf.namelist():
-            raise UserError(f"{where}: {path} is not an FMU (no modelDescription.xml)")
-        try:
-            version = etree.fromstring(zf.read("modelDescription.xml")).get("fmiVersion", "?")
-        except etree.XMLSyntaxError as exc:
-            raise UserError(f"{where}: {path}: modelDescription.xml is not XML ({exc})") from None
-    if version != "2.0" and not version.startswith("3."):
-        raise UserError(f"{where}: {path} has FMI version {version}; frictwin runs FMI 2.0 and 3.0")
-    try:
-        md = read_model_description(str(path), validate=False)
-    except Exception as exc:  # fmpy raises plain Exceptions for bad XML
-        raise UserError(f"{where}: {path}: unreadable modelDescription.xml ({exc})") from None
-    if md.coSimulation is None:
-        raise UserError(f"{where}: {path} has no Co-Simulation interface")
-    return md
-
-
 def open_fmu(name: str, path: Path, where: str, fmi_version: int | None = None) -> Slave:
     """A slave for the FMU at ``path``; UserError for anything wrong with the file."""
-    md = _check_archive(path, where)
-    version = 2 if md.fmiVersion == "2.0" else 3
+    md = describe(path, where)
+    if md.coSimulation is None:
+        raise UserError(f"{where}: {path} has no Co-Simulation interface")
+    version = major(md)
     if fmi_version is not None and fmi_version != version:
         raise UserError(f"{where}: {path} is an FMI {version} FMU, the scenario asks for FMI {fmi_version}")
     return (Fmi2Slave if version == 2 else Fmi3Slave)(name, path, md)
@@ -182,11 +172,17 @@ class _FmuSlave(Slave):
         return vrs
 
 
-_FMI2_LOGS: dict[int, list[str]] = {}  # componentEnvironment -> messages of that instance
+_FMI2_LOGS: dict[int, Slave] = {}  # componentEnvironment -> the slave of that instance
 
 
 def _fmi2_log(env, instance, status, category, message) -> None:
-    _FMI2_LOGS.setdefault(env or 0, []).append(message.decode(errors="replace"))
+    slave = _FMI2_LOGS.get(env or 0)
+    if slave is not None:
+        slave.log(category, message)
+
+
+def _text(value: bytes | None) -> str:
+    return (value or b"").decode(errors="replace")
 
 
 class Fmi2Slave(_FmuSlave):
@@ -205,7 +201,7 @@ class Fmi2Slave(_FmuSlave):
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = Fmi2Slave._logger
         self._callbacks.componentEnvironment = id(self)
-        _FMI2_LOGS[id(self)] = self.messages
+        _FMI2_LOGS[id(self)] = self
         addLoggerProxy(ctypes.byref(self._callbacks))
         self.fmu.instantiate(callbacks=self._callbacks)
         raw = self._raw()
@@ -235,7 +231,7 @@ class Fmi3Slave(_FmuSlave):
         from fmpy.fmi3 import FMU3Slave
 
         def log(env, status, category, message):
-            self.messages.append(message.decode(errors="replace"))
+            self.log(category, message)
 
         self.fmu = FMU3Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
@@ -295,10 +291,11 @@ class PythonSlave(Slave):
 
         try:
             fn(*args)
-            return 0
+            return FmiStatus.OK
         except StepError as exc:
             self.messages.append(str(exc))
-            return 3
+            self.diverged = self.diverged or getattr(exc, "diverged", False)
+            return FmiStatus.ERROR
 
     def start(self, start_time: float, parameters: dict[str, float]) -> None:
         for key, value in parameters.items():

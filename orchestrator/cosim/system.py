@@ -18,7 +18,7 @@ import numpy as np
 from orchestrator.cosim.scenario import Connection, Scenario
 from orchestrator.cosim.slaves import PythonSlave, Slave, open_fmu
 from orchestrator.errors import UserError
-from orchestrator.paths import FMU_DIR
+from orchestrator.paths import model_fmu
 
 GET, SET = "get", "set"
 
@@ -83,7 +83,7 @@ class System:
             return PythonSlave(inst.name, inst.model, f"{where}.model")
         if inst.fmu is not None:
             return open_fmu(inst.name, inst.fmu, f"{where}.fmu")
-        path = FMU_DIR / f"fmi{inst.fmi_version}" / f"{inst.model}.fmu"
+        path = model_fmu(inst.model, inst.fmi_version)
         if not path.exists():
             from components import all_components
 

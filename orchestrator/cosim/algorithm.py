@@ -1,0 +1,113 @@
+"""The co-simulation algorithm: a bound plan's exchange (gets, transfers, sets) and steps.
+
+``ordered`` coupling propagates values at each communication point in the order of the
+declared direct feedthrough, so sensor -> observer -> controller -> plant sees the current
+sample, as a digital controller that samples, computes and holds within one period.
+``jacobi`` sets every input from the outputs of the previous step, as libcosim and Ecos do.
+A Jacobi sample holds the outputs read right after the step, before the transfer (libcosim's
+and fmpy's sampling point); ``sample=AFTER_TRANSFER`` reads them again after the transfer,
+as Ecos reports them (only direct-feedthrough outputs differ; the trajectory is the same).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+
+from orchestrator.cosim.scenario import Scenario
+from orchestrator.cosim.slaves import Slave, SlaveError
+from orchestrator.cosim.status import LAST_SUCCESS
+from orchestrator.cosim.system import SET, System, Transfer
+from orchestrator.cosim.timebase import NS
+
+AFTER_STEP, AFTER_TRANSFER = "after_step", "after_transfer"  # where a Jacobi sample is taken
+
+
+def failure(slave: Slave, what: str, t: float) -> SlaveError:
+    """The error of a call that returned a failing status, with what the slave logged."""
+    return SlaveError(f"instance '{slave.name}' ({slave.model}): {what} failed at t={t:.9g} s: "
+                      f"{slave.last_message()}", diverged=slave.diverged)
+
+
+def _transfer(bus, tr: Transfer, k: int) -> float:
+    """quantize(factor * source + offset + noise[k])."""
+    c = tr.connection
+    value = bus[tr.source] * c.factor + c.offset
+    if tr.noise is not None:
+        value += tr.noise[k]
+    if c.quantum > 0.0:
+        value = c.quantum * math.floor(value / c.quantum + 0.5)
+    return value
+
+
+class Algorithm:
+    """Binds a system's plan to its bus; ``before(k, t)``, ``step(t)`` and ``after(k, t)`` (None
+    for ordered coupling) are the per-step work, plain functions for the execution loop."""
+
+    def __init__(self, system: System, scenario: Scenario, sample: str = AFTER_STEP) -> None:
+        if sample not in (AFTER_STEP, AFTER_TRANSFER):
+            raise ValueError(f"sample: expected {AFTER_STEP!r} or {AFTER_TRANSFER!r}, got {sample!r}")
+        self.system, self.scenario = system, scenario
+        self.jacobi = scenario.coupling == "jacobi"
+        plan = system.jacobi_plan if self.jacobi else system.ordered_plan
+        self.bus, self.bus_np = system.bind(plan, scenario.n_steps + 1)
+        self.columns: dict[str, list[tuple[str, int]]] = {}
+        for inst, name in system.recorded:
+            self.columns.setdefault(inst, []).append((name, system.slot[(inst, name)]))
+        self.actions = [(a.kind == SET, a.plain, a.special, a.call[0], a.call[1], a) for a in plan]
+        gets = [x for x in self.actions if not x[0]]
+        if self.jacobi:
+            sets = [x for x in self.actions if x[0]]
+            self._before, self._after = sets + (gets if sample == AFTER_TRANSFER else []), gets
+        else:
+            self._before, self._after = self.actions, []
+        self._t, self._h = ctypes.c_double(), ctypes.c_double(scenario.step_ns / NS)
+        self._steps = [(*slave.stepper(self._t, self._h), slave) for slave in system.slaves.values()]
+        self.before = self._exchanger(self._before)
+        self.after = self._exchanger(self._after) if self._after else None
+        self.step = self._stepper()
+
+    def _exchanger(self, actions: list):
+        bus = self.bus
+
+        def exchange(k: int, t: float) -> None:
+            for is_set, plain, special, f, args, action in actions:
+                if is_set:
+                    for src, dst in plain:
+                        bus[dst] = bus[src]
+                    for tr in special:
+                        bus[tr.target] = _transfer(bus, tr, k)
+                if f(*args) > LAST_SUCCESS:
+                    raise failure(action.slave, "set" if is_set else "get", t)
+
+        return exchange
+
+    def _stepper(self):
+        t_cell, steps = self._t, self._steps
+
+        def step(t: float) -> None:
+            t_cell.value = t
+            for f, args, slave in steps:
+                if f(*args) > LAST_SUCCESS:
+                    raise failure(slave, "doStep", t)
+
+        return step
+
+    def initialize(self) -> None:
+        """Set up every slave with its parameters, exchange the initial values, leave initialisation."""
+        s = self.scenario
+        t0 = s.start_ns / NS
+        for slave in self.system.slaves.values():
+            try:
+                slave.start(t0, s.instances[slave.name].parameters)
+            except Exception as exc:
+                raise SlaveError(f"instance '{slave.name}' ({slave.model}): initialisation failed: "
+                                 f"{slave.last_message() if slave.messages else exc}") from None
+        self._exchanger(self.actions)(0, t0)
+        for slave in self.system.slaves.values():
+            try:
+                slave.exit_initialization()
+            except Exception:
+                raise failure(slave, "exitInitializationMode", t0) from None
+        if self.jacobi:
+            self._exchanger(self._after)(0, t0)

@@ -1,0 +1,83 @@
+"""The execution loop: steps the algorithm, copies each communication point's bus into a
+batch buffer, hands full batches (one simulated second) to the observers, stops on request.
+
+The loop does no lookups by name: per step it runs the exchange, one copy of the bus and the
+slaves' steps; non-finite values are found per batch, when it is flushed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from orchestrator.cosim.algorithm import Algorithm
+from orchestrator.cosim.interfaces import Observer, Result
+from orchestrator.cosim.timebase import NS
+
+
+class NonFinite(Exception):
+    """A recorded or exchanged value became NaN or infinite."""
+
+
+class Execution:
+    """Runs an initialised algorithm to the scenario's stop time; ``stop[0]`` set to True (by a
+    signal handler) ends it at the next step boundary with KeyboardInterrupt."""
+
+    def __init__(self, algorithm: Algorithm, observers: list[Observer], result: Result, stop: list[bool]) -> None:
+        s = algorithm.scenario
+        self.algorithm, self.observers, self.result, self.stop = algorithm, observers, result, stop
+        self.rows = max(1, min(100_000, round(NS / s.step_ns)))  # one simulated second per batch
+        self.buf = np.empty((self.rows, len(algorithm.bus_np)))
+        self.times = np.empty(self.rows, dtype=np.int64)
+        self.row = 0  # rows of the current batch not yet flushed
+        self.k = 0  # the communication point being worked on
+
+    def run(self) -> None:
+        a, s = self.algorithm, self.algorithm.scenario
+        before, step, after = a.before, a.step, a.after
+        bus, buf, times, rows, stop = a.bus_np, self.buf, self.times, self.rows, self.stop
+        n, step_ns = s.n_steps, s.step_ns
+        t_ns, row = s.start_ns, 0
+        for k in range(n + 1):
+            self.k = k
+            t = t_ns / NS
+            before(k, t)
+            buf[row] = bus
+            times[row] = t_ns
+            row += 1
+            self.row = row
+            if row == rows:
+                row = self.row = 0
+                self.flush(rows)
+            if k == n:
+                break
+            if stop[0]:
+                raise KeyboardInterrupt
+            step(t)
+            if after is not None:
+                after(k + 1, (t_ns + step_ns) / NS)
+            t_ns += step_ns
+        self.flush(row)
+        self.row = 0
+
+    def flush(self, upto: int) -> None:
+        """Hand rows [0, upto) to the observers, stopping at the first non-finite value."""
+        block = self.buf[:upto]
+        finite = np.isfinite(block).all(axis=1)
+        bad = int(np.argmin(finite)) if not finite.all() else -1
+        good = upto if bad < 0 else bad
+        if good:
+            for obs in self.observers:
+                obs.samples(self.times[:good], self.buf[:good])
+            self.result.samples += good
+            self.result.end_ns = int(self.times[good - 1])
+        if bad >= 0:
+            slot = int(np.argmin(np.isfinite(self.buf[bad])))
+            system = self.algorithm.system
+            inst, name = next(key for key, value in system.slot.items() if value == slot)
+            raise NonFinite(f"instance '{inst}' variable '{name}' is not finite "
+                            f"({self.buf[bad, slot]}) at t={self.times[bad] / NS:.9g} s")
+
+    def salvage(self) -> None:
+        """Hand the rows recorded before the run stopped to the observers."""
+        upto, self.row = self.row, 0
+        self.flush(upto)

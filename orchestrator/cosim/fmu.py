@@ -1,0 +1,52 @@
+"""FMU files: the one reader of a modelDescription.
+
+Slaves, SSP export and import, and the container export all read FMUs through ``describe``,
+so an FMU is checked the same way wherever it enters.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+from orchestrator.errors import UserError
+
+
+def fmi_version(path: Path) -> str:
+    """The ``fmiVersion`` attribute of an FMU's modelDescription.xml (UserError if there is none)."""
+    from lxml import etree
+
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"{path} does not exist (run 'make fmus' to build the FMUs)")
+    if not zipfile.is_zipfile(path):
+        raise UserError(f"{path} is not an FMU (not a zip archive)")
+    with zipfile.ZipFile(path) as zf:
+        if "modelDescription.xml" not in zf.namelist():
+            raise UserError(f"{path} is not an FMU (no modelDescription.xml)")
+        try:
+            return etree.fromstring(zf.read("modelDescription.xml")).get("fmiVersion", "?")
+        except etree.XMLSyntaxError as exc:
+            raise UserError(f"{path}: modelDescription.xml is not XML ({exc})") from None
+
+
+def describe(path: Path, where: str):
+    """The parsed modelDescription (fmpy's ``ModelDescription``) of an FMI 2.0 or 3.0 FMU;
+    UserError names ``where`` and the file for anything wrong with it."""
+    from fmpy import read_model_description
+
+    try:
+        version = fmi_version(path)
+    except UserError as exc:
+        raise UserError(f"{where}: {exc}") from None
+    if version != "2.0" and not version.startswith("3."):
+        raise UserError(f"{where}: {path} has FMI version {version}; frictwin runs FMI 2.0 and 3.0")
+    try:
+        return read_model_description(str(path), validate=False)
+    except Exception as exc:  # fmpy raises plain Exceptions for bad XML
+        raise UserError(f"{where}: {path}: unreadable modelDescription.xml ({exc})") from None
+
+
+def major(md) -> int:
+    """2 or 3: the FMI major version of a model description."""
+    return 2 if md.fmiVersion == "2.0" else 3

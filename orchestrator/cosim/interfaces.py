@@ -1,0 +1,89 @@
+"""What the co-simulation core shares with the other roles: observers, run info, results.
+
+Recording, progress bars and live views are observers: they receive a run's samples in
+batches (one simulated second), never inside the per-step loop.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+from orchestrator.cosim.status import RunStatus
+from orchestrator.cosim.timebase import NS
+
+if TYPE_CHECKING:
+    from orchestrator.cosim.scenario import Scenario
+    from orchestrator.cosim.system import System
+
+
+@dataclass
+class Result:
+    """How a run ended."""
+
+    status: RunStatus = RunStatus.COMPLETED
+    message: str = ""
+    samples: int = 0  # communication points recorded
+    end_ns: int = 0  # time of the last recorded sample
+    wall_seconds: float = 0.0
+    timing: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def completed(self) -> bool:
+        return self.status == RunStatus.COMPLETED
+
+
+@dataclass
+class RunInfo:
+    """What observers learn at the start of a run."""
+
+    scenario: Scenario
+    system: System
+    columns: dict[str, list[tuple[str, int]]]  # instance -> [(variable, column of the sample rows)]
+    metadata: dict[str, str]  # the run's description (run_description)
+
+
+class Observer(Protocol):
+    """Receives the samples of a run in batches."""
+
+    def begin(self, info: RunInfo) -> None: ...
+
+    def samples(self, times_ns: np.ndarray, values: np.ndarray) -> None: ...
+
+    def end(self, result: Result) -> None: ...
+
+
+def run_description(scenario: Scenario, system: System) -> dict[str, str]:
+    """The run as text fields: scenario, times, coupling, seed, version, every instance's FMU."""
+    from components.core.version import package_version
+
+    s = scenario
+    meta = {
+        "scenario": s.name,
+        "scenario_file": str(s.path or ""),
+        "description": s.description,
+        "start_time": repr(s.start_ns / NS),
+        "stop_time": repr(s.stop_ns / NS),
+        "step_size": repr(s.step_ns / NS),
+        "step_ns": str(s.step_ns),
+        "steps": str(s.n_steps),
+        "coupling": s.coupling,
+        "seed": str(s.seed),
+        "frictwin_version": package_version(),
+        "instances": ",".join(system.slaves),
+        "connections": json.dumps([{"from": f"{c.source[0]}.{c.source[1]}", "to": f"{c.target[0]}.{c.target[1]}",
+                                    "factor": c.factor, "offset": c.offset,
+                                    "noise_variance": c.noise_variance, "quantum": c.quantum}
+                                   for c in s.connections]),
+    }
+    for name, slave in system.slaves.items():
+        info = slave.describe()
+        meta[f"{name}.model"] = info["model"]
+        meta[f"{name}.fmi_version"] = {"fmi2": "2.0", "fmi3": "3.0"}.get(info["implementation"], "python")
+        meta[f"{name}.path"] = info["path"]
+        meta[f"{name}.token"] = info["token"]
+        meta[f"{name}.parameters"] = json.dumps(s.instances[name].parameters)
+    return meta
