@@ -45,8 +45,8 @@ def ours(out: Path, record: bool = True) -> float:
 
 def command_line(out: Path) -> float:
     start = time.perf_counter()
-    subprocess.run([str(ROOT / ".venv/bin/frictwin"), "run", str(SCENARIO), "-o", str(out)], check=True,
-                   capture_output=True)
+    subprocess.run([sys.executable, "-m", "orchestrator", "run", str(SCENARIO), "-o", str(out)], check=True,
+                   capture_output=True, cwd=ROOT)
     return time.perf_counter() - start
 
 

@@ -23,7 +23,7 @@ T2 = SCENARIO_DIR / "t2-tracking-ii.toml"
 
 
 def frictwin(*args, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "orchestrator", *map(str, args)], capture_output=True,
                           text=True, cwd=ROOT, **kw)
 
 
@@ -136,24 +136,37 @@ def test_a_log_reads_back_with_the_mcap_library_alone(tmp_path):
         assert last["/observer"]["t"] == 2.0
 
 
-def _start_long_run(out: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(T2), "-o", str(out),
-                             "--stop-time", "600"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+@pytest.fixture
+def start_long_run():
+    """Starts ``frictwin run`` of T2 for 600 s; a run still going when the test ends is killed."""
+    procs: list[subprocess.Popen] = []
+
+    def start(out: Path) -> subprocess.Popen:
+        procs.append(subprocess.Popen([sys.executable, "-m", "orchestrator", "run", str(T2), "-o", str(out),
+                                       "--stop-time", "600"], cwd=ROOT, stdout=subprocess.PIPE,
+                                      stderr=subprocess.PIPE, text=True))
+        return procs[-1]
+
+    yield start
+    for proc in procs:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate()
 
 
-def _wait_for_chunks(part: Path, size: int = 400_000, timeout: float = 60) -> None:
+def _wait_for_chunks(proc: subprocess.Popen, part: Path, size: int = 400_000, timeout: float = 60) -> None:
     deadline = time.time() + timeout
     while not (part.exists() and part.stat().st_size > size):
+        assert proc.poll() is None, f"the run ended early (exit code {proc.returncode}): {proc.communicate()[1]}"
         assert time.time() < deadline, "the run wrote nothing"
         time.sleep(0.05)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_ctrl_c_finishes_the_log_properly(tmp_path, sig):
+def test_ctrl_c_finishes_the_log_properly(tmp_path, sig, start_long_run):
     out = tmp_path / "t2.mcap"
-    proc = _start_long_run(out)
-    _wait_for_chunks(out.with_name("t2.mcap.part"))
+    proc = start_long_run(out)
+    _wait_for_chunks(proc, out.with_name("t2.mcap.part"))
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
@@ -167,13 +180,13 @@ def test_ctrl_c_finishes_the_log_properly(tmp_path, sig):
     assert log.finished and count == 5 * len(log.topic("plant").times_ns) > 5 * 1000
 
 
-def test_a_killed_run_loses_at_most_one_second(tmp_path):
+def test_a_killed_run_loses_at_most_one_second(tmp_path, start_long_run):
     """SIGKILL: no chance to finish. The .part file still holds every completed second, and
     those samples are exactly the ones a complete run produces."""
     out = tmp_path / "t2.mcap"
-    proc = _start_long_run(out)
+    proc = start_long_run(out)
     part = out.with_name("t2.mcap.part")
-    _wait_for_chunks(part, 900_000)
+    _wait_for_chunks(proc, part, 900_000)
     os.kill(proc.pid, signal.SIGKILL)
     proc.communicate(timeout=30)
     log = read_log(part)

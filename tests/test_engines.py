@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import re
 import subprocess
+import sys
 from functools import cache
 from pathlib import Path
 
@@ -28,7 +29,7 @@ SMOOTH = ["t1-sine-ii", "hydro-1-ii"]
 SM = "t1-sine-sm-good-prior"
 T2 = "t2-tracking-ii"
 RUNS = [("fmpy", 2), ("libcosim", 2), ("ecos", 2), ("ecos", 3)]
-FRICTWIN = [str(ROOT / ".venv/bin/frictwin")]
+FRICTWIN = [sys.executable, "-m", "orchestrator"]
 FEEDTHROUGH = {"t1-sine-ii": ["plant.u_applied", "sensor.y", "observer.x2_hat", "observer.theta1_hat"]}
 
 
@@ -81,6 +82,8 @@ def max_rel(a: Path, b: Path, until_ns: int | None = None) -> dict[str, float]:
     return out
 
 
+@pytest.mark.slow
+@pytest.mark.engines
 @pytest.mark.parametrize("name", SMOOTH)
 @pytest.mark.parametrize("engine,fmi", RUNS)
 def test_smooth_systems_agree_to_1e_9_on_every_signal(work, engine, fmi, name, record_property):
@@ -96,6 +99,8 @@ def test_smooth_systems_agree_to_1e_9_on_every_signal(work, engine, fmi, name, r
     assert len(read_log(log).topic("plant").times_ns) == steps + (engine != "fmpy")  # fmpy has no t = 0 row
 
 
+@pytest.mark.slow
+@pytest.mark.engines
 def test_ecos_reports_feedthrough_outputs_after_the_transfer(work):
     """Against our after-step samples Ecos differs exactly in the direct-feedthrough outputs."""
     need("ecos")
@@ -113,6 +118,8 @@ def _rms(log: Path, a: str, b: str) -> float:
 SM_METRICS = [("observer.x2_hat", "plant.x2"), ("observer.x1_hat", "plant.x1")]
 
 
+@pytest.mark.slow
+@pytest.mark.engines
 @pytest.mark.parametrize("engine,fmi", RUNS)
 def test_sliding_mode_observer_metrics_agree_within_1_percent(work, engine, fmi, record_property):
     """No engine shares our master's time base exactly (libcosim passes h = t_{k+1} - t_k, we pass
@@ -127,6 +134,8 @@ def test_sliding_mode_observer_metrics_agree_within_1_percent(work, engine, fmi,
     record_property("max_rel", max(max_rel(log, master).values()))
 
 
+@pytest.mark.slow
+@pytest.mark.engines
 def test_sliding_mode_runs_are_bit_for_bit_where_time_bases_agree(work):
     """fmpy and Ecos both accumulate t += h: identical on every output that is not direct
     feedthrough (the SM observer's are not); Ecos on FMI 2 and FMI 3 FMUs: identical everywhere."""
@@ -149,6 +158,8 @@ def test_t2_under_jacobi_diverges_in_our_master(work):
         assert master.topic("plant").times_ns[-1] == 1_096_000_000
 
 
+@pytest.mark.slow
+@pytest.mark.engines
 @pytest.mark.parametrize("engine,fmi", RUNS)
 def test_t2_under_jacobi_fails_at_the_same_step_in_every_engine(work, engine, fmi, record_property):
     """kv = 1100 at 1 ms is unstable under pure Jacobi coupling: our master stops when the
@@ -178,6 +189,7 @@ UNSUPPORTED = [
 ]
 
 
+@pytest.mark.engines  # quick: each engine refuses at once
 @pytest.mark.parametrize("engine,fmi,version,message", UNSUPPORTED)
 def test_what_an_engine_cannot_run_is_reported_with_its_own_message(work, engine, fmi, version, message,
                                                                     record_property):
@@ -188,6 +200,8 @@ def test_what_an_engine_cannot_run_is_reported_with_its_own_message(work, engine
     assert message in results.message, results.message
 
 
+@pytest.mark.slow
+@pytest.mark.engines
 def test_logs_import_reads_fmpys_csv_at_full_precision(work, tmp_path):
     from fmpy.ssp.simulation import simulate_ssp
     from fmpy.ssp.ssd import read_ssv
@@ -206,6 +220,8 @@ def test_logs_import_reads_fmpys_csv_at_full_precision(work, tmp_path):
     assert bad.returncode == 2 and "expected the columns iterations, time" in bad.stderr
 
 
+@pytest.mark.slow
+@pytest.mark.engines
 @pytest.mark.parametrize("fmt", ["libcosim", "ecos"])
 def test_logs_import_reads_libcosims_and_ecos_csv(work, tmp_path, fmt):
     """Their CSV files hold 6 digits: libcosim 6 significant ones, Ecos 6 decimals."""
@@ -258,14 +274,21 @@ def _blocks(tag: str) -> list[tuple[str, str]]:
     return [(lang, code) for lang, code in BLOCKS if code.startswith(f"# {tag}")]
 
 
+@pytest.mark.slow
+@pytest.mark.engines
 @pytest.mark.parametrize("engine", ["fmpy", "libcosim", "ecos"])
 def test_readme_snippets_run(engine, tmp_path):
     need(engine)
     assert _blocks("setup") and _blocks(engine), f"README has no '# {engine}' snippet"
-    for name in (".venv", "data", "fmus"):
+    # the snippets say .venv/bin/frictwin, run from a checkout: give them this interpreter's venv
+    venv = Path(sys.prefix)
+    if not (venv / "bin" / "frictwin").is_file():
+        pytest.skip(f"the README snippets call .venv/bin/frictwin; {venv} has no bin/frictwin")
+    os.symlink(venv, tmp_path / ".venv")
+    for name in ("data", "fmus"):
         os.symlink(ROOT / name, tmp_path / name)
     for lang, code in _blocks("setup") + _blocks(engine):
-        command = ["bash", "-e", "-c", code] if lang == "sh" else [str(ROOT / ".venv/bin/python"), "-c", code]
+        command = ["bash", "-e", "-c", code] if lang == "sh" else [sys.executable, "-c", code]
         proc = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True,
                               env={**os.environ, "PYTHONPATH": str(ROOT)})
         assert proc.returncode == 0, (code, proc.stdout[-2000:], proc.stderr[-2000:])

@@ -176,7 +176,7 @@ def test_frictwin_run_takes_an_ssp_archive_and_attaches_it_as_a_scenario(tmp_pat
     from orchestrator.logs.reader import read_log
 
     archive = ssp.export(short(T1, seconds=1.0), tmp_path / "t1.ssp")
-    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", archive, "-o", tmp_path / "t1.mcap",
+    proc = subprocess.run([sys.executable, "-m", "orchestrator", "run", archive, "-o", tmp_path / "t1.mcap",
                            "--coupling", "jacobi"], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     log = read_log(tmp_path / "t1.mcap")
@@ -209,7 +209,7 @@ def test_bad_archives_are_one_line_errors_naming_the_place(tmp_path):
             '<ssv:Real value="7"/>', '<ssv:Real value="seven"/>')), "parameter A: 'seven' is not a number"),
     ]
     for path, expected in cases:
-        proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", path, "-o", tmp_path / "x.mcap"],
+        proc = subprocess.run([sys.executable, "-m", "orchestrator", "run", path, "-o", tmp_path / "x.mcap"],
                               capture_output=True, text=True, cwd=ROOT)
         lines = proc.stderr.strip().splitlines()
         assert proc.returncode == 2 and len(lines) == 1, (path, proc.stderr)
@@ -221,7 +221,7 @@ def test_export_refuses_what_ssp_cannot_say(tmp_path):
     s.connections[1].noise_variance = 1e-6
     with pytest.raises(UserError, match=r"connections\[1\]: noise_variance and quantum .* no SSP equivalent"):
         ssp.export(s, tmp_path / "x.ssp")
-    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "export-ssp", T1, "-o", tmp_path / "x.zip"],
+    proc = subprocess.run([sys.executable, "-m", "orchestrator", "export-ssp", T1, "-o", tmp_path / "x.zip"],
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2 and "-o " in proc.stderr and "must be a .ssp file" in proc.stderr
 
@@ -235,7 +235,7 @@ def test_the_system_as_one_fmu_validates_and_matches_the_master(tmp_path):
 
     s = short(T2, seconds=3.0)
     s.connections.reverse()
-    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "export-fmu", T2, "-o", tmp_path / "t2.fmu",
+    proc = subprocess.run([sys.executable, "-m", "orchestrator", "export-fmu", T2, "-o", tmp_path / "t2.fmu",
                            "--stop-time", "3"], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     from orchestrator.interop.container import export_fmu

@@ -57,7 +57,7 @@ def family(meta: dict) -> str:
 @pytest.fixture(scope="module")
 def results(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("studies")
-    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "study", "all", "-o", str(out),
+    proc = subprocess.run([sys.executable, "-m", "orchestrator", "study", "all", "-o", str(out),
                            "--stop-time", str(SHORT)], capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert proc.returncode == 0, proc.stderr
     (out / "stdout.txt").write_text(proc.stdout)

@@ -1,0 +1,353 @@
+"""The import structure, read from the sources with ``ast`` (nothing is imported):
+
+* the orchestrator's rooms import each other only as the table ``ROOMS`` allows, and every
+  module of the orchestrator is in a room of the table;
+* ``components`` imports nothing of the orchestrator;
+* no import cycle between modules of ``orchestrator`` or of ``components``;
+* ``benchmarks`` imports nothing from ``tests`` and ``tests`` nothing from ``benchmarks``.
+
+Every import counts: at module level, inside functions, under ``if TYPE_CHECKING:``, relative
+ones resolved, and ``importlib.import_module("literal")``. ``from a.b import c`` depends on the
+module ``a.b.c`` when there is one, else on ``a.b`` (for a package: its ``__init__``).
+"""
+
+from __future__ import annotations
+
+import ast
+from collections import deque
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("orchestrator", "components")
+COMPONENTS = "components"  # the room name for every module of the components package
+ANY = None
+
+#: room of the orchestrator -> the other rooms its modules may import (``ANY``: every one).
+#: A room is a sub-package (``orchestrator/cosim/``) or a top-level module (``orchestrator/cli.py``);
+#: ``__init__`` is ``orchestrator/__init__.py``. A new room needs a line here.
+ROOMS: dict[str, frozenset[str] | None] = {
+    "errors": frozenset(),
+    "paths": frozenset(),
+    "cosim": frozenset({"errors", "paths", COMPONENTS}),
+    "logs": frozenset({"cosim", "errors", "paths"}),
+    "studies": frozenset({"logs", "cosim", "errors", "paths"}),
+    "interop": frozenset({"logs", "cosim", "errors", "paths"}),
+    "sweeps": frozenset({"studies", "logs", "cosim", "errors", "paths"}),
+    "calibration": frozenset({"studies", "logs", "cosim", "errors", "paths"}),
+    "live": frozenset({"logs", "cosim", "errors", "paths"}),
+    "cli": ANY,
+    "__init__": ANY,
+    "__main__": ANY,
+}
+
+
+@dataclass(frozen=True)
+class Import:
+    importer: str  # module name
+    target: str  # the module it depends on
+    line: int
+
+    def where(self, modules: dict[str, Path]) -> str:
+        path = modules.get(self.importer)
+        return f"{path.relative_to(ROOT) if path else self.importer}:{self.line}"
+
+
+def module_name(path: Path, root: Path = ROOT) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _is_import_module(func: ast.expr) -> bool:
+    if isinstance(func, ast.Attribute):
+        return func.attr == "import_module" and isinstance(func.value, ast.Name) and func.value.id == "importlib"
+    return isinstance(func, ast.Name) and func.id in ("import_module", "__import__")
+
+
+def imports_of(name: str, is_package: bool, source: str, known: set[str],
+               tops: tuple[str, ...] = PACKAGES) -> list[tuple[str, int]]:
+    """(module depended on, line) for every import in ``source`` of a module under ``tops``.
+    ``name`` is the importing module, ``known`` every module name there is."""
+    package = name if is_package else name.rpartition(".")[0]
+    found: list[tuple[str, int]] = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            found += [(alias.name, node.lineno) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".") if package else []
+                if node.level > len(base):
+                    raise ValueError(f"{name}:{node.lineno}: relative import beyond the top-level package")
+                base = base[:len(base) - (node.level - 1)]
+                module = ".".join(base + ([node.module] if node.module else []))
+            else:
+                module = node.module
+            for alias in node.names:
+                sub = f"{module}.{alias.name}"
+                found.append((sub if sub in known else module, node.lineno))
+        elif (isinstance(node, ast.Call) and _is_import_module(node.func) and node.args
+              and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)
+              and not node.args[0].value.startswith(".")):
+            found.append((node.args[0].value, node.lineno))
+    return [(target, line) for target, line in found if target.split(".")[0] in tops]
+
+
+def existing(target: str, known: set[str]) -> str | None:
+    """The module ``target`` runs: itself, or the longest existing package above it."""
+    while target and target not in known:
+        target = target.rpartition(".")[0]
+    return target or None
+
+
+@cache
+def scan(tops: tuple[str, ...] = PACKAGES) -> tuple[dict[str, Path], tuple[Import, ...]]:
+    """Every module under ``ROOT/<top>`` and every import of a module under ``tops``."""
+    modules = {module_name(p): p for top in tops for p in sorted((ROOT / top).rglob("*.py"))
+               if "__pycache__" not in p.parts}
+    known = set(modules)
+    imports = [Import(name, target, line) for name, path in modules.items()
+               for target, line in imports_of(name, path.name == "__init__.py", path.read_text(), known, tops)]
+    return modules, tuple(imports)
+
+
+def room(module: str) -> str:
+    """The room of a module name: ``components`` for the components package, else the
+    orchestrator's sub-package or top-level module it is in."""
+    top, _, rest = module.partition(".")
+    if top == COMPONENTS:
+        return COMPONENTS
+    return rest.split(".")[0] if rest else "__init__"
+
+
+def rule_violations(imports, modules: dict[str, Path], rooms=ROOMS) -> list[str]:
+    """One line per import of an orchestrator module that its room may not make."""
+    out = []
+    for imp in imports:
+        if imp.importer.split(".")[0] != "orchestrator":
+            continue
+        mine, theirs = room(imp.importer), room(imp.target)
+        allowed = rooms.get(mine, frozenset())
+        if mine == theirs or allowed is ANY or theirs in allowed:
+            continue
+        may = ", ".join(sorted({mine} | allowed))
+        out.append(f"{imp.where(modules)}: {imp.importer} imports {imp.target}: room '{mine}' may import only "
+                   f"{may}")
+    return out
+
+
+def unknown_rooms(modules, rooms=ROOMS) -> list[str]:
+    """One line per orchestrator module whose room is not in the table."""
+    return sorted({f"{modules[m].relative_to(ROOT)}: room '{room(m)}' is not in the table: add it to ROOMS in "
+                   f"tests/test_structure.py with the rooms it may import"
+                   for m in modules if m.startswith("orchestrator") and room(m) not in rooms})
+
+
+def cycles(graph: dict[str, set[str]]) -> list[tuple[list[str], list[str]]]:
+    """Every group of modules that import each other in a circle (a strongly connected component
+    of more than one module): its modules in name order, and one shortest cycle through the first,
+    [m0, m1, ..., m0]."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    components: list[set[str]] = []
+
+    def strongconnect(v: str) -> None:  # Tarjan, iteratively: no recursion limit on long chains
+        work = [(v, iter(sorted(graph.get(v, ()))))]
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        while work:
+            node, children = work[-1]
+            for w in children:
+                if w not in index:
+                    index[w] = low[w] = len(index)
+                    stack.append(w)
+                    on_stack.add(w)
+                    work.append((w, iter(sorted(graph.get(w, ())))))
+                    break
+                if w in on_stack:
+                    low[node] = min(low[node], index[w])
+            else:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[node])
+                if low[node] == index[node]:
+                    scc = set()
+                    while True:
+                        w = stack.pop()
+                        on_stack.discard(w)
+                        scc.add(w)
+                        if w == node:
+                            break
+                    components.append(scc)
+
+    for v in sorted(graph):
+        if v not in index:
+            strongconnect(v)
+    found = []
+    for scc in components:
+        if len(scc) < 2:
+            continue
+        start = min(scc)
+        previous = {start: None}
+        queue = deque([start])
+        while queue:  # BFS inside the component back to start
+            v = queue.popleft()
+            if v != start and start in graph.get(v, ()):
+                path = [v]
+                while previous[path[-1]] is not None:
+                    path.append(previous[path[-1]])
+                found.append((sorted(scc), path[::-1] + [start]))
+                break
+            for w in sorted(graph.get(v, ())):
+                if w in scc and w not in previous:
+                    previous[w] = v
+                    queue.append(w)
+    return sorted(found)
+
+
+def import_graph(imports, modules) -> tuple[dict[str, set[str]], dict[tuple[str, str], Import]]:
+    """Module -> the modules it imports (self-imports left out), and the first import of each edge."""
+    known = set(modules)
+    graph: dict[str, set[str]] = {m: set() for m in modules}
+    first: dict[tuple[str, str], Import] = {}
+    for imp in imports:
+        target = existing(imp.target, known)
+        if target and target != imp.importer:
+            graph[imp.importer].add(target)
+            first.setdefault((imp.importer, target), imp)
+    return graph, first
+
+
+# -- the tree ------------------------------------------------------------------------------------
+
+def test_the_scan_sees_the_tree():
+    modules, imports = scan()
+    assert "orchestrator.cli" in modules and "components.core.declare" in modules
+    assert any(i.importer == "orchestrator.__main__" and i.target == "orchestrator.cli" for i in imports)
+    assert any(i.importer.startswith("components.") and i.target.startswith("components.") for i in imports)
+
+
+def test_every_orchestrator_module_is_in_a_room_of_the_table():
+    modules, _ = scan()
+    problems = unknown_rooms(modules)
+    assert not problems, "\n".join(problems)
+
+
+def test_the_orchestrator_rooms_import_only_what_the_table_allows():
+    modules, imports = scan()
+    problems = rule_violations(imports, modules)
+    assert not problems, "imports against the dependency rule of the rooms:\n" + "\n".join(problems)
+
+
+def test_components_import_nothing_of_the_orchestrator():
+    modules, imports = scan()
+    problems = [f"{i.where(modules)}: {i.importer} imports {i.target}" for i in imports
+                if i.importer.startswith(COMPONENTS) and i.target.split(".")[0] == "orchestrator"]
+    assert not problems, "components must not import the orchestrator:\n" + "\n".join(problems)
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_no_import_cycle(package):
+    modules, imports = scan()
+    graph, first = import_graph(imports, modules)
+    found = [(group, cycle) for group, cycle in cycles(graph) if any(m.split(".")[0] == package for m in group)]
+    lines = []
+    for group, cycle in found:
+        lines.append(f"{', '.join(group)} import each other, e.g. {' -> '.join(cycle)}; their imports of each other:")
+        lines += [f"    {first[a, b].where(modules)}: {a} imports {b}" for a in group for b in sorted(graph[a])
+                  if b in group]
+    assert not found, f"import cycles in {package}:\n" + "\n".join(lines)
+
+
+def test_benchmarks_and_tests_import_nothing_of_each_other():
+    tops = ("tests", "benchmarks")
+    modules, imports = scan(tops)
+    problems = [f"{i.where(modules)}: {i.importer} imports {i.target}" for i in imports
+                if i.target.split(".")[0] != i.importer.split(".")[0]]
+    assert not problems, "\n".join(problems)
+
+
+def test_the_benchmarks_references_are_the_tests_references():
+    """benchmarks/references.py is a copy of tests/references.py (so benchmarks need nothing from
+    tests/): the same code, docstrings aside."""
+
+    def code(path: Path) -> list[str]:
+        body = ast.parse(path.read_text()).body
+        if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+            body = body[1:]
+        return [ast.dump(node) for node in body]
+
+    assert code(ROOT / "benchmarks" / "references.py") == code(ROOT / "tests" / "references.py")
+
+
+# -- the checks themselves, on made-up modules ---------------------------------------------------
+
+KNOWN = {"orchestrator", "orchestrator.cosim", "orchestrator.cosim.scenario", "orchestrator.cosim.master",
+         "orchestrator.logs", "orchestrator.logs.reader", "orchestrator.paths", "components", "components.core",
+         "components.core.declare"}
+SOURCE = '''
+from __future__ import annotations
+import os
+import orchestrator.logs.reader as r
+from typing import TYPE_CHECKING
+from orchestrator.cosim import scenario, Thing
+from . import master
+from .. import paths
+from ..logs.reader import read_log
+from ..logs import *
+if TYPE_CHECKING:
+    from components.core.declare import Component
+
+def f():
+    from components import load
+    import importlib
+    importlib.import_module("orchestrator.logs")
+    importlib.import_module(f"orchestrator.{os.name}")
+'''
+
+
+def test_imports_are_found_everywhere_and_resolved():
+    found = imports_of("orchestrator.cosim.system", False, SOURCE, KNOWN)
+    assert sorted(found, key=lambda f: f[1]) == [
+        ("orchestrator.logs.reader", 4), ("orchestrator.cosim.scenario", 6), ("orchestrator.cosim", 6),
+        ("orchestrator.cosim.master", 7), ("orchestrator.paths", 8), ("orchestrator.logs.reader", 9),
+        ("orchestrator.logs", 10), ("components.core.declare", 12), ("components", 15),
+        ("orchestrator.logs", 17)]
+    # in a package's __init__, "." is the package itself
+    assert imports_of("orchestrator.cosim", True, "from . import master\nfrom .scenario import load\n", KNOWN) == [
+        ("orchestrator.cosim.master", 1), ("orchestrator.cosim.scenario", 2)]
+    with pytest.raises(ValueError, match="beyond the top-level package"):
+        imports_of("orchestrator.paths", False, "from .. import x\n", KNOWN)
+
+
+def test_the_rule_refuses_an_upward_import_and_an_unknown_room():
+    modules = {m: ROOT / (m.replace(".", "/") + ".py") for m in
+               ("orchestrator.cosim.master", "orchestrator.logs.reader", "orchestrator.gadgets.thing")}
+    imports = [Import("orchestrator.cosim.master", "orchestrator.logs.reader", 3),  # upward: refused
+               Import("orchestrator.logs.reader", "orchestrator.cosim.master", 4),  # downward: fine
+               Import("orchestrator.cosim.master", "components.core.declare", 5),  # cosim may use components
+               Import("orchestrator.logs.reader", "components", 6),  # logs may not
+               Import("orchestrator.paths", "orchestrator.errors", 7),  # leaves import no other module
+               Import("orchestrator.cli", "orchestrator.studies.runner", 8)]  # cli may import anything
+    problems = rule_violations(imports, modules)
+    assert [p.split(": ")[1] for p in problems] == [
+        "orchestrator.cosim.master imports orchestrator.logs.reader",
+        "orchestrator.logs.reader imports components", "orchestrator.paths imports orchestrator.errors"]
+    assert [p.split(":")[0] for p in unknown_rooms(modules)] == ["orchestrator/gadgets/thing.py"]
+
+
+def test_cycles_are_found_with_their_modules():
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a", "d"}, "d": set(), "e": {"f"}, "f": {"e"}, "g": {"a"}}
+    assert cycles(graph) == [(["a", "b", "c"], ["a", "b", "c", "a"]), (["e", "f"], ["e", "f", "e"])]
+    assert cycles({"a": {"b", "c"}, "b": {"a", "c"}, "c": {"b"}}) == [(["a", "b", "c"], ["a", "b", "a"])]
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": set(), "d": {"d"}}) == []
+    chain = {f"m{i:05d}": {f"m{i + 1:05d}"} for i in range(5000)} | {"m05000": {"m00000"}}
+    [(group, cycle)] = cycles(chain)  # no recursion limit
+    assert len(group) == 5001 and len(cycle) == 5002
