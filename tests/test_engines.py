@@ -19,7 +19,7 @@ import pytest
 
 from orchestrator.cosim import scenario as sc
 from orchestrator.cosim.master import AFTER_STEP, run
-from orchestrator.interop import engines, ssp
+from orchestrator.interop import engines, ssp_export, ssp_import
 from orchestrator.logs import compare as cmp
 from orchestrator.logs.reader import read_log
 from orchestrator.logs.recorder import McapRecorder
@@ -46,14 +46,14 @@ def work(tmp_path_factory) -> Path:
 
 @cache
 def _archive(work: Path, name: str, fmi: int, version: str = "1.0") -> Path:
-    return ssp.export(sc.load(SCENARIO_DIR / f"{name}.toml"), work / f"{name}-fmi{fmi}-ssp{version}.ssp", fmi=fmi,
-                      version=version)
+    return ssp_export.export(sc.load(SCENARIO_DIR / f"{name}.toml"), work / f"{name}-fmi{fmi}-ssp{version}.ssp",
+                             fmi=fmi, version=version)
 
 
 @cache
 def _master(work: Path, name: str, fmi: int, sample: str) -> Path:
     """Our master's jacobi run of the exported archive (the same FMU files the engines load)."""
-    s = ssp.load(_archive(work, name, fmi))
+    s = ssp_import.load(_archive(work, name, fmi))
     s.coupling = "jacobi"
     out = work / f"{name}-fmi{fmi}-master-{sample}.mcap"
     run(s, [McapRecorder(out)], sample=sample)

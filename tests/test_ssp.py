@@ -15,7 +15,7 @@ from lxml import etree
 from orchestrator.cosim import scenario as sc
 from orchestrator.cosim.master import Observer, run
 from orchestrator.errors import UserError
-from orchestrator.interop import ssp
+from orchestrator.interop import ssp_export, ssp_format, ssp_import
 from orchestrator.paths import FMU_DIR, ROOT, SCENARIO_DIR
 
 T1 = SCENARIO_DIR / "t1-sine-ii.toml"
@@ -54,32 +54,32 @@ def short(path: Path, seconds: float = 2.0, **overrides) -> sc.Scenario:
 
 @pytest.mark.parametrize("fmi,version", [(2, "1.0"), (3, "2.0")])
 def test_exported_ssd_and_ssv_validate_against_the_standard(tmp_path, fmi, version):
-    archive = ssp.export(sc.load(T2), tmp_path / "t2.ssp", fmi=fmi)
+    archive = ssp_export.export(sc.load(T2), tmp_path / "t2.ssp", fmi=fmi)
     with zipfile.ZipFile(archive) as z:
         names = set(z.namelist())
         ssd = z.read("SystemStructure.ssd")
         ssvs = {n: z.read(n) for n in names if n.endswith(".ssv")}
         fmu_version = {n: etree.fromstring(zipfile.ZipFile(z.open(n)).read("modelDescription.xml")).get("fmiVersion")
                        for n in names if n.endswith(".fmu")}
-    assert ssp.validate(ssd, version) == []
-    assert ssvs and all(ssp.validate(x, version, "SystemStructureParameterValues") == [] for x in ssvs.values())
+    assert ssp_format.validate(ssd, version) == []
+    assert ssvs and all(ssp_format.validate(x, version, "SystemStructureParameterValues") == [] for x in ssvs.values())
     root = etree.fromstring(ssd)
     assert root.get("version") == version
     assert set(fmu_version.values()) == {f"{fmi}.0"} and len(fmu_version) == 5
-    osp = root.find(f".//{{{ssp.OSP}}}FixedStepAlgorithm")
-    assert osp.get("baseStepSize") == "0.001" and osp.getparent().tag == f"{{{ssp.OSP}}}Algorithm"
-    assert root.nsmap["osp"] == ssp.OSP  # libcosim reads the annotation only with xmlns:osp on the root
+    osp = root.find(f".//{{{ssp_format.OSP}}}FixedStepAlgorithm")
+    assert osp.get("baseStepSize") == "0.001" and osp.getparent().tag == f"{{{ssp_format.OSP}}}Algorithm"
+    assert root.nsmap["osp"] == ssp_format.OSP  # libcosim reads the annotation only with xmlns:osp on the root
     # the schema is not a rubber stamp: a component without a name is refused
     broken = ssd.replace(b'<ssd:Component name="plant"', b'<ssd:Component')
-    assert any("name" in p for p in ssp.validate(broken, version))
+    assert any("name" in p for p in ssp_format.validate(broken, version))
     if version == "2.0":  # and SSP 1.0's schema refuses version="2.0"
-        assert ssp.validate(ssd, "1.0")
+        assert ssp_format.validate(ssd, "1.0")
 
 
 def test_fmpy_reads_our_archive_with_its_own_schema_and_parser(tmp_path):
     from fmpy.ssp.ssd import read_ssd, read_ssv
 
-    archive = ssp.export(sc.load(T1), tmp_path / "t1.ssp")
+    archive = ssp_export.export(sc.load(T1), tmp_path / "t1.ssp")
     ssd = read_ssd(str(archive))  # validates against fmpy's bundled SSP 1.0 XSD
     assert [c.name for c in ssd.system.elements] == ["source", "plant", "sensor", "observer"]
     assert {(c.startElement, c.startConnector, c.endElement, c.endConnector) for c in ssd.system.connections} == {
@@ -97,8 +97,8 @@ def test_an_exported_archive_runs_exactly_like_its_scenario(tmp_path, name, fmi)
     toml = short(SCENARIO_DIR / f"{name}.toml")
     for inst in toml.instances.values():
         inst.fmi_version = fmi
-    archive = ssp.export(toml, tmp_path / "s.ssp", fmi=fmi)
-    back = ssp.load(archive)
+    archive = ssp_export.export(toml, tmp_path / "s.ssp", fmi=fmi)
+    back = ssp_import.load(archive)
     assert (back.step_ns, back.stop_ns, back.coupling, back.seed) == (toml.step_ns, toml.stop_ns, "ordered", 1)
     assert {k: v.parameters for k, v in back.instances.items()} == {k: v.parameters for k, v in toml.instances.items()}
     a, b = simulate(toml), simulate(back)
@@ -154,7 +154,7 @@ def foreign_archive(path: Path, system_binding: str = "", ssd: str | None = None
 def test_a_foreign_archive_with_bindings_and_a_linear_transformation(tmp_path):
     """Inline component binding (A = 7, constant), a prefixed .ssv (quantum 0.5), factor 2, offset 1:
     sen.x = 2*7 + 1 = 15 and sen.y = 15 quantised to 0.5 = 15; a system-level binding overrides."""
-    s = ssp.load(foreign_archive(tmp_path / "f.ssp"))
+    s = ssp_import.load(foreign_archive(tmp_path / "f.ssp"))
     assert s.instances["src"].parameters == {"kind": 2, "A": 7.0}
     assert s.instances["sen"].parameters == {"quantum": 0.5}
     assert s.step_ns == 1_000_000 and s.stop_ns == 10_000_000  # the FMUs' default experiment step
@@ -164,7 +164,7 @@ def test_a_foreign_archive_with_bindings_and_a_linear_transformation(tmp_path):
     override = ('<ssd:ParameterBinding><ssd:ParameterValues><ssv:ParameterSet version="1.0" name="sys">'
                 '<ssv:Parameters><ssv:Parameter name="src.A"><ssv:Real value="7.2"/></ssv:Parameter>'
                 '</ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues></ssd:ParameterBinding>')
-    s = ssp.load(foreign_archive(tmp_path / "g.ssp", override))
+    s = ssp_import.load(foreign_archive(tmp_path / "g.ssp", override))
     s.record = {"sen": ["x", "y"]}
     cap = simulate(s)
     assert np.allclose(cap["sen.x"], 15.4, rtol=0, atol=1e-12) and np.all(cap["sen.y"] == 15.5)
@@ -175,7 +175,7 @@ def test_frictwin_run_takes_an_ssp_archive_and_attaches_it_as_a_scenario(tmp_pat
 
     from orchestrator.logs.reader import read_log
 
-    archive = ssp.export(short(T1, seconds=1.0), tmp_path / "t1.ssp")
+    archive = ssp_export.export(short(T1, seconds=1.0), tmp_path / "t1.ssp")
     proc = subprocess.run([sys.executable, "-m", "orchestrator", "run", archive, "-o", tmp_path / "t1.mcap",
                            "--coupling", "jacobi"], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
@@ -220,7 +220,7 @@ def test_export_refuses_what_ssp_cannot_say(tmp_path):
     s = short(T1)
     s.connections[1].noise_variance = 1e-6
     with pytest.raises(UserError, match=r"connections\[1\]: noise_variance and quantum .* no SSP equivalent"):
-        ssp.export(s, tmp_path / "x.ssp")
+        ssp_export.export(s, tmp_path / "x.ssp")
     proc = subprocess.run([sys.executable, "-m", "orchestrator", "export-ssp", T1, "-o", tmp_path / "x.zip"],
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2 and "-o " in proc.stderr and "must be a .ssp file" in proc.stderr

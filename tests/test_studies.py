@@ -21,6 +21,7 @@ from mcap.reader import make_reader
 
 from orchestrator import cli
 from orchestrator.paths import ROOT, SCENARIO_DIR, STUDY_DIR
+from orchestrator.studies import definitions
 from orchestrator.studies import runner as studies
 
 SHORT = 10.0  # seconds: every run capped at this (the hydro runs last 2 s anyway)
@@ -74,7 +75,7 @@ def test_all_writes_every_study_with_the_interface_layout(results):
     summary = (results / "summary.md").read_text()
     printed = (results / "stdout.txt").read_text()
     figure_numbers = set()
-    for name in studies.ORDER:
+    for name in definitions.ORDER:
         spec = definition(name)
         runs = metrics(results, name)
         assert set(runs) == set(spec["runs"])
@@ -143,7 +144,7 @@ def test_noise_raises_sm_errors_far_more_than_ii(results):
 
 
 def test_noisy_runs_are_reproducible(tmp_path):
-    study = studies.load_study("hydro-2")
+    study = definitions.load_study("hydro-2")
     a = studies.simulate(study.runs["sm"], tmp_path / "a.mcap", study.excitation_window)[1]
     b = studies.simulate(study.runs["sm"], tmp_path / "b.mcap", study.excitation_window)[1]
     assert np.array_equal(a.series["x2_hat"], b.series["x2_hat"])
@@ -265,4 +266,4 @@ def test_bad_study_definition_is_a_one_line_error(tmp_path, capsys, text, field)
 def test_unknown_study_name_lists_the_known_ones(capsys):
     assert cli.main(["study", "t3-nothing"]) == 2
     err = capsys.readouterr().err
-    assert "t3-nothing" in err and all(name in err for name in studies.ORDER)
+    assert "t3-nothing" in err and all(name in err for name in definitions.ORDER)

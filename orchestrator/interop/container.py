@@ -18,9 +18,10 @@ from pathlib import Path
 
 import attrs
 
-from orchestrator.cosim.scenario import NS, Scenario
+from orchestrator.cosim.scenario import Scenario
+from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
-from orchestrator.interop.ssp import fmu_file
+from orchestrator.interop.fmu_files import instance_fmu
 
 
 def _number(value: float | int, integer: bool) -> str:
@@ -41,21 +42,34 @@ def _causal_order(scenario: Scenario) -> list:
 
 def export_fmu(scenario: Scenario, out: Path) -> Path:
     """Write ``scenario`` as one FMI 2.0 co-simulation FMU (nested FMI 2.0 FMUs) at ``out``."""
-    from fmpy import read_model_description
     from fmpy.container_fmu import Configuration
-    from fmpy.container_fmu.cli import create_container_fmu
-    from fmpy.container_fmu.config import Component, Connection
-    from fmpy.model_description import CoSimulation, DefaultExperiment, ModelDescription, ModelVariable, Unknown
+    from fmpy.container_fmu.config import Connection
 
     for c in scenario.connections:
         if c.factor != 1.0 or c.offset != 0.0 or c.noise_variance or c.quantum:
             raise UserError(f"{scenario.label}: {c.where}: the FMU container passes values unchanged; "
                             f"factor, offset, noise and quantum on a connection are not supported")
-    components: dict[str, Component] = {}
-    variables: dict[str, dict[str, ModelVariable]] = {}
+    components, variables = _components(scenario)
+    container_vars, mappings = _container_variables(scenario, components, variables)
+    connections = []
+    for c in _causal_order(scenario):
+        src = attrs.evolve(variables[c.source[0]][c.source[1]], type="Float64")  # the runtime's type names
+        dst = attrs.evolve(variables[c.target[0]][c.target[1]], type="Float64")
+        connections.append(Connection(components[c.source[0]], [src], components[c.target[0]], [dst]))
+    config = Configuration(parallelDoStep=False, modelDescription=_model_description(scenario, container_vars,
+                                                                                     components),
+                           components=list(components.values()), connections=connections, variableMappings=mappings)
+    return _write(config, Path(out))
+
+
+def _components(scenario: Scenario) -> tuple[dict, dict]:
+    """({instance: container component}, {instance: {name: model variable}}) of the nested FMUs;
+    UserError for a parameter the scenario sets that an FMU does not have."""
+    from fmpy.container_fmu.config import Component
+
+    components, variables = {}, {}
     for name, inst in scenario.instances.items():
-        path = fmu_file(inst, 2)
-        md = read_model_description(str(path), validate=False)
+        path, md = instance_fmu(inst, 2)
         components[name] = Component(name=name, filename=path, modelDescription=md)
         variables[name] = {v.name: v for v in md.modelVariables}
         for key in inst.parameters:
@@ -64,34 +78,48 @@ def export_fmu(scenario: Scenario, out: Path) -> Path:
                                 f"{md.modelName} has no parameter {key!r}")
     if len({c.filename.name for c in components.values()}) < len({c.filename for c in components.values()}):
         raise UserError(f"{scenario.label}: two different FMU files share a name; the container keeps one per name")
+    return components, variables
 
-    recorded = scenario.record or {n: [v for v, mv in vs.items() if mv.causality == "output"]
-                                   for n, vs in variables.items()}
+
+def _container_variables(scenario: Scenario, components: dict, variables: dict) -> tuple[list, dict]:
+    """The container's variables (time, the recorded outputs, the parameters it exposes) and
+    what each maps to inside."""
+    from fmpy.model_description import ModelVariable
+
     container_vars = [ModelVariable(name="time", type="Real", causality="independent", variability="continuous",
                                     description="Simulation time")]
     mappings = {}
+
+    def expose(name: str, inner, **kw) -> None:
+        outer = ModelVariable(name=f"{name}.{inner.name}", type=inner.type, variability=inner.variability,
+                              description=inner.description, unit=inner.unit, **kw)
+        container_vars.append(outer)
+        mappings[outer] = [(components[name], inner)]
+
+    recorded = scenario.record or {n: [v for v, mv in vs.items() if mv.causality == "output"]
+                                   for n, vs in variables.items()}
     for name, names in recorded.items():
         for var in names:
             inner = variables.get(name, {}).get(var)
             if inner is None or inner.causality != "output":
                 raise UserError(f"{scenario.label}: record.{name}: {var!r} is not an output of {name}")
-            outer = ModelVariable(name=f"{name}.{var}", type=inner.type, causality="output",
-                                  variability=inner.variability, initial="calculated",
-                                  description=inner.description, unit=inner.unit)
-            container_vars.append(outer)
-            mappings[outer] = [(components[name], inner)]
+            expose(name, inner, causality="output", initial="calculated")
     for name, inst in scenario.instances.items():
         for var, inner in variables[name].items():
             if inner.causality != "parameter" or (inner.variability != "tunable" and var not in inst.parameters):
                 continue
-            integer = inner.type == "Integer"
-            start = _number(inst.parameters.get(var, inner.start), integer)
-            outer = ModelVariable(name=f"{name}.{var}", type=inner.type, causality="parameter",
-                                  variability=inner.variability, initial="exact", start=start,
-                                  description=inner.description, unit=inner.unit)
-            container_vars.append(outer)
-            mappings[outer] = [(components[name], inner)]
+            start = _number(inst.parameters.get(var, inner.start), inner.type == "Integer")
+            expose(name, inner, causality="parameter", initial="exact", start=start)
+    return container_vars, mappings
+
+
+def _model_description(scenario: Scenario, container_vars: list, components: dict):
+    """The container's modelDescription: the scenario's experiment and step, its variables, the
+    unit definitions they use."""
+    from fmpy.model_description import CoSimulation, DefaultExperiment, ModelDescription, Unknown
+
     step = scenario.step_ns / NS
+    units = {v.unit for v in container_vars}
     md = ModelDescription(
         fmiVersion="2.0", modelName=scenario.name, instantiationToken=f"{{{uuid.uuid4()}}}",
         description=f"frictwin scenario {scenario.name} as one co-simulation FMU"
@@ -102,17 +130,17 @@ def export_fmu(scenario: Scenario, out: Path) -> Path:
         coSimulation=CoSimulation(modelIdentifier="container_fmu", fixedInternalStepSize=step),
         modelVariables=container_vars,
         unitDefinitions=list({u.name: u for c in components.values() for u in c.modelDescription.unitDefinitions
-                              if u.name in {v.unit for v in container_vars}}.values()))
+                              if u.name in units}.values()))
     md.outputs = [Unknown(index=i + 1, variable=v) for i, v in enumerate(container_vars) if v.causality == "output"]
     md.initialUnknowns = list(md.outputs)
-    connections = []
-    for c in _causal_order(scenario):
-        src = attrs.evolve(variables[c.source[0]][c.source[1]], type="Float64")  # the runtime's type names
-        dst = attrs.evolve(variables[c.target[0]][c.target[1]], type="Float64")
-        connections.append(Connection(components[c.source[0]], [src], components[c.target[0]], [dst]))
-    config = Configuration(parallelDoStep=False, modelDescription=md, components=list(components.values()),
-                           connections=connections, variableMappings=mappings)
-    out = Path(out).resolve()
+    return md
+
+
+def _write(config, out: Path) -> Path:
+    """The container FMU built in a temporary folder and moved to ``out``."""
+    from fmpy.container_fmu.cli import create_container_fmu
+
+    out = out.resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="frictwin-container-"))
     try:

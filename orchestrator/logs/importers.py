@@ -1,4 +1,4 @@
-"""Other tools' results as frictwin MCAP logs (the layout of INTERFACES.md, "MCAP logs").
+"""Other tools' results as frictwin MCAP logs (the layout of ``orchestrator.logs.layout``).
 
 ``write_log`` turns arrays (``{"instance.variable": values}`` on integer-nanosecond stamps) into
 a log; ``read_results`` reads them from a tool's files:
@@ -26,17 +26,18 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.cosim.scenario import NS
+from orchestrator.cosim.status import RunStatus
+from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
-from orchestrator.logs.recorder import LogFile
+from orchestrator.logs.layout import IMPORT_METADATA, result_metadata
+from orchestrator.logs.log_file import LogFile
 
-IMPORT_METADATA = "frictwin.import"
 FORMATS = ("columns", "fmpy-ssp", "libcosim", "ecos")
 _ROWS_PER_CHUNK = 1000
 
 
 @dataclass
-class _Signal:  # what recording.schema() needs
+class _Signal:  # what layout.schema() needs
     name: str
     unit: str = ""
     description: str = ""
@@ -49,8 +50,13 @@ class Results:
     times_ns: np.ndarray
     values: dict[str, np.ndarray]
     metadata: dict[str, str] = field(default_factory=dict)
-    status: str = "completed"
+    status: str = RunStatus.COMPLETED
     message: str = ""
+
+    @classmethod
+    def failed(cls, metadata: dict[str, str], message: str) -> Results:
+        """No values: a run that ended in an error before its first sample (``message`` says why)."""
+        return cls(np.empty(0, np.int64), {}, metadata, RunStatus.ERROR, message)
 
 
 def write_log(path: Path, results: Results, models: dict[str, str] | None = None,
@@ -68,7 +74,7 @@ def write_log(path: Path, results: Results, models: dict[str, str] | None = None
         name = next(k for k, v in columns.items() if not np.isfinite(v[bad]))
         times, columns = times[:bad], {k: v[:bad] for k, v in columns.items()}
         message = (message + "; " if message else "") + f"{name} is not finite at t={results.times_ns[bad] / NS:.9g} s"
-        status = "diverged" if status == "completed" else status
+        status = RunStatus.DIVERGED if status == RunStatus.COMPLETED else status
     topics: dict[str, list[str]] = {}
     for key in columns:
         inst, dot, var = key.partition(".")
@@ -85,7 +91,7 @@ def write_log(path: Path, results: Results, models: dict[str, str] | None = None
     for start in range(0, len(times), _ROWS_PER_CHUNK):
         log.write(times[start:start + _ROWS_PER_CHUNK], table[start:start + _ROWS_PER_CHUNK])
     end = repr(float(times[-1] / NS)) if len(times) else "nan"
-    log.close({"status": status, "message": message, "samples": str(len(times)), "end_time": end})
+    log.close(result_metadata(status, message, len(times), end))
     return Path(path)
 
 
@@ -116,6 +122,11 @@ def _read_table(path: Path) -> tuple[list[str], np.ndarray]:
     return header, data
 
 
+def _signal_name(column: str) -> str:
+    """``instance.variable`` of a column header (also Ecos' ``instance::variable[REAL]``)."""
+    return re.sub(r"\[\w+\]$", "", column).replace("::", ".")
+
+
 def _columns(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """(time column, {instance.variable: values}) of a CSV or .npz file."""
     if path.suffix == ".npz":
@@ -130,9 +141,43 @@ def _columns(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     key = next((k for k in ("time", "t") if k in table), None)
     if key is None:
         raise UserError(f"{path}: no 'time' column (columns: {', '.join(list(table)[:8])})")
-    values = {re.sub(r"\[\w+\]$", "", k).replace("::", "."): np.asarray(v, dtype=float)
-              for k, v in table.items() if k != key}
+    values = {_signal_name(k): np.asarray(v, dtype=float) for k, v in table.items() if k != key}
     return np.asarray(table[key], dtype=float), values
+
+
+def _libcosim(paths: list[Path]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """(stamps, values) of libcosim's observer files, one per instance, on the same time stamps."""
+    times, values = None, {}
+    for p in paths:
+        match = re.match(r"(.+?)_\d{8}_\d{6}_\d+$", p.stem)
+        if not match:
+            raise UserError(f"{p}: not a libcosim observer file (<instance>_<date>_<time>.csv)")
+        header, data = _read_table(p)
+        if header[:2] != ["Time", "StepCount"]:
+            raise UserError(f"{p}: expected the columns Time, StepCount, ... (got {', '.join(header[:2])})")
+        stamps = _stamps(data[:, 0], str(p))
+        if times is not None and not np.array_equal(times, stamps):
+            raise UserError(f"{p}: its time stamps differ from {paths[0]}'s")
+        times = stamps
+        values.update({f"{match.group(1)}.{h}": data[:, i] for i, h in enumerate(header) if i >= 2})
+    return times, values
+
+
+def _ecos(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """(stamps, values) of the CSV file of Ecos' add_csv_writer."""
+    header, data = _read_table(path)
+    if header[:2] != ["iterations", "time"]:
+        raise UserError(f"{path}: expected the columns iterations, time, ... (got {', '.join(header[:2])})")
+    values = {_signal_name(h): data[:, i] for i, h in enumerate(header) if i >= 2}
+    return _stamps(data[:, 1], str(path)), values
+
+
+def _step_ends(times: np.ndarray, step: float | None, path: Path) -> tuple[np.ndarray, int]:
+    """fmpy-ssp rows, stamped with the step's start, moved to the step's end: (stamps, step in ns)."""
+    step_ns = round(step * NS) if step else (int(times[1] - times[0]) if len(times) > 1 else 0)
+    if step_ns <= 0:
+        raise UserError(f"{path}: cannot tell the step from one row; give --step")
+    return times + step_ns, step_ns
 
 
 def read_results(paths: list[Path], fmt: str, step: float | None = None) -> Results:
@@ -147,32 +192,12 @@ def read_results(paths: list[Path], fmt: str, step: float | None = None) -> Resu
         raise UserError(f"--format {fmt}: expected one file, got {len(paths)}")
     meta = {"format": fmt, "sources": json.dumps([str(p) for p in paths])}
     if fmt == "libcosim":
-        times, values = None, {}
-        for p in paths:
-            match = re.match(r"(.+?)_\d{8}_\d{6}_\d+$", p.stem)
-            if not match:
-                raise UserError(f"{p}: not a libcosim observer file (<instance>_<date>_<time>.csv)")
-            header, data = _read_table(p)
-            if header[:2] != ["Time", "StepCount"]:
-                raise UserError(f"{p}: expected the columns Time, StepCount, ... (got {', '.join(header[:2])})")
-            stamps = _stamps(data[:, 0], str(p))
-            if times is not None and not np.array_equal(times, stamps):
-                raise UserError(f"{p}: its time stamps differ from {paths[0]}'s")
-            times = stamps
-            values.update({f"{match.group(1)}.{h}": data[:, i] for i, h in enumerate(header) if i >= 2})
-        return Results(times, values, meta)
+        return Results(*_libcosim(paths), meta)
     if fmt == "ecos":
-        header, data = _read_table(paths[0])
-        if header[:2] != ["iterations", "time"]:
-            raise UserError(f"{paths[0]}: expected the columns iterations, time, ... (got {', '.join(header[:2])})")
-        values = {re.sub(r"\[\w+\]$", "", h).replace("::", "."): data[:, i] for i, h in enumerate(header) if i >= 2}
-        return Results(_stamps(data[:, 1], str(paths[0])), values, meta)
+        return Results(*_ecos(paths[0]), meta)
     seconds, values = _columns(paths[0])
     times = _stamps(seconds, str(paths[0]))
     if fmt == "fmpy-ssp":  # rows stamped with the step's start hold the values after the step
-        step_ns = round(step * NS) if step else (int(times[1] - times[0]) if len(times) > 1 else 0)
-        if step_ns <= 0:
-            raise UserError(f"{paths[0]}: cannot tell the step from one row; give --step")
-        times = times + step_ns
+        times, step_ns = _step_ends(times, step, paths[0])
         meta["step_ns"] = str(step_ns)
     return Results(times, values, meta)

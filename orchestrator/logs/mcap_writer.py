@@ -34,13 +34,12 @@ from mcap.records import (
     Statistics,
     SummaryOffset,
 )
-from mcap.well_known import MessageEncoding, SchemaEncoding
 
 MAGIC = b"\x89MCAP0\r\n"
 _HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
                     ("log_time", "<u8"), ("publish_time", "<u8")])  # a message record's 31-byte head
 
-__all__ = ["BatchWriter", "MessageEncoding", "SchemaEncoding"]
+__all__ = ["MAGIC", "BatchWriter"]
 
 
 class BatchWriter:

@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from orchestrator.cosim.status import RunStatus  # noqa: E402
 from orchestrator.studies.metrics import HYDRO, II, SM, RunSignals  # noqa: E402
 
 COLOURS = {II: "#1f77b4", SM: "#d62728"}
@@ -140,7 +141,7 @@ def render(spec: FigureSpec, runs: dict[str, RunSignals], directory: Path) -> Pa
         ax.grid(True, lw=0.3, alpha=0.6)
         if len(lines) > 1:
             ax.legend(fontsize=7, loc="lower left")
-        notes = [runs[n] for n in panel.runs if runs[n].status != "completed"]
+        notes = [runs[n] for n in panel.runs if runs[n].status != RunStatus.COMPLETED]
         for run in notes:
             ax.text(0.01, 0.92, f"{run.label}: {run.status}", transform=ax.transAxes, fontsize=8, color="0.2")
         stop = max((float(t[-1]) for t, _, _ in lines if len(t)), default=0.0)

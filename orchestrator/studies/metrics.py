@@ -28,10 +28,14 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from functools import cache
 
 import numpy as np
 
+from orchestrator.cosim.fmu import describe
+from orchestrator.cosim.status import RunStatus
 from orchestrator.logs.reader import Log
+from orchestrator.paths import model_fmu
 
 CHATTER_HZ = 50.0
 PENDULUM, HYDRO = "pendulum", "hydro"
@@ -51,7 +55,7 @@ class RunSignals:
     series: dict[str, np.ndarray]
     units: dict[str, str]
     truth: dict[str, float]  # the plant's theta1, theta2 and the observer's vartheta
-    status: str = "completed"
+    status: str = RunStatus.COMPLETED
     message: str = ""
     stop_time: float = math.nan
     extra: dict[str, float] = field(default_factory=dict)
@@ -65,17 +69,18 @@ def _parameter(log: Log, instance: str, name: str) -> float:
     values = json.loads(log.run.get(f"{instance}.parameters", "{}") or "{}")
     if name in values:
         return float(values[name])
-    return float(_component(log.run[f"{instance}.model"]).variable(name).start)
+    return float(_variables(log.run[f"{instance}.model"])[name].start)
 
 
-def _component(model: str):
-    from components import load
-
-    return load(model)
+@cache
+def _variables(model: str) -> dict:
+    """name -> variable (start value, unit) of one of our models, from its FMI 2.0 FMU's
+    modelDescription (the declaration's values, the same in both FMI versions)."""
+    return {v.name: v for v in describe(model_fmu(model, 2), f"model {model}").modelVariables}
 
 
 def _unit(model: str, name: str) -> str:
-    return _component(model).variable(name).unit
+    return _variables(model)[name].unit or ""
 
 
 def signals(log: Log, name: str = "", label: str = "") -> RunSignals:
@@ -94,7 +99,7 @@ def signals(log: Log, name: str = "", label: str = "") -> RunSignals:
     s["x2_hat"] = obs[speed][cut]
     s["x2_error"] = s["x2_hat"] - s["x2"]
     truth = {k: _parameter(log, "plant", k) for k in ("theta1", "theta2")}
-    obs_vars = {v.name for v in _component(obs_model).variables}
+    obs_vars = _variables(obs_model)
     truth["vartheta"] = _parameter(log, "observer" if "vartheta" in obs_vars else "plant", "vartheta")
     if "theta1_hat" in obs.fields:
         for k in ("theta1", "theta2"):
@@ -118,10 +123,9 @@ def signals(log: Log, name: str = "", label: str = "") -> RunSignals:
             units["accel_error"] = units["x2_dot"]
     units["x2_error"] = units["x2_hat"] = units["x2"]
     estimates = np.column_stack([obs[k][cut] for k in obs.fields]) if obs.fields else np.zeros((n, 1))
-    result = log.metadata.get("frictwin.result", {})
     return RunSignals(name=name, label=label or name, system=system, family=family, closed_loop=closed,
                       t=plant.t[cut], series=s, units=units, truth=truth, status=log.status,
-                      message=result.get("message", ""), stop_time=float(log.run.get("stop_time", "nan")),
+                      message=log.result.get("message", ""), stop_time=float(log.run.get("stop_time", "nan")),
                       extra={"max_abs_estimate": float(np.max(np.abs(estimates))) if n else math.nan})
 
 

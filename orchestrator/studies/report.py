@@ -8,8 +8,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from orchestrator.studies.figures import FigureSpec
     from orchestrator.studies.definitions import Study
+    from orchestrator.studies.figures import FigureSpec
 
 #: metric -> (heading, description) in the order the tables show them
 METRICS = {

@@ -1,22 +1,15 @@
-"""The paper's studies from one command: ``frictwin study NAME|all|FILE.toml [-o DIR]``.
+"""Running studies: every run co-simulated into its log, its metrics, then the figures and reports.
 
 A study (``data/studies/<name>.toml``, see ``orchestrator.studies.definitions``) lists runs
 and figures. Every run is co-simulated into ``DIR/<study>/<run>.mcap``; its metrics are
-computed from the log it wrote (``orchestrator.studies.metrics``); then the figures, ``metrics.json``
-and ``report.md`` are written, and for ``all`` the summary table ``DIR/summary.md``.
-Independent runs and figures are spread over ``--jobs`` worker processes. A run that
-diverges keeps its log and is reported as diverged: a finding, not a failure. Exit code 1
-only if a run ended in an FMU error (or was interrupted: 130).
+computed from the log it wrote (``orchestrator.studies.metrics``); then the figures,
+``metrics.json`` and ``report.md`` are written. Independent runs and figures are spread over
+worker processes. A run that diverges keeps its log and is reported as diverged: a finding, not
+a failure. The command line is ``orchestrator.studies.command``.
 """
 
 from __future__ import annotations
 
-import argparse
-import math
-import os
-import signal
-import sys
-import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import replace
 from pathlib import Path
@@ -24,14 +17,13 @@ from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
-from orchestrator.errors import UserError
-from orchestrator.paths import ROOT
-from orchestrator.studies.definitions import ORDER, RunDef, Study, load_study, names
+from orchestrator.cosim.status import RunStatus
+from orchestrator.cosim.timebase import NS
+from orchestrator.studies.definitions import RunDef, Study
 from orchestrator.studies.figures import FigureSpec
 
-__all__ = ["ORDER", "RunDef", "Study", "add_arguments", "command", "load_study", "names", "run_studies", "simulate"]
-
 if TYPE_CHECKING:
+    from orchestrator.cosim.scenario import Scenario
     from orchestrator.studies.metrics import RunSignals
 
 
@@ -46,7 +38,7 @@ def simulate(run: RunDef, mcap: Path, span: float, stop_cap: float | None = None
     from orchestrator.studies import metrics
 
     s = scenario.load(run.scenario)
-    stop = run.stop_time if run.stop_time is not None else s.stop_ns / scenario.NS
+    stop = _stop_time(run, s)
     if stop_cap is not None:
         stop = min(stop, stop_cap)
     scenario.apply_overrides(s, stop_time=stop, step=run.step, sets=run.sets)
@@ -81,6 +73,19 @@ class _Serial:
     def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None: ...
 
 
+def _stop_time(run: RunDef, s: Scenario) -> float:
+    """The run's stop time in seconds: its own, else its scenario's."""
+    return run.stop_time if run.stop_time is not None else s.stop_ns / NS
+
+
+def _cost(run: RunDef) -> float:
+    from orchestrator.cosim import scenario
+
+    s = scenario.load(run.scenario)
+    step = run.step if run.step is not None else s.step_ns / NS
+    return _stop_time(run, s) / step * len(s.instances)
+
+
 def _needed(spec: FigureSpec) -> set[str]:
     keys = set()
     for p in spec.panels:
@@ -88,13 +93,11 @@ def _needed(spec: FigureSpec) -> set[str]:
     return keys
 
 
-def _cost(run: RunDef) -> float:
-    from orchestrator.cosim import scenario
-
-    s = scenario.load(run.scenario)
-    stop = run.stop_time if run.stop_time is not None else s.stop_ns / scenario.NS
-    step = run.step if run.step is not None else s.step_ns / scenario.NS
-    return stop / step * len(s.instances)
+def _figure_data(spec: FigureSpec, signals: dict[str, RunSignals]) -> dict[str, RunSignals]:
+    """The runs a figure shows, each with only the series it draws (less to send to a worker)."""
+    keys = _needed(spec)
+    used = {n for p in spec.panels for n in p.runs}
+    return {n: replace(signals[n], series={k: v for k, v in signals[n].series.items() if k in keys}) for n in used}
 
 
 # ---------------------------------------------------------------- running studies
@@ -124,83 +127,32 @@ def run_studies(studies: list[Study], out: Path, jobs: int = 2, stop_cap: float 
                 bar.set_postfix_str(f"{st.name}/{what}", refresh=False)
                 if kind != "run":
                     continue
-                if value[0]["status"] == "interrupted":  # Ctrl-C stopped the run at a step boundary
+                if value[0]["status"] == RunStatus.INTERRUPTED:  # Ctrl-C stopped the run at a step boundary
                     raise KeyboardInterrupt
                 results[st.name][what] = value
                 if len(results[st.name]) == len(st.runs):
+                    signals = {name: sig for name, (_, sig) in results[st.name].items()}
                     for spec in st.all_figures():
-                        used = {n for p in spec.panels for n in p.runs}
-                        keys = _needed(spec)
-                        subset = {n: replace(results[st.name][n][1], series={
-                            k: v for k, v in results[st.name][n][1].series.items() if k in keys}) for n in used}
-                        pending[pool.submit(draw, spec, subset, out / st.name)] = ("figure", st, spec.file)
+                        future = pool.submit(draw, spec, _figure_data(spec, signals), out / st.name)
+                        pending[future] = ("figure", st, spec.file)
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     finally:
         bar.close()
     pool.shutdown()
-    from orchestrator.studies import metrics as mt
+    return {st.name: _write_reports(st, {name: results[st.name][name][0] for name in st.runs}, out / st.name)
+            for st in studies}
+
+
+def _write_reports(study: Study, runs: dict[str, dict], directory: Path) -> dict[str, dict]:
+    """The baseline ratios added to the runs' metrics, then metrics.json and report.md; the metrics."""
+    from orchestrator.studies.metrics import add_baseline_ratios
     from orchestrator.studies.report import write_metrics, write_report
 
-    report: dict[str, dict[str, dict]] = {}
-    for st in studies:
-        runs = {name: results[st.name][name][0] for name in st.runs}
-        for name, run in st.runs.items():
-            if run.baseline:
-                mt.add_baseline_ratios(runs[name], runs[run.baseline], run.baseline)
-        write_metrics(out / st.name / "metrics.json", st.name, runs)
-        write_report(out / st.name, st, runs, st.all_figures())
-        report[st.name] = runs
-    return report
-
-
-# ---------------------------------------------------------------- command line
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``frictwin study``."""
-    parser.add_argument("study", nargs="+", metavar="NAME|all|FILE.toml",
-                        help=f"study name ({', '.join(ORDER)}), 'all', or a study definition file")
-    parser.add_argument("-o", "--output", metavar="DIR", help="output folder (default results/)")
-    parser.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
-                        help="worker processes (default: 2, or 1 on a single core)")
-    parser.add_argument("--stop-time", type=float, metavar="T",
-                        help="cap every run at T seconds (a shortened study; windows shrink to fit)")
-
-
-def command(args: argparse.Namespace) -> int:
-    """``frictwin study``: run, report, print the summary; the exit code."""
-    from orchestrator.studies.report import summary_table
-
-    if args.jobs < 1:
-        raise UserError(f"--jobs: expected at least 1, got {args.jobs}")
-    if args.stop_time is not None and not 0 < args.stop_time < math.inf:
-        raise UserError(f"--stop-time: expected a positive time, got {args.stop_time!r}")
-    every = "all" in args.study
-    specs = names() if every else args.study
-    studies = [load_study(s) for s in specs]
-    out = Path(args.output) if args.output else ROOT / "results"
-    signal.signal(signal.SIGTERM, _sigterm)
-    start = time.perf_counter()
-    report = run_studies(studies, out, jobs=args.jobs, stop_cap=args.stop_time)
-    elapsed = time.perf_counter() - start
-    table = summary_table(report)
-    print(table)
-    if every:
-        (out / "summary.md").write_text("# Summary of the paper's studies\n\n" + table + "\n\n"
-                                        f"{sum(len(r) for r in report.values())} runs, {elapsed:.1f} s wall time "
-                                        f"with {args.jobs} worker(s).\n")
-    runs = [(st, name, m) for st, r in report.items() for name, m in r.items()]
-    for st, name, m in runs:
-        if m["status"] != "completed":
-            print(f"frictwin: {st}/{name} {m['status']}: {m.get('message', '')}", file=sys.stderr)
-    print(f"{len(runs)} runs of {len(report)} studies in {elapsed:.1f} s: {out}"
-          + (f" (summary: {out / 'summary.md'})" if every else ""))
-    statuses = {m["status"] for _, _, m in runs}
-    if "interrupted" in statuses:
-        return 130
-    return 1 if "error" in statuses else 0
-
-
-def _sigterm(signum, frame) -> None:
-    raise KeyboardInterrupt
+    for name, run in study.runs.items():
+        if run.baseline:
+            add_baseline_ratios(runs[name], runs[run.baseline], run.baseline)
+    write_metrics(directory / "metrics.json", study.name, runs)
+    write_report(directory, study, runs, study.all_figures())
+    return runs

@@ -18,7 +18,7 @@ from __future__ import annotations
 import importlib
 from pathlib import Path
 
-from orchestrator.cosim.master import AFTER_STEP, AFTER_TRANSFER
+from orchestrator.cosim.algorithm import AFTER_STEP, AFTER_TRANSFER
 from orchestrator.logs.importers import Results, write_log
 
 ENGINES = {"fmpy": "fmpy_ssp", "libcosim": "libcosim", "ecos": "ecos"}
@@ -46,7 +46,7 @@ def run(engine: str, ssp_path: Path, stop_time: float | None = None) -> Results:
 
 def to_log(results: Results, path: Path, ssp_path: Path) -> Path:
     """Write an engine's results as an MCAP log, topics named after the SSD's components."""
-    from orchestrator.interop.ssp import read
+    from orchestrator.interop.ssp_import import read
 
     system = read(ssp_path)
     return write_log(path, results, models={i: Path(src).stem for i, src in system.components.items()})

@@ -9,8 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.cosim.scenario import NS
-from orchestrator.interop.ssp import PARAMETER_SET, read
+from orchestrator.cosim.timebase import NS
+from orchestrator.interop.ssp_format import PARAMETER_SET
+from orchestrator.interop.ssp_import import read
 from orchestrator.logs.importers import Results
 
 
@@ -35,13 +36,13 @@ def run(ssp_path: Path, stop_time: float | None = None) -> Results:
     try:
         sim = EcosSimulation(ssp_path=str(ssp_path), step_size=step)
     except Exception as exc:
-        return Results(np.empty(0, np.int64), {}, meta, "error", str(exc))
+        return Results.failed(meta, str(exc))
     names = sorted(system.parameter_sets)
     pset = PARAMETER_SET if PARAMETER_SET in names or not names else names[0]
     ids = [f"{i}::{v}" for i, outs in system.outputs.items() for v in outs]
     try:
         if not sim.init(start_time=system.start_time, parameter_set=pset if names else None):
-            return Results(np.empty(0, np.int64), {}, meta, "error", "init() returned false")
+            return Results.failed(meta, "init() returned false")
         first = [sim.get_real(i) for i in ids]
         recorder = Recorder(sim, ids)
         sim.add_listener("frictwin", recorder)
@@ -50,7 +51,7 @@ def run(ssp_path: Path, stop_time: float | None = None) -> Results:
         meta["wall_seconds"] = f"{time.perf_counter() - clock:.3f}"
         sim.terminate()
     except Exception as exc:
-        return Results(np.empty(0, np.int64), {}, meta, "error", str(exc))
+        return Results.failed(meta, str(exc))
     data = np.array([first] + recorder.rows)
     times = np.round(np.array([system.start_time] + recorder.times) * NS).astype(np.int64)
     return Results(times, {i.replace("::", "."): data[:, j] for j, i in enumerate(ids)}, meta)

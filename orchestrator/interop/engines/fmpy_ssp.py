@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.cosim.scenario import NS
-from orchestrator.interop.ssp import read
+from orchestrator.cosim.timebase import NS
+from orchestrator.interop.ssp_import import read
 from orchestrator.logs.importers import Results
 
 
@@ -30,7 +30,7 @@ def run(ssp_path: Path, stop_time: float | None = None) -> Results:
         res = simulate_ssp(str(ssp_path), start_time=system.start_time, stop_time=system.start_time + (n - 0.5) * step,
                            step_size=step, parameter_set=params)
     except Exception as exc:
-        return Results(np.empty(0, np.int64), {}, meta, "error", f"{type(exc).__name__}: {exc}")
+        return Results.failed(meta, f"{type(exc).__name__}: {exc}")
     meta["wall_seconds"] = f"{time.perf_counter() - clock:.3f}"
     times = np.round(res["time"] * NS).astype(np.int64) + round(step * NS)  # the step's end
     values = {f"{i}.{v}": np.asarray(res[f"{i}.{v}"], dtype=float) for i, outs in system.outputs.items()

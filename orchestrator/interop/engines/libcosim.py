@@ -10,8 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.cosim.scenario import NS
-from orchestrator.interop.ssp import read
+from orchestrator.cosim.status import RunStatus
+from orchestrator.cosim.timebase import NS
+from orchestrator.interop.ssp_import import read
 from orchestrator.logs.importers import Results
 
 
@@ -48,7 +49,7 @@ def run(ssp_path: Path, stop_time: float | None = None) -> Results:
     try:
         execution = CosimExecution.from_ssp_file(ssp_path=str(ssp_path))  # step from the OSP annotation
     except AssertionError:
-        return Results(np.empty(0, np.int64), {}, meta, "error", get_last_error_message())
+        return Results.failed(meta, get_last_error_message())
     slaves = {info.name.decode(): info.index for info in execution.slave_infos()}
     n = round((stop - system.start_time) / (system.step or 1e-3))
     observer = CosimObserver.create_time_series(buffer_size=n + 10)
@@ -62,7 +63,7 @@ def run(ssp_path: Path, stop_time: float | None = None) -> Results:
     clock = time.perf_counter()
     ok = execution.simulate_until(target_time=round(stop * NS))
     meta["wall_seconds"] = f"{time.perf_counter() - clock:.3f}"
-    status, message = ("completed", "") if ok else ("error", get_last_error_message())
+    status, message = (RunStatus.COMPLETED, "") if ok else (RunStatus.ERROR, get_last_error_message())
     series = {key: _samples(observer, slave, vr, n + 5) for key, slave, vr in signals}  # same time points
     times = next(iter(series.values()))[0] if series else np.empty(0, np.int64)
     return Results(times, {key: values for key, (_, values) in series.items()}, meta, status, message)

@@ -1,0 +1,194 @@
+"""A scenario exported as an SSP archive.
+
+``export`` writes ``SystemStructure.ssd`` (validated against the standard's XSD), the FMUs under
+``resources/``, the parameter values as parameter bindings and the step size both in the
+default experiment's Open Simulation Platform annotation (libcosim needs it) and in a frictwin
+annotation that also keeps the coupling and the seed. Parameters are bound twice with the same
+values: per component (``resources/<instance>.ssv``, unprefixed names, the form libcosim and Ecos
+apply; Ecos only under ``init(parameter_set="params")``) and for the whole system
+(``resources/params.ssv``, ``instance.variable`` names, what fmpy's ``simulate_ssp`` takes as
+``parameter_set=``). SSP 1.0 with FMI 2.0 FMUs by default; SSP 2.0 with FMI 3.0 on request.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from lxml import etree
+
+from orchestrator.cosim.scenario import Scenario
+from orchestrator.cosim.timebase import NS
+from orchestrator.errors import UserError
+from orchestrator.interop.fmu_files import instance_fmu
+from orchestrator.interop.ssp_format import (
+    FMU_TYPE,
+    FRICTWIN,
+    FRICTWIN_TYPE,
+    INTEGER,
+    INTEGERS,
+    OSP,
+    OSP_TYPE,
+    PARAMETER_SET,
+    REAL,
+    REALS,
+    SSC,
+    SSD,
+    SSV,
+    q,
+    validate,
+)
+
+
+@dataclass
+class _Fmus:
+    """The FMUs an archive holds."""
+
+    files: dict[str, Path]  # instance -> FMU file
+    names: dict[Path, str]  # FMU file -> its name in resources/
+    variables: dict[str, dict[str, tuple[str, str]]]  # instance -> variable -> (causality, "real" | "integer")
+
+
+def export(scenario: Scenario, out: Path, fmi: int = 2, version: str | None = None) -> Path:
+    """Write ``scenario`` as an SSP archive at ``out``; SSP 1.0 for FMI 2, 2.0 for FMI 3 by default."""
+    version = version or {2: "1.0", 3: "2.0"}[fmi]
+    if version not in ("1.0", "2.0") or fmi not in (2, 3):
+        raise UserError(f"SSP {version} with FMI {fmi}: expected SSP 1.0 or 2.0 and FMI 2 or 3")
+    for c in scenario.connections:
+        if c.noise_variance or c.quantum:
+            raise UserError(f"{scenario.label}: {c.where}: noise_variance and quantum on a connection have no "
+                            f"SSP equivalent (use a Sensor instance)")
+    fmus = _fmus(scenario, fmi)
+    ssd, files = _system_structure(scenario, fmus, version)
+    problems = validate(ssd, version) + [f"{n}: {p}" for n, data in files.items()
+                                         for p in validate(data, version, "SystemStructureParameterValues")]
+    if problems:  # a bug here, not a user error
+        raise RuntimeError(f"the SSD written for {scenario.label} does not validate: {problems[0]}")
+    return _write(Path(out), ssd, files, fmus.names)
+
+
+def _model_variables(md) -> dict[str, tuple[str, str]]:
+    """name -> (causality, "real" | "integer") of an FMU's variables."""
+    out = {}
+    for v in md.modelVariables:
+        if v.type in REALS:
+            out[v.name] = (v.causality or "local", "real")
+        elif v.type in INTEGERS:
+            out[v.name] = (v.causality or "local", "integer")
+    return out
+
+
+def _fmus(scenario: Scenario, fmi: int) -> _Fmus:
+    """Every instance's FMU file, named uniquely in resources/; UserError for a parameter the
+    scenario sets that its FMU does not have."""
+    fmus = _Fmus({}, {}, {})
+    for inst in scenario.instances.values():
+        path, md = instance_fmu(inst, fmi)
+        fmus.files[inst.name] = path
+        fmus.variables[inst.name] = _model_variables(md)
+        if path not in fmus.names:
+            taken = set(fmus.names.values())
+            fmus.names[path] = path.name if path.name not in taken else f"{inst.name}-{path.name}"
+    for name, inst in scenario.instances.items():
+        for key in inst.parameters:
+            if fmus.variables[name].get(key, ("",))[0] not in ("parameter", "input"):
+                raise UserError(f"{scenario.label}: instances.{name}.parameters.{key}: "
+                                f"{fmus.files[name].name} has no parameter {key!r}")
+    return fmus
+
+
+def _parameter_set(version: str, params: list[tuple[str, str, float | int]]) -> bytes:
+    root = etree.Element(q(SSV, "ParameterSet"), nsmap={"ssv": SSV, "ssc": SSC}, version=version,
+                         name=PARAMETER_SET)
+    plist = etree.SubElement(root, q(SSV, "Parameters"))
+    for name, kind, value in params:
+        p = etree.SubElement(plist, q(SSV, "Parameter"), name=name)
+        if kind == "integer":
+            etree.SubElement(p, q(SSV, INTEGER[version]), value=str(int(value)))
+        else:
+            etree.SubElement(p, q(SSV, REAL[version]), value=repr(float(value)))
+    return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+
+
+def _binding(parent, source: str) -> None:
+    bindings = etree.SubElement(parent, q(SSD, "ParameterBindings"))
+    etree.SubElement(bindings, q(SSD, "ParameterBinding"), source=source)
+
+
+def _system_structure(scenario: Scenario, fmus: _Fmus, version: str) -> tuple[bytes, dict[str, bytes]]:
+    """(SystemStructure.ssd, {archive path: .ssv file})."""
+    nsmap = {"ssd": SSD, "ssc": SSC, "ssv": SSV, "osp": OSP, "frictwin": FRICTWIN}
+    root = etree.Element(q(SSD, "SystemStructureDescription"), nsmap=nsmap, version=version,
+                         name=scenario.name)
+    system = etree.SubElement(root, q(SSD, "System"), name=scenario.name)
+    if scenario.description:
+        system.set("description", scenario.description)
+    _binding(system, "resources/params.ssv")
+    elements = etree.SubElement(system, q(SSD, "Elements"))
+    files: dict[str, bytes] = {}
+    system_params = []
+    for name in scenario.instances:
+        params = _component(elements, scenario, name, fmus, version)
+        if params:
+            files[f"resources/{name}.ssv"] = _parameter_set(version, params)
+            system_params += [(f"{name}.{k}", kind, v) for k, kind, v in params]
+    files["resources/params.ssv"] = _parameter_set(version, system_params)
+    _connections(system, scenario)
+    _experiment(root, scenario)
+    return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True), files
+
+
+def _component(elements, scenario: Scenario, name: str, fmus: _Fmus, version: str) -> list[tuple]:
+    """An instance's ssd:Component: its connected connectors and the binding of its parameters
+    (returned as (name, kind, value))."""
+    inst = scenario.instances[name]
+    connected = {c.target for c in scenario.connections}
+    comp = etree.SubElement(elements, q(SSD, "Component"), name=name, type=FMU_TYPE,
+                            source=f"resources/{fmus.names[fmus.files[name]]}")
+    connectors = etree.SubElement(comp, q(SSD, "Connectors"))
+    for var, (causality, kind) in fmus.variables[name].items():
+        if causality == "output" or (causality == "input" and (name, var) in connected) or \
+                (causality == "parameter" and var in inst.parameters):
+            con = etree.SubElement(connectors, q(SSD, "Connector"), name=var, kind=causality)
+            etree.SubElement(con, q(SSC, (INTEGER if kind == "integer" else REAL)[version]))
+    params = [(k, fmus.variables[name][k][1], v) for k, v in inst.parameters.items()]
+    if params:
+        _binding(comp, f"resources/{name}.ssv")
+    return params
+
+
+def _connections(system, scenario: Scenario) -> None:
+    cons = etree.SubElement(system, q(SSD, "Connections"))
+    for c in scenario.connections:
+        con = etree.SubElement(cons, q(SSD, "Connection"), startElement=c.source[0], startConnector=c.source[1],
+                               endElement=c.target[0], endConnector=c.target[1])
+        if c.factor != 1.0 or c.offset != 0.0:
+            etree.SubElement(con, q(SSC, "LinearTransformation"), factor=repr(c.factor), offset=repr(c.offset))
+
+
+def _experiment(root, scenario: Scenario) -> None:
+    """The default experiment with the OSP step annotation, and our annotation of the scenario."""
+    step = repr(scenario.step_ns / NS)
+    experiment = etree.SubElement(root, q(SSD, "DefaultExperiment"), startTime=repr(scenario.start_ns / NS),
+                                  stopTime=repr(scenario.stop_ns / NS))
+    osp = etree.SubElement(etree.SubElement(etree.SubElement(experiment, q(SSD, "Annotations")),
+                                            q(SSC, "Annotation"), type=OSP_TYPE), q(OSP, "Algorithm"))
+    etree.SubElement(osp, q(OSP, "FixedStepAlgorithm"), baseStepSize=step)
+    note = etree.SubElement(etree.SubElement(root, q(SSD, "Annotations")), q(SSC, "Annotation"),
+                            type=FRICTWIN_TYPE)
+    etree.SubElement(note, q(FRICTWIN, "Scenario"), step=step, coupling=scenario.coupling, seed=str(scenario.seed))
+
+
+def _write(out: Path, ssd: bytes, files: dict[str, bytes], names: dict[Path, str]) -> Path:
+    """The archive, written as ``OUT.part`` and renamed once complete."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    part = out.with_name(out.name + ".part")
+    with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", ssd)
+        for name, data in files.items():
+            z.writestr(name, data)
+        for path, name in names.items():
+            z.write(path, f"resources/{name}")
+    part.replace(out)
+    return out
