@@ -1,8 +1,8 @@
 """Independent references for the fidelity benchmark: the paper's equations written again in plain
 numpy for scipy.
 
-Nothing here imports the declarations. The same equations are in tests/references.py: the
-benchmarks import nothing from tests/, so each keeps its own copy (change both together).
+Nothing here imports the declarations: these are the independent expectations of the fidelity
+benchmark and of tests/test_numerics.py.
 """
 
 from __future__ import annotations

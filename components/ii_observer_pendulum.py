@@ -4,7 +4,7 @@ x̂2 = x2I + (k1/J) x1,  θ̂1 = θ1I − γ1 ϑ/(2k1) x̂2²,  θ̂2 = θ2I −
 Sampled at the communication step; inside a step the measured angle is extrapolated
 linearly from its last two samples, so that θI integrates d(c x̂2²)/dt consistently with the
 measured increments and the 1 ms observer reproduces the continuous-time one
-(SPEC-NOTES.md §2).
+(docs/model-notes.md#sampled-data-ii-with-extrapolation).
 """
 
 import sympy as sp

@@ -1,4 +1,4 @@
-"""Position reference xd(t) with analytic ẋd and ẍd (SPEC-NOTES.md §5).
+"""Position reference xd(t) with analytic ẋd and ẍd (docs/model-notes.md#references-and-open-loop-sources).
 
 form 0: A(1 − e^{−b t³}) sin ωt — smooth start from rest, the oscillation the paper's video
 shows (default); form 1: A[1 − e^{−b t³} sin ωt], the printed formula taken literally;

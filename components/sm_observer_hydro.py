@@ -3,7 +3,7 @@
 ε1 = ζ̂1 − x1;  ζ̂1' = −L^¼ c1 |ε1|^¾ sign ε1 + ζ̂2;  ζ̂2' = −L^½ c2 |ε1|^½ sign ε1 + ζ̂3;
 ζ̂3' = −L^¾ c3 |ε1|^¼ sign ε1 + ζ̂4 + a4 u;  ζ̂4' = −L c4 sign ε1 − a5 u.
 ζ̂2 estimates x2, ζ̂3 estimates x2'. a5 defaults to the paper's constants (3); the value
-consistent with eq. (hydro) is about 1.01 (SPEC-NOTES.md §6). One explicit Euler step per
+consistent with eq. (hydro) is about 1.01 (docs/model-notes.md#sm-observer-hydro). One explicit Euler step per
 communication step, as a sampled implementation.
 """
 

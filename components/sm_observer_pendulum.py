@@ -1,7 +1,7 @@
 """Sliding-mode adaptive speed observer for the pendulum: the paper's eq. (smobs1).
 
 Super-twisting on the innovation e = x1 − x̂1 (the printed x̃1 = x̂1 − x1 inside +α sign is
-positive feedback and diverges, SPEC-NOTES.md §3), θ̄ in J-scaled units, and the
+positive feedback and diverges, docs/model-notes.md#sm-observer-pendulum), θ̄ in J-scaled units, and the
 adaptation in information form: with P = Γ⁻¹ and b = P Δ̂θ the paper's
 Δ̂θ' = Γφ(−φᵀΔ̂θ + α1 sign e), Γ' = −ΓφφᵀΓ become exactly P' = φφᵀ, b' = α1 sign(e) φ,
 which stay finite for Γ(0) = 1000 I. θ̂ = J(P⁻¹ b + θ̄).

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from tests import references as ref
+from benchmarks import references as ref
 from tests.harness import Fmu, rms
 
 H = 1e-3
@@ -121,7 +121,7 @@ def test_reference_derivatives_match_finite_differences(form):
 
 
 CASES = {
-    # name: (source, plant, observer params, window start, stop, continuous RMS in SPEC-NOTES)
+    # name: (source, plant, observer params, window start, stop, continuous RMS in docs/model-notes.md)
     "t1-sine": (dict(kind=0, A=25.0, omega=5.0), dict(vartheta=50.0),
                 dict(k1=1.0, gamma1=1.0, gamma2=1.0, vartheta=50.0), 10.0, 40.0),
     "t1-square": (dict(kind=1, A=14.0, omega=math.pi / 3), dict(vartheta=500.0),
@@ -146,7 +146,7 @@ def test_ii_observer_reproduces_continuous_time_theory(case):
     continuous = rms((xh - x2)[t >= t0])
     assert sampled <= 1.5 * continuous, f"1 ms {sampled:.3g} vs continuous {continuous:.3g}"
     if case == "t1-sine":
-        assert 3.0e-4 < continuous < 3.8e-4  # SPEC-NOTES.md §2: 3.4e-4
+        assert 3.0e-4 < continuous < 3.8e-4  # docs/model-notes.md#ii-observer-pendulum: 3.4e-4
         assert rows[-1, 3] == pytest.approx(ref.THETA1, rel=0.01)
         assert rows[-1, 4] == pytest.approx(ref.THETA2, rel=0.01)
 
@@ -158,7 +158,7 @@ def test_hydro_ii_observer_reproduces_continuous_time_theory():
     window = rows[:, 0] >= 1.0
     sampled = rms(rows[window, 2] - rows[window, 1])
     continuous = rms((xh - x2)[t >= 1.0])
-    assert 5e-4 < continuous < 8e-4  # SPEC-NOTES.md §6: 6.6e-4
+    assert 5e-4 < continuous < 8e-4  # docs/model-notes.md#ii-observer-hydro: 6.6e-4
     assert sampled <= 1.5 * continuous, f"1 ms {sampled:.3g} vs continuous {continuous:.3g}"
 
 

@@ -14,9 +14,10 @@ module ``a.b.c`` when there is one, else on ``a.b`` (for a package: its ``__init
 from __future__ import annotations
 
 import ast
-from collections import deque
+import itertools
 from dataclasses import dataclass
 from functools import cache
+from graphlib import CycleError, TopologicalSorter
 from pathlib import Path
 
 import pytest
@@ -147,69 +148,19 @@ def unknown_rooms(modules, rooms=ROOMS) -> list[str]:
                    for m in modules if m.startswith("orchestrator") and room(m) not in rooms})
 
 
-def cycles(graph: dict[str, set[str]]) -> list[tuple[list[str], list[str]]]:
-    """Every group of modules that import each other in a circle (a strongly connected component
-    of more than one module): its modules in name order, and one shortest cycle through the first,
-    [m0, m1, ..., m0]."""
-    index: dict[str, int] = {}
-    low: dict[str, int] = {}
-    stack: list[str] = []
-    on_stack: set[str] = set()
-    components: list[set[str]] = []
-
-    def strongconnect(v: str) -> None:  # Tarjan, iteratively: no recursion limit on long chains
-        work = [(v, iter(sorted(graph.get(v, ()))))]
-        index[v] = low[v] = len(index)
-        stack.append(v)
-        on_stack.add(v)
-        while work:
-            node, children = work[-1]
-            for w in children:
-                if w not in index:
-                    index[w] = low[w] = len(index)
-                    stack.append(w)
-                    on_stack.add(w)
-                    work.append((w, iter(sorted(graph.get(w, ())))))
-                    break
-                if w in on_stack:
-                    low[node] = min(low[node], index[w])
-            else:
-                work.pop()
-                if work:
-                    low[work[-1][0]] = min(low[work[-1][0]], low[node])
-                if low[node] == index[node]:
-                    scc = set()
-                    while True:
-                        w = stack.pop()
-                        on_stack.discard(w)
-                        scc.add(w)
-                        if w == node:
-                            break
-                    components.append(scc)
-
-    for v in sorted(graph):
-        if v not in index:
-            strongconnect(v)
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Import cycles [m0, m1, ..., m0], one at a time until none is left (the standard library's
+    topological sorter names one cycle per failure; its first edge is then cut)."""
+    graph = {k: set(v) - {k} for k, v in graph.items()}
     found = []
-    for scc in components:
-        if len(scc) < 2:
-            continue
-        start = min(scc)
-        previous = {start: None}
-        queue = deque([start])
-        while queue:  # BFS inside the component back to start
-            v = queue.popleft()
-            if v != start and start in graph.get(v, ()):
-                path = [v]
-                while previous[path[-1]] is not None:
-                    path.append(previous[path[-1]])
-                found.append((sorted(scc), path[::-1] + [start]))
-                break
-            for w in sorted(graph.get(v, ())):
-                if w in scc and w not in previous:
-                    previous[w] = v
-                    queue.append(w)
-    return sorted(found)
+    while True:
+        try:
+            TopologicalSorter(graph).prepare()
+            return found
+        except CycleError as exc:
+            cycle = exc.args[1][::-1]  # the sorter lists it against the import direction
+            found.append(cycle)
+            graph[cycle[0]].discard(cycle[1])
 
 
 def import_graph(imports, modules) -> tuple[dict[str, set[str]], dict[tuple[str, str], Import]]:
@@ -257,34 +208,20 @@ def test_components_import_nothing_of_the_orchestrator():
 def test_no_import_cycle(package):
     modules, imports = scan()
     graph, first = import_graph(imports, modules)
-    found = [(group, cycle) for group, cycle in cycles(graph) if any(m.split(".")[0] == package for m in group)]
+    found = [cycle for cycle in cycles(graph) if cycle[0].split(".")[0] == package]
     lines = []
-    for group, cycle in found:
-        lines.append(f"{', '.join(group)} import each other, e.g. {' -> '.join(cycle)}; their imports of each other:")
-        lines += [f"    {first[a, b].where(modules)}: {a} imports {b}" for a in group for b in sorted(graph[a])
-                  if b in group]
+    for cycle in found:
+        lines.append(" -> ".join(cycle) + ":")
+        lines += [f"    {first[a, b].where(modules)}: {a} imports {b}" for a, b in itertools.pairwise(cycle)]
     assert not found, f"import cycles in {package}:\n" + "\n".join(lines)
 
 
-def test_benchmarks_and_tests_import_nothing_of_each_other():
-    tops = ("tests", "benchmarks")
-    modules, imports = scan(tops)
+def test_benchmarks_import_nothing_from_tests():
+    """Benchmarks stand alone; tests may use the benchmarks' independent references."""
+    modules, imports = scan(("tests", "benchmarks"))
     problems = [f"{i.where(modules)}: {i.importer} imports {i.target}" for i in imports
-                if i.target.split(".")[0] != i.importer.split(".")[0]]
+                if i.importer.split(".")[0] == "benchmarks" and i.target.split(".")[0] == "tests"]
     assert not problems, "\n".join(problems)
-
-
-def test_the_benchmarks_references_are_the_tests_references():
-    """benchmarks/references.py is a copy of tests/references.py (so benchmarks need nothing from
-    tests/): the same code, docstrings aside."""
-
-    def code(path: Path) -> list[str]:
-        body = ast.parse(path.read_text()).body
-        if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
-            body = body[1:]
-        return [ast.dump(node) for node in body]
-
-    assert code(ROOT / "benchmarks" / "references.py") == code(ROOT / "tests" / "references.py")
 
 
 # -- the checks themselves, on made-up modules ---------------------------------------------------
@@ -344,10 +281,14 @@ def test_the_rule_refuses_an_upward_import_and_an_unknown_room():
 
 
 def test_cycles_are_found_with_their_modules():
+    def rotations(cycle):  # a cycle as the set of its edges
+        return set(itertools.pairwise(cycle))
+
     graph = {"a": {"b"}, "b": {"c"}, "c": {"a", "d"}, "d": set(), "e": {"f"}, "f": {"e"}, "g": {"a"}}
-    assert cycles(graph) == [(["a", "b", "c"], ["a", "b", "c", "a"]), (["e", "f"], ["e", "f", "e"])]
-    assert cycles({"a": {"b", "c"}, "b": {"a", "c"}, "c": {"b"}}) == [(["a", "b", "c"], ["a", "b", "a"])]
-    assert cycles({"a": {"b"}, "b": {"c"}, "c": set(), "d": {"d"}}) == []
+    assert sorted(map(rotations, cycles(graph)), key=sorted) == [{("a", "b"), ("b", "c"), ("c", "a")},
+                                                                {("e", "f"), ("f", "e")}]
+    assert all(len(c) > 2 and c[0] == c[-1] for c in cycles({"a": {"b", "c"}, "b": {"a", "c"}, "c": {"b"}}))
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": set(), "d": {"d"}}) == []  # a module importing itself is no cycle
     chain = {f"m{i:05d}": {f"m{i + 1:05d}"} for i in range(5000)} | {"m05000": {"m00000"}}
-    [(group, cycle)] = cycles(chain)  # no recursion limit
-    assert len(group) == 5001 and len(cycle) == 5002
+    [cycle] = cycles(chain)
+    assert len(cycle) == 5002

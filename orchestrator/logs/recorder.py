@@ -1,4 +1,4 @@
-"""MCAP recording of a run: an observer of the master (INTERFACES.md, "MCAP logs").
+"""MCAP recording of a run: an observer of the master (docs/log-layout.md#mcap-logs).
 
 One topic per instance, one message per communication point (``orchestrator.logs.layout``),
 the run's description as ``frictwin.run``, how it ended as ``frictwin.result``, the scenario as

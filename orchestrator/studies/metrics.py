@@ -2,7 +2,7 @@
 
 ``signals(log)`` names what the figures and metrics need (speed error, parameter errors,
 tracking error, control, ...) whatever the observer; ``compute(...)`` gives the metrics of
-INTERFACES.md over an evaluation window. Definitions (``w`` = evaluation window):
+docs/metrics.md over an evaluation window. Definitions (``w`` = evaluation window):
 
 - ``rms_speed_error``: RMS over w of x̂2 − x2 (ζ̂2 − x2 for the hydro SM observer);
 - ``final_theta1_error``, ``final_theta2_error``: θ̂ − θ at the last sample of the run;
