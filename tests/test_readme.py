@@ -22,3 +22,13 @@ def test_readme_stepper_example_runs():
     namespace: dict = {}
     exec(code, namespace)
     assert namespace["plant"].get("x2") > 0.0
+
+
+def test_readme_python_api_example_runs(tmp_path, monkeypatch):
+    block = re.search(r"```python\n(from orchestrator import compare_logs.*?)\n```", README, re.S).group(1)
+    (tmp_path / "data").symlink_to(ROOT / "data")
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    exec(block, namespace)
+    assert namespace["result"].status == "completed" and namespace["result"].samples == 5001
+    assert len(namespace["x1"]) == 5001 and namespace["t_ns"][-1] == 5_000_000_000

@@ -28,7 +28,7 @@ class McapRecorder(Observer):
         channels = [(inst, info.system.slaves[inst].model, signals[inst], [slot for _, slot in cols])
                     for inst, cols in info.columns.items()]
         s = info.scenario
-        name = s.path.name if s.path else f"{s.name}.toml"
+        name = f"{s.path.stem if s.path else s.name}.toml"  # the scenario as TOML (also when read from SSP)
         self.log = LogFile(self.path, channels, {layout.RUN_METADATA: info.metadata},
                            [(name, layout.SCENARIO_MEDIA_TYPE, s.text.encode())])
 
