@@ -1,0 +1,260 @@
+"""Model Exchange FMUs as co-simulation slaves: ``ModelExchangeSlave(name, path, md, tolerance)``.
+
+The slave integrates an FMI 2.0 or 3.0 Model Exchange FMU from one communication point to the
+next, so the master steps it like a co-simulation FMU: the same ``instantiate`` / ``start`` /
+``exit_initialization`` / ``getter`` / ``setter`` / ``stepper`` / ``close`` calls, the getters
+and setters of ``Fmi2Slave`` / ``Fmi3Slave``, per-step calls that return an FMI status.
+``me_fmi`` binds the ME functions, ``me_cvode`` the solver, ``me_events`` runs the event protocol.
+
+* **Solver**: CVODE from fmpy, variable-order BDF with error control, as fmpy's ``simulate_fmu``
+  uses for ME. Chosen over scipy's ``solve_ivp`` for speed (compiled, and between communication
+  points it keeps its order and step history: an unforced plant costs about one internal step
+  and one right-hand side per 1 ms step, 10 s of VanDerPol in ~0.15 s), for stiff plants (BDF)
+  and for events (CVODE locates the indicators' zero crossings itself). Its price: a multistep
+  method restarts at order 1 whenever the right-hand side jumps, at every event and input
+  change. A plant whose inputs change at every communication point takes ~14 internal steps
+  per 1 ms step and its global error grows with the restarts (VanDerPol with mu changed every
+  step: 6e-5 of range after 3 s at tolerance 1e-8, 1e-6 at 1e-10): give such plants a tighter
+  tolerance. Tolerance: relative ``tolerance``, absolute ``tolerance * nominal`` per state; it
+  is the argument (the scenario's), else the FMU's ``defaultExperiment``, else
+  ``DEFAULT_TOLERANCE``, and the FMU is told it (``setupExperiment`` / ``enterInitializationMode``).
+* **Steps**: each communication step [t, t + h] is integrated exactly to its end (CVODE's stop
+  time), so the FMU is never evaluated past a communication point with stale inputs. Inputs are
+  piecewise constant: a setter whose values changed restarts CVODE at t; unchanged values cost
+  no FMI call. Continuous inputs are set in continuous-time mode (event iteration if an
+  indicator changes sign), discrete ones in event mode, followed by event iteration.
+* **Events**: time events (the integration stops at ``nextEventTime``), state events (CVODE
+  roots), step events (``completedIntegratorStep``): event mode, ``fmi2NewDiscreteStates`` /
+  ``fmi3UpdateDiscreteStates`` until no further iteration is needed, continuous-time mode,
+  CVODE restarted from the FMU's states.
+* **Termination**: when the FMU asks to stop (event iteration or ``completedIntegratorStep``), the
+  slave stays at that time, sets ``terminated`` / ``terminated_at``, logs a message naming the
+  instance and the time, and its stepper returns ``TERMINATED`` (fmiDiscard, what an FMI 2.0
+  co-simulation FMU's doStep returns when it has terminated) for that step and every later one.
+  A CVODE failure is a divergence (``diverged``, status ERROR); a failing FMI call returns its
+  status, with a message naming the call and the time.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+from orchestrator.cosim import slaves as _slaves
+from orchestrator.cosim.fmu import major
+from orchestrator.cosim.me_cvode import Cvode, IntegratorError
+from orchestrator.cosim.me_events import CONTINUOUS, Failed, Integration
+from orchestrator.cosim.me_fmi import MeCalls
+from orchestrator.cosim.slaves import Fmi2Slave, Fmi3Slave, _FmuSlave
+from orchestrator.cosim.status import FmiStatus
+from orchestrator.cosim.timebase import NS
+from orchestrator.errors import UserError
+
+DEFAULT_TOLERANCE = 1e-6
+#: what the stepper returns once the FMU has asked to terminate
+TERMINATED = FmiStatus.DISCARD
+
+_FLOATS = ("Real", "Float32", "Float64")
+
+
+def _snapshot(values) -> Callable[[], object]:
+    """A cheap, comparable copy of a setter's value buffer."""
+    try:
+        bytes(memoryview(values))
+        return lambda: bytes(memoryview(values))
+    except TypeError:
+        return lambda: tuple(values)
+
+
+class ModelExchangeSlave(_FmuSlave):
+    """An FMI 2.0 or 3.0 Model Exchange FMU integrated between communication points."""
+
+    interface = "model-exchange"
+
+    def __new__(cls, name: str, path: Path, md, tolerance: float | None = None):
+        if cls is ModelExchangeSlave:
+            cls = Fmi2ModelExchangeSlave if major(md) == 2 else Fmi3ModelExchangeSlave
+        return super().__new__(cls)
+
+    def __init__(self, name: str, path: Path, md, tolerance: float | None = None) -> None:
+        if md.modelExchange is None:
+            raise UserError(f"{path} has no Model Exchange interface")
+        default = md.defaultExperiment.tolerance if md.defaultExperiment else None
+        self.tolerance = float(tolerance if tolerance is not None else default or DEFAULT_TOLERANCE)
+        if not (math.isfinite(self.tolerance) and self.tolerance > 0):
+            raise UserError(f"instances.{name}.tolerance: expected a positive number, got {tolerance!r}")
+        super().__init__(name, path, md)
+        self.calls: MeCalls | None = None
+        self.me: Integration | None = None  # from instantiate on
+        self._discrete = {v.name for v in md.modelVariables if v.causality == "input" and
+                          (v.variability or ("continuous" if v.type in _FLOATS else "discrete")) != "continuous"}
+
+    @property
+    def terminated(self) -> bool:
+        """The FMU asked to terminate; the stepper returns TERMINATED from then on."""
+        return self.me is not None and self.me.terminated
+
+    @property
+    def terminated_at(self) -> float | None:
+        return self.me.terminated_at if self.me is not None else None
+
+    @property
+    def events(self) -> dict[str, int]:
+        """Events handled so far, by cause: time, state, step, input."""
+        return self.me.events if self.me is not None else {}
+
+    @property
+    def integrator(self) -> Cvode | None:
+        return self.me.integrator if self.me is not None else None
+
+    def describe(self) -> dict[str, str]:
+        return {**super().describe(), "interface": self.interface, "tolerance": repr(self.tolerance)}
+
+    # -- version-specific parts (subclasses) ---------------------------------------------
+
+    def _sizes(self) -> tuple[int, int]:
+        """(continuous states, event indicators) after initialisation."""
+        raise NotImplementedError
+
+    def _bind(self, version: int) -> None:
+        """After fmiInstantiate: the ME calls and the event state."""
+        self.calls = MeCalls(self.fmu, version)
+        self.me = Integration(self.calls, bool(self.md.modelExchange.needsCompletedIntegratorStep),
+                              f"instance '{self.name}' ({self.model})", self.messages.append)
+
+    # -- initialisation ------------------------------------------------------------------
+
+    def exit_initialization(self) -> None:
+        """Leave initialisation mode, run the initial event iteration, set up CVODE."""
+        self.fmu.exitInitializationMode()
+        try:
+            self.me.initial_event(*self._sizes(), self.tolerance)
+        except (Failed, IntegratorError) as exc:
+            self.messages.append(f"model exchange initialisation: {exc}")
+            raise
+
+    # -- the per-step calls ----------------------------------------------------------------
+
+    def setter(self, names: list[str], values) -> tuple[Callable, tuple]:
+        """(f, ()): f() sets ``names`` from ``values`` if they changed (restarting CVODE)."""
+        f, args = super().setter(names, values)
+        snapshot, last = _snapshot(values), [None]
+        discrete = [i for i, n in enumerate(names) if n in self._discrete]
+        last_discrete = [None]
+        continuous = f, args  # sets every name: fine in event mode, and when all are continuous
+        if discrete and len(discrete) < len(names):  # in continuous-time mode: only the continuous ones
+            keep = [i for i in range(len(names)) if i not in discrete]
+            part = (values._type_ * len(keep))()
+            g, g_args = super().setter([names[i] for i in keep], part)
+
+            def set_continuous() -> int:
+                for j, i in enumerate(keep):
+                    part[j] = values[i]
+                return g(*g_args)
+
+            continuous = set_continuous, ()
+
+        def set_inputs() -> int:
+            now = snapshot()
+            if now == last[0] or self.terminated:
+                return FmiStatus.OK
+            last[0] = now
+            held = [values[i] for i in discrete]  # a changed discrete input is an event
+            changed, last_discrete[0] = held != last_discrete[0], held
+            if self.me.mode != CONTINUOUS:  # initialisation mode
+                return f(*args)
+            if discrete and changed:
+                return self._guard(self.me.set_inputs, f, args, True)
+            return self._guard(self.me.set_inputs, *continuous, False)
+
+        return set_inputs, ()
+
+    def stepper(self, t, h) -> tuple[Callable, tuple]:
+        """(f, (t, h)): f integrates from t.value to t.value + h.value (on the ns time base)."""
+        return self._step, (t, h)
+
+    def _step(self, t, h) -> int:
+        if self.terminated:
+            return TERMINATED
+        t1 = (round(t.value * NS) + round(h.value * NS)) / NS
+        eps = max(1e-9 * h.value, 4 * math.ulp(t1))  # times closer than this are the same instant
+        return self._guard(self.me.advance, t1, eps)
+
+    def _guard(self, fn: Callable[..., int], *args) -> int:
+        """fn's status, or the status of what failed in it, with a message naming it."""
+        logged = len(self.messages)
+        try:
+            return fn(*args)
+        except Failed as exc:
+            what, status = f"{exc} failed at t={self.me.t:.9g} s (status {exc.status})", exc.status
+        except IntegratorError as exc:
+            if exc.fmu_status is None:
+                self.diverged = True  # CVODE could not integrate: a failing integrator
+            what, status = f"model exchange: {exc}", FmiStatus.ERROR
+        fmu = self.messages[logged:]
+        self.messages.append(f"{what}: {fmu[-1]}" if fmu else what)
+        return status
+
+    def close(self) -> None:
+        if self.me is not None:
+            self.me.free()
+        super().close()
+
+
+class Fmi2ModelExchangeSlave(ModelExchangeSlave, Fmi2Slave):
+    """FMI 2.0: ``FMU2Model``; messages through the process's one fmpy logger proxy, as ``Fmi2Slave``."""
+
+    def instantiate(self) -> None:
+        from fmpy.fmi2 import FMU2Model, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+        from fmpy.logging import addLoggerProxy
+
+        if Fmi2Slave._logger is None:
+            Fmi2Slave._logger = fmi2CallbackLoggerTYPE(_slaves._fmi2_log)
+        self.fmu = FMU2Model(guid=self.md.guid, unzipDirectory=self.unzipdir,
+                             modelIdentifier=self.md.modelExchange.modelIdentifier, instanceName=self.name)
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = Fmi2Slave._logger
+        self._callbacks.componentEnvironment = id(self)
+        _slaves._FMI2_LOGS[id(self)] = self
+        addLoggerProxy(ctypes.byref(self._callbacks))
+        self.fmu.instantiate(callbacks=self._callbacks)
+        raw = self._raw()
+        self._get, self._set = raw.fmi2GetReal, raw.fmi2SetReal
+        self._bind(2)
+
+    def start(self, start_time: float, parameters: dict[str, float]) -> None:
+        self.me.t = start_time
+        self.fmu.setupExperiment(tolerance=self.tolerance, startTime=start_time)
+        for key, value in parameters.items():
+            self._set_parameter(self.variables[key], value)
+        self.fmu.enterInitializationMode()
+
+    def _sizes(self) -> tuple[int, int]:
+        return self.md.numberOfContinuousStates, self.md.numberOfEventIndicators
+
+
+class Fmi3ModelExchangeSlave(ModelExchangeSlave, Fmi3Slave):
+    """FMI 3.0: ``FMU3Model``; the numbers of states and indicators asked from the instance."""
+
+    def instantiate(self) -> None:
+        from fmpy.fmi3 import FMU3Model
+
+        def log(env, status, category, message):
+            self.log(category, message)
+
+        self.fmu = FMU3Model(guid=self.md.guid, unzipDirectory=self.unzipdir,
+                             modelIdentifier=self.md.modelExchange.modelIdentifier, instanceName=self.name)
+        self.fmu.instantiate(logMessage=log)
+        raw = self._raw()
+        self._get, self._set = raw.fmi3GetFloat64, raw.fmi3SetFloat64
+        self._bind(3)
+
+    def start(self, start_time: float, parameters: dict[str, float]) -> None:
+        self.me.t = start_time
+        for key, value in parameters.items():
+            self._set_parameter(self.variables[key], value)
+        self.fmu.enterInitializationMode(tolerance=self.tolerance, startTime=start_time)
+
+    def _sizes(self) -> tuple[int, int]:
+        return self.fmu.getNumberOfContinuousStates(), self.fmu.getNumberOfEventIndicators()
