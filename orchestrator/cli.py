@@ -108,8 +108,13 @@ def _run(args: argparse.Namespace) -> int:
 
     result = run_scenario(args.scenario, out, [Progress(Path(args.scenario).stem)], **_overrides(args))
     where = f"{result.samples} samples up to t={result.end_ns / 1e9:g} s in {out}"
+    for note in result.notes:  # e.g. variables a channel cannot hold
+        print(f"frictwin: note: {note}", file=sys.stderr)
     if result.completed:
         print(f"completed in {result.wall_seconds:.2f} s: {where}")
+        return 0
+    if result.status.exit_code == 0:  # terminated: an FMU asked to stop, not an error
+        print(f"{result.status} in {result.wall_seconds:.2f} s: {result.message}; {where}")
         return 0
     print(f"frictwin: run {result.status}: {result.message}", file=sys.stderr)
     print(f"log kept: {where}", file=sys.stderr)

@@ -7,6 +7,10 @@ sample, as a digital controller that samples, computes and holds within one peri
 A Jacobi sample holds the outputs read right after the step, before the transfer (libcosim's
 and fmpy's sampling point); ``sample=AFTER_TRANSFER`` reads them again after the transfer,
 as Ecos reports them (only direct-feedthrough outputs differ; the trajectory is the same).
+
+A slave that asks to stop (``Slave.stop_requested``) ends the run at that communication point:
+the other slaves finish the step, ``Terminated`` is raised, and ``final_sample`` takes the
+sample there without setting inputs of the slaves that stopped.
 """
 
 from __future__ import annotations
@@ -21,6 +25,16 @@ from orchestrator.cosim.system import SET, System, Transfer
 from orchestrator.cosim.timebase import NS
 
 AFTER_STEP, AFTER_TRANSFER = "after_step", "after_transfer"  # where a Jacobi sample is taken
+
+
+class Terminated(Exception):
+    """Slaves asked to stop in the step from ``t``: ``stopped`` maps their names to the time each
+    stopped at; ``complete`` says whether all of them reached the step's end."""
+
+    def __init__(self, stopped: dict[str, float], t: float, h: float) -> None:
+        self.stopped, self.t, self.h = stopped, t, h
+        self.complete = all(at >= t + h / 2 for at in stopped.values())
+        super().__init__("; ".join(f"instance '{n}' asked to stop at t={at:.9g} s" for n, at in stopped.items()))
 
 
 def failure(slave: Slave, what: str, t: float) -> SlaveError:
@@ -84,14 +98,46 @@ class Algorithm:
 
     def _stepper(self):
         t_cell, steps = self._t, self._steps
+        flags = [slave.stop_flag for *_, slave in steps if slave.stop_flag is not None]
 
         def step(t: float) -> None:
             t_cell.value = t
             for f, args, slave in steps:
                 if f(*args) > LAST_SUCCESS:
-                    raise failure(slave, "doStep", t)
+                    self._failed(next(i for i, x in enumerate(steps) if x[2] is slave), t)
 
-        return step
+        def step_flagged(t: float) -> None:  # FMI 3.0 slaves may ask to stop after a good step
+            t_cell.value = t
+            for f, args, slave in steps:
+                if f(*args) > LAST_SUCCESS:
+                    self._failed(next(i for i, x in enumerate(steps) if x[2] is slave), t)
+            for flag in flags:
+                if flag.value:
+                    self._failed(len(steps), t)
+
+        return step_flagged if flags else step
+
+    def _failed(self, i: int, t: float) -> None:
+        """Step i failed (i = len(steps): all succeeded but one set its stop flag): a failure, or
+        the slaves that ask to stop after the others finished the step (Terminated)."""
+        steps, stopped = self._steps, {}
+        for j, (f, args, slave) in enumerate(steps):
+            if j > i and f(*args) <= LAST_SUCCESS and not (slave.stop_flag is not None and slave.stop_flag.value):
+                continue
+            if j < i and not (slave.stop_flag is not None and slave.stop_flag.value):
+                continue
+            at = slave.stop_requested()
+            if at is None:
+                raise failure(slave, "doStep", t)
+            stopped[slave.name] = at
+        raise Terminated(stopped, t, self._h.value)
+
+    def final_sample(self, k: int, t: float, stopped: set[str]) -> None:
+        """The exchange of communication point k after a Terminated step, without setting
+        inputs of the slaves in ``stopped``."""
+        if self._after:
+            self._exchanger(self._after)(k, t)
+        self._exchanger([x for x in self._before if not (x[0] and x[5].slave.name in stopped)])(k, t)
 
     def initialize(self) -> None:
         """Set up every slave with its parameters, exchange the initial values, leave initialisation."""
@@ -99,7 +145,7 @@ class Algorithm:
         t0 = s.start_ns / NS
         for slave in self.system.slaves.values():
             try:
-                slave.start(t0, s.instances[slave.name].parameters)
+                slave.start(t0, self.system.start_values(slave.name))
             except Exception as exc:
                 raise SlaveError(f"instance '{slave.name}' ({slave.model}): initialisation failed: "
                                  f"{slave.last_message() if slave.messages else exc}") from None

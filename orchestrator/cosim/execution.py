@@ -77,6 +77,14 @@ class Execution:
             raise NonFinite(f"instance '{inst}' variable '{name}' is not finite "
                             f"({self.buf[bad, slot]}) at t={self.times[bad] / NS:.9g} s")
 
+    def sample(self, t_ns: int) -> None:
+        """Record the bus as one more communication point (the last one of a terminated run)."""
+        self.buf[self.row] = self.algorithm.bus_np
+        self.times[self.row] = t_ns
+        self.row += 1
+        if self.row == self.rows:
+            self.salvage()
+
     def salvage(self) -> None:
         """Hand the rows recorded before the run stopped to the observers."""
         upto, self.row = self.row, 0

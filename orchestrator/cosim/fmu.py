@@ -1,7 +1,9 @@
 """FMU files: the one reader of a modelDescription.
 
 Slaves, SSP export and import, and the container export all read FMUs through ``describe``,
-so an FMU is checked the same way wherever it enters.
+so an FMU is checked the same way wherever it enters: the modelDescription is validated
+against the FMI schema (fmpy's validation), so an invalid causality or type is refused, not
+silently dropped. ``refuse_unsupported`` refuses what the master cannot run.
 """
 
 from __future__ import annotations
@@ -41,10 +43,27 @@ def describe(path: Path, where: str):
         raise UserError(f"{where}: {exc}") from None
     if version != "2.0" and not version.startswith("3."):
         raise UserError(f"{where}: {path} has FMI version {version}; frictwin runs FMI 2.0 and 3.0")
+    from fmpy.model_description import ValidationError
+
     try:
-        return read_model_description(str(path), validate=False)
+        return read_model_description(str(path), validate=True)
+    except ValidationError as exc:
+        problems = [" ".join(p.split()) for p in exc.problems] or [str(exc)]
+        more = f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else ""
+        raise UserError(f"{where}: {path}: invalid modelDescription.xml: {problems[0]}{more}") from None
     except Exception as exc:  # fmpy raises plain Exceptions for bad XML
-        raise UserError(f"{where}: {path}: unreadable modelDescription.xml ({exc})") from None
+        raise UserError(f"{where}: {path}: unreadable modelDescription.xml ({' '.join(str(exc).split())})") from None
+
+
+def refuse_unsupported(md, path: Path, where: str) -> None:
+    """UserError naming the first Clock variable (FMI 3.0 clocks), or the interface when the FMU
+    offers only Scheduled Execution."""
+    for v in md.modelVariables:
+        if v.type == "Clock" or getattr(v, "clocks", None):
+            kind = "is a Clock" if v.type == "Clock" else f"is a {v.type} ticked by a clock"
+            raise UserError(f"{where}: {path}: variable '{v.name}' {kind}; frictwin does not run FMI 3.0 clocks")
+    if md.coSimulation is None and md.modelExchange is None and getattr(md, "scheduledExecution", None):
+        raise UserError(f"{where}: {path} has only the Scheduled Execution interface, which frictwin does not run")
 
 
 def major(md) -> int:

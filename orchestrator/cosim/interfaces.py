@@ -30,10 +30,16 @@ class Result:
     end_ns: int = 0  # time of the last recorded sample
     wall_seconds: float = 0.0
     timing: dict[str, float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)  # what the run left out (e.g. variables not recorded)
 
     @property
     def completed(self) -> bool:
         return self.status == RunStatus.COMPLETED
+
+    @property
+    def ended_well(self) -> bool:
+        """Reached its stop time, or stopped where an FMU asked to (exit code 0)."""
+        return self.status.exit_code == 0
 
 
 @dataclass

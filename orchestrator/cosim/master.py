@@ -3,8 +3,9 @@
 It builds the system, lets the algorithm (``cosim.algorithm``) initialise it and the
 execution loop (``cosim.execution``) run it with its observers, answers Ctrl-C and SIGTERM
 by stopping at the next step boundary, and turns every way a run can end into a status:
-completed, diverged (a non-finite value, or an FMU reporting divergence), error (an FMU
-error), interrupted. A failing model never raises out of ``run``; a user mistake does.
+completed, terminated (an FMU asked to stop: the run ends at that communication point),
+diverged (a non-finite value, or an FMU reporting divergence), error (an FMU error),
+interrupted. A failing model never raises out of ``run``; a user mistake does.
 """
 
 from __future__ import annotations
@@ -13,13 +14,14 @@ import signal
 import threading
 import time
 
-from orchestrator.cosim.algorithm import AFTER_STEP, AFTER_TRANSFER, Algorithm
+from orchestrator.cosim.algorithm import AFTER_STEP, AFTER_TRANSFER, Algorithm, Terminated
 from orchestrator.cosim.execution import Execution, NonFinite
 from orchestrator.cosim.interfaces import Observer, Result, RunInfo, run_description
 from orchestrator.cosim.scenario import Scenario
 from orchestrator.cosim.slaves import SlaveError
 from orchestrator.cosim.status import RunStatus
 from orchestrator.cosim.system import System
+from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 
 __all__ = ["AFTER_STEP", "AFTER_TRANSFER", "Master", "Observer", "Result", "RunInfo", "run"]
@@ -60,7 +62,7 @@ class Master:
     def _execute(self, system: System) -> Result:
         algorithm = Algorithm(system, self.scenario, self.sample)
         info = RunInfo(self.scenario, system, algorithm.columns, run_description(self.scenario, system))
-        result = Result()
+        result = Result(notes=list(system.notes))
         execution = Execution(algorithm, self.observers, result, self._stop)
         clock = time.perf_counter()
         for obs in self.observers:
@@ -68,6 +70,8 @@ class Master:
         try:
             algorithm.initialize()
             execution.run()
+        except Terminated as exc:
+            self._terminated(result, exc, algorithm, execution)
         except KeyboardInterrupt:
             self._end(result, RunStatus.INTERRUPTED, f"interrupted at step {execution.k}", execution)
         except NonFinite as exc:
@@ -78,6 +82,24 @@ class Master:
         for obs in self.observers:
             obs.end(result)
         return result
+
+    def _terminated(self, result: Result, exc: Terminated, algorithm: Algorithm, execution: Execution) -> None:
+        """Slaves asked to stop in the step from point k: the run ends at point k + 1 (sampled there
+        if every one of them reached it), status terminated."""
+        s, k = self.scenario, execution.k + 1
+        t_ns = s.start_ns + k * s.step_ns
+        names = ", ".join(f"'{n}' ({algorithm.system.slaves[n].model})" for n in exc.stopped)
+        at = min(exc.stopped.values())
+        message = f"instance {names} asked to stop at t={at:.9g} s"
+        if exc.complete:
+            try:
+                algorithm.final_sample(k, t_ns / NS, set(exc.stopped))
+                execution.sample(t_ns)
+            except SlaveError as err:
+                message += f"; the sample at t={t_ns / NS:.9g} s could not be taken ({err})"
+        else:
+            message += f", within the step from t={exc.t:.9g} s: the log ends there"
+        self._end(result, RunStatus.TERMINATED, message, execution)
 
     @staticmethod
     def _end(result: Result, status: RunStatus, message: str, execution: Execution) -> None:

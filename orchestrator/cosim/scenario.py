@@ -1,23 +1,27 @@
 """Scenarios: what to co-simulate, read from TOML and checked field by field.
 
 A scenario names instances (an FMU by model name or path, or a component's Python
-implementation), parameter values, connections, the step, the stop time, the coupling,
-noise injections and what to record. See the README for the format. Names are checked
-against model descriptions later, in ``orchestrator.cosim.system``.
+implementation; the FMU's interface and tolerance), parameter values, connections, the step,
+the stop time, the coupling, noise injections and what to record. See the README for the
+format. Names and value types are checked against model descriptions later, in
+``orchestrator.cosim.system``.
 """
 
 from __future__ import annotations
 
 import re
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from orchestrator.cosim.fields import check_keys, number, read_toml, string, string_list, table
+from orchestrator.cosim.fields import check_keys, number, positive, read_toml, string, string_list, table
 from orchestrator.cosim.timebase import NS, seconds_to_ns
+from orchestrator.cosim.variables import toml_value
 from orchestrator.errors import UserError
 from orchestrator.paths import ROOT
 
 COUPLINGS = ("ordered", "jacobi")
+INTERFACES = ("co-simulation", "model-exchange")
 _CONNECTION = re.compile(r"^\s*([A-Za-z_]\w*)\.(\S+)\s*->\s*([A-Za-z_]\w*)\.(\S+)\s*$")
 
 
@@ -28,7 +32,9 @@ class Instance:
     fmu: Path | None = None  # explicit FMU path
     implementation: str = "fmu"  # "fmu" or "python"
     fmi_version: int = 2
-    parameters: dict[str, float | int] = field(default_factory=dict)
+    parameters: dict[str, object] = field(default_factory=dict)  # TOML values: numbers, booleans, strings, lists
+    interface: str | None = None  # None: co-simulation when the FMU has it, else model exchange
+    tolerance: float | None = None  # passed to the FMU (CS) or the integrator (ME); None: theirs
 
 
 @dataclass
@@ -88,7 +94,7 @@ def load(path: Path) -> Scenario:
 
 _TOP = {"name", "description", "start_time", "stop_time", "step", "coupling", "seed", "fmi_version", "instances",
         "connections", "record"}
-_INSTANCE = {"model", "fmu", "implementation", "fmi_version", "parameters"}
+_INSTANCE = {"model", "fmu", "implementation", "fmi_version", "parameters", "interface", "tolerance"}
 _TRANSFER = ("factor", "offset", "noise_variance", "quantum")
 
 
@@ -151,7 +157,15 @@ def _instance(name: str, spec, base: Path, default_fmi: int) -> Instance:
         raise UserError(f"{where}.implementation: 'python' needs 'model', not 'fmu'")
     inst.fmi_version = _fmi_version(spec.get("fmi_version", default_fmi), f"{where}.fmi_version")
     for key, value in table(spec.get("parameters", {}), f"{where}.parameters").items():
-        inst.parameters[key] = number(value, f"{where}.parameters.{key}")
+        inst.parameters[key] = toml_value(value, f"{where}.parameters.{key}")
+    if "interface" in spec:
+        inst.interface = spec["interface"]
+        if inst.interface not in INTERFACES:
+            raise UserError(f"{where}.interface: expected one of {', '.join(INTERFACES)}, got {inst.interface!r}")
+        if inst.implementation == "python" and inst.interface != "co-simulation":
+            raise UserError(f"{where}.interface: the Python implementation steps as co-simulation only")
+    if "tolerance" in spec:
+        inst.tolerance = positive(spec["tolerance"], f"{where}.tolerance", "a positive tolerance")
     return inst
 
 
@@ -202,15 +216,25 @@ def apply_overrides(s: Scenario, stop_time: float | None = None, step: float | N
                 step="--step" if step is not None else "step")
 
 
-def parse_set(item: str, s: Scenario) -> tuple[str, str, float]:
-    """``instance.variable=value`` of ``--set``: (instance, variable, value)."""
+def parse_set(item: str, s: Scenario) -> tuple[str, str, object]:
+    """``instance.variable=value`` of ``--set``: (instance, variable, value). The value is a number
+    (as a float, or an int beyond float precision), or a TOML value: ``true``, ``"text"``, ``[1, 2]``."""
     key, eq, value = item.partition("=")
     inst, dot, var = key.strip().partition(".")
     if not eq or not dot or not var:
         raise UserError(f"--set {item!r}: expected instance.variable=value")
     if inst not in s.instances:
         raise UserError(f"--set {item!r}: unknown instance {inst!r} (known: {', '.join(s.instances)})")
+    text = value.strip()
+    if re.fullmatch(r"[+-]?\d+", text) and abs(int(text)) > 2 ** 53:
+        return inst, var, int(text)  # an Int64/UInt64 value beyond the doubles' integers
     try:
-        return inst, var, float(value)
+        return inst, var, float(text)
     except ValueError:
-        raise UserError(f"--set {item!r}: {value.strip()!r} is not a number") from None
+        pass
+    try:
+        parsed = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        raise UserError(f"--set {item!r}: {text!r} is not a number (nor true/false, a \"quoted string\" "
+                        f"or a [list])") from None
+    return inst, var, toml_value(parsed, f"--set {item!r}")

@@ -1,9 +1,11 @@
-"""A scenario made concrete: slaves, checked connections, the signal bus and the step plan.
+"""A scenario made concrete: slaves, checked values and connections, the signal bus, the plan.
 
-Every exchanged or recorded value has one slot in a contiguous ctypes array (the bus):
-getters write outputs straight into it, setters read inputs straight from it, and a
-communication point's sample is one copy of the whole bus. The plan lists, in order, the
-get and set calls of one communication point.
+Every exchanged or recorded value has its slots in one contiguous float64 ctypes array (the
+bus): Float64 getters write outputs straight into it, setters read inputs straight from it,
+and a communication point's sample is one copy of the whole bus. Values of the other types
+take their slots too, encoded as ``cosim.values`` describes, and are read and written by typed
+actions outside that fast path. The plan lists, in order, the get and set calls of one
+communication point; its Float64 transfers are plain (source, target) slot pairs.
 """
 
 from __future__ import annotations
@@ -15,12 +17,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from orchestrator.cosim.loading import open_fmu
 from orchestrator.cosim.scenario import Connection, Scenario
-from orchestrator.cosim.slaves import PythonSlave, Slave, open_fmu
+from orchestrator.cosim.slaves import PythonSlave, Slave
+from orchestrator.cosim.values import ObjectTable, reader, writer
+from orchestrator.cosim.variables import PARAMETERS, RECORDABLE, TIME_FIELD, TYPES, coerce, connectable, resolve_shapes
 from orchestrator.errors import UserError
 from orchestrator.paths import model_fmu
 
 GET, SET = "get", "set"
+FLOAT64 = "Float64"
+_RANK = {t: i for i, t in enumerate(TYPES)}  # Float64 first: a Float64-only plan keeps its order
 
 
 @dataclass
@@ -42,6 +49,7 @@ class Action:
     call: tuple = ()  # (f, args)
     plain: list[tuple[int, int]] = field(default_factory=list)  # SET: (source, target) copies
     special: list[Transfer] = field(default_factory=list)  # SET: scaled / noisy / quantized
+    type: str = FLOAT64  # the values' type: Float64 on the fast path, else a typed call
 
 
 @dataclass
@@ -50,24 +58,28 @@ class Signal:
     name: str
     unit: str
     description: str
+    type: str = FLOAT64
+    shape: tuple[int, ...] = ()
 
 
 class System:
-    """Slaves, connections and plans of one scenario."""
+    """Slaves, values, connections and plans of one scenario."""
 
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
         self.slaves: dict[str, Slave] = {}
+        self.values: dict[str, dict[str, object]] = {}  # instance -> the scenario's values, checked
+        self.objects = ObjectTable()  # strings and binary values of the run
+        self.notes: list[str] = []  # what was left out, in words
         try:
             for name, inst in scenario.instances.items():
-                self.slaves[name] = self._slave(inst)
+                slave = self.slaves[name] = self._slave(inst)
                 try:
-                    self.slaves[name].instantiate()
+                    slave.instantiate()
                 except Exception as exc:
-                    raise UserError(f"instances.{name}: {self.slaves[name].path} could not be instantiated: "
-                                    f"{self.slaves[name].last_message() if self.slaves[name].messages else exc}"
-                                    ) from None
-            self._check_parameters()
+                    raise UserError(f"instances.{name}: {slave.path} could not be instantiated: "
+                                    f"{slave.last_message() if slave.messages else exc}") from None
+                self.values[name] = self._parameters(name, slave)
             self._check_connections()
             self.recorded = self._recorded()
             self._layout()
@@ -80,9 +92,10 @@ class System:
     def _slave(self, inst) -> Slave:
         where = f"instances.{inst.name}"
         if inst.implementation == "python":
-            return PythonSlave(inst.name, inst.model, f"{where}.model")
+            return PythonSlave(inst.name, inst.model, f"{where}.model", inst.tolerance)
+        options = {k: v for k, v in (("interface", inst.interface), ("tolerance", inst.tolerance)) if v is not None}
         if inst.fmu is not None:
-            return open_fmu(inst.name, inst.fmu, f"{where}.fmu")
+            return open_fmu(inst.name, inst.fmu, f"{where}.fmu", None, **options)
         path = model_fmu(inst.model, inst.fmi_version)
         if not path.exists():
             from components import all_components
@@ -90,20 +103,36 @@ class System:
             if inst.model not in all_components():
                 raise UserError(f"{where}.model: unknown model {inst.model!r} "
                                 f"(known: {', '.join(all_components())})")
-        return open_fmu(inst.name, path, f"{where}.model", inst.fmi_version)
+        return open_fmu(inst.name, path, f"{where}.model", inst.fmi_version, **options)
 
-    def _check_parameters(self) -> None:
-        for name, inst in self.scenario.instances.items():
-            slave = self.slaves[name]
-            params = [v.name for v in slave.variables.values() if v.causality == "parameter"]
-            for key, value in inst.parameters.items():
-                where = f"instances.{name}.parameters.{key}"
-                var = slave.variables.get(key)
-                if var is None or var.causality not in ("parameter", "input"):
-                    raise UserError(f"{where}: {slave.model} has no parameter {key!r} "
-                                    f"(parameters: {', '.join(params)})")
-                if var.type == "integer" and not float(value).is_integer():
-                    raise UserError(f"{where}: {key} is an integer parameter, got {value!r}")
+    def _parameters(self, name: str, slave: Slave) -> dict[str, object]:
+        """The scenario's values for an instance, checked against the variables' types; the
+        structural parameters set (configuration mode) and the array shapes resolved first."""
+        given = self.scenario.instances[name].parameters
+        where = f"instances.{name}.parameters"
+        names = [v.name for v in slave.variables.values() if v.causality in ("parameter", "structuralParameter")]
+        for key in given:
+            var = slave.variables.get(key)
+            if var is None or var.causality not in PARAMETERS:
+                raise UserError(f"{where}.{key}: {slave.model} has no parameter {key!r} "
+                                f"(parameters: {', '.join(names)})")
+        structural = {k: coerce(slave.variables[k], v, f"{where}.{k}") for k, v in given.items()
+                      if slave.variables[k].causality == "structuralParameter"}
+        if structural:
+            try:
+                slave.configure(structural)
+            except Exception as exc:
+                raise UserError(f"{where}: {slave.model} refused the structural parameters "
+                                f"{', '.join(structural)}: {slave.last_message() if slave.messages else exc}"
+                                ) from None
+        resolve_shapes(slave.variables, structural, f"instances.{name}")
+        return {**structural, **{k: coerce(slave.variables[k], v, f"{where}.{k}") for k, v in given.items()
+                                 if k not in structural}}
+
+    def start_values(self, name: str) -> dict[str, object]:
+        """What ``start`` sets on an instance: its checked values but the structural parameters."""
+        variables = self.slaves[name].variables
+        return {k: v for k, v in self.values[name].items() if variables[k].causality != "structuralParameter"}
 
     def _variable(self, ref: tuple[str, str], where: str, causality: tuple[str, ...]):
         inst, name = ref
@@ -123,28 +152,62 @@ class System:
         for c in self.scenario.connections:
             src = self._variable(c.source, c.where, ("output",))
             dst = self._variable(c.target, c.where, ("input",))
-            if src.type != dst.type:
-                raise UserError(f"{c.where}: type mismatch in {c}: {src.type} output to {dst.type} input")
-            if src.type != "real":
-                raise UserError(f"{c.where}: {c}: only Real connections are supported")
+            ends = f"{c.source[0]}.{src.name} ({src.label()}) -> {c.target[0]}.{dst.name} ({dst.label()})"
+            if not connectable(src, dst):
+                raise UserError(f"{c.where}: {ends}: a {src.type} output cannot drive a {dst.type} input "
+                                f"(connections join equal types or widen a number into a float)")
+            if src.shape != dst.shape:
+                raise UserError(f"{c.where}: {ends}: the shapes differ")
+            if src.size == 0:
+                raise UserError(f"{c.where}: {ends}: the arrays have no elements")
+            plain = c.factor == 1.0 and c.offset == 0.0 and c.noise_variance == 0.0 and c.quantum == 0.0
+            if not plain and (dst.fmi_type.kind != "float" or dst.dims):
+                raise UserError(f"{c.where}: {ends}: factor, offset, noise and quantum apply to scalar "
+                                f"Float inputs only")
             if c.target in seen:
                 raise UserError(f"{c.where}: {c.target[0]}.{c.target[1]} is already connected by {seen[c.target]}")
             seen[c.target] = c.where
 
+    @staticmethod
+    def _unrecordable(var) -> str:
+        """Why a channel cannot hold a variable ('' when it can)."""
+        if var.name == TIME_FIELD:
+            return f"its name is the messages' time field '{TIME_FIELD}'"
+        if var.size == 0:
+            return "the array has no elements"
+        return ""
+
     def _recorded(self) -> list[tuple[str, str]]:
         record = self.scenario.record
-        if record is None:
-            return [(n, v) for n, s in self.slaves.items() for v in s.outputs()]
         out = []
+        if record is None:
+            left = []
+            for n, s in self.slaves.items():
+                for v in s.outputs():
+                    why = self._unrecordable(s.variables[v])
+                    (left.append(f"{n}.{v} ({why})") if why else out.append((n, v)))
+            if left:
+                self.notes.append(f"not recorded: {', '.join(left)}")
+            return out
         for inst, names in record.items():
             if inst not in self.slaves:
                 raise UserError(f"record.{inst}: unknown instance {inst!r} (instances: {', '.join(self.slaves)})")
             for name in names:
-                self._variable((inst, name), f"record.{inst}", ("output", "local", "input", "parameter"))
+                var = self._variable((inst, name), f"record.{inst}", RECORDABLE)
+                why = self._unrecordable(var) or ("listed twice" if (inst, name) in out else "")
+                if why:
+                    raise UserError(f"record.{inst}: {name} ({var.label()}) cannot be recorded: {why}")
                 out.append((inst, name))
         return out
 
     # -- plan --------------------------------------------------------------------------
+
+    def _type(self, node: tuple) -> str:
+        return self.slaves[node[1]].variables[node[2]].type
+
+    def _key(self, node: tuple) -> tuple:
+        var = self.slaves[node[1]].variables[node[2]]
+        return _RANK[var.type], var.vr
 
     def _layout(self) -> None:
         connected_inputs = {c.target for c in self.scenario.connections}
@@ -164,73 +227,91 @@ class System:
         self.levels = _levels(deps)
         self.ordered_plan = self._ordered(deps)
         # Jacobi: every get (values after the last step), then every set
-        grouped: dict[tuple[str, str], list[str]] = defaultdict(list)
-        for kind, inst, name in sorted(deps, key=lambda n: (n[0] == SET, list(self.slaves).index(n[1]),
-                                                             self.slaves[n[1]].variables[n[2]].vr)):
-            grouped[(kind, inst)].append(name)
-        self.jacobi_plan = [Action(kind, self.slaves[inst], names, []) for (kind, inst), names in grouped.items()]
+        grouped: dict[tuple[str, str, str], list[str]] = defaultdict(list)
+        for node in sorted(deps, key=lambda n: (n[0] == SET, list(self.slaves).index(n[1]), *self._key(n))):
+            grouped[(node[0], node[1], self._type(node))].append(node[2])
+        self.jacobi_plan = [Action(kind, self.slaves[inst], names, [], type=t)
+                            for (kind, inst, t), names in grouped.items()]
 
     def _ordered(self, deps: dict[tuple, set[tuple]]) -> list[Action]:
-        """Gets as early as their inputs allow (one call per instance and level); each set as late
-        as possible, merged per instance, just before the first get that needs it."""
+        """Gets as early as their inputs allow (one call per instance, level and type); each set
+        as late as possible, merged per instance and type, just before the first get that needs it."""
         gets: list[Action] = []
-        for node in sorted((n for n in deps if n[0] == GET),
-                           key=lambda n: (self.levels[n], n[1], self.slaves[n[1]].variables[n[2]].vr)):
+        for node in sorted((n for n in deps if n[0] == GET), key=lambda n: (self.levels[n], n[1], *self._key(n))):
             last = gets[-1] if gets else None
-            if last and last.slave.name == node[1] and self.levels[(GET, node[1], last.names[0])] == \
-                    self.levels[node]:
+            if last and last.slave.name == node[1] and last.type == self._type(node) and \
+                    self.levels[(GET, node[1], last.names[0])] == self.levels[node]:
                 last.names.append(node[2])
             else:
-                gets.append(Action(GET, self.slaves[node[1]], [node[2]], []))
-        before: dict[int, dict[str, list[str]]] = defaultdict(lambda: defaultdict(list))
+                gets.append(Action(GET, self.slaves[node[1]], [node[2]], [], type=self._type(node)))
+        before: dict[int, dict[tuple[str, str], list[str]]] = defaultdict(lambda: defaultdict(list))
         for node in (n for n in deps if n[0] == SET):
             consumer = next((i for i, g in enumerate(gets) if g.slave.name == node[1] and
                              any(node in deps[(GET, node[1], o)] for o in g.names)), len(gets))
-            before[consumer][node[1]].append(node[2])
+            before[consumer][(node[1], self._type(node))].append(node[2])
         plan: list[Action] = []
         for i in range(len(gets) + 1):
-            plan += [Action(SET, self.slaves[inst], names, []) for inst, names in before[i].items()]
+            plan += [Action(SET, self.slaves[inst], names, [], type=t) for (inst, t), names in before[i].items()]
             if i < len(gets):
                 plan.append(gets[i])
         return plan
 
     def bind(self, plan: list[Action], n_samples: int) -> tuple[ctypes.Array, np.ndarray]:
-        """Allocate the bus for a plan and bind every call to it; returns (bus, numpy view)."""
+        """Allocate the bus for a plan and bind every call to it; returns (bus, numpy view).
+        ``slot`` maps (instance, variable) to its first slot, and (instance, "y[2]") to the
+        slot of each element of an array."""
         slot: dict[tuple[str, str], int] = {}
+        used = 0
         for action in plan:
             action.slots = []
             for name in action.names:
-                slot[(action.slave.name, name)] = len(slot)
-                action.slots.append(slot[(action.slave.name, name)])
+                var = action.slave.variables[name]
+                for i, element in enumerate(_element_names(var)):
+                    slot[(action.slave.name, element)] = used + i * var.fmi_type.width
+                slot[(action.slave.name, name)] = used
+                action.slots.append(used)
+                used += var.slots
         self.slot = slot
-        bus = (ctypes.c_double * max(1, len(slot)))()
+        bus = (ctypes.c_double * max(1, used))()
         size = ctypes.sizeof(ctypes.c_double)
         for action in plan:
-            view = (ctypes.c_double * len(action.names)).from_buffer(bus, action.slots[0] * size)
-            if action.kind == GET:
-                action.call = action.slave.getter(action.names, view)
-            else:
-                action.call = action.slave.setter(action.names, view)
-                action.plain, action.special = [], []
-                for name in action.names:
-                    c = next(c for c in self.scenario.connections if c.target == (action.slave.name, name))
-                    t = Transfer(slot[c.source], slot[c.target], c)
-                    if c.noise_variance > 0:
-                        index = self.scenario.connections.index(c)
-                        rng = np.random.default_rng([self.scenario.seed, index])
-                        t.noise = rng.standard_normal(n_samples) * math.sqrt(c.noise_variance)
-                    if c.factor == 1.0 and c.offset == 0.0 and t.noise is None and c.quantum == 0.0:
-                        action.plain.append((t.source, t.target))
-                    else:
-                        action.special.append(t)
+            if action.kind == SET:
+                self._transfers(action, n_samples)
+            if action.type != FLOAT64:
+                bound = reader if action.kind == GET else writer
+                action.call = bound(action.slave, action.type, action.names, action.slots, bus, self.objects)
+                continue
+            n = sum(action.slave.variables[name].size for name in action.names)
+            view = (ctypes.c_double * n).from_buffer(bus, action.slots[0] * size)
+            action.call = (action.slave.getter if action.kind == GET else action.slave.setter)(action.names, view)
         return bus, np.frombuffer(bus, dtype=np.float64)
+
+    def _transfers(self, action: Action, n_samples: int) -> None:
+        """A set's copies: element by element, every slot for equal types, the value slot when
+        widening; scaled, noisy or quantized (scalar floats) as Transfers."""
+        action.plain, action.special = [], []
+        for name in action.names:
+            c = next(c for c in self.scenario.connections if c.target == (action.slave.name, name))
+            src, dst = self.slaves[c.source[0]].variables[c.source[1]], action.slave.variables[name]
+            t = Transfer(self.slot[c.source], self.slot[c.target], c)
+            if c.noise_variance > 0:
+                index = self.scenario.connections.index(c)
+                rng = np.random.default_rng([self.scenario.seed, index])
+                t.noise = rng.standard_normal(n_samples) * math.sqrt(c.noise_variance)
+            if c.factor != 1.0 or c.offset != 0.0 or t.noise is not None or c.quantum != 0.0:
+                action.special.append(t)
+                continue
+            ws, wd = src.fmi_type.width, dst.fmi_type.width
+            copied = ws if src.type == dst.type else 1
+            action.plain += [(t.source + i * ws + j, t.target + i * wd + j) for i in range(dst.size)
+                             for j in range(copied)]
 
     def signals(self) -> dict[str, list[Signal]]:
         """Recorded signals per instance, in recording order."""
         out: dict[str, list[Signal]] = defaultdict(list)
         for inst, name in self.recorded:
             v = self.slaves[inst].variables[name]
-            out[inst].append(Signal(inst, name, v.unit, v.description))
+            out[inst].append(Signal(inst, name, v.unit, v.description, v.type, v.shape if v.dims else ()))
         return dict(out)
 
     def close(self) -> None:
@@ -239,6 +320,14 @@ class System:
                 slave.close()
             except Exception:
                 pass
+
+
+def _element_names(var) -> list[str]:
+    """``y[1]``, ``y[2]`` ... (``A[1,2]`` for matrices) of an array, 1-based as in FMI; [] for a scalar."""
+    if not var.dims:
+        return []
+    index = np.indices(var.shape).reshape(len(var.shape), -1).T + 1
+    return [f"{var.name}[{','.join(map(str, ix))}]" for ix in index.tolist()]
 
 
 def _levels(deps: dict[tuple, set[tuple]]) -> dict[tuple, int]:

@@ -2,10 +2,15 @@
 recorder, the importers and the reader agree on.
 
 - one JSON channel per instance, topic ``/<instance>``, schema ``frictwin.<model>``: a
-  jsonschema object with ``t`` (simulation time in seconds) and one number per signal, whose
-  description ends with the unit;
+  jsonschema object with ``t`` (simulation time in seconds) and one property per signal, whose
+  description ends with the unit, typed by the signal's FMI type: ``number`` (Float64, Float32),
+  ``integer`` (every integer type and Enumeration, exact also for Int64/UInt64), ``boolean``,
+  ``string`` (String), ``string`` with ``"contentEncoding": "base64"`` (Binary); an FMI 3.0
+  array is ``{"type": "array", "items": <element>, "minItems": n, "maxItems": n, "x-shape":
+  [dims]}`` and its value a flat JSON list in row-major order;
 - one message per communication point, ``{"t": <seconds>, "<signal>": <value>, ...}``, with
-  log time = publish time = simulated time in integer ns;
+  log time = publish time = simulated time in integer ns; keys are JSON-encoded, floats written
+  with ``repr`` (Float32 as the double it widens to);
 - metadata ``frictwin.run`` (the run's description) or ``frictwin.import`` (where imported
   results come from), and ``frictwin.result`` once the writer finished: ``status`` (a
   ``RunStatus`` value), ``message``, ``samples``, ``end_time`` and, for runs, ``wall_seconds``;
@@ -15,6 +20,7 @@ recorder, the importers and the reader agree on.
 from __future__ import annotations
 
 import json
+import math
 
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
@@ -35,19 +41,50 @@ def schema_name(model: str) -> str:
     return f"frictwin.{model}"
 
 
+def signal_type(sig) -> tuple[str, tuple[int, ...]]:
+    """(FMI type, shape) of a signal; signals without them (imported results) are Float64 scalars."""
+    return getattr(sig, "type", "Float64"), tuple(getattr(sig, "shape", ()) or ())
+
+
+def _value_schema(vtype: str) -> dict:
+    if vtype in ("Float64", "Float32"):
+        return {"type": "number"}
+    if vtype == "Boolean":
+        return {"type": "boolean"}
+    if vtype == "String":
+        return {"type": "string"}
+    if vtype == "Binary":
+        return {"type": "string", "contentEncoding": "base64"}
+    return {"type": "integer"}
+
+
 def schema(instance: str, model: str, signals) -> bytes:
-    """The jsonschema of an instance's messages; ``signals`` have a name, a unit and a description."""
+    """The jsonschema of an instance's messages; ``signals`` have a name, a unit, a description
+    and optionally an FMI ``type`` and a ``shape``."""
     props = {"t": {"type": "number", "description": "simulation time [s]"}}
     for sig in signals:
         unit = f" [{sig.unit}]" if sig.unit else ""
-        props[sig.name] = {"type": "number", "description": f"{sig.description}{unit}"}
+        vtype, shape = signal_type(sig)
+        prop = _value_schema(vtype)
+        if shape:
+            n = math.prod(shape)
+            prop = {"type": "array", "items": prop, "minItems": n, "maxItems": n, "x-shape": list(shape)}
+        props[sig.name] = {**prop, "description": f"{sig.description}{unit}"}
     return json.dumps({"title": f"{instance} ({model})", "type": "object", "properties": props,
                        "required": list(props)}).encode()
 
 
 def message_template(signals) -> str:
-    """A %-format of one message and its newline: the time's text, then each signal's value (%r)."""
-    return "{\"t\":%s," + ",".join(f"\"{sig.name}\":%r" for sig in signals) + "}\n"
+    """A %-format of one message and its newline: the time's text, then each signal's values:
+    ``%r`` per float element, ``%s`` per other element (its JSON text), arrays as lists. Keys
+    are JSON-encoded (and ``%`` escaped), whatever characters the names hold."""
+    parts = []
+    for sig in signals:
+        vtype, shape = signal_type(sig)
+        element = "%r" if vtype in ("Float64", "Float32") else "%s"
+        value = "[" + ",".join([element] * math.prod(shape)) + "]" if shape else element
+        parts.append(json.dumps(sig.name).replace("%", "%%") + ":" + value)
+    return "{\"t\":%s" + "".join("," + p for p in parts) + "}\n"
 
 
 def result_metadata(status: str, message: str, samples: int, end_time: str,

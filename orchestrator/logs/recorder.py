@@ -1,6 +1,7 @@
 """MCAP recording of a run: an observer of the master (docs/log-layout.md#mcap-logs).
 
-One topic per instance, one message per communication point (``orchestrator.logs.layout``),
+One topic per instance with recorded signals, one message per communication point, every FMI
+type in its JSON form (``orchestrator.logs.layout``),
 the run's description as ``frictwin.run``, how it ended as ``frictwin.result``, the scenario as
 an attachment. Every batch (one simulated second) is one chunk, flushed at once
 (``orchestrator.logs.log_file``).
@@ -30,7 +31,8 @@ class McapRecorder(Observer):
         s = info.scenario
         name = f"{s.path.stem if s.path else s.name}.toml"  # the scenario as TOML (also when read from SSP)
         self.log = LogFile(self.path, channels, {layout.RUN_METADATA: info.metadata},
-                           [(name, layout.SCENARIO_MEDIA_TYPE, s.text.encode())])
+                           [(name, layout.SCENARIO_MEDIA_TYPE, s.text.encode())],
+                           getattr(info.system, "objects", None))
 
     def samples(self, times_ns: np.ndarray, values: np.ndarray) -> None:
         self.log.write(times_ns, values)

@@ -1,0 +1,160 @@
+"""What FMI 2.0 and 3.0 slaves share: the unpacked FMU, its variables, its C functions by type.
+
+A subclass sets ``self.fmu`` (an instantiated fmpy ``FMU2Slave``, ``FMU2Model``, ``FMU3Slave``
+or ``FMU3Model``) in ``instantiate``; every typed call is then bound by name from its library
+(``fmi2GetInteger``, ``fmi3GetUInt16``, ``fmi3SetBinary`` ...) on first use, so a Model
+Exchange slave inherits them unchanged.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+from orchestrator.cosim.slave_base import Slave, SlaveError
+from orchestrator.cosim.status import LAST_SUCCESS
+from orchestrator.cosim.values import Buffer
+from orchestrator.cosim.variables import TYPES, from_model_description
+
+_FMI2_LOGS: dict[int, Slave] = {}  # componentEnvironment -> the slave of that instance
+
+
+def _fmi2_log(env, instance, status, category, message) -> None:
+    slave = _FMI2_LOGS.get(env or 0)
+    if slave is not None:
+        slave.log(category, message)
+
+
+def _element(vtype: str, value):
+    """A Python value as a typed buffer takes it."""
+    kind = TYPES[vtype].kind
+    if kind == "float":
+        return float(value)
+    if kind == "int":
+        return int(value)
+    if kind == "bool":
+        return bool(value)
+    if kind == "string":
+        return value.encode() if isinstance(value, str) else value
+    return bytes(value)
+
+
+class FmuSlave(Slave):
+    """An FMU: ``PREFIX`` ("fmi2"/"fmi3"), ``CTYPES`` (type -> C element type, "binary" for
+    Binary) and ``FUNCTIONS`` (type -> the suffix of its get/set functions) per version."""
+
+    PREFIX = ""
+    CTYPES: dict = {}
+    FUNCTIONS: dict[str, str] = {}
+
+    def __init__(self, name: str, path: Path, md, tolerance: float | None = None) -> None:
+        from fmpy import extract
+
+        super().__init__(name)
+        self.md = md
+        self.model = md.modelName
+        self.path = str(path)
+        self.token = md.guid or ""
+        self.kind = f"fmi{md.fmiMajorVersion}"
+        if tolerance is not None:
+            self.tolerance = tolerance
+        self._tmp = tempfile.mkdtemp(prefix=f"frictwin-{name}-")
+        self.unzipdir = extract(str(path), unzipdir=self._tmp)
+        self.variables = from_model_description(md)
+        self._keep: list = []  # ctypes objects the FMU may point to
+        self._dll = None
+
+    def describe(self) -> dict[str, str]:
+        return {**super().describe(), "interface": self.interface}
+
+    # -- C functions ---------------------------------------------------------------------
+
+    def _raw(self) -> ctypes.CDLL:
+        """The FMU's library again, without argtypes: the per-step calls pass ready-made ctypes
+        objects, which halves the cost of a call (fmpy's own function objects keep theirs)."""
+        self._component = ctypes.c_void_p(self.fmu.component)
+        self._dll = ctypes.CDLL(self.fmu.dll._name, handle=self.fmu.dll._handle)
+        return self._dll
+
+    def _function(self, name: str):
+        if self._dll is None:
+            self._raw()
+        return getattr(self._dll, name)
+
+    def _arrays(self, names: list[str]):
+        vrs = (ctypes.c_uint * max(1, len(names)))(*[self.variables[n].vr for n in names])
+        self._keep.append(vrs)
+        return vrs
+
+    def _args(self, names: list[str], values: tuple, n_values: int) -> tuple:
+        """The arguments of a get/set call after the function: FMI 2.0 (c, vr, nvr, values...)."""
+        return (self._component, self._arrays(names), ctypes.c_size_t(len(names)), *values)
+
+    def _typed(self, vtype: str, setter: bool) -> Callable:
+        if vtype not in self.FUNCTIONS:
+            raise SlaveError(f"instance '{self.name}': FMI {self.PREFIX[-1]} has no {vtype} values")
+        return self._function(f"{self.PREFIX}{'Set' if setter else 'Get'}{self.FUNCTIONS[vtype]}")
+
+    # -- the slave interface -------------------------------------------------------------
+
+    def buffer(self, vtype: str, n: int) -> Buffer:
+        return Buffer(self.CTYPES[vtype], n)
+
+    def typed_getter(self, vtype: str, names: list[str], buf: Buffer) -> tuple[Callable, tuple]:
+        return self._typed(vtype, False), self._args(names, buf.args, len(buf))
+
+    def typed_setter(self, vtype: str, names: list[str], buf: Buffer) -> tuple[Callable, tuple]:
+        return self._typed(vtype, True), self._args(names, buf.args, len(buf))
+
+    def set_values(self, names: list[str], values: list) -> None:
+        """Set variables to Python values (lists for arrays), one call per variable (as fmpy
+        does: some FMUs mishandle several values of a type in one call); SlaveError on failure."""
+        for name, value in zip(names, values, strict=True):
+            var = self.variables[name]
+            flat = value if isinstance(value, list | tuple) else [value]
+            buf = self.buffer(var.type, len(flat))
+            for i, element in enumerate(flat):
+                buf[i] = _element(var.type, element)
+            f, args = self.typed_setter(var.type, [name], buf)
+            if f(*args) > LAST_SUCCESS:
+                raise SlaveError(f"setting {name} failed: {self.last_message()}")
+
+    def get_values(self, names: list[str]) -> list:
+        """The Python values of variables (lists for arrays); SlaveError on failure."""
+        out = {}
+        for vtype, group in self._by_type(names, names).items():
+            variables = [self.variables[n] for n, _ in group]
+            buf = self.buffer(vtype, sum(v.size for v in variables))
+            f, args = self.typed_getter(vtype, [v.name for v in variables], buf)
+            if f(*args) > LAST_SUCCESS:
+                raise SlaveError(f"getting {', '.join(v.name for v in variables)} failed: {self.last_message()}")
+            i = 0
+            for v in variables:
+                items = [buf[j] for j in range(i, i + v.size)]
+                if vtype == "String":
+                    items = [(x or b"").decode(errors="replace") for x in items]
+                out[v.name] = items if v.dims else items[0]
+                i += v.size
+        return [out[n] for n in names]
+
+    def _by_type(self, names: list[str], values: list) -> dict[str, list]:
+        groups: dict[str, list] = {}
+        for name, value in zip(names, values, strict=True):
+            groups.setdefault(self.variables[name].type, []).append((name, value))
+        return groups
+
+    def _set_parameter(self, var, value) -> None:
+        """Set one variable to a Python value (kept for the Model Exchange slave)."""
+        self.set_values([var.name], [value])
+
+    def close(self) -> None:
+        _FMI2_LOGS.pop(id(self), None)
+        for call in ("terminate", "freeInstance"):
+            try:
+                getattr(self.fmu, call)()
+            except Exception:
+                pass
+        shutil.rmtree(self._tmp, ignore_errors=True)
