@@ -2,22 +2,24 @@
 
 The slave integrates an FMI 2.0 or 3.0 Model Exchange FMU from one communication point to the
 next, so the master steps it like a co-simulation FMU: the same ``instantiate`` / ``start`` /
-``exit_initialization`` / ``getter`` / ``setter`` / ``stepper`` / ``close`` calls, the getters
-and setters of ``Fmi2Slave`` / ``Fmi3Slave``, per-step calls that return an FMI status.
+``exit_initialization`` / ``getter`` / ``setter`` / ``stepper`` / ``close`` calls (the interface
+is in ``orchestrator.cosim.slaves``), with the typed get/set of every FMI type, the FMI 3.0
+arrays and configuration mode of ``Fmi2Slave`` / ``Fmi3Slave``.
 ``me_fmi`` binds the ME functions, ``me_cvode`` the solver, ``me_events`` runs the event protocol.
 
 * **Solver**: CVODE from fmpy, variable-order BDF with error control, as fmpy's ``simulate_fmu``
   uses for ME. Chosen over scipy's ``solve_ivp`` for speed (compiled, and between communication
   points it keeps its order and step history: an unforced plant costs about one internal step
-  and one right-hand side per 1 ms step, 10 s of VanDerPol in ~0.15 s), for stiff plants (BDF)
+  and one right-hand side per 1 ms step, 10 s of VanDerPol in ~0.1 s), for stiff plants (BDF)
   and for events (CVODE locates the indicators' zero crossings itself). Its price: a multistep
   method restarts at order 1 whenever the right-hand side jumps, at every event and input
-  change. A plant whose inputs change at every communication point takes ~14 internal steps
-  per 1 ms step and its global error grows with the restarts (VanDerPol with mu changed every
-  step: 6e-5 of range after 3 s at tolerance 1e-8, 1e-6 at 1e-10): give such plants a tighter
-  tolerance. Tolerance: relative ``tolerance``, absolute ``tolerance * nominal`` per state; it
-  is the argument (the scenario's), else the FMU's ``defaultExperiment``, else
-  ``DEFAULT_TOLERANCE``, and the FMU is told it (``setupExperiment`` / ``enterInitializationMode``).
+  change. A plant whose inputs change at every communication point takes ~10 internal steps
+  per 1 ms step (StateSpace, 3 states: 0.65 s for 10 s) and its global error grows with the
+  restarts (at tolerance 1e-8: StateSpace 1.2e-6 of range after 10 s, VanDerPol with mu
+  changed every step 6e-5 after 3 s; 1e-6 at 1e-10), where a one-step method would not
+  accumulate it: give such plants a tighter tolerance. Tolerance: relative ``tolerance``,
+  absolute ``tolerance * nominal`` per state; it is the argument (the scenario's), else the
+  FMU's ``defaultExperiment``, else ``DEFAULT_TOLERANCE``, and the FMU is told it.
 * **Steps**: each communication step [t, t + h] is integrated exactly to its end (CVODE's stop
   time), so the FMU is never evaluated past a communication point with stale inputs. Inputs are
   piecewise constant: a setter whose values changed restarts CVODE at t; unchanged values cost
@@ -28,12 +30,14 @@ and setters of ``Fmi2Slave`` / ``Fmi3Slave``, per-step calls that return an FMI 
   ``fmi3UpdateDiscreteStates`` until no further iteration is needed, continuous-time mode,
   CVODE restarted from the FMU's states.
 * **Termination**: when the FMU asks to stop (event iteration or ``completedIntegratorStep``), the
-  slave stays at that time, sets ``terminated`` / ``terminated_at``, logs a message naming the
-  instance and the time, and its stepper returns ``TERMINATED`` (fmiDiscard, what an FMI 2.0
-  co-simulation FMU's doStep returns when it has terminated) for that step and every later one.
+  slave stays at that time, sets ``terminated`` / ``terminated_at`` (``stop_requested()`` returns
+  it), logs a message naming the instance and the time, and its stepper returns ``TERMINATED``
+  (fmiDiscard, as an FMI 2.0 co-simulation FMU's doStep does) for that step and every later one:
+  the master ends the run there with status terminated.
   A CVODE failure is a divergence (``diverged``, status ERROR); a failing FMI call returns its
   status, with a message naming the call and the time.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -41,12 +45,13 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
-from orchestrator.cosim import slaves as _slaves
+from orchestrator.cosim.fmi2_slave import Fmi2Slave
+from orchestrator.cosim.fmi3_slave import Fmi3Slave
 from orchestrator.cosim.fmu import major
+from orchestrator.cosim.fmu_slave import FmuSlave
 from orchestrator.cosim.me_cvode import Cvode, IntegratorError
 from orchestrator.cosim.me_events import CONTINUOUS, Failed, Integration
 from orchestrator.cosim.me_fmi import MeCalls
-from orchestrator.cosim.slaves import Fmi2Slave, Fmi3Slave, _FmuSlave
 from orchestrator.cosim.status import FmiStatus
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
@@ -55,19 +60,17 @@ DEFAULT_TOLERANCE = 1e-6
 #: what the stepper returns once the FMU has asked to terminate
 TERMINATED = FmiStatus.DISCARD
 
-_FLOATS = ("Real", "Float32", "Float64")
 
-
-def _snapshot(values) -> Callable[[], object]:
-    """A cheap, comparable copy of a setter's value buffer."""
+def _snapshot(values, n: int) -> Callable[[], object]:
+    """A cheap, comparable copy of the first ``n`` elements of a setter's value buffer."""
     try:
         bytes(memoryview(values))
         return lambda: bytes(memoryview(values))
-    except TypeError:
-        return lambda: tuple(values)
+    except TypeError:  # a values.Buffer, a list
+        return lambda: [values[i] for i in range(n)]
 
 
-class ModelExchangeSlave(_FmuSlave):
+class ModelExchangeSlave(FmuSlave):
     """An FMI 2.0 or 3.0 Model Exchange FMU integrated between communication points."""
 
     interface = "model-exchange"
@@ -81,14 +84,15 @@ class ModelExchangeSlave(_FmuSlave):
         if md.modelExchange is None:
             raise UserError(f"{path} has no Model Exchange interface")
         default = md.defaultExperiment.tolerance if md.defaultExperiment else None
-        self.tolerance = float(tolerance if tolerance is not None else default or DEFAULT_TOLERANCE)
-        if not (math.isfinite(self.tolerance) and self.tolerance > 0):
+        value = float(tolerance if tolerance is not None else default or DEFAULT_TOLERANCE)
+        if not (math.isfinite(value) and value > 0):
             raise UserError(f"instances.{name}.tolerance: expected a positive number, got {tolerance!r}")
-        super().__init__(name, path, md)
+        super().__init__(name, path, md, value)
         self.calls: MeCalls | None = None
         self.me: Integration | None = None  # from instantiate on
-        self._discrete = {v.name for v in md.modelVariables if v.causality == "input" and
-                          (v.variability or ("continuous" if v.type in _FLOATS else "discrete")) != "continuous"}
+        self._discrete = {n for n, v in self.variables.items() if v.causality == "input" and
+                          (v.variability or ("continuous" if v.fmi_type.kind == "float" else "discrete"))
+                          != "continuous"}
 
     @property
     def terminated(self) -> bool:
@@ -109,7 +113,7 @@ class ModelExchangeSlave(_FmuSlave):
         return self.me.integrator if self.me is not None else None
 
     def describe(self) -> dict[str, str]:
-        return {**super().describe(), "interface": self.interface, "tolerance": repr(self.tolerance)}
+        return {**super().describe(), "tolerance": repr(self.tolerance)}
 
     # -- version-specific parts (subclasses) ---------------------------------------------
 
@@ -118,12 +122,20 @@ class ModelExchangeSlave(_FmuSlave):
         raise NotImplementedError
 
     def _bind(self, version: int) -> None:
-        """After fmiInstantiate: the ME calls and the event state."""
+        """After fmiInstantiate: the per-step C functions, the ME calls and the event state."""
+        raw = self._raw()
+        prefix = f"fmi{version}"
+        self._get = getattr(raw, f"{prefix}GetReal" if version == 2 else f"{prefix}GetFloat64")
+        self._set = getattr(raw, f"{prefix}SetReal" if version == 2 else f"{prefix}SetFloat64")
         self.calls = MeCalls(self.fmu, version)
         self.me = Integration(self.calls, bool(self.md.modelExchange.needsCompletedIntegratorStep),
                               f"instance '{self.name}' ({self.model})", self.messages.append)
 
     # -- initialisation ------------------------------------------------------------------
+
+    def start(self, start_time: float, parameters: dict[str, object]) -> None:
+        self.me.t = start_time
+        super().start(start_time, parameters)
 
     def exit_initialization(self) -> None:
         """Leave initialisation mode, run the initial event iteration, set up CVODE."""
@@ -137,23 +149,59 @@ class ModelExchangeSlave(_FmuSlave):
     # -- the per-step calls ----------------------------------------------------------------
 
     def setter(self, names: list[str], values) -> tuple[Callable, tuple]:
-        """(f, ()): f() sets ``names`` from ``values`` if they changed (restarting CVODE)."""
-        f, args = super().setter(names, values)
-        snapshot, last = _snapshot(values), [None]
-        discrete = [i for i, n in enumerate(names) if n in self._discrete]
-        last_discrete = [None]
-        continuous = f, args  # sets every name: fine in event mode, and when all are continuous
-        if discrete and len(discrete) < len(names):  # in continuous-time mode: only the continuous ones
-            keep = [i for i in range(len(names)) if i not in discrete]
-            part = (values._type_ * len(keep))()
-            g, g_args = super().setter([names[i] for i in keep], part)
+        """(f, ()): f() sets the Float64 ``names`` from ``values`` if they changed (see ``_inputs``)."""
+        keep = self._continuous(names)
+        part = None
+        if keep is not None:
+            buf = (ctypes.c_double * max(1, len(keep[1])))()
+            part = (buf, *super().setter(keep[0], buf), keep[1])
+        return self._inputs(names, values, super().setter(names, values), part)
 
-            def set_continuous() -> int:
+    def typed_setter(self, vtype: str, names: list[str], buf) -> tuple[Callable, tuple]:
+        """(f, ()): f() sets the ``vtype`` ``names`` from ``buf`` if they changed (see ``_inputs``)."""
+        keep = self._continuous(names)
+        part = None
+        if keep is not None:
+            sub = self.buffer(vtype, len(keep[1]))
+            part = (sub, *super().typed_setter(vtype, keep[0], sub), keep[1])
+        return self._inputs(names, buf, super().typed_setter(vtype, names, buf), part)
+
+    def _elements(self, names: list[str]) -> list[range]:
+        out, i = [], 0
+        for n in names:
+            size = self.variables[n].size
+            out.append(range(i, i + size))
+            i += size
+        return out
+
+    def _continuous(self, names: list[str]) -> tuple[list[str], list[int]] | None:
+        """(names, element indices) of the continuous ones among mixed continuous and discrete names."""
+        mixed = {n in self._discrete for n in names} == {True, False}
+        if not mixed:
+            return None
+        ranges = self._elements(names)
+        keep = [k for k, n in enumerate(names) if n not in self._discrete]
+        return [names[k] for k in keep], [i for k in keep for i in ranges[k]]
+
+    def _inputs(self, names: list[str], values, call: tuple, part: tuple | None) -> tuple[Callable, tuple]:
+        """Inputs are piecewise constant: unchanged values cost no FMI call; in continuous-time mode
+        changed discrete values are set in event mode (with event iteration), otherwise only the
+        continuous ones are set (``part``: their buffer, call and element indices)."""
+        f, args = call
+        ranges = self._elements(names)
+        n = sum(len(r) for r in ranges)
+        discrete = [i for k, name in enumerate(names) if name in self._discrete for i in ranges[k]]
+        snapshot, last, last_discrete = _snapshot(values, n), [None], [None]
+        set_continuous = f, args
+        if part is not None:
+            buf, g, g_args, keep = part
+
+            def copy_and_set() -> int:
                 for j, i in enumerate(keep):
-                    part[j] = values[i]
+                    buf[j] = values[i]
                 return g(*g_args)
 
-            continuous = set_continuous, ()
+            set_continuous = copy_and_set, ()
 
         def set_inputs() -> int:
             now = snapshot()
@@ -166,7 +214,7 @@ class ModelExchangeSlave(_FmuSlave):
                 return f(*args)
             if discrete and changed:
                 return self._guard(self.me.set_inputs, f, args, True)
-            return self._guard(self.me.set_inputs, *continuous, False)
+            return self._guard(self.me.set_inputs, *set_continuous, False)
 
         return set_inputs, ()
 
@@ -203,39 +251,23 @@ class ModelExchangeSlave(_FmuSlave):
 
 
 class Fmi2ModelExchangeSlave(ModelExchangeSlave, Fmi2Slave):
-    """FMI 2.0: ``FMU2Model``; messages through the process's one fmpy logger proxy, as ``Fmi2Slave``."""
+    """FMI 2.0: ``FMU2Model``, logging through ``Fmi2Slave.callbacks``, typed calls of ``Fmi2Slave``."""
 
     def instantiate(self) -> None:
-        from fmpy.fmi2 import FMU2Model, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-        from fmpy.logging import addLoggerProxy
+        from fmpy.fmi2 import FMU2Model
 
-        if Fmi2Slave._logger is None:
-            Fmi2Slave._logger = fmi2CallbackLoggerTYPE(_slaves._fmi2_log)
         self.fmu = FMU2Model(guid=self.md.guid, unzipDirectory=self.unzipdir,
                              modelIdentifier=self.md.modelExchange.modelIdentifier, instanceName=self.name)
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = Fmi2Slave._logger
-        self._callbacks.componentEnvironment = id(self)
-        _slaves._FMI2_LOGS[id(self)] = self
-        addLoggerProxy(ctypes.byref(self._callbacks))
-        self.fmu.instantiate(callbacks=self._callbacks)
-        raw = self._raw()
-        self._get, self._set = raw.fmi2GetReal, raw.fmi2SetReal
+        self.fmu.instantiate(callbacks=self.callbacks())
         self._bind(2)
-
-    def start(self, start_time: float, parameters: dict[str, float]) -> None:
-        self.me.t = start_time
-        self.fmu.setupExperiment(tolerance=self.tolerance, startTime=start_time)
-        for key, value in parameters.items():
-            self._set_parameter(self.variables[key], value)
-        self.fmu.enterInitializationMode()
 
     def _sizes(self) -> tuple[int, int]:
         return self.md.numberOfContinuousStates, self.md.numberOfEventIndicators
 
 
 class Fmi3ModelExchangeSlave(ModelExchangeSlave, Fmi3Slave):
-    """FMI 3.0: ``FMU3Model``; the numbers of states and indicators asked from the instance."""
+    """FMI 3.0: ``FMU3Model``, typed calls, arrays and configuration mode of ``Fmi3Slave``; the
+    numbers of states and indicators asked from the instance (structural parameters change them)."""
 
     def instantiate(self) -> None:
         from fmpy.fmi3 import FMU3Model
@@ -246,15 +278,7 @@ class Fmi3ModelExchangeSlave(ModelExchangeSlave, Fmi3Slave):
         self.fmu = FMU3Model(guid=self.md.guid, unzipDirectory=self.unzipdir,
                              modelIdentifier=self.md.modelExchange.modelIdentifier, instanceName=self.name)
         self.fmu.instantiate(logMessage=log)
-        raw = self._raw()
-        self._get, self._set = raw.fmi3GetFloat64, raw.fmi3SetFloat64
         self._bind(3)
-
-    def start(self, start_time: float, parameters: dict[str, float]) -> None:
-        self.me.t = start_time
-        for key, value in parameters.items():
-            self._set_parameter(self.variables[key], value)
-        self.fmu.enterInitializationMode(tolerance=self.tolerance, startTime=start_time)
 
     def _sizes(self) -> tuple[int, int]:
         return self.fmu.getNumberOfContinuousStates(), self.fmu.getNumberOfEventIndicators()
