@@ -22,7 +22,7 @@ theta1 = c.parameter("theta1", 5.317, "N.m.s/rad", "Viscous friction coefficient
 theta2 = c.parameter("theta2", 11.6403, "N.m", "Coulomb friction coefficient")
 vartheta = c.parameter("vartheta", 50.0, "s/rad", "Steepness of the tanh model of Coulomb friction")
 tau_max = c.parameter("tau_max", 0.0, "N.m",
-                      "Actuator torque limit, 0 = none (the facility's motor: 200)")
+                      "Actuator torque limit, 0 = none (the facility's motor: 200)", min=0.0)
 x1_start = c.parameter("x1_start", 0.0, "rad", "Initial angle")
 x2_start = c.parameter("x2_start", 0.0, "rad/s", "Initial angular speed")
 

@@ -11,9 +11,9 @@ from components.core.functions import gauss, quantize
 
 COMPONENT = c = Component("Sensor", "Position sensor with seeded Gaussian noise and quantisation")
 x = c.input("x", "", "True position")
-noise_variance = c.parameter("noise_variance", 0.0, "", "Variance of the additive noise (0 = none)")
-seed = c.parameter("seed", 1, "", "Seed of the noise generator", integer=True)
-quantum = c.parameter("quantum", 0.0, "", "Quantisation step (0 = none; encoder: 2*pi/1024000)")
+noise_variance = c.parameter("noise_variance", 0.0, "", "Variance of the additive noise (0 = none)", min=0.0)
+seed = c.parameter("seed", 1, "", "Seed of the noise generator", type="Integer")
+quantum = c.parameter("quantum", 0.0, "", "Quantisation step (0 = none; encoder: 2*pi/1024000)", min=0.0)
 
 draw = c.state("draw", 0, "", "Index of the current noise sample")
 c.next(draw, draw + 1)

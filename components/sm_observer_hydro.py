@@ -20,7 +20,7 @@ COMPONENT = c = Component(
 )
 y = c.input("y", "m", "Measured displacement x1")
 u = c.input("u", "Pa/s", "Valve command")
-L = c.parameter("L", 650.0, "", "Sliding-mode gain L")
+L = c.parameter("L", 650.0, "", "Sliding-mode gain L", min=0.0)
 c1 = c.parameter("c1", 3.0, "", "Gain c1")
 c2 = c.parameter("c2", 4.16, "", "Gain c2")
 c3 = c.parameter("c3", 3.06, "", "Gain c3")

@@ -38,9 +38,12 @@ def test_fmu_validates_and_describes_itself(name, fmi):
     declared = {v.name: v for v in all_components()[name].variables}
     assert [v.name for v in md.modelVariables] == list(declared)
     for v in md.modelVariables:
-        assert (v.unit or "") == declared[v.name].unit
+        d = declared[v.name]
+        assert (v.unit or "") == d.unit
+        assert v.type == (d.type.value if fmi == 2 else d.type.fmi3)
+        assert [None if x is None else float(x) for x in (v.min, v.max)] == [d.min, d.max]
         if v.causality == "parameter":
-            assert float(v.start) == declared[v.name].start
+            assert float(v.start) == d.start
     with zipfile.ZipFile(path) as zf:
         names = set(zf.namelist())
     assert {"sources/model.c", "sources/fw_runtime.c", "sources/fw_runtime.h"} <= names

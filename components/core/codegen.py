@@ -8,6 +8,7 @@ The value array layout (value reference = index) and the internal slots are defi
 from __future__ import annotations
 
 import hashlib
+import math
 import re
 from dataclasses import dataclass
 from functools import cache, cached_property, partial
@@ -15,7 +16,7 @@ from functools import cache, cached_property, partial
 import sympy as sp
 
 from components.core.declare import DEFAULT_TOLERANCE, Component, Variable
-from components.core.fmi import VariableKind
+from components.core.fmi import VariableKind, VariableType
 from components.core.printers import to_c, to_python
 
 KINDS = {"input": VariableKind.INPUT, "output": VariableKind.OUTPUT, "local": VariableKind.LOCAL,
@@ -105,7 +106,10 @@ class Generated:
 
     def dependencies(self, var: Variable, at_init: bool = False) -> list[Variable]:
         """Inputs (and, at initialisation, parameters) a variable depends on directly."""
-        expr = self.expand(var.expr if var.expr is not None else var.symbol)
+        expr = var.expr if var.expr is not None else var.symbol
+        if var.text:  # a String output depends on its conditions and its String variables
+            expr = sp.Tuple(*(cond for _, cond in var.text), *(x for x, _ in var.text if isinstance(x, sp.Symbol)))
+        expr = self.expand(expr)
         if at_init:
             expr = expr.xreplace({s.symbol: self.expand(s.initial) for s in self.c.variables
                                   if s.is_state})
@@ -180,14 +184,36 @@ class Generated:
         return Block(block.temporaries + fresh,
                      [(t, s) for (t, _), (s, _) in zip(block.assignments, fresh, strict=False)])
 
+    @cached_property
+    def strings(self) -> list[Variable]:
+        """String outputs, each a choice among literals and String parameters or inputs."""
+        return [v for v in self.c.variables if v.text]
+
+    def _text(self, var: Variable, c: bool) -> str:
+        """A String output's value as a C or Python expression (``s[]`` / ``v[]`` hold strings)."""
+        mapping = self._base_map(_ref("v[0]"))
+
+        def value(item: str | sp.Symbol) -> str:
+            if isinstance(item, str):
+                return _c_string(item) if c else repr(item)
+            return f"s[VR_{_c_id(self.c.of(item).name)}]" if c else f"v[{self.c.of(item).vr}]"
+
+        *cases, (default, _) = var.text
+        text = value(default)
+        for item, cond in reversed(cases):
+            cond = cond.xreplace(mapping)
+            text = (f"({to_c(cond, self.c_names)} ? {value(item)} : {text})" if c
+                    else f"({value(item)} if {to_python(cond)} else {text})")
+        return text
+
     # -- text --------------------------------------------------------------------------
 
     @cached_property
     def token(self) -> str:
         """Instantiation token: a GUID that changes whenever the declaration changes."""
         text = "\n".join([self.c.name, self.c.integrator, repr(DEFAULT_TOLERANCE)] + [
-            sp.srepr((v.name, v.causality, v.unit, v.description, v.start, v.integer, v.expr,
-                      v.derivative, v.update, v.initial, v.extrapolate)) for v in self.c.variables])
+            sp.srepr((v.name, v.causality, v.unit, v.description, v.type.value, v.start, v.min, v.max, v.items,
+                      v.expr, v.text, v.derivative, v.update, v.initial, v.extrapolate)) for v in self.c.variables])
         h = hashlib.sha256(text.encode()).hexdigest()
         return f"{{{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}}}"
 
@@ -222,9 +248,7 @@ class Generated:
                          ("N_VARIABLES", len(c.variables))),
                  _c_enum("internal slots, after the variables", self._c_slots(),
                          ("N_VALUES", self.layout.n_values))]
-        tables = [f'    [VR_{_c_id(v.name)}] = {{.name = "{v.name}", .kind = FW_KIND_{self.kind(v).name}'
-                  f'{", .integer = 1" if v.integer else ""}}},' for v in c.variables]
-        tables = ["static const FwVariable variables[N_VARIABLES] = {", *tables, "};"]
+        tables = ["static const FwVariable variables[N_VARIABLES] = {", *map(self._c_row, c.variables), "};"]
         if self.states:
             enums.append(_c_enum("continuous states: the index of each in x[] and dx[]",
                                  [(f"X_{_c_id(v.name)}", i, "") for i, v in enumerate(self.states)],
@@ -232,7 +256,9 @@ class Generated:
             tables.append(f"static const unsigned states[N_STATES] = {{{_c_vrs(self.states)}}};")
         if self.extrapolated:
             tables.append(f"static const unsigned extrapolated[] = {{{_c_vrs(self.extrapolated)}}};")
-        starts = [f"    v[VR_{_c_id(v.name)}] = {float(v.start)!r};" for v in c.variables if v.start is not None]
+        starts = [f"    v[VR_{_c_id(v.name)}] = {float(v.start)!r};" for v in c.variables
+                  if v.start is not None and v.type.numeric]
+        texts = [f"    s[VR_{_c_id(v.name)}] = {self._text(v, c=True)};" for v in self.strings]
         function = partial(_c_function, names=self.c_names)
         return "\n".join([
             f"/* {c.name}: generated by frictwin from its declaration. Do not edit. */",
@@ -246,6 +272,8 @@ class Generated:
             function("static void derivatives(const double *v, double t0, double s, const double *x, double *dx)",
                      self.derivatives, ["v", "t0", "s", "x", "dx"]),
             function("static void update(double *v, double t)", self.update, ["v", "t"]),
+            "static void texts(const double *v, const char **s) {",
+            *(texts or ["    (void)v;", "    (void)s;"]), "}", "",
             "FW_HIDDEN const FwModel fw_model = {",
             *(f"    .{key} = {value}," for key, value in self._c_descriptor().items()),
             "};",
@@ -263,13 +291,25 @@ class Generated:
             "default_tolerance": repr(DEFAULT_TOLERANCE),
             "slot_time": "VR_time", "slot_hprop": "SLOT_HPROP", "slot_tolerance": "SLOT_TOLERANCE",
             "slot_have_prev": "SLOT_HAVE_PREV", "slot_t_prev": "SLOT_T_PREV", "slot_extrap": "SLOT_EXTRAP",
-            **{f: f for f in ("start_values", "initialize", "derivatives", "outputs", "update")},
+            **{f: f for f in ("start_values", "initialize", "derivatives", "outputs", "update", "texts")},
         }
+
+    def _c_row(self, v: Variable) -> str:
+        """The FwVariable of a variable: name, kind, type, range of what may be set, String start."""
+        fields = [f'.name = "{v.name}"', f".kind = FW_KIND_{self.kind(v).name}", f".type = FW_TYPE_{v.type.name}"]
+        low, high = (0, 1) if v.type is VariableType.BOOLEAN else (v.min, v.max)
+        if low is not None or high is not None:
+            low, high = (-math.inf if low is None else low), (math.inf if high is None else high)
+            fields += [".bounded = 1", f".min = {_c_number(low)}", f".max = {_c_number(high)}"]
+        if v.type is VariableType.STRING and v.start is not None:
+            fields.append(f".text_start = {_c_string(v.start)}")
+        return f"    [VR_{_c_id(v.name)}] = {{{', '.join(fields)}}},"
 
     def python_source(self) -> str:
         c = self.c
-        starts = "\n".join(f"    v[{v.vr}] = {float(v.start)!r}" for v in c.variables
-                           if v.start is not None)
+        starts = "\n".join(f"    v[{v.vr}] = {float(v.start) if v.type.numeric else v.start!r}"
+                           for v in c.variables if v.start is not None)
+        texts = "\n".join(f"    v[{v.vr}] = {self._text(v, c=False)}" for v in self.strings)
         return "\n".join([
             f'"""{c.name}: generated by frictwin. Do not edit."""',
             "import math",
@@ -280,11 +320,23 @@ class Generated:
             _py_function("def initialize(v, t):", self.initialize, tail="    outputs(v, t)"),
             _py_function("def derivatives(v, t0, s, x, dx):", self.derivatives),
             _py_function("def update(v, t):", self.update),
+            f"def texts(v):\n{texts or '    pass'}",
         ]) + "\n"
 
 
 def _c_id(name: str) -> str:
     return re.sub(r"\W", "_", name)
+
+
+def _c_number(x: float) -> str:
+    return {math.inf: "INFINITY", -math.inf: "-INFINITY"}.get(x, repr(float(x)))
+
+
+def _c_string(text: str) -> str:
+    """A C string literal: printable ASCII as is, every other byte of the UTF-8 as an octal escape."""
+    chars = [f"\\{c}" if c in '"\\' else c if " " <= c <= "~" and c != "?" else
+             "".join(f"\\{b:03o}" for b in c.encode()) for c in text]
+    return f'"{"".join(chars)}"'
 
 
 def _c_vrs(variables: list[Variable]) -> str:

@@ -11,7 +11,8 @@ from pathlib import Path
 
 from components import all_components
 from components.core.codegen import generate
-from components.core.declare import Component
+from components.core.declare import Component, Variable
+from components.core.fmi import INT32_MAX, INT32_MIN, VariableType
 
 BEGIN = "<!-- BEGIN GENERATED FMU TABLES (python -m components.core.docs README.md) -->"
 END = "<!-- END GENERATED FMU TABLES -->"
@@ -23,10 +24,27 @@ STEPPING = {
 }
 
 
-def _start(v) -> str:
+def _start(v: Variable) -> str:
     if v.start is None:
         return ""
-    return str(int(v.start)) if v.integer else f"{v.start:g}"
+    if v.type is VariableType.STRING:
+        return f'"{v.start}"'
+    if v.type is VariableType.BOOLEAN:
+        return str(v.start).lower()
+    if v.type is VariableType.ENUMERATION:
+        return f"{v.start} (`{v.items[v.start][0]}`)"
+    return str(v.start) if v.integer else f"{v.start:g}"
+
+
+def _values(v: Variable) -> str:
+    """The type and range of what may be set, unless a Real without bounds."""
+    if v.type is VariableType.ENUMERATION:
+        return "<br>".join(f"{i} `{name}`: {text}" for i, (name, text) in enumerate(v.items))
+    if v.type is VariableType.INTEGER and (v.min, v.max) == (INT32_MIN, INT32_MAX):
+        return "Integer (32 bits)"
+    bounds = [f"≥ {v.min:g}" if v.min is not None else "", f"≤ {v.max:g}" if v.max is not None else ""]
+    text = ", ".join(b for b in bounds if b)
+    return text if v.type is VariableType.REAL else f"{v.type} {text}".strip()
 
 
 def table(component: Component) -> str:
@@ -36,7 +54,7 @@ def table(component: Component) -> str:
              f"{STEPPING[component.integrator][0].upper()}{STEPPING[component.integrator][1:]}"
              + (f"; `{'`, `'.join(extrapolated)}` extrapolated linearly within a step" if extrapolated
                 else "") + ".", "",
-             "| variable | causality | unit | start | description |", "|---|---|---|---|---|"]
+             "| variable | causality | unit | start | values | description |", "|---|---|---|---|---|---|"]
     rows = sorted((v for v in component.variables if v.causality in ORDER),
                   key=lambda v: ORDER[v.causality])
     for v in rows:
@@ -46,14 +64,16 @@ def table(component: Component) -> str:
         elif causality == "output":
             deps = gen.dependencies(v)
             causality += f" ← {', '.join(d.name for d in deps)}" if deps else ""
-        lines.append(f"| `{v.name}` | {causality} | {v.unit or '–'} | {_start(v)} | {v.description} |")
+        lines.append(f"| `{v.name}` | {causality} | {v.unit or '–'} | {_start(v)} | {_values(v)} | {v.description} |")
     return "\n".join(lines)
 
 
 def tables() -> str:
     intro = ("Generated from the declarations in `components/`. \"output ← u\" marks direct "
              "feedthrough (the model structure in modelDescription.xml); fixed parameters can only be "
-             "set before initialisation ends.")
+             "set before initialisation ends. \"values\" gives the type unless Real and the range "
+             "(min/max in modelDescription.xml) or the items of an Enumeration: the FMUs and the Python "
+             "stepper refuse to set anything else.")
     return "\n\n".join([intro] + [table(c) for c in all_components().values()])
 
 

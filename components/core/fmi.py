@@ -1,5 +1,6 @@
-"""What the Python stepper and the C runtime share: variable kinds, instance modes, log
-categories and the one table of which call is allowed in which mode.
+"""What the Python stepper and the C runtime share: variable kinds and types, instance modes,
+log categories, the communication-point tolerance and the one table of which call is allowed in
+which mode.
 
 This module is the source: :func:`c_header` prints it as ``fw_fmi.h``, which the builder
 writes next to the runtime in every FMU, so the two implementations cannot drift apart.
@@ -24,6 +25,39 @@ class VariableKind(StrEnum):
     def set_by_importer(self) -> bool:
         """Inputs and parameters: checked to be finite before they are used."""
         return self in (VariableKind.FIXED, VariableKind.TUNABLE, VariableKind.INPUT)
+
+
+class VariableType(StrEnum):
+    """The FMI type of a variable (FMI 2 names). ``code`` is the C runtime's ``FW_TYPE_*``."""
+
+    REAL = "Real"
+    INTEGER = "Integer"  # 32 bits: fmi2Integer, fmi3Int32
+    BOOLEAN = "Boolean"
+    STRING = "String"
+    ENUMERATION = "Enumeration"  # fmi2Get/SetInteger, fmi3Get/SetInt64
+
+    @property
+    def code(self) -> str:
+        return self.value[0].lower()
+
+    @property
+    def fmi3(self) -> str:
+        """The name in FMI 3.0."""
+        return {"Real": "Float64", "Integer": "Int32"}.get(self.value, self.value)
+
+    @property
+    def numeric(self) -> bool:
+        """Held as a number in the value array (all but String)."""
+        return self is not VariableType.STRING
+
+
+#: the range of an FMI 2 Integer / FMI 3 Int32
+INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+
+#: doStep's communication point must equal the instance's time (the end of the previous step)
+#: within this relative tolerance (absolute below 1 s), and within half the step: importers
+#: compute t = k*h or t0 + k*h, which differs from the previous t + h by rounding only.
+TIME_TOLERANCE = 1e-9
 
 
 class Mode(IntEnum):
@@ -91,6 +125,8 @@ def settable_in(kind: VariableKind) -> frozenset[Mode]:
 def c_header() -> str:
     """``fw_fmi.h``: this module printed as C."""
     kinds = "\n".join(f"#define FW_KIND_{k.name} '{k.value}'" for k in VariableKind)
+    types = "\n".join(f"#define FW_TYPE_{t.name} '{t.code}'" for t in VariableType)
+    type_names = "".join(f"(type) == FW_TYPE_{t.name} ? \"{t.value}\" : " for t in VariableType)
     modes = ",\n".join(f"    FW_MODE_{m.name} = {m.value}" for m in Mode)
     categories = "\n".join(f'#define FW_LOG_{c.name} "{c.value}"' for c in LogCategory)
     width = max(len(call.name) for call in ALLOWED)
@@ -106,6 +142,15 @@ def c_header() -> str:
 
 /* variable kinds: what may set a variable, and when (see FW_SETTABLE) */
 {kinds}
+
+/* variable types; Integer is 32 bits, Enumeration is read and written as an integer */
+{types}
+#define FW_TYPE_NAME(type) ({type_names}"?")
+#define FW_INT32_MIN ({INT32_MIN}.0)
+#define FW_INT32_MAX {INT32_MAX}.0
+
+/* doStep: tolerance of the communication point, relative to the current time */
+#define FW_TIME_TOLERANCE {TIME_TOLERANCE!r}
 
 typedef enum {{
 {modes}

@@ -8,8 +8,10 @@ from fmpy.model_description import (
     Category,
     CoSimulation,
     DefaultExperiment,
+    Item,
     ModelDescription,
     ModelVariable,
+    SimpleType,
     Unknown,
     write_model_description,
 )
@@ -17,20 +19,33 @@ from lxml import etree
 
 from components.core.codegen import Generated
 from components.core.declare import DEFAULT_STEP, DEFAULT_TOLERANCE, Variable
-from components.core.fmi import CATEGORY_DESCRIPTIONS
+from components.core.fmi import CATEGORY_DESCRIPTIONS, VariableType
 from components.core.units import unit_definitions
 
 GENERATION_TOOL = "frictwin"
 
 
-def _type(var: Variable, fmi: int) -> str:
-    if var.integer:
-        return "Integer" if fmi == 2 else "Int32"
-    return "Real" if fmi == 2 else "Float64"
+def _literal(var: Variable, value: float | int | str | bool) -> str:
+    """A start, min or max value as the modelDescription writes it."""
+    if var.type is VariableType.BOOLEAN:
+        return "true" if value else "false"
+    if var.type is VariableType.STRING:
+        return str(value)
+    return str(int(value)) if var.integer else repr(float(value))
 
 
-def _start(var: Variable) -> str:
-    return str(int(var.start)) if var.integer else repr(float(var.start))
+def _variability(gen: Generated, var: Variable) -> str:
+    if var.causality == "parameter":
+        return "fixed" if var in gen.fixed_parameters else "tunable"
+    real = var.type is VariableType.REAL
+    return "continuous" if real and not var.is_discrete_state else "discrete"
+
+
+def _enumeration(gen: Generated, var: Variable) -> SimpleType:
+    """The Enumeration type of a variable: its items, numbered from 0."""
+    return SimpleType(name=f"{gen.c.name}.{var.name}", type="Enumeration", description=var.description,
+                      items=[Item(name=name, value=str(i), description=text)
+                             for i, (name, text) in enumerate(var.items)])
 
 
 def build(gen: Generated, fmi: int, version: str) -> ModelDescription:
@@ -57,21 +72,21 @@ def build(gen: Generated, fmi: int, version: str) -> ModelDescription:
     md.unitDefinitions = unit_definitions({v.unit for v in c.variables if v.unit})
     by_var: dict[int, ModelVariable] = {}
     for var in c.variables:
-        mv = ModelVariable(name=var.name, valueReference=var.vr, type=_type(var, fmi),
-                           description=var.description, causality=var.causality)
+        mv = ModelVariable(name=var.name, valueReference=var.vr, description=var.description,
+                           causality=var.causality, type=var.type.value if fmi == 2 else var.type.fmi3)
         mv.unit = var.unit or None
-        if var.causality == "independent":
-            mv.variability = "continuous"
-        elif var.causality == "parameter":
-            mv.variability = "fixed" if var in gen.fixed_parameters else "tunable"
+        mv.variability = _variability(gen, var)
+        if var.causality == "parameter":
             mv.initial = "exact"
-            mv.start = _start(var)
-        elif var.causality == "input":
-            mv.variability = "discrete" if var.integer else "continuous"
-            mv.start = _start(var)
-        else:
-            mv.variability = "discrete" if var.is_discrete_state else "continuous"
+        elif var.causality in ("output", "local"):
             mv.initial = "calculated"
+        if var.start is not None:
+            mv.start = _literal(var, var.start)
+        mv.min = None if var.min is None else _literal(var, var.min)
+        mv.max = None if var.max is None else _literal(var, var.max)
+        if var.type is VariableType.ENUMERATION:
+            mv.declaredType = _enumeration(gen, var)
+            md.typeDefinitions.append(mv.declaredType)
         by_var[var.vr] = mv
         md.modelVariables.append(mv)
     for var in c.outputs:
@@ -84,8 +99,10 @@ def build(gen: Generated, fmi: int, version: str) -> ModelDescription:
 
 
 def write(gen: Generated, fmi: int, version: str, path: Path, sources: list[str]) -> None:
-    """Write modelDescription.xml; adds what fmpy's writer leaves out (tolerance, FMI 2 sources)."""
-    write_model_description(build(gen, fmi, version), path)
+    """Write modelDescription.xml; adds what fmpy's writer leaves out (tolerance, FMI 2 sources,
+    FMI 3 min/max and String start elements)."""
+    md = build(gen, fmi, version)
+    write_model_description(md, path)
     tree = etree.parse(str(path))
     root = tree.getroot()
     root.find("DefaultExperiment").set("tolerance", repr(DEFAULT_TOLERANCE))
@@ -93,6 +110,13 @@ def write(gen: Generated, fmi: int, version: str, path: Path, sources: list[str]
         files = etree.SubElement(root.find("CoSimulation"), "SourceFiles")
         for name in sources:
             etree.SubElement(files, "File", name=name)
+    else:
+        for mv, element in zip(md.modelVariables, root.find("ModelVariables"), strict=True):
+            for attribute in ("min", "max"):
+                if getattr(mv, attribute) is not None:
+                    element.set(attribute, getattr(mv, attribute))
+            if mv.type == "String" and "start" in element.attrib:
+                etree.SubElement(element, "Start", value=element.attrib.pop("start"))
     tree.write(str(path), encoding="utf-8", xml_declaration=True, pretty_print=True)
 
 

@@ -13,8 +13,18 @@ from collections.abc import Sequence
 from functools import cache
 
 from components.core.codegen import Generated, generate
-from components.core.declare import DEFAULT_TOLERANCE, Component
-from components.core.fmi import ALLOWED, Call, Mode, VariableKind, settable_in
+from components.core.declare import DEFAULT_TOLERANCE, Component, Variable
+from components.core.fmi import (
+    ALLOWED,
+    INT32_MAX,
+    INT32_MIN,
+    TIME_TOLERANCE,
+    Call,
+    Mode,
+    VariableKind,
+    VariableType,
+    settable_in,
+)
 
 MAX_SUBSTEPS = 1_000_000
 
@@ -49,6 +59,31 @@ def _compiled(component: Component) -> tuple[Generated, dict]:
     return gen, namespace
 
 
+def _to_int32(x: float) -> int:
+    """As the C runtime converts a value to an FMI integer (saturated, NaN to 0)."""
+    if not x > INT32_MIN:
+        return INT32_MIN if x == x else 0
+    return int(x) if x < INT32_MAX else INT32_MAX
+
+
+def _number(value: float, integer: bool) -> float | None:
+    """A number as a float; None if it is none (or, for an integer, not a whole number)."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return None if integer and (isinstance(value, bool) or not number.is_integer()) else number
+
+
+def _range(var: Variable) -> tuple[float, float] | None:
+    """What an importer may set (and an Integer output must stay in), as in the C table."""
+    if var.type is VariableType.BOOLEAN:
+        return (0.0, 1.0)
+    if var.min is None and var.max is None:
+        return None
+    return (-math.inf if var.min is None else var.min, math.inf if var.max is None else var.max)
+
+
 def _next_proposal(err: float, hh: float, hp: float, last: bool) -> float:
     """The step size to try next after an accepted step of ``hh`` (``hp`` was proposed)."""
     fac = 0.9 * math.pow(err, -0.2) if err > 0.0 else 5.0
@@ -72,12 +107,14 @@ class Stepper:
         self._derivatives = ns["derivatives"]
         self._outputs = ns["outputs"]
         self._update = ns["update"]
+        self._texts = ns["texts"] if self.gen.strings else None
         self.vr = {v.name: v.vr for v in component.variables}
         kinds = [self.gen.kind(v) for v in component.variables]
         self._settable = [settable_in(kind) for kind in kinds]
-        self._checked_inputs = [v.vr for v in component.variables if kinds[v.vr].set_by_importer]
-        self._checked_outputs = [v.vr for v in component.variables
-                                 if kinds[v.vr] in (VariableKind.OUTPUT, VariableKind.LOCAL)]
+        self._ranges = [_range(v) for v in component.variables]
+        numeric = [v for v in component.variables if v.type.numeric]
+        self._checked_inputs = [v.vr for v in numeric if kinds[v.vr].set_by_importer]
+        self._checked_outputs = [v.vr for v in numeric if kinds[v.vr] in (VariableKind.OUTPUT, VariableKind.LOCAL)]
         self._states = [v.vr for v in self.gen.states]
         self._extrap = [v.vr for v in self.gen.extrapolated]
         lay = self.gen.layout
@@ -113,7 +150,7 @@ class Stepper:
         self._check(self._checked_inputs, "exitInitializationMode")
         self._call(self._initialize, self.v, self.v[0])
         self.dirty = False
-        self._check(self._checked_outputs, "exitInitializationMode")
+        self._check(self._checked_outputs, "exitInitializationMode", computed=True)
         self.mode = Mode.STEP
 
     def initialize(self, start_time: float = 0.0, tolerance: float | None = None) -> None:
@@ -127,36 +164,68 @@ class Stepper:
 
     # -- values ------------------------------------------------------------------------
 
-    def get_values(self, vrs: Sequence[int]) -> list[float]:
+    def get_values(self, vrs: Sequence[int]) -> list[float | str]:
+        """The values as held: numbers (Boolean 0.0/1.0), and str for String variables."""
         if self.dirty and self.mode in (Mode.STEP, Mode.INITIALIZATION):
             fn = self._initialize if self.mode == Mode.INITIALIZATION else self._outputs
             self._call(fn, self.v, self.v[0])
             self.dirty = False
+        if self._texts:
+            self._texts(self.v)
         n = len(self.component.variables)
         for vr in vrs:
             if not 0 <= vr < n:
                 raise StepError(f"get: {self.component.name} has no value reference {vr}")
         return [self.v[vr] for vr in vrs]
 
-    def set_values(self, vrs: Sequence[int], values: Sequence[float]) -> None:
+    def set_values(self, vrs: Sequence[int], values: Sequence[float | str]) -> None:
+        """Set parameters and inputs: numbers, bool for Boolean, str for String. Refused (as the
+        FMU refuses it): a value of another type or outside the variable's range."""
         n = len(self.component.variables)
+        numbers = False
         for vr, value in zip(vrs, values, strict=False):
             if not 0 <= vr < n:
                 raise StepError(f"set: {self.component.name} has no value reference {vr}")
+            var = self.component.variables[vr]
             if self.mode not in self._settable[vr]:
-                fixed = self.gen.kind(self.component.variables[vr]) == VariableKind.FIXED
+                fixed = self.gen.kind(var) == VariableKind.FIXED
                 why = ("after initialization (it is a fixed parameter)" if fixed
                        else "(it is not a parameter or input)")
-                name = self.component.variables[vr].name
-                raise StepError(f"set: variable '{name}' (vr {vr}) cannot be set {why}")
-            self.v[vr] = float(value)
-        if len(vrs):
+                raise StepError(f"set: variable '{var.name}' (vr {vr}) cannot be set {why}")
+            self.v[vr] = self._typed(var, value)
+            numbers = numbers or var.type.numeric
+        if numbers:
             self.dirty = True
 
-    def get(self, name: str) -> float:
-        return self.get_values([self._vr(name)])[0]
+    def _typed(self, var: Variable, value: float | str) -> float | str:
+        """The value as held for this variable's type; StepError for a wrong type or range."""
+        if var.type is VariableType.STRING or isinstance(value, str):
+            if var.type is VariableType.STRING and isinstance(value, str):
+                return value
+            number = None
+        elif var.type is VariableType.BOOLEAN:
+            number = 1.0 if value else 0.0
+        else:
+            number = _number(value, integer=var.integer)
+        if number is None:
+            raise StepError(f"set: variable '{var.name}' (vr {var.vr}) is of type {var.type}, got {value!r}")
+        bounds = self._ranges[var.vr]
+        if bounds and (number < bounds[0] or number > bounds[1]):
+            kind = "input" if var.causality == "input" else "parameter"
+            raise StepError(f"set: {kind} '{var.name}' = {number:.15g} is outside its range "
+                            f"[{bounds[0]:.15g}, {bounds[1]:.15g}]")
+        return number
 
-    def set(self, name: str, value: float) -> None:
+    def get(self, name: str) -> float | int | bool | str:
+        """The value as an importer reads it: float, int (Integer, Enumeration), bool or str."""
+        vr = self._vr(name)
+        value = self.get_values([vr])[0]
+        kind = self.component.variables[vr].type
+        if kind is VariableType.BOOLEAN:
+            return value != 0.0
+        return _to_int32(value) if kind in (VariableType.INTEGER, VariableType.ENUMERATION) else value
+
+    def set(self, name: str, value: float | str) -> None:
         self.set_values([self._vr(name)], [value])
 
     @property
@@ -170,8 +239,11 @@ class Stepper:
         name = self.component.name
         if self.mode not in ALLOWED[Call.DO_STEP]:
             self._fail(f"{name}: doStep called outside step mode (t={t:.9g})")
-        if not (h > 0.0) or not math.isfinite(t):
-            self._fail(f"{name}: doStep needs a finite time and a positive step (t={t:.9g})")
+        if not (h > 0.0) or not math.isfinite(t + h):
+            self._fail(f"{name}: doStep needs a finite time and a positive, finite step (t={t:.9g}, h={h:.9g})")
+        if not abs(t - v[0]) <= min(TIME_TOLERANCE * max(1.0, abs(v[0])), 0.5 * h):
+            self._fail(f"{name}: doStep from t={t:.17g}, but the time is {v[0]:.17g} (the end of the last step): "
+                       "stepping back or skipping ahead is refused")
         v[0] = t
         self._check(self._checked_inputs, "doStep")
         for i, vr in enumerate(self._extrap):
@@ -204,7 +276,7 @@ class Stepper:
         v[0] = t + h
         self._call(self._outputs, v, t + h)
         self.dirty = False
-        self._check(self._checked_outputs, "doStep")
+        self._check(self._checked_outputs, "doStep", computed=True)
 
     def _euler(self, t0: float, h: float, x: list[float]) -> int:
         n = len(x)
@@ -297,16 +369,22 @@ class Stepper:
         self.mode = Mode.ERROR
         raise StepError(f"{self.name}: {message}", diverged)
 
-    def _check(self, vrs: list[int], what: str) -> None:
-        """Inputs and parameters (an importer's error) or computed variables (divergence)."""
+    def _check(self, vrs: list[int], what: str, computed: bool = False) -> None:
+        """Inputs and parameters (an importer's error) or computed variables (a divergence):
+        finite; computed Integer variables whole numbers in their range."""
         for vr in vrs:
             value = self.v[vr]
-            if not math.isfinite(value):
-                var = self.component.variables[vr]
-                kind = ("input" if var.causality == "input" else
-                        "parameter" if var.causality == "parameter" else "variable")
-                self._fail(f"{what}: {kind} '{var.name}' is not finite ({value:g}) at t={self.v[0]:.9g}",
-                           diverged=kind == "variable")
+            var = self.component.variables[vr]
+            if math.isfinite(value):
+                bounds = self._ranges[vr]
+                if not computed or var.type is not VariableType.INTEGER or (
+                        value == math.floor(value) and bounds[0] <= value <= bounds[1]):
+                    continue
+            kind = ("input" if var.causality == "input" else
+                    "parameter" if var.causality == "parameter" else "variable")
+            problem = "is not finite" if not math.isfinite(value) else "is not a 32-bit integer"
+            self._fail(f"{what}: {kind} '{var.name}' {problem} ({value:g}) at t={self.v[0]:.9g}",
+                       diverged=kind == "variable")
 
     def _call(self, fn, *args):
         """Python's math raises where C returns inf or nan: report it as C would."""

@@ -10,6 +10,38 @@
     if (!c) return fmi2Error
 #define MAX_BATCH 64
 
+static const char REALS[] = {FW_TYPE_REAL, '\0'};
+static const char INTEGERS[] = {FW_TYPE_INTEGER, FW_TYPE_ENUMERATION, '\0'};
+static const char BOOLEANS[] = {FW_TYPE_BOOLEAN, '\0'};
+
+/* the body of a getter or setter of a type that the runtime holds as double: converts
+ * MAX_BATCH values at a time through a buffer */
+#define GET_AS_DOUBLES(TYPES, CONVERT)                                                \
+    double buffer[MAX_BATCH];                                                         \
+    size_t i, done;                                                                   \
+    CHECK_INSTANCE;                                                                   \
+    for (done = 0; done < nvr; done += MAX_BATCH) {                                   \
+        size_t n = nvr - done < MAX_BATCH ? nvr - done : MAX_BATCH;                   \
+        if (fw_get(INST, vr + done, n, buffer, TYPES) != FW_OK) return fmi2Error;     \
+        for (i = 0; i < n; i++) value[done + i] = CONVERT(buffer[i]);                 \
+    }                                                                                 \
+    return fmi2OK
+
+#define SET_AS_DOUBLES(TYPES, CONVERT)                                                \
+    double buffer[MAX_BATCH];                                                         \
+    size_t i, done;                                                                   \
+    CHECK_INSTANCE;                                                                   \
+    for (done = 0; done < nvr; done += MAX_BATCH) {                                   \
+        size_t n = nvr - done < MAX_BATCH ? nvr - done : MAX_BATCH;                   \
+        for (i = 0; i < n; i++) buffer[i] = CONVERT(value[done + i]);                 \
+        if (fw_set(INST, vr + done, n, buffer, TYPES) != FW_OK) return fmi2Error;     \
+    }                                                                                 \
+    return fmi2OK
+
+#define TO_DOUBLE(x) ((double)(x))
+#define TO_BOOLEAN(x) ((x) != 0.0 ? fmi2True : fmi2False)
+#define FROM_BOOLEAN(x) ((x) ? 1.0 : 0.0)
+
 static void fmi2_log(FwInstance *inst, FwStatus status, const char *category, const char *message) {
     const fmi2CallbackFunctions *f = (const fmi2CallbackFunctions *)inst->callbacks;
     char escaped[2048];
@@ -98,37 +130,40 @@ fmi2Status fmi2Reset(fmi2Component c) {
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
     CHECK_INSTANCE;
-    return (fmi2Status)fw_get(INST, vr, nvr, value, 0);
+    return (fmi2Status)fw_get(INST, vr, nvr, value, REALS);
 }
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
     CHECK_INSTANCE;
-    return (fmi2Status)fw_set(INST, vr, nvr, value, 0);
+    return (fmi2Status)fw_set(INST, vr, nvr, value, REALS);
 }
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
-    double buffer[MAX_BATCH];
-    size_t i, done;
-    CHECK_INSTANCE;
-    for (done = 0; done < nvr; done += MAX_BATCH) {
-        size_t n = nvr - done < MAX_BATCH ? nvr - done : MAX_BATCH;
-        if (fw_get(INST, vr + done, n, buffer, 1) != FW_OK) return fmi2Error;
-        for (i = 0; i < n; i++) value[done + i] = (fmi2Integer)buffer[i];
-    }
-    return fmi2OK;
+    GET_AS_DOUBLES(INTEGERS, fw_to_int32);
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[]) {
-    double buffer[MAX_BATCH];
-    size_t i, done;
+    SET_AS_DOUBLES(INTEGERS, TO_DOUBLE);
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
+    GET_AS_DOUBLES(BOOLEANS, TO_BOOLEAN);
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Boolean value[]) {
+    SET_AS_DOUBLES(BOOLEANS, FROM_BOOLEAN);
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
     CHECK_INSTANCE;
-    for (done = 0; done < nvr; done += MAX_BATCH) {
-        size_t n = nvr - done < MAX_BATCH ? nvr - done : MAX_BATCH;
-        for (i = 0; i < n; i++) buffer[i] = (double)value[done + i];
-        if (fw_set(INST, vr + done, n, buffer, 1) != FW_OK) return fmi2Error;
-    }
-    return fmi2OK;
+    return (fmi2Status)fw_get_strings(INST, vr, nvr, value);
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_set_strings(INST, vr, nvr, value);
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
@@ -151,9 +186,9 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
-    (void)FMUstate;
     CHECK_INSTANCE;
-    *size = fw_state_size(INST);
+    if (!FMUstate || !size) return fmi2Error;
+    *size = fw_state_size(INST, (const FwState *)FMUstate);
     return fmi2OK;
 }
 
@@ -209,8 +244,7 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
         return (fmi2Status)fw_not_supported(INST, #NAME); \
     }
 
-/* variables of types this library has none of, and input/output derivatives: only empty
- * requests succeed */
+/* input and output derivatives: only empty requests succeed */
 #define UNSUPPORTED_IF_ANY(NAME, PARAMETERS, UNUSED)                          \
     fmi2Status NAME PARAMETERS {                                              \
         UNUSED;                                                               \
@@ -218,7 +252,6 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
         return nvr == 0 ? fmi2OK : (fmi2Status)fw_not_supported(INST, #NAME); \
     }
 
-#define VALUES(CONST, TYPE) (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, CONST TYPE value[])
 #define IO_DERIVATIVES(CONST) \
     (fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer order[], \
      CONST fmi2Real value[])
@@ -226,10 +259,6 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
 #define STATUS(TYPE) (fmi2Component c, const fmi2StatusKind s, TYPE *value)
 #define NONE (fmi2Component c)
 
-UNSUPPORTED_IF_ANY(fmi2GetBoolean, VALUES(, fmi2Boolean), ((void)vr, (void)value))
-UNSUPPORTED_IF_ANY(fmi2GetString, VALUES(, fmi2String), ((void)vr, (void)value))
-UNSUPPORTED_IF_ANY(fmi2SetBoolean, VALUES(const, fmi2Boolean), ((void)vr, (void)value))
-UNSUPPORTED_IF_ANY(fmi2SetString, VALUES(const, fmi2String), ((void)vr, (void)value))
 UNSUPPORTED_IF_ANY(fmi2SetRealInputDerivatives, IO_DERIVATIVES(const), ((void)vr, (void)order, (void)value))
 UNSUPPORTED_IF_ANY(fmi2GetRealOutputDerivatives, IO_DERIVATIVES(), ((void)vr, (void)order, (void)value))
 UNSUPPORTED(fmi2GetIntegerStatus, STATUS(fmi2Integer), ((void)s, (void)value))

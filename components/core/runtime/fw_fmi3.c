@@ -11,6 +11,46 @@
     if (!instance) return fmi3Error
 #define MAX_BATCH 64
 
+static const char REALS[] = {FW_TYPE_REAL, '\0'};
+static const char INT32S[] = {FW_TYPE_INTEGER, '\0'};
+static const char ENUMERATIONS[] = {FW_TYPE_ENUMERATION, '\0'}; /* FMI 3: get and set as Int64 */
+static const char BOOLEANS[] = {FW_TYPE_BOOLEAN, '\0'};
+
+/* a getter and a setter of a type that the runtime holds as double: they convert MAX_BATCH
+ * values at a time through a buffer */
+#define ACCESS_AS_DOUBLES(NAME, TYPE, TYPES, TO_FMI, FROM_FMI)                                          \
+    fmi3Status fmi3Get##NAME(fmi3Instance instance, const fmi3ValueReference valueReferences[],      \
+                             size_t nValueReferences, TYPE values[], size_t nValues) {                \
+        double buffer[MAX_BATCH];                                                                     \
+        size_t i, done;                                                                               \
+        CHECK_INSTANCE;                                                                               \
+        if (nValues < nValueReferences) return fmi3Error;                                             \
+        for (done = 0; done < nValueReferences; done += MAX_BATCH) {                                  \
+            size_t n = nValueReferences - done < MAX_BATCH ? nValueReferences - done : MAX_BATCH;     \
+            if (fw_get(INST, valueReferences + done, n, buffer, TYPES) != FW_OK) return fmi3Error;    \
+            for (i = 0; i < n; i++) values[done + i] = TO_FMI(buffer[i]);                            \
+        }                                                                                             \
+        return fmi3OK;                                                                                \
+    }                                                                                                 \
+    fmi3Status fmi3Set##NAME(fmi3Instance instance, const fmi3ValueReference valueReferences[],      \
+                             size_t nValueReferences, const TYPE values[], size_t nValues) {          \
+        double buffer[MAX_BATCH];                                                                     \
+        size_t i, done;                                                                               \
+        CHECK_INSTANCE;                                                                               \
+        if (nValues < nValueReferences) return fmi3Error;                                             \
+        for (done = 0; done < nValueReferences; done += MAX_BATCH) {                                  \
+            size_t n = nValueReferences - done < MAX_BATCH ? nValueReferences - done : MAX_BATCH;     \
+            for (i = 0; i < n; i++) buffer[i] = FROM_FMI(values[done + i]);                          \
+            if (fw_set(INST, valueReferences + done, n, buffer, TYPES) != FW_OK) return fmi3Error;    \
+        }                                                                                             \
+        return fmi3OK;                                                                                \
+    }
+
+#define TO_DOUBLE(x) ((double)(x))
+#define TO_INT64(x) ((fmi3Int64)fw_to_int32(x)) /* Enumeration values are 32-bit in this runtime */
+#define TO_BOOLEAN(x) ((x) != 0.0)
+#define FROM_BOOLEAN(x) ((x) ? 1.0 : 0.0)
+
 typedef struct {
     fmi3LogMessageCallback log_message;
 } Callbacks3;
@@ -143,42 +183,32 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
                           size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
     CHECK_INSTANCE;
     if (nValues < nValueReferences) return fmi3Error;
-    return (fmi3Status)fw_get(INST, valueReferences, nValueReferences, values, 0);
+    return (fmi3Status)fw_get(INST, valueReferences, nValueReferences, values, REALS);
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
     CHECK_INSTANCE;
     if (nValues < nValueReferences) return fmi3Error;
-    return (fmi3Status)fw_set(INST, valueReferences, nValueReferences, values, 0);
+    return (fmi3Status)fw_set(INST, valueReferences, nValueReferences, values, REALS);
 }
 
-fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                        size_t nValueReferences, fmi3Int32 values[], size_t nValues) {
-    double buffer[MAX_BATCH];
-    size_t i, done;
+ACCESS_AS_DOUBLES(Int32, fmi3Int32, INT32S, fw_to_int32, TO_DOUBLE)
+ACCESS_AS_DOUBLES(Int64, fmi3Int64, ENUMERATIONS, TO_INT64, TO_DOUBLE)
+ACCESS_AS_DOUBLES(Boolean, fmi3Boolean, BOOLEANS, TO_BOOLEAN, FROM_BOOLEAN)
+
+fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, fmi3String values[], size_t nValues) {
     CHECK_INSTANCE;
     if (nValues < nValueReferences) return fmi3Error;
-    for (done = 0; done < nValueReferences; done += MAX_BATCH) {
-        size_t n = nValueReferences - done < MAX_BATCH ? nValueReferences - done : MAX_BATCH;
-        if (fw_get(INST, valueReferences + done, n, buffer, 1) != FW_OK) return fmi3Error;
-        for (i = 0; i < n; i++) values[done + i] = (fmi3Int32)buffer[i];
-    }
-    return fmi3OK;
+    return (fmi3Status)fw_get_strings(INST, valueReferences, nValueReferences, values);
 }
 
-fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                        size_t nValueReferences, const fmi3Int32 values[], size_t nValues) {
-    double buffer[MAX_BATCH];
-    size_t i, done;
+fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, const fmi3String values[], size_t nValues) {
     CHECK_INSTANCE;
     if (nValues < nValueReferences) return fmi3Error;
-    for (done = 0; done < nValueReferences; done += MAX_BATCH) {
-        size_t n = nValueReferences - done < MAX_BATCH ? nValueReferences - done : MAX_BATCH;
-        for (i = 0; i < n; i++) buffer[i] = (double)values[done + i];
-        if (fw_set(INST, valueReferences + done, n, buffer, 1) != FW_OK) return fmi3Error;
-    }
-    return fmi3OK;
+    return (fmi3Status)fw_set_strings(INST, valueReferences, nValueReferences, values);
 }
 
 /* Types this library has no variables of: only empty requests succeed. */
@@ -198,20 +228,14 @@ UNSUPPORTED_ACCESS(fmi3GetUInt8, , fmi3UInt8)
 UNSUPPORTED_ACCESS(fmi3GetInt16, , fmi3Int16)
 UNSUPPORTED_ACCESS(fmi3GetUInt16, , fmi3UInt16)
 UNSUPPORTED_ACCESS(fmi3GetUInt32, , fmi3UInt32)
-UNSUPPORTED_ACCESS(fmi3GetInt64, , fmi3Int64)
 UNSUPPORTED_ACCESS(fmi3GetUInt64, , fmi3UInt64)
-UNSUPPORTED_ACCESS(fmi3GetBoolean, , fmi3Boolean)
-UNSUPPORTED_ACCESS(fmi3GetString, , fmi3String)
 UNSUPPORTED_ACCESS(fmi3SetFloat32, const, fmi3Float32)
 UNSUPPORTED_ACCESS(fmi3SetInt8, const, fmi3Int8)
 UNSUPPORTED_ACCESS(fmi3SetUInt8, const, fmi3UInt8)
 UNSUPPORTED_ACCESS(fmi3SetInt16, const, fmi3Int16)
 UNSUPPORTED_ACCESS(fmi3SetUInt16, const, fmi3UInt16)
 UNSUPPORTED_ACCESS(fmi3SetUInt32, const, fmi3UInt32)
-UNSUPPORTED_ACCESS(fmi3SetInt64, const, fmi3Int64)
 UNSUPPORTED_ACCESS(fmi3SetUInt64, const, fmi3UInt64)
-UNSUPPORTED_ACCESS(fmi3SetBoolean, const, fmi3Boolean)
-UNSUPPORTED_ACCESS(fmi3SetString, const, fmi3String)
 
 fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                          size_t nValueReferences, size_t valueSizes[], fmi3Binary values[], size_t nValues) {
@@ -292,9 +316,9 @@ fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
-    (void)FMUState;
     CHECK_INSTANCE;
-    *size = fw_state_size(INST);
+    if (!FMUState || !size) return fmi3Error;
+    *size = fw_state_size(INST, (const FwState *)FMUState);
     return fmi3OK;
 }
 

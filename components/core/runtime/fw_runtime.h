@@ -1,8 +1,11 @@
 /* frictwin runtime: the FMI-independent part shared by every generated model.
  *
  * A model is a value array v[] indexed by value reference, plus internal slots after the
- * declared variables (time, step-size proposal, extrapolation memory). Everything an FMU
- * state snapshot needs lives in v[], so get/set/serialize are copies of it.
+ * declared variables (time, step-size proposal, extrapolation memory). Real, Integer, Boolean
+ * and Enumeration variables are numbers in v[]; String variables live in text[] (same index):
+ * parameters and inputs own a copy, outputs point to a literal or to such a copy and are
+ * recomputed by the generated texts() whenever they are read. An FMU state snapshot is v[]
+ * plus the owned strings (fw_state.c).
  * Generated model code (model.c) provides one FwModel; the FMI 2 and FMI 3 layers
  * (fw_fmi2.c, fw_fmi3.c) translate the standard calls onto the functions below, which check
  * the call against the mode with the one table in fw_fmi.h (generated at build time from
@@ -19,8 +22,10 @@
 
 #if defined(__GNUC__) || defined(__clang__)
 #define FW_HIDDEN __attribute__((visibility("hidden")))
+#define FW_PRINTF(fmt, first) __attribute__((format(printf, fmt, first)))
 #else
 #define FW_HIDDEN
+#define FW_PRINTF(fmt, first)
 #endif
 
 typedef enum { FW_OK = 0, FW_WARNING = 1, FW_DISCARD = 2, FW_ERROR = 3, FW_FATAL = 4 } FwStatus;
@@ -30,7 +35,10 @@ typedef enum { FW_INTEGRATOR_NONE = 0, FW_INTEGRATOR_DOPRI5 = 1, FW_INTEGRATOR_E
 typedef struct {
     const char *name;
     char kind;    /* FW_KIND_* */
-    char integer; /* 1: Integer (FMI 2) / Int32 (FMI 3), 0: Real / Float64 */
+    char type;    /* FW_TYPE_* */
+    char bounded; /* 1: an importer may set only values in [min, max]; Integer outputs must stay in it */
+    double min, max;
+    const char *text_start; /* String parameters and inputs: the start value */
 } FwVariable;
 
 typedef struct {
@@ -53,6 +61,7 @@ typedef struct {
     void (*derivatives)(const double *v, double t0, double s, const double *x, double *dx);
     void (*outputs)(double *v, double t);
     void (*update)(double *v, double t);
+    void (*texts)(const double *v, const char **s); /* String outputs from v[] and the owned strings */
 } FwModel;
 
 typedef struct FwInstance FwInstance;
@@ -62,7 +71,8 @@ typedef void (*FwLogFunction)(FwInstance *inst, FwStatus status, const char *cat
 struct FwInstance {
     const FwModel *model;
     double *v;
-    double *work; /* integrator scratch */
+    const char **text; /* String variables by value reference (see above), NULL elsewhere */
+    double *work;      /* integrator scratch */
     char *name;
     FwMode mode;
     int dirty; /* inputs or parameters changed since outputs were computed */
@@ -76,6 +86,7 @@ typedef struct {
     FwMode mode;
     int dirty;
     double *v;
+    char **text; /* copies of the owned strings */
 } FwState;
 
 FW_HIDDEN extern const FwModel fw_model;
@@ -83,20 +94,29 @@ FW_HIDDEN extern const FwModel fw_model;
 FW_HIDDEN FwInstance *fw_instantiate(const char *name, FwLogFunction log, void *env, void *callbacks,
                                      int logging_on);
 FW_HIDDEN void fw_free(FwInstance *inst);
-FW_HIDDEN void fw_log(FwInstance *inst, FwStatus status, const char *category, const char *fmt, ...);
+FW_HIDDEN void fw_log(FwInstance *inst, FwStatus status, const char *category, const char *fmt, ...) FW_PRINTF(4, 5);
 FW_HIDDEN FwStatus fw_check_token(FwInstance *inst, const char *token);
 FW_HIDDEN FwStatus fw_setup(FwInstance *inst, int tolerance_defined, double tolerance, double start_time);
 FW_HIDDEN FwStatus fw_enter_initialization(FwInstance *inst);
 FW_HIDDEN FwStatus fw_exit_initialization(FwInstance *inst);
 FW_HIDDEN FwStatus fw_terminate(FwInstance *inst);
 FW_HIDDEN FwStatus fw_reset(FwInstance *inst);
-FW_HIDDEN FwStatus fw_get(FwInstance *inst, const unsigned vr[], size_t n, double values[], int integer);
-FW_HIDDEN FwStatus fw_set(FwInstance *inst, const unsigned vr[], size_t n, const double values[], int integer);
+/* get and set numbers of the types listed in `types` (FW_TYPE_* characters), and strings */
+FW_HIDDEN FwStatus fw_get(FwInstance *inst, const unsigned vr[], size_t n, double values[], const char *types);
+FW_HIDDEN FwStatus fw_set(FwInstance *inst, const unsigned vr[], size_t n, const double values[], const char *types);
+FW_HIDDEN FwStatus fw_get_strings(FwInstance *inst, const unsigned vr[], size_t n, const char *values[]);
+FW_HIDDEN FwStatus fw_set_strings(FwInstance *inst, const unsigned vr[], size_t n, const char *const values[]);
+FW_HIDDEN int fw_owns_text(const FwVariable *var);
+FW_HIDDEN char *fw_strdup(const char *text);
+FW_HIDDEN int fw_to_int32(double x);
 FW_HIDDEN FwStatus fw_do_step(FwInstance *inst, double t, double h);
+/* advance x (the continuous states) from s = 0 to s = H of the step from t0; 0 on success */
+FW_HIDDEN int fw_dopri5(FwInstance *inst, double t0, double H, double *x);
+FW_HIDDEN int fw_euler(FwInstance *inst, double t0, double H, double *x);
 FW_HIDDEN FwStatus fw_state_get(FwInstance *inst, FwState **state);
 FW_HIDDEN FwStatus fw_state_set(FwInstance *inst, const FwState *state);
 FW_HIDDEN void fw_state_free(FwState *state);
-FW_HIDDEN size_t fw_state_size(const FwInstance *inst);
+FW_HIDDEN size_t fw_state_size(const FwInstance *inst, const FwState *state);
 FW_HIDDEN FwStatus fw_state_serialize(FwInstance *inst, const FwState *state, unsigned char *out, size_t size);
 FW_HIDDEN FwStatus fw_state_deserialize(FwInstance *inst, const unsigned char *in, size_t size, FwState **state);
 FW_HIDDEN FwStatus fw_not_supported(FwInstance *inst, const char *function);
