@@ -201,6 +201,12 @@ def parser() -> argparse.ArgumentParser:
     studies.add_arguments(st)
     st.set_defaults(func=studies.command)
 
+    from orchestrator.sweeps import command as sweeps
+
+    sw = sub.add_parser("sweep", help="run a parameter sweep or Monte Carlo ensemble on Dask, with results, figures")
+    sweeps.add_arguments(sw)
+    sw.set_defaults(func=sweeps.command)
+
     x = sub.add_parser("export-ssp", help="write a scenario as an SSP archive (SSP 1.0 + FMI 2.0 by default)")
     _scenario_options(x, "the SSP archive (.ssp) to write")
     x.add_argument("--fmi", type=int, choices=[2, 3], help="FMI version of the FMUs (default 2; 3 with SSP 2.0)")

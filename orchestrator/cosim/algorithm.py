@@ -20,7 +20,7 @@ import math
 
 from orchestrator.cosim.scenario import Scenario
 from orchestrator.cosim.slaves import Slave, SlaveError
-from orchestrator.cosim.status import LAST_SUCCESS
+from orchestrator.cosim.status import LAST_SUCCESS, FmiStatus
 from orchestrator.cosim.system import SET, System, Transfer
 from orchestrator.cosim.timebase import NS
 
@@ -103,30 +103,37 @@ class Algorithm:
         def step(t: float) -> None:
             t_cell.value = t
             for f, args, slave in steps:
-                if f(*args) > LAST_SUCCESS:
-                    self._failed(next(i for i, x in enumerate(steps) if x[2] is slave), t)
+                if (status := f(*args)) > LAST_SUCCESS:
+                    self._failed(slave, status, t)
 
         def step_flagged(t: float) -> None:  # FMI 3.0 slaves may ask to stop after a good step
             t_cell.value = t
             for f, args, slave in steps:
-                if f(*args) > LAST_SUCCESS:
-                    self._failed(next(i for i, x in enumerate(steps) if x[2] is slave), t)
+                if (status := f(*args)) > LAST_SUCCESS:
+                    self._failed(slave, status, t)
             for flag in flags:
                 if flag.value:
-                    self._failed(len(steps), t)
+                    self._failed(None, FmiStatus.OK, t)
 
         return step_flagged if flags else step
 
-    def _failed(self, i: int, t: float) -> None:
-        """Step i failed (i = len(steps): all succeeded but one set its stop flag): a failure, or
-        the slaves that ask to stop after the others finished the step (Terminated)."""
-        steps, stopped = self._steps, {}
-        for j, (f, args, slave) in enumerate(steps):
-            if j > i and f(*args) <= LAST_SUCCESS and not (slave.stop_flag is not None and slave.stop_flag.value):
+    def _failed(self, failed: Slave | None, status: int, t: float) -> None:
+        """A step returned ``status`` (None: every step succeeded but a stop flag is set): an
+        error, or, when every slave that failed returned DISCARD or set its flag and asks to stop
+        (``stop_requested``), Terminated once the others have finished the step."""
+        stopped: dict[str, float] = {}
+        after = False
+        for f, args, slave in self._steps:
+            if slave is failed:
+                after, code = True, status
+            elif after:
+                code = f(*args)  # the slaves after the failed one finish the step
+            else:
+                code = FmiStatus.OK
+            flagged = slave.stop_flag is not None and slave.stop_flag.value
+            if code <= LAST_SUCCESS and not flagged:
                 continue
-            if j < i and not (slave.stop_flag is not None and slave.stop_flag.value):
-                continue
-            at = slave.stop_requested()
+            at = slave.stop_requested() if code in (FmiStatus.OK, FmiStatus.WARNING, FmiStatus.DISCARD) else None
             if at is None:
                 raise failure(slave, "doStep", t)
             stopped[slave.name] = at

@@ -8,6 +8,7 @@ silently dropped. ``refuse_unsupported`` refuses what the master cannot run.
 
 from __future__ import annotations
 
+import re
 import zipfile
 from pathlib import Path
 
@@ -50,9 +51,30 @@ def describe(path: Path, where: str):
     except ValidationError as exc:
         problems = [" ".join(p.split()) for p in exc.problems] or [str(exc)]
         more = f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else ""
-        raise UserError(f"{where}: {path}: invalid modelDescription.xml: {problems[0]}{more}") from None
+        raise UserError(f"{where}: {path}: invalid modelDescription.xml: {_located(path, problems[0])}{more}"
+                        ) from None
     except Exception as exc:  # fmpy raises plain Exceptions for bad XML
         raise UserError(f"{where}: {path}: unreadable modelDescription.xml ({' '.join(str(exc).split())})") from None
+
+
+def _located(path: Path, problem: str) -> str:
+    """A schema problem prefixed with the variable (name and type) on the line it names."""
+    from lxml import etree
+
+    line = re.search(r"\(line (\d+)", problem)
+    if not line:
+        return problem
+    with zipfile.ZipFile(path) as zf:
+        root = etree.fromstring(zf.read("modelDescription.xml"))
+    for element in root.iter():
+        if element.sourceline == int(line.group(1)):
+            variable = next((e for e in [element, *element.iterancestors()]
+                             if e.getparent() is not None and e.getparent().tag == "ModelVariables"), None)
+            if variable is not None and variable.get("name") is not None:
+                kind = variable.tag if variable.tag != "ScalarVariable" else next(
+                    (c.tag for c in variable if isinstance(c.tag, str)), "?")
+                return f"variable {variable.get('name')!r} ({kind}): {problem}"
+    return problem
 
 
 def refuse_unsupported(md, path: Path, where: str) -> None:

@@ -91,5 +91,8 @@ def run_description(scenario: Scenario, system: System) -> dict[str, str]:
         meta[f"{name}.fmi_version"] = {"fmi2": "2.0", "fmi3": "3.0"}.get(info["implementation"], "python")
         meta[f"{name}.path"] = info["path"]
         meta[f"{name}.token"] = info["token"]
+        meta[f"{name}.interface"] = slave.interface
+        if slave.tolerance is not None:
+            meta[f"{name}.tolerance"] = repr(float(slave.tolerance))
         meta[f"{name}.parameters"] = json.dumps(s.instances[name].parameters)
     return meta
