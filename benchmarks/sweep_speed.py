@@ -1,0 +1,110 @@
+"""Throughput of ``frictwin sweep``: runs per second on a local Dask cluster of 1 and 2 workers,
+on RUNS runs of T1 sine (t1-sine-ii, 10 s at 1 ms, 4 FMUs), metrics only (``--logs none``).
+
+The overhead per run is what a worker spends on a run beyond the master's own time (the
+co-simulation loop, ``Result.wall_seconds``, measured here on the same runs in one process):
+building and freeing the system (loading and instantiating the FMUs), scoring the run, Dask.
+Targets of issue 12: overhead <= 10 %, 2 workers >= 1.8x the rate of 1.
+
+    .venv/bin/python -m benchmarks.sweep_speed [--runs 1000] [--workers 1 2] [--serial 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from orchestrator.cosim import scenario as sc
+from orchestrator.cosim.master import run as run_master
+from orchestrator.cosim.system import System
+from orchestrator.paths import SCENARIO_DIR
+from orchestrator.studies import metrics
+from orchestrator.sweeps import execution
+from orchestrator.sweeps.command import load
+from orchestrator.sweeps.memory_log import MemoryLog
+from orchestrator.sweeps.points import expand, scenario_for
+from orchestrator.sweeps.worker import Scoring
+
+SCENARIO = SCENARIO_DIR / "t1-sine-ii.toml"
+SWEEP = """name = "bench"
+stop_time = 10.0
+window = [5.0, inf]
+excitation_window = 1.2566370614359172
+seeds = {runs}                                 # every run its own noise realisation
+[arms.t1]
+scenario = "{scenario}"
+set = {{ "sensor.noise_variance" = 1e-8 }}
+"""
+
+
+def serial(n: int) -> dict[str, float]:
+    """Seconds per run, median of n in this process: the master's own time, building and freeing
+    the system, scoring."""
+    master, build, score = [], [], []
+    for seed in range(1, n + 1):
+        s = sc.load(SCENARIO)
+        sc.apply_overrides(s, stop_time=10.0, sets=["sensor.noise_variance=1e-8", f"sensor.seed={seed}"], seed=seed)
+        start = time.perf_counter()
+        System(s).close()
+        build.append(time.perf_counter() - start)
+        memory = MemoryLog()
+        master.append(run_master(s, [memory]).wall_seconds)
+        start = time.perf_counter()
+        metrics.compute(metrics.signals(memory.log(), "bench"), (5.0, math.inf), 1.2566370614359172)
+        score.append(time.perf_counter() - start)
+    return {"master": statistics.median(master), "build": statistics.median(build),
+            "score": statistics.median(score)}
+
+
+def on_cluster(sweep, workers: int) -> tuple[float, list[float]]:
+    """(seconds from the first submission to the last result, each run's time on its worker)."""
+    points = expand(sweep)
+    model = sweep.probes["t1"]
+    scoring = Scoring(sweep.arms["t1"].window, sweep.arms["t1"].excitation_window, tuple(sweep.metrics))
+    shipment = execution.Shipment([model.scenario])
+    walls: list[float] = []
+    with execution.client(workers, None) as c:
+        c.wait_for_workers(workers)
+        warm = [(scenario_for(p, model, sweep.scales), p, scoring) for p in points[:2 * workers]]
+        # imports and the FMU shipment in every worker, not timed
+        execution.execute(c, iter(warm), len(warm), shipment, lambda p, o, e: None)
+        tasks = ((scenario_for(p, model, sweep.scales), p, scoring) for p in points)
+        start = time.perf_counter()
+        execution.execute(c, tasks, len(points), shipment, lambda p, o, e: walls.append(o.row["wall_s"]))
+        elapsed = time.perf_counter() - start
+    assert len(walls) == len(points), "runs lost"
+    return elapsed, walls
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=1000, help="runs per cluster size (default 1000)")
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="cluster sizes (default 1 2)")
+    parser.add_argument("--serial", type=int, default=20, help="runs of the in-process reference (default 20)")
+    args = parser.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="frictwin-bench-"))
+    (tmp / "bench.toml").write_text(SWEEP.format(runs=args.runs, scenario=SCENARIO))
+    sweep = load(tmp / "bench.toml")
+    ref = serial(args.serial)
+    print(f"T1 sine (t1-sine-ii), 10 s at 1 ms = 10,000 steps, 4 FMUs, metrics only; {args.runs} runs per cluster")
+    print(f"in one process, per run (median of {args.serial}): master {ref['master'] * 1e3:6.1f} ms, "
+          f"build + free the system {ref['build'] * 1e3:5.1f} ms, scoring {ref['score'] * 1e3:5.1f} ms")
+    rates = {}
+    for workers in args.workers:
+        elapsed, walls = on_cluster(sweep, workers)
+        rates[workers] = args.runs / elapsed
+        slot = elapsed * workers / args.runs  # worker time per run
+        print(f"{workers} worker(s): {rates[workers]:6.2f} runs/s ({elapsed:6.1f} s); per run {slot * 1e3:6.1f} ms of "
+              f"a worker ({statistics.median(walls) * 1e3:6.1f} ms in run_point), overhead beyond the master "
+              f"{(slot - ref['master']) / ref['master'] * 100:5.0f} % (target <= 10 %)")
+    if 1 in rates and 2 in rates:
+        print(f"scaling 1 -> 2 workers: {rates[2] / rates[1]:.2f}x (target >= 1.8x)")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

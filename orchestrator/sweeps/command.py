@@ -1,0 +1,133 @@
+"""``frictwin sweep FILE [-o DIR] [--workers N] [--scheduler ADDRESS] [--resume] [--logs none|failed|all]``.
+
+Checks the sweep file against every arm's models, runs the points on a Dask cluster, appends
+each run's row to ``DIR/results.csv`` (and ``results.parquet``) as it finishes, then writes the
+figures and ``report.md``. A diverged run is a row with its status, not a failure. Exit code 0
+when every run has its row and none ended in an FMU error, 1 otherwise, 2 for a mistake in the
+input, 130 when interrupted (the finished runs' rows are kept; ``--resume`` continues).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+from tqdm import tqdm
+
+from orchestrator.errors import UserError
+from orchestrator.paths import ROOT
+from orchestrator.sweeps.definitions import Sweep, names, read_sweep
+
+LOGS = ("none", "failed", "all")  # --logs: which runs' MCAP logs DIR/logs/ keeps
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``frictwin sweep``."""
+    parser.add_argument("file", metavar="FILE", help=f"sweep file (.toml) or the name of a shipped one "
+                                                     f"({', '.join(names())})")
+    parser.add_argument("-o", "--output", metavar="DIR", help="output folder (default results/sweeps/<name>/)")
+    parser.add_argument("--workers", type=int, help="worker processes of the local Dask cluster "
+                                                    "(default: one per core)")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="run on an existing Dask cluster, e.g. tcp://host:8786, instead of a local one")
+    parser.add_argument("--resume", action="store_true", help="skip the runs already in DIR/results.csv")
+    parser.add_argument("--logs", choices=LOGS, default="none",
+                        help="MCAP logs to keep in DIR/logs/: none (default), failed (runs that did not complete), all")
+
+
+def load(spec: str | Path) -> Sweep:
+    """A sweep file read and checked against every arm's models."""
+    from orchestrator.sweeps import probe
+
+    sweep = read_sweep(spec)
+    probe.check(sweep)
+    return sweep
+
+
+def command(args: argparse.Namespace) -> int:
+    """``frictwin sweep``: the exit code."""
+    from orchestrator.sweeps import execution
+    from orchestrator.sweeps.points import expand
+    from orchestrator.sweeps.results import Results, columns
+
+    if args.workers is not None and args.scheduler:
+        raise UserError("--workers: a cluster given by --scheduler has its own workers")
+    workers = args.workers if args.workers is not None else os.cpu_count() or 1
+    if workers < 1:
+        raise UserError(f"--workers: expected at least 1, got {workers}")
+    sweep = load(args.file)
+    points = expand(sweep)
+    out = Path(args.output) if args.output else ROOT / "results" / "sweeps" / sweep.name
+    results = Results(out, columns(sweep.names, sweep.metrics), resume=args.resume)
+    (out / "sweep.toml").write_text(sweep.text)
+    todo = [p for p in points if p.run not in results.rows]
+    print(f"{sweep.name}: {len(points)} runs in {len(sweep.arms)} arms"
+          + (f", {len(points) - len(todo)} already done" if args.resume else "")
+          + (f" ({results.dropped} cut line dropped)" if results.dropped else "")
+          + f"; {'cluster ' + args.scheduler if args.scheduler else f'{workers} local workers'}", flush=True)
+    tally: Counter = Counter()
+    start = time.perf_counter()
+    previous = signal.signal(signal.SIGTERM, _sigterm)
+    try:
+        if todo:
+            _run(sweep, todo, results, tally, out, args, workers, execution)
+    except KeyboardInterrupt:
+        results.finish([p.run for p in points])
+        print(f"frictwin: interrupted: {len(results.rows)} of {len(points)} runs in {results.csv_path} "
+              f"(--resume continues)", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    elapsed = time.perf_counter() - start
+    rows = results.finish([p.run for p in points])
+    from orchestrator.sweeps.report import write
+
+    report = write(sweep, rows, out, elapsed)
+    statuses = Counter(r["status"] for r in rows)
+    print(f"{len(rows)} runs ({', '.join(f'{n} {s}' for s, n in sorted(statuses.items()))}) in {elapsed:.1f} s: "
+          f"{results.csv_path}, {report}")
+    if tally["lost"]:
+        print(f"frictwin: {tally['lost']} runs could not be run on the cluster (no row; --resume retries them)",
+              file=sys.stderr)
+    return 1 if tally["lost"] or statuses.get("error") else 0
+
+
+def _run(sweep: Sweep, todo: list, results, tally: Counter, out: Path, args, workers: int, execution) -> None:
+    """The points on the cluster, each row added as its run ends, with a progress bar."""
+    from orchestrator.sweeps.points import scenario_for
+    from orchestrator.sweeps.worker import Scoring
+    scoring = {name: Scoring(arm.window, arm.excitation_window, tuple(sweep.metrics), args.logs)
+               for name, arm in sweep.arms.items()}
+    shipment = execution.Shipment([m.scenario for m in sweep.probes.values()])
+    tasks = ((scenario_for(p, sweep.probes[p.arm], sweep.scales), p, scoring[p.arm]) for p in todo)
+    bar = tqdm(total=len(todo), desc=sweep.name, unit="run", disable=None, leave=False, smoothing=0.05,
+               bar_format="{l_bar}{bar}| {n}/{total} runs [{elapsed}<{remaining}, {rate_fmt}]{postfix}")
+
+    def done(point, outcome, error: str) -> None:
+        if outcome is None:
+            tally["lost"] += 1
+            print(f"frictwin: {point.run}: not run: {error}", file=sys.stderr)
+        else:
+            results.add(outcome.row)
+            tally[outcome.row["status"]] += 1
+            if outcome.log is not None:
+                (out / "logs").mkdir(exist_ok=True)
+                (out / "logs" / f"{point.run}.mcap").write_bytes(outcome.log)
+        bar.set_postfix_str(", ".join(f"{n} {s}" for s, n in sorted(tally.items()) if s != "completed"),
+                            refresh=False)
+        bar.update()
+
+    try:
+        with execution.client(workers, args.scheduler) as c:
+            execution.execute(c, tasks, len(todo), shipment, done)
+    finally:
+        bar.close()
+
+
+def _sigterm(signum, frame) -> None:
+    raise KeyboardInterrupt

@@ -1,0 +1,309 @@
+"""Sweep files (``data/sweeps/<name>.toml``), read and checked field by field.
+
+A sweep compares arms (a scenario each, with fixed ``set`` overrides) over a full-factorial
+``[grid]`` and/or a seeded ``[sample]`` of swept names, each point repeated for every noise
+seed. A swept name is ``instance.variable`` (a parameter or an unconnected input) or a
+``[scales]`` factor that multiplies several parameters at once. This module checks the file's
+form; ``orchestrator.sweeps.probe`` then checks every name against the arms' models. Errors
+name the file and the field; the format's reference is data/sweeps/README.md.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from orchestrator.cosim.fields import (
+    check_keys,
+    number,
+    positive,
+    read_toml,
+    string,
+    string_list,
+    table,
+    window,
+)
+from orchestrator.errors import UserError
+from orchestrator.paths import DATA_DIR, SCENARIO_DIR
+
+SWEEP_DIR = DATA_DIR / "sweeps"
+METHODS = ("random", "lhs", "sobol")
+DISTRIBUTIONS = ("uniform", "loguniform", "normal")
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+_VARIABLE = re.compile(r"^[A-Za-z_]\w*\.\S+$")
+_SCALE = re.compile(r"^[A-Za-z_]\w*$")
+
+
+@dataclass
+class Distribution:
+    """A sampled name: ``uniform`` [a, b], ``loguniform`` [a, b] or ``normal`` [mean, sd]."""
+
+    name: str
+    kind: str
+    a: float
+    b: float
+
+
+@dataclass
+class Sample:
+    n: int
+    method: str
+    seed: int
+    distributions: list[Distribution]
+
+
+@dataclass
+class Arm:
+    name: str
+    label: str
+    scenario: Path
+    sets: dict[str, float]
+    grid: dict[str, list[float]]  # the sweep's [grid] with the arm's own on top
+    sample: Sample | None
+    stop_time: float | None
+    step: float | None
+    window: tuple[float, float]
+    excitation_window: float
+
+    @property
+    def names(self) -> list[str]:
+        """The arm's swept names: grid, then sample."""
+        sampled = [d.name for d in self.sample.distributions] if self.sample else []
+        return list(self.grid) + sampled
+
+
+@dataclass
+class Sweep:
+    name: str
+    description: str
+    path: Path
+    text: str
+    seeds: list[int]
+    seed_parameters: list[str] | None  # None: every instance parameter named ``seed``
+    metrics: list[str] | None  # None: every metric that applies to an arm
+    scales: dict[str, list[str]]
+    arms: dict[str, Arm]
+    probes: dict = field(default_factory=dict)  # arm -> probe.ArmModel, filled by probe.check
+
+    @property
+    def names(self) -> list[str]:
+        """Every swept name, in order of first appearance over the arms."""
+        return list(dict.fromkeys(n for arm in self.arms.values() for n in arm.names))
+
+
+def names() -> list[str]:
+    """The sweeps shipped in data/sweeps/."""
+    return sorted(p.stem for p in SWEEP_DIR.glob("*.toml"))
+
+
+def sweep_path(spec: str | Path) -> Path:
+    """A sweep file by path, or by name in data/sweeps/."""
+    path = Path(spec)
+    if path.suffix == ".toml":
+        return path
+    path = SWEEP_DIR / f"{spec}.toml"
+    if not path.is_file():
+        raise UserError(f"sweep {str(spec)!r}: no such sweep (shipped: {', '.join(names())}, or a .toml file)")
+    return path
+
+
+def read_sweep(spec: str | Path) -> Sweep:
+    """A sweep file's content, checked field by field (not yet against the models)."""
+    path = sweep_path(spec)
+    data, text = read_toml(path, "sweep")
+    try:
+        return _sweep(data, path, text)
+    except UserError as exc:
+        raise UserError(f"{path}: {exc}") from None
+
+
+_TOP = {"name", "description", "stop_time", "step", "window", "excitation_window", "seeds", "seed_parameters",
+        "metrics", "scales", "arms", "grid", "sample"}
+_ARM = {"scenario", "label", "set", "stop_time", "step", "window", "excitation_window", "grid", "sample"}
+
+
+def _sweep(data: dict, path: Path, text: str) -> Sweep:
+    check_keys(data, _TOP, "top level")
+    name = string(data, "name", "top level", path.stem) or path.stem
+    if not _NAME.match(name):
+        raise UserError(f"name: {name!r} cannot be a folder name (letters, digits, '-', '_', '.')")
+    defaults = {"stop_time": _optional_time(data, "stop_time", ""), "step": _optional_time(data, "step", ""),
+                "window": window(data.get("window", [0.0, math.inf]), "window"),
+                "excitation_window": positive(data.get("excitation_window", 1.0), "excitation_window",
+                                              "a positive duration in seconds")}
+    scales = {}
+    for key, members in table(data.get("scales", {}), "scales").items():
+        if not _SCALE.match(key):
+            raise UserError(f"scales.{key}: a scale's name is an identifier (no '.')")
+        scales[key] = string_list(members, f"scales.{key}", '"instance.parameter" names')
+        if not scales[key]:
+            raise UserError(f"scales.{key}: name at least one parameter")
+        for member in scales[key]:
+            _variable_name(member, f"scales.{key}")
+    grid = _grid(data["grid"], "grid", scales) if "grid" in data else {}
+    sample = _sample(data["sample"], "sample", scales) if "sample" in data else None
+    arms_table = table(data.get("arms", {}), "arms")
+    if not arms_table:
+        raise UserError("arms: a sweep needs at least one [arms.NAME] table")
+    arms = {arm: _arm(arm, spec, path, grid, sample, scales, defaults) for arm, spec in arms_table.items()}
+    seed_parameters = None
+    if "seed_parameters" in data:
+        seed_parameters = string_list(data["seed_parameters"], "seed_parameters", '"instance.parameter" names')
+        for member in seed_parameters:
+            _variable_name(member, "seed_parameters")
+    metrics = None
+    if "metrics" in data:
+        metrics = string_list(data["metrics"], "metrics", "metric names")
+        if not metrics or len(set(metrics)) != len(metrics):
+            raise UserError("metrics: expected a non-empty list of distinct metric names")
+    return Sweep(name, string(data, "description", "top level", ""), path.resolve(), text,
+                 _seeds(data.get("seeds", 1)), seed_parameters, metrics, scales, arms)
+
+
+def _optional_time(spec: dict, key: str, where: str) -> float | None:
+    return positive(spec[key], f"{where}{key}") if key in spec else None
+
+
+def _seeds(value) -> list[int]:
+    """``seeds = n`` (1..n) or a list of distinct integers."""
+    if isinstance(value, list):
+        seeds = [number(v, f"seeds[{i}]", integer=True) for i, v in enumerate(value)]
+        if not seeds or len(set(seeds)) != len(seeds):
+            raise UserError(f"seeds: expected a non-empty list of distinct integers, got {value!r}")
+        return seeds
+    n = number(value, "seeds", integer=True)
+    if n < 1:
+        raise UserError(f"seeds: expected at least 1 (seeds 1..n) or a list, got {value!r}")
+    return list(range(1, n + 1))
+
+
+def _variable_name(name: str, where: str) -> None:
+    if not _VARIABLE.match(name):
+        raise UserError(f"{where}: {name!r} is not an \"instance.variable\" name")
+
+
+def _swept_name(name: str, where: str, scales: dict[str, list[str]]) -> None:
+    if name not in scales and not _VARIABLE.match(name):
+        raise UserError(f"{where}: {name!r} is neither an \"instance.variable\" name nor a scale of [scales] "
+                        f"({', '.join(scales) or 'none'})")
+
+
+def grid_values(spec, where: str) -> list[float]:
+    """A grid axis: a list of numbers, ``{ linear = [a, b], n = k }`` or ``{ log = [a, b], n = k }``."""
+    if isinstance(spec, list):
+        values = [float(number(v, f"{where}[{i}]")) for i, v in enumerate(spec)]
+    elif isinstance(spec, dict) and len(spec) == 2 and "n" in spec and ({"linear", "log"} & set(spec)):
+        kind = "log" if "log" in spec else "linear"
+        ends = spec[kind]
+        if (not isinstance(ends, list) or len(ends) != 2
+                or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in ends)):
+            raise UserError(f"{where}.{kind}: expected [first, last], two finite numbers, got {ends!r}")
+        n = number(spec["n"], f"{where}.n", integer=True)
+        if n < 1:
+            raise UserError(f"{where}.n: expected at least 1 value, got {n}")
+        if kind == "log" and not min(ends) > 0:
+            raise UserError(f"{where}.log: a log-spaced axis needs positive ends, got {ends!r}")
+        space = np.geomspace if kind == "log" else np.linspace
+        values = [float(v) for v in space(float(ends[0]), float(ends[1]), n)]
+    else:
+        raise UserError(f"{where}: expected a list of numbers, {{ linear = [a, b], n = k }} or "
+                        f"{{ log = [a, b], n = k }}, got {spec!r}")
+    if not values:
+        raise UserError(f"{where}: an empty axis (give at least one value)")
+    if len(set(values)) != len(values):
+        raise UserError(f"{where}: the values repeat ({values!r})")
+    return values
+
+
+def _grid(spec, where: str, scales: dict[str, list[str]]) -> dict[str, list[float]]:
+    axes = table(spec, where)
+    if not axes:
+        raise UserError(f"{where}: an empty grid (name at least one \"instance.variable\" with its values)")
+    out = {}
+    for name, values in axes.items():
+        _swept_name(name, f"{where}", scales)
+        out[name] = grid_values(values, f'{where}."{name}"')
+    return out
+
+
+def distribution(name: str, spec, where: str) -> Distribution:
+    """``{ uniform = [a, b] }``, ``{ loguniform = [a, b] }`` (0 < a < b) or ``{ normal = [mean, sd] }``."""
+    if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in DISTRIBUTIONS:
+        raise UserError(f"{where}: expected one of {{ uniform = [a, b] }}, {{ loguniform = [a, b] }}, "
+                        f"{{ normal = [mean, sd] }}, got {spec!r}")
+    kind, args = next(iter(spec.items()))
+    if (not isinstance(args, list) or len(args) != 2
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in args)):
+        raise UserError(f"{where}.{kind}: expected two finite numbers, got {args!r}")
+    a, b = float(args[0]), float(args[1])
+    if kind == "normal" and not b > 0:
+        raise UserError(f"{where}.normal: the standard deviation must be positive, got {b!r}")
+    if kind != "normal" and not a < b:
+        raise UserError(f"{where}.{kind}: expected [low, high] with low < high, got {args!r}")
+    if kind == "loguniform" and not a > 0:
+        raise UserError(f"{where}.loguniform: expected positive bounds, got {args!r}")
+    return Distribution(name, kind, a, b)
+
+
+def _sample(spec, where: str, scales: dict[str, list[str]]) -> Sample:
+    spec = table(spec, where)
+    n = number(spec.get("n"), f"{where}.n", integer=True) if "n" in spec else None
+    if n is None or n < 1:
+        raise UserError(f"{where}.n: expected the number of sampled points (at least 1)")
+    method = spec.get("method", "sobol")
+    if method not in METHODS:
+        raise UserError(f"{where}.method: expected one of {', '.join(METHODS)}, got {method!r}")
+    seed = number(spec.get("seed", 1), f"{where}.seed", integer=True)
+    dists = []
+    for name, value in spec.items():
+        if name in ("n", "method", "seed"):
+            continue
+        _swept_name(name, where, scales)
+        dists.append(distribution(name, value, f'{where}."{name}"'))
+    if not dists:
+        raise UserError(f"{where}: name at least one \"instance.variable\" with its distribution")
+    return Sample(n, method, seed, dists)
+
+
+def scenario_path(value: str, sweep: Path, where: str) -> Path:
+    """A scenario by path (relative to the sweep file or data/scenarios/) or by name in data/scenarios/."""
+    candidates = [value] if value.endswith(".toml") else [f"{value}.toml", value]
+    for base in (sweep.parent, SCENARIO_DIR):
+        for name in candidates:
+            if (base / name).is_file():
+                return (base / name).resolve()
+    raise UserError(f"{where}: no scenario {value!r} next to the sweep or in {SCENARIO_DIR}")
+
+
+def _arm(name: str, spec, path: Path, grid: dict, sample: Sample | None, scales: dict, defaults: dict) -> Arm:
+    where = f"arms.{name}"
+    spec = table(spec, where)
+    if not _NAME.match(name):
+        raise UserError(f"{where}: arm names are file names (letters, digits, '-', '_', '.')")
+    check_keys(spec, _ARM, where)
+    sets = {}
+    for key, value in table(spec.get("set", {}), f"{where}.set").items():
+        _variable_name(key, f"{where}.set")
+        sets[key] = float(number(value, f'{where}.set."{key}"'))
+    own = _grid(spec["grid"], f"{where}.grid", scales) if "grid" in spec else {}
+    arm = Arm(name=name, label=string(spec, "label", where, name) or name,
+              scenario=scenario_path(string(spec, "scenario", where), path, f"{where}.scenario"), sets=sets,
+              grid={**grid, **own}, sample=_sample(spec["sample"], f"{where}.sample", scales) if "sample" in spec
+              else sample, stop_time=_optional_time(spec, "stop_time", f"{where}.") or defaults["stop_time"],
+              step=_optional_time(spec, "step", f"{where}.") or defaults["step"],
+              window=window(spec["window"], f"{where}.window") if "window" in spec else defaults["window"],
+              excitation_window=positive(spec["excitation_window"], f"{where}.excitation_window",
+                                         "a positive duration in seconds") if "excitation_window" in spec
+              else defaults["excitation_window"])
+    swept = arm.names
+    twice = sorted({n for n in swept if swept.count(n) > 1})
+    if twice:
+        raise UserError(f"{where}: {twice[0]!r} is both in the grid and in the sample")
+    fixed = sorted(set(sets) & set(swept))
+    if fixed:
+        raise UserError(f'{where}.set."{fixed[0]}": the name is also swept')
+    return arm

@@ -1,0 +1,204 @@
+"""The runs of a sweep on a Dask cluster (dask.distributed).
+
+By default a local cluster of ``workers`` processes, one thread each; with ``scheduler`` an
+existing cluster (``dask scheduler``, ``dask worker`` on other machines, frictwin installed on
+each). A task is one run (``worker.run_point``) or, once runs have been timed, as many as take
+about half a second (Dask's cost per task is then a small part of a run's); at most a few tasks
+per worker thread are queued at a time, so a Ctrl-C or a lost worker leaves little in flight.
+The FMUs travel with the work: the client ships the files its arms use as a worker plugin,
+which every worker, also one that joins or restarts later, writes once into its local
+directory; the worker's model lookups (``paths.FMU_DIR``) and the scenarios' explicit FMU paths
+then point there, so a worker needs no ``frictwin build`` and runs the very FMUs of the client.
+The scheduler reruns elsewhere the task of a worker that died (up to distributed's
+``allowed-failures``); a run that still fails is reported to ``done`` with an error message and
+no outcome.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import logging
+import signal
+import threading
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from distributed.diagnostics.plugin import WorkerPlugin
+
+from orchestrator import paths
+from orchestrator.cosim.scenario import Scenario
+from orchestrator.errors import UserError
+from orchestrator.sweeps.points import Point
+from orchestrator.sweeps.worker import Outcome, Scoring, run_point
+
+Task = tuple[Scenario, Point, Scoring]
+TASK_SECONDS = 0.5  # the work of one task: little Dask overhead per run, little lost to a dead worker or Ctrl-C
+MAX_BATCH = 64
+_SHIPPED: dict[str, Path] = {}  # shipment digest -> where this worker process wrote its FMUs
+
+
+class Shipment:
+    """The FMU files a sweep's scenarios need, by the path a worker writes them under."""
+
+    def __init__(self, scenarios: list[Scenario]) -> None:
+        self.files: dict[str, bytes] = {}
+        self.explicit: dict[str, str] = {}  # an instance's own FMU path -> its key
+        for s in scenarios:
+            for inst in s.instances.values():
+                if inst.fmu is not None:
+                    data = Path(inst.fmu).read_bytes()
+                    key = f"files/{hashlib.sha1(data).hexdigest()[:12]}/{Path(inst.fmu).name}"
+                    self.files[key], self.explicit[str(inst.fmu)] = data, key
+                    continue
+                versions = {2} | ({inst.fmi_version} if inst.implementation == "fmu" else set())
+                for v in versions:  # FMI 2 always: the study metrics read the models' descriptions from it
+                    path = paths.model_fmu(inst.model, v)
+                    if path.is_file():
+                        self.files[f"fmi{v}/{inst.model}.fmu"] = path.read_bytes()
+        digest = hashlib.sha1()
+        for key in sorted(self.files):
+            digest.update(key.encode() + hashlib.sha1(self.files[key]).digest())
+        self.digest = digest.hexdigest()[:12]
+
+
+class FmuPlugin(WorkerPlugin):
+    """Writes a shipment's FMUs into a worker's local directory when the worker starts."""
+
+    def __init__(self, files: dict[str, bytes], digest: str) -> None:
+        self.files, self.digest = files, digest
+
+    def setup(self, worker) -> None:
+        root = Path(worker.local_directory) / f"frictwin-fmus-{self.digest}"
+        for key, data in self.files.items():
+            path = root / key
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(data)
+        _SHIPPED[self.digest] = root
+
+
+class IgnoreInterrupt(WorkerPlugin):
+    """A local worker ignores SIGINT: the client stops the cluster on Ctrl-C."""
+
+    def setup(self, worker) -> None:
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def remote_runs(batch: list[Task], digest: str, explicit: dict[str, str]) -> list[Outcome]:
+    """``run_point`` on a worker for each run of a task, with the shipped FMUs in place of the
+    client's paths."""
+    root = _SHIPPED.get(digest)
+    if root is None:
+        raise RuntimeError(f"this worker has not received the sweep's FMUs (shipment {digest})")
+    paths.FMU_DIR = root  # where this worker process finds the models' FMUs
+    outcomes = []
+    for scenario, point, scoring in batch:
+        if any(inst.fmu is not None for inst in scenario.instances.values()):
+            scenario = copy.deepcopy(scenario)
+            for inst in scenario.instances.values():
+                if inst.fmu is not None:
+                    inst.fmu = root / explicit[str(inst.fmu)]
+        outcomes.append(run_point(scenario, point, scoring))
+    return outcomes
+
+
+class Batches:
+    """How many runs the next task takes: one until runs have been timed, then as many as fill
+    about TASK_SECONDS (fewer near the end, so that every worker has a share)."""
+
+    def __init__(self, total: int, threads: int) -> None:
+        self.remaining, self.threads = total, max(1, threads)
+        self.seconds, self.timed = 0.0, 0
+
+    def observe(self, outcomes: list[Outcome]) -> None:
+        self.seconds += sum(float(o.row["wall_s"]) for o in outcomes)
+        self.timed += len(outcomes)
+
+    def size(self) -> int:
+        if not self.timed:
+            return 1
+        fill = int(TASK_SECONDS / max(self.seconds / self.timed, 1e-4))
+        return max(1, min(fill, MAX_BATCH, self.remaining // (2 * self.threads)))
+
+
+@contextmanager
+def client(workers: int, scheduler: str | None) -> Iterator:
+    """A dask.distributed client of a new local cluster, or of the cluster at ``scheduler``."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            c = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise UserError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+        try:
+            yield c
+        finally:
+            c.close()
+        return
+    # a terminal's Ctrl-C reaches the whole process group: the local workers, started with SIGINT
+    # ignored (a disposition a new process keeps), leave it to this process to stop the cluster
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               silence_logs=logging.CRITICAL)  # its shutdown logs are no news
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    c = Client(cluster)
+    c.register_plugin(IgnoreInterrupt(), name="frictwin-ignore-interrupt")  # also workers restarted later
+    try:
+        yield c
+    finally:
+        c.close()
+        cluster.close()
+
+
+def _threads(c) -> int:
+    return sum(w.get("nthreads", 1) for w in c.scheduler_info().get("workers", {}).values())
+
+
+def execute(c, tasks: Iterator[Task], total: int, shipment: Shipment,
+            done: Callable[[Point, Outcome | None, str], None]) -> None:
+    """Run the ``total`` tasks on the cluster of client ``c``; ``done(point, outcome, error)`` as each
+    run ends (``outcome`` None and ``error`` the reason when the cluster could not run it)."""
+    from distributed import as_completed
+
+    c.register_plugin(FmuPlugin(shipment.files, shipment.digest), name=f"frictwin-fmus-{shipment.digest}")
+    token = uuid.uuid4().hex[:8]
+    threads = _threads(c)
+    batches = Batches(total, threads)
+    running: dict = {}
+    finished = as_completed()
+
+    def submit() -> None:
+        batch = list(itertools.islice(tasks, batches.size()))
+        if batch:
+            batches.remaining -= len(batch)
+            future = c.submit(remote_runs, batch, shipment.digest, shipment.explicit,
+                              key=f"frictwin-{batch[0][1].run}-{len(batch)}-{token}", pure=False)
+            running[future] = [point for _, point, _ in batch]
+            finished.add(future)
+
+    for _ in range(max(4, 3 * threads)):
+        submit()
+    try:
+        for future in finished:
+            points = running.pop(future)
+            if future.status == "finished":
+                outcomes = future.result()
+                batches.observe(outcomes)
+                for point, outcome in zip(points, outcomes, strict=True):
+                    done(point, outcome, "")
+            else:
+                exc = future.exception() if future.status == "error" else None
+                for point in points:
+                    done(point, None, f"{type(exc).__name__}: {exc}" if exc else f"task {future.status}")
+            future.release()
+            submit()
+    except BaseException:
+        c.cancel(list(running))
+        raise

@@ -1,0 +1,87 @@
+"""One run of a sweep, as a worker does it: ``run_point(scenario, point, scoring) -> Outcome``.
+
+The run is co-simulated with its samples kept in memory (``MemoryLog``), scored by the studies'
+code (``studies.metrics.signals`` then ``compute``), so a row equals a ``frictwin run`` of that
+point scored by ``frictwin study``. A failing model is a row with its status (``diverged``,
+``error``), never an exception. The MCAP log is written only when ``scoring.logs`` asks for it,
+and returned as bytes so that it reaches the client's folder from any machine.
+
+Each call builds the point's system (loads and instantiates the FMUs) and frees it; reusing one
+system per worker across runs (reset, not re-instantiate) belongs here once the co-simulation
+core can reset a system, behind this same call.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from orchestrator.cosim.master import run as run_master
+from orchestrator.cosim.scenario import Scenario
+from orchestrator.cosim.status import RunStatus
+from orchestrator.logs.recorder import McapRecorder
+from orchestrator.studies import metrics
+from orchestrator.sweeps.memory_log import MemoryLog
+from orchestrator.sweeps.points import Point
+
+
+@dataclass(frozen=True)
+class Scoring:
+    """How the runs of one arm are scored and kept."""
+
+    window: tuple[float, float]
+    excitation_window: float
+    metrics: tuple[str, ...]
+    logs: str = "none"  # "none", "failed" or "all": which runs return their log
+
+
+@dataclass
+class Outcome:
+    row: dict[str, object]
+    log: bytes | None = None  # the run's MCAP file, when asked for
+
+
+def run_point(scenario: Scenario, point: Point, scoring: Scoring) -> Outcome:
+    """Co-simulate one point and score it: its row (run, arm, seed, swept values, status, message,
+    metrics, wall_s) and, if asked, its log."""
+    start = time.perf_counter()
+    memory = MemoryLog(f"<{point.run}>")
+    values: dict[str, object] = {}
+    try:
+        result = run_master(scenario, [memory])
+        status, message = str(result.status), result.message
+    except Exception as exc:  # a mistake the probe could not see: this run's failure, not the sweep's
+        status, message = str(RunStatus.ERROR), f"{type(exc).__name__}: {exc}"
+    if memory.result is not None:
+        try:
+            with np.errstate(all="ignore"), warnings.catch_warnings():  # huge values of a run near divergence
+                warnings.simplefilter("ignore", RuntimeWarning)
+                values = metrics.compute(metrics.signals(memory.log(), point.run), scoring.window,
+                                         scoring.excitation_window)
+        except Exception as exc:  # e.g. no sample recorded before a divergence
+            message = f"{message}; metrics: {type(exc).__name__}: {exc}".lstrip("; ")
+    row: dict[str, object] = {"run": point.run, "arm": point.arm, "seed": point.seed, **point.values,
+                              "status": status, "message": message}
+    for key in scoring.metrics:
+        value = values.get(key)
+        row[key] = float(value) if isinstance(value, int | float) and math.isfinite(value) else None
+    log = None
+    if memory.result is not None and (scoring.logs == "all" or (scoring.logs == "failed"
+                                                                  and status != RunStatus.COMPLETED)):
+        log = _mcap(memory)
+    row["wall_s"] = time.perf_counter() - start
+    return Outcome(row, log)
+
+
+def _mcap(memory: MemoryLog) -> bytes:
+    """The kept run written by the recorder, as the file's bytes."""
+    with tempfile.TemporaryDirectory(prefix="frictwin-sweep-") as tmp:
+        path = Path(tmp) / "run.mcap"
+        memory.replay(McapRecorder(path))
+        return path.read_bytes()

@@ -1,0 +1,78 @@
+"""A sweep scores a run from its samples in memory (``--logs none``): the in-memory log must be
+the log the recorder writes, so that its study metrics equal those from the MCAP file exactly,
+and a run replayed into the recorder afterwards (``--logs failed``) is the same file."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from orchestrator.cosim import scenario as sc
+from orchestrator.cosim.master import run
+from orchestrator.logs.reader import read_log
+from orchestrator.logs.recorder import McapRecorder
+from orchestrator.paths import SCENARIO_DIR
+from orchestrator.studies import metrics
+from orchestrator.sweeps.memory_log import MemoryLog
+from orchestrator.sweeps.points import Point
+from orchestrator.sweeps.worker import Scoring, run_point
+
+#: (scenario, stop time, overrides, window, excitation window): open loop, closed loop, hydro with
+#: noise, and a run that diverges
+RUNS = [("t1-sine-sm-good-prior", 2.0, [], (1.0, math.inf), 1.2566370614359172),
+        ("t2-tracking-ii", 1.5, [], (0.5, math.inf), 0.8975979010256552),
+        ("hydro-2-sm", 0.5, [], (0.2, math.inf), 0.031415926535897934),
+        ("t1-sine-ii", 1.0, ["plant.theta1=-1000"], (0.0, math.inf), 0.01)]
+
+
+def same(a, b) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return a == b
+
+
+@pytest.mark.parametrize("name, stop, sets, window, span", RUNS)
+def test_the_memory_log_scores_exactly_like_the_mcap_file(tmp_path, name, stop, sets, window, span):
+    s = sc.load(SCENARIO_DIR / f"{name}.toml")
+    sc.apply_overrides(s, stop_time=stop, sets=sets)
+    memory = MemoryLog()
+    result = run(s, [McapRecorder(tmp_path / "run.mcap"), memory])
+    on_disk, in_memory = read_log(tmp_path / "run.mcap"), memory.log()
+    assert in_memory.metadata == on_disk.metadata
+    assert in_memory.status == on_disk.status == str(result.status)
+    assert list(in_memory.topics) == list(on_disk.topics)
+    for topic, t in on_disk.topics.items():
+        m = in_memory.topics[topic]
+        assert np.array_equal(m.times_ns, t.times_ns) and m.times_ns.dtype == t.times_ns.dtype
+        assert list(m.fields) == list(t.fields) and m.schema == t.schema
+        for f, values in t.fields.items():
+            assert m.fields[f].dtype == values.dtype and np.array_equal(m.fields[f], values), (topic, f)
+    expected = metrics.compute(metrics.signals(on_disk, "r"), window, span)
+    got = metrics.compute(metrics.signals(in_memory, "r"), window, span)
+    assert list(got) == list(expected)
+    assert all(same(got[k], expected[k]) for k in expected), {k: (got[k], expected[k]) for k in expected
+                                                              if not same(got[k], expected[k])}
+    replayed = tmp_path / "replayed.mcap"
+    memory.replay(McapRecorder(replayed))
+    assert replayed.read_bytes() == (tmp_path / "run.mcap").read_bytes()
+
+
+def test_run_point_gives_the_row_of_the_studies_metrics(tmp_path):
+    s = sc.load(SCENARIO_DIR / "t1-sine-ii.toml")
+    sc.apply_overrides(s, stop_time=1.0, sets=["sensor.noise_variance=1e-6", "sensor.seed=3"], seed=3)
+    keys = ("rms_speed_error", "final_theta1_error", "rms_tracking_error", "excitation_lambda_min")
+    point = Point("ii-x-s3", "ii", 3, {"sensor.noise_variance": 1e-6}, 0)
+    outcome = run_point(s, point, Scoring((0.5, math.inf), 0.25, keys, "all"))
+    row = outcome.row
+    assert list(row) == ["run", "arm", "seed", "sensor.noise_variance", "status", "message", *keys, "wall_s"]
+    assert row["status"] == "completed" and row["message"] == "" and row["wall_s"] > 0
+    assert row["rms_tracking_error"] is None  # an open-loop run has no tracking error
+    (tmp_path / "row.mcap").write_bytes(outcome.log)
+    expected = metrics.compute(metrics.signals(read_log(tmp_path / "row.mcap"), "r"), (0.5, math.inf), 0.25)
+    assert read_log(tmp_path / "row.mcap").run["seed"] == "3"
+    for key in ("rms_speed_error", "final_theta1_error", "excitation_lambda_min"):
+        assert row[key] == expected[key]
+    quiet = run_point(s, point, Scoring((0.5, math.inf), 0.25, keys, "failed"))
+    assert quiet.log is None and quiet.row["rms_speed_error"] == row["rms_speed_error"]
