@@ -123,36 +123,50 @@ def _run(args: argparse.Namespace) -> int:
 
 def _compare(args: argparse.Namespace) -> int:
     from orchestrator.logs import compare as cmp
-    from orchestrator.logs.reader import read_log
 
-    a, b = read_log(Path(args.a)), read_log(Path(args.b))
-    diffs = cmp.compare(a, b, args.signals, rtol=args.rtol, atol=args.atol)
-    print(cmp.table(diffs))
+    result = cmp.compare(Path(args.a), Path(args.b), args.signals, rtol=args.rtol, atol=args.atol)
+    print(cmp.table(result))
     if args.plot:
-        cmp.plot(a, b, diffs, Path(args.plot))
+        cmp.plot_files(Path(args.a), Path(args.b), result, Path(args.plot))
         print(f"plot: {args.plot}")
-    failed = [d.signal for d in diffs if not d.passed]
-    if failed:
-        print(f"{len(failed)} of {len(diffs)} signals above tolerance (rtol {args.rtol:g}, atol {args.atol:g})",
-              file=sys.stderr)
+    if not result.passed:
+        failed = [d.signal for d in result if not d.passed]
+        n = len(result.problems)
+        logs = f"; {n} problem{'s' if n > 1 else ''} with the logs (see FAILED)" if n else ""
+        print(f"{len(failed)} of {len(result)} signals differ or lack samples (rtol {args.rtol:g}, "
+              f"atol {args.atol:g}){logs}", file=sys.stderr)
         return 1
     return 0
 
 
 def _logs_info(args: argparse.Namespace) -> int:
-    from orchestrator.logs.reader import read_log
     from orchestrator.logs.summary import info
 
-    print(info(read_log(Path(args.file))))
+    print(info(Path(args.file)))
     return 0
 
 
 def _logs_export(args: argparse.Namespace) -> int:
     from orchestrator.logs.csv_export import export_csv
-    from orchestrator.logs.reader import read_log
 
-    for path in export_csv(read_log(Path(args.file)), Path(args.csv)):
+    files, problems, skipped = export_csv(Path(args.file), Path(args.csv))
+    for path in files:
         print(path)
+    for topic in skipped:
+        print(f"not exported: {topic}, which frictwin cannot read")
+    damage = [p for p in problems if p.damage]
+    if damage:
+        more = f" (and {len(damage) - 1} more problems)" if len(damage) > 1 else ""
+        print(f"frictwin: {args.file}: {damage[0].text}{more}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _logs_recover(args: argparse.Namespace) -> int:
+    from orchestrator.logs.recovery import recover
+
+    out, message = recover(Path(args.file), Path(args.output) if args.output else None)
+    print(f"{out}: {message}")
     return 0
 
 
@@ -226,6 +240,10 @@ def parser() -> argparse.ArgumentParser:
     e.add_argument("file")
     e.add_argument("--csv", required=True, metavar="DIR", help="output folder")
     e.set_defaults(func=_logs_export)
+    rc = lsub.add_parser("recover", help="write a finished log from a .part file whose writer never finished")
+    rc.add_argument("file", help="the unfinished log (X.mcap.part)")
+    rc.add_argument("-o", "--output", help="the finished log (default X.mcap; never replaced if it exists)")
+    rc.set_defaults(func=_logs_recover)
     m = lsub.add_parser("import", help="turn another tool's results (CSV, .npz) into an MCAP log")
     m.add_argument("files", nargs="+", help="result files (libcosim: one CSV per instance)")
     m.add_argument("--format", required=True, choices=["columns", "fmpy-ssp", "libcosim", "ecos"],

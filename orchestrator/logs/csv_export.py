@@ -1,25 +1,123 @@
-"""A log as CSV files: what ``frictwin logs export`` writes."""
+"""A log as CSV files: what ``frictwin logs export`` writes.
+
+One CSV per readable topic: ``t`` (seconds), then every field, full precision (the shortest
+decimal that reads back to the same double); an array field has one column per element
+(``x[1]``, ``x[2]``, ... as FMI names them), booleans are ``true``/``false``, binary values
+base64, a missing value empty. The log is streamed chunk by chunk, so any length exports in
+bounded memory; each file is written as ``NAME.csv.part`` and renamed when the export is done.
+
+File names are one-to-one with topics: a topic ``/NAME`` gives ``NAME.csv`` with every character
+other than letters, digits, ``_``, ``-``, ``.`` and ``~`` percent-encoded (``/a/b`` ->
+``a%2Fb.csv``, ``/a_b`` -> ``a_b.csv``); any other topic (one without a leading ``/``, or ``/``
+itself) gives ``+`` and its whole name encoded (``a`` -> ``+a.csv``), a name no ``/NAME`` topic
+can give.
+"""
 
 from __future__ import annotations
 
+import base64
 import csv
+import io
 from pathlib import Path
+from urllib.parse import quote
 
+import numpy as np
+
+from orchestrator.logs.alignment import Side
+from orchestrator.logs.payloads import FieldSpec
 from orchestrator.logs.reader import Log
+from orchestrator.logs.source import Problem
 
 
-def export_csv(log: Log, directory: Path) -> list[Path]:
-    """One CSV per topic: time in seconds, then every field, full precision."""
+def csv_name(topic: str) -> str:
+    """The file a topic exports to (one-to-one, see the module's docstring)."""
+    if topic.startswith("/") and len(topic) > 1:
+        return f"{quote(topic[1:], safe='')}.csv"
+    return f"+{quote(topic, safe='')}.csv"
+
+
+def _header(specs: dict[str, FieldSpec]) -> list[str]:
+    out = ["t"]
+    for name, spec in specs.items():
+        out += spec.element_names() if spec.kind == "array" else [name]
+    return out
+
+
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, bytes):
+        return base64.b64encode(value).decode()
+    return str(value)
+
+
+def _rows(times: np.ndarray, columns: list[np.ndarray]) -> str:
+    """The CSV text of a block: floats by one %-format (fast), anything else by csv.writer."""
+    matrix = [(times / 1e9)[:, None]] + [c.reshape(len(times), -1) for c in columns]
+    if all(m.dtype == np.float64 for m in matrix):
+        table = np.hstack(matrix)
+        line = ",".join(["%r"] * table.shape[1]) + "\n"
+        return (line * len(times)) % tuple(table.ravel().tolist())
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    lists = [m.tolist() for m in matrix]
+    for i in range(len(times)):
+        writer.writerow([_cell(v) for m in lists for v in m[i]])
+    return out.getvalue()
+
+
+class _Target:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.part = path.with_name(path.name + ".part")
+        self.file = open(self.part, "w", newline="")
+        self.header: list[str] | None = None
+        self.names: list[str] = []
+
+    def write(self, times: np.ndarray, columns: dict[str, np.ndarray], specs: dict[str, FieldSpec]) -> None:
+        if self.header is None:
+            self.names = list(specs)
+            self.header = _header(specs)
+            self.file.write(",".join(_quote(h) for h in self.header) + "\n")
+        if len(times):
+            self.file.write(_rows(times, [columns[n] for n in self.names]))
+
+
+def _quote(text: str) -> str:
+    out = io.StringIO()
+    csv.writer(out, lineterminator="").writerow([text])
+    return out.getvalue()
+
+
+def export_csv(log: Log | Path | str, directory: Path) -> tuple[list[Path], list[Problem], list[str]]:
+    """Write one CSV per readable topic; (files written, what could not be read, topics left
+    out because frictwin cannot read their encoding)."""
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    written = []
-    for topic in log.topics.values():
-        target = directory / f"{topic.name.strip('/').replace('/', '_')}.csv"
-        with open(target, "w", newline="") as f:
-            writer = csv.writer(f)
-            writer.writerow(["t", *topic.fields])
-            columns = [topic.t.tolist()] + [v.tolist() for v in topic.fields.values()]
-            for row in zip(*columns, strict=True):
-                writer.writerow([repr(x) for x in row])
-        written.append(target)
-    return written
+    side = Side(log)
+    targets: dict[str, _Target] = {}
+    try:
+        encodings = side.encodings()
+        readable = {t for t, e in encodings.items() if e == "json"}
+        skipped = [f"{t} (message encoding {e!r})" for t, e in encodings.items() if e != "json"]
+        directory.mkdir(parents=True, exist_ok=True)
+        for topic in readable:
+            targets[topic] = _Target(directory / csv_name(topic))
+        for block, _ in side.blocks(readable):
+            for topic, (times, columns) in block.items():
+                targets[topic].write(times, columns, side.specs(topic) or {})
+        for topic, target in targets.items():
+            target.write(np.empty(0, np.int64), {}, side.specs(topic) or {})
+            target.file.close()
+            target.part.replace(target.path)
+        return [targets[t].path for t in encodings if t in targets], side.problems(), skipped
+    except BaseException:
+        for target in targets.values():
+            target.file.close()
+            target.part.unlink(missing_ok=True)
+        raise
+    finally:
+        side.close()

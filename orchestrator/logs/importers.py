@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -59,14 +60,40 @@ class Results:
         return cls(np.empty(0, np.int64), {}, metadata, RunStatus.ERROR, message)
 
 
+_EXACT = 2**53  # integers beyond this are not exact as float64
+
+
+def _check_columns(path: Path, results: Results) -> dict[str, np.ndarray]:
+    """The value columns as float64, or a UserError naming the first column that cannot be one."""
+    columns = {}
+    for key, values in results.values.items():
+        inst, dot, var = key.partition(".")
+        if not dot or not inst or not var:
+            raise UserError(f"{path}: column {key!r} is not instance.variable")
+        if var == "t":
+            raise UserError(f"{path}: column {key!r}: 't' is the time of every message; rename the variable")
+        v = np.asarray(values)
+        if v.dtype.kind not in "biuf" or v.ndim != 1:
+            raise UserError(f"{path}: column {key!r} is not one number per time stamp (dtype {v.dtype}, "
+                            f"shape {v.shape})")
+        if v.dtype.kind in "iu" and len(v) and np.max(np.abs(v.astype(np.float64))) > _EXACT:
+            raise UserError(f"{path}: column {key!r} holds integers beyond 2**53, which a log's float64 numbers "
+                            f"cannot hold exactly")
+        if len(v) != len(results.times_ns):
+            raise UserError(f"{path}: column {key!r} has {len(v)} values for {len(results.times_ns)} time stamps")
+        columns[key] = v.astype(np.float64)
+    return columns
+
+
 def write_log(path: Path, results: Results, models: dict[str, str] | None = None,
               units: dict[str, tuple[str, str]] | None = None) -> Path:
     """Write ``results`` as an MCAP log: one topic per instance, one message per stamp. Rows from
-    the first non-finite value on are dropped (JSON has no NaN), and the status says so."""
+    the first non-finite value on are dropped (JSON has no NaN), and the status says so. Nothing
+    is left behind when it fails."""
+    if Path(path).is_dir():
+        raise UserError(f"{path}: is a folder, not a log file")
     times = np.asarray(results.times_ns, dtype=np.int64)
-    columns = {k: np.asarray(v, dtype=float) for k, v in results.values.items()}
-    if any(len(v) != len(times) for v in columns.values()):
-        raise UserError(f"{path}: every column needs one value per time stamp ({len(times)})")
+    columns = _check_columns(Path(path), results)
     finite = np.all([np.isfinite(v) for v in columns.values()], axis=0) if columns else np.ones(len(times), bool)
     status, message = results.status, results.message
     if not finite.all():
@@ -77,9 +104,7 @@ def write_log(path: Path, results: Results, models: dict[str, str] | None = None
         status = RunStatus.DIVERGED if status == RunStatus.COMPLETED else status
     topics: dict[str, list[str]] = {}
     for key in columns:
-        inst, dot, var = key.partition(".")
-        if not dot or not inst or not var:
-            raise UserError(f"{path}: column {key!r} is not instance.variable")
+        inst, _, var = key.partition(".")
         topics.setdefault(inst, []).append(var)
     units = units or {}
     names = list(columns)
@@ -88,60 +113,139 @@ def write_log(path: Path, results: Results, models: dict[str, str] | None = None
                  [names.index(f"{inst}.{n}") for n in fields]) for inst, fields in topics.items()]
     table = np.column_stack([columns[n] for n in names]) if names else np.empty((len(times), 0))
     log = LogFile(Path(path), channels, {IMPORT_METADATA: results.metadata})
-    for start in range(0, len(times), _ROWS_PER_CHUNK):
-        log.write(times[start:start + _ROWS_PER_CHUNK], table[start:start + _ROWS_PER_CHUNK])
-    end = repr(float(times[-1] / NS)) if len(times) else "nan"
-    log.close(result_metadata(status, message, len(times), end))
+    try:
+        for start in range(0, len(times), _ROWS_PER_CHUNK):
+            log.write(times[start:start + _ROWS_PER_CHUNK], table[start:start + _ROWS_PER_CHUNK])
+        end = repr(float(times[-1] / NS)) if len(times) else "nan"
+        log.close(result_metadata(status, message, len(times), end))
+    except BaseException:
+        log.stream.close()
+        log.part.unlink(missing_ok=True)
+        raise
     return Path(path)
 
 
 def _stamps(seconds: np.ndarray, where: str) -> np.ndarray:
     if len(seconds) == 0:
         raise UserError(f"{where}: no rows")
-    ns = np.round(np.asarray(seconds, dtype=float) * NS).astype(np.int64)
-    if np.any(np.diff(ns) <= 0):
-        raise UserError(f"{where}: the time column is not increasing")
+    seconds = np.asarray(seconds, dtype=float)
+    bad = np.flatnonzero(~np.isfinite(seconds) | (seconds < 0) | (seconds > 9e9))
+    if len(bad):
+        raise UserError(f"{where}: time {float(seconds[bad[0]])!r} in row {bad[0] + 1} is not a time a log can hold "
+                        f"(0 to 9e9 s)")
+    ns = np.round(seconds * NS).astype(np.int64)
+    steps = np.flatnonzero(np.diff(ns) <= 0)
+    if len(steps):
+        raise UserError(f"{where}: the time column is not increasing (row {steps[0] + 2}: "
+                        f"{float(seconds[steps[0] + 1])!r} s after {float(seconds[steps[0]])!r} s)")
     return ns
 
 
-def _read_table(path: Path) -> tuple[list[str], np.ndarray]:
+def _rows(path: Path) -> list[list[str]]:
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8-sig") as f:
             rows = list(csv.reader(f, skipinitialspace=True))
     except OSError as exc:
         raise UserError(f"{path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise UserError(f"{path}: not a UTF-8 text file (byte {exc.start} is {exc.object[exc.start]:#04x})") from None
+    except csv.Error as exc:
+        raise UserError(f"{path}: not a CSV file ({exc})") from None
+    return [r for r in rows if any(cell.strip() for cell in r)]  # blank lines are no rows
+
+
+def _read_table(path: Path) -> tuple[list[str], np.ndarray]:
+    rows = _rows(path)
     if len(rows) < 2:
         raise UserError(f"{path}: expected a header and at least one row")
     header = [h.strip() for h in rows[0]]
+    seen: dict[str, int] = {}
+    for i, h in enumerate(header):
+        if h in seen:
+            raise UserError(f"{path}: column {h!r} appears twice (columns {seen[h] + 1} and {i + 1})")
+        seen[h] = i
+    for number, r in enumerate(rows[1:], start=2):
+        if len(r) != len(header):
+            raise UserError(f"{path}: row {number} has {len(r)} values for {len(header)} columns")
     try:
-        data = np.array([[float(x) for x in r] for r in rows[1:] if r], dtype=float)
-    except ValueError as exc:
-        raise UserError(f"{path}: not a table of numbers ({exc})") from None
-    if data.shape[1] != len(header):
-        raise UserError(f"{path}: {data.shape[1]} values per row for {len(header)} columns")
+        data = np.array([[float(x) for x in r] for r in rows[1:]], dtype=float)
+    except ValueError:
+        number, column = next((n, j) for n, r in enumerate(rows[1:], start=2) for j, x in enumerate(r)
+                              if not _is_number(x))
+        raise UserError(f"{path}: row {number}, column {header[column]!r}: not a number "
+                        f"({rows[number - 1][column]!r})") from None
     return header, data
 
 
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def _signal_name(column: str) -> str:
-    """``instance.variable`` of a column header (also Ecos' ``instance::variable[REAL]``)."""
-    return re.sub(r"\[\w+\]$", "", column).replace("::", ".")
+    """``instance.variable`` of a column header: Ecos' ``instance::variable[REAL]`` loses its
+    type tag; an FMI array element such as ``x[1]`` keeps its index."""
+    return re.sub(r"\[[A-Z][A-Z0-9_]*\]$", "", column).replace("::", ".")
+
+
+def _elements(name: str, values: np.ndarray) -> dict[str, np.ndarray]:
+    """A .npz column as signals: a 1-D one as it is, one of more dimensions (time first) as one
+    signal per element, ``name[i]`` or ``name[i,j]`` (1-based, as FMI names array elements)."""
+    if values.ndim == 1:
+        return {name: values}
+    if values.ndim == 0:
+        raise UserError(f"column {name!r} is a single value, not one per time stamp")
+    flat = values.reshape(len(values), -1)
+    index = np.indices(values.shape[1:]).reshape(values.ndim - 1, -1).T + 1
+    return {f"{name}[{','.join(map(str, ix))}]": flat[:, k] for k, ix in enumerate(index.tolist())}
+
+
+def _npz(path: Path) -> dict[str, np.ndarray]:
+    try:
+        with np.load(path) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError) as exc:
+        raise UserError(f"{path}: not a readable .npz file ({exc})") from None
+    except Exception as exc:  # noqa: BLE001 - a damaged archive (zipfile.BadZipFile, ...)
+        raise UserError(f"{path}: not a readable .npz file ({type(exc).__name__}: {exc})") from None
+    table: dict[str, np.ndarray] = {}
+    for key, values in arrays.items():
+        if values.dtype.kind not in "biuf":
+            raise UserError(f"{path}: column {key!r} is not numeric (dtype {values.dtype}); the columns format "
+                            f"takes numbers")
+        try:
+            table.update(_elements(key, values) if key not in ("time", "t") else {key: values})
+        except UserError as exc:
+            raise UserError(f"{path}: {exc}") from None
+    return table
 
 
 def _columns(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """(time column, {instance.variable: values}) of a CSV or .npz file."""
     if path.suffix == ".npz":
-        try:
-            with np.load(path) as z:
-                table = {k: z[k] for k in z.files}
-        except (OSError, ValueError) as exc:
-            raise UserError(f"{path}: not a readable .npz file ({exc})") from None
+        table = _npz(path)
     else:
         header, data = _read_table(path)
         table = {h: data[:, i] for i, h in enumerate(header)}
     key = next((k for k in ("time", "t") if k in table), None)
     if key is None:
         raise UserError(f"{path}: no 'time' column (columns: {', '.join(list(table)[:8])})")
-    values = {_signal_name(k): np.asarray(v, dtype=float) for k, v in table.items() if k != key}
+    if np.asarray(table[key]).ndim != 1:
+        raise UserError(f"{path}: the time column {key!r} is not one-dimensional")
+    values: dict[str, np.ndarray] = {}
+    origin: dict[str, str] = {}
+    for k, v in table.items():
+        if k == key:
+            continue
+        name = _signal_name(k)
+        if name in values:
+            raise UserError(f"{path}: columns {origin[name]!r} and {k!r} are both the signal {name}")
+        values[name], origin[name] = v, k
+    if not values:
+        raise UserError(f"{path}: no signal columns besides {key!r}")
     return np.asarray(table[key], dtype=float), values
 
 
@@ -159,7 +263,11 @@ def _libcosim(paths: list[Path]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         if times is not None and not np.array_equal(times, stamps):
             raise UserError(f"{p}: its time stamps differ from {paths[0]}'s")
         times = stamps
-        values.update({f"{match.group(1)}.{h}": data[:, i] for i, h in enumerate(header) if i >= 2})
+        for i, h in enumerate(header[2:], start=2):
+            name = f"{match.group(1)}.{h}"
+            if name in values:
+                raise UserError(f"{p}: the signal {name} is also in another file")
+            values[name] = data[:, i]
     return times, values
 
 
@@ -168,7 +276,11 @@ def _ecos(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     header, data = _read_table(path)
     if header[:2] != ["iterations", "time"]:
         raise UserError(f"{path}: expected the columns iterations, time, ... (got {', '.join(header[:2])})")
-    values = {_signal_name(h): data[:, i] for i, h in enumerate(header) if i >= 2}
+    values: dict[str, np.ndarray] = {}
+    for i, h in enumerate(header[2:], start=2):
+        if _signal_name(h) in values:
+            raise UserError(f"{path}: two columns are the signal {_signal_name(h)} ({h!r} is the second)")
+        values[_signal_name(h)] = data[:, i]
     return _stamps(data[:, 1], str(path)), values
 
 
@@ -188,16 +300,21 @@ def read_results(paths: list[Path], fmt: str, step: float | None = None) -> Resu
             raise UserError(f"{p}: no such file")
     if fmt not in FORMATS:
         raise UserError(f"--format: expected one of {', '.join(FORMATS)}, got {fmt!r}")
+    if step is not None and not (math.isfinite(step) and step > 0):
+        raise UserError(f"--step: expected a positive step in seconds, got {step}")
     if fmt != "libcosim" and len(paths) != 1:
         raise UserError(f"--format {fmt}: expected one file, got {len(paths)}")
     meta = {"format": fmt, "sources": json.dumps([str(p) for p in paths])}
     if fmt == "libcosim":
-        return Results(*_libcosim(paths), meta)
-    if fmt == "ecos":
-        return Results(*_ecos(paths[0]), meta)
-    seconds, values = _columns(paths[0])
-    times = _stamps(seconds, str(paths[0]))
-    if fmt == "fmpy-ssp":  # rows stamped with the step's start hold the values after the step
-        times, step_ns = _step_ends(times, step, paths[0])
-        meta["step_ns"] = str(step_ns)
-    return Results(times, values, meta)
+        results = Results(*_libcosim(paths), meta)
+    elif fmt == "ecos":
+        results = Results(*_ecos(paths[0]), meta)
+    else:
+        seconds, values = _columns(paths[0])
+        times = _stamps(seconds, str(paths[0]))
+        if fmt == "fmpy-ssp":  # rows stamped with the step's start hold the values after the step
+            times, step_ns = _step_ends(times, step, paths[0])
+            meta["step_ns"] = str(step_ns)
+        results = Results(times, values, meta)
+    _check_columns(paths[0] if len(paths) == 1 else Path(", ".join(map(str, paths))), results)
+    return results

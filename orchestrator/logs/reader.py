@@ -1,33 +1,30 @@
-"""Reading frictwin MCAP logs into arrays.
+"""Reading MCAP logs into arrays: frictwin's own and any other writer's.
 
-Reads the file record by record (messages of a chunk in bulk), so a log whose writer never
-finished (killed process, ``.part`` file) still yields every message of its completed chunks.
+``read_log`` gives every message of every (or the given) topic as a ``Topic`` of columns. The
+file is read by ``orchestrator.logs.source`` (through the summary when the file has one, by a
+record scan when not, a damaged chunk reported and skipped), the JSON payloads are typed by
+``orchestrator.logs.payloads``, and signals are named as ``orchestrator.logs.signal_names``
+says. Channels in other message encodings (protobuf, CDR, ...) are listed with their log times
+but no fields: frictwin reads ``json`` only. ``ChannelDecoder`` is the per-channel step that
+``compare`` and ``logs export`` use to stream a log block by block.
 """
 
 from __future__ import annotations
 
 import json
-import math
-import struct
-import zlib
 from dataclasses import dataclass, field
-from io import BytesIO
 from pathlib import Path
 
 import numpy as np
-import zstandard
-from mcap.opcode import Opcode
-from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Attachment, Channel, Schema
 
 from orchestrator.errors import UserError
-from orchestrator.logs import layout
-from orchestrator.logs.mcap_writer import MAGIC
+from orchestrator.logs import layout, payloads, signal_names
+from orchestrator.logs.payloads import FieldSpec
+from orchestrator.logs.source import LogSource, Problem, seconds
 
-_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel, sequence, log time, publish time
-_CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed crc
-_SKIPPED = {Opcode.MESSAGE_INDEX, Opcode.CHUNK_INDEX, Opcode.ATTACHMENT_INDEX, Opcode.METADATA_INDEX,
-            Opcode.SUMMARY_OFFSET, Opcode.STATISTICS, Opcode.DATA_END}
+READABLE_ENCODING = "json"
+_EMPTY = {"number": np.float64, "integer": np.int64, "boolean": np.bool_}
 
 
 @dataclass
@@ -36,10 +33,16 @@ class Topic:
     times_ns: np.ndarray
     fields: dict[str, np.ndarray]
     schema: dict = field(default_factory=dict)
+    specs: dict[str, FieldSpec] = field(default_factory=dict)
+    encoding: str = READABLE_ENCODING  # the channel's message encoding
 
     @property
     def t(self) -> np.ndarray:
         return self.times_ns / 1e9
+
+    @property
+    def readable(self) -> bool:
+        return self.encoding == READABLE_ENCODING
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.fields[name]
@@ -52,7 +55,8 @@ class Log:
     metadata: dict[str, dict[str, str]]
     attachments: list[Attachment]
     finished: bool  # the file has its footer
-    problem: str = ""  # why reading stopped early, if it did
+    problem: str = ""  # what could not be read, if anything ("; "-joined ``problems``)
+    problems: list[Problem] = field(default_factory=list)
 
     @property
     def run(self) -> dict[str, str]:
@@ -65,9 +69,7 @@ class Log:
 
     @property
     def status(self) -> str:
-        if layout.RESULT_METADATA in self.metadata:
-            return self.result.get("status", "unknown")
-        return "incomplete (the writer did not finish)"
+        return status(self.metadata, self.finished)
 
     def topic(self, instance: str) -> Topic:
         name = layout.topic(instance)
@@ -76,134 +78,154 @@ class Log:
         return self.topics[name]
 
     def signal(self, spec: str) -> tuple[np.ndarray, np.ndarray]:
-        """``instance.variable`` or ``/instance.variable`` -> (times_ns, values)."""
-        inst, _, var = spec.lstrip("/").partition(".")
-        topic = self.topic(inst)
-        if var not in topic.fields:
-            raise UserError(f"{self.path}: topic /{inst} has no field {var!r} "
-                            f"(fields: {', '.join(topic.fields)})")
-        return topic.times_ns, topic.fields[var]
+        """A signal (``instance.variable``, see ``signal_names``) -> (times_ns, values)."""
+        where = signal_names.split(spec, self.topics)
+        if where is None:
+            inst = spec.lstrip("/").partition(".")[0]
+            self.topic(inst)  # no such topic: says so
+            raise UserError(f"{self.path}: no signal {spec!r} (topics: {', '.join(self.topics)})")
+        topic = self.topics[where[0]]
+        return topic.times_ns, field_values(topic, where[1], self.path)
+
+
+def status(metadata: dict[str, dict[str, str]], finished: bool) -> str:
+    """A log's status: its ``frictwin.result`` status, else whether the writer finished."""
+    if layout.RESULT_METADATA in metadata:
+        return metadata[layout.RESULT_METADATA].get("status", "unknown")
+    return "unknown (a finished log without frictwin.result)" if finished else "incomplete (the writer did not finish)"
+
+
+def unreadable(topic: str, encoding: str, path: Path) -> UserError:
+    return UserError(f"{path}: topic {topic} has message encoding {encoding!r}, which frictwin cannot read "
+                     f"(it reads {READABLE_ENCODING})")
+
+
+def field_values(topic: Topic, name: str, path: Path) -> np.ndarray:
+    """A field's column, or one element of an array field (``x[2]``, 1-based)."""
+    if not topic.readable:
+        raise unreadable(topic.name, topic.encoding, path)
+    if name in topic.fields:
+        return topic.fields[name]
+    parts = signal_names.element(name)
+    spec = topic.specs.get(parts[0]) if parts else None
+    if spec is not None and spec.kind == "array":
+        flat = signal_names.flat_index(parts[1], spec.shape)
+        if flat is None:
+            raise UserError(f"{path}: {name} is out of range: {topic.name} field {spec.name!r} has shape "
+                            f"{'x'.join(map(str, spec.shape))}")
+        return topic.fields[spec.name][:, flat]
+    raise UserError(f"{path}: topic {topic.name} has no field {name!r} (fields: {', '.join(topic.fields)})")
+
+
+def topic_names(channels: dict[int, Channel]) -> dict[int, str]:
+    """A topic name per channel; a topic that several channels share gets ``#<id>`` after the first."""
+    names, seen = {}, set()
+    for cid, channel in channels.items():
+        names[cid] = channel.topic if channel.topic not in seen else f"{channel.topic}#{cid}"
+        seen.add(channel.topic)
+    return names
+
+
+class ChannelDecoder:
+    """One channel's messages into typed columns, block after block (the fields are fixed by
+    the schema and the first messages; problems are kept in ``problems``)."""
+
+    def __init__(self, topic: str, channel: Channel, schema: Schema | None) -> None:
+        self.topic, self.encoding = topic, channel.message_encoding
+        self.schema: dict = {}
+        self.problems: dict[str, Problem] = {}
+        if schema is not None and schema.encoding == layout.SCHEMA_ENCODING:
+            try:
+                self.schema = json.loads(schema.data)
+            except ValueError:
+                self.problems["schema"] = Problem(f"{topic}: its jsonschema is not JSON; fields taken from the data")
+        self.declared = payloads.specs_from_schema(self.schema) if isinstance(self.schema, dict) else {}
+        self.specs: dict[str, FieldSpec] | None = None
+        self.top: set[str] = set()
+
+    @property
+    def readable(self) -> bool:
+        return self.encoding == READABLE_ENCODING
+
+    def fields(self) -> dict[str, FieldSpec]:
+        return self.specs if self.specs is not None else {
+            n: s if s.kind else FieldSpec(n, s.path, "number") for n, s in self.declared.items()}
+
+    def _note(self, key: str, text: str, at: int | None) -> None:
+        if key not in self.problems:
+            self.problems[key] = Problem(text, at, at)
+
+    def decode(self, times: np.ndarray, data: list[bytes]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """(times, columns) of a block's messages; messages that are not JSON objects are left out."""
+        if not self.readable or not len(times):
+            return times, {}
+        rows, bad = payloads.parse_rows(data)
+        if bad:
+            self._note("json", f"{self.topic}: messages that are not JSON objects are left out (the first at "
+                               f"t={seconds(int(times[bad[0]]))} s)", int(times[bad[0]]))
+            times = np.delete(times, bad)
+        if self.specs is None and rows:
+            self.specs = payloads.infer_specs(rows, self.declared)
+            self.top = {s.path[0] for s in self.specs.values()} | {"t"}
+        elif rows:
+            extra = set().union(*rows) - self.top
+            if extra:
+                self._note("extra", f"{self.topic}: fields {', '.join(sorted(extra))} appear only after "
+                                    f"t={seconds(int(times[0]))} s and are left out", int(times[0]))
+        cols, misfits = payloads.columns(rows, self.fields())
+        for name in misfits:
+            self._note(f"misfit {name}", f"{self.topic}: values of {name!r} that are not "
+                                         f"{self.fields()[name].kind} read as NaN or None", int(times[0]))
+        return times, cols
+
+    def empty(self) -> dict[str, np.ndarray]:
+        out = {}
+        for name, spec in self.fields().items():
+            dtype = _EMPTY.get(spec.element if spec.kind == "array" else spec.kind, object)
+            out[name] = np.empty((0, spec.count) if spec.kind == "array" else 0, dtype=dtype)
+        return out
+
+
+def decoders(source: LogSource) -> dict[int, ChannelDecoder]:
+    names = topic_names(source.channels)
+    return {cid: ChannelDecoder(names[cid], ch, source.schemas.get(ch.schema_id))
+            for cid, ch in source.channels.items()}
 
 
 def read_log(path: Path, topics: list[str] | None = None) -> Log:
     """Every message of every (or the given) topic as arrays; UserError if unreadable."""
     path = Path(path)
-    if not path.exists():
-        raise UserError(f"{path}: no such log file")
-    data = path.read_bytes()
-    if not data.startswith(MAGIC):
-        raise UserError(f"{path}: not an MCAP file")
-    records = _Records(None if topics is None else {layout.topic(t) for t in topics})
-    problem = _scan(data, records)
-    if not records.channels and problem:
-        raise UserError(f"{path}: not a readable MCAP log ({problem})")
-    return Log(path, records.topics(), records.metadata, records.attachments, records.finished, problem)
-
-
-class _Records:
-    """What a log's records say, gathered in file order: channels, schemas, the wanted topics'
-    messages, metadata, attachments, and whether the footer came."""
-
-    def __init__(self, wanted: set[str] | None) -> None:
-        self.wanted = wanted  # topics to keep the messages of (None: all)
-        self.channels: dict[int, Channel] = {}
-        self.schemas: dict[int, Schema] = {}
-        self.payloads: dict[int, list[bytes]] = {}
-        self.stamps: dict[int, list[int]] = {}
-        self.metadata: dict[str, dict[str, str]] = {}
-        self.attachments: list[Attachment] = []
-        self.finished = False
-
-    def message(self, cid: int, log_time: int, data: bytes) -> None:
-        if cid in self.payloads:
-            self.payloads[cid].append(data)
-            self.stamps[cid].append(log_time)
-
-    def add(self, record) -> None:
-        if isinstance(record, Channel) and record.id not in self.channels:
-            self.channels[record.id] = record
-            if self.wanted is None or record.topic in self.wanted:
-                self.payloads[record.id], self.stamps[record.id] = [], []
-        elif isinstance(record, Schema):
-            self.schemas.setdefault(record.id, record)
-        elif isinstance(record, Metadata):
-            self.metadata[record.name] = dict(record.metadata)
-        elif isinstance(record, Attachment):
-            self.attachments.append(record)
-        elif isinstance(record, Message):
-            self.message(record.channel_id, record.log_time, record.data)
-        elif isinstance(record, Footer):
-            self.finished = True
-
-    def topics(self) -> dict[str, Topic]:
-        """The kept messages decoded, one Topic per channel: a field per schema property."""
-        result: dict[str, Topic] = {}
-        for cid, data in self.payloads.items():
-            channel = self.channels[cid]
-            schema = json.loads(self.schemas[channel.schema_id].data) if channel.schema_id in self.schemas else {}
-            names = list(schema.get("properties", {})) or (list(json.loads(data[0])) if data else [])
-            rows = json.loads(b"[" + b",".join(data) + b"]") if data else []
-            fields = {n: np.array([r.get(n, math.nan) for r in rows], dtype=float) for n in names if n != "t"}
-            result[channel.topic] = Topic(channel.topic, np.array(self.stamps[cid], dtype=np.int64), fields, schema)
-        return result
-
-
-def _scan(data: bytes, records: _Records) -> str:
-    """Hand the records after the magic to ``records`` up to the footer; why the scan stopped
-    early ("" when it did not)."""
-    pos, end = len(MAGIC), len(data)
-    try:
-        while pos + 9 <= end and not records.finished:
-            opcode, length = data[pos], int.from_bytes(data[pos + 1:pos + 9], "little")
-            if pos + 9 + length > end:
-                return f"the file ends inside a record at byte {pos}"
-            if opcode == Opcode.CHUNK:
-                for record in _chunk_records(data, pos + 9, records.message):
-                    records.add(record)
-            elif opcode not in _SKIPPED:
-                records.add(_record(data[pos:pos + 9 + length]))
-            pos += 9 + length
-    except Exception as exc:  # corrupt content: keep what was read
-        return f"{type(exc).__name__}: {exc}"
-    return ""
-
-
-def _record(data: bytes):
-    """One record (opcode, length, body) parsed by mcap."""
-    return next(iter(StreamReader(BytesIO(data), skip_magic=True).records))
-
-
-def _decompress(compression: str, body: bytes, size: int) -> bytes:
-    if compression == "zstd":
-        return zstandard.ZstdDecompressor().decompress(body, max_output_size=size)
-    if compression == "lz4":
-        import lz4.frame
-
-        return lz4.frame.decompress(body)
-    if compression == "":
-        return body
-    raise ValueError(f"unsupported chunk compression {compression!r}")
-
-
-def _chunk_records(data: bytes, at: int, message) -> list:
-    """Messages of the chunk record whose body starts at ``at`` go to ``message(channel,
-    log_time, data)``, parsed in bulk (mcap's reader builds objects per message and per index
-    entry); schemas and channels inside the chunk are returned."""
-    start, stop, size, crc = _CHUNK_HEAD.unpack_from(data, at)
-    n = int.from_bytes(data[at + 28:at + 32], "little")
-    compression = data[at + 32:at + 32 + n].decode()
-    count = int.from_bytes(data[at + 32 + n:at + 40 + n], "little")
-    raw = _decompress(compression, data[at + 40 + n:at + 40 + n + count], size)
-    if crc and zlib.crc32(raw) != crc:
-        raise ValueError(f"chunk CRC mismatch at byte {at - 9}")
-    others, pos, end = [], 0, len(raw)
-    unpack = _MESSAGE_HEAD.unpack_from
-    while pos < end:
-        opcode, length = raw[pos], int.from_bytes(raw[pos + 1:pos + 9], "little")
-        if opcode == Opcode.MESSAGE:
-            cid, _, log_time, _ = unpack(raw, pos + 9)
-            message(cid, log_time, raw[pos + 31:pos + 9 + length])
-        else:
-            others.append(_record(raw[pos:pos + 9 + length]))
-        pos += 9 + length
-    return others
+    wanted = None if topics is None else {layout.topic(t) for t in topics}
+    with LogSource(path) as source:
+        ids = None
+        if wanted is not None and source.indexed:
+            ids = {cid for cid, ch in source.channels.items() if ch.topic in wanted}
+        pieces: dict[int, tuple[list, dict[str, list]]] = {}
+        decs: dict[int, ChannelDecoder] = decoders(source)
+        for block in source.blocks(ids):
+            for cid, (times, data) in block.messages.items():
+                if cid not in decs:
+                    decs.update({k: v for k, v in decoders(source).items() if k not in decs})
+                if wanted is not None and source.channels[cid].topic not in wanted:
+                    continue
+                times, cols = decs[cid].decode(times, data)
+                stamps, fields = pieces.setdefault(cid, ([], {}))
+                stamps.append(times)
+                for name, col in cols.items():
+                    fields.setdefault(name, []).append(col)
+        if not source.channels and source.problems:
+            raise UserError(f"{path}: not a readable MCAP log ({source.problems[-1].text})")
+        result = {}
+        for cid, dec in decs.items():
+            if wanted is not None and source.channels[cid].topic not in wanted:
+                continue
+            stamps, fields = pieces.get(cid, ([], {}))
+            columns = {n: payloads.concat(fields[n]) if n in fields else None for n in dec.fields()}
+            empty = dec.empty()
+            columns = {n: c if c is not None else empty[n] for n, c in columns.items()} if stamps else empty
+            times = np.concatenate(stamps) if stamps else np.empty(0, np.int64)
+            result[dec.topic] = Topic(dec.topic, times, columns if dec.readable else {}, dec.schema, dec.fields(),
+                                      dec.encoding)
+        problems = source.problems + [p for d in decs.values() for p in d.problems.values()]
+        return Log(path, result, source.metadata, source.attachments(), source.finished,
+                   "; ".join(p.text for p in problems), problems)
