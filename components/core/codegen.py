@@ -297,10 +297,8 @@ class Generated:
     def _c_row(self, v: Variable) -> str:
         """The FwVariable of a variable: name, kind, type, range of what may be set, String start."""
         fields = [f'.name = "{v.name}"', f".kind = FW_KIND_{self.kind(v).name}", f".type = FW_TYPE_{v.type.name}"]
-        low, high = (0, 1) if v.type is VariableType.BOOLEAN else (v.min, v.max)
-        if low is not None or high is not None:
-            low, high = (-math.inf if low is None else low), (math.inf if high is None else high)
-            fields += [".bounded = 1", f".min = {_c_number(low)}", f".max = {_c_number(high)}"]
+        if v.bounds:
+            fields += [".bounded = 1", f".min = {_c_number(v.bounds[0])}", f".max = {_c_number(v.bounds[1])}"]
         if v.type is VariableType.STRING and v.start is not None:
             fields.append(f".text_start = {_c_string(v.start)}")
         return f"    [VR_{_c_id(v.name)}] = {{{', '.join(fields)}}},"

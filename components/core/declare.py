@@ -68,6 +68,15 @@ class Variable:
         return self.type in (VariableType.INTEGER, VariableType.ENUMERATION)
 
     @property
+    def bounds(self) -> tuple[float, float] | None:
+        """[low, high] of what an importer may set (Boolean: [0, 1]); None if unbounded."""
+        if self.type is VariableType.BOOLEAN:
+            return (0.0, 1.0)
+        if self.min is None and self.max is None:
+            return None
+        return (-math.inf if self.min is None else self.min, math.inf if self.max is None else self.max)
+
+    @property
     def is_state(self) -> bool:
         return self.initial is not None
 

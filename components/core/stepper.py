@@ -75,15 +75,6 @@ def _number(value: float, integer: bool) -> float | None:
     return None if integer and (isinstance(value, bool) or not number.is_integer()) else number
 
 
-def _range(var: Variable) -> tuple[float, float] | None:
-    """What an importer may set (and an Integer output must stay in), as in the C table."""
-    if var.type is VariableType.BOOLEAN:
-        return (0.0, 1.0)
-    if var.min is None and var.max is None:
-        return None
-    return (-math.inf if var.min is None else var.min, math.inf if var.max is None else var.max)
-
-
 def _next_proposal(err: float, hh: float, hp: float, last: bool) -> float:
     """The step size to try next after an accepted step of ``hh`` (``hp`` was proposed)."""
     fac = 0.9 * math.pow(err, -0.2) if err > 0.0 else 5.0
@@ -111,7 +102,7 @@ class Stepper:
         self.vr = {v.name: v.vr for v in component.variables}
         kinds = [self.gen.kind(v) for v in component.variables]
         self._settable = [settable_in(kind) for kind in kinds]
-        self._ranges = [_range(v) for v in component.variables]
+        self._ranges = [v.bounds for v in component.variables]
         numeric = [v for v in component.variables if v.type.numeric]
         self._checked_inputs = [v.vr for v in numeric if kinds[v.vr].set_by_importer]
         self._checked_outputs = [v.vr for v in numeric if kinds[v.vr] in (VariableKind.OUTPUT, VariableKind.LOCAL)]
