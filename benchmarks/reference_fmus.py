@@ -169,11 +169,14 @@ def relative(ours, theirs) -> float:
 
 
 def against_fmpy(run: Run, result, topic: str = "/m") -> dict[str, float]:
-    """Per recorded output that fmpy records too: the relative difference (rows aligned by time)."""
-    times = run.times_ns[topic] / 1e9
-    if len(result) != len(times) or not np.allclose(result["time"], times, rtol=0, atol=1e-9):
+    """Per recorded output that fmpy records too: the relative difference, rows aligned by time
+    (fmpy's model exchange results repeat an event's time: the right limit, the later row, is kept)."""
+    ours = run.times_ns[topic]
+    rows = {round(t * 1e9): i for i, t in enumerate(result["time"])}  # later rows win
+    index = [rows.get(int(t)) for t in ours]
+    if None in index or not np.allclose(result["time"][index], ours / 1e9, rtol=0, atol=1e-9):
         return {"(time points)": math.inf}
-    return {name: relative(run.values(name, topic), result[name].tolist())
+    return {name: relative(run.values(name, topic), result[name][index].tolist())
             for name in result.dtype.names if name != "time" and name in run.messages[topic][0]}
 
 
@@ -216,7 +219,8 @@ def measure(model: str, fmi: int, interface: str, directory: Path, root: Path = 
     run = frictwin_run(scenario(path, stop, interface, tolerance), directory)
     if run.returncode != 0 or not run.messages:
         lines = run.stderr.strip().splitlines()
-        return Row(model, fmi, interface, f"refused: {lines[-1] if lines else run.returncode}")
+        why = lines[-1].split(f"{path}: ")[-1] if lines else f"exit code {run.returncode}"
+        return Row(model, fmi, interface, f"refused: {why}")
     row = Row(model, fmi, interface, run.status)
     try:
         row.fmpy = max(against_fmpy(run, fmpy_run(path, stop, interface)).values(), default=0.0)
