@@ -2,7 +2,8 @@
 heatmap per arm for a 2-D grid.
 
 A curve is the median over the seeds and the other names, the shaded band the 10–90 % range;
-the last panel counts the runs that did not complete. Heatmap cells are medians over seeds; a
+the last panel counts the runs that did not complete (a sampled name is binned, see
+``summary``). Heatmap cells are medians over seeds; a
 cell with a run that did not complete is marked ×, one with no completed run is grey.
 """
 
@@ -55,13 +56,13 @@ def against(sweep: Sweep, rows: list[dict], name: str, directory: Path) -> Path:
     for k, arm in enumerate(swept):
         colour = COLOURS[k % len(COLOURS)]
         for ax, metric in zip(flat, sweep.metrics, strict=False):
-            c = curve(arms[arm.name], name, metric)
+            c = curve(arms[arm.name], name, metric, name not in arm.grid)
             if c is None or not np.isfinite(c.median).any():
                 continue
             all_x += list(c.x)
             ax.plot(c.x, c.median, "o-", color=colour, ms=3, lw=1.2, label=arm.label)
             ax.fill_between(c.x, c.low, c.high, color=colour, alpha=0.18, lw=0)
-        c = curve(arms[arm.name], name, sweep.metrics[0])
+        c = curve(arms[arm.name], name, sweep.metrics[0], name not in arm.grid)
         if c is not None:
             flat[n - 1].plot(c.x, 100 * c.failed / np.maximum(c.runs, 1), "s-", color=colour, ms=3, label=arm.label)
     for ax, metric in zip(flat, [*sweep.metrics, None], strict=False):

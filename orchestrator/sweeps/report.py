@@ -82,7 +82,7 @@ def _design(sweep: Sweep) -> list[str]:
 
 def _medians(arm: Arm, rows: list[dict], name: str, metrics: list[str]) -> list[str]:
     """A table of the medians at each value (or bin) of ``name`` for one arm."""
-    curves = {m: curve(rows, name, m) for m in metrics}
+    curves = {m: curve(rows, name, m, name not in arm.grid) for m in metrics}
     first = next((c for c in curves.values() if c is not None), None)
     if first is None:
         return []

@@ -2,9 +2,9 @@
 arm, as the median and the 10–90 % band over the seeds and the other names.
 
 Only completed runs enter the statistics (a diverged run's metrics describe the part before it
-diverged); how many runs at each value did not complete is counted separately. A name with
-many distinct values (a sampled one) is grouped into equal-count bins, each shown at its
-median value.
+diverged); how many runs at each value did not complete is counted separately. A sampled name
+(one value per run) is grouped into equal-count bins, each shown at its median value; a grid
+name shows every value.
 """
 
 from __future__ import annotations
@@ -15,8 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 COMPLETED = "completed"
-MAX_LEVELS = 12  # distinct values shown one by one; more are binned
-BINS = 8
+BINS = 8  # of a sampled name
 
 
 @dataclass
@@ -37,23 +36,24 @@ def finite(values) -> np.ndarray:
     return a[np.isfinite(a)]
 
 
-def groups(x: np.ndarray) -> tuple[list[np.ndarray], np.ndarray, bool]:
+def groups(x: np.ndarray, sampled: bool) -> tuple[list[np.ndarray], np.ndarray, bool]:
     """(index arrays, the x of each group, binned?) for the values x."""
     levels = np.unique(x)
-    if len(levels) <= MAX_LEVELS:
+    if not sampled or len(levels) <= BINS:
         return [np.flatnonzero(x == v) for v in levels], levels, False
     order = np.argsort(x, kind="stable")
     parts = [p for p in np.array_split(order, BINS) if len(p)]
     return parts, np.array([float(np.median(x[p])) for p in parts]), True
 
 
-def curve(rows: list[dict], name: str, metric: str) -> Curve | None:
-    """The median and 10–90 % band of ``metric`` against ``name`` over ``rows`` (one arm's)."""
+def curve(rows: list[dict], name: str, metric: str, sampled: bool = False) -> Curve | None:
+    """The median and 10–90 % band of ``metric`` against ``name`` over ``rows`` (one arm's);
+    ``sampled``: the name is sampled, not on a grid (its values are binned)."""
     rows = [r for r in rows if r.get(name) is not None]
     if not rows:
         return None
     x = np.array([r[name] for r in rows], dtype=float)
-    parts, xs, binned = groups(x)
+    parts, xs, binned = groups(x, sampled)
     med, low, high, runs, failed = [], [], [], [], []
     for idx in parts:
         values = finite(rows[i].get(metric) for i in idx if rows[i]["status"] == COMPLETED)
