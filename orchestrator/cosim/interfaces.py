@@ -36,6 +36,11 @@ class Result:
     def completed(self) -> bool:
         return self.status == RunStatus.COMPLETED
 
+    @property
+    def ended_well(self) -> bool:
+        """Reached its stop time, or stopped where an FMU asked to (exit code 0)."""
+        return self.status.exit_code == 0
+
 
 @dataclass
 class RunInfo:
