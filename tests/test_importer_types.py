@@ -268,3 +268,58 @@ def test_the_tolerance_reaches_a_co_simulation_fmu(tmp_path):
         by_hand.append(plant.get("x1"))
     assert runs[1e-4].values("x1") == by_hand
     assert runs[None].values("x1") != by_hand
+
+
+def test_declared_integer_boolean_and_string_outputs_through_the_master(tmp_path, monkeypatch):
+    """The declaration of tests/test_declared_types.py (no shipped model has these types) as an FMI
+    2.0 FMU driving an FMI 3.0 FMU and its Python implementation: Int32, Boolean, String and
+    Float64 outputs into inputs, every output recorded with its JSON type, the values computed here."""
+    import components
+    from components.core.fmu_build import build_all
+    from components.core.fmu_build import fmu_path as built
+    from orchestrator import run_scenario
+    from orchestrator.cosim import scenario as sc
+    from tests.test_declared_types import NAME, declaration
+
+    build_all(tmp_path, components=[declaration()])
+    monkeypatch.setattr(components, "load", lambda name: declaration())
+    links = [("x_floor", "n"), ("above", "enable"), ("echo", "word"), ("gated", "x")]
+    s = sc.from_dict({
+        "stop_time": 0.01,
+        "connections": [f"a.{o} -> {t}.{i}" for o, i in links for t in ("b", "c")],
+        "instances": {"a": {"fmu": str(built(tmp_path, NAME, 2)),
+                            "parameters": {"x": 0.7, "n": 5, "enable": True, "word": "hi"}},
+                      "b": {"fmu": str(built(tmp_path, NAME, 3)), "parameters": {"threshold": 0.9}},
+                      "c": {"model": NAME, "implementation": "python", "parameters": {"threshold": 0.9}}}})
+    result = run_scenario(s, tmp_path / "typed.mcap")
+    assert result.completed, result.message
+    from benchmarks.reference_fmus import Run, read_mcap
+
+    run = read_mcap(tmp_path / "typed.mcap", Run(0, "", ""))
+    a = {"x_floor": 2, "combined": 8, "above": True, "both": True, "gated": 0.7, "echo": "frictwin",
+         "status": "above"}
+    b = {"x_floor": 2, "combined": 5, "above": False, "both": False, "gated": 0.7, "echo": "frictwin",
+         "status": "frictwin"}  # not above, enabled: the word, which is a's label
+    for topic, want in (("/a", a), ("/b", b), ("/c", b)):
+        props = run.schemas[topic]["properties"]
+        assert [props[k]["type"] for k in ("x_floor", "above", "gated", "echo")] == [
+            "integer", "boolean", "number", "string"]
+        for k, v in want.items():
+            assert all(m[k] == v and type(m[k]) is type(v) for m in run.messages[topic]), (topic, k)
+        assert [m["half_steps"] for m in run.messages[topic]] == [k // 2 for k in range(11)]
+
+
+def test_arrays_of_the_same_shape_connect_element_by_element(tmp_path):
+    """StateSpace a's output y (Float64[3]) drives b's input u (Float64[3]): in each sample b.u is
+    a.y (ordered coupling), and b's state follows its Euler recursion with that input."""
+    ss = fmu_path("StateSpace", 3)
+    text = (f'stop_time = 0.5\nconnections = ["a.y -> b.u"]\n[instances.a]\nfmu = {json.dumps(str(ss))}\n'
+            f'[instances.b]\nfmu = {json.dumps(str(ss))}\n[record]\na = ["y"]\nb = ["u", "x"]\n')
+    run = frictwin_run(text, tmp_path)
+    assert run.returncode == 0 and run.status == "completed", run.stderr
+    y, u, x = (np.array(run.values(n, t)) for n, t in (("y", "/a"), ("u", "/b"), ("x", "/b")))
+    assert y.shape == u.shape == x.shape == (501, 3) and np.array_equal(u, y)
+    expected = np.zeros(3)  # A = B = I: x' = x + u, one Euler step of 1 ms per communication step
+    for k in range(500):
+        expected = expected + 1e-3 * (expected + u[k])
+        assert np.allclose(x[k + 1], expected, rtol=1e-12, atol=0), k

@@ -19,6 +19,10 @@ def _type(variable) -> str:
     return "Int32" if getattr(variable, "integer", False) else "Float64"
 
 
+def _text(value) -> str:
+    return value.decode(errors="replace") if isinstance(value, bytes) else "" if value is None else value
+
+
 class PythonSlave(Slave):
     """The stepper holds every value in one Python list; typed values pass as Python values."""
 
@@ -84,7 +88,10 @@ class PythonSlave(Slave):
         return self.getter(names, buf.array)
 
     def typed_setter(self, vtype, names, buf):
-        return self.setter(names, buf.array)
+        if vtype != "String":
+            return self.setter(names, buf.array)
+        vrs, values = [self.variables[n].vr for n in names], buf.array
+        return self._guard, (lambda: self.stepper_.set_values(vrs, [_text(v) for v in values]),)
 
     def stepper(self, t, h):
         do_step = self.stepper_.do_step
