@@ -20,11 +20,15 @@ import base64
 import ctypes
 import json
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from orchestrator.cosim.status import LAST_SUCCESS
 from orchestrator.cosim.variables import TYPES, VarInfo
+
+if TYPE_CHECKING:
+    from orchestrator.cosim.slave_base import Slave
 
 _MASK = 0xFFFFFFFF
 
@@ -140,7 +144,8 @@ def _elements(variables: list[VarInfo], slots: list[int]) -> list[int]:
     return out
 
 
-def reader(slave, vtype: str, names: list[str], slots: list[int], bus, objects: ObjectTable):
+def reader(slave: Slave, vtype: str, names: list[str], slots: list[int], bus: ctypes.Array,
+           objects: ObjectTable) -> tuple[Callable[[], int], tuple]:
     """(f, ()) of a typed get: the slave's getter, then every element encoded into the bus."""
     variables = [slave.variables[n] for n in names]
     elements = _elements(variables, slots)
@@ -158,7 +163,8 @@ def reader(slave, vtype: str, names: list[str], slots: list[int], bus, objects: 
     return get, ()
 
 
-def writer(slave, vtype: str, names: list[str], slots: list[int], bus, objects: ObjectTable):
+def writer(slave: Slave, vtype: str, names: list[str], slots: list[int], bus: ctypes.Array,
+           objects: ObjectTable) -> tuple[Callable[[], int], tuple]:
     """(f, ()) of a typed set: every element decoded from the bus, then the slave's setter."""
     variables = [slave.variables[n] for n in names]
     elements = _elements(variables, slots)
