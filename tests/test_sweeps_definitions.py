@@ -120,7 +120,7 @@ def test_options_are_checked(tmp_path, capsys):
     assert "a cluster given by --scheduler has its own workers" in capsys.readouterr().err
     out = tmp_path / "out"
     out.mkdir()
-    (out / "results.csv").write_text("run\n")
+    (out / "results.csv").write_text("run\nii-x-s1\n")
     assert cli.main(["sweep", str(path), "-o", str(out), "--workers", "1"]) == 2
     assert "holds the results of an earlier sweep; --resume continues it" in capsys.readouterr().err
 

@@ -16,12 +16,19 @@ import sys
 import time
 from collections import Counter
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
 from orchestrator.errors import UserError
 from orchestrator.paths import ROOT
 from orchestrator.sweeps.definitions import Sweep, names, read_sweep
+
+if TYPE_CHECKING:
+    from orchestrator.sweeps.points import Point
+    from orchestrator.sweeps.results import Results
+    from orchestrator.sweeps.worker import Outcome
 
 LOGS = ("none", "failed", "all")  # --logs: which runs' MCAP logs DIR/logs/ keeps
 
@@ -97,10 +104,12 @@ def command(args: argparse.Namespace) -> int:
     return 1 if tally["lost"] or statuses.get("error") else 0
 
 
-def _run(sweep: Sweep, todo: list, results, tally: Counter, out: Path, args, workers: int, execution) -> None:
+def _run(sweep: Sweep, todo: list[Point], results: Results, tally: Counter, out: Path, args: argparse.Namespace,
+         workers: int, execution: ModuleType) -> None:
     """The points on the cluster, each row added as its run ends, with a progress bar."""
     from orchestrator.sweeps.points import scenario_for
     from orchestrator.sweeps.worker import Scoring
+
     scoring = {name: Scoring(arm.window, arm.excitation_window, tuple(sweep.metrics), args.logs)
                for name, arm in sweep.arms.items()}
     shipment = execution.Shipment([m.scenario for m in sweep.probes.values()])
@@ -108,10 +117,10 @@ def _run(sweep: Sweep, todo: list, results, tally: Counter, out: Path, args, wor
     bar = tqdm(total=len(todo), desc=sweep.name, unit="run", disable=None, leave=False, smoothing=0.05,
                bar_format="{l_bar}{bar}| {n}/{total} runs [{elapsed}<{remaining}, {rate_fmt}]{postfix}")
 
-    def done(point, outcome, error: str) -> None:
+    def done(point: Point, outcome: Outcome | None, error: str) -> None:
         if outcome is None:
             tally["lost"] += 1
-            print(f"frictwin: {point.run}: not run: {error}", file=sys.stderr)
+            tqdm.write(f"frictwin: {point.run}: not run: {error}", file=sys.stderr)
         else:
             results.add(outcome.row)
             tally[outcome.row["status"]] += 1

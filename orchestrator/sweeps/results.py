@@ -53,7 +53,7 @@ class Results:
         self.types = types
         self.rows: dict[str, dict] = {}
         self.dropped = 0  # lines of an earlier run that could not be read (a crash cut the last one)
-        if self.csv_path.exists():
+        if self.csv_path.exists() and (resume or _has_rows(self.csv_path)):
             if not resume:
                 raise UserError(f"{self.csv_path}: holds the results of an earlier sweep; --resume continues it "
                                 f"(or give another -o, or remove the folder)")
@@ -123,6 +123,12 @@ class Results:
         self._write_csv(rows)
         self.write_parquet(rows)
         return rows
+
+
+def _has_rows(path: Path) -> bool:
+    """More than a header line (a sweep that stopped before its first run left only that)."""
+    with open(path) as f:
+        return sum(1 for line in f if line.strip()) > 1
 
 
 def _typed(value, kind: str):
