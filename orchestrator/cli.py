@@ -124,7 +124,8 @@ def _run(args: argparse.Namespace) -> int:
 def _compare(args: argparse.Namespace) -> int:
     from orchestrator.logs import compare as cmp
 
-    result = cmp.compare(Path(args.a), Path(args.b), args.signals, rtol=args.rtol, atol=args.atol)
+    result = cmp.compare(Path(args.a), Path(args.b), args.signals, rtol=args.rtol, atol=args.atol, window=args.window,
+                         common=args.common)
     print(cmp.table(result))
     if args.plot:
         cmp.plot_files(Path(args.a), Path(args.b), result, Path(args.plot))
@@ -206,6 +207,10 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--rtol", type=float, default=1e-9,
                    help="tolerance relative to each signal's largest magnitude (default 1e-9)")
     c.add_argument("--atol", type=float, default=1e-12, help="absolute tolerance (default 1e-12)")
+    c.add_argument("--window", type=float, nargs=2, metavar=("START", "END"),
+                   help="compare (and check coverage of) the samples from START to END seconds only")
+    c.add_argument("--common", action="store_true",
+                   help="compare only the signals both logs have (the others are listed, not failed)")
     c.add_argument("--plot", metavar="FILE.png", help="write an overlay plot")
     c.set_defaults(func=_compare)
 

@@ -143,8 +143,13 @@ class TopicJoin:
     buffers: tuple[list, list] = field(default_factory=lambda: ([], []))
     lacks: tuple[Gap, Gap] = field(default_factory=lambda: (Gap(), Gap()))  # samples A lacks, B lacks
     fields: tuple[dict, dict] = field(default_factory=lambda: ({}, {}))  # per side: signal -> accessor
+    window: tuple[int, int] | None = None  # compare only samples with log times in [start, end] ns
 
     def add(self, side: int, times: np.ndarray, columns: dict[str, np.ndarray], specs: dict[str, FieldSpec]) -> None:
+        if self.window is not None:
+            keep = (times >= self.window[0]) & (times <= self.window[1])
+            if not keep.all():
+                times, columns = times[keep], {n: c[keep] for n, c in columns.items()}
         if len(times):
             self.buffers[side].append((times, columns))
         if not self.fields[side]:

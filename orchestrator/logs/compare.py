@@ -73,6 +73,14 @@ class _Stats:
     scale: float = 0.0  # max |b| over finite values
 
 
+def check_window(window: tuple[float, float]) -> tuple[int, int]:
+    """[start, end] seconds, finite and ordered, as integer ns; UserError names --window."""
+    start, end = (float(w) for w in window)
+    if not (math.isfinite(start) and math.isfinite(end) and start <= end):
+        raise UserError(f"--window: expected START <= END in seconds, got {start!r} {end!r}")
+    return round(start * 1e9), round(end * 1e9)
+
+
 def _numeric(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
     """|x - y| with NaN == NaN and exact integers; and max |y| over its finite values."""
     if x.dtype.kind in "iu" and y.dtype.kind in "iu":
@@ -165,10 +173,14 @@ def _log_problems(sides: tuple[Side, Side]) -> list[str]:
 
 
 def compare(a: reader.Log | Path | str, b: reader.Log | Path | str, signals: list[str] | None = None,
-            rtol: float = 1e-9, atol: float = 1e-12) -> Comparison:
+            rtol: float = 1e-9, atol: float = 1e-12, window: tuple[float, float] | None = None,
+            common: bool = False) -> Comparison:
     """Per-signal differences of two logs (paths are streamed; ``Log`` objects are used as they
-    are); a signal passes when max |a-b| <= atol + rtol max |b| and neither log lacks a sample."""
+    are); a signal passes when max |a-b| <= atol + rtol max |b| and neither log lacks a sample
+    (of those in ``window``, [start, end] seconds, when given). A signal or topic only one log
+    has fails, unless ``common``: then it is listed in the notes, not compared."""
     rtol, atol = check_tolerance("rtol", rtol), check_tolerance("atol", atol)
+    span = None if window is None else check_window(window)
     sides = (Side(a), Side(b))
     try:
         encodings = [s.encodings() for s in sides]
@@ -180,15 +192,19 @@ def compare(a: reader.Log | Path | str, b: reader.Log | Path | str, signals: lis
         readable = {t: w for t, w in selection.items()
                     if all(e.get(t, reader.READABLE_ENCODING) == reader.READABLE_ENCODING for e in encodings)}
         collector = _Collector()
-        joins = {t: TopicJoin(t, w, collector) for t, w in readable.items()}
+        joins = {t: TopicJoin(t, w, collector, window=span) for t, w in readable.items()}
         align(sides, joins)
         diffs = _diffs(sides, joins, collector, topics, rtol, atol)
+        if common:
+            notes += [f"not compared: {d.signal} (only in {d.only_in})" for d in diffs if d.only_in]
+            diffs = [d for d in diffs if not d.only_in]
         if not diffs:
             why = f" ({'; '.join(notes)})" if notes else ""
             raise UserError(f"{sides[0].path} and {sides[1].path} have no signal frictwin can compare{why}")
         problems = _log_problems(sides)
-        problems += [f"{t}: only in {'A' if t in encodings[0] else 'B'}" for t in selection
-                     if t not in readable and sum(t in e for e in encodings) == 1]
+        single = [f"{t}: only in {'A' if t in encodings[0] else 'B'}" for t in selection
+                  if t not in readable and sum(t in e for e in encodings) == 1]
+        problems, notes = (problems, notes + single) if common else (problems + single, notes)
         return Comparison(diffs, problems, notes)
     finally:
         for side in sides:
