@@ -6,8 +6,8 @@ from components.core.declare import Component
 from components.core.functions import fsign
 
 COMPONENT = c = Component("SignalSource", "Open-loop input signal (test T1)")
-kind = c.parameter("kind", 0, "", "0: A sin(wt), 1: A sign(sin(wt)), 2: constant A", type="Integer",
-                   min=0, max=2)
+kind = c.parameter("kind", "sine", "", "Form of the signal", items={
+    "sine": "A sin(wt)", "square": "A sign(sin(wt))", "constant": "constant A"})
 A = c.parameter("A", 25.0, "", "Amplitude (unit of the driven input)")
 omega = c.parameter("omega", 5.0, "rad/s", "Angular frequency")
 

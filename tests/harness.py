@@ -67,21 +67,22 @@ class Fmu:
         self.slave.exitInitializationMode()
         return self
 
-    def _integer(self, name: str) -> bool:
-        return self.vars[name].type in ("Integer", "Int32")
+    def _accessors(self, name: str) -> tuple:
+        """(setter, getter, conversion) of the variable's FMI type; Enumeration is Integer in
+        FMI 2 and Int64 in FMI 3."""
+        kind = self.vars[name].type
+        if kind in ("Integer", "Int32", "Enumeration"):
+            suffix = "Integer" if self.fmi == 2 else ("Int64" if kind == "Enumeration" else "Int32")
+            return getattr(self.slave, f"set{suffix}"), getattr(self.slave, f"get{suffix}"), int
+        suffix = "Real" if self.fmi == 2 else "Float64"
+        return getattr(self.slave, f"set{suffix}"), getattr(self.slave, f"get{suffix}"), float
 
     def set(self, name: str, value: float) -> None:
-        vr = [self.vars[name].valueReference]
-        if self._integer(name):
-            (self.slave.setInteger if self.fmi == 2 else self.slave.setInt32)(vr, [int(value)])
-        else:
-            (self.slave.setReal if self.fmi == 2 else self.slave.setFloat64)(vr, [float(value)])
+        setter, _, convert = self._accessors(name)
+        setter([self.vars[name].valueReference], [convert(value)])
 
     def get(self, name: str) -> float:
-        vr = [self.vars[name].valueReference]
-        if self._integer(name):
-            return (self.slave.getInteger if self.fmi == 2 else self.slave.getInt32)(vr)[0]
-        return (self.slave.getReal if self.fmi == 2 else self.slave.getFloat64)(vr)[0]
+        return self._accessors(name)[1]([self.vars[name].valueReference])[0]
 
     def get_many(self, names: list[str]) -> list[float]:
         return [self.get(n) for n in names]

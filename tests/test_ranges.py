@@ -6,8 +6,9 @@ from __future__ import annotations
 import ctypes
 import math
 
+import numpy as np
 import pytest
-from fmpy import read_model_description
+from fmpy import read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 
 from components import all_components, stepper
@@ -55,14 +56,32 @@ def test_a_value_outside_the_declared_range_is_refused(model, name, value, bound
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
-def test_ranges_are_in_the_model_description(fmi):
+def test_ranges_and_enumerations_are_in_the_model_description(fmi):
     sensor = {v.name: v for v in read_model_description(fmu_file("Sensor", fmi)).modelVariables}
     assert (sensor["noise_variance"].min, sensor["quantum"].min, sensor["noise_variance"].max) == ("0.0", "0.0", None)
     assert (sensor["seed"].type, sensor["seed"].min, sensor["seed"].max) == (
         "Integer" if fmi == 2 else "Int32", "-2147483648", "2147483647")
-    for model, name in [("Reference", "form"), ("SignalSource", "kind")]:
-        variable = next(v for v in read_model_description(fmu_file(model, fmi)).modelVariables if v.name == name)
-        assert (variable.start, variable.min, variable.max) == ("0", "0", "2")
+    for model, name, items in [("Reference", "form", ["smooth", "printed", "rich"]),
+                               ("SignalSource", "kind", ["sine", "square", "constant"])]:
+        md = read_model_description(fmu_file(model, fmi))
+        variable = next(v for v in md.modelVariables if v.name == name)
+        assert (variable.type, variable.start, variable.min, variable.max) == ("Enumeration", "0", "0", "2")
+        assert [(i.name, int(i.value)) for i in variable.declaredType.items] == [(n, k) for k, n in enumerate(items)]
+        assert all(i.description for i in variable.declaredType.items)
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_an_enumeration_takes_its_own_fmi_call(fmi):
+    """fmpy sets an Enumeration with fmi2SetInteger / fmi3SetInt64; form 2 is A sin(wt)."""
+    result = simulate_fmu(str(fmu_file("Reference", fmi)), stop_time=1.0, output_interval=1e-3,
+                          start_values={"form": 2}, output=["xd"])
+    assert np.abs(result["xd"] - 0.3 * np.sin(7.0 * result["time"])).max() < 1e-15
+    f = Fmu("Reference", fmi, form=2)
+    assert f.get("form") == 2
+    if fmi == 3:
+        with pytest.raises(FMICallException):
+            f.slave.setInt32([f.vars["form"].valueReference], [1])
+        assert f.messages[-1].endswith("set: variable 'form' (vr 1) is of type Enumeration")
 
 
 def test_integers_beyond_32_bits_are_refused_by_the_stepper_and_wrap_in_an_importers_ctypes():
