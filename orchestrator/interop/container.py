@@ -91,7 +91,8 @@ def _container_variables(scenario: Scenario, components: dict, variables: dict) 
     mappings = {}
 
     def expose(name: str, inner, **kw) -> None:
-        outer = ModelVariable(name=f"{name}.{inner.name}", type=inner.type, variability=inner.variability,
+        kind = "Integer" if inner.type == "Enumeration" else inner.type  # the container runtime's type names
+        outer = ModelVariable(name=f"{name}.{inner.name}", type=kind, variability=inner.variability,
                               description=inner.description, unit=inner.unit, **kw)
         container_vars.append(outer)
         mappings[outer] = [(components[name], inner)]
@@ -108,7 +109,7 @@ def _container_variables(scenario: Scenario, components: dict, variables: dict) 
         for var, inner in variables[name].items():
             if inner.causality != "parameter" or (inner.variability != "tunable" and var not in inst.parameters):
                 continue
-            start = _number(inst.parameters.get(var, inner.start), inner.type == "Integer")
+            start = _number(inst.parameters.get(var, inner.start), inner.type in ("Integer", "Enumeration"))
             expose(name, inner, causality="parameter", initial="exact", start=start)
     return container_vars, mappings
 

@@ -22,7 +22,7 @@ SCHEMAS = Path(__file__).parent / "schemas"
 REAL, INTEGER = {"1.0": "Real", "2.0": "Float64"}, {"1.0": "Integer", "2.0": "Int32"}
 #: the value elements (and FMI variable types) read as real and as integer numbers
 REALS = {"Real", "Float64", "Float32"}
-INTEGERS = {"Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64"}
+INTEGERS = {"Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64", "Enumeration"}
 
 
 def q(ns: str, tag: str) -> str:
