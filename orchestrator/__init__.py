@@ -65,6 +65,34 @@ def read_log(path: str | Path, topics: list[str] | None = None) -> Log:
     return read(Path(path), topics)
 
 
+def _log_topic(path: Path, topic: str):
+    """One topic of an MCAP log for an input table (``cosim.tables``; cosim may not import logs);
+    UserError for a damaged log or a missing topic, naming the topics there are."""
+    from orchestrator.errors import UserError
+    from orchestrator.logs.layout import topic as topic_name
+    from orchestrator.logs.reader import read_log as read
+    from orchestrator.logs.source import LogSource
+
+    log = read(Path(path), [topic])
+    if log.problem:
+        raise UserError(f"{path}: {log.problem}")
+    name = topic_name(topic)
+    if name not in log.topics:
+        with LogSource(Path(path)) as source:
+            there = sorted({c.topic for c in source.channels.values()})
+        raise UserError(f"{path}: no topic {name} (topics: {', '.join(there) or 'none'})")
+    return log.topics[name]
+
+
+def _install_log_tables() -> None:
+    from orchestrator.cosim.table_sources import register_log_reader
+
+    register_log_reader(_log_topic)
+
+
+_install_log_tables()
+
+
 def compare_logs(a: str | Path | Log, b: str | Path | Log, signals: list[str] | None = None,
                  rtol: float = 1e-9, atol: float = 1e-12) -> list[SignalDiff]:
     """Signal-by-signal differences of two logs on their common times (``passed`` per signal)."""

@@ -4,6 +4,7 @@
 (clocks, Scheduled Execution) in one line naming the variable, and picks the interface:
 ``co-simulation`` when the FMU has it, else ``model-exchange`` (``instances.X.interface``
 chooses). Model Exchange FMUs become ``me_slave.ModelExchangeSlave`` when that module exists.
+``open_table`` makes an input table instance (``table = "file.csv"``) a ``TableSlave``.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from pathlib import Path
 
 from orchestrator.cosim.fmu import describe, major, refuse_unsupported
 from orchestrator.cosim.slaves import Fmi2Slave, Fmi3Slave, Slave
+from orchestrator.cosim.table_slave import TableSlave
 from orchestrator.errors import UserError
 
 CO_SIMULATION, MODEL_EXCHANGE = "co-simulation", "model-exchange"
@@ -54,3 +56,9 @@ def open_fmu(name: str, path: Path, where: str, fmi_version: int | None = None, 
                         f"available in this version)" if not has[CO_SIMULATION] else
                         f"instances.{name}.interface: Model Exchange import is not available in this version")
     return cls(name, path, md, tolerance)
+
+
+def open_table(inst, start_ns: int, step_ns: int, n_steps: int) -> TableSlave:
+    """A scenario's table instance sampled on the run's grid; UserError for a bad or short table."""
+    return TableSlave(inst.name, inst.table, f"instances.{inst.name}.table", start_ns=start_ns, step_ns=step_ns,
+                      n_steps=n_steps, topic=inst.topic, interpolation=inst.interpolation, types=inst.types)

@@ -21,6 +21,7 @@ from orchestrator.errors import UserError
 from orchestrator.paths import ROOT
 
 COUPLINGS = ("ordered", "jacobi")
+INTERPOLATIONS = ("linear", "hold")
 INTERFACES = ("co-simulation", "model-exchange")
 _CONNECTION = re.compile(r"^\s*([A-Za-z_]\w*)\.(\S+)\s*->\s*([A-Za-z_]\w*)\.(\S+)\s*$")
 
@@ -35,6 +36,10 @@ class Instance:
     parameters: dict[str, object] = field(default_factory=dict)  # TOML values: numbers, booleans, strings, lists
     interface: str | None = None  # None: co-simulation when the FMU has it, else model exchange
     tolerance: float | None = None  # passed to the FMU (CS) or the integrator (ME); None: theirs
+    table: Path | None = None  # an input table: a CSV file or an MCAP log (cosim.tables)
+    topic: str | None = None  # the log's topic whose fields a table's columns are
+    interpolation: str = "linear"  # a table's: "linear" or "hold"
+    types: dict[str, str] = field(default_factory=dict)  # a table's declared column types
 
 
 @dataclass
@@ -95,6 +100,7 @@ def load(path: Path) -> Scenario:
 _TOP = {"name", "description", "start_time", "stop_time", "step", "coupling", "seed", "fmi_version", "instances",
         "connections", "record"}
 _INSTANCE = {"model", "fmu", "implementation", "fmi_version", "parameters", "interface", "tolerance"}
+_TABLE = {"table", "topic", "interpolation", "types"}
 _TRANSFER = ("factor", "offset", "noise_variance", "quantum")
 
 
@@ -142,10 +148,13 @@ def _instance(name: str, spec, base: Path, default_fmi: int) -> Instance:
     if not re.fullmatch(r"[A-Za-z_]\w*", name):
         raise UserError(f"{where}: instance names must be identifiers")
     spec = table(spec, where)
+    if "table" in spec:
+        return _table_instance(name, spec, base, where)
     check_keys(spec, _INSTANCE, where)
     inst = Instance(name=name)
     if ("model" in spec) == ("fmu" in spec):
-        raise UserError(f"{where}: give exactly one of 'model' (a model name) or 'fmu' (a path)")
+        raise UserError(f"{where}: give exactly one of 'model' (a model name), 'fmu' (a path) or 'table' "
+                        f"(a CSV file or an MCAP log)")
     if "model" in spec:
         inst.model = string(spec, "model", where)
     else:
@@ -166,6 +175,27 @@ def _instance(name: str, spec, base: Path, default_fmi: int) -> Instance:
             raise UserError(f"{where}.interface: the Python implementation steps as co-simulation only")
     if "tolerance" in spec:
         inst.tolerance = positive(spec["tolerance"], f"{where}.tolerance", "a positive tolerance")
+    return inst
+
+
+def _table_instance(name: str, spec: dict, base: Path, where: str) -> Instance:
+    """An input table: ``table`` (a CSV file or an MCAP log, relative to the scenario file),
+    ``topic`` (a log's), ``interpolation``, ``types`` (column -> type name, checked on reading)."""
+    if "model" in spec or "fmu" in spec:
+        raise UserError(f"{where}: give exactly one of 'model' (a model name), 'fmu' (a path) or 'table' "
+                        f"(a CSV file or an MCAP log)")
+    check_keys(spec, _TABLE, where)
+    inst = Instance(name=name, table=(base / string(spec, "table", where)).resolve())
+    if "topic" in spec:
+        inst.topic = string(spec, "topic", where)
+    inst.interpolation = spec.get("interpolation", "linear")
+    if inst.interpolation not in INTERPOLATIONS:
+        raise UserError(f"{where}.interpolation: expected one of {', '.join(INTERPOLATIONS)}, "
+                        f"got {inst.interpolation!r}")
+    for key, value in table(spec.get("types", {}), f"{where}.types").items():
+        if not isinstance(value, str):
+            raise UserError(f"{where}.types.{key}: expected a type name (\"Int32\", \"Boolean\", ...), got {value!r}")
+        inst.types[key] = value
     return inst
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from orchestrator.cosim.loading import open_fmu
+from orchestrator.cosim.loading import open_fmu, open_table
 from orchestrator.cosim.scenario import Connection, Scenario
 from orchestrator.cosim.slaves import PythonSlave, Slave
 from orchestrator.cosim.values import ObjectTable, reader, writer
@@ -91,6 +91,11 @@ class System:
 
     def _slave(self, inst) -> Slave:
         where = f"instances.{inst.name}"
+        if inst.table is not None:
+            s = self.scenario
+            slave = open_table(inst, s.start_ns, s.step_ns, s.n_steps)
+            self.notes += slave.notes
+            return slave
         if inst.implementation == "python":
             return PythonSlave(inst.name, inst.model, f"{where}.model", inst.tolerance)
         options = {k: v for k, v in (("interface", inst.interface), ("tolerance", inst.tolerance)) if v is not None}

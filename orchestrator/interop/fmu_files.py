@@ -6,14 +6,18 @@ from pathlib import Path
 
 from orchestrator.cosim.fmu import describe, major
 from orchestrator.errors import UserError
+from orchestrator.interop.table_fmu.builder import table_fmu
 from orchestrator.paths import model_fmu
 
 
-def instance_fmu(inst, fmi: int) -> tuple[Path, object]:
+def instance_fmu(inst, fmi: int, scenario=None) -> tuple[Path, object]:
     """(FMU file, its model description) of a scenario instance for an export with FMI ``fmi``:
-    the instance's own FMU, which must be of that version, or our model's; UserError if there is
-    none."""
+    the instance's own FMU, which must be of that version, our model's, or for an input table a
+    table FMU written for it (checked to cover the ``scenario``'s run when given); UserError if
+    there is none."""
     where = f"instances.{inst.name}"
+    if inst.table is not None:
+        return table_fmu(inst, fmi, scenario)
     if inst.fmu is not None:
         path = Path(inst.fmu)
         md = describe(path, f"{where}.fmu")

@@ -69,13 +69,16 @@ def export(scenario: Scenario, out: Path, fmi: int = 2, version: str | None = No
 
 
 def _model_variables(md) -> dict[str, tuple[str, str]]:
-    """name -> (causality, "real" | "integer") of an FMU's variables."""
+    """name -> (causality, "real" | "integer" | "boolean") of an FMU's variables (Booleans: its
+    inputs and outputs, which connectors declare; parameters are bound as numbers only)."""
     out = {}
     for v in md.modelVariables:
         if v.type in REALS:
             out[v.name] = (v.causality or "local", "real")
         elif v.type in INTEGERS:
             out[v.name] = (v.causality or "local", "integer")
+        elif v.type == "Boolean" and v.causality in ("input", "output"):
+            out[v.name] = (v.causality, "boolean")
     return out
 
 
@@ -84,7 +87,7 @@ def _fmus(scenario: Scenario, fmi: int) -> _Fmus:
     scenario sets that its FMU does not have."""
     fmus = _Fmus({}, {}, {})
     for inst in scenario.instances.values():
-        path, md = instance_fmu(inst, fmi)
+        path, md = instance_fmu(inst, fmi, scenario)
         fmus.files[inst.name] = path
         fmus.variables[inst.name] = _model_variables(md)
         if path not in fmus.names:
@@ -151,7 +154,8 @@ def _component(elements, scenario: Scenario, name: str, fmus: _Fmus, version: st
         if causality == "output" or (causality == "input" and (name, var) in connected) or \
                 (causality == "parameter" and var in inst.parameters):
             con = etree.SubElement(connectors, q(SSD, "Connector"), name=var, kind=causality)
-            etree.SubElement(con, q(SSC, (INTEGER if kind == "integer" else REAL)[version]))
+            element = "Boolean" if kind == "boolean" else (INTEGER if kind == "integer" else REAL)[version]
+            etree.SubElement(con, q(SSC, element))
     params = [(k, fmus.variables[name][k][1], v) for k, v in inst.parameters.items()]
     if params:
         _binding(comp, f"resources/{name}.ssv")
