@@ -20,12 +20,19 @@ class NonFinite(Exception):
 
 class Execution:
     """Runs an initialised algorithm to the scenario's stop time; ``stop[0]`` set to True (by a
-    signal handler) ends it at the next step boundary with KeyboardInterrupt."""
+    signal handler) ends it at the next step boundary with KeyboardInterrupt.
 
-    def __init__(self, algorithm: Algorithm, observers: list[Observer], result: Result, stop: list[bool]) -> None:
+    Realtime pacing and run controls are not in this loop: the master replaces the algorithm's
+    ``before`` (the exchange of a point) by one that first waits for the point's wall time and
+    applies requested parameter changes (``cosim.controls.hooked_exchange``), so a run without
+    them costs nothing per step."""
+
+    def __init__(self, algorithm: Algorithm, observers: list[Observer], result: Result, stop: list[bool],
+                 batch_ns: int | None = None) -> None:
         s = algorithm.scenario
         self.algorithm, self.observers, self.result, self.stop = algorithm, observers, result, stop
-        self.rows = max(1, min(100_000, round(NS / s.step_ns)))  # one simulated second per batch
+        # one simulated second per batch, or ``batch_ns`` (a live view at realtime pace wants ~20 ms)
+        self.rows = max(1, min(100_000, round((batch_ns or NS) / s.step_ns)))
         self.buf = np.empty((self.rows, len(algorithm.bus_np)))
         self.times = np.empty(self.rows, dtype=np.int64)
         self.row = 0  # rows of the current batch not yet flushed

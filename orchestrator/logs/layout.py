@@ -14,7 +14,10 @@ recorder, the importers and the reader agree on.
 - metadata ``frictwin.run`` (the run's description) or ``frictwin.import`` (where imported
   results come from), and ``frictwin.result`` once the writer finished: ``status`` (a
   ``RunStatus`` value), ``message``, ``samples``, ``end_time`` and, for runs, ``wall_seconds``;
-- the scenario of a run as a TOML attachment.
+- the scenario of a run as a TOML attachment;
+- in a run whose parameters could be changed while it ran (``--live``), the channel
+  ``/frictwin/events`` (schema ``frictwin.ParameterChange``): one message per change, log time
+  the communication point it took effect at, ``{"t", "name", "old", "new", "received_t"}``.
 """
 
 from __future__ import annotations
@@ -72,6 +75,29 @@ def schema(instance: str, model: str, signals) -> bytes:
         props[sig.name] = {**prop, "description": f"{sig.description}{unit}"}
     return json.dumps({"title": f"{instance} ({model})", "type": "object", "properties": props,
                        "required": list(props)}).encode()
+
+
+EVENTS_TOPIC = "/frictwin/events"
+EVENTS_SCHEMA_NAME = "frictwin.ParameterChange"
+
+
+def events_schema() -> bytes:
+    """The jsonschema of ``/frictwin/events``: a parameter changed while the run went on."""
+    value = {"type": ["number", "integer", "boolean"]}
+    props = {"t": {"type": "number", "description": "simulation time the change took effect at [s]"},
+             "name": {"type": "string", "description": "the parameter, instance.variable"},
+             "old": {**value, "description": "the value before"},
+             "new": {**value, "description": "the value from t on"},
+             "received_t": {"type": "number", "description": "simulation time of the communication point "
+                                                             "under way when the change was asked for [s]"}}
+    return json.dumps({"title": "parameter change", "type": "object", "properties": props,
+                       "required": list(props)}).encode()
+
+
+def event_message(t_ns: int, name: str, old, new, received_ns: int) -> bytes:
+    """One ``/frictwin/events`` message (floats as ``repr`` writes them, like every message)."""
+    return json.dumps({"t": t_ns / 1e9, "name": name, "old": old, "new": new,
+                       "received_t": received_ns / 1e9}, separators=(",", ":")).encode()
 
 
 def message_template(signals) -> str:
