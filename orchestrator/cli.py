@@ -8,6 +8,7 @@ interrupted.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -104,20 +105,41 @@ def _run(args: argparse.Namespace) -> int:
     out = Path(args.output) if args.output else ROOT / "results" / f"{Path(args.scenario).stem}.mcap"
     if out.suffix != ".mcap":
         raise UserError(f"-o {out}: the log must be an .mcap file")
-    from orchestrator import run_scenario
+    if out.is_dir():
+        raise UserError(f"-o {out}: is a folder, not a log file")
+    timeout = args.step_timeout
+    if timeout is not None and not 0 < timeout < math.inf:
+        raise UserError(f"--step-timeout: expected a positive number of seconds, got {timeout!r}")
+    from orchestrator import load_scenario
+    from orchestrator.cosim.master import run
+    from orchestrator.cosim.scenario import apply_overrides
+    from orchestrator.live.session import Watch
+    from orchestrator.logs.recorder import McapRecorder
 
-    result = run_scenario(args.scenario, out, [Progress(Path(args.scenario).stem)], **_overrides(args))
-    where = f"{result.samples} samples up to t={result.end_ns / 1e9:g} s in {out}"
+    s = load_scenario(args.scenario)
+    apply_overrides(s, **_overrides(args))
+    watch = Watch(s, args.realtime, args.live)  # --realtime / --live: pacing, live view (nothing without them)
+    try:
+        recorder = McapRecorder(out, events=watch.events)
+        result = run(s, [recorder, *watch.observers, Progress(Path(args.scenario).stem)], step_timeout=timeout,
+                     **watch.options)
+    finally:
+        watch.close()
+    where = f"{result.samples} samples up to t={result.end_ns / 1e9:g} s in {recorder.where}"
+    if recorder.where is not None and recorder.where != out:
+        where += f" (beside the finished log {out}, which is left as it was)"
     for note in result.notes:  # e.g. variables a channel cannot hold
         print(f"frictwin: note: {note}", file=sys.stderr)
     if result.completed:
         print(f"completed in {result.wall_seconds:.2f} s: {where}")
-        return 0
-    if result.status.exit_code == 0:  # terminated: an FMU asked to stop, not an error
+    elif result.status.exit_code == 0:  # terminated: an FMU asked to stop, not an error
         print(f"{result.status} in {result.wall_seconds:.2f} s: {result.message}; {where}")
-        return 0
-    print(f"frictwin: run {result.status}: {result.message}", file=sys.stderr)
-    print(f"log kept: {where}", file=sys.stderr)
+    else:
+        print(f"frictwin: run {result.status}: {result.message}", file=sys.stderr)
+        print(f"log kept: {where}", file=sys.stderr)
+    if watch.paced:  # the pacing statistics are the last line
+        sys.stderr.flush()
+        print(watch.last_line(result))
     return result.status.exit_code
 
 
@@ -174,6 +196,7 @@ def _logs_recover(args: argparse.Namespace) -> int:
 def _build(args: argparse.Namespace) -> int:
     from components import all_components
     from components.core.fmu_build import VERSIONS, build_all
+    from orchestrator.cosim import guard
 
     total = len(all_components()) * len(VERSIONS)
     start = time.perf_counter()
@@ -182,6 +205,12 @@ def _build(args: argparse.Namespace) -> int:
     rebuilt = sum(r.rebuilt for r in results)
     print(f"{len(results)} FMUs in {FMU_DIR} ({rebuilt} rebuilt, {len(results) - rebuilt} up to date) "
           f"in {time.perf_counter() - start:.1f} s")
+    try:
+        fresh = guard.build(force=args.force)
+    except guard.BuildError as exc:
+        print(f"frictwin: error: {' '.join(str(exc).split())[:400]}", file=sys.stderr)
+        return 1
+    print(f"native guard {guard.LIBRARY} ({'built' if fresh else 'up to date'})")
     return 0
 
 
@@ -191,13 +220,22 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"frictwin {package_version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    b = sub.add_parser("build", help="build every FMU (FMI 2.0 and 3.0) into fmus/, incrementally")
+    b = sub.add_parser("build", help="build every FMU (FMI 2.0 and 3.0) into fmus/ and the native guard, "
+                                     "incrementally")
     b.add_argument("--force", action="store_true", help="rebuild even unchanged FMUs")
     b.add_argument("--jobs", type=int, default=2, help="parallel compilations (default 2)")
     b.set_defaults(func=_build)
 
     r = sub.add_parser("run", help="co-simulate a scenario into an MCAP log")
     _scenario_options(r, "log file (.mcap; default results/<scenario>.mcap)", required=False)
+    r.add_argument("--step-timeout", type=float, metavar="SECONDS",
+                   help="declare an instance hung when one FMI call takes longer (the log is finished, exit 1)")
+    r.add_argument("--realtime", type=float, nargs="?", const=1.0, metavar="FACTOR",
+                   help="pace the run to the wall clock, FACTOR times real time (default 1); the pacing "
+                        "statistics are the last line and in the log's frictwin.result")
+    r.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="[HOST:]PORT",
+                   help="serve the run to Foxglove while it goes on (default 127.0.0.1:8765), with its tunable "
+                        "parameters settable there; see the README, 'Watching a run live'")
     r.set_defaults(func=_run)
 
     c = sub.add_parser("compare", help="compare two logs; non-zero exit above tolerance")

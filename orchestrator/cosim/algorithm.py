@@ -11,6 +11,10 @@ as Ecos reports them (only direct-feedthrough outputs differ; the trajectory is 
 A slave that asks to stop (``Slave.stop_requested``) ends the run at that communication point:
 the other slaves finish the step, ``Terminated`` is raised, and ``final_sample`` takes the
 sample there without setting inputs of the slaves that stopped.
+
+Before every call the algorithm writes the call's label into its ``CallMarker`` (one int
+store), so the watchdog and the native guard can name a call that hangs or crashes
+(``cosim.guard``); ``t`` (the step under way) times the labels, an exchange at t + h.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from __future__ import annotations
 import ctypes
 import math
 
+from orchestrator.cosim.guard import NO_TIME, POINT_TIME, STEP_TIME, CallMarker
 from orchestrator.cosim.scenario import Scenario
 from orchestrator.cosim.slaves import Slave, SlaveError
 from orchestrator.cosim.status import LAST_SUCCESS, FmiStatus
@@ -43,14 +48,27 @@ def failure(slave: Slave, what: str, t: float) -> SlaveError:
                       f"{slave.last_message()}", diverged=slave.diverged)
 
 
+def call_name(slave: Slave, kind: str, vtype: str = "Float64") -> str:
+    """The FMI function a get, a set or a step of ``slave`` calls (``kind``: "get", "set", "step")."""
+    prefix = {"fmi2": "fmi2", "fmi3": "fmi3"}.get(slave.kind)
+    if prefix is None:
+        return f"{kind} ({slave.kind or 'Python'} implementation)"
+    if kind == "step":
+        return f"{prefix}DoStep" if slave.interface != "model-exchange" else "the Model Exchange step (CVODE)"
+    return f"{prefix}{kind.capitalize()}{getattr(slave, 'FUNCTIONS', {}).get(vtype, vtype)}"
+
+
 def _transfer(bus, tr: Transfer, k: int) -> float:
-    """quantize(factor * source + offset + noise[k])."""
+    """quantize(factor * source + offset + noise[k]); a value too large for its quantum to
+    matter (value / quantum overflows) stays as it is."""
     c = tr.connection
     value = bus[tr.source] * c.factor + c.offset
     if tr.noise is not None:
         value += tr.noise[k]
     if c.quantum > 0.0:
-        value = c.quantum * math.floor(value / c.quantum + 0.5)
+        steps = value / c.quantum + 0.5
+        if math.isfinite(steps):
+            value = c.quantum * math.floor(steps)
     return value
 
 
@@ -58,17 +76,23 @@ class Algorithm:
     """Binds a system's plan to its bus; ``before(k, t)``, ``step(t)`` and ``after(k, t)`` (None
     for ordered coupling) are the per-step work, plain functions for the execution loop."""
 
-    def __init__(self, system: System, scenario: Scenario, sample: str = AFTER_STEP) -> None:
+    def __init__(self, system: System, scenario: Scenario, sample: str = AFTER_STEP,
+                 marker: CallMarker | None = None) -> None:
         if sample not in (AFTER_STEP, AFTER_TRANSFER):
             raise ValueError(f"sample: expected {AFTER_STEP!r} or {AFTER_TRANSFER!r}, got {sample!r}")
         self.system, self.scenario = system, scenario
+        self.marker = marker = marker if marker is not None else CallMarker()
         self.jacobi = scenario.coupling == "jacobi"
         plan = system.jacobi_plan if self.jacobi else system.ordered_plan
         self.bus, self.bus_np = system.bind(plan, scenario.n_steps + 1)
         self.columns: dict[str, list[tuple[str, int]]] = {}
         for inst, name in system.recorded:
             self.columns.setdefault(inst, []).append((name, system.slot[(inst, name)]))
-        self.actions = [(a.kind == SET, a.plain, a.special, a.call[0], a.call[1], a) for a in plan]
+        self.actions = [(a.kind == SET, a.plain, a.special, a.call[0], a.call[1], a,
+                         marker.label(f"{self._who(a.slave)}: {call_name(a.slave, a.kind, a.type)} at t=", POINT_TIME))
+                        for a in plan]
+        self._initial = {id(a): marker.label(f"{self._who(a.slave)}: {call_name(a.slave, a.kind, a.type)} in the "
+                                             f"initial exchange at t={scenario.start_ns / NS!r} s") for a in plan}
         gets = [x for x in self.actions if not x[0]]
         if self.jacobi:
             sets = [x for x in self.actions if x[0]]
@@ -76,16 +100,29 @@ class Algorithm:
         else:
             self._before, self._after = self.actions, []
         self._t, self._h = ctypes.c_double(), ctypes.c_double(scenario.step_ns / NS)
-        self._steps = [(*slave.stepper(self._t, self._h), slave) for slave in system.slaves.values()]
+        marker.watch_time(self._t, self._h)
+        self._steps = [(*slave.stepper(self._t, self._h), slave,
+                        marker.label(f"{self._who(slave)}: {call_name(slave, 'step')} in the step from t=", STEP_TIME))
+                       for slave in system.slaves.values()]
+        self._setup = {name: marker.label(f"{self._who(slave)}: initialisation (parameters, start values, "
+                                          f"initialisation mode) at t={scenario.start_ns / NS!r} s", NO_TIME)
+                       for name, slave in system.slaves.items()}
         self.before = self._exchanger(self._before)
         self.after = self._exchanger(self._after) if self._after else None
         self.step = self._stepper()
 
-    def _exchanger(self, actions: list):
-        bus = self.bus
+    @staticmethod
+    def _who(slave: Slave) -> str:
+        return f"instance '{slave.name}' ({slave.model})"
+
+    def _exchanger(self, actions: list, initial: bool = False):
+        bus, mark = self.bus, self.marker.view
+        if initial:
+            actions = [(*x[:6], self._initial[id(x[5])]) for x in actions]
 
         def exchange(k: int, t: float) -> None:
-            for is_set, plain, special, f, args, action in actions:
+            for is_set, plain, special, f, args, action, label in actions:
+                mark[0] = label
                 if is_set:
                     for src, dst in plain:
                         bus[dst] = bus[src]
@@ -97,18 +134,20 @@ class Algorithm:
         return exchange
 
     def _stepper(self):
-        t_cell, steps = self._t, self._steps
-        flags = [slave.stop_flag for *_, slave in steps if slave.stop_flag is not None]
+        t_cell, steps, mark = self._t, self._steps, self.marker.view
+        flags = [slave.stop_flag for _, _, slave, _ in steps if slave.stop_flag is not None]
 
         def step(t: float) -> None:
             t_cell.value = t
-            for f, args, slave in steps:
+            for f, args, slave, label in steps:
+                mark[0] = label
                 if (status := f(*args)) > LAST_SUCCESS:
                     self._failed(slave, status, t)
 
         def step_flagged(t: float) -> None:  # FMI 3.0 slaves may ask to stop after a good step
             t_cell.value = t
-            for f, args, slave in steps:
+            for f, args, slave, label in steps:
+                mark[0] = label
                 if (status := f(*args)) > LAST_SUCCESS:
                     self._failed(slave, status, t)
             for flag in flags:
@@ -123,10 +162,11 @@ class Algorithm:
         (``stop_requested``), Terminated once the others have finished the step."""
         stopped: dict[str, float] = {}
         after = False
-        for f, args, slave in self._steps:
+        for f, args, slave, label in self._steps:
             if slave is failed:
                 after, code = True, status
             elif after:
+                self.marker.view[0] = label
                 code = f(*args)  # the slaves after the failed one finish the step
             else:
                 code = FmiStatus.OK
@@ -150,17 +190,21 @@ class Algorithm:
         """Set up every slave with its parameters, exchange the initial values, leave initialisation."""
         s = self.scenario
         t0 = s.start_ns / NS
+        mark = self.marker.view
         for slave in self.system.slaves.values():
+            mark[0] = self._setup[slave.name]
             try:
                 slave.start(t0, self.system.start_values(slave.name))
             except Exception as exc:
                 raise SlaveError(f"instance '{slave.name}' ({slave.model}): initialisation failed: "
                                  f"{slave.last_message() if slave.messages else exc}") from None
-        self._exchanger(self.actions)(0, t0)
+        self._exchanger(self.actions, initial=True)(0, t0)
         for slave in self.system.slaves.values():
+            mark[0] = self._setup[slave.name]
             try:
                 slave.exit_initialization()
             except Exception:
                 raise failure(slave, "exitInitializationMode", t0) from None
         if self.jacobi:
-            self._exchanger(self._after)(0, t0)
+            self._exchanger(self._after, initial=True)(0, t0)
+        self._t.value = (s.start_ns - s.step_ns) / NS  # the exchange at point 0 is timed t + h

@@ -2,7 +2,8 @@
 batch buffer, hands full batches (one simulated second) to the observers, stops on request.
 
 The loop does no lookups by name: per step it runs the exchange, one copy of the bus and the
-slaves' steps; non-finite values are found per batch, when it is flushed.
+slaves' steps; non-finite values are found per batch, when it is flushed. While the observers
+take a batch the call marker says so (``recording``), so no FMU call is blamed for their time.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ class Execution:
         self.times = np.empty(self.rows, dtype=np.int64)
         self.row = 0  # rows of the current batch not yet flushed
         self.k = 0  # the communication point being worked on
+        self.recording = algorithm.marker.label("recording the log (the observers)", call=False)
 
     def run(self) -> None:
         a, s = self.algorithm, self.algorithm.scenario
@@ -68,6 +70,14 @@ class Execution:
 
     def flush(self, upto: int) -> None:
         """Hand rows [0, upto) to the observers, stopping at the first non-finite value."""
+        mark = self.algorithm.marker.view
+        was, mark[0] = mark[0], self.recording
+        try:
+            self._hand_over(upto)
+        finally:
+            mark[0] = was
+
+    def _hand_over(self, upto: int) -> None:
         block = self.buf[:upto]
         finite = np.isfinite(block).all(axis=1)
         bad = int(np.argmin(finite)) if not finite.all() else -1

@@ -3,16 +3,25 @@
 from __future__ import annotations
 
 import math
+import os
+import stat
 import tomllib
 from pathlib import Path
 
 from orchestrator.errors import UserError
+
+MAX_TOML = 64 << 20  # the largest TOML input file read (bytes)
 
 
 def read_toml(path: Path, what: str) -> tuple[dict, str]:
     """(table, text) of a TOML file; UserError for a missing, unreadable or malformed file."""
     path = Path(path)
     try:
+        if not stat.S_ISREG(os.stat(path).st_mode) and not path.is_dir():  # a FIFO, a device: never read
+            raise UserError(f"{path}: not a regular file (a {what} file is TOML)")
+        if os.stat(path).st_size > MAX_TOML:
+            raise UserError(f"{path}: {os.stat(path).st_size:,} bytes, more than a {what} file may have "
+                            f"({MAX_TOML:,})")
         text = path.read_text()
     except FileNotFoundError:
         raise UserError(f"{path}: no such {what} file") from None

@@ -4,15 +4,82 @@ Slaves, SSP export and import, and the container export all read FMUs through ``
 so an FMU is checked the same way wherever it enters: the modelDescription is validated
 against the FMI schema (fmpy's validation), so an invalid causality or type is refused, not
 silently dropped. ``refuse_unsupported`` refuses what the master cannot run.
+
+Before anything is read, ``check_archive`` accepts regular files only (not a device, a FIFO or
+a folder) and bounds what the archive may unpack to from its zip directory alone: the
+modelDescription's size, the total size, the compression ratio of large entries; entry names
+that are absolute, climb out with ``..``, hold a backslash or a drive letter are refused.
 """
 
 from __future__ import annotations
 
+import os
 import re
+import stat
 import zipfile
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 from orchestrator.errors import UserError
+
+#: the largest modelDescription.xml read (bytes, uncompressed)
+MAX_MODEL_DESCRIPTION = 64 << 20
+#: the most an FMU may unpack to (bytes, every entry)
+MAX_UNPACKED = 2 << 30
+#: the largest compression ratio of an entry above RATIO_FROM bytes (zip bombs reach 1000:1)
+MAX_RATIO = 200
+RATIO_FROM = 1 << 20
+
+
+def _size(n: int) -> str:
+    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{n / 2**20:.1f} MiB" if n >= 2**20 else f"{n} bytes"
+
+
+def _bad_name(name: str) -> str:
+    """Why a zip entry name is refused ('' if it is not)."""
+    if "\\" in name:
+        return "holds a backslash"
+    if re.match(r"^[A-Za-z]:", name):
+        return "names a drive"
+    if name.startswith("/"):
+        return "is an absolute path"
+    if ".." in PurePosixPath(name).parts:
+        return "climbs out of the archive with '..'"
+    if "\0" in name:
+        return "holds a NUL character"
+    return ""
+
+
+def check_archive(path: Path) -> None:
+    """UserError unless ``path`` is a regular file holding a zip archive whose directory
+    promises a bounded unpack (see the module's docstring); nothing but the directory is read."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise UserError(f"{path} does not exist (run 'make fmus' to build the FMUs)") from None
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read ({exc.strerror})") from None
+    if not stat.S_ISREG(mode):
+        raise UserError(f"{path} is not a regular file (an FMU is a zip archive)")
+    try:
+        with zipfile.ZipFile(path) as zf:
+            entries = zf.infolist()
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError):
+        raise UserError(f"{path} is not an FMU (not a zip archive)") from None
+    total = 0
+    for info in entries:
+        why = _bad_name(info.filename)
+        if why:
+            raise UserError(f"{path}: zip entry {info.filename!r} {why}; refused")
+        total += info.file_size
+        if info.file_size > RATIO_FROM and info.file_size > MAX_RATIO * max(1, info.compress_size):
+            raise UserError(f"{path}: zip entry {info.filename!r} unpacks {_size(info.compress_size)} to "
+                            f"{_size(info.file_size)} (more than {MAX_RATIO}:1); refused as a zip bomb")
+        if info.filename == "modelDescription.xml" and info.file_size > MAX_MODEL_DESCRIPTION:
+            raise UserError(f"{path}: modelDescription.xml is {_size(info.file_size)}, more than the "
+                            f"{_size(MAX_MODEL_DESCRIPTION)} frictwin reads; refused")
+    if total > MAX_UNPACKED:
+        raise UserError(f"{path}: unpacks to {_size(total)}, more than the {_size(MAX_UNPACKED)} frictwin "
+                        f"unpacks; refused")
 
 
 def fmi_version(path: Path) -> str:
@@ -20,10 +87,7 @@ def fmi_version(path: Path) -> str:
     from lxml import etree
 
     path = Path(path)
-    if not path.exists():
-        raise UserError(f"{path} does not exist (run 'make fmus' to build the FMUs)")
-    if not zipfile.is_zipfile(path):
-        raise UserError(f"{path} is not an FMU (not a zip archive)")
+    check_archive(path)
     with zipfile.ZipFile(path) as zf:
         if "modelDescription.xml" not in zf.namelist():
             raise UserError(f"{path} is not an FMU (no modelDescription.xml)")

@@ -9,11 +9,10 @@ Exchange slave inherits them unchanged.
 from __future__ import annotations
 
 import ctypes
-import shutil
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
+from orchestrator.cosim import fmu_cache
 from orchestrator.cosim.slave_base import Slave, SlaveError
 from orchestrator.cosim.status import LAST_SUCCESS
 from orchestrator.cosim.values import Buffer
@@ -51,8 +50,6 @@ class FmuSlave(Slave):
     FUNCTIONS: dict[str, str] = {}
 
     def __init__(self, name: str, path: Path, md, tolerance: float | None = None) -> None:
-        from fmpy import extract
-
         super().__init__(name)
         self.md = md
         self.model = md.modelName
@@ -61,8 +58,8 @@ class FmuSlave(Slave):
         self.kind = f"fmi{md.fmiMajorVersion}"
         if tolerance is not None:
             self.tolerance = tolerance
-        self._tmp = tempfile.mkdtemp(prefix=f"frictwin-{name}-")
-        self.unzipdir = extract(str(path), unzipdir=self._tmp)
+        folder, self._release = fmu_cache.unpack(path)  # unpacked once, content-addressed
+        self.unzipdir = str(folder)
         self.variables = from_model_description(md)
         self._keep: list = []  # ctypes objects the FMU may point to
         self._dll = None
@@ -117,7 +114,9 @@ class FmuSlave(Slave):
             flat = value if isinstance(value, list | tuple) else [value]
             buf = self.buffer(var.type, len(flat))
             for i, element in enumerate(flat):
-                buf[i] = _element(var.type, element)
+                buf[i] = item = _element(var.type, element)
+                if type(item) is int and buf[i] != item:  # ctypes wraps integers silently
+                    raise SlaveError(f"setting {name} failed: {item} does not fit its C type ({var.type})")
             f, args = self.typed_setter(var.type, [name], buf)
             if f(*args) > LAST_SUCCESS:
                 raise SlaveError(f"setting {name} failed: {self.last_message()}")
@@ -157,4 +156,4 @@ class FmuSlave(Slave):
                 getattr(self.fmu, call)()
             except Exception:
                 pass
-        shutil.rmtree(self._tmp, ignore_errors=True)
+        self._release()

@@ -10,6 +10,7 @@ format. Names and value types are checked against model descriptions later, in
 from __future__ import annotations
 
 import re
+import sys
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -117,7 +118,7 @@ def from_dict(data: dict, path: Path | None = None, text: str = "") -> Scenario:
     s.coupling = data.get("coupling", "ordered")
     if s.coupling not in COUPLINGS:
         raise UserError(f"coupling: expected one of {', '.join(COUPLINGS)}, got {s.coupling!r}")
-    s.seed = number(data.get("seed", 1), "seed", integer=True)
+    s.seed = noise_seed(data.get("seed", 1), "seed")
     default_fmi = _fmi_version(data.get("fmi_version", 2), "fmi_version")
     instances = table(data.get("instances", {}), "instances")
     if not instances:
@@ -132,6 +133,9 @@ def from_dict(data: dict, path: Path | None = None, text: str = "") -> Scenario:
     if "record" in data:
         s.record = {iname: string_list(names, f"record.{iname}", "variable names")
                     for iname, names in table(data["record"], "record").items()}
+        if not s.record:
+            raise UserError("record: the table is empty, so nothing would be recorded (leave [record] out to "
+                            "record every output, or list variables per instance)")
     check_times(s)
     return s
 
@@ -211,7 +215,17 @@ def _connection(item, where: str) -> Connection:
             setattr(c, key, float(number(item[key], f"{where}.{key}")))
     if c.noise_variance < 0 or c.quantum < 0:
         raise UserError(f"{where}: noise_variance and quantum must not be negative")
+    if 0 < c.quantum < sys.float_info.min:
+        raise UserError(f"{where}.quantum: {c.quantum!r} is too small to round to (expected 0 or at least "
+                        f"{sys.float_info.min:.3g})")
     return c
+
+
+def noise_seed(value, where: str) -> int:
+    """A noise seed: an integer >= 0 (numpy's generators take no negative seeds)."""
+    if number(value, where, integer=True) < 0:
+        raise UserError(f"{where}: expected an integer >= 0, got {value!r}")
+    return int(value)
 
 
 def check_times(s: Scenario, stop: str = "stop_time", step: str = "step") -> None:
@@ -219,6 +233,8 @@ def check_times(s: Scenario, stop: str = "stop_time", step: str = "step") -> Non
     fields (or options) the times came from."""
     if s.step_ns <= 0:
         raise UserError(f"{step}: must be positive, got {s.step_ns / NS!r} s")
+    if s.start_ns < 0:
+        raise UserError(f"start_time: expected a time >= 0 s (log times cannot be negative), got {s.start_ns / NS!r} s")
     if s.stop_ns <= s.start_ns:
         raise UserError(f"{stop}: {s.stop_ns / NS!r} s is not after the start ({s.start_ns / NS!r} s)")
     if (s.stop_ns - s.start_ns) % s.step_ns:
@@ -238,7 +254,7 @@ def apply_overrides(s: Scenario, stop_time: float | None = None, step: float | N
     if coupling is not None:
         s.coupling = coupling
     if seed is not None:
-        s.seed = seed
+        s.seed = noise_seed(seed, "--seed")
     for item in sets:
         inst, var, value = parse_set(item, s)
         s.instances[inst].parameters[var] = value

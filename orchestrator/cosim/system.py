@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from orchestrator.cosim import bounds
 from orchestrator.cosim.loading import open_fmu, open_table
 from orchestrator.cosim.scenario import Connection, Scenario
 from orchestrator.cosim.slaves import PythonSlave, Slave
@@ -123,6 +124,8 @@ class System:
                                 f"(parameters: {', '.join(names)})")
         structural = {k: coerce(slave.variables[k], v, f"{where}.{k}") for k, v in given.items()
                       if slave.variables[k].causality == "structuralParameter"}
+        for key, value in structural.items():
+            bounds.check(slave, key, value, f"{where}.{key}")
         if structural:
             try:
                 slave.configure(structural)
@@ -131,8 +134,10 @@ class System:
                                 f"{', '.join(structural)}: {slave.last_message() if slave.messages else exc}"
                                 ) from None
         resolve_shapes(slave.variables, structural, f"instances.{name}")
-        return {**structural, **{k: coerce(slave.variables[k], v, f"{where}.{k}") for k, v in given.items()
-                                 if k not in structural}}
+        values = {k: coerce(slave.variables[k], v, f"{where}.{k}") for k, v in given.items() if k not in structural}
+        for key, value in values.items():
+            bounds.check(slave, key, value, f"{where}.{key}")
+        return {**structural, **values}
 
     def start_values(self, name: str) -> dict[str, object]:
         """What ``start`` sets on an instance: its checked values but the structural parameters."""

@@ -1,23 +1,47 @@
 """The writer of a frictwin log (the layout of ``orchestrator.logs.layout``), for the recorder
 and for imported results.
 
-The file is written as ``OUT.mcap.part`` and renamed to ``OUT.mcap`` once finished, whatever the
-run's outcome (which ``frictwin.result`` states); a ``.part`` file is one whose writer never
-finished. Every ``write`` ends its chunk and flushes the file, so a killed process loses at most
-the last batch.
+The file is written as ``OUT.mcap.part`` and renamed once finished, so a ``.part`` file is one
+whose writer never finished. What it guarantees:
+
+* **one writer**: the ``.part`` is created exclusively (``O_EXCL``) and locked (``flock``) until
+  it is finished; a second writer is refused at once, naming the process that holds it. A
+  ``.part`` left by a writer that died holds that run's samples: refused too (recover it with
+  ``frictwin logs recover``, or delete it), unless ``stale="replace"``.
+* **a readable prefix**: every ``write`` is one chunk written straight to the file (no buffer);
+  a write that fails (a full disk) is undone, the file cut back to its last whole chunk, so a
+  killed process loses at most the last batch and a failed write loses nothing written before.
+* **a deleted folder** is noticed at the next write: the folder is made again, what had been
+  written is copied into a new ``.part`` with the batch at hand, and ``OutputError`` stops the run.
+* ``close`` writes the result, the summary and the footer, fsyncs, and renames the file to
+  ``OUT.mcap``; a run that did not complete (``complete=False``) never replaces an existing
+  ``OUT.mcap``: it becomes ``OUT-<status>.mcap`` beside it. ``close`` may come from another
+  thread (the master's watchdog): every operation holds the file's lock.
+
+Errors are ``OutputError``: one line naming the file.
 """
 
 from __future__ import annotations
 
+import copy
+import fcntl
 import math
+import os
+import threading
 from pathlib import Path
 
 import numpy as np
 
 from orchestrator.cosim.values import ObjectTable, decode
 from orchestrator.cosim.variables import TYPES
+from orchestrator.errors import UserError
 from orchestrator.logs import layout
 from orchestrator.logs.mcap_writer import BatchWriter
+
+
+class OutputError(UserError):
+    """A log that cannot be written (busy, a folder, a full disk, its folder deleted): one line
+    naming the file."""
 
 
 def _decoders(signals, columns: list[int]) -> list[tuple[str, int, int]] | None:
@@ -30,6 +54,123 @@ def _decoders(signals, columns: list[int]) -> list[tuple[str, int, int]] | None:
                                                                                                 strict=True)]
 
 
+def beside(path: Path, status: str) -> Path:
+    """Where a log that did not complete goes when ``path`` holds a finished one: ``OUT-<status>.mcap``."""
+    return path.with_name(f"{path.stem}-{status}{path.suffix}")
+
+
+def _holder(fd: int) -> str:
+    """The process holding the flock of the open file ``fd`` (from /proc/locks, on Linux)."""
+    st = os.fstat(fd)
+    key = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    try:
+        with open("/proc/locks") as locks:
+            for line in locks:
+                parts = line.split()
+                if len(parts) >= 6 and parts[1] == "FLOCK" and parts[5] == key:
+                    pid = parts[4]
+                    try:
+                        command = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode().strip()
+                    except OSError:
+                        command = ""
+                    return f"process {pid}" + (f" ({command[:120]})" if command else "")
+    except OSError:
+        pass
+    return "another process"
+
+
+def _exclusive(part: Path, stale: str) -> int:
+    """The new ``.part``, created exclusively and locked; OutputError when it cannot be."""
+    try:
+        part.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{exc.filename or part.parent}: cannot make the log's folder ({exc.strerror})") from None
+    if not os.access(part.parent, os.W_OK | os.X_OK):
+        raise OutputError(f"{part.parent}: the log's folder is not writable")
+    for _ in range(2):
+        try:
+            fd = os.open(part, os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o666)
+        except FileExistsError:
+            _refuse_existing(part, stale)
+            continue
+        except OSError as exc:
+            raise OutputError(f"{part}: cannot write ({exc.strerror})") from None
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # new and ours: cannot be held
+        return fd
+    raise OutputError(f"{part}: another writer keeps making this file")
+
+
+def _refuse_existing(part: Path, stale: str) -> None:
+    """An existing ``.part``: refused when a live writer holds it (naming it) or, unless
+    ``stale == "replace"``, when it was left by one that died; else removed."""
+    try:
+        fd = os.open(part, os.O_RDONLY)
+    except FileNotFoundError:
+        return  # gone meanwhile: try again
+    except OSError as exc:
+        raise OutputError(f"{part}: exists and cannot be opened ({exc.strerror})") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputError(f"{part}: another run is writing this log ({_holder(fd)}); "
+                              f"choose another -o or wait for it") from None
+        if stale != "replace":
+            raise OutputError(f"{part}: left by a run that did not finish; recover its samples with "
+                              f"'frictwin logs recover {part}' or delete it")
+        part.unlink(missing_ok=True)
+    finally:
+        os.close(fd)
+
+
+class _Stream:
+    """A file descriptor as the BatchWriter's stream: every write goes to the file at once."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+
+    def write(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(self.fd, view):]
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+
+
+def channel_format(signals, columns: list[int]) -> tuple[str, list[int], list[tuple[str, int, int]] | None]:
+    """How a channel's messages are formatted from value rows: (template, columns, decoders)."""
+    return layout.message_template(signals), list(columns), _decoders(signals, columns)
+
+
+def format_payloads(channels: list[tuple], times_ns: np.ndarray, values: np.ndarray,
+                    objects: ObjectTable | None = None) -> list[list[bytes]]:
+    """Every row's message per channel (``channels``: ``channel_format`` tuples): each channel's
+    JSON formatted in one operation, the time once per row. The log and the live view
+    (``orchestrator.live``) send these same bytes."""
+    rows = len(times_ns)
+    seconds = list(map(repr, (times_ns / 1e9).tolist()))
+    payloads = []
+    for template, columns, decoders in channels:
+        if decoders is None:
+            table = np.empty((rows, 1 + len(columns)), dtype=object)
+            table[:, 1:] = values[:, columns]
+        else:
+            elements = [e for vtype, col, width in decoders for e in decode(vtype, values[:, col:col + width], objects)]
+            table = np.empty((rows, 1 + len(elements)), dtype=object)
+            for i, element in enumerate(elements):
+                table[:, 1 + i] = element
+        table[:, 0] = seconds
+        text = (template * rows) % tuple(table.ravel())
+        payloads.append(text.encode().split(b"\n")[:-1])
+    return payloads
+
+
 class LogFile:
     """A frictwin log being written: ``OUT.mcap.part`` until ``close`` renames it.
 
@@ -37,59 +178,155 @@ class LogFile:
     are the signals, taken from those columns of the value rows handed to ``write``: one column
     per Float64 signal; a signal with an FMI ``type`` and ``shape`` (``system.Signal``) starts at
     its column and is decoded as ``cosim.values`` encodes it, strings and binary values through
-    ``objects`` (the run's ``ObjectTable``).
+    ``objects`` (the run's ``ObjectTable``). ``rows`` and ``last_ns`` count what was written.
     """
 
     def __init__(self, path: Path, channels: list[tuple[str, str, list, list[int]]],
                  metadata: dict[str, dict[str, str]], attachments: list[tuple[str, str, bytes]] = (),
-                 objects: ObjectTable | None = None) -> None:
+                 objects: ObjectTable | None = None, stale: str = "replace") -> None:
         self.path = Path(path)
         self.part = self.path.with_name(self.path.name + ".part")
-        self.part.parent.mkdir(parents=True, exist_ok=True)
-        self.stream = open(self.part, "wb")
-        self.writer = BatchWriter(self.stream)
+        self.lock = threading.RLock()
+        self.closed = False
+        self.where: Path | None = None  # the finished file, once closed
+        self.rows, self.last_ns = 0, None
+        if self.path.is_dir():
+            raise OutputError(f"{self.path}: is a folder, not a log file")
+        self.stream = _Stream(_exclusive(self.part, stale))
+        try:
+            self.writer = BatchWriter(self.stream)
+            self.channels = []
+            self._guarded(lambda: self._start(channels, metadata, attachments))
+        except BaseException:
+            self.discard()
+            raise
+        self.objects = objects
+
+    def _start(self, channels, metadata, attachments) -> None:
         self.writer.start(library=layout.LIBRARY)
-        self.channels = []
         for instance, model, signals, columns in channels:
             sid = self.writer.register_schema(layout.schema_name(model), layout.SCHEMA_ENCODING,
                                               layout.schema(instance, model, signals))
             cid = self.writer.register_channel(layout.topic(instance), layout.MESSAGE_ENCODING, sid)
-            self.channels.append((cid, layout.message_template(signals), list(columns), _decoders(signals, columns)))
-        self.objects = objects
+            self.channels.append((cid, *channel_format(signals, columns)))
         for name, data in metadata.items():
             self.writer.add_metadata(name, data)
         for name, media_type, data in attachments:
             self.writer.add_attachment(name=name, media_type=media_type, data=data)
-        self.writer.flush()
+
+    def _payloads(self, times_ns: np.ndarray, values: np.ndarray) -> list[list[bytes]]:
+        """Each channel's messages of the rows (``format_payloads``)."""
+        return format_payloads([c[1:] for c in self.channels], times_ns, values, self.objects)
+
+    def add_channel(self, topic: str, schema_name: str, schema: bytes) -> int:
+        """Another JSON channel (``/frictwin/events``), written with ``write_messages``; its id."""
+        with self.lock:
+            sid = self.writer.register_schema(schema_name, layout.SCHEMA_ENCODING, schema)
+            return self.writer.register_channel(topic, layout.MESSAGE_ENCODING, sid)
+
+    def write_messages(self, channel: int, times_ns: list[int], payloads: list[bytes]) -> None:
+        """One chunk of messages of a channel of ``add_channel`` (nothing once closed)."""
+        with self.lock:
+            if payloads and not self.closed:
+                stamps = np.asarray(times_ns, dtype=np.int64)
+                self._guarded(lambda: self.writer.add_batch(stamps, [channel], [payloads]))
 
     def write(self, times_ns: np.ndarray, values: np.ndarray) -> None:
-        """One chunk: the rows' messages in time order, then flushed to the file. Each channel's
-        JSON is formatted in one operation; the time is formatted once per row."""
+        """One chunk: the rows' messages in time order, written to the file at once (nothing
+        once closed). OutputError if it cannot be written, or after it was written into a
+        folder made again because the old one was deleted."""
         rows = len(times_ns)
-        if rows == 0 or not self.channels:
+        if rows == 0:
             return
-        seconds = list(map(repr, (times_ns / 1e9).tolist()))
-        payloads = []
-        for _, template, columns, decoders in self.channels:
-            if decoders is None:
-                table = np.empty((rows, 1 + len(columns)), dtype=object)
-                table[:, 1:] = values[:, columns]
-            else:
-                elements = [e for vtype, col, width in decoders
-                            for e in decode(vtype, values[:, col:col + width], self.objects)]
-                table = np.empty((rows, 1 + len(elements)), dtype=object)
-                for i, element in enumerate(elements):
-                    table[:, 1 + i] = element
-            table[:, 0] = seconds
-            text = (template * rows) % tuple(table.ravel())
-            payloads.append(text.encode().split(b"\n")[:-1])
-        self.writer.add_batch(times_ns, [c[0] for c in self.channels], payloads)
-        self.writer.flush()
+        payloads = self._payloads(times_ns, values) if self.channels else []
+        with self.lock:
+            if self.closed:
+                return
+            rescued = self._rescue_if_deleted()
+            if self.channels:
+                self._guarded(lambda: self.writer.add_batch(times_ns, [c[0] for c in self.channels], payloads))
+            self.rows, self.last_ns = self.rows + rows, int(times_ns[-1])
+            if rescued:
+                raise OutputError(f"{self.part}: {rescued}")
 
-    def close(self, result: dict[str, str]) -> None:
-        """Add the result metadata (``layout.result_metadata``), finish the file and give it its
-        final name."""
-        self.writer.add_metadata(layout.RESULT_METADATA, result)
-        self.writer.finish()
+    def close(self, result: dict[str, str], complete: bool = True) -> Path:
+        """Add the result metadata (``layout.result_metadata``), finish the file, fsync it and
+        give it its final name (``complete=False`` and an existing log: ``beside`` it); the
+        file's path. Once closed, the path it was given."""
+        with self.lock:
+            if self.closed:
+                return self.where
+            try:
+                self._rescue_if_deleted()
+                self._guarded(lambda: (self.writer.add_metadata(layout.RESULT_METADATA, result),
+                                       self.writer.finish()))
+                target = self.path if complete or not self.path.exists() else beside(self.path, result["status"])
+                try:
+                    os.fsync(self.stream.fd)
+                    os.replace(self.part, target)
+                except OSError as exc:
+                    raise OutputError(f"{self.part}: cannot finish the log ({exc.strerror})") from None
+                self.where = target
+            except OutputError:
+                self.where = self.part
+                raise
+            finally:
+                self.closed = True
+                self.stream.close()
+            return target
+
+    def discard(self) -> None:
+        """Give up an unfinished log: the ``.part`` is removed."""
+        with self.lock:
+            self.closed = True
+            self.stream.close()
+            self.part.unlink(missing_ok=True)
+
+    # -- failures -------------------------------------------------------------------------
+
+    def _guarded(self, write) -> None:
+        """Run ``write`` on the BatchWriter; if the file refuses it, cut the file back to where it
+        was, restore the writer's indexes and statistics, and raise OutputError."""
+        w = self.writer
+        saved = (w.offset, len(w.chunk_indexes), len(w.metadata_indexes), len(w.attachment_indexes),
+                 len(w.schemas), len(w.channels), copy.deepcopy(w.stats))
+        try:
+            write()
+        except OSError as exc:
+            w.offset = saved[0]
+            del w.chunk_indexes[saved[1]:], w.metadata_indexes[saved[2]:], w.attachment_indexes[saved[3]:]
+            del w.schemas[saved[4]:], w.channels[saved[5]:]
+            w.stats = saved[6]
+            try:
+                os.ftruncate(self.stream.fd, w.offset)
+                os.lseek(self.stream.fd, w.offset, os.SEEK_SET)
+            except OSError:
+                pass
+            raise OutputError(f"{self.part}: {exc.strerror or exc}") from None
+
+    def _rescue_if_deleted(self) -> str:
+        """'' while the ``.part`` is in its folder; else (deleted, with its folder or alone) the
+        folder is made again and what was written copied into a new ``.part``: what happened."""
+        if os.fstat(self.stream.fd).st_nlink > 0:
+            return ""
+        what = f"its folder {self.part.parent} was deleted" if not self.part.parent.exists() else "it was deleted"
+        try:
+            fd = _exclusive(self.part, "refuse")
+        except OutputError as exc:
+            raise OutputError(f"{self.part}: {what} during the run and cannot be made again ({exc}): "
+                              f"the log is lost") from None
+        try:
+            offset = 0
+            while offset < self.writer.offset:
+                data = os.pread(self.stream.fd, min(1 << 20, self.writer.offset - offset), offset)
+                if not data:
+                    break
+                os.write(fd, data)
+                offset += len(data)
+        except OSError as exc:
+            os.close(fd)
+            raise OutputError(f"{self.part}: {what} during the run and could not be copied again "
+                              f"({exc.strerror}): the log is lost") from None
         self.stream.close()
-        self.part.replace(self.path)
+        self.stream.fd = fd
+        return f"{what} during the run; it was made again with everything written so far"

@@ -3,8 +3,15 @@
 One topic per instance with recorded signals, one message per communication point, every FMI
 type in its JSON form (``orchestrator.logs.layout``),
 the run's description as ``frictwin.run``, how it ended as ``frictwin.result``, the scenario as
-an attachment. Every batch (one simulated second) is one chunk, flushed at once
-(``orchestrator.logs.log_file``).
+an attachment. Every batch (one simulated second) is one chunk, written at once
+(``orchestrator.logs.log_file``: an exclusive, locked ``.part``; a run that did not complete
+goes beside an existing log). A log that cannot be written stops the run: ``end`` raises
+``OutputError``, one line saying what happened and where the samples are.
+
+With ``events=True`` (a run whose parameters can be changed while it runs) the log also has the
+channel ``/frictwin/events``: every change the master applied (``changed``), written after the
+batch holding its communication point. A paced run's statistics (``Result.timing``) are part
+of ``frictwin.result``.
 """
 
 from __future__ import annotations
@@ -15,14 +22,26 @@ import numpy as np
 
 from orchestrator.cosim.interfaces import Observer, Result, RunInfo
 from orchestrator.logs import layout
-from orchestrator.logs.log_file import LogFile
+from orchestrator.logs.log_file import LogFile, OutputError
+
+
+def _seconds(ns: int | None) -> str:
+    return f"{(ns or 0) / 1e9:.9g}"
 
 
 class McapRecorder(Observer):
-    """Records a run of the master (an observer)."""
+    """Records a run of the master (an observer). ``stale``: what to do with a ``.part`` left by
+    a run that died ("refuse", or "replace" for runs that can simply be repeated). After the
+    run ``where`` is the log's path (``None`` if nothing was written)."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, stale: str = "refuse", events: bool = False) -> None:
         self.path = Path(path)
+        self.stale = stale
+        self.events = events
+        self._due: list[tuple[int, bytes]] = []  # changes not written yet: (time, message)
+        self.log: LogFile | None = None
+        self.where: Path | None = None
+        self._failure: tuple[str, int] | None = None  # (what went wrong, the time of the batch at hand)
 
     def begin(self, info: RunInfo) -> None:
         signals = info.system.signals()
@@ -32,11 +51,75 @@ class McapRecorder(Observer):
         name = f"{s.path.stem if s.path else s.name}.toml"  # the scenario as TOML (also when read from SSP)
         self.log = LogFile(self.path, channels, {layout.RUN_METADATA: info.metadata},
                            [(name, layout.SCENARIO_MEDIA_TYPE, s.text.encode())],
-                           getattr(info.system, "objects", None))
+                           getattr(info.system, "objects", None), stale=self.stale)
+        if self.events:
+            self.events_channel = self.log.add_channel(layout.EVENTS_TOPIC, layout.EVENTS_SCHEMA_NAME,
+                                                       layout.events_schema())
+
+    def crash_note(self) -> str:
+        """Where the samples are if the process dies (the native guard prints it)."""
+        part = self.log.part
+        return f"the unfinished log {part} holds the samples up to the last flush ('frictwin logs recover {part}')"
 
     def samples(self, times_ns: np.ndarray, values: np.ndarray) -> None:
-        self.log.write(times_ns, values)
+        try:
+            self.log.write(times_ns, values)
+            if self._due:
+                self._write_events(int(times_ns[-1]))
+        except OutputError as exc:
+            self._failure = (str(exc), int(times_ns[-1]))
+            raise
+
+    def changed(self, change) -> None:
+        """A parameter change the master applied (``cosim.controls.Change``); a refused one
+        changed nothing and is not recorded."""
+        if self.events and not change.error:
+            self._due.append((change.t_ns, layout.event_message(change.t_ns, change.name, change.old, change.new,
+                                                                change.received_ns)))
+
+    def _write_events(self, upto_ns: float) -> None:
+        due = [e for e in self._due if e[0] <= upto_ns]
+        if due:
+            self._due = self._due[len(due):]
+            self.log.write_messages(self.events_channel, [t for t, _ in due], [m for _, m in due])
 
     def end(self, result: Result) -> None:
-        self.log.close(layout.result_metadata(result.status, result.message, result.samples,
-                                              repr(result.end_ns / 1e9), result.wall_seconds))
+        if self.log is None:
+            return
+        try:
+            self._close(result)
+        except OutputError as exc:
+            cause, at = self._failure or (str(exc), None)
+            stopped = f"; the run stopped at t={_seconds(at)} s" if at is not None else ""
+            raise OutputError(f"{cause}{stopped}; the unfinished log {self.where} holds {self.log.rows} samples up "
+                              f"to t={_seconds(self.log.last_ns)} s (recover them with 'frictwin logs recover "
+                              f"{self.where}')") from None
+        if self._failure is not None:
+            cause, at = self._failure
+            raise OutputError(f"{cause}; the run stopped at t={_seconds(at)} s: its log {self.where} holds "
+                              f"{self.log.rows} samples up to t={_seconds(self.log.last_ns)} s (status "
+                              f"{result.status})")
+
+    def abandon(self, result: Result) -> str | None:
+        """Finish the log from another thread with what was written (the master gives up a run
+        whose main thread is stuck); where it is, or None when there is no log."""
+        if self.log is None:
+            return None
+        try:
+            self._close(result)
+        except OutputError as exc:
+            return f"not finished: {exc}"
+        return f"{self.log.rows} samples up to t={_seconds(self.log.last_ns)} s in {self.where}"
+
+    def _close(self, result: Result) -> None:
+        log = self.log
+        if self._due:
+            self._write_events(float("inf"))
+        meta = layout.result_metadata(result.status, result.message, log.rows, repr((log.last_ns or 0) / 1e9),
+                                      result.wall_seconds)
+        meta.update({key: f"{value:.9g}" if isinstance(value, float) else str(value)
+                     for key, value in result.timing.items()})  # a paced run's statistics
+        try:
+            self.where = log.close(meta, complete=result.status.exit_code == 0)
+        finally:
+            self.where = log.where
