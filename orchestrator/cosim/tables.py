@@ -5,12 +5,14 @@ times are integer nanoseconds (the master's time base; a CSV time is rounded to 
 nanosecond from its decimal text, exactly); they must not decrease, and a time may appear
 twice, no more: an event, the left then the right limit (the FMI cross-check rules' form).
 
-Types come from the data: in a CSV a column of integers is ``Int64`` (``UInt64`` when a value
-is beyond Int64), of ``true``/``false`` ``Boolean``, of numbers ``Float64``, anything else
-``String``; in a log the schema's types (``number`` Float64, ``integer`` Int64 or UInt64,
+Types come from the data: in a CSV a column of numbers is ``Float64`` (integers too: the FMI
+cross-check's ``_in.csv`` writes a Real input's values as ``3``, and interpolates them; an
+integer a double cannot hold exactly is refused), of ``true``/``false`` ``Boolean``, anything
+else ``String``; in a log the schema's types (``number`` Float64, ``integer`` Int64 or UInt64,
 ``boolean``, ``string``, base64 ``Binary``; array fields are left out with a note).
-``types = { column = "Int8" }`` declares a column's FMI 3.0 type instead (any of
-``TABLE_TYPES``; a CSV Boolean may then be 0/1, Binary is hex text, String cells may be empty).
+``types = { column = "Int32" }`` declares a column's FMI 3.0 type instead (any of
+``TABLE_TYPES``; integer inputs need it, connections join equal types; a CSV Boolean may then be
+0/1, Binary is hex text).
 
 Sampling at a time t: the row used is the last one at or before t, so at an event time the
 right limit holds from it on. ``linear`` interpolates Float64 and Float32 columns between that
@@ -28,8 +30,9 @@ from __future__ import annotations
 import csv
 import hashlib
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
+from decimal import ROUND_HALF_EVEN, Decimal
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +47,7 @@ TABLE_TYPES = ("Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16", "Int32"
 LOG_SUFFIXES = (".mcap", ".part")
 _INT = re.compile(r"[+-]?\d+")
 _FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+_DECIMAL = re.compile(r"([+-]?)(\d*)\.?(\d*)")
 _HEX = re.compile(r"([0-9a-fA-F]{2})*")
 _BOOLS = {"true": True, "false": False, "1": True, "0": False}
 _DTYPES = {"Float64": np.float64, "Float32": np.float32, "Int8": np.int64, "UInt8": np.int64, "Int16": np.int64,
@@ -181,53 +185,67 @@ def _from_csv(path: Path, data: bytes, types: dict[str, str], where: str, digest
     for k, name in enumerate(names[1:], start=1):
         cells = [r[k] for _, r in body]
         columns[name] = _csv_column(name, cells, lines, types.get(name), here)
-    table = Table(path, times, columns, digest)
-    table.notes += [f"{here}: column {c.name!r} holds integers: typed Int64 and held, not interpolated "
-                    f"(types = {{ {c.name} = \"Float64\" }} interpolates it)"
-                    for c in columns.values() if c.type in ("Int64", "UInt64") and not c.declared]
-    return table
+    return Table(path, times, columns, digest)
+
+
+def _ns(text: str) -> int | None:
+    """Decimal seconds to integer ns, exactly (half to even); None for what is not a number."""
+    found = _DECIMAL.fullmatch(text)
+    if found is None or not (found.group(2) or found.group(3)):
+        if not _FLOAT.fullmatch(text):
+            return None
+        return int((Decimal(text) * NS).to_integral_value(ROUND_HALF_EVEN))  # with an exponent
+    sign, whole, frac = found.groups()
+    ns = int(whole or "0") * NS + int(frac[:9].ljust(9, "0"))
+    rest = frac[9:].rstrip("0")
+    if rest and (rest[0] > "5" or (rest[0] == "5" and (len(rest) > 1 or ns % 2))):
+        ns += 1
+    return -ns if sign == "-" else ns
 
 
 def _times(cells: list[str], lines: list[int], name: str, here: str) -> np.ndarray:
     """The time column in integer ns, checked: finite decimals, not decreasing, at most two equal."""
     out = []
-    exact: list[Decimal] = []
-    for line, cell in zip(lines, cells, strict=True):
-        text = cell.strip()
-        try:
-            if not _FLOAT.fullmatch(text):
-                raise InvalidOperation
-            value = Decimal(text)
-        except InvalidOperation:
-            raise UserError(f"{here}: line {line}: time column {name!r}: {cell!r} is not a number") from None
-        out.append(int((value * NS).to_integral_value(ROUND_HALF_EVEN)))
-        exact.append(value)
-        if len(out) > 1 and out[-1] == out[-2] and exact[-1] != exact[-2]:
-            raise UserError(f"{here}: line {line}: time {text} is less than 1 ns after {exact[-2]} "
-                            f"(the master's time base is 1 ns)")
+    for k, cell in enumerate(cells):
+        ns = _ns(cell.strip())
+        if ns is None:
+            raise UserError(f"{here}: line {lines[k]}: time column {name!r}: {cell!r} is not a number")
+        if out and ns == out[-1] and cell.strip() != cells[k - 1].strip() and \
+                Decimal(cell.strip()) != Decimal(cells[k - 1].strip()):
+            raise UserError(f"{here}: line {lines[k]}: time {cell.strip()} is less than 1 ns after "
+                            f"{cells[k - 1].strip()} (the master's time base is 1 ns)")
+        out.append(ns)
     times = np.array(out, dtype=np.int64)
-    check_times(times, here, [f"line {n}" for n in lines])
+    check_times(times, here, lambda k: f"line {lines[k]}")
     return times
 
 
-def check_times(times: np.ndarray, here: str, rows: list[str]) -> None:
+def check_times(times: np.ndarray, here: str, row: Callable[[int], str]) -> None:
     """UserError naming the row where the times decrease or one time appears three times."""
     steps = np.diff(times)
     back = np.flatnonzero(steps < 0)
     if len(back):
         k = int(back[0]) + 1
-        raise UserError(f"{here}: {rows[k]}: time {_s(int(times[k]))} s is before the previous time "
+        raise UserError(f"{here}: {row(k)}: time {_s(int(times[k]))} s is before the previous time "
                         f"{_s(int(times[k - 1]))} s (the time column must not decrease)")
     same = np.flatnonzero((steps[1:] == 0) & (steps[:-1] == 0)) if len(steps) > 1 else []
     if len(same):
         k = int(same[0]) + 2
-        raise UserError(f"{here}: {rows[k]}: time {_s(int(times[k]))} s appears three times (at most twice: "
+        raise UserError(f"{here}: {row(k)}: time {_s(int(times[k]))} s appears three times (at most twice: "
                         f"an event's left and right values)")
 
 
 def _csv_column(name: str, cells: list[str], lines: list[int], declared: str | None, here: str) -> Column:
-    vtype = declared or _infer(cells)
+    fast = _floats(cells, declared or "Float64") if declared in (None, "Float64", "Float32") else None
+    vtype = declared or ("Float64" if fast is not None else _infer(cells))
     where = f"{here}: column {name!r} ({vtype})"
+    if fast is not None and not declared and np.abs(fast).max() >= 2 ** 53:
+        for line, cell in zip(lines, cells, strict=True):
+            if _INT.fullmatch(cell.strip()) and float(int(cell)) != int(cell):
+                raise UserError(f"{where}: line {line}: the integer {cell.strip()} is not exact as a Float64; "
+                                f"declare the column's type (types = {{ {name} = \"Int64\" }})")
+    if fast is not None:
+        return Column(name, vtype, fast, declared is not None)
     parse = _PARSERS[TYPES[vtype].kind if vtype != "Enumeration" else "int"]
     values = []
     for line, cell in zip(lines, cells, strict=True):
@@ -239,14 +257,28 @@ def _csv_column(name: str, cells: list[str], lines: list[int], declared: str | N
 
 
 def _infer(cells: list[str]) -> str:
-    stripped = [c.strip() for c in cells]
-    if all(_INT.fullmatch(c) for c in stripped):
-        return "Int64" if all(-(2 ** 63) <= int(c) < 2 ** 63 for c in stripped) else "UInt64"
-    if all(c.lower() in ("true", "false") for c in stripped):
+    """Boolean (true/false), Float64 (what Python reads as a float: non-finite and odd forms are
+    then refused by the parser, naming the line), else String."""
+    if all(c.strip().lower() in ("true", "false") for c in cells):
         return "Boolean"
-    if all(_FLOAT.fullmatch(c) for c in stripped):
-        return "Float64"
-    return "String"
+    try:
+        [float(c) for c in cells]
+    except ValueError:
+        return "String"
+    return "Float64"
+
+
+def _floats(cells: list[str], vtype: str) -> np.ndarray | None:
+    """The fast path of a float column: every cell a finite decimal literal (else None)."""
+    try:
+        values = np.array([float(c) for c in cells], dtype=np.float64)
+    except ValueError:
+        return None
+    if vtype == "Float32":
+        values = values.astype(np.float32)
+    if not np.isfinite(values).all() or "_" in "".join(cells):  # float() reads "1_000", "inf", "nan"
+        return None
+    return values
 
 
 def _parse_float(cell: str, vtype: str) -> float:
@@ -323,7 +355,7 @@ def _from_log(path: Path, topic: str, types: dict[str, str], where: str, digest:
     if len(read.times_ns) == 0:
         raise UserError(f"{here}: no messages")
     times = np.asarray(read.times_ns, dtype=np.int64)
-    check_times(times, here, [f"message at t={_s(int(t))} s" for t in times])
+    check_times(times, here, lambda k: f"message {k + 1} (log time {int(times[k])} ns)")
     table = Table(path, times, {}, digest, read.name)
     for name, spec in read.specs.items():
         kind = spec.kind

@@ -163,6 +163,8 @@ def _component(elements, scenario: Scenario, name: str, fmus: _Fmus, version: st
 
 
 def _connections(system, scenario: Scenario) -> None:
+    if not scenario.connections:  # the XSD wants at least one ssd:Connection in ssd:Connections
+        return
     cons = etree.SubElement(system, q(SSD, "Connections"))
     for c in scenario.connections:
         con = etree.SubElement(cons, q(SSD, "Connection"), startElement=c.source[0], startConnector=c.source[1],
