@@ -126,6 +126,7 @@ class RunControls:
         self._queue: list[tuple[str, object, int]] = []
         self._slaves: dict = {}
         self._step_ns = 1
+        self.bound = threading.Event()  # set once the table is read (the run has started)
 
     def bind(self, system) -> None:
         """Read every settable parameter of the system's slaves (after initialisation)."""
@@ -142,6 +143,7 @@ class RunControls:
                                                       value, _bounds(slave, var))
         self._slaves = dict(system.slaves)
         self._step_ns = system.scenario.step_ns
+        self.bound.set()
         self.parameters = table
 
     def request(self, name: str, value) -> object:

@@ -1,0 +1,67 @@
+"""Foxglove parameters for a run's tunable parameters (the ``Parameters`` capability).
+
+Every tunable scalar parameter of every instance (``controller.kp``) is a Foxglove parameter of
+that name, with the value in effect. A client's *get* lists them (all of them for an empty
+list of names); a *set* hands each value to the run controls (``cosim.controls.RunControls``),
+which the master applies at the next communication point; the reply carries the value asked
+for, and once applied the new value is published to every client subscribed to it. A fixed
+parameter, an unknown name or a bad value is refused: the client gets an error status message
+saying why and the reply carries the value still in effect; the run goes on.
+
+The callbacks run on the server's threads; they only read the parameter table and queue
+requests (``RunControls.request``), never call a slave.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from foxglove import Parameter, ParameterType, StatusLevel
+from foxglove.websocket import ServerListener
+
+from orchestrator.cosim.controls import Refused, RunControls, Tunable
+
+BIND_WAIT = 5.0  # seconds a request before the run has started waits for the parameters
+
+
+def parameter(p: Tunable, value=None) -> Parameter:
+    """The Foxglove parameter of a tunable parameter (its value in effect unless ``value``)."""
+    value = p.value if value is None else value
+    kind = p.variable.fmi_type.kind
+    if kind == "float":
+        return Parameter(p.name, value=float(value), type=ParameterType.Float64)
+    return Parameter(p.name, value=bool(value) if kind == "bool" else int(value))
+
+
+class ParameterBridge(ServerListener):
+    """The server listener for parameters (the SDK's defaults for the other callbacks):
+    ``status(message, level)`` tells the clients."""
+
+    def __init__(self, controls: RunControls, status: Callable[[str, StatusLevel], None]) -> None:
+        self.controls, self.status = controls, status
+        self.refused: list[str] = []  # every refusal, in words (for the tests and the run's notes)
+
+    def _tunable(self) -> dict[str, Tunable]:
+        return {name: p for name, p in self.controls.parameters.items() if p.tunable}
+
+    def on_get_parameters(self, client, param_names: list[str], request_id: str | None = None) -> list[Parameter]:
+        self.controls.bound.wait(BIND_WAIT)  # a client that connects before the run starts waits for it
+        table = self._tunable()
+        names = param_names or list(table)
+        return [parameter(table[n]) for n in names if n in table]
+
+    def on_set_parameters(self, client, parameters: list[Parameter],
+                          request_id: str | None = None) -> list[Parameter]:
+        self.controls.bound.wait(BIND_WAIT)
+        reply = []
+        for asked in parameters:
+            p = self.controls.parameters.get(asked.name)
+            try:
+                value = self.controls.request(asked.name, asked.get_value())
+            except Refused as exc:
+                self.refused.append(str(exc))
+                self.status(f"frictwin: refused: {exc}", StatusLevel.Error)
+                reply.append(parameter(p) if p is not None and p.tunable else Parameter(asked.name))
+                continue
+            reply.append(parameter(p, value))  # asked for: in effect from the next communication point
+        return reply

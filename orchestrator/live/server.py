@@ -1,0 +1,185 @@
+"""The live view: a Foxglove WebSocket server (foxglove-sdk) as an observer of the master.
+
+It serves the log's channels while the run goes on: topic ``/<instance>``, message encoding
+``json``, schema ``frictwin.<Model>`` with the log's jsonschema, and each message the very bytes
+the recorder writes (``logs.log_file.format_payloads``), log time = simulated time in ns; plus
+``/frictwin/events`` when parameters can be set (``live.parameters``).
+
+What a client receives:
+
+* **paced runs** (``--realtime``): every communication point, one batch per ~20 ms of wall
+  time. A client that cannot keep up loses the oldest messages of its queue (the SDK drops
+  them when ``BACKLOG`` messages wait); the run does not wait for it.
+* **full speed**: evenly spread communication points of each batch (every n-th sample), at
+  most ``FULL_SPEED_RATE`` per second of wall time and only as many as fit in ``BUDGET`` of the
+  run's wall time (the cost per point measured as the run goes), so publishing slows the run by
+  a few per cent at most; the run's notes say how many were sent.
+
+Nothing is formatted for a channel nobody subscribes to.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from orchestrator.cosim.interfaces import Result, RunInfo
+from orchestrator.errors import UserError
+from orchestrator.logs import layout
+from orchestrator.logs.log_file import channel_format, format_payloads
+
+FULL_SPEED_RATE = 1000  # at most this many communication points per second of wall time at full speed
+BUDGET = 0.03  # and at most this share of the run's wall time spent publishing (at full speed)
+BACKLOG = 8192  # messages queued per client before the oldest are dropped
+DEFAULT_HOST, DEFAULT_PORT = "127.0.0.1", 8765
+
+
+def parse_address(text: str) -> tuple[str, int]:
+    """``[HOST:]PORT`` (``8765``, ``0.0.0.0:8765``, ``[::1]:8765``); UserError names the option."""
+    host, _, port = text.rpartition(":")
+    host = host.strip("[]") or DEFAULT_HOST
+    if not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise UserError(f"--live {text}: expected [HOST:]PORT with a port 0..65535 (0: any free port)")
+    return host, int(port)
+
+
+class LiveServer:
+    """Serves a run to Foxglove clients; ``start`` before the run, ``close`` after it."""
+
+    def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, controls=None, paced: bool = False,
+                 rate: float = FULL_SPEED_RATE) -> None:
+        import foxglove
+
+        self.host, self.port, self.controls, self.paced, self.rate = host, port, controls, paced, rate
+        self.context = foxglove.Context()
+        self.server = None
+        self.bridge = None
+        self.channels: list = []
+        self.offered = self.sent = 0  # communication points handed to the view / published
+        self.spent = 0.0  # seconds spent publishing them
+        self.changes = 0
+
+    @property
+    def url(self) -> str:
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"ws://{host}:{self.port}"
+
+    def start(self) -> None:
+        """Listen (``port`` 0: any free port, then ``port`` is the one taken)."""
+        import foxglove
+        from foxglove import Capability
+
+        from orchestrator.live.parameters import ParameterBridge
+
+        capabilities = []
+        if self.controls is not None:
+            self.bridge = ParameterBridge(self.controls, self._status)
+            capabilities.append(Capability.Parameters)
+        try:
+            self.server = foxglove.start_server(name="frictwin", host=self.host, port=self.port,
+                                                capabilities=capabilities, server_listener=self.bridge,
+                                                context=self.context, message_backlog_size=BACKLOG)
+        except Exception as exc:  # the SDK raises RuntimeError for a port in use or a bad host
+            raise UserError(f"--live {self.host}:{self.port}: cannot serve the live view: {exc}") from None
+        self.port = self.server.port
+
+    def _status(self, message: str, level) -> None:
+        if self.server is not None:
+            self.server.publish_status(message, level)
+
+    def close(self) -> None:
+        """Stop serving (clients are disconnected); never raises."""
+        server, self.server = self.server, None
+        if server is not None:
+            try:
+                server.stop()
+            except Exception:
+                pass
+
+    # -- the observer ------------------------------------------------------------------
+
+    def begin(self, info: RunInfo) -> None:
+        import foxglove
+
+        signals = info.system.signals()
+        self.formats, self.channels = [], []
+        for inst, cols in info.columns.items():
+            model = info.system.slaves[inst].model
+            schema = foxglove.Schema(name=layout.schema_name(model), encoding=layout.SCHEMA_ENCODING,
+                                     data=layout.schema(inst, model, signals[inst]))
+            self.channels.append(foxglove.Channel(layout.topic(inst), schema=schema,
+                                                  message_encoding=layout.MESSAGE_ENCODING, context=self.context))
+            self.formats.append(channel_format(signals[inst], [slot for _, slot in cols]))
+        self.events = None
+        if self.controls is not None:
+            schema = foxglove.Schema(name=layout.EVENTS_SCHEMA_NAME, encoding=layout.SCHEMA_ENCODING,
+                                     data=layout.events_schema())
+            self.events = foxglove.Channel(layout.EVENTS_TOPIC, schema=schema,
+                                           message_encoding=layout.MESSAGE_ENCODING, context=self.context)
+        self.objects = getattr(info.system, "objects", None)
+        self.budget, self.clock = 0.0, time.perf_counter()
+        self.start = self.clock
+
+    def _rows(self, n: int) -> np.ndarray | slice | None:
+        """The rows of a batch to publish: all when paced; else within the rate and the budget."""
+        if self.paced:
+            return slice(None)
+        now = time.perf_counter()
+        self.budget = min(self.rate, self.budget + (now - self.clock) * self.rate)  # at most one second's worth
+        self.clock = now
+        allowed = self.budget
+        if self.sent:  # what the budget of wall time still affords, at the cost per point so far
+            allowed = min(allowed, (BUDGET * (now - self.start) - self.spent) * self.sent / self.spent)
+        if allowed < 1:
+            return None
+        stride = max(1, math.ceil(n / int(allowed)))
+        rows = np.arange(stride - 1, n, stride)
+        self.budget -= len(rows)
+        return rows
+
+    def samples(self, times_ns: np.ndarray, values: np.ndarray) -> None:
+        self.offered += len(times_ns)
+        wanted = [i for i, channel in enumerate(self.channels) if channel.has_sinks()]
+        if not wanted:
+            return
+        rows = self._rows(len(times_ns))
+        if rows is None:
+            return
+        began = time.perf_counter()
+        times, block = times_ns[rows], values[rows]
+        payloads = format_payloads([self.formats[i] for i in wanted], times, block, self.objects)
+        stamps = times.tolist()
+        for i, messages in zip(wanted, payloads, strict=True):
+            log = self.channels[i].log
+            for stamp, message in zip(stamps, messages, strict=True):
+                log(message, log_time=stamp)
+        self.sent += len(stamps)
+        self.spent += time.perf_counter() - began
+
+    def changed(self, change) -> None:
+        """A parameter change the master applied: on ``/frictwin/events`` and to the parameter's
+        subscribers (a refused one: an error status and the value still in effect)."""
+        from foxglove import StatusLevel
+
+        from orchestrator.live.parameters import parameter
+
+        p = self.controls.parameters[change.name]
+        if change.error:
+            self._status(f"frictwin: {change.name} = {change.new!r} refused by the instance: {change.error}",
+                         StatusLevel.Error)
+        else:
+            self.changes += 1
+            self.events.log(layout.event_message(change.t_ns, change.name, change.old, change.new,
+                                                 change.received_ns), log_time=change.t_ns)
+        if self.server is not None:
+            self.server.publish_parameter_values([parameter(p)])
+
+    def end(self, result: Result) -> None:
+        from foxglove import StatusLevel
+
+        if not self.paced and self.sent < self.offered:
+            result.notes.append(f"live view: {self.sent} of {self.offered} communication points sent to "
+                                f"subscribers (full speed: at most {self.rate:g} per second of wall time)")
+        self._status(f"frictwin: run {result.status} at t={result.end_ns / 1e9:g} s", StatusLevel.Info)

@@ -1,0 +1,87 @@
+"""``frictwin run --realtime/--live``: a run recorded as usual, paced to the wall clock and/or
+served to Foxglove clients while it goes on, with its parameters settable from there.
+
+Paced runs hand the observers a batch per ``BATCH_WALL`` of wall time (20 ms at factor 1)
+instead of one per simulated second: the live view follows closely, and the recorder's work per
+batch (a chunk of 20 points) stays well inside one step's slack, so it does not make points late.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from orchestrator.cosim.controls import RunControls
+from orchestrator.cosim.interfaces import Observer, Result
+from orchestrator.cosim.master import run
+from orchestrator.cosim.scenario import Scenario
+from orchestrator.cosim.timebase import NS
+from orchestrator.errors import UserError
+from orchestrator.live.server import LiveServer, parse_address
+from orchestrator.logs.recorder import McapRecorder
+
+BATCH_WALL = 0.02  # seconds of wall time per observer batch in a paced run
+
+
+def batch_ns(scenario: Scenario, factor: float) -> int:
+    """The batch of a paced run: ``BATCH_WALL`` of wall time, at least one step, at most 1 s."""
+    return max(scenario.step_ns, min(NS, round(BATCH_WALL * factor * NS)))
+
+
+def check_factor(factor: float | None) -> None:
+    if factor is not None and not factor > 0:  # also NaN
+        raise UserError(f"--realtime {factor:g}: the factor must be > 0 (1 = real time, 2 = twice as fast)")
+
+
+class Watch:
+    """What ``--realtime`` and ``--live`` add to a run: ``observers`` (the live server, already
+    listening), ``options`` for the master (``realtime``, ``controls``, ``batch_ns``), ``events``
+    (the recorder writes ``/frictwin/events``); ``close`` after the run. Neither: adds nothing."""
+
+    def __init__(self, scenario: Scenario, realtime: float | None = None, live: str | None = None,
+                 announce: Callable[[str], None] = print) -> None:
+        check_factor(realtime)
+        self.paced = realtime is not None
+        self.server = None
+        controls = None
+        if live is not None:
+            host, port = parse_address(live)
+            controls = RunControls()
+            self.server = LiveServer(host, port, controls, paced=self.paced)
+            self.server.start()
+            announce(f"live view: {self.server.url} (Foxglove: Open connection -> Foxglove WebSocket)")
+        self.events = controls is not None
+        self.observers: list[Observer] = [self.server] if self.server is not None else []
+        self.options = {"realtime": realtime, "controls": controls,
+                        "batch_ns": batch_ns(scenario, realtime) if self.paced else None}
+
+    def close(self) -> None:
+        if self.server is not None:
+            self.server.close()
+
+    def last_line(self, result: Result) -> str | None:
+        """The pacing statistics, the command's last line of a paced run."""
+        return pacing_line(result) if self.paced else None
+
+
+def run_watched(scenario: Scenario, out: Path, observers: list[Observer] = (), *, realtime: float | None = None,
+                live: str | None = None, announce: Callable[[str], None] = print) -> Result:
+    """Run ``scenario`` into the log ``out``, paced by ``realtime`` and/or served at ``live``
+    (``[HOST:]PORT``), as ``frictwin run`` does; ``announce`` hears where the live view is."""
+    watch = Watch(scenario, realtime, live, announce)
+    try:
+        recorder = McapRecorder(out, events=watch.events)
+        return run(scenario, [recorder, *watch.observers, *observers], **watch.options)
+    finally:
+        watch.close()
+
+
+def pacing_line(result: Result) -> str:
+    """The command's last line for a paced run: lateness, overruns, achieved factor."""
+    t = result.timing
+    if "lateness_mean_s" not in t:
+        return f"realtime {t.get('realtime_factor', 0):g}x: no communication point paced"
+    us = {key: t[key] * 1e6 for key in ("lateness_mean_s", "lateness_p99_s", "lateness_max_s")}
+    return (f"realtime {t['realtime_factor']:g}x: achieved {t['achieved_factor']:.4g}x; lateness mean "
+            f"{us['lateness_mean_s']:.0f} us, p99 {us['lateness_p99_s']:.0f} us, max {us['lateness_max_s']:.0f} us; "
+            f"{t['overruns']} of {t['paced_points']} points more than one step late")
