@@ -74,8 +74,9 @@ def _log_topic(path: Path, topic: str):
     from orchestrator.logs.source import LogSource
 
     log = read(Path(path), [topic])
-    if log.problem:
-        raise UserError(f"{path}: {log.problem}")
+    if log.problem:  # a gap would be interpolated over: tables read whole logs only
+        raise UserError(f"{path}: {log.problem}; a table reads complete logs only ('frictwin logs recover' "
+                        f"finishes an unfinished one)")
     name = topic_name(topic)
     if name not in log.topics:
         with LogSource(Path(path)) as source:

@@ -306,6 +306,37 @@ parameters = { k1 = 1.0, gamma1 = 1.0, gamma2 = 1.0, vartheta = 50.0 }
     assert props["x1"]["description"].endswith("[rad]")  # the log's description and unit carried over
 
 
+def test_a_replay_keeps_the_exchange_order_or_shows_its_one_step_delay(tmp_path):
+    """A Jacobi run replayed under Jacobi coupling is the same double for double; an ordered run
+    replayed under Jacobi is one step late downstream of the table: Jacobi sets sensor.x from the
+    table's output of the previous step, so the replayed sensor.y at t_k is the original's at
+    t_(k-1) (this Sensor is noise-free: y = x)."""
+    base = SCENARIO_DIR.joinpath("t1-sine-ii.toml").read_text().replace("stop_time = 40.0", "stop_time = 2.0")
+    replay = """stop_time = 2.0
+coupling = "jacobi"
+connections = ["plant.x1 -> sensor.x", "sensor.y -> observer.y", "source.u -> observer.u"]
+[instances.plant]
+table = "../orig/run.mcap"
+topic = "plant"
+[instances.source]
+table = "../orig/run.mcap"
+topic = "source"
+[instances.sensor]
+model = "Sensor"
+[instances.observer]
+model = "IIObserverPendulum"
+parameters = { k1 = 1.0, gamma1 = 1.0, gamma2 = 1.0, vartheta = 50.0 }
+"""
+    jacobi = frictwin_run(base, tmp_path / "orig", "--coupling", "jacobi")
+    again = frictwin_run(replay, tmp_path / "replay")
+    assert jacobi.returncode == 0 and again.returncode == 0, again.stderr
+    assert again.messages["/observer"] == jacobi.messages["/observer"]
+    ordered = frictwin_run(base, tmp_path / "orig")
+    late = frictwin_run(replay, tmp_path / "replay")
+    y, y_late = ordered.values("y", "/sensor"), late.values("y", "/sensor")
+    assert y_late[1:] == y[:-1] and y_late != y
+
+
 @needs_reference
 def test_a_log_of_every_type_drives_another_feedthrough_exactly(tmp_path):
     """The FMI 3.0 Feedthrough run above, its /ft topic replayed through a table into a second
@@ -395,6 +426,10 @@ def test_more_refusals_logs_types_and_the_run(tmp_path):
     assert "no topic /nope (topics: /src)" in refused(tmp_path, log + 'topic = "/nope"\n')
     assert "field 's': a string field cannot be read as Int8" in \
         refused(tmp_path, log + 'topic = "/src"\ntypes = { s = "Int8" }\n')
+    data = (tmp_path / "log" / "run.mcap").read_bytes()
+    (tmp_path / "log" / "cut.mcap").write_bytes(data[:len(data) * 2 // 3])
+    assert "a table reads complete logs only" in refused(tmp_path, log.replace("run.mcap", "cut.mcap") +
+                                                         'topic = "/src"\n')
 
 
 def test_a_refusal_through_the_command_is_one_line_and_exit_2(tmp_path):
@@ -533,6 +568,23 @@ def test_export_refuses_what_the_table_fmu_cannot_hold_in_one_line(tmp_path):
     assert main(["export-ssp", str(tmp_path / "bad.toml"), "-o", str(tmp_path / "ok.ssp"), "--fmi", "3"]) == 0
     assert "the table ends at 1.0 s; it must cover the run from 0.0 to 2.0 s" in \
         refused(tmp_path, wide, "--stop-time", "2", "--fmi", "3", command="export-ssp")
+
+
+def test_a_table_in_the_fmu_container_export(tmp_path):
+    """``export-fmu`` nests the table FMU too: fmpy's simulate_fmu of the container gives the run."""
+    from fmpy import simulate_fmu
+
+    (tmp_path / "t.csv").write_text("time,u\n0,0\n0.5,1\n0.5,2\n1,0\n")
+    text = ONE.replace("[instances.src]", 'connections = ["src.u -> sensor.x"]\n[instances.src]') + \
+        '[instances.sensor]\nmodel = "Sensor"\n'
+    (tmp_path / "s.toml").write_text(text)
+    assert main(["export-fmu", str(tmp_path / "s.toml"), "-o", str(tmp_path / "s.fmu")]) == 0
+    result = simulate_fmu(str(tmp_path / "s.fmu"), stop_time=1.0, output_interval=0.1)
+    (tmp_path / "run").mkdir()
+    shutil.copy(tmp_path / "t.csv", tmp_path / "run")
+    run = frictwin_run(text, tmp_path / "run")
+    assert result["sensor.y"].tolist() == run.values("y", "/sensor") == run.values("u", "/src")
+    assert run.values("u", "/src")[5] == 2.0
 
 
 def test_read_table_is_the_one_reader_for_other_roles(tmp_path):
