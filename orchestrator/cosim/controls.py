@@ -33,6 +33,7 @@ import ctypes
 import threading
 from dataclasses import dataclass
 
+from orchestrator.cosim.status import LAST_SUCCESS
 from orchestrator.cosim.variables import VarInfo, coerce
 from orchestrator.errors import UserError
 
@@ -102,7 +103,7 @@ def read_value(slave, var: VarInfo) -> object:
     """The current value of a scalar number or Boolean variable (typed get)."""
     buf = slave.buffer(var.type, 1)
     f, args = slave.typed_getter(var.type, [var.name], buf)
-    if f(*args) > 1:
+    if f(*args) > LAST_SUCCESS:
         raise UserError(f"instance '{slave.name}': reading {var.name} failed: {slave.last_message()}")
     return _python(var, buf[0])
 
@@ -112,7 +113,7 @@ def write_value(slave, var: VarInfo, value) -> str:
     buf = slave.buffer(var.type, 1)
     buf[0] = value
     f, args = slave.typed_setter(var.type, [var.name], buf)
-    return slave.last_message() if f(*args) > 1 else ""
+    return slave.last_message() if f(*args) > LAST_SUCCESS else ""
 
 
 class RunControls:
@@ -143,8 +144,8 @@ class RunControls:
                                                       value, _bounds(slave, var))
         self._slaves = dict(system.slaves)
         self._step_ns = system.scenario.step_ns
-        self.bound.set()
         self.parameters = table
+        self.bound.set()
 
     def request(self, name: str, value) -> object:
         """Ask for ``name`` = ``value`` at the next communication point; returns the value as it

@@ -130,7 +130,7 @@ class LiveServer:
         self.budget = min(self.rate, self.budget + (now - self.clock) * self.rate)  # at most one second's worth
         self.clock = now
         allowed = self.budget
-        if self.sent:  # what the budget of wall time still affords, at the cost per point so far
+        if self.spent > 0:  # what the budget of wall time still affords, at the cost per point so far
             allowed = min(allowed, (BUDGET * (now - self.start) - self.spent) * self.sent / self.spent)
         if allowed < 1:
             return None
@@ -181,5 +181,6 @@ class LiveServer:
 
         if not self.paced and self.sent < self.offered:
             result.notes.append(f"live view: {self.sent} of {self.offered} communication points sent to "
-                                f"subscribers (full speed: at most {self.rate:g} per second of wall time)")
+                                f"subscribers (full speed: at most {self.rate:g} per second of wall time, within "
+                                f"{BUDGET:.0%} of it)")
         self._status(f"frictwin: run {result.status} at t={result.end_ns / 1e9:g} s", StatusLevel.Info)
