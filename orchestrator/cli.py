@@ -125,9 +125,7 @@ def _run(args: argparse.Namespace) -> int:
                      **watch.options)
     finally:
         watch.close()
-    where = f"{result.samples} samples up to t={result.end_ns / 1e9:g} s in {recorder.where}"
-    if recorder.where is not None and recorder.where != out:
-        where += f" (beside the finished log {out}, which is left as it was)"
+    where = recorder.kept()
     for note in result.notes:  # e.g. variables a channel cannot hold
         print(f"frictwin: note: {note}", file=sys.stderr)
     if result.completed:

@@ -49,3 +49,28 @@ def build_all(folder: Path, kinds=tuple(ACTIONS), versions=(2,)) -> dict[tuple[s
     with ThreadPoolExecutor(max_workers=2) as pool:
         paths = list(pool.map(lambda job: build(job[0], folder, job[1]), jobs))
     return dict(zip(jobs, paths, strict=True))
+
+
+def session_fmus(tmp_path_factory) -> dict[tuple[str, int], Path]:
+    """The hostile FMUs and the native guard, built once per session (the folder is reused by
+    every module that asks)."""
+    from orchestrator.cosim import guard
+
+    guard.build()
+    folder = tmp_path_factory.getbasetemp() / "hostile-fmus"
+    done = folder / "done"
+    if not done.exists():
+        folder.mkdir(exist_ok=True)
+        built = build_all(folder, versions=(2, 3))
+        done.write_text("\n".join(f"{k} {v} {p.name}" for (k, v), p in built.items()))
+    return {(line.split()[0], int(line.split()[1])): folder / line.split()[2] for line in done.read_text().splitlines()}
+
+
+def scenario_with(fmu: Path, folder: Path, name: str = "s.toml", extra: str = "") -> Path:
+    """T1 (sine, I&I observer) with its sensor replaced by ``fmu``."""
+    from orchestrator.paths import SCENARIO_DIR
+
+    text = (SCENARIO_DIR / "t1-sine-ii.toml").read_text().replace('model = "Sensor"', f'fmu = "{fmu}"')
+    path = folder / name
+    path.write_text(text + extra)
+    return path

@@ -79,7 +79,7 @@ class Master:
         watchdog.start(signals=main)
         notes = self._arm() if main else []
         try:
-            self.marker.view[0] = self.marker.label("loading and instantiating the FMUs")
+            self.marker.view[0] = self.marker.label("loading and instantiating the FMUs", call=False)
             try:
                 system = System(s)
             except UserError as exc:

@@ -5,9 +5,9 @@ in a C call that never returns, Ctrl-C and SIGTERM only set a flag nobody reads.
 C-level handler also writes the signal's number to the ``signal.set_wakeup_fd`` pipe at once,
 which this thread waits on. After a signal the main thread normally stops at the next step
 boundary and finishes its log within milliseconds; if the run is still going ``grace`` seconds
-after the first signal (or at once on a second one), the watchdog calls ``give_up`` with status
-``interrupted``: the master finishes the logs with the samples up to the last flush and ends
-the process.
+after the first signal (or at a second signal, when one FMI call has been under way for 0.1 s),
+the watchdog calls ``give_up`` with status ``interrupted``: the master finishes the logs with
+the samples up to the last flush and ends the process.
 
 With a ``step_timeout`` it also polls the ``CallMarker``: an FMI call that is still under way
 (the same label at the same step time) after ``step_timeout`` seconds is declared hung and
@@ -27,6 +27,7 @@ from orchestrator.cosim.guard import CallMarker
 from orchestrator.cosim.status import RunStatus
 
 GRACE_SECONDS = 2.0  # how long the main thread has to stop after Ctrl-C or SIGTERM
+_STUCK = 0.1  # a second signal ends the run at once when one FMI call has been under way this long
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _WAKE = b"\0"  # what ``stop`` writes (no signal has number 0)
 
@@ -81,8 +82,7 @@ class Watchdog:
         seen, since = None, time.monotonic()  # the call under way at the last poll, and since when
         poll = None if self.step_timeout is None else min(0.05, self.step_timeout / 4)
         while not self._done.is_set():
-            timeout = poll if first is None else min(poll or 0.05, 0.05)
-            ready, _, _ = select.select([self._pipe[0]], [], [], timeout)
+            ready, _, _ = select.select([self._pipe[0]], [], [], poll if first is None else 0.05)
             if ready:
                 try:
                     data = os.read(self._pipe[0], 512)
@@ -95,17 +95,17 @@ class Watchdog:
             if self._done.is_set():
                 return
             now = time.monotonic()
-            if first is not None and (signals >= 2 or now - first >= self.grace):
+            current = (self.marker.current, self.marker.t_cell.value if self.marker.t_cell else 0.0)
+            if current != seen:
+                seen, since = current, now
+            stuck = now - since if self.marker.in_call(current[0]) else 0.0  # in one FMI call for so long
+            if first is not None and (now - first >= self.grace or (signals >= 2 and stuck >= _STUCK)):
                 self._end(RunStatus.INTERRUPTED, self._interrupted(signals, now - first))
                 first, signals = None, 0  # the run was ending after all: watch on
-            if self.step_timeout is not None:
-                current = (self.marker.current, self.marker.t_cell.value if self.marker.t_cell else 0.0)
-                if current != seen:
-                    seen, since = current, now
-                elif self.marker.in_call(current[0]) and now - since >= self.step_timeout:
-                    self._end(RunStatus.ERROR, f"{self.marker.describe(current[0])} did not return within the "
-                                               f"step timeout of {self.step_timeout:g} s: the instance is hung")
-                    seen = None
+            elif self.step_timeout is not None and stuck >= self.step_timeout:
+                self._end(RunStatus.ERROR, f"{self.marker.describe(current[0])} did not return within the "
+                                           f"step timeout of {self.step_timeout:g} s: the instance is hung")
+                seen = None
 
     def _interrupted(self, signals: int, waited: float) -> str:
         what = self.marker.describe()

@@ -109,7 +109,16 @@ class McapRecorder(Observer):
             self._close(result)
         except OutputError as exc:
             return f"not finished: {exc}"
-        return f"{self.log.rows} samples up to t={_seconds(self.log.last_ns)} s in {self.where}"
+        return self.kept()
+
+    def kept(self) -> str:
+        """What the log holds and where it is, in words (after the run)."""
+        if self.log is None:
+            return "no log"
+        text = f"{self.log.rows} samples up to t={_seconds(self.log.last_ns)} s in {self.where}"
+        if self.where is not None and self.where != self.path:
+            text += f" (beside the finished log {self.path}, which is left as it was)"
+        return text
 
     def _close(self, result: Result) -> None:
         log = self.log

@@ -46,7 +46,8 @@ def command(args: argparse.Namespace) -> int:
     specs = names() if every else args.study
     studies = [load_study(s) for s in specs]
     out = Path(args.output) if args.output else ROOT / "results"
-    signal.signal(signal.SIGTERM, _sigterm)
+    for sig in (signal.SIGINT, signal.SIGTERM):  # also when started with SIGINT ignored (a background job)
+        signal.signal(sig, _stop)
     start = time.perf_counter()
     report = run_studies(studies, out, jobs=args.jobs, stop_cap=args.stop_time)
     elapsed = time.perf_counter() - start
@@ -73,5 +74,6 @@ def _exit_code(statuses: set[str]) -> int:
     return 0
 
 
-def _sigterm(signum, frame) -> None:
+def _stop(signum, frame) -> None:
+    """Ctrl-C or SIGTERM in the parent: the runner stops the workers (orchestrator.studies.runner)."""
     raise KeyboardInterrupt

@@ -6,11 +6,25 @@ computed from the log it wrote (``orchestrator.studies.metrics``); then the figu
 ``metrics.json`` and ``report.md`` are written. Independent runs and figures are spread over
 worker processes. A run that diverges keeps its log and is reported as diverged: a finding, not
 a failure. The command line is ``orchestrator.studies.command``.
+
+Stopping: the workers run in their own process group, so Ctrl-C reaches the parent alone. On
+Ctrl-C or SIGTERM the parent cancels the queued runs and sends each worker one SIGINT: the runs
+under way stop at a step boundary with their logs finished as ``interrupted``, and a worker
+that was told to stop starts no further run. A worker whose parent dies (SIGKILL) gets SIGTERM
+from the kernel (``PR_SET_PDEATHSIG``; a thread watching ``os.getppid()`` elsewhere) and stops
+the same way, then exits.
 """
 
 from __future__ import annotations
 
+import ctypes
+import os
+import signal
+import sys
+import threading
+import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -19,6 +33,7 @@ from tqdm import tqdm
 
 from orchestrator.cosim.status import RunStatus
 from orchestrator.cosim.timebase import NS
+from orchestrator.errors import RunIncomplete
 from orchestrator.studies.definitions import RunDef, Study
 from orchestrator.studies.figures import FigureSpec
 
@@ -29,20 +44,67 @@ if TYPE_CHECKING:
 
 # ---------------------------------------------------------------- work done in the worker processes
 
-def simulate(run: RunDef, mcap: Path, span: float, stop_cap: float | None = None) -> tuple[dict, RunSignals]:
-    """Co-simulate one run into its log, read the log back, compute its metrics: (metrics, signals)."""
+_STOPPED = [False]  # this process was told to stop: no further run starts
+_PARENT = [0]  # the parent's pid, in a worker
+CANCELLED = "cancelled"  # the status of a run a stopped worker did not start
+_PR_SET_PDEATHSIG = 1
+
+
+def _worker_init(parent: int) -> None:
+    """A worker: its own process group (Ctrl-C reaches the parent only), stop signals that end
+    it when idle and its parent is gone, SIGTERM from the kernel when the parent dies."""
+    _PARENT[0] = parent
+    os.setpgid(0, 0)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _worker_signal)
+    try:
+        told = ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) == 0
+    except (OSError, AttributeError):  # not Linux
+        told = False
+    if os.getppid() != parent:  # the parent died before prctl
+        os._exit(128 + signal.SIGTERM)
+    if not told:  # no kernel to tell us: a thread watches the parent
+        threading.Thread(target=_watch_parent, name="frictwin-parent-watch", daemon=True).start()
+
+
+def _parent_gone() -> bool:
+    return _PARENT[0] != 0 and os.getppid() != _PARENT[0]
+
+
+def _watch_parent() -> None:
+    while not _parent_gone():
+        time.sleep(0.5)
+    os.kill(os.getpid(), signal.SIGTERM)  # the run under way stops, or the idle worker ends
+
+
+def _worker_signal(signum, frame) -> None:
+    _STOPPED[0] = True
+    if _parent_gone():
+        os._exit(128 + signum)
+
+
+def simulate(run: RunDef, mcap: Path, span: float, stop_cap: float | None = None) -> tuple[dict, RunSignals | None]:
+    """Co-simulate one run into its log, read the log back, compute its metrics: (metrics, signals);
+    an interrupted run (or one a stopped worker does not start): ({"status": ...}, None)."""
     from orchestrator.cosim import scenario
     from orchestrator.cosim.master import run as run_master
     from orchestrator.logs.reader import read_log
     from orchestrator.logs.recorder import McapRecorder
     from orchestrator.studies import metrics
 
+    if _STOPPED[0]:
+        return {"status": CANCELLED}, None
     s = scenario.load(run.scenario)
     stop = _stop_time(run, s)
     if stop_cap is not None:
         stop = min(stop, stop_cap)
     scenario.apply_overrides(s, stop_time=stop, step=run.step, sets=run.sets)
-    result = run_master(s, [McapRecorder(mcap)])
+    result = run_master(s, [McapRecorder(mcap, stale="replace")])  # a study's runs are simply run again
+    if result.status == RunStatus.INTERRUPTED or _STOPPED[0]:
+        _STOPPED[0] = True
+        if _parent_gone():
+            os._exit(128 + signal.SIGTERM)
+        return {"status": RunStatus.INTERRUPTED, "message": result.message}, None
     sig = metrics.signals(read_log(mcap), run.name, run.label)
     values = metrics.compute(sig, run.window, span)
     if result.message:
@@ -50,11 +112,11 @@ def simulate(run: RunDef, mcap: Path, span: float, stop_cap: float | None = None
     return values, sig
 
 
-def draw(spec: FigureSpec, runs: dict[str, RunSignals], directory: Path) -> Path:
-    """Render one figure (in a worker)."""
+def draw(spec: FigureSpec, runs: dict[str, RunSignals], directory: Path) -> Path | None:
+    """Render one figure (in a worker; None in one told to stop)."""
     from orchestrator.studies.figures import render
 
-    return render(spec, runs, directory)
+    return None if _STOPPED[0] else render(spec, runs, directory)
 
 
 class _Serial:
@@ -104,15 +166,19 @@ def _figure_data(spec: FigureSpec, signals: dict[str, RunSignals]) -> dict[str, 
 
 def run_studies(studies: list[Study], out: Path, jobs: int = 2, stop_cap: float | None = None,
                 progress: bool = True) -> dict[str, dict[str, dict]]:
-    """Run every run of the studies, then their figures and reports; metrics by study and run."""
+    """Run every run of the studies, then their figures and reports; metrics by study and run.
+    KeyboardInterrupt (Ctrl-C, SIGTERM, an interrupted run) stops them promptly (see the module)."""
     out = Path(out)
     for study in studies:
         (out / study.name).mkdir(parents=True, exist_ok=True)
     tasks = sorted(((st, run) for st in studies for run in st.runs.values()), key=lambda x: -_cost(x[1]))
     total = len(tasks) + sum(len(st.all_figures()) for st in studies)
-    pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else _Serial()
+    _STOPPED[0] = False
+    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init, initargs=(os.getpid(),)) \
+        if jobs > 1 else _Serial()
     results: dict[str, dict[str, tuple]] = {st.name: {} for st in studies}
     pending: dict[Future, tuple] = {}
+    stopped: list[str] = []  # runs that came back interrupted
     bar = tqdm(total=total, desc="study", unit="task", disable=None if progress else True, leave=False)
     try:
         for st, run in tasks:
@@ -127,7 +193,8 @@ def run_studies(studies: list[Study], out: Path, jobs: int = 2, stop_cap: float 
                 bar.set_postfix_str(f"{st.name}/{what}", refresh=False)
                 if kind != "run":
                     continue
-                if value[0]["status"] == RunStatus.INTERRUPTED:  # Ctrl-C stopped the run at a step boundary
+                if value[0]["status"] in (RunStatus.INTERRUPTED, CANCELLED):  # stopped at a step boundary
+                    stopped += [f"{st.name}/{what}"] if value[0]["status"] == RunStatus.INTERRUPTED else []
                     raise KeyboardInterrupt
                 results[st.name][what] = value
                 if len(results[st.name]) == len(st.runs):
@@ -135,14 +202,52 @@ def run_studies(studies: list[Study], out: Path, jobs: int = 2, stop_cap: float 
                     for spec in st.all_figures():
                         future = pool.submit(draw, spec, _figure_data(spec, signals), out / st.name)
                         pending[future] = ("figure", st, spec.file)
+    except BrokenProcessPool:
+        under_way = sorted({f"{st.name}/{what}" for kind, st, what in pending.values() if kind == "run"})
+        _stop(pool, pending)
+        raise RunIncomplete(f"a worker process died (an FMU crashed it or exited? see its message above); the "
+                            f"study stopped; runs not done: {', '.join(under_way[:6])}"
+                            f"{' ...' if len(under_way) > 6 else ''}") from None
     except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
+        stopped += _stop(pool, pending)
+        if stopped:
+            print(f"frictwin: study interrupted: {len(stopped)} run(s) under way stopped with their logs "
+                  f"finished as interrupted ({', '.join(stopped[:4])}{' ...' if len(stopped) > 4 else ''}); "
+                  f"the queued runs were cancelled", file=sys.stderr)
         raise
     finally:
         bar.close()
     pool.shutdown()
     return {st.name: _write_reports(st, {name: results[st.name][name][0] for name in st.runs}, out / st.name)
             for st in studies}
+
+
+def _stop(pool, pending: dict[Future, tuple]) -> list[str]:
+    """Cancel the queued runs, tell every worker once to stop (a SIGINT: the run under way stops
+    at a step boundary, its log finished), wait for them; the runs that were stopped."""
+    for future in pending:
+        future.cancel()
+    processes = list(getattr(pool, "_processes", {}).values())
+    for process in processes:
+        try:
+            os.kill(process.pid, signal.SIGINT)
+        except (ProcessLookupError, TypeError):
+            pass
+    try:
+        pool.shutdown(wait=True, cancel_futures=True)
+    except BaseException:  # a second Ctrl-C: the workers got a second signal, they end at once
+        for process in processes:
+            try:
+                os.kill(process.pid, signal.SIGINT)
+            except (ProcessLookupError, TypeError):
+                pass
+        raise
+    stopped = []
+    for future, (kind, st, what) in pending.items():
+        if kind == "run" and future.done() and not future.cancelled() and future.exception() is None:
+            if future.result()[0]["status"] == RunStatus.INTERRUPTED:
+                stopped.append(f"{st.name}/{what}")
+    return stopped
 
 
 def _write_reports(study: Study, runs: dict[str, dict], directory: Path) -> dict[str, dict]:
