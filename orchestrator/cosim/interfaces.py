@@ -1,7 +1,9 @@
 """What the co-simulation core shares with the other roles: observers, run info, results.
 
 Recording, progress bars and live views are observers: they receive a run's samples in
-batches (one simulated second), never inside the per-step loop.
+batches (one simulated second; ``Master(batch_ns=...)`` for a paced run's shorter ones), never
+inside the per-step loop. An observer with a ``changed(change)`` method also hears of every
+parameter change the master applied during the run (``cosim.controls.Change``).
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ class RunInfo:
 
 
 class Observer(Protocol):
-    """Receives the samples of a run in batches."""
+    """Receives the samples of a run in batches (optionally ``changed``, see the module doc)."""
 
     def begin(self, info: RunInfo) -> None: ...
 
