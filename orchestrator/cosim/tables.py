@@ -108,7 +108,7 @@ class Table:
             if interpolation == "hold" or not col.interpolable or at.all():
                 out[name] = held
                 continue
-            v0, v1 = col.values[i].astype(np.float64), col.values[j].astype(np.float64)
+            v0, v1 = held.astype(np.float64), col.values[j].astype(np.float64)
             value = np.where(at, v0, w0 * v0 + w1 * v1)
             out[name] = value.astype(col.values.dtype)
         return out
