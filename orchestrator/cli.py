@@ -262,6 +262,13 @@ def parser() -> argparse.ArgumentParser:
     sweeps.add_arguments(sw)
     sw.set_defaults(func=sweeps.command)
 
+    from orchestrator.calibration import command as calibration
+
+    ca = sub.add_parser("calibrate", help="fit a model's parameters to measured data (CSV or MCAP), with a report "
+                                          "and the calibrated twin's scenario")
+    calibration.add_arguments(ca)
+    ca.set_defaults(func=calibration.command)
+
     x = sub.add_parser("export-ssp", help="write a scenario as an SSP archive (SSP 1.0 + FMI 2.0 by default)")
     _scenario_options(x, "the SSP archive (.ssp) to write")
     x.add_argument("--fmi", type=int, choices=[2, 3], help="FMI version of the FMUs (default 2; 3 with SSP 2.0)")

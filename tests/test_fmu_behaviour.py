@@ -21,7 +21,7 @@ H = 1e-3
 def test_every_interface_model_is_declared():
     assert set(MODELS) == {"Pendulum", "HydroMechanical", "IIObserverPendulum", "SMObserverPendulum",
                            "IIObserverHydro", "SMObserverHydro", "AdaptiveTrackingController",
-                           "Reference", "SignalSource", "Sensor"}
+                           "Reference", "SignalSource", "Sensor", "MultiSine", "StribeckPendulum"}
 
 
 @pytest.mark.parametrize("fmi", [2, 3])

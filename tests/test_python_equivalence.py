@@ -62,6 +62,8 @@ CASES = {  # model: (parameters, inputs per step)
     "SignalSource": (dict(kind=1, A=14.0, omega=math.pi / 3), lambda: [{}] * STEPS),
     "Sensor": (dict(noise_variance=1e-4, seed=11, quantum=2 * math.pi / 1024000),
                lambda: [{"x": math.sin(3 * k * H)} for k in range(STEPS)]),
+    "MultiSine": (dict(offset=0.5), lambda: [{}] * STEPS),
+    "StribeckPendulum": (dict(tau_max=20.0), lambda: [{"u": 25 * math.sin(5 * k * H)} for k in range(STEPS)]),
 }
 
 

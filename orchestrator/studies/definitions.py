@@ -3,7 +3,9 @@
 A study names runs (a scenario each, optional ``set`` overrides, ``stop_time`` and ``step``,
 an evaluation ``window``, a ``baseline`` run whose RMS errors its own are divided by) and
 figures (panels of named signals of its runs, ``columns``, a ``zoom`` inset). Scenario paths
-are relative to the study file or to ``data/scenarios/``. Errors name the file and the field.
+are relative to the study file or to ``data/scenarios/``. ``[[prepare]]`` entries (``scenario``,
+``log``, relative to the study file) name logs the runs read as input tables, generated before
+the runs when missing or stale (``studies.prepare``). Errors name the file and the field.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ class Study:
     runs: dict[str, RunDef]
     figures: list[FigureSpec]
     excitation_window: float
+    prepare: list[tuple[Path, Path]] = field(default_factory=list)  # (scenario, the log it writes)
 
     def all_figures(self) -> list[FigureSpec]:
         """The study's figures and its excitation diagnostic."""
@@ -77,7 +80,7 @@ def load_study(spec: str | Path) -> Study:
         raise UserError(f"{path}: {exc}") from None
 
 
-_TOP = {"name", "title", "paper", "paper_findings", "window", "excitation_window", "runs", "figures"}
+_TOP = {"name", "title", "paper", "paper_findings", "window", "excitation_window", "runs", "figures", "prepare"}
 _RUN = {"scenario", "label", "window", "set", "stop_time", "step", "baseline"}
 _FIGURE = {"file", "title", "panels", "columns", "zoom", "log_y"}
 
@@ -95,7 +98,17 @@ def _study(data: dict, path: Path) -> Study:
     if len(set(files)) != len(files) or "excitation-lambda-min.png" in files:
         raise UserError("figures: file names must be unique (excitation-lambda-min.png is reserved)")
     return Study(name, string(data, "title", "top level", name) or name, string(data, "paper", "top level", ""),
-                 string(data, "paper_findings", "top level", ""), path.resolve(), runs, figures, span)
+                 string(data, "paper_findings", "top level", ""), path.resolve(), runs, figures, span,
+                 [_prepare(p, path, f"prepare[{i}]") for i, p in enumerate(_list(data.get("prepare", []), "prepare"))])
+
+
+def _prepare(spec, path: Path, where: str) -> tuple[Path, Path]:
+    """(scenario, log) of a ``[[prepare]]`` entry, both relative to the study file."""
+    check_keys(table(spec, where), {"scenario", "log"}, where)
+    scenario = (path.parent / string(spec, "scenario", where)).resolve()
+    if not scenario.is_file():
+        raise UserError(f"{where}.scenario: no scenario {scenario}")
+    return scenario, (path.parent / string(spec, "log", where)).resolve()
 
 
 def _runs(tables, path: Path, default_window: tuple[float, float]) -> dict[str, RunDef]:

@@ -168,9 +168,13 @@ def run_studies(studies: list[Study], out: Path, jobs: int = 2, stop_cap: float 
                 progress: bool = True) -> dict[str, dict[str, dict]]:
     """Run every run of the studies, then their figures and reports; metrics by study and run.
     KeyboardInterrupt (Ctrl-C, SIGTERM, an interrupted run) stops them promptly (see the module)."""
+    from orchestrator.studies.prepare import ensure_log
+
     out = Path(out)
     for study in studies:
         (out / study.name).mkdir(parents=True, exist_ok=True)
+        for scenario, log in study.prepare:  # the logs its runs replay, before any run reads them
+            ensure_log(scenario, log, f"{study.path}: prepare")
     tasks = sorted(((st, run) for st in studies for run in st.runs.values()), key=lambda x: -_cost(x[1]))
     total = len(tasks) + sum(len(st.all_figures()) for st in studies)
     _STOPPED[0] = False
