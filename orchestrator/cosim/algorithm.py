@@ -91,8 +91,6 @@ class Algorithm:
         self.actions = [(a.kind == SET, a.plain, a.special, a.call[0], a.call[1], a,
                          marker.label(f"{self._who(a.slave)}: {call_name(a.slave, a.kind, a.type)} at t=", POINT_TIME))
                         for a in plan]
-        self._initial = {id(a): marker.label(f"{self._who(a.slave)}: {call_name(a.slave, a.kind, a.type)} in the "
-                                             f"initial exchange at t={scenario.start_ns / NS!r} s") for a in plan}
         gets = [x for x in self.actions if not x[0]]
         if self.jacobi:
             sets = [x for x in self.actions if x[0]]
@@ -115,10 +113,8 @@ class Algorithm:
     def _who(slave: Slave) -> str:
         return f"instance '{slave.name}' ({slave.model})"
 
-    def _exchanger(self, actions: list, initial: bool = False):
-        bus, mark = self.bus, self.marker.view
-        if initial:
-            actions = [(*x[:6], self._initial[id(x[5])]) for x in actions]
+    def _exchanger(self, actions: list):
+        bus, mark, last = self.bus, self.marker.view, int(LAST_SUCCESS)  # a plain int compares faster
 
         def exchange(k: int, t: float) -> None:
             for is_set, plain, special, f, args, action, label in actions:
@@ -128,27 +124,27 @@ class Algorithm:
                         bus[dst] = bus[src]
                     for tr in special:
                         bus[tr.target] = _transfer(bus, tr, k)
-                if f(*args) > LAST_SUCCESS:
+                if f(*args) > last:
                     raise failure(action.slave, "set" if is_set else "get", t)
 
         return exchange
 
     def _stepper(self):
-        t_cell, steps, mark = self._t, self._steps, self.marker.view
+        t_cell, steps, mark, last = self._t, self._steps, self.marker.view, int(LAST_SUCCESS)
         flags = [slave.stop_flag for _, _, slave, _ in steps if slave.stop_flag is not None]
 
         def step(t: float) -> None:
             t_cell.value = t
             for f, args, slave, label in steps:
                 mark[0] = label
-                if (status := f(*args)) > LAST_SUCCESS:
+                if (status := f(*args)) > last:
                     self._failed(slave, status, t)
 
         def step_flagged(t: float) -> None:  # FMI 3.0 slaves may ask to stop after a good step
             t_cell.value = t
             for f, args, slave, label in steps:
                 mark[0] = label
-                if (status := f(*args)) > LAST_SUCCESS:
+                if (status := f(*args)) > last:
                     self._failed(slave, status, t)
             for flag in flags:
                 if flag.value:
@@ -191,6 +187,7 @@ class Algorithm:
         s = self.scenario
         t0 = s.start_ns / NS
         mark = self.marker.view
+        self._t.value = (s.start_ns - s.step_ns) / NS  # an exchange at point k is timed t + h: here t0
         for slave in self.system.slaves.values():
             mark[0] = self._setup[slave.name]
             try:
@@ -198,7 +195,7 @@ class Algorithm:
             except Exception as exc:
                 raise SlaveError(f"instance '{slave.name}' ({slave.model}): initialisation failed: "
                                  f"{slave.last_message() if slave.messages else exc}") from None
-        self._exchanger(self.actions, initial=True)(0, t0)
+        self._exchanger(self.actions)(0, t0)
         for slave in self.system.slaves.values():
             mark[0] = self._setup[slave.name]
             try:
@@ -206,5 +203,4 @@ class Algorithm:
             except Exception:
                 raise failure(slave, "exitInitializationMode", t0) from None
         if self.jacobi:
-            self._exchanger(self._after, initial=True)(0, t0)
-        self._t.value = (s.start_ns - s.step_ns) / NS  # the exchange at point 0 is timed t + h
+            self._exchanger(self._after)(0, t0)

@@ -38,7 +38,7 @@ class Execution:
         self.times = np.empty(self.rows, dtype=np.int64)
         self.row = 0  # rows of the current batch not yet flushed
         self.k = 0  # the communication point being worked on
-        self.recording = algorithm.marker.label("recording the log", call=False)
+        self.recording = algorithm.marker.recording
 
     def run(self) -> None:
         a, s = self.algorithm, self.algorithm.scenario

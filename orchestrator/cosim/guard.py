@@ -1,9 +1,9 @@
 """The current-call marker, and the native guard that names the FMU call a crash happened in.
 
 ``CallMarker`` is what the master writes before every FMI call: ``cells`` is a plain array of
-int64 (``cells[0]`` the index of a label such as ``instance 'sensor' (Sensor): fmi2DoStep in
-the step from t=``; 0 when no FMU call is under way), written through a memoryview (about
-15 ns a store), so a C stepping kernel can write the same cells. The watchdog
+integers (``cells[0]`` the index of a label such as ``instance 'sensor' (Sensor): fmi2DoStep in
+the step from t=``; 0 when no FMU call is under way), one store per call from the Python loop,
+so a C stepping kernel can write the same cells. The watchdog
 (``cosim.watchdog``) reads it to name a hung call; the native guard reads it to name a
 crashing one.
 
@@ -33,7 +33,7 @@ BUILD_DIR = NATIVE_DIR / "build"
 LIBRARY = BUILD_DIR / "libfrictwin_guard.so"
 _STAMP = BUILD_DIR / "libfrictwin_guard.sha256"
 _SOURCES = ("guard.c", "CMakeLists.txt")
-_INTERFACE_VERSION = 1  # frictwin_guard_version() of the sources this module speaks to
+_INTERFACE_VERSION = 2  # frictwin_guard_version() of the sources this module speaks to
 
 #: how a label is followed by the time: not at all, the time of the step under way (the
 #: master's t cell), or the communication point after it (t + h: the exchange at that point)
@@ -89,7 +89,7 @@ def native() -> ctypes.CDLL | None:
     except (OSError, AttributeError):
         return None
     lib.frictwin_guard_install.restype = ctypes.c_int
-    lib.frictwin_guard_watch.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    lib.frictwin_guard_watch.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p]
     lib.frictwin_guard_note.argtypes = [ctypes.c_char_p]
     lib.frictwin_guard_label.argtypes = [ctypes.c_char_p, ctypes.c_int]
     lib.frictwin_guard_label.restype = ctypes.c_int64
@@ -106,21 +106,47 @@ def _seconds(t: float) -> str:
 
 
 class CallMarker:
-    """The call under way: ``view[0] = label`` before each FMI call (``view`` is a memoryview
-    of ``cells``). ``t_cell`` and ``h_cell`` are the master's ctypes doubles (the step under way
-    and the step size), which give a label its time."""
+    """The call under way: ``view[0] = label`` before each FMI call. ``view`` is a bytearray
+    (a store costs about 20 ns in the master's loop, against 35 ns for a memoryview of int64)
+    while there are at most 255 labels, else a memoryview of int64 cells; C reads either
+    (``cells``, ``width`` bytes each). ``view`` is made on first use, once the algorithm has
+    made its labels. ``t_cell`` and ``h_cell`` are the master's ctypes doubles (the step under
+    way and the step size), which time the labels."""
+
+    NARROW = 255  # the most labels a one-byte cell holds
 
     def __init__(self) -> None:
-        self.cells = (ctypes.c_int64 * 4)()
-        self.view = memoryview(self.cells).cast("B").cast("q")
         self.labels: list[tuple[str, int, bool]] = [("", NO_TIME, False)]  # (text, time kind, an FMI call)
         self.t_cell: ctypes.c_double | None = None
         self.h_cell: ctypes.c_double | None = None
+        self._view = None
         self._native: ctypes.CDLL | None = None
         self._callback = None
+        self.loading = self.label("loading and instantiating the FMUs", call=False)
+        self.recording = self.label("recording the log", call=False)
+        self.closing = self.label("terminating and freeing the FMUs")
+
+    @property
+    def view(self):
+        """The cells as the loop writes them (fixed on first use)."""
+        if self._view is None:
+            if len(self.labels) <= self.NARROW:
+                self._view = bytearray(8)
+                self.cells, self.width = (ctypes.c_uint8 * 8).from_buffer(self._view), 1
+            else:
+                self.cells, self.width = (ctypes.c_int64 * 4)(), 8
+                self._view = memoryview(self.cells).cast("B").cast("q")
+            self._watch()
+        return self._view
 
     def label(self, text: str, kind: int = NO_TIME, call: bool = True) -> int:
-        """A new label (``call``: an FMI call, which a step timeout applies to); its index."""
+        """A new label (``call``: an FMI call, which a step timeout applies to); its index. Make
+        every label before the loop takes ``view``: one beyond 255 widens the cells anew."""
+        if self._view is not None and self.width == 1 and len(self.labels) >= self.NARROW:
+            was, self._view = self._view[0], None
+            self.labels.append((text, kind, call))
+            self.view[0] = was
+            self.labels.pop()
         self.labels.append((text, kind, call))
         if self._native is not None:
             self._native.frictwin_guard_label(text.encode(errors="replace"), kind)
@@ -178,13 +204,13 @@ class CallMarker:
         lib, self._native = self._native, None
         if lib is not None:
             lib.frictwin_guard_on_exit(_EXIT_CALLBACK())
-            lib.frictwin_guard_watch(None, None, None)
+            lib.frictwin_guard_watch(None, 0, None, None)
             lib.frictwin_guard_clear_labels()
             lib.frictwin_guard_uninstall()
 
     def _watch(self) -> None:
-        if self._native is not None:
-            self._native.frictwin_guard_watch(ctypes.addressof(self.cells), self._address(self.t_cell),
+        if self._native is not None and self._view is not None:
+            self._native.frictwin_guard_watch(ctypes.addressof(self.cells), self.width, self._address(self.t_cell),
                                               self._address(self.h_cell))
 
     @staticmethod

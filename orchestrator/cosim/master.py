@@ -79,7 +79,7 @@ class Master:
         watchdog.start(signals=main)
         notes = self._arm() if main else []
         try:
-            self.marker.view[0] = self.marker.label("loading and instantiating the FMUs", call=False)
+            self.marker.view[0] = self.marker.loading
             try:
                 system = System(s)
             except UserError as exc:
@@ -87,7 +87,7 @@ class Master:
             try:
                 return self._execute(system, notes)
             finally:
-                self.marker.view[0] = self.marker.label("terminating and freeing the FMUs")
+                self.marker.view[0] = self.marker.closing
                 system.close()
         finally:
             self.marker.disarm()

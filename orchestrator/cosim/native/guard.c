@@ -1,8 +1,8 @@
 /* frictwin's native guard: names the FMU call under way when an FMU crashes the process.
  *
- * The master writes a "current call" marker before every FMI call: frictwin_marker-style
- * int64 cells (marker[0] = the index of a label, 0 = no FMU call under way), which the
- * Python loop writes today and a C stepping kernel will write later. This library keeps
+ * The master writes a "current call" marker before every FMI call: an array of integer
+ * cells (uint8 or int64; cells[0] = the index of a label, 0 = no FMU call under way), which
+ * the Python loop writes today and a C stepping kernel will write later. This library keeps
  * the labels ("instance 'sensor' (Sensor): fmi2DoStep in the step from t="), a pointer to
  * the master's time cells, and a note (where the log is). Its handlers:
  *
@@ -26,7 +26,8 @@ enum { TIME_NONE = 0, TIME_T = 1, TIME_T_PLUS_H = 2 };
 
 typedef void (*exit_callback)(int status);
 
-static volatile int64_t *marker;       /* the master's marker cells, or NULL */
+static volatile void *marker;          /* the master's marker cells, or NULL */
+static int marker_width;               /* bytes per cell: 1 (uint8) or 8 (int64) */
 static const volatile double *t_cell;  /* the time of the step under way */
 static const volatile double *h_cell;  /* the step size */
 static char **labels;                  /* labels[i], i >= 1 */
@@ -103,9 +104,15 @@ static const char *signal_name(int sig) {
     }
 }
 
+/* the label index in the first cell (0: no FMU call under way) */
+static int64_t current(void) {
+    if (!marker) return 0;
+    return marker_width == 1 ? (int64_t)((volatile uint8_t *)marker)[0] : ((volatile int64_t *)marker)[0];
+}
+
 /* " in <the label of the call under way> <its time>", or " outside any FMU call" */
 static void put_call(void) {
-    int64_t id = marker ? marker[0] : 0;
+    int64_t id = current();
     if (id <= 0 || id >= n_labels) {
         put(" outside any FMU call");
         return;
@@ -140,7 +147,7 @@ static void on_fatal(int sig, siginfo_t *info, void *context) {
 
 static void on_process_exit(int status, void *arg) {
     (void)arg;
-    int64_t id = marker ? marker[0] : 0;
+    int64_t id = current();
     if (!installed || id <= 0 || id >= n_labels) return; /* an ordinary exit */
     if (on_exit_callback) {
         on_exit_callback(status); /* the master finishes the log and says so */
@@ -192,9 +199,10 @@ void frictwin_guard_uninstall(void) {
     installed = 0;
 }
 
-/* Watch a run's marker cells and time cells (any may be NULL). */
-void frictwin_guard_watch(int64_t *cells, const double *t, const double *h) {
+/* Watch a run's marker cells (``width`` bytes each: 1 or 8) and time cells (any may be NULL). */
+void frictwin_guard_watch(void *cells, int width, const double *t, const double *h) {
     marker = cells;
+    marker_width = width;
     t_cell = t;
     h_cell = h;
 }
@@ -234,4 +242,4 @@ int64_t frictwin_guard_label(const char *text, int kind) {
 void frictwin_guard_on_exit(exit_callback callback) { on_exit_callback = callback; }
 
 /* The version of this interface, checked by the loader. */
-int frictwin_guard_version(void) { return 1; }
+int frictwin_guard_version(void) { return 2; }
