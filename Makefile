@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup libtbb fmus test study figures readme lint clean
+.PHONY: setup libtbb native fmus test study figures readme lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,7 +22,11 @@ libtbb:
 	else echo "make setup: libtbb12 (libtbb.so.12) is missing and cannot be installed here" \
 		"(needs root and apt-get); the Ecos tests will be skipped"; fi
 
-setup: $(STAMP) libtbb
+setup: $(STAMP) libtbb native
+
+# The orchestrator's native guard (orchestrator/cosim/native/guard.c; `frictwin build` builds it too).
+native: $(STAMP)
+	$(BIN)/python -c 'from orchestrator.cosim.guard import build; build()'
 
 fmus: setup
 	$(BIN)/frictwin build
