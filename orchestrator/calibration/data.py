@@ -29,6 +29,7 @@ class Series:
     times_ns: np.ndarray  # int64
     values: np.ndarray  # float64
     rows: list[str]  # how to name sample i in a message ("line 12", "message at t=0.5 s")
+    clock: str  # where its times come from, for messages ("time column 't'", "topic /sensor")
 
 
 @dataclass
@@ -47,12 +48,20 @@ class Measured:
 
 
 def read(cal: Calibration) -> Measured:
-    """The calibration's data on its grid; UserError (one line, naming the file and column) if unusable."""
+    """The calibration's data on its grid; UserError (one line, naming the calibration file, the
+    field, the data file and the column) if unusable."""
+    try:
+        return _read(cal)
+    except UserError as exc:
+        raise UserError(f"{cal.path}: {exc}") from None
+
+
+def _read(cal: Calibration) -> Measured:
     columns = cal.columns()
     series = _read_columns(cal.data, columns)
     label = str(cal.data)
-    for column, s in series.items():
-        _check_times(s, f"{label}: column {column!r}")
+    for clock, s in {s.clock: s for s in series.values()}.items():
+        _check_times(s, f"data: {label}: {clock}")
     start_ns, step_ns = round(cal.window[0] * NS), round(cal.step * NS)
     first = max(int(s.times_ns[0]) for s in series.values())
     last = min(int(s.times_ns[-1]) for s in series.values())
@@ -64,7 +73,7 @@ def read(cal: Calibration) -> Measured:
     if n < 1:
         raise UserError(f"window: [{cal.window[0]:g}, {cal.window[1]:g}] s is shorter than one step ({cal.step:g} s)")
     grid = start_ns + step_ns * np.arange(n + 1, dtype=np.int64)
-    on_grid = {c: _interpolate(s, grid, start_ns, int(grid[-1]), f"{label}: column {c!r}")
+    on_grid = {c: _interpolate(s, grid, start_ns, int(grid[-1]), f"{columns[c]}: {label}: column {c!r}")
                for c, s in series.items()}
     initial = {k: float(on_grid[v][0]) if isinstance(v, str) else v for k, v in cal.initial.items()}
     return Measured(grid, np.column_stack([on_grid[c] for c in cal.inputs.values()]) if cal.inputs
@@ -125,7 +134,7 @@ def _from_csv(path: Path, columns: dict[str, str]) -> dict[str, Series]:
     for column in columns:
         k = header.index(column)
         values = np.array([_cell(r[k], path, n, column) for n, r in body])
-        out[column] = Series(times_ns, values, names)
+        out[column] = Series(times_ns, values, names, f"time column {header[0]!r}")
     return out
 
 
@@ -159,5 +168,5 @@ def _from_log(path: Path, columns: dict[str, str]) -> dict[str, Series]:
                             f"{', '.join(available)})")
         times = np.asarray(found.times_ns, dtype=np.int64)
         out[column] = Series(times, np.asarray(found.fields[name], dtype=np.float64),
-                             [f"message at t={t / NS:g} s" for t in times.tolist()])
+                             [f"message {k + 1}" for k in range(len(times))], f"topic /{topic}")
     return out

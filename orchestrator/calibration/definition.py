@@ -79,10 +79,12 @@ class Calibration:
     relative_stderr_limit: float = RELATIVE_STDERR_LIMIT
 
     def columns(self) -> dict[str, str]:
-        """Every data column used -> the field that names it."""
-        used = {c: f"inputs.{n}" for n, c in self.inputs.items()}
-        used.update({o.column: f"outputs.{o.name}" for o in self.outputs})
-        used.update({c: f"initial.{n}" for n, c in self.initial.items() if isinstance(c, str)})
+        """Every data column used -> the first field that names it."""
+        used: dict[str, str] = {}
+        for column, where in [*((c, f"inputs.{n}") for n, c in self.inputs.items()),
+                              *((o.column, f"outputs.{o.name}") for o in self.outputs),
+                              *((c, f"initial.{n}") for n, c in self.initial.items() if isinstance(c, str))]:
+            used.setdefault(column, where)
         return used
 
 

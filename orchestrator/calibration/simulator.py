@@ -28,15 +28,13 @@ class Simulator:
     """One FMU instance of the calibrated model; ``run(values, inputs)`` -> outputs on the grid."""
 
     def __init__(self, cal: Calibration) -> None:
-        where = "fmu" if cal.fmu is not None else "model"
-        path = cal.fmu if cal.fmu is not None else model_fmu(cal.model, cal.fmi_version)
-        self.slave = open_fmu("plant", path, where, fmi_version=cal.fmi_version if cal.fmu is None else None,
-                              tolerance=cal.tolerance)
-        self.cal, self.path = cal, path
-        self.inputs, self.outputs = list(cal.inputs), [o.name for o in cal.outputs]
-        self.initial = {state: self.start_parameter(state) for state in cal.initial}
-        self._check()
-        self.slave.instantiate()
+        self.cal = cal
+        try:
+            self._open()
+        except UserError as exc:
+            if hasattr(self, "slave"):
+                self.slave.close()
+            raise UserError(f"{cal.path}: {exc}") from None
         self._in = (ctypes.c_double * max(1, len(self.inputs)))()
         self._out = (ctypes.c_double * len(self.outputs))()
         self._t, self._h = ctypes.c_double(0.0), ctypes.c_double(cal.step)
@@ -44,6 +42,21 @@ class Simulator:
         self._set = self.slave.setter(self.inputs, self._in) if self.inputs else None
         self._step = self.slave.stepper(self._t, self._h)
         self.evaluations = 0  # simulations run (every one after the first starts with a reset)
+
+    def _open(self) -> None:
+        cal = self.cal
+        path = cal.fmu if cal.fmu is not None else model_fmu(cal.model, cal.fmi_version)
+        if cal.fmu is None and not path.is_file():
+            built = sorted(p.stem for p in path.parent.glob("*.fmu"))
+            raise UserError(f"model: no FMU {path} for {cal.model!r} (built: {', '.join(built) or 'none'}; "
+                            f"'make fmus' builds ours)")
+        self.slave = open_fmu("plant", path, "fmu" if cal.fmu is not None else "model",
+                              fmi_version=cal.fmi_version if cal.fmu is None else None, tolerance=cal.tolerance)
+        self.path = path
+        self.inputs, self.outputs = list(cal.inputs), [o.name for o in cal.outputs]
+        self.initial = {state: self.start_parameter(state) for state in cal.initial}
+        self._check()
+        self.slave.instantiate()
 
     @property
     def model(self) -> str:
