@@ -9,8 +9,8 @@ lag-1 autocorrelation of the residuals checks. ``condition`` is the condition nu
 every column scaled to unit length (1 for orthogonal parameter effects, whatever the units).
 
 The data does not determine a parameter when its standard error exceeds
-``relative_stderr_limit`` (20 %) of its value, when it ends at a bound or within one standard
-error of it (the bound, not the data, holds it there), or, with ``condition`` above
+``relative_stderr_limit`` (20 %) of its value, when it ends at a bound or a Gauss-Newton step
+from its end would cross one (the bound, not the data, holds it), or, with ``condition`` above
 ``condition_limit``, when it takes part (≥ 0.3) in a singular direction weaker than the
 strongest by more than that limit.
 """
@@ -119,7 +119,8 @@ def _statistics(cal: Calibration, names: list[str], result, y: np.ndarray, measu
               {o.name: float(np.sqrt(np.mean(residual[:, i] ** 2))) for i, o in enumerate(cal.outputs)},
               {o.name: _lag1(residual[:, i]) for i, o in enumerate(cal.outputs)}, y, residual,
               int(result.nfev), int(result.njev or 0), 0, int(result.status), str(result.message), 0.0)
-    fit.undetermined = _undetermined(cal, fit, result.active_mask, ssv, svt)
+    step = np.linalg.lstsq(J, -np.asarray(result.fun, dtype=float), rcond=None)[0]  # Gauss-Newton, from the end
+    fit.undetermined = _undetermined(cal, fit, result.active_mask, step, ssv, svt)
     return fit
 
 
@@ -130,26 +131,32 @@ def _lag1(r: np.ndarray) -> float:
     return float(r[1:] @ r[:-1]) / den if den > 0 else math.nan
 
 
-def _near_bound(p, value: float, stderr: float) -> str | None:
-    """'lower'/'upper' when that bound lies within one standard error of the value."""
-    reach = stderr if math.isfinite(stderr) else math.inf
-    if value - p.low <= reach:
+def _bound_side(p, value: float, step: float, active: int) -> str | None:
+    """'lower'/'upper' when the fit ends at that bound, or a Gauss-Newton step from the end would
+    cross it (the bound, not the data, stops the fit); else None."""
+    if active:
+        return "lower" if active < 0 else "upper"
+    if value + step < p.low:
         return "lower"
-    return "upper" if p.high - value <= reach else None
+    return "upper" if value + step > p.high else None
 
 
-def _undetermined(cal: Calibration, fit: Fit, active: np.ndarray, sv: np.ndarray, vt: np.ndarray) -> dict[str, str]:
+def _undetermined(cal: Calibration, fit: Fit, active: np.ndarray, step: np.ndarray, sv: np.ndarray,
+                  vt: np.ndarray) -> dict[str, str]:
     """The fitted parameters the data does not determine, with the reason."""
     why: dict[str, str] = {}
     for i, p in enumerate(cal.parameters):
         value, se = fit.values[i], fit.stderr[i]
-        side = _near_bound(p, value, se)
-        if active[i] != 0 or side:
-            why[p.name] = f"ends at its {side or ('lower' if active[i] < 0 else 'upper')} bound " \
-                          f"({p.low if side == 'lower' or active[i] < 0 else p.high:g}): the data pushes it there"
-        elif not math.isfinite(se) or se > cal.relative_stderr_limit * abs(value):
+        reasons = []
+        if not math.isfinite(se) or se > cal.relative_stderr_limit * abs(value):
             share = f"{100 * se / abs(value):.3g} %" if value and math.isfinite(se) else "no finite value"
-            why[p.name] = f"standard error {share} of the value (limit {100 * cal.relative_stderr_limit:g} %)"
+            reasons.append(f"standard error {share} of the value (limit {100 * cal.relative_stderr_limit:g} %)")
+        side = _bound_side(p, value, float(step[i]), int(active[i]))
+        if side:
+            reasons.append(f"ends at its {side} bound ({p.low if side == 'lower' else p.high:g}), the fit would go "
+                           f"beyond it")
+        if reasons:
+            why[p.name] = "; ".join(reasons)
     if fit.condition > cal.condition_limit:
         for k in np.flatnonzero(sv < sv[0] / cal.condition_limit):
             for i in np.flatnonzero(np.abs(vt[k]) >= WEAK_COMPONENT):
