@@ -4,14 +4,19 @@ Point k of a run paced by ``factor`` starts at wall time w0 + (t_k - t_0) / fact
 the start of point 0 (factor 1: real time, 2: twice as fast). ``Pacer.wait`` sleeps until
 ``spin`` seconds before that time and spins on ``time.perf_counter`` for the rest: a sleep
 alone overshoots by 70-220 µs on this machine (ms under load), more than a 1 ms step allows.
+The spin is short (``SPIN`` = 200 µs) on purpose: on this shared 2-core machine a loop that
+spins for the last millisecond of every 1 ms step never sleeps, so the scheduler treats it as a
+CPU hog and lets other processes preempt it; with a 200 µs spin it sleeps ~75 % of the time and
+is woken promptly (10 s of T2 at 1 ms with two other busy processes: 570 against 2,650 points
+more than one step late).
 
 Falling behind is not an error: a point that is late starts at once, and the lateness of every
 point is kept, from which ``statistics`` gives the mean, p99 and maximum, the *overruns* (points
 that started more than one step late: the run lost a whole step against the clock) and the
 achieved real-time factor (simulated time over wall time).
 
-The master waits inside the exchange of each point (``hooks``), so a run without pacing has
-no per-step cost at all; the wait is the first thing a communication point does.
+The master waits inside the exchange of each point (``cosim.controls.hooked_exchange``), so a
+run without pacing has no per-step cost at all; the wait is the first thing a point does.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ import numpy as np
 
 from orchestrator.cosim.timebase import NS
 
-SPIN = 0.001  # spin for the last millisecond before a point's time (sleep before that)
+SPIN = 0.0002  # spin for the last 200 µs before a point's time (sleep before that)
 SLICE = 0.05  # sleep at most this long at once, so a stop request is seen while waiting
 
 
