@@ -136,6 +136,7 @@ def test_live_view_serves_the_logs_channels_and_messages(tmp_path: Path) -> None
     assert client.ops["serverInfo"][0]["name"] == "frictwin"
     schemas = log_schemas(out)
     channels = client.channels()
+    assert "/frictwin/events" not in schemas, "nothing changed: the log has the topics of any run"
     assert set(channels) == set(schemas) | {"/frictwin/events"}
     for topic, (name, data) in schemas.items():
         c = channels[topic]

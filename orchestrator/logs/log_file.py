@@ -221,8 +221,11 @@ class LogFile:
     def add_channel(self, topic: str, schema_name: str, schema: bytes) -> int:
         """Another JSON channel (``/frictwin/events``), written with ``write_messages``; its id."""
         with self.lock:
-            sid = self.writer.register_schema(schema_name, layout.SCHEMA_ENCODING, schema)
-            return self.writer.register_channel(topic, layout.MESSAGE_ENCODING, sid)
+            ids: list[int] = []
+            self._guarded(lambda: ids.append(self.writer.register_channel(
+                topic, layout.MESSAGE_ENCODING, self.writer.register_schema(schema_name, layout.SCHEMA_ENCODING,
+                                                                            schema))))
+            return ids[0]
 
     def write_messages(self, channel: int, times_ns: list[int], payloads: list[bytes]) -> None:
         """One chunk of messages of a channel of ``add_channel`` (nothing once closed)."""

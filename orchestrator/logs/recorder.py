@@ -8,9 +8,10 @@ an attachment. Every batch (one simulated second) is one chunk, written at once
 goes beside an existing log). A log that cannot be written stops the run: ``end`` raises
 ``OutputError``, one line saying what happened and where the samples are.
 
-With ``events=True`` (a run whose parameters can be changed while it runs) the log also has the
-channel ``/frictwin/events``: every change the master applied (``changed``), written after the
-batch holding its communication point. A paced run's statistics (``Result.timing``) are part
+With ``events=True`` (a run whose parameters can be changed while it runs) every change the
+master applied (``changed``) goes to the channel ``/frictwin/events``, written after the batch
+holding its communication point; the channel is added with the first change, so a run in which
+nothing changed has the same topics as any other. A paced run's statistics (``Result.timing``) are part
 of ``frictwin.result``.
 """
 
@@ -52,9 +53,7 @@ class McapRecorder(Observer):
         self.log = LogFile(self.path, channels, {layout.RUN_METADATA: info.metadata},
                            [(name, layout.SCENARIO_MEDIA_TYPE, s.text.encode())],
                            getattr(info.system, "objects", None), stale=self.stale)
-        if self.events:
-            self.events_channel = self.log.add_channel(layout.EVENTS_TOPIC, layout.EVENTS_SCHEMA_NAME,
-                                                       layout.events_schema())
+        self.events_channel: int | None = None
 
     def crash_note(self) -> str:
         """Where the samples are if the process dies (the native guard prints it)."""
@@ -81,6 +80,9 @@ class McapRecorder(Observer):
         due = [e for e in self._due if e[0] <= upto_ns]
         if due:
             self._due = self._due[len(due):]
+            if self.events_channel is None:
+                self.events_channel = self.log.add_channel(layout.EVENTS_TOPIC, layout.EVENTS_SCHEMA_NAME,
+                                                           layout.events_schema())
             self.log.write_messages(self.events_channel, [t for t, _ in due], [m for _, m in due])
 
     def end(self, result: Result) -> None:
