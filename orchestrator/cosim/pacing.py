@@ -3,12 +3,16 @@
 Point k of a run paced by ``factor`` starts at wall time w0 + (t_k - t_0) / factor, w0 being
 the start of point 0 (factor 1: real time, 2: twice as fast). ``Pacer.wait`` sleeps until
 ``spin`` seconds before that time and spins on ``time.perf_counter`` for the rest: a sleep
-alone overshoots by 70-220 µs on this machine (ms under load), more than a 1 ms step allows.
-The spin is short (``SPIN`` = 200 µs) on purpose: on this shared 2-core machine a loop that
-spins for the last millisecond of every 1 ms step never sleeps, so the scheduler treats it as a
-CPU hog and lets other processes preempt it; with a 200 µs spin it sleeps ~75 % of the time and
-is woken promptly (10 s of T2 at 1 ms with two other busy processes: 570 against 2,650 points
-more than one step late).
+alone overshoots by 50-150 µs on this machine (ms under load), more than a 1 ms step allows;
+the thread's timer slack is set to 1 ns first (Linux ``PR_SET_TIMERSLACK``), which takes about
+40 µs off every overshoot.
+
+``SPIN`` is 1 ms, so a run at 1 ms steps spins all the time and takes a core. That meets 1 ms
+steps on an idle machine (10 s of T2: lateness mean 3.5 µs, p99 153 µs, 3 points of 10,001
+more than one step late; a 200 µs spin: 12 µs, 305 µs, 12), but on a machine whose cores are
+busy with other processes a shorter spin does better, because the scheduler lets other
+processes preempt a loop that never sleeps (load 2.5: 570 late points with a 200 µs spin
+against 2,650 with 1 ms). ``Pacer(spin=...)`` chooses.
 
 Falling behind is not an error: a point that is late starts at once, and the lateness of every
 point is kept, from which ``statistics`` gives the mean, p99 and maximum, the *overruns* (points
@@ -21,15 +25,26 @@ run without pacing has no per-step cost at all; the wait is the first thing a po
 
 from __future__ import annotations
 
+import ctypes
 import math
+import sys
 import time
 
 import numpy as np
 
 from orchestrator.cosim.timebase import NS
 
-SPIN = 0.0002  # spin for the last 200 µs before a point's time (sleep before that)
+SPIN = 0.001  # spin for the last millisecond before a point's time (sleep before that)
 SLICE = 0.05  # sleep at most this long at once, so a stop request is seen while waiting
+
+
+def _fine_timer_slack() -> None:
+    """Let this thread's sleeps end as close to their time as the kernel can (Linux only)."""
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)  # PR_SET_TIMERSLACK, 1 ns
+        except (OSError, AttributeError):
+            pass
 
 
 class Pacer:
@@ -49,6 +64,7 @@ class Pacer:
         """Return at point k's wall time (at once when late or when ``stop[0]`` becomes true)."""
         clock = time.perf_counter
         if self.count == 0:
+            _fine_timer_slack()
             self.origin = clock()
         target = self.origin + k * self.step_wall
         while (left := target - clock()) > self.spin:
