@@ -1,6 +1,7 @@
 """Hostile FMUs for the run tests, built from a few lines of C: our Sensor (FMI 2.0 or 3.0) with
 one line of its generated model.c changed so that, from t = ``TRIGGER`` s on, its step (the
-discrete update inside doStep) hangs, dereferences NULL, aborts or calls exit(3)."""
+discrete update inside doStep) hangs, dereferences NULL, aborts, calls exit(3) or recurses
+until the stack overflows."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ ACTIONS = {
     "segfault": "*(volatile int *)0 = 1;",
     "abort": "abort();",
     "exit": "exit(3);",
+    "overflow": "volatile char big[65536]; big[0] = 1; update(v, t + big[100]); v[0] += big[1];",  # the stack
 }
 _UPDATE = "static void update(double *v, double t) {\n    (void)t;\n"
 

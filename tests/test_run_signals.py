@@ -1,8 +1,8 @@
 """Signals, hung, crashing and exiting FMUs, and killed studies (issue 10, findings 5, 6, 7, 14).
 
 The FMUs are our Sensor with one line of its C changed (``tests/run_fmus.py``): from t = 1.5 s
-its doStep hangs, dereferences NULL, aborts or calls exit(3), after the first simulated second
-was flushed. Every run is a real ``frictwin`` process; the logs are checked with mcap's reader.
+its doStep hangs, dereferences NULL, aborts, calls exit(3) or overflows its stack, after the
+first simulated second was flushed. Every run is a real ``frictwin`` process; the logs are checked with mcap's reader.
 """
 
 from __future__ import annotations
@@ -151,7 +151,8 @@ def test_a_step_timeout_does_not_fire_on_a_healthy_run(tmp_path, env):
 
 @pytest.mark.parametrize("kind,sig,name,fmi", [("segfault", signal.SIGSEGV, "SIGSEGV", 2),
                                                ("segfault", signal.SIGSEGV, "SIGSEGV", 3),
-                                               ("abort", signal.SIGABRT, "SIGABRT", 2)])
+                                               ("abort", signal.SIGABRT, "SIGABRT", 2),
+                                               ("overflow", signal.SIGSEGV, "SIGSEGV", 2)])
 def test_a_crashing_fmu_is_named_and_its_part_is_readable(tmp_path, env, fmus, kind, sig, name, fmi):
     out = tmp_path / "crash.mcap"
     part = out.with_name("crash.mcap.part")

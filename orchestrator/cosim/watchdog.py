@@ -5,7 +5,8 @@ in a C call that never returns, Ctrl-C and SIGTERM only set a flag nobody reads.
 C-level handler also writes the signal's number to the ``signal.set_wakeup_fd`` pipe at once,
 which this thread waits on. After a signal the main thread normally stops at the next step
 boundary and finishes its log within milliseconds; if the run is still going ``grace`` seconds
-after the first signal (or at a second signal, when one FMI call has been under way for 0.1 s),
+after the first signal (30 s while it writes the log; at a second signal, when one FMI call has
+been under way for 0.1 s),
 the watchdog calls ``give_up`` with status ``interrupted``: the master finishes the logs with
 the samples up to the last flush and ends the process.
 
@@ -28,6 +29,7 @@ from orchestrator.cosim.status import RunStatus
 
 GRACE_SECONDS = 2.0  # how long the main thread has to stop after Ctrl-C or SIGTERM
 _STUCK = 0.1  # a second signal ends the run at once when one FMI call has been under way this long
+RECORDING_GRACE = 30.0  # the grace while the main thread writes the log (slow, but not hung)
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _WAKE = b"\0"  # what ``stop`` writes (no signal has number 0)
 
@@ -99,7 +101,8 @@ class Watchdog:
             if current != seen:
                 seen, since = current, now
             stuck = now - since if self.marker.in_call(current[0]) else 0.0  # in one FMI call for so long
-            if first is not None and (now - first >= self.grace or (signals >= 2 and stuck >= _STUCK)):
+            grace = self.grace if current[0] != self.marker.recording else max(self.grace, RECORDING_GRACE)
+            if first is not None and (now - first >= grace or (signals >= 2 and stuck >= _STUCK)):
                 self._end(RunStatus.INTERRUPTED, self._interrupted(signals, now - first))
                 first, signals = None, 0  # the run was ending after all: watch on
             elif self.step_timeout is not None and stuck >= self.step_timeout:

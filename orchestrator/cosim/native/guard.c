@@ -171,8 +171,9 @@ static void on_process_exit(int status, void *arg) {
 int frictwin_guard_install(void) {
     static int exit_registered;
     if (installed) return 0;
-    if (!alt_stack) { /* a stack overflow in an FMU still reaches the handler */
-        size_t size = 1 << 16;
+    stack_t current;
+    if (!alt_stack && sigaltstack(NULL, &current) == 0 && (current.ss_flags & SS_DISABLE)) {
+        size_t size = 1 << 16; /* a stack overflow in an FMU still reaches the handler */
         alt_stack = malloc(size);
         if (alt_stack) {
             stack_t ss = {.ss_sp = alt_stack, .ss_size = size, .ss_flags = 0};
