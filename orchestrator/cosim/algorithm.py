@@ -105,7 +105,7 @@ class Algorithm:
         self._setup = {name: marker.label(f"{self._who(slave)}: initialisation (parameters, start values, "
                                           f"initialisation mode) at t={scenario.start_ns / NS!r} s", NO_TIME)
                        for name, slave in system.slaves.items()}
-        self.before = self._exchanger(self._before)
+        self.before = self.plain_before = self._exchanger(self._before)  # the master may hook ``before``
         self.after = self._exchanger(self._after) if self._after else None
         self.step = self._stepper()
 

@@ -4,15 +4,25 @@ batch buffer, hands full batches (one simulated second) to the observers, stops 
 The loop does no lookups by name: per step it runs the exchange, one copy of the bus and the
 slaves' steps; non-finite values are found per batch, when it is flushed. While the observers
 take a batch the call marker says so (``recording``), so no FMU call is blamed for their time.
+
+A run the stepping kernel covers (``cosim.kernel``: FMI co-simulation FMUs exchanging Float64
+values, no pacing or run controls) has the same loop run in C, one call per batch (or per
+20 ms of wall time), with the same rows, failures and marker; ``path`` says which ran.
 """
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
-from orchestrator.cosim.algorithm import Algorithm
+from orchestrator.cosim import kernel
+from orchestrator.cosim.algorithm import Algorithm, failure
 from orchestrator.cosim.interfaces import Observer, Result
+from orchestrator.cosim.status import FmiStatus
 from orchestrator.cosim.timebase import NS
+
+_log = logging.getLogger(__name__)
 
 
 class NonFinite(Exception):
@@ -39,8 +49,15 @@ class Execution:
         self.row = 0  # rows of the current batch not yet flushed
         self.k = 0  # the communication point being worked on
         self.recording = algorithm.marker.recording
+        self.path = ""  # "kernel" or "python", once running
 
     def run(self) -> None:
+        plan = kernel.prepare(self)
+        self.path = "python" if plan is None else "kernel"
+        _log.debug("stepping: %s%s", self.path, f" ({kernel.why_not(self.algorithm)})" if plan is None else "")
+        if plan is not None:
+            self._run_kernel(plan)
+            return
         a, s = self.algorithm, self.algorithm.scenario
         before, step, after = a.before, a.step, a.after
         bus, buf, times, rows, stop = a.bus_np, self.buf, self.times, self.rows, self.stop
@@ -67,6 +84,46 @@ class Execution:
             t_ns += step_ns
         self.flush(row)
         self.row = 0
+
+    def _run_kernel(self, plan: kernel.Plan) -> None:
+        """The loop of ``run`` in C: a call per batch (or per 20 ms), between which Python
+        flushes, checks ``stop`` and turns the kernel's failures into the Python path's."""
+        r, rows, n, stop = plan.run, self.rows, self.algorithm.scenario.n_steps, self.stop
+        r.k = r.row = 0
+        from_step = False
+        while True:
+            code = plan.call(from_step)
+            self.k, self.row = r.k, r.row
+            if code != kernel.PAUSE:
+                self._kernel_failed(code, r)
+            if self.row == rows:
+                self.row = r.row = 0
+                self.flush(rows)
+            if r.k == n:
+                break
+            if stop[0]:
+                raise KeyboardInterrupt
+            from_step = True
+        self.flush(self.row)
+        self.row = 0
+
+    def _kernel_failed(self, code: int, r: kernel.Run) -> None:
+        """Raise what the Python loop raises where the kernel stopped (a non-finite row: the
+        flush raises NonFinite)."""
+        a, s = self.algorithm, self.algorithm.scenario
+        t = (s.start_ns + r.k * s.step_ns) / NS
+        if code == kernel.NONFINITE:
+            self.row = 0
+            self.flush(r.row)
+        elif code in (kernel.BEFORE, kernel.AFTER):
+            entry = (a._before if code == kernel.BEFORE else a._after)[r.index]
+            at = t if code == kernel.BEFORE else (s.start_ns + (r.k + 1) * s.step_ns) / NS
+            raise failure(entry[5].slave, "set" if entry[0] else "get", at)
+        elif code == kernel.STEP:
+            a._failed(a._steps[r.index][2], int(r.status), t)
+        elif code == kernel.FLAG:
+            a._failed(None, FmiStatus.OK, t)
+        raise RuntimeError(f"stepping kernel: unexpected return {code} at point {r.k}")
 
     def flush(self, upto: int) -> None:
         """Hand rows [0, upto) to the observers, stopping at the first non-finite value."""

@@ -1,7 +1,13 @@
-# frictwin's native guard (guard.c): built by `frictwin build` (orchestrator/cosim/guard.py),
-# loaded with ctypes from build/libfrictwin_guard.so.
+# frictwin's native libraries, built by `frictwin build` (orchestrator/cosim/guard.py) and
+# loaded with ctypes from build/: the guard (guard.c, names a crashing FMU call) and the
+# stepping kernel (kernel.c, the per-step loop; orchestrator/cosim/kernel.py).
 cmake_minimum_required(VERSION 3.10)
 project(frictwin_guard C)
 add_library(frictwin_guard SHARED guard.c)
 set_target_properties(frictwin_guard PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON)
 target_compile_options(frictwin_guard PRIVATE -O2 -Wall -Wextra)
+add_library(frictwin_kernel SHARED kernel.c)
+set_target_properties(frictwin_kernel PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON)
+# -ffp-contract=off: no fused multiply-adds, so a transfer rounds as the Python path's does
+target_compile_options(frictwin_kernel PRIVATE -O2 -Wall -Wextra -ffp-contract=off -fno-fast-math)
+target_link_libraries(frictwin_kernel m)
