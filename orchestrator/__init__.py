@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from orchestrator.cosim.interfaces import Observer, Result
+    from orchestrator.cosim.reuse import Session
     from orchestrator.cosim.scenario import Scenario
     from orchestrator.logs.compare import SignalDiff
     from orchestrator.logs.reader import Log
@@ -42,9 +43,11 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def run_scenario(scenario: Scenario | str | Path, log: str | Path | None = None,
                  observers: list[Observer] = (), *, stop_time: float | None = None, step: float | None = None,
-                 sets: list[str] = (), coupling: str | None = None, seed: int | None = None) -> Result:
+                 sets: list[str] = (), coupling: str | None = None, seed: int | None = None,
+                 session: Session | None = None) -> Result:
     """Co-simulate a scenario (or the file at that path), recorded into ``log`` (.mcap) unless
-    None, with the command line's overrides; the Result says how it ended."""
+    None, with the command line's overrides; the Result says how it ended. ``session``
+    (``orchestrator.cosim.reuse.Session``): repeated runs reuse its loaded FMUs, reset."""
     from orchestrator.cosim.master import run
     from orchestrator.cosim.scenario import apply_overrides
 
@@ -55,7 +58,7 @@ def run_scenario(scenario: Scenario | str | Path, log: str | Path | None = None,
         from orchestrator.logs.recorder import McapRecorder
 
         recorders.append(McapRecorder(Path(log)))
-    return run(s, recorders + list(observers))
+    return run(s, recorders + list(observers), session=session)
 
 
 def read_log(path: str | Path, topics: list[str] | None = None) -> Log:

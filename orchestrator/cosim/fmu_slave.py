@@ -149,6 +149,19 @@ class FmuSlave(Slave):
         """Set one variable to a Python value (kept for the Model Exchange slave)."""
         self.set_values([var.name], [value])
 
+    def reset(self) -> None:
+        """fmi2Reset / fmi3Reset: the instance as instantiated (fmpy raises on a failing status)."""
+        self.fmu.reset()
+        self._forget()
+        self._keep.clear()
+        self.__dict__.pop("stop_flag", None)
+
+    def end_run(self) -> None:
+        try:
+            self.fmu.terminate()
+        except Exception:  # noqa: BLE001 - an instance in error mode may refuse it; reset follows
+            pass
+
     def close(self) -> None:
         _FMI2_LOGS.pop(id(self), None)
         for call in ("terminate", "freeInstance"):

@@ -31,6 +31,7 @@ from orchestrator.cosim.controls import RunControls, hooked_exchange
 from orchestrator.cosim.execution import Execution, NonFinite
 from orchestrator.cosim.interfaces import Observer, Result, RunInfo, run_description
 from orchestrator.cosim.pacing import Pacer
+from orchestrator.cosim.reuse import Session
 from orchestrator.cosim.scenario import Scenario
 from orchestrator.cosim.slaves import SlaveError
 from orchestrator.cosim.status import RunStatus
@@ -50,12 +51,16 @@ class Master:
     ``realtime``: pace every communication point to the wall clock, scaled by this factor
     (``cosim.pacing``; the statistics go into ``Result.timing``); ``controls``: apply the
     parameter changes asked for there at the next communication point (``cosim.controls``);
-    ``batch_ns``: the observers' batch length (default one simulated second)."""
+    ``batch_ns``: the observers' batch length (default one simulated second); ``session``: reuse
+    the slaves it keeps from earlier runs, reset, and keep this run's for the next
+    (``cosim.reuse``)."""
 
     def __init__(self, scenario: Scenario, observers: list[Observer] = (), sample: str = AFTER_STEP,
                  step_timeout: float | None = None, *, realtime: float | None = None,
-                 controls: RunControls | None = None, batch_ns: int | None = None) -> None:
+                 controls: RunControls | None = None, batch_ns: int | None = None,
+                 session: Session | None = None) -> None:
         self.scenario = scenario
+        self.session = session
         self.observers = list(observers)
         self.sample = sample
         self.step_timeout = step_timeout
@@ -81,7 +86,7 @@ class Master:
         try:
             self.marker.view[0] = self.marker.loading
             try:
-                system = System(s)
+                system = System(s, self.session)
             except UserError as exc:
                 raise UserError(f"{s.label}: {exc}") from None
             try:
@@ -235,5 +240,6 @@ class Master:
 def run(scenario: Scenario, observers: list[Observer] = (), sample: str = AFTER_STEP,
         step_timeout: float | None = None, **options) -> Result:
     """Co-simulate a scenario with the given observers (``sample``: see ``cosim.algorithm``;
-    ``step_timeout`` and ``options`` (``realtime``, ``controls``, ``batch_ns``): see ``Master``)."""
+    ``step_timeout`` and ``options`` (``realtime``, ``controls``, ``batch_ns``, ``session``): see
+    ``Master``)."""
     return Master(scenario, observers, sample, step_timeout, **options).run()

@@ -128,8 +128,11 @@ class ModelExchangeSlave(FmuSlave):
         self._get = getattr(raw, f"{prefix}GetReal" if version == 2 else f"{prefix}GetFloat64")
         self._set = getattr(raw, f"{prefix}SetReal" if version == 2 else f"{prefix}SetFloat64")
         self.calls = MeCalls(self.fmu, version)
-        self.me = Integration(self.calls, bool(self.md.modelExchange.needsCompletedIntegratorStep),
-                              f"instance '{self.name}' ({self.model})", self.messages.append)
+        self.me = self._integration()
+
+    def _integration(self) -> Integration:
+        return Integration(self.calls, bool(self.md.modelExchange.needsCompletedIntegratorStep),
+                           f"instance '{self.name}' ({self.model})", self.messages.append)
 
     # -- initialisation ------------------------------------------------------------------
 
@@ -243,6 +246,13 @@ class ModelExchangeSlave(FmuSlave):
         fmu = self.messages[logged:]
         self.messages.append(f"{what}: {fmu[-1]}" if fmu else what)
         return status
+
+    def reset(self) -> None:
+        """fmiReset, CVODE freed and the event state as after ``instantiate``."""
+        if self.me is not None:
+            self.me.free()
+        super().reset()
+        self.me = self._integration()
 
     def close(self) -> None:
         if self.me is not None:

@@ -101,5 +101,12 @@ class PythonSlave(Slave):
 
         return self._guard, (step,)
 
+    def reset(self) -> None:
+        self.stepper_.reset()
+        self._forget()
+
+    def end_run(self) -> None:
+        self.stepper_.terminate()
+
     def close(self) -> None:
         self.stepper_.terminate()

@@ -108,5 +108,19 @@ class Slave:
         to end the run, else None (a failure)."""
         return self.terminated_at if self.terminated else None
 
+    def reset(self) -> None:
+        """Back to the state right after ``instantiate``, for another run (``cosim.reuse``): start
+        values as a new instance has them, nothing logged, not diverged. Raises when it cannot
+        (the session then makes a new slave); this base class cannot."""
+        raise NotImplementedError(f"a {type(self).__name__} cannot be reset")
+
+    def _forget(self) -> None:
+        """What a run left on the slave: messages (the same list), divergence."""
+        self.messages.clear()
+        self.diverged = False
+
+    def end_run(self) -> None:
+        """The run is over and the slave is kept for another (terminate, do not free); never raises."""
+
     def close(self) -> None:
         """Terminate and free; never raises."""

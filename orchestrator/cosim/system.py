@@ -14,6 +14,8 @@ import ctypes
 import math
 from collections import defaultdict
 from dataclasses import dataclass, field
+from functools import partial
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,6 +27,9 @@ from orchestrator.cosim.values import ObjectTable, reader, writer
 from orchestrator.cosim.variables import PARAMETERS, RECORDABLE, TIME_FIELD, TYPES, coerce, connectable, resolve_shapes
 from orchestrator.errors import UserError
 from orchestrator.paths import model_fmu
+
+if TYPE_CHECKING:
+    from orchestrator.cosim.reuse import Session
 
 GET, SET = "get", "set"
 FLOAT64 = "Float64"
@@ -66,21 +71,19 @@ class Signal:
 class System:
     """Slaves, values, connections and plans of one scenario."""
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, session: Session | None = None) -> None:
         self.scenario = scenario
+        self.session = session  # a cosim.reuse.Session: its kept slaves, reset, serve this run
         self.slaves: dict[str, Slave] = {}
         self.values: dict[str, dict[str, object]] = {}  # instance -> the scenario's values, checked
         self.objects = ObjectTable()  # strings and binary values of the run
         self.notes: list[str] = []  # what was left out, in words
         try:
             for name, inst in scenario.instances.items():
-                slave = self.slaves[name] = self._slave(inst)
-                try:
-                    slave.instantiate()
-                except Exception as exc:
-                    raise UserError(f"instances.{name}: {slave.path} could not be instantiated: "
-                                    f"{slave.last_message() if slave.messages else exc}") from None
+                opened = partial(self._open, name, inst)
+                slave = self.slaves[name] = opened() if session is None else session.slave(inst, scenario, opened)
                 self.values[name] = self._parameters(name, slave)
+            self.notes += [n for slave in self.slaves.values() for n in getattr(slave, "notes", ())]
             self._check_connections()
             self.recorded = self._recorded()
             self._layout()
@@ -90,13 +93,21 @@ class System:
 
     # -- construction ------------------------------------------------------------------
 
+    def _open(self, name: str, inst) -> Slave:
+        """A new slave for an instance, instantiated (kept in ``slaves`` for ``close`` if that fails)."""
+        slave = self.slaves[name] = self._slave(inst)
+        try:
+            slave.instantiate()
+        except Exception as exc:
+            raise UserError(f"instances.{name}: {slave.path} could not be instantiated: "
+                            f"{slave.last_message() if slave.messages else exc}") from None
+        return slave
+
     def _slave(self, inst) -> Slave:
         where = f"instances.{inst.name}"
         if inst.table is not None:
             s = self.scenario
-            slave = open_table(inst, s.start_ns, s.step_ns, s.n_steps)
-            self.notes += slave.notes
-            return slave
+            return open_table(inst, s.start_ns, s.step_ns, s.n_steps)
         if inst.implementation == "python":
             return PythonSlave(inst.name, inst.model, f"{where}.model", inst.tolerance)
         options = {k: v for k, v in (("interface", inst.interface), ("tolerance", inst.tolerance)) if v is not None}
@@ -325,9 +336,11 @@ class System:
         return dict(out)
 
     def close(self) -> None:
+        """Free every slave (or give it back to the session for the next run)."""
         for slave in self.slaves.values():
             try:
-                slave.close()
+                if self.session is None or not self.session.give(slave):
+                    slave.close()
             except Exception:
                 pass
 

@@ -58,6 +58,11 @@ class TableSlave(Slave):
             raise ValueError(f"a table has no parameters (got {', '.join(parameters)})")
         self.k = 0
 
+    def reset(self) -> None:
+        self.k = 0
+        self._keep.clear()
+        self._forget()
+
     def getter(self, names, out):
         block = np.ascontiguousarray(np.column_stack([self.samples[n] for n in names]), dtype=np.float64)
         self._keep.append(block)

@@ -1,0 +1,109 @@
+"""Repeated runs in one process: a ``Session`` keeps the loaded slaves of finished runs and
+hands them to the next run that needs the same instance, reset instead of re-instantiated.
+
+    from orchestrator.cosim.reuse import Session
+
+    with Session() as session:
+        for kv in (400.0, 900.0):
+            run_scenario("data/scenarios/t1-sine-ii.toml", sets=[f"observer.kv={kv}"], session=session)
+
+A slave is reused for an instance of the same name made from the same file (an FMU: path,
+size and modification time, the interface, FMI version and tolerance; a Python implementation:
+its model; a table: its file and sampling grid). ``Slave.reset`` puts it back where
+``instantiate`` left it (``fmi2Reset`` / ``fmi3Reset``: the start values of the
+modelDescription; messages, divergence and termination forgotten), so the run sets its
+parameters and start values from scratch and reproduces a run with fresh instances bit for
+bit (tests/test_reuse.py). At the end of a run a slave is terminated and kept; one that cannot
+be reset (an FMU in a fatal state) is freed and the next run instantiates a new one. A session
+is for one thread at a time; ``close()`` frees every slave it keeps.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+from orchestrator.cosim.slave_base import Slave
+from orchestrator.paths import model_fmu
+
+__all__ = ["Session"]
+
+
+def _file(path: Path | str) -> tuple:
+    """A file's identity: resolved path, size and modification time (a rebuilt FMU is a new one)."""
+    p = Path(path).resolve()
+    try:
+        st = os.stat(p)
+    except OSError:
+        return (str(p), None, None)
+    return (str(p), st.st_size, st.st_mtime_ns)
+
+
+def instance_key(inst, scenario) -> tuple:
+    """What a kept slave must have been made from to serve this scenario instance."""
+    if inst.table is not None:
+        return (inst.name, "table", _file(inst.table), inst.topic, inst.interpolation,
+                tuple(sorted(inst.types.items())), scenario.start_ns, scenario.step_ns, scenario.n_steps)
+    if inst.implementation == "python":
+        return (inst.name, "python", inst.model, inst.tolerance)
+    path = inst.fmu if inst.fmu is not None else model_fmu(inst.model, inst.fmi_version)
+    version = None if inst.fmu is not None else inst.fmi_version
+    return (inst.name, "fmu", _file(path), version, inst.interface, inst.tolerance)
+
+
+class Session:
+    """Slaves kept between runs, by ``instance_key``; pass it to ``run_scenario(..., session=)``
+    (or ``master.run``) for every run that may reuse them."""
+
+    def __init__(self) -> None:
+        self._kept: dict[tuple, Slave] = {}
+        self._lent: dict[int, tuple] = {}  # id(slave) -> its key, for the slaves a run holds
+        self.reused = 0  # slaves handed out reset
+        self.loaded = 0  # slaves the runs had to instantiate
+
+    def slave(self, inst, scenario, open_: Callable[[], Slave]) -> Slave:
+        """A kept slave for this instance, reset; else (none kept, or it cannot be reset) a new one
+        from ``open_`` (the system's: made and instantiated). Either is given back by ``give``."""
+        key = instance_key(inst, scenario)
+        slave = self._kept.pop(key, None)
+        if slave is not None:
+            try:
+                slave.reset()
+                self.reused += 1
+            except Exception:  # noqa: BLE001 - a slave that cannot be reset is replaced by a new one
+                slave.close()
+                slave = None
+        if slave is None:
+            slave = open_()
+            self.loaded += 1
+        self._lent[id(slave)] = key
+        return slave
+
+    def give(self, slave: Slave) -> bool:
+        """A slave whose run ended: terminated and kept for the next run (True), or False when it
+        is not this session's to keep (the system then frees it)."""
+        key = self._lent.pop(id(slave), None)
+        if key is None:
+            return False
+        slave.end_run()
+        old = self._kept.pop(key, None)
+        if old is not None:  # two runs at once made the same instance: keep one
+            old.close()
+        self._kept[key] = slave
+        return True
+
+    def close(self) -> None:
+        """Free every kept slave."""
+        kept, self._kept = list(self._kept.values()), {}
+        for slave in kept:
+            slave.close()
+
+    def __len__(self) -> int:
+        return len(self._kept)
+
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

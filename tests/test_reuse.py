@@ -1,0 +1,177 @@
+"""Repeated runs in one process (``cosim.reuse.Session``): a reset instance reproduces a new one.
+
+Every case runs a scenario with fresh instances twice, with two parameter sets P and Q, then
+in one session Q, P, Q: each run in the session equals the fresh run of its parameters bit for
+bit (every sample of every signal, the status and message), after the slaves were reset rather
+than made again (the session's counters say so). Cases: T1 (I&I, SM), T2, hydro, FMI 2.0 and
+3.0, Python implementations, Model Exchange Reference FMUs beside co-simulation FMUs, input
+tables. Then runs that diverged, were interrupted, or terminated before the reused one, and a
+slave that cannot be reset (replaced by a new one).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator import run_scenario
+from orchestrator.cosim import scenario as sc
+from orchestrator.cosim.interfaces import Observer
+from orchestrator.cosim.master import Master
+from orchestrator.cosim.reuse import Session
+from orchestrator.cosim.status import RunStatus
+from orchestrator.paths import SCENARIO_DIR
+
+REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference-fmus"
+
+
+class Capture(Observer):
+    """Every sample of a run, as the master hands them over."""
+
+    def begin(self, info) -> None:
+        self.times, self.rows = [], []
+
+    def samples(self, times_ns, values) -> None:
+        self.times.append(times_ns.copy())
+        self.rows.append(values.copy())
+
+    def end(self, result) -> None:
+        self.result = result
+
+    def run(self) -> tuple:
+        """What must be equal: status, message, sample times and every value's bits."""
+        times = np.concatenate(self.times) if self.times else np.array([], dtype=np.int64)
+        rows = np.concatenate(self.rows) if self.rows else np.zeros((0, 0))
+        return self.result.status, self.result.message, times.tobytes(), rows.shape, rows.tobytes()
+
+
+def file(name: str, stop: float, fmi: int | None = None, python: tuple[str, ...] = ()):
+    """A shipped scenario, stopped at ``stop``, its FMUs of FMI ``fmi``, ``python`` instances in Python."""
+    def make():
+        s = sc.load(SCENARIO_DIR / f"{name}.toml")
+        sc.apply_overrides(s, stop_time=stop)
+        for inst in s.instances.values():
+            if fmi is not None:
+                inst.fmi_version = fmi
+            if inst.name in python:
+                inst.implementation = "python"
+        return s
+    return make
+
+
+def reference_mix():
+    """SignalSource (CS 2.0) -> Feedthrough (ME 3.0); VanDerPol (ME 2.0) -> Sensor (CS 3.0)."""
+    if not REF.is_dir():
+        pytest.skip(f"the FMI Reference FMUs are not at {REF}")
+
+    def me(model: str, fmi: int) -> dict:
+        return {"fmu": str(REF / f"fmi{fmi}" / f"{model}.fmu"), "interface": "model-exchange", "tolerance": 1e-8}
+    return sc.from_dict({
+        "name": "me", "stop_time": 2.0, "step": 0.001,
+        "connections": ["src.u -> ft.Float64_continuous_input", "vdp.x0 -> sensor.x"],
+        "instances": {
+            "src": {"model": "SignalSource", "fmi_version": 2, "parameters": {"kind": 0, "A": 1.0, "omega": 3.0}},
+            "ft": me("Feedthrough", 3), "vdp": me("VanDerPol", 2),
+            "sensor": {"model": "Sensor", "fmi_version": 3, "parameters": {"noise_variance": 1e-4}}}})
+
+
+CASES = {  # name: (scenario factory, parameters P, parameters Q)
+    "t1-ii-fmi2": (file("t1-sine-ii", 2.0), [], ["plant.vartheta=40", "observer.k1=2"]),
+    "t1-sm-fmi3": (file("t1-sine-sm-good-prior", 2.0, fmi=3), [], ["observer.alpha1=3", "observer.gamma0=2"]),
+    "t2-ii": (file("t2-tracking-ii", 2.0), ["controller.kv=900"], ["controller.kv=1300", "sensor.seed=7"]),
+    "hydro-sm-fmi3": (file("hydro-1-sm", 0.5, fmi=3), [], ["observer.L=500", "source.A=10"]),
+    "hydro-ii": (file("hydro-1-ii", 0.5), [], ["source.omega=150"]),
+    "t1-python": (file("t1-sine-ii", 0.3, python=("plant", "observer")), [], ["plant.vartheta=40"]),
+    "model-exchange": (reference_mix, [], ["src.A=2", "vdp.mu=2"]),
+    "table": (file("twin-replay-sines-ii", 2.0), [], ["observer.k1=1.5"]),
+}
+
+
+def once(make, sets: list[str], session: Session | None = None) -> tuple:
+    cap = Capture()
+    run_scenario(make(), None, [cap], sets=sets, session=session)
+    return cap.run()
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_a_reset_instance_reproduces_a_fresh_one_bit_for_bit(case):
+    make, p, q = CASES[case]
+    fresh_p, fresh_q = once(make, p), once(make, q)
+    assert fresh_p[0] == RunStatus.COMPLETED, fresh_p[1]
+    assert fresh_p[4] != fresh_q[4]  # the parameters matter
+    n = len(make().instances)
+    with Session() as session:
+        assert once(make, q, session) == fresh_q
+        assert once(make, p, session) == fresh_p  # Q's values gone: P's and the start values again
+        assert once(make, q, session) == fresh_q
+        assert (session.loaded, session.reused, len(session)) == (n, 2 * n, n)
+    assert len(session) == 0
+
+
+def test_a_run_after_one_that_diverged_equals_a_fresh_run():
+    make = file("t1-sine-ii", 2.0)
+    fresh = once(make, [])
+    with Session() as session:
+        bad = once(make, ["observer.gamma2=1e300"], session)
+        assert bad[0] == RunStatus.DIVERGED, bad[1]
+        assert once(make, [], session) == fresh
+        assert session.reused == 4
+
+
+def test_a_run_after_one_that_was_interrupted_equals_a_fresh_run():
+    """The first run is stopped after its first 0.1 s batch, as Ctrl-C stops it."""
+    make = file("t2-tracking-ii", 2.0)
+    fresh = once(make, [])
+    with Session() as session:
+        class Stop(Capture):
+            def samples(self, times_ns, values):
+                super().samples(times_ns, values)
+                master._stop[0] = True
+
+        stop = Stop()
+        master = Master(make(), [stop], batch_ns=100_000_000, session=session)
+        assert master.run().status == RunStatus.INTERRUPTED
+        assert 0 < len(np.concatenate(stop.times)) < 2001
+        assert once(make, [], session) == fresh
+        assert session.reused == 5
+
+
+def test_model_exchange_that_terminated_runs_again_as_new():
+    """Stair (ME) asks to stop at t = 9 s: the reset instance runs to 9 s again, as a new one."""
+    if not REF.is_dir():
+        pytest.skip(f"the FMI Reference FMUs are not at {REF}")
+
+    def make():
+        return sc.from_dict({"name": "stair", "stop_time": 12.0, "step": 0.001, "instances": {"stair": {
+            "fmu": str(REF / "fmi3" / "Stair.fmu"), "interface": "model-exchange"}}})
+    fresh = once(make, [])
+    assert fresh[0] == RunStatus.TERMINATED and fresh[3][0] == 9001
+    with Session() as session:
+        assert once(make, [], session) == fresh
+        assert once(make, [], session) == fresh
+        assert session.reused == 1
+
+
+def test_a_slave_that_cannot_be_reset_is_replaced_by_a_new_one(monkeypatch):
+    make = file("t1-sine-ii", 1.0)
+    fresh = once(make, [])
+    with Session() as session:
+        once(make, [], session)
+        from orchestrator.cosim.fmi2_slave import Fmi2Slave
+
+        def refuse(self):
+            raise RuntimeError("fmi2Reset failed")
+        monkeypatch.setattr(Fmi2Slave, "reset", refuse)
+        assert once(make, [], session) == fresh
+        assert (session.loaded, session.reused) == (8, 0)
+
+
+def test_an_instance_from_another_fmu_is_not_reused():
+    """The same instance names with FMI 3.0 FMUs: new instances, not the FMI 2.0 ones reset."""
+    with Session() as session:
+        once(file("t1-sine-ii", 0.5), [], session)
+        fresh3 = once(file("t1-sine-ii", 0.5, fmi=3), [])
+        assert once(file("t1-sine-ii", 0.5, fmi=3), [], session) == fresh3
+        assert (session.loaded, session.reused, len(session)) == (8, 0, 8)
