@@ -1,8 +1,10 @@
 """The installed frictwin version (cheap to import: no sympy)."""
 
+from functools import cache
 from importlib.metadata import PackageNotFoundError, version
 
 
+@cache  # reading the installed metadata costs ~8 ms, once per run of a sweep without it
 def package_version() -> str:
     try:
         return version("frictwin")

@@ -6,15 +6,18 @@ point scored by ``frictwin study``. A failing model is a row with its status (``
 ``error``), never an exception. The MCAP log is written only when ``scoring.logs`` asks for it,
 and returned as bytes so that it reaches the client's folder from any machine.
 
-Each call builds the point's system (loads and instantiates the FMUs) and frees it; reusing one
-system per worker across runs (reset, not re-instantiate) belongs here once the co-simulation
-core can reset a system, behind this same call.
+The FMUs are loaded once per worker thread and scenario: each thread keeps a ``Session``
+(``cosim.reuse``) per scenario, whose instances every later run of that scenario resets
+(``fmi2Reset`` / ``fmi3Reset``) instead of loading and instantiating them again; a reset
+instance reproduces a new one bit for bit, so a row does not depend on which runs the worker
+did before; ``fresh=True`` makes new instances for one run only.
 """
 
 from __future__ import annotations
 
 import math
 import tempfile
+import threading
 import time
 import warnings
 from dataclasses import dataclass
@@ -23,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.cosim.master import run as run_master
+from orchestrator.cosim.reuse import Session
 from orchestrator.cosim.scenario import Scenario
 from orchestrator.cosim.status import RunStatus
 from orchestrator.logs.recorder import McapRecorder
@@ -47,14 +51,29 @@ class Outcome:
     log: bytes | None = None  # the run's MCAP file, when asked for
 
 
-def run_point(scenario: Scenario, point: Point, scoring: Scoring) -> Outcome:
+_LOCAL = threading.local()  # .sessions: scenario -> Session, one set per worker thread
+
+
+def session_for(scenario: Scenario) -> Session:
+    """This thread's session for a scenario (by its file, else its name)."""
+    sessions = getattr(_LOCAL, "sessions", None)
+    if sessions is None:
+        sessions = _LOCAL.sessions = {}
+    key = str(scenario.path) if scenario.path is not None else f"<{scenario.name}>"
+    if key not in sessions:
+        sessions[key] = Session()
+    return sessions[key]
+
+
+def run_point(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = False) -> Outcome:
     """Co-simulate one point and score it: its row (run, arm, seed, swept values, status, message,
-    metrics, wall_s) and, if asked, its log."""
+    metrics, wall_s) and, if asked, its log. The instances are this thread's for the scenario,
+    reset (``fresh``: new ones, freed after the run)."""
     start = time.perf_counter()
     memory = MemoryLog(f"<{point.run}>")
     values: dict[str, object] = {}
     try:
-        result = run_master(scenario, [memory])
+        result = run_master(scenario, [memory], session=None if fresh else session_for(scenario))
         status, message = str(result.status), result.message
     except Exception as exc:  # a mistake the probe could not see: this run's failure, not the sweep's
         status, message = str(RunStatus.ERROR), f"{type(exc).__name__}: {exc}"

@@ -1,0 +1,93 @@
+"""Repeated runs in one process: RUNS runs of T1 sine (t1-sine-ii, 10 s at 1 ms, 4 FMUs, each
+its own noise seed), metrics only, as a sweep worker does them (``sweeps.worker.run_point``:
+co-simulate into memory, score), with the FMUs of a reuse session reset between runs and with
+new instances for every run, against RUNS × one run's master time (``Result.wall_seconds``, the
+co-simulation loop, median of the same runs). Target of issue 11: with reuse <= 1.2x.
+
+    .venv/bin/python -m benchmarks.reuse_speed [--runs 200]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import threading
+import time
+
+from orchestrator.cosim import master
+from orchestrator.cosim import scenario as sc
+from orchestrator.paths import SCENARIO_DIR
+from orchestrator.sweeps import worker
+from orchestrator.sweeps.points import Point
+
+SCENARIO = SCENARIO_DIR / "t1-sine-ii.toml"
+SCORING = worker.Scoring((5.0, math.inf), 1.2566370614359172,
+                         ("rms_speed_error", "final_theta1_error", "final_theta2_error"))
+
+
+def scenario(seed: int) -> sc.Scenario:
+    s = sc.load(SCENARIO)
+    sc.apply_overrides(s, stop_time=10.0, sets=["sensor.noise_variance=1e-8", f"sensor.seed={seed}"], seed=seed)
+    return s
+
+
+def runs(n: int, fresh: bool) -> tuple[float, list[float], list[dict]]:
+    """(seconds for n runs, each run's master time, the rows)."""
+    masters: list[float] = []
+    run = master.run
+
+    def timed(*args, **kwargs):  # the master's own time of each run, as Result.wall_seconds says
+        result = run(*args, **kwargs)
+        masters.append(result.wall_seconds)
+        return result
+
+    worker.run_master = timed
+    scenarios = [scenario(seed) for seed in range(1, n + 1)]
+    rows = []
+    try:
+        start = time.perf_counter()
+        for seed, s in enumerate(scenarios, start=1):
+            rows.append(worker.run_point(s, Point(f"run{seed}", "t1", seed, {}, seed), SCORING, fresh=fresh).row)
+        elapsed = time.perf_counter() - start
+    finally:
+        worker.run_master = run
+    assert all(r["status"] == "completed" for r in rows), rows[0]
+    return elapsed, masters, rows
+
+
+def in_thread(fn, *args):
+    """fn(*args) in another thread, as a Dask worker runs its tasks (the master then starts no
+    watchdog thread: it watches Ctrl-C of the main thread only)."""
+    out = []
+    t = threading.Thread(target=lambda: out.append(fn(*args)))
+    t.start()
+    t.join()
+    return out[0]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=200, help="runs of each kind (default 200)")
+    args = parser.parse_args()
+    n = args.runs
+    runs(3, fresh=True)  # imports, FMU cache, first calls: not timed
+    print(f"T1 sine (t1-sine-ii), 10 s at 1 ms, 4 FMUs, metrics only (run_point: co-simulated into memory, "
+          f"scored); {n} runs of each kind in one process")
+    rows = None
+    for label, fresh, thread in (("new instances every run, worker thread", True, True),
+                                 ("reuse session, worker thread", False, True),
+                                 ("reuse session, main thread", False, False)):
+        elapsed, masters, got = in_thread(runs, n, fresh) if thread else runs(n, fresh)
+        got = [{k: v for k, v in r.items() if k != "wall_s"} for r in got]
+        assert rows is None or got == rows, "reuse changed a row"
+        rows, one = got, statistics.median(masters)
+        print(f"{label:40s}: {elapsed:6.2f} s = {elapsed / n * 1e3:5.1f} ms/run; one run's master time "
+              f"(median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that (target with reuse <= 1.2x)")
+    print("rows equal with and without reuse; the main thread adds the master's watchdog thread, "
+          "started and joined once per run")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
