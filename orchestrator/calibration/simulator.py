@@ -94,7 +94,7 @@ class Simulator:
         (n+1 rows; row k held over step k); SlaveError if the FMU fails."""
         s = self.slave
         if self.evaluations:
-            s.fmu.reset()
+            s.reset()  # fmi2Reset / fmi3Reset, and what the slave kept of the last evaluation
         self.evaluations += 1
         s.start(start_ns / NS, {**self.cal.fixed, **values})
         s.exit_initialization()
