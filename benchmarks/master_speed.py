@@ -1,18 +1,33 @@
-"""Speed of the master on 60 s of t2-tracking-ii at 1 ms with full logging.
+"""Speed of the master on 60 s of t2-tracking-ii at 1 ms (5 FMI 2.0 FMUs), against a plain C loop.
 
-Compares with the loop a user would write by hand on the same FMUs (fmpy FMU2Slave
-get/set/doStep each step, json.dumps + mcap Writer.add_message per instance), checks both
-compute the same trajectory, and breaks our per-step time into FMI calls, recording and
-Python overhead.
+Measured in one run, on the same FMUs:
 
-    .venv/bin/python -m benchmarks.master_speed [--repeat 3]
+* the plain C loop (``benchmarks/c_loop.c``, compiled here with the system ``cc``): dlopen the
+  five FMU binaries, the master's ordered exchange (same calls, value references, copies),
+  every exchanged value copied to a row buffer, no file; timed from setupExperiment to the
+  last step;
+* our master with full MCAP logging and without observers, on the stepping kernel and on the
+  Python loop (``FRICTWIN_KERNEL=0``); timed as ``Result.wall_seconds`` (initialisation, loop,
+  observers; loading the FMUs is not in it, as it is not in the C loop's), and the whole
+  ``run()`` call beside it;
+* the whole ``frictwin run`` command (process start, imports, FMU loading, the full log);
+* libcosim (libcosimpy) and Ecos (ecospy) without observers, when installed, on the scenario
+  exported as SSP 1.0 (stepping only, after loading and initialisation). Both couple Jacobi,
+  under which T2's loop diverges at t = 1.096 s (in our master too: the observer's integrator
+  fails), so they run 40 s of t1-sine-ii (4 FMUs, stable under Jacobi) beside our master's
+  Jacobi run of it, without logging.
+
+The kernel's rows are checked against the C loop's, bit for bit (an XOR of every value).
+Every figure is the fastest of ``--repeat`` runs (the machine is shared: the fastest is the
+least disturbed); the median is printed beside it.
+
+    .venv/bin/python -m benchmarks.master_speed [--repeat 5]
 """
 
 from __future__ import annotations
 
 import argparse
-import ctypes
-import json
+import os
 import statistics
 import subprocess
 import sys
@@ -21,160 +36,202 @@ import time
 from pathlib import Path
 
 import numpy as np
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
-from mcap.writer import Writer
 
+from orchestrator.cosim import kernel
 from orchestrator.cosim import scenario as sc
 from orchestrator.cosim.master import run
-from orchestrator.cosim.system import SET, System
-from orchestrator.logs.reader import read_log
+from orchestrator.cosim.system import FLOAT64, System
 from orchestrator.logs.recorder import McapRecorder
-from orchestrator.paths import FMU_DIR, ROOT, SCENARIO_DIR
+from orchestrator.paths import ROOT, SCENARIO_DIR
 
 SCENARIO = SCENARIO_DIR / "t2-tracking-ii.toml"
+ENGINE_SCENARIO = SCENARIO_DIR / "t1-sine-ii.toml"  # stable under Jacobi coupling
+HERE = Path(__file__).parent
+TARGETS = {"full": 2.5, "bare": 1.3, "command": 0.5}  # the issue's: ratios to the C loop, seconds
 
 
-def ours(out: Path, record: bool = True) -> float:
-    s = sc.load(SCENARIO)
-    start = time.perf_counter()
-    result = run(s, [McapRecorder(out)] if record else [])
-    assert result.completed, result.message
-    return time.perf_counter() - start
-
-
-def command_line(out: Path) -> float:
-    start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "orchestrator", "run", str(SCENARIO), "-o", str(out)], check=True,
-                   capture_output=True, cwd=ROOT)
-    return time.perf_counter() - start
-
-
-def by_hand(out: Path) -> tuple[float, np.ndarray]:
-    """The plain loop: fmpy's high-level calls, json.dumps and Writer.add_message per instance."""
-    s = sc.load(SCENARIO)
-    start = time.perf_counter()
-    fmus, vrs = {}, {}
-    for name, inst in s.instances.items():
-        path = FMU_DIR / "fmi2" / f"{inst.model}.fmu"
-        md = read_model_description(path)
-        vrs[name] = {v.name: v.valueReference for v in md.modelVariables}
-        f = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=inst.model, instanceName=name)
-        f.instantiate()
-        f.setupExperiment(startTime=0.0)
-        for key, value in inst.parameters.items():
-            if key == "form":
-                f.setInteger([vrs[name][key]], [int(value)])
-            else:
-                f.setReal([vrs[name][key]], [float(value)])
-        f.enterInitializationMode()
-        f.exitInitializationMode()
-        fmus[name] = f
-    plant, ref, sensor, observer, controller = (fmus[n] for n in ("plant", "reference", "sensor", "observer",
-                                                                  "controller"))
-    v = vrs
-    outputs = {"reference": ["xd", "xd_dot", "xd_ddot"], "plant": ["x1", "x2", "u_applied"], "sensor": ["y"],
-               "observer": ["x2_hat", "theta1_hat", "theta2_hat"], "controller": ["u"]}
-    stream = open(out, "wb")
-    writer = Writer(stream)
-    writer.start()
-    channels = {}
-    for name, fields in outputs.items():
-        schema = json.dumps({"type": "object", "properties": {f: {"type": "number"} for f in ["t", *fields]}})
-        sid = writer.register_schema(name, "jsonschema", schema.encode())
-        channels[name] = writer.register_channel(f"/{name}", "json", sid)
-    h, n = 1e-3, s.n_steps
-    x1s = np.empty(n + 1)
-    for k in range(n + 1):
-        t = k * h
-        x1, x2 = plant.getReal([v["plant"]["x1"], v["plant"]["x2"]])
-        xd, xd_dot, xd_ddot = ref.getReal([v["reference"]["xd"], v["reference"]["xd_dot"],
-                                           v["reference"]["xd_ddot"]])
-        sensor.setReal([v["sensor"]["x"]], [x1])
-        [y] = sensor.getReal([v["sensor"]["y"]])
-        observer.setReal([v["observer"]["y"]], [y])
-        x2_hat, th1, th2 = observer.getReal([v["observer"]["x2_hat"], v["observer"]["theta1_hat"],
-                                             v["observer"]["theta2_hat"]])
-        c = v["controller"]
-        controller.setReal([c["y"], c["x2_hat"], c["theta1_hat"], c["theta2_hat"], c["xd"], c["xd_dot"],
-                            c["xd_ddot"]], [y, x2_hat, th1, th2, xd, xd_dot, xd_ddot])
-        [u] = controller.getReal([c["u"]])
-        plant.setReal([v["plant"]["u"]], [u])
-        [u_applied] = plant.getReal([v["plant"]["u_applied"]])
-        observer.setReal([v["observer"]["u"]], [u_applied])
-        x1s[k] = x1
-        stamp = round(t * 1e9)
-        values = {"reference": (xd, xd_dot, xd_ddot), "plant": (x1, x2, u_applied), "sensor": (y,),
-                  "observer": (x2_hat, th1, th2), "controller": (u,)}
-        for name, fields in outputs.items():
-            message = {"t": t, **dict(zip(fields, values[name], strict=True))}
-            writer.add_message(channels[name], stamp, json.dumps(message).encode(), stamp)
-        if k == n:
-            break
-        for f in fmus.values():
-            f.doStep(t, h)
-    writer.finish()
-    stream.close()
-    for f in fmus.values():
-        f.terminate()
-        f.freeInstance()
-    return time.perf_counter() - start, x1s
-
-
-def fmi_calls_only(steps: int = 20_000) -> tuple[float, int]:
-    """Seconds per step spent in the FMI calls of our plan (ctypes + FMU), and calls per step."""
-    s = sc.load(SCENARIO)
+def plan(s: sc.Scenario) -> str:
+    """The C loop's input (c_loop.c): the FMUs, parameters and the master's ordered plan."""
     system = System(s)
     try:
-        bus, _ = system.bind(system.ordered_plan, 1)
-        for slave in system.slaves.values():
-            slave.start(0.0, s.instances[slave.name].parameters)
-        for slave in system.slaves.values():
-            slave.exit_initialization()
-        calls = [a.call for a in system.ordered_plan]
-        t_cell, h_cell = ctypes.c_double(), ctypes.c_double(1e-3)
-        steps_calls = [slave.stepper(t_cell, h_cell) for slave in system.slaves.values()]
-        for action in system.ordered_plan:  # meaningful inputs for the FMUs
-            if action.kind == SET:
-                for src, dst in action.plain:
-                    bus[dst] = bus[src]
-        start = time.perf_counter()
-        for k in range(steps):
-            for f, args in calls:
-                f(*args)
-            t_cell.value = k * 1e-3
-            for f, args in steps_calls:
-                f(*args)
-        return (time.perf_counter() - start) / steps, len(calls) + len(steps_calls)
+        system.bind(system.ordered_plan, 1)
+        names = list(system.slaves)
+        lines = [f"instances {len(names)}"]
+        params = []
+        for i, (name, slave) in enumerate(system.slaves.items()):
+            ident = slave.md.coSimulation.modelIdentifier
+            binary = Path(slave.unzipdir, "binaries", "linux64", f"{ident}.so")
+            lines.append(f"{binary} {ident} {slave.md.guid} {Path(slave.unzipdir, 'resources').as_uri()} {name}")
+            for key, value in system.start_values(name).items():
+                var = slave.variables[key]
+                kind = {"Float64": "R", "Int32": "I", "Enumeration": "I", "Boolean": "B"}[var.type]
+                params.append(f"{i} {kind} {var.vr} {float(value)!r}")
+        lines += [f"params {len(params)}", *params, f"bus {len(system.slot) and max(system.slot.values()) + 1}",
+                  f"steps {s.n_steps} {s.step_ns}", f"actions {len(system.ordered_plan)}"]
+        for a in system.ordered_plan:
+            assert a.type == FLOAT64 and not a.special, "the C loop copies Float64 values only"
+            vrs = [a.slave.variables[n].vr for n in a.names]
+            pairs = " ".join(f"{src} {dst}" for src, dst in a.plain)
+            lines.append(f"{a.kind} {names.index(a.slave.name)} {len(vrs)} {' '.join(map(str, vrs))} "
+                         f"{a.slots[0]} {len(a.plain)} {pairs}")
+        return "\n".join(lines) + "\n"
     finally:
         system.close()
 
 
+def best(times: list[float]) -> tuple[float, float]:
+    """(fastest, median)."""
+    return min(times), statistics.median(times)
+
+
+def c_loop(tmp: Path) -> Path:
+    """c_loop.c compiled with the system's cc."""
+    exe = tmp / "c_loop"
+    subprocess.run(["cc", "-O2", "-o", str(exe), str(HERE / "c_loop.c"), "-ldl"], check=True)
+    return exe
+
+
+def c_run(exe: Path, text: str) -> tuple[float, str]:
+    """One run of the C loop: (seconds, the XOR of its rows)."""
+    seconds, bits = subprocess.run([str(exe)], input=text, capture_output=True, text=True, check=True).stdout.split()
+    return float(seconds), bits
+
+
+class Bits:
+    """An observer: the XOR of the bits of every recorded row (as c_loop.c prints it)."""
+
+    def begin(self, info):
+        self.xor = np.uint64(0)
+
+    def samples(self, times_ns, values):
+        self.xor ^= np.bitwise_xor.reduce(np.ascontiguousarray(values).view(np.uint64), axis=None)
+
+    def end(self, result):
+        pass
+
+
+def master(tmp: Path, record: bool, on_kernel: bool, path: Path = SCENARIO, coupling: str | None = None
+           ) -> tuple[float, float]:
+    """One run: (Result.wall_seconds, the whole run() call)."""
+    kernel.ENABLED[0] = on_kernel
+    try:
+        s = sc.load(path)
+        s.coupling = coupling or s.coupling
+        start = time.perf_counter()
+        result = run(s, [McapRecorder(tmp / "ours.mcap")] if record else [])
+        whole = time.perf_counter() - start
+    finally:
+        kernel.ENABLED[0] = True
+    assert result.completed, result.message
+    return result.wall_seconds, whole
+
+
+def command(tmp: Path) -> float:
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "orchestrator", "run", str(SCENARIO), "-o", str(tmp / "cli.mcap")],
+                   check=True, capture_output=True, cwd=ROOT)
+    return time.perf_counter() - start
+
+
+_ENGINES = {
+    "libcosim": """
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+import time
+log_output_level(CosimLogLevel.FATAL)
+execution = CosimExecution.from_ssp_file(ssp_path={ssp!r})
+clock = time.perf_counter()
+assert execution.simulate_until(target_time=40 * 10**9)
+print(time.perf_counter() - clock)
+""",
+    "Ecos": """
+from ecospy import EcosLib, EcosSimulation
+import time
+EcosLib.set_log_level("warn")
+sim = EcosSimulation(ssp_path={ssp!r}, step_size=0.001)
+assert sim.init(parameter_set="params")
+clock = time.perf_counter()
+sim.step(40000)
+print(time.perf_counter() - clock)
+sim.terminate()
+""",
+}
+
+
+def engine(name: str, ssp: Path, repeat: int) -> tuple[float, float] | None:
+    """An engine's stepping time (fastest, median), in a process of its own; None when it is not
+    installed (or fails)."""
+    times = []
+    for _ in range(repeat):
+        done = subprocess.run([sys.executable, "-c", _ENGINES[name].format(ssp=str(ssp))], capture_output=True,
+                              text=True, cwd=ROOT)
+        if done.returncode != 0:
+            return None
+        times.append(float(done.stdout.split()[-1]))
+    return best(times)
+
+
+def measure(tmp: Path, n: int) -> dict[str, list]:
+    """Every configuration ``n`` times, interleaved (a busy spell of the machine hits them alike)."""
+    exe, text = c_loop(tmp), plan(sc.load(SCENARIO))
+    runs = {
+        "c": lambda: c_run(exe, text),
+        "full logging, kernel": lambda: master(tmp, True, True),
+        "no logging, kernel": lambda: master(tmp, False, True),
+        "full logging, Python loop": lambda: master(tmp, True, False),
+        "no logging, Python loop": lambda: master(tmp, False, False),
+        "command": lambda: command(tmp),
+        "jacobi": lambda: master(tmp, False, True, ENGINE_SCENARIO, "jacobi"),
+    }
+    master(tmp, True, True)  # warm: the FMU cache, imports
+    out: dict[str, list] = {key: [] for key in runs}
+    for _ in range(n):
+        for key, f in runs.items():
+            out[key].append(f())
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
+    n = args.repeat
     tmp = Path(tempfile.mkdtemp(prefix="frictwin-bench-"))
-    ours(tmp / "warm.mcap")
-    full = statistics.median(ours(tmp / "ours.mcap") for _ in range(args.repeat))
-    sim = statistics.median(ours(tmp / "sim.mcap", record=False) for _ in range(args.repeat))
-    cli = statistics.median(command_line(tmp / "cli.mcap") for _ in range(args.repeat))
-    hand_runs = [by_hand(tmp / "hand.mcap") for _ in range(args.repeat)]
-    hand = statistics.median(t for t, _ in hand_runs)
-    deviation = float(np.max(np.abs(hand_runs[0][1] - read_log(tmp / "ours.mcap").topic("plant")["x1"])))
-    per_call, calls = fmi_calls_only()
-    steps = 60_000
-    print(f"t2-tracking-ii, 60 s at 1 ms = {steps} steps, 5 FMUs, full logging (5 topics, 300,005 messages)")
-    print(f"  frictwin master (run + MCAP)    {full:6.2f} s   ({full / steps * 1e6:5.1f} us/step)")
-    print(f"  frictwin run, whole command     {cli:6.2f} s   (process start, imports, FMU loading included)")
-    print(f"  plain loop by hand (fmpy+mcap)  {hand:6.2f} s   ({hand / steps * 1e6:5.1f} us/step)")
-    print(f"  ratio master / plain loop       {full / hand:6.2f}")
-    print(f"  max |plant.x1 ours - by hand|   {deviation:.2g} rad (t = k h in floating point by hand)")
-    print("per-step breakdown of the master:")
-    print(f"  FMI calls ({calls} per step: ctypes + model code)  {per_call * 1e6:5.1f} us")
-    print(f"  Python overhead (transfers, bus copy, loop)    {(sim / steps - per_call) * 1e6:5.1f} us")
-    print(f"  recording (JSON, chunking, zstd, writes)       {(full - sim) / steps * 1e6:5.1f} us")
-    print(f"  (run without recording: {sim:.2f} s, including setup)")
+    steps = sc.load(SCENARIO).n_steps
+    check = Bits()
+    run(sc.load(SCENARIO), [check])
+    got = measure(tmp, n)
+    c_bits = {bits for _, bits in got["c"]}
+    same = c_bits == {f"{int(check.xor):016x}"}
+    c = best([t for t, _ in got["c"]])
+    ssp = tmp / "t1.ssp"
+    subprocess.run([sys.executable, "-m", "orchestrator", "export-ssp", str(ENGINE_SCENARIO), "-o", str(ssp),
+                    "--ssp-version", "1.0"], check=True, capture_output=True, cwd=ROOT)
+    engines = {name: engine(name, ssp, n) for name in _ENGINES}
+
+    print(f"t2-tracking-ii, 60 s at 1 ms = {steps} steps, 5 FMI 2.0 FMUs; fastest (median) of {n} runs, "
+          f"{os.cpu_count()} CPUs; kernel {'built' if kernel.library() else 'NOT BUILT'}")
+    print(f"  {'':44s} {'wall s':>15s} {'us/step':>8s} {'x C loop':>9s}")
+
+    def line(label: str, t: tuple[float, float], extra: str = "", base: float = c[0], count: int = steps) -> None:
+        print(f"  {label:44s} {t[0]:6.3f} ({t[1]:6.3f}) {t[0] / count * 1e6:8.2f} {t[0] / base:9.2f}  {extra}")
+
+    line("plain C loop (c_loop.c)", c, "the kernel's rows: " + ("the same bits" if same else "DIFFERENT BITS"))
+    for label in ("full logging, kernel", "no logging, kernel", "full logging, Python loop",
+                  "no logging, Python loop"):
+        wall, whole = best([r[0] for r in got[label]]), best([r[1] for r in got[label]])
+        target = TARGETS["full" if label.startswith("full") else "bare"] if "kernel" in label else None
+        line(f"master, {label}", wall, f"whole run() {whole[0]:.3f} s" + (f"; target <= {target}x" if target else ""))
+    line("frictwin run, whole command (full log)", best(got["command"]), f"target <= {TARGETS['command']} s")
+    jacobi = best([r[0] for r in got["jacobi"]])
+    print(f"{ENGINE_SCENARIO.stem}, 40 s at 1 ms, 4 FMUs, Jacobi, no logging (the engines' stepping); "
+          "ratio to our master's")
+    line("master, kernel, Jacobi", jacobi, base=jacobi[0], count=40_000)
+    for name, seconds in engines.items():
+        if seconds is None:
+            print(f"  {name + ', no observer':44s} not installed (or failed)")
+        else:
+            line(f"{name}, no observer", seconds, base=jacobi[0], count=40_000)
 
 
 if __name__ == "__main__":
