@@ -25,33 +25,24 @@ from __future__ import annotations
 
 import copy
 import fcntl
-import math
 import os
 import threading
 from pathlib import Path
 
 import numpy as np
 
-from orchestrator.cosim.values import ObjectTable, decode
-from orchestrator.cosim.variables import TYPES
+from orchestrator.cosim.values import ObjectTable
 from orchestrator.errors import UserError
 from orchestrator.logs import layout
 from orchestrator.logs.mcap_writer import BatchWriter
+from orchestrator.logs.messages import ChunkEncoder, channel_format, format_payloads
+
+__all__ = ["LogFile", "OutputError", "beside", "channel_format", "format_payloads"]
 
 
 class OutputError(UserError):
     """A log that cannot be written (busy, a folder, a full disk, its folder deleted): one line
     naming the file."""
-
-
-def _decoders(signals, columns: list[int]) -> list[tuple[str, int, int]] | None:
-    """(type, first column, columns) per typed signal; None when every signal is a Float64
-    scalar in one column (the fast path: values taken as they are)."""
-    typed = [layout.signal_type(sig) for sig in signals]
-    if all(t == ("Float64", ()) for t in typed):
-        return None
-    return [(vtype, col, math.prod(shape) * TYPES[vtype].width) for (vtype, shape), col in zip(typed, columns,
-                                                                                                strict=True)]
 
 
 def beside(path: Path, status: str) -> Path:
@@ -143,34 +134,6 @@ class _Stream:
             self.fd = -1
 
 
-def channel_format(signals, columns: list[int]) -> tuple[str, list[int], list[tuple[str, int, int]] | None]:
-    """How a channel's messages are formatted from value rows: (template, columns, decoders)."""
-    return layout.message_template(signals), list(columns), _decoders(signals, columns)
-
-
-def format_payloads(channels: list[tuple], times_ns: np.ndarray, values: np.ndarray,
-                    objects: ObjectTable | None = None) -> list[list[bytes]]:
-    """Every row's message per channel (``channels``: ``channel_format`` tuples): each channel's
-    JSON formatted in one operation, the time once per row. The log and the live view
-    (``orchestrator.live``) send these same bytes."""
-    rows = len(times_ns)
-    seconds = list(map(repr, (times_ns / 1e9).tolist()))
-    payloads = []
-    for template, columns, decoders in channels:
-        if decoders is None:
-            table = np.empty((rows, 1 + len(columns)), dtype=object)
-            table[:, 1:] = values[:, columns]
-        else:
-            elements = [e for vtype, col, width in decoders for e in decode(vtype, values[:, col:col + width], objects)]
-            table = np.empty((rows, 1 + len(elements)), dtype=object)
-            for i, element in enumerate(elements):
-                table[:, 1 + i] = element
-        table[:, 0] = seconds
-        text = (template * rows) % tuple(table.ravel())
-        payloads.append(text.encode().split(b"\n")[:-1])
-    return payloads
-
-
 class LogFile:
     """A frictwin log being written: ``OUT.mcap.part`` until ``close`` renames it.
 
@@ -208,15 +171,22 @@ class LogFile:
             sid = self.writer.register_schema(layout.schema_name(model), layout.SCHEMA_ENCODING,
                                               layout.schema(instance, model, signals))
             cid = self.writer.register_channel(layout.topic(instance), layout.MESSAGE_ENCODING, sid)
-            self.channels.append((cid, *channel_format(signals, columns)))
+            self.channels.append((cid, channel_format(signals, columns)))
+        self.encoder = ChunkEncoder([f for _, f in self.channels], [cid for cid, _ in self.channels])
         for name, data in metadata.items():
             self.writer.add_metadata(name, data)
         for name, media_type, data in attachments:
             self.writer.add_attachment(name=name, media_type=media_type, data=data)
 
-    def _payloads(self, times_ns: np.ndarray, values: np.ndarray) -> list[list[bytes]]:
-        """Each channel's messages of the rows (``format_payloads``)."""
-        return format_payloads([c[1:] for c in self.channels], times_ns, values, self.objects)
+    def _chunk(self, times_ns: np.ndarray, values: np.ndarray):
+        """A function writing the rows' chunk: laid out in bulk (``ChunkEncoder``), or from each
+        channel's messages (``format_payloads``) when a channel holds other values than floats."""
+        ids = [cid for cid, _ in self.channels]
+        if self.encoder.bulk:
+            raw, starts = self.encoder.encode(times_ns, values)
+            return lambda: self.writer.add_chunk(times_ns, ids, raw, starts)
+        payloads = format_payloads([f for _, f in self.channels], times_ns, values, self.objects)
+        return lambda: self.writer.add_batch(times_ns, ids, payloads)
 
     def add_channel(self, topic: str, schema_name: str, schema: bytes) -> int:
         """Another JSON channel (``/frictwin/events``), written with ``write_messages``; its id."""
@@ -241,13 +211,13 @@ class LogFile:
         rows = len(times_ns)
         if rows == 0:
             return
-        payloads = self._payloads(times_ns, values) if self.channels else []
+        chunk = self._chunk(times_ns, values) if self.channels else None
         with self.lock:
             if self.closed:
                 return
             rescued = self._rescue_if_deleted()
-            if self.channels:
-                self._guarded(lambda: self.writer.add_batch(times_ns, [c[0] for c in self.channels], payloads))
+            if chunk is not None:
+                self._guarded(chunk)
             self.rows, self.last_ns = self.rows + rows, int(times_ns[-1])
             if rescued:
                 raise OutputError(f"{self.part}: {rescued}")

@@ -38,14 +38,32 @@ from mcap.records import (
 MAGIC = b"\x89MCAP0\r\n"
 _HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
                     ("log_time", "<u8"), ("publish_time", "<u8")])  # a message record's 31-byte head
+HEADER_SIZE = _HEADER.itemsize
+_AT = np.arange(HEADER_SIZE, dtype=np.int64)
 
-__all__ = ["MAGIC", "BatchWriter"]
+__all__ = ["HEADER_SIZE", "MAGIC", "BatchWriter", "fill_headers"]
+
+
+def fill_headers(raw: bytearray, lengths: np.ndarray, channels: np.ndarray, stamps: np.ndarray) -> np.ndarray:
+    """Write the heads of message records laid out back to back in ``raw`` (each a 31-byte
+    placeholder, then its payload of ``lengths[i]`` bytes): channel, log time = publish time =
+    ``stamps[i]``, sequence 0. The records' offsets."""
+    n = len(lengths)
+    starts = np.zeros(n, dtype=np.int64)
+    np.cumsum(HEADER_SIZE + lengths[:-1], out=starts[1:])
+    heads = np.zeros(n, dtype=_HEADER)
+    heads["opcode"] = Opcode.MESSAGE
+    heads["length"] = 22 + lengths
+    heads["channel"] = channels
+    heads["log_time"] = heads["publish_time"] = stamps
+    np.frombuffer(raw, dtype=np.uint8)[(starts[:, None] + _AT).ravel()] = np.frombuffer(heads.tobytes(), np.uint8)
+    return starts
 
 
 class BatchWriter:
     """Write an MCAP file: ``start``, registrations, ``add_batch`` per chunk, ``finish``."""
 
-    def __init__(self, stream: BinaryIO, level: int = 3) -> None:
+    def __init__(self, stream: BinaryIO, level: int = 1) -> None:
         self.stream = stream
         self.offset = 0
         self.schemas: list[Schema] = []
@@ -112,18 +130,20 @@ class BatchWriter:
             return
         interleaved = [p for row in zip(*payloads, strict=True) for p in row]
         lengths = np.fromiter(map(len, interleaved), dtype=np.int64, count=rows * n)
-        headers = np.zeros(rows * n, dtype=_HEADER)
-        headers["opcode"] = Opcode.MESSAGE
-        headers["length"] = 22 + lengths
-        headers["channel"] = np.tile(np.asarray(channel_ids, dtype=np.uint16), rows)
-        headers["log_time"] = headers["publish_time"] = np.repeat(np.asarray(stamps, dtype=np.uint64), n)
-        starts = np.concatenate(([0], np.cumsum(31 + lengths)[:-1]))
-        raw = np.empty(int(starts[-1] + 31 + lengths[-1]), dtype=np.uint8)
-        raw[(starts[:, None] + np.arange(31)).ravel()] = np.frombuffer(headers.tobytes(), dtype=np.uint8)
-        payload_at = np.arange(int(lengths.sum())) + np.repeat(starts + 31 - np.concatenate(
-            ([0], np.cumsum(lengths)[:-1])), lengths)
-        raw[payload_at] = np.frombuffer(b"".join(interleaved), dtype=np.uint8)
-        raw = raw.tobytes()
+        parts = [b"\0" * HEADER_SIZE] * (2 * rows * n)
+        parts[1::2] = interleaved
+        raw = bytearray(b"".join(parts))
+        starts = fill_headers(raw, lengths, np.tile(np.asarray(channel_ids, dtype=np.uint16), rows),
+                              np.repeat(np.asarray(stamps, dtype=np.uint64), n))
+        self.add_chunk(stamps, channel_ids, bytes(raw), starts.reshape(rows, n))
+
+    def add_chunk(self, stamps: np.ndarray, channel_ids: list[int], raw: bytes, starts: np.ndarray) -> None:
+        """One chunk of message records already laid out (``raw``: for every stamp one record per
+        channel, ``starts[row, channel]`` their offsets, as ``fill_headers`` made them); then its
+        message indexes."""
+        rows, n = starts.shape
+        if rows == 0:
+            return
         first, last = int(stamps[0]), int(stamps[-1])
         compressed = self.compressor.compress(raw)
         chunk_start, chunk_length = self._record(Chunk(
@@ -134,7 +154,7 @@ class BatchWriter:
         pairs[:, 0] = stamps
         for c, cid in enumerate(channel_ids):
             offsets[cid] = self.offset
-            pairs[:, 1] = starts[c::n]
+            pairs[:, 1] = starts[:, c]
             body = struct.pack("<HI", cid, 16 * rows) + pairs.tobytes()
             self._write(struct.pack("<BQ", Opcode.MESSAGE_INDEX, len(body)) + body)
             self.stats.channel_message_counts[cid] += rows

@@ -1,0 +1,160 @@
+"""The JSON messages of a frictwin log, encoded in bulk from rows of values.
+
+A batch of rows (``times_ns``, ``values``: rows = communication points, columns = the bus) becomes
+one message per row and channel, ``{"t":<seconds>,"<name>":<value>,...}`` with every float the
+shortest decimal that reads back to the same double, exactly as Python's ``repr`` writes it.
+
+Channels of floats only (Float64 and Float32, scalars and arrays: the paper's scenarios) take the
+fast path: the batch's floats are gathered into one table, formatted by orjson in one call (its
+shortest round-trip digits are repr's; it writes exponents as ``1e-7`` and 1e-5 ≤ |x| < 1e-4
+positionally, so the few values with 0 < |x| < 1e-4 are written with ``repr`` instead), and one
+%-format of a template for the whole row fills in the keys. ``ChunkEncoder`` goes one step
+further for a log: the same %-format lays out the MCAP message records of the chunk, headers
+included (``mcap_writer.fill_headers``), so a batch is written without a per-message Python step.
+Channels with integers, booleans, strings or binary values are formatted per value (``decode``).
+
+Non-finite floats (never recorded: the master stops a run at the first) would be written as JSON
+``null``, which the reader reads as NaN.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import orjson
+
+from orchestrator.cosim.values import ObjectTable, decode
+from orchestrator.cosim.variables import TYPES
+from orchestrator.logs import layout
+from orchestrator.logs.mcap_writer import HEADER_SIZE, fill_headers
+
+_TINY = 1e-4  # below this magnitude (and above 0) orjson's text differs from repr's, never its value
+
+
+@dataclass(frozen=True)
+class ChannelFormat:
+    """How one channel's messages are made from value rows. ``floats``: every signal is a float
+    (the fast path; ``columns`` then lists one bus column per value, ``template`` is bytes with
+    ``%s`` per value after the time); else ``template`` is the str %-format of
+    ``layout.message_template`` and ``decoders`` (type, first column, columns) per signal."""
+
+    template: str | bytes
+    columns: list[int]
+    decoders: list[tuple[str, int, int]] | None
+    floats: bool
+
+
+def _key(name: str) -> bytes:
+    return json.dumps(name).replace("%", "%%").encode()
+
+
+def float_template(signals) -> bytes:
+    """The bytes %-format of one message of float signals (no newline): ``%s`` for the time and
+    for every element, arrays as lists."""
+    parts = [b'{"t":%s']
+    for sig in signals:
+        _, shape = layout.signal_type(sig)
+        value = b"[" + b",".join([b"%s"] * math.prod(shape)) + b"]" if shape else b"%s"
+        parts.append(b"," + _key(sig.name) + b":" + value)
+    return b"".join(parts) + b"}"
+
+
+def channel_format(signals, columns: list[int]) -> ChannelFormat:
+    """How a channel's messages are formatted from value rows (its signals start at ``columns``)."""
+    typed = [layout.signal_type(sig) for sig in signals]
+    if all(TYPES[vtype].kind == "float" for vtype, _ in typed):
+        cols = [c + i for (_, shape), c in zip(typed, columns, strict=True) for i in range(math.prod(shape))]
+        return ChannelFormat(float_template(signals), cols, None, True)
+    decoders = [(vtype, col, math.prod(shape) * TYPES[vtype].width)
+                for (vtype, shape), col in zip(typed, columns, strict=True)]
+    return ChannelFormat(layout.message_template(signals), list(columns), decoders, False)
+
+
+def float_tokens(table: np.ndarray) -> tuple[list[bytes], np.ndarray]:
+    """Every value of a 2-D float64 table, row by row, as the text ``repr`` gives it, and the
+    texts' lengths (an int64 array of the table's shape)."""
+    rows, cols = table.shape
+    if rows * cols == 0:
+        return [], np.zeros((rows, cols), dtype=np.int64)
+    flat = np.ascontiguousarray(table, dtype=np.float64).ravel()
+    body = orjson.dumps(flat, option=orjson.OPT_SERIALIZE_NUMPY)[1:-1]  # one list: no row brackets to cut out
+    tokens = body.split(b",")
+    lengths = np.diff(np.flatnonzero(np.frombuffer(body, dtype=np.uint8) == 44), prepend=-1, append=len(body)) - 1
+    magnitude = np.abs(flat)
+    tiny = np.flatnonzero((magnitude < _TINY) & (magnitude > 0))
+    for i, x in zip(tiny.tolist(), flat[tiny].tolist(), strict=True):
+        tokens[i] = text = repr(x).encode()
+        lengths[i] = len(text)
+    return tokens, lengths.reshape(rows, cols)
+
+
+def _seconds(times_ns: np.ndarray) -> np.ndarray:
+    return np.asarray(times_ns) / 1e9
+
+
+def _float_messages(fmt: ChannelFormat, seconds: np.ndarray, values: np.ndarray) -> list[bytes]:
+    rows = len(seconds)
+    table = np.empty((rows, 1 + len(fmt.columns)))
+    table[:, 0] = seconds
+    table[:, 1:] = values[:, fmt.columns]
+    tokens, _ = float_tokens(table)
+    return ((fmt.template + b"\n") * rows % tuple(tokens)).split(b"\n")[:-1]
+
+
+def _typed_messages(fmt: ChannelFormat, seconds: np.ndarray, values: np.ndarray,
+                    objects: ObjectTable | None) -> list[bytes]:
+    rows = len(seconds)
+    elements = [e for vtype, col, width in fmt.decoders for e in decode(vtype, values[:, col:col + width], objects)]
+    table = np.empty((rows, 1 + len(elements)), dtype=object)
+    table[:, 0] = list(map(repr, seconds.tolist()))
+    for i, element in enumerate(elements):
+        table[:, 1 + i] = element
+    return ((fmt.template * rows) % tuple(table.ravel())).encode().split(b"\n")[:-1]
+
+
+def format_payloads(channels: list[ChannelFormat], times_ns: np.ndarray, values: np.ndarray,
+                    objects: ObjectTable | None = None) -> list[list[bytes]]:
+    """Every row's message per channel (``channel_format``s), each channel in one operation.
+    The log and the live view (``orchestrator.live``) send these same bytes."""
+    if len(times_ns) == 0:
+        return [[] for _ in channels]
+    seconds = _seconds(times_ns)
+    return [_float_messages(f, seconds, values) if f.floats else _typed_messages(f, seconds, values, objects)
+            for f in channels]
+
+
+class ChunkEncoder:
+    """The message records of a log's channels (``formats``, ids ``channel_ids``) for a batch, as
+    one buffer in chunk order (per row, each channel) when every channel holds floats only."""
+
+    def __init__(self, formats: list[ChannelFormat], channel_ids: list[int]) -> None:
+        self.formats, self.ids = formats, np.asarray(channel_ids, dtype=np.uint16)
+        self.bulk = bool(formats) and all(f.floats for f in formats)
+        if not self.bulk:
+            return
+        slots = [(-1, *f.columns) for f in formats]  # per message: the time (-1), then its values
+        gather = np.array([c for s in slots for c in s], dtype=np.int64)
+        self.time_slots, self.value_slots = np.flatnonzero(gather < 0), np.flatnonzero(gather >= 0)
+        self.value_columns = gather[self.value_slots]
+        # the sum of a row's token lengths per message: a 0/1 matrix (slots x channels)
+        self.per_message = np.zeros((len(gather), len(formats)), dtype=np.int64)
+        self.per_message[np.arange(len(gather)), np.repeat(np.arange(len(formats)), [len(s) for s in slots])] = 1
+        self.literal = np.array([len(f.template % ((b"",) * len(s))) for f, s in zip(formats, slots, strict=True)])
+        self.row_template = b"".join(b"\0" * HEADER_SIZE + f.template for f in formats)
+
+    def encode(self, times_ns: np.ndarray, values: np.ndarray) -> tuple[bytes, np.ndarray]:
+        """The chunk's records (headers filled: log time = publish time = the row's time) and each
+        message's offset in it, per row and channel (rows x channels, int64)."""
+        rows = len(times_ns)
+        table = np.empty((rows, len(self.time_slots) + len(self.value_slots)))
+        table[:, self.value_slots] = values[:, self.value_columns]
+        table[:, self.time_slots] = _seconds(times_ns)[:, None]
+        tokens, lengths = float_tokens(table)
+        payload = lengths @ self.per_message + self.literal  # rows x channels
+        raw = bytearray(self.row_template * rows % tuple(tokens))
+        starts = fill_headers(raw, payload.ravel(), np.tile(self.ids, rows),
+                              np.repeat(np.asarray(times_ns, dtype=np.uint64), len(self.ids)))
+        return bytes(raw), starts.reshape(rows, len(self.ids))

@@ -1,0 +1,120 @@
+"""The bulk message encoder (orchestrator.logs.messages): the same bytes as json.dumps of each
+message's dict (floats as Python's repr writes them), every double read back exactly, and
+chunks that mcap's own reader reads with their CRCs checked."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from orchestrator.logs import layout
+from orchestrator.logs.log_file import LogFile
+from orchestrator.logs.messages import ChunkEncoder, channel_format, float_tokens, format_payloads
+
+
+def _doubles(n: int, seed: int = 7) -> np.ndarray:
+    """Doubles of every exponent (random bit patterns), typical magnitudes, and the edges where
+    repr changes notation (1e-4, 1e-5, 1e16) or precision (subnormals, the largest double)."""
+    rng = np.random.default_rng(seed)
+    bits = rng.integers(0, 2**64 - 1, n, dtype=np.uint64, endpoint=True)
+    anywhere = bits.view(np.float64)
+    typical = rng.standard_normal(n) * 10.0 ** rng.integers(-12, 18, n)
+    edges = [0.0, -0.0, 1e-4, -1e-4, 1e-5, 1e-9, 1e-10, 1e16, -1e16, 1e15, 5e-324, -5e-324, 2.2250738585072014e-308,
+             1.7976931348623157e308, 0.1, 1 / 3, 2.0**53, 2.0**53 + 2, 123456789.125]
+    near = [np.nextafter(x, d) for x in (1e-4, 1e-5, 1e-9, 1e16, 1e-10) for d in (0.0, np.inf)]
+    values = np.concatenate([anywhere, typical, edges, near, 10.0 ** np.arange(-30, 31)])
+    return values[np.isfinite(values)]
+
+
+def test_every_double_is_written_as_repr_writes_it():
+    values = _doubles(300_000)
+    values = values[: len(values) // 3 * 3]
+    tokens, lengths = float_tokens(values.reshape(-1, 3))
+    expected = [repr(x).encode() for x in values.tolist()]
+    assert tokens == expected
+    assert lengths.shape == (len(values) // 3, 3)
+    assert lengths.ravel().tolist() == [len(e) for e in expected]
+    assert [float(t) for t in tokens] == values.tolist()  # and they read back exactly
+
+
+def _signal(name: str, vtype: str = "Float64", shape: tuple[int, ...] = ()):
+    return SimpleNamespace(name=name, unit="", description="", type=vtype, shape=shape)
+
+
+NAMES = ["x1", 'q "quoted"', "100% sure", "back\\slash", "ünï", "a,b", "}{"]
+
+
+def _expected(signals, first: list[int], times_ns: np.ndarray, values: np.ndarray) -> list[bytes]:
+    """The messages as json.dumps makes them from dicts (an independent writer of the layout)."""
+    out = []
+    for row, t_ns in enumerate(times_ns.tolist()):
+        message = {"t": t_ns / 1e9}
+        for sig, col in zip(signals, first, strict=True):
+            n = int(np.prod(sig.shape)) if sig.shape else 0
+            message[sig.name] = values[row, col:col + n].tolist() if n else float(values[row, col])
+        out.append(json.dumps(message, separators=(",", ":")).encode())
+    return out
+
+
+def _rows(n: int, width: int, seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    values = _doubles(n * width, seed)[: n * width].reshape(n, width)
+    times = 1_000_000 * np.arange(n, dtype=np.int64) + 123
+    return times, values
+
+
+def test_float_channels_match_json_dumps_of_the_same_dicts():
+    signals = [_signal(n) for n in NAMES] + [_signal("v", shape=(2, 3)), _signal("f32", "Float32")]
+    first = [0, 1, 2, 3, 4, 5, 6, 7, 13]
+    times, values = _rows(257, 14)
+    fmt = channel_format(signals, first)
+    assert fmt.floats
+    assert format_payloads([fmt], times, values) == [_expected(signals, first, times, values)]
+
+
+def test_typed_channels_keep_their_json_and_mix_with_float_ones():
+    floats = [_signal("a"), _signal("100%")]
+    ints = [_signal("k", "Int32"), _signal("b", "Boolean")]
+    times, values = _rows(50, 4)
+    values[:, 2] = np.arange(50) - 25
+    values[:, 3] = np.arange(50) % 2
+    f, i = channel_format(floats, [0, 1]), channel_format(ints, [2, 3])
+    assert not i.floats
+    typed = [json.dumps({"t": t / 1e9, "k": int(k), "b": bool(b)}, separators=(",", ":")).encode()
+             for t, k, b in zip(times.tolist(), values[:, 2].tolist(), values[:, 3].tolist(), strict=True)]
+    assert format_payloads([f, i], times, values) == [_expected(floats, [0, 1], times, values), typed]
+    assert not ChunkEncoder([f, i], [1, 2]).bulk  # such a log is written message by message
+
+
+def _channels():
+    return [("plant", "Plant", [_signal(n) for n in NAMES[:4]], [0, 1, 2, 3]),
+            ("arr", "Arr", [_signal("m", shape=(3,)), _signal("}{")], [4, 7]),
+            ("one", "One", [_signal("u")], [8])]
+
+
+@pytest.mark.parametrize("rows", [1, 2, 999])
+def test_a_bulk_chunk_reads_back_with_mcap_crcs_checked(tmp_path, rows):
+    channels = _channels()
+    log = LogFile(tmp_path / "x.mcap", channels, {layout.RUN_METADATA: {"scenario": "x"}})
+    assert log.encoder.bulk
+    batches = [_rows(rows, 9, seed) for seed in (1, 2)]
+    batches[1] = (batches[1][0] + 10**12, batches[1][1])
+    for times, values in batches:
+        log.write(times, values)
+    log.close(layout.result_metadata("completed", "", 2 * rows, "0"))
+    with open(tmp_path / "x.mcap", "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        got = [(c.topic, m.log_time, m.publish_time, m.data) for _, c, m in reader.iter_messages(log_time_order=False)]
+        stats = reader.get_summary().statistics
+    want = []
+    for times, values in batches:
+        per = [_expected(sigs, first, times, values)
+               for _, _, sigs, first in channels]
+        for r, t in enumerate(times.tolist()):
+            want += [(f"/{inst}", t, t, per[c][r]) for c, (inst, *_) in enumerate(channels)]
+    assert got == want
+    assert stats.message_count == len(want) and stats.chunk_count == 2
+    assert dict(stats.channel_message_counts) == {1: 2 * rows, 2: 2 * rows, 3: 2 * rows}
