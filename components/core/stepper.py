@@ -75,10 +75,17 @@ def _number(value: float, integer: bool) -> float | None:
     return None if integer and (isinstance(value, bool) or not number.is_integer()) else number
 
 
+# Where the clip to [0.2, 5] or the comparison with 1 decides the step-size factor 0.9 err^-0.2,
+# it is not computed (as in fw_integrators.c): 0.9 * 1.88e-4^-0.2 = 5.0051, 0.9 * 0.59^-0.2 =
+# 1.00017, 0.9 * 1900^-0.2 = 0.19883, so the result does not depend on pow's last bit.
+ERR_FAC_MAX, ERR_FAC_ONE, ERR_FAC_MIN = 1.88e-4, 0.59, 1900.0
+
+
 def _next_proposal(err: float, hh: float, hp: float, last: bool) -> float:
     """The step size to try next after an accepted step of ``hh`` (``hp`` was proposed)."""
-    fac = 0.9 * math.pow(err, -0.2) if err > 0.0 else 5.0
-    fac = min(5.0, max(0.2, fac))
+    if last and hh < hp and err <= ERR_FAC_ONE:
+        return hp  # the factor is >= 1: hp kept
+    fac = 5.0 if err <= ERR_FAC_MAX else min(5.0, max(0.2, 0.9 * math.pow(err, -0.2)))
     if not last or hh >= hp:
         return hh * fac
     if fac < 1.0:
@@ -332,7 +339,7 @@ class Stepper:
                 x[:] = y5
                 k1[:] = k7
             else:
-                fac = max(0.2, 0.9 * math.pow(err, -0.2)) if math.isfinite(err) else 0.2
+                fac = max(0.2, 0.9 * math.pow(err, -0.2)) if err < ERR_FAC_MIN else 0.2  # NaN: 0.2
                 hp = hh * fac
                 if hp < 1e-14 * H:
                     return 2

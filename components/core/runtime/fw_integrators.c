@@ -7,10 +7,18 @@
 #define M (inst->model)
 #define MAX_SUBSTEPS 1000000L
 
+/* Where the clip to [0.2, 5] or the comparison with 1 decides the step-size factor
+ * 0.9 err^-0.2, it is not computed: no pow, and the same result whatever pow's last bit
+ * (0.9 * 1.88e-4^-0.2 = 5.0051, 0.9 * 0.59^-0.2 = 1.00017, 0.9 * 1900^-0.2 = 0.19883). */
+#define ERR_FAC_MAX 1.88e-4 /* err <= this: factor 5 */
+#define ERR_FAC_ONE 0.59   /* err <= this: factor > 1 */
+#define ERR_FAC_MIN 1900.0 /* err >= this (or not finite): factor 0.2 */
+
 /* the step size to try next after an accepted step of hh (hp was proposed) */
 static double next_proposal(double err, double hh, double hp, int last) {
-    double fac = err > 0.0 ? 0.9 * pow(err, -0.2) : 5.0;
-    fac = fmin(5.0, fmax(0.2, fac));
+    double fac;
+    if (last && hh < hp && err <= ERR_FAC_ONE) return hp; /* fac >= 1: hp kept */
+    fac = err <= ERR_FAC_MAX ? 5.0 : fmin(5.0, fmax(0.2, 0.9 * pow(err, -0.2)));
     if (!last || hh >= hp) return hh * fac;
     if (fac < 1.0) return fmin(hp, hh * fac);
     return hp;
@@ -75,7 +83,7 @@ int fw_dopri5(FwInstance *inst, double t0, double H, double *x) {
                 k1[i] = k7[i];
             }
         } else {
-            fac = isfinite(err) ? fmax(0.2, 0.9 * pow(err, -0.2)) : 0.2;
+            fac = err < ERR_FAC_MIN ? fmax(0.2, 0.9 * pow(err, -0.2)) : 0.2; /* NaN: 0.2 */
             hp = hh * fac;
             if (hp < 1e-14 * H) return 2;
         }

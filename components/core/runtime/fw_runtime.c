@@ -116,6 +116,27 @@ static int clear(FwInstance *inst) {
     return ok;
 }
 
+static int is_set_by_importer(char kind) {
+    return kind == FW_KIND_INPUT || kind == FW_KIND_FIXED || kind == FW_KIND_TUNABLE;
+}
+
+/* the numbers check_values looks at, listed once: set_by_importer 1 (inputs and parameters) or
+ * 0 (the computed outputs and locals); 0 if the list could not be allocated */
+static int list_checked(FwInstance *inst, int set_by_importer) {
+    size_t i, n = 0;
+    unsigned *list = (unsigned *)malloc((M->n_variables + 1) * sizeof(unsigned));
+    if (!list) return 0;
+    for (i = 0; i < M->n_variables; i++) {
+        const FwVariable *var = &M->variables[i];
+        if (is_set_by_importer(var->kind) == set_by_importer && var->kind != FW_KIND_TIME &&
+            var->type != FW_TYPE_STRING)
+            list[n++] = (unsigned)i;
+    }
+    inst->checked[set_by_importer] = list;
+    inst->n_checked[set_by_importer] = n;
+    return 1;
+}
+
 FwInstance *fw_instantiate(const char *name, FwLogFunction log, void *env, void *callbacks,
                            int logging_on) {
     const FwModel *model = &fw_model;
@@ -130,7 +151,8 @@ FwInstance *fw_instantiate(const char *name, FwLogFunction log, void *env, void 
     inst->v = (double *)calloc(model->n_values, sizeof(double));
     inst->text = (const char **)calloc(model->n_variables, sizeof(char *));
     inst->work = (double *)calloc(10 * model->n_states + 1, sizeof(double));
-    if (!inst->name || !inst->v || !inst->text || !inst->work || !clear(inst)) {
+    if (!inst->name || !inst->v || !inst->text || !inst->work || !list_checked(inst, 0) ||
+        !list_checked(inst, 1) || !clear(inst)) {
         fw_free(inst);
         return NULL;
     }
@@ -147,6 +169,8 @@ void fw_free(FwInstance *inst) {
     free(inst->name);
     free(inst->v);
     free(inst->work);
+    free(inst->checked[0]);
+    free(inst->checked[1]);
     free(inst);
 }
 
@@ -180,10 +204,6 @@ FwStatus fw_enter_initialization(FwInstance *inst) {
     return FW_OK;
 }
 
-static int is_set_by_importer(char kind) {
-    return kind == FW_KIND_INPUT || kind == FW_KIND_FIXED || kind == FW_KIND_TUNABLE;
-}
-
 static const char *kind_name(char kind) {
     return kind == FW_KIND_INPUT ? "input" : (is_set_by_importer(kind) ? "parameter" : "variable");
 }
@@ -191,17 +211,16 @@ static const char *kind_name(char kind) {
 /* inputs and parameters (set_by_importer = 1): finite; else the computed outputs and locals:
  * finite, and Integer outputs whole numbers in their range */
 static FwStatus check_values(FwInstance *inst, const char *what, int set_by_importer) {
-    size_t i;
-    for (i = 0; i < M->n_variables; i++) {
-        const FwVariable *var = &M->variables[i];
-        const double x = inst->v[i];
-        const char *problem = !isfinite(x) ? "is not finite" : "is not a 32-bit integer";
-        if (is_set_by_importer(var->kind) != set_by_importer || var->kind == FW_KIND_TIME ||
-            var->type == FW_TYPE_STRING)
-            continue;
+    const unsigned *list = inst->checked[set_by_importer];
+    size_t i, n = inst->n_checked[set_by_importer];
+    for (i = 0; i < n; i++) {
+        const FwVariable *var = &M->variables[list[i]];
+        const double x = inst->v[list[i]];
+        const char *problem;
         if (isfinite(x) && (set_by_importer || var->type != FW_TYPE_INTEGER ||
                             (x == floor(x) && x >= var->min && x <= var->max)))
             continue;
+        problem = !isfinite(x) ? "is not finite" : "is not a 32-bit integer";
         return fail(inst, set_by_importer ? FW_LOG_ERROR : FW_LOG_DIVERGENCE, "%s: %s '%s' %s (%g) at t=%.9g",
                     what, kind_name(var->kind), var->name, problem, x, inst->v[M->slot_time]);
     }

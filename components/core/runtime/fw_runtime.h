@@ -73,6 +73,8 @@ struct FwInstance {
     double *v;
     const char **text; /* String variables by value reference (see above), NULL elsewhere */
     double *work;      /* integrator scratch */
+    unsigned *checked[2]; /* value references check_values looks at: [0] computed, [1] set by the importer */
+    size_t n_checked[2];
     char *name;
     FwMode mode;
     int dirty; /* inputs or parameters changed since outputs were computed */
