@@ -18,8 +18,10 @@ import time
 
 from orchestrator.cosim import master
 from orchestrator.cosim import scenario as sc
+from orchestrator.cosim.reuse import Session
 from orchestrator.paths import SCENARIO_DIR
 from orchestrator.sweeps import worker
+from orchestrator.sweeps.memory_log import MemoryLog
 from orchestrator.sweeps.points import Point
 
 SCENARIO = SCENARIO_DIR / "t1-sine-ii.toml"
@@ -57,6 +59,19 @@ def runs(n: int, fresh: bool) -> tuple[float, list[float], list[dict]]:
     return elapsed, masters, rows
 
 
+def unscored(n: int) -> tuple[float, list[float]]:
+    """(seconds for n runs co-simulated into memory with a reuse session, not scored, each run's
+    master time)."""
+    scenarios = [scenario(seed) for seed in range(1, n + 1)]
+    session = Session()
+    master.run(scenario(1), [MemoryLog()], session=session)
+    start = time.perf_counter()
+    masters = [master.run(s, [MemoryLog()], session=session).wall_seconds for s in scenarios]
+    elapsed = time.perf_counter() - start
+    session.close()
+    return elapsed, masters
+
+
 def in_thread(fn, *args):
     """fn(*args) in another thread, as a Dask worker runs its tasks (the master then starts no
     watchdog thread: it watches Ctrl-C of the main thread only)."""
@@ -85,6 +100,10 @@ def main() -> None:
         rows, one = got, statistics.median(masters)
         print(f"{label:40s}: {elapsed:6.2f} s = {elapsed / n * 1e3:5.1f} ms/run; one run's master time "
               f"(median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that (target with reuse <= 1.2x)")
+    elapsed, masters = in_thread(unscored, n)
+    one = statistics.median(masters)
+    print(f"{'reuse session, worker thread, not scored':40s}: {elapsed:6.2f} s = {elapsed / n * 1e3:5.1f} ms/run; "
+          f"one run's master time (median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that")
     print("rows equal with and without reuse; the main thread adds the master's watchdog thread, "
           "started and joined once per run")
 

@@ -3,7 +3,8 @@ on RUNS runs of T1 sine (t1-sine-ii, 10 s at 1 ms, 4 FMUs), metrics only (``--lo
 
 The overhead per run is what a worker spends on a run beyond the master's own time (the
 co-simulation loop, ``Result.wall_seconds``, measured here on the same runs in one process):
-building and freeing the system (loading and instantiating the FMUs), scoring the run, Dask.
+building the system (since issue 11 a worker resets the FMUs of its reuse session instead of
+loading and instantiating them: both costs are printed), scoring the run, Dask.
 Targets of issue 12: overhead <= 10 %, 2 workers >= 1.8x the rate of 1.
 
     .venv/bin/python -m benchmarks.sweep_speed [--runs 1000] [--workers 1 2] [--serial 20]
@@ -21,6 +22,7 @@ from pathlib import Path
 
 from orchestrator.cosim import scenario as sc
 from orchestrator.cosim.master import run as run_master
+from orchestrator.cosim.reuse import Session
 from orchestrator.cosim.system import System
 from orchestrator.paths import SCENARIO_DIR
 from orchestrator.studies import metrics
@@ -45,20 +47,25 @@ set = {{ "sensor.noise_variance" = 1e-8 }}
 def serial(n: int) -> dict[str, float]:
     """Seconds per run, median of n in this process: the master's own time, building and freeing
     the system, scoring."""
-    master, build, score = [], [], []
+    master, build, reset, score = [], [], [], []
+    session = Session()
     for seed in range(1, n + 1):
         s = sc.load(SCENARIO)
         sc.apply_overrides(s, stop_time=10.0, sets=["sensor.noise_variance=1e-8", f"sensor.seed={seed}"], seed=seed)
         start = time.perf_counter()
         System(s).close()
         build.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        System(s, session).close()  # the first one loads, the others reset
+        reset.append(time.perf_counter() - start)
         memory = MemoryLog()
-        master.append(run_master(s, [memory]).wall_seconds)
+        master.append(run_master(s, [memory], session=session).wall_seconds)
         start = time.perf_counter()
         metrics.compute(metrics.signals(memory.log(), "bench"), (5.0, math.inf), 1.2566370614359172)
         score.append(time.perf_counter() - start)
+    session.close()
     return {"master": statistics.median(master), "build": statistics.median(build),
-            "score": statistics.median(score)}
+            "reset": statistics.median(reset), "score": statistics.median(score)}
 
 
 def on_cluster(sweep, workers: int) -> tuple[float, list[float]]:
@@ -93,7 +100,8 @@ def main() -> None:
     ref = serial(args.serial)
     print(f"T1 sine (t1-sine-ii), 10 s at 1 ms = 10,000 steps, 4 FMUs, metrics only; {args.runs} runs per cluster")
     print(f"in one process, per run (median of {args.serial}): master {ref['master'] * 1e3:6.1f} ms, "
-          f"build + free the system {ref['build'] * 1e3:5.1f} ms, scoring {ref['score'] * 1e3:5.1f} ms")
+          f"build + free the system {ref['build'] * 1e3:5.1f} ms (with the FMUs of a reuse session reset: "
+          f"{ref['reset'] * 1e3:5.1f} ms), scoring {ref['score'] * 1e3:5.1f} ms")
     rates = {}
     for workers in args.workers:
         elapsed, walls = on_cluster(sweep, workers)
