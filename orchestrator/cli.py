@@ -8,13 +8,12 @@ interrupted.
 from __future__ import annotations
 
 import argparse
+import importlib
 import math
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-
-from tqdm import tqdm
 
 from components.core.version import package_version
 from orchestrator.errors import RunIncomplete, UserError
@@ -27,7 +26,13 @@ class Progress:
     def __init__(self, label: str) -> None:
         self.label = label
 
+    bar = None
+
     def begin(self, info) -> None:
+        if not sys.stderr.isatty():  # as tqdm's disable=None decides, without importing it
+            return
+        from tqdm import tqdm
+
         s = info.scenario
         self.bar = tqdm(total=round((s.stop_ns - s.start_ns) / 1e9, 6), desc=self.label, unit="s",
                         delay=1.0, disable=None, leave=False, bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s "
@@ -35,10 +40,12 @@ class Progress:
         self.start_ns = s.start_ns
 
     def samples(self, times_ns, values) -> None:
-        self.bar.update(round(times_ns[-1] - self.start_ns) / 1e9 - self.bar.n)
+        if self.bar is not None:
+            self.bar.update(round(times_ns[-1] - self.start_ns) / 1e9 - self.bar.n)
 
     def end(self, result) -> None:
-        self.bar.close()
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _exported(args: argparse.Namespace, suffix: str):
@@ -192,6 +199,8 @@ def _logs_recover(args: argparse.Namespace) -> int:
 
 
 def _build(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
     from components import all_components
     from components.core.fmu_build import VERSIONS, build_all
     from orchestrator.cosim import guard
@@ -212,7 +221,25 @@ def _build(args: argparse.Namespace) -> int:
     return 0
 
 
-def parser() -> argparse.ArgumentParser:
+# commands whose options are added only when one of them is run (or with no command known)
+_DEFERRED = {
+    "study": ("orchestrator.studies.command", "run a paper study (or all) with figures, metrics and a report"),
+    "sweep": ("orchestrator.sweeps.command", "run a parameter sweep or Monte Carlo ensemble on Dask, with results, "
+                                            "figures"),
+    "calibrate": ("orchestrator.calibration.command", "fit a model's parameters to measured data (CSV or MCAP), "
+                                                      "with a report and the calibrated twin's scenario"),
+}
+
+
+def _command(argv: Sequence[str] | None) -> str | None:
+    """The command named on the command line (its first word that is not an option), if known."""
+    words = sys.argv[1:] if argv is None else argv
+    return next((w for w in words if not w.startswith("-")), None)
+
+
+def parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The command line's parser; ``command`` given: the other commands' options are left out
+    where adding them would import what that command does not need (studies, sweeps, calibration)."""
     p = argparse.ArgumentParser(prog="frictwin", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"frictwin {package_version()}")
@@ -250,24 +277,12 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--plot", metavar="FILE.png", help="write an overlay plot")
     c.set_defaults(func=_compare)
 
-    from orchestrator.studies import command as studies
-
-    st = sub.add_parser("study", help="run a paper study (or all) with figures, metrics and a report")
-    studies.add_arguments(st)
-    st.set_defaults(func=studies.command)
-
-    from orchestrator.sweeps import command as sweeps
-
-    sw = sub.add_parser("sweep", help="run a parameter sweep or Monte Carlo ensemble on Dask, with results, figures")
-    sweeps.add_arguments(sw)
-    sw.set_defaults(func=sweeps.command)
-
-    from orchestrator.calibration import command as calibration
-
-    ca = sub.add_parser("calibrate", help="fit a model's parameters to measured data (CSV or MCAP), with a report "
-                                          "and the calibrated twin's scenario")
-    calibration.add_arguments(ca)
-    ca.set_defaults(func=calibration.command)
+    for name, (module, text) in _DEFERRED.items():
+        sp = sub.add_parser(name, help=text)
+        if command in (None, name):  # their modules import plotting and fitting: only when asked for
+            commands = importlib.import_module(module)
+            commands.add_arguments(sp)
+            sp.set_defaults(func=commands.command)
 
     x = sub.add_parser("export-ssp", help="write a scenario as an SSP archive (SSP 1.0 + FMI 2.0 by default)")
     _scenario_options(x, "the SSP archive (.ssp) to write")
@@ -304,7 +319,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    args = parser(_command(argv)).parse_args(argv)
     try:
         return args.func(args)
     except UserError as exc:

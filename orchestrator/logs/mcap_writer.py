@@ -40,6 +40,7 @@ _HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("s
                     ("log_time", "<u8"), ("publish_time", "<u8")])  # a message record's 31-byte head
 HEADER_SIZE = _HEADER.itemsize
 _AT = np.arange(HEADER_SIZE, dtype=np.int64)
+LEVEL = 1  # zstd's level 1: on our chunks faster than 3 and smaller (60 s of T2: 8.1 against 8.7 MB)
 
 __all__ = ["HEADER_SIZE", "MAGIC", "BatchWriter", "fill_headers"]
 
@@ -63,7 +64,7 @@ def fill_headers(raw: bytearray, lengths: np.ndarray, channels: np.ndarray, stam
 class BatchWriter:
     """Write an MCAP file: ``start``, registrations, ``add_batch`` per chunk, ``finish``."""
 
-    def __init__(self, stream: BinaryIO, level: int = 1) -> None:
+    def __init__(self, stream: BinaryIO, level: int = LEVEL) -> None:
         self.stream = stream
         self.offset = 0
         self.schemas: list[Schema] = []
