@@ -175,3 +175,36 @@ def test_an_instance_from_another_fmu_is_not_reused():
         fresh3 = once(file("t1-sine-ii", 0.5, fmi=3), [])
         assert once(file("t1-sine-ii", 0.5, fmi=3), [], session) == fresh3
         assert (session.loaded, session.reused, len(session)) == (8, 0, 8)
+
+
+def test_a_sweep_worker_reuses_its_instances_with_the_rows_of_new_ones():
+    """run_point keeps a session per thread and scenario: rows equal those of new instances."""
+    import threading
+
+    from orchestrator.sweeps import worker
+    from orchestrator.sweeps.points import Point
+
+    scoring = worker.Scoring((0.5, 1.0), 0.5, ("rms_speed_error", "final_theta1_error"))
+    make = file("t1-sine-ii", 1.0)
+
+    def rows(fresh: bool) -> list[dict]:
+        out = []
+        for seed in (1, 2, 1):
+            s = make()
+            sc.apply_overrides(s, sets=["sensor.noise_variance=1e-6", f"sensor.seed={seed}"])
+            row = worker.run_point(s, Point(f"r{seed}", "a", seed, {}, seed), scoring, fresh=fresh).row
+            out.append({k: v for k, v in row.items() if k != "wall_s"})
+        return out
+
+    got: dict = {}
+
+    def in_worker() -> None:  # a thread of its own, as a Dask worker's
+        got["reused"], got["session"] = rows(False), worker.session_for(make())
+
+    thread = threading.Thread(target=in_worker)
+    thread.start()
+    thread.join()
+    new = rows(True)
+    assert got["reused"] == new and new[0] == new[2] and new[0] != new[1]
+    assert (got["session"].loaded, got["session"].reused) == (4, 8)
+    got["session"].close()
