@@ -169,12 +169,15 @@ def test_a_slave_that_cannot_be_reset_is_replaced_by_a_new_one(monkeypatch):
 
 
 def test_an_instance_from_another_fmu_is_not_reused():
-    """The same instance names with FMI 3.0 FMUs: new instances, not the FMI 2.0 ones reset."""
+    """The same instance names with FMI 3.0 FMUs: new instances, not the FMI 2.0 ones reset
+    (those are freed: one kept slave per instance name)."""
     with Session() as session:
         once(file("t1-sine-ii", 0.5), [], session)
         fresh3 = once(file("t1-sine-ii", 0.5, fmi=3), [])
         assert once(file("t1-sine-ii", 0.5, fmi=3), [], session) == fresh3
-        assert (session.loaded, session.reused, len(session)) == (8, 0, 8)
+        assert (session.loaded, session.reused, len(session)) == (8, 0, 4)
+        assert once(file("t1-sine-ii", 0.5, fmi=3), [], session) == fresh3
+        assert (session.loaded, session.reused, len(session)) == (8, 4, 4)
 
 
 def test_a_sweep_worker_reuses_its_instances_with_the_rows_of_new_ones():

@@ -13,7 +13,8 @@ its model; a table: its file and sampling grid). ``Slave.reset`` puts it back wh
 ``instantiate`` left it (``fmi2Reset`` / ``fmi3Reset``: the start values of the
 modelDescription; messages, divergence and termination forgotten), so the run sets its
 parameters and start values from scratch and reproduces a run with fresh instances bit for
-bit (tests/test_reuse.py). At the end of a run a slave is terminated and kept; one that cannot
+bit (tests/test_reuse.py). At the end of a run a slave is terminated and kept, one per
+instance name (one made from another file is freed when a run needs a new one); one that cannot
 be reset (an FMU in a fatal state) is freed and the next run instantiates a new one. A session
 is for one thread at a time; ``close()`` frees every slave it keeps.
 """
@@ -75,6 +76,8 @@ class Session:
                 slave.close()
                 slave = None
         if slave is None:
+            for old in [k for k in self._kept if k[0] == inst.name]:  # made from another file: freed
+                self._kept.pop(old).close()
             slave = open_()
             self.loaded += 1
         self._lent[id(slave)] = key
