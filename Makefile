@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup libtbb native fmus test study figures readme lint clean
+.PHONY: setup libtbb native fmus test test-all study figures readme lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,7 +31,12 @@ native: $(STAMP)
 fmus: setup
 	$(BIN)/frictwin build
 
+# The suite without the slow cross-checks (third-party engines at full length, the 20-seed
+# calibration coverage): a few minutes. test-all runs everything.
 test: fmus
+	$(BIN)/python -m pytest -q -m 'not slow'
+
+test-all: fmus
 	$(BIN)/python -m pytest -q
 
 study: fmus
