@@ -7,9 +7,9 @@ For each scenario, STOP seconds at 1 ms:
   algorithm, operation for operation, as the FMU: ``components/core/stepper.py``), counting per
   instance the sub-steps (accepted and rejected), derivative calls and ``pow`` calls of the
   error control; each instance's inputs at every step are kept;
-* time: each FMU (FMI 2.0, fmpy's ``FMU2Slave`` for set-up, then its C functions through
-  ctypes) replays those inputs: set the inputs and ``fmi2DoStep`` per step, minus the same loop
-  with ``fmi2GetReal`` in place of the step (the cost of a ctypes call), median of REPEAT.
+* time: each FMU (FMI 2.0) replays those inputs in C (``benchmarks/model_cost.c``, compiled
+  here with ``cc``): ``fmi2SetReal`` of the inputs and ``fmi2DoStep`` per step, the fastest of
+  REPEAT runs (``--fmus DIR``: the FMUs of another folder too, e.g. a copy of older ones).
 
     .venv/bin/python -m benchmarks.model_cost [--stop 10] [--repeat 5]
 """
@@ -17,15 +17,15 @@ For each scenario, STOP seconds at 1 ms:
 from __future__ import annotations
 
 import argparse
-import ctypes
-import statistics
+import math
+import subprocess
 import sys
-import time
+import tempfile
 from collections import defaultdict
 from pathlib import Path
 
-from benchmarks import fidelity
-from benchmarks.fidelity import Fmu
+from fmpy import extract, read_model_description
+
 from components.core import stepper as stepper_module
 from orchestrator.cosim import scenario as sc
 from orchestrator.cosim.master import run
@@ -33,6 +33,7 @@ from orchestrator.paths import FMU_DIR, SCENARIO_DIR
 
 SCENARIOS = ("t1-sine-ii", "t1-sine-sm-good-prior", "t2-tracking-ii", "hydro-1-ii", "hydro-1-sm")
 H = 1e-3
+HERE = Path(__file__).resolve().parent
 
 
 class Counts:
@@ -97,51 +98,43 @@ def counted(stop: float) -> dict[tuple[str, str], tuple[str, dict, list[str], Co
     return out
 
 
-def timed(model: str, parameters: dict, inputs: list[str], rows: list[list[float]], repeat: int) -> float:
-    """Seconds of model code per doStep: the replayed steps minus the same loop without them."""
-    fmu = Fmu(model, "bench", **parameters)
-    lib = ctypes.CDLL(fmu.slave.dll._name, handle=fmu.slave.dll._handle)
-    c = ctypes.c_void_p(fmu.slave.component)
-    n_in = max(1, len(inputs))
-    vrs = (ctypes.c_uint * n_in)(*[fmu.vars[n].valueReference for n in inputs])
-    values = (ctypes.c_double * n_in)()
-    out = (ctypes.c_double * 1)()
-    set_real, get_real, do_step = lib.fmi2SetReal, lib.fmi2GetReal, lib.fmi2DoStep
-    nvr, h, yes = ctypes.c_size_t(len(inputs)), ctypes.c_double(H), ctypes.c_int(1)
-    one = ctypes.c_size_t(1)
-    ts = [ctypes.c_double(k * H) for k in range(len(rows))]
-    state = fmu.slave.getFMUstate()
-    totals, bases = [], []
-    for _ in range(repeat):
-        fmu.slave.setFMUstate(state)
-        start = time.perf_counter()
-        for row, t in zip(rows, ts, strict=True):
-            values[:] = row
-            set_real(c, vrs, nvr, values)
-            do_step(c, t, h, yes)
-        totals.append(time.perf_counter() - start)
-        start = time.perf_counter()
-        for row, _t in zip(rows, ts, strict=True):
-            values[:] = row
-            set_real(c, vrs, nvr, values)
-            get_real(c, vrs, one, out)
-        bases.append(time.perf_counter() - start)
-    fmu.slave.freeFMUstate(state)
-    fmu.slave.terminate()
-    fmu.slave.freeInstance()
-    return (statistics.median(totals) - statistics.median(bases)) / len(rows)
+def compiled() -> Path:
+    """model_cost.c compiled with the system's cc."""
+    exe = Path(tempfile.mkdtemp(prefix="frictwin-model-cost-")) / "model_cost"
+    subprocess.run(["cc", "-O2", "-o", str(exe), str(HERE / "model_cost.c"), "-ldl"], check=True)
+    return exe
+
+
+def timed(exe: Path, fmu: Path, parameters: dict, inputs: list[str], rows: list[list[float]], repeat: int) -> float:
+    """Seconds per step of fmi2SetReal (the inputs) + fmi2DoStep in C, fastest of ``repeat``."""
+    md = read_model_description(fmu)
+    folder = Path(extract(fmu))
+    ident = md.coSimulation.modelIdentifier
+    variables = {v.name: v for v in md.modelVariables}
+    lines = [f"{folder / 'binaries' / 'linux64' / (ident + '.so')} {ident} {md.guid} {(folder / 'resources').as_uri()}",
+             f"params {len(parameters)}"]
+    for name, value in parameters.items():
+        v = variables[name]
+        kind = {"Real": "R", "Integer": "I", "Enumeration": "I", "Boolean": "B"}[v.type]
+        lines.append(f"{kind} {v.valueReference} {float(value)!r}")
+    lines.append(f"inputs {len(inputs)} " + " ".join(str(variables[n].valueReference) for n in inputs))
+    lines.append(f"steps {len(rows)} {round(H * 1e9)} {repeat}")
+    lines += [" ".join(repr(x) for x in row) for row in rows]
+    done = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True, text=True, check=True)
+    return float(done.stdout) / len(rows)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stop", type=float, default=10.0, help="simulated seconds per scenario (default 10)")
-    parser.add_argument("--repeat", type=int, default=5, help="timed replays per FMU (default 5)")
+    parser.add_argument("--repeat", type=int, default=25, help="timed replays per FMU (default 25)")
     parser.add_argument("--fmus", type=Path, action="append", default=[],
                         help="time the FMUs of this folder (fmi2/<model>.fmu) too, e.g. a copy of older ones")
     args = parser.parse_args()
     counts = counted(args.stop)
-    print(f"per 1 ms step, {args.stop:g} s of each scenario; time: C doStep minus a ctypes call, "
-          f"median of {args.repeat}")
+    exe = compiled()
+    print(f"per 1 ms step, {args.stop:g} s of each scenario; time: set inputs + doStep in C, "
+          f"fastest of {args.repeat}")
     folders = [FMU_DIR, *args.fmus]
     print(f"{'scenario':22s} {'instance':10s} {'model':28s} {'sub-steps':>9s} {'rejected':>8s} {'f calls':>7s} "
           f"{'pow was':>7s} {'pow':>6s} " + " ".join(f"{'doStep ' + str(i):>9s}" for i in range(len(folders))))
@@ -151,20 +144,21 @@ def main() -> None:
             continue
         sub = (c.derivatives - c.steps) / 6 if c.derivatives > c.steps else 0.0
         rejected = sub - c.accepted
-        costs = []
-        for i, folder in enumerate(folders):
-            fidelity.FMU_DIR = folder
-            costs.append(timed(model, params, inputs, c.inputs, args.repeat))
-            total[(scenario, i)] += costs[-1]
-        fidelity.FMU_DIR = FMU_DIR
+        costs = [math.inf] * len(folders)
+        for _ in range(max(1, args.repeat // 5)):  # the folders in turn, 5 runs at a time: same conditions
+            for i, folder in enumerate(folders):
+                fmu = folder / "fmi2" / f"{model}.fmu"
+                costs[i] = min(costs[i], timed(exe, fmu, params, inputs, c.inputs, min(5, args.repeat)))
+        for i, cost in enumerate(costs):
+            total[(scenario, i)] += cost
         print(f"{scenario:22s} {iname:10s} {model:28s} {sub / c.steps:9.3f} {rejected / c.steps:8.4f} "
               f"{c.derivatives / c.steps:7.2f} {(c.pows_before + rejected) / c.steps:7.3f} "
-              f"{(c.pows + rejected) / c.steps:6.3f} " + " ".join(f"{x * 1e6:6.3f} us" for x in costs))
+              f"{(c.pows + rejected) / c.steps:6.3f} " + " ".join(f"{x * 1e9:6.0f} ns" for x in costs))
     for i, folder in enumerate(folders):
         print(f"doStep {i}: {folder}")
     for scenario in dict.fromkeys(s for s, _ in total):
         print(f"{scenario:22s} model code of its integrating FMUs per step: " +
-              ", ".join(f"{total[(scenario, i)] * 1e6:.3f} us ({i})" for i in range(len(folders))))
+              ", ".join(f"{total[(scenario, i)] * 1e9:.0f} ns ({i})" for i in range(len(folders))))
 
 
 if __name__ == "__main__":
