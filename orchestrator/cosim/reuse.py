@@ -4,8 +4,9 @@ hands them to the next run that needs the same instance, reset instead of re-ins
     from orchestrator.cosim.reuse import Session
 
     with Session() as session:
-        for kv in (400.0, 900.0):
-            run_scenario("data/scenarios/t1-sine-ii.toml", sets=[f"observer.kv={kv}"], session=session)
+        for vartheta in (40.0, 50.0, 60.0):
+            run_scenario("data/scenarios/t1-sine-ii.toml", f"t1-{vartheta:g}.mcap",
+                         sets=[f"plant.vartheta={vartheta}"], session=session)
 
 A slave is reused for an instance of the same name made from the same file (an FMU: path,
 size and modification time, the interface, FMI version and tolerance; a Python implementation:
