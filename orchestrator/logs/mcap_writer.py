@@ -10,9 +10,12 @@ Foxglove read (the tests read them back with mcap alone, CRCs checked).
 
 from __future__ import annotations
 
+import os
 import struct
 import zlib
 from collections import defaultdict
+from collections.abc import Iterable
+from concurrent.futures import ThreadPoolExecutor
 from typing import BinaryIO
 
 import numpy as np
@@ -42,16 +45,28 @@ HEADER_SIZE = _HEADER.itemsize
 _AT = np.arange(HEADER_SIZE, dtype=np.int64)
 LEVEL = 1  # zstd's level 1: on our chunks faster than 3 and smaller (60 s of T2: 8.1 against 8.7 MB)
 
-__all__ = ["HEADER_SIZE", "MAGIC", "BatchWriter", "fill_headers"]
+__all__ = ["HEADER_SIZE", "LEVEL", "MAGIC", "BatchWriter", "fill_headers", "record_starts"]
 
 
-def fill_headers(raw: bytearray, lengths: np.ndarray, channels: np.ndarray, stamps: np.ndarray) -> np.ndarray:
+def record_starts(lengths: np.ndarray, first: int = 0) -> np.ndarray:
+    """The offsets of message records laid out back to back from ``first``, their payloads of
+    ``lengths`` bytes."""
+    starts = np.empty(len(lengths), dtype=np.int64)
+    if len(lengths):
+        starts[0] = first
+        np.cumsum(HEADER_SIZE + lengths[:-1], out=starts[1:])
+        starts[1:] += first
+    return starts
+
+
+def fill_headers(raw: bytearray, lengths: np.ndarray, channels: np.ndarray, stamps: np.ndarray,
+                 starts: np.ndarray | None = None) -> np.ndarray:
     """Write the heads of message records laid out back to back in ``raw`` (each a 31-byte
-    placeholder, then its payload of ``lengths[i]`` bytes): channel, log time = publish time =
-    ``stamps[i]``, sequence 0. The records' offsets."""
+    placeholder at ``starts``, by default ``record_starts(lengths)``, then its payload of
+    ``lengths[i]`` bytes): channel, log time = publish time = ``stamps[i]``, sequence 0. The
+    records' offsets."""
     n = len(lengths)
-    starts = np.zeros(n, dtype=np.int64)
-    np.cumsum(HEADER_SIZE + lengths[:-1], out=starts[1:])
+    starts = record_starts(lengths) if starts is None else starts
     heads = np.zeros(n, dtype=_HEADER)
     heads["opcode"] = Opcode.MESSAGE
     heads["length"] = 22 + lengths
@@ -59,6 +74,18 @@ def fill_headers(raw: bytearray, lengths: np.ndarray, channels: np.ndarray, stam
     heads["log_time"] = heads["publish_time"] = stamps
     np.frombuffer(raw, dtype=np.uint8)[(starts[:, None] + _AT).ravel()] = np.frombuffer(heads.tobytes(), np.uint8)
     return starts
+
+
+_pool: list[ThreadPoolExecutor] = []
+os.register_at_fork(after_in_child=_pool.clear)  # a forked child has none of its parent's threads
+
+
+def _compressing() -> ThreadPoolExecutor:
+    """The thread that compresses pieces of chunks (zstd releases the GIL) while the next piece
+    is made."""
+    if not _pool:
+        _pool.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="frictwin-zstd"))
+    return _pool[0]
 
 
 class BatchWriter:
@@ -138,18 +165,23 @@ class BatchWriter:
                               np.repeat(np.asarray(stamps, dtype=np.uint64), n))
         self.add_chunk(stamps, channel_ids, bytes(raw), starts.reshape(rows, n))
 
-    def add_chunk(self, stamps: np.ndarray, channel_ids: list[int], raw: bytes, starts: np.ndarray) -> None:
+    def add_chunk(self, stamps: np.ndarray, channel_ids: list[int], raw: bytes | Iterable[bytes],
+                  starts: np.ndarray, size: int | None = None) -> None:
         """One chunk of message records already laid out (``raw``: for every stamp one record per
-        channel, ``starts[row, channel]`` their offsets, as ``fill_headers`` made them); then its
-        message indexes."""
+        channel, ``starts[row, channel]`` their offsets, as ``fill_headers`` made them; or pieces
+        of it, ``size`` bytes in all, compressed on another thread while the next is made); then
+        its message indexes."""
         rows, n = starts.shape
         if rows == 0:
             return
         first, last = int(stamps[0]), int(stamps[-1])
-        compressed = self.compressor.compress(raw)
+        if isinstance(raw, bytes):
+            compressed, crc, size = self.compressor.compress(raw), zlib.crc32(raw), len(raw)
+        else:
+            compressed, crc = self._compress(raw, size)
         chunk_start, chunk_length = self._record(Chunk(
             compression="zstd", data=compressed, message_start_time=first, message_end_time=last,
-            uncompressed_crc=zlib.crc32(raw), uncompressed_size=len(raw)))
+            uncompressed_crc=crc, uncompressed_size=size))
         offsets, index_start = {}, self.offset
         pairs = np.empty((rows, 2), dtype="<u8")
         pairs[:, 0] = stamps
@@ -163,12 +195,35 @@ class BatchWriter:
             message_start_time=first, message_end_time=last, chunk_start_offset=chunk_start,
             chunk_length=chunk_length, message_index_offsets=offsets,
             message_index_length=self.offset - index_start, compression="zstd",
-            compressed_size=len(compressed), uncompressed_size=len(raw)))
+            compressed_size=len(compressed), uncompressed_size=size))
         st = self.stats
         st.message_start_time = first if st.message_count == 0 else min(st.message_start_time, first)
         st.message_end_time = max(st.message_end_time, last)
         st.message_count += rows * n
         st.chunk_count += 1
+
+    def _compress(self, pieces: Iterable[bytes], size: int) -> tuple[bytes, int]:
+        """One zstd frame (with its content size) and the CRC of the pieces: each compressed on
+        the compressing thread while the main thread makes the next."""
+        stream = self.compressor.compressobj(size=size)
+        out: list[bytes] = []
+        crc, pending = 0, None
+
+        def compress(piece: bytes, crc: int) -> tuple[bytes, int]:
+            return stream.compress(piece), zlib.crc32(piece, crc)
+
+        try:
+            for piece in pieces:
+                if pending is not None:
+                    part, crc = pending.result()
+                    out.append(part)
+                pending = _compressing().submit(compress, piece, crc)
+        finally:
+            if pending is not None:
+                part, crc = pending.result()
+                out.append(part)
+        out.append(stream.flush())
+        return b"".join(out), crc
 
     def flush(self) -> None:
         self.stream.flush()
