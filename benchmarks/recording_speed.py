@@ -12,7 +12,10 @@ The batches are those of 60 s of t2-tracking-ii at 1 ms (run once, unrecorded, i
   nothing written; ``orjson.dumps``: one call per batch of its messages' dicts, as one JSON list
   (orjson's fastest form: one call per message costs about 2 us each once the results are kept);
 * ``compress``: zstd (our level) and the CRC of the same chunks' bytes, nothing else: the floor
-  of any writer of these chunks.
+  of any writer of these chunks;
+* ``cdr (evaluated)``: the same messages as ROS 2 CDR records (a binary encoding Foxglove reads
+  with a ``ros2msg`` schema), packed by numpy and compressed: what a binary ``--encoding`` would
+  cost (not offered: see docs/log-layout.md).
 
     .venv/bin/python -m benchmarks.recording_speed [--repeat 5]
 """
@@ -35,7 +38,7 @@ from orchestrator.cosim import scenario as sc
 from orchestrator.cosim.master import run
 from orchestrator.logs import layout
 from orchestrator.logs.log_file import LogFile
-from orchestrator.logs.mcap_writer import LEVEL, BatchWriter
+from orchestrator.logs.mcap_writer import _HEADER, LEVEL, BatchWriter
 from orchestrator.paths import SCENARIO_DIR
 
 SCENARIO = SCENARIO_DIR / "t2-tracking-ii.toml"
@@ -83,6 +86,35 @@ def per_value_repr(path: Path, capture: Capture) -> None:
         writer.finish()
 
 
+def cdr(capture: Capture) -> list[tuple[bytes, int]]:
+    """The evaluation of a binary encoding: the same messages as ROS 2 CDR (little-endian
+    encapsulation, then t and every value as float64), every chunk's records packed by one
+    numpy structured array per batch (fixed-size messages need no formatting), compressed."""
+    compressor = zstandard.ZstdCompressor(level=LEVEL)
+    fields = []
+    for c, (_, _, _, cols) in enumerate(capture.channels):
+        fields += [(f"h{c}", "V31"), (f"e{c}", "<u4"), (f"t{c}", "<f8"), (f"v{c}", "<f8", (len(cols),))]
+    row = np.dtype(fields)
+    heads = []
+    for c, (_, _, _, cols) in enumerate(capture.channels):
+        head = np.zeros(1, dtype=_HEADER)
+        head["opcode"], head["length"], head["channel"] = 5, 22 + 4 + 8 * (1 + len(cols)), c + 1
+        heads.append(head)
+    out = []
+    for times, values in capture.batches:
+        table = np.zeros(len(times), dtype=row)
+        for c, (_, _, _, cols) in enumerate(capture.channels):
+            head = np.repeat(heads[c], len(times))
+            head["log_time"] = head["publish_time"] = times
+            table[f"h{c}"] = head.view("V31")
+            table[f"e{c}"] = 0x00000100  # CDR_LE encapsulation: 00 01 00 00
+            table[f"t{c}"] = times / 1e9
+            table[f"v{c}"] = values[:, cols]
+        raw = table.tobytes()
+        out.append((compressor.compress(raw), zlib.crc32(raw)))
+    return out
+
+
 def dicts(capture: Capture) -> list[dict]:
     out = []
     for times, values in capture.batches:
@@ -121,6 +153,7 @@ def main() -> None:
             "json.dumps": lambda i: [json.dumps(r, separators=(",", ":")).encode() for r in rows],
             "orjson.dumps": lambda i: [orjson.dumps(rows[a:a + per_batch]) for a in range(0, len(rows), per_batch)],
             "compress": lambda i: [(compressor.compress(c), zlib.crc32(c)) for c in raw],
+            "cdr (evaluated)": lambda i: cdr(capture),
         }
         best = dict.fromkeys(cases, float("inf"))
         for i in range(args.repeat):

@@ -55,7 +55,14 @@ class RunInfo:
 
 
 class Observer(Protocol):
-    """Receives the samples of a run in batches (optionally ``changed``, see the module doc)."""
+    """Receives the samples of a run in batches (optionally ``changed``, see the module doc).
+
+    A batch is two arrays, whichever loop stepped (Python or the C kernel): ``times_ns``, int64
+    of shape (rows,), the communication points' times (start + k * step); ``values``, float64 of
+    shape (rows, bus columns), one row per point, the columns the bus slots (``RunInfo.columns``
+    names the recorded ones), every value finite. They are valid only during the call (the
+    batch buffer is filled again afterwards): an observer copies what it keeps. The recorder
+    encodes a whole batch in bulk (``orchestrator.logs.messages``), 1 to 100,000 rows."""
 
     def begin(self, info: RunInfo) -> None: ...
 

@@ -1,12 +1,13 @@
 """An MCAP writer for whole batches of messages.
 
 mcap's ``Writer`` builds every message record field by field (about 12 µs per message on this
-machine, more than the co-simulation step itself); here the records of a batch are packed
-in bulk into one chunk (about 1.5 µs per message). Everything else — header, schemas,
-channels, metadata, attachments, chunk and message indexes, statistics, summary, footer — is
-written with mcap's own record classes, so the files are plain MCAP that mcap's readers and
-Foxglove read (the tests read them back with mcap alone, CRCs checked).
-"""
+machine, more than the co-simulation step itself); here a batch is one chunk whose records are
+laid out in bulk: ``add_batch`` packs given payloads, ``add_chunk`` takes records already laid
+out (``messages.ChunkEncoder``: JSON text and record heads in one pass, ``fill_headers``),
+in pieces compressed on a second thread while the next piece is made. Everything else — header,
+schemas, channels, metadata, attachments, chunk and message indexes, statistics, summary,
+footer — is written with mcap's own record classes, so the files are plain MCAP that mcap's
+readers and Foxglove read (the tests read them back with mcap alone, CRCs checked)."""
 
 from __future__ import annotations
 
@@ -215,9 +216,13 @@ class BatchWriter:
         try:
             for piece in pieces:
                 if pending is not None:
-                    part, crc = pending.result()
+                    (part, crc), pending = pending.result(), None
                     out.append(part)
-                pending = _compressing().submit(compress, piece, crc)
+                try:
+                    pending = _compressing().submit(compress, piece, crc)
+                except RuntimeError:  # the interpreter is shutting down: compressed here
+                    part, crc = compress(piece, crc)
+                    out.append(part)
         finally:
             if pending is not None:
                 part, crc = pending.result()
