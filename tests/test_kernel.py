@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from components.core.fmu_build import compile_binary
-from orchestrator.cosim import kernel
+from orchestrator.cosim import execution, kernel
 from orchestrator.cosim import scenario as sc
 from orchestrator.cosim.algorithm import AFTER_TRANSFER
 from orchestrator.cosim.master import run
@@ -166,9 +166,18 @@ def with_sensor(fmu: Path, stop: float = 3.0, coupling: str = "ordered") -> sc.S
     return s
 
 
+@pytest.fixture(params=["overlapped", "serial"])
+def overlap(request):
+    """The kernel on its worker thread beside the observers (the default in the main thread), or
+    called batch by batch (other threads)."""
+    execution.OVERLAP[0] = request.param == "overlapped"
+    yield request.param
+    execution.OVERLAP[0] = True
+
+
 @pytest.mark.parametrize("fmi", [2, 3])
 @pytest.mark.parametrize("coupling", ["ordered", "jacobi"])
-def test_an_error_mid_batch_ends_both_paths_alike(fmi, coupling, failing, caplog):
+def test_an_error_mid_batch_ends_both_paths_alike(fmi, coupling, failing, caplog, overlap):
     out = both(with_sensor(failing[("error", fmi)], coupling=coupling), caplog)
     assert_same(out)
     result, rows, ran = out["kernel"]
@@ -178,7 +187,7 @@ def test_an_error_mid_batch_ends_both_paths_alike(fmi, coupling, failing, caplog
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
-def test_a_terminate_request_ends_both_paths_alike(fmi, failing, caplog):
+def test_a_terminate_request_ends_both_paths_alike(fmi, failing, caplog, overlap):
     out = both(with_sensor(failing[("stop", fmi)]), caplog)
     assert_same(out)
     result, rows, ran = out["kernel"]
@@ -188,7 +197,7 @@ def test_a_terminate_request_ends_both_paths_alike(fmi, failing, caplog):
     assert rows.t_ns[-1] == result.end_ns
 
 
-def test_a_non_finite_value_stops_both_paths_at_its_point(caplog):
+def test_a_non_finite_value_stops_both_paths_at_its_point(caplog, overlap):
     """A connection factor of 1e308 on plant.x1 -> sensor.x makes the observer's estimates overflow
     within two steps: the run ends with the points before it, diverged, on both paths (the
     Python loop finds it when it flushes, the kernel at the point)."""
@@ -201,6 +210,10 @@ def test_a_non_finite_value_stops_both_paths_at_its_point(caplog):
     assert ran == "kernel" and result.status == "diverged"
     assert "instance 'observer' variable 'theta1_hat' is not finite (-inf) at t=0.002 s" == result.message
     assert len(rows.t_ns) == result.samples == 2 and np.isfinite(rows.all).all()
+
+
+def test_overlapped_and_serial_kernel_runs_give_the_same_bits(caplog, overlap):
+    assert_same(both(shortened(SCENARIO_DIR / "t2-rich-sm.toml", 3.5), caplog))
 
 
 def test_diverging_model_ends_both_paths_alike(caplog):

@@ -13,16 +13,19 @@ values, no pacing or run controls) has the same loop run in C, one call per batc
 from __future__ import annotations
 
 import logging
+import threading
 
 import numpy as np
 
-from orchestrator.cosim import kernel
+from orchestrator.cosim import guard, kernel
 from orchestrator.cosim.algorithm import Algorithm, failure
 from orchestrator.cosim.interfaces import Observer, Result
 from orchestrator.cosim.status import FmiStatus
 from orchestrator.cosim.timebase import NS
 
 _log = logging.getLogger(__name__)
+#: a run with observers steps on the kernel's worker thread while they take the last batch
+OVERLAP = [True]
 
 
 class NonFinite(Exception):
@@ -50,6 +53,7 @@ class Execution:
         self.k = 0  # the communication point being worked on
         self.recording = algorithm.marker.recording
         self.path = ""  # "kernel" or "python", once running
+        self._observing = threading.Lock()  # held while observers take a batch beside a stepping kernel
 
     def run(self) -> None:
         plan = kernel.prepare(self)
@@ -86,6 +90,16 @@ class Execution:
         self.row = 0
 
     def _run_kernel(self, plan: kernel.Plan) -> None:
+        try:
+            if self.observers and OVERLAP[0] and threading.current_thread() is threading.main_thread() \
+                    and plan.thread():
+                self._run_overlapped(plan)
+            else:
+                self._run_serial(plan)
+        finally:
+            plan.close()
+
+    def _run_serial(self, plan: kernel.Plan) -> None:
         """The loop of ``run`` in C: a call per batch (or per 20 ms), between which Python
         flushes, checks ``stop`` and turns the kernel's failures into the Python path's."""
         r, rows, n, stop = plan.run, self.rows, self.algorithm.scenario.n_steps, self.stop
@@ -107,6 +121,82 @@ class Execution:
         self.flush(self.row)
         self.row = 0
 
+    def _run_overlapped(self, plan: kernel.Plan) -> None:
+        """``_run_serial`` with the kernel on its worker thread, two batch buffers: while the
+        observers take a full batch, the kernel fills the other buffer. The kernel leaves the
+        marker at ``recording`` when it returns (the observers' time is no FMU call's), a flush
+        under way while it steps leaves the marker to it, and an FMU that crashes or calls exit()
+        on the worker waits for that flush to end (``frictwin_kernel_chain`` and
+        ``_exit_after_flush``), so the log keeps every batch flushed before, as without a worker.
+        Main thread only: the crash handlers are the process's."""
+        r, rows, n, stop = plan.run, self.rows, self.algorithm.scenario.n_steps, self.stop
+        spare = np.empty_like(self.buf), np.empty_like(self.times)
+        r.rest_label = self.recording
+        lib = kernel.library()
+        restore = self._exit_after_flush()
+        lib.frictwin_kernel_chain(1)
+        r.k = r.row = 0
+        plan.start(False)
+        running = True
+        try:
+            while True:
+                code, running = plan.wait(), False
+                self.k, self.row = k, row = r.k, r.row
+                if code != kernel.PAUSE:
+                    self._kernel_failed(code, r)
+                full = (self.buf, self.times) if row == rows else None
+                if full is not None:
+                    (self.buf, self.times), spare = spare, full
+                    r.buf, r.times = self.buf.ctypes.data, self.times.ctypes.data
+                    self.row = r.row = 0
+                if k == n or stop[0]:
+                    if full is not None:
+                        self.flush(rows, *full)
+                    if k == n:
+                        break
+                    raise KeyboardInterrupt
+                if full is None:
+                    plan.start(True)
+                    running = True
+                    continue
+                with self._observing:  # held, and the crash hold set, before the kernel starts
+                    lib.frictwin_kernel_hold(1)
+                    try:
+                        plan.start(True)
+                        running = True
+                        self._hand_over(rows, *full)
+                    finally:
+                        lib.frictwin_kernel_hold(0)
+        finally:
+            if running:
+                plan.wait()
+            lib.frictwin_kernel_chain(0)
+            restore()
+        self.flush(self.row)
+        self.row = 0
+
+    def _exit_after_flush(self):
+        """While the kernel runs on its thread, the native guard's exit() callback (the master
+        finishing the logs) first waits for a flush under way; returns what restores it."""
+        marker = self.algorithm.marker
+        lib, original = marker._native, marker._callback
+        if lib is None or not original:
+            return lambda: None
+        lock = self._observing
+
+        def on_exit(code: int) -> None:
+            with lock:
+                original(code)
+
+        wrapped = guard._EXIT_CALLBACK(on_exit)
+        lib.frictwin_guard_on_exit(wrapped)
+
+        def restore() -> None:
+            lib.frictwin_guard_on_exit(original)
+            wrapped.__class__  # noqa: B018 - kept alive until the guard lets go of it
+
+        return restore
+
     def _kernel_failed(self, code: int, r: kernel.Run) -> None:
         """Raise what the Python loop raises where the kernel stopped (a non-finite row: the
         flush raises NonFinite)."""
@@ -125,31 +215,33 @@ class Execution:
             a._failed(None, FmiStatus.OK, t)
         raise RuntimeError(f"stepping kernel: unexpected return {code} at point {r.k}")
 
-    def flush(self, upto: int) -> None:
-        """Hand rows [0, upto) to the observers, stopping at the first non-finite value."""
+    def flush(self, upto: int, buf: np.ndarray | None = None, times: np.ndarray | None = None) -> None:
+        """Hand rows [0, upto) (of ``buf``, by default the current batch) to the observers,
+        stopping at the first non-finite value."""
         mark = self.algorithm.marker.view
         was, mark[0] = mark[0], self.recording
         try:
-            self._hand_over(upto)
+            self._hand_over(upto, buf, times)
         finally:
             mark[0] = was
 
-    def _hand_over(self, upto: int) -> None:
-        block = self.buf[:upto]
+    def _hand_over(self, upto: int, buf: np.ndarray | None = None, times: np.ndarray | None = None) -> None:
+        buf, times = (self.buf, self.times) if buf is None else (buf, times)
+        block = buf[:upto]
         finite = np.isfinite(block).all(axis=1)
         bad = int(np.argmin(finite)) if not finite.all() else -1
         good = upto if bad < 0 else bad
         if good:
             for obs in self.observers:
-                obs.samples(self.times[:good], self.buf[:good])
+                obs.samples(times[:good], buf[:good])
             self.result.samples += good
-            self.result.end_ns = int(self.times[good - 1])
+            self.result.end_ns = int(times[good - 1])
         if bad >= 0:
-            slot = int(np.argmin(np.isfinite(self.buf[bad])))
+            slot = int(np.argmin(np.isfinite(buf[bad])))
             system = self.algorithm.system
             inst, name = next(key for key, value in system.slot.items() if value == slot)
             raise NonFinite(f"instance '{inst}' variable '{name}' is not finite "
-                            f"({self.buf[bad, slot]}) at t={self.times[bad] / NS:.9g} s")
+                            f"({buf[bad, slot]}) at t={times[bad] / NS:.9g} s")
 
     def sample(self, t_ns: int) -> None:
         """Record the bus as one more communication point (the last one of a terminated run)."""

@@ -28,7 +28,7 @@ from orchestrator.cosim.guard import KERNEL_LIBRARY
 from orchestrator.cosim.system import FLOAT64
 
 ENABLED = [os.environ.get("FRICTWIN_KERNEL", "1") not in ("0", "off", "no")]
-_VERSION = 1  # frictwin_kernel_version() of the sources this module speaks to
+_VERSION = 2  # frictwin_kernel_version() of the sources this module speaks to
 BUDGET_NS = 20_000_000  # wall time per kernel call: Python checks its signals between calls
 
 # what frictwin_kernel_run returned for (kernel.c)
@@ -61,7 +61,7 @@ class Run(ctypes.Structure):
                 ("n_after", _i64), ("plain", _p), ("special", _p), ("steps", _p), ("n_steps", _i64),
                 ("marker", _p), ("marker_width", _i64), ("t_cell", _p), ("h", ctypes.c_double),
                 ("start_ns", _i64), ("step_ns", _i64), ("last_k", _i64), ("buf", _p), ("times", _p),
-                ("rows", _i64), ("budget_ns", _i64), ("k", _i64), ("row", _i64), ("index", _i64),
+                ("rows", _i64), ("budget_ns", _i64), ("rest_label", _i64), ("k", _i64), ("row", _i64), ("index", _i64),
                 ("status", _i64)]
 
 
@@ -76,18 +76,46 @@ def library() -> ctypes.CDLL | None:
         return None
     lib.frictwin_kernel_run.argtypes = [ctypes.POINTER(Run), ctypes.c_int]
     lib.frictwin_kernel_run.restype = ctypes.c_int
+    lib.frictwin_kernel_worker.argtypes = [ctypes.POINTER(Run)]
+    lib.frictwin_kernel_worker.restype = _p
+    lib.frictwin_kernel_start.argtypes = [_p, ctypes.c_int]
+    lib.frictwin_kernel_wait.argtypes = [_p]
+    lib.frictwin_kernel_wait.restype = ctypes.c_int
+    lib.frictwin_kernel_free.argtypes = [_p]
+    lib.frictwin_kernel_chain.argtypes = [ctypes.c_int]
+    lib.frictwin_kernel_hold.argtypes = [ctypes.c_int]
     return lib
 
 
 @dataclass
 class Plan:
-    """A run bound for the kernel; ``call(from_step)`` runs it on from ``run.k``."""
+    """A run bound for the kernel; ``call(from_step)`` runs it on from ``run.k``. With a worker
+    (``thread()``), ``start(from_step)`` runs it on the worker's thread and ``wait()`` returns
+    what ``call`` would have; ``close()`` ends the thread."""
 
     run: Run
     keep: tuple  # the arrays the run points into
+    worker: int | None = None
 
     def call(self, from_step: bool) -> int:
         return library().frictwin_kernel_run(ctypes.byref(self.run), int(from_step))
+
+    def thread(self) -> bool:
+        """Start a worker thread (False when none can be started)."""
+        self.worker = library().frictwin_kernel_worker(ctypes.byref(self.run))
+        return bool(self.worker)
+
+    def start(self, from_step: bool) -> None:
+        library().frictwin_kernel_start(self.worker, int(from_step))
+
+    def wait(self) -> int:
+        return library().frictwin_kernel_wait(self.worker)
+
+    def close(self) -> None:
+        """Wait for a started batch and end the worker's thread."""
+        if self.worker:
+            library().frictwin_kernel_free(self.worker)
+        self.worker = None
 
 
 def why_not(algorithm) -> str:
@@ -161,5 +189,5 @@ def prepare(execution) -> Plan | None:
             steps=ctypes.addressof(steps), n_steps=len(a._steps), marker=ctypes.addressof(marker.cells),
             marker_width=marker.width, t_cell=ctypes.addressof(a._t), h=a._h.value, start_ns=s.start_ns,
             step_ns=s.step_ns, last_k=s.n_steps, buf=execution.buf.ctypes.data,
-            times=execution.times.ctypes.data, rows=execution.rows, budget_ns=BUDGET_NS)
+            times=execution.times.ctypes.data, rows=execution.rows, budget_ns=BUDGET_NS, rest_label=-1)
     return Plan(r, tuple(keep))

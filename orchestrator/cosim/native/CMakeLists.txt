@@ -10,4 +10,5 @@ add_library(frictwin_kernel SHARED kernel.c)
 set_target_properties(frictwin_kernel PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON)
 # -ffp-contract=off: no fused multiply-adds, so a transfer rounds as the Python path's does
 target_compile_options(frictwin_kernel PRIVATE -O2 -Wall -Wextra -ffp-contract=off -fno-fast-math)
-target_link_libraries(frictwin_kernel m)
+find_package(Threads REQUIRED)
+target_link_libraries(frictwin_kernel m Threads::Threads)

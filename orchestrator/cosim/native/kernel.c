@@ -11,15 +11,25 @@
  * ``budget_ns`` of wall time (so Python checks its signals between calls). Python does the
  * rest: failures, termination, flushing, observers.
  *
+ * A worker thread (``frictwin_kernel_worker``/``start``/``wait``/``free``) runs the batches
+ * while the main thread hands the previous one to the observers; a crash on it waits for that
+ * hand-over (``frictwin_kernel_chain``/``hold``) before the native guard names it.
+ *
  * The arithmetic of a transfer is the Python path's, operation by operation (no contraction
  * into fused multiply-adds: built with -ffp-contract=off), so both paths give the same bits.
  */
-#define _POSIX_C_SOURCE 199309L
+#define _GNU_SOURCE
 #include <math.h>
+#include <pthread.h>
+#include <signal.h>
 #include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/syscall.h>
 #include <time.h>
+#include <unistd.h>
 
 typedef int (*fmi2_values)(void *, const unsigned *, size_t, double *);
 typedef int (*fmi3_values)(void *, const unsigned *, size_t, double *, size_t);
@@ -84,6 +94,7 @@ typedef struct {
     int64_t *times;
     int64_t rows;
     int64_t budget_ns;
+    int64_t rest_label;    /* written to the marker at every return (-1: left as it is) */
     /* state, in and out */
     int64_t k, row;        /* the point being worked on; rows of the batch filled */
     int64_t index, status; /* what failed */
@@ -135,9 +146,17 @@ static int64_t now_ns(void) {
     return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
 }
 
+static int run_batch(run *r, int from_step);
+
 /* Run from r->k: its exchange and sample first (``from_step`` 0), or the step from it (point
  * r->k recorded already). Returns one of K_*; r->k, r->row, r->index, r->status say where. */
 int frictwin_kernel_run(run *r, int from_step) {
+    int code = run_batch(r, from_step);
+    if (r->rest_label >= 0) mark(r, r->rest_label);
+    return code;
+}
+
+static int run_batch(run *r, int from_step) {
     const int64_t deadline = now_ns() + r->budget_ns;
     int64_t k = r->k, row = r->row, failed, count = 0;
     for (;;) {
@@ -188,5 +207,165 @@ int frictwin_kernel_run(run *r, int from_step) {
     }
 }
 
+/* -- a worker thread: batches run while Python hands the previous one to its observers ---- */
+
+typedef struct {
+    pthread_t thread;
+    pthread_mutex_t lock;
+    pthread_cond_t cond;
+    run *r;
+    int state; /* W_* */
+    int from_step, code;
+} worker;
+
+enum { W_IDLE, W_ASKED, W_DONE, W_QUIT };
+
+static void *work(void *arg) {
+    worker *w = arg;
+    /* the native guard's handlers run on an alternate stack: this thread needs its own */
+    stack_t ss = {.ss_sp = malloc(1 << 16), .ss_size = 1 << 16, .ss_flags = 0};
+    if (ss.ss_sp) sigaltstack(&ss, NULL);
+    pthread_mutex_lock(&w->lock);
+    for (;;) {
+        while (w->state != W_ASKED && w->state != W_QUIT) pthread_cond_wait(&w->cond, &w->lock);
+        if (w->state == W_QUIT) break;
+        int from_step = w->from_step;
+        pthread_mutex_unlock(&w->lock);
+        int code = frictwin_kernel_run(w->r, from_step);
+        pthread_mutex_lock(&w->lock);
+        w->code = code;
+        w->state = W_DONE;
+        pthread_cond_broadcast(&w->cond);
+    }
+    pthread_mutex_unlock(&w->lock);
+    if (ss.ss_sp) {
+        stack_t off = {.ss_flags = SS_DISABLE};
+        sigaltstack(&off, NULL);
+        free(ss.ss_sp);
+    }
+    return NULL;
+}
+
+/* A worker for run r (its thread blocks every asynchronous signal: they reach the main
+ * thread); NULL when no thread can be started. */
+worker *frictwin_kernel_worker(run *r) {
+    worker *w = calloc(1, sizeof *w);
+    if (!w) return NULL;
+    w->r = r;
+    pthread_mutex_init(&w->lock, NULL);
+    pthread_cond_init(&w->cond, NULL);
+    sigset_t all, was;
+    sigfillset(&all);
+    const int synchronous[] = {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT};
+    for (size_t i = 0; i < sizeof synchronous / sizeof synchronous[0]; i++) sigdelset(&all, synchronous[i]);
+    /* the main thread's stack: 8 MB, and a 1 MB guard (Linux's stack guard gap), so an FMU
+     * frame larger than a page that overflows it faults instead of writing over other memory */
+    pthread_attr_t attr;
+    pthread_attr_init(&attr);
+    pthread_attr_setstacksize(&attr, 8u << 20);
+    pthread_attr_setguardsize(&attr, 1u << 20);
+    pthread_sigmask(SIG_BLOCK, &all, &was);
+    int failed = pthread_create(&w->thread, &attr, work, w);
+    pthread_sigmask(SIG_SETMASK, &was, NULL);
+    pthread_attr_destroy(&attr);
+    if (failed) {
+        pthread_mutex_destroy(&w->lock);
+        pthread_cond_destroy(&w->cond);
+        free(w);
+        return NULL;
+    }
+    return w;
+}
+
+/* Start frictwin_kernel_run(r, from_step) on the worker; returns at once. */
+void frictwin_kernel_start(worker *w, int from_step) {
+    pthread_mutex_lock(&w->lock);
+    w->from_step = from_step;
+    w->state = W_ASKED;
+    pthread_cond_broadcast(&w->cond);
+    pthread_mutex_unlock(&w->lock);
+}
+
+/* Wait for the started batch; its K_* code. */
+int frictwin_kernel_wait(worker *w) {
+    pthread_mutex_lock(&w->lock);
+    while (w->state == W_ASKED) pthread_cond_wait(&w->cond, &w->lock);
+    int code = w->code;
+    w->state = W_IDLE;
+    pthread_mutex_unlock(&w->lock);
+    return code;
+}
+
+/* Wait for a started batch, end the thread, free the worker. */
+void frictwin_kernel_free(worker *w) {
+    if (!w) return;
+    pthread_mutex_lock(&w->lock);
+    while (w->state == W_ASKED) pthread_cond_wait(&w->cond, &w->lock);
+    w->state = W_QUIT;
+    pthread_cond_broadcast(&w->cond);
+    pthread_mutex_unlock(&w->lock);
+    pthread_join(w->thread, NULL);
+    pthread_mutex_destroy(&w->lock);
+    pthread_cond_destroy(&w->cond);
+    free(w);
+}
+
+/* -- crashes on the worker thread wait for the batch being handed over ------------------ */
+
+/* A crash on the worker (an FMU's SIGSEGV, abort ...) while the main thread hands the previous
+ * batch to the observers first lets that batch reach the log (up to 60 s), then passes the
+ * signal to the handler installed before (the native guard's, which names the call), so the
+ * log keeps the samples up to the last flush as it does without a worker. */
+static const int FATAL[] = {SIGSEGV, SIGBUS, SIGABRT, SIGFPE, SIGILL};
+#define N_FATAL (sizeof FATAL / sizeof FATAL[0])
+static struct sigaction before_us[N_FATAL];
+static int chained;
+static volatile sig_atomic_t holding; /* the main thread is handing a batch over */
+static volatile pid_t holder;
+
+static void on_fatal(int sig, siginfo_t *info, void *context) {
+    if (holding && (pid_t)syscall(SYS_gettid) != holder) {
+        struct timespec ms = {0, 1000000};
+        for (int i = 0; i < 60000 && holding; i++) nanosleep(&ms, NULL);
+    }
+    for (size_t i = 0; i < N_FATAL; i++) {
+        if (FATAL[i] != sig) continue;
+        struct sigaction *prev = &before_us[i];
+        sigaction(sig, prev, NULL);
+        if ((prev->sa_flags & SA_SIGINFO) && prev->sa_sigaction) {
+            prev->sa_sigaction(sig, info, context);
+        } else if (prev->sa_handler != SIG_DFL && prev->sa_handler != SIG_IGN) {
+            prev->sa_handler(sig);
+        } else {
+            raise(sig);
+        }
+    }
+}
+
+/* Put our handlers in front of the current ones (1), or put those back (0). */
+int frictwin_kernel_chain(int on) {
+    if (on && !chained) {
+        struct sigaction sa;
+        memset(&sa, 0, sizeof sa);
+        sa.sa_sigaction = on_fatal;
+        sa.sa_flags = SA_SIGINFO | SA_NODEFER | SA_ONSTACK;
+        sigemptyset(&sa.sa_mask);
+        for (size_t i = 0; i < N_FATAL; i++) {
+            if (sigaction(FATAL[i], &sa, &before_us[i]) != 0) return -1;
+        }
+        chained = 1;
+    } else if (!on && chained) {
+        for (size_t i = 0; i < N_FATAL; i++) sigaction(FATAL[i], &before_us[i], NULL);
+        chained = 0;
+    }
+    return 0;
+}
+
+/* The calling thread hands a batch to the observers (1) or has done so (0). */
+void frictwin_kernel_hold(int on) {
+    if (on) holder = (pid_t)syscall(SYS_gettid);
+    holding = on;
+}
+
 /* The version of this interface, checked by the loader. */
-int frictwin_kernel_version(void) { return 1; }
+int frictwin_kernel_version(void) { return 2; }
