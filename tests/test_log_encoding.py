@@ -119,23 +119,3 @@ def test_a_bulk_chunk_reads_back_with_mcap_crcs_checked(tmp_path, rows):
     assert stats.message_count == len(want) and stats.chunk_count == 2
     assert dict(stats.channel_message_counts) == {1: 2 * rows, 2: 2 * rows, 3: 2 * rows}
 
-
-def test_pieces_compressed_here_when_no_thread_can_be_had(tmp_path, monkeypatch):
-    """At interpreter shutdown the compressing thread takes no work: the chunk is the same."""
-    from orchestrator.logs import mcap_writer
-
-    def refuse():
-        raise RuntimeError("cannot schedule new futures after interpreter shutdown")
-
-    times, values = _rows(1000, 9)
-    for name in ("thread", "here"):
-        if name == "here":
-            monkeypatch.setattr(mcap_writer, "_compressing", refuse)
-        log = LogFile(tmp_path / f"{name}.mcap", _channels(), {layout.RUN_METADATA: {"scenario": "x"}})
-        log.write(times, values)
-        log.close(layout.result_metadata("completed", "", 1000, "0"))
-    messages = {}
-    for name in ("thread", "here"):
-        with open(tmp_path / f"{name}.mcap", "rb") as f:
-            messages[name] = [m.data for _, _, m in make_reader(f, validate_crcs=True).iter_messages()]
-    assert len(messages["here"]) == 3000 and messages["here"] == messages["thread"]

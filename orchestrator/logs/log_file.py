@@ -183,8 +183,8 @@ class LogFile:
         channel's messages (``format_payloads``) when a channel holds other values than floats."""
         ids = [cid for cid, _ in self.channels]
         if self.encoder.bulk:
-            raw, starts, size = self.encoder.encode(times_ns, values)
-            return lambda: self.writer.add_chunk(times_ns, ids, raw, starts, size)
+            raw, starts = self.encoder.encode(times_ns, values)
+            return lambda: self.writer.add_chunk(times_ns, ids, raw, starts)
         payloads = format_payloads([f for _, f in self.channels], times_ns, values, self.objects)
         return lambda: self.writer.add_batch(times_ns, ids, payloads)
 

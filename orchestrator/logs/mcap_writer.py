@@ -3,20 +3,18 @@
 mcap's ``Writer`` builds every message record field by field (about 12 µs per message on this
 machine, more than the co-simulation step itself); here a batch is one chunk whose records are
 laid out in bulk: ``add_batch`` packs given payloads, ``add_chunk`` takes records already laid
-out (``messages.ChunkEncoder``: JSON text and record heads in one pass, ``fill_headers``),
-in pieces compressed on a second thread while the next piece is made. Everything else — header,
+out (``messages.ChunkEncoder``: JSON text and record heads in one pass, ``fill_headers``).
+(Compressing pieces of a chunk on a second thread while the next is made was tried: 12 % slower
+on 60 s of T2, the threads contending for the GIL.) Everything else — header,
 schemas, channels, metadata, attachments, chunk and message indexes, statistics, summary,
 footer — is written with mcap's own record classes, so the files are plain MCAP that mcap's
 readers and Foxglove read (the tests read them back with mcap alone, CRCs checked)."""
 
 from __future__ import annotations
 
-import os
 import struct
 import zlib
 from collections import defaultdict
-from collections.abc import Iterable
-from concurrent.futures import ThreadPoolExecutor
 from typing import BinaryIO
 
 import numpy as np
@@ -46,28 +44,16 @@ HEADER_SIZE = _HEADER.itemsize
 _AT = np.arange(HEADER_SIZE, dtype=np.int64)
 LEVEL = 1  # zstd's level 1: on our chunks faster than 3 and smaller (60 s of T2: 8.1 against 8.7 MB)
 
-__all__ = ["HEADER_SIZE", "LEVEL", "MAGIC", "BatchWriter", "fill_headers", "record_starts"]
+__all__ = ["HEADER_SIZE", "LEVEL", "MAGIC", "BatchWriter", "fill_headers"]
 
 
-def record_starts(lengths: np.ndarray, first: int = 0) -> np.ndarray:
-    """The offsets of message records laid out back to back from ``first``, their payloads of
-    ``lengths`` bytes."""
-    starts = np.empty(len(lengths), dtype=np.int64)
-    if len(lengths):
-        starts[0] = first
-        np.cumsum(HEADER_SIZE + lengths[:-1], out=starts[1:])
-        starts[1:] += first
-    return starts
-
-
-def fill_headers(raw: bytearray, lengths: np.ndarray, channels: np.ndarray, stamps: np.ndarray,
-                 starts: np.ndarray | None = None) -> np.ndarray:
+def fill_headers(raw: bytearray, lengths: np.ndarray, channels: np.ndarray, stamps: np.ndarray) -> np.ndarray:
     """Write the heads of message records laid out back to back in ``raw`` (each a 31-byte
-    placeholder at ``starts``, by default ``record_starts(lengths)``, then its payload of
-    ``lengths[i]`` bytes): channel, log time = publish time = ``stamps[i]``, sequence 0. The
-    records' offsets."""
+    placeholder, then its payload of ``lengths[i]`` bytes): channel, log time = publish time =
+    ``stamps[i]``, sequence 0. The records' offsets."""
     n = len(lengths)
-    starts = record_starts(lengths) if starts is None else starts
+    starts = np.zeros(n, dtype=np.int64)
+    np.cumsum(HEADER_SIZE + lengths[:-1], out=starts[1:])
     heads = np.zeros(n, dtype=_HEADER)
     heads["opcode"] = Opcode.MESSAGE
     heads["length"] = 22 + lengths
@@ -75,18 +61,6 @@ def fill_headers(raw: bytearray, lengths: np.ndarray, channels: np.ndarray, stam
     heads["log_time"] = heads["publish_time"] = stamps
     np.frombuffer(raw, dtype=np.uint8)[(starts[:, None] + _AT).ravel()] = np.frombuffer(heads.tobytes(), np.uint8)
     return starts
-
-
-_pool: list[ThreadPoolExecutor] = []
-os.register_at_fork(after_in_child=_pool.clear)  # a forked child has none of its parent's threads
-
-
-def _compressing() -> ThreadPoolExecutor:
-    """The thread that compresses pieces of chunks (zstd releases the GIL) while the next piece
-    is made."""
-    if not _pool:
-        _pool.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="frictwin-zstd"))
-    return _pool[0]
 
 
 class BatchWriter:
@@ -166,20 +140,15 @@ class BatchWriter:
                               np.repeat(np.asarray(stamps, dtype=np.uint64), n))
         self.add_chunk(stamps, channel_ids, bytes(raw), starts.reshape(rows, n))
 
-    def add_chunk(self, stamps: np.ndarray, channel_ids: list[int], raw: bytes | Iterable[bytes],
-                  starts: np.ndarray, size: int | None = None) -> None:
+    def add_chunk(self, stamps: np.ndarray, channel_ids: list[int], raw: bytes, starts: np.ndarray) -> None:
         """One chunk of message records already laid out (``raw``: for every stamp one record per
-        channel, ``starts[row, channel]`` their offsets, as ``fill_headers`` made them; or pieces
-        of it, ``size`` bytes in all, compressed on another thread while the next is made); then
-        its message indexes."""
+        channel, ``starts[row, channel]`` their offsets, as ``fill_headers`` made them); then its
+        message indexes."""
         rows, n = starts.shape
         if rows == 0:
             return
         first, last = int(stamps[0]), int(stamps[-1])
-        if isinstance(raw, bytes):
-            compressed, crc, size = self.compressor.compress(raw), zlib.crc32(raw), len(raw)
-        else:
-            compressed, crc = self._compress(raw, size)
+        compressed, crc, size = self.compressor.compress(raw), zlib.crc32(raw), len(raw)
         chunk_start, chunk_length = self._record(Chunk(
             compression="zstd", data=compressed, message_start_time=first, message_end_time=last,
             uncompressed_crc=crc, uncompressed_size=size))
@@ -202,33 +171,6 @@ class BatchWriter:
         st.message_end_time = max(st.message_end_time, last)
         st.message_count += rows * n
         st.chunk_count += 1
-
-    def _compress(self, pieces: Iterable[bytes], size: int) -> tuple[bytes, int]:
-        """One zstd frame (with its content size) and the CRC of the pieces: each compressed on
-        the compressing thread while the main thread makes the next."""
-        stream = self.compressor.compressobj(size=size)
-        out: list[bytes] = []
-        crc, pending = 0, None
-
-        def compress(piece: bytes, crc: int) -> tuple[bytes, int]:
-            return stream.compress(piece), zlib.crc32(piece, crc)
-
-        try:
-            for piece in pieces:
-                if pending is not None:
-                    (part, crc), pending = pending.result(), None
-                    out.append(part)
-                try:
-                    pending = _compressing().submit(compress, piece, crc)
-                except RuntimeError:  # the interpreter is shutting down: compressed here
-                    part, crc = compress(piece, crc)
-                    out.append(part)
-        finally:
-            if pending is not None:
-                part, crc = pending.result()
-                out.append(part)
-        out.append(stream.flush())
-        return b"".join(out), crc
 
     def flush(self) -> None:
         self.stream.flush()

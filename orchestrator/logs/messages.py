@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,9 +29,8 @@ import orjson
 from orchestrator.cosim.values import ObjectTable, decode
 from orchestrator.cosim.variables import TYPES
 from orchestrator.logs import layout
-from orchestrator.logs.mcap_writer import HEADER_SIZE, fill_headers, record_starts
+from orchestrator.logs.mcap_writer import HEADER_SIZE, fill_headers
 
-PIECE_ROWS = 250  # rows of a batch made at a time, each compressed while the next is made
 _TINY = 1e-4  # below this magnitude (and above 0) orjson's text differs from repr's, never its value
 
 
@@ -147,29 +145,16 @@ class ChunkEncoder:
         self.literal = np.array([len(f.template % ((b"",) * len(s))) for f, s in zip(formats, slots, strict=True)])
         self.row_template = b"".join(b"\0" * HEADER_SIZE + f.template for f in formats)
 
-    def encode(self, times_ns: np.ndarray, values: np.ndarray) -> tuple[bytes | Iterator[bytes], np.ndarray, int]:
-        """The chunk's records (headers filled: log time = publish time = the row's time), each
-        message's offset in it per row and channel (rows x channels, int64), and its size. The
-        records are bytes, or for a long batch pieces of ``PIECE_ROWS`` rows made one by one as
-        they are taken (``BatchWriter.add_chunk`` compresses each while the next is made)."""
+    def encode(self, times_ns: np.ndarray, values: np.ndarray) -> tuple[bytes, np.ndarray]:
+        """The chunk's records (headers filled: log time = publish time = the row's time) and each
+        message's offset in it, per row and channel (rows x channels, int64)."""
         rows, n = len(times_ns), len(self.ids)
         table = np.empty((rows, len(self.time_slots) + len(self.value_slots)))
         table[:, self.value_slots] = values[:, self.value_columns]
         table[:, self.time_slots] = _seconds(times_ns)[:, None]
         tokens, lengths = float_tokens(table)
         payload = (lengths @ self.per_message + self.literal).ravel()  # per row, each channel
-        starts = record_starts(payload)
-        size = int(starts[-1] + HEADER_SIZE + payload[-1]) if rows else 0
+        raw = bytearray(self.row_template * rows % tuple(tokens))
         stamps = np.repeat(np.asarray(times_ns, dtype=np.uint64), n)
-        pieces = self._pieces(rows, table.shape[1], tokens, payload, starts, stamps)
-        return (next(pieces) if rows <= PIECE_ROWS else pieces), starts.reshape(rows, n), size
-
-    def _pieces(self, rows: int, width: int, tokens: list[bytes], payload: np.ndarray, starts: np.ndarray,
-                stamps: np.ndarray) -> Iterator[bytes]:
-        n = len(self.ids)
-        for a in range(0, rows, PIECE_ROWS):
-            b = min(rows, a + PIECE_ROWS)
-            raw = bytearray(self.row_template * (b - a) % tuple(tokens[a * width:b * width]))
-            fill_headers(raw, payload[a * n:b * n], np.tile(self.ids, b - a), stamps[a * n:b * n],
-                         starts[a * n:b * n] - starts[a * n])
-            yield bytes(raw)
+        starts = fill_headers(raw, payload, np.tile(self.ids, rows), stamps)
+        return bytes(raw), starts.reshape(rows, n)
