@@ -128,8 +128,7 @@ def test_every_shipped_scenario_gives_the_same_bits_on_both_paths(path, caplog):
     assert_same(out)
     result, rows, ran = out["kernel"]
     assert result.completed and result.samples == s.n_steps + 1 == len(rows.t_ns)
-    tables = any(i.table is not None for i in s.instances.values())
-    assert ran == ("python" if tables else "kernel")  # input tables take the Python loop
+    assert ran == "kernel"  # FMI 2.0/3.0 co-simulation FMUs and input tables
 
 
 @pytest.mark.parametrize("sample", ["after_step", AFTER_TRANSFER])
@@ -222,3 +221,24 @@ def test_diverging_model_ends_both_paths_alike(caplog):
     out = both(s, caplog)
     assert_same(out)
     assert out["kernel"][0].status == "diverged" and out["kernel"][2] == "kernel"
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+@pytest.mark.parametrize("first", [True, False], ids=["stopper-first", "stopper-last"])
+def test_input_tables_stay_in_step_when_an_fmu_asks_to_stop(fmi, first, failing, caplog, tmp_path):
+    """Input tables count their steps in Python; the kernel sets the count where it returns, so
+    the final sample after a terminate request reads the tables' row of that point on both
+    paths, whether the FMU that stops steps before or after them."""
+    text = (SCENARIO_DIR / "twin-replay-sines-ii.toml").read_text()
+    text = text.replace("../calibrations/", f"{SCENARIO_DIR.parent / 'calibrations'}/")
+    last = '    "source.u -> observer.u",\n'
+    text = text.replace(last, last + '    "truth.x1 -> stopper.x",\n')
+    stopper = f'[instances.stopper]\nfmu = "{failing[("stop", fmi)]}"\n\n'
+    text = text.replace("[instances.source]", stopper + "[instances.source]") if first else text + "\n" + stopper
+    (tmp_path / "s.toml").write_text(text)
+    s = shortened(tmp_path / "s.toml", 3.0)
+    assert (list(s.instances)[0] == "stopper") == first
+    out = both(s, caplog)
+    assert_same(out)
+    result, rows, ran = out["kernel"]
+    assert ran == "kernel" and result.status == "terminated" and rows.t_ns[-1] == result.end_ns

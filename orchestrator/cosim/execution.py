@@ -53,7 +53,7 @@ class Execution:
         self.k = 0  # the communication point being worked on
         self.recording = algorithm.marker.recording
         self.path = ""  # "kernel" or "python", once running
-        self._observing = threading.Lock()  # held while observers take a batch beside a stepping kernel
+        self._observing = threading.RLock()  # held while observers take a batch beside a stepping kernel
 
     def run(self) -> None:
         plan = kernel.prepare(self)
@@ -107,6 +107,7 @@ class Execution:
         from_step = False
         while True:
             code = plan.call(from_step)
+            plan.sync(code)
             self.k, self.row = r.k, r.row
             if code != kernel.PAUSE:
                 self._kernel_failed(code, r)
@@ -141,6 +142,7 @@ class Execution:
         try:
             while True:
                 code, running = plan.wait(), False
+                plan.sync(code)
                 self.k, self.row = k, row = r.k, r.row
                 if code != kernel.PAUSE:
                     self._kernel_failed(code, r)

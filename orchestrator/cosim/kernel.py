@@ -26,9 +26,10 @@ from orchestrator.cosim.fmi2_slave import Fmi2Slave
 from orchestrator.cosim.fmi3_slave import Fmi3Slave
 from orchestrator.cosim.guard import KERNEL_LIBRARY
 from orchestrator.cosim.system import FLOAT64
+from orchestrator.cosim.table_slave import TableSlave
 
 ENABLED = [os.environ.get("FRICTWIN_KERNEL", "1") not in ("0", "off", "no")]
-_VERSION = 2  # frictwin_kernel_version() of the sources this module speaks to
+_VERSION = 3  # frictwin_kernel_version() of the sources this module speaks to
 BUDGET_NS = 20_000_000  # wall time per kernel call: Python checks its signals between calls
 
 # what frictwin_kernel_run returned for (kernel.c)
@@ -40,7 +41,7 @@ _p, _i32, _i64, _size = ctypes.c_void_p, ctypes.c_int32, ctypes.c_int64, ctypes.
 class _Action(ctypes.Structure):
     _fields_ = [("fn", _p), ("instance", _p), ("vrs", _p), ("nvr", _size), ("values", _p), ("nvalues", _size),
                 ("fmi3", _i32), ("is_set", _i32), ("label", _i64), ("plain0", _i64), ("plain_n", _i64),
-                ("special0", _i64), ("special_n", _i64)]
+                ("special0", _i64), ("special_n", _i64), ("table", _p), ("width", _i64)]
 
 
 class _Transfer(ctypes.Structure):
@@ -96,6 +97,15 @@ class Plan:
     run: Run
     keep: tuple  # the arrays the run points into
     worker: int | None = None
+    tables: tuple = ()  # (slave, its index among the steps) of the input tables
+
+    def sync(self, code: int) -> None:
+        """Set each table's step count where the kernel returned (``code``): k after point k's
+        exchange; k + 1 once it has stepped from k (a failing step: the tables before it)."""
+        r = self.run
+        for slave, i in self.tables:
+            stepped = code in (AFTER, FLAG) or (code == STEP and i < r.index)
+            slave.k = r.k + 1 if stepped else r.k
 
     def call(self, from_step: bool) -> int:
         return library().frictwin_kernel_run(ctypes.byref(self.run), int(from_step))
@@ -127,21 +137,40 @@ def why_not(algorithm) -> str:
     if algorithm.before is not algorithm.plain_before:
         return "realtime pacing or run controls"
     for slave in algorithm.system.slaves.values():
-        if type(slave) not in (Fmi2Slave, Fmi3Slave):
+        if type(slave) not in (Fmi2Slave, Fmi3Slave, TableSlave):
             return f"instance '{slave.name}' is no FMI co-simulation FMU ({slave.kind or 'Python'}, {slave.interface})"
     for action in (x[5] for x in algorithm.actions):
-        if action.type != FLOAT64 or action.call[0] is not (action.slave._set if action.kind == "set"
-                                                              else action.slave._get):
+        if action.type != FLOAT64:
             return f"instance '{action.slave.name}' exchanges {action.type} values"
+        if isinstance(action.slave, TableSlave):
+            if _table_get(action.call[0]) is None:
+                return f"instance '{action.slave.name}': a table getter of another kind"
+        elif action.call[0] is not (action.slave._set if action.kind == "set" else action.slave._get):
+            return f"instance '{action.slave.name}' has its own {action.kind} call"
     for f, args, slave, _ in algorithm._steps:
-        if f is not slave._step or args[1] is not algorithm._t or args[2] is not algorithm._h:
+        if isinstance(slave, TableSlave):
+            if f.__qualname__ != "TableSlave.stepper.<locals>.step":
+                return f"instance '{slave.name}': a table stepper of another kind"
+        elif f is not slave._step or args[1] is not algorithm._t or args[2] is not algorithm._h:
             return f"instance '{slave.name}' has its own stepper"
     return ""
+
+
+def _table_get(f) -> dict | None:
+    """The addresses a table's Float64 get copies between (``TableSlave.getter``): dst, src, width."""
+    if getattr(f, "__qualname__", "") != "TableSlave.getter.<locals>.get":
+        return None
+    cells = dict(zip(f.__code__.co_freevars, (c.cell_contents for c in f.__closure__), strict=True))
+    return cells if {"dst", "src", "width"} <= cells.keys() else None
 
 
 def _actions(entries: list, plain: list, special: list, keep: list) -> ctypes.Array:
     out = (_Action * max(1, len(entries)))()
     for a, (is_set, pairs, transfers, f, args, action, label) in zip(out, entries, strict=False):
+        if isinstance(action.slave, TableSlave):  # row k of its samples, copied into the bus
+            cells = _table_get(f)
+            a.fmi3, a.label, a.values, a.table, a.width = 2, label, cells["dst"], cells["src"], cells["width"]
+            continue
         fmi3 = action.slave.kind == "fmi3"
         a.fn, a.instance, a.vrs = ctypes.cast(f, _p).value, args[0].value, ctypes.addressof(args[1])
         a.nvr, a.values = args[2].value, ctypes.addressof(args[3])
@@ -160,6 +189,9 @@ def _actions(entries: list, plain: list, special: list, keep: list) -> ctypes.Ar
 def _steps(algorithm) -> ctypes.Array:
     out = (_Step * len(algorithm._steps))()
     for s, (f, args, slave, label) in zip(out, algorithm._steps, strict=True):
+        if isinstance(slave, TableSlave):
+            s.fmi3, s.label = 2, label
+            continue
         s.fn, s.instance, s.label = ctypes.cast(f, _p).value, args[0].value, label
         s.fmi3, s.no_set_prior = slave.kind == "fmi3", int(args[3].value)
         if s.fmi3:  # the slave's own out-cells (byref), which stop_requested reads
@@ -190,4 +222,5 @@ def prepare(execution) -> Plan | None:
             marker_width=marker.width, t_cell=ctypes.addressof(a._t), h=a._h.value, start_ns=s.start_ns,
             step_ns=s.step_ns, last_k=s.n_steps, buf=execution.buf.ctypes.data,
             times=execution.times.ctypes.data, rows=execution.rows, budget_ns=BUDGET_NS, rest_label=-1)
-    return Plan(r, tuple(keep))
+    tables = tuple((slave, i) for i, (_, _, slave, _) in enumerate(a._steps) if isinstance(slave, TableSlave))
+    return Plan(r, tuple(keep), tables=tables)

@@ -55,10 +55,12 @@ typedef struct {
     size_t nvr;
     double *values;        /* in the bus */
     size_t nvalues;        /* FMI 3.0: elements */
-    int32_t fmi3, is_set;
+    int32_t fmi3, is_set;  /* fmi3: 0 FMI 2.0, 1 FMI 3.0, 2 an input table's get (no call) */
     int64_t label;
     int64_t plain0, plain_n;      /* this set's plain copies: pairs plain[2 i], plain[2 i + 1] */
     int64_t special0, special_n;  /* and its transforms */
+    const char *table;     /* a table's get: row k of ``table`` (``width`` bytes) into values */
+    int64_t width;
 } action;
 
 typedef struct {
@@ -70,7 +72,7 @@ typedef struct {
 typedef struct {
     void *fn;              /* fmi2DoStep / fmi3DoStep */
     void *instance;
-    int32_t fmi3, no_set_prior;
+    int32_t fmi3, no_set_prior;  /* fmi3: 0 FMI 2.0, 1 FMI 3.0, 2 an input table (no call) */
     int64_t label;
     bool *event, *terminate, *early;  /* FMI 3.0 out-arguments (the slave's own cells) */
     double *last;
@@ -130,6 +132,10 @@ static int64_t exchange(run *r, const action *actions, int64_t n, int64_t k) {
             const transfer *s = r->special + a->special0;
             for (int64_t j = 0; j < a->special_n; j++) bus[s[j].target] = transform(bus, &s[j], k);
         }
+        if (a->fmi3 == 2) {
+            memcpy(a->values, a->table + k * a->width, (size_t)a->width);
+            continue;
+        }
         int status = a->fmi3 ? ((fmi3_values)a->fn)(a->instance, a->vrs, a->nvr, a->values, a->nvalues)
                              : ((fmi2_values)a->fn)(a->instance, a->vrs, a->nvr, a->values);
         if (status > LAST_SUCCESS) {
@@ -166,6 +172,7 @@ static int run_batch(run *r, int from_step) {
             bool flagged = false;
             for (int64_t i = 0; i < r->n_steps; i++) {
                 const step *s = &r->steps[i];
+                if (s->fmi3 == 2) continue; /* a table counts its steps: Python sets its k */
                 mark(r, s->label);
                 int status = s->fmi3 ? ((fmi3_step)s->fn)(s->instance, t, r->h, s->no_set_prior != 0, s->event,
                                                           s->terminate, s->early, s->last)
@@ -174,7 +181,7 @@ static int run_batch(run *r, int from_step) {
                     r->k = k, r->row = row, r->index = i, r->status = status;
                     return K_STEP;
                 }
-                if (s->fmi3 && *s->terminate) flagged = true;
+                if (s->fmi3 == 1 && *s->terminate) flagged = true;
             }
             if (flagged) {
                 r->k = k, r->row = row;
@@ -368,4 +375,4 @@ void frictwin_kernel_hold(int on) {
 }
 
 /* The version of this interface, checked by the loader. */
-int frictwin_kernel_version(void) { return 2; }
+int frictwin_kernel_version(void) { return 3; }
