@@ -6,8 +6,9 @@ Measured in one run, on the same FMUs:
   five FMU binaries, the master's ordered exchange (same calls, value references, copies),
   every exchanged value copied to a row buffer, no file; timed from setupExperiment to the
   last step;
-* our master with full MCAP logging and without observers, on the stepping kernel and on the
-  Python loop (``FRICTWIN_KERNEL=0``); timed as ``Result.wall_seconds`` (initialisation, loop,
+* our master with full MCAP logging and without observers, on the stepping kernel (with the
+  recorder taking a batch while the kernel steps the next on its thread, and batch after
+  batch) and on the Python loop (``FRICTWIN_KERNEL=0``); timed as ``Result.wall_seconds`` (initialisation, loop,
   observers; loading the FMUs is not in it, as it is not in the C loop's), and the whole
   ``run()`` call beside it;
 * the whole ``frictwin run`` command (process start, imports, FMU loading, the full log);
@@ -37,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.cosim import kernel
+from orchestrator.cosim import execution, kernel
 from orchestrator.cosim import scenario as sc
 from orchestrator.cosim.master import run
 from orchestrator.cosim.system import FLOAT64, System
@@ -110,10 +111,11 @@ class Bits:
         pass
 
 
-def master(tmp: Path, record: bool, on_kernel: bool, path: Path = SCENARIO, coupling: str | None = None
-           ) -> tuple[float, float]:
-    """One run: (Result.wall_seconds, the whole run() call)."""
-    kernel.ENABLED[0] = on_kernel
+def master(tmp: Path, record: bool, on_kernel: bool, path: Path = SCENARIO, coupling: str | None = None,
+           overlap: bool = True) -> tuple[float, float]:
+    """One run: (Result.wall_seconds, the whole run() call); ``overlap``: the kernel steps on its
+    thread while the recorder takes the last batch (else batch after batch)."""
+    kernel.ENABLED[0], execution.OVERLAP[0] = on_kernel, overlap
     try:
         s = sc.load(path)
         s.coupling = coupling or s.coupling
@@ -121,7 +123,7 @@ def master(tmp: Path, record: bool, on_kernel: bool, path: Path = SCENARIO, coup
         result = run(s, [McapRecorder(tmp / "ours.mcap")] if record else [])
         whole = time.perf_counter() - start
     finally:
-        kernel.ENABLED[0] = True
+        kernel.ENABLED[0] = execution.OVERLAP[0] = True
     assert result.completed, result.message
     return result.wall_seconds, whole
 
@@ -177,6 +179,7 @@ def measure(tmp: Path, n: int) -> dict[str, list]:
     runs = {
         "c": lambda: c_run(exe, text),
         "full logging, kernel": lambda: master(tmp, True, True),
+        "full logging, kernel, batch after batch": lambda: master(tmp, True, True, overlap=False),
         "no logging, kernel": lambda: master(tmp, False, True),
         "full logging, Python loop": lambda: master(tmp, True, False),
         "no logging, Python loop": lambda: master(tmp, False, False),
@@ -211,16 +214,16 @@ def main() -> None:
 
     print(f"t2-tracking-ii, 60 s at 1 ms = {steps} steps, 5 FMI 2.0 FMUs; fastest (median) of {n} runs, "
           f"{os.cpu_count()} CPUs; kernel {'built' if kernel.library() else 'NOT BUILT'}")
-    print(f"  {'':44s} {'wall s':>15s} {'us/step':>8s} {'x C loop':>9s}")
+    print(f"  {'':48s} {'wall s':>15s} {'us/step':>8s} {'x C loop':>9s}")
 
     def line(label: str, t: tuple[float, float], extra: str = "", base: float = c[0], count: int = steps) -> None:
-        print(f"  {label:44s} {t[0]:6.3f} ({t[1]:6.3f}) {t[0] / count * 1e6:8.2f} {t[0] / base:9.2f}  {extra}")
+        print(f"  {label:48s} {t[0]:6.3f} ({t[1]:6.3f}) {t[0] / count * 1e6:8.2f} {t[0] / base:9.2f}  {extra}")
 
     line("plain C loop (c_loop.c)", c, "the kernel's rows: " + ("the same bits" if same else "DIFFERENT BITS"))
-    for label in ("full logging, kernel", "no logging, kernel", "full logging, Python loop",
-                  "no logging, Python loop"):
+    for label in ("full logging, kernel", "full logging, kernel, batch after batch", "no logging, kernel",
+                  "full logging, Python loop", "no logging, Python loop"):
         wall, whole = best([r[0] for r in got[label]]), best([r[1] for r in got[label]])
-        target = TARGETS["full" if label.startswith("full") else "bare"] if "kernel" in label else None
+        target = TARGETS["full" if label.startswith("full") else "bare"] if label.endswith("kernel") else None
         line(f"master, {label}", wall, f"whole run() {whole[0]:.3f} s" + (f"; target <= {target}x" if target else ""))
     line("frictwin run, whole command (full log)", best(got["command"]), f"target <= {TARGETS['command']} s")
     jacobi = best([r[0] for r in got["jacobi"]])
@@ -229,7 +232,7 @@ def main() -> None:
     line("master, kernel, Jacobi", jacobi, base=jacobi[0], count=40_000)
     for name, seconds in engines.items():
         if seconds is None:
-            print(f"  {name + ', no observer':44s} not installed (or failed)")
+            print(f"  {name + ', no observer':48s} not installed (or failed)")
         else:
             line(f"{name}, no observer", seconds, base=jacobi[0], count=40_000)
 
