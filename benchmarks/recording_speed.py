@@ -11,7 +11,7 @@ The batches are those of 60 s of t2-tracking-ii at 1 ms (run once, unrecorded, i
 * ``json.dumps``: one call per message of the dict it holds (dicts built beforehand, untimed),
   nothing written; ``orjson.dumps``: one call per batch of its messages' dicts, as one JSON list
   (orjson's fastest form: one call per message costs about 2 us each once the results are kept);
-* ``compress``: zstd (our level) and the CRC of the same chunks' bytes, nothing else: the floor
+* ``compress``: our zstd compressor and the CRC of the same chunks' bytes, nothing else: the floor
   of any writer of these chunks;
 * ``cdr (evaluated)``: the same messages as ROS 2 CDR records (a binary encoding Foxglove reads
   with a ``ros2msg`` schema), packed by numpy and compressed: what a binary ``--encoding`` would
@@ -36,9 +36,9 @@ import zstandard
 
 from orchestrator.cosim import scenario as sc
 from orchestrator.cosim.master import run
-from orchestrator.logs import layout
+from orchestrator.logs import layout, mcap_writer
 from orchestrator.logs.log_file import LogFile
-from orchestrator.logs.mcap_writer import _HEADER, LEVEL, BatchWriter
+from orchestrator.logs.mcap_writer import _HEADER, BatchWriter
 from orchestrator.paths import SCENARIO_DIR
 
 SCENARIO = SCENARIO_DIR / "t2-tracking-ii.toml"
@@ -90,7 +90,7 @@ def cdr(capture: Capture) -> list[tuple[bytes, int]]:
     """The evaluation of a binary encoding: the same messages as ROS 2 CDR (little-endian
     encapsulation, then t and every value as float64), every chunk's records packed by one
     numpy structured array per batch (fixed-size messages need no formatting), compressed."""
-    compressor = zstandard.ZstdCompressor(level=LEVEL)
+    compressor = mcap_writer.compressor()
     fields = []
     for c, (_, _, _, cols) in enumerate(capture.channels):
         fields += [(f"h{c}", "V31"), (f"e{c}", "<u4"), (f"t{c}", "<f8"), (f"v{c}", "<f8", (len(cols),))]
@@ -142,7 +142,7 @@ def main() -> None:
     messages = sum(len(t) for t, _ in capture.batches) * len(capture.channels)
     rows = dicts(capture)
     per_batch = len(capture.batches[0][0]) * len(capture.channels)
-    compressor = zstandard.ZstdCompressor(level=LEVEL)
+    compressor = mcap_writer.compressor()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         ours(out / "warm.mcap", capture)

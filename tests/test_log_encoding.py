@@ -119,3 +119,21 @@ def test_a_bulk_chunk_reads_back_with_mcap_crcs_checked(tmp_path, rows):
     assert stats.message_count == len(want) and stats.chunk_count == 2
     assert dict(stats.channel_message_counts) == {1: 2 * rows, 2: 2 * rows, 3: 2 * rows}
 
+
+
+def test_channel_ids_holding_a_percent_byte_keep_their_heads():
+    """Record heads are part of the batch's %-format: channel 37 is b'%\\x00', 0x2525 is b'%%'."""
+    import struct
+
+    ids = [37, 0x2525, 1]
+    channels = _channels()
+    times, values = _rows(20, 9)
+    raw, starts = ChunkEncoder([channel_format(s, c) for _, _, s, c in channels], ids).encode(times, values)
+    records, at = [], 0
+    while at < len(raw):
+        opcode, length, channel, sequence, log_time, publish_time = struct.unpack_from("<BQHIQQ", raw, at)
+        records.append((at, opcode, channel, sequence, log_time, publish_time, bytes(raw[at + 31:at + 9 + length])))
+        at += 9 + length
+    per = [_expected(sigs, first, times, values) for _, _, sigs, first in channels]
+    assert records == [(int(starts[r, c]), 5, ids[c], 0, t, t, per[c][r])
+                       for r, t in enumerate(times.tolist()) for c in range(3)]

@@ -44,7 +44,17 @@ HEADER_SIZE = _HEADER.itemsize
 _AT = np.arange(HEADER_SIZE, dtype=np.int64)
 LEVEL = 1  # zstd's level 1: on our chunks faster than 3 and smaller (60 s of T2: 8.1 against 8.7 MB)
 
-__all__ = ["HEADER_SIZE", "LEVEL", "MAGIC", "BatchWriter", "fill_headers"]
+__all__ = ["HEADER_SIZE", "LEVEL", "MAGIC", "BatchWriter", "compressor", "fill_headers", "fill_lengths",
+           "head_template"]
+
+
+def compressor(level: int = LEVEL) -> zstandard.ZstdCompressor:
+    """The chunks' zstd compressor. At level 1 with a 128 KiB window and a 4 Ki-entry hash table
+    (instead of 512 KiB and 16 Ki), which on our chunks is 12 % faster and as small."""
+    if level != LEVEL:
+        return zstandard.ZstdCompressor(level=level)
+    return zstandard.ZstdCompressor(compression_params=zstandard.ZstdCompressionParameters.from_level(
+        level, window_log=17, hash_log=12))
 
 
 def fill_headers(raw: bytearray, lengths: np.ndarray, channels: np.ndarray, stamps: np.ndarray) -> np.ndarray:
@@ -63,6 +73,28 @@ def fill_headers(raw: bytearray, lengths: np.ndarray, channels: np.ndarray, stam
     return starts
 
 
+_VARYING = np.r_[1:9, 15:31]  # the bytes of a head that differ between a channel's messages
+
+
+def head_template(channel: int) -> bytes:
+    """A message record's head for ``channel`` with zeros where ``fill_lengths`` writes: the
+    length, log time and publish time (sequence 0)."""
+    return struct.pack("<BQHIQQ", Opcode.MESSAGE, 0, channel, 0, 0, 0)
+
+
+def fill_lengths(raw: bytearray, lengths: np.ndarray, stamps: np.ndarray) -> np.ndarray:
+    """``fill_headers`` for records whose heads are ``head_template``s: only their lengths and
+    times are written. The records' offsets."""
+    n = len(lengths)
+    starts = np.zeros(n, dtype=np.int64)
+    np.cumsum(HEADER_SIZE + lengths[:-1], out=starts[1:])
+    varying = np.empty((n, 3), dtype="<u8")
+    varying[:, 0] = 22 + lengths
+    varying[:, 1] = varying[:, 2] = stamps
+    np.frombuffer(raw, dtype=np.uint8)[(starts[:, None] + _VARYING).ravel()] = varying.view(np.uint8).ravel()
+    return starts
+
+
 class BatchWriter:
     """Write an MCAP file: ``start``, registrations, ``add_batch`` per chunk, ``finish``."""
 
@@ -77,7 +109,7 @@ class BatchWriter:
         self.stats = Statistics(attachment_count=0, channel_count=0, channel_message_counts=defaultdict(int),
                                 chunk_count=0, message_count=0, message_end_time=0, message_start_time=0,
                                 metadata_count=0, schema_count=0)
-        self.compressor = zstandard.ZstdCompressor(level=level)
+        self.compressor = compressor(level)
 
     def _write(self, data: bytes) -> None:
         self.stream.write(data)
@@ -138,9 +170,10 @@ class BatchWriter:
         raw = bytearray(b"".join(parts))
         starts = fill_headers(raw, lengths, np.tile(np.asarray(channel_ids, dtype=np.uint16), rows),
                               np.repeat(np.asarray(stamps, dtype=np.uint64), n))
-        self.add_chunk(stamps, channel_ids, bytes(raw), starts.reshape(rows, n))
+        self.add_chunk(stamps, channel_ids, raw, starts.reshape(rows, n))
 
-    def add_chunk(self, stamps: np.ndarray, channel_ids: list[int], raw: bytes, starts: np.ndarray) -> None:
+    def add_chunk(self, stamps: np.ndarray, channel_ids: list[int], raw: bytes | bytearray,
+                  starts: np.ndarray) -> None:
         """One chunk of message records already laid out (``raw``: for every stamp one record per
         channel, ``starts[row, channel]`` their offsets, as ``fill_headers`` made them); then its
         message indexes."""

@@ -10,7 +10,7 @@ shortest round-trip digits are repr's; it writes exponents as ``1e-7`` and 1e-5 
 positionally, so the few values with 0 < |x| < 1e-4 are written with ``repr`` instead), and one
 %-format of a template for the whole row fills in the keys. ``ChunkEncoder`` goes one step
 further for a log: the same %-format lays out the MCAP message records of the chunk, headers
-included (``mcap_writer.fill_headers``), so a batch is written without a per-message Python step.
+included (``mcap_writer.head_template``, ``fill_lengths``), so a batch is written without a per-message Python step.
 Channels with integers, booleans, strings or binary values are formatted per value (``decode``).
 
 Non-finite floats (never recorded: the master stops a run at the first) would be written as JSON
@@ -29,7 +29,7 @@ import orjson
 from orchestrator.cosim.values import ObjectTable, decode
 from orchestrator.cosim.variables import TYPES
 from orchestrator.logs import layout
-from orchestrator.logs.mcap_writer import HEADER_SIZE, fill_headers
+from orchestrator.logs.mcap_writer import fill_lengths, head_template
 
 _TINY = 1e-4  # below this magnitude (and above 0) orjson's text differs from repr's, never its value
 
@@ -143,9 +143,10 @@ class ChunkEncoder:
         self.per_message = np.zeros((len(gather), len(formats)), dtype=np.int64)
         self.per_message[np.arange(len(gather)), np.repeat(np.arange(len(formats)), [len(s) for s in slots])] = 1
         self.literal = np.array([len(f.template % ((b"",) * len(s))) for f, s in zip(formats, slots, strict=True)])
-        self.row_template = b"".join(b"\0" * HEADER_SIZE + f.template for f in formats)
+        self.row_template = b"".join(head_template(int(cid)).replace(b"%", b"%%") + f.template
+                                     for cid, f in zip(channel_ids, formats, strict=True))
 
-    def encode(self, times_ns: np.ndarray, values: np.ndarray) -> tuple[bytes, np.ndarray]:
+    def encode(self, times_ns: np.ndarray, values: np.ndarray) -> tuple[bytearray, np.ndarray]:
         """The chunk's records (headers filled: log time = publish time = the row's time) and each
         message's offset in it, per row and channel (rows x channels, int64)."""
         rows, n = len(times_ns), len(self.ids)
@@ -155,6 +156,5 @@ class ChunkEncoder:
         tokens, lengths = float_tokens(table)
         payload = (lengths @ self.per_message + self.literal).ravel()  # per row, each channel
         raw = bytearray(self.row_template * rows % tuple(tokens))
-        stamps = np.repeat(np.asarray(times_ns, dtype=np.uint64), n)
-        starts = fill_headers(raw, payload, np.tile(self.ids, rows), stamps)
-        return bytes(raw), starts.reshape(rows, n)
+        starts = fill_lengths(raw, payload, np.repeat(np.asarray(times_ns, dtype=np.uint64), n))
+        return raw, starts.reshape(rows, n)
