@@ -9,8 +9,9 @@ fast path: the batch's floats are gathered into one table, formatted by orjson i
 shortest round-trip digits are repr's; it writes exponents as ``1e-7`` and 1e-5 ≤ |x| < 1e-4
 positionally, so the few values with 0 < |x| < 1e-4 are written with ``repr`` instead), and one
 %-format of a template for the whole row fills in the keys. ``ChunkEncoder`` goes one step
-further for a log: the same %-format lays out the MCAP message records of the chunk, headers
-included (``mcap_writer.head_template``, ``fill_lengths``), so a batch is written without a per-message Python step.
+further for a log: the same %-format lays out the MCAP message records of the chunk, heads
+included (``mcap_writer.head_template``; numpy writes their lengths and times,
+``fill_lengths``), so a batch is written without a Python step per message or value.
 Channels with integers, booleans, strings or binary values are formatted per value (``decode``).
 
 Non-finite floats (never recorded: the master stops a run at the first) would be written as JSON
