@@ -137,3 +137,19 @@ def test_channel_ids_holding_a_percent_byte_keep_their_heads():
     per = [_expected(sigs, first, times, values) for _, _, sigs, first in channels]
     assert records == [(int(starts[r, c]), 5, ids[c], 0, t, t, per[c][r])
                        for r, t in enumerate(times.tolist()) for c in range(3)]
+
+
+def test_a_batch_is_any_float64_array_of_rows(tmp_path):
+    """A batch buffer's rows as a C kernel or the Python loop hands them: contiguous, a slice of
+    a larger buffer, column-major: the same log."""
+    times, values = _rows(300, 9)
+    bigger = np.zeros((400, 12))
+    bigger[:300, 2:11] = values
+    data = {}
+    for name, block in (("c", values), ("view", bigger[:300, 2:11]), ("fortran", np.asfortranarray(values))):
+        log = LogFile(tmp_path / f"{name}.mcap", _channels(), {layout.RUN_METADATA: {"scenario": "x"}})
+        log.write(times, block)
+        log.close(layout.result_metadata("completed", "", 300, "0"))
+        with open(tmp_path / f"{name}.mcap", "rb") as f:
+            data[name] = [(m.log_time, m.data) for _, _, m in make_reader(f).iter_messages()]
+    assert len(data["c"]) == 900 and data["view"] == data["c"] and data["fortran"] == data["c"]
