@@ -140,14 +140,31 @@ def rms(x: np.ndarray) -> float:
 
 def high_frequency_fraction(x: np.ndarray, dt: float, cutoff_hz: float = CHATTER_HZ) -> float:
     """Fraction of the power of x (mean removed, Hann window) above cutoff_hz."""
-    if len(x) < 4:
-        return math.nan
-    y = (x - np.mean(x)) * np.hanning(len(x))
-    power = np.abs(np.fft.rfft(y)) ** 2
-    power[1:len(x) - len(power) + 1] *= 2  # one-sided: every bin but DC (and Nyquist, for even length)
-    freq = np.fft.rfftfreq(len(x), dt)
-    total = float(power.sum())
-    return float(power[freq > cutoff_hz].sum() / total) if total > 0 else 0.0
+    return high_frequency_fractions([x], dt, cutoff_hz)[0]
+
+
+@cache
+def _hann(n: int) -> np.ndarray:
+    window = np.hanning(n)
+    window.flags.writeable = False
+    return window
+
+
+def high_frequency_fractions(xs: list[np.ndarray], dt: float, cutoff_hz: float = CHATTER_HZ) -> list[float]:
+    """``high_frequency_fraction`` of signals of one length, their FFTs in one call (the same bits
+    as one call each: numpy transforms every row with the same plan)."""
+    n = len(xs[0]) if xs else 0
+    if n < 4:
+        return [math.nan] * len(xs)
+    window = _hann(n)
+    power = np.abs(np.fft.rfft(np.stack([(x - np.mean(x)) * window for x in xs]), axis=-1)) ** 2
+    power[:, 1:n - power.shape[1] + 1] *= 2  # one-sided: every bin but DC (and Nyquist, for even length)
+    high = np.fft.rfftfreq(n, dt) > cutoff_hz
+    out = []
+    for p in power:
+        total = float(p.sum())
+        out.append(float(p[high].sum() / total) if total > 0 else 0.0)
+    return out
 
 
 def total_variation_rate(x: np.ndarray, duration: float) -> float:
@@ -155,11 +172,15 @@ def total_variation_rate(x: np.ndarray, duration: float) -> float:
     return float(np.abs(np.diff(x)).sum() / duration) if len(x) > 1 and duration > 0 else math.nan
 
 
-def _sliding_integral(t: np.ndarray, f: np.ndarray, span: float) -> tuple[np.ndarray, np.ndarray]:
-    """(∫_{t−span}^{t} f ds by the trapezoidal rule, mask of the samples with a full window)."""
-    cum = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(t))])
+def _sliding_integrals(t: np.ndarray, fs: tuple[np.ndarray, ...], span: float) -> tuple[list[np.ndarray], np.ndarray]:
+    """([∫_{t−span}^{t} f ds by the trapezoidal rule for each f], mask of the samples with a full window)."""
+    dt = np.diff(t)
     start = np.searchsorted(t, t - span - 1e-9)  # first sample at or after t − span
-    return cum - cum[start], t - t[0] >= span - 1e-9
+    out = []
+    for f in fs:
+        cum = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * dt)])
+        out.append(cum - cum[start])
+    return out, t - t[0] >= span - 1e-9
 
 
 def excitation(t: np.ndarray, x2_hat: np.ndarray, vartheta: float, span: float) -> tuple[np.ndarray, np.ndarray]:
@@ -169,9 +190,7 @@ def excitation(t: np.ndarray, x2_hat: np.ndarray, vartheta: float, span: float) 
     if len(t) < 2:
         return lam_min, lam_max
     phi1, phi2 = x2_hat, np.tanh(vartheta * x2_hat)
-    a, ok = _sliding_integral(t, phi1 * phi1, span)
-    b, _ = _sliding_integral(t, phi1 * phi2, span)
-    c, _ = _sliding_integral(t, phi2 * phi2, span)
+    (a, b, c), ok = _sliding_integrals(t, (phi1 * phi1, phi1 * phi2, phi2 * phi2), span)
     a, b, c = a[ok] / span, b[ok] / span, c[ok] / span
     top = (a + c) / 2 + np.hypot((a - c) / 2, b)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -210,10 +229,10 @@ def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float
     out["max_abs_u"] = float(np.max(np.abs(u))) if len(u) else math.nan
     out["peak_abs_u"] = float(np.max(np.abs(s["u"]))) if len(s["u"]) else math.nan
     out["u_total_variation"] = total_variation_rate(u, duration)
-    out["speed_chattering_index"] = high_frequency_fraction(s["x2_hat"][m], dt)
-    out["speed_error_chattering_index"] = high_frequency_fraction(s["x2_error"][m], dt)
+    chatter = [s["x2_hat"][m], s["x2_error"][m]] + ([u] if sig.closed_loop else [])
+    out["speed_chattering_index"], out["speed_error_chattering_index"], *control = high_frequency_fractions(chatter, dt)
     if sig.closed_loop:
-        out["control_chattering_index"] = high_frequency_fraction(u, dt)
+        out["control_chattering_index"] = control[0]
     out["chattering_index"] = out["control_chattering_index" if sig.closed_loop else "speed_chattering_index"]
     lam_min, lam_max = excitation(sig.t, s["x2_hat"], sig.truth["vartheta"], excitation_span)
     s["excitation"] = lam_min  # kept for the excitation figure
