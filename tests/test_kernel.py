@@ -112,6 +112,7 @@ def assert_same(out: dict[str, tuple]) -> None:
     assert ran == "python"
     assert (a.status, a.message, a.samples, a.end_ns) == (b.status, b.message, b.samples, b.end_ns)
     assert ra.t_ns.tobytes() == rb.t_ns.tobytes()
+    assert [len(t) for t in ra.times] == [len(t) for t in rb.times]  # the same batches
     assert ra.all.shape == rb.all.shape and ra.all.tobytes() == rb.all.tobytes()  # NaN-safe, bit for bit
 
 
@@ -242,3 +243,10 @@ def test_input_tables_stay_in_step_when_an_fmu_asks_to_stop(fmi, first, failing,
     assert_same(out)
     result, rows, ran = out["kernel"]
     assert ran == "kernel" and result.status == "terminated" and rows.t_ns[-1] == result.end_ns
+
+
+def test_calls_that_end_mid_batch_give_the_same_bits(caplog, overlap, monkeypatch):
+    """With no wall-time budget every kernel call returns after 8 points, mid-batch: the rows and
+    the batches are those of the Python loop all the same."""
+    monkeypatch.setattr(kernel, "BUDGET_NS", 0)
+    assert_same(both(shortened(SCENARIO_DIR / "t2-tracking-ii-encoder.toml", 2.2), caplog))
