@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import ctypes
 import os
-from dataclasses import dataclass
 from functools import cache
 
 from orchestrator.cosim.fmi2_slave import Fmi2Slave
@@ -88,16 +87,15 @@ def library() -> ctypes.CDLL | None:
     return lib
 
 
-@dataclass
 class Plan:
     """A run bound for the kernel; ``call(from_step)`` runs it on from ``run.k``. With a worker
     (``thread()``), ``start(from_step)`` runs it on the worker's thread and ``wait()`` returns
-    what ``call`` would have; ``close()`` ends the thread."""
+    what ``call`` would have; ``close()`` ends the thread. ``keep``: the arrays the run points
+    into; ``tables``: (slave, its index among the steps) of the input tables."""
 
-    run: Run
-    keep: tuple  # the arrays the run points into
-    worker: int | None = None
-    tables: tuple = ()  # (slave, its index among the steps) of the input tables
+    def __init__(self, run: Run, keep: tuple, tables: tuple = ()) -> None:
+        self.run, self.keep, self.tables = run, keep, tables
+        self.worker: int | None = None
 
     def sync(self, code: int) -> None:
         """Set each table's step count where the kernel returned (``code``): k after point k's
