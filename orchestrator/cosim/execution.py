@@ -5,9 +5,11 @@ The loop does no lookups by name: per step it runs the exchange, one copy of the
 slaves' steps; non-finite values are found per batch, when it is flushed. While the observers
 take a batch the call marker says so (``recording``), so no FMU call is blamed for their time.
 
-A run the stepping kernel covers (``cosim.kernel``: FMI co-simulation FMUs exchanging Float64
-values, no pacing or run controls) has the same loop run in C, one call per batch (or per
-20 ms of wall time), with the same rows, failures and marker; ``path`` says which ran.
+A run the stepping kernel covers (``cosim.kernel``: FMI co-simulation FMUs and input tables
+exchanging Float64 values, no pacing or run controls) has the same loop run in C, one call
+per batch (or per 20 ms of wall time), with the same rows, failures and marker; in the main
+thread, with observers, on the kernel's thread while they take the previous batch. ``path``
+says which loop ran.
 """
 
 from __future__ import annotations

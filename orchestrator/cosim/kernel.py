@@ -1,8 +1,9 @@
 """The stepping kernel (``native/kernel.c``): the execution loop's per-step work in C.
 
 ``prepare(execution)`` hands the kernel an algorithm's plan when it can run it: every instance
-an FMI 2.0 or 3.0 co-simulation FMU, every exchanged value Float64, no realtime pacing or run
-controls hooked into the exchange. It takes the very C functions and arguments the Python loop
+an FMI 2.0 or 3.0 co-simulation FMU or an input table (``cosim.table_slave``: its rows are
+copied, its step count set where the kernel returns), every exchanged value Float64, no
+realtime pacing or run controls hooked into the exchange. It takes the very C functions and arguments the Python loop
 calls (the functions cast to pointers, the instances, value-reference arrays and bus views the
 slaves bound; nothing is loaded again), the transfers with their noise draws (drawn by the
 System from the run's seeded Generators, indexed by the point as the Python path does), the
