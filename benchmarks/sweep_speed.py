@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import sys
 import tempfile
@@ -30,7 +31,7 @@ from orchestrator.sweeps import execution
 from orchestrator.sweeps.command import load
 from orchestrator.sweeps.memory_log import MemoryLog
 from orchestrator.sweeps.points import expand, scenario_for
-from orchestrator.sweeps.worker import Scoring
+from orchestrator.sweeps.worker import Outcome, Scoring
 
 SCENARIO = SCENARIO_DIR / "t1-sine-ii.toml"
 SWEEP = """name = "bench"
@@ -68,13 +69,14 @@ def serial(n: int) -> dict[str, float]:
             "reset": statistics.median(reset), "score": statistics.median(score)}
 
 
-def on_cluster(sweep, workers: int) -> tuple[float, list[float]]:
-    """(seconds from the first submission to the last result, each run's time on its worker)."""
+def on_cluster(sweep, workers: int) -> tuple[float, list[Outcome]]:
+    """(seconds from the first submission to the last result, each run's outcome: its time on its
+    worker, the master's own time there, the worker thread's CPU time)."""
     points = expand(sweep)
     model = sweep.probes["t1"]
     scoring = Scoring(sweep.arms["t1"].window, sweep.arms["t1"].excitation_window, tuple(sweep.metrics))
     shipment = execution.Shipment([model.scenario])
-    walls: list[float] = []
+    outcomes: list[Outcome] = []
     with execution.client(workers, None) as c:
         c.wait_for_workers(workers)
         warm = [(scenario_for(p, model, sweep.scales), p, scoring) for p in points[:2 * workers]]
@@ -82,10 +84,10 @@ def on_cluster(sweep, workers: int) -> tuple[float, list[float]]:
         execution.execute(c, iter(warm), len(warm), shipment, lambda p, o, e: None)
         tasks = ((scenario_for(p, model, sweep.scales), p, scoring) for p in points)
         start = time.perf_counter()
-        execution.execute(c, tasks, len(points), shipment, lambda p, o, e: walls.append(o.row["wall_s"]))
+        execution.execute(c, tasks, len(points), shipment, lambda p, o, e: outcomes.append(o))
         elapsed = time.perf_counter() - start
-    assert len(walls) == len(points), "runs lost"
-    return elapsed, walls
+    assert len(outcomes) == len(points) and all(o is not None for o in outcomes), "runs lost"
+    return elapsed, outcomes
 
 
 def main() -> None:
@@ -104,12 +106,18 @@ def main() -> None:
           f"{ref['reset'] * 1e3:5.1f} ms), scoring {ref['score'] * 1e3:5.1f} ms")
     rates = {}
     for workers in args.workers:
-        elapsed, walls = on_cluster(sweep, workers)
+        before = os.getloadavg()[0]
+        elapsed, outcomes = on_cluster(sweep, workers)
         rates[workers] = args.runs / elapsed
         slot = elapsed * workers / args.runs  # worker time per run
+        med = {k: statistics.median(getattr(o, k) if k != "wall_s" else o.row[k] for o in outcomes)
+               for k in ("wall_s", "master_s", "cpu_s")}
         print(f"{workers} worker(s): {rates[workers]:6.2f} runs/s ({elapsed:6.1f} s); per run {slot * 1e3:6.1f} ms of "
-              f"a worker ({statistics.median(walls) * 1e3:6.1f} ms in run_point), overhead beyond the master "
-              f"{(slot - ref['master']) / ref['master'] * 100:5.0f} % (target <= 10 %)")
+              f"a worker ({med['wall_s'] * 1e3:6.1f} ms in run_point, of which the master "
+              f"{med['master_s'] * 1e3:5.1f} ms; "
+              f"CPU {med['cpu_s'] * 1e3:5.1f} ms), overhead beyond the master "
+              f"{(slot - ref['master']) / ref['master'] * 100:5.0f} % (target <= 10 %); load average before "
+              f"{before:.2f}, after {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     if 1 in rates and 2 in rates:
         print(f"scaling 1 -> 2 workers: {rates[2] / rates[1]:.2f}x (target >= 1.8x)")
 

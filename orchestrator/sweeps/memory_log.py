@@ -51,13 +51,17 @@ class MemoryLog(Observer):
         info, result = self.info, self.result
         if info is None or result is None:
             raise RuntimeError("MemoryLog.log() before the run ended")
-        times, values = self.arrays()
+        if self.batches:  # the bus's columns, each contiguous, in one pass (not a strided copy per field)
+            times = np.concatenate([t for t, _ in self.batches])
+            columns = np.concatenate([v.T for _, v in self.batches], axis=1, dtype=float)
+        else:
+            times, columns = np.empty(0, dtype=np.int64), np.empty((len(info.system.slot), 0))
         signals = info.system.signals()
         topics = {}
         for inst, cols in info.columns.items():
             model = info.system.slaves[inst].model
             name = layout.topic(inst)
-            fields = {var: values[:, slot].astype(float) for var, slot in cols}
+            fields = {var: columns[slot] for var, slot in cols}
             topics[name] = Topic(name, times.astype(np.int64), fields,
                                  json.loads(layout.schema(inst, model, signals[inst])))
         s = info.scenario

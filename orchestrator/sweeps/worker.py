@@ -49,6 +49,8 @@ class Scoring:
 class Outcome:
     row: dict[str, object]
     log: bytes | None = None  # the run's MCAP file, when asked for
+    master_s: float = math.nan  # the master's own time (``Result.wall_seconds``), for the benchmarks
+    cpu_s: float = math.nan  # the thread's CPU time in ``run_point``
 
 
 _LOCAL = threading.local()  # .sessions: scenario -> Session, one set per worker thread
@@ -69,12 +71,13 @@ def run_point(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = 
     """Co-simulate one point and score it: its row (run, arm, seed, swept values, status, message,
     metrics, wall_s) and, if asked, its log. The instances are this thread's for the scenario,
     reset (``fresh``: new ones, freed after the run)."""
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.thread_time()
     memory = MemoryLog(f"<{point.run}>")
+    master_s = math.nan
     values: dict[str, object] = {}
     try:
         result = run_master(scenario, [memory], session=None if fresh else session_for(scenario))
-        status, message = str(result.status), result.message
+        status, message, master_s = str(result.status), result.message, result.wall_seconds
     except Exception as exc:  # a mistake the probe could not see: this run's failure, not the sweep's
         status, message = str(RunStatus.ERROR), f"{type(exc).__name__}: {exc}"
     if memory.result is not None:
@@ -95,7 +98,7 @@ def run_point(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = 
                                                                   and status != RunStatus.COMPLETED)):
         log = _mcap(memory)
     row["wall_s"] = time.perf_counter() - start
-    return Outcome(row, log)
+    return Outcome(row, log, master_s, time.thread_time() - cpu)
 
 
 def _mcap(memory: MemoryLog) -> bytes:
