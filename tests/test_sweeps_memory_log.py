@@ -76,3 +76,20 @@ def test_run_point_gives_the_row_of_the_studies_metrics(tmp_path):
         assert row[key] == expected[key]
     quiet = run_point(s, point, Scoring((0.5, math.inf), 0.25, keys, "failed"))
     assert quiet.log is None and quiet.row["rms_speed_error"] == row["rms_speed_error"]
+
+
+@pytest.mark.parametrize("name, stop, sets, window, span", RUNS[:3])
+def test_a_sweep_computes_only_its_metrics_with_the_same_values(name, stop, sets, window, span):
+    s = sc.load(SCENARIO_DIR / f"{name}.toml")
+    sc.apply_overrides(s, stop_time=stop, sets=sets)
+    memory = MemoryLog()
+    run(s, [memory])
+    full = metrics.compute(metrics.signals(memory.log(), "r"), window, span)
+    for only in (("rms_speed_error",), ("chattering_index", "max_abs_u"), ("excitation_ratio",)):
+        got = metrics.compute(metrics.signals(memory.log(), "r"), window, span, only=only)
+        assert set(only) <= set(got) and all(same(got[k], full[k]) for k in got), only
+        assert ("speed_chattering_index" in got) == ("chattering_index" in only)
+        assert ("excitation_lambda_min" in got) == ("excitation_ratio" in only)
+    point = Point("only", "a", 0, {}, 0)
+    row = run_point(s, point, Scoring(window, span, ("rms_speed_error", "excitation_ratio"))).row
+    assert row["rms_speed_error"] == full["rms_speed_error"] and row["excitation_ratio"] == full["excitation_ratio"]

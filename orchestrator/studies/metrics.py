@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from functools import cache
 
@@ -208,13 +209,20 @@ def effective_window(window: tuple[float, float], stop_time: float) -> tuple[flo
     return start, end
 
 
-def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float) -> dict[str, float | str]:
+CHATTERING_METRICS = ("chattering_index", "speed_chattering_index", "speed_error_chattering_index",
+                      "control_chattering_index")
+EXCITATION_METRICS = ("excitation_lambda_min", "excitation_ratio")
+
+
+def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float,
+            only: Collection[str] | None = None) -> dict[str, float | str]:
     """The metrics of one run over its evaluation window (module docstring); also stores λmin(t)
-    and λmin/λmax as the series ``excitation`` and ``excitation_ratio``."""
+    and λmin/λmax as the series ``excitation`` and ``excitation_ratio``. ``only``: the metrics
+    wanted; the chattering indices and the excitation (the costly ones: FFTs, sliding integrals)
+    are computed only if one of theirs is among them (the others always, with the same values)."""
     w = effective_window(window, sig.stop_time)
     m = window_mask(sig.t, w)
     t = sig.t[m]
-    dt = float(np.median(np.diff(sig.t))) if len(sig.t) > 1 else math.nan
     duration = float(t[-1] - t[0]) if len(t) > 1 else 0.0
     s = sig.series
     out: dict[str, float | str] = {"status": sig.status, "window_start": w[0], "window_end": w[1],
@@ -229,19 +237,10 @@ def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float
     out["max_abs_u"] = float(np.max(np.abs(u))) if len(u) else math.nan
     out["peak_abs_u"] = float(np.max(np.abs(s["u"]))) if len(s["u"]) else math.nan
     out["u_total_variation"] = total_variation_rate(u, duration)
-    chatter = [s["x2_hat"][m], s["x2_error"][m]] + ([u] if sig.closed_loop else [])
-    out["speed_chattering_index"], out["speed_error_chattering_index"], *control = high_frequency_fractions(chatter, dt)
-    if sig.closed_loop:
-        out["control_chattering_index"] = control[0]
-    out["chattering_index"] = out["control_chattering_index" if sig.closed_loop else "speed_chattering_index"]
-    lam_min, lam_max = excitation(sig.t, s["x2_hat"], sig.truth["vartheta"], excitation_span)
-    s["excitation"] = lam_min  # kept for the excitation figure
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s["excitation_ratio"] = np.where(lam_max > 0, lam_min / lam_max, np.nan)
-    sel = m & np.isfinite(lam_min)
-    out["excitation_lambda_min"] = float(np.median(lam_min[sel])) if sel.any() else math.nan
-    ratio = s["excitation_ratio"][sel]
-    out["excitation_ratio"] = float(np.median(ratio[np.isfinite(ratio)])) if np.isfinite(ratio).any() else math.nan
+    if only is None or not set(only).isdisjoint(CHATTERING_METRICS):
+        _chattering(out, sig, m, u)
+    if only is None or not set(only).isdisjoint(EXCITATION_METRICS):
+        _excitation_metrics(out, sig, m, excitation_span)
     if sig.has("x3_error"):
         out["rms_x3_error"] = rms(s["x3_error"][m])
     if sig.has("accel_error"):
@@ -249,6 +248,28 @@ def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float
     if sig.system == HYDRO:
         out["max_abs_estimate"] = sig.extra["max_abs_estimate"]
     return out
+
+
+def _chattering(out: dict, sig: RunSignals, m: np.ndarray, u: np.ndarray) -> None:
+    s = sig.series
+    dt = float(np.median(np.diff(sig.t))) if len(sig.t) > 1 else math.nan
+    chatter = [s["x2_hat"][m], s["x2_error"][m]] + ([u] if sig.closed_loop else [])
+    out["speed_chattering_index"], out["speed_error_chattering_index"], *control = high_frequency_fractions(chatter, dt)
+    if sig.closed_loop:
+        out["control_chattering_index"] = control[0]
+    out["chattering_index"] = out["control_chattering_index" if sig.closed_loop else "speed_chattering_index"]
+
+
+def _excitation_metrics(out: dict, sig: RunSignals, m: np.ndarray, span: float) -> None:
+    s = sig.series
+    lam_min, lam_max = excitation(sig.t, s["x2_hat"], sig.truth["vartheta"], span)
+    s["excitation"] = lam_min  # kept for the excitation figure
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s["excitation_ratio"] = np.where(lam_max > 0, lam_min / lam_max, np.nan)
+    sel = m & np.isfinite(lam_min)
+    out["excitation_lambda_min"] = float(np.median(lam_min[sel])) if sel.any() else math.nan
+    ratio = s["excitation_ratio"][sel]
+    out["excitation_ratio"] = float(np.median(ratio[np.isfinite(ratio)])) if np.isfinite(ratio).any() else math.nan
 
 
 RATIO_METRICS = ("rms_speed_error", "rms_x3_error", "rms_accel_error")

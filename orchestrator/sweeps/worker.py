@@ -85,7 +85,7 @@ def run_point(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = 
             with np.errstate(all="ignore"), warnings.catch_warnings():  # huge values of a run near divergence
                 warnings.simplefilter("ignore", RuntimeWarning)
                 values = metrics.compute(metrics.signals(memory.log(), point.run), scoring.window,
-                                         scoring.excitation_window)
+                                         scoring.excitation_window, only=scoring.metrics)
         except Exception as exc:  # e.g. no sample recorded before a divergence
             message = f"{message}; metrics: {type(exc).__name__}: {exc}".lstrip("; ")
     row: dict[str, object] = {"run": point.run, "arm": point.arm, "seed": point.seed, **point.values,
