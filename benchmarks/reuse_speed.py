@@ -2,7 +2,9 @@
 its own noise seed), metrics only, as a sweep worker does them (``sweeps.worker.run_point``:
 co-simulate into memory, score), with the FMUs of a reuse session reset between runs and with
 new instances for every run, against RUNS × one run's master time (``Result.wall_seconds``, the
-co-simulation loop, median of the same runs). Target of issue 11: with reuse <= 1.2x.
+co-simulation loop, median of the same runs). Target of issue 11: with reuse <= 1.2x. The runs
+are scored on three metrics (the cheap ones; since the worker computes only the metrics asked
+for, the chattering FFTs and the excitation are skipped), and once more on every metric.
 
     .venv/bin/python -m benchmarks.reuse_speed [--runs 200]
 """
@@ -11,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import sys
 import threading
@@ -27,6 +30,12 @@ from orchestrator.sweeps.points import Point
 SCENARIO = SCENARIO_DIR / "t1-sine-ii.toml"
 SCORING = worker.Scoring((5.0, math.inf), 1.2566370614359172,
                          ("rms_speed_error", "final_theta1_error", "final_theta2_error"))
+#: every metric of an open-loop pendulum run, as a sweep without a ``metrics`` list scores it (the
+#: chattering FFTs and the excitation's sliding integrals too)
+EVERY = worker.Scoring(SCORING.window, SCORING.excitation_window, (
+    "rms_speed_error", "final_theta1_error", "final_theta2_error", "max_abs_u", "peak_abs_u", "u_total_variation",
+    "chattering_index", "speed_chattering_index", "speed_error_chattering_index", "excitation_lambda_min",
+    "excitation_ratio"))
 
 
 def scenario(seed: int) -> sc.Scenario:
@@ -35,7 +44,7 @@ def scenario(seed: int) -> sc.Scenario:
     return s
 
 
-def runs(n: int, fresh: bool) -> tuple[float, list[float], list[dict]]:
+def runs(n: int, fresh: bool, scoring: worker.Scoring = SCORING) -> tuple[float, list[float], list[dict]]:
     """(seconds for n runs, each run's master time, the rows)."""
     masters: list[float] = []
     run = master.run
@@ -51,7 +60,7 @@ def runs(n: int, fresh: bool) -> tuple[float, list[float], list[dict]]:
     try:
         start = time.perf_counter()
         for seed, s in enumerate(scenarios, start=1):
-            rows.append(worker.run_point(s, Point(f"run{seed}", "t1", seed, {}, seed), SCORING, fresh=fresh).row)
+            rows.append(worker.run_point(s, Point(f"run{seed}", "t1", seed, {}, seed), scoring, fresh=fresh).row)
         elapsed = time.perf_counter() - start
     finally:
         worker.run_master = run
@@ -73,8 +82,8 @@ def unscored(n: int) -> tuple[float, list[float]]:
 
 
 def in_thread(fn, *args):
-    """fn(*args) in another thread, as a Dask worker runs its tasks (the master then starts no
-    watchdog thread: it watches Ctrl-C of the main thread only)."""
+    """fn(*args) in another thread, as a Dask worker runs its tasks (the master then has no
+    watchdog: it watches Ctrl-C of the main thread only)."""
     out = []
     t = threading.Thread(target=lambda: out.append(fn(*args)))
     t.start()
@@ -100,12 +109,16 @@ def main() -> None:
         rows, one = got, statistics.median(masters)
         print(f"{label:40s}: {elapsed:6.2f} s = {elapsed / n * 1e3:5.1f} ms/run; one run's master time "
               f"(median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that (target with reuse <= 1.2x)")
+    elapsed, masters, _ = in_thread(runs, n, False, EVERY)
+    one = statistics.median(masters)
+    print(f"{'reuse session, worker thread, every metric':40s}: {elapsed:6.2f} s = {elapsed / n * 1e3:5.1f} ms/run; "
+          f"one run's master time (median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that")
     elapsed, masters = in_thread(unscored, n)
     one = statistics.median(masters)
     print(f"{'reuse session, worker thread, not scored':40s}: {elapsed:6.2f} s = {elapsed / n * 1e3:5.1f} ms/run; "
           f"one run's master time (median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that")
-    print("rows equal with and without reuse; the main thread adds the master's watchdog thread, "
-          "started and joined once per run")
+    print(f"rows equal with and without reuse; scored: {', '.join(SCORING.metrics)} (every metric: "
+          f"{len(EVERY.metrics)}); load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@ that run, and never after its ``stop`` (the signal side: tests/test_run_signals.
 
 from __future__ import annotations
 
+import signal
 import threading
 import time
 
@@ -73,3 +74,25 @@ def test_runs_in_two_threads_at_once_are_watched_each():
     for d in dogs:
         d.stop()
     assert calls[0] and calls[1]
+
+
+def test_a_signal_counts_for_the_run_it_came_in_only():
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: None)  # the master's handler sets a flag
+    try:
+        first: list = []
+        dog = Watchdog(_stuck(), lambda *a: first.append(a), grace=0.3)
+        dog.start(signals=True)
+        signal.raise_signal(signal.SIGINT)  # this run's signal; the run ends before its grace
+        dog.stop()
+        calls: list = []
+        nxt = Watchdog(_stuck(), lambda *a: calls.append(a), grace=0.3)
+        nxt.start(signals=True)
+        time.sleep(0.6)
+        assert calls == []  # the signal of the run before is not this one's
+        signal.raise_signal(signal.SIGINT)
+        _wait(calls)
+        nxt.stop()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert first == []
+    assert calls[0][0] == RunStatus.INTERRUPTED and "had not returned 0.3 s after the signal" in calls[0][1]

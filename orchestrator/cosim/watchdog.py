@@ -15,9 +15,10 @@ With a ``step_timeout`` it also polls the ``CallMarker``: an FMI call that is st
 ``give_up`` is called with status ``error``, naming the instance, the call and the time.
 
 The thread and its pipe are made once, at the first run that needs them, and wait idle between
-runs (starting and joining a thread per run cost 1.5-6 ms on a loaded machine): a ``Watchdog``
-borrows an idle watcher at ``start`` and hands it back at ``stop``; a run in another thread
-while one is watched borrows a second one. A forked child makes its own.
+runs (starting and joining a thread per run cost 1.5-6 ms on a loaded machine, and so does
+waking it: it is woken only by a signal, or to poll for a step timeout): a ``Watchdog`` borrows
+an idle watcher at ``start`` and hands it back at ``stop``; a run in another thread while one is
+watched borrows a second one. A forked child makes its own.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ GRACE_SECONDS = 2.0  # how long the main thread has to stop after Ctrl-C or SIGT
 _STUCK = 0.1  # a second signal ends the run at once when one FMI call has been under way this long
 RECORDING_GRACE = 30.0  # the grace while the main thread writes the log (slow, but not hung)
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-_WAKE = b"\0"  # what ``start`` and ``stop`` write (no signal has number 0)
+_WAKE = b"\0"  # what ``start`` writes for a run with a step timeout (no signal has number 0)
 
 
 class Watchdog:
@@ -63,6 +64,7 @@ class Watchdog:
         if watcher is None:
             return
         watcher.release()
+        self.give_up = None  # the thread may hold this Watchdog until its next wake-up: not the master
         with _POOL_LOCK:
             if watcher.pid == os.getpid():
                 _IDLE.append(watcher)
@@ -88,15 +90,17 @@ class _Watcher:
                 self._previous_fd = signal.set_wakeup_fd(self.w, warn_on_full_buffer=False)
             self._dog = dog
             self._lock.notify()
-        self._wake()
+        if dog.step_timeout is not None:  # the thread may sit in a select without timeout: let it poll
+            self._wake()
 
     def release(self) -> None:
+        """The thread is not woken (waking it per run costs a GIL hand-over): it sees the run gone
+        at its next wake-up, a byte in the pipe or its next poll."""
         with self._lock:  # not while the thread decides to end the run (or ends it)
             self._dog = None
             if self._previous_fd is not None:
                 signal.set_wakeup_fd(self._previous_fd)
                 self._previous_fd = None
-        self._wake()
 
     def _wake(self) -> None:
         try:
