@@ -5,7 +5,11 @@ The overhead per run is what a worker spends on a run beyond the master's own ti
 co-simulation loop, ``Result.wall_seconds``, measured here on the same runs in one process):
 building the system (since issue 11 a worker resets the FMUs of its reuse session instead of
 loading and instantiating them: both costs are printed), scoring the run, Dask.
-Targets of issue 12: overhead <= 10 %, 2 workers >= 1.8x the rate of 1.
+Targets of issue 12: overhead <= 10 %, 2 workers >= 1.8x the rate of 1. Printed too: the
+master's own time and the CPU time of ``run_point`` on the workers (a run that takes more wall
+than CPU waited for a CPU: the load average says how busy the machine was), the overhead beyond
+the master's time on the workers, and the share of the workers' time spent in ``run_point`` (the
+rest is Dask's, or a worker waiting for its next task).
 
     .venv/bin/python -m benchmarks.sweep_speed [--runs 1000] [--workers 1 2] [--serial 20]
 """
@@ -112,11 +116,13 @@ def main() -> None:
         slot = elapsed * workers / args.runs  # worker time per run
         med = {k: statistics.median(getattr(o, k) if k != "wall_s" else o.row[k] for o in outcomes)
                for k in ("wall_s", "master_s", "cpu_s")}
+        busy = sum(o.row["wall_s"] for o in outcomes) / (elapsed * workers)  # the rest: Dask, idle workers
         print(f"{workers} worker(s): {rates[workers]:6.2f} runs/s ({elapsed:6.1f} s); per run {slot * 1e3:6.1f} ms of "
               f"a worker ({med['wall_s'] * 1e3:6.1f} ms in run_point, of which the master "
-              f"{med['master_s'] * 1e3:5.1f} ms; "
-              f"CPU {med['cpu_s'] * 1e3:5.1f} ms), overhead beyond the master "
-              f"{(slot - ref['master']) / ref['master'] * 100:5.0f} % (target <= 10 %); load average before "
+              f"{med['master_s'] * 1e3:5.1f} ms; CPU {med['cpu_s'] * 1e3:5.1f} ms; in run_point {busy * 100:.0f} % of "
+              f"the time), overhead beyond the master {(slot - ref['master']) / ref['master'] * 100:5.0f} % "
+              f"(target <= 10 %; beyond the master's time on the workers {(slot / med['master_s'] - 1) * 100:.0f} %); "
+              f"load average before "
               f"{before:.2f}, after {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     if 1 in rates and 2 in rates:
         print(f"scaling 1 -> 2 workers: {rates[2] / rates[1]:.2f}x (target >= 1.8x)")
