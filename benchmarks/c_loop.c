@@ -26,28 +26,14 @@
 #include <string.h>
 #include <time.h>
 
-typedef void *fmi2Component;
-typedef struct {
-    void (*logger)(void *, const char *, int, const char *, const char *, ...);
-    void *(*allocateMemory)(size_t, size_t);
-    void (*freeMemory)(void *);
-    void (*stepFinished)(void *, int);
-    void *componentEnvironment;
-} fmi2CallbackFunctions;
-typedef fmi2Component (*instantiate_f)(const char *, int, const char *, const char *, const fmi2CallbackFunctions *,
-                                       int, int);
-typedef int (*setup_f)(fmi2Component, int, double, double, int, double);
-typedef int (*mode_f)(fmi2Component);
-typedef int (*reals_f)(fmi2Component, const unsigned *, size_t, double *);
-typedef int (*ints_f)(fmi2Component, const unsigned *, size_t, const int *);
-typedef int (*step_f)(fmi2Component, double, double, int);
-typedef void (*free_f)(fmi2Component);
+#include "fmi2_calls.h"
 
 typedef struct {
     fmi2Component c;
     setup_f setup;
     mode_f enter, exit_init, terminate;
-    reals_f get, set;
+    get_reals_f get;
+    set_reals_f set;
     ints_f set_int, set_bool;
     step_f step;
     free_f free_instance;
@@ -100,8 +86,8 @@ int main(void) {
         f->enter = (mode_f)symbol(lib, id, "fmi2EnterInitializationMode");
         f->exit_init = (mode_f)symbol(lib, id, "fmi2ExitInitializationMode");
         f->terminate = (mode_f)symbol(lib, id, "fmi2Terminate");
-        f->get = (reals_f)symbol(lib, id, "fmi2GetReal");
-        f->set = (reals_f)symbol(lib, id, "fmi2SetReal");
+        f->get = (get_reals_f)symbol(lib, id, "fmi2GetReal");
+        f->set = (set_reals_f)symbol(lib, id, "fmi2SetReal");
         f->set_int = (ints_f)symbol(lib, id, "fmi2SetInteger");
         f->set_bool = (ints_f)symbol(lib, id, "fmi2SetBoolean");
         f->step = (step_f)symbol(lib, id, "fmi2DoStep");

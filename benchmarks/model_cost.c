@@ -17,21 +17,7 @@
 #include <stdlib.h>
 #include <time.h>
 
-typedef void *fmi2Component;
-typedef struct {
-    void (*logger)(void *, const char *, int, const char *, const char *, ...);
-    void *(*allocateMemory)(size_t, size_t);
-    void (*freeMemory)(void *);
-    void (*stepFinished)(void *, int);
-    void *componentEnvironment;
-} fmi2CallbackFunctions;
-typedef fmi2Component (*instantiate_f)(const char *, int, const char *, const char *, const fmi2CallbackFunctions *,
-                                       int, int);
-typedef int (*setup_f)(fmi2Component, int, double, double, int, double);
-typedef int (*mode_f)(fmi2Component);
-typedef int (*reals_f)(fmi2Component, const unsigned *, size_t, const double *);
-typedef int (*ints_f)(fmi2Component, const unsigned *, size_t, const int *);
-typedef int (*step_f)(fmi2Component, double, double, int);
+#include "fmi2_calls.h"
 
 static void logger(void *env, const char *name, int status, const char *category, const char *message, ...) {
     (void)env, (void)name, (void)status, (void)category, (void)message;
@@ -75,7 +61,7 @@ int main(void) {
     setup_f setup = (setup_f)symbol(lib, "fmi2SetupExperiment");
     mode_f reset = (mode_f)symbol(lib, "fmi2Reset"), enter = (mode_f)symbol(lib, "fmi2EnterInitializationMode");
     mode_f exit_init = (mode_f)symbol(lib, "fmi2ExitInitializationMode");
-    reals_f set = (reals_f)symbol(lib, "fmi2SetReal");
+    set_reals_f set = (set_reals_f)symbol(lib, "fmi2SetReal");
     ints_f set_int = (ints_f)symbol(lib, "fmi2SetInteger"), set_bool = (ints_f)symbol(lib, "fmi2SetBoolean");
     step_f step = (step_f)symbol(lib, "fmi2DoStep");
     need(c != NULL && scanf(" params %ld", &m) == 1 && m >= 0);
