@@ -68,6 +68,12 @@ def runs(n: int, fresh: bool, scoring: worker.Scoring = SCORING) -> tuple[float,
     return elapsed, masters, rows
 
 
+def per_run_ratio(rows: list[dict], masters: list[float]) -> float:
+    """Median over the runs of run_point's time over the master's own time in the same run: less
+    swayed than the totals by a load that changes while the benchmark runs."""
+    return statistics.median(r["wall_s"] / m for r, m in zip(rows, masters, strict=True))
+
+
 def unscored(n: int) -> tuple[float, list[float]]:
     """(seconds for n runs co-simulated into memory with a reuse session, not scored, each run's
     master time)."""
@@ -104,15 +110,18 @@ def main() -> None:
                                  ("reuse session, worker thread", False, True),
                                  ("reuse session, main thread", False, False)):
         elapsed, masters, got = in_thread(runs, n, fresh) if thread else runs(n, fresh)
+        per_run = per_run_ratio(got, masters)
         got = [{k: v for k, v in r.items() if k != "wall_s"} for r in got]
         assert rows is None or got == rows, "reuse changed a row"
         rows, one = got, statistics.median(masters)
         print(f"{label:40s}: {elapsed:6.2f} s = {elapsed / n * 1e3:5.1f} ms/run; one run's master time "
-              f"(median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that (target with reuse <= 1.2x)")
-    elapsed, masters, _ = in_thread(runs, n, False, EVERY)
+              f"(median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that (target with reuse <= 1.2x); "
+              f"per run (median) {per_run:.3f}x")
+    elapsed, masters, got = in_thread(runs, n, False, EVERY)
     one = statistics.median(masters)
     print(f"{'reuse session, worker thread, every metric':40s}: {elapsed:6.2f} s = {elapsed / n * 1e3:5.1f} ms/run; "
-          f"one run's master time (median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that")
+          f"one run's master time (median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that; "
+          f"per run (median) {per_run_ratio(got, masters):.3f}x")
     elapsed, masters = in_thread(unscored, n)
     one = statistics.median(masters)
     print(f"{'reuse session, worker thread, not scored':40s}: {elapsed:6.2f} s = {elapsed / n * 1e3:5.1f} ms/run; "
