@@ -39,10 +39,11 @@ class Side:
             self.source.close()
 
     def encodings(self) -> dict[str, str]:
-        """Topic -> message encoding, for every topic the log declares."""
+        """Topic -> message encoding, for every topic the log declares; ``json`` for every topic
+        frictwin reads (a CDR topic of float64 fields too)."""
         if self.log is not None:
-            return {n: t.encoding for n, t in self.log.topics.items()}
-        return {d.topic: d.encoding for d in self.decoders.values()}
+            return {n: reader.READABLE_ENCODING if t.readable else t.encoding for n, t in self.log.topics.items()}
+        return {d.topic: reader.READABLE_ENCODING if d.readable else d.encoding for d in self.decoders.values()}
 
     def specs(self, topic: str) -> dict[str, FieldSpec] | None:
         """The topic's fields as far as known (None: no such topic)."""

@@ -14,6 +14,12 @@ recorder, the importers and the reader agree on.
 - metadata ``frictwin.run`` (the run's description) or ``frictwin.import`` (where imported
   results come from), and ``frictwin.result`` once the writer finished: ``status`` (a
   ``RunStatus`` value), ``message``, ``samples``, ``end_time`` and, for runs, ``wall_seconds``;
+- with ``--encoding cdr`` (``frictwin run``), a channel whose signals are all Float64 scalars
+  with names that are ros2msg identifiers is ROS 2 CDR instead: schema encoding ``ros2msg``,
+  schema name ``frictwin/msg/<Model>``, the definition ``float64 t`` then ``float64 <signal>``
+  per signal (``ros2msg``), each message the little-endian CDR encapsulation ``00 01 00 00``
+  and the float64s back to back (``cdr_dtype``: 8-byte aligned from after the header, so no
+  padding); ``t`` is the same seconds as in JSON. Other channels stay JSON in the same log;
 - the scenario of a run as a TOML attachment;
 - in a run whose parameters could be changed while it ran (``--live``), the channel
   ``/frictwin/events`` (schema ``frictwin.ParameterChange``): one message per change, log time
@@ -24,7 +30,9 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
+import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
 RUN_METADATA = "frictwin.run"
@@ -33,6 +41,11 @@ IMPORT_METADATA = "frictwin.import"
 LIBRARY = "frictwin"  # the header's library field
 SCHEMA_ENCODING, MESSAGE_ENCODING = SchemaEncoding.JSONSchema, MessageEncoding.JSON  # "jsonschema", "json"
 SCENARIO_MEDIA_TYPE = "application/toml"
+ENCODINGS = ("json", "cdr")  # frictwin run --encoding
+CDR_SCHEMA_ENCODING, CDR_MESSAGE_ENCODING = SchemaEncoding.ROS2, MessageEncoding.CDR  # "ros2msg", "cdr"
+CDR_LE = b"\x00\x01\x00\x00"  # the CDR encapsulation header: little-endian plain CDR, options 0
+# a ROS 2 field name: lower case letters, digits and single underscores, starting with a letter, not ending in one
+_ROS2_FIELD = re.compile(r"^(?!.*__)[a-z](?:[a-z0-9_]*[a-z0-9])?$")
 
 
 def topic(instance: str) -> str:
@@ -42,6 +55,56 @@ def topic(instance: str) -> str:
 
 def schema_name(model: str) -> str:
     return f"frictwin.{model}"
+
+
+def cdr_schema_name(model: str) -> str:
+    """``frictwin/msg/<Model>``: a ROS 2 resource name (the model's letters and digits, capitalised)."""
+    name = re.sub(r"[^A-Za-z0-9]", "", model) or "Model"
+    return f"frictwin/msg/{name[0].upper()}{name[1:]}" if name[0].isalpha() else f"frictwin/msg/M{name}"
+
+
+def cdr_fields(signals) -> list[str] | None:
+    """The field names of a channel's CDR messages (``t`` first), or None when the channel
+    cannot be CDR (a signal not a Float64 scalar, or a name that is not a ros2msg identifier)."""
+    names = ["t"]
+    for sig in signals:
+        if signal_type(sig) != ("Float64", ()) or not _ROS2_FIELD.match(sig.name) or sig.name in names:
+            return None
+        names.append(sig.name)
+    return names
+
+
+def ros2msg(fields: list[str]) -> bytes:
+    """The ros2msg definition of a channel of float64 fields (``cdr_fields``): one line each."""
+    return "".join(f"float64 {name}\n" for name in fields).encode()
+
+
+def ros2msg_fields(text: bytes) -> list[str] | None:
+    """The field names of a ros2msg definition holding float64 scalars only (comments, blank
+    lines and constants aside), or None for anything else (another type, arrays, nested
+    definitions): what ``cdr_dtype`` can decode."""
+    names = []
+    try:
+        lines = text.decode().splitlines()
+    except UnicodeDecodeError:
+        return None
+    for line in lines:
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        if line.startswith("==="):
+            break  # definitions of nested types follow: none is used by float64 fields
+        parts = line.split()
+        if len(parts) == 2 and parts[0] == "float64" and _ROS2_FIELD.match(parts[1]):
+            names.append(parts[1])
+        elif not (len(parts) >= 2 and "=" in line):  # a constant ("float64 PI=3.14") is not a field
+            return None
+    return names or None
+
+
+def cdr_dtype(fields: list[str]) -> np.dtype:
+    """A CDR message of float64 fields as a numpy record: the encapsulation, then the fields."""
+    return np.dtype([("encapsulation", "V4"), *[(name, "<f8") for name in fields]])
 
 
 def signal_type(sig) -> tuple[str, tuple[int, ...]]:

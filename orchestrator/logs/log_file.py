@@ -35,7 +35,7 @@ from orchestrator.cosim.values import ObjectTable
 from orchestrator.errors import UserError
 from orchestrator.logs import layout
 from orchestrator.logs.mcap_writer import BatchWriter
-from orchestrator.logs.messages import ChunkEncoder, channel_format, format_payloads
+from orchestrator.logs.messages import CdrChunkEncoder, ChunkEncoder, channel_format, format_payloads
 
 __all__ = ["LogFile", "OutputError", "beside", "channel_format", "format_payloads"]
 
@@ -141,12 +141,17 @@ class LogFile:
     are the signals, taken from those columns of the value rows handed to ``write``: one column
     per Float64 signal; a signal with an FMI ``type`` and ``shape`` (``system.Signal``) starts at
     its column and is decoded as ``cosim.values`` encodes it, strings and binary values through
-    ``objects`` (the run's ``ObjectTable``). ``rows`` and ``last_ns`` count what was written.
+    ``objects`` (the run's ``ObjectTable``). ``encoding="cdr"``: the channels of Float64 scalars
+    are ROS 2 CDR (``layout.cdr_fields``), the others JSON. ``rows`` and ``last_ns`` count what
+    was written.
     """
 
     def __init__(self, path: Path, channels: list[tuple[str, str, list, list[int]]],
                  metadata: dict[str, dict[str, str]], attachments: list[tuple[str, str, bytes]] = (),
-                 objects: ObjectTable | None = None, stale: str = "replace") -> None:
+                 objects: ObjectTable | None = None, stale: str = "replace", encoding: str = "json") -> None:
+        if encoding not in layout.ENCODINGS:
+            raise OutputError(f"{path}: unknown encoding {encoding!r} (expected {' or '.join(layout.ENCODINGS)})")
+        self.encoding = encoding
         self.path = Path(path)
         self.part = self.path.with_name(self.path.name + ".part")
         self.lock = threading.RLock()
@@ -168,11 +173,19 @@ class LogFile:
     def _start(self, channels, metadata, attachments) -> None:
         self.writer.start(library=layout.LIBRARY)
         for instance, model, signals, columns in channels:
-            sid = self.writer.register_schema(layout.schema_name(model), layout.SCHEMA_ENCODING,
-                                              layout.schema(instance, model, signals))
-            cid = self.writer.register_channel(layout.topic(instance), layout.MESSAGE_ENCODING, sid)
-            self.channels.append((cid, channel_format(signals, columns)))
-        self.encoder = ChunkEncoder([f for _, f in self.channels], [cid for cid, _ in self.channels])
+            fmt = channel_format(signals, columns, self.encoding)
+            if fmt.cdr:
+                sid = self.writer.register_schema(layout.cdr_schema_name(model), layout.CDR_SCHEMA_ENCODING,
+                                                  layout.ros2msg(list(fmt.cdr)))
+                cid = self.writer.register_channel(layout.topic(instance), layout.CDR_MESSAGE_ENCODING, sid)
+            else:
+                sid = self.writer.register_schema(layout.schema_name(model), layout.SCHEMA_ENCODING,
+                                                  layout.schema(instance, model, signals))
+                cid = self.writer.register_channel(layout.topic(instance), layout.MESSAGE_ENCODING, sid)
+            self.channels.append((cid, fmt))
+        formats, ids = [f for _, f in self.channels], [cid for cid, _ in self.channels]
+        self.encoder = CdrChunkEncoder(formats, ids) if formats and all(f.cdr for f in formats) else ChunkEncoder(
+            formats, ids)
         for name, data in metadata.items():
             self.writer.add_metadata(name, data)
         for name, media_type, data in attachments:

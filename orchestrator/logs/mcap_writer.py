@@ -42,10 +42,11 @@ _HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("s
                     ("log_time", "<u8"), ("publish_time", "<u8")])  # a message record's 31-byte head
 HEADER_SIZE = _HEADER.itemsize
 _AT = np.arange(HEADER_SIZE, dtype=np.int64)
+MESSAGE_OPCODE = int(Opcode.MESSAGE)
 LEVEL = 1  # zstd's level 1: on our chunks faster than 3 and smaller (60 s of T2: 8.1 against 8.7 MB)
 
-__all__ = ["HEADER_SIZE", "LEVEL", "MAGIC", "BatchWriter", "compressor", "fill_headers", "fill_lengths",
-           "head_template"]
+__all__ = ["HEADER_SIZE", "LEVEL", "MAGIC", "MESSAGE_OPCODE", "BatchWriter", "compressor", "fill_headers",
+           "fill_lengths", "head_template"]
 
 
 def compressor(level: int = LEVEL) -> zstandard.ZstdCompressor:

@@ -14,6 +14,12 @@ included (``mcap_writer.head_template``; numpy writes their lengths and times,
 ``fill_lengths``), so a batch is written without a Python step per message or value.
 Channels with integers, booleans, strings or binary values are formatted per value (``decode``).
 
+With ``encoding="cdr"`` a channel of Float64 scalars (``layout.cdr_fields``) is ROS 2 CDR
+instead: fixed-size records, no formatting at all. ``CdrChunkEncoder`` lays out a batch's
+whole chunk — record heads, encapsulation, time and values — as one numpy structured array
+when every channel is CDR; a log mixing CDR and JSON channels goes through ``format_payloads``
+(``cdr_messages``: one array per channel, cut into messages).
+
 Non-finite floats (never recorded: the master stops a run at the first) would be written as JSON
 ``null``, which the reader reads as NaN.
 """
@@ -30,7 +36,7 @@ import orjson
 from orchestrator.cosim.values import ObjectTable, decode
 from orchestrator.cosim.variables import TYPES
 from orchestrator.logs import layout
-from orchestrator.logs.mcap_writer import fill_lengths, head_template
+from orchestrator.logs.mcap_writer import MESSAGE_OPCODE, fill_lengths, head_template
 
 _TINY = 1e-4  # below this magnitude (and above 0) orjson's text differs from repr's, never its value
 
@@ -46,6 +52,7 @@ class ChannelFormat:
     columns: list[int]
     decoders: list[tuple[str, int, int]] | None
     floats: bool
+    cdr: tuple[str, ...] = ()  # a CDR channel: its ros2msg fields ("t" first)
 
 
 def _key(name: str) -> bytes:
@@ -63,8 +70,12 @@ def float_template(signals) -> bytes:
     return b"".join(parts) + b"}"
 
 
-def channel_format(signals, columns: list[int]) -> ChannelFormat:
-    """How a channel's messages are formatted from value rows (its signals start at ``columns``)."""
+def channel_format(signals, columns: list[int], encoding: str = "json") -> ChannelFormat:
+    """How a channel's messages are formatted from value rows (its signals start at ``columns``);
+    ``encoding="cdr"``: as CDR when the channel can be (``layout.cdr_fields``), else JSON."""
+    cdr = layout.cdr_fields(signals) if encoding == "cdr" else None
+    if cdr is not None:
+        return ChannelFormat(b"", list(columns), None, True, tuple(cdr))
     typed = [layout.signal_type(sig) for sig in signals]
     if all(TYPES[vtype].kind == "float" for vtype, _ in typed):
         cols = [c + i for (_, shape), c in zip(typed, columns, strict=True) for i in range(math.prod(shape))]
@@ -116,6 +127,22 @@ def _typed_messages(fmt: ChannelFormat, seconds: np.ndarray, values: np.ndarray,
     return ((fmt.template * rows) % tuple(table.ravel())).encode().split(b"\n")[:-1]
 
 
+def cdr_table(fmt: ChannelFormat, seconds: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """A CDR channel's messages of a batch as one structured array (``layout.cdr_dtype``)."""
+    table = np.empty(len(seconds), dtype=layout.cdr_dtype(list(fmt.cdr)))
+    table["encapsulation"] = np.void(layout.CDR_LE)
+    table["t"] = seconds
+    for name, col in zip(fmt.cdr[1:], fmt.columns, strict=True):
+        table[name] = values[:, col]
+    return table
+
+
+def cdr_messages(fmt: ChannelFormat, seconds: np.ndarray, values: np.ndarray) -> list[bytes]:
+    """A CDR channel's messages of a batch, each its bytes."""
+    raw, size = cdr_table(fmt, seconds, values).tobytes(), 4 + 8 * len(fmt.cdr)
+    return [raw[i:i + size] for i in range(0, len(raw), size)]
+
+
 def format_payloads(channels: list[ChannelFormat], times_ns: np.ndarray, values: np.ndarray,
                     objects: ObjectTable | None = None) -> list[list[bytes]]:
     """Every row's message per channel (``channel_format``s), each channel in one operation.
@@ -123,8 +150,8 @@ def format_payloads(channels: list[ChannelFormat], times_ns: np.ndarray, values:
     if len(times_ns) == 0:
         return [[] for _ in channels]
     seconds = _seconds(times_ns)
-    return [_float_messages(f, seconds, values) if f.floats else _typed_messages(f, seconds, values, objects)
-            for f in channels]
+    return [cdr_messages(f, seconds, values) if f.cdr else _float_messages(f, seconds, values) if f.floats
+            else _typed_messages(f, seconds, values, objects) for f in channels]
 
 
 class ChunkEncoder:
@@ -133,7 +160,7 @@ class ChunkEncoder:
 
     def __init__(self, formats: list[ChannelFormat], channel_ids: list[int]) -> None:
         self.formats, self.ids = formats, np.asarray(channel_ids, dtype=np.uint16)
-        self.bulk = bool(formats) and all(f.floats for f in formats)
+        self.bulk = bool(formats) and all(f.floats and not f.cdr for f in formats)
         if not self.bulk:
             return
         slots = [(-1, *f.columns) for f in formats]  # per message: the time (-1), then its values
@@ -159,3 +186,40 @@ class ChunkEncoder:
         raw = bytearray(self.row_template * rows % tuple(tokens))
         starts = fill_lengths(raw, payload, np.repeat(np.asarray(times_ns, dtype=np.uint64), n))
         return raw, starts.reshape(rows, n)
+
+
+class CdrChunkEncoder:
+    """``ChunkEncoder`` for a log whose channels are all CDR: a batch's chunk is one structured
+    array, per row each channel's message record (head, encapsulation, time, values), filled
+    column by column and written out as it lies in memory."""
+
+    def __init__(self, formats: list[ChannelFormat], channel_ids: list[int]) -> None:
+        self.formats, self.ids = formats, list(channel_ids)
+        self.bulk = bool(formats) and all(f.cdr for f in formats)
+        if not self.bulk:
+            return
+        fields: list = []
+        for c, f in enumerate(formats):
+            fields += [(f"op{c}", "u1"), (f"len{c}", "<u8"), (f"ch{c}", "<u2"), (f"seq{c}", "<u4"),
+                       (f"log{c}", "<u8"), (f"pub{c}", "<u8"), (f"enc{c}", "V4"), (f"t{c}", "<f8")]
+            fields += [(f"v{c}_{i}", "<f8") for i in range(len(f.columns))]
+        self.row = np.dtype(fields)
+        self.template = np.zeros(1, dtype=self.row)
+        for c, (f, cid) in enumerate(zip(formats, channel_ids, strict=True)):
+            self.template[f"op{c}"], self.template[f"ch{c}"] = MESSAGE_OPCODE, cid
+            self.template[f"len{c}"] = 22 + 4 + 8 * len(f.cdr)
+            self.template[f"enc{c}"] = np.void(layout.CDR_LE)
+        self.offsets = np.array([self.row.fields[f"op{c}"][1] for c in range(len(formats))], dtype=np.int64)
+
+    def encode(self, times_ns: np.ndarray, values: np.ndarray) -> tuple[bytes, np.ndarray]:
+        """The chunk's records and each message's offset in it (rows x channels, int64)."""
+        rows = len(times_ns)
+        table = np.repeat(self.template, rows)
+        stamps, seconds = np.asarray(times_ns, dtype=np.uint64), _seconds(times_ns)
+        for c, f in enumerate(self.formats):
+            table[f"log{c}"] = table[f"pub{c}"] = stamps
+            table[f"t{c}"] = seconds
+            for i, col in enumerate(f.columns):
+                table[f"v{c}_{i}"] = values[:, col]
+        starts = np.arange(rows, dtype=np.int64)[:, None] * self.row.itemsize + self.offsets
+        return table.tobytes(), starts

@@ -4,8 +4,10 @@
 file is read by ``orchestrator.logs.source`` (through the summary when the file has one, by a
 record scan when not, a damaged chunk reported and skipped), the JSON payloads are typed by
 ``orchestrator.logs.payloads``, and signals are named as ``orchestrator.logs.signal_names``
-says. Channels in other message encodings (protobuf, CDR, ...) are listed with their log times
-but no fields: frictwin reads ``json`` only. ``ChannelDecoder`` is the per-channel step that
+says. CDR channels with a ``ros2msg`` schema of float64 fields (what ``frictwin run --encoding
+cdr`` writes, ``layout.cdr_fields``) are read by one ``numpy.frombuffer`` per block, their
+``t`` left out as JSON's is; channels in other message encodings or layouts (protobuf, CDR of
+other types, ...) are listed with their log times but no fields. ``ChannelDecoder`` is the per-channel step that
 ``compare`` and ``logs export`` use to stream a log block by block.
 """
 
@@ -24,6 +26,7 @@ from orchestrator.logs.payloads import FieldSpec
 from orchestrator.logs.source import LogSource, Problem, seconds
 
 READABLE_ENCODING = "json"
+READS = "json, and cdr of float64 fields"  # what frictwin reads, in words
 _EMPTY = {"number": np.float64, "integer": np.int64, "boolean": np.bool_}
 
 
@@ -35,6 +38,7 @@ class Topic:
     schema: dict = field(default_factory=dict)
     specs: dict[str, FieldSpec] = field(default_factory=dict)
     encoding: str = READABLE_ENCODING  # the channel's message encoding
+    decodable: bool | None = None  # whether frictwin read its fields (None: when it is JSON)
 
     @property
     def t(self) -> np.ndarray:
@@ -42,7 +46,7 @@ class Topic:
 
     @property
     def readable(self) -> bool:
-        return self.encoding == READABLE_ENCODING
+        return self.encoding == READABLE_ENCODING if self.decodable is None else self.decodable
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.fields[name]
@@ -97,7 +101,7 @@ def status(metadata: dict[str, dict[str, str]], finished: bool) -> str:
 
 def unreadable(topic: str, encoding: str, path: Path) -> UserError:
     return UserError(f"{path}: topic {topic} has message encoding {encoding!r}, which frictwin cannot read "
-                     f"(it reads {READABLE_ENCODING})")
+                     f"(it reads {READS})")
 
 
 def field_values(topic: Topic, name: str, path: Path) -> np.ndarray:
@@ -142,10 +146,17 @@ class ChannelDecoder:
         self.declared = payloads.specs_from_schema(self.schema) if isinstance(self.schema, dict) else {}
         self.specs: dict[str, FieldSpec] | None = None
         self.top: set[str] = set()
+        self.cdr: np.dtype | None = None  # a CDR channel of float64 fields: its messages' layout
+        if (self.encoding == layout.CDR_MESSAGE_ENCODING and schema is not None
+                and schema.encoding == layout.CDR_SCHEMA_ENCODING):
+            names = layout.ros2msg_fields(schema.data)
+            if names is not None:
+                self.cdr = layout.cdr_dtype(names)
+                self.specs = {n: FieldSpec(n, (n,), "number") for n in names if n != "t"}
 
     @property
     def readable(self) -> bool:
-        return self.encoding == READABLE_ENCODING
+        return self.encoding == READABLE_ENCODING or self.cdr is not None
 
     def fields(self) -> dict[str, FieldSpec]:
         return self.specs if self.specs is not None else {
@@ -159,6 +170,8 @@ class ChannelDecoder:
         """(times, columns) of a block's messages; messages that are not JSON objects are left out."""
         if not self.readable or not len(times):
             return times, {}
+        if self.cdr is not None:
+            return self._decode_cdr(times, data)
         rows, bad = payloads.parse_rows(data)
         if bad:
             self._note("json", f"{self.topic}: messages that are not JSON objects are left out (the first at "
@@ -177,6 +190,21 @@ class ChannelDecoder:
             self._note(f"misfit {name}", f"{self.topic}: values of {name!r} that are not "
                                          f"{self.fields()[name].kind} read as NaN or None", int(times[0]))
         return times, cols
+
+    def _decode_cdr(self, times: np.ndarray, data: list[bytes]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """A block of CDR messages of float64 fields: one frombuffer over their bytes; messages
+        of another size or encapsulation (big-endian, ...) are left out and noted."""
+        size = self.cdr.itemsize
+        table = np.frombuffer(b"".join(data), dtype=self.cdr) if len(data) * size == sum(map(len, data)) else None
+        good = None if table is None else table["encapsulation"] == np.void(layout.CDR_LE)
+        if table is None or not good.all():
+            fits = np.fromiter((len(p) == size and p[:4] == layout.CDR_LE for p in data), bool, len(data))
+            first = int(times[np.flatnonzero(~fits)[0]])
+            self._note("cdr", f"{self.topic}: CDR messages that are not little-endian {size}-byte records of its "
+                              f"float64 fields are left out (the first at t={seconds(first)} s)", first)
+            times = times[fits]
+            table = np.frombuffer(b"".join(p for p, ok in zip(data, fits, strict=True) if ok), dtype=self.cdr)
+        return times, {name: table[name].astype(np.float64) for name in self.specs}
 
     def empty(self) -> dict[str, np.ndarray]:
         out = {}
@@ -225,7 +253,7 @@ def read_log(path: Path, topics: list[str] | None = None) -> Log:
             columns = {n: c if c is not None else empty[n] for n, c in columns.items()} if stamps else empty
             times = np.concatenate(stamps) if stamps else np.empty(0, np.int64)
             result[dec.topic] = Topic(dec.topic, times, columns if dec.readable else {}, dec.schema, dec.fields(),
-                                      dec.encoding)
+                                      dec.encoding, dec.readable)
         problems = source.problems + [p for d in decs.values() for p in d.problems.values()]
         return Log(path, result, source.metadata, source.attachments(), source.finished,
                    "; ".join(p.text for p in problems), problems)

@@ -33,10 +33,12 @@ def _seconds(ns: int | None) -> str:
 class McapRecorder(Observer):
     """Records a run of the master (an observer). ``stale``: what to do with a ``.part`` left by
     a run that died ("refuse", or "replace" for runs that can simply be repeated). After the
-    run ``where`` is the log's path (``None`` if nothing was written)."""
+    run ``where`` is the log's path (``None`` if nothing was written). ``encoding``: "json", or
+    "cdr" for ROS 2 CDR channels where the signals allow (``LogFile``)."""
 
-    def __init__(self, path: Path, stale: str = "refuse", events: bool = False) -> None:
+    def __init__(self, path: Path, stale: str = "refuse", events: bool = False, encoding: str = "json") -> None:
         self.path = Path(path)
+        self.encoding = encoding
         self.stale = stale
         self.events = events
         self._due: list[tuple[int, bytes]] = []  # changes not written yet: (time, message)
@@ -52,7 +54,7 @@ class McapRecorder(Observer):
         name = f"{s.path.stem if s.path else s.name}.toml"  # the scenario as TOML (also when read from SSP)
         self.log = LogFile(self.path, channels, {layout.RUN_METADATA: info.metadata},
                            [(name, layout.SCENARIO_MEDIA_TYPE, s.text.encode())],
-                           getattr(info.system, "objects", None), stale=self.stale)
+                           getattr(info.system, "objects", None), stale=self.stale, encoding=self.encoding)
         self.events_channel: int | None = None
 
     def crash_note(self) -> str:
