@@ -112,7 +112,7 @@ class Bits:
 
 
 def master(tmp: Path, record: bool, on_kernel: bool, path: Path = SCENARIO, coupling: str | None = None,
-           overlap: bool = True) -> tuple[float, float]:
+           overlap: bool = True, encoding: str = "json") -> tuple[float, float]:
     """One run: (Result.wall_seconds, the whole run() call); ``overlap``: the kernel steps on its
     thread while the recorder takes the last batch (else batch after batch)."""
     kernel.ENABLED[0], execution.OVERLAP[0] = on_kernel, overlap
@@ -120,7 +120,7 @@ def master(tmp: Path, record: bool, on_kernel: bool, path: Path = SCENARIO, coup
         s = sc.load(path)
         s.coupling = coupling or s.coupling
         start = time.perf_counter()
-        result = run(s, [McapRecorder(tmp / "ours.mcap")] if record else [])
+        result = run(s, [McapRecorder(tmp / "ours.mcap", encoding=encoding)] if record else [])
         whole = time.perf_counter() - start
     finally:
         kernel.ENABLED[0] = execution.OVERLAP[0] = True
@@ -180,6 +180,7 @@ def measure(tmp: Path, n: int) -> dict[str, list]:
         "c": lambda: c_run(exe, text),
         "full logging, kernel": lambda: master(tmp, True, True),
         "full logging, kernel, batch after batch": lambda: master(tmp, True, True, overlap=False),
+        "full logging, kernel, --encoding cdr": lambda: master(tmp, True, True, encoding="cdr"),
         "no logging, kernel": lambda: master(tmp, False, True),
         "full logging, Python loop": lambda: master(tmp, True, False),
         "no logging, Python loop": lambda: master(tmp, False, False),
@@ -220,7 +221,8 @@ def main() -> None:
         print(f"  {label:48s} {t[0]:6.3f} ({t[1]:6.3f}) {t[0] / count * 1e6:8.2f} {t[0] / base:9.2f}  {extra}")
 
     line("plain C loop (c_loop.c)", c, "the kernel's rows: " + ("the same bits" if same else "DIFFERENT BITS"))
-    for label in ("full logging, kernel", "full logging, kernel, batch after batch", "no logging, kernel",
+    for label in ("full logging, kernel", "full logging, kernel, batch after batch",
+                  "full logging, kernel, --encoding cdr", "no logging, kernel",
                   "full logging, Python loop", "no logging, Python loop"):
         wall, whole = best([r[0] for r in got[label]]), best([r[1] for r in got[label]])
         target = TARGETS["full" if label.startswith("full") else "bare"] if label.endswith("kernel") else None

@@ -6,6 +6,8 @@ The batches are those of 60 s of t2-tracking-ii at 1 ms (run once, unrecorded, i
 
 * ``ours``: ``LogFile.write`` of every batch and ``close``: encoding, MCAP records, chunk and
   message indexes, zstd, the file (what a run's recording costs);
+* ``ours, cdr``: the same with ``encoding="cdr"`` (``frictwin run --encoding cdr``: every channel
+  ROS 2 CDR, each batch's chunk one numpy structured array);
 * ``per-value repr``: the encoding this replaced (each float through ``%r``, one message per
   channel and row) into the same writer;
 * ``json.dumps``: one call per message of the dict it holds (dicts built beforehand, untimed),
@@ -13,9 +15,8 @@ The batches are those of 60 s of t2-tracking-ii at 1 ms (run once, unrecorded, i
   (orjson's fastest form: one call per message costs about 2 us each once the results are kept);
 * ``compress``: our zstd compressor and the CRC of the same chunks' bytes, nothing else: the floor
   of any writer of these chunks;
-* ``cdr (evaluated)``: the same messages as ROS 2 CDR records (a binary encoding Foxglove reads
-  with a ``ros2msg`` schema), packed by numpy and compressed: what a binary ``--encoding`` would
-  cost (not offered: see docs/log-layout.md).
+* ``cdr records``: the same CDR records packed by numpy and compressed, nothing else (the
+  evaluation before ``--encoding cdr`` was added: the floor of the CDR writer).
 
     .venv/bin/python -m benchmarks.recording_speed [--repeat 5]
 """
@@ -60,8 +61,8 @@ class Capture:
         pass
 
 
-def ours(path: Path, capture: Capture) -> None:
-    log = LogFile(path, capture.channels, {layout.RUN_METADATA: {"scenario": "bench"}})
+def ours(path: Path, capture: Capture, encoding: str = "json") -> None:
+    log = LogFile(path, capture.channels, {layout.RUN_METADATA: {"scenario": "bench"}}, encoding=encoding)
     for times, values in capture.batches:
         log.write(times, values)
     log.close(layout.result_metadata("completed", "", 0, "60.0"))
@@ -87,7 +88,7 @@ def per_value_repr(path: Path, capture: Capture) -> None:
 
 
 def cdr(capture: Capture) -> list[tuple[bytes, int]]:
-    """The evaluation of a binary encoding: the same messages as ROS 2 CDR (little-endian
+    """The floor of the CDR writer: the same messages as ROS 2 CDR (little-endian
     encapsulation, then t and every value as float64), every chunk's records packed by one
     numpy structured array per batch (fixed-size messages need no formatting), compressed."""
     compressor = mcap_writer.compressor()
@@ -113,6 +114,17 @@ def cdr(capture: Capture) -> list[tuple[bytes, int]]:
         raw = table.tobytes()
         out.append((compressor.compress(raw), zlib.crc32(raw)))
     return out
+
+
+def same_arrays(a: Path, b: Path) -> bool:
+    """Whether two logs read back as the same times and columns, bit for bit."""
+    from orchestrator.logs.reader import read_log
+
+    ta, tb = read_log(a).topics, read_log(b).topics
+    return list(ta) == list(tb) and all(
+        np.array_equal(ta[t].times_ns, tb[t].times_ns) and list(ta[t].fields) == list(tb[t].fields)
+        and all(np.array_equal(c.view(np.uint64), tb[t].fields[n].view(np.uint64)) for n, c in ta[t].fields.items())
+        for t in ta)
 
 
 def dicts(capture: Capture) -> list[dict]:
@@ -146,14 +158,18 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         ours(out / "warm.mcap", capture)
+        ours(out / "warm-cdr.mcap", capture, "cdr")
+        same = same_arrays(out / "warm.mcap", out / "warm-cdr.mcap")
+        sizes = [(out / f).stat().st_size / 1e6 for f in ("warm.mcap", "warm-cdr.mcap")]
         raw = chunks(out / "warm.mcap")
         cases = {
             "ours": lambda i: ours(out / f"ours{i}.mcap", capture),
+            "ours, cdr": lambda i: ours(out / f"cdr{i}.mcap", capture, "cdr"),
             "per-value repr": lambda i: per_value_repr(out / f"repr{i}.mcap", capture),
             "json.dumps": lambda i: [json.dumps(r, separators=(",", ":")).encode() for r in rows],
             "orjson.dumps": lambda i: [orjson.dumps(rows[a:a + per_batch]) for a in range(0, len(rows), per_batch)],
             "compress": lambda i: [(compressor.compress(c), zlib.crc32(c)) for c in raw],
-            "cdr (evaluated)": lambda i: cdr(capture),
+            "cdr records": lambda i: cdr(capture),
         }
         best = dict.fromkeys(cases, float("inf"))
         for i in range(args.repeat):
@@ -169,6 +185,8 @@ def main() -> None:
     print(f"{'':16} {'total s':>8} {'us/message':>11} {'x ours':>7}")
     for name, seconds in best.items():
         print(f"{name:16} {seconds:8.3f} {seconds / messages * 1e6:11.3f} {seconds / best['ours']:7.2f}")
+    print(f"files: json {sizes[0]:.1f} MB, cdr {sizes[1]:.1f} MB; read back: "
+          f"{'the same arrays, bit for bit' if same else 'DIFFERENT ARRAYS'}")
 
 
 if __name__ == "__main__":
