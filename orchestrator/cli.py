@@ -114,8 +114,6 @@ def _run(args: argparse.Namespace) -> int:
         raise UserError(f"-o {out}: the log must be an .mcap file")
     if out.is_dir():
         raise UserError(f"-o {out}: is a folder, not a log file")
-    if args.encoding != "json" and args.live is not None:
-        raise UserError(f"--encoding {args.encoding}: not with --live (the live view serves json); record json")
     timeout = args.step_timeout
     if timeout is not None and not 0 < timeout < math.inf:
         raise UserError(f"--step-timeout: expected a positive number of seconds, got {timeout!r}")
@@ -128,6 +126,8 @@ def _run(args: argparse.Namespace) -> int:
     s = load_scenario(args.scenario)
     apply_overrides(s, **_overrides(args))
     watch = Watch(s, args.realtime, args.live)  # --realtime / --live: pacing, live view (nothing without them)
+    if watch.server is not None:
+        watch.server.encoding = args.encoding  # the live view serves the log's encoding
     try:
         recorder = McapRecorder(out, events=watch.events, encoding=args.encoding)
         result = run(s, [recorder, *watch.observers, Progress(Path(args.scenario).stem)], step_timeout=timeout,
@@ -266,7 +266,7 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
     r.add_argument("--encoding", choices=["json", "cdr"], default="json",
                    help="message encoding of the log (default json); cdr: ROS 2 CDR with a ros2msg schema for "
                         "every channel of Float64 scalars (about 3x faster to record; others stay json), read "
-                        "by Foxglove and by every frictwin command; not with --live")
+                        "by Foxglove and by every frictwin command; --live serves the same")
     r.set_defaults(func=_run)
 
     c = sub.add_parser("compare", help="compare two logs; non-zero exit above tolerance")

@@ -172,10 +172,39 @@ def test_bad_cdr_messages_are_left_out_with_a_note(tmp_path):
     assert "left out" in log.problem
 
 
-def test_cdr_with_live_is_refused_in_one_line(capsys):
-    assert main(["run", str(SCENARIO_DIR / "t2-tracking-ii.toml"), "--encoding", "cdr", "--live", "0"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert "--encoding cdr" in err and "--live" in err and len(err.splitlines()) == 1
+def test_the_live_view_serves_the_cdr_logs_channels_and_bytes(tmp_path):
+    """--live with --encoding cdr: every channel advertised as the log has it (cdr, ros2msg,
+    its schema), and /plant's messages from the first received on are the log's bytes."""
+    import asyncio
+
+    from tests.test_live import T2, Client, finish, log_messages, start
+
+    out = tmp_path / "live.mcap"
+
+    async def body():
+        proc, url = await start(str(T2), "--stop-time", "2", "--realtime", "1", "--live", "127.0.0.1:0",
+                                "--encoding", "cdr", "-o", str(out))
+        client = await Client.open(url)
+        await client.until(lambda: "/plant" in client.channels())
+        subs = await client.subscribe(["/plant"])
+        await client.drain()
+        return client, subs, await finish(proc)
+
+    client, subs, (rc, _, stderr) = asyncio.run(body())
+    assert rc == 0, stderr
+    with open(out, "rb") as f:
+        summary = make_reader(f).get_summary()
+    channels = client.channels()
+    for channel in summary.channels.values():
+        schema = summary.schemas[channel.schema_id]
+        c = channels[channel.topic]
+        assert (c["encoding"], c["schemaEncoding"], c["schemaName"], c["schema"]) == (
+            "cdr", "ros2msg", schema.name, schema.data.decode())
+    got = client.data[subs["/plant"]]
+    plant = log_messages(out)["/plant"]
+    times = sorted(plant)
+    assert len(got) > 1000 and [t for t, _ in got] == times[times.index(got[0][0]):]
+    assert all(payload == plant[t] for t, payload in got)
 
 
 def test_compare_sees_a_last_bit_difference_in_a_cdr_log(tmp_path):

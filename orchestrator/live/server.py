@@ -1,9 +1,11 @@
 """The live view: a Foxglove WebSocket server (foxglove-sdk) as an observer of the master.
 
 It serves the log's channels while the run goes on: topic ``/<instance>``, message encoding
-``json``, schema ``frictwin.<Model>`` with the log's jsonschema, and each message the very bytes
-the recorder writes (``logs.log_file.format_payloads``), log time = simulated time in ns; plus
-``/frictwin/events`` when parameters can be set (``live.parameters``).
+``json``, schema ``frictwin.<Model>`` with the log's jsonschema (with ``encoding = "cdr"``, as
+the log of ``--encoding cdr``: ``cdr`` with its ``ros2msg`` schema where the channel is CDR), and
+each message the very bytes the recorder writes (``logs.log_file.format_payloads``), log time =
+simulated time in ns; plus ``/frictwin/events`` (JSON) when parameters can be set
+(``live.parameters``).
 
 What a client receives:
 
@@ -49,10 +51,11 @@ class LiveServer:
     """Serves a run to Foxglove clients; ``start`` before the run, ``close`` after it."""
 
     def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, controls=None, paced: bool = False,
-                 rate: float = FULL_SPEED_RATE) -> None:
+                 rate: float = FULL_SPEED_RATE, encoding: str = "json") -> None:
         import foxglove
 
         self.host, self.port, self.controls, self.paced, self.rate = host, port, controls, paced, rate
+        self.encoding = encoding  # the log's (frictwin run --encoding): read at the run's begin
         self.context = foxglove.Context()
         self.server = None
         self.bridge = None
@@ -107,11 +110,17 @@ class LiveServer:
         self.formats, self.channels = [], []
         for inst, cols in info.columns.items():
             model = info.system.slaves[inst].model
-            schema = foxglove.Schema(name=layout.schema_name(model), encoding=layout.SCHEMA_ENCODING,
-                                     data=layout.schema(inst, model, signals[inst]))
-            self.channels.append(foxglove.Channel(layout.topic(inst), schema=schema,
-                                                  message_encoding=layout.MESSAGE_ENCODING, context=self.context))
-            self.formats.append(channel_format(signals[inst], [slot for _, slot in cols]))
+            fmt = channel_format(signals[inst], [slot for _, slot in cols], self.encoding)
+            if fmt.cdr:
+                schema = foxglove.Schema(name=layout.cdr_schema_name(model), encoding=layout.CDR_SCHEMA_ENCODING,
+                                         data=layout.ros2msg(list(fmt.cdr)))
+            else:
+                schema = foxglove.Schema(name=layout.schema_name(model), encoding=layout.SCHEMA_ENCODING,
+                                         data=layout.schema(inst, model, signals[inst]))
+            encoding = layout.CDR_MESSAGE_ENCODING if fmt.cdr else layout.MESSAGE_ENCODING
+            self.channels.append(foxglove.Channel(layout.topic(inst), schema=schema, message_encoding=encoding,
+                                                  context=self.context))
+            self.formats.append(fmt)
         self.events = None
         if self.controls is not None:
             schema = foxglove.Schema(name=layout.EVENTS_SCHEMA_NAME, encoding=layout.SCHEMA_ENCODING,
