@@ -160,8 +160,11 @@ def test_bad_cdr_messages_are_left_out_with_a_note(tmp_path):
     with open(path, "wb") as f:
         w = Writer(f)
         w.start()
-        sid = w.register_schema("pkg/msg/P", "ros2msg", b"# a comment\nfloat64 t\nfloat64 x  # metres\n")
+        sid = w.register_schema("pkg/msg/P", "ros2msg", b"# a comment\nfloat64 t\nfloat64 PI=3.14159\n"
+                                                        b"float64 x 0.0  # metres, a default value\n")
         cid = w.register_channel("/p", "cdr", sid)
+        other = w.register_channel("/q", "cdr", w.register_schema("pkg/msg/Q", "ros2msg", b"int32 k\n"))
+        w.add_message(other, 1, b"\x00\x01\x00\x00" + struct.pack("<i", 7), 1)
         w.add_message(cid, 1, b"\x00\x01\x00\x00" + struct.pack("<2d", 0.5, 1.5), 1)
         w.add_message(cid, 2, b"\x00\x00\x00\x00" + struct.pack(">2d", 0.5, 2.5), 2)  # big-endian
         w.add_message(cid, 3, b"\x00\x01\x00\x00" + struct.pack("<d", 0.5), 3)  # too short
@@ -170,6 +173,8 @@ def test_bad_cdr_messages_are_left_out_with_a_note(tmp_path):
     log = read_log(path)
     assert log.topics["/p"].times_ns.tolist() == [1, 4] and log.topics["/p"]["x"].tolist() == [1.5, 4.5]
     assert "left out" in log.problem
+    q = log.topics["/q"]  # another layout: listed with its log times, no fields
+    assert not q.readable and q.times_ns.tolist() == [1] and not q.fields
 
 
 def test_the_live_view_serves_the_cdr_logs_channels_and_bytes(tmp_path):

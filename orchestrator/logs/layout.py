@@ -94,11 +94,12 @@ def ros2msg_fields(text: bytes) -> list[str] | None:
             continue
         if line.startswith("==="):
             break  # definitions of nested types follow: none is used by float64 fields
-        parts = line.split()
-        if len(parts) == 2 and parts[0] == "float64" and _ROS2_FIELD.match(parts[1]):
-            names.append(parts[1])
-        elif not (len(parts) >= 2 and "=" in line):  # a constant ("float64 PI=3.14") is not a field
+        parts = line.split(None, 2)
+        if "=" in line:
+            continue  # a constant ("float64 PI=3.14") is not a field
+        if len(parts) < 2 or parts[0] != "float64" or not _ROS2_FIELD.match(parts[1]):
             return None
+        names.append(parts[1])  # a default value after the name ("float64 x 0.5") changes nothing
     return names or None
 
 
