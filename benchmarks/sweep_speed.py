@@ -2,7 +2,8 @@
 on RUNS runs of T1 sine (t1-sine-ii, 10 s at 1 ms, 4 FMUs), metrics only (``--logs none``).
 
 The overhead per run is what a worker spends on a run beyond the master's own time (the
-co-simulation loop, ``Result.wall_seconds``, measured here on the same runs in one process):
+co-simulation loop, ``Result.wall_seconds``, as the workers measured it; the same runs' master in
+one process, between fresh builds, is slower and printed for comparison):
 building the system (since issue 11 a worker resets the FMUs of its reuse session instead of
 loading and instantiating them: both costs are printed), scoring the run, Dask.
 Targets of issue 12: overhead <= 10 %, 2 workers >= 1.8x the rate of 1. Printed too: the
@@ -120,8 +121,10 @@ def main() -> None:
         print(f"{workers} worker(s): {rates[workers]:6.2f} runs/s ({elapsed:6.1f} s); per run {slot * 1e3:6.1f} ms of "
               f"a worker ({med['wall_s'] * 1e3:6.1f} ms in run_point, of which the master "
               f"{med['master_s'] * 1e3:5.1f} ms; CPU {med['cpu_s'] * 1e3:5.1f} ms; in run_point {busy * 100:.0f} % of "
-              f"the time), overhead beyond the master {(slot - ref['master']) / ref['master'] * 100:5.0f} % "
-              f"(target <= 10 %; beyond the master's time on the workers {(slot / med['master_s'] - 1) * 100:.0f} %); "
+              f"the time), overhead beyond the master's time on the workers "
+              f"{(slot / med['master_s'] - 1) * 100:5.0f} % "
+              f"(target <= 10 %; beyond the in-process master's, measured between fresh builds and slower, "
+              f"{(slot - ref['master']) / ref['master'] * 100:.0f} %); "
               f"load average before "
               f"{before:.2f}, after {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     if 1 in rates and 2 in rates:
