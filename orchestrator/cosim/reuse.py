@@ -32,26 +32,34 @@ from orchestrator.paths import model_fmu
 __all__ = ["Session"]
 
 
-def _file(path: Path | str) -> tuple:
-    """A file's identity: resolved path, size and modification time (a rebuilt FMU is a new one)."""
-    p = Path(path).resolve()
+def _file(path: Path | str, resolved: dict[str, str] | None = None) -> tuple:
+    """A file's identity: resolved path, size, modification time and inode (a rebuilt FMU, or a
+    link pointed at another file, is a new one). ``resolved``: a cache of ``Path.resolve`` by the
+    path as given (a session's); the file is stat-ed every time, through the path as given."""
+    name = os.fspath(path)
+    real = resolved.get(name) if resolved is not None else None
+    if real is None:
+        real = str(Path(name).resolve())
+        if resolved is not None:
+            resolved[name] = real
     try:
-        st = os.stat(p)
+        st = os.stat(name)
     except OSError:
-        return (str(p), None, None)
-    return (str(p), st.st_size, st.st_mtime_ns)
+        return (real, None, None, None)
+    return (real, st.st_size, st.st_mtime_ns, st.st_dev, st.st_ino)
 
 
-def instance_key(inst, scenario) -> tuple:
-    """What a kept slave must have been made from to serve this scenario instance."""
+def instance_key(inst, scenario, resolved: dict | None = None) -> tuple:
+    """What a kept slave must have been made from to serve this scenario instance (``resolved``:
+    see ``_file``)."""
     if inst.table is not None:
-        return (inst.name, "table", _file(inst.table), inst.topic, inst.interpolation,
+        return (inst.name, "table", _file(inst.table, resolved), inst.topic, inst.interpolation,
                 tuple(sorted(inst.types.items())), scenario.start_ns, scenario.step_ns, scenario.n_steps)
     if inst.implementation == "python":
         return (inst.name, "python", inst.model, inst.tolerance)
     path = inst.fmu if inst.fmu is not None else model_fmu(inst.model, inst.fmi_version)
     version = None if inst.fmu is not None else inst.fmi_version
-    return (inst.name, "fmu", _file(path), version, inst.interface, inst.tolerance)
+    return (inst.name, "fmu", _file(path, resolved), version, inst.interface, inst.tolerance)
 
 
 class Session:
@@ -61,13 +69,14 @@ class Session:
     def __init__(self) -> None:
         self._kept: dict[tuple, Slave] = {}
         self._lent: dict[int, tuple] = {}  # id(slave) -> its key, for the slaves a run holds
+        self._resolved: dict[str, str] = {}  # path as given -> resolved (``_file``)
         self.reused = 0  # slaves handed out reset
         self.loaded = 0  # slaves the runs had to instantiate
 
     def slave(self, inst, scenario, open_: Callable[[], Slave]) -> Slave:
         """A kept slave for this instance, reset; else (none kept, or it cannot be reset) a new one
         from ``open_`` (the system's: made and instantiated). Either is given back by ``give``."""
-        key = instance_key(inst, scenario)
+        key = instance_key(inst, scenario, self._resolved)
         slave = self._kept.pop(key, None)
         if slave is not None:
             try:

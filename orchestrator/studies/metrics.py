@@ -92,7 +92,7 @@ def signals(log: Log, name: str = "", label: str = "") -> RunSignals:
     closed = "/controller" in log.topics
     plant, obs = log.topic("plant"), log.topic("observer")
     drive = log.topic("controller") if closed else log.topic("source")
-    n = min(len(plant.t), len(obs.t), len(drive.t))
+    n = min(len(plant.times_ns), len(obs.times_ns), len(drive.times_ns))  # Topic.t divides every time
     cut = slice(0, n)
     s: dict[str, np.ndarray] = {"x1": plant["x1"][cut], "x2": plant["x2"][cut], "u": drive["u"][cut]}
     units = {"x1": _unit(plant_model, "x1"), "x2": _unit(plant_model, "x2"), "u": _unit(plant_model, "u")}
@@ -123,11 +123,12 @@ def signals(log: Log, name: str = "", label: str = "") -> RunSignals:
             s["accel_error"] = obs["zeta3_hat"][cut] - s["x2_dot"]
             units["accel_error"] = units["x2_dot"]
     units["x2_error"] = units["x2_hat"] = units["x2"]
-    estimates = np.column_stack([obs[k][cut] for k in obs.fields]) if obs.fields else np.zeros((n, 1))
+    # the largest |output| of the observer: the largest of each field's (no stacked copy; the same value)
+    peaks = [np.max(np.abs(obs[k][cut])) for k in obs.fields] if obs.fields and n else [0.0]
     return RunSignals(name=name, label=label or name, system=system, family=family, closed_loop=closed,
-                      t=plant.t[cut], series=s, units=units, truth=truth, status=log.status,
+                      t=plant.times_ns[cut] / 1e9, series=s, units=units, truth=truth, status=log.status,
                       message=log.result.get("message", ""), stop_time=float(log.run.get("stop_time", "nan")),
-                      extra={"max_abs_estimate": float(np.max(np.abs(estimates))) if n else math.nan})
+                      extra={"max_abs_estimate": float(np.max(peaks)) if n else math.nan})
 
 
 def window_mask(t: np.ndarray, window: tuple[float, float]) -> np.ndarray:

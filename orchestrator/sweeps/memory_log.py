@@ -56,13 +56,15 @@ class MemoryLog(Observer):
             columns = np.concatenate([v.T for _, v in self.batches], axis=1, dtype=float)
         else:
             times, columns = np.empty(0, dtype=np.int64), np.empty((len(info.system.slot), 0))
+        times = times.astype(np.int64, copy=False)
+        times.flags.writeable = False  # one array for every topic (read_log gives each its own)
         signals = info.system.signals()
         topics = {}
         for inst, cols in info.columns.items():
             model = info.system.slaves[inst].model
             name = layout.topic(inst)
             fields = {var: columns[slot] for var, slot in cols}
-            topics[name] = Topic(name, times.astype(np.int64), fields,
+            topics[name] = Topic(name, times, fields,
                                  json.loads(layout.schema(inst, model, signals[inst])))
         s = info.scenario
         attachment = Attachment(create_time=0, log_time=0, name=f"{s.path.stem if s.path else s.name}.toml",
