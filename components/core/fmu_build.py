@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import subprocess
 import tempfile
+import threading
 import zipfile
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -79,13 +80,20 @@ def _fingerprint(directory: Path) -> str:
     return h.hexdigest()
 
 
+# fmpy validates the modelDescription against the FMI XSD, and libxml2 cannot parse schemas in
+# two threads at once ("xmlSchemaPValAttrNodeValue, the given type is not a built-in type", seen
+# in a fresh `make fmus`): the settings are written one build at a time, the compiling is not.
+_SETTINGS = threading.Lock()
+
+
 def compile_binary(directory: Path, build_dir: Path) -> None:
     """Compile the sources of an unzipped FMU into its binaries/ folder."""
     build_dir.mkdir(parents=True, exist_ok=True)
-    fmpy.build.create_cmake_settings(directory, build_dir, cmake_options={
-        "CMAKE_C_FLAGS:STRING": C_FLAGS,
-        "CMAKE_C_STANDARD_LIBRARIES:STRING": "-lm",
-    })
+    with _SETTINGS:
+        fmpy.build.create_cmake_settings(directory, build_dir, cmake_options={
+            "CMAKE_C_FLAGS:STRING": C_FLAGS,
+            "CMAKE_C_STANDARD_LIBRARIES:STRING": "-lm",
+        })
     cmake_source = Path(fmpy.build.__file__).parent / "c-code"
     for command in (["cmake", "-S", str(cmake_source), "-B", str(build_dir)],
                     ["cmake", "--build", str(build_dir), "--target", "install", "--config", "Release"]):

@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import re
 import stat
+import threading
 import zipfile
 from pathlib import Path, PurePosixPath
 
@@ -97,6 +98,11 @@ def fmi_version(path: Path) -> str:
             raise UserError(f"{path}: modelDescription.xml is not XML ({exc})") from None
 
 
+# fmpy parses the FMI XSD on every validating read, and libxml2 cannot parse schemas in two threads
+# at once (a sweep worker's threads load FMUs side by side): one read at a time.
+_SCHEMA_PARSING = threading.Lock()
+
+
 def describe(path: Path, where: str):
     """The parsed modelDescription (fmpy's ``ModelDescription``) of an FMI 2.0 or 3.0 FMU;
     UserError names ``where`` and the file for anything wrong with it."""
@@ -111,7 +117,8 @@ def describe(path: Path, where: str):
     from fmpy.model_description import ValidationError
 
     try:
-        return read_model_description(str(path), validate=True)
+        with _SCHEMA_PARSING:
+            return read_model_description(str(path), validate=True)
     except ValidationError as exc:
         problems = [" ".join(p.split()) for p in exc.problems] or [str(exc)]
         more = f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else ""
