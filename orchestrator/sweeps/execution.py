@@ -10,8 +10,9 @@ which every worker, also one that joins or restarts later, writes once into its 
 directory; the worker's model lookups (``paths.FMU_DIR``) and the scenarios' explicit FMU paths
 then point there, so a worker needs no ``frictwin build`` and runs the very FMUs of the client.
 The scheduler reruns elsewhere the task of a worker that died (up to distributed's
-``allowed-failures``); a run that still fails is reported to ``done`` with an error message and
-no outcome.
+``allowed-failures``), and a task whose finished result was lost with its worker (future
+status ``lost``) is sent again, up to ``LOST_RETRIES`` times; a run that still fails is reported
+to ``done`` with an error message and no outcome.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from orchestrator.sweeps.worker import Outcome, Scoring, run_point
 Task = tuple[Scenario, Point, Scoring]
 TASK_SECONDS = 0.5  # the work of one task: little Dask overhead per run, little lost to a dead worker or Ctrl-C
 MAX_BATCH = 64
+LOST_RETRIES = 3  # a task whose result was lost with its worker (status "lost") is sent again
 _SHIPPED: dict[str, Path] = {}  # shipment digest -> where this worker process wrote its FMUs
 
 
@@ -174,20 +176,28 @@ def execute(c, tasks: Iterator[Task], total: int, shipment: Shipment,
     running: dict = {}
     finished = as_completed()
 
+    def send(batch: list[Task], attempt: int = 0) -> None:
+        future = c.submit(remote_runs, batch, shipment.digest, shipment.explicit,
+                          key=f"frictwin-{batch[0][1].run}-{len(batch)}-{token}-{attempt}", pure=False)
+        running[future] = (batch, attempt)
+        finished.add(future)
+
     def submit() -> None:
         batch = list(itertools.islice(tasks, batches.size()))
         if batch:
             batches.remaining -= len(batch)
-            future = c.submit(remote_runs, batch, shipment.digest, shipment.explicit,
-                              key=f"frictwin-{batch[0][1].run}-{len(batch)}-{token}", pure=False)
-            running[future] = [point for _, point, _ in batch]
-            finished.add(future)
+            send(batch)
 
     for _ in range(max(4, 3 * threads)):
         submit()
     try:
         for future in finished:
-            points = running.pop(future)
+            batch, attempt = running.pop(future)
+            points = [point for _, point, _ in batch]
+            if future.status == "lost" and attempt < LOST_RETRIES:  # its result died with a worker
+                future.release()
+                send(batch, attempt + 1)
+                continue
             if future.status == "finished":
                 outcomes = future.result()
                 batches.observe(outcomes)
