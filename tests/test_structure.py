@@ -36,7 +36,7 @@ ROOMS: dict[str, frozenset[str] | None] = {
     "cosim": frozenset({"errors", "paths", COMPONENTS}),
     "logs": frozenset({"cosim", "errors", "paths"}),
     "studies": frozenset({"logs", "cosim", "errors", "paths"}),
-    "interop": frozenset({"logs", "cosim", "errors", "paths"}),
+    "interop": frozenset({"logs", "cosim", "errors", "paths", COMPONENTS}),
     "sweeps": frozenset({"studies", "logs", "cosim", "errors", "paths"}),
     "calibration": frozenset({"studies", "logs", "cosim", "errors", "paths"}),
     "live": frozenset({"logs", "cosim", "errors", "paths"}),

@@ -10,6 +10,9 @@ from __future__ import annotations
 
 from enum import Enum, IntEnum, StrEnum, auto
 
+#: no fused multiply-add: the binaries must round exactly as the Python stepper does
+C_FLAGS = "-O2 -ffp-contract=off"
+
 
 class VariableKind(StrEnum):
     """What may set a variable, and when. The values are the C runtime's ``FW_KIND_*``."""

@@ -25,11 +25,9 @@ from components import all_components
 from components.core import model_description
 from components.core.codegen import generate
 from components.core.declare import Component
-from components.core.fmi import c_header
+from components.core.fmi import C_FLAGS, c_header
 from components.core.version import package_version
 
-#: no fused multiply-add: the binaries must round exactly as the Python stepper does
-C_FLAGS = "-O2 -ffp-contract=off"
 RUNTIME_FILES = {2: ["fw_runtime.h", "fw_runtime.c", "fw_state.c", "fw_integrators.c", "fw_fmi2.c"],
                  3: ["fw_runtime.h", "fw_runtime.c", "fw_state.c", "fw_integrators.c", "fw_fmi3.c"]}
 #: generated next to the runtime: the tables it shares with the Python stepper

@@ -1,8 +1,8 @@
 """A scenario's table instance as a co-simulation FMU, so other tools run the same system.
 
 The binary is the same for every table: the C sources next to this module, compiled once per
-FMI version the way ``components/core/fmu_build.py`` compiles our component FMUs (fmpy's CMake
-settings and the system cmake, the same flags; interop may not import components) into
+FMI version by ``components/core/fmu_build.py``'s ``compile_binary``, as our component FMUs are
+(fmpy's CMake settings and the system cmake, the same flags), into
 ``fmus/.build/table/`` under the fingerprint of the sources, the flags and fmpy, and rebuilt
 only when one of them changes. Each table instance then gets its own FMU, ``table-<name>.fmu``:
 that binary, the sources (``fmpy compile`` rebuilds it elsewhere), a modelDescription with one
@@ -22,17 +22,17 @@ import csv
 import hashlib
 import io
 import shutil
-import subprocess
 import tempfile
 import uuid
 import zipfile
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import fmpy
 import fmpy.build
 from lxml import etree
 
+from components.core.fmi import C_FLAGS
+from components.core.version import package_version
 from orchestrator.cosim.fmu import describe
 from orchestrator.cosim.tables import Table, read_table
 from orchestrator.cosim.timebase import NS
@@ -41,7 +41,6 @@ from orchestrator.paths import FMU_DIR
 
 MODEL_IDENTIFIER = "FrictwinTable"
 #: no fused multiply-add: the FMU must round as numpy does in orchestrator/cosim/tables.py
-C_FLAGS = "-O2 -ffp-contract=off"
 SOURCE_DIR = Path(__file__).parent
 HEADERS = ["ft_table.h"]
 SOURCES = {2: ["ft_table.c", "ft_fmi2.c"], 3: ["ft_table.c", "ft_fmi3.c"]}
@@ -51,28 +50,14 @@ _INT32 = (-(2 ** 31), 2 ** 31 - 1)
 _OUT: list[Path] = []
 
 
-def _version() -> str:
-    try:
-        return version("frictwin")
-    except PackageNotFoundError:
-        return "0+unknown"
-
-
 def _compile(directory: Path, build_dir: Path) -> None:
-    """Compile the sources of an unzipped FMU into its binaries/ folder (fmpy's CMake project)."""
-    build_dir.mkdir(parents=True, exist_ok=True)
-    fmpy.build.create_cmake_settings(directory, build_dir, cmake_options={
-        "CMAKE_C_FLAGS:STRING": C_FLAGS, "CMAKE_C_STANDARD_LIBRARIES:STRING": "-lm"})
-    cmake_source = Path(fmpy.build.__file__).parent / "c-code"
-    for command in (["cmake", "-S", str(cmake_source), "-B", str(build_dir)],
-                    ["cmake", "--build", str(build_dir), "--target", "install", "--config", "Release"]):
-        try:
-            result = subprocess.run(command, capture_output=True, text=True)
-        except FileNotFoundError:
-            raise RuntimeError("the table FMU needs cmake to build its runtime, and there is no cmake") from None
-        if result.returncode != 0:
-            tail = "\n".join((result.stdout + result.stderr).splitlines()[-25:])
-            raise RuntimeError(f"the table FMU's runtime did not compile ({' '.join(command[:2])}):\n{tail}")
+    """Compile the sources of an unzipped FMU into its binaries/ folder, as our component FMUs are."""
+    from components.core.fmu_build import compile_binary  # sympy and the code generator: only to build
+
+    try:
+        compile_binary(directory, build_dir)
+    except FileNotFoundError:
+        raise RuntimeError("the table FMU needs cmake to build its runtime, and there is no cmake") from None
 
 
 def _platform(fmi: int) -> str:
@@ -180,7 +165,7 @@ def _model_description(table: Table, fmi: int, token: str, step_ns: int | None,
     v2 = fmi == 2
     root = etree.Element("fmiModelDescription", fmiVersion="2.0" if v2 else "3.0", modelName=MODEL_IDENTIFIER,
                          description=f"Input table {table.label} ({interpolation})",
-                         generationTool=f"frictwin {_version()}", variableNamingConvention="flat",
+                         generationTool=f"frictwin {package_version()}", variableNamingConvention="flat",
                          **({"guid": token, "numberOfEventIndicators": "0"} if v2 else {"instantiationToken": token}))
     cs = etree.SubElement(root, "CoSimulation", modelIdentifier=MODEL_IDENTIFIER,
                           canHandleVariableCommunicationStepSize="true")
