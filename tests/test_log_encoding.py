@@ -1,6 +1,8 @@
 """The bulk message encoder (orchestrator.logs.messages): the same bytes as json.dumps of each
 message's dict (floats as Python's repr writes them), every double read back exactly, and
-chunks that mcap's own reader reads with their CRCs checked."""
+chunks that mcap's own reader reads with their CRCs checked. A log's chunks are laid out by the
+native record layout (``cosim/native/records.c``) and, where it is not built, by a %-format:
+the chunk tests run on both."""
 
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from orchestrator.logs import layout
+from orchestrator.logs import layout, messages
 from orchestrator.logs.log_file import LogFile
 from orchestrator.logs.messages import ChunkEncoder, channel_format, float_tokens, format_payloads
 
@@ -89,6 +91,16 @@ def test_typed_channels_keep_their_json_and_mix_with_float_ones():
     assert not ChunkEncoder([f, i], [1, 2]).bulk  # such a log is written message by message
 
 
+@pytest.fixture(params=["native", "python"])
+def record_layout(request, monkeypatch):
+    """Chunks laid out by records.c, then by the %-format that stands in when it is not built."""
+    if request.param == "native":
+        assert messages._records() is not None, "the record layout is not built (frictwin build)"
+    else:
+        monkeypatch.setattr(messages, "_records", lambda: None)
+    return request.param
+
+
 def _channels():
     return [("plant", "Plant", [_signal(n) for n in NAMES[:4]], [0, 1, 2, 3]),
             ("arr", "Arr", [_signal("m", shape=(3,)), _signal("}{")], [4, 7]),
@@ -96,7 +108,7 @@ def _channels():
 
 
 @pytest.mark.parametrize("rows", [1, 2, 999])
-def test_a_bulk_chunk_reads_back_with_mcap_crcs_checked(tmp_path, rows):
+def test_a_bulk_chunk_reads_back_with_mcap_crcs_checked(tmp_path, rows, record_layout):
     channels = _channels()
     log = LogFile(tmp_path / "x.mcap", channels, {layout.RUN_METADATA: {"scenario": "x"}})
     assert log.encoder.bulk
@@ -121,7 +133,7 @@ def test_a_bulk_chunk_reads_back_with_mcap_crcs_checked(tmp_path, rows):
 
 
 
-def test_channel_ids_holding_a_percent_byte_keep_their_heads():
+def test_channel_ids_holding_a_percent_byte_keep_their_heads(record_layout):
     """Record heads are part of the batch's %-format: channel 37 is b'%\\x00', 0x2525 is b'%%'."""
     import struct
 
@@ -139,7 +151,7 @@ def test_channel_ids_holding_a_percent_byte_keep_their_heads():
                        for r, t in enumerate(times.tolist()) for c in range(3)]
 
 
-def test_a_batch_is_any_float64_array_of_rows(tmp_path):
+def test_a_batch_is_any_float64_array_of_rows(tmp_path, record_layout):
     """A batch buffer's rows as a C kernel or the Python loop hands them: contiguous, a slice of
     a larger buffer, column-major: the same log."""
     times, values = _rows(300, 9)
@@ -153,3 +165,18 @@ def test_a_batch_is_any_float64_array_of_rows(tmp_path):
         with open(tmp_path / f"{name}.mcap", "rb") as f:
             data[name] = [(m.log_time, m.data) for _, _, m in make_reader(f).iter_messages()]
     assert len(data["c"]) == 900 and data["view"] == data["c"] and data["fortran"] == data["c"]
+
+
+def test_every_double_of_a_chunk_is_written_as_repr_writes_it(record_layout):
+    """Every exponent, the notation and precision edges, tiny values (orjson's text replaced by
+    repr's) in runs and alone, in a chunk of three channels."""
+    values = _doubles(60_000, seed=11)
+    values = np.concatenate([values, np.full(50, 3e-5), np.full(50, -1e-7)])
+    values = values[: len(values) // 9 * 9].reshape(-1, 9)
+    times = 1_000_000 * np.arange(len(values), dtype=np.int64)
+    channels = _channels()
+    raw, starts = ChunkEncoder([channel_format(s, c) for _, _, s, c in channels], [1, 2, 3]).encode(times, values)
+    per = [_expected(sigs, first, times, values) for _, _, sigs, first in channels]
+    ends = np.append(starts.ravel()[1:], len(raw))
+    got = [bytes(raw[a + 31:b]) for a, b in zip(starts.ravel().tolist(), ends.tolist(), strict=True)]
+    assert got == [per[c][r] for r in range(len(values)) for c in range(3)]

@@ -33,7 +33,8 @@ BUILD_DIR = NATIVE_DIR / "build"
 LIBRARY = BUILD_DIR / "libfrictwin_guard.so"
 _STAMP = BUILD_DIR / "libfrictwin_guard.sha256"
 KERNEL_LIBRARY = BUILD_DIR / "libfrictwin_kernel.so"  # the stepping kernel (cosim.kernel), same project
-_SOURCES = ("guard.c", "kernel.c", "CMakeLists.txt")
+RECORDS_LIBRARY = BUILD_DIR / "libfrictwin_records.so"  # the record layout (logs.messages), same project
+_SOURCES = ("guard.c", "kernel.c", "records.c", "CMakeLists.txt")
 _INTERFACE_VERSION = 2  # frictwin_guard_version() of the sources this module speaks to
 
 #: how a label is followed by the time: not at all, the time of the step under way (the
@@ -60,7 +61,7 @@ def build(force: bool = False) -> bool:
     """Compile the native guard with CMake unless it is up to date; True if it was (re)built.
     The library is replaced atomically, so running processes keep the one they loaded."""
     fingerprint = _fingerprint()
-    if not force and LIBRARY.exists() and KERNEL_LIBRARY.exists() and _STAMP.exists() \
+    if not force and all(p.exists() for p in (LIBRARY, KERNEL_LIBRARY, RECORDS_LIBRARY, _STAMP)) \
             and _STAMP.read_text() == fingerprint:
         return False
     BUILD_DIR.mkdir(parents=True, exist_ok=True)
@@ -74,7 +75,7 @@ def build(force: bool = False) -> bool:
             if done.returncode != 0:
                 tail = "\n".join((done.stdout + done.stderr).splitlines()[-25:])
                 raise BuildError(f"native guard: {' '.join(command[:2])} failed:\n{tail}")
-        for library in (LIBRARY, KERNEL_LIBRARY):
+        for library in (LIBRARY, KERNEL_LIBRARY, RECORDS_LIBRARY):
             fresh = BUILD_DIR / f".{library.name}.{os.getpid()}"
             shutil.copyfile(Path(tmp) / library.name, fresh)
             os.replace(fresh, library)

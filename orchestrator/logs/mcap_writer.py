@@ -3,7 +3,7 @@
 mcap's ``Writer`` builds every message record field by field (about 12 µs per message on this
 machine, more than the co-simulation step itself); here a batch is one chunk whose records are
 laid out in bulk: ``add_batch`` packs given payloads, ``add_chunk`` takes records already laid
-out (``messages.ChunkEncoder``: JSON text and record heads in one pass, ``fill_headers``).
+out (``messages.ChunkEncoder``: JSON text and record heads in one pass).
 (Compressing pieces of a chunk on a second thread while the next is made was tried: 12 % slower
 on 60 s of T2, the threads contending for the GIL.) Everything else — header,
 schemas, channels, metadata, attachments, chunk and message indexes, statistics, summary,

@@ -9,9 +9,11 @@ fast path: the batch's floats are gathered into one table, formatted by orjson i
 shortest round-trip digits are repr's; it writes exponents as ``1e-7`` and 1e-5 ≤ |x| < 1e-4
 positionally, so the few values with 0 < |x| < 1e-4 are written with ``repr`` instead), and one
 %-format of a template for the whole row fills in the keys. ``ChunkEncoder`` goes one step
-further for a log: the same %-format lays out the MCAP message records of the chunk, heads
-included (``mcap_writer.head_template``; numpy writes their lengths and times,
-``fill_lengths``), so a batch is written without a Python step per message or value.
+further for a log: the MCAP message records of the chunk, heads included, are laid out around
+orjson's text in C (``cosim/native/records.c``: no number formatted there, it copies), or, when
+that is not built, by the same %-format (``mcap_writer.head_template``; numpy writes the heads'
+lengths and times, ``fill_lengths``), so a batch is written without a Python step per message
+or value.
 Channels with integers, booleans, strings or binary values are formatted per value (``decode``).
 
 With ``encoding="cdr"`` a channel of Float64 scalars (``layout.cdr_fields``) is ROS 2 CDR
@@ -26,17 +28,20 @@ Non-finite floats (never recorded: the master stops a run at the first) would be
 
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 import orjson
 
+from orchestrator.cosim.guard import RECORDS_LIBRARY
 from orchestrator.cosim.values import ObjectTable, decode
 from orchestrator.cosim.variables import TYPES
 from orchestrator.logs import layout
-from orchestrator.logs.mcap_writer import MESSAGE_OPCODE, fill_lengths, head_template
+from orchestrator.logs.mcap_writer import HEADER_SIZE, MESSAGE_OPCODE, fill_lengths, head_template
 
 _TINY = 1e-4  # below this magnitude (and above 0) orjson's text differs from repr's, never its value
 
@@ -53,21 +58,31 @@ class ChannelFormat:
     decoders: list[tuple[str, int, int]] | None
     floats: bool
     cdr: tuple[str, ...] = ()  # a CDR channel: its ros2msg fields ("t" first)
+    pieces: tuple[bytes, ...] = ()  # floats: the template's literal text around its values
 
 
-def _key(name: str) -> bytes:
-    return json.dumps(name).replace("%", "%%").encode()
+def float_pieces(signals) -> tuple[bytes, ...]:
+    """The literal text of one message of float signals around its values: one piece before
+    the time, one after it and after every element (arrays as lists)."""
+    parts: list[bytes | None] = [b'{"t":', None]  # None: a value
+    for sig in signals:
+        _, shape = layout.signal_type(sig)
+        parts.append(b"," + json.dumps(sig.name).encode() + b":")
+        parts += [b"[", *([None, b","] * math.prod(shape))[:-1], b"]"] if shape else [None]
+    pieces, run = [], b""
+    for part in [*parts, b"}"]:
+        if part is None:
+            pieces.append(run)
+            run = b""
+        else:
+            run += part
+    return (*pieces, run)
 
 
 def float_template(signals) -> bytes:
     """The bytes %-format of one message of float signals (no newline): ``%s`` for the time and
     for every element, arrays as lists."""
-    parts = [b'{"t":%s']
-    for sig in signals:
-        _, shape = layout.signal_type(sig)
-        value = b"[" + b",".join([b"%s"] * math.prod(shape)) + b"]" if shape else b"%s"
-        parts.append(b"," + _key(sig.name) + b":" + value)
-    return b"".join(parts) + b"}"
+    return b"%s".join(p.replace(b"%", b"%%") for p in float_pieces(signals))
 
 
 def channel_format(signals, columns: list[int], encoding: str = "json") -> ChannelFormat:
@@ -79,7 +94,7 @@ def channel_format(signals, columns: list[int], encoding: str = "json") -> Chann
     typed = [layout.signal_type(sig) for sig in signals]
     if all(TYPES[vtype].kind == "float" for vtype, _ in typed):
         cols = [c + i for (_, shape), c in zip(typed, columns, strict=True) for i in range(math.prod(shape))]
-        return ChannelFormat(float_template(signals), cols, None, True)
+        return ChannelFormat(float_template(signals), cols, None, True, pieces=float_pieces(signals))
     decoders = [(vtype, col, math.prod(shape) * TYPES[vtype].width)
                 for (vtype, shape), col in zip(typed, columns, strict=True)]
     return ChannelFormat(layout.message_template(signals), list(columns), decoders, False)
@@ -154,9 +169,29 @@ def format_payloads(channels: list[ChannelFormat], times_ns: np.ndarray, values:
             else _typed_messages(f, seconds, values, objects) for f in channels]
 
 
+@cache
+def _records() -> ctypes.CDLL | None:
+    """The native record layout (``cosim/native/records.c``), or None when it is not built."""
+    try:
+        lib = ctypes.CDLL(str(RECORDS_LIBRARY))
+        if lib.frictwin_records_version() != 1:
+            return None
+    except (OSError, AttributeError):
+        return None
+    lib.frictwin_records_layout.restype = ctypes.c_int64
+    lib.frictwin_records_layout.argtypes = [
+        ctypes.c_void_p, ctypes.c_int64, ctypes.c_char_p, ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p,
+        ctypes.c_char_p, ctypes.c_int64, ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p,
+        ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p, ctypes.c_void_p]
+    return lib
+
+
 class ChunkEncoder:
     """The message records of a log's channels (``formats``, ids ``channel_ids``) for a batch, as
-    one buffer in chunk order (per row, each channel) when every channel holds floats only."""
+    one buffer in chunk order (per row, each channel) when every channel holds floats only.
+    orjson formats the batch's floats in one call; the records are laid out around them by
+    ``native/records.c``, or, when that is not built, by a %-format of the whole chunk (the same
+    bytes)."""
 
     def __init__(self, formats: list[ChannelFormat], channel_ids: list[int]) -> None:
         self.formats, self.ids = formats, np.asarray(channel_ids, dtype=np.uint16)
@@ -173,6 +208,11 @@ class ChunkEncoder:
         self.literal = np.array([len(f.template % ((b"",) * len(s))) for f, s in zip(formats, slots, strict=True)])
         self.row_template = b"".join(head_template(int(cid)).replace(b"%", b"%%") + f.template
                                      for cid, f in zip(channel_ids, formats, strict=True))
+        pieces = [p for f in formats for p in f.pieces]
+        self.literals = b"".join(pieces)
+        self.at = np.cumsum([0, *map(len, pieces)], dtype=np.int64)
+        self.tokens = np.array([len(s) for s in slots], dtype=np.int64)
+        self.per_row = HEADER_SIZE * len(formats) + len(self.literals)
 
     def encode(self, times_ns: np.ndarray, values: np.ndarray) -> tuple[bytearray, np.ndarray]:
         """The chunk's records (headers filled: log time = publish time = the row's time) and each
@@ -181,11 +221,30 @@ class ChunkEncoder:
         table = np.empty((rows, len(self.time_slots) + len(self.value_slots)))
         table[:, self.value_slots] = values[:, self.value_columns]
         table[:, self.time_slots] = _seconds(times_ns)[:, None]
-        tokens, lengths = float_tokens(table)
-        payload = (lengths @ self.per_message + self.literal).ravel()  # per row, each channel
-        raw = bytearray(self.row_template * rows % tuple(tokens))
-        starts = fill_lengths(raw, payload, np.repeat(np.asarray(times_ns, dtype=np.uint64), n))
-        return raw, starts.reshape(rows, n)
+        lib = _records()
+        if lib is None or rows == 0:
+            tokens, lengths = float_tokens(table)
+            payload = (lengths @ self.per_message + self.literal).ravel()  # per row, each channel
+            raw = bytearray(self.row_template * rows % tuple(tokens))
+            starts = fill_lengths(raw, payload, np.repeat(np.asarray(times_ns, dtype=np.uint64), n))
+            return raw, starts.reshape(rows, n)
+        flat = table.ravel()
+        body = orjson.dumps(flat, option=orjson.OPT_SERIALIZE_NUMPY)
+        magnitude = np.abs(flat)
+        tiny = np.flatnonzero((magnitude < _TINY) & (magnitude > 0))
+        swaps = [repr(x).encode() for x in flat[tiny].tolist()]
+        swap_text, swap_start = b"".join(swaps), np.cumsum([0, *map(len, swaps)], dtype=np.int64)
+        capacity = len(body) + len(swap_text) + rows * self.per_row
+        raw, starts = bytearray(capacity), np.empty((rows, n), dtype=np.int64)
+        stamps = np.ascontiguousarray(times_ns, dtype=np.uint64)
+        used = lib.frictwin_records_layout(
+            np.frombuffer(raw, dtype=np.uint8).ctypes.data, capacity, body, len(body), tiny.ctypes.data,
+            swap_start.ctypes.data, swap_text, len(swaps), rows, stamps.ctypes.data, n, self.ids.ctypes.data,
+            self.tokens.ctypes.data, self.literals, self.at.ctypes.data, starts.ctypes.data)
+        if used < 0:
+            raise RuntimeError("the record layout did not fit its buffer")  # a bug, not the user's
+        del raw[used:]
+        return raw, starts
 
 
 class CdrChunkEncoder:

@@ -1,6 +1,7 @@
 # frictwin's native libraries, built by `frictwin build` (orchestrator/cosim/guard.py) and
-# loaded with ctypes from build/: the guard (guard.c, names a crashing FMU call) and the
-# stepping kernel (kernel.c, the per-step loop; orchestrator/cosim/kernel.py).
+# loaded with ctypes from build/: the guard (guard.c, names a crashing FMU call), the
+# stepping kernel (kernel.c, the per-step loop; orchestrator/cosim/kernel.py) and the record
+# layout (records.c, a batch of JSON messages as MCAP records; orchestrator/logs/messages.py).
 cmake_minimum_required(VERSION 3.10)
 project(frictwin_guard C)
 add_library(frictwin_guard SHARED guard.c)
@@ -12,3 +13,6 @@ set_target_properties(frictwin_kernel PROPERTIES C_STANDARD 11 C_STANDARD_REQUIR
 target_compile_options(frictwin_kernel PRIVATE -O2 -Wall -Wextra -ffp-contract=off -fno-fast-math)
 find_package(Threads REQUIRED)
 target_link_libraries(frictwin_kernel m Threads::Threads)
+add_library(frictwin_records SHARED records.c)
+set_target_properties(frictwin_records PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON)
+target_compile_options(frictwin_records PRIVATE -O2 -Wall -Wextra)
