@@ -28,6 +28,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import dask
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from orchestrator import paths
@@ -40,6 +41,11 @@ Task = tuple[Scenario, Point, Scoring]
 TASK_SECONDS = 0.5  # the work of one task: little Dask overhead per run, little lost to a dead worker or Ctrl-C
 MAX_BATCH = 64
 LOST_RETRIES = 3  # a task whose result was lost with its worker (status "lost") is sent again
+#: distributed starts its workers with MALLOC_TRIM_THRESHOLD_=65536, so that glibc gives freed memory
+#: back to the OS at once; a run then gets fresh pages (page faults) for every array it makes, which
+#: cost 2 ms of a 14 ms run (the memory log view 0.3 -> 0.8 ms, scoring 1.4 -> 2.9 ms). A local
+#: worker holds a few MB: it keeps glibc's defaults (a value in the environment still wins)
+LOCAL_WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
 _SHIPPED: dict[str, Path] = {}  # shipment digest -> where this worker process wrote its FMUs
 
 
@@ -146,8 +152,9 @@ def client(workers: int, scheduler: str | None) -> Iterator:
     # ignored (a disposition a new process keeps), leave it to this process to stop the cluster
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                               silence_logs=logging.CRITICAL)  # its shutdown logs are no news
+        with dask.config.set(LOCAL_WORKER_CONFIG):
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                   silence_logs=logging.CRITICAL)  # its shutdown logs are no news
     finally:
         signal.signal(signal.SIGINT, previous)
     c = Client(cluster)
