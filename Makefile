@@ -22,7 +22,12 @@ libtbb:
 	else echo "make setup: libtbb12 (libtbb.so.12) is missing and cannot be installed here" \
 		"(needs root and apt-get); the Ecos tests will be skipped"; fi
 
+# Bytecode of our own modules, as pip writes it for the packages it installs (not for an editable
+# install): read even where PYTHONDONTWRITEBYTECODE is set, so a command does not compile its
+# ~50 modules every time (about 50 ms of `frictwin run`). A changed module is compiled again in
+# memory until the next setup.
 setup: $(STAMP) libtbb native
+	$(BIN)/python -m compileall -q orchestrator components
 
 # The orchestrator's native guard (orchestrator/cosim/native/guard.c; `frictwin build` builds it too).
 native: $(STAMP)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -334,6 +335,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RunIncomplete as exc:
         print(f"frictwin: {exc}", file=sys.stderr)
         return 1
+    except BrokenPipeError:  # the reader of our output left (``frictwin logs info X | head``): no message
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # nothing more to write at exit
+        return 141  # as a command killed by SIGPIPE (cat, grep), what `set -o pipefail` expects
     except OSError as exc:  # an output path that cannot be written, a full disk
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"frictwin: error: {where}{exc.strerror or exc}", file=sys.stderr)

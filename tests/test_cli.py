@@ -269,6 +269,17 @@ def test_an_output_that_cannot_be_written_is_a_user_error(tmp_path):
     assert proc.stderr.strip().startswith(f"frictwin: error: {blocker}")
 
 
+def test_a_reader_that_leaves_early_gets_no_error_message(tmp_path):
+    """``frictwin logs info X | head -1``: the pipe closed before we wrote; the exit code of a
+    command killed by SIGPIPE, nothing on stderr."""
+    assert frictwin("run", T1, "-o", tmp_path / "a.mcap", "--stop-time", "1").returncode == 0
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator", "logs", "info", tmp_path / "a.mcap"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()
+    err = proc.stderr.read()
+    assert proc.wait() == 141 and err == b""
+
+
 @pytest.mark.parametrize("command", [["logs", "info", "nope.mcap"], ["compare", "nope.mcap", "nope2.mcap"]])
 def test_missing_logs_are_user_errors(command):
     proc = frictwin(*command)
