@@ -22,50 +22,60 @@ from orchestrator.logs.reader import Log, Topic
 
 
 class MemoryLog(Observer):
-    """Keeps a run's samples; ``log()`` is the run as a ``Log`` once it ended."""
+    """Keeps a run's samples; ``log()`` is the run as a ``Log`` once it ended.
+
+    The samples go straight into one array of the bus's columns (a row per slot, as long as the
+    run has points), so ``log()`` hands out views of it, one contiguous row per field, with no
+    further copy."""
 
     def __init__(self, path: Path | str = "<memory>") -> None:
         self.path = Path(path)
         self.info: RunInfo | None = None
         self.result: Result | None = None
-        self.batches: list[tuple[np.ndarray, np.ndarray]] = []
+        self._columns = np.empty((0, 0))
+        self._times = np.empty(0, dtype=np.int64)
+        self._batches: list[int] = []  # the length of every batch handed over, for ``replay``
+        self._n = 0
 
     def begin(self, info: RunInfo) -> None:
-        self.info, self.result, self.batches = info, None, []
+        self.info, self.result, self._batches, self._n = info, None, [], 0
+        self._columns, self._times = np.empty((0, 0)), np.empty(0, dtype=np.int64)  # an earlier log() keeps its own
 
     def samples(self, times_ns: np.ndarray, values: np.ndarray) -> None:
-        self.batches.append((times_ns.copy(), values.copy()))  # the master reuses its buffers
+        n, m = self._n, len(times_ns)
+        if n + m > self._columns.shape[1] or values.shape[1] != self._columns.shape[0]:
+            self._grow(values.shape[1], n + m)  # the first batch, or more points than the run has
+        self._columns[:, n:n + m] = values.T  # the master reuses its buffers: copied here
+        self._times[n:n + m] = times_ns
+        self._batches.append(m)
+        self._n = n + m
+
+    def _grow(self, width: int, needed: int) -> None:
+        """Room for ``needed`` points (at least every point of the run) of ``width`` slots."""
+        size = max(needed, self.info.scenario.n_steps + 1 if self.info else 0, 2 * self._columns.shape[1])
+        columns, times = np.empty((width, size)), np.empty(size, dtype=np.int64)
+        if self._n:
+            columns[:, :self._n], times[:self._n] = self._columns[:, :self._n], self._times[:self._n]
+        self._columns, self._times = columns, times
 
     def end(self, result: Result) -> None:
         self.result = result
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """(times_ns, rows of the bus) of every sample handed over."""
-        if not self.batches:
-            width = len(self.info.system.slot) if self.info else 0
-            return np.empty(0, dtype=np.int64), np.empty((0, width))
-        return (np.concatenate([t for t, _ in self.batches]), np.concatenate([v for _, v in self.batches]))
 
     def log(self) -> Log:
         """The run as ``read_log`` reads the recorder's file: topics, metadata, the attachment."""
         info, result = self.info, self.result
         if info is None or result is None:
             raise RuntimeError("MemoryLog.log() before the run ended")
-        if self.batches:  # the bus's columns, each contiguous, in one pass (not a strided copy per field)
-            times = np.concatenate([t for t, _ in self.batches])
-            columns = np.concatenate([v.T for _, v in self.batches], axis=1, dtype=float)
-        else:
-            times, columns = np.empty(0, dtype=np.int64), np.empty((len(info.system.slot), 0))
-        times = times.astype(np.int64, copy=False)
+        times = self._times[:self._n]
         times.flags.writeable = False  # one array for every topic (read_log gives each its own)
+        columns = self._columns[:, :self._n]
         signals = info.system.signals()
         topics = {}
         for inst, cols in info.columns.items():
             model = info.system.slaves[inst].model
             name = layout.topic(inst)
             fields = {var: columns[slot] for var, slot in cols}
-            topics[name] = Topic(name, times, fields,
-                                 json.loads(layout.schema(inst, model, signals[inst])))
+            topics[name] = Topic(name, times, fields, _schema(inst, model, signals[inst]))
         s = info.scenario
         attachment = Attachment(create_time=0, log_time=0, name=f"{s.path.stem if s.path else s.name}.toml",
                                 media_type=layout.SCENARIO_MEDIA_TYPE, data=s.text.encode())
@@ -75,8 +85,24 @@ class MemoryLog(Observer):
         return Log(self.path, topics, metadata, [attachment], finished=True)
 
     def replay(self, observer: Observer) -> None:
-        """Hand the kept run to another observer, as the master did."""
+        """Hand the kept run to another observer, in the master's batches."""
         observer.begin(self.info)
-        for times, values in self.batches:
-            observer.samples(times, values)
+        at = 0
+        for m in self._batches:
+            observer.samples(self._times[at:at + m], np.ascontiguousarray(self._columns[:, at:at + m].T))
+            at += m
         observer.end(self.result)
+
+
+_SCHEMAS: dict[tuple, dict] = {}  # an instance's channel -> its parsed jsonschema, the same every run
+
+
+def _schema(inst: str, model: str, signals: list) -> dict:
+    """``layout.schema`` parsed, as the reader gives it (parsed once per channel and process)."""
+    key = (inst, model, *((s.name, s.unit, s.description, s.type, s.shape) for s in signals))
+    schema = _SCHEMAS.get(key)
+    if schema is None:
+        if len(_SCHEMAS) > 1000:
+            _SCHEMAS.clear()
+        schema = _SCHEMAS[key] = json.loads(layout.schema(inst, model, signals))
+    return schema
