@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import weakref
 
 from orchestrator.errors import UserError
 
@@ -33,8 +34,21 @@ def _c_range(ctype) -> tuple[int, int] | None:
     return (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if signed else (0, 2 ** bits - 1)
 
 
+_DECLARED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # slave -> {name: declared(...)}
+
+
 def declared(slave, name: str) -> tuple[float | int, float | int] | None:
-    """[low, high] of what may be set into ``name`` (inf for a missing side), or None."""
+    """[low, high] of what may be set into ``name`` (inf for a missing side), or None; found once
+    per slave and variable (a reused slave's runs ask again: its model and types do not change)."""
+    known = _DECLARED.get(slave)
+    if known is None:
+        known = _DECLARED[slave] = {}
+    if name not in known:
+        known[name] = _declared(slave, name)
+    return known[name]
+
+
+def _declared(slave, name: str) -> tuple[float | int, float | int] | None:
     var = slave.variables[name]
     integer = var.fmi_type.kind == "int"
     lo = hi = None

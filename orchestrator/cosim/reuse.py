@@ -26,8 +26,8 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
+from orchestrator import paths
 from orchestrator.cosim.slave_base import Slave
-from orchestrator.paths import model_fmu
 
 __all__ = ["Session"]
 
@@ -49,6 +49,17 @@ def _file(path: Path | str, resolved: dict[str, str] | None = None) -> tuple:
     return (real, st.st_size, st.st_mtime_ns, st.st_dev, st.st_ino)
 
 
+def _model_fmu(model: str, version: int, known: dict | None) -> str:
+    """``paths.model_fmu`` as text, kept in ``known`` (a session's) by the FMU folder of the moment."""
+    key = (paths.FMU_DIR, model, version)
+    path = known.get(key) if known is not None else None
+    if path is None:
+        path = str(paths.model_fmu(model, version))
+        if known is not None:
+            known[key] = path
+    return path
+
+
 def instance_key(inst, scenario, resolved: dict | None = None) -> tuple:
     """What a kept slave must have been made from to serve this scenario instance (``resolved``:
     see ``_file``)."""
@@ -57,7 +68,7 @@ def instance_key(inst, scenario, resolved: dict | None = None) -> tuple:
                 tuple(sorted(inst.types.items())), scenario.start_ns, scenario.step_ns, scenario.n_steps)
     if inst.implementation == "python":
         return (inst.name, "python", inst.model, inst.tolerance)
-    path = inst.fmu if inst.fmu is not None else model_fmu(inst.model, inst.fmi_version)
+    path = inst.fmu if inst.fmu is not None else _model_fmu(inst.model, inst.fmi_version, resolved)
     version = None if inst.fmu is not None else inst.fmi_version
     return (inst.name, "fmu", _file(path, resolved), version, inst.interface, inst.tolerance)
 
@@ -69,7 +80,8 @@ class Session:
     def __init__(self) -> None:
         self._kept: dict[tuple, Slave] = {}
         self._lent: dict[int, tuple] = {}  # id(slave) -> its key, for the slaves a run holds
-        self._resolved: dict[str, str] = {}  # path as given -> resolved (``_file``)
+        self._resolved: dict = {}  # path as given -> resolved (``_file``); a model's FMU path (``_model_fmu``)
+        self.layouts: dict[tuple, tuple] = {}  # the plans of earlier runs (``System._planned``)
         self.reused = 0  # slaves handed out reset
         self.loaded = 0  # slaves the runs had to instantiate
 
@@ -109,6 +121,7 @@ class Session:
     def close(self) -> None:
         """Free every kept slave."""
         kept, self._kept = list(self._kept.values()), {}
+        self.layouts.clear()
         for slave in kept:
             slave.close()
 

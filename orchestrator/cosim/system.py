@@ -86,7 +86,7 @@ class System:
             self.notes += [n for slave in self.slaves.values() for n in getattr(slave, "notes", ())]
             self._check_connections()
             self.recorded = self._recorded()
-            self._layout()
+            self._planned()
         except Exception:
             self.close()
             raise
@@ -229,6 +229,28 @@ class System:
     def _key(self, node: tuple) -> tuple:
         var = self.slaves[node[1]].variables[node[2]]
         return _RANK[var.type], var.vr
+
+    def _planned(self) -> None:
+        """``_layout``, or the plans a session made for the same slaves, connections and recorded
+        values in an earlier run, as new unbound actions (the plans depend on nothing else)."""
+        memo = getattr(self.session, "layouts", None)
+        if memo is None:
+            self._layout()
+            return
+        structural = tuple((n, repr(v)) for name, values in self.values.items() for n, v in values.items()
+                           if self.slaves[name].variables[n].causality == "structuralParameter")
+        key = (tuple((n, id(slave)) for n, slave in self.slaves.items()),  # the memo holds them: ids stay theirs
+               tuple((c.source, c.target) for c in self.scenario.connections), tuple(self.recorded), structural)
+        kept = memo.get(key)
+        if kept is None:
+            self._layout()
+            if len(memo) >= 16:
+                memo.clear()
+            memo[key] = (self.levels, self.ordered_plan, self.jacobi_plan)
+            kept = memo[key]
+        self.levels = kept[0]
+        self.ordered_plan, self.jacobi_plan = ([Action(a.kind, a.slave, list(a.names), [], type=a.type) for a in plan]
+                                               for plan in kept[1:])
 
     def _layout(self) -> None:
         connected_inputs = {c.target for c in self.scenario.connections}
