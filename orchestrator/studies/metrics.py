@@ -123,17 +123,26 @@ def signals(log: Log, name: str = "", label: str = "") -> RunSignals:
             s["accel_error"] = obs["zeta3_hat"][cut] - s["x2_dot"]
             units["accel_error"] = units["x2_dot"]
     units["x2_error"] = units["x2_hat"] = units["x2"]
-    # the largest |output| of the observer: the largest of each field's (no stacked copy; the same value)
-    peaks = [np.max(np.abs(obs[k][cut])) for k in obs.fields] if obs.fields and n else [0.0]
+    # hydro: the largest |output| of the observer, the largest of each field's (no stacked copy; the same value)
+    peaks = [np.max(np.abs(obs[k][cut])) for k in obs.fields] if obs.fields and n and system == HYDRO else [0.0]
     return RunSignals(name=name, label=label or name, system=system, family=family, closed_loop=closed,
                       t=plant.times_ns[cut] / 1e9, series=s, units=units, truth=truth, status=log.status,
                       message=log.result.get("message", ""), stop_time=float(log.run.get("stop_time", "nan")),
-                      extra={"max_abs_estimate": float(np.max(peaks)) if n else math.nan})
+                      extra={"max_abs_estimate": float(np.max(peaks)) if n else math.nan} if system == HYDRO else {})
 
 
 def window_mask(t: np.ndarray, window: tuple[float, float]) -> np.ndarray:
     """Samples with window[0] <= t <= window[1]."""
     return (t >= window[0] - 1e-12) & (t <= window[1] + 1e-12)
+
+
+def window_index(t: np.ndarray, window: tuple[float, float]) -> slice | np.ndarray:
+    """``window_mask`` as a slice when its samples are contiguous (a run's times are in order), so
+    that the window's values are views, not copies (the same values); else the mask."""
+    m = window_mask(t, window)
+    count = int(np.count_nonzero(m))
+    first = int(m.argmax()) if count else 0
+    return slice(first, first + count) if m[first:first + count].all() else m
 
 
 def rms(x: np.ndarray) -> float:
@@ -177,12 +186,32 @@ def total_variation_rate(x: np.ndarray, duration: float) -> float:
 def _sliding_integrals(t: np.ndarray, fs: tuple[np.ndarray, ...], span: float) -> tuple[list[np.ndarray], np.ndarray]:
     """([∫_{t−span}^{t} f ds by the trapezoidal rule for each f], mask of the samples with a full window)."""
     dt = np.diff(t)
-    start = np.searchsorted(t, t - span - 1e-9)  # first sample at or after t − span
+    start = _first_at_or_after(t, t - span - 1e-9)  # first sample at or after t − span
     out = []
     for f in fs:
-        cum = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * dt)])
+        cum = np.empty(len(t))
+        cum[0] = 0.0
+        np.cumsum(0.5 * (f[1:] + f[:-1]) * dt, out=cum[1:])
         out.append(cum - cum[start])
     return out, t - t[0] >= span - 1e-9
+
+
+def _first_at_or_after(t: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``np.searchsorted(t, q)`` of times in order: guessed from the mean step and moved until
+    t[i - 1] < q <= t[i] (a step or two for a run's even steps, then cheaper than a binary search
+    per value), the binary search when the guesses do not settle."""
+    n = len(t)
+    h = (t[-1] - t[0]) / (n - 1) if n > 1 else 0.0
+    if not h > 0 or not np.isfinite(h):
+        return np.searchsorted(t, q)
+    i = np.clip(np.ceil((q - t[0]) / h), 0, n).astype(np.intp)
+    for _ in range(4):
+        low = (i > 0) & (t[np.maximum(i - 1, 0)] >= q)  # t[i - 1] already reaches q: too far
+        high = (i < n) & (t[np.minimum(i, n - 1)] < q)  # t[i] still below q: not far enough
+        if not (low.any() or high.any()):
+            return i
+        i += high.astype(np.intp) - low.astype(np.intp)
+    return np.searchsorted(t, q)
 
 
 def excitation(t: np.ndarray, x2_hat: np.ndarray, vartheta: float, span: float) -> tuple[np.ndarray, np.ndarray]:
@@ -222,7 +251,7 @@ def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float
     wanted; the chattering indices and the excitation (the costly ones: FFTs, sliding integrals)
     are computed only if one of theirs is among them (the others always, with the same values)."""
     w = effective_window(window, sig.stop_time)
-    m = window_mask(sig.t, w)
+    m = window_index(sig.t, w)
     t = sig.t[m]
     duration = float(t[-1] - t[0]) if len(t) > 1 else 0.0
     s = sig.series
@@ -233,7 +262,7 @@ def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float
             out[f"final_{k}_error"] = float(s[f"{k}_error"][-1]) if len(sig.t) else math.nan
     if sig.closed_loop:
         out["rms_tracking_error"] = rms(s["e1"][m])
-        out["mean_tracking_error"] = float(np.mean(s["e1"][m])) if m.any() else math.nan
+        out["mean_tracking_error"] = float(np.mean(s["e1"][m])) if len(t) else math.nan
     u = s["u"][m]
     out["max_abs_u"] = float(np.max(np.abs(u))) if len(u) else math.nan
     out["peak_abs_u"] = float(np.max(np.abs(s["u"]))) if len(s["u"]) else math.nan
@@ -251,7 +280,7 @@ def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float
     return out
 
 
-def _chattering(out: dict, sig: RunSignals, m: np.ndarray, u: np.ndarray) -> None:
+def _chattering(out: dict, sig: RunSignals, m: slice | np.ndarray, u: np.ndarray) -> None:
     s = sig.series
     dt = float(np.median(np.diff(sig.t))) if len(sig.t) > 1 else math.nan
     chatter = [s["x2_hat"][m], s["x2_error"][m]] + ([u] if sig.closed_loop else [])
@@ -261,15 +290,16 @@ def _chattering(out: dict, sig: RunSignals, m: np.ndarray, u: np.ndarray) -> Non
     out["chattering_index"] = out["control_chattering_index" if sig.closed_loop else "speed_chattering_index"]
 
 
-def _excitation_metrics(out: dict, sig: RunSignals, m: np.ndarray, span: float) -> None:
+def _excitation_metrics(out: dict, sig: RunSignals, m: slice | np.ndarray, span: float) -> None:
     s = sig.series
     lam_min, lam_max = excitation(sig.t, s["x2_hat"], sig.truth["vartheta"], span)
     s["excitation"] = lam_min  # kept for the excitation figure
     with np.errstate(invalid="ignore", divide="ignore"):
         s["excitation_ratio"] = np.where(lam_max > 0, lam_min / lam_max, np.nan)
-    sel = m & np.isfinite(lam_min)
-    out["excitation_lambda_min"] = float(np.median(lam_min[sel])) if sel.any() else math.nan
-    ratio = s["excitation_ratio"][sel]
+    in_window = lam_min[m]
+    sel = np.isfinite(in_window)  # the window's samples with a full excitation window, in order
+    out["excitation_lambda_min"] = float(np.median(in_window[sel])) if sel.any() else math.nan
+    ratio = s["excitation_ratio"][m][sel]
     out["excitation_ratio"] = float(np.median(ratio[np.isfinite(ratio)])) if np.isfinite(ratio).any() else math.nan
 
 
