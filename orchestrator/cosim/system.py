@@ -127,10 +127,11 @@ class System:
         structural parameters set (configuration mode) and the array shapes resolved first."""
         given = self.scenario.instances[name].parameters
         where = f"instances.{name}.parameters"
-        names = [v.name for v in slave.variables.values() if v.causality in ("parameter", "structuralParameter")]
         for key in given:
             var = slave.variables.get(key)
             if var is None or var.causality not in PARAMETERS:
+                names = [v.name for v in slave.variables.values()
+                         if v.causality in ("parameter", "structuralParameter")]
                 raise UserError(f"{where}.{key}: {slave.model} has no parameter {key!r} "
                                 f"(parameters: {', '.join(names)})")
         structural = {k: coerce(slave.variables[k], v, f"{where}.{k}") for k, v in given.items()
