@@ -1,6 +1,7 @@
 """The shortcuts of the study metrics give the values of the plain computations they replace:
 a window as a slice (``window_index``) selects what ``window_mask`` selects, and the sliding
-excitation window's first samples (``_first_at_or_after``) are ``np.searchsorted``'s."""
+excitation window's first samples (``_first_at_or_after``) are ``np.searchsorted``'s, and the
+excitation of the window's samples only is that of every sample there."""
 
 from __future__ import annotations
 
@@ -40,3 +41,16 @@ def test_a_window_slice_selects_what_the_mask_selects(window):
     index, mask = metrics.window_index(twice, window), metrics.window_mask(twice, window)
     assert isinstance(index, slice) == (mask.sum() == 0) and np.array_equal(np.arange(len(twice))[index],
                                                                              np.flatnonzero(mask))
+
+
+@pytest.mark.parametrize("at", [slice(4000, 10001), slice(0, 700), slice(1500, 1501), slice(9000, 9000)])
+def test_the_excitation_of_some_samples_is_that_of_every_sample_there(at):
+    """A sweep asks for the window's excitation only (``at``): the same bits there, NaN elsewhere."""
+    t = _times()["even"]
+    x2 = 2.0 * np.sin(5 * t) + 0.3 * np.sin(13 * t)
+    whole = metrics.excitation(t, x2, 50.0, 1.2566370614359172)
+    part = metrics.excitation(t, x2, 50.0, 1.2566370614359172, at)
+    outside = np.ones(len(t), dtype=bool)
+    outside[at] = False
+    for w, p in zip(whole, part, strict=True):
+        assert w[at].tobytes() == p[at].tobytes() and np.isnan(p[outside]).all()

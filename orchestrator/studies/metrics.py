@@ -183,17 +183,20 @@ def total_variation_rate(x: np.ndarray, duration: float) -> float:
     return float(np.abs(np.diff(x)).sum() / duration) if len(x) > 1 and duration > 0 else math.nan
 
 
-def _sliding_integrals(t: np.ndarray, fs: tuple[np.ndarray, ...], span: float) -> tuple[list[np.ndarray], np.ndarray]:
-    """([∫_{t−span}^{t} f ds by the trapezoidal rule for each f], mask of the samples with a full window)."""
+def _sliding_integrals(t: np.ndarray, fs: tuple[np.ndarray, ...], span: float,
+                       at: slice = slice(None)) -> tuple[list[np.ndarray], np.ndarray]:
+    """([∫_{t−span}^{t} f ds by the trapezoidal rule for each f], mask of the samples with a full
+    window), at the samples ``at`` (the same values as at those of every sample)."""
     dt = np.diff(t)
-    start = _first_at_or_after(t, t - span - 1e-9)  # first sample at or after t − span
+    ts = t[at]
+    start = _first_at_or_after(t, ts - span - 1e-9)  # first sample at or after t − span
     out = []
     for f in fs:
         cum = np.empty(len(t))
         cum[0] = 0.0
         np.cumsum(0.5 * (f[1:] + f[:-1]) * dt, out=cum[1:])
-        out.append(cum - cum[start])
-    return out, t - t[0] >= span - 1e-9
+        out.append(cum[at] - cum[start])
+    return out, ts - t[0] >= span - 1e-9
 
 
 def _first_at_or_after(t: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -214,19 +217,20 @@ def _first_at_or_after(t: np.ndarray, q: np.ndarray) -> np.ndarray:
     return np.searchsorted(t, q)
 
 
-def excitation(t: np.ndarray, x2_hat: np.ndarray, vartheta: float, span: float) -> tuple[np.ndarray, np.ndarray]:
+def excitation(t: np.ndarray, x2_hat: np.ndarray, vartheta: float, span: float,
+               at: slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
     """(λmin, λmax) of (1/span)∫_{t−span}^{t} φφᵀ ds, φ = [x̂2, tanh(ϑ x̂2)], at every sample; NaN before
-    t = span."""
+    t = span. ``at``: only these samples (a slice), NaN at the others."""
     lam_min, lam_max = np.full(len(t), math.nan), np.full(len(t), math.nan)
     if len(t) < 2:
         return lam_min, lam_max
     phi1, phi2 = x2_hat, np.tanh(vartheta * x2_hat)
-    (a, b, c), ok = _sliding_integrals(t, (phi1 * phi1, phi1 * phi2, phi2 * phi2), span)
+    (a, b, c), ok = _sliding_integrals(t, (phi1 * phi1, phi1 * phi2, phi2 * phi2), span, at)
     a, b, c = a[ok] / span, b[ok] / span, c[ok] / span
     top = (a + c) / 2 + np.hypot((a - c) / 2, b)
     with np.errstate(invalid="ignore", divide="ignore"):
         bottom = np.where(top > 0, (a * c - b * b) / top, 0.0)  # det/λmax: no cancellation in the mean
-    lam_min[ok], lam_max[ok] = np.maximum(bottom, 0.0), top
+    lam_min[at][ok], lam_max[at][ok] = np.maximum(bottom, 0.0), top  # views: slices of lam_min, lam_max
     return lam_min, lam_max
 
 
@@ -249,7 +253,8 @@ def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float
     """The metrics of one run over its evaluation window (module docstring); also stores λmin(t)
     and λmin/λmax as the series ``excitation`` and ``excitation_ratio``. ``only``: the metrics
     wanted; the chattering indices and the excitation (the costly ones: FFTs, sliding integrals)
-    are computed only if one of theirs is among them (the others always, with the same values)."""
+    are computed only if one of theirs is among them (the others always, with the same values), and
+    the excitation series in the window only."""
     w = effective_window(window, sig.stop_time)
     m = window_index(sig.t, w)
     t = sig.t[m]
@@ -270,7 +275,7 @@ def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float
     if only is None or not set(only).isdisjoint(CHATTERING_METRICS):
         _chattering(out, sig, m, u)
     if only is None or not set(only).isdisjoint(EXCITATION_METRICS):
-        _excitation_metrics(out, sig, m, excitation_span)
+        _excitation_metrics(out, sig, m, excitation_span, whole=only is None or not isinstance(m, slice))
     if sig.has("x3_error"):
         out["rms_x3_error"] = rms(s["x3_error"][m])
     if sig.has("accel_error"):
@@ -290,9 +295,11 @@ def _chattering(out: dict, sig: RunSignals, m: slice | np.ndarray, u: np.ndarray
     out["chattering_index"] = out["control_chattering_index" if sig.closed_loop else "speed_chattering_index"]
 
 
-def _excitation_metrics(out: dict, sig: RunSignals, m: slice | np.ndarray, span: float) -> None:
+def _excitation_metrics(out: dict, sig: RunSignals, m: slice | np.ndarray, span: float, whole: bool) -> None:
+    """The excitation metrics over the window ``m``; ``whole``: the series at every sample (for the
+    figure), else in the window only (a slice; NaN elsewhere)."""
     s = sig.series
-    lam_min, lam_max = excitation(sig.t, s["x2_hat"], sig.truth["vartheta"], span)
+    lam_min, lam_max = excitation(sig.t, s["x2_hat"], sig.truth["vartheta"], span, slice(None) if whole else m)
     s["excitation"] = lam_min  # kept for the excitation figure
     with np.errstate(invalid="ignore", divide="ignore"):
         s["excitation_ratio"] = np.where(lam_max > 0, lam_min / lam_max, np.nan)
