@@ -9,8 +9,10 @@ loading and instantiating them: both costs are printed), scoring the run, Dask.
 Targets of issue 12: overhead <= 10 %, 2 workers >= 1.8x the rate of 1. Printed too: the
 master's own time and the CPU time of ``run_point`` on the workers (a run that takes more wall
 than CPU waited for a CPU: the load average says how busy the machine was), the overhead beyond
-the master's time on the workers, and the share of the workers' time spent in ``run_point`` (the
-rest is Dask's, or a worker waiting for its next task).
+the master's time on the workers, the share of the workers' time spent in ``run_point`` (the
+rest is Dask's, or a worker waiting for its next task), and the median over the runs of
+``run_point``'s time beyond its own master's (the set-up and teardown outside the master's clock,
+the in-memory log, scoring: less swayed than the totals by a load that changes meanwhile).
 
     .venv/bin/python -m benchmarks.sweep_speed [--runs 1000] [--workers 1 2] [--serial 20]
 """
@@ -118,13 +120,15 @@ def main() -> None:
         med = {k: statistics.median(getattr(o, k) if k != "wall_s" else o.row[k] for o in outcomes)
                for k in ("wall_s", "master_s", "cpu_s")}
         busy = sum(o.row["wall_s"] for o in outcomes) / (elapsed * workers)  # the rest: Dask, idle workers
+        beyond = statistics.median(o.row["wall_s"] - o.master_s for o in outcomes)  # set-up, scoring, per run
         print(f"{workers} worker(s): {rates[workers]:6.2f} runs/s ({elapsed:6.1f} s); per run {slot * 1e3:6.1f} ms of "
               f"a worker ({med['wall_s'] * 1e3:6.1f} ms in run_point, of which the master "
               f"{med['master_s'] * 1e3:5.1f} ms; CPU {med['cpu_s'] * 1e3:5.1f} ms; in run_point {busy * 100:.0f} % of "
               f"the time), overhead beyond the master's time on the workers "
               f"{(slot / med['master_s'] - 1) * 100:5.0f} % "
               f"(target <= 10 %; beyond the in-process master's, measured between fresh builds and slower, "
-              f"{(slot - ref['master']) / ref['master'] * 100:.0f} %); "
+              f"{(slot - ref['master']) / ref['master'] * 100:.0f} %; run_point beyond its master, median "
+              f"{beyond * 1e3:.2f} ms = {beyond / med['master_s'] * 100:.1f} %); "
               f"load average before "
               f"{before:.2f}, after {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     if 1 in rates and 2 in rates:
