@@ -295,3 +295,27 @@ def test_logs_built_in_code_compare_too(tmp_path):
     assert compare(log([0, 1, 2, 3]), log([0, 1, 2, 3])).passed
     assert [d.signal for d in compare(log([0, 1, 2, 3]), log([0, 1, 2, 4])) if not d.passed] == ["p.x"]
     assert common_signals(log([0, 1, 2, 3]), log([1, 1, 1, 1])) == ["p.x", "p.n"]
+
+
+def test_float_channels_read_as_python_json_reads_them(tmp_path):
+    """A channel of numbers is parsed by orjson (what json refuses or reads otherwise falls back
+    to it): every bit pattern's double, integers beyond 64 bits and 1e400 in a number field read
+    as float(json.loads(...)) gives them."""
+    import json
+
+    rng = np.random.default_rng(5)
+    doubles = rng.integers(0, 2**64 - 1, 3000, dtype=np.uint64, endpoint=True).view(np.float64)
+    texts = [repr(float(x)).encode() for x in doubles[np.isfinite(doubles)]]
+    texts += [b"-0.0", b"5e-324", b"1.7976931348623157e308", str(2**70 + 1).encode(), b"-" + str(3**45).encode(),
+              b"12345678901234567890123", b"1E5", b"0.1e-400", b"1e400"]
+
+    def message(i, topic):
+        return b'{"t": %r, "x": %s, "y": %d}' % (i / 1000, texts[i], i)
+
+    for name, order in (("plain", texts[:-1]), ("with-1e400", texts)):
+        texts = order
+        log = read_log(official(tmp_path / f"{name}.mcap", len(order), message=message))
+        x = log.topic("a")["x"]
+        want = np.array([float(json.loads(t)) for t in order])
+        assert x.dtype == np.float64 and np.array_equal(x.view(np.uint64), want.view(np.uint64))
+        assert log.topic("a")["y"].tolist() == list(range(len(order)))

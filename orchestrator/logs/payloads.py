@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from operator import itemgetter
 
 import numpy as np
+import orjson
 
 KINDS = ("number", "integer", "boolean", "string", "binary", "array", "object")
 _ELEMENT_DTYPES = {"number": np.float64, "integer": np.int64, "boolean": np.bool_}
@@ -131,14 +132,19 @@ def infer_specs(rows: list[dict], known: dict[str, FieldSpec]) -> dict[str, Fiel
     return {n: s if s.kind else FieldSpec(n, s.path, "number") for n, s in merged.items()}
 
 
-def parse_rows(payloads: list[bytes]) -> tuple[list[dict], list[int]]:
-    """The payloads as dicts, and the indexes of those that are not a JSON object."""
-    try:
-        rows = json.loads(b"[" + b",".join(payloads) + b"]")
-        if all(type(r) is dict for r in rows):
-            return rows, []
-    except ValueError:  # JSONDecodeError, UnicodeDecodeError
-        pass
+def parse_rows(payloads: list[bytes], numbers: bool = False) -> tuple[list[dict], list[int]]:
+    """The payloads as dicts, and the indexes of those that are not a JSON object. ``numbers``:
+    the schema declares floats only, so orjson may parse them (about 4x faster than json: the
+    same values, but an integer beyond 64 bits would become a float, so not for other fields);
+    what it refuses (NaN, Infinity, 1e400, lone surrogates) goes to json, which reads them."""
+    joined = b"[" + b",".join(payloads) + b"]"
+    for loads in (orjson.loads, json.loads) if numbers else (json.loads,):
+        try:
+            rows = loads(joined)
+            if all(type(r) is dict for r in rows):
+                return rows, []
+        except ValueError:  # JSONDecodeError (orjson's too), UnicodeDecodeError
+            pass
     rows, bad = [], []
     for i, p in enumerate(payloads):
         try:

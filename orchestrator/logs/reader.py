@@ -144,6 +144,8 @@ class ChannelDecoder:
             except ValueError:
                 self.problems["schema"] = Problem(f"{topic}: its jsonschema is not JSON; fields taken from the data")
         self.declared = payloads.specs_from_schema(self.schema) if isinstance(self.schema, dict) else {}
+        self.numbers = bool(self.declared) and all(  # every field a float (frictwin's): orjson parses it
+            s.kind == "number" or (s.kind == "array" and s.element == "number") for s in self.declared.values())
         self.specs: dict[str, FieldSpec] | None = None
         self.top: set[str] = set()
         self.cdr: np.dtype | None = None  # a CDR channel of float64 fields: its messages' layout
@@ -172,7 +174,7 @@ class ChannelDecoder:
             return times, {}
         if self.cdr is not None:
             return self._decode_cdr(times, data)
-        rows, bad = payloads.parse_rows(data)
+        rows, bad = payloads.parse_rows(data, self.numbers)
         if bad:
             self._note("json", f"{self.topic}: messages that are not JSON objects are left out (the first at "
                                f"t={seconds(int(times[bad[0]]))} s)", int(times[bad[0]]))
