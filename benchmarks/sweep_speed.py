@@ -2,7 +2,8 @@
 on RUNS runs of T1 sine (t1-sine-ii, 10 s at 1 ms, 4 FMUs), metrics only (``--logs none``).
 
 The overhead per run is what a worker spends on a run beyond the master's own time (the
-co-simulation loop, ``Result.wall_seconds``, as the workers measured it; the same runs' master in
+co-simulation loop, ``Result.wall_seconds``, as the workers measured it: the workers' time over
+the sum of the masters', so a few slow masters do not count as overhead; the same runs' master in
 one process, between fresh builds, is slower and printed for comparison):
 building the system (since issue 11 a worker resets the FMUs of its reuse session instead of
 loading and instantiating them: both costs are printed), scoring the run, Dask.
@@ -119,13 +120,15 @@ def main() -> None:
         slot = elapsed * workers / args.runs  # worker time per run
         med = {k: statistics.median(getattr(o, k) if k != "wall_s" else o.row[k] for o in outcomes)
                for k in ("wall_s", "master_s", "cpu_s")}
+        mean_master = statistics.fmean(o.master_s for o in outcomes)
         busy = sum(o.row["wall_s"] for o in outcomes) / (elapsed * workers)  # the rest: Dask, idle workers
         beyond = statistics.median(o.row["wall_s"] - o.master_s for o in outcomes)  # set-up, scoring, per run
         print(f"{workers} worker(s): {rates[workers]:6.2f} runs/s ({elapsed:6.1f} s); per run {slot * 1e3:6.1f} ms of "
               f"a worker ({med['wall_s'] * 1e3:6.1f} ms in run_point, of which the master "
               f"{med['master_s'] * 1e3:5.1f} ms; CPU {med['cpu_s'] * 1e3:5.1f} ms; in run_point {busy * 100:.0f} % of "
               f"the time), overhead beyond the master's time on the workers "
-              f"{(slot / med['master_s'] - 1) * 100:5.0f} % "
+              f"{(slot / mean_master - 1) * 100:5.0f} % of its mean {mean_master * 1e3:.1f} ms "
+              f"({(slot / med['master_s'] - 1) * 100:.0f} % of its median) "
               f"(target <= 10 %; beyond the in-process master's, measured between fresh builds and slower, "
               f"{(slot - ref['master']) / ref['master'] * 100:.0f} %; run_point beyond its master, median "
               f"{beyond * 1e3:.2f} ms = {beyond / med['master_s'] * 100:.1f} %); "
