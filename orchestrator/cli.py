@@ -240,11 +240,17 @@ def _command(argv: Sequence[str] | None) -> str | None:
     return next((w for w in words if not w.startswith("-")), None)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser whose usage errors are one line, like every other error of ours."""
+
+    def error(self, message: str):
+        self.exit(2, f"frictwin: error: {message} (see '{self.prog} --help')\n")
+
+
 def parser(command: str | None = None) -> argparse.ArgumentParser:
     """The command line's parser; ``command`` given: the other commands' options are left out
     where adding them would import what that command does not need (studies, sweeps, calibration)."""
-    p = argparse.ArgumentParser(prog="frictwin", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = _Parser(prog="frictwin", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"frictwin {package_version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 

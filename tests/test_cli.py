@@ -97,6 +97,21 @@ def test_every_bad_input_is_one_line_and_exit_code_2(tmp_path):
         assert not (tmp_path / "out.mcap").exists()
 
 
+@pytest.mark.parametrize("args, expected", [
+    (["run", T1, "--encoding", "xml"], "argument --encoding: invalid choice: 'xml'"),
+    (["run"], "the following arguments are required: scenario (see 'frictwin run --help')"),
+    (["run", T1, "--stop-time", "abc"], "argument --stop-time: invalid float value: 'abc'"),
+    (["bogus"], "argument COMMAND: invalid choice: 'bogus'"),
+    (["logs"], "the following arguments are required: ACTION (see 'frictwin logs --help')"),
+])
+def test_a_usage_mistake_is_one_line_too(args, expected):
+    """argparse's mistakes as ours: one line (no usage block before it), exit code 2."""
+    proc = frictwin(*args)
+    lines = proc.stderr.splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and lines[0].startswith("frictwin: error: "), proc.stderr
+    assert expected in lines[0]
+
+
 def test_a_log_reads_back_with_the_mcap_library_alone(tmp_path):
     out = tmp_path / "t1.mcap"
     proc = frictwin("run", T1, "-o", out, "--stop-time", "2")
