@@ -319,3 +319,25 @@ def test_float_channels_read_as_python_json_reads_them(tmp_path):
         want = np.array([float(json.loads(t)) for t in order])
         assert x.dtype == np.float64 and np.array_equal(x.view(np.uint64), want.view(np.uint64))
         assert log.topic("a")["y"].tolist() == list(range(len(order)))
+
+
+def test_csv_cells_of_floats_are_repr_of_the_values(tmp_path):
+    """Every double's text in an exported CSV is Python's repr of it: every bit pattern, the
+    notation edges, tiny values, -0.0, NaN and infinities (which JSON has no text for)."""
+    import json
+
+    rng = np.random.default_rng(8)
+    doubles = rng.integers(0, 2**64 - 1, 2000, dtype=np.uint64, endpoint=True).view(np.float64)
+    texts = [repr(float(x)).encode() for x in doubles[np.isfinite(doubles)]]
+    texts += [b"-0.0", b"5e-324", b"3e-05", b"1e-07", b"1e16", b"NaN", b"Infinity", b"-Infinity", b"1e400"]
+
+    def message(i, topic):
+        return b'{"t": %r, "x": %s, "y": %s}' % (i / 1000, texts[i], texts[-1 - i])
+
+    log = official(tmp_path / "a.mcap", len(texts), message=message)
+    export_csv(log, tmp_path / "csv")
+    lines = (tmp_path / "csv" / "a.csv").read_text().splitlines()
+    assert lines[0] == "t,x,y" and len(lines) == len(texts) + 1
+    want = [[repr(i / 1000), repr(float(json.loads(texts[i]))), repr(float(json.loads(texts[-1 - i])))]
+            for i in range(len(texts))]
+    assert [line.split(",") for line in lines[1:]] == want

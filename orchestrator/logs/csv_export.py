@@ -24,6 +24,7 @@ from urllib.parse import quote
 import numpy as np
 
 from orchestrator.logs.alignment import Side
+from orchestrator.logs.messages import float_tokens
 from orchestrator.logs.payloads import FieldSpec
 from orchestrator.logs.reader import Log
 from orchestrator.logs.source import Problem
@@ -56,12 +57,18 @@ def _cell(value) -> str:
 
 
 def _rows(times: np.ndarray, columns: list[np.ndarray]) -> str:
-    """The CSV text of a block: floats by one %-format (fast), anything else by csv.writer."""
+    """The CSV text of a block: floats as repr writes them, formatted in bulk (``float_tokens``:
+    orjson, repr where its text differs; repr for NaN and infinities too, which JSON has not) and
+    laid out by one %-format; anything else by csv.writer."""
     matrix = [(times / 1e9)[:, None]] + [c.reshape(len(times), -1) for c in columns]
     if all(m.dtype == np.float64 for m in matrix):
         table = np.hstack(matrix)
-        line = ",".join(["%r"] * table.shape[1]) + "\n"
-        return (line * len(times)) % tuple(table.ravel().tolist())
+        tokens, _ = float_tokens(table)
+        flat = table.ravel()
+        for i in np.flatnonzero(~np.isfinite(flat)).tolist():
+            tokens[i] = repr(float(flat[i])).encode()
+        line = b",".join([b"%s"] * table.shape[1]) + b"\n"
+        return ((line * len(times)) % tuple(tokens)).decode("ascii")
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
     lists = [m.tolist() for m in matrix]
