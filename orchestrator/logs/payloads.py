@@ -141,7 +141,7 @@ def parse_rows(payloads: list[bytes], numbers: bool = False) -> tuple[list[dict]
     for loads in (orjson.loads, json.loads) if numbers else (json.loads,):
         try:
             rows = loads(joined)
-            if all(type(r) is dict for r in rows):
+            if set(map(type, rows)) <= {dict}:  # every one a JSON object (a C loop, not a generator)
                 return rows, []
         except ValueError:  # JSONDecodeError (orjson's too), UnicodeDecodeError
             pass
