@@ -18,12 +18,20 @@ What a client receives:
   a few per cent at most; the run's notes say how many were sent.
 
 Nothing is formatted for a channel nobody subscribes to.
+
+The server starts listening at the run's ``begin``, once its channels exist (``start`` before
+the run only checks that the address can be listened on): foxglove-sdk can advertise a channel
+added while a client is connecting without registering it for that client, which then cannot
+subscribe to it ("Unknown channel ID"); channels that exist before any client connects are
+advertised with the client's registration.
 """
 
 from __future__ import annotations
 
 import math
+import socket
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -51,10 +59,12 @@ class LiveServer:
     """Serves a run to Foxglove clients; ``start`` before the run, ``close`` after it."""
 
     def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, controls=None, paced: bool = False,
-                 rate: float = FULL_SPEED_RATE, encoding: str = "json") -> None:
+                 rate: float = FULL_SPEED_RATE, encoding: str = "json",
+                 announce: Callable[[str], None] | None = None) -> None:
         import foxglove
 
         self.host, self.port, self.controls, self.paced, self.rate = host, port, controls, paced, rate
+        self.announce = announce  # hears the URL once the server listens (at the run's begin)
         self.encoding = encoding  # the log's (frictwin run --encoding): read at the run's begin
         self.context = foxglove.Context()
         self.server = None
@@ -70,7 +80,20 @@ class LiveServer:
         return f"ws://{host}:{self.port}"
 
     def start(self) -> None:
-        """Listen (``port`` 0: any free port, then ``port`` is the one taken)."""
+        """Check, before the run, that the address can be listened on (``port`` 0: a free port
+        is chosen, then ``port`` is that one); the server listens from the run's ``begin``."""
+        try:
+            family, kind, proto, _, address = socket.getaddrinfo(self.host, self.port, type=socket.SOCK_STREAM)[0]
+            with socket.socket(family, kind, proto) as probe:
+                probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                probe.bind(address)
+                self.port = probe.getsockname()[1]
+        except OSError as exc:
+            raise UserError(f"--live {self.host}:{self.port}: cannot serve the live view: {exc.strerror or exc}"
+                            ) from None
+
+    def _listen(self) -> None:
+        """Start the server (its channels made: they are advertised to every client)."""
         import foxglove
         from foxglove import Capability
 
@@ -87,6 +110,8 @@ class LiveServer:
         except Exception as exc:  # the SDK raises RuntimeError for a port in use or a bad host
             raise UserError(f"--live {self.host}:{self.port}: cannot serve the live view: {exc}") from None
         self.port = self.server.port
+        if self.announce is not None:
+            self.announce(f"live view: {self.url} (Foxglove: Open connection -> Foxglove WebSocket)")
 
     def _status(self, message: str, level) -> None:
         if self.server is not None:
@@ -127,6 +152,7 @@ class LiveServer:
                                      data=layout.events_schema())
             self.events = foxglove.Channel(layout.EVENTS_TOPIC, schema=schema,
                                            message_encoding=layout.MESSAGE_ENCODING, context=self.context)
+        self._listen()
         self.objects = getattr(info.system, "objects", None)
         self.budget, self.clock = 0.0, time.perf_counter()
         self.start = self.clock

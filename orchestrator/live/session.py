@@ -34,9 +34,10 @@ def check_factor(factor: float | None) -> None:
 
 
 class Watch:
-    """What ``--realtime`` and ``--live`` add to a run: ``observers`` (the live server, already
-    listening), ``options`` for the master (``realtime``, ``controls``, ``batch_ns``), ``events``
-    (the recorder writes ``/frictwin/events``); ``close`` after the run. Neither: adds nothing."""
+    """What ``--realtime`` and ``--live`` add to a run: ``observers`` (the live server, its
+    address checked: it listens from the run's begin), ``options`` for the master
+    (``realtime``, ``controls``, ``batch_ns``), ``events`` (the recorder writes
+    ``/frictwin/events``); ``close`` after the run. Neither: adds nothing."""
 
     def __init__(self, scenario: Scenario, realtime: float | None = None, live: str | None = None,
                  announce: Callable[[str], None] = print) -> None:
@@ -47,9 +48,8 @@ class Watch:
         if live is not None:
             host, port = parse_address(live)
             controls = RunControls()
-            self.server = LiveServer(host, port, controls, paced=self.paced)
-            self.server.start()
-            announce(f"live view: {self.server.url} (Foxglove: Open connection -> Foxglove WebSocket)")
+            self.server = LiveServer(host, port, controls, paced=self.paced, announce=announce)
+            self.server.start()  # the address checked; the URL is announced once the run's server listens
         self.events = controls is not None
         self.observers: list[Observer] = [self.server] if self.server is not None else []
         self.options = {"realtime": realtime, "controls": controls,
