@@ -182,20 +182,11 @@ def test_the_live_view_serves_the_cdr_logs_channels_and_bytes(tmp_path):
     its schema), and /plant's messages from the first received on are the log's bytes."""
     import asyncio
 
-    from tests.test_live import T2, Client, finish, log_messages, start
+    from tests.test_live import T2, log_messages, watch_plant
 
     out = tmp_path / "live.mcap"
-
-    async def body():
-        proc, url = await start(str(T2), "--stop-time", "2", "--realtime", "1", "--live", "127.0.0.1:0",
-                                "--encoding", "cdr", "-o", str(out))
-        client = await Client.open(url)
-        await client.until(lambda: "/plant" in client.channels())
-        subs = await client.subscribe(["/plant"])
-        await client.drain()
-        return client, subs, await finish(proc)
-
-    client, subs, (rc, _, stderr) = asyncio.run(body())
+    client, subs, (rc, _, stderr) = asyncio.run(watch_plant(
+        str(T2), "--stop-time", "2", "--realtime", "1", "--live", "127.0.0.1:0", "--encoding", "cdr", "-o", str(out)))
     assert rc == 0, stderr
     with open(out, "rb") as f:
         summary = make_reader(f).get_summary()

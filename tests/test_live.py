@@ -115,23 +115,26 @@ def log_schemas(path: Path) -> dict[str, tuple[str, str]]:
             for c in summary.channels.values()}
 
 
+async def watch_plant(*args: str) -> tuple[Client, dict[str, int], tuple[int, str, str]]:
+    """``frictwin run ARGS`` watched live to its end: subscribed to /plant once advertised;
+    (client, subscriptions, (exit code, stdout, stderr))."""
+    proc, url = await start(*args)
+    client = await Client.open(url)
+    await client.until(lambda: "/plant" in client.channels())
+    subs = await client.subscribe(["/plant"])
+    await client.drain()
+    return client, subs, await finish(proc)
+
+
 def test_live_view_serves_the_logs_channels_and_messages(tmp_path: Path) -> None:
     """Connects, sees every channel of the log advertised with the log's schema, subscribes to
     /plant and receives, from its first message to the end of the run, exactly the log's
     messages (same log times, same bytes): a paced run sends every communication point."""
     out = tmp_path / "t2.mcap"
 
-    async def body():
-        proc, url = await start(str(T2), "--stop-time", "3", "--realtime", "1", "--live", "127.0.0.1:0",
-                                "-o", str(out))
-        client = await Client.open(url)
-        assert client.ws.subprotocol == "foxglove.sdk.v1"
-        await client.until(lambda: "/plant" in client.channels())
-        subs = await client.subscribe(["/plant"])
-        await client.drain()
-        return client, subs, await finish(proc)
-
-    client, subs, (rc, stdout, stderr) = asyncio.run(body())
+    client, subs, (rc, stdout, stderr) = asyncio.run(watch_plant(
+        str(T2), "--stop-time", "3", "--realtime", "1", "--live", "127.0.0.1:0", "-o", str(out)))
+    assert client.ws.subprotocol == "foxglove.sdk.v1"
     assert rc == 0, stderr
     assert client.ops["serverInfo"][0]["name"] == "frictwin"
     schemas = log_schemas(out)

@@ -89,8 +89,10 @@ class LiveServer:
                 probe.bind(address)
                 self.port = probe.getsockname()[1]
         except OSError as exc:
-            raise UserError(f"--live {self.host}:{self.port}: cannot serve the live view: {exc.strerror or exc}"
-                            ) from None
+            raise self._cannot(exc.strerror or exc) from None
+
+    def _cannot(self, why) -> UserError:
+        return UserError(f"--live {self.host}:{self.port}: cannot serve the live view: {why}")
 
     def _listen(self) -> None:
         """Start the server (its channels made: they are advertised to every client)."""
@@ -108,7 +110,7 @@ class LiveServer:
                                                 capabilities=capabilities, server_listener=self.bridge,
                                                 context=self.context, message_backlog_size=BACKLOG)
         except Exception as exc:  # the SDK raises RuntimeError for a port in use or a bad host
-            raise UserError(f"--live {self.host}:{self.port}: cannot serve the live view: {exc}") from None
+            raise self._cannot(exc) from None
         self.port = self.server.port
         if self.announce is not None:
             self.announce(f"live view: {self.url} (Foxglove: Open connection -> Foxglove WebSocket)")
@@ -136,13 +138,8 @@ class LiveServer:
         for inst, cols in info.columns.items():
             model = info.system.slaves[inst].model
             fmt = channel_format(signals[inst], [slot for _, slot in cols], self.encoding)
-            if fmt.cdr:
-                schema = foxglove.Schema(name=layout.cdr_schema_name(model), encoding=layout.CDR_SCHEMA_ENCODING,
-                                         data=layout.ros2msg(list(fmt.cdr)))
-            else:
-                schema = foxglove.Schema(name=layout.schema_name(model), encoding=layout.SCHEMA_ENCODING,
-                                         data=layout.schema(inst, model, signals[inst]))
-            encoding = layout.CDR_MESSAGE_ENCODING if fmt.cdr else layout.MESSAGE_ENCODING
+            name, schema_encoding, data, encoding = layout.channel_schema(inst, model, signals[inst], fmt.cdr)
+            schema = foxglove.Schema(name=name, encoding=schema_encoding, data=data)
             self.channels.append(foxglove.Channel(layout.topic(inst), schema=schema, message_encoding=encoding,
                                                   context=self.context))
             self.formats.append(fmt)
@@ -155,7 +152,7 @@ class LiveServer:
         self._listen()
         self.objects = getattr(info.system, "objects", None)
         self.budget, self.clock = 0.0, time.perf_counter()
-        self.start = self.clock
+        self.began = self.clock
 
     def _rows(self, n: int) -> np.ndarray | slice | None:
         """The rows of a batch to publish: all when paced; else within the rate and the budget."""
@@ -166,7 +163,7 @@ class LiveServer:
         self.clock = now
         allowed = self.budget
         if self.spent > 0:  # what the budget of wall time still affords, at the cost per point so far
-            allowed = min(allowed, (BUDGET * (now - self.start) - self.spent) * self.sent / self.spent)
+            allowed = min(allowed, (BUDGET * (now - self.began) - self.spent) * self.sent / self.spent)
         if allowed < 1:
             return None
         stride = max(1, math.ceil(n / int(allowed)))

@@ -141,6 +141,15 @@ def schema(instance: str, model: str, signals) -> bytes:
                        "required": list(props)}).encode()
 
 
+def channel_schema(instance: str, model: str, signals, cdr: tuple[str, ...] = ()) -> tuple[str, str, bytes, str]:
+    """(schema name, schema encoding, schema, message encoding) of an instance's channel: JSON
+    with its jsonschema, or with ``cdr`` (its ros2msg fields, ``cdr_fields``) ROS 2 CDR. The log
+    and the live view declare their channels alike."""
+    if cdr:
+        return cdr_schema_name(model), CDR_SCHEMA_ENCODING, ros2msg(list(cdr)), CDR_MESSAGE_ENCODING
+    return schema_name(model), SCHEMA_ENCODING, schema(instance, model, signals), MESSAGE_ENCODING
+
+
 EVENTS_TOPIC = "/frictwin/events"
 EVENTS_SCHEMA_NAME = "frictwin.ParameterChange"
 

@@ -174,14 +174,9 @@ class LogFile:
         self.writer.start(library=layout.LIBRARY)
         for instance, model, signals, columns in channels:
             fmt = channel_format(signals, columns, self.encoding)
-            if fmt.cdr:
-                sid = self.writer.register_schema(layout.cdr_schema_name(model), layout.CDR_SCHEMA_ENCODING,
-                                                  layout.ros2msg(list(fmt.cdr)))
-                cid = self.writer.register_channel(layout.topic(instance), layout.CDR_MESSAGE_ENCODING, sid)
-            else:
-                sid = self.writer.register_schema(layout.schema_name(model), layout.SCHEMA_ENCODING,
-                                                  layout.schema(instance, model, signals))
-                cid = self.writer.register_channel(layout.topic(instance), layout.MESSAGE_ENCODING, sid)
+            name, schema_encoding, data, message_encoding = layout.channel_schema(instance, model, signals, fmt.cdr)
+            sid = self.writer.register_schema(name, schema_encoding, data)
+            cid = self.writer.register_channel(layout.topic(instance), message_encoding, sid)
             self.channels.append((cid, fmt))
         formats, ids = [f for _, f in self.channels], [cid for cid, _ in self.channels]
         self.encoder = CdrChunkEncoder(formats, ids) if formats and all(f.cdr for f in formats) else ChunkEncoder(

@@ -101,8 +101,9 @@ def channel_format(signals, columns: list[int], encoding: str = "json") -> Chann
 
 
 def float_tokens(table: np.ndarray) -> tuple[list[bytes], np.ndarray]:
-    """Every value of a 2-D float64 table, row by row, as the text ``repr`` gives it, and the
-    texts' lengths (an int64 array of the table's shape)."""
+    """Every value of a 2-D float64 table, row by row, as the text ``repr`` gives it (a
+    non-finite one as JSON's ``null``), and the texts' lengths (an int64 array of the table's
+    shape)."""
     rows, cols = table.shape
     if rows * cols == 0:
         return [], np.zeros((rows, cols), dtype=np.int64)
@@ -110,12 +111,19 @@ def float_tokens(table: np.ndarray) -> tuple[list[bytes], np.ndarray]:
     body = orjson.dumps(flat, option=orjson.OPT_SERIALIZE_NUMPY)[1:-1]  # one list: no row brackets to cut out
     tokens = body.split(b",")
     lengths = np.diff(np.flatnonzero(np.frombuffer(body, dtype=np.uint8) == 44), prepend=-1, append=len(body)) - 1
-    magnitude = np.abs(flat)
-    tiny = np.flatnonzero((magnitude < _TINY) & (magnitude > 0))
-    for i, x in zip(tiny.tolist(), flat[tiny].tolist(), strict=True):
-        tokens[i] = text = repr(x).encode()
+    at, texts = repr_swaps(flat)
+    for i, text in zip(at.tolist(), texts, strict=True):
+        tokens[i] = text
         lengths[i] = len(text)
     return tokens, lengths.reshape(rows, cols)
+
+
+def repr_swaps(flat: np.ndarray) -> tuple[np.ndarray, list[bytes]]:
+    """Where orjson's text of a flat float64 array is not repr's (0 < |x| < 1e-4), and repr's
+    text there."""
+    magnitude = np.abs(flat)
+    at = np.flatnonzero((magnitude < _TINY) & (magnitude > 0))
+    return at, [repr(x).encode() for x in flat[at].tolist()]
 
 
 def _seconds(times_ns: np.ndarray) -> np.ndarray:
@@ -230,9 +238,7 @@ class ChunkEncoder:
             return raw, starts.reshape(rows, n)
         flat = table.ravel()
         body = orjson.dumps(flat, option=orjson.OPT_SERIALIZE_NUMPY)
-        magnitude = np.abs(flat)
-        tiny = np.flatnonzero((magnitude < _TINY) & (magnitude > 0))
-        swaps = [repr(x).encode() for x in flat[tiny].tolist()]
+        tiny, swaps = repr_swaps(flat)
         swap_text, swap_start = b"".join(swaps), np.cumsum([0, *map(len, swaps)], dtype=np.int64)
         capacity = len(body) + len(swap_text) + rows * self.per_row
         raw, starts = bytearray(capacity), np.empty((rows, n), dtype=np.int64)
