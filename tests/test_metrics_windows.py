@@ -43,14 +43,32 @@ def test_a_window_slice_selects_what_the_mask_selects(window):
                                                                              np.flatnonzero(mask))
 
 
-@pytest.mark.parametrize("at", [slice(4000, 10001), slice(0, 700), slice(1500, 1501), slice(9000, 9000)])
-def test_the_excitation_of_some_samples_is_that_of_every_sample_there(at):
-    """A sweep asks for the window's excitation only (``at``): the same bits there, NaN elsewhere."""
-    t = _times()["even"]
+@pytest.mark.parametrize("times", ["even", "offset", "uneven"])
+@pytest.mark.parametrize("at", [slice(2500, 10001), slice(0, 700), slice(1500, 1501), slice(9000, 9000),
+                                slice(1200, 1300)])
+def test_the_excitation_of_some_samples_is_that_of_every_sample_there(times, at):
+    """A sweep asks for the window's excitation only (``at``), summed from where the window of its
+    first sample starts: NaN elsewhere, and there the values of every sample's to rounding, each
+    the eigenvalues of the windowed Gram matrix by ``np.trapezoid``."""
+    t = _times()[times]
+    at = slice(*at.indices(len(t)))
+    span, vartheta = 1.2566370614359172, 50.0
     x2 = 2.0 * np.sin(5 * t) + 0.3 * np.sin(13 * t)
-    whole = metrics.excitation(t, x2, 50.0, 1.2566370614359172)
-    part = metrics.excitation(t, x2, 50.0, 1.2566370614359172, at)
+    whole = metrics.excitation(t, x2, vartheta, span)
+    part = metrics.excitation(t, x2, vartheta, span, at)
     outside = np.ones(len(t), dtype=bool)
     outside[at] = False
+    scale = np.nanmax(whole[1])
     for w, p in zip(whole, part, strict=True):
-        assert w[at].tobytes() == p[at].tobytes() and np.isnan(p[outside]).all()
+        assert np.isnan(p[outside]).all() and np.array_equal(np.isnan(w[at]), np.isnan(p[at]))
+        assert np.allclose(p[at], w[at], rtol=1e-12, atol=1e-13 * scale, equal_nan=True)
+    phi = np.stack([x2, np.tanh(vartheta * x2)])
+    for k in range(at.start, at.stop, max(1, (at.stop - at.start) // 5)):
+        if t[k] - t[0] < span - 1e-9:
+            assert np.isnan(part[0][k])
+            continue
+        sel = (t >= t[k] - span - 1e-9) & (t <= t[k])
+        gram = np.array([[np.trapezoid(phi[i, sel] * phi[j, sel], t[sel]) for j in range(2)] for i in range(2)])
+        lam = np.linalg.eigvalsh(gram / span)
+        assert part[0][k] == pytest.approx(lam[0], rel=1e-9, abs=1e-12 * scale)
+        assert part[1][k] == pytest.approx(lam[1], rel=1e-9)

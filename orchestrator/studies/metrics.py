@@ -37,6 +37,7 @@ from orchestrator.cosim.fmu import describe
 from orchestrator.cosim.status import RunStatus
 from orchestrator.logs.reader import Log
 from orchestrator.paths import model_fmu
+from orchestrator.studies import spectra
 
 CHATTER_HZ = 50.0
 PENDULUM, HYDRO = "pendulum", "hydro"
@@ -162,17 +163,23 @@ def _hann(n: int) -> np.ndarray:
 
 
 def high_frequency_fractions(xs: list[np.ndarray], dt: float, cutoff_hz: float = CHATTER_HZ) -> list[float]:
-    """``high_frequency_fraction`` of signals of one length, their FFTs in one call (the same bits
-    as one call each: numpy transforms every row with the same plan)."""
+    """``high_frequency_fraction`` of signals of one length (``spectra.power_spectra``: two per
+    transform); NaN for a signal with a value that is not finite, 0 for a constant one."""
     n = len(xs[0]) if xs else 0
     if n < 4:
         return [math.nan] * len(xs)
     window = _hann(n)
-    power = np.abs(np.fft.rfft(np.stack([(x - np.mean(x)) * window for x in xs]), axis=-1)) ** 2
-    power[:, 1:n - power.shape[1] + 1] *= 2  # one-sided: every bin but DC (and Nyquist, for even length)
+    rows = [(x - np.mean(x)) * window for x in xs]
+    finite = [bool(np.isfinite(r).all()) for r in rows]
+    power = iter(spectra.power_spectra([r for r, ok in zip(rows, finite, strict=True) if ok]) if any(finite) else ())
     high = np.fft.rfftfreq(n, dt) > cutoff_hz
     out = []
-    for p in power:
+    for ok in finite:
+        if not ok:
+            out.append(math.nan)
+            continue
+        p = next(power)
+        p[1:n - len(p) + 1] *= 2  # one-sided: every bin but DC (and Nyquist, for even length)
         total = float(p.sum())
         out.append(float(p[high].sum() / total) if total > 0 else 0.0)
     return out
@@ -184,9 +191,9 @@ def total_variation_rate(x: np.ndarray, duration: float) -> float:
 
 
 def _sliding_integrals(t: np.ndarray, fs: tuple[np.ndarray, ...], span: float,
-                       at: slice = slice(None)) -> tuple[list[np.ndarray], np.ndarray]:
-    """([∫_{t−span}^{t} f ds by the trapezoidal rule for each f], mask of the samples with a full
-    window), at the samples ``at`` (the same values as at those of every sample)."""
+                       at: slice = slice(None)) -> list[np.ndarray]:
+    """[∫_{t−span}^{t} f ds by the trapezoidal rule for each f] at the samples ``at``, from t[0]'s
+    cumulative sums."""
     dt = np.diff(t)
     ts = t[at]
     start = _first_at_or_after(t, ts - span - 1e-9)  # first sample at or after t − span
@@ -196,7 +203,7 @@ def _sliding_integrals(t: np.ndarray, fs: tuple[np.ndarray, ...], span: float,
         cum[0] = 0.0
         np.cumsum(0.5 * (f[1:] + f[:-1]) * dt, out=cum[1:])
         out.append(cum[at] - cum[start])
-    return out, ts - t[0] >= span - 1e-9
+    return out
 
 
 def _first_at_or_after(t: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -220,12 +227,21 @@ def _first_at_or_after(t: np.ndarray, q: np.ndarray) -> np.ndarray:
 def excitation(t: np.ndarray, x2_hat: np.ndarray, vartheta: float, span: float,
                at: slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
     """(λmin, λmax) of (1/span)∫_{t−span}^{t} φφᵀ ds, φ = [x̂2, tanh(ϑ x̂2)], at every sample; NaN before
-    t = span. ``at``: only these samples (a slice), NaN at the others."""
+    t = span. ``at``: only these samples (a slice), NaN at the others, from the samples their
+    windows need (the cumulative sums start where the first one's window starts, not at t[0]: the
+    same values to rounding)."""
     lam_min, lam_max = np.full(len(t), math.nan), np.full(len(t), math.nan)
     if len(t) < 2:
         return lam_min, lam_max
-    phi1, phi2 = x2_hat, np.tanh(vartheta * x2_hat)
-    (a, b, c), ok = _sliding_integrals(t, (phi1 * phi1, phi1 * phi2, phi2 * phi2), span, at)
+    first, stop, _ = at.indices(len(t))
+    if first >= stop:
+        return lam_min, lam_max
+    lo = int(_first_at_or_after(t, t[first:first + 1] - span - 1e-9)[0])  # where the first window starts
+    phi1 = x2_hat[lo:stop]  # the samples the windows of ``at`` need
+    phi2 = np.tanh(vartheta * phi1)
+    a, b, c = _sliding_integrals(t[lo:stop], (phi1 * phi1, phi1 * phi2, phi2 * phi2), span, slice(first - lo, None))
+    ok = t[first:stop] - t[0] >= span - 1e-9  # a full window since the run's start
+    ok = slice(None) if ok.all() else ok
     a, b, c = a[ok] / span, b[ok] / span, c[ok] / span
     top = (a + c) / 2 + np.hypot((a - c) / 2, b)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -250,11 +266,11 @@ EXCITATION_METRICS = ("excitation_lambda_min", "excitation_ratio")
 
 def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float,
             only: Collection[str] | None = None) -> dict[str, float | str]:
-    """The metrics of one run over its evaluation window (module docstring); also stores λmin(t)
-    and λmin/λmax as the series ``excitation`` and ``excitation_ratio``. ``only``: the metrics
-    wanted; the chattering indices and the excitation (the costly ones: FFTs, sliding integrals)
-    are computed only if one of theirs is among them (the others always, with the same values), and
-    the excitation series in the window only."""
+    """The metrics of one run over its evaluation window (module docstring); without ``only``, also
+    stores λmin(t) and λmin/λmax as the series ``excitation`` and ``excitation_ratio``. ``only``: the
+    metrics wanted; the chattering indices and the excitation (the costly ones: FFTs, sliding
+    integrals) are computed only if one of theirs is among them (the others always), each with the
+    same values as without ``only``."""
     w = effective_window(window, sig.stop_time)
     m = window_index(sig.t, w)
     t = sig.t[m]
@@ -273,9 +289,9 @@ def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float
     out["peak_abs_u"] = float(np.max(np.abs(s["u"]))) if len(s["u"]) else math.nan
     out["u_total_variation"] = total_variation_rate(u, duration)
     if only is None or not set(only).isdisjoint(CHATTERING_METRICS):
-        _chattering(out, sig, m, u)
+        _chattering(out, sig, m, t, u)
     if only is None or not set(only).isdisjoint(EXCITATION_METRICS):
-        _excitation_metrics(out, sig, m, excitation_span, whole=only is None or not isinstance(m, slice))
+        _excitation_metrics(out, sig, m, excitation_span, whole=only is None)
     if sig.has("x3_error"):
         out["rms_x3_error"] = rms(s["x3_error"][m])
     if sig.has("accel_error"):
@@ -285,9 +301,10 @@ def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float
     return out
 
 
-def _chattering(out: dict, sig: RunSignals, m: slice | np.ndarray, u: np.ndarray) -> None:
+def _chattering(out: dict, sig: RunSignals, m: slice | np.ndarray, t: np.ndarray, u: np.ndarray) -> None:
+    """The chattering indices of the window ``m`` (its times ``t``, its control ``u``)."""
     s = sig.series
-    dt = float(np.median(np.diff(sig.t))) if len(sig.t) > 1 else math.nan
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else math.nan  # the window's sampling step
     chatter = [s["x2_hat"][m], s["x2_error"][m]] + ([u] if sig.closed_loop else [])
     out["speed_chattering_index"], out["speed_error_chattering_index"], *control = high_frequency_fractions(chatter, dt)
     if sig.closed_loop:
@@ -296,18 +313,25 @@ def _chattering(out: dict, sig: RunSignals, m: slice | np.ndarray, u: np.ndarray
 
 
 def _excitation_metrics(out: dict, sig: RunSignals, m: slice | np.ndarray, span: float, whole: bool) -> None:
-    """The excitation metrics over the window ``m``; ``whole``: the series at every sample (for the
-    figure), else in the window only (a slice; NaN elsewhere)."""
+    """The excitation metrics over the window ``m``, from the window's samples (those its sliding
+    windows need) when ``m`` is a slice; ``whole``: also the series at every sample, ``excitation``
+    and ``excitation_ratio``, for the figure."""
     s = sig.series
-    lam_min, lam_max = excitation(sig.t, s["x2_hat"], sig.truth["vartheta"], span, slice(None) if whole else m)
-    s["excitation"] = lam_min  # kept for the excitation figure
+    x2_hat, vartheta = s["x2_hat"], sig.truth["vartheta"]
+    lam_min, lam_max = excitation(sig.t, x2_hat, vartheta, span, m if isinstance(m, slice) else slice(None))
     with np.errstate(invalid="ignore", divide="ignore"):
-        s["excitation_ratio"] = np.where(lam_max > 0, lam_min / lam_max, np.nan)
+        ratio = np.where(lam_max[m] > 0, lam_min[m] / lam_max[m], np.nan)
     in_window = lam_min[m]
     sel = np.isfinite(in_window)  # the window's samples with a full excitation window, in order
     out["excitation_lambda_min"] = float(np.median(in_window[sel])) if sel.any() else math.nan
-    ratio = s["excitation_ratio"][m][sel]
+    ratio = ratio[sel]
     out["excitation_ratio"] = float(np.median(ratio[np.isfinite(ratio)])) if np.isfinite(ratio).any() else math.nan
+    if whole:  # the series of the excitation figure
+        if isinstance(m, slice):
+            lam_min, lam_max = excitation(sig.t, x2_hat, vartheta, span)
+        s["excitation"] = lam_min
+        with np.errstate(invalid="ignore", divide="ignore"):
+            s["excitation_ratio"] = np.where(lam_max > 0, lam_min / lam_max, np.nan)
 
 
 RATIO_METRICS = ("rms_speed_error", "rms_x3_error", "rms_accel_error")
