@@ -211,3 +211,30 @@ def test_a_sweep_worker_reuses_its_instances_with_the_rows_of_new_ones():
     assert got["reused"] == new and new[0] == new[2] and new[0] != new[1]
     assert (got["session"].loaded, got["session"].reused) == (4, 8)
     got["session"].close()
+
+
+def test_a_finished_run_leaves_nothing_for_the_garbage_collector():
+    """A run's master, system, algorithm and bindings are freed when it ends, by reference counting:
+    in a sweep's worker, a cycle through them (230 objects a run) made the collector run every few
+    runs, and a full collection of the worker's objects every few hundred (0.24 ms a run)."""
+    import gc
+
+    s = sc.load(SCENARIO_DIR / "t1-sine-ii.toml")
+    sc.apply_overrides(s, stop_time=0.05)
+    session = Session()
+    Master(s, [Capture()], session=session).run()  # the session's slaves are made: they stay
+    gc.collect()
+    gc.disable()
+    try:
+        gc.set_debug(gc.DEBUG_SAVEALL)
+        for _ in range(3):
+            assert Master(s, [Capture()], session=session).run().status == RunStatus.COMPLETED
+        gc.collect()
+        left = [type(o).__qualname__ for o in gc.garbage]
+    finally:
+        gc.set_debug(0)
+        gc.garbage.clear()
+        gc.enable()
+        session.close()
+    # what is left: ctypes array types made again after the collection above, each a cycle of its own
+    assert set(left) <= {"PyCArrayType", "StgDict", "getset_descriptor", "tuple"}, sorted(set(left))

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import weakref
 
 from orchestrator.cosim.guard import NO_TIME, POINT_TIME, STEP_TIME, CallMarker
 from orchestrator.cosim.scenario import Scenario
@@ -132,23 +133,24 @@ class Algorithm:
     def _stepper(self):
         t_cell, steps, mark, last = self._t, self._steps, self.marker.view, int(LAST_SUCCESS)
         flags = [slave.stop_flag for _, _, slave, _ in steps if slave.stop_flag is not None]
+        me = weakref.proxy(self)  # the step is this object's attribute: no cycle for the collector to free
 
         def step(t: float) -> None:
             t_cell.value = t
             for f, args, slave, label in steps:
                 mark[0] = label
                 if (status := f(*args)) > last:
-                    self._failed(slave, status, t)
+                    me._failed(slave, status, t)
 
         def step_flagged(t: float) -> None:  # FMI 3.0 slaves may ask to stop after a good step
             t_cell.value = t
             for f, args, slave, label in steps:
                 mark[0] = label
                 if (status := f(*args)) > last:
-                    self._failed(slave, status, t)
+                    me._failed(slave, status, t)
             for flag in flags:
                 if flag.value:
-                    self._failed(None, FmiStatus.OK, t)
+                    me._failed(None, FmiStatus.OK, t)
 
         return step_flagged if flags else step
 

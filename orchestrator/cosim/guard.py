@@ -208,6 +208,7 @@ class CallMarker:
         lib, self._native = self._native, None
         if lib is not None:
             lib.frictwin_guard_on_exit(_EXIT_CALLBACK())
+            self._callback = None  # it holds the master that armed this marker: no cycle left
             lib.frictwin_guard_watch(None, 0, None, None)
             lib.frictwin_guard_clear_labels()
             lib.frictwin_guard_uninstall()
