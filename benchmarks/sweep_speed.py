@@ -13,7 +13,9 @@ than CPU waited for a CPU: the load average says how busy the machine was), the 
 the master's time on the workers, the share of the workers' time spent in ``run_point`` (the
 rest is Dask's, or a worker waiting for its next task), and the median over the runs of
 ``run_point``'s time beyond its own master's (the set-up and teardown outside the master's clock,
-the in-memory log, scoring: less swayed than the totals by a load that changes meanwhile).
+the in-memory log, scoring: less swayed than the totals by a load that changes meanwhile). For
+comparison, not the target's definition: the overhead beyond the whole master call (building the
+system from the session's reset instances, the run, freeing it), as if set-up were the master's.
 
     .venv/bin/python -m benchmarks.sweep_speed [--runs 1000] [--workers 1 2] [--serial 20]
 """
@@ -121,6 +123,7 @@ def main() -> None:
         med = {k: statistics.median(getattr(o, k) if k != "wall_s" else o.row[k] for o in outcomes)
                for k in ("wall_s", "master_s", "cpu_s")}
         mean_master = statistics.fmean(o.master_s for o in outcomes)
+        mean_call = statistics.fmean(o.call_s for o in outcomes)
         busy = sum(o.row["wall_s"] for o in outcomes) / (elapsed * workers)  # the rest: Dask, idle workers
         beyond = statistics.median(o.row["wall_s"] - o.master_s for o in outcomes)  # set-up, scoring, per run
         print(f"{workers} worker(s): {rates[workers]:6.2f} runs/s ({elapsed:6.1f} s); per run {slot * 1e3:6.1f} ms of "
@@ -131,7 +134,9 @@ def main() -> None:
               f"({(slot / med['master_s'] - 1) * 100:.0f} % of its median) "
               f"(target <= 10 %; beyond the in-process master's, measured between fresh builds and slower, "
               f"{(slot - ref['master']) / ref['master'] * 100:.0f} %; run_point beyond its master, median "
-              f"{beyond * 1e3:.2f} ms = {beyond / med['master_s'] * 100:.1f} %); "
+              f"{beyond * 1e3:.2f} ms = {beyond / med['master_s'] * 100:.1f} %; beyond the whole master call, "
+              f"set-up and teardown counted as the master's, {(slot / mean_call - 1) * 100:.0f} % of its mean "
+              f"{mean_call * 1e3:.1f} ms); "
               f"load average before "
               f"{before:.2f}, after {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     if 1 in rates and 2 in rates:

@@ -17,7 +17,6 @@ from collections.abc import Sequence
 from functools import cache
 
 import numpy as np
-from scipy import fft
 
 
 def power_spectra(rows: Sequence[np.ndarray]) -> list[np.ndarray]:
@@ -46,6 +45,8 @@ def power_spectra(rows: Sequence[np.ndarray]) -> list[np.ndarray]:
 
 def dft(z: np.ndarray) -> np.ndarray:
     """The discrete Fourier transform of a complex sequence (numpy's sign and scale)."""
+    from scipy import fft  # scipy's plans are cached (numpy's are made at every call); imported when used
+
     n = len(z)
     if fft.next_fast_len(n) == n:
         return fft.fft(z)
@@ -61,6 +62,8 @@ def dft(z: np.ndarray) -> np.ndarray:
 def _bluestein(n: int) -> tuple[int, np.ndarray, np.ndarray]:
     """(fast length m >= 2n - 1, chirp w_k = exp(-iπk²/n), spectrum of the conjugate chirp's
     circular kernel): X_j = w_j Σ_k (x_k w_k) conj(w_{j-k}), since 2jk = j² + k² - (j - k)²."""
+    from scipy import fft
+
     m = fft.next_fast_len(2 * n - 1)
     k = np.arange(n, dtype=np.int64)
     chirp = np.exp(-1j * np.pi * ((k * k) % (2 * n)) / n)  # k² reduced exactly: the phase keeps its bits

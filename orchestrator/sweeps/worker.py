@@ -51,6 +51,7 @@ class Outcome:
     log: bytes | None = None  # the run's MCAP file, when asked for
     master_s: float = math.nan  # the master's own time (``Result.wall_seconds``), for the benchmarks
     cpu_s: float = math.nan  # the thread's CPU time in ``run_point``
+    call_s: float = math.nan  # the whole master call: building the system (reset instances), the run, freeing it
 
 
 _LOCAL = threading.local()  # .sessions: scenario -> Session, one set per worker thread
@@ -75,11 +76,13 @@ def run_point(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = 
     memory = MemoryLog(f"<{point.run}>")
     master_s = math.nan
     values: dict[str, object] = {}
+    call = time.perf_counter()
     try:
         result = run_master(scenario, [memory], session=None if fresh else session_for(scenario))
         status, message, master_s = str(result.status), result.message, result.wall_seconds
     except Exception as exc:  # a mistake the probe could not see: this run's failure, not the sweep's
         status, message = str(RunStatus.ERROR), f"{type(exc).__name__}: {exc}"
+    call = time.perf_counter() - call
     if memory.result is not None:
         try:
             with np.errstate(all="ignore"), warnings.catch_warnings():  # huge values of a run near divergence
@@ -98,7 +101,7 @@ def run_point(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = 
                                                                   and status != RunStatus.COMPLETED)):
         log = _mcap(memory)
     row["wall_s"] = time.perf_counter() - start
-    return Outcome(row, log, master_s, time.thread_time() - cpu)
+    return Outcome(row, log, master_s, time.thread_time() - cpu, call)
 
 
 def _mcap(memory: MemoryLog) -> bytes:
