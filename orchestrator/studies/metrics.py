@@ -233,7 +233,9 @@ def excitation(t: np.ndarray, x2_hat: np.ndarray, vartheta: float, span: float,
     lam_min, lam_max = np.full(len(t), math.nan), np.full(len(t), math.nan)
     if len(t) < 2:
         return lam_min, lam_max
-    first, stop, _ = at.indices(len(t))
+    first, stop, step = at.indices(len(t))
+    if step != 1:
+        raise ValueError(f"at: a slice of consecutive samples, not every {step}th")
     if first >= stop:
         return lam_min, lam_max
     lo = int(_first_at_or_after(t, t[first:first + 1] - span - 1e-9)[0])  # where the first window starts

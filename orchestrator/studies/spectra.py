@@ -26,7 +26,7 @@ def power_spectra(rows: Sequence[np.ndarray]) -> list[np.ndarray]:
     half = n // 2 + 1
     units = [_unit(row) for row in rows]
     live = [i for i, u in enumerate(units) if u is not None]
-    out = [np.zeros(half) for _ in rows]
+    out = [np.zeros(half) if u is None else None for u in units]  # zeros for a row of zeros, the others below
     for pair in (live[i:i + 2] for i in range(0, len(live), 2)):
         z = np.empty(n, complex)
         z.real = units[pair[0]]
