@@ -8,10 +8,17 @@ writes next to the runtime in every FMU, so the two implementations cannot drift
 
 from __future__ import annotations
 
+import threading
 from enum import Enum, IntEnum, StrEnum, auto
 
 #: no fused multiply-add: the binaries must round exactly as the Python stepper does
 C_FLAGS = "-O2 -ffp-contract=off"
+
+#: held around every fmpy call that validates a modelDescription against the FMI XSD (building an
+#: FMU, reading one): libxml2 cannot parse schemas in two threads at once ("xmlSchemaPValAttrNodeValue,
+#: the given type is not a built-in type", seen in a fresh `make fmus`; a sweep worker's threads
+#: load FMUs side by side)
+FMPY_SCHEMA_LOCK = threading.Lock()
 
 
 class VariableKind(StrEnum):

@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import subprocess
 import tempfile
-import threading
 import zipfile
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -25,7 +24,7 @@ from components import all_components
 from components.core import model_description
 from components.core.codegen import generate
 from components.core.declare import Component
-from components.core.fmi import C_FLAGS, c_header
+from components.core.fmi import C_FLAGS, FMPY_SCHEMA_LOCK, c_header
 from components.core.version import package_version
 
 RUNTIME_FILES = {2: ["fw_runtime.h", "fw_runtime.c", "fw_state.c", "fw_integrators.c", "fw_fmi2.c"],
@@ -78,16 +77,10 @@ def _fingerprint(directory: Path) -> str:
     return h.hexdigest()
 
 
-# fmpy validates the modelDescription against the FMI XSD, and libxml2 cannot parse schemas in
-# two threads at once ("xmlSchemaPValAttrNodeValue, the given type is not a built-in type", seen
-# in a fresh `make fmus`): the settings are written one build at a time, the compiling is not.
-_SETTINGS = threading.Lock()
-
-
 def compile_binary(directory: Path, build_dir: Path) -> None:
     """Compile the sources of an unzipped FMU into its binaries/ folder."""
     build_dir.mkdir(parents=True, exist_ok=True)
-    with _SETTINGS:
+    with FMPY_SCHEMA_LOCK:  # fmpy validates the modelDescription: one at a time; the compiling is not
         fmpy.build.create_cmake_settings(directory, build_dir, cmake_options={
             "CMAKE_C_FLAGS:STRING": C_FLAGS,
             "CMAKE_C_STANDARD_LIBRARIES:STRING": "-lm",

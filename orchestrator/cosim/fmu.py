@@ -16,10 +16,10 @@ from __future__ import annotations
 import os
 import re
 import stat
-import threading
 import zipfile
 from pathlib import Path, PurePosixPath
 
+from components.core.fmi import FMPY_SCHEMA_LOCK
 from orchestrator.errors import UserError
 
 #: the largest modelDescription.xml read (bytes, uncompressed)
@@ -98,11 +98,6 @@ def fmi_version(path: Path) -> str:
             raise UserError(f"{path}: modelDescription.xml is not XML ({exc})") from None
 
 
-# fmpy parses the FMI XSD on every validating read, and libxml2 cannot parse schemas in two threads
-# at once (a sweep worker's threads load FMUs side by side): one read at a time.
-_SCHEMA_PARSING = threading.Lock()
-
-
 def describe(path: Path, where: str):
     """The parsed modelDescription (fmpy's ``ModelDescription``) of an FMI 2.0 or 3.0 FMU;
     UserError names ``where`` and the file for anything wrong with it."""
@@ -117,7 +112,7 @@ def describe(path: Path, where: str):
     from fmpy.model_description import ValidationError
 
     try:
-        with _SCHEMA_PARSING:
+        with FMPY_SCHEMA_LOCK:  # fmpy parses the FMI XSD on every validating read
             return read_model_description(str(path), validate=True)
     except ValidationError as exc:
         problems = [" ".join(p.split()) for p in exc.problems] or [str(exc)]

@@ -60,15 +60,15 @@ def _model_fmu(model: str, version: int, known: dict | None) -> str:
     return path
 
 
-def instance_key(inst, scenario, resolved: dict | None = None) -> tuple:
+def instance_key(inst, scenario, resolved: dict | None = None, models: dict | None = None) -> tuple:
     """What a kept slave must have been made from to serve this scenario instance (``resolved``:
-    see ``_file``)."""
+    see ``_file``; ``models``: see ``_model_fmu``)."""
     if inst.table is not None:
         return (inst.name, "table", _file(inst.table, resolved), inst.topic, inst.interpolation,
                 tuple(sorted(inst.types.items())), scenario.start_ns, scenario.step_ns, scenario.n_steps)
     if inst.implementation == "python":
         return (inst.name, "python", inst.model, inst.tolerance)
-    path = inst.fmu if inst.fmu is not None else _model_fmu(inst.model, inst.fmi_version, resolved)
+    path = inst.fmu if inst.fmu is not None else _model_fmu(inst.model, inst.fmi_version, models)
     version = None if inst.fmu is not None else inst.fmi_version
     return (inst.name, "fmu", _file(path, resolved), version, inst.interface, inst.tolerance)
 
@@ -80,7 +80,8 @@ class Session:
     def __init__(self) -> None:
         self._kept: dict[tuple, Slave] = {}
         self._lent: dict[int, tuple] = {}  # id(slave) -> its key, for the slaves a run holds
-        self._resolved: dict = {}  # path as given -> resolved (``_file``); a model's FMU path (``_model_fmu``)
+        self._resolved: dict[str, str] = {}  # path as given -> resolved (``_file``)
+        self._models: dict[tuple, str] = {}  # (FMU folder, model, FMI version) -> its FMU (``_model_fmu``)
         self.layouts: dict[tuple, tuple] = {}  # the plans of earlier runs (``System._planned``)
         self.reused = 0  # slaves handed out reset
         self.loaded = 0  # slaves the runs had to instantiate
@@ -88,7 +89,7 @@ class Session:
     def slave(self, inst, scenario, open_: Callable[[], Slave]) -> Slave:
         """A kept slave for this instance, reset; else (none kept, or it cannot be reset) a new one
         from ``open_`` (the system's: made and instantiated). Either is given back by ``give``."""
-        key = instance_key(inst, scenario, self._resolved)
+        key = instance_key(inst, scenario, self._resolved, self._models)
         slave = self._kept.pop(key, None)
         if slave is not None:
             try:

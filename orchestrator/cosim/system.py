@@ -247,8 +247,7 @@ class System:
             self._layout()
             if len(memo) >= 16:
                 memo.clear()
-            memo[key] = (self.levels, self.ordered_plan, self.jacobi_plan)
-            kept = memo[key]
+            kept = memo[key] = (self.levels, self.ordered_plan, self.jacobi_plan)
         self.levels = kept[0]
         self.ordered_plan, self.jacobi_plan = ([Action(a.kind, a.slave, list(a.names), [], type=a.type) for a in plan]
                                                for plan in kept[1:])
