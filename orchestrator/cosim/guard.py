@@ -34,7 +34,9 @@ LIBRARY = BUILD_DIR / "libfrictwin_guard.so"
 _STAMP = BUILD_DIR / "libfrictwin_guard.sha256"
 KERNEL_LIBRARY = BUILD_DIR / "libfrictwin_kernel.so"  # the stepping kernel (cosim.kernel), same project
 RECORDS_LIBRARY = BUILD_DIR / "libfrictwin_records.so"  # the record layout (logs.messages), same project
-_SOURCES = ("guard.c", "kernel.c", "records.c", "CMakeLists.txt")
+METRICS_LIBRARY = BUILD_DIR / "libfrictwin_metrics.so"  # the study metrics' loops (studies.native), same project
+_LIBRARIES = (LIBRARY, KERNEL_LIBRARY, RECORDS_LIBRARY, METRICS_LIBRARY)
+_SOURCES = ("guard.c", "kernel.c", "records.c", "metrics.c", "CMakeLists.txt")
 _INTERFACE_VERSION = 2  # frictwin_guard_version() of the sources this module speaks to
 
 #: how a label is followed by the time: not at all, the time of the step under way (the
@@ -61,7 +63,7 @@ def build(force: bool = False) -> bool:
     """Compile the native guard with CMake unless it is up to date; True if it was (re)built.
     The library is replaced atomically, so running processes keep the one they loaded."""
     fingerprint = _fingerprint()
-    if not force and all(p.exists() for p in (LIBRARY, KERNEL_LIBRARY, RECORDS_LIBRARY, _STAMP)) \
+    if not force and all(p.exists() for p in (*_LIBRARIES, _STAMP)) \
             and _STAMP.read_text() == fingerprint:
         return False
     BUILD_DIR.mkdir(parents=True, exist_ok=True)
@@ -75,7 +77,7 @@ def build(force: bool = False) -> bool:
             if done.returncode != 0:
                 tail = "\n".join((done.stdout + done.stderr).splitlines()[-25:])
                 raise BuildError(f"native guard: {' '.join(command[:2])} failed:\n{tail}")
-        for library in (LIBRARY, KERNEL_LIBRARY, RECORDS_LIBRARY):
+        for library in _LIBRARIES:
             fresh = BUILD_DIR / f".{library.name}.{os.getpid()}"
             shutil.copyfile(Path(tmp) / library.name, fresh)
             os.replace(fresh, library)
@@ -83,14 +85,22 @@ def build(force: bool = False) -> bool:
     return True
 
 
+def load(library: Path, version: int) -> ctypes.CDLL | None:
+    """One of the native libraries, or None when it is not built, cannot be loaded or is not of
+    ``version`` (its ``frictwin_<name>_version()``, libfrictwin_<name>.so)."""
+    name = library.stem.removeprefix("libfrictwin_")
+    try:
+        lib = ctypes.CDLL(str(library))
+        return lib if getattr(lib, f"frictwin_{name}_version")() == version else None
+    except (OSError, AttributeError):
+        return None
+
+
 @cache
 def native() -> ctypes.CDLL | None:
     """The loaded native guard, or None when it is not built (or cannot be loaded)."""
-    try:
-        lib = ctypes.CDLL(str(LIBRARY))
-        if lib.frictwin_guard_version() != _INTERFACE_VERSION:
-            return None
-    except (OSError, AttributeError):
+    lib = load(LIBRARY, _INTERFACE_VERSION)
+    if lib is None:
         return None
     lib.frictwin_guard_install.restype = ctypes.c_int
     lib.frictwin_guard_watch.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p]

@@ -24,7 +24,7 @@ from functools import cache
 
 from orchestrator.cosim.fmi2_slave import Fmi2Slave
 from orchestrator.cosim.fmi3_slave import Fmi3Slave
-from orchestrator.cosim.guard import KERNEL_LIBRARY
+from orchestrator.cosim.guard import KERNEL_LIBRARY, load
 from orchestrator.cosim.system import FLOAT64
 from orchestrator.cosim.table_slave import TableSlave
 
@@ -69,11 +69,8 @@ class Run(ctypes.Structure):
 @cache
 def library() -> ctypes.CDLL | None:
     """The loaded kernel, or None when it is not built (or cannot be loaded)."""
-    try:
-        lib = ctypes.CDLL(str(KERNEL_LIBRARY))
-        if lib.frictwin_kernel_version() != _VERSION:
-            return None
-    except (OSError, AttributeError):
+    lib = load(KERNEL_LIBRARY, _VERSION)
+    if lib is None:
         return None
     lib.frictwin_kernel_run.argtypes = [ctypes.POINTER(Run), ctypes.c_int]
     lib.frictwin_kernel_run.restype = ctypes.c_int

@@ -37,7 +37,7 @@ from functools import cache
 import numpy as np
 import orjson
 
-from orchestrator.cosim.guard import RECORDS_LIBRARY
+from orchestrator.cosim.guard import RECORDS_LIBRARY, load
 from orchestrator.cosim.values import ObjectTable, decode
 from orchestrator.cosim.variables import TYPES
 from orchestrator.logs import layout
@@ -180,11 +180,8 @@ def format_payloads(channels: list[ChannelFormat], times_ns: np.ndarray, values:
 @cache
 def _records() -> ctypes.CDLL | None:
     """The native record layout (``cosim/native/records.c``), or None when it is not built."""
-    try:
-        lib = ctypes.CDLL(str(RECORDS_LIBRARY))
-        if lib.frictwin_records_version() != 1:
-            return None
-    except (OSError, AttributeError):
+    lib = load(RECORDS_LIBRARY, 1)
+    if lib is None:
         return None
     lib.frictwin_records_layout.restype = ctypes.c_int64
     lib.frictwin_records_layout.argtypes = [

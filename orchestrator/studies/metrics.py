@@ -37,7 +37,7 @@ from orchestrator.cosim.fmu import describe
 from orchestrator.cosim.status import RunStatus
 from orchestrator.logs.reader import Log
 from orchestrator.paths import model_fmu
-from orchestrator.studies import spectra
+from orchestrator.studies import native, spectra
 
 CHATTER_HZ = 50.0
 PENDULUM, HYDRO = "pendulum", "hydro"
@@ -238,9 +238,13 @@ def excitation(t: np.ndarray, x2_hat: np.ndarray, vartheta: float, span: float,
         raise ValueError(f"at: a slice of consecutive samples, not every {step}th")
     if first >= stop:
         return lam_min, lam_max
-    lo = int(_first_at_or_after(t, t[first:first + 1] - span - 1e-9)[0])  # where the first window starts
+    lo = int(np.searchsorted(t, t[first] - span - 1e-9))  # where the first window starts
     phi1 = x2_hat[lo:stop]  # the samples the windows of ``at`` need
     phi2 = np.tanh(vartheta * phi1)
+    lib = native.library()
+    if lib is not None:
+        lam_min[at], lam_max[at] = native.excitation(lib, t, phi1, phi2, lo, first, stop, span)
+        return lam_min, lam_max
     a, b, c = _sliding_integrals(t[lo:stop], (phi1 * phi1, phi1 * phi2, phi2 * phi2), span, slice(first - lo, None))
     ok = t[first:stop] - t[0] >= span - 1e-9  # a full window since the run's start
     ok = slice(None) if ok.all() else ok
@@ -306,7 +310,11 @@ def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float
 def _chattering(out: dict, sig: RunSignals, m: slice | np.ndarray, t: np.ndarray, u: np.ndarray) -> None:
     """The chattering indices of the window ``m`` (its times ``t``, its control ``u``)."""
     s = sig.series
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else math.nan  # the window's sampling step
+    lib = native.library()
+    if lib is not None:
+        dt = native.median_step(lib, t)  # the window's sampling step
+    else:
+        dt = float(np.median(np.diff(t))) if len(t) > 1 else math.nan
     chatter = [s["x2_hat"][m], s["x2_error"][m]] + ([u] if sig.closed_loop else [])
     out["speed_chattering_index"], out["speed_error_chattering_index"], *control = high_frequency_fractions(chatter, dt)
     if sig.closed_loop:
@@ -321,19 +329,27 @@ def _excitation_metrics(out: dict, sig: RunSignals, m: slice | np.ndarray, span:
     s = sig.series
     x2_hat, vartheta = s["x2_hat"], sig.truth["vartheta"]
     lam_min, lam_max = excitation(sig.t, x2_hat, vartheta, span, m if isinstance(m, slice) else slice(None))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = np.where(lam_max[m] > 0, lam_min[m] / lam_max[m], np.nan)
-    in_window = lam_min[m]
-    sel = np.isfinite(in_window)  # the window's samples with a full excitation window, in order
-    out["excitation_lambda_min"] = float(np.median(in_window[sel])) if sel.any() else math.nan
-    ratio = ratio[sel]
-    out["excitation_ratio"] = float(np.median(ratio[np.isfinite(ratio)])) if np.isfinite(ratio).any() else math.nan
+    out["excitation_lambda_min"], out["excitation_ratio"] = _excitation_medians(lam_min[m], lam_max[m])
     if whole:  # the series of the excitation figure
         if isinstance(m, slice):
             lam_min, lam_max = excitation(sig.t, x2_hat, vartheta, span)
         s["excitation"] = lam_min
         with np.errstate(invalid="ignore", divide="ignore"):
             s["excitation_ratio"] = np.where(lam_max > 0, lam_min / lam_max, np.nan)
+
+
+def _excitation_medians(lam_min: np.ndarray, lam_max: np.ndarray) -> tuple[float, float]:
+    """(median of the finite λmin, median of the finite λmin/λmax at those samples), NaN for none."""
+    lib = native.library()
+    if lib is not None:
+        return native.excitation_medians(lib, lam_min, lam_max)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.where(lam_max > 0, lam_min / lam_max, np.nan)
+    sel = np.isfinite(lam_min)  # the window's samples with a full excitation window, in order
+    ratio = ratio[sel]
+    finite = np.isfinite(ratio)
+    return (float(np.median(lam_min[sel])) if sel.any() else math.nan,
+            float(np.median(ratio[finite])) if finite.any() else math.nan)
 
 
 RATIO_METRICS = ("rms_speed_error", "rms_x3_error", "rms_accel_error")

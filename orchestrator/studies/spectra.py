@@ -18,21 +18,31 @@ from functools import cache
 
 import numpy as np
 
+from orchestrator.studies import native
+
 
 def power_spectra(rows: Sequence[np.ndarray]) -> list[np.ndarray]:
     """|DFT|² at the bins 0 … n // 2 of each finite real row of length n, scaled to unit norm (its
-    two-sided power sums to n); a row of zeros has zeros (it shares no transform)."""
+    two-sided power sums to n); a row of zeros has zeros (it shares no transform). The element-wise
+    passes are ``native``'s when it is built (the same bits)."""
+    lib = native.library()
     n = len(rows[0])
     half = n // 2 + 1
-    units = [_unit(row) for row in rows]
+    units = [_unit(row, lib) for row in rows]
     live = [i for i, u in enumerate(units) if u is not None]
     out = [np.zeros(half) if u is None else None for u in units]  # zeros for a row of zeros, the others below
     for pair in (live[i:i + 2] for i in range(0, len(live), 2)):
+        (x, sx), (y, sy) = units[pair[0]], units[pair[1]] if len(pair) > 1 else (None, 1.0)
+        if lib is not None:
+            spectrum = dft(native.pack(lib, x, sx, y, sy))
+            for i, p in zip(pair, native.pair_power(lib, spectrum, len(pair) > 1), strict=True):
+                out[i] = p
+            continue
         z = np.empty(n, complex)
-        z.real = units[pair[0]]
-        z.imag = units[pair[1]] if len(pair) > 1 else 0.0
+        z.real = x / sx
+        z.imag = 0.0 if y is None else y / sy
         spectrum = dft(z)
-        if len(pair) == 1:  # a real row alone: its own spectrum
+        if y is None:  # a real row alone: its own spectrum
             out[pair[0]] = _power(spectrum[:half])
             continue
         mirror = np.empty(half, complex)  # conj Z_{n-k}, k = 0 … n // 2
@@ -76,13 +86,17 @@ def _bluestein(n: int) -> tuple[int, np.ndarray, np.ndarray]:
     return m, chirp, kernel
 
 
-def _unit(x: np.ndarray) -> np.ndarray | None:
-    """x over its norm (computed without overflow); None for zeros."""
-    top = float(np.max(np.abs(x)))
+def _unit(x: np.ndarray, lib) -> tuple[np.ndarray, float] | None:
+    """(x over its largest |value|, the norm of that): x over its norm, computed without overflow,
+    is the one over the other; None for zeros."""
+    if lib is not None:
+        x, top = native.unit(lib, x)
+    else:
+        top = float(np.max(np.abs(x)))
+        x = x / top if top > 0 else x
     if not top > 0:
         return None
-    x = x / top
-    return x / np.sqrt(np.dot(x, x))
+    return x, np.sqrt(np.dot(x, x))
 
 
 def _power(z: np.ndarray) -> np.ndarray:

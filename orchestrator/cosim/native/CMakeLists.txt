@@ -1,7 +1,8 @@
 # frictwin's native libraries, built by `frictwin build` (orchestrator/cosim/guard.py) and
 # loaded with ctypes from build/: the guard (guard.c, names a crashing FMU call), the
-# stepping kernel (kernel.c, the per-step loop; orchestrator/cosim/kernel.py) and the record
-# layout (records.c, a batch of JSON messages as MCAP records; orchestrator/logs/messages.py).
+# stepping kernel (kernel.c, the per-step loop; orchestrator/cosim/kernel.py), the record
+# layout (records.c, a batch of JSON messages as MCAP records; orchestrator/logs/messages.py)
+# and the study metrics' inner loops (metrics.c; orchestrator/studies/native.py).
 cmake_minimum_required(VERSION 3.10)
 project(frictwin_guard C)
 add_library(frictwin_guard SHARED guard.c)
@@ -16,3 +17,8 @@ target_link_libraries(frictwin_kernel m Threads::Threads)
 add_library(frictwin_records SHARED records.c)
 set_target_properties(frictwin_records PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON)
 target_compile_options(frictwin_records PRIVATE -O2 -Wall -Wextra)
+add_library(frictwin_metrics SHARED metrics.c)
+set_target_properties(frictwin_metrics PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON)
+# the bits of the numpy code it replaces: no fused multiply-adds, no reassociation
+target_compile_options(frictwin_metrics PRIVATE -O2 -Wall -Wextra -ffp-contract=off -fno-fast-math)
+target_link_libraries(frictwin_metrics m)

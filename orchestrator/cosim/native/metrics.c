@@ -1,0 +1,157 @@
+/* The inner loops of the study metrics (orchestrator/studies/metrics.py, spectra.py), loaded
+ * with ctypes by orchestrator/studies/native.py. Each function gives the bits of the numpy
+ * code it replaces (the numpy code runs when this library is not built): the same operations
+ * in the same order, no fused multiply-adds (-ffp-contract=off), reductions whose result does
+ * not depend on their order (max, order statistics) or left to numpy (sums, dot products).
+ * Arrays are contiguous float64; complex arrays interleave real and imaginary parts. */
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+int frictwin_metrics_version(void) { return 1; }
+
+/* (λmin, λmax) of (1/span) ∫_{t−span}^{t} φφᵀ ds at the samples first … stop − 1 of t, written
+ * to lam_min[i − first], lam_max[i − first] (NaN where t[i] − t[0] < span − 1e-9). φ = (phi1,
+ * phi2) holds the samples lo … stop − 1, lo the first sample of the first window; the
+ * trapezoidal rule's cumulative sums start there. cum: room for 3 (stop − lo) values. */
+void frictwin_excitation(const double *t, const double *phi1, const double *phi2, int64_t lo, int64_t first,
+                         int64_t stop, double span, double *cum, double *lam_min, double *lam_max) {
+    const int64_t m = stop - lo;
+    double *ca = cum, *cb = cum + m, *cc = cum + 2 * m;
+    if (m <= 0 || first >= stop)
+        return;
+    ca[0] = cb[0] = cc[0] = 0.0;
+    double f1 = phi1[0] * phi1[0], f2 = phi1[0] * phi2[0], f3 = phi2[0] * phi2[0];
+    for (int64_t j = 1; j < m; j++) {
+        const double dt = t[lo + j] - t[lo + j - 1];
+        const double g1 = phi1[j] * phi1[j], g2 = phi1[j] * phi2[j], g3 = phi2[j] * phi2[j];
+        const double d1 = 0.5 * (g1 + f1) * dt, d2 = 0.5 * (g2 + f2) * dt, d3 = 0.5 * (g3 + f3) * dt;
+        ca[j] = j == 1 ? d1 : ca[j - 1] + d1; /* numpy's cumsum starts from its first term */
+        cb[j] = j == 1 ? d2 : cb[j - 1] + d2;
+        cc[j] = j == 1 ? d3 : cc[j - 1] + d3;
+        f1 = g1, f2 = g2, f3 = g3;
+    }
+    int64_t s = lo; /* the first sample at or after t[i] − span − 1e-9 (both move forward) */
+    for (int64_t i = first; i < stop; i++) {
+        const double q = t[i] - span - 1e-9;
+        while (s < stop && t[s] < q)
+            s++;
+        if (!(t[i] - t[0] >= span - 1e-9)) {
+            lam_min[i - first] = lam_max[i - first] = NAN;
+            continue;
+        }
+        const double a = (ca[i - lo] - ca[s - lo]) / span, b = (cb[i - lo] - cb[s - lo]) / span,
+                     c = (cc[i - lo] - cc[s - lo]) / span;
+        const double top = (a + c) / 2 + hypot((a - c) / 2, b);
+        const double bottom = top > 0 ? (a * c - b * b) / top : 0.0; /* det/λmax */
+        lam_min[i - first] = (bottom >= 0.0 || isnan(bottom)) ? bottom : 0.0; /* np.maximum(bottom, 0) */
+        lam_max[i - first] = top;
+    }
+}
+
+static double median3(double a, double b, double c) {
+    return a < b ? (b < c ? b : (a < c ? c : a)) : (a < c ? a : (b < c ? c : b));
+}
+
+/* Rearranges a[0 … n − 1] (no NaN) so that a[k] is the value of rank k, nothing before it larger,
+ * nothing after it smaller: Hoare's selection (many equal values, such as a run's steps, split
+ * evenly), the pivot the median of three values of the range. */
+static void select_rank(double *a, int64_t n, int64_t k) {
+    int64_t lo = 0, hi = n - 1;
+    while (lo < hi) {
+        const double pivot = median3(a[lo], a[lo + (hi - lo) / 2], a[hi]);
+        int64_t i = lo, j = hi;
+        do {
+            while (a[i] < pivot)
+                i++;
+            while (pivot < a[j])
+                j--;
+            if (i <= j) {
+                const double v = a[i];
+                a[i++] = a[j], a[j--] = v;
+            }
+        } while (i <= j);
+        if (j < k)
+            lo = i;
+        if (k < i)
+            hi = j;
+    }
+}
+
+/* np.median of a[0 … n − 1] (finite values, n > 0), rearranging a: the middle value, or the
+ * mean of the two middle ones as numpy computes it, (low + high) / 2. */
+static double median_of(double *a, int64_t n) {
+    const int64_t k = n / 2;
+    select_rank(a, n, k);
+    if (n % 2)
+        return a[k];
+    double low = a[0];
+    for (int64_t i = 1; i < k; i++)
+        low = a[i] > low ? a[i] : low;
+    return (low + a[k]) / 2.0;
+}
+
+/* out[0]: the median of the finite λmin; out[1]: the median of the finite λmin/λmax (where
+ * λmax > 0) at those samples; NaN when there is none. scratch: room for 2n values. */
+void frictwin_excitation_medians(const double *lam_min, const double *lam_max, int64_t n, double *scratch,
+                                 double *out) {
+    double *mins = scratch, *ratios = scratch + n;
+    int64_t k = 0, r = 0;
+    for (int64_t i = 0; i < n; i++) {
+        if (!isfinite(lam_min[i]))
+            continue;
+        mins[k++] = lam_min[i];
+        const double ratio = lam_max[i] > 0 ? lam_min[i] / lam_max[i] : NAN;
+        if (isfinite(ratio))
+            ratios[r++] = ratio;
+    }
+    out[0] = k ? median_of(mins, k) : NAN;
+    out[1] = r ? median_of(ratios, r) : NAN;
+}
+
+/* np.median(np.diff(t)) of n >= 2 times. scratch: room for n − 1 values. */
+double frictwin_median_step(const double *t, int64_t n, double *scratch) {
+    for (int64_t i = 1; i < n; i++)
+        scratch[i - 1] = t[i] - t[i - 1];
+    return median_of(scratch, n - 1);
+}
+
+/* out = x / max|x| when that is > 0 (else untouched). Returns max|x| (0: a row of zeros). */
+double frictwin_unit(const double *x, int64_t n, double *out) {
+    double top = 0.0;
+    for (int64_t i = 0; i < n; i++) {
+        const double a = fabs(x[i]);
+        top = a > top ? a : top;
+    }
+    if (top > 0)
+        for (int64_t i = 0; i < n; i++)
+            out[i] = x[i] / top;
+    return top;
+}
+
+/* z = x / sx + i y / sy (y NULL: imaginary parts 0). */
+void frictwin_pack(const double *x, double sx, const double *y, double sy, int64_t n, double *z) {
+    for (int64_t i = 0; i < n; i++) {
+        z[2 * i] = x[i] / sx;
+        z[2 * i + 1] = y ? y[i] / sy : 0.0;
+    }
+}
+
+/* |DFT|² at bins 0 … n / 2 of the rows x, y packed as z = x + iy, from z's DFT s:
+ * |X_k|² = |s_k + conj s_{n−k}|² / 4 into px, |Y_k|² = |s_k − conj s_{n−k}|² / 4 into py; with py
+ * NULL (a row alone, y = 0), |s_k|² into px. */
+void frictwin_pair_power(const double *s, int64_t n, double *px, double *py) {
+    const int64_t half = n / 2 + 1;
+    for (int64_t k = 0; k < half; k++) {
+        const double re = s[2 * k], im = s[2 * k + 1];
+        if (!py) {
+            px[k] = re * re + im * im;
+            continue;
+        }
+        const int64_t j = k ? n - k : 0;
+        const double mr = s[2 * j], mi = -s[2 * j + 1];
+        const double ar = re + mr, ai = im + mi, br = re - mr, bi = im - mi;
+        px[k] = (ar * ar + ai * ai) / 4;
+        py[k] = (br * br + bi * bi) / 4;
+    }
+}
