@@ -41,11 +41,23 @@ Task = tuple[Scenario, Point, Scoring]
 TASK_SECONDS = 0.5  # the work of one task: little Dask overhead per run, little lost to a dead worker or Ctrl-C
 MAX_BATCH = 64
 LOST_RETRIES = 3  # a task whose result was lost with its worker (status "lost") is sent again
-#: distributed starts its workers with MALLOC_TRIM_THRESHOLD_=65536, so that glibc gives freed memory
-#: back to the OS at once; a run then gets fresh pages (page faults) for every array it makes, which
-#: cost 2 ms of a 14 ms run (the memory log view 0.3 -> 0.8 ms, scoring 1.4 -> 2.9 ms). A local
-#: worker holds a few MB: it keeps glibc's defaults (a value in the environment still wins)
-LOCAL_WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+#: A local cluster's settings:
+#: - distributed starts its workers with MALLOC_TRIM_THRESHOLD_=65536, so that glibc gives freed
+#:   memory back to the OS at once; a run then gets fresh pages (page faults) for every array it
+#:   makes, which cost 2 ms of a 14 ms run (the memory log view 0.3 -> 0.8 ms, scoring 1.4 -> 2.9 ms).
+#:   A local worker holds a few MB: it keeps glibc's defaults (a value in the environment still wins);
+#: - the background work of an idle cluster of 2 workers took 10 % of a core (the client's process,
+#:   with the scheduler, 3-5 %, each worker 2-3.5 %), CPU a sweep's runs compete for: the event
+#:   loops' tick every 20 ms (it only times how late a loop is, for a warning), the workers'
+#:   statistical profiler sampling every thread's stack every 10 ms (for the dashboard's profile
+#:   page), the system monitor every 0.5 s and the nannies' memory check every 0.1 s. Without the
+#:   profiler and with the others at 1-5 s it is 1.3 % (the dashboard still shows tasks, progress,
+#:   memory and CPU; a worker over its memory limit is still restarted, within a second)
+LOCAL_WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                       "distributed.admin.tick.interval": "1s",
+                       "distributed.worker.profile.enabled": False,
+                       "distributed.admin.system-monitor.interval": "5s",
+                       "distributed.worker.memory.monitor-interval": "1s"}
 _SHIPPED: dict[str, Path] = {}  # shipment digest -> where this worker process wrote its FMUs
 
 
