@@ -14,7 +14,7 @@ from orchestrator.cosim import scenario as sc
 from orchestrator.cosim.guard import build
 from orchestrator.cosim.master import run as run_master
 from orchestrator.paths import SCENARIO_DIR
-from orchestrator.studies import metrics, native, spectra
+from orchestrator.studies import metrics, native
 from orchestrator.sweeps.memory_log import MemoryLog
 
 SPAN = 1.2566370614359172
@@ -111,28 +111,35 @@ def test_the_median_step_is_numpys(lib, name):
     assert math.isnan(native.median_step(lib, t[:1]))
 
 
-@pytest.mark.parametrize("n", [4, 5, 7, 64, 1000, 1001, 5001])
-@pytest.mark.parametrize("scales", [(1.0,), (1.0, 1.0), (1e-150, 1e150, 3.0), (1.0, 0.0), (0.0, 2.0, 1e-9, 1e9)])
-def test_the_power_spectra_are_the_numpy_codes(lib, monkeypatch, n, scales):
+@pytest.mark.parametrize("n", [*range(1, 300), 1000, 1001, 5001, 8191, 8192, 8193, 10001, 100_000])
+def test_the_sum_is_numpys_pairwise_sum(lib, n):
+    """The library's copy of numpy's summation, on which the chattering indices' bits rest."""
     rng = np.random.default_rng(n)
-    rows = [s * rng.standard_normal(n) for s in scales]
-    assert same(spectra.power_spectra(rows), without_native(lambda: spectra.power_spectra(rows), monkeypatch))
+    x = rng.standard_normal(n) * 10.0 ** rng.uniform(-8, 8, n)  # rounding in every addition
+    assert same(native.pairwise_sum(lib, x), float(np.sum(x)))
+    assert same(native.pairwise_sum(lib, x * x), float(np.sum(x * x)))
 
 
-@pytest.mark.parametrize("n", [3, 4, 5, 1001, 5001])
-def test_the_chattering_indices_are_the_numpy_codes(lib, monkeypatch, n):
+@pytest.mark.parametrize("n", [3, 4, 5, 64, 1000, 1001, 5001, 10001])
+@pytest.mark.parametrize("rows", [(0,), (0, 1), (0, 1, 3), (2, 0, 1), (3, 0, 2, 1, 4), (1e-150, 1e150, 4), (2, 3)])
+def test_the_chattering_indices_are_the_numpy_codes(lib, monkeypatch, n, rows):
+    """Rows alone, paired and odd; a constant row and a non-finite one before, between and after the
+    others (they take no transform); scales far apart (each row is scaled to unit norm first)."""
     t = np.arange(n) * 1e-3
     rng = np.random.default_rng(3)
-    xs = [np.sin(7 * t) + 1e-4 * rng.standard_normal(n), np.sign(np.sin(300 * t)), np.full(n, 2.0),
-          np.where(t > t[n // 2], np.inf, t)]
+    made = {0: np.sin(7 * t) + 1e-4 * rng.standard_normal(n), 1: np.sign(np.sin(300 * t)), 2: np.full(n, 2.0),
+            3: np.where(t > t[n // 2], np.inf, t), 4: rng.standard_normal(n)}
+    xs = [made[r] if r in made else r * made[0] for r in rows]
     def f():
         with np.errstate(invalid="ignore"):
             return metrics.high_frequency_fractions(xs, 1e-3)
 
     got = f()
     assert same(got, without_native(f, monkeypatch))
-    if n > 1000:  # long enough for a spectrum with content
-        assert math.isnan(got[3]) and got[2] == 0.0 and 0 < got[0] < got[1] < 1
+    if n > 1000 and rows == (0, 1, 3):  # long enough for a spectrum with content
+        assert math.isnan(got[2]) and 0 < got[0] < got[1] < 1
+    if n > 1000 and rows == (2, 0, 1):
+        assert got[0] == 0.0 and 0 < got[1] < got[2] < 1
 
 
 @pytest.mark.parametrize("scenario", ["t1-sine-ii", "t1-square-sm", "t2-tracking-sm", "hydro-1-ii"])

@@ -29,7 +29,7 @@ import json
 import math
 from collections.abc import Collection
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, lru_cache
 
 import numpy as np
 
@@ -164,15 +164,19 @@ def _hann(n: int) -> np.ndarray:
 
 def high_frequency_fractions(xs: list[np.ndarray], dt: float, cutoff_hz: float = CHATTER_HZ) -> list[float]:
     """``high_frequency_fraction`` of signals of one length (``spectra.power_spectra``: two per
-    transform); NaN for a signal with a value that is not finite, 0 for a constant one."""
+    transform; ``native`` when it is built, the same bits); NaN for a signal with a value that is
+    not finite, 0 for a constant one."""
     n = len(xs[0]) if xs else 0
     if n < 4:
         return [math.nan] * len(xs)
     window = _hann(n)
+    first_high = _first_high(n, dt, cutoff_hz)
+    lib = native.library()
+    if lib is not None:
+        return native.chattering_fractions(lib, xs, window, first_high, spectra.dft)
     rows = [(x - np.mean(x)) * window for x in xs]
     finite = [bool(np.isfinite(r).all()) for r in rows]
     power = iter(spectra.power_spectra([r for r, ok in zip(rows, finite, strict=True) if ok]) if any(finite) else ())
-    high = np.fft.rfftfreq(n, dt) > cutoff_hz
     out = []
     for ok in finite:
         if not ok:
@@ -181,8 +185,14 @@ def high_frequency_fractions(xs: list[np.ndarray], dt: float, cutoff_hz: float =
         p = next(power)
         p[1:n - len(p) + 1] *= 2  # one-sided: every bin but DC (and Nyquist, for even length)
         total = float(p.sum())
-        out.append(float(p[high].sum() / total) if total > 0 else 0.0)
+        out.append(float(p[first_high:].sum() / total) if total > 0 else 0.0)
     return out
+
+
+@lru_cache(maxsize=64)
+def _first_high(n: int, dt: float, cutoff_hz: float) -> int:
+    """The first of the bins 0 … n // 2 above cutoff_hz (``np.fft.rfftfreq(n, dt)``, in order)."""
+    return int(np.count_nonzero(~(np.fft.rfftfreq(n, dt) > cutoff_hz)))
 
 
 def total_variation_rate(x: np.ndarray, duration: float) -> float:

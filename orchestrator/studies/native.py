@@ -15,7 +15,7 @@ import numpy as np
 
 from orchestrator.cosim.guard import METRICS_LIBRARY, load
 
-_VERSION = 1  # frictwin_metrics_version() of the sources this module speaks to
+_VERSION = 2  # frictwin_metrics_version() of the sources this module speaks to
 _P, _N, _D = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
 
 
@@ -31,12 +31,12 @@ def library() -> ctypes.CDLL | None:
     lib.frictwin_excitation_medians.restype = None
     lib.frictwin_median_step.argtypes = [_P, _N, _P]
     lib.frictwin_median_step.restype = _D
-    lib.frictwin_unit.argtypes = [_P, _N, _P]
-    lib.frictwin_unit.restype = _D
-    lib.frictwin_pack.argtypes = [_P, _D, _P, _D, _N, _P]
-    lib.frictwin_pack.restype = None
-    lib.frictwin_pair_power.argtypes = [_P, _N, _P, _P]
-    lib.frictwin_pair_power.restype = None
+    lib.frictwin_sum.argtypes = [_P, _N]
+    lib.frictwin_sum.restype = _D
+    lib.frictwin_chatter_pack.argtypes = [_P, _N, _N, _P, _P, _P, _P]
+    lib.frictwin_chatter_pack.restype = _N
+    lib.frictwin_chatter_fractions.argtypes = [_P, _N, _N, _N, _P, _P]
+    lib.frictwin_chatter_fractions.restype = None
     return lib
 
 
@@ -72,27 +72,29 @@ def median_step(lib: ctypes.CDLL, t: np.ndarray) -> float:
     return lib.frictwin_median_step(t.ctypes.data, len(t), scratch.ctypes.data)
 
 
-def unit(lib: ctypes.CDLL, x: np.ndarray) -> tuple[np.ndarray, float]:
-    """(x / max|x|, max|x|) of a finite row; (x, 0.0) for a row of zeros."""
+def pairwise_sum(lib: ctypes.CDLL, x: np.ndarray) -> float:
+    """np.sum of a float64 array, by the library's copy of numpy's pairwise summation."""
     x = _c(x)
-    out = np.empty(len(x))
-    top = lib.frictwin_unit(x.ctypes.data, len(x), out.ctypes.data)
-    return (out if top > 0 else x), top
+    return lib.frictwin_sum(x.ctypes.data, len(x))
 
 
-def pack(lib: ctypes.CDLL, x: np.ndarray, sx: float, y: np.ndarray | None, sy: float) -> np.ndarray:
-    """x / sx + i y / sy (y None: 0) as a complex array."""
-    z = np.empty(len(x), complex)
-    lib.frictwin_pack(x.ctypes.data, sx, None if y is None else y.ctypes.data, sy, len(x), z.ctypes.data)
-    return z
-
-
-def pair_power(lib: ctypes.CDLL, spectrum: np.ndarray, paired: bool) -> list[np.ndarray]:
-    """|DFT|² at the bins 0 … n // 2 of the rows packed in a transform (``spectra``): two when
-    ``paired``, else the one real row alone."""
-    spectrum = np.ascontiguousarray(spectrum, dtype=complex)
-    n = len(spectrum)
-    half = n // 2 + 1
-    px, py = np.empty(half), np.empty(half) if paired else None
-    lib.frictwin_pair_power(spectrum.ctypes.data, n, px.ctypes.data, None if py is None else py.ctypes.data)
-    return [px, py] if paired else [px]
+def chattering_fractions(lib: ctypes.CDLL, xs: list[np.ndarray], window: np.ndarray, first_high: int,
+                         dft) -> list[float]:
+    """``metrics.high_frequency_fractions`` of rows of one length n: the fraction of each one's
+    power at the bins from ``first_high`` (``dft`` the transform of a complex row); NaN for a row
+    with a value that is not finite, 0 for a constant one."""
+    rows = [_c(x) for x in xs]
+    n = len(rows[0])
+    pointers = (ctypes.c_void_p * len(rows))(*[r.ctypes.data for r in rows])
+    status = np.empty(len(rows), dtype=np.int32)
+    z = np.empty(((len(rows) + 1) // 2, n), complex)
+    scratch = np.empty(max(n, 2 * (n // 2 + 1)))
+    pairs = lib.frictwin_chatter_pack(pointers, len(rows), n, window.ctypes.data, status.ctypes.data, z.ctypes.data,
+                                      scratch.ctypes.data)
+    spectra = [np.ascontiguousarray(dft(z[c])) for c in range(pairs)]
+    live = int(np.count_nonzero(status == 0))
+    fractions = np.empty(max(1, live))
+    lib.frictwin_chatter_fractions((ctypes.c_void_p * max(1, pairs))(*[s.ctypes.data for s in spectra]), live, n,
+                                   first_high, scratch.ctypes.data, fractions.ctypes.data)
+    found = iter(fractions[:live].tolist())
+    return [next(found) if code == 0 else 0.0 if code == 1 else math.nan for code in status.tolist()]

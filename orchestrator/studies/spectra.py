@@ -5,6 +5,7 @@ Y_k = (Z_k - conj Z_{n-k}) / 2i. Each row is scaled to unit norm first, so that 
 precision to the other (the error of a transform is relative to the norm of what it transforms),
 and the chattering indices, power fractions, do not depend on scale.
 
+(``studies.native`` does the same passes in C, with these bits, for the chattering indices.)
 A length that pocketfft has no fast passes for is transformed by Bluestein's chirp convolution at a
 fast length, with the chirp and its spectrum kept per length. An inclusive window at 1 ms has
 1000 T + 1 samples (5,001 = 3 × 1,667); numpy's own Bluestein recomputes the chirp at every call:
@@ -18,31 +19,21 @@ from functools import cache
 
 import numpy as np
 
-from orchestrator.studies import native
-
 
 def power_spectra(rows: Sequence[np.ndarray]) -> list[np.ndarray]:
     """|DFT|² at the bins 0 … n // 2 of each finite real row of length n, scaled to unit norm (its
-    two-sided power sums to n); a row of zeros has zeros (it shares no transform). The element-wise
-    passes are ``native``'s when it is built (the same bits)."""
-    lib = native.library()
+    two-sided power sums to n); a row of zeros has zeros (it shares no transform)."""
     n = len(rows[0])
     half = n // 2 + 1
-    units = [_unit(row, lib) for row in rows]
+    units = [_unit(row) for row in rows]
     live = [i for i, u in enumerate(units) if u is not None]
     out = [np.zeros(half) if u is None else None for u in units]  # zeros for a row of zeros, the others below
     for pair in (live[i:i + 2] for i in range(0, len(live), 2)):
-        (x, sx), (y, sy) = units[pair[0]], units[pair[1]] if len(pair) > 1 else (None, 1.0)
-        if lib is not None:
-            spectrum = dft(native.pack(lib, x, sx, y, sy))
-            for i, p in zip(pair, native.pair_power(lib, spectrum, len(pair) > 1), strict=True):
-                out[i] = p
-            continue
         z = np.empty(n, complex)
-        z.real = x / sx
-        z.imag = 0.0 if y is None else y / sy
+        z.real = units[pair[0]]
+        z.imag = units[pair[1]] if len(pair) > 1 else 0.0
         spectrum = dft(z)
-        if y is None:  # a real row alone: its own spectrum
+        if len(pair) == 1:  # a real row alone: its own spectrum
             out[pair[0]] = _power(spectrum[:half])
             continue
         mirror = np.empty(half, complex)  # conj Z_{n-k}, k = 0 … n // 2
@@ -86,17 +77,14 @@ def _bluestein(n: int) -> tuple[int, np.ndarray, np.ndarray]:
     return m, chirp, kernel
 
 
-def _unit(x: np.ndarray, lib) -> tuple[np.ndarray, float] | None:
-    """(x over its largest |value|, the norm of that): x over its norm, computed without overflow,
-    is the one over the other; None for zeros."""
-    if lib is not None:
-        x, top = native.unit(lib, x)
-    else:
-        top = float(np.max(np.abs(x)))
-        x = x / top if top > 0 else x
+def _unit(x: np.ndarray) -> np.ndarray | None:
+    """x over its norm (computed without overflow: over its largest |value| first, then over the
+    square root of the sum of its squares, np.sum's); None for zeros."""
+    top = float(np.max(np.abs(x)))
     if not top > 0:
         return None
-    return x, np.sqrt(np.dot(x, x))
+    x = x / top
+    return x / np.sqrt(np.sum(x * x))
 
 
 def _power(z: np.ndarray) -> np.ndarray:

@@ -8,7 +8,7 @@
 #include <stdint.h>
 #include <string.h>
 
-int frictwin_metrics_version(void) { return 1; }
+int frictwin_metrics_version(void) { return 2; }
 
 /* (λmin, λmax) of (1/span) ∫_{t−span}^{t} φφᵀ ds at the samples first … stop − 1 of t, written
  * to lam_min[i − first], lam_max[i − first] (NaN where t[i] − t[0] < span − 1e-9). φ = (phi1,
@@ -116,42 +116,117 @@ double frictwin_median_step(const double *t, int64_t n, double *scratch) {
     return median_of(scratch, n - 1);
 }
 
-/* out = x / max|x| when that is > 0 (else untouched). Returns max|x| (0: a row of zeros). */
-double frictwin_unit(const double *x, int64_t n, double *out) {
-    double top = 0.0;
-    for (int64_t i = 0; i < n; i++) {
-        const double a = fabs(x[i]);
-        top = a > top ? a : top;
-    }
-    if (top > 0)
+/* numpy's pairwise summation (np.sum, np.mean's sum) of a contiguous float64 array, with its
+ * bits: 8 accumulators over blocks of up to 128 values, halves (at a multiple of 8) above; the
+ * reduction adds the result to 0.0. tests/test_metrics_native.py checks it against np.sum. */
+static double pairwise(const double *a, int64_t n) {
+    if (n < 8) {
+        double res = 0.0;
         for (int64_t i = 0; i < n; i++)
-            out[i] = x[i] / top;
-    return top;
-}
-
-/* z = x / sx + i y / sy (y NULL: imaginary parts 0). */
-void frictwin_pack(const double *x, double sx, const double *y, double sy, int64_t n, double *z) {
-    for (int64_t i = 0; i < n; i++) {
-        z[2 * i] = x[i] / sx;
-        z[2 * i + 1] = y ? y[i] / sy : 0.0;
+            res += a[i];
+        return res;
     }
+    if (n <= 128) {
+        double r[8];
+        for (int j = 0; j < 8; j++)
+            r[j] = a[j];
+        int64_t i = 8;
+        for (; i < n - (n % 8); i += 8)
+            for (int j = 0; j < 8; j++)
+                r[j] += a[i + j];
+        double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for (; i < n; i++)
+            res += a[i];
+        return res;
+    }
+    int64_t n2 = n / 2;
+    n2 -= n2 % 8;
+    return pairwise(a, n2) + pairwise(a + n2, n - n2);
 }
 
-/* |DFT|² at bins 0 … n / 2 of the rows x, y packed as z = x + iy, from z's DFT s:
- * |X_k|² = |s_k + conj s_{n−k}|² / 4 into px, |Y_k|² = |s_k − conj s_{n−k}|² / 4 into py; with py
- * NULL (a row alone, y = 0), |s_k|² into px. */
-void frictwin_pair_power(const double *s, int64_t n, double *px, double *py) {
-    const int64_t half = n / 2 + 1;
-    for (int64_t k = 0; k < half; k++) {
-        const double re = s[2 * k], im = s[2 * k + 1];
-        if (!py) {
-            px[k] = re * re + im * im;
+double frictwin_sum(const double *a, int64_t n) { return 0.0 + pairwise(a, n); }
+
+/* The chattering rows made ready for their transforms (metrics.high_frequency_fractions): each of
+ * the k rows (n values) has its mean removed (np.mean), is multiplied by the window, scaled by its
+ * largest |value| and then by its norm (the square root of the sum of its squares, np.sum); the
+ * rows are packed two per complex row of z (real, imaginary; a last one alone with imaginary 0).
+ * status[i]: 0 packed, 1 a row of zeros (no transform), 2 a value not finite. Returns the number
+ * of complex rows. scratch: room for n values. */
+int64_t frictwin_chatter_pack(const double *const *rows, int64_t k, int64_t n, const double *window, int32_t *status,
+                              double *z, double *scratch) {
+    int64_t live = 0;
+    for (int64_t i = 0; i < k; i++) {
+        const double *x = rows[i];
+        const double mean = (0.0 + pairwise(x, n)) / (double)n;
+        double top = 0.0;
+        int finite = 1;
+        double *row = z + 2 * n * (live / 2) + (live % 2); /* every other double: its real or imaginary parts */
+        for (int64_t j = 0; j < n; j++) {
+            const double v = (x[j] - mean) * window[j];
+            row[2 * j] = v;
+            finite &= isfinite(v) != 0;
+            const double a = fabs(v);
+            top = a > top ? a : top;
+        }
+        if (!finite || !(top > 0)) {
+            status[i] = finite ? 1 : 2;
             continue;
         }
-        const int64_t j = k ? n - k : 0;
-        const double mr = s[2 * j], mi = -s[2 * j + 1];
-        const double ar = re + mr, ai = im + mi, br = re - mr, bi = im - mi;
-        px[k] = (ar * ar + ai * ai) / 4;
-        py[k] = (br * br + bi * bi) / 4;
+        for (int64_t j = 0; j < n; j++) {
+            const double u = row[2 * j] / top;
+            row[2 * j] = u;
+            scratch[j] = u * u;
+        }
+        const double norm = sqrt(0.0 + pairwise(scratch, n));
+        for (int64_t j = 0; j < n; j++)
+            row[2 * j] = row[2 * j] / norm;
+        status[i] = 0;
+        live++;
+    }
+    if (live % 2) { /* a row alone: imaginary parts 0 */
+        double *row = z + 2 * n * (live / 2) + 1;
+        for (int64_t j = 0; j < n; j++)
+            row[2 * j] = 0.0;
+    }
+    return (live + 1) / 2;
+}
+
+/* One-sided power (every bin but DC, and Nyquist for an even n, doubled) of a row at bins
+ * 0 … half − 1 into p, then the fraction of its sum at bins >= first_high (0 when the sum is 0). */
+static double fraction_of(double *p, int64_t n, int64_t half, int64_t first_high) {
+    for (int64_t k = 1; k <= n - half; k++)
+        p[k] = p[k] * 2;
+    const double total = 0.0 + pairwise(p, half);
+    if (!(total > 0))
+        return 0.0;
+    return (0.0 + pairwise(p + first_high, half - first_high)) / total;
+}
+
+/* The power fractions above bin first_high of the rows packed by frictwin_chatter_pack (live of
+ * them), from the DFTs of its complex rows (spectra[c], n values each), into out[0 … live − 1]:
+ * |X_k|² = |s_k + conj s_{n−k}|² / 4 and |Y_k|² = |s_k − conj s_{n−k}|² / 4 of a pair, |s_k|² of a
+ * row alone. scratch: room for 2 (n / 2 + 1) values. */
+void frictwin_chatter_fractions(const double *const *spectra, int64_t live, int64_t n, int64_t first_high,
+                                double *scratch, double *out) {
+    const int64_t half = n / 2 + 1;
+    double *px = scratch, *py = scratch + half;
+    for (int64_t c = 0; 2 * c < live; c++) {
+        const double *s = spectra[c];
+        const int paired = 2 * c + 1 < live;
+        for (int64_t k = 0; k < half; k++) {
+            const double re = s[2 * k], im = s[2 * k + 1];
+            if (!paired) {
+                px[k] = re * re + im * im;
+                continue;
+            }
+            const int64_t j = k ? n - k : 0;
+            const double mr = s[2 * j], mi = -s[2 * j + 1];
+            const double ar = re + mr, ai = im + mi, br = re - mr, bi = im - mi;
+            px[k] = (ar * ar + ai * ai) / 4;
+            py[k] = (br * br + bi * bi) / 4;
+        }
+        out[2 * c] = fraction_of(px, n, half, first_high);
+        if (paired)
+            out[2 * c + 1] = fraction_of(py, n, half, first_high);
     }
 }
