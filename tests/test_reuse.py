@@ -180,6 +180,54 @@ def test_an_instance_from_another_fmu_is_not_reused():
         assert (session.loaded, session.reused, len(session)) == (8, 4, 4)
 
 
+def test_a_kept_bound_plan_makes_each_runs_own_transfers(monkeypatch):
+    """A session keeps the bound plan and bus of a layout (``System.bound``): runs that differ in the
+    noise seed, the stop time and a connection's factor, offset, noise and quantum, in one session,
+    each equal a run with fresh instances bit for bit, on the one bus the first run bound."""
+    from orchestrator.cosim import algorithm
+
+    def make(seed: int, stop: float, factor: float, noise: float, quantum: float):
+        def scenario():
+            s = file("t2-tracking-ii", stop)()
+            s.seed = seed
+            c = next(c for c in s.connections if c.target[0] == "observer")
+            c.factor, c.offset, c.noise_variance, c.quantum = factor, 1e-3 * factor, noise, quantum
+            return s
+        return scenario
+
+    variants = [(1, 1.0, 1.0, 1e-6, 0.0), (2, 0.7, 1.01, 1e-6, 1e-4), (1, 1.0, 1.0, 1e-6, 0.0), (3, 1.2, 1.0, 0.0, 0.0)]
+    fresh = [once(make(*v), []) for v in variants]
+    assert fresh[0] == fresh[2] and len({f[4] for f in fresh}) == 3
+    buses = []
+    init = algorithm.Algorithm.__init__
+
+    def keeping(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        buses.append(id(self.bus))
+
+    monkeypatch.setattr(algorithm.Algorithm, "__init__", keeping)
+    with Session() as session:
+        assert [once(make(*v), [], session) for v in variants] == fresh
+    assert len(set(buses)) == 1  # one bus bound, kept and zeroed for every later run
+
+
+def test_a_session_checks_every_runs_own_parameter_values():
+    """The values a slave was given are checked once per session (``System._parameters``), by what
+    was given: other values are checked again, and a wrong one is an error as without a session."""
+    from orchestrator.errors import UserError
+
+    make = file("t1-sine-ii", 0.2)
+    with Session() as session:
+        assert once(make, ["observer.k1=2"], session)[0] == RunStatus.COMPLETED
+        assert once(make, ["observer.k1=2"], session) == once(make, ["observer.k1=2"])
+        for bad in ("observer.k1=true", "observer.k1=[1.0, 2.0]"):
+            with pytest.raises(UserError, match="observer.parameters.k1"):
+                once(make, [bad], session)
+            with pytest.raises(UserError, match="observer.parameters.k1"):
+                once(make, [bad])
+        assert once(make, ["observer.k1=3"], session) == once(make, ["observer.k1=3"])
+
+
 def test_a_sweep_worker_reuses_its_instances_with_the_rows_of_new_ones():
     """run_point keeps a session per thread and scenario: rows equal those of new instances."""
     import threading

@@ -84,8 +84,7 @@ class Algorithm:
         self.system, self.scenario = system, scenario
         self.marker = marker = marker if marker is not None else CallMarker()
         self.jacobi = scenario.coupling == "jacobi"
-        plan = system.jacobi_plan if self.jacobi else system.ordered_plan
-        self.bus, self.bus_np = system.bind(plan, scenario.n_steps + 1)
+        plan, self.bus, self.bus_np = system.bound(self.jacobi, scenario.n_steps + 1)
         self.columns: dict[str, list[tuple[str, int]]] = {}
         for inst, name in system.recorded:
             self.columns.setdefault(inst, []).append((name, system.slot[(inst, name)]))

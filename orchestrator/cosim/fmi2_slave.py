@@ -10,6 +10,8 @@ from orchestrator.cosim.fmu_slave import _FMI2_LOGS, FmuSlave, _fmi2_log
 class Fmi2Slave(FmuSlave):
     """Real as Float64, Integer as Int32 (and Enumeration), Boolean (C int), String."""
 
+    rebinds_after_reset = True  # the calls take the instance's pointer and arrays, which reset keeps
+
     _logger = None
     PREFIX = "fmi2"
     CTYPES = {"Float64": ctypes.c_double, "Int32": ctypes.c_int, "Enumeration": ctypes.c_int,

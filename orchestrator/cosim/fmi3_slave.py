@@ -17,6 +17,8 @@ class Fmi3Slave(FmuSlave):
     """Every FMI 3.0 type with its own call (Enumeration through fmi3GetInt64/SetInt64); arrays
     flat, row-major; structural parameters set in configuration mode."""
 
+    rebinds_after_reset = True  # the calls take the instance's pointer and arrays, which reset keeps
+
     PREFIX = "fmi3"
     CTYPES = _C
     FUNCTIONS = {t: ("Int64" if t == "Enumeration" else t) for t in TYPES}

@@ -74,6 +74,7 @@ class ModelExchangeSlave(FmuSlave):
     """An FMI 2.0 or 3.0 Model Exchange FMU integrated between communication points."""
 
     interface = "model-exchange"
+    rebinds_after_reset = False  # its getters and setters serve an integrator that reset makes anew
 
     def __new__(cls, name: str, path: Path, md, tolerance: float | None = None):
         if cls is ModelExchangeSlave:

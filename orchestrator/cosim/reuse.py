@@ -14,8 +14,12 @@ its model; a table: its file and sampling grid). ``Slave.reset`` puts it back wh
 ``instantiate`` left it (``fmi2Reset`` / ``fmi3Reset``: the start values of the
 modelDescription; messages, divergence and termination forgotten), so the run sets its
 parameters and start values from scratch and reproduces a run with fresh instances bit for
-bit (tests/test_reuse.py). At the end of a run a slave is terminated and kept, one per
-instance name (one made from another file is freed when a run needs a new one); one that cannot
+bit (tests/test_reuse.py). The plans of a run (which calls, in which order, on which slots of the
+bus) are kept too, by the slaves, connections and recorded values they were made for, and bound
+ones with their bus when the slaves' calls survive a reset (co-simulation FMUs), so the next run
+of the same layout binds nothing again (its transfers, factors and noise are its own); and the
+parameter values a slave was given, checked. At the end of a run a slave is terminated and kept,
+one per instance name (one made from another file is freed when a run needs a new one); one that cannot
 be reset (an FMU in a fatal state) is freed and the next run instantiates a new one. A session
 is for one thread at a time; ``close()`` frees every slave it keeps.
 """
@@ -82,7 +86,8 @@ class Session:
         self._lent: dict[int, tuple] = {}  # id(slave) -> its key, for the slaves a run holds
         self._resolved: dict[str, str] = {}  # path as given -> resolved (``_file``)
         self._models: dict[tuple, str] = {}  # (FMU folder, model, FMI version) -> its FMU (``_model_fmu``)
-        self.layouts: dict[tuple, tuple] = {}  # the plans of earlier runs (``System._planned``)
+        self.layouts: dict[tuple, object] = {}  # the plans of earlier runs, bound ones too (``system.Layout``)
+        self.checked: dict[tuple, dict] = {}  # (slave, values given) -> the values checked (``System._parameters``)
         self.reused = 0  # slaves handed out reset
         self.loaded = 0  # slaves the runs had to instantiate
 
@@ -123,6 +128,7 @@ class Session:
         """Free every kept slave."""
         kept, self._kept = list(self._kept.values()), {}
         self.layouts.clear()
+        self.checked.clear()
         for slave in kept:
             slave.close()
 

@@ -31,6 +31,9 @@ class Slave:
     kind = ""  # "fmi2", "fmi3", "python"
     interface = "co-simulation"
     stop_flag: ctypes.c_bool | None = None  # set by the step when the slave asks to stop (FMI 3.0)
+    #: its bound calls (``getter``, ``setter``) still serve after ``reset``, so a session may keep
+    #: them with the bus they write for the next run of the same plan (``System.bound``)
+    rebinds_after_reset = False
     terminated = False  # a slave that stopped by itself (Model Exchange) says so here
     terminated_at: float | None = None
     tolerance: float | None = None

@@ -59,6 +59,17 @@ class Action:
 
 
 @dataclass
+class Layout:
+    """A session's plans for a set of slaves, connections and recorded values (``System._planned``),
+    and the plans bound by the last run that gave its slaves back, by coupling (Jacobi: True)."""
+
+    levels: dict
+    ordered: list[Action]
+    jacobi: list[Action]
+    bound: dict[bool, tuple[list[Action], ctypes.Array, dict]] = field(default_factory=dict)
+
+
+@dataclass
 class Signal:
     instance: str
     name: str
@@ -124,8 +135,23 @@ class System:
 
     def _parameters(self, name: str, slave: Slave) -> dict[str, object]:
         """The scenario's values for an instance, checked against the variables' types; the
-        structural parameters set (configuration mode) and the array shapes resolved first."""
+        structural parameters set (configuration mode) and the array shapes resolved first. In a
+        session, the values an earlier run of the same slave checked, when they are the same and
+        the model has no structural parameters (those are set on the slave, and shape its arrays,
+        every run)."""
         given = self.scenario.instances[name].parameters
+        memo = getattr(self.session, "checked", None)
+        if memo is None or any(v.causality == "structuralParameter" for v in slave.variables.values()):
+            return self._checked(name, slave, given)
+        key = (id(slave), tuple((k, repr(v)) for k, v in given.items()))
+        kept = memo.get(key)
+        if kept is None or kept[0] is not slave:  # the memo holds its slave: no other takes its id
+            if len(memo) >= 256:
+                memo.clear()
+            kept = memo[key] = (slave, self._checked(name, slave, given))
+        return dict(kept[1])
+
+    def _checked(self, name: str, slave: Slave, given: dict[str, object]) -> dict[str, object]:
         where = f"instances.{name}.parameters"
         for key in given:
             var = slave.variables.get(key)
@@ -247,10 +273,11 @@ class System:
             self._layout()
             if len(memo) >= 16:
                 memo.clear()
-            kept = memo[key] = (self.levels, self.ordered_plan, self.jacobi_plan)
-        self.levels = kept[0]
+            kept = memo[key] = Layout(self.levels, self.ordered_plan, self.jacobi_plan)
+        self.levels = kept.levels
         self.ordered_plan, self.jacobi_plan = ([Action(a.kind, a.slave, list(a.names), [], type=a.type) for a in plan]
-                                               for plan in kept[1:])
+                                               for plan in (kept.ordered, kept.jacobi))
+        self._layout_kept = kept
 
     def _layout(self) -> None:
         connected_inputs = {c.target for c in self.scenario.connections}
@@ -298,6 +325,31 @@ class System:
             if i < len(gets):
                 plan.append(gets[i])
         return plan
+
+    def bound(self, jacobi: bool, n_samples: int) -> tuple[list[Action], ctypes.Array, np.ndarray]:
+        """The plan of the coupling (Jacobi or ordered) bound to a bus (``bind``). In a session, the
+        plan and bus that the last run of the same layout bound, when its slaves' calls still serve
+        after their reset (``Slave.rebinds_after_reset``) and every value is a Float64: the bus
+        zeroed and the transfers made again for this scenario (factors, offsets, its noise)."""
+        layout = getattr(self, "_layout_kept", None)
+        kept = layout.bound.pop(jacobi, None) if layout is not None else None
+        if kept is not None:
+            plan, bus, self.slot = kept
+            ctypes.memset(bus, 0, ctypes.sizeof(bus))
+            for action in plan:
+                if action.kind == SET:
+                    self._transfers(action, n_samples)
+        else:
+            plan = self.jacobi_plan if jacobi else self.ordered_plan
+            bus, _ = self.bind(plan, n_samples)
+        if jacobi:
+            self.jacobi_plan = plan
+        else:
+            self.ordered_plan = plan
+        if layout is not None and all(slave.rebinds_after_reset for slave in self.slaves.values()) \
+                and all(action.type == FLOAT64 for action in plan):
+            self._keep_bound = (layout, jacobi, plan, bus)
+        return plan, bus, np.frombuffer(bus, dtype=np.float64)
 
     def bind(self, plan: list[Action], n_samples: int) -> tuple[ctypes.Array, np.ndarray]:
         """Allocate the bus for a plan and bind every call to it; returns (bus, numpy view).
@@ -358,13 +410,21 @@ class System:
         return dict(out)
 
     def close(self) -> None:
-        """Free every slave (or give it back to the session for the next run)."""
+        """Free every slave (or give it back to the session for the next run, with the bound plan
+        when every slave went back)."""
+        given = 0
         for slave in self.slaves.values():
             try:
                 if self.session is None or not self.session.give(slave):
                     slave.close()
+                else:
+                    given += 1
             except Exception:
                 pass
+        kept, self._keep_bound = getattr(self, "_keep_bound", None), None
+        if kept is not None and given == len(self.slaves):
+            layout, jacobi, plan, bus = kept
+            layout.bound[jacobi] = (plan, bus, self.slot)
 
 
 def _element_names(var) -> list[str]:
