@@ -172,6 +172,29 @@ def test_a_seed_sets_the_scenario_seed_and_every_seed_parameter(tmp_path):
     assert s.seed == p.seed and "seed" not in s.instances["sensor"].parameters
 
 
+def test_the_scenarios_of_points_share_only_what_none_of_them_sets(tmp_path):
+    """``scenario_for`` copies the instances a point sets values of and shares the rest with the
+    arm's scenario (so a task pickles it once): every scenario holds its own values, the arm's is
+    untouched, and a batch of them pickles smaller than deep copies."""
+    import copy
+    import pickle
+
+    sweep = load(write(tmp_path, BASE))
+    model = sweep.probes["sm"]
+    before = copy.deepcopy(model.scenario)
+    made = [(p, points.scenario_for(p, model, sweep.scales)) for p in points.expand(sweep) if p.arm == "sm"]
+    for p, s in made:
+        assert s.seed == p.seed and s.instances["sensor"].parameters == {
+            "noise_variance": p.values["sensor.noise_variance"], "seed": p.seed}
+        assert s.instances["sensor"] is not model.scenario.instances["sensor"]
+        assert s.instances["plant"] is model.scenario.instances["plant"] and s.connections is model.scenario.connections
+    assert pickle.dumps(model.scenario) == pickle.dumps(before)
+    assert [pickle.loads(pickle.dumps(s)).instances["sensor"].parameters for _, s in made] == \
+        [s.instances["sensor"].parameters for _, s in made]
+    shared, deep = pickle.dumps([s for _, s in made]), pickle.dumps([copy.deepcopy(s) for _, s in made])
+    assert len(shared) < 0.6 * len(deep)  # 6 scenarios; 31 in a task: 8.8 KB against 24.5
+
+
 def test_a_scale_multiplies_each_member_by_its_value_in_the_arm(tmp_path):
     text = BASE.replace("[grid]", '[scales]\nobs = ["observer.vartheta", "plant.vartheta"]\n'
                                   'mass = ["observer.m"]\n[grid]\nobs = [0.5, 2.0]\nmass = [1.1]')

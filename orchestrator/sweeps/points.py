@@ -93,17 +93,30 @@ def expand(sweep: Sweep) -> list[Point]:
 
 def scenario_for(point: Point, model: ArmModel, scales: dict[str, list[str]]) -> Scenario:
     """The arm's scenario with the point's values and seed: what ``frictwin run`` would run with
-    ``--seed SEED`` and ``--set`` for every swept and seed parameter."""
-    s = copy.deepcopy(model.scenario)
+    ``--seed SEED`` and ``--set`` for every swept and seed parameter. It shares with the arm's
+    scenario what the point leaves as it is (the instances it sets nothing of, the connections,
+    the text), so a task's runs pickle those once; nothing changes a scenario once it is made (a
+    worker copies one before it points its FMU paths at the shipped files)."""
+    base = model.scenario
+    s = copy.copy(base)
+    s.instances = dict(base.instances)
+
+    def parameters(inst: str) -> dict:
+        own = s.instances[inst]
+        if own is base.instances[inst]:
+            own = s.instances[inst] = copy.copy(own)
+            own.parameters = dict(own.parameters)
+        return own.parameters
+
     for name, value in point.values.items():
         if name in scales:
             for member in scales[name]:
                 inst, _, var = member.partition(".")
-                s.instances[inst].parameters[var] = model.base[member] * value
+                parameters(inst)[var] = model.base[member] * value
         else:
             inst, _, var = name.partition(".")
-            s.instances[inst].parameters[var] = value
+            parameters(inst)[var] = value
     s.seed = point.seed
     for inst, var in model.seed_parameters:
-        s.instances[inst].parameters[var] = point.seed
+        parameters(inst)[var] = point.seed
     return s
