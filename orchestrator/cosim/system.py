@@ -89,6 +89,8 @@ class System:
         self.values: dict[str, dict[str, object]] = {}  # instance -> the scenario's values, checked
         self.objects = ObjectTable()  # strings and binary values of the run
         self.notes: list[str] = []  # what was left out, in words
+        self._layout_kept: Layout | None = None  # the session's layout of these plans (``_planned``)
+        self._keep_bound: tuple | None = None  # what ``close`` gives back to it (``bound``)
         try:
             for name, inst in scenario.instances.items():
                 opened = partial(self._open, name, inst)
@@ -143,13 +145,13 @@ class System:
         memo = getattr(self.session, "checked", None)
         if memo is None or any(v.causality == "structuralParameter" for v in slave.variables.values()):
             return self._checked(name, slave, given)
-        key = (id(slave), tuple((k, repr(v)) for k, v in given.items()))
-        kept = memo.get(key)
-        if kept is None or kept[0] is not slave:  # the memo holds its slave: no other takes its id
+        key = (slave, tuple((k, repr(v)) for k, v in given.items()))  # a slave hashes by its identity
+        values = memo.get(key)
+        if values is None:
             if len(memo) >= 256:
                 memo.clear()
-            kept = memo[key] = (slave, self._checked(name, slave, given))
-        return dict(kept[1])
+            values = memo[key] = self._checked(name, slave, given)
+        return dict(values)
 
     def _checked(self, name: str, slave: Slave, given: dict[str, object]) -> dict[str, object]:
         where = f"instances.{name}.parameters"
@@ -331,7 +333,7 @@ class System:
         plan and bus that the last run of the same layout bound, when its slaves' calls still serve
         after their reset (``Slave.rebinds_after_reset``) and every value is a Float64: the bus
         zeroed and the transfers made again for this scenario (factors, offsets, its noise)."""
-        layout = getattr(self, "_layout_kept", None)
+        layout = self._layout_kept
         kept = layout.bound.pop(jacobi, None) if layout is not None else None
         if kept is not None:
             plan, bus, self.slot = kept
@@ -421,7 +423,7 @@ class System:
                     given += 1
             except Exception:
                 pass
-        kept, self._keep_bound = getattr(self, "_keep_bound", None), None
+        kept, self._keep_bound = self._keep_bound, None
         if kept is not None and given == len(self.slaves):
             layout, jacobi, plan, bus = kept
             layout.bound[jacobi] = (plan, bus, self.slot)

@@ -2,11 +2,11 @@
  * with ctypes by orchestrator/studies/native.py. Each function gives the bits of the numpy
  * code it replaces (the numpy code runs when this library is not built): the same operations
  * in the same order, no fused multiply-adds (-ffp-contract=off), reductions whose result does
- * not depend on their order (max, order statistics) or left to numpy (sums, dot products).
+ * not depend on their order (max, order statistics) or in numpy's order (its pairwise sums);
+ * tanh and the FFT are left to numpy and scipy.
  * Arrays are contiguous float64; complex arrays interleave real and imaginary parts. */
 #include <math.h>
 #include <stdint.h>
-#include <string.h>
 
 int frictwin_metrics_version(void) { return 2; }
 
@@ -117,8 +117,8 @@ double frictwin_median_step(const double *t, int64_t n, double *scratch) {
 }
 
 /* numpy's pairwise summation (np.sum, np.mean's sum) of a contiguous float64 array, with its
- * bits: 8 accumulators over blocks of up to 128 values, halves (at a multiple of 8) above; the
- * reduction adds the result to 0.0. tests/test_metrics_native.py checks it against np.sum. */
+ * bits: 8 accumulators over blocks of up to 128 values, halves (at a multiple of 8) above.
+ * tests/test_metrics_native.py checks frictwin_sum against np.sum. */
 static double pairwise(const double *a, int64_t n) {
     if (n < 8) {
         double res = 0.0;
@@ -144,6 +144,7 @@ static double pairwise(const double *a, int64_t n) {
     return pairwise(a, n2) + pairwise(a + n2, n - n2);
 }
 
+/* np.sum's result: the reduction adds the pairwise sum to 0.0. */
 double frictwin_sum(const double *a, int64_t n) { return 0.0 + pairwise(a, n); }
 
 /* The chattering rows made ready for their transforms (metrics.high_frequency_fractions): each of
@@ -157,7 +158,7 @@ int64_t frictwin_chatter_pack(const double *const *rows, int64_t k, int64_t n, c
     int64_t live = 0;
     for (int64_t i = 0; i < k; i++) {
         const double *x = rows[i];
-        const double mean = (0.0 + pairwise(x, n)) / (double)n;
+        const double mean = frictwin_sum(x, n) / (double)n;
         double top = 0.0;
         int finite = 1;
         double *row = z + 2 * n * (live / 2) + (live % 2); /* every other double: its real or imaginary parts */
@@ -177,7 +178,7 @@ int64_t frictwin_chatter_pack(const double *const *rows, int64_t k, int64_t n, c
             row[2 * j] = u;
             scratch[j] = u * u;
         }
-        const double norm = sqrt(0.0 + pairwise(scratch, n));
+        const double norm = sqrt(frictwin_sum(scratch, n));
         for (int64_t j = 0; j < n; j++)
             row[2 * j] = row[2 * j] / norm;
         status[i] = 0;
@@ -196,10 +197,10 @@ int64_t frictwin_chatter_pack(const double *const *rows, int64_t k, int64_t n, c
 static double fraction_of(double *p, int64_t n, int64_t half, int64_t first_high) {
     for (int64_t k = 1; k <= n - half; k++)
         p[k] = p[k] * 2;
-    const double total = 0.0 + pairwise(p, half);
+    const double total = frictwin_sum(p, half);
     if (!(total > 0))
         return 0.0;
-    return (0.0 + pairwise(p + first_high, half - first_high)) / total;
+    return frictwin_sum(p + first_high, half - first_high) / total;
 }
 
 /* The power fractions above bin first_high of the rows packed by frictwin_chatter_pack (live of
