@@ -93,3 +93,37 @@ def test_a_sweep_computes_only_its_metrics_with_the_same_values(name, stop, sets
     point = Point("only", "a", 0, {}, 0)
     row = run_point(s, point, Scoring(window, span, ("rms_speed_error", "excitation_ratio"))).row
     assert row["rms_speed_error"] == full["rms_speed_error"] and row["excitation_ratio"] == full["excitation_ratio"]
+
+
+@pytest.mark.parametrize("group, held", [(8, 64 << 20), (2, 64 << 20), (8, 1)])
+def test_a_task_scored_in_groups_gives_each_run_its_own_row(tmp_path, monkeypatch, group, held):
+    """``run_points`` co-simulates a group of runs before it scores them: every row (and log) is
+    that of ``run_point`` alone, whatever the group's size and memory bound, a diverged run
+    among them too; each one's time is its own, the master and the scoring."""
+    from orchestrator.sweeps import worker
+
+    monkeypatch.setattr(worker, "SCORE_GROUP", group)
+    monkeypatch.setattr(worker, "SCORE_BYTES", held)
+    keys = ("rms_speed_error", "final_theta1_error", "chattering_index", "excitation_ratio")
+    runs = []
+    for i, (seed, theta1) in enumerate([(1, 4.0), (2, 4.0), (3, -1000.0), (1, 6.0), (5, 4.0)]):
+        s = sc.load(SCENARIO_DIR / "t1-sine-ii.toml")
+        sc.apply_overrides(s, stop_time=1.0, sets=["sensor.noise_variance=1e-6", f"sensor.seed={seed}",
+                                                   f"plant.theta1={theta1}"], seed=seed)
+        runs.append((s, Point(f"r{i}", "a", seed, {"plant.theta1": theta1}, i),
+                     Scoring((0.5, math.inf), 0.25, keys, "failed")))
+    alone = [run_point(*r) for r in runs]
+    grouped = worker.run_points(iter(runs))
+    assert [o.row["status"] for o in grouped] == ["completed", "completed", "diverged", "completed", "completed"]
+    for a, g in zip(alone, grouped, strict=True):
+        assert [k for k in g.row] == [k for k in a.row]
+        assert all(same(g.row[k], a.row[k]) for k in a.row if k != "wall_s"), (a.row, g.row)
+        assert (g.log is None) == (a.log is None) and g.master_s < g.call_s < g.row["wall_s"]
+    assert grouped[0].row["rms_speed_error"] != grouped[1].row["rms_speed_error"]
+    logs = []
+    for name, outcome in (("alone", alone[2]), ("grouped", grouped[2])):
+        (tmp_path / f"{name}.mcap").write_bytes(outcome.log)
+        logs.append(read_log(tmp_path / f"{name}.mcap"))
+    assert logs[0].topics.keys() == logs[1].topics.keys() and logs[1].status == "diverged"
+    for topic, t in logs[0].topics.items():
+        assert all(np.array_equal(v, logs[1].topics[topic].fields[f], equal_nan=True) for f, v in t.fields.items())

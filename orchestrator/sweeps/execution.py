@@ -35,7 +35,7 @@ from orchestrator import paths
 from orchestrator.cosim.scenario import Scenario
 from orchestrator.errors import UserError
 from orchestrator.sweeps.points import Point
-from orchestrator.sweeps.worker import Outcome, Scoring, run_point
+from orchestrator.sweeps.worker import Outcome, Scoring, run_points
 
 Task = tuple[Scenario, Point, Scoring]
 TASK_SECONDS = 0.5  # the work of one task: little Dask overhead per run, little lost to a dead worker or Ctrl-C
@@ -109,21 +109,22 @@ class IgnoreInterrupt(WorkerPlugin):
 
 
 def remote_runs(batch: list[Task], digest: str, explicit: dict[str, str]) -> list[Outcome]:
-    """``run_point`` on a worker for each run of a task, with the shipped FMUs in place of the
-    client's paths."""
+    """``run_point`` on a worker for each run of a task (``run_points``), with the shipped FMUs in
+    place of the client's paths."""
     root = _SHIPPED.get(digest)
     if root is None:
         raise RuntimeError(f"this worker has not received the sweep's FMUs (shipment {digest})")
     paths.FMU_DIR = root  # where this worker process finds the models' FMUs
-    outcomes = []
-    for scenario, point, scoring in batch:
+
+    def shipped(scenario: Scenario) -> Scenario:
         if any(inst.fmu is not None for inst in scenario.instances.values()):
             scenario = copy.deepcopy(scenario)
             for inst in scenario.instances.values():
                 if inst.fmu is not None:
                     inst.fmu = root / explicit[str(inst.fmu)]
-        outcomes.append(run_point(scenario, point, scoring))
-    return outcomes
+        return scenario
+
+    return run_points((shipped(scenario), point, scoring) for scenario, point, scoring in batch)
 
 
 class Batches:

@@ -61,6 +61,11 @@ class MemoryLog(Observer):
     def end(self, result: Result) -> None:
         self.result = result
 
+    @property
+    def nbytes(self) -> int:
+        """The memory its samples hold."""
+        return self._columns.nbytes + self._times.nbytes
+
     def log(self) -> Log:
         """The run as ``read_log`` reads the recorder's file: topics, metadata, the attachment."""
         info, result = self.info, self.result

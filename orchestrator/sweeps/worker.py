@@ -11,6 +11,9 @@ The FMUs are loaded once per worker thread and scenario: each thread keeps a ``S
 (``fmi2Reset`` / ``fmi3Reset``) instead of loading and instantiating them again; a reset
 instance reproduces a new one bit for bit, so a row does not depend on which runs the worker
 did before; ``fresh=True`` makes new instances for one run only.
+
+A task's runs (``run_points``) are co-simulated in groups and then scored (``simulate``, then
+``score``), not each right after its own master: the same rows, less time (``SCORE_GROUP``).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import tempfile
 import threading
 import time
 import warnings
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,14 +72,55 @@ def session_for(scenario: Scenario) -> Session:
     return sessions[key]
 
 
+#: a task scores its runs in groups, after their masters: a run scored right after its own master
+#: finds the interpreter's caches filled by the co-simulation (1.7 -> 1.3 ms a run, paired, at a
+#: slow moment); a group holds at most this many runs' samples, and at most SCORE_BYTES of them
+SCORE_GROUP = 32
+SCORE_BYTES = 64 << 20
+
+
+@dataclass
+class Simulated:
+    """A run co-simulated into memory, not yet scored (``simulate``, then ``score``)."""
+
+    point: Point
+    scoring: Scoring
+    memory: MemoryLog
+    status: str
+    message: str
+    master_s: float
+    call_s: float
+    seconds: float  # run_point's wall time so far
+    cpu_s: float  # and its thread's CPU time
+
+
 def run_point(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = False) -> Outcome:
     """Co-simulate one point and score it: its row (run, arm, seed, swept values, status, message,
     metrics, wall_s) and, if asked, its log. The instances are this thread's for the scenario,
     reset (``fresh``: new ones, freed after the run)."""
+    return score(simulate(scenario, point, scoring, fresh))
+
+
+def run_points(runs: Iterable[tuple[Scenario, Point, Scoring]]) -> list[Outcome]:
+    """``run_point`` of each run, in order, the masters of a group (``SCORE_GROUP``) before their
+    scoring; the same outcomes."""
+    outcomes: list[Outcome] = []
+    group: list[Simulated] = []
+    held = 0
+    for scenario, point, scoring in runs:
+        group.append(simulate(scenario, point, scoring))
+        held += group[-1].memory.nbytes
+        if len(group) >= SCORE_GROUP or held >= SCORE_BYTES:
+            outcomes += [score(run) for run in group]
+            group, held = [], 0
+    return outcomes + [score(run) for run in group]
+
+
+def simulate(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = False) -> Simulated:
+    """The first half of ``run_point``: the co-simulation, its samples kept in memory."""
     start, cpu = time.perf_counter(), time.thread_time()
     memory = MemoryLog(f"<{point.run}>")
     master_s = math.nan
-    values: dict[str, object] = {}
     call = time.perf_counter()
     try:
         result = run_master(scenario, [memory], session=None if fresh else session_for(scenario))
@@ -83,6 +128,15 @@ def run_point(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = 
     except Exception as exc:  # a mistake the probe could not see: this run's failure, not the sweep's
         status, message = str(RunStatus.ERROR), f"{type(exc).__name__}: {exc}"
     call = time.perf_counter() - call
+    return Simulated(point, scoring, memory, status, message, master_s, call,
+                     time.perf_counter() - start, time.thread_time() - cpu)
+
+
+def score(run: Simulated) -> Outcome:
+    """The second half of ``run_point``: the row of a simulated run, and its log if asked for."""
+    start, cpu = time.perf_counter(), time.thread_time()
+    point, scoring, memory, message = run.point, run.scoring, run.memory, run.message
+    values: dict[str, object] = {}
     if memory.result is not None:
         try:
             with np.errstate(all="ignore"), warnings.catch_warnings():  # huge values of a run near divergence
@@ -92,16 +146,16 @@ def run_point(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = 
         except Exception as exc:  # e.g. no sample recorded before a divergence
             message = f"{message}; metrics: {type(exc).__name__}: {exc}".lstrip("; ")
     row: dict[str, object] = {"run": point.run, "arm": point.arm, "seed": point.seed, **point.values,
-                              "status": status, "message": message}
+                              "status": run.status, "message": message}
     for key in scoring.metrics:
         value = values.get(key)
         row[key] = float(value) if isinstance(value, int | float) and math.isfinite(value) else None
     log = None
     if memory.result is not None and (scoring.logs == "all" or (scoring.logs == "failed"
-                                                                  and status != RunStatus.COMPLETED)):
+                                                                  and run.status != RunStatus.COMPLETED)):
         log = _mcap(memory)
-    row["wall_s"] = time.perf_counter() - start
-    return Outcome(row, log, master_s, time.thread_time() - cpu, call)
+    row["wall_s"] = run.seconds + time.perf_counter() - start
+    return Outcome(row, log, run.master_s, run.cpu_s + time.thread_time() - cpu, run.call_s)
 
 
 def _mcap(memory: MemoryLog) -> bytes:
