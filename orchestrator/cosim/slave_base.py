@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 from collections.abc import Callable
+from functools import cached_property
 
 from orchestrator.cosim.variables import VarInfo
 
@@ -55,6 +56,11 @@ class Slave:
 
     def last_message(self) -> str:
         return self.messages[-1] if self.messages else "no message logged"
+
+    @cached_property
+    def structural(self) -> frozenset[str]:
+        """The names of its structural parameters (FMI 3.0; set in configuration mode)."""
+        return frozenset(v.name for v in self.variables.values() if v.causality == "structuralParameter")
 
     def inputs(self) -> list[str]:
         return [v.name for v in self.variables.values() if v.causality == "input"]

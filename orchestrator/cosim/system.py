@@ -91,6 +91,7 @@ class System:
         self.notes: list[str] = []  # what was left out, in words
         self._layout_kept: Layout | None = None  # the session's layout of these plans (``_planned``)
         self._keep_bound: tuple | None = None  # what ``close`` gives back to it (``bound``)
+        self._into: dict | None = None  # input -> (index, connection) of the scenario's connections
         try:
             for name, inst in scenario.instances.items():
                 opened = partial(self._open, name, inst)
@@ -143,7 +144,7 @@ class System:
         every run)."""
         given = self.scenario.instances[name].parameters
         memo = getattr(self.session, "checked", None)
-        if memo is None or any(v.causality == "structuralParameter" for v in slave.variables.values()):
+        if memo is None or slave.structural:
             return self._checked(name, slave, given)
         key = (slave, tuple((k, repr(v)) for k, v in given.items()))  # a slave hashes by its identity
         values = memo.get(key)
@@ -181,8 +182,8 @@ class System:
 
     def start_values(self, name: str) -> dict[str, object]:
         """What ``start`` sets on an instance: its checked values but the structural parameters."""
-        variables = self.slaves[name].variables
-        return {k: v for k, v in self.values[name].items() if variables[k].causality != "structuralParameter"}
+        structural = self.slaves[name].structural
+        return {k: v for k, v in self.values[name].items() if k not in structural}
 
     def _variable(self, ref: tuple[str, str], where: str, causality: tuple[str, ...]):
         inst, name = ref
@@ -266,8 +267,8 @@ class System:
         if memo is None:
             self._layout()
             return
-        structural = tuple((n, repr(v)) for name, values in self.values.items() for n, v in values.items()
-                           if self.slaves[name].variables[n].causality == "structuralParameter")
+        structural = tuple((n, repr(values[n])) for name, values in self.values.items()
+                           for n in sorted(self.slaves[name].structural) if n in values)
         key = (tuple((n, id(slave)) for n, slave in self.slaves.items()),  # the memo holds them: ids stay theirs
                tuple((c.source, c.target) for c in self.scenario.connections), tuple(self.recorded), structural)
         kept = memo.get(key)
@@ -387,12 +388,13 @@ class System:
         """A set's copies: element by element, every slot for equal types, the value slot when
         widening; scaled, noisy or quantized (scalar floats) as Transfers."""
         action.plain, action.special = [], []
+        if self._into is None:
+            self._into = {c.target: (i, c) for i, c in enumerate(self.scenario.connections)}
         for name in action.names:
-            c = next(c for c in self.scenario.connections if c.target == (action.slave.name, name))
+            index, c = self._into[(action.slave.name, name)]
             src, dst = self.slaves[c.source[0]].variables[c.source[1]], action.slave.variables[name]
             t = Transfer(self.slot[c.source], self.slot[c.target], c)
             if c.noise_variance > 0:
-                index = self.scenario.connections.index(c)
                 rng = np.random.default_rng([self.scenario.seed, index])
                 t.noise = rng.standard_normal(n_samples) * math.sqrt(c.noise_variance)
             if c.factor != 1.0 or c.offset != 0.0 or t.noise is not None or c.quantum != 0.0:
