@@ -19,6 +19,7 @@ set_target_properties(frictwin_records PROPERTIES C_STANDARD 11 C_STANDARD_REQUI
 target_compile_options(frictwin_records PRIVATE -O2 -Wall -Wextra)
 add_library(frictwin_metrics SHARED metrics.c)
 set_target_properties(frictwin_metrics PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON)
-# the bits of the numpy code it replaces: no fused multiply-adds, no reassociation
-target_compile_options(frictwin_metrics PRIVATE -O2 -Wall -Wextra -ffp-contract=off -fno-fast-math)
+# the bits of the numpy code it replaces: no fused multiply-adds, no reassociation; -O3 vectorises
+# the element-wise loops (the chattering rows' scaling and power: 0.26 -> 0.23 ms), the same bits
+target_compile_options(frictwin_metrics PRIVATE -O3 -Wall -Wextra -ffp-contract=off -fno-fast-math)
 target_link_libraries(frictwin_metrics m)
