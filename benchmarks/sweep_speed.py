@@ -130,7 +130,7 @@ def main() -> None:
               f"a worker ({med['wall_s'] * 1e3:6.1f} ms in run_point, of which the master "
               f"{med['master_s'] * 1e3:5.1f} ms; CPU {med['cpu_s'] * 1e3:5.1f} ms; in run_point {busy * 100:.0f} % of "
               f"the time), overhead beyond the master's time on the workers "
-              f"{(slot / mean_master - 1) * 100:5.0f} % of its mean {mean_master * 1e3:.1f} ms "
+              f"{(slot / mean_master - 1) * 100:5.1f} % of its mean {mean_master * 1e3:.1f} ms "
               f"({(slot / med['master_s'] - 1) * 100:.0f} % of its median) "
               f"(target <= 10 %; beyond the in-process master's, measured between fresh builds and slower, "
               f"{(slot - ref['master']) / ref['master'] * 100:.0f} %; run_point beyond its master, median "

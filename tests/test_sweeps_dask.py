@@ -300,3 +300,21 @@ def test_ctrl_c_keeps_the_finished_rows_and_resume_completes_the_sweep(files):
     killed = files["tmp"] / "killed" / "results.csv"
     if killed.exists():  # the same sweep on 3, then 2 TCP workers: the same values, in the same order
         assert values(rows) == values(read_rows(killed))
+
+
+def _malloc_environment() -> dict[str, str | None]:
+    return {k: os.environ.get(k) for k in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_")}
+
+
+def test_a_local_worker_keeps_freed_memory_for_the_next_runs(monkeypatch):
+    """A local cluster's workers start with glibc's thresholds of ``execution.MALLOC`` (not
+    distributed's MALLOC_TRIM_THRESHOLD_=65536), unless the environment says otherwise."""
+    from orchestrator.sweeps import execution
+
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "123456789")
+    monkeypatch.delenv("MALLOC_MMAP_THRESHOLD_", raising=False)
+    with execution.client(1, None) as c:
+        c.wait_for_workers(1)
+        (seen,) = c.run(_malloc_environment).values()
+    assert seen == {"MALLOC_MMAP_THRESHOLD_": execution.MALLOC["MALLOC_MMAP_THRESHOLD_"],
+                    "MALLOC_TRIM_THRESHOLD_": "123456789"}

@@ -21,6 +21,7 @@ import copy
 import hashlib
 import itertools
 import logging
+import os
 import signal
 import threading
 import uuid
@@ -41,20 +42,22 @@ Task = tuple[Scenario, Point, Scoring]
 TASK_SECONDS = 0.5  # the work of one task: little Dask overhead per run, little lost to a dead worker or Ctrl-C
 MAX_BATCH = 64
 LOST_RETRIES = 3  # a task whose result was lost with its worker (status "lost") is sent again
-#: A local cluster's settings:
-#: - distributed starts its workers with MALLOC_TRIM_THRESHOLD_=65536, so that glibc gives freed
-#:   memory back to the OS at once; a run then gets fresh pages (page faults) for every array it
-#:   makes, which cost 2 ms of a 14 ms run (the memory log view 0.3 -> 0.8 ms, scoring 1.4 -> 2.9 ms).
-#:   A local worker holds a few MB: it keeps glibc's defaults (a value in the environment still wins);
-#: - the background work of an idle cluster of 2 workers took 10 % of a core (the client's process,
-#:   with the scheduler, 3-5 %, each worker 2-3.5 %), CPU a sweep's runs compete for: the event
-#:   loops' tick every 20 ms (it only times how late a loop is, for a warning), the workers'
-#:   statistical profiler sampling every thread's stack every 10 ms (for the dashboard's profile
-#:   page), the system monitor every 0.5 s and the nannies' memory check every 0.1 s. Without the
-#:   profiler and with the others at 1-5 s it is 1.3 % (the dashboard still shows tasks, progress,
-#:   memory and CPU; a worker over its memory limit is still restarted, within a second)
-LOCAL_WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
-                       "distributed.admin.tick.interval": "1s",
+#: glibc's malloc in a local worker (a value in the environment wins): arrays below 64 MB come
+#: from its heap, and it keeps up to 256 MB of freed memory for the next runs. With glibc's
+#: defaults a run's sample arrays (1 MB for T1 over 10 s) were mapped and unmapped every run:
+#: freeing those of a group of runs cost 0.06-0.07 ms a run (1.7 us with these), and the next
+#: masters wrote into fresh pages; with distributed's MALLOC_TRIM_THRESHOLD_=65536 (which also turns
+#: glibc's adaptive mapping threshold off) every array a run made had fresh pages: 2 ms of a 14 ms
+#: run (the memory log view 0.3 -> 0.8 ms, scoring 1.4 -> 2.9 ms)
+MALLOC = {"MALLOC_MMAP_THRESHOLD_": "67108864", "MALLOC_TRIM_THRESHOLD_": "268435456"}
+#: A local cluster's other settings: the background work of an idle cluster of 2 workers took 10 %
+#: of a core (the client's process, with the scheduler, 3-5 %, each worker 2-3.5 %), CPU a sweep's
+#: runs compete for: the event loops' tick every 20 ms (it only times how late a loop is, for a
+#: warning), the workers' statistical profiler sampling every thread's stack every 10 ms (for the
+#: dashboard's profile page), the system monitor every 0.5 s and the nannies' memory check every
+#: 0.1 s. Without the profiler and with the others at 1-5 s it is 1.3 % (the dashboard still shows
+#: tasks, progress, memory and CPU; a worker over its memory limit is still restarted, within a second)
+LOCAL_WORKER_CONFIG = {"distributed.admin.tick.interval": "1s",
                        "distributed.worker.profile.enabled": False,
                        "distributed.admin.system-monitor.interval": "5s",
                        "distributed.worker.memory.monitor-interval": "1s"}
@@ -165,7 +168,8 @@ def client(workers: int, scheduler: str | None) -> Iterator:
     # ignored (a disposition a new process keeps), leave it to this process to stop the cluster
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        with dask.config.set(LOCAL_WORKER_CONFIG):
+        environ = {f"distributed.nanny.pre-spawn-environ.{k}": os.environ.get(k, v) for k, v in MALLOC.items()}
+        with dask.config.set({**LOCAL_WORKER_CONFIG, **environ}):
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                                    silence_logs=logging.CRITICAL)  # its shutdown logs are no news
     finally:
