@@ -228,6 +228,30 @@ def test_a_session_checks_every_runs_own_parameter_values():
         assert once(make, ["observer.k1=3"], session) == once(make, ["observer.k1=3"])
 
 
+def test_a_session_records_and_checks_what_each_run_asks_for():
+    """A session keeps the recorded values and the checked connections per layout, by what a run
+    asks for (``System._planned``): runs recording everything and less, alternated in one session,
+    each equal a run without one, and a run asking for a value that does not exist is an error."""
+    from orchestrator.errors import UserError
+
+    def make(record):
+        def scenario():
+            s = file("t1-sine-ii", 0.2)()
+            s.record = record
+            return s
+        return scenario
+
+    few = {"plant": ["x1"], "observer": ["x2_hat"]}
+    alone = {key: once(make(record), []) for key, record in (("all", None), ("few", few))}
+    assert alone["all"][3] != alone["few"][3]  # what is recorded matters
+    with Session() as session:
+        for key, record in (("all", None), ("few", few), ("all", None), ("few", few)):
+            assert once(make(record), [], session) == alone[key]
+        with pytest.raises(UserError, match="record.observer"):
+            once(make({"observer": ["x2_hat", "nosuch"]}), [], session)
+        assert len(session.layouts) == 2
+
+
 def test_a_sweep_worker_reuses_its_instances_with_the_rows_of_new_ones():
     """run_point keeps a session per thread and scenario: rows equal those of new instances."""
     import threading

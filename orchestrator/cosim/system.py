@@ -60,12 +60,15 @@ class Action:
 
 @dataclass
 class Layout:
-    """A session's plans for a set of slaves, connections and recorded values (``System._planned``),
-    and the plans bound by the last run that gave its slaves back, by coupling (Jacobi: True)."""
+    """A session's recorded values and plans for a set of slaves, connections and values asked to be
+    recorded (``System._planned``), and the plans bound by the last run that gave its slaves back,
+    by coupling (Jacobi: True)."""
 
     levels: dict
     ordered: list[Action]
     jacobi: list[Action]
+    recorded: list[tuple[str, str]]
+    notes: list[str]  # what ``_recorded`` said
     bound: dict[bool, tuple[list[Action], ctypes.Array, dict]] = field(default_factory=dict)
 
 
@@ -92,14 +95,13 @@ class System:
         self._layout_kept: Layout | None = None  # the session's layout of these plans (``_planned``)
         self._keep_bound: tuple | None = None  # what ``close`` gives back to it (``bound``)
         self._into: dict | None = None  # input -> (index, connection) of the scenario's connections
+        self._plans: dict[bool, list[Action]] = {}  # the plans by coupling (Jacobi: True), see ``_plan``
         try:
             for name, inst in scenario.instances.items():
                 opened = partial(self._open, name, inst)
                 slave = self.slaves[name] = opened() if session is None else session.slave(inst, scenario, opened)
                 self.values[name] = self._parameters(name, slave)
             self.notes += [n for slave in self.slaves.values() for n in getattr(slave, "notes", ())]
-            self._check_connections()
-            self.recorded = self._recorded()
             self._planned()
         except Exception:
             self.close()
@@ -261,26 +263,47 @@ class System:
         return _RANK[var.type], var.vr
 
     def _planned(self) -> None:
-        """``_layout``, or the plans a session made for the same slaves, connections and recorded
-        values in an earlier run, as new unbound actions (the plans depend on nothing else)."""
+        """The connections checked, the values recorded and the plans (``_layout``). In a session,
+        those of an earlier run with the same slaves, connections (their ends, and whether they
+        only copy), values asked to be recorded and structural parameters, on which they alone
+        depend; its plans as new unbound actions, made when a run needs them (``bound``)."""
         memo = getattr(self.session, "layouts", None)
-        if memo is None:
-            self._layout()
-            return
-        structural = tuple((n, repr(values[n])) for name, values in self.values.items()
-                           for n in sorted(self.slaves[name].structural) if n in values)
-        key = (tuple((n, id(slave)) for n, slave in self.slaves.items()),  # the memo holds them: ids stay theirs
-               tuple((c.source, c.target) for c in self.scenario.connections), tuple(self.recorded), structural)
-        kept = memo.get(key)
-        if kept is None:
-            self._layout()
+        if memo is not None:
+            structural = tuple((n, repr(values[n])) for name, values in self.values.items()
+                               for n in sorted(self.slaves[name].structural) if n in values)
+            record = self.scenario.record
+            key = (tuple((n, id(slave)) for n, slave in self.slaves.items()),  # the memo holds them: ids stay theirs
+                   tuple((c.source, c.target, c.factor == 1.0 and c.offset == 0.0 and c.noise_variance == 0.0
+                          and c.quantum == 0.0) for c in self.scenario.connections),
+                   None if record is None else tuple((i, tuple(names)) for i, names in record.items()), structural)
+            kept = memo.get(key)
+            if kept is not None:
+                self.levels, self.recorded, self._layout_kept = kept.levels, kept.recorded, kept
+                self.notes += kept.notes
+                return
+        self._check_connections()
+        said = len(self.notes)
+        self.recorded = self._recorded()
+        self._layout()
+        if memo is not None:
             if len(memo) >= 16:
                 memo.clear()
-            kept = memo[key] = Layout(self.levels, self.ordered_plan, self.jacobi_plan)
-        self.levels = kept.levels
-        self.ordered_plan, self.jacobi_plan = ([Action(a.kind, a.slave, list(a.names), [], type=a.type) for a in plan]
-                                               for plan in (kept.ordered, kept.jacobi))
-        self._layout_kept = kept
+            self._layout_kept = memo[key] = Layout(self.levels, self._plans[False], self._plans[True],
+                                                   self.recorded, self.notes[said:])
+            self._plans = {}  # the kept ones stay unbound: this run binds copies
+
+    def _plan(self, jacobi: bool) -> list[Action]:
+        """The plan of a coupling; of a session's layout, a copy of its unbound actions."""
+        plan = self._plans.get(jacobi)
+        if plan is None:
+            kept = self._layout_kept.jacobi if jacobi else self._layout_kept.ordered
+            plan = self._plans[jacobi] = [Action(a.kind, a.slave, list(a.names), [], type=a.type) for a in kept]
+        return plan
+
+    ordered_plan = property(lambda self: self._plan(False), lambda self, plan: self._plans.__setitem__(False, plan),
+                            doc="The plan of ordered coupling.")
+    jacobi_plan = property(lambda self: self._plan(True), lambda self, plan: self._plans.__setitem__(True, plan),
+                           doc="The plan of Jacobi coupling.")
 
     def _layout(self) -> None:
         connected_inputs = {c.target for c in self.scenario.connections}
