@@ -56,6 +56,11 @@ class Connection:
     def __str__(self) -> str:
         return f"{self.source[0]}.{self.source[1]} -> {self.target[0]}.{self.target[1]}"
 
+    @property
+    def plain(self) -> bool:
+        """It passes the value as it is: no factor, offset, noise or quantum."""
+        return self.factor == 1.0 and self.offset == 0.0 and self.noise_variance == 0.0 and self.quantum == 0.0
+
 
 @dataclass
 class Scenario:

@@ -213,8 +213,7 @@ class System:
                 raise UserError(f"{c.where}: {ends}: the shapes differ")
             if src.size == 0:
                 raise UserError(f"{c.where}: {ends}: the arrays have no elements")
-            plain = c.factor == 1.0 and c.offset == 0.0 and c.noise_variance == 0.0 and c.quantum == 0.0
-            if not plain and (dst.fmi_type.kind != "float" or dst.dims):
+            if not c.plain and (dst.fmi_type.kind != "float" or dst.dims):
                 raise UserError(f"{c.where}: {ends}: factor, offset, noise and quantum apply to scalar "
                                 f"Float inputs only")
             if c.target in seen:
@@ -273,8 +272,7 @@ class System:
                                for n in sorted(self.slaves[name].structural) if n in values)
             record = self.scenario.record
             key = (tuple((n, id(slave)) for n, slave in self.slaves.items()),  # the memo holds them: ids stay theirs
-                   tuple((c.source, c.target, c.factor == 1.0 and c.offset == 0.0 and c.noise_variance == 0.0
-                          and c.quantum == 0.0) for c in self.scenario.connections),
+                   tuple((c.source, c.target, c.plain) for c in self.scenario.connections),
                    None if record is None else tuple((i, tuple(names)) for i, names in record.items()), structural)
             kept = memo.get(key)
             if kept is not None:
@@ -368,10 +366,7 @@ class System:
         else:
             plan = self.jacobi_plan if jacobi else self.ordered_plan
             bus, _ = self.bind(plan, n_samples)
-        if jacobi:
-            self.jacobi_plan = plan
-        else:
-            self.ordered_plan = plan
+        self._plans[jacobi] = plan
         if layout is not None and all(slave.rebinds_after_reset for slave in self.slaves.values()) \
                 and all(action.type == FLOAT64 for action in plan):
             self._keep_bound = (layout, jacobi, plan, bus)
@@ -420,7 +415,7 @@ class System:
             if c.noise_variance > 0:
                 rng = np.random.default_rng([self.scenario.seed, index])
                 t.noise = rng.standard_normal(n_samples) * math.sqrt(c.noise_variance)
-            if c.factor != 1.0 or c.offset != 0.0 or t.noise is not None or c.quantum != 0.0:
+            if not c.plain:
                 action.special.append(t)
                 continue
             ws, wd = src.fmi_type.width, dst.fmi_type.width

@@ -46,7 +46,7 @@ def export_fmu(scenario: Scenario, out: Path) -> Path:
     from fmpy.container_fmu.config import Connection
 
     for c in scenario.connections:
-        if c.factor != 1.0 or c.offset != 0.0 or c.noise_variance or c.quantum:
+        if not c.plain:
             raise UserError(f"{scenario.label}: {c.where}: the FMU container passes values unchanged; "
                             f"factor, offset, noise and quantum on a connection are not supported")
     components, variables = _components(scenario)
