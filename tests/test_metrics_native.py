@@ -159,3 +159,34 @@ def test_the_metrics_of_a_run_are_the_numpy_codes(lib, monkeypatch, scenario):
         got = scored(only)
         assert same(got, without_native(lambda: scored(only), monkeypatch))  # noqa: B023 - called at once
         assert math.isfinite(got[0]["excitation_lambda_min"]) and math.isfinite(got[0]["chattering_index"])
+
+
+@pytest.mark.parametrize("native_built", [True, False])
+def test_the_metrics_of_runs_computed_together_are_each_ones_alone(lib, monkeypatch, native_built):
+    """``compute_runs`` (a sweep's scoring group: the chattering transforms of runs of one window
+    length made together) gives every run's ``compute`` bit for bit: open and closed loop (two and
+    three chattering rows), windows of other lengths between them, a constant and a non-finite
+    signal (they take no transform), one run alone."""
+    sigs = []
+    for scenario, stop, seed in [("t1-sine-ii", 4.0, 1), ("t2-tracking-sm", 4.0, 2), ("t1-sine-ii", 3.0, 3),
+                                 ("t1-sine-ii", 4.0, 4), ("t2-tracking-sm", 4.0, 5), ("t1-square-sm", 4.0, 6)]:
+        s = sc.load(SCENARIO_DIR / f"{scenario}.toml")
+        sc.apply_overrides(s, stop_time=stop, sets=[], seed=seed)
+        memory = MemoryLog()
+        run_master(s, [memory])
+        sigs.append(metrics.signals(memory.log(), scenario))
+    sigs[3].series["x2_hat"] = np.full(len(sigs[3].t), 0.5)
+    sigs[4].series["x2_error"] = np.where(sigs[4].t > 3.0, np.inf, sigs[4].series["x2_error"])
+    only = ("rms_speed_error", "chattering_index", "speed_chattering_index", "speed_error_chattering_index",
+            "control_chattering_index", "excitation_ratio")
+
+    def scored():
+        with np.errstate(invalid="ignore"):
+            return (metrics.compute_runs(sigs, (1.0, math.inf), SPAN, only=only),
+                    [metrics.compute(sig, (1.0, math.inf), SPAN, only=only) for sig in sigs])
+
+    together, alone = scored() if native_built else without_native(scored, monkeypatch)
+    assert same(together, alone) and [list(a) for a in together] == [list(a) for a in alone]
+    assert together[3]["speed_chattering_index"] == 0.0 and math.isnan(together[4]["speed_error_chattering_index"])
+    assert all(0 < a["chattering_index"] < 1 for i, a in enumerate(together) if i != 3)
+    assert together[0]["chattering_index"] != together[5]["chattering_index"]

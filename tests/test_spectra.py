@@ -20,6 +20,18 @@ def test_the_transform_is_numpys(n):
     assert np.max(np.abs(got - want)) <= 1e-13 * np.linalg.norm(z) * np.sqrt(n)
 
 
+@pytest.mark.parametrize("n", [7, 64, 5001])
+def test_the_rows_of_an_array_transformed_together_are_each_ones_alone(n):
+    """One call for the rows of a 2-D array (pocketfft's SIMD lanes), the bits of each row alone."""
+    rng = np.random.default_rng(n)
+    z = rng.standard_normal((5, n)) + 1j * rng.standard_normal((5, n))
+    z[2] *= 1e-200
+    together = spectra.dft(z)
+    assert together.shape == z.shape
+    for row, got in zip(z, together, strict=True):
+        assert np.array_equal(got.view(np.float64), spectra.dft(row).view(np.float64))
+
+
 @pytest.mark.parametrize("n", LENGTHS)
 @pytest.mark.parametrize("scales", [(1.0,), (1.0, 1.0), (1e-150, 1e150, 3.0), (1.0, 0.0), (0.0, 2.0, 1e-9, 1e9)])
 def test_each_rows_power_is_that_of_its_own_transform(n, scales):

@@ -127,3 +127,32 @@ def test_a_task_scored_in_groups_gives_each_run_its_own_row(tmp_path, monkeypatc
     assert logs[0].topics.keys() == logs[1].topics.keys() and logs[1].status == "diverged"
     for topic, t in logs[0].topics.items():
         assert all(np.array_equal(v, logs[1].topics[topic].fields[f], equal_nan=True) for f, v in t.fields.items())
+
+
+def test_a_run_whose_metrics_fail_fails_alone_in_its_group(monkeypatch):
+    """The metrics of a scoring group are computed together; when one run's cannot be (here its
+    signals raise), that run's row says so and the others' rows are those of each run alone."""
+    from orchestrator.studies import metrics
+    from orchestrator.sweeps import worker
+
+    keys = ("rms_speed_error", "chattering_index")
+    runs = []
+    for i in range(3):
+        s = sc.load(SCENARIO_DIR / "t1-sine-ii.toml")
+        sc.apply_overrides(s, stop_time=1.0, sets=["sensor.noise_variance=1e-6", f"sensor.seed={i + 1}"], seed=i + 1)
+        runs.append((s, Point(f"r{i}", "a", i + 1, {}, i), Scoring((0.5, math.inf), 0.25, keys)))
+    alone = [run_point(*r) for r in runs]
+    signals = metrics.signals
+
+    def failing(log, name="", label=""):
+        if name == "r1":
+            raise ValueError("no such topic")
+        return signals(log, name, label)
+
+    monkeypatch.setattr(metrics, "signals", failing)
+    grouped = worker.run_points(iter(runs))
+    assert grouped[1].row["message"] == "metrics: ValueError: no such topic"
+    assert grouped[1].row["rms_speed_error"] is None and grouped[1].row["status"] == "completed"
+    for i in (0, 2):
+        assert all(same(grouped[i].row[k], alone[i].row[k]) for k in alone[i].row if k != "wall_s")
+        assert math.isfinite(grouped[i].row["chattering_index"])

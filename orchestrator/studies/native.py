@@ -78,23 +78,50 @@ def pairwise_sum(lib: ctypes.CDLL, x: np.ndarray) -> float:
     return lib.frictwin_sum(x.ctypes.data, len(x))
 
 
-def chattering_fractions(lib: ctypes.CDLL, xs: list[np.ndarray], window: np.ndarray, first_high: int,
-                         dft) -> list[float]:
-    """``metrics.high_frequency_fractions`` of rows of one length n: the fraction of each one's
-    power at the bins from ``first_high`` (``dft`` the transform of a complex row); NaN for a row
-    with a value that is not finite, 0 for a constant one."""
-    rows = [_c(x) for x in xs]
-    n = len(rows[0])
-    pointers = (ctypes.c_void_p * len(rows))(*[r.ctypes.data for r in rows])
-    status = np.empty(len(rows), dtype=np.int32)
-    z = np.empty(((len(rows) + 1) // 2, n), complex)
+#: complex rows transformed in one ``dft`` call: pocketfft transforms two at once in SIMD lanes (0.27
+#: -> 0.21 ms a row of 5,001), and four with their Bluestein buffers stay in a core's L2 cache (32 at
+#: once were no faster than one by one in a run's scoring)
+TRANSFORMS = 4
+
+
+def chattering_fractions(lib: ctypes.CDLL, groups: list[list[np.ndarray]], window: np.ndarray, first_high: int,
+                         dft) -> list[list[float]]:
+    """``metrics.high_frequency_fractions`` of each group of rows, all of one length n: the fraction
+    of each row's power at the bins from ``first_high``; NaN for a row with a value that is not
+    finite, 0 for a constant one. A group's rows are paired among themselves (a pair per complex
+    row), and ``dft`` (the transform of each row of a complex 2-D array) transforms the pairs of
+    consecutive groups together, about ``TRANSFORMS`` at a time."""
+    out: list[list[float]] = []
+    chunk: list[list[np.ndarray]] = []
+    for i, xs in enumerate(groups):
+        chunk.append([_c(x) for x in xs])
+        if i + 1 == len(groups) or sum((len(rows) + 1) // 2 for rows in chunk) >= TRANSFORMS:
+            out += _fractions(lib, chunk, window, first_high, dft)
+            chunk = []
+    return out
+
+
+def _fractions(lib: ctypes.CDLL, groups: list[list[np.ndarray]], window: np.ndarray, first_high: int,
+               dft) -> list[list[float]]:
+    n = len(window)
+    z = np.empty((sum((len(rows) + 1) // 2 for rows in groups), n), complex)
     scratch = np.empty(max(n, 2 * (n // 2 + 1)))
-    pairs = lib.frictwin_chatter_pack(pointers, len(rows), n, window.ctypes.data, status.ctypes.data, z.ctypes.data,
-                                      scratch.ctypes.data)
-    spectra = [np.ascontiguousarray(dft(z[c])) for c in range(pairs)]
-    live = int(np.count_nonzero(status == 0))
-    fractions = np.empty(max(1, live))
-    lib.frictwin_chatter_fractions((ctypes.c_void_p * max(1, pairs))(*[s.ctypes.data for s in spectra]), live, n,
-                                   first_high, scratch.ctypes.data, fractions.ctypes.data)
-    found = iter(fractions[:live].tolist())
-    return [next(found) if code == 0 else 0.0 if code == 1 else math.nan for code in status.tolist()]
+    packed = []  # a group's (row statuses, first pair, pairs)
+    at = 0
+    for rows in groups:
+        status = np.empty(len(rows), dtype=np.int32)
+        pairs = lib.frictwin_chatter_pack((ctypes.c_void_p * len(rows))(*[r.ctypes.data for r in rows]), len(rows), n,
+                                          window.ctypes.data, status.ctypes.data, z[at:].ctypes.data,
+                                          scratch.ctypes.data)
+        packed.append((status, at, pairs))
+        at += pairs
+    spectra = dft(z[:at]) if at else z[:0]  # rows of n contiguous values each
+    out = []
+    for status, first, pairs in packed:
+        live = int(np.count_nonzero(status == 0))
+        fractions = np.empty(max(1, live))
+        rows = (ctypes.c_void_p * max(1, pairs))(*[spectra[c].ctypes.data for c in range(first, first + pairs)])
+        lib.frictwin_chatter_fractions(rows, live, n, first_high, scratch.ctypes.data, fractions.ctypes.data)
+        found = iter(fractions[:live].tolist())
+        out.append([next(found) if code == 0 else 0.0 if code == 1 else math.nan for code in status.tolist()])
+    return out

@@ -45,16 +45,17 @@ def power_spectra(rows: Sequence[np.ndarray]) -> list[np.ndarray]:
 
 
 def dft(z: np.ndarray) -> np.ndarray:
-    """The discrete Fourier transform of a complex sequence (numpy's sign and scale)."""
+    """The discrete Fourier transform of a complex sequence, or of each row of a 2-D array, all in one
+    call (numpy's sign and scale; a row's bits do not depend on the others)."""
     from scipy import fft  # scipy's plans are cached (numpy's are made at every call); imported when used
 
-    n = len(z)
+    n = z.shape[-1]
     if fft.next_fast_len(n) == n:
-        return fft.fft(z)
+        return fft.fft(z, axis=-1)
     m, chirp, kernel = _bluestein(n)
-    a = fft.fft(z * chirp, m, overwrite_x=True)
+    a = fft.fft(z * chirp, m, axis=-1, overwrite_x=True)
     a *= kernel
-    out = fft.ifft(a, overwrite_x=True)[:n]
+    out = fft.ifft(a, axis=-1, overwrite_x=True)[..., :n]
     out *= chirp
     return out
 

@@ -12,8 +12,9 @@ The FMUs are loaded once per worker thread and scenario: each thread keeps a ``S
 instance reproduces a new one bit for bit, so a row does not depend on which runs the worker
 did before; ``fresh=True`` makes new instances for one run only.
 
-A task's runs (``run_points``) are co-simulated in groups and then scored (``simulate``, then
-``score``), not each right after its own master: the same rows, less time (``SCORE_GROUP``).
+A task's runs (``run_points``) are co-simulated in groups and then scored together (``simulate``,
+then ``score_group``), not each right after its own master: the same rows, less time
+(``SCORE_GROUP``).
 """
 
 from __future__ import annotations
@@ -111,9 +112,9 @@ def run_points(runs: Iterable[tuple[Scenario, Point, Scoring]]) -> list[Outcome]
         group.append(simulate(scenario, point, scoring))
         held += group[-1].memory.nbytes
         if len(group) >= SCORE_GROUP or held >= SCORE_BYTES:
-            outcomes += [score(run) for run in group]
+            outcomes += score_group(group)
             group, held = [], 0
-    return outcomes + [score(run) for run in group]
+    return outcomes + (score_group(group) if group else [])
 
 
 def simulate(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = False) -> Simulated:
@@ -134,17 +135,45 @@ def simulate(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = F
 
 def score(run: Simulated) -> Outcome:
     """The second half of ``run_point``: the row of a simulated run, and its log if asked for."""
+    return score_group([run])[0]
+
+
+def score_group(runs: list[Simulated]) -> list[Outcome]:
+    """``score`` of each run, the same rows; the metrics of the runs scored alike are computed
+    together (``metrics.compute_runs``), and each run's ``wall_s`` and ``cpu_s`` count an equal
+    share of that."""
+    start, cpu = time.perf_counter(), time.thread_time()
+    alike: dict[tuple, list[int]] = {}
+    for i, run in enumerate(runs):
+        if run.memory.result is not None:
+            key = (tuple(run.scoring.window), run.scoring.excitation_window, run.scoring.metrics)
+            alike.setdefault(key, []).append(i)
+    values: dict[int, dict | Exception] = {}
+    with np.errstate(all="ignore"), warnings.catch_warnings():  # huge values of a run near divergence
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for members in alike.values():
+            values.update(zip(members, _values([runs[i] for i in members]), strict=True))
+    share, cpu_share = (time.perf_counter() - start) / len(runs), (time.thread_time() - cpu) / len(runs)
+    return [_outcome(run, values.get(i, {}), share, cpu_share) for i, run in enumerate(runs)]
+
+
+def _values(runs: list[Simulated]) -> list[dict | Exception]:
+    """The metrics of runs scored alike, computed together; when that fails, each run's alone (the
+    failure, e.g. no sample recorded before a divergence, is that run's)."""
+    scoring = runs[0].scoring
+    try:
+        signals = [metrics.signals(run.memory.log(), run.point.run) for run in runs]
+        return metrics.compute_runs(signals, scoring.window, scoring.excitation_window, only=scoring.metrics)
+    except Exception as exc:
+        return [exc] if len(runs) == 1 else [v for run in runs for v in _values([run])]
+
+
+def _outcome(run: Simulated, values: dict | Exception, share: float, cpu_share: float) -> Outcome:
+    """A scored run's row and log; ``share``, ``cpu_share``: its part of the metrics' time."""
     start, cpu = time.perf_counter(), time.thread_time()
     point, scoring, memory, message = run.point, run.scoring, run.memory, run.message
-    values: dict[str, object] = {}
-    if memory.result is not None:
-        try:
-            with np.errstate(all="ignore"), warnings.catch_warnings():  # huge values of a run near divergence
-                warnings.simplefilter("ignore", RuntimeWarning)
-                values = metrics.compute(metrics.signals(memory.log(), point.run), scoring.window,
-                                         scoring.excitation_window, only=scoring.metrics)
-        except Exception as exc:  # e.g. no sample recorded before a divergence
-            message = f"{message}; metrics: {type(exc).__name__}: {exc}".lstrip("; ")
+    if isinstance(values, Exception):
+        message, values = f"{message}; metrics: {type(values).__name__}: {values}".lstrip("; "), {}
     row: dict[str, object] = {"run": point.run, "arm": point.arm, "seed": point.seed, **point.values,
                               "status": run.status, "message": message}
     for key in scoring.metrics:
@@ -154,8 +183,8 @@ def score(run: Simulated) -> Outcome:
     if memory.result is not None and (scoring.logs == "all" or (scoring.logs == "failed"
                                                                   and run.status != RunStatus.COMPLETED)):
         log = _mcap(memory)
-    row["wall_s"] = run.seconds + time.perf_counter() - start
-    return Outcome(row, log, run.master_s, run.cpu_s + time.thread_time() - cpu, run.call_s)
+    row["wall_s"] = run.seconds + share + time.perf_counter() - start
+    return Outcome(row, log, run.master_s, run.cpu_s + cpu_share + time.thread_time() - cpu, run.call_s)
 
 
 def _mcap(memory: MemoryLog) -> bytes:
