@@ -22,6 +22,7 @@ from __future__ import annotations
 import ctypes
 import math
 import weakref
+from functools import partial
 
 from orchestrator.cosim.guard import NO_TIME, POINT_TIME, STEP_TIME, CallMarker
 from orchestrator.cosim.scenario import Scenario
@@ -59,6 +60,13 @@ def call_name(slave: Slave, kind: str, vtype: str = "Float64") -> str:
     return f"{prefix}{kind.capitalize()}{getattr(slave, 'FUNCTIONS', {}).get(vtype, vtype)}"
 
 
+def _label(slave: Slave, kind: str, vtype: str, tail: str) -> str:
+    """The text of a call's label (``CallMarker.label``): the instance, the FMI function of a get, a
+    set or a step (``kind`` "" for the initialisation), and ``tail``."""
+    what = call_name(slave, kind, vtype) if kind else "initialisation (parameters, start values, initialisation mode)"
+    return f"instance '{slave.name}' ({slave.model}): {what}{tail}"
+
+
 def _transfer(bus, tr: Transfer, k: int) -> float:
     """quantize(factor * source + offset + noise[k]); a value too large for its quantum to
     matter (value / quantum overflows) stays as it is."""
@@ -89,8 +97,7 @@ class Algorithm:
         for inst, name in system.recorded:
             self.columns.setdefault(inst, []).append((name, system.slot[(inst, name)]))
         self.actions = [(a.kind == SET, a.plain, a.special, a.call[0], a.call[1], a,
-                         marker.label(f"{self._who(a.slave)}: {call_name(a.slave, a.kind, a.type)} at t=", POINT_TIME))
-                        for a in plan]
+                         marker.label(partial(_label, a.slave, a.kind, a.type, " at t="), POINT_TIME)) for a in plan]
         gets = [x for x in self.actions if not x[0]]
         if self.jacobi:
             sets = [x for x in self.actions if x[0]]
@@ -100,18 +107,14 @@ class Algorithm:
         self._t, self._h = ctypes.c_double(), ctypes.c_double(scenario.step_ns / NS)
         marker.watch_time(self._t, self._h)
         self._steps = [(*slave.stepper(self._t, self._h), slave,
-                        marker.label(f"{self._who(slave)}: {call_name(slave, 'step')} in the step from t=", STEP_TIME))
+                        marker.label(partial(_label, slave, "step", "Float64", " in the step from t="), STEP_TIME))
                        for slave in system.slaves.values()]
-        self._setup = {name: marker.label(f"{self._who(slave)}: initialisation (parameters, start values, "
-                                          f"initialisation mode) at t={scenario.start_ns / NS!r} s", NO_TIME)
+        at = f" at t={scenario.start_ns / NS!r} s"
+        self._setup = {name: marker.label(partial(_label, slave, "", "", at), NO_TIME)
                        for name, slave in system.slaves.items()}
         self.before = self.plain_before = self._exchanger(self._before)  # the master may hook ``before``
         self.after = self._exchanger(self._after) if self._after else None
         self.step = self._stepper()
-
-    @staticmethod
-    def _who(slave: Slave) -> str:
-        return f"instance '{slave.name}' ({slave.model})"
 
     def _exchanger(self, actions: list):
         bus, mark, last = self.bus, self.marker.view, int(LAST_SUCCESS)  # a plain int compares faster

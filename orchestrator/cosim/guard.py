@@ -119,6 +119,10 @@ def _seconds(t: float) -> str:
     return text
 
 
+def _text(text: str | Callable[[], str]) -> str:
+    return text if isinstance(text, str) else text()
+
+
 class CallMarker:
     """The call under way: ``view[0] = label`` before each FMI call. ``view`` is a bytearray
     (a store costs about 20 ns in the master's loop, against 35 ns for a memoryview of int64)
@@ -130,7 +134,7 @@ class CallMarker:
     NARROW = 255  # the most labels a one-byte cell holds
 
     def __init__(self) -> None:
-        self.labels: list[tuple[str, int, bool]] = [("", NO_TIME, False)]  # (text, time kind, an FMI call)
+        self.labels: list[tuple] = [("", NO_TIME, False)]  # (text or its maker, time kind, an FMI call)
         self.t_cell: ctypes.c_double | None = None
         self.h_cell: ctypes.c_double | None = None
         self._view = None
@@ -153,9 +157,11 @@ class CallMarker:
             self._watch()
         return self._view
 
-    def label(self, text: str, kind: int = NO_TIME, call: bool = True) -> int:
-        """A new label (``call``: an FMI call, which a step timeout applies to); its index. Make
-        every label before the loop takes ``view``: one beyond 255 widens the cells anew."""
+    def label(self, text: str | Callable[[], str], kind: int = NO_TIME, call: bool = True) -> int:
+        """A new label (``call``: an FMI call, which a step timeout applies to); its index. ``text``
+        may be a function that makes it, called only when the label is described or handed to the
+        native guard (a run in a sweep worker makes its twenty labels and names none). Make every
+        label before the loop takes ``view``: one beyond 255 widens the cells anew."""
         if self._view is not None and self.width == 1 and len(self.labels) >= self.NARROW:
             was, self._view = self._view[0], None
             self.labels.append((text, kind, call))
@@ -163,7 +169,7 @@ class CallMarker:
             self.labels.pop()
         self.labels.append((text, kind, call))
         if self._native is not None:
-            self._native.frictwin_guard_label(text.encode(errors="replace"), kind)
+            self._native.frictwin_guard_label(_text(text).encode(errors="replace"), kind)
         return len(self.labels) - 1
 
     @property
@@ -180,6 +186,7 @@ class CallMarker:
         if not 0 < index < len(self.labels):
             return ""
         text, kind, _ = self.labels[index]
+        text = _text(text)
         if kind == NO_TIME or self.t_cell is None:
             return text
         t = self.t_cell.value + (self.h_cell.value if kind == POINT_TIME and self.h_cell is not None else 0.0)
@@ -195,7 +202,7 @@ class CallMarker:
         self._native = lib
         lib.frictwin_guard_clear_labels()
         for text, kind, _ in self.labels[1:]:
-            lib.frictwin_guard_label(text.encode(errors="replace"), kind)
+            lib.frictwin_guard_label(_text(text).encode(errors="replace"), kind)
         self._watch()
         self.note(note)
         self._callback = _EXIT_CALLBACK(on_exit) if on_exit is not None else _EXIT_CALLBACK()

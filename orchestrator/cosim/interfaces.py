@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -51,7 +52,13 @@ class RunInfo:
     scenario: Scenario
     system: System
     columns: dict[str, list[tuple[str, int]]]  # instance -> [(variable, column of the sample rows)]
-    metadata: dict[str, str]  # the run's description (run_description)
+
+    @cached_property
+    def metadata(self) -> dict[str, str]:
+        """The run's description (``run_description``), made when an observer first asks for it:
+        at the start, or a run kept in memory after it ended, with the other runs' scoring (after a
+        master it took twice as long); its slaves' descriptions do not change."""
+        return run_description(self.scenario, self.system)
 
 
 class Observer(Protocol):

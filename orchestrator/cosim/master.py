@@ -29,7 +29,7 @@ from orchestrator.cosim import guard
 from orchestrator.cosim.algorithm import AFTER_STEP, AFTER_TRANSFER, Algorithm, Terminated
 from orchestrator.cosim.controls import RunControls, hooked_exchange
 from orchestrator.cosim.execution import Execution, NonFinite
-from orchestrator.cosim.interfaces import Observer, Result, RunInfo, run_description
+from orchestrator.cosim.interfaces import Observer, Result, RunInfo
 from orchestrator.cosim.pacing import Pacer
 from orchestrator.cosim.reuse import Session
 from orchestrator.cosim.scenario import Scenario
@@ -116,7 +116,7 @@ class Master:
 
     def _execute(self, system: System, notes: list[str]) -> Result:
         algorithm = Algorithm(system, self.scenario, self.sample, self.marker)
-        info = RunInfo(self.scenario, system, algorithm.columns, run_description(self.scenario, system))
+        info = RunInfo(self.scenario, system, algorithm.columns)
         result = self._result = Result(notes=list(system.notes) + notes)
         execution = Execution(algorithm, self.observers, result, self._stop, self.batch_ns)
         self._clock = time.perf_counter()

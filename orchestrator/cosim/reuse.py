@@ -87,7 +87,7 @@ class Session:
         self._resolved: dict[str, str] = {}  # path as given -> resolved (``_file``)
         self._models: dict[tuple, str] = {}  # (FMU folder, model, FMI version) -> its FMU (``_model_fmu``)
         self.layouts: dict[tuple, object] = {}  # the plans of earlier runs, bound ones too (``system.Layout``)
-        self.checked: dict[tuple, dict] = {}  # (slave, values given) -> the values checked (``System._parameters``)
+        self.checked: dict[tuple, object] = {}  # (slave, parameter, repr of its value) -> its value checked
         self.reused = 0  # slaves handed out reset
         self.loaded = 0  # slaves the runs had to instantiate
 

@@ -141,20 +141,22 @@ class System:
     def _parameters(self, name: str, slave: Slave) -> dict[str, object]:
         """The scenario's values for an instance, checked against the variables' types; the
         structural parameters set (configuration mode) and the array shapes resolved first. In a
-        session, the values an earlier run of the same slave checked, when they are the same and
-        the model has no structural parameters (those are set on the slave, and shape its arrays,
-        every run)."""
+        session, each value as an earlier run of the same slave checked it, when the model has no
+        structural parameters (those are set on the slave, and shape its arrays, every run; without
+        them each value is checked on its own), so a sweep's new seed is the one value checked."""
         given = self.scenario.instances[name].parameters
         memo = getattr(self.session, "checked", None)
         if memo is None or slave.structural:
             return self._checked(name, slave, given)
-        key = (slave, tuple((k, repr(v)) for k, v in given.items()))  # a slave hashes by its identity
-        values = memo.get(key)
-        if values is None:
-            if len(memo) >= 256:
-                memo.clear()
-            values = memo[key] = self._checked(name, slave, given)
-        return dict(values)
+        values = {}
+        for k, v in given.items():
+            key = (slave, k, repr(v))  # a slave hashes by its identity; repr tells 1 from 1.0 and True
+            if key not in memo:
+                if len(memo) >= 1024:
+                    memo.clear()
+                memo[key] = self._checked(name, slave, {k: v})[k]
+            values[k] = memo[key]
+        return values
 
     def _checked(self, name: str, slave: Slave, given: dict[str, object]) -> dict[str, object]:
         where = f"instances.{name}.parameters"
