@@ -3,7 +3,7 @@
 By default a local cluster of ``workers`` processes, one thread each; with ``scheduler`` an
 existing cluster (``dask scheduler``, ``dask worker`` on other machines, frictwin installed on
 each). A task is one run (``worker.run_point``) or, once runs have been timed, as many as take
-about half a second (Dask's cost per task is then a small part of a run's); at most a few tasks
+about a second (Dask's cost per task is then a small part of a run's); at most a few tasks
 per worker thread are queued at a time, so a Ctrl-C or a lost worker leaves little in flight.
 The FMUs travel with the work: the client ships the files its arms use as a worker plugin,
 which every worker, also one that joins or restarts later, writes once into its local
@@ -39,7 +39,11 @@ from orchestrator.sweeps.points import Point
 from orchestrator.sweeps.worker import Outcome, Scoring, run_points
 
 Task = tuple[Scenario, Point, Scoring]
-TASK_SECONDS = 0.5  # the work of one task: little Dask overhead per run, little lost to a dead worker or Ctrl-C
+#: the work of one task: little Dask overhead per run, little lost to a dead worker or Ctrl-C. The
+#: client process (which holds a local cluster's scheduler) spends 3-4 ms of CPU per task, taken
+#: from the workers when they use every core: 0.40 -> 0.29 ms a run at 1 s instead of 0.5 s, and
+#: the overhead beyond the masters 8.9-9.3 -> 8.2-8.6 % (2 workers, 3 alternations)
+TASK_SECONDS = 1.0
 MAX_BATCH = 64
 LOST_RETRIES = 3  # a task whose result was lost with its worker (status "lost") is sent again
 #: glibc's malloc in a local worker (a value in the environment wins): arrays below 64 MB come
