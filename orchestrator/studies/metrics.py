@@ -305,7 +305,8 @@ def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float
 def compute_runs(sigs: list[RunSignals], window: tuple[float, float], excitation_span: float,
                  only: Collection[str] | None = None) -> list[dict[str, float | str]]:
     """``compute`` of each run, the same values; the chattering signals of runs of one window
-    length and step are transformed together (``native``: 0.26 -> 0.15 ms a run of 5,001 samples)."""
+    length and step are transformed together (``native``; a T1 run's scoring, 5,001 samples: 0.52 ->
+    0.42 ms)."""
     chatter: dict[tuple[int, float], list[tuple[dict, list[np.ndarray], bool]]] = {}
     outs = [_compute(sig, window, excitation_span, only, chatter) for sig in sigs]
     for (_, dt), runs in chatter.items():
@@ -365,7 +366,7 @@ def _chattering(out: dict, sig: RunSignals, m: slice | np.ndarray, t: np.ndarray
     control = ("control_chattering_index",) if sig.closed_loop else ()
     for key in ("speed_chattering_index", "speed_error_chattering_index", *control, "chattering_index"):
         out[key] = math.nan
-    chatter.setdefault((len(t), dt if math.isfinite(dt) else math.nan), []).append((out, rows, sig.closed_loop))
+    chatter.setdefault((len(t), dt), []).append((out, rows, sig.closed_loop))
 
 
 def _excitation_metrics(out: dict, sig: RunSignals, m: slice | np.ndarray, span: float, whole: bool) -> None:
