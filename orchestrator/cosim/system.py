@@ -300,10 +300,8 @@ class System:
             plan = self._plans[jacobi] = [Action(a.kind, a.slave, list(a.names), [], type=a.type) for a in kept]
         return plan
 
-    ordered_plan = property(lambda self: self._plan(False), lambda self, plan: self._plans.__setitem__(False, plan),
-                            doc="The plan of ordered coupling.")
-    jacobi_plan = property(lambda self: self._plan(True), lambda self, plan: self._plans.__setitem__(True, plan),
-                           doc="The plan of Jacobi coupling.")
+    ordered_plan = property(lambda self: self._plan(False), doc="The plan of ordered coupling.")
+    jacobi_plan = property(lambda self: self._plan(True), doc="The plan of Jacobi coupling.")
 
     def _layout(self) -> None:
         connected_inputs = {c.target for c in self.scenario.connections}
@@ -321,13 +319,13 @@ class System:
         for c in self.scenario.connections:
             deps[(SET, *c.target)] = {(GET, *c.source)}
         self.levels = _levels(deps)
-        self.ordered_plan = self._ordered(deps)
+        self._plans[False] = self._ordered(deps)
         # Jacobi: every get (values after the last step), then every set
         grouped: dict[tuple[str, str, str], list[str]] = defaultdict(list)
         for node in sorted(deps, key=lambda n: (n[0] == SET, list(self.slaves).index(n[1]), *self._key(n))):
             grouped[(node[0], node[1], self._type(node))].append(node[2])
-        self.jacobi_plan = [Action(kind, self.slaves[inst], names, [], type=t)
-                            for (kind, inst, t), names in grouped.items()]
+        self._plans[True] = [Action(kind, self.slaves[inst], names, [], type=t)
+                             for (kind, inst, t), names in grouped.items()]
 
     def _ordered(self, deps: dict[tuple, set[tuple]]) -> list[Action]:
         """Gets as early as their inputs allow (one call per instance, level and type); each set

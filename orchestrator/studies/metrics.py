@@ -173,7 +173,7 @@ def _fractions(groups: list[list[np.ndarray]], dt: float, cutoff_hz: float = CHA
     """``high_frequency_fractions`` of each group of signals, all of one length, each group's
     paired among themselves (the same values as one group at a time); ``native`` transforms all
     the groups' pairs in one call."""
-    n = len(groups[0][0])
+    n = len(groups[0][0]) if groups and groups[0] else 0
     if n < 4:
         return [[math.nan] * len(xs) for xs in groups]
     window = _hann(n)

@@ -82,7 +82,7 @@ SCORE_BYTES = 64 << 20
 
 @dataclass
 class Simulated:
-    """A run co-simulated into memory, not yet scored (``simulate``, then ``score``)."""
+    """A run co-simulated into memory, not yet scored (``simulate``, then ``score_group``)."""
 
     point: Point
     scoring: Scoring
@@ -99,7 +99,7 @@ def run_point(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = 
     """Co-simulate one point and score it: its row (run, arm, seed, swept values, status, message,
     metrics, wall_s) and, if asked, its log. The instances are this thread's for the scenario,
     reset (``fresh``: new ones, freed after the run)."""
-    return score(simulate(scenario, point, scoring, fresh))
+    return score_group([simulate(scenario, point, scoring, fresh)])[0]
 
 
 def run_points(runs: Iterable[tuple[Scenario, Point, Scoring]]) -> list[Outcome]:
@@ -133,15 +133,10 @@ def simulate(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = F
                      time.perf_counter() - start, time.thread_time() - cpu)
 
 
-def score(run: Simulated) -> Outcome:
-    """The second half of ``run_point``: the row of a simulated run, and its log if asked for."""
-    return score_group([run])[0]
-
-
 def score_group(runs: list[Simulated]) -> list[Outcome]:
-    """``score`` of each run, the same rows; the metrics of the runs scored alike are computed
-    together (``metrics.compute_runs``), and each run's ``wall_s`` and ``cpu_s`` count an equal
-    share of that."""
+    """The second half of ``run_point`` for each run: its row, and its log if asked for, the same
+    as alone; the metrics of the runs scored alike are computed together (``metrics.compute_runs``),
+    and each run's ``wall_s`` and ``cpu_s`` count an equal share of that."""
     start, cpu = time.perf_counter(), time.thread_time()
     alike: dict[tuple, list[int]] = {}
     for i, run in enumerate(runs):
