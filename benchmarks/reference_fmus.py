@@ -1,14 +1,30 @@
-"""The FMI Reference FMUs through ``frictwin run``, against fmpy and the FMUs' own results.
+"""Two sets of FMUs through ``frictwin run``, against fmpy: the FMI Reference FMUs and the third-party corpus.
 
-Every model in ``../shared/reference-fmus`` (FMI 2.0 and 3.0) runs through the command line at
-1 ms communication steps, once per interface: co-simulation, and model exchange once
+**Reference FMUs.** Every model in ``../shared/reference-fmus`` (FMI 2.0 and 3.0) runs through the
+command line at 1 ms communication steps, once per interface: co-simulation, and model exchange once
 ``orchestrator.cosim.me_slave`` exists (the rows say "not yet" before). Each recorded output is
-compared with ``fmpy.simulate_fmu`` at the same step (and the same tolerance for model
-exchange) and with the repository's ``<Model>_out.csv`` at its sample times (the right limit
-at an event): max |a - b| / max |b| per signal, the largest over the model's outputs. Logs are
-read with the mcap library and ``json`` alone. Prints a Markdown table:
+compared with ``fmpy.simulate_fmu`` at the same step (and the same tolerance for model exchange) and
+with the repository's ``<Model>_out.csv`` at its sample times (the right limit at an event):
+max |a - b| / max |b| per signal, the largest over the model's outputs.
+
+**Third-party corpus.** Every FMU of ``tests/corpus/manifest.toml`` (files in
+``../shared/third-party-fmus``: FMI 1.0, 2.0 and 3.0 from many exporting tools) runs through the
+command line per interface, with its ``_in.csv`` as an input table where it has one, and again through
+fmpy at the same communication points: co-simulation driven here with fmpy's ``FMU1Slave`` /
+``FMU2Slave`` / ``FMU3Slave`` at exactly frictwin's points ``t_k = (start_ns + k * step_ns) / 1e9``
+(fmpy's ``simulate_fmu`` computes ``start + k * h`` in floating point, and steps to input events,
+which FMUs with internal fixed steps or variable-step solvers amplify); model exchange with
+``simulate_fmu`` and CVODE at the manifest's tolerance (its points differ from ours in the last bit
+at most, which moves a sampled ODE solution far less than the 1e-4 compared). Verdicts: agrees
+(1e-6 of each signal's max |value| for co-simulation, 1e-4 for model exchange), refused (a non-zero
+exit before the run: the line), differs, failed (the run stopped with an error), crashed (killed by
+a signal, or a Python traceback), no reference (fmpy could not run it). Logs are read with the mcap
+library and ``json`` alone. Prints Markdown tables with counts:
 
     .venv/bin/python -m benchmarks.reference_fmus [--dir ../shared/reference-fmus]
+        [--corpus ../shared/third-party-fmus] [--set reference|corpus|both] [--only ID ...]
+
+``tests/test_importer_reference.py`` and ``tests/test_third_party_corpus.py`` use the helpers here.
 """
 
 from __future__ import annotations
@@ -19,6 +35,7 @@ import csv
 import importlib.util
 import json
 import math
+import os
 import subprocess
 import sys
 import tempfile
@@ -33,8 +50,17 @@ REFERENCE_DIR = ROOT.parent / "shared" / "reference-fmus"
 STEP = 1e-3
 ME_TOLERANCE = 1e-8
 #: model -> stop time [s]: the FMU's default experiment (Roberts: 10 s of its 1e8 s)
-STOP_TIMES = {"BouncingBall": 3.0, "Dahlquist": 10.0, "Feedthrough": 2.0, "Resource": 1.0, "Roberts": 10.0,
-              "Stair": 10.0, "StateSpace": 10.0, "VanDerPol": 20.0, "Clocks": 10.0}
+STOP_TIMES = {
+    "BouncingBall": 3.0,
+    "Dahlquist": 10.0,
+    "Feedthrough": 2.0,
+    "Resource": 1.0,
+    "Roberts": 10.0,
+    "Stair": 10.0,
+    "StateSpace": 10.0,
+    "VanDerPol": 20.0,
+    "Clocks": 10.0,
+}
 INTERFACES = ("co-simulation", "model-exchange")
 
 
@@ -55,8 +81,15 @@ def toml_value(value) -> str:
     return json.dumps(value) if isinstance(value, str) else repr(value)
 
 
-def scenario(path: Path, stop: float, interface: str | None = None, tolerance: float | None = None,
-             parameters: dict | None = None, record: list[str] | None = None, name: str = "m") -> str:
+def scenario(
+    path: Path,
+    stop: float,
+    interface: str | None = None,
+    tolerance: float | None = None,
+    parameters: dict | None = None,
+    record: list[str] | None = None,
+    name: str = "m",
+) -> str:
     """A one-instance scenario for the FMU at ``path``."""
     lines = [f"stop_time = {stop!r}", f"step = {STEP!r}", f"[instances.{name}]", f"fmu = {json.dumps(str(path))}"]
     if interface:
@@ -64,8 +97,9 @@ def scenario(path: Path, stop: float, interface: str | None = None, tolerance: f
     if tolerance is not None:
         lines.append(f"tolerance = {tolerance!r}")
     if parameters:
-        lines.append("parameters = { " + ", ".join(f"{json.dumps(k)} = {toml_value(v)}"
-                                                    for k, v in parameters.items()) + " }")
+        lines.append(
+            "parameters = { " + ", ".join(f"{json.dumps(k)} = {toml_value(v)}" for k, v in parameters.items()) + " }"
+        )
     if record is not None:
         lines += ["[record]", f"{name} = [{', '.join(json.dumps(r) for r in record)}]"]
     return "\n".join(lines) + "\n"
@@ -97,8 +131,12 @@ def frictwin_run(text: str, directory: Path, *options: str) -> Run:
     path, log = directory / "scenario.toml", directory / "run.mcap"
     path.write_text(text)
     log.unlink(missing_ok=True)
-    proc = subprocess.run([sys.executable, "-m", "orchestrator", "run", str(path), "-o", str(log), *options],
-                          capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "run", str(path), "-o", str(log), *options],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     run = Run(proc.returncode, proc.stdout, proc.stderr)
     if log.exists():
         read_mcap(log, run)
@@ -128,8 +166,15 @@ def fmpy_run(path: Path, stop: float, interface: str = "co-simulation", start_va
 
     kind = "CoSimulation" if interface == "co-simulation" else "ModelExchange"
     extra = {} if kind == "CoSimulation" else {"relative_tolerance": ME_TOLERANCE}
-    return simulate_fmu(str(path), fmi_type=kind, start_time=0.0, stop_time=stop, output_interval=STEP,
-                        start_values=start_values or {}, **extra)
+    return simulate_fmu(
+        str(path),
+        fmi_type=kind,
+        start_time=0.0,
+        stop_time=stop,
+        output_interval=STEP,
+        start_values=start_values or {},
+        **extra,
+    )
 
 
 def reference_csv(model: str, root: Path = REFERENCE_DIR) -> tuple[np.ndarray, dict[str, list]]:
@@ -176,8 +221,11 @@ def against_fmpy(run: Run, result, topic: str = "/m") -> dict[str, float]:
     index = [rows.get(int(t)) for t in ours]
     if None in index or not np.allclose(result["time"][index], ours / 1e9, rtol=0, atol=1e-9):
         return {"(time points)": math.inf}
-    return {name: relative(run.values(name, topic), result[name][index].tolist())
-            for name in result.dtype.names if name != "time" and name in run.messages[topic][0]}
+    return {
+        name: relative(run.values(name, topic), result[name][index].tolist())
+        for name in result.dtype.names
+        if name != "time" and name in run.messages[topic][0]
+    }
 
 
 def against_csv(run: Run, model: str, root: Path = REFERENCE_DIR, topic: str = "/m") -> dict[str, float]:
@@ -235,23 +283,552 @@ def table(rows: list[Row]) -> str:
     def number(x: float | None) -> str:
         return "—" if x is None else ("0" if x == 0 else f"{x:.1e}")
 
-    lines = ["| model | FMI | interface | result | max rel. diff. vs fmpy | vs `<Model>_out.csv` |",
-             "|---|---|---|---|---|---|"]
-    lines += [f"| {r.model} | {r.fmi}.0 | {r.interface} | {r.result} | {number(r.fmpy)} | {number(r.csv)} |"
-              for r in rows]
+    lines = [
+        "| model | FMI | interface | result | max rel. diff. vs fmpy | vs `<Model>_out.csv` |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r.model} | {r.fmi}.0 | {r.interface} | {r.result} | {number(r.fmpy)} | {number(r.csv)} |" for r in rows
+    ]
     return "\n".join(lines)
+
+
+# -- the third-party corpus ----------------------------------------------------------------------
+
+CORPUS_DIR = ROOT.parent / "shared" / "third-party-fmus"
+MANIFEST = ROOT / "tests" / "corpus" / "manifest.toml"
+#: interface in the manifest -> frictwin's scenario name
+CORPUS_INTERFACES = {"cs": "co-simulation", "me": "model-exchange"}
+#: agreement required: max |a - b| <= RTOL * max |b| + ATOL per signal
+CORPUS_RTOL = {"cs": 1e-6, "me": 1e-4}
+CORPUS_ATOL = 1e-12
+NS_PER_S = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class Expectation:
+    """What an interface of a corpus FMU must do: "agree", or "refused" with ``reason`` (a fragment
+    of frictwin's one-line refusal) and ``standard`` (why the FMI standard allows refusing it)."""
+
+    expect: str = "agree"
+    reason: str = ""
+    standard: str = ""
+
+
+@dataclass(frozen=True)
+class CorpusFmu:
+    """One ``[[fmu]]`` table of the manifest (see its header for the fields)."""
+
+    id: str
+    file: str
+    sha256: str
+    repo: str
+    path: str
+    commit: str
+    licence: str
+    tool: str
+    fmi: str
+    interfaces: tuple[str, ...]
+    platform: str
+    needs_compile: bool
+    start_time: float
+    stop_time: float
+    step: float
+    inputs: str | None = None
+    record: tuple[str, ...] | None = None
+    tolerance: float | None = None
+    note: str = ""
+    expectations: dict[str, Expectation] = field(default_factory=dict)
+
+    def location(self, root: Path = CORPUS_DIR) -> Path:
+        """Where the FMU's file is (``file`` is relative to the corpus folder)."""
+        return root / self.file
+
+    def expectation(self, interface: str) -> Expectation:
+        """What the manifest expects of this interface ("cs" or "me")."""
+        return self.expectations[interface]
+
+    @property
+    def points(self) -> tuple[int, int, int]:
+        """(start_ns, step_ns, steps): frictwin's time base for this FMU's runs."""
+        start, step = round(self.start_time * NS_PER_S), round(self.step * NS_PER_S)
+        return start, step, (round(self.stop_time * NS_PER_S) - start) // step
+
+
+def load_manifest(path: Path = MANIFEST) -> tuple[list[CorpusFmu], list[dict]]:
+    """The corpus FMUs and the system structures (``[[ssp]]`` tables, as read) of the manifest."""
+    import tomllib
+
+    with open(path, "rb") as f:
+        data = tomllib.load(f)
+    fmus = []
+    for table_ in data.get("fmu", []):
+        t = dict(table_)
+        default = Expectation(t.pop("expect", "agree"), t.pop("reason", ""), t.pop("standard", ""))
+        expectations = {}
+        for interface in t["interfaces"]:
+            over = t.pop(interface, {})
+            expectations[interface] = Expectation(
+                over.get("expect", default.expect),
+                over.get("reason", default.reason),
+                over.get("standard", default.standard),
+            )
+        t["interfaces"], t["expectations"] = tuple(t["interfaces"]), expectations
+        if "record" in t:
+            t["record"] = tuple(t["record"])
+        fmus.append(CorpusFmu(**t))
+    return fmus, list(data.get("ssp", []))
+
+
+def sha256_of(path: Path) -> str:
+    """The file's sha256, hex: the manifest pins every corpus file by it."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def read_table(path: Path) -> tuple[list[int], dict[str, list[float]]]:
+    """A cross-check style ``_in.csv``: (times in integer ns, read exactly from the decimals; columns).
+    A time may repeat (events; the cross-check files repeat some up to four times)."""
+    from decimal import Decimal
+
+    with open(path, newline="") as f:
+        rows = [r for r in csv.reader(f) if r]
+    header, body = rows[0], rows[1:]
+    times = [int((Decimal(r[0].strip()) * NS_PER_S).to_integral_value()) for r in body]
+    return times, {name.strip(): [float(r[j]) for r in body] for j, name in enumerate(header) if j}
+
+
+def sample_table(times: list[int], column: list[float], t_ns: int) -> float:
+    """The table's value at ``t_ns``: the last row at or before it (the right value at an event),
+    linear towards the next row with weights from the integer nanoseconds."""
+    import bisect
+
+    i = bisect.bisect_right(times, t_ns) - 1
+    if i < 0:
+        raise ValueError(f"the table starts after t={t_ns / NS_PER_S} s")
+    if i == len(times) - 1:
+        return column[i]
+    t0, t1 = times[i], times[i + 1]
+    return (t1 - t_ns) / (t1 - t0) * column[i] + (t_ns - t0) / (t1 - t0) * column[i + 1]
+
+
+def _model_description(path: Path):
+    from fmpy import read_model_description
+
+    return read_model_description(str(path), validate=False)
+
+
+def connected_inputs(fmu: CorpusFmu, md, root: Path = CORPUS_DIR) -> list[str]:
+    """The FMU's inputs that the input table has a column for."""
+    if not fmu.inputs:
+        return []
+    _, columns = read_table(root / fmu.inputs)
+    return [v.name for v in md.modelVariables if v.causality == "input" and v.name in columns]
+
+
+def compared_names(fmu: CorpusFmu, md) -> list[str]:
+    """What is compared: the manifest's ``record``, else every output fmpy can read (not Binary or Clock)."""
+    if fmu.record:
+        return list(fmu.record)
+    return [v.name for v in md.modelVariables if v.causality == "output" and v.type not in ("Binary", "Clock")]
+
+
+def corpus_scenario(fmu: CorpusFmu, interface: str, root: Path = CORPUS_DIR) -> str:
+    """A scenario of the FMU as instance ``m`` (and the input table as instance ``inputs``)."""
+    md = _model_description(fmu.location(root))
+    inputs = connected_inputs(fmu, md, root)
+    lines = [
+        f"name = {json.dumps(fmu.id)}",
+        f"start_time = {fmu.start_time!r}",
+        f"stop_time = {fmu.stop_time!r}",
+        f"step = {fmu.step!r}",
+    ]
+    if inputs:
+        lines.append("connections = [" + ", ".join(json.dumps(f"inputs.{n} -> m.{n}") for n in inputs) + "]")
+    lines += [
+        "[instances.m]",
+        f"fmu = {json.dumps(str(fmu.location(root)))}",
+        f"interface = {json.dumps(CORPUS_INTERFACES[interface])}",
+    ]
+    if interface == "me" and fmu.tolerance is not None:
+        lines.append(f"tolerance = {fmu.tolerance!r}")
+    if inputs:
+        lines += ["[instances.inputs]", f"table = {json.dumps(str(root / fmu.inputs))}"]
+    if fmu.record:
+        lines += ["[record]", f"m = [{', '.join(json.dumps(r) for r in fmu.record)}]"]
+    return "\n".join(lines) + "\n"
+
+
+# -- the reference: fmpy at frictwin's communication points ------------------------------------------
+
+
+def _accessors(fmu_obj, md, names: list[str]):
+    """(name, get(), size) per compared variable; FMI 3.0 arrays by their dimensions' start values."""
+    variables = {v.name: v for v in md.modelVariables}
+    by_vr = {v.valueReference: v for v in md.modelVariables}
+    out = []
+    for name in names:
+        v = variables[name]
+        kind = (
+            {
+                "Real": "Real",
+                "Integer": "Integer",
+                "Enumeration": "Integer",
+                "Boolean": "Boolean",
+                "String": "String",
+            }.get(v.type)
+            if md.fmiVersion in ("1.0", "2.0")
+            else ("Int64" if v.type == "Enumeration" else v.type)
+        )
+        size = 1
+        for d in getattr(v, "dimensions", None) or []:
+            size *= int(d.start) if d.start is not None else int(by_vr[d.valueReference].start)
+        get = getattr(fmu_obj, f"get{kind}")
+        if md.fmiVersion.startswith("3"):
+            out.append((name, (lambda g=get, vr=v.valueReference, n=size: g([vr], nValues=n)), size))
+        else:
+            out.append((name, (lambda g=get, vr=v.valueReference: g([vr])), size))
+    return out
+
+
+def _setter(fmu_obj, md, names: list[str]):
+    """set(values) for the connected (Real / Float64) inputs."""
+    vrs = [next(v.valueReference for v in md.modelVariables if v.name == n) for n in names]
+    f = fmu_obj.setFloat64 if md.fmiVersion.startswith("3") else fmu_obj.setReal
+    return (lambda values: f(vrs, values)) if vrs else (lambda values: None)
+
+
+def _slave(md, unzipdir: str):
+    from fmpy.fmi1 import FMU1Slave
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi3 import FMU3Slave
+
+    cls = {"1.0": FMU1Slave, "2.0": FMU2Slave}.get(md.fmiVersion, FMU3Slave)
+    return cls(guid=md.guid, unzipDirectory=unzipdir, modelIdentifier=md.coSimulation.modelIdentifier, instanceName="m")
+
+
+def _step(slave, version: str, t: float, h: float) -> bool:
+    """doStep; False when the FMU asks to stop (fmi2Discard with fmi2Terminated, terminateSimulation)."""
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import fmi2Terminated
+
+    if version.startswith("3"):
+        _, terminate, _, _ = slave.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        return not terminate
+    try:
+        slave.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+    except FMICallException:
+        if version == "2.0" and slave.getBooleanStatus(fmi2Terminated):
+            return False
+        raise
+    return True
+
+
+def reference_cs(fmu: CorpusFmu, root: Path = CORPUS_DIR) -> dict[str, list]:
+    """The compared variables at every communication point of frictwin's run, fmpy's FMU*Slave
+    stepped at exactly those points, in frictwin's order of calls: instantiate; FMI 2.0/3.0: start
+    time, initialisation mode, inputs at t0 set and the variables read there, initialisation left;
+    FMI 1.0: inputs at t0, initialize. Then per point k: inputs at t_k, read (the sample),
+    doStep(t_k, h). Stops after the step in which the FMU asks to stop."""
+    import shutil
+
+    from fmpy import extract
+
+    path = fmu.location(root)
+    md = _model_description(path)
+    start_ns, step_ns, steps = fmu.points
+    times, columns = read_table(root / fmu.inputs) if fmu.inputs else ([], {})
+    inputs = connected_inputs(fmu, md, root)
+    unzipdir = extract(str(path))
+    try:
+        slave = _slave(md, unzipdir)
+        slave.instantiate()
+        read, put = _accessors(slave, md, compared_names(fmu, md)), _setter(slave, md, inputs)
+        rows: dict[str, list] = {name: [] for name, _, _ in read}
+
+        def exchange(t_ns: int, keep: bool = True) -> None:
+            put([sample_table(times, columns[n], t_ns) for n in inputs])
+            for name, get, size in read:
+                values = get()
+                if keep:
+                    rows[name].append(list(values) if size > 1 else values[0])
+
+        t0 = start_ns / NS_PER_S
+        if md.fmiVersion == "1.0":
+            put([sample_table(times, columns[n], start_ns) for n in inputs])
+            slave.initialize(tStart=t0)
+        else:
+            if md.fmiVersion == "2.0":
+                slave.setupExperiment(startTime=t0)
+                slave.enterInitializationMode()
+            else:
+                slave.enterInitializationMode(startTime=t0)
+            exchange(start_ns, keep=False)
+            slave.exitInitializationMode()
+        for k in range(steps + 1):
+            t_ns = start_ns + k * step_ns
+            exchange(t_ns)
+            if k == steps or not _step(slave, md.fmiVersion, t_ns / NS_PER_S, step_ns / NS_PER_S):
+                if k < steps:
+                    exchange(t_ns + step_ns)
+                break
+        slave.terminate()
+        slave.freeInstance()
+        return rows
+    finally:
+        shutil.rmtree(unzipdir, ignore_errors=True)
+
+
+def reference_me(fmu: CorpusFmu, root: Path = CORPUS_DIR) -> dict[str, list]:
+    """The compared variables at frictwin's points from ``fmpy.simulate_fmu`` (model exchange,
+    CVODE at the manifest's tolerance, events not recorded), the input table given to it sampled at
+    the same points; a point fmpy does not report (within 1 ns) is a missing sample."""
+    from fmpy import simulate_fmu
+
+    path = fmu.location(root)
+    md = _model_description(path)
+    start_ns, step_ns, steps = fmu.points
+    grid = [start_ns + k * step_ns for k in range(steps + 1)]
+    signal = None
+    inputs = connected_inputs(fmu, md, root)
+    if inputs:
+        times, columns = read_table(root / fmu.inputs)
+        signal = np.zeros(len(grid), dtype=[("time", np.float64)] + [(n, np.float64) for n in inputs])
+        signal["time"] = np.array(grid) / NS_PER_S
+        for n in inputs:
+            signal[n] = [sample_table(times, columns[n], t) for t in grid]
+    names = compared_names(fmu, md)
+    result = simulate_fmu(
+        str(path),
+        validate=False,
+        fmi_type="ModelExchange",
+        start_time=start_ns / NS_PER_S,
+        stop_time=grid[-1] / NS_PER_S,
+        output_interval=step_ns / NS_PER_S,
+        relative_tolerance=fmu.tolerance,
+        output=names,
+        input=signal,
+        record_events=False,
+    )
+    at = {round(t * NS_PER_S): i for i, t in enumerate(result["time"])}
+    index = [at[t] for t in grid if t in at]
+    values = {name: np.asarray(result[name][index]) for name in names}
+    return {name: (v.reshape(len(index), -1) if v.ndim > 1 else v).tolist() for name, v in values.items()}
+
+
+def _quiet(function, *args):
+    """``function(*args)`` with the process's stdout and stderr on /dev/null: FMUs and fmpy's CVODE
+    print to the C streams."""
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 1)
+    os.dup2(null, 2)
+    return function(*args)
+
+
+def _isolated(function, *args):
+    """``function(*args)`` in a forked child process, so an FMU that crashes fmpy cannot take the
+    caller with it; its exception is raised here, a child killed by a signal raises RuntimeError."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork")) as pool:
+        try:
+            return pool.submit(_quiet, function, *args).result()
+        except BrokenProcessPool:
+            raise RuntimeError("fmpy's process died (the FMU crashed it)") from None
+
+
+# -- one run against its reference ---------------------------------------------------------------
+
+
+@dataclass
+class CorpusRow:
+    """One FMU and interface: how frictwin's run ended and how it compares with fmpy.
+
+    ``verdict``: agrees, differs, refused, failed, crashed or "no reference"; ``line``: frictwin's
+    refusal, error or crash line (or what differs); ``diffs``: max |a - b| / max |b| per signal."""
+
+    fmu: CorpusFmu
+    interface: str
+    verdict: str
+    line: str = ""
+    returncode: int | None = None
+    diffs: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def max_diff(self) -> float | None:
+        return max(self.diffs.values()) if self.diffs else None
+
+
+def _last_line(text: str) -> str:
+    lines = [x for x in text.strip().splitlines() if x.strip()]
+    return lines[-1] if lines else ""
+
+
+def short_line(line: str, root: Path = CORPUS_DIR) -> str:
+    """A refusal or crash line without the generated scenario's path and with the corpus root as
+    ``<corpus>``, the FMU cache as ``<cache>``: what frictwin says, shorter."""
+    import re
+
+    line = re.sub(r"^frictwin: error: \S*scenario\.toml: ", "", line)
+    for where in {str(root), os.path.realpath(root)}:
+        line = line.replace(where + "/", "<corpus>/")
+    return re.sub(r"\S*/frictwin/fmus/[0-9a-f]{64}(\.\d+)?/", "<cache>/", line)
+
+
+def _how_it_ended(fmu: CorpusFmu, interface: str, run: Run) -> CorpusRow | None:
+    """A row for a run that did not complete (None when it did)."""
+    if run.returncode < 0 or "Traceback (most recent call last)" in run.stderr:
+        fatal = [x for x in run.stderr.splitlines() if "fatal:" in x or x.startswith(("Traceback", "  File"))]
+        line = _last_line(run.stderr) if run.returncode >= 0 else (fatal[0] if fatal else f"signal {-run.returncode}")
+        return CorpusRow(fmu, interface, "crashed", line, run.returncode)
+    if run.returncode != 0:
+        if run.status:  # the run started: an FMU error or divergence during it
+            message = run.metadata["frictwin.result"].get("message", "")
+            return CorpusRow(fmu, interface, "failed", f"{run.status}: {message}", run.returncode)
+        return CorpusRow(fmu, interface, "refused", _last_line(run.stderr), run.returncode)
+    if run.status not in ("completed", "terminated"):
+        return CorpusRow(fmu, interface, "failed", f"status {run.status!r}", run.returncode)
+    return None
+
+
+def compare_corpus(run: Run, reference: dict[str, list], interface: str) -> tuple[dict[str, float], str]:
+    """Per compared signal max |a - b| / max |b|, and what fails (empty when all agree)."""
+    problems, diffs = [], {}
+    for name, theirs in reference.items():
+        if "/m" not in run.messages or name not in run.messages["/m"][0]:
+            problems.append(f"{name} not recorded")
+            continue
+        ours = run.values(name)
+        if len(ours) != len(theirs):
+            problems.append(f"{name}: {len(ours)} samples, fmpy {len(theirs)}")
+            continue
+        diffs[name] = relative(ours, theirs)
+        a, b = np.asarray(ours, dtype=object), np.asarray(theirs, dtype=object)
+        if diffs[name] > CORPUS_RTOL[interface] and not _within(a, b, CORPUS_RTOL[interface]):
+            problems.append(f"{name}: {diffs[name]:.2e} of its max |value|")
+    return diffs, "; ".join(problems)
+
+
+def _within(a, b, rtol: float) -> bool:
+    """max |a - b| <= rtol * max |b| + CORPUS_ATOL (numbers), or equal (anything else)."""
+    try:
+        a, b = np.asarray(a.tolist(), dtype=np.float64), np.asarray(b.tolist(), dtype=np.float64)
+    except (TypeError, ValueError):
+        return a.tolist() == b.tolist()
+    return (
+        a.shape == b.shape
+        and float(np.max(np.abs(a - b), initial=0.0)) <= rtol * float(np.max(np.abs(b), initial=0.0)) + CORPUS_ATOL
+    )
+
+
+def measure_corpus(fmu: CorpusFmu, interface: str, directory: Path, root: Path = CORPUS_DIR) -> CorpusRow:
+    """Run one corpus FMU's interface through ``frictwin run`` and, when it completes, fmpy's reference."""
+    run = frictwin_run(corpus_scenario(fmu, interface, root), directory)
+    ended = _how_it_ended(fmu, interface, run)
+    if ended is not None:
+        return ended
+    try:
+        reference = _isolated(reference_cs if interface == "cs" else reference_me, fmu, root)
+    except Exception as exc:  # what fmpy cannot run
+        return CorpusRow(fmu, interface, "no reference", f"fmpy: {type(exc).__name__}: {exc}", run.returncode)
+    diffs, problems = compare_corpus(run, reference, interface)
+    return CorpusRow(fmu, interface, "differs" if problems else "agrees", problems, run.returncode, diffs)
+
+
+def meets_expectation(row: CorpusRow) -> bool:
+    """The manifest's expectation: agreement, or a refusal whose line holds the reason; never a crash."""
+    want = row.fmu.expectation(row.interface)
+    if row.returncode is not None and row.returncode < 0:
+        return False
+    if want.expect == "refused":
+        return row.verdict == "refused" and want.reason in row.line
+    return row.verdict == "agrees"
+
+
+def corpus_table(rows: list[CorpusRow]) -> str:
+    """The Markdown report over the corpus: one row per FMU and interface, then the counts."""
+    from collections import Counter
+
+    def number(x: float | None) -> str:
+        return "—" if x is None else ("0" if x == 0 else f"{x:.1e}")
+
+    lines = [
+        "| FMU | tool | FMI | interface | verdict | max rel. diff. vs fmpy | as expected |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        verdict = r.verdict + (f": {short_line(r.line)}" if r.line and r.verdict != "agrees" else "")
+        verdict = verdict.replace("|", "\\|")
+        lines.append(
+            f"| {r.fmu.id} | {r.fmu.tool} | {r.fmu.fmi} | {r.interface} | {verdict} | "
+            f"{number(r.max_diff)} | {'yes' if meets_expectation(r) else 'NO'} |"
+        )
+    counts = Counter(r.verdict for r in rows)
+    expected = sum(meets_expectation(r) for r in rows)
+    lines += [
+        "",
+        f"{len(rows)} runs of {len({r.fmu.id for r in rows})} FMUs: "
+        + ", ".join(f"{n} {v}" for v, n in counts.most_common())
+        + f"; {expected} as the manifest expects.",
+    ]
+    for title, key in (
+        ("exporting tool", lambda r: r.fmu.tool.split(" (")[0]),
+        ("FMI version", lambda r: r.fmu.fmi),
+        ("interface", lambda r: r.interface),
+    ):
+        groups: dict[str, Counter] = {}
+        for r in rows:
+            groups.setdefault(key(r), Counter())[r.verdict] += 1
+        lines.append(
+            f"By {title}: "
+            + "; ".join(f"{k} {', '.join(f'{n} {v}' for v, n in c.most_common())}" for k, c in sorted(groups.items()))
+            + "."
+        )
+    return "\n".join(lines)
+
+
+def corpus_rows(root: Path = CORPUS_DIR, only: list[str] | None = None) -> list[CorpusRow]:
+    """Every FMU and interface of the manifest (or those whose id is in ``only``), measured."""
+    fmus, _ = load_manifest()
+    with tempfile.TemporaryDirectory(prefix="frictwin-corpus-") as tmp:
+        return [
+            measure_corpus(f, i, Path(tmp) / f"{f.id}-{i}", root)
+            for f in fmus
+            if not only or f.id in only
+            for i in f.interfaces
+        ]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dir", type=Path, default=REFERENCE_DIR, help="the Reference FMUs (fmi2/, fmi3/, CSVs)")
+    parser.add_argument("--corpus", type=Path, default=CORPUS_DIR, help="the third-party FMUs of the manifest")
+    parser.add_argument("--set", choices=("reference", "corpus", "both"), default="both", help="which set to run")
+    parser.add_argument("--only", nargs="*", help="corpus FMUs by id")
     args = parser.parse_args()
-    if not args.dir.exists():
-        sys.exit(f"no Reference FMUs at {args.dir}")
-    with tempfile.TemporaryDirectory(prefix="frictwin-reference-") as tmp:
-        rows = [measure(m, fmi, i, Path(tmp) / f"{m}-{fmi}-{i}", args.dir)
-                for m, fmi in models(args.dir) for i in INTERFACES]
-    print(table(rows))
+    if args.set in ("reference", "both"):
+        if args.dir.exists():
+            with tempfile.TemporaryDirectory(prefix="frictwin-reference-") as tmp:
+                rows = [
+                    measure(m, fmi, i, Path(tmp) / f"{m}-{fmi}-{i}", args.dir)
+                    for m, fmi in models(args.dir)
+                    for i in INTERFACES
+                ]
+            print("## Reference FMUs\n\n" + table(rows) + "\n")
+        else:
+            print(f"no Reference FMUs at {args.dir}\n")
+    if args.set in ("corpus", "both"):
+        if args.corpus.exists():
+            print("## Third-party corpus\n\n" + corpus_table(corpus_rows(args.corpus, args.only)))
+        else:
+            print(f"no third-party corpus at {args.corpus}")
 
 
 if __name__ == "__main__":
