@@ -67,6 +67,13 @@ def test_the_twin_reproduces_the_fitted_simulation(same_model, tmp_path):
     assert (out / "fit.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def _within_its_uncertainty(shipped: float, fitted: dict) -> bool:
+    """A shipped value is the fit's, to 1 % of the fit's standard error: the optimum of an
+    ill-conditioned least-squares fit moves in its 6th digit with OpenBLAS's CPU kernels (hydro
+    theta1: 4e-6 relative on an AMD EPYC, stderr 3.5 %), far inside what the data determine."""
+    return abs(shipped - fitted["value"]) <= 0.01 * fitted["stderr"]
+
+
 def test_the_shipped_replay_scenarios_hold_the_calibrated_values(same_model, tmp_path):
     content, _, _ = same_model
     fits = {"sines": content, "hydro": command.calibrate(definition.load("hydro-rig"), tmp_path / "h",
@@ -76,7 +83,7 @@ def test_the_shipped_replay_scenarios_hold_the_calibrated_values(same_model, tmp
             plant = tomllib.loads((SCENARIO_DIR / f"twin-replay-{case}-{family}.toml").read_text())
             values = plant["instances"]["plant"]["parameters"]
             for name, p in c["parameters"].items():
-                assert values[name] == pytest.approx(p["value"], rel=1e-6), (case, name)
+                assert _within_its_uncertainty(values[name], p), (case, name, values[name], p)
             assert values["x1_start"] == pytest.approx(c["initial"]["x1"]["value"], rel=1e-4, abs=1e-9)
 
 
@@ -151,7 +158,7 @@ def test_the_stribeck_rig_is_fitted_and_its_model_error_reported(tmp_path, capsy
     assert RIG["theta2"] < content["parameters"]["theta2"]["value"] < RIG["theta_s"]  # between Coulomb and static
     rig = tomllib.loads((SCENARIO_DIR / "twin-replay-rig-ii.toml").read_text())["instances"]["plant"]["parameters"]
     for name in ("theta1", "theta2"):
-        assert rig[name] == pytest.approx(content["parameters"][name]["value"], rel=1e-6)
+        assert _within_its_uncertainty(rig[name], content["parameters"][name]), name
 
 
 def _bad_data(tmp_path: Path, rows: list[str], window=(0.0, 0.004), column="y") -> list[str]:
