@@ -44,8 +44,9 @@ class Terminated(Exception):
         super().__init__("; ".join(f"instance '{n}' asked to stop at t={at:.9g} s" for n, at in stopped.items()))
 
 
-def failure(slave: Slave, what: str, t: float) -> SlaveError:
-    """The error of a call that returned a failing status, with what the slave logged."""
+def failure(slave: Slave, what: str, t: float, status: int = FmiStatus.ERROR) -> SlaveError:
+    """The error of a call that returned a failing ``status``, with what the slave logged."""
+    slave.note_status(status)
     return SlaveError(f"instance '{slave.name}' ({slave.model}): {what} failed at t={t:.9g} s: "
                       f"{slave.last_message()}", diverged=slave.diverged)
 
@@ -127,8 +128,8 @@ class Algorithm:
                         bus[dst] = bus[src]
                     for tr in special:
                         bus[tr.target] = _transfer(bus, tr, k)
-                if f(*args) > last:
-                    raise failure(action.slave, "set" if is_set else "get", t)
+                if (status := f(*args)) > last:
+                    raise failure(action.slave, "set" if is_set else "get", t, status)
 
         return exchange
 
@@ -175,7 +176,7 @@ class Algorithm:
                 continue
             at = slave.stop_requested() if code in (FmiStatus.OK, FmiStatus.WARNING, FmiStatus.DISCARD) else None
             if at is None:
-                raise failure(slave, "doStep", t)
+                raise failure(slave, "doStep", t, code)
             stopped[slave.name] = at
         raise Terminated(stopped, t, self._h.value)
 

@@ -212,7 +212,7 @@ class Execution:
         elif code in (kernel.BEFORE, kernel.AFTER):
             entry = (a._before if code == kernel.BEFORE else a._after)[r.index]
             at = t if code == kernel.BEFORE else (s.start_ns + (r.k + 1) * s.step_ns) / NS
-            raise failure(entry[5].slave, "set" if entry[0] else "get", at)
+            raise failure(entry[5].slave, "set" if entry[0] else "get", at, int(r.status))
         elif code == kernel.STEP:
             a._failed(a._steps[r.index][2], int(r.status), t)
         elif code == kernel.FLAG:

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import ctypes
 
-from orchestrator.cosim.fmu_slave import _FMI2_LOGS, FmuSlave, _fmi2_log
+from orchestrator.cosim import fmi_library
+from orchestrator.cosim.fmu_slave import FmuSlave
+from orchestrator.cosim.slave_base import FmiState
 
 
 class Fmi2Slave(FmuSlave):
@@ -12,7 +14,6 @@ class Fmi2Slave(FmuSlave):
 
     rebinds_after_reset = True  # the calls take the instance's pointer and arrays, which reset keeps
 
-    _logger = None
     PREFIX = "fmi2"
     CTYPES = {"Float64": ctypes.c_double, "Int32": ctypes.c_int, "Enumeration": ctypes.c_int,
               "Boolean": ctypes.c_int, "String": ctypes.c_char_p}
@@ -22,42 +23,34 @@ class Fmi2Slave(FmuSlave):
     def instantiate(self) -> None:
         from fmpy.fmi2 import FMU2Slave
 
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
-        self.fmu.instantiate(callbacks=self.callbacks())
-        raw = self._raw()
-        self._get, self._set, self._step = raw.fmi2GetReal, raw.fmi2SetReal, raw.fmi2DoStep
+        self._instantiate(FMU2Slave, "co-simulation", self.md.coSimulation)
+        self._step = self._function("fmi2DoStep")
 
-    def callbacks(self):
-        """fmi2CallbackFunctions whose logger reaches this slave: fmpy's native proxy (it formats
-        the variadic message) keeps one Python logger for the whole process, so messages are
-        routed to their instance by componentEnvironment."""
-        from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-        from fmpy.logging import addLoggerProxy
-
-        if Fmi2Slave._logger is None:
-            Fmi2Slave._logger = fmi2CallbackLoggerTYPE(_fmi2_log)
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = Fmi2Slave._logger
-        self._callbacks.componentEnvironment = id(self)
-        _FMI2_LOGS[id(self)] = self
-        addLoggerProxy(ctypes.byref(self._callbacks))
-        return self._callbacks
+    def _instantiate(self, cls, interface: str, element) -> None:
+        """Load the library, instantiate with the standard's callbacks (one place for CS and ME)."""
+        fmu = self._load(cls, interface, element)
+        self._callbacks = fmi_library.fmi2_callbacks(self, self.name)
+        fmu.instantiate(callbacks=self._callbacks)
+        self.state = FmiState.INSTANTIATED
+        self._raw()
 
     def start(self, start_time: float, parameters: dict[str, object]) -> None:
-        self.fmu.setupExperiment(tolerance=self.tolerance, startTime=start_time)
+        self._fmi(self.fmu.setupExperiment, self.tolerance, start_time)
         if parameters:
             self.set_values(list(parameters), list(parameters.values()))
-        self.fmu.enterInitializationMode()
+        self._fmi(self.fmu.enterInitializationMode)
+        self.state = FmiState.INITIALIZING
 
     def exit_initialization(self) -> None:
-        self.fmu.exitInitializationMode()
+        self._fmi(self.fmu.exitInitializationMode)
+        self.state = FmiState.RUNNING
 
     def getter(self, names, out):
         return self._get, (self._component, self._arrays(names), ctypes.c_size_t(len(names)), out)
 
     def setter(self, names, values):
-        return self._set, (self._component, self._arrays(names), ctypes.c_size_t(len(names)), values)
+        return self._set, (self._component, self._arrays(names), ctypes.c_size_t(len(names)),
+                                               values)
 
     def stepper(self, t, h):
         return self._step, (self._component, t, h, ctypes.c_int(1))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import ctypes
 
 from orchestrator.cosim.fmu_slave import FmuSlave
+from orchestrator.cosim.slave_base import FmiState
 from orchestrator.cosim.variables import TYPES
 
 _C = {"Float64": ctypes.c_double, "Float32": ctypes.c_float, "Int8": ctypes.c_int8, "UInt8": ctypes.c_uint8,
@@ -26,30 +27,39 @@ class Fmi3Slave(FmuSlave):
     def instantiate(self) -> None:
         from fmpy.fmi3 import FMU3Slave
 
+        self._instantiate(FMU3Slave, "co-simulation", self.md.coSimulation)
+        self._step = self._function("fmi3DoStep")
+
+    def _instantiate(self, cls, interface: str, element) -> None:
+        """Load the library, instantiate with a logger that reaches this slave (CS and ME)."""
+
         def log(env, status, category, message):
             self.log(category, message)
 
-        self.fmu = FMU3Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
-        self.fmu.instantiate(logMessage=log)
-        raw = self._raw()
-        self._get, self._set, self._step = raw.fmi3GetFloat64, raw.fmi3SetFloat64, raw.fmi3DoStep
+        fmu = self._load(cls, interface, element)
+        fmu.instantiate(logMessage=log)
+        self.state = FmiState.INSTANTIATED
+        self._raw()
 
     def configure(self, values: dict[str, object]) -> None:
         """The structural parameters among ``values``, set in configuration mode."""
         structural = {k: v for k, v in values.items() if self.variables[k].causality == "structuralParameter"}
         if structural:
-            self.fmu.enterConfigurationMode()
+            self._fmi(self.fmu.enterConfigurationMode)
+            self.state = FmiState.CONFIGURING
             self.set_values(list(structural), list(structural.values()))
-            self.fmu.exitConfigurationMode()
+            self._fmi(self.fmu.exitConfigurationMode)
+            self.state = FmiState.INSTANTIATED
 
     def start(self, start_time: float, parameters: dict[str, object]) -> None:
         if parameters:
             self.set_values(list(parameters), list(parameters.values()))
-        self.fmu.enterInitializationMode(tolerance=self.tolerance, startTime=start_time)
+        self._fmi(self.fmu.enterInitializationMode, self.tolerance, start_time)
+        self.state = FmiState.INITIALIZING
 
     def exit_initialization(self) -> None:
-        self.fmu.exitInitializationMode()
+        self._fmi(self.fmu.exitInitializationMode)
+        self.state = FmiState.RUNNING
 
     def _args(self, names: list[str], values: tuple, n_values: int) -> tuple:
         """(instance, vr, nvr, values..., nValues): nValues counts every element of arrays."""
@@ -60,7 +70,8 @@ class Fmi3Slave(FmuSlave):
         return self._get, self._args(names, (out,), sum(self.variables[n].size for n in names))
 
     def setter(self, names, values):
-        return self._set, self._args(names, (values,), sum(self.variables[n].size for n in names))
+        n = sum(self.variables[name].size for name in names)
+        return self._set, self._args(names, (values,), n)
 
     def stepper(self, t, h):
         # eventHandlingNeeded, terminateSimulation, earlyReturn, lastSuccessfulTime

@@ -12,19 +12,11 @@ import ctypes
 from collections.abc import Callable
 from pathlib import Path
 
-from orchestrator.cosim import fmu_cache
-from orchestrator.cosim.slave_base import Slave, SlaveError
-from orchestrator.cosim.status import LAST_SUCCESS
+from orchestrator.cosim import fmi_library, fmu_cache
+from orchestrator.cosim.slave_base import FmiState, Slave, SlaveError
+from orchestrator.cosim.status import LAST_SUCCESS, FmiStatus
 from orchestrator.cosim.values import Buffer
 from orchestrator.cosim.variables import TYPES, from_model_description
-
-_FMI2_LOGS: dict[int, Slave] = {}  # componentEnvironment -> the slave of that instance
-
-
-def _fmi2_log(env, instance, status, category, message) -> None:
-    slave = _FMI2_LOGS.get(env or 0)
-    if slave is not None:
-        slave.log(category, message)
 
 
 def _element(vtype: str, value):
@@ -63,6 +55,8 @@ class FmuSlave(Slave):
         self.variables = from_model_description(md)
         self._keep: list = []  # ctypes objects the FMU may point to
         self._dll = None
+        self.fmu = None  # the fmpy FMU object, from ``instantiate`` on
+        self.state = FmiState.LOADED
 
     def describe(self) -> dict[str, str]:
         return {**super().describe(), "interface": self.interface}
@@ -79,7 +73,39 @@ class FmuSlave(Slave):
     def _function(self, name: str):
         if self._dll is None:
             self._raw()
-        return getattr(self._dll, name)
+        try:
+            return getattr(self._dll, name)
+        except AttributeError:
+            raise fmi_library.MissingFunction(f"instance '{self.name}' ({self.model}): the FMU does not export "
+                                              f"{name}, which this run calls") from None
+
+    @property
+    def _get(self):
+        """The Float64 getter (fmi2GetReal / fmi3GetFloat64), the same object on every use."""
+        return self._function(f"{self.PREFIX}Get{self.FUNCTIONS['Float64']}")
+
+    @property
+    def _set(self):
+        return self._function(f"{self.PREFIX}Set{self.FUNCTIONS['Float64']}")
+
+    def _load(self, cls, interface: str, element):
+        """The fmpy FMU object of class ``cls`` for ``interface`` (``element``: its modelDescription
+        element), its library loaded; UserError if it lacks a function the run needs."""
+        self.fmu = fmi_library.load(cls, guid=self.md.guid, unzipDirectory=self.unzipdir,
+                                    modelIdentifier=element.modelIdentifier, instanceName=self.name)
+        fmi_library.check_functions(self.fmu, int(self.kind[-1]), interface, element,
+                                    f"instance '{self.name}' ({self.path})")
+        return self.fmu
+
+    def _fmi(self, call: Callable, *args):
+        """An fmpy call; the status of a failing one is noted before its exception goes on."""
+        from fmpy.fmi1 import FMICallException
+
+        try:
+            return call(*args)
+        except FMICallException as exc:
+            self.note_status(exc.status)
+            raise
 
     def _arrays(self, names: list[str]):
         vrs = (ctypes.c_uint * max(1, len(names)))(*[self.variables[n].vr for n in names])
@@ -118,7 +144,8 @@ class FmuSlave(Slave):
                 if type(item) is int and buf[i] != item:  # ctypes wraps integers silently
                     raise SlaveError(f"setting {name} failed: {item} does not fit its C type ({var.type})")
             f, args = self.typed_setter(var.type, [name], buf)
-            if f(*args) > LAST_SUCCESS:
+            if (status := f(*args)) > LAST_SUCCESS:
+                self.note_status(status)
                 raise SlaveError(f"setting {name} failed: {self.last_message()}")
 
     def get_values(self, names: list[str]) -> list:
@@ -128,7 +155,8 @@ class FmuSlave(Slave):
             variables = [self.variables[n] for n, _ in group]
             buf = self.buffer(vtype, sum(v.size for v in variables))
             f, args = self.typed_getter(vtype, [v.name for v in variables], buf)
-            if f(*args) > LAST_SUCCESS:
+            if (status := f(*args)) > LAST_SUCCESS:
+                self.note_status(status)
                 raise SlaveError(f"getting {', '.join(v.name for v in variables)} failed: {self.last_message()}")
             i = 0
             for v in variables:
@@ -150,23 +178,40 @@ class FmuSlave(Slave):
         self.set_values([var.name], [value])
 
     def reset(self) -> None:
-        """fmi2Reset / fmi3Reset: the instance as instantiated (fmpy raises on a failing status)."""
-        self.fmu.reset()
+        """fmi2Reset / fmi3Reset: the instance as instantiated (fmpy raises on a failing status);
+        an instance that returned fmiFatal cannot be reset."""
+        if self.worst >= FmiStatus.FATAL or self.state < FmiState.INSTANTIATED:
+            raise SlaveError(f"instance '{self.name}' cannot be reset")
+        self._fmi(self.fmu.reset)
+        self.state = FmiState.INSTANTIATED
         self._forget()
         self._keep.clear()
         self.__dict__.pop("stop_flag", None)
 
     def end_run(self) -> None:
-        try:
-            self.fmu.terminate()
-        except Exception:  # noqa: BLE001 - an instance in error mode may refuse it; reset follows
-            pass
+        """Terminate, where the state machine allows it (after initialisation, no error)."""
+        if self.state == FmiState.RUNNING and self.worst < FmiStatus.ERROR:
+            try:
+                self._fmi(self.fmu.terminate)
+            except Exception:  # noqa: BLE001 - a failing terminate: freeInstance still follows
+                pass
+            self.state = FmiState.TERMINATED
 
     def close(self) -> None:
-        _FMI2_LOGS.pop(id(self), None)
-        for call in ("terminate", "freeInstance"):
+        """Terminate and free what the instance reached, calling only what the FMI state machine
+        allows from there: nothing after fmiFatal (the standard forbids every further call),
+        freeInstance without terminate after an error or before initialisation ended, no
+        instance calls at all when instantiation failed (the library is unloaded)."""
+        fmi_library.unregister(self, self.name)
+        fmu, self.fmu = self.fmu, None
+        if fmu is not None and self.worst < FmiStatus.FATAL:
+            self.end_run()
             try:
-                getattr(self.fmu, call)()
-            except Exception:
+                if self.state >= FmiState.INSTANTIATED and fmu.component is not None:
+                    fmu.freeInstance()  # fmpy unloads the library after it
+                else:
+                    fmu.freeLibrary()
+            except Exception:  # noqa: BLE001 - close never raises
                 pass
+        self.state = FmiState.LOADED
         self._release()

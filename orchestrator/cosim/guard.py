@@ -36,8 +36,8 @@ KERNEL_LIBRARY = BUILD_DIR / "libfrictwin_kernel.so"  # the stepping kernel (cos
 RECORDS_LIBRARY = BUILD_DIR / "libfrictwin_records.so"  # the record layout (logs.messages), same project
 METRICS_LIBRARY = BUILD_DIR / "libfrictwin_metrics.so"  # the study metrics' loops (studies.native), same project
 _LIBRARIES = (LIBRARY, KERNEL_LIBRARY, RECORDS_LIBRARY, METRICS_LIBRARY)
-_SOURCES = ("guard.c", "kernel.c", "records.c", "metrics.c", "CMakeLists.txt")
-_INTERFACE_VERSION = 2  # frictwin_guard_version() of the sources this module speaks to
+_SOURCES = ("guard.c", "fmi_logger.c", "kernel.c", "records.c", "metrics.c", "CMakeLists.txt")
+_INTERFACE_VERSION = 3  # frictwin_guard_version() of the sources this module speaks to
 
 #: how a label is followed by the time: not at all, the time of the step under way (the
 #: master's t cell), or the communication point after it (t + h: the exchange at that point)

@@ -52,6 +52,7 @@ from orchestrator.cosim.fmu_slave import FmuSlave
 from orchestrator.cosim.me_cvode import Cvode, IntegratorError
 from orchestrator.cosim.me_events import CONTINUOUS, Failed, Integration
 from orchestrator.cosim.me_fmi import MeCalls
+from orchestrator.cosim.slave_base import FmiState
 from orchestrator.cosim.status import FmiStatus
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
@@ -123,11 +124,7 @@ class ModelExchangeSlave(FmuSlave):
         raise NotImplementedError
 
     def _bind(self, version: int) -> None:
-        """After fmiInstantiate: the per-step C functions, the ME calls and the event state."""
-        raw = self._raw()
-        prefix = f"fmi{version}"
-        self._get = getattr(raw, f"{prefix}GetReal" if version == 2 else f"{prefix}GetFloat64")
-        self._set = getattr(raw, f"{prefix}SetReal" if version == 2 else f"{prefix}SetFloat64")
+        """After fmiInstantiate: the ME calls and the event state."""
         self.calls = MeCalls(self.fmu, version)
         self.me = self._integration()
 
@@ -143,7 +140,8 @@ class ModelExchangeSlave(FmuSlave):
 
     def exit_initialization(self) -> None:
         """Leave initialisation mode, run the initial event iteration, set up CVODE."""
-        self.fmu.exitInitializationMode()
+        self._fmi(self.fmu.exitInitializationMode)
+        self.state = FmiState.RUNNING
         try:
             self.me.initial_event(*self._sizes(), self.tolerance)
         except (Failed, IntegratorError) as exc:
@@ -262,14 +260,12 @@ class ModelExchangeSlave(FmuSlave):
 
 
 class Fmi2ModelExchangeSlave(ModelExchangeSlave, Fmi2Slave):
-    """FMI 2.0: ``FMU2Model``, logging through ``Fmi2Slave.callbacks``, typed calls of ``Fmi2Slave``."""
+    """FMI 2.0: ``FMU2Model``, instantiated and typed calls as ``Fmi2Slave``'s."""
 
     def instantiate(self) -> None:
         from fmpy.fmi2 import FMU2Model
 
-        self.fmu = FMU2Model(guid=self.md.guid, unzipDirectory=self.unzipdir,
-                             modelIdentifier=self.md.modelExchange.modelIdentifier, instanceName=self.name)
-        self.fmu.instantiate(callbacks=self.callbacks())
+        self._instantiate(FMU2Model, "model-exchange", self.md.modelExchange)
         self._bind(2)
 
     def _sizes(self) -> tuple[int, int]:
@@ -283,12 +279,7 @@ class Fmi3ModelExchangeSlave(ModelExchangeSlave, Fmi3Slave):
     def instantiate(self) -> None:
         from fmpy.fmi3 import FMU3Model
 
-        def log(env, status, category, message):
-            self.log(category, message)
-
-        self.fmu = FMU3Model(guid=self.md.guid, unzipDirectory=self.unzipdir,
-                             modelIdentifier=self.md.modelExchange.modelIdentifier, instanceName=self.name)
-        self.fmu.instantiate(logMessage=log)
+        self._instantiate(FMU3Model, "model-exchange", self.md.modelExchange)
         self._bind(3)
 
     def _sizes(self) -> tuple[int, int]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 from collections.abc import Callable
+from enum import IntEnum
 from functools import cached_property
 
 from orchestrator.cosim.variables import VarInfo
@@ -11,6 +12,18 @@ from orchestrator.cosim.variables import VarInfo
 #: the log category under which our FMUs (and the Python stepper) report a divergence: a
 #: non-finite state or a failing integrator (components/core/runtime)
 DIVERGENCE_CATEGORY = "logDivergence"
+
+
+class FmiState(IntEnum):
+    """How far an FMU instance got, for a clean-up that calls only what the FMI state machine
+    allows there (``FmuSlave.close``)."""
+
+    LOADED = 0  # the library (perhaps) loaded, no instance
+    INSTANTIATED = 1  # instantiated, or reset
+    CONFIGURING = 2  # FMI 3.0 configuration mode
+    INITIALIZING = 3  # initialisation mode
+    RUNNING = 4  # step mode, event or continuous-time mode
+    TERMINATED = 5
 
 
 class SlaveError(Exception):
@@ -38,6 +51,7 @@ class Slave:
     terminated = False  # a slave that stopped by itself (Model Exchange) says so here
     terminated_at: float | None = None
     tolerance: float | None = None
+    worst = 0  # the worst FMI status a call returned (``note_status``)
 
     def __init__(self, name: str) -> None:
         self.name = name
@@ -53,6 +67,10 @@ class Slave:
         self.messages.append(text(message))
         if text(category) == DIVERGENCE_CATEGORY:
             self.diverged = True
+
+    def note_status(self, status: int) -> None:
+        """A call of this slave returned ``status`` (failing calls only: the hot path does not)."""
+        self.worst = max(self.worst, int(status))
 
     def last_message(self) -> str:
         return self.messages[-1] if self.messages else "no message logged"
@@ -124,9 +142,10 @@ class Slave:
         raise NotImplementedError(f"a {type(self).__name__} cannot be reset")
 
     def _forget(self) -> None:
-        """What a run left on the slave: messages (the same list), divergence."""
+        """What a run left on the slave: messages (the same list), divergence, failing statuses."""
         self.messages.clear()
         self.diverged = False
+        self.worst = 0
 
     def end_run(self) -> None:
         """The run is over and the slave is kept for another (terminate, do not free); never raises."""

@@ -43,12 +43,10 @@ from __future__ import annotations
 
 from orchestrator.cosim.fmi2_slave import Fmi2Slave
 from orchestrator.cosim.fmi3_slave import Fmi3Slave
-from orchestrator.cosim.fmu_slave import _FMI2_LOGS, FmuSlave, _fmi2_log
+from orchestrator.cosim.fmu_slave import FmuSlave
 from orchestrator.cosim.python_slave import PythonSlave
 from orchestrator.cosim.slave_base import DIVERGENCE_CATEGORY, Slave, SlaveError
 from orchestrator.cosim.variables import VarInfo
 
-_FmuSlave = FmuSlave  # the name the Model Exchange slave was first written against
-
 __all__ = ["DIVERGENCE_CATEGORY", "Fmi2Slave", "Fmi3Slave", "FmuSlave", "PythonSlave", "Slave", "SlaveError",
-           "VarInfo", "_FMI2_LOGS", "_FmuSlave", "_fmi2_log"]
+           "VarInfo"]

@@ -1,11 +1,12 @@
 # frictwin's native libraries, built by `frictwin build` (orchestrator/cosim/guard.py) and
-# loaded with ctypes from build/: the guard (guard.c, names a crashing FMU call), the
+# loaded with ctypes from build/: the guard (guard.c, names a crashing FMU call; fmi_logger.c,
+# the FMI 1.0/2.0 logger callback), the
 # stepping kernel (kernel.c, the per-step loop; orchestrator/cosim/kernel.py), the record
 # layout (records.c, a batch of JSON messages as MCAP records; orchestrator/logs/messages.py)
 # and the study metrics' inner loops (metrics.c; orchestrator/studies/native.py).
 cmake_minimum_required(VERSION 3.10)
 project(frictwin_guard C)
-add_library(frictwin_guard SHARED guard.c)
+add_library(frictwin_guard SHARED guard.c fmi_logger.c)
 set_target_properties(frictwin_guard PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON)
 target_compile_options(frictwin_guard PRIVATE -O2 -Wall -Wextra)
 add_library(frictwin_kernel SHARED kernel.c)

@@ -243,4 +243,4 @@ int64_t frictwin_guard_label(const char *text, int kind) {
 void frictwin_guard_on_exit(exit_callback callback) { on_exit_callback = callback; }
 
 /* The version of this interface, checked by the loader. */
-int frictwin_guard_version(void) { return 2; }
+int frictwin_guard_version(void) { return 3; }
