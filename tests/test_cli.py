@@ -41,10 +41,10 @@ def bad_inputs(tmp: Path) -> list[tuple[list, str]]:
     not_zip = write(tmp, "not a zip", "broken.fmu")
     binary = tmp / "binary.toml"
     binary.write_bytes(b"\x89MCAP0\r\n")
-    fmi1 = tmp / "old.fmu"
-    with zipfile.ZipFile(fmi1, "w") as zf:
-        zf.writestr("modelDescription.xml", '<?xml version="1.0"?><fmiModelDescription fmiVersion="1.0" '
-                    'modelName="Old" modelIdentifier="Old" guid="{x}"><ModelVariables/></fmiModelDescription>')
+    future = tmp / "future.fmu"
+    with zipfile.ZipFile(future, "w") as zf:
+        zf.writestr("modelDescription.xml", '<?xml version="1.0"?><fmiModelDescription fmiVersion="4.0" '
+                    'modelName="Next" instantiationToken="{x}"><ModelVariables/></fmiModelDescription>')
     return [
         ([tmp / "missing.toml"], "missing.toml: no such scenario file"),
         ([binary], "binary.toml: not a text file"),
@@ -67,8 +67,8 @@ def bad_inputs(tmp: Path) -> list[tuple[list, str]]:
          "model.toml: instances.plant.model: unknown model 'Pendulun'"),
         ([write(tmp, BASE.replace('model = "Pendulum"', f'fmu = "{not_zip}"'), "zip.toml")],
          "zip.toml: instances.plant.fmu: " + str(not_zip) + " is not an FMU (not a zip archive)"),
-        ([write(tmp, BASE.replace('model = "Pendulum"', f'fmu = "{fmi1}"'), "fmi1.toml")],
-         "fmi1.toml: instances.plant.fmu: " + str(fmi1) + " has FMI version 1.0"),
+        ([write(tmp, BASE.replace('model = "Pendulum"', f'fmu = "{future}"'), "fmi4.toml")],
+         "fmi4.toml: instances.plant.fmu: " + str(future) + " has FMI version 4.0"),
         ([write(tmp, BASE.replace("step = 0.001", "step = -0.001"), "step.toml")],
          "step.toml: step: must be positive"),
         ([write(tmp, BASE.replace("stop_time = 40.0", "stop_time = 0.0"), "stop.toml")],

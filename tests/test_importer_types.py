@@ -238,12 +238,12 @@ def test_interface_and_tolerance_fields(tmp_path):
                    "instances.m.tolerance: expected a positive tolerance, got -1.0")
 
 
-def test_a_model_exchange_only_fmu_is_refused_while_there_is_no_model_exchange_slave(monkeypatch):
+def test_an_interface_without_its_slave_class_is_refused_in_one_line(monkeypatch):
     from orchestrator.cosim import loading
     from orchestrator.errors import UserError
 
-    monkeypatch.setattr(loading, "_model_exchange_class", lambda: None)
-    with pytest.raises(UserError, match="instances.m.interface: Model Exchange import is not available"):
+    monkeypatch.setitem(loading.SLAVES, (2, "model-exchange"), "orchestrator.cosim.no_such_module:Slave")
+    with pytest.raises(UserError, match="instances.m.fmu: FMI 2.0 model exchange import is not available"):
         loading.open_fmu("m", fmu_path("Dahlquist", 2), "instances.m.fmu", interface="model-exchange")
 
 

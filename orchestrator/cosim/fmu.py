@@ -3,7 +3,9 @@
 Slaves, SSP export and import, and the container export all read FMUs through ``describe``,
 so an FMU is checked the same way wherever it enters: the modelDescription is validated
 against the FMI schema (fmpy's validation), so an invalid causality or type is refused, not
-silently dropped. ``refuse_unsupported`` refuses what the master cannot run.
+silently dropped, unless the instance says ``validate = false`` (tools export FMUs that fail
+the schema in ways that do not matter for running them). ``refuse_unsupported`` refuses what
+the master cannot run.
 
 Before anything is read, ``check_archive`` accepts regular files only (not a device, a FIFO or
 a folder) and bounds what the archive may unpack to from its zip directory alone: the
@@ -18,6 +20,7 @@ import re
 import stat
 import zipfile
 from pathlib import Path, PurePosixPath
+from typing import NamedTuple
 
 from components.core.fmi import FMPY_SCHEMA_LOCK
 from orchestrator.errors import UserError
@@ -98,29 +101,65 @@ def fmi_version(path: Path) -> str:
             raise UserError(f"{path}: modelDescription.xml is not XML ({exc})") from None
 
 
-def describe(path: Path, where: str):
-    """The parsed modelDescription (fmpy's ``ModelDescription``) of an FMI 2.0 or 3.0 FMU;
-    UserError names ``where`` and the file for anything wrong with it."""
+class Unvalidated(NamedTuple):
+    """A modelDescription read without the schema check, and what the check found."""
+
+    md: object
+    problems: list[str]
+
+    def note(self, path: Path) -> str:
+        more = f" (and {len(self.problems) - 1} more problems)" if len(self.problems) > 1 else ""
+        return f"{path}: schema validation skipped (validate = false); it fails: " \
+               f"{_located(path, self.problems[0])}{more}"
+
+
+def describe(path: Path, where: str, validate: bool = True):
+    """The parsed modelDescription (fmpy's ``ModelDescription``) of an FMI 1.0, 2.0 or 3.0 FMU;
+    UserError names ``where`` and the file for anything wrong with it. ``validate=False`` reads
+    an FMU that fails the FMI schema (fmpy's structural reading still checks the variables,
+    their types and value references) and returns ``Unvalidated(md, problems)`` when it fails."""
     from fmpy import read_model_description
 
     try:
         version = fmi_version(path)
     except UserError as exc:
         raise UserError(f"{where}: {exc}") from None
-    if version != "2.0" and not version.startswith("3."):
-        raise UserError(f"{where}: {path} has FMI version {version}; frictwin runs FMI 2.0 and 3.0")
+    if version not in ("1.0", "2.0") and not version.startswith("3."):
+        raise UserError(f"{where}: {path} has FMI version {version}; frictwin runs FMI 1.0, 2.0 and 3.0")
     from fmpy.model_description import ValidationError
 
     try:
-        with FMPY_SCHEMA_LOCK:  # fmpy parses the FMI XSD on every validating read
-            return read_model_description(str(path), validate=True)
-    except ValidationError as exc:
-        problems = [" ".join(p.split()) for p in exc.problems] or [str(exc)]
-        more = f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else ""
-        raise UserError(f"{where}: {path}: invalid modelDescription.xml: {_located(path, problems[0])}{more}"
-                        ) from None
+        try:
+            with FMPY_SCHEMA_LOCK:  # fmpy parses the FMI XSD on every validating read
+                return read_model_description(str(path), validate=True)
+        except ValidationError as exc:
+            problems = [" ".join(p.split()) for p in exc.problems] or [" ".join(str(exc).split())]
+            if validate:
+                more = f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else ""
+                raise UserError(f"{where}: {path}: invalid modelDescription.xml: {_located(path, problems[0])}{more}"
+                                f" (validate = false on the instance runs it anyway)") from None
+            md = read_model_description(str(path), validate=False)
+            _check_essentials(md, path, where)
+            return Unvalidated(md, problems)
+    except UserError:
+        raise
     except Exception as exc:  # fmpy raises plain Exceptions for bad XML
         raise UserError(f"{where}: {path}: unreadable modelDescription.xml ({' '.join(str(exc).split())})") from None
+
+
+def _check_essentials(md, path: Path, where: str) -> None:
+    """What a run needs of a modelDescription read without validation: every variable named once,
+    with a type and a value reference (UserError naming the first that is not)."""
+    seen: set[str] = set()
+    for v in md.modelVariables:
+        if not v.name:
+            raise UserError(f"{where}: {path}: a variable has no name")
+        if v.name in seen:
+            raise UserError(f"{where}: {path}: variable {v.name!r} is declared twice")
+        seen.add(v.name)
+        if v.valueReference is None or not v.type:
+            raise UserError(f"{where}: {path}: variable {v.name!r} has no " +
+                            ("value reference" if v.valueReference is None else "type"))
 
 
 def _located(path: Path, problem: str) -> str:
@@ -155,5 +194,5 @@ def refuse_unsupported(md, path: Path, where: str) -> None:
 
 
 def major(md) -> int:
-    """2 or 3: the FMI major version of a model description."""
-    return 2 if md.fmiVersion == "2.0" else 3
+    """1, 2 or 3: the FMI major version of a model description."""
+    return int(md.fmiVersion.split(".")[0])

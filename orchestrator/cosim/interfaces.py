@@ -104,14 +104,16 @@ def run_description(scenario: Scenario, system: System) -> dict[str, str]:
     for name, slave in system.slaves.items():
         info = slave.describe()
         meta[f"{name}.model"] = info["model"]
-        meta[f"{name}.fmi_version"] = {"fmi2": "2.0", "fmi3": "3.0", "table": "table"}.get(info["implementation"],
-                                                                                         "python")
+        meta[f"{name}.fmi_version"] = {"fmi1": "1.0", "fmi2": "2.0", "fmi3": "3.0", "table": "table"}.get(
+            info["implementation"], "python")
         meta[f"{name}.path"] = info["path"]
         meta[f"{name}.token"] = info["token"]
         meta[f"{name}.interface"] = slave.interface
         for key in ("interpolation", "topic"):  # an input table's (cosim.table_slave)
             if key in info:
                 meta[f"{name}.{key}"] = info[key]
+        if getattr(slave, "validation", None):
+            meta[f"{name}.validation"] = slave.validation
         if slave.tolerance is not None:
             meta[f"{name}.tolerance"] = repr(float(slave.tolerance))
         meta[f"{name}.parameters"] = json.dumps(s.instances[name].parameters)

@@ -1,40 +1,51 @@
 """Which slave an instance becomes: the FMU checked on load, its interface chosen.
 
-``open_fmu`` reads (and validates) the modelDescription, refuses what the master cannot run
-(clocks, Scheduled Execution) in one line naming the variable, and picks the interface:
+``open_fmu`` reads (and validates, unless ``validate=False``) the modelDescription, refuses
+what the master cannot run in one line naming the variable, and picks the interface:
 ``co-simulation`` when the FMU has it, else ``model-exchange`` (``instances.X.interface``
-chooses). Model Exchange FMUs become ``me_slave.ModelExchangeSlave`` when that module exists.
+chooses), then the slave class of that FMI version and interface (``SLAVES``).
 ``open_table`` makes an input table instance (``table = "file.csv"``) a ``TableSlave``.
 """
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 
-from orchestrator.cosim.fmu import describe, major, refuse_unsupported
-from orchestrator.cosim.slaves import Fmi2Slave, Fmi3Slave, Slave
+from orchestrator.cosim.fmu import Unvalidated, describe, major, refuse_unsupported
+from orchestrator.cosim.slaves import Slave
 from orchestrator.cosim.table_slave import TableSlave
 from orchestrator.errors import UserError
 
 CO_SIMULATION, MODEL_EXCHANGE = "co-simulation", "model-exchange"
 INTERFACES = (CO_SIMULATION, MODEL_EXCHANGE)
+#: (FMI major version, interface) -> "module:class" of its slave
+SLAVES = {
+    (1, CO_SIMULATION): "orchestrator.cosim.fmi1_slave:Fmi1Slave",
+    (1, MODEL_EXCHANGE): "orchestrator.cosim.fmi1_slave:Fmi1ModelExchangeSlave",
+    (2, CO_SIMULATION): "orchestrator.cosim.fmi2_slave:Fmi2Slave",
+    (2, MODEL_EXCHANGE): "orchestrator.cosim.me_slave:Fmi2ModelExchangeSlave",
+    (3, CO_SIMULATION): "orchestrator.cosim.fmi3_slave:Fmi3Slave",
+    (3, MODEL_EXCHANGE): "orchestrator.cosim.me_slave:Fmi3ModelExchangeSlave",
+}
 
 
-def _model_exchange_class():
-    """``ModelExchangeSlave``, or None while ``orchestrator.cosim.me_slave`` does not exist."""
+def _slave_class(version: int, interface: str, where: str) -> type:
+    module, _, name = SLAVES[(version, interface)].partition(":")
     try:
-        from orchestrator.cosim.me_slave import ModelExchangeSlave
-    except ModuleNotFoundError as exc:
-        if exc.name != "orchestrator.cosim.me_slave":
-            raise
-        return None
-    return ModelExchangeSlave
+        return getattr(importlib.import_module(module), name)
+    except (ModuleNotFoundError, AttributeError):
+        raise UserError(f"{where}: FMI {version}.0 {interface.replace('-', ' ')} import is not available in "
+                        f"this version") from None
 
 
 def open_fmu(name: str, path: Path, where: str, fmi_version: int | None = None, interface: str | None = None,
-             tolerance: float | None = None) -> Slave:
+             tolerance: float | None = None, validate: bool = True) -> Slave:
     """A slave for the FMU at ``path``; UserError for anything wrong with the file or the choice."""
-    md = describe(path, where)
+    md = describe(path, where, validate)
+    notes = []
+    if isinstance(md, Unvalidated):
+        notes, md = [f"instance '{name}': {md.note(path)}"], md.md
     refuse_unsupported(md, path, where)
     version = major(md)
     if fmi_version is not None and fmi_version != version:
@@ -48,14 +59,11 @@ def open_fmu(name: str, path: Path, where: str, fmi_version: int | None = None, 
         other = [i for i in INTERFACES if has[i]]
         raise UserError(f"instances.{name}.interface: {path} has no {interface} interface "
                         f"(it has {', '.join(other) or 'neither'})")
-    if interface == CO_SIMULATION:
-        return (Fmi2Slave if version == 2 else Fmi3Slave)(name, path, md, tolerance)
-    cls = _model_exchange_class()
-    if cls is None:
-        raise UserError(f"{where}: {path} has no Co-Simulation interface (Model Exchange import is not "
-                        f"available in this version)" if not has[CO_SIMULATION] else
-                        f"instances.{name}.interface: Model Exchange import is not available in this version")
-    return cls(name, path, md, tolerance)
+    slave = _slave_class(version, interface, where)(name, path, md, tolerance)
+    if notes:
+        slave.notes = [*getattr(slave, "notes", ()), *notes]
+        slave.validation = notes[0]
+    return slave
 
 
 def open_table(inst, start_ns: int, step_ns: int, n_steps: int) -> TableSlave:

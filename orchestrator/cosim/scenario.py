@@ -37,6 +37,7 @@ class Instance:
     parameters: dict[str, object] = field(default_factory=dict)  # TOML values: numbers, booleans, strings, lists
     interface: str | None = None  # None: co-simulation when the FMU has it, else model exchange
     tolerance: float | None = None  # passed to the FMU (CS) or the integrator (ME); None: theirs
+    validate: bool = True  # False: an FMU failing the FMI schema runs (what the run needs is still checked)
     table: Path | None = None  # an input table: a CSV file or an MCAP log (cosim.tables)
     topic: str | None = None  # the log's topic whose fields a table's columns are
     interpolation: str = "linear"  # a table's: "linear" or "hold"
@@ -105,7 +106,7 @@ def load(path: Path) -> Scenario:
 
 _TOP = {"name", "description", "start_time", "stop_time", "step", "coupling", "seed", "fmi_version", "instances",
         "connections", "record"}
-_INSTANCE = {"model", "fmu", "implementation", "fmi_version", "parameters", "interface", "tolerance"}
+_INSTANCE = {"model", "fmu", "implementation", "fmi_version", "parameters", "interface", "tolerance", "validate"}
 _TABLE = {"table", "topic", "interpolation", "types"}
 _TRANSFER = ("factor", "offset", "noise_variance", "quantum")
 
@@ -184,6 +185,10 @@ def _instance(name: str, spec, base: Path, default_fmi: int) -> Instance:
             raise UserError(f"{where}.interface: the Python implementation steps as co-simulation only")
     if "tolerance" in spec:
         inst.tolerance = positive(spec["tolerance"], f"{where}.tolerance", "a positive tolerance")
+    if "validate" in spec:
+        inst.validate = spec["validate"]
+        if not isinstance(inst.validate, bool):
+            raise UserError(f"{where}.validate: expected true or false, got {inst.validate!r}")
     return inst
 
 

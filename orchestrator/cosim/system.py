@@ -127,6 +127,7 @@ class System:
         if inst.implementation == "python":
             return PythonSlave(inst.name, inst.model, f"{where}.model", inst.tolerance)
         options = {k: v for k, v in (("interface", inst.interface), ("tolerance", inst.tolerance)) if v is not None}
+        options["validate"] = inst.validate
         if inst.fmu is not None:
             return open_fmu(inst.name, inst.fmu, f"{where}.fmu", None, **options)
         path = model_fmu(inst.model, inst.fmi_version)
