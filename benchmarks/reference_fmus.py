@@ -337,6 +337,7 @@ class CorpusFmu:
     inputs: str | None = None
     record: tuple[str, ...] | None = None
     tolerance: float | None = None
+    validate: bool = True
     note: str = ""
     expectations: dict[str, Expectation] = field(default_factory=dict)
 
@@ -457,6 +458,8 @@ def corpus_scenario(fmu: CorpusFmu, interface: str, root: Path = CORPUS_DIR) -> 
     ]
     if interface == "me" and fmu.tolerance is not None:
         lines.append(f"tolerance = {fmu.tolerance!r}")
+    if not fmu.validate:
+        lines.append("validate = false")
     if inputs:
         lines += ["[instances.inputs]", f"table = {json.dumps(str(root / fmu.inputs))}"]
     if fmu.record:

@@ -52,6 +52,20 @@ def test_the_manifest_describes_a_corpus_as_issue_23_asks():
             assert want.expect == "agree" or (want.reason and want.standard), f.id
 
 
+def test_validate_false_is_asked_for_exactly_the_fmus_whose_description_fails_the_schema():
+    """``validate = false`` in the manifest where the modelDescription fails the FMI schema (fmpy's
+    validating reader, which frictwin's check uses), nowhere else."""
+    from fmpy import read_model_description
+
+    failing = set()
+    for f in FMUS:
+        try:
+            read_model_description(str(f.location()), validate=True)
+        except Exception:
+            failing.add(f.id)
+    assert failing == {f.id for f in FMUS if not f.validate}
+
+
 def test_the_files_are_the_recorded_ones():
     """Every FMU, and every file of a system structure, has the sha256 the manifest records."""
     wrong = [f.id for f in FMUS if sha256_of(f.location()) != f.sha256]
