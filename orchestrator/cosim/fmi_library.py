@@ -63,9 +63,23 @@ def _tolerant(cls: type) -> type:
     return type(cls.__name__, (cls,), {"_loadFunctions": _loadFunctions})
 
 
+#: (unpacked folder, model identifier) of FMUs that returned fmiFatal in this process
+_FATAL: set[tuple[str, str]] = set()
+
+
 def load(cls: type, **kwargs):
-    """``cls(**kwargs)`` (an fmpy FMU class) with its missing functions in ``.missing``."""
+    """``cls(**kwargs)`` (an fmpy FMU class) with its missing functions in ``.missing``; UserError
+    for an FMU that returned fmiFatal earlier in this process (its library stays loaded, and the
+    standard allows no further call to any of its instances)."""
+    if (kwargs["unzipDirectory"], kwargs["modelIdentifier"]) in _FATAL:
+        raise UserError(f"instance '{kwargs['instanceName']}': this FMU returned fmiFatal earlier in this process, "
+                        f"after which the FMI standard allows no further call to it")
     return _tolerant(cls)(**kwargs)
+
+
+def fatal(fmu) -> None:
+    """``fmu`` returned fmiFatal: no instance of it is made again in this process."""
+    _FATAL.add((fmu.unzipDirectory, fmu.modelIdentifier))
 
 
 #: what the master calls in every run, by FMI version and interface (fmpy's names)

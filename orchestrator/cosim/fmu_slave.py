@@ -204,7 +204,9 @@ class FmuSlave(Slave):
         instance calls at all when instantiation failed (the library is unloaded)."""
         fmi_library.unregister(self, self.name)
         fmu, self.fmu = self.fmu, None
-        if fmu is not None and self.worst < FmiStatus.FATAL:
+        if fmu is not None and self.worst >= FmiStatus.FATAL:
+            fmi_library.fatal(fmu)
+        elif fmu is not None:
             self.end_run()
             try:
                 if self.state >= FmiState.INSTANTIATED and fmu.component is not None:

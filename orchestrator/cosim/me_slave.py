@@ -241,7 +241,7 @@ class ModelExchangeSlave(FmuSlave):
         except IntegratorError as exc:
             if exc.fmu_status is None:
                 self.diverged = True  # CVODE could not integrate: a failing integrator
-            what, status = f"model exchange: {exc}", FmiStatus.ERROR
+            what, status = f"model exchange: {exc}", FmiStatus.ERROR if exc.fmu_status is None else exc.fmu_status
         fmu = self.messages[logged:]
         self.messages.append(f"{what}: {fmu[-1]}" if fmu else what)
         return status
