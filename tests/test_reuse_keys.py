@@ -5,9 +5,8 @@ it keeps from earlier runs, by their slaves, connections and recorded values."""
 from __future__ import annotations
 
 import os
-from types import SimpleNamespace
-
 from orchestrator.cosim.reuse import instance_key
+from orchestrator.cosim.scenario import Instance
 
 
 def test_a_rebuilt_or_replaced_fmu_is_a_new_one(tmp_path):
@@ -15,7 +14,7 @@ def test_a_rebuilt_or_replaced_fmu_is_a_new_one(tmp_path):
     place with the same size and time (new inode), changes the key; an untouched one keeps it."""
     fmu = tmp_path / "Model.fmu"
     fmu.write_bytes(b"one")
-    inst = SimpleNamespace(name="plant", table=None, implementation="fmu", fmu=fmu, interface=None, tolerance=None)
+    inst = Instance(name="plant", fmu=fmu)
     resolved: dict = {}
     first = instance_key(inst, None, resolved)
     assert instance_key(inst, None, resolved) == first and resolved == {str(fmu): str(fmu.resolve())}
@@ -37,7 +36,7 @@ def test_a_link_pointed_at_another_file_is_a_new_one(tmp_path):
     a.write_bytes(b"same")
     b.write_bytes(b"same")
     link.symlink_to(a)
-    inst = SimpleNamespace(name="plant", table=None, implementation="fmu", fmu=link, interface=None, tolerance=None)
+    inst = Instance(name="plant", fmu=link)
     resolved: dict = {}
     before = instance_key(inst, None, resolved)
     link.unlink()
