@@ -89,6 +89,9 @@ _ALWAYS = {
                             "fmi3GetContinuousStates", "fmi3GetContinuousStateDerivatives",
                             "fmi3CompletedIntegratorStep", "fmi3EnterEventMode", "fmi3UpdateDiscreteStates",
                             "fmi3EnterContinuousTimeMode", "fmi3Terminate", "fmi3FreeInstance"),
+    (3, "scheduled-execution"): ("fmi3InstantiateScheduledExecution", "fmi3EnterInitializationMode",
+                                 "fmi3ExitInitializationMode", "fmi3ActivateModelPartition", "fmi3Terminate",
+                                 "fmi3FreeInstance"),
 }
 #: the functions a declared capability promises (the attribute of the interface element)
 _CAPABILITIES = {

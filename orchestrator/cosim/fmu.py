@@ -182,15 +182,17 @@ def _located(path: Path, problem: str) -> str:
     return problem
 
 
-def refuse_unsupported(md, path: Path, where: str) -> None:
-    """UserError naming the first Clock variable (FMI 3.0 clocks), or the interface when the FMU
-    offers only Scheduled Execution."""
-    for v in md.modelVariables:
-        if v.type == "Clock" or getattr(v, "clocks", None):
-            kind = "is a Clock" if v.type == "Clock" else f"is a {v.type} ticked by a clock"
-            raise UserError(f"{where}: {path}: variable '{v.name}' {kind}; frictwin does not run FMI 3.0 clocks")
-    if md.coSimulation is None and md.modelExchange is None and getattr(md, "scheduledExecution", None):
-        raise UserError(f"{where}: {path} has only the Scheduled Execution interface, which frictwin does not run")
+def refuse_unsupported(md, path: Path, where: str, interface: str | None = None) -> None:
+    """UserError, one line naming the clock and its kind, for FMI 3.0 Clocks the chosen
+    ``interface`` cannot run (``cosim.clocks.refusal``); without one, the interface a run would pick."""
+    from orchestrator.cosim.clocks import refusal
+
+    if interface is None:
+        interface = "co-simulation" if md.coSimulation is not None else \
+            "model-exchange" if md.modelExchange is not None else "scheduled-execution"
+    why = refusal(md, path, interface)
+    if why:
+        raise UserError(f"{where}: {path}: {why}")
 
 
 def major(md) -> int:

@@ -17,8 +17,8 @@ from orchestrator.cosim.slaves import Slave
 from orchestrator.cosim.table_slave import TableSlave
 from orchestrator.errors import UserError
 
-CO_SIMULATION, MODEL_EXCHANGE = "co-simulation", "model-exchange"
-INTERFACES = (CO_SIMULATION, MODEL_EXCHANGE)
+CO_SIMULATION, MODEL_EXCHANGE, SCHEDULED_EXECUTION = "co-simulation", "model-exchange", "scheduled-execution"
+INTERFACES = (CO_SIMULATION, MODEL_EXCHANGE, SCHEDULED_EXECUTION)
 #: (FMI major version, interface) -> "module:class" of its slave
 SLAVES = {
     (1, CO_SIMULATION): "orchestrator.cosim.fmi1_slave:Fmi1Slave",
@@ -27,6 +27,7 @@ SLAVES = {
     (2, MODEL_EXCHANGE): "orchestrator.cosim.me_slave:Fmi2ModelExchangeSlave",
     (3, CO_SIMULATION): "orchestrator.cosim.fmi3_slave:Fmi3Slave",
     (3, MODEL_EXCHANGE): "orchestrator.cosim.me_slave:Fmi3ModelExchangeSlave",
+    (3, SCHEDULED_EXECUTION): "orchestrator.cosim.fmi3_scheduled:Fmi3ScheduledSlave",
 }
 
 
@@ -46,19 +47,20 @@ def open_fmu(name: str, path: Path, where: str, fmi_version: int | None = None, 
     notes = []
     if isinstance(md, Unvalidated):
         notes, md = [f"instance '{name}': {md.note(path)}"], md.md
-    refuse_unsupported(md, path, where)
     version = major(md)
     if fmi_version is not None and fmi_version != version:
         raise UserError(f"{where}: {path} is an FMI {version} FMU, the scenario asks for FMI {fmi_version}")
-    has = {CO_SIMULATION: md.coSimulation is not None, MODEL_EXCHANGE: md.modelExchange is not None}
+    has = {CO_SIMULATION: md.coSimulation is not None, MODEL_EXCHANGE: md.modelExchange is not None,
+           SCHEDULED_EXECUTION: getattr(md, "scheduledExecution", None) is not None}
     if interface is None:
-        interface = CO_SIMULATION if has[CO_SIMULATION] else MODEL_EXCHANGE
-        if not has[interface]:
+        interface = next((i for i in INTERFACES if has[i]), None)
+        if interface is None:
             raise UserError(f"{where}: {path} has neither a Co-Simulation nor a Model Exchange interface")
     elif not has[interface]:
         other = [i for i in INTERFACES if has[i]]
         raise UserError(f"instances.{name}.interface: {path} has no {interface} interface "
                         f"(it has {', '.join(other) or 'neither'})")
+    refuse_unsupported(md, path, where, interface)
     slave = _slave_class(version, interface, where)(name, path, md, tolerance)
     if notes:
         slave.notes = [*getattr(slave, "notes", ()), *notes]

@@ -23,7 +23,7 @@ from orchestrator.paths import ROOT
 
 COUPLINGS = ("ordered", "jacobi")
 INTERPOLATIONS = ("linear", "hold")
-INTERFACES = ("co-simulation", "model-exchange")
+INTERFACES = ("co-simulation", "model-exchange", "scheduled-execution")
 _CONNECTION = re.compile(r"^\s*([A-Za-z_]\w*)\.(\S+)\s*->\s*([A-Za-z_]\w*)\.(\S+)\s*$")
 
 
