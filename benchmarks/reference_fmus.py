@@ -210,9 +210,25 @@ class Row:
     csv: float | None = None
 
 
+def clocks_scenario(path: Path, stop: float, directory: Path) -> str:
+    """Clocks (Scheduled Execution only): its triggered input clock inClock2 driven by a table true
+    at the points 0, 1, 8 and 9 s, as its modelDescription's tick table says (tests/test_clocks.py)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    rows = "".join(f"{s},true\n{s + STEP / 2!r},false\n" for s in (0, 1, 8, 9))
+    (directory / "ticks.csv").write_text(f"t,tick\n{rows}{stop!r},false\n")
+    return scenario(path, stop).replace("[instances.m]", 'connections = ["trigger.tick -> m.inClock2"]\n'
+                                        '[instances.trigger]\ntable = "ticks.csv"\ninterpolation = "hold"\n'
+                                        "[instances.m]")
+
+
 def measure(model: str, fmi: int, interface: str, directory: Path, root: Path = REFERENCE_DIR) -> Row:
     """One table row: run it, say how it ended, the largest differences."""
     path, stop = fmu_path(model, fmi, root), STOP_TIMES.get(model, 10.0)
+    if model == "Clocks":  # Scheduled Execution: fmpy 0.3.32 cannot simulate it, there is no Clocks_out.csv
+        if interface != INTERFACES[0]:
+            return Row(model, fmi, interface, "no such interface (Scheduled Execution only)")
+        run = frictwin_run(clocks_scenario(path, stop, directory), directory)
+        return Row(model, fmi, "scheduled-execution", run.status or f"exit code {run.returncode}")
     if interface == "model-exchange" and not model_exchange_available():
         return Row(model, fmi, interface, "not yet")
     tolerance = ME_TOLERANCE if interface == "model-exchange" else None

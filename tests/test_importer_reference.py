@@ -32,6 +32,7 @@ from benchmarks.reference_fmus import (
     STOP_TIMES,
     against_csv,
     against_fmpy,
+    clocks_scenario,
     fmpy_run,
     fmu_path,
     frictwin_run,
@@ -147,11 +148,17 @@ def test_an_fmu_error_is_still_an_error(status, monkeypatch):
     assert "instance 'd' (Dahlquist): doStep failed at t=1 s" in result.message
 
 
-def test_clocks_are_refused_in_one_line(tmp_path):
+def test_clocks_runs_scheduled_once_its_triggered_clock_is_driven(tmp_path):
+    """Clocks (Scheduled Execution only) alone is refused in one line: its triggered input clock
+    has no driver; driven by a table it runs (its results: tests/test_clocks.py)."""
     run = frictwin_run(scenario(fmu_path("Clocks", 3), 1.0), tmp_path)
     lines = run.stderr.strip().splitlines()
     assert run.returncode == 2 and len(lines) == 1 and "Traceback" not in run.stderr
-    assert "Clocks.fmu: variable 'inClock1' is a Clock" in lines[0], lines[0]
+    assert "input clock 'inClock2' (input clock, intervalVariability=\"triggered\") has no driver" in lines[0], lines[0]
+    run = frictwin_run(clocks_scenario(fmu_path("Clocks", 3), STOP_TIMES["Clocks"], tmp_path / "driven"),
+                       tmp_path / "driven")
+    assert run.returncode == 0 and run.status == "completed", run.stderr
+    assert run.values("inClock1Ticks")[-1] == 11 and run.values("totalInClockTicks")[-1] == 16
 
 
 # -- StateSpace: arrays and structural parameters --------------------------------------------

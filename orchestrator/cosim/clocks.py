@@ -19,7 +19,6 @@
 from __future__ import annotations
 
 import ctypes
-import math
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -65,7 +64,12 @@ def _fraction(decimal: str | None, counter: str | None, resolution: str | None) 
     """A time of the modelDescription in ns: intervalCounter / resolution (exact) or the decimal."""
     if counter is not None and resolution is not None and int(resolution) > 0:
         return Fraction(int(counter) * NS, int(resolution))
-    return Fraction(float(decimal)) * NS if decimal is not None else None
+    return Fraction(decimal.strip()) * NS if decimal is not None else None  # "0.2": exactly 2e8 ns
+
+
+def _ns(seconds: float) -> Fraction:
+    """A double from the FMU in ns, read as its shortest decimal (0.2 -> exactly 2e8 ns)."""
+    return Fraction(repr(float(seconds))) * NS
 
 
 def declarations(path: Path, md) -> dict[str, ClockDecl]:
@@ -267,11 +271,11 @@ class Clocked:
             elif c.kind in ("fixed", "tunable"):
                 (interval, _), = self.intervals([c.name])  # asked in initialisation mode, whatever the qualifier
                 shift, = self.shifts([c.name])
-                self.schedule.periodic(c.name, start_ns + round(shift * NS), Fraction(interval) * NS)
+                self.schedule.periodic(c.name, start_ns + round(_ns(shift)), _ns(interval))
             else:  # changing, countdown: the first interval counts from the start
                 (interval, qualifier), = self.intervals([c.name])
                 if qualifier != NOT_YET_KNOWN or c.kind == "changing":
-                    self.schedule.at(c.name, start_ns + round(interval * NS))
+                    self.schedule.at(c.name, start_ns + round(_ns(interval)))
 
     def _replan(self, t_ns: int, ticked: list[str], countdown: bool = True) -> None:
         """After an event at t_ns: intervals that may have changed (tunable without a declared
@@ -280,15 +284,15 @@ class Clocked:
             if c.kind == "tunable" and not c.decimal_given:
                 (interval, qualifier), = self.intervals([c.name])
                 if qualifier == CHANGED:
-                    self.schedule.periodic(c.name, t_ns, Fraction(interval) * NS, first=1)
+                    self.schedule.periodic(c.name, t_ns, _ns(interval), first=1)
             elif c.kind == "changing" and c.name in ticked:
                 (interval, qualifier), = self.intervals([c.name])
                 if qualifier != NOT_YET_KNOWN:
-                    self.schedule.at(c.name, t_ns + round(interval * NS))
+                    self.schedule.at(c.name, t_ns + round(_ns(interval)))
             elif c.kind == "countdown" and countdown:
                 (interval, qualifier), = self.intervals([c.name])
                 if qualifier == CHANGED:
-                    self.schedule.at(c.name, t_ns + round(interval * NS))
+                    self.schedule.at(c.name, t_ns + round(_ns(interval)))
 
     def _ticks_at(self, t_ns: int) -> list[str]:
         """The input clocks ticking at t_ns (time-based due, triggered asked), marked as ticked."""
@@ -503,9 +507,8 @@ class Clocked:
                              f"t={t_ns / NS:.9g} s")
 
 
-def aligned(clock: ClockDecl, start_ns: int, step_ns: int) -> bool:
-    """Every tick of a periodic clock with a known interval falls on a communication point."""
+def aligned(clock: ClockDecl, step_ns: int) -> bool:
+    """Every tick of a periodic clock with a declared interval falls on a communication point."""
     if clock.interval is None:
         return True
-    return clock.interval.denominator == 1 and clock.interval % step_ns == 0 and \
-        Fraction(round(clock.shift)) % step_ns == 0 and math.isfinite(start_ns)
+    return clock.interval % step_ns == 0 and clock.shift % step_ns == 0

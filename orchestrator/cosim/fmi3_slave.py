@@ -172,7 +172,7 @@ class Fmi3ClockedSlave(Clocked, Fmi3Slave):
         step_ns = round(h.value * NS)
         if not self.variable_steps:
             for c in self.schedule.clocks.values():
-                if c.kind in ("constant", "fixed") and not aligned(c, 0, step_ns):
+                if c.kind in ("constant", "fixed") and not aligned(c, step_ns):
                     raise UserError(f"instances.{self.name}: clock {c.label()} ticks between communication points "
                                     f"of the {h.value!r} s step, and the FMU cannot vary its communication step "
                                     f"(canHandleVariableCommunicationStepSize is not true): choose a step that "

@@ -52,6 +52,7 @@ class Integration:
         self.terminated_at: float | None = None
         self.events = {"time": 0, "state": 0, "step": 0, "input": 0}  # events handled, by cause
         self._nominals = False  # the FMU said the nominals changed: new absolute tolerances
+        self.clocks = None  # FMI 3.0 clocks (``me_clocks.ClockedModelExchange``): ticks are time events
 
     def initial_event(self, nx: int, nz: int, tolerance: float) -> None:
         """After exitInitializationMode: the initial event iteration, then CVODE on nx states and
@@ -73,6 +74,8 @@ class Integration:
 
     def _substep(self, t1: float, eps: float) -> None:
         nxt = self.next_event
+        if self.clocks is not None:
+            nxt = self.clocks.next_tick(nxt, t1 - eps)
         time_event = nxt is not None and nxt <= t1 + eps
         tout = max(nxt, self.t) if time_event else t1
         state_event = False
@@ -108,6 +111,8 @@ class Integration:
     def iterate(self) -> None:
         """Event iteration at the current time (in event mode), then continuous-time mode, unless
         the FMU asks to terminate."""
+        if self.clocks is not None:
+            self.clocks.before_iteration(self.t)
         for _ in range(MAX_EVENTS):
             update = self.calls.update_discrete_states()
             ok("newDiscreteStates" if self.calls.version == 2 else "updateDiscreteStates", update.status)
@@ -121,6 +126,8 @@ class Integration:
             raise Failed(f"event iteration at t={self.t:.9g} s did not converge in {MAX_EVENTS} iterations",
                          FmiStatus.ERROR)
         self.next_event = update.next_time
+        if self.clocks is not None:
+            self.clocks.after_iteration(self.t)
         ok("enterContinuousTimeMode", self.calls.enter_continuous_time_mode())
         self.mode = CONTINUOUS
 
