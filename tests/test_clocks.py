@@ -290,3 +290,22 @@ def test_clock_refusals_for_co_simulation_are_one_line(tmp_path):
     _one_line_refusal(run, "clock 'SampleClock'", "ticks between communication points of the 0.03 s step")
     run = frictwin_run(_scenario(fixed, 1.0, 0.05), tmp_path / "d")  # 50 ms divides 0.2 s: it runs
     assert run.returncode == 0 and run.status == "completed", run.stderr
+
+
+@needs_reference
+def test_an_output_clock_drives_another_instances_triggered_input_clock(tmp_path):
+    """a.outClock -> b.inClock2: b's partition 2 runs exactly at the points where a's output clock
+    ticked (2, 6 and 9 s, fmpy's by-hand run of a), once each."""
+    text = _clocks_scenario(tmp_path, 1e-3).replace("[instances.m]", "[instances.a]").replace(
+        "trigger.tick -> m.inClock2", "trigger.tick -> a.inClock2\", \"a.outClock -> b.inClock2")
+    text = text.split("[record]")[0] + f'[instances.b]\nfmu = "{fmu_path("Clocks", 3)}"\n' \
+        '[record]\na = ["outClock"]\nb = ["inClock2Ticks", "inClock1Ticks"]\n'
+    run = frictwin_run(text, tmp_path)
+    assert run.returncode == 0 and run.status == "completed", run.stderr
+    theirs = _clocks_by_hand()
+    out = [t for t, m in zip(run.times_ns["/a"].tolist(), run.messages["/a"], strict=True) if m["outClock"]]
+    assert out == [s * NS for s in range(11) if theirs[s]["outClock"]] == [2 * NS, 6 * NS, 9 * NS]
+    b = run.messages["/b"]
+    steps = [t for t, prev, m in zip(run.times_ns["/b"].tolist()[1:], b, b[1:], strict=False)
+             if m["inClock2Ticks"] != prev["inClock2Ticks"]]
+    assert steps == out and b[-1]["inClock2Ticks"] == 3 and b[-1]["inClock1Ticks"] == 11
