@@ -233,7 +233,8 @@ def test_interface_and_tolerance_fields(tmp_path):
     one_line_error(frictwin_run(scenario(ours, 0.1, interface="model-exchange"), tmp_path),
                    "instances.m.interface: ", "has no model-exchange interface (it has co-simulation)")
     one_line_error(frictwin_run(scenario(ours, 0.1, interface="sideways"), tmp_path),
-                   "instances.m.interface: expected one of co-simulation, model-exchange, got 'sideways'")
+                   "instances.m.interface: expected one of co-simulation, model-exchange, scheduled-execution, "
+                   "got 'sideways'")
     one_line_error(frictwin_run(scenario(ours, 0.1, tolerance=-1.0), tmp_path),
                    "instances.m.tolerance: expected a positive tolerance, got -1.0")
 

@@ -268,7 +268,7 @@ def test_reference_fmus_with_inputs_are_driven_from_tables_in_the_cross_check_fo
     assert "the shapes differ" in refused(tmp_path, text)
     clocks = text.replace("ss.u", "ck.input2").replace("[instances.ss]", "[instances.ck]").replace(
         "StateSpace", "Clocks")
-    assert "does not run FMI 3.0 clocks" in refused(tmp_path, clocks)  # refused on load, table or not
+    assert "cannot drive a Int32 input" in refused(tmp_path, clocks)  # Clocks loads (tests/test_clocks.py)
 
 
 # -- tables from logs ----------------------------------------------------------------------------

@@ -26,7 +26,7 @@ SLAVES = {
     (2, CO_SIMULATION): "orchestrator.cosim.fmi2_slave:Fmi2Slave",
     (2, MODEL_EXCHANGE): "orchestrator.cosim.me_slave:Fmi2ModelExchangeSlave",
     (3, CO_SIMULATION): "orchestrator.cosim.fmi3_slave:Fmi3Slave",
-    (3, MODEL_EXCHANGE): "orchestrator.cosim.me_slave:Fmi3ModelExchangeSlave",
+    (3, MODEL_EXCHANGE): "orchestrator.cosim.me_clocks:fmi3_model_exchange",  # ME slave, clocked or not
     (3, SCHEDULED_EXECUTION): "orchestrator.cosim.fmi3_scheduled:Fmi3ScheduledSlave",
 }
 

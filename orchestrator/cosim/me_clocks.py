@@ -1,5 +1,5 @@
-"""FMI 3.0 Model Exchange FMUs with Clocks: ``ClockedModelExchange`` (``Fmi3ModelExchangeSlave``
-picks it when the FMU declares a Clock).
+"""FMI 3.0 Model Exchange FMUs with Clocks: ``ClockedModelExchange`` (``fmi3_model_exchange``, the
+loader's FMI 3.0 ME slave, picks it when the FMU declares a Clock).
 
 The ticks of the time-based input clocks are time events: CVODE stops at each tick inside a
 communication step (``Integration.clocks.next_tick``); in the event mode there (and in every
@@ -104,3 +104,9 @@ class ClockedModelExchange(Clocked, Fmi3ModelExchangeSlave):
             return status
 
         return self._guarded(step, "the Model Exchange step (CVODE)"), ()
+
+
+def fmi3_model_exchange(name: str, path: Path, md, tolerance: float | None = None) -> Fmi3ModelExchangeSlave:
+    """The FMI 3.0 Model Exchange slave of an FMU: ``ClockedModelExchange`` when it has Clocks."""
+    clocked = any(v.type == "Clock" for v in md.modelVariables)
+    return (ClockedModelExchange if clocked else Fmi3ModelExchangeSlave)(name, path, md, tolerance)

@@ -276,14 +276,6 @@ class Fmi3ModelExchangeSlave(ModelExchangeSlave, Fmi3Slave):
     """FMI 3.0: ``FMU3Model``, typed calls, arrays and configuration mode of ``Fmi3Slave``; the
     numbers of states and indicators asked from the instance (structural parameters change them)."""
 
-    def __new__(cls, *args, **kwargs):
-        md = args[2] if len(args) > 2 else kwargs.get("md")
-        if cls is Fmi3ModelExchangeSlave and md is not None and any(v.type == "Clock" for v in md.modelVariables):
-            from orchestrator.cosim.me_clocks import ClockedModelExchange
-
-            cls = ClockedModelExchange
-        return super().__new__(cls, *args, **kwargs)
-
     def instantiate(self) -> None:
         from fmpy.fmi3 import FMU3Model
 
