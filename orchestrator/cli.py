@@ -224,6 +224,20 @@ def _build(args: argparse.Namespace) -> int:
     return 0
 
 
+def _compile_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-compile", action="store_true",
+                   help="refuse an FMU that has sources but no binary for this platform, instead of compiling it "
+                        "once into the FMU cache")
+
+
+def _policies(args: argparse.Namespace) -> None:
+    """Process-wide choices of the command line: --no-compile (the FMU cache's)."""
+    if getattr(args, "no_compile", False):
+        from orchestrator.cosim import fmu_cache
+
+        fmu_cache.COMPILE = False
+
+
 # commands whose options are added only when one of them is run (or with no command known)
 _DEFERRED = {
     "study": ("orchestrator.studies.command", "run a paper study (or all) with figures, metrics and a report"),
@@ -274,6 +288,7 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
                    help="message encoding of the log (default json); cdr: ROS 2 CDR with a ros2msg schema for "
                         "every channel of Float64 scalars (about 3x faster to record; others stay json), read "
                         "by Foxglove and by every frictwin command; --live serves the same")
+    _compile_option(r)
     r.set_defaults(func=_run)
 
     c = sub.add_parser("compare", help="compare two logs; non-zero exit above tolerance")
@@ -334,6 +349,7 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser(_command(argv)).parse_args(argv)
     try:
+        _policies(args)
         return args.func(args)
     except UserError as exc:
         print(f"frictwin: error: {exc}", file=sys.stderr)

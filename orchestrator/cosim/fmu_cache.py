@@ -10,7 +10,14 @@ a crash or a kill leaves nothing to clean.
 A process that runs two instances of one FMU at the same time gets a second copy,
 ``<sha256>.2``, ... (``unpack`` hands out copies no other instance of this process uses): an
 FMU's library is loaded once per path, and two instances must not share its global state, as
-they did not when every instance unpacked its own copy.
+they did not when every instance unpacked its own copy; it is copied from the first, which
+saves unpacking and compiling again.
+
+An FMU that ships C sources but no binary for this platform is compiled into its entry while
+the entry is still the temporary folder (``cosim.fmu_compile``), once: one line on stderr says
+so, the FMU file is never written, and the entry (keyed by the FMU's content) is reused from then
+on without a word. ``COMPILE = False`` (``--no-compile``) refuses such an FMU instead; an FMU
+with neither binary nor sources is refused in one line naming the platforms it has.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import sys
 import tempfile
 import threading
 import time
@@ -25,8 +33,12 @@ import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
+from orchestrator.cosim import fmu_compile
 from orchestrator.cosim.fmu import check_archive
 from orchestrator.errors import UserError
+
+#: compile FMUs that have sources but no binary for this platform (False: refuse them; --no-compile)
+COMPILE = True
 
 _STALE_SECONDS = 3600  # an unpacking folder this old was left by a killed process
 _lock = threading.Lock()
@@ -68,15 +80,17 @@ def unpack(path: Path) -> tuple[Path, Callable[[], None]]:
 
     try:
         folder = cache_dir() / name
-        if not folder.is_dir():
-            _unpack(path, folder)
+        if not folder.is_dir() or fmu_compile.missing(folder)[1]:
+            _unpack(path, folder, cache_dir() / key if name != key else None)
     except BaseException:
         release()
         raise
     return folder, release
 
 
-def _unpack(path: Path, folder: Path) -> None:
+def _unpack(path: Path, folder: Path, first: Path | None = None) -> None:
+    """Unpack (or copy the complete entry ``first`` of the same FMU), compile what it lacks, and
+    rename into place."""
     root = folder.parent
     try:
         root.mkdir(parents=True, exist_ok=True)
@@ -86,8 +100,16 @@ def _unpack(path: Path, folder: Path) -> None:
         raise UserError(f"{root}: cannot unpack FMUs into the cache ({exc.strerror}); set FRICTWIN_CACHE "
                         f"to a writable folder") from None
     try:
-        with zipfile.ZipFile(path) as zf:
-            zf.extractall(tmp)
+        if first is not None and first.is_dir() and not fmu_compile.missing(first)[1]:
+            shutil.copytree(first, tmp, symlinks=True, dirs_exist_ok=True)
+        else:
+            with zipfile.ZipFile(path) as zf:
+                zf.extractall(tmp)
+            _provide(path, tmp, root)
+        if folder.is_dir():  # an entry unpacked before FMUs were compiled, without its binary
+            aside = tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".unpacking", dir=root)
+            os.rename(folder, os.path.join(aside, "old"))
+            shutil.rmtree(aside, ignore_errors=True)
         try:
             os.rename(tmp, folder)
         except OSError:
@@ -97,6 +119,24 @@ def _unpack(path: Path, folder: Path) -> None:
         raise UserError(f"{path}: cannot be unpacked into {root} ({getattr(exc, 'strerror', None) or exc})") from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _provide(path: Path, tmp: Path, root: Path) -> None:
+    """The binary an unpacked FMU lacks for this platform, compiled from its sources (and said on
+    stderr), or UserError: no sources, or ``COMPILE`` False."""
+    major, ids = fmu_compile.missing(tmp)
+    if not ids:
+        return
+    if not fmu_compile.has_sources(tmp):
+        raise UserError(f"{fmu_compile.lacking(path, tmp, major, ids)} and no sources to compile one")
+    if not COMPILE:
+        raise UserError(f"{fmu_compile.lacking(path, tmp, major, ids)}; it has sources for this platform, which "
+                        f"--no-compile forbids compiling")
+    start = time.perf_counter()
+    fmu_compile.compile_into(path, tmp, major, ids, root)
+    print(f"frictwin: note: {path} has no binary for {fmu_compile.platform_dir(major)}: compiled from its sources "
+          f"into the FMU cache in {time.perf_counter() - start:.1f} s (the FMU file is unchanged)",
+          file=sys.stderr, flush=True)
 
 
 def _clean(root: Path) -> None:
