@@ -224,6 +224,13 @@ def _build(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check(args: argparse.Namespace) -> int:
+    from orchestrator.interop.fmu_check import check
+
+    return check(Path(args.fmu), stop_time=args.stop_time, step=args.step, interface=args.interface,
+                 validate=not args.no_validate)
+
+
 def _compile_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-compile", action="store_true",
                    help="refuse an FMU that has sources but no binary for this platform, instead of compiling it "
@@ -290,6 +297,17 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
                         "by Foxglove and by every frictwin command; --live serves the same")
     _compile_option(r)
     r.set_defaults(func=_run)
+
+    k = sub.add_parser("check", help="what an FMU is, then a run of it alone per interface; exit 0 only if each ran")
+    k.add_argument("fmu", help="the FMU (.fmu) to check")
+    k.add_argument("--stop-time", type=float, help="run until T s (default: its default experiment's stop time)")
+    k.add_argument("--step", type=float, help="communication step [s] (default: its default experiment's, or 1 ms; "
+                                              f"at most {100_000:,} steps)")
+    k.add_argument("--interface", choices=["co-simulation", "model-exchange"], help="run this interface only")
+    k.add_argument("--no-validate", action="store_true",
+                   help="run it even if its modelDescription fails the FMI schema (the report says how)")
+    _compile_option(k)
+    k.set_defaults(func=_check)
 
     c = sub.add_parser("compare", help="compare two logs; non-zero exit above tolerance")
     c.add_argument("a")
