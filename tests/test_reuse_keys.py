@@ -5,6 +5,7 @@ it keeps from earlier runs, by their slaves, connections and recorded values."""
 from __future__ import annotations
 
 import os
+
 from orchestrator.cosim.reuse import instance_key
 from orchestrator.cosim.scenario import Instance
 
