@@ -264,9 +264,12 @@ def clocks_scenario(path: Path, stop: float, directory: Path) -> str:
     directory.mkdir(parents=True, exist_ok=True)
     rows = "".join(f"{s},true\n{s + STEP / 2!r},false\n" for s in (0, 1, 8, 9))
     (directory / "ticks.csv").write_text(f"t,tick\n{rows}{stop!r},false\n")
-    return scenario(path, stop).replace("[instances.m]", 'connections = ["trigger.tick -> m.inClock2"]\n'
-                                        '[instances.trigger]\ntable = "ticks.csv"\ninterpolation = "hold"\n'
-                                        "[instances.m]")
+    return scenario(path, stop).replace(
+        "[instances.m]",
+        'connections = ["trigger.tick -> m.inClock2"]\n'
+        '[instances.trigger]\ntable = "ticks.csv"\ninterpolation = "hold"\n'
+        "[instances.m]",
+    )
 
 
 def measure(model: str, fmi: int, interface: str, directory: Path, root: Path = REFERENCE_DIR) -> Row:
@@ -640,6 +643,170 @@ def reference_me(fmu: CorpusFmu, root: Path = CORPUS_DIR) -> dict[str, list]:
     return {name: (v.reshape(len(index), -1) if v.ndim > 1 else v).tolist() for name, v in values.items()}
 
 
+def has_clocks(path: Path) -> bool:
+    """Whether the FMU declares FMI 3.0 Clocks (their reference is driven by ``reference_clocked``)."""
+    return any(v.type == "Clock" for v in _model_description(path).modelVariables)
+
+
+def clock_ticks(fmu: CorpusFmu, root: Path = CORPUS_DIR) -> dict[int, list[int]]:
+    """Communication point -> value references of the input clocks that tick there: periodic
+    (``constant`` or ``fixed``) input clocks at start + shift + i * interval, the decimals of the
+    modelDescription read exactly into integer ns. A tick between points, or any other clock,
+    raises NotImplementedError (the reference does not drive it)."""
+    import zipfile
+    from decimal import Decimal
+    from xml.etree import ElementTree
+
+    with zipfile.ZipFile(fmu.location(root)) as zf:
+        variables = ElementTree.fromstring(zf.read("modelDescription.xml")).find("ModelVariables")
+    start_ns, step_ns, steps = fmu.points
+    stop_ns, ticks = start_ns + steps * step_ns, {}
+    for clock in variables.iter("Clock"):
+        kind, interval = clock.get("intervalVariability"), clock.get("intervalDecimal")
+        if clock.get("causality") != "input" or kind not in ("constant", "fixed") or interval is None:
+            raise NotImplementedError(f"clock {clock.get('name')!r} ({clock.get('causality')}, {kind})")
+        period = int(Decimal(interval) * NS_PER_S)
+        t = start_ns + int(Decimal(clock.get("shiftDecimal", "0")) * NS_PER_S)
+        while t <= stop_ns:
+            if (t - start_ns) % step_ns:
+                raise NotImplementedError(f"clock {clock.get('name')!r} ticks between communication points")
+            ticks.setdefault((t - start_ns) // step_ns, []).append(int(clock.get("valueReference")))
+            t += period
+    return ticks
+
+
+def _event_iteration(fmu_obj) -> float | None:
+    """fmi3UpdateDiscreteStates until it needs no more; the next time event (None: none); raises
+    when the FMU asks to terminate (the reference does not follow a clocked FMU's termination)."""
+    while True:
+        again, terminate, _, _, defined, next_time = fmu_obj.updateDiscreteStates()
+        if terminate:
+            raise RuntimeError("the FMU asked to terminate in event mode")
+        if not again:
+            return next_time if defined else None
+
+
+class _NoInput:
+    """fmpy's CVODE wrapper applies an Input in its root function; the reference sets inputs itself."""
+
+    def apply(self, *args, **kwargs) -> None:
+        pass
+
+
+def reference_clocked(fmu: CorpusFmu, interface: str, root: Path = CORPUS_DIR) -> dict[str, list]:
+    """The compared variables of an FMI 3.0 FMU with periodic input clocks at frictwin's points,
+    fmpy's FMU3Slave (event mode used) or FMU3Model with fmpy's CVODE driven here: per point k the
+    inputs at t_k, then, where a clock ticks at t_k (or the FMU asked for an event), event mode with
+    the clocks set and the event iteration, then the read; then the step to t_{k+1} (model exchange:
+    CVODE stopped at t_{k+1} and at the FMU's time events)."""
+    import shutil
+
+    from fmpy import extract
+    from fmpy.fmi3 import FMU3Model, FMU3Slave
+
+    path = fmu.location(root)
+    md = _model_description(path)
+    start_ns, step_ns, steps = fmu.points
+    ticks = clock_ticks(fmu, root)
+    times, columns = read_table(root / fmu.inputs) if fmu.inputs else ([], {})
+    inputs = connected_inputs(fmu, md, root)
+    unzipdir = extract(str(path))
+    cs = interface == "cs"
+    try:
+        kind = md.coSimulation if cs else md.modelExchange
+        obj = (FMU3Slave if cs else FMU3Model)(
+            guid=md.guid, unzipDirectory=unzipdir, modelIdentifier=kind.modelIdentifier, instanceName="m"
+        )
+        obj.instantiate(eventModeUsed=True) if cs else obj.instantiate()
+        read, put = _accessors(obj, md, compared_names(fmu, md)), _setter(obj, md, inputs)
+        rows: dict[str, list] = {name: [] for name, _, _ in read}
+        tolerance = None if cs else fmu.tolerance
+        obj.enterInitializationMode(tolerance=tolerance, startTime=start_ns / NS_PER_S)
+        put([sample_table(times, columns[n], start_ns) for n in inputs])
+        obj.exitInitializationMode()  # now in event mode
+        stepper = _clocked_cs(obj, step_ns) if cs else _clocked_me(obj, md, fmu, start_ns)
+        in_event, next_event = True, None
+        for k in range(steps + 1):
+            t_ns = start_ns + k * step_ns
+            put([sample_table(times, columns[n], t_ns) for n in inputs])
+            if in_event or k in ticks:
+                if not in_event:
+                    obj.enterEventMode()
+                if k in ticks:
+                    obj.setClock(ticks[k], [True] * len(ticks[k]))
+                next_event = _event_iteration(obj)
+                obj.enterStepMode() if cs else obj.enterContinuousTimeMode()
+                stepper.restart(t_ns)
+            for name, get, size in read:
+                values = get()
+                rows[name].append(list(values) if size > 1 else values[0])
+            if k < steps:
+                in_event = stepper.step(t_ns, next_event)
+        obj.terminate()
+        obj.freeInstance()
+        return rows
+    finally:
+        shutil.rmtree(unzipdir, ignore_errors=True)
+
+
+class _clocked_cs:
+    """doStep from t_k by h; True when the FMU asks for event handling at t_{k+1}."""
+
+    def __init__(self, slave, step_ns: int):
+        self.slave, self.h = slave, step_ns / NS_PER_S
+
+    def restart(self, t_ns: int) -> None:
+        pass
+
+    def step(self, t_ns: int, next_event: float | None) -> bool:
+        event, terminate, early, _ = self.slave.doStep(
+            currentCommunicationPoint=t_ns / NS_PER_S, communicationStepSize=self.h
+        )
+        if terminate or early:
+            raise RuntimeError("the FMU asked to terminate or returned early")
+        return bool(event)
+
+
+class _clocked_me:
+    """fmpy's CVODE (as its simulate_fmu sets it up) from t_k to t_{k+1}, stopping at time events;
+    True when an event (time or state) needs event mode at t_{k+1}."""
+
+    def __init__(self, model, md, fmu: CorpusFmu, start_ns: int):
+        from fmpy.sundials import CVodeSolver
+
+        self.model, self.step_ns = model, fmu.points[1]
+        self.solver = CVodeSolver(
+            nx=md.numberOfContinuousStates,
+            nz=md.numberOfEventIndicators,
+            get_x=model.getContinuousStates,
+            set_x=model.setContinuousStates,
+            get_dx=model.getContinuousStateDerivatives,
+            get_z=model.getEventIndicators,
+            get_nominals=model.getNominalsOfContinuousStates,
+            set_time=model.setTime,
+            input=_NoInput(),
+            startTime=start_ns / NS_PER_S,
+            maxStep=(fmu.stop_time - fmu.start_time) / 50.0,
+            relativeTolerance=fmu.tolerance,
+        )
+
+    def restart(self, t_ns: int) -> None:
+        self.solver.reset(t_ns / NS_PER_S)
+
+    def step(self, t_ns: int, next_event: float | None) -> bool:
+        t, end = t_ns / NS_PER_S, (t_ns + self.step_ns) / NS_PER_S
+        while True:
+            target = end if next_event is None or next_event >= end else next_event
+            state_event, _, t = self.solver.step(t, target)
+            self.model.setTime(t)
+            if state_event or (next_event is not None and t >= next_event):
+                if t >= end:
+                    return True
+                raise NotImplementedError(f"an event inside a communication step (t={t})")
+            if t >= end:
+                return False
+
+
 def _quiet(function, *args):
     """``function(*args)`` with the process's stdout and stderr on /dev/null: FMUs and fmpy's CVODE
     print to the C streams."""
@@ -661,6 +828,14 @@ def _isolated(function, *args):
             return pool.submit(_quiet, function, *args).result()
         except BrokenProcessPool:
             raise RuntimeError("fmpy's process died (the FMU crashed it)") from None
+
+
+def reference(fmu: CorpusFmu, interface: str, root: Path = CORPUS_DIR) -> dict[str, list]:
+    """fmpy's values of the compared variables at frictwin's points: ``reference_clocked`` for an
+    FMU with Clocks, else ``reference_cs`` or ``reference_me``."""
+    if has_clocks(fmu.location(root)):
+        return reference_clocked(fmu, interface, root)
+    return reference_cs(fmu, root) if interface == "cs" else reference_me(fmu, root)
 
 
 # -- one run against its reference ---------------------------------------------------------------
@@ -754,10 +929,10 @@ def measure_corpus(fmu: CorpusFmu, interface: str, directory: Path, root: Path =
     if ended is not None:
         return ended
     try:
-        reference = _isolated(reference_cs if interface == "cs" else reference_me, fmu, root)
+        theirs = _isolated(reference, fmu, interface, root)
     except Exception as exc:  # what fmpy cannot run
         return CorpusRow(fmu, interface, "no reference", f"fmpy: {type(exc).__name__}: {exc}", run.returncode)
-    diffs, problems = compare_corpus(run, reference, interface)
+    diffs, problems = compare_corpus(run, theirs, interface)
     return CorpusRow(fmu, interface, "differs" if problems else "agrees", problems, run.returncode, diffs)
 
 
