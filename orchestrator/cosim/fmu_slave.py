@@ -203,9 +203,11 @@ class FmuSlave(Slave):
         freeInstance without terminate after an error or before initialisation ended, no
         instance calls at all when instantiation failed (the library is unloaded)."""
         fmi_library.unregister(self, self.name)
-        fmu, self.fmu = self.fmu, None
+        fmu = self.fmu
         if fmu is not None and self.worst < FmiStatus.FATAL:
-            self.end_run()
+            self.end_run()  # it terminates through self.fmu
+        self.fmu = None
+        if fmu is not None and self.worst < FmiStatus.FATAL:
             try:
                 if self.state >= FmiState.INSTANTIATED and fmu.component is not None:
                     fmu.freeInstance()  # fmpy unloads the library after it
