@@ -53,7 +53,7 @@ def failure(slave: Slave, what: str, t: float, status: int = FmiStatus.ERROR) ->
 
 def call_name(slave: Slave, kind: str, vtype: str = "Float64") -> str:
     """The FMI function a get, a set or a step of ``slave`` calls (``kind``: "get", "set", "step")."""
-    prefix = {"fmi2": "fmi2", "fmi3": "fmi3"}.get(slave.kind)
+    prefix = {"fmi1": "fmi", "fmi2": "fmi2", "fmi3": "fmi3"}.get(slave.kind)
     if prefix is None:
         return f"{kind} ({slave.kind or 'Python'} implementation)"
     if kind == "step":
@@ -187,6 +187,26 @@ class Algorithm:
             self._exchanger(self._after)(k, t)
         self._exchanger([x for x in self._before if not (x[0] and x[5].slave.name in stopped)])(k, t)
 
+    def _initial(self, t0: float) -> list:
+        """The initial exchange: the plan, and a slave that is read only once initialised
+        (``Slave.initialized_to_read``: FMI 1.0) leaves initialisation just before its first get."""
+        out, early = [], {s for s in self.system.slaves.values() if s.initialized_to_read}
+        for x in self.actions:
+            slave = x[5].slave
+            if not x[0] and slave in early:
+                early.discard(slave)
+                out.append((False, (), (), partial(self._exit, slave, t0), (), x[5], self._setup[slave.name]))
+            out.append(x)
+        return out
+
+    @staticmethod
+    def _exit(slave: Slave, t0: float) -> int:
+        try:
+            slave.exit_initialization()
+        except Exception:
+            raise failure(slave, "exitInitializationMode", t0) from None
+        return FmiStatus.OK
+
     def initialize(self) -> None:
         """Set up every slave with its parameters, exchange the initial values, leave initialisation."""
         s = self.scenario
@@ -200,7 +220,7 @@ class Algorithm:
             except Exception as exc:
                 raise SlaveError(f"instance '{slave.name}' ({slave.model}): initialisation failed: "
                                  f"{slave.last_message() if slave.messages else exc}") from None
-        self._exchanger(self.actions)(0, t0)
+        self._exchanger(self._initial(t0))(0, t0)
         for slave in self.system.slaves.values():
             mark[0] = self._setup[slave.name]
             try:

@@ -1,7 +1,7 @@
 """The stepping kernel (``native/kernel.c``): the execution loop's per-step work in C.
 
 ``prepare(execution)`` hands the kernel an algorithm's plan when it can run it: every instance
-an FMI 2.0 or 3.0 co-simulation FMU or an input table (``cosim.table_slave``: its rows are
+an FMI 1.0, 2.0 or 3.0 co-simulation FMU or an input table (``cosim.table_slave``: its rows are
 copied, its step count set where the kernel returns), every exchanged value Float64, no
 realtime pacing or run controls hooked into the exchange. It takes the very C functions and arguments the Python loop
 calls (the functions cast to pointers, the instances, value-reference arrays and bus views the
@@ -22,6 +22,7 @@ import ctypes
 import os
 from functools import cache
 
+from orchestrator.cosim.fmi1_slave import Fmi1Slave
 from orchestrator.cosim.fmi2_slave import Fmi2Slave
 from orchestrator.cosim.fmi3_slave import Fmi3Slave
 from orchestrator.cosim.guard import KERNEL_LIBRARY, load
@@ -133,7 +134,7 @@ def why_not(algorithm) -> str:
     if algorithm.before is not algorithm.plain_before:
         return "realtime pacing or run controls"
     for slave in algorithm.system.slaves.values():
-        if type(slave) not in (Fmi2Slave, Fmi3Slave, TableSlave):
+        if type(slave) not in (Fmi1Slave, Fmi2Slave, Fmi3Slave, TableSlave):
             return f"instance '{slave.name}' is no FMI co-simulation FMU ({slave.kind or 'Python'}, {slave.interface})"
     for action in (x[5] for x in algorithm.actions):
         if action.type != FLOAT64:

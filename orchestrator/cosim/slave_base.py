@@ -51,6 +51,9 @@ class Slave:
     terminated = False  # a slave that stopped by itself (Model Exchange) says so here
     terminated_at: float | None = None
     tolerance: float | None = None
+    #: its outputs can be read only after ``exit_initialization`` (FMI 1.0: no initialisation mode),
+    #: which the initial exchange then calls just before its first get (``Algorithm.initialize``)
+    initialized_to_read = False
     worst = 0  # the worst FMI status a call returned (``note_status``)
 
     def __init__(self, name: str) -> None:

@@ -95,7 +95,7 @@ def from_model_description(md) -> dict[str, VarInfo]:
             for u in md.outputs}
     out = {}
     for v in md.modelVariables:
-        vtype = FMI2_NAMES.get(v.type, v.type) if md.fmiVersion == "2.0" else v.type
+        vtype = FMI2_NAMES.get(v.type, v.type) if md.fmiVersion in ("1.0", "2.0") else v.type
         if vtype not in TYPES:
             continue
         items = {i.name: int(i.value) for i in v.declaredType.items} if v.declaredType is not None and \
