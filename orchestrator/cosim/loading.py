@@ -22,7 +22,7 @@ INTERFACES = (CO_SIMULATION, MODEL_EXCHANGE)
 #: (FMI major version, interface) -> "module:class" of its slave
 SLAVES = {
     (1, CO_SIMULATION): "orchestrator.cosim.fmi1_slave:Fmi1Slave",
-    (1, MODEL_EXCHANGE): "orchestrator.cosim.fmi1_slave:Fmi1ModelExchangeSlave",
+    (1, MODEL_EXCHANGE): "orchestrator.cosim.fmi1_me:Fmi1ModelExchangeSlave",
     (2, CO_SIMULATION): "orchestrator.cosim.fmi2_slave:Fmi2Slave",
     (2, MODEL_EXCHANGE): "orchestrator.cosim.me_slave:Fmi2ModelExchangeSlave",
     (3, CO_SIMULATION): "orchestrator.cosim.fmi3_slave:Fmi3Slave",

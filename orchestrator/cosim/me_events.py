@@ -21,6 +21,9 @@ from orchestrator.cosim.status import LAST_SUCCESS, FmiStatus
 #: events (and event iterations) one communication step may hold before it fails
 MAX_EVENTS = 10_000
 
+#: the event iteration's call, by FMI version (for messages)
+_UPDATE = {1: "eventUpdate", 2: "newDiscreteStates", 3: "updateDiscreteStates"}
+
 INIT, CONTINUOUS, EVENT, TERMINATED = "initialization", "continuous-time", "event", "terminated"
 
 
@@ -110,7 +113,7 @@ class Integration:
         the FMU asks to terminate."""
         for _ in range(MAX_EVENTS):
             update = self.calls.update_discrete_states()
-            ok("newDiscreteStates" if self.calls.version == 2 else "updateDiscreteStates", update.status)
+            ok(_UPDATE[self.calls.version], update.status)
             self._nominals = self._nominals or update.nominals_changed
             if update.terminate:
                 self._terminate()
