@@ -204,10 +204,11 @@ class FmuSlave(Slave):
         instance calls at all when instantiation failed (the library is unloaded)."""
         fmi_library.unregister(self, self.name)
         fmu = self.fmu
-        if fmu is not None and self.worst < FmiStatus.FATAL:
+        if fmu is not None and self.worst >= FmiStatus.FATAL:
+            fmi_library.fatal(fmu)
+        elif fmu is not None:
             self.end_run()  # it terminates through self.fmu
-        self.fmu = None
-        if fmu is not None and self.worst < FmiStatus.FATAL:
+            self.fmu = None
             try:
                 if self.state >= FmiState.INSTANTIATED and fmu.component is not None:
                     fmu.freeInstance()  # fmpy unloads the library after it
@@ -215,5 +216,6 @@ class FmuSlave(Slave):
                     fmu.freeLibrary()
             except Exception:  # noqa: BLE001 - close never raises
                 pass
+        self.fmu = None
         self.state = FmiState.LOADED
         self._release()
