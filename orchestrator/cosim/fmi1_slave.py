@@ -3,17 +3,19 @@
 FMI 1.0 differs from 2.0 in ways the slave interface hides:
 
 * Symbols carry the model identifier (``BouncingBall_fmiGetReal``): ``PREFIX`` is the instance's.
-* There is no initialisation mode. ``start`` sets parameters and start values on the instantiated
-  FMU, the master's initial exchange sets the initial inputs, and ``exit_initialization`` calls
-  fmiInitializeSlave(tStart, StopTimeDefined = false): fmpy's order (start values, inputs,
-  initialise). A get in that exchange reads the FMU before it is initialised (as libcosim's
-  FMI 1.0 import does); the values recorded at the start time are read after it.
+* There is no initialisation mode, and some FMUs refuse a get before fmiInitializeSlave. ``start``
+  sets parameters and start values on the instantiated FMU; the master's initial exchange sets
+  the inputs and calls ``exit_initialization`` (fmiInitializeSlave(tStart, StopTimeDefined =
+  false)) just before the first get of the slave (``initialized_to_read``): fmpy's order (start
+  values, inputs, initialise) in ordered coupling; in Jacobi coupling, where every get comes
+  first, the inputs are set after it.
 * ``fmiBoolean`` is a char (Boolean buffers are ``c_bool``); Enumeration goes through fmiGet/SetInteger;
   parameters are ``variability="parameter"`` (fmpy gives them causality ``parameter``).
 * An output's ``DirectDependency`` (the inputs it depends on directly; all when absent), which fmpy
   does not read, comes from the modelDescription for the master's ordered coupling.
 * fmiInstantiateSlave takes the FMU's location (file URI of the unpacked folder), the MIME type
-  ``application/x-fmu-sharedlibrary``, no timeout, not visible, not interactive.
+  ``application/x-fmu-sharedlibrary``, no timeout, not visible, not interactive: stand-alone FMUs
+  only (a ``CoSimulation_Tool`` FMU, which needs its tool running, is refused on load).
 * A discarded step is a failure: FMI 1.0 has no ``fmiTerminated`` status; the message says
   ``fmiLastSuccessfulTime`` when the FMU tells it.
 * ``reset``: fmiResetSlave, then the start values of what the last run set (its parameters and
@@ -34,17 +36,25 @@ from orchestrator.cosim.fmu_slave import FmuSlave
 from orchestrator.cosim.slave_base import FmiState, SlaveError
 from orchestrator.cosim.status import LAST_SUCCESS, FmiStatus
 from orchestrator.cosim.variables import PARAMETERS, start_value
+from orchestrator.errors import UserError
 
 #: fmiStatusKind fmiLastSuccessfulTime (FMI 1.0 co-simulation)
 LAST_SUCCESSFUL_TIME = 2
 
 
-def direct_dependencies(path: Path) -> dict[str, list[str]]:
-    """Output name -> the inputs its ``DirectDependency`` lists, for the outputs that have one."""
+def read_extras(path: Path, where: str) -> dict[str, list[str]]:
+    """Output name -> the inputs its ``DirectDependency`` lists (for the outputs that have one);
+    UserError for a tool-coupling FMU (``CoSimulation_Tool``: it needs its tool running)."""
     from lxml import etree
 
     with zipfile.ZipFile(path) as zf:
         root = etree.fromstring(zf.read("modelDescription.xml"))
+    tool = root.find("Implementation/CoSimulation_Tool")
+    if tool is not None:
+        model = tool.find("Model")
+        raise UserError(f"{where}: {path} is an FMI 1.0 tool-coupling FMU (CoSimulation_Tool, type "
+                        f"{model.get('type') if model is not None else '?'}); frictwin runs stand-alone FMI 1.0 "
+                        f"co-simulation FMUs")
     return {v.get("name"): [(n.text or "").strip() for n in dep.findall("Name")]
             for v in root.iterfind("ModelVariables/ScalarVariable")
             if v.get("causality") == "output" and (dep := v.find("DirectDependency")) is not None}
@@ -61,11 +71,12 @@ class Fmi1Fmu(FmuSlave):
     INTERFACE = "co-simulation"
 
     def __init__(self, name: str, path: Path, md, tolerance: float | None = None) -> None:
+        dependencies = read_extras(path, f"instances.{name}.fmu")
         super().__init__(name, path, md, tolerance)
         self.identifier = self._element().modelIdentifier
         self.PREFIX = f"{self.identifier}_fmi"
         inputs = set(self.inputs())
-        for output, names in direct_dependencies(path).items():
+        for output, names in dependencies.items():
             if output in self.variables:
                 self.variables[output].dependencies = [n for n in names if n in inputs]
         self._touched: set[str] = set()  # what start() set in this run (reset restores it)

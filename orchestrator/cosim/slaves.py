@@ -28,7 +28,9 @@ The interface, in the order the master uses it (``slave_base.Slave``):
   the same for every other type (and Float64), through a ``values.Buffer`` of ``n`` elements:
   ``buf.args`` are the C arguments (Binary: sizes and pointers), ``buf[i]`` Python values.
   ``set_values(names, values)`` / ``get_values(names)`` do it with Python values at once.
-* ``exit_initialization()``.
+* ``exit_initialization()``. A slave with ``initialized_to_read`` (FMI 1.0, ``fmi1_slave`` /
+  ``fmi1_me``: no initialisation mode, no get before it) has it called by the initial exchange just
+  before its first get, after the inputs that precede it; the later call does nothing.
 * ``stepper(t, h)``: ``(f, args)``, ``f(*args)`` steps from ``t.value`` by ``h.value`` (ctypes
   doubles the master sets) and returns the FMI status.
 * termination: a slave that asks to end the run either sets ``stop_flag`` (a ``ctypes.c_bool``
