@@ -346,20 +346,40 @@ def test_the_stepping_kernel_takes_fmi1_co_simulation():
         system.close()
 
 
-def test_a_missing_library_is_one_line(tmp_path):
-    """An FMI 1.0 FMU without the library of its modelIdentifier for this platform: exit 2, one line."""
-    fmu = tmp_path / "identity-no-linux.fmu"
-    with zipfile.ZipFile(need(IDENTITY)) as src, zipfile.ZipFile(fmu, "w") as dst:
-        for item in src.infolist():
-            if "linux64" not in item.filename:
-                dst.writestr(item, src.read(item))
+def rewritten(src: Path, dst: Path, drop: str = "", md=None) -> Path:
+    """A copy of the FMU without the entries whose names hold ``drop``, its modelDescription through ``md``."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for item in zin.infolist():
+            if drop and drop in item.filename:
+                continue
+            data = zin.read(item)
+            zout.writestr(item, md(data) if md is not None and item.filename == "modelDescription.xml" else data)
+    return dst
+
+
+def tool_coupling(md: bytes) -> bytes:
+    start, end = md.index(b"<CoSimulation_StandAlone>"), md.index(b"</CoSimulation_StandAlone>")
+    return (md[:start] + b'<CoSimulation_Tool><Capabilities/><Model entryPoint="fmu://identity.exe" '
+            b'manualStart="false" type="application/x-some-tool"/></CoSimulation_Tool>'
+            + md[end + len(b"</CoSimulation_StandAlone>"):])
+
+
+@pytest.mark.parametrize(("case", "said"), [("no-linux-binary", "identity.so"),
+                                            ("tool-coupling", "tool-coupling FMU (CoSimulation_Tool")])
+def test_an_fmi1_fmu_frictwin_cannot_run_is_one_line(case, said, tmp_path):
+    """Without the library of its modelIdentifier for this platform, or needing its tool: exit 2, one line."""
+    fmu = tmp_path / f"{case}.fmu"
+    if case == "no-linux-binary":
+        rewritten(need(IDENTITY), fmu, drop="linux64")
+    else:
+        rewritten(need(IDENTITY), fmu, md=tool_coupling)
     path = tmp_path / "s.toml"
     path.write_text(scenario(0.1, 0.01, {"m": {"fmu": str(fmu)}}))
     proc = subprocess.run([sys.executable, "-m", "orchestrator", "run", str(path), "-o", str(tmp_path / "o.mcap")],
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "instances.m" in lines[0] and "identity.so" in lines[0], proc.stderr
+    assert len(lines) == 1 and "instances.m" in lines[0] and said in lines[0], proc.stderr
 
 
 def test_direct_dependency_feeds_ordered_coupling(tmp_path):
@@ -369,15 +389,16 @@ def test_direct_dependency_feeds_ordered_coupling(tmp_path):
     from orchestrator.cosim.system import System
     from orchestrator.errors import UserError
 
-    fmu = tmp_path / "identity-dd.fmu"
-    with zipfile.ZipFile(need(IDENTITY)) as src, zipfile.ZipFile(fmu, "w") as dst:
-        for item in src.infolist():
-            data = src.read(item)
-            if item.filename == "modelDescription.xml":
-                old = b'causality="output" alias="alias"><Real                  /></ScalarVariable>'
-                assert data.count(old) == 1
-                data = data.replace(old, old.replace(b"/></Scalar", b"/><DirectDependency/></Scalar"))
-            dst.writestr(item, data)
+    def direct_dependency(md: bytes) -> bytes:
+        for element, names in ((b"Real                  ", b""), (b"Boolean               ",
+                                                               b"<Name>integerIn</Name><Name> realIn </Name>")):
+            old = b'causality="output" alias="alias"><' + element + b"/></ScalarVariable>"
+            assert md.count(old) == 1
+            md = md.replace(old, old.replace(b"/></Scalar", b"/><DirectDependency>" + names + b"</DirectDependency>"
+                                             b"</Scalar"))
+        return md
+
+    fmu = rewritten(need(IDENTITY), tmp_path / "identity-dd.fmu", md=direct_dependency)
 
     def system(path: Path) -> System:
         return System(sc.from_dict({"name": "dd", "stop_time": 0.1, "step": 0.01, "instances": {
@@ -388,6 +409,7 @@ def test_direct_dependency_feeds_ordered_coupling(tmp_path):
     s = system(fmu)
     try:
         assert s.slaves["m"].variables["realOut"].dependencies == []
+        assert s.slaves["m"].variables["booleanOut"].dependencies == ["integerIn", "realIn"]
         assert s.slaves["m"].variables["integerOut"].dependencies is None  # no element: every input
     finally:
         s.close()
@@ -414,3 +436,39 @@ def test_close_calls_only_what_the_fmi1_state_machine_allows():
             assert slave.get_values(["y", "coef"]) == [20.0, 0.7]
         slave.close()
         assert calls == (["terminate", "freeInstance"] if initialise else ["freeInstance"])
+
+
+def test_model_exchange_with_the_cross_check_input_equals_the_co_simulation_fmu(tmp_path):
+    """CoupledClutches ME (CVODE, 1e-6) and CS (MWORKS' own solver) on the cross-check _in.csv: within
+    5e-4 of range of each other (the CS solver's tolerance is 1e-4), and of the ME _ref.csv (forward
+    Euler at 3 ms) within 1e-2."""
+    table = two_rows_per_time(mworks("me", "CoupledClutches", "_in.csv"), tmp_path / "in.csv")
+    outputs = ["J1_w", "J2_w", "J3_w", "J4_w"]
+    run = ours(scenario(1.5, 0.001, {
+        "u": {"table": str(table), "interpolation": "hold"}, "cs": {"fmu": str(mworks("cs", "CoupledClutches"))},
+        "me": {"fmu": str(mworks("me", "CoupledClutches")), "tolerance": 1e-6}},
+        [("u.step2", "cs.step2"), ("u.step2", "me.step2")], {"cs": outputs, "me": outputs}), tmp_path)
+    for name in outputs:
+        assert relative(run.values(name, "/me"), run.values(name, "/cs")) <= 5e-4, name
+    assert max(against_ref(run, "/me", mworks("me", "CoupledClutches", "_ref.csv")).values()) <= 1e-2
+
+
+OTHERS = [  # FMI 1.0 CS FMUs of the corpus by other tools: (file under the corpus, stop time, step)
+    ("open-simulation-platform+demo-cases/dp-ship/NLPobserver.fmu", 20.0, 0.04),  # 20-sim 4.7.0
+    ("open-simulation-platform+demo-cases/dp-ship/OSOM.fmu", 20.0, 0.04),
+    ("open-simulation-platform+demo-cases/dp-ship/ReferenceGenerator.fmu", 20.0, 0.04),
+    ("open-simulation-platform+demo-cases/dp-ship/ThMPC.fmu", 20.0, 0.04),
+    ("open-simulation-platform+demo-cases/gunnerus-palfinger-crane/fmus/ThrusterDrive.fmu", 5.0, 0.001),
+    ("open-simulation-platform+demo-cases/tutorial-fmus/Mass.fmu", 5.0, 0.01),  # OSP cpp-fmu
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("file", "stop", "step"), OTHERS, ids=[Path(f).stem for f, _, _ in OTHERS])
+def test_other_tools_fmi1_co_simulation_equals_fmpy(file, stop, step, tmp_path):
+    path = need(CORPUS / file)
+    run = ours(scenario(stop, step, {"m": {"fmu": str(path)}}), tmp_path)
+    ref = fmpy_cs(path, stop, round(step * 1e9))
+    assert ref and set(run.schemas["/m"]["properties"]) - {"t"} == set(ref)
+    for name, values in ref.items():
+        assert relative(run.values(name), values) <= 1e-12, name
