@@ -472,3 +472,23 @@ def test_other_tools_fmi1_co_simulation_equals_fmpy(file, stop, step, tmp_path):
     assert ref and set(run.schemas["/m"]["properties"]) - {"t"} == set(ref)
     for name, values in ref.items():
         assert relative(run.values(name), values) <= 1e-12, name
+
+
+def test_a_discarded_step_is_a_failure_that_says_the_last_successful_time():
+    """FMI 1.0 cannot ask to stop: stop_requested is None; it asks fmiGetRealStatus(fmiLastSuccessfulTime)."""
+    from fmpy import read_model_description
+
+    from orchestrator.cosim.fmi1_slave import Fmi1Slave
+
+    slave = Fmi1Slave("m", need(IDENTITY), read_model_description(str(IDENTITY)))
+    try:
+        slave.instantiate()
+        slave.start(0.0, {})
+        slave.exit_initialization()
+        t, h = ctypes.c_double(0.25), ctypes.c_double(0.01)
+        f, args = slave.stepper(t, h)
+        assert f(*args) == 0
+        assert slave.stop_requested() is None
+        assert slave.messages[-1] == "the step was discarded (fmiLastSuccessfulTime 0.26 s)"
+    finally:
+        slave.close()

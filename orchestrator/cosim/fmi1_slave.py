@@ -167,9 +167,9 @@ class Fmi1Slave(Fmi1Fmu):
             f = self._function(f"{self.PREFIX}GetRealStatus")
             f.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.POINTER(ctypes.c_double)]
             value = ctypes.c_double()
+            said = self.last_message() if self.messages else "the step was discarded"
             if f(self._component, LAST_SUCCESSFUL_TIME, ctypes.byref(value)) <= LAST_SUCCESS:
-                self.messages.append(f"the step was discarded; the FMU's last successful time is "
-                                     f"{value.value:.9g} s")
+                self.messages.append(f"{said} (fmiLastSuccessfulTime {value.value:.9g} s)")
         except Exception:  # noqa: BLE001 - the FMU does not say
             pass
         return None
