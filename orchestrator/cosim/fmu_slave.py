@@ -203,11 +203,12 @@ class FmuSlave(Slave):
         freeInstance without terminate after an error or before initialisation ended, no
         instance calls at all when instantiation failed (the library is unloaded)."""
         fmi_library.unregister(self, self.name)
-        fmu, self.fmu = self.fmu, None
+        fmu = self.fmu
         if fmu is not None and self.worst >= FmiStatus.FATAL:
             fmi_library.fatal(fmu)
         elif fmu is not None:
-            self.end_run()
+            self.end_run()  # it terminates through self.fmu
+            self.fmu = None
             try:
                 if self.state >= FmiState.INSTANTIATED and fmu.component is not None:
                     fmu.freeInstance()  # fmpy unloads the library after it
@@ -215,5 +216,6 @@ class FmuSlave(Slave):
                     fmu.freeLibrary()
             except Exception:  # noqa: BLE001 - close never raises
                 pass
+        self.fmu = None
         self.state = FmiState.LOADED
         self._release()
