@@ -303,7 +303,8 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
     k.add_argument("--stop-time", type=float, help="run until T s (default: its default experiment's stop time)")
     k.add_argument("--step", type=float, help="communication step [s] (default: its default experiment's, or 1 ms; "
                                               f"at most {100_000:,} steps)")
-    k.add_argument("--interface", choices=["co-simulation", "model-exchange"], help="run this interface only")
+    k.add_argument("--interface", choices=["co-simulation", "model-exchange", "scheduled-execution"],
+                   help="run this interface only")
     k.add_argument("--no-validate", action="store_true",
                    help="run it even if its modelDescription fails the FMI schema (the report says how)")
     _compile_option(k)

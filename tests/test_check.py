@@ -48,7 +48,7 @@ def parsed(stdout: str) -> tuple[dict[str, str], list[str]]:
     rows: dict[str, str] = {}
     outcomes, label = [], None
     for line in stdout.splitlines():
-        if re.match(r"(co-simulation|model-exchange|not run): ", line):
+        if re.match(r"(co-simulation|model-exchange|scheduled-execution|not run): ", line):
             outcomes.append(line)
         elif line.startswith(" "):
             rows[label] += "\n" + line.strip()
@@ -132,15 +132,19 @@ def test_a_reference_fmu_runs_both_interfaces_for_its_default_experiment(cache):
     assert_ran(parsed(one.stdout)[1][0], "model-exchange", "0", "1", 10, md["outputs"])
 
 
-def test_clocks_are_refused_in_the_line_of_the_master(cache):
+def test_a_clock_without_a_driver_is_refused_in_the_line_of_the_master(cache):
+    """The Reference FMU Clocks (Scheduled Execution) has a triggered input clock: alone, nothing
+    drives it, and the run is refused in the master's one line (with a driver it runs:
+    tests/test_clocks.py)."""
     fmu = REFERENCE / "fmi3" / "Clocks.fmu"
     if not fmu.exists():
         pytest.skip(f"the Reference FMUs are not at {REFERENCE}")
     done = check(fmu, cache=cache)
     rows, outcomes = parsed(done.stdout)
-    line = "variable 'inClock1' is a Clock; frictwin does not run FMI 3.0 clocks"
-    assert done.returncode == 1 and rows["not supported"] == line and outcomes == [f"not run: {line}"], done.stdout
-    assert rows["scheduled execution"] == "Clocks (frictwin does not run it)"
+    line = "input clock 'inClock2' (input clock, intervalVariability=\"triggered\") has no driver"
+    assert done.returncode == 1 and len(outcomes) == 1, done.stdout
+    assert outcomes[0].startswith("scheduled-execution: not run: ") and line in outcomes[0], done.stdout
+    assert rows["scheduled-execution"] == "Clocks: no optional capabilities"
 
 
 @pytest.mark.parametrize("kind,fmi,outcome", [
@@ -222,13 +226,13 @@ REFERENCE_FMUS = sorted(REFERENCE.glob("fmi*/*.fmu"))
 @pytest.mark.skipif(not REFERENCE_FMUS, reason=f"the Reference FMUs are not at {REFERENCE}")
 @pytest.mark.parametrize("fmu", REFERENCE_FMUS, ids=lambda p: f"{p.parent.name}-{p.stem}")
 def test_every_reference_fmu_checks(cache, fmu):
-    """Each runs both interfaces for its default experiment but Clocks (refused, exit 1) and
-    Roberts, whose 1e8 s lie beyond the time base: refused in one line, run with --stop-time."""
+    """Each runs both interfaces for its default experiment but Clocks (its triggered clock has no
+    driver alone: exit 1) and Roberts, whose 1e8 s lie beyond the time base: refused in one line,
+    run with --stop-time."""
     done = check(fmu, cache=cache)
     outcomes = parsed(done.stdout)[1]
     if fmu.stem == "Clocks":
-        assert done.returncode == 1 and outcomes == ["not run: variable 'inClock1' is a Clock; frictwin does not "
-                                                     "run FMI 3.0 clocks"]
+        assert done.returncode == 1 and len(outcomes) == 1 and "'inClock2'" in outcomes[0], done.stdout
         return
     if fmu.stem == "Roberts":
         assert done.returncode == 1 and all("beyond the 9,007,199 s" in o and o.endswith("--stop-time T runs it")
