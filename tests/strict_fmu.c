@@ -11,7 +11,8 @@
  * 2 fmi2ExitInitializationMode (error), 3 fmi2DoStep (error), 4 fmi2DoStep (fatal), 5 fmi2DoStep
  * (discard), 6 fmi2GetReal (error). An instance name containing "refuse" is not instantiated.
  * Its logger calls use odd messages: NULL strings, '%n', lone '%' and a long message. It does
- * not export fmi2CancelStep, the fmi2Get*Status functions nor the FMU state functions.
+ * not export fmi2CancelStep, the fmi2Get*Status functions nor the FMU state functions. It
+ * notes how each instance was freed in the file $STRICT_FMU_FREED.
  */
 #include <math.h>
 #include <stdio.h>
@@ -35,6 +36,16 @@ typedef struct {
 } Instance;
 
 static int fatal;  /* fmi2Fatal was returned: no further call is allowed, for any instance */
+/* Where it notes how each instance was freed ("terminated" or "unterminated": freed while
+ * initialized without fmi2Terminate, legal but not how a master ends a run well), if set. */
+static void note_freed(State state) {
+    const char *path = getenv("STRICT_FMU_FREED");
+    FILE *f = path != NULL ? fopen(path, "a") : NULL;
+    if (f == NULL) return;
+    fputs(state == TERMINATED ? "terminated\n" : state == STEP || state == EVENT || state == CONTINUOUS
+                                                     ? "unterminated\n" : "other\n", f);
+    fclose(f);
+}
 
 static void die(const char *function, const char *why) {
     fprintf(stderr, "strict FMU: %s %s\n", function, why);
@@ -106,6 +117,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
 
 void fmi2FreeInstance(fmi2Component c) {
     Instance *m = check(c, "fmi2FreeInstance", ANY);
+    note_freed(m->state);
     m->cb.freeMemory(m);
 }
 

@@ -139,6 +139,29 @@ def test_validate_false_still_refuses_what_a_run_cannot_do_without(tmp_path, fmu
     one_line(proc, 2, "variable 'x' is declared twice")
 
 
+def test_validate_false_leaves_out_internal_variables_declared_twice(tmp_path, fmus):
+    """20-sim's FMI 1.0 exports (the OSP dp-ship demo's DPController) repeat internal names."""
+    import zipfile
+
+    from tests.strict_fmu import model_description
+
+    scratch = '<ScalarVariable name="scratch" valueReference="{}" causality="local" variability="continuous"><Real/>' \
+              '</ScalarVariable>'
+    twice = model_description("plain").replace("</ModelVariables>", scratch.format(3) + scratch.format(1) +
+                                                "</ModelVariables>")
+    with zipfile.ZipFile(tmp_path / "strict-repeated.fmu", "w") as zf:
+        zf.writestr("modelDescription.xml", twice)
+        zf.write(fmus / "strict.so", "binaries/linux64/strict.so")
+    log = tmp_path / "r.mcap"
+    extra = "validate = false\n[record]\nm = ['x', 'scratch']\n"
+    proc = frictwin("run", str(scenario(tmp_path, variant="repeated", extra=extra)), "-o", str(log),
+                    "--set", "m.fail_at=0.25", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    said = "internal variable 'scratch' (value reference 1, declared again after value reference 3) left out"
+    assert said in proc.stderr
+    assert read_log(log).signal("m.scratch")[1][-1] == 0.25  # the first one: value reference 3, fail_at
+
+
 def test_after_a_fatal_error_the_fmu_is_not_called_again_in_the_process(tmp_path):
     from orchestrator import run_scenario
     from orchestrator.cosim.reuse import Session
@@ -150,6 +173,20 @@ def test_after_a_fatal_error_the_fmu_is_not_called_again_in_the_process(tmp_path
         assert first.status == "error" and "failed as asked" in first.message
         with pytest.raises(UserError, match="returned fmiFatal earlier in this process"):
             run_scenario(scenario(tmp_path), None, session=session)
+
+
+@pytest.mark.parametrize("interface", [CS, ME])
+def test_a_run_that_ends_well_terminates_every_instance_before_freeing_it(tmp_path, interface, monkeypatch):
+    from orchestrator import run_scenario
+
+    freed = tmp_path / "freed"
+    monkeypatch.setenv("STRICT_FMU_FREED", str(freed))
+    build(tmp_path)
+    assert run_scenario(scenario(tmp_path, interface), None).completed
+    assert run_scenario(scenario(tmp_path, interface), None, sets=["m.fail=6", "m.fail_at=0.1"]).status == "error"
+    assert run_scenario(scenario(tmp_path, interface, stop=0.5), None).completed
+    # after the error: freed without terminate, which the standard forbids there
+    assert freed.read_text().split() == ["terminated", "other", "terminated"]
 
 
 def test_after_an_error_a_session_resets_the_instance_for_the_next_run(fmus):

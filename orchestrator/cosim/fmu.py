@@ -102,10 +102,12 @@ def fmi_version(path: Path) -> str:
 
 
 class Unvalidated(NamedTuple):
-    """A modelDescription read without the schema check, and what the check found."""
+    """A modelDescription read without the schema check, what the check found, and the internal
+    variables left out because an earlier one has their name."""
 
     md: object
     problems: list[str]
+    dropped: list[str]
 
     def note(self, path: Path) -> str:
         more = f" (and {len(self.problems) - 1} more problems)" if len(self.problems) > 1 else ""
@@ -139,27 +141,38 @@ def describe(path: Path, where: str, validate: bool = True):
                 raise UserError(f"{where}: {path}: invalid modelDescription.xml: {_located(path, problems[0])}{more}"
                                 f" (validate = false on the instance runs it anyway)") from None
             md = read_model_description(str(path), validate=False)
-            _check_essentials(md, path, where)
-            return Unvalidated(md, problems)
+            return Unvalidated(md, problems, _check_essentials(md, path, where))
     except UserError:
         raise
     except Exception as exc:  # fmpy raises plain Exceptions for bad XML
         raise UserError(f"{where}: {path}: unreadable modelDescription.xml ({' '.join(str(exc).split())})") from None
 
 
-def _check_essentials(md, path: Path, where: str) -> None:
-    """What a run needs of a modelDescription read without validation: every variable named once,
-    with a type and a value reference (UserError naming the first that is not)."""
-    seen: set[str] = set()
-    for v in md.modelVariables:
+_INTERNAL = ("local", "internal", None)  # causalities no connection, binding or output names
+
+
+def _check_essentials(md, path: Path, where: str) -> list[str]:
+    """What a run needs of a modelDescription read without validation: every variable with a name,
+    a type and a value reference, and no name declared twice unless both are internal (20-sim
+    FMI 1.0 exports repeat internal names): the later ones are left out, named in the list
+    returned. UserError names the first variable that breaks this."""
+    seen: dict[str, object] = {}
+    dropped: list[str] = []
+    for v in list(md.modelVariables):
         if not v.name:
             raise UserError(f"{where}: {path}: a variable has no name")
-        if v.name in seen:
-            raise UserError(f"{where}: {path}: variable {v.name!r} is declared twice")
-        seen.add(v.name)
         if v.valueReference is None or not v.type:
             raise UserError(f"{where}: {path}: variable {v.name!r} has no " +
                             ("value reference" if v.valueReference is None else "type"))
+        first = seen.setdefault(v.name, v)
+        if first is v:
+            continue
+        if first.causality not in _INTERNAL or v.causality not in _INTERNAL:
+            raise UserError(f"{where}: {path}: variable {v.name!r} is declared twice")
+        md.modelVariables.remove(v)
+        dropped.append(f"{v.name!r} (value reference {v.valueReference}, declared again after "
+                       f"value reference {first.valueReference})")
+    return dropped
 
 
 def _located(path: Path, problem: str) -> str:

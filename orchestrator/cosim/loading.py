@@ -46,7 +46,9 @@ def open_fmu(name: str, path: Path, where: str, fmi_version: int | None = None, 
     md = describe(path, where, validate)
     notes = []
     if isinstance(md, Unvalidated):
-        notes, md = [f"instance '{name}': {md.note(path)}"], md.md
+        notes = [f"instance '{name}': {md.note(path)}"] + \
+            [f"instance '{name}': internal variable {d} left out" for d in md.dropped]
+        md = md.md
     version = major(md)
     if fmi_version is not None and fmi_version != version:
         raise UserError(f"{where}: {path} is an FMI {version} FMU, the scenario asks for FMI {fmi_version}")
