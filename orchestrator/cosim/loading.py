@@ -22,7 +22,7 @@ INTERFACES = (CO_SIMULATION, MODEL_EXCHANGE, SCHEDULED_EXECUTION)
 #: (FMI major version, interface) -> "module:class" of its slave
 SLAVES = {
     (1, CO_SIMULATION): "orchestrator.cosim.fmi1_slave:Fmi1Slave",
-    (1, MODEL_EXCHANGE): "orchestrator.cosim.fmi1_slave:Fmi1ModelExchangeSlave",
+    (1, MODEL_EXCHANGE): "orchestrator.cosim.fmi1_me:Fmi1ModelExchangeSlave",
     (2, CO_SIMULATION): "orchestrator.cosim.fmi2_slave:Fmi2Slave",
     (2, MODEL_EXCHANGE): "orchestrator.cosim.me_slave:Fmi2ModelExchangeSlave",
     (3, CO_SIMULATION): "orchestrator.cosim.fmi3_slave:Fmi3Slave",
@@ -46,7 +46,9 @@ def open_fmu(name: str, path: Path, where: str, fmi_version: int | None = None, 
     md = describe(path, where, validate)
     notes = []
     if isinstance(md, Unvalidated):
-        notes, md = [f"instance '{name}': {md.note(path)}"], md.md
+        notes = [f"instance '{name}': {md.note(path)}"] + \
+            [f"instance '{name}': internal variable {d} left out" for d in md.dropped]
+        md = md.md
     version = major(md)
     if fmi_version is not None and fmi_version != version:
         raise UserError(f"{where}: {path} is an FMI {version} FMU, the scenario asks for FMI {fmi_version}")
