@@ -518,6 +518,12 @@ def _accessors(fmu_obj, md, names: list[str]):
     return out
 
 
+def _plain(values, size: int):
+    """A read value as the log holds it: a scalar, or a list for an array; fmpy's strings are bytes."""
+    values = [v.decode("utf-8") if isinstance(v, bytes) else v for v in values]
+    return values if size > 1 else values[0]
+
+
 def _setter(fmu_obj, md, names: list[str]):
     """set(values) for the connected (Real / Float64) inputs."""
     vrs = [next(v.valueReference for v in md.modelVariables if v.name == n) for n in names]
@@ -578,7 +584,7 @@ def reference_cs(fmu: CorpusFmu, root: Path = CORPUS_DIR) -> dict[str, list]:
             for name, get, size in read:
                 values = get()
                 if keep:
-                    rows[name].append(list(values) if size > 1 else values[0])
+                    rows[name].append(_plain(values, size))
 
         t0 = start_ns / NS_PER_S
         if md.fmiVersion == "1.0":
@@ -739,7 +745,7 @@ def reference_clocked(fmu: CorpusFmu, interface: str, root: Path = CORPUS_DIR) -
                 stepper.restart(t_ns)
             for name, get, size in read:
                 values = get()
-                rows[name].append(list(values) if size > 1 else values[0])
+                rows[name].append(_plain(values, size))
             if k < steps:
                 in_event = stepper.step(t_ns, next_event)
         obj.terminate()
