@@ -952,6 +952,18 @@ def meets_expectation(row: CorpusRow) -> bool:
     return row.verdict == "agrees"
 
 
+def tool_family(tool: str) -> str:
+    """The exporting tool without its version: "Dymola 2023x Refresh 1" -> "Dymola", "20-sim 4.7.1"
+    -> "20-sim" (the words before the first later one holding a digit, before any parenthesis or comma)."""
+    words = tool.split(" (")[0].split(",")[0].split()
+    kept = words[:1]
+    for word in words[1:]:
+        if any(c.isdigit() for c in word):
+            break
+        kept.append(word)
+    return " ".join(kept)
+
+
 def corpus_table(rows: list[CorpusRow]) -> str:
     """The Markdown report over the corpus: one row per FMU and interface, then the counts."""
     from collections import Counter
@@ -979,7 +991,7 @@ def corpus_table(rows: list[CorpusRow]) -> str:
         + f"; {expected} as the manifest expects.",
     ]
     for title, key in (
-        ("exporting tool", lambda r: r.fmu.tool.split(" (")[0]),
+        ("exporting tool", lambda r: tool_family(r.fmu.tool)),
         ("FMI version", lambda r: r.fmu.fmi),
         ("interface", lambda r: r.interface),
     ):
@@ -1007,6 +1019,8 @@ def corpus_rows(root: Path = CORPUS_DIR, only: list[str] | None = None) -> list[
 
 
 def main() -> None:
+    from collections import Counter
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dir", type=Path, default=REFERENCE_DIR, help="the Reference FMUs (fmi2/, fmi3/, CSVs)")
     parser.add_argument("--corpus", type=Path, default=CORPUS_DIR, help="the third-party FMUs of the manifest")
@@ -1021,7 +1035,9 @@ def main() -> None:
                     for m, fmi in models(args.dir)
                     for i in INTERFACES
                 ]
-            print("## Reference FMUs\n\n" + table(rows) + "\n")
+            counts = Counter(r.result.split(" (")[0].split(":")[0] for r in rows)
+            summary = ", ".join(f"{n} {v}" for v, n in counts.most_common())
+            print(f"## Reference FMUs\n\n{table(rows)}\n\n{len(rows)} rows: {summary}.\n")
         else:
             print(f"no Reference FMUs at {args.dir}\n")
     if args.set in ("corpus", "both"):

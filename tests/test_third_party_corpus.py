@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import pytest
 
-from benchmarks.reference_fmus import CORPUS_DIR, load_manifest, measure_corpus, sha256_of, short_line
+from benchmarks.reference_fmus import CORPUS_DIR, load_manifest, measure_corpus, sha256_of, short_line, tool_family
 
 pytestmark = [
     pytest.mark.slow,
@@ -37,7 +37,7 @@ def test_the_manifest_describes_a_corpus_as_issue_23_asks():
     """At least 30 FMUs from at least 6 exporting tools, FMI 1.0, 2.0 and 3.0, both interfaces; every
     entry complete, its inputs present, a refusal always with its reason and the standard's ground."""
     assert len({f.id for f in FMUS}) == len(FMUS) >= 30
-    tools = {f.tool.split(" (")[0].split(",")[0].rsplit(" ", 1)[0] for f in FMUS if not f.tool.startswith("hand")}
+    tools = {tool_family(f.tool) for f in FMUS if not f.tool.startswith("hand-written")}
     assert len(tools) >= 6, tools
     assert {f.fmi for f in FMUS} == {"1.0", "2.0", "3.0"}
     for fmi in ("1.0", "2.0", "3.0"):
