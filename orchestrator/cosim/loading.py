@@ -63,7 +63,11 @@ def open_fmu(name: str, path: Path, where: str, fmi_version: int | None = None, 
         raise UserError(f"instances.{name}.interface: {path} has no {interface} interface "
                         f"(it has {', '.join(other) or 'neither'})")
     refuse_unsupported(md, path, where, interface)
-    slave = _slave_class(version, interface, where)(name, path, md, tolerance)
+    cls = _slave_class(version, interface, where)
+    try:
+        slave = cls(name, path, md, tolerance)  # unpacks the FMU (and compiles it if it must)
+    except UserError as exc:
+        raise UserError(f"{where}: {exc}") from None
     if notes:
         slave.notes = [*getattr(slave, "notes", ()), *notes]
         slave.validation = notes[0]
