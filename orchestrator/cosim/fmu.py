@@ -148,15 +148,16 @@ def describe(path: Path, where: str, validate: bool = True):
 
 
 def _check_essentials(md, path: Path, where: str) -> None:
-    """What a run needs of a modelDescription read without validation: every variable named once,
-    with a type and a value reference (UserError naming the first that is not)."""
-    seen: set[str] = set()
+    """What a run needs of a modelDescription read without validation: every variable named once
+    (local ones aside: nothing connects or sets them; 20-sim declares some twice), with a type and
+    a value reference (UserError naming the first that is not)."""
+    seen: dict[str, str] = {}
     for v in md.modelVariables:
         if not v.name:
             raise UserError(f"{where}: {path}: a variable has no name")
-        if v.name in seen:
+        if v.name in seen and (v.causality != "local" or seen[v.name] != "local"):
             raise UserError(f"{where}: {path}: variable {v.name!r} is declared twice")
-        seen.add(v.name)
+        seen[v.name] = v.causality
         if v.valueReference is None or not v.type:
             raise UserError(f"{where}: {path}: variable {v.name!r} has no " +
                             ("value reference" if v.valueReference is None else "type"))
