@@ -96,6 +96,7 @@ class System:
         self._keep_bound: tuple | None = None  # what ``close`` gives back to it (``bound``)
         self._into: dict | None = None  # input -> (index, connection) of the scenario's connections
         self._plans: dict[bool, list[Action]] = {}  # the plans by coupling (Jacobi: True), see ``_plan``
+        self._loop = ""  # a feedthrough cycle, which Jacobi coupling runs and ordered cannot
         try:
             for name, inst in scenario.instances.items():
                 opened = partial(self._open, name, inst)
@@ -289,13 +290,16 @@ class System:
         if memo is not None:
             if len(memo) >= 16:
                 memo.clear()
-            self._layout_kept = memo[key] = Layout(self.levels, self._plans[False], self._plans[True],
+            self._layout_kept = memo[key] = Layout(self.levels, self._plans.get(False), self._plans[True],
                                                    self.recorded, self.notes[said:])
             self._plans = {}  # the kept ones stay unbound: this run binds copies
 
     def _plan(self, jacobi: bool) -> list[Action]:
         """The plan of a coupling; of a session's layout, a copy of its unbound actions."""
         plan = self._plans.get(jacobi)
+        if plan is None and not jacobi and (self._loop or self._layout_kept.ordered is None):
+            raise UserError(self._loop or "connections: an algebraic loop (direct feedthrough cycle) that only "
+                                          "jacobi coupling runs")
         if plan is None:
             kept = self._layout_kept.jacobi if jacobi else self._layout_kept.ordered
             plan = self._plans[jacobi] = [Action(a.kind, a.slave, list(a.names), [], type=a.type) for a in kept]
@@ -319,8 +323,13 @@ class System:
             deps[(GET, inst, name)] = {(SET, inst, i) for i in inputs if (inst, i) in connected_inputs}
         for c in self.scenario.connections:
             deps[(SET, *c.target)] = {(GET, *c.source)}
-        self.levels = _levels(deps)
-        self._plans[False] = self._ordered(deps)
+        try:
+            self.levels = _levels(deps)
+            self._plans[False] = self._ordered(deps)
+        except UserError as loop:  # Jacobi gets every value of the last step before any set: no loop
+            if self.scenario.coupling != "jacobi":
+                raise
+            self.levels, self._loop = {}, str(loop)
         # Jacobi: every get (values after the last step), then every set
         grouped: dict[tuple[str, str, str], list[str]] = defaultdict(list)
         for node in sorted(deps, key=lambda n: (n[0] == SET, list(self.slaves).index(n[1]), *self._key(n))):
