@@ -4,7 +4,7 @@ The Python API for one run (each function imports what it needs only when called
 
     from orchestrator import load_scenario, run_scenario, read_log, compare_logs, export_ssp
 
-    s = load_scenario("data/scenarios/t2-tracking-ii.toml")    # a TOML scenario or an SSP archive
+    s = load_scenario("data/scenarios/t2-tracking-ii.toml")    # a TOML scenario or an SSP (.ssp, .ssd, folder)
     result = run_scenario(s, "t2.mcap", stop_time=10.0, sets=["controller.kv=900"])
     log = read_log("t2.mcap")                                     # log.signal("plant.x1") -> (t_ns, x1)
     diffs = compare_logs("t2.mcap", "other.mcap", signals=["plant.x1"])
@@ -31,8 +31,11 @@ __all__ = ["compare_logs", "export_ssp", "load_scenario", "read_log", "run_scena
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """A scenario from a TOML file or an SSP archive (``.ssp``), checked field by field."""
-    if Path(path).suffix == ".ssp":
+    """A scenario from a TOML file or an SSP (an ``.ssp`` archive, an ``.ssd`` file with its files
+    beside it, or a folder holding ``SystemStructure.ssd``), checked field by field."""
+    from orchestrator.interop.ssp_package import is_ssp
+
+    if is_ssp(path):
         from orchestrator.interop.ssp_import import load
 
         return load(Path(path))

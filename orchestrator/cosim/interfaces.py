@@ -117,4 +117,6 @@ def run_description(scenario: Scenario, system: System) -> dict[str, str]:
         if slave.tolerance is not None:
             meta[f"{name}.tolerance"] = repr(float(slave.tolerance))
         meta[f"{name}.parameters"] = json.dumps(s.instances[name].parameters)
+        if s.instances[name].ssp_name:
+            meta[f"{name}.ssp_name"] = s.instances[name].ssp_name
     return meta

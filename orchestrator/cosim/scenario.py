@@ -42,6 +42,7 @@ class Instance:
     topic: str | None = None  # the log's topic whose fields a table's columns are
     interpolation: str = "linear"  # a table's: "linear" or "hold"
     types: dict[str, str] = field(default_factory=dict)  # a table's declared column types
+    ssp_name: str | None = None  # its component's name in the SSP it came from, when not the instance name
 
 
 @dataclass
@@ -106,7 +107,8 @@ def load(path: Path) -> Scenario:
 
 _TOP = {"name", "description", "start_time", "stop_time", "step", "coupling", "seed", "fmi_version", "instances",
         "connections", "record"}
-_INSTANCE = {"model", "fmu", "implementation", "fmi_version", "parameters", "interface", "tolerance", "validate"}
+_INSTANCE = {"model", "fmu", "implementation", "fmi_version", "parameters", "interface", "tolerance", "validate",
+             "ssp_name"}
 _TABLE = {"table", "topic", "interpolation", "types"}
 _TRANSFER = ("factor", "offset", "noise_variance", "quantum")
 
@@ -189,6 +191,8 @@ def _instance(name: str, spec, base: Path, default_fmi: int) -> Instance:
         inst.validate = spec["validate"]
         if not isinstance(inst.validate, bool):
             raise UserError(f"{where}.validate: expected true or false, got {inst.validate!r}")
+    if "ssp_name" in spec:
+        inst.ssp_name = string(spec, "ssp_name", where)
     return inst
 
 

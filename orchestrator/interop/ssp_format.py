@@ -11,11 +11,13 @@ from lxml import etree
 SSD, SSC, SSV = (f"http://ssp-standard.org/SSP1/SystemStructure{n}" for n in
                  ("Description", "Common", "ParameterValues"))
 OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+OMS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"  # OMSimulator's
 FRICTWIN = "https://frictwin.invalid/SSP/Annotations"  # names our annotation's elements
 OSP_TYPE, FRICTWIN_TYPE = "com.opensimulationplatform", "org.frictwin.scenario"
 PARAMETER_SET = "params"  # the ssv:ParameterSet name (Ecos: init(parameter_set="params"))
 PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
+SSD_TYPE, SSP_TYPE = "application/x-ssp-definition", "application/x-ssp-package"  # nested systems' files
 SCHEMAS = Path(__file__).parent / "schemas"
 
 #: the element of a real and of an integer value, by SSP version

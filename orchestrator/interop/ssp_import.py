@@ -1,49 +1,71 @@
-"""SSP archives read back as scenarios.
+"""SSP systems read back as scenarios.
 
-``load`` reads any SSP 1.0/2.0 archive of FMU components (ours or another tool's): connections
-with their linear transformations, parameter bindings (per component or for the system, inline
-or in .ssv files; the system's override the components'), the start and stop time and the step.
-``read`` is what the SSD says, for the engines that run archives themselves.
+``load`` reads an SSP 1.0/2.0 system of FMU components, ours or another tool's, in any of its three
+forms (an ``.ssp`` archive, an ``.ssd`` file, a folder holding ``SystemStructure.ssd``:
+``ssp_package``): connections with their linear transformations, parameter bindings (per component
+or per system, inline or in ``.ssv`` files, ``prefix`` honoured; a system's override those inside
+it; ``ssp_values`` reads the values and converts units), the start and stop time and the step.
+
+* **Names**: SSP names are free text, instance names identifiers. ``instance_names`` keeps a name
+  that is an identifier and maps any other one by replacing every run of other characters with
+  ``_`` ("DP Controller" -> ``DP_Controller``; ``_`` in front of a leading non-letter), made unique
+  in document order by ``_2``, ``_3``; names that are identifiers already are never renamed. The
+  SSP's name stays on the instance (``ssp_name``), in the log's metadata and in an export.
+* **Nested systems** (``ssd:System`` elements, or components whose source is another ``.ssd``)
+  are flattened: their components become instances named after their path ("SuT.motor" ->
+  ``SuT_motor``), a connection through systems' connectors becomes one connection with the
+  transformations composed, a system connector bound to a value gives that value to what it feeds,
+  and one fed by nothing (an unconnected input of the whole system) leaves its inputs at their
+  start values.
+
+``read`` is what the SSD says, for the engines that run SSPs themselves.
 """
 
 from __future__ import annotations
 
-import atexit
+import json
+import posixpath
 import re
-import shutil
-import tempfile
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from lxml import etree
 
-from orchestrator.cosim.fmu import describe
+from orchestrator.cosim.fmu import Unvalidated, describe
 from orchestrator.cosim.scenario import Scenario, from_dict
 from orchestrator.errors import UserError
 from orchestrator.interop.ssp_format import (
     FMU_TYPE,
     FRICTWIN,
-    INTEGERS,
+    OMS,
     OSP,
     PARAMETER_SET_TYPE,
-    REALS,
     SSC,
     SSD,
+    SSD_TYPE,
+    SSP_TYPE,
     SSV,
     q,
 )
+from orchestrator.interop.ssp_package import Package, open_package
+from orchestrator.interop.ssp_values import Unit, Value, convert, fmu_units, parse_value, units
+
+IMPLEMENTATIONS = {"any": None, "CoSimulation": "co-simulation", "ModelExchange": "model-exchange"}
+MAX_DEPTH = 16  # nested systems and SSD files
 
 
 @dataclass
 class SspSystem:
-    """What an SSD says, in the terms of a scenario."""
+    """What an SSD says, in the terms of a scenario (its components flattened into instances)."""
 
     name: str
     version: str
-    components: dict[str, str] = field(default_factory=dict)  # instance -> FMU path in the archive
+    package: Package | None = None
+    components: dict[str, str] = field(default_factory=dict)  # instance -> FMU file in the package
+    names: dict[str, str] = field(default_factory=dict)  # instance -> SSP component name (nested: a.b)
+    interfaces: dict[str, str | None] = field(default_factory=dict)  # instance -> interface (None: any)
     outputs: dict[str, list[str]] = field(default_factory=dict)  # instance -> its output connectors
-    parameters: dict[str, dict[str, float | int]] = field(default_factory=dict)
+    parameters: dict[str, dict[str, Value]] = field(default_factory=dict)
     connections: list[dict] = field(default_factory=list)  # scenario.from_dict connection tables
     where: list[str] = field(default_factory=list)  # per connection, for messages
     start_time: float = 0.0
@@ -53,6 +75,7 @@ class SspSystem:
     seed: int | None = None
     description: str = ""
     parameter_sets: set[str] = field(default_factory=set)  # names of the ssv:ParameterSets
+    units: dict[str, Unit] = field(default_factory=dict)  # the SSD's and SSV files' unit definitions
 
 
 def _float(value: str | None, where: str) -> float | None:
@@ -64,219 +87,352 @@ def _float(value: str | None, where: str) -> float | None:
         raise UserError(f"{where}: {value!r} is not a number") from None
 
 
-# -- parameter values ----------------------------------------------------------------------
+def instance_names(names: list[str]) -> dict[str, str]:
+    """SSP component name -> instance name (see the module's docstring), deterministic."""
+    out, taken = {}, {n for n in names if re.fullmatch(r"[A-Za-z_]\w*", n)}
+    for n in names:
+        if n in taken and n not in out.values():
+            out[n] = n
+            continue
+        base = re.sub(r"\W+", "_", n.strip()) or "component"
+        if not re.match(r"[A-Za-z_]", base):
+            base = "_" + base
+        name, k = base, 2
+        while name in taken:
+            name, k = f"{base}_{k}", k + 1
+        taken.add(name)
+        out[n] = name
+    return out
 
 
-def _ssv_value(value, name: str, where: str) -> float | int:
-    """The number of an ssv:Parameter's value element (None: the parameter had none)."""
-    kind = etree.QName(value).localname if value is not None else "nothing"
-    if kind in REALS:
-        return _float(value.get("value"), f"{where}: parameter {name}")
-    if kind in INTEGERS:
+# -- reading the SSD files -----------------------------------------------------------------
+
+
+@dataclass
+class _Component:
+    path: tuple[str, ...]  # element names from the top system
+    source: str  # FMU file in the package
+    interface: str | None
+    outputs: list[str]
+    parameters: dict[str, Value]
+    where: str
+
+
+@dataclass
+class _Edge:
+    start: tuple[tuple[str, ...], str]  # (element path, connector): a system's own connector has its path
+    end: tuple[tuple[str, ...], str]
+    factor: float
+    offset: float
+    where: str
+
+
+class _Reader:
+    """One pass over an SSD (and the SSD files it nests): components, systems, connections, values."""
+
+    def __init__(self, package: Package, system: SspSystem):
+        self.package, self.s = package, system
+        self.components: dict[tuple, _Component] = {}
+        self.children: dict[tuple, dict[str, str]] = {}  # system path -> child name -> "component" | "system"
+        self.connectors: dict[tuple, set[str]] = {}  # system path -> its own connectors
+        self.edges: dict[tuple, _Edge] = {}  # by end
+        self.order: list[_Edge] = []
+        self.values: dict[tuple, Value] = {}  # (system path, connector) -> a bound value
+        self.files: list[str] = []  # the SSD files being read (a cycle is refused)
+
+    def document(self, name: str, where: str):
+        """The root element of an SSD file of the package, checked."""
+        if name in self.files:
+            raise UserError(f"{where}: {name} includes itself")
+        data = self.package.read(name, where)
         try:
-            return int(value.get("value"))
-        except (TypeError, ValueError):
-            raise UserError(f"{where}: parameter {name}: {value.get('value')!r} is not an integer") from None
-    raise UserError(f"{where}: parameter {name}: {kind} values are not supported (Real and Integer are)")
+            root = etree.fromstring(data)
+        except etree.XMLSyntaxError as exc:
+            raise UserError(f"{name} is not XML ({exc})") from None
+        if root.tag != q(SSD, "SystemStructureDescription"):
+            raise UserError(f"{name}: the root is {root.tag}, not an SSP 1/2 ssd:SystemStructureDescription")
+        version = root.get("version", "")
+        if not re.fullmatch(r"[12]\.\d+(-.*)?", version):
+            raise UserError(f"{name}: SSP version {version!r} is not supported (1.0 and 2.0 are)")
+        if root.find(q(SSD, "System")) is None:
+            raise UserError(f"{name}: no ssd:System")
+        self.s.units.update(units(root.find(q(SSD, "Units"))))
+        return root
 
+    def system(self, el, path: tuple, base: str, where: str, outer=None) -> None:
+        """An ssd:System at ``path``: its elements (recursively), then its bindings (and those of
+        the ``outer`` component that named its SSD file), then its connections."""
+        if len(path) > MAX_DEPTH:
+            raise UserError(f"{where}: systems nested more than {MAX_DEPTH} deep")
+        self.children[path] = {}
+        self.connectors[path] = {c.get("name", "") for c in el.iterfind(f"{{{SSD}}}Connectors/{{{SSD}}}Connector")}
+        for child in el.iterfind(f"{{{SSD}}}Elements/*"):
+            if isinstance(child.tag, str):
+                self.element(child, path, base, where)
+        for binding_owner in (el, outer):
+            if binding_owner is not None:
+                for key, value in self.bindings(binding_owner, base, f"{where} ParameterBindings").items():
+                    self.assign(path, key, value)
+        for i, c in enumerate(el.iterfind(f"{{{SSD}}}Connections/{{{SSD}}}Connection")):
+            self.connection(i, c, path, where)
 
-def _ssv_values(element, where: str, system: SspSystem) -> dict[str, float | int]:
-    """name -> value of an ssv:ParameterSet element."""
-    if element.tag != q(SSV, "ParameterSet"):
-        raise UserError(f"{where}: expected an ssv:ParameterSet, found {etree.QName(element).localname}")
-    system.parameter_sets.add(element.get("name", ""))
-    out = {}
-    for p in element.iterfind(f"{{{SSV}}}Parameters/{{{SSV}}}Parameter"):
-        name = p.get("name", "")
-        value = next((c for c in p if isinstance(c.tag, str) and etree.QName(c).namespace == SSV), None)
-        out[name] = _ssv_value(value, name, where)
-    return out
+    def element(self, el, path: tuple, base: str, where: str) -> None:
+        local, name = etree.QName(el).localname, el.get("name", "")
+        here = f"{where}: {local} {name!r}"
+        if not name:
+            raise UserError(f"{here}: an element without a name")
+        if name in self.children[path]:
+            raise UserError(f"{here}: two elements of the system have this name")
+        if local == "System":
+            self.children[path][name] = "system"
+            self.system(el, path + (name,), base, f"{where}: System {name!r}")
+            return
+        if local != "Component":
+            raise UserError(f"{here}: {local} elements are not supported (FMU components and systems are)")
+        kind = el.get("type", FMU_TYPE)
+        if kind == SSD_TYPE:  # a system in an SSD file of its own
+            source = self.package.resolve(el.get("source") or "", base, here)
+            root = self.document(source, here)
+            self.files.append(source)
+            self.children[path][name] = "system"
+            self.system(root.find(q(SSD, "System")), path + (name,), posixpath.dirname(source),
+                        f"{source} (Component {name!r})", outer=el)
+            self.files.pop()
+            return
+        if kind != FMU_TYPE:
+            what = "nested SSP archives" if kind == SSP_TYPE else f"component type {kind!r}"
+            raise UserError(f"{here}: {what} are not supported (FMUs, {FMU_TYPE}, and SSD files, {SSD_TYPE}, are)")
+        implementation = el.get("implementation", "any")
+        if implementation not in IMPLEMENTATIONS:
+            raise UserError(f"{here}: implementation {implementation!r} is not one of {', '.join(IMPLEMENTATIONS)}")
+        source = self.package.resolve(el.get("source") or "", base, here)
+        if not self.package.has(source):
+            raise UserError(f"{here}: its FMU {source!r} is not in the {self.package.kind}")
+        self.children[path][name] = "component"
+        outputs = [c.get("name") for c in el.iterfind(f"{{{SSD}}}Connectors/{{{SSD}}}Connector")
+                   if c.get("kind") == "output"]
+        self.components[path + (name,)] = _Component(path + (name,), source, IMPLEMENTATIONS[implementation],
+                                                     outputs, self.bindings(el, base, here), here)
 
+    def assign(self, path: tuple, key: str, value: Value) -> None:
+        """A system's binding of ``key``: a variable of a component inside it ("comp.var", the
+        longest element name that fits), or a connector of the system itself."""
+        children = self.children[path]
+        for child in sorted(children, key=len, reverse=True):
+            if key.startswith(child + "."):
+                rest = key[len(child) + 1:]
+                if children[child] == "system":
+                    return self.assign(path + (child,), rest, value)
+                self.components[path + (child,)].parameters[rest] = value
+                return None
+        if key in self.connectors[path]:
+            self.values[(path, key)] = value
+            return None
+        raise UserError(f"{value.where}: {key!r} names no variable of an element of the system nor one of its "
+                        f"connectors (elements: {', '.join(children) or 'none'})")
 
-def _binding_values(b, archive: zipfile.ZipFile, here: str, system: SspSystem) -> dict[str, float | int]:
-    """The values of one ssd:ParameterBinding: from its .ssv source in the archive, or inline."""
-    if not b.get("source"):
-        inline = b.find(f"{{{SSD}}}ParameterValues/{{{SSV}}}ParameterSet")
-        if inline is None:
-            raise UserError(f"{here}: neither a source nor inline parameter values")
-        return _ssv_values(inline, here, system)
-    name = b.get("source").removeprefix("./")
-    try:
-        data = archive.read(name)
-    except KeyError:
-        raise UserError(f"{here}: {name} is not in the archive") from None
-    try:
-        return _ssv_values(etree.fromstring(data), name, system)
-    except etree.XMLSyntaxError as exc:
-        raise UserError(f"{name}: not XML ({exc})") from None
+    def bindings(self, element, base: str, where: str) -> dict[str, Value]:
+        """The parameter values an element's bindings give, their prefix removed (later ones override)."""
+        out: dict[str, Value] = {}
+        for i, b in enumerate(element.iterfind(f"{{{SSD}}}ParameterBindings/{{{SSD}}}ParameterBinding")):
+            here = f"{where} ParameterBinding {i + 1}"
+            if b.find(f"{{{SSD}}}ParameterMapping") is not None:
+                raise UserError(f"{here}: parameter mappings are not supported")
+            kind = b.get("type", PARAMETER_SET_TYPE)
+            if kind != PARAMETER_SET_TYPE:
+                raise UserError(f"{here}: parameter source type {kind!r} is not supported")
+            if b.get("sourceBase", "SSD") != "SSD":
+                raise UserError(f"{here}: sourceBase {b.get('sourceBase')!r} is not supported (SSD is)")
+            if b.get("source"):
+                name = self.package.resolve(b.get("source"), base, here)
+                try:
+                    element_set = etree.fromstring(self.package.read(name, here))
+                except etree.XMLSyntaxError as exc:
+                    raise UserError(f"{name}: not XML ({exc})") from None
+                values = self.parameter_set(element_set, name)
+            else:
+                inline = b.find(f"{{{SSD}}}ParameterValues/{{{SSV}}}ParameterSet")
+                if inline is None:
+                    raise UserError(f"{here}: neither a source nor inline parameter values")
+                values = self.parameter_set(inline, here)
+            prefix = b.get("prefix", "")
+            out.update({k.removeprefix(prefix): v for k, v in values.items() if k.startswith(prefix)})
+        return out
 
+    def parameter_set(self, element, where: str) -> dict[str, Value]:
+        """name -> Value of an ssv:ParameterSet element (its own unit definitions kept)."""
+        if element.tag != q(SSV, "ParameterSet"):
+            raise UserError(f"{where}: expected an ssv:ParameterSet, found {etree.QName(element).localname}")
+        self.s.parameter_sets.add(element.get("name", ""))
+        self.s.units.update(units(element.find(q(SSV, "Units"))))
+        out = {}
+        for p in element.iterfind(f"{{{SSV}}}Parameters/{{{SSV}}}Parameter"):
+            name = p.get("name", "")
+            value = next((c for c in p if isinstance(c.tag, str) and etree.QName(c).namespace == SSV), None)
+            out[name] = parse_value(value, f"{where}: parameter {name}")
+        return out
 
-def _bindings(element, archive: zipfile.ZipFile, where: str, system: SspSystem) -> dict[str, float | int]:
-    """The parameter values an element's bindings give, their prefix removed."""
-    out: dict[str, float | int] = {}
-    for i, b in enumerate(element.iterfind(f"{{{SSD}}}ParameterBindings/{{{SSD}}}ParameterBinding")):
-        here = f"{where} ParameterBinding {i + 1}"
-        if b.find(f"{{{SSD}}}ParameterMapping") is not None:
-            raise UserError(f"{here}: parameter mappings are not supported")
-        kind = b.get("type", PARAMETER_SET_TYPE)
-        if kind != PARAMETER_SET_TYPE:
-            raise UserError(f"{here}: parameter source type {kind!r} is not supported")
-        values = _binding_values(b, archive, here, system)
-        prefix = b.get("prefix", "")
-        out.update({k.removeprefix(prefix): v for k, v in values.items() if k.startswith(prefix)})
-    return out
+    def connection(self, i: int, c, path: tuple, where: str) -> None:
+        a, u, b, v = (c.get(k) or "" for k in ("startElement", "startConnector", "endElement", "endConnector"))
+        here = f"{where}: Connection {i + 1} ({a + '.' if a else ''}{u} -> {b + '.' if b else ''}{v})"
+        for element in (a, b):
+            if element and element not in self.children[path]:
+                raise UserError(f"{here}: {element!r} is no element of the system "
+                                f"(elements: {', '.join(self.children[path]) or 'none'})")
+        factor, offset = 1.0, 0.0
+        for child in c:
+            if not isinstance(child.tag, str) or etree.QName(child).localname in ("Annotations", "ConnectionGeometry"):
+                continue
+            if child.tag != q(SSC, "LinearTransformation"):
+                raise UserError(f"{here}: {etree.QName(child).localname} is not supported (LinearTransformation is)")
+            factor = _float(child.get("factor", "1"), here)
+            offset = _float(child.get("offset", "0"), here)
+        edge = _Edge((path + (a,) if a else path, u), (path + (b,) if b else path, v), factor, offset, here)
+        if edge.end in self.edges:
+            raise UserError(f"{here}: {b + '.' if b else ''}{v} is already fed by {self.edges[edge.end].where}")
+        self.edges[edge.end] = edge
+        self.order.append(edge)
 
-
-# -- the system structure ------------------------------------------------------------------
+    def flatten(self, names: dict[tuple, str]) -> None:
+        """Every connection that ends at a component, traced back through systems' connectors to a
+        component's output (one connection) or a system connector's bound value (a parameter)."""
+        for edge in self.order:
+            if edge.end[0] not in self.components:
+                continue  # it feeds a system's connector: followed from what that feeds
+            start, factor, offset, seen = edge.start, edge.factor, edge.offset, set()
+            while start[0] not in self.components and start in self.edges and start not in seen:
+                seen.add(start)
+                inner = self.edges[start]
+                factor, offset = factor * inner.factor, factor * inner.offset + offset
+                start = inner.start
+            if start in seen:
+                raise UserError(f"{edge.where}: the connections through systems' connectors form a loop")
+            if start[0] in self.components:
+                table = {"from": f"{names[start[0]]}.{start[1]}", "to": f"{names[edge.end[0]]}.{edge.end[1]}"}
+                if (factor, offset) != (1.0, 0.0):
+                    table.update(factor=factor, offset=offset)
+                self.s.connections.append(table)
+                self.s.where.append(edge.where)
+            elif start in self.values:
+                bound = self.values[start]
+                value = bound.value
+                if (factor, offset) != (1.0, 0.0) and isinstance(value, int | float) and not isinstance(value, bool):
+                    value = factor * value + offset
+                self.components[edge.end[0]].parameters[edge.end[1]] = Value(value, bound.unit, bound.where)
 
 
 def read(path: Path) -> SspSystem:
-    """Parse an SSP archive's SystemStructure.ssd (and its .ssv files); UserError names what is wrong."""
-    path = Path(path)
-    if not path.exists():
-        raise UserError(f"{path}: no such SSP archive")
-    if not zipfile.is_zipfile(path):
-        raise UserError(f"{path}: not an SSP archive (not a zip file)")
-    with zipfile.ZipFile(path) as archive:
-        try:
-            root = etree.fromstring(archive.read("SystemStructure.ssd"))
-        except KeyError:
-            raise UserError(f"{path}: not an SSP archive (no SystemStructure.ssd)") from None
-        except etree.XMLSyntaxError as exc:
-            raise UserError(f"{path}: SystemStructure.ssd is not XML ({exc})") from None
-        try:
-            return _read(root, archive)
-        except UserError as exc:
-            raise UserError(f"{path}: {exc}") from None
+    """Parse an SSP's system structure (and its .ssv and nested .ssd files); UserError names the
+    archive, folder or file and what is wrong."""
+    package = open_package(Path(path))
+    try:
+        return _read(package)
+    except UserError as exc:
+        raise UserError(f"{package.label}: {exc}") from None
 
 
-_WHERE = "SystemStructure.ssd"
-
-
-def _read(root, archive: zipfile.ZipFile) -> SspSystem:
-    if root.tag != q(SSD, "SystemStructureDescription"):
-        raise UserError(f"{_WHERE}: the root is {root.tag}, not an SSP 1/2 ssd:SystemStructureDescription")
-    version = root.get("version", "")
-    if not re.fullmatch(r"[12]\.\d+(-.*)?", version):
-        raise UserError(f"{_WHERE}: SSP version {version!r} is not supported (1.0 and 2.0 are)")
-    sys_el = root.find(f"{{{SSD}}}System")
-    if sys_el is None:
-        raise UserError(f"{_WHERE}: no ssd:System")
-    s = SspSystem(name=root.get("name") or sys_el.get("name") or "ssp", version=version,
-                  description=sys_el.get("description", ""))
-    for el in sys_el.iterfind(f"{{{SSD}}}Elements/*"):
-        _component(el, archive, s)
-    for key, value in _bindings(sys_el, archive, f"{_WHERE}: System", s).items():
-        inst, dot, var = key.partition(".")
-        if not dot or inst not in s.components:
-            raise UserError(f"{_WHERE}: System parameter {key!r} names no component's variable "
-                            f"(components: {', '.join(s.components)})")
-        s.parameters[inst][var] = value  # the system's bindings override the components'
-    for i, c in enumerate(sys_el.iterfind(f"{{{SSD}}}Connections/{{{SSD}}}Connection")):
-        here, table = _connection(i, c)
-        s.connections.append(table)
-        s.where.append(here)
-    _experiment(root, s)
+def _read(package: Package) -> SspSystem:
+    s = SspSystem(name="ssp", version="", package=package)
+    reader = _Reader(package, s)
+    root = reader.document(package.ssd, package.ssd)
+    reader.files.append(package.ssd)
+    sys_el = root.find(q(SSD, "System"))
+    s.name, s.version = root.get("name") or sys_el.get("name") or "ssp", root.get("version")
+    s.description = sys_el.get("description", "")
+    reader.system(sys_el, (), posixpath.dirname(package.ssd), package.ssd)
+    names = instance_names([".".join(p) for p in reader.components])
+    by_path = {p: names[".".join(p)] for p in reader.components}
+    reader.flatten(by_path)
+    for p, comp in reader.components.items():
+        inst = by_path[p]
+        s.components[inst], s.names[inst], s.interfaces[inst] = comp.source, ".".join(p), comp.interface
+        s.outputs[inst], s.parameters[inst] = comp.outputs, comp.parameters
+    if not s.components:
+        raise UserError(f"{package.ssd}: the system has no FMU component")
+    _experiment(root, s, package.ssd)
     return s
 
 
-def _component(el, archive: zipfile.ZipFile, s: SspSystem) -> None:
-    """An ssd:Elements child, which must be an FMU component in the archive: its FMU, its output
-    connectors, its parameter values."""
-    local, name = etree.QName(el).localname, el.get("name", "")
-    here = f"{_WHERE}: {local} {name!r}"
-    if local != "Component":
-        raise UserError(f"{here}: only FMU components are supported, not nested {local} elements")
-    if el.get("type", FMU_TYPE) != FMU_TYPE:
-        raise UserError(f"{here}: component type {el.get('type')!r} is not an FMU ({FMU_TYPE})")
-    if el.get("implementation", "any") not in ("any", "CoSimulation"):
-        raise UserError(f"{here}: implementation {el.get('implementation')!r}: only co-simulation is supported")
-    if not re.fullmatch(r"[A-Za-z_]\w*", name):
-        raise UserError(f"{here}: component names must be identifiers")
-    source = (el.get("source") or "").removeprefix("./")
-    if source not in archive.namelist():
-        raise UserError(f"{here}: its FMU {source!r} is not in the archive")
-    s.components[name] = source
-    s.outputs[name] = [c.get("name") for c in el.iterfind(f"{{{SSD}}}Connectors/{{{SSD}}}Connector")
-                       if c.get("kind") == "output"]
-    s.parameters[name] = _bindings(el, archive, here, s)
-
-
-def _connection(i: int, c) -> tuple[str, dict]:
-    """(where, scenario connection table) of the i-th ssd:Connection."""
-    a, u, b, v = (c.get(k) for k in ("startElement", "startConnector", "endElement", "endConnector"))
-    here = f"{_WHERE}: Connection {i + 1} ({a}.{u} -> {b}.{v})"
-    if not a or not b:
-        raise UserError(f"{here}: connections to the system's own connectors are not supported")
-    table = {"from": f"{a}.{u}", "to": f"{b}.{v}"}
-    for child in c:
-        if not isinstance(child.tag, str) or etree.QName(child).localname == "Annotations":
-            continue
-        if child.tag != q(SSC, "LinearTransformation"):
-            raise UserError(f"{here}: {etree.QName(child).localname} is not supported "
-                            f"(LinearTransformation is)")
-        table["factor"] = _float(child.get("factor", "1"), here)
-        table["offset"] = _float(child.get("offset", "0"), here)
-    return here, table
-
-
-def _experiment(root, s: SspSystem) -> None:
-    """Start, stop and step from the default experiment and its OSP annotation; step, coupling
-    and seed from our annotation."""
+def _experiment(root, s: SspSystem, where: str) -> None:
+    """Start, stop and step from the default experiment and its OSP annotation (else OMSimulator's
+    fixed step), with the OSP's Jacobi coupling; step, coupling and seed from our annotation."""
     experiment = root.find(f"{{{SSD}}}DefaultExperiment")
     if experiment is not None:
-        s.start_time = _float(experiment.get("startTime", "0"), f"{_WHERE}: DefaultExperiment startTime")
-        s.stop_time = _float(experiment.get("stopTime"), f"{_WHERE}: DefaultExperiment stopTime")
-        osp = experiment.find(f".//{{{OSP}}}FixedStepAlgorithm")
-        if osp is not None:
-            s.step = _float(osp.get("baseStepSize"), f"{_WHERE}: osp:FixedStepAlgorithm baseStepSize")
+        s.start_time = _float(experiment.get("startTime", "0"), f"{where}: DefaultExperiment startTime")
+        s.stop_time = _float(experiment.get("stopTime"), f"{where}: DefaultExperiment stopTime")
+    osp = root.find(f".//{{{OSP}}}FixedStepAlgorithm")
+    if osp is not None:  # the Open Simulation Platform's fixed-step algorithm couples by Jacobi
+        s.step = _float(osp.get("baseStepSize"), f"{where}: osp:FixedStepAlgorithm baseStepSize")
+        s.coupling = "jacobi"
     ours = root.find(f".//{{{FRICTWIN}}}Scenario")
     if ours is not None:
-        s.step = s.step or _float(ours.get("step"), f"{_WHERE}: frictwin:Scenario step")
-        s.coupling = ours.get("coupling")
+        s.step = s.step or _float(ours.get("step"), f"{where}: frictwin:Scenario step")
+        s.coupling = ours.get("coupling", s.coupling)
         s.seed = int(ours.get("seed", "1"))
+    oms = root.find(f"{{{SSD}}}System/{{{SSD}}}Annotations//{{{OMS}}}FixedStepMaster")
+    if s.step is None and oms is not None:
+        s.step = _float(oms.get("stepSize"), f"{where}: oms:FixedStepMaster stepSize")
 
 
 # -- as a scenario -------------------------------------------------------------------------
 
 
-def _default_step(fmus: dict[str, Path], where: str) -> float | None:
-    """The FMUs' common default experiment step, if they state one and agree."""
-    steps = set()
-    for inst, path in fmus.items():
-        de = describe(path, f"{where}: component {inst}").defaultExperiment
-        if de is not None and de.stepSize is not None:
-            steps.add(float(de.stepSize))
-    return steps.pop() if len(steps) == 1 else None
+def _parameters(inst: str, values: dict[str, Value], md, fmu: Path, s: SspSystem) -> dict[str, object]:
+    """An instance's bound values checked against its FMU's variables and converted to their units."""
+    variables = {v.name: v for v in md.modelVariables}
+    defined = fmu_units(md)
+    out = {}
+    for name, value in values.items():
+        var = variables.get(name)
+        if var is None:
+            raise UserError(f"{value.where}: {fmu.name} (component {s.names[inst]!r}) has no variable {name!r}")
+        unit = var.unit or (getattr(var.declaredType, "unit", None) if var.declaredType is not None else None)
+        out[name] = convert(value, unit or "", s.units, defined)
+    return out
 
 
 def load(path: Path) -> Scenario:
-    """An SSP archive as a scenario. Its FMUs are extracted to a temporary folder that lives as
-    long as the process. The step: the OSP annotation's, else ours, else the FMUs' common default
-    experiment step, else 1 ms; coupling ``ordered`` unless our annotation says otherwise."""
-    path = Path(path).resolve()
+    """An SSP (archive, .ssd file or folder) as a scenario. An archive's FMUs are extracted to a
+    temporary folder that lives as long as the process. The step: the OSP annotation's, else
+    ours, else OMSimulator's, else the FMUs' common default experiment step, else 1 ms; the coupling
+    our annotation's, else ``jacobi`` under the OSP annotation (libcosim's and Ecos' algorithm),
+    else ``ordered``. An FMU whose modelDescription fails the FMI
+    schema runs with ``validate = false`` (the log says why)."""
+    path = Path(path)
     s = read(path)
-    tmp = Path(tempfile.mkdtemp(prefix="frictwin-ssp-"))
-    atexit.register(shutil.rmtree, tmp, True)
-    with zipfile.ZipFile(path) as archive:
-        for member in set(s.components.values()):
-            archive.extract(member, tmp)
-    fmus = {inst: tmp / member for inst, member in s.components.items()}
-    step = s.step or _default_step(fmus, str(path)) or 1e-3
-    data = {"name": s.name, "description": s.description or f"imported from {path.name}",
-            "start_time": s.start_time, "step": step, "coupling": s.coupling or "ordered",
-            "instances": {inst: {"fmu": str(fmus[inst]), "parameters": s.parameters[inst]} for inst in fmus},
-            "connections": s.connections}
+    label = s.package.label
+    fmus = {inst: s.package.file(member) for inst, member in s.components.items()}
+    instances, steps = {}, set()
+    try:
+        for inst, fmu in fmus.items():
+            md = describe(fmu, f"component {s.names[inst]!r}", validate=False)
+            spec = {"fmu": str(fmu)}
+            if isinstance(md, Unvalidated):
+                md, spec["validate"] = md.md, False
+            if s.names[inst] != inst:
+                spec["ssp_name"] = s.names[inst]
+            if s.interfaces[inst]:
+                spec["interface"] = s.interfaces[inst]
+            spec["parameters"] = _parameters(inst, s.parameters[inst], md, fmu, s)
+            instances[inst] = spec
+            de = md.defaultExperiment
+            steps.add(float(de.stepSize) if de is not None and de.stepSize is not None else None)
+    except UserError as exc:
+        raise UserError(f"{label}: {exc}") from None
+    common = steps.pop() if len(steps) == 1 else None
+    data = {"name": s.name, "description": s.description or f"imported from {Path(label).name}",
+            "start_time": s.start_time, "step": s.step or common or 1e-3, "coupling": s.coupling or "ordered",
+            "instances": instances, "connections": s.connections}
     if s.stop_time is not None:
         data["stop_time"] = s.stop_time
     if s.seed is not None:
         data["seed"] = s.seed
-    text = to_toml(data, f"{path.name} (SSP {s.version}) as a frictwin scenario; FMU paths are where "
-                         f"this run extracted them")
+    text = to_toml(data, f"{Path(label).name} (SSP {s.version}) as a frictwin scenario; FMU paths are where "
+                         f"this run found them")
     try:
         scenario = from_dict(data, path=path, text=text)
     except UserError as exc:
-        raise UserError(f"{path}: {exc}") from None
+        raise UserError(f"{label}: {exc}") from None
     for c, where in zip(scenario.connections, s.where, strict=True):
         c.where = where
     return scenario
@@ -285,11 +441,15 @@ def load(path: Path) -> Scenario:
 def to_toml(data: dict, comment: str = "") -> str:
     """A scenario table as TOML text (the form ``scenario.load`` reads)."""
     def text(v: str) -> str:
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return json.dumps(v, ensure_ascii=False)  # JSON's string escapes are TOML's
 
     def value(v) -> str:
         if isinstance(v, str):
             return text(v)
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
         if isinstance(v, dict):
             return "{ " + ", ".join(f"{k if re.fullmatch(r'[A-Za-z0-9_-]+', k) else text(k)} = {value(x)}"
                                     for k, x in v.items()) + " }"
