@@ -18,6 +18,7 @@ from pathlib import Path
 
 from lxml import etree
 
+from orchestrator.cosim.fmu import Unvalidated, describe
 from orchestrator.cosim.scenario import Scenario
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
@@ -40,6 +41,8 @@ from orchestrator.interop.ssp_format import (
     validate,
 )
 
+CONNECTOR_KINDS = ("real", "integer", "enumeration", "boolean")  # what connectors declare (as Real, Integer, Boolean)
+
 
 @dataclass
 class _Fmus:
@@ -48,6 +51,7 @@ class _Fmus:
     files: dict[str, Path]  # instance -> FMU file
     names: dict[Path, str]  # FMU file -> its name in resources/
     variables: dict[str, dict[str, tuple[str, str]]]  # instance -> variable -> (causality, "real" | "integer")
+    components: dict[str, str]  # instance -> its component's name (the SSP's, for one imported from an SSP)
 
 
 def export(scenario: Scenario, out: Path, fmi: int = 2, version: str | None = None) -> Path:
@@ -69,30 +73,42 @@ def export(scenario: Scenario, out: Path, fmi: int = 2, version: str | None = No
 
 
 def _model_variables(md) -> dict[str, tuple[str, str]]:
-    """name -> (causality, "real" | "integer" | "boolean") of an FMU's variables (Booleans: its
-    inputs and outputs, which connectors declare; parameters are bound as numbers only)."""
+    """name -> (causality, "real" | "integer" | "boolean" | "string" | "enumeration" | "binary") of
+    an FMU's variables."""
     out = {}
     for v in md.modelVariables:
-        if v.type in REALS:
-            out[v.name] = (v.causality or "local", "real")
-        elif v.type in INTEGERS:
-            out[v.name] = (v.causality or "local", "integer")
-        elif v.type == "Boolean" and v.causality in ("input", "output"):
-            out[v.name] = (v.causality, "boolean")
+        kind = "real" if v.type in REALS else "enumeration" if v.type == "Enumeration" else \
+            "integer" if v.type in INTEGERS else v.type.lower()
+        if kind in ("real", "integer", "enumeration", "boolean", "string", "binary"):
+            out[v.name] = (v.causality or "local", kind)
     return out
+
+
+def _fmu(inst, fmi: int, scenario: Scenario) -> tuple[Path, object]:
+    """An instance's FMU file and model description: its own file (of any FMI version, as an SSP
+    imported from another tool holds them), else ``fmu_files.instance_fmu``'s."""
+    if inst.fmu is None or inst.table is not None:
+        return instance_fmu(inst, fmi, scenario)
+    md = describe(Path(inst.fmu), f"instances.{inst.name}.fmu", validate=inst.validate)
+    return Path(inst.fmu), md.md if isinstance(md, Unvalidated) else md
 
 
 def _fmus(scenario: Scenario, fmi: int) -> _Fmus:
     """Every instance's FMU file, named uniquely in resources/; UserError for a parameter the
     scenario sets that its FMU does not have."""
-    fmus = _Fmus({}, {}, {})
+    fmus = _Fmus({}, {}, {}, {})
     for inst in scenario.instances.values():
-        path, md = instance_fmu(inst, fmi, scenario)
+        path, md = _fmu(inst, fmi, scenario)
         fmus.files[inst.name] = path
+        fmus.components[inst.name] = inst.ssp_name or inst.name
         fmus.variables[inst.name] = _model_variables(md)
         if path not in fmus.names:
             taken = set(fmus.names.values())
             fmus.names[path] = path.name if path.name not in taken else f"{inst.name}-{path.name}"
+    twice = {c for c in fmus.components.values() if list(fmus.components.values()).count(c) > 1}
+    if twice:
+        raise UserError(f"{scenario.label}: two instances would be the SSP component {sorted(twice)[0]!r} "
+                        f"(their ssp_name)")
     for name, inst in scenario.instances.items():
         for key in inst.parameters:
             if fmus.variables[name].get(key, ("",))[0] not in ("parameter", "input"):
@@ -101,16 +117,27 @@ def _fmus(scenario: Scenario, fmi: int) -> _Fmus:
     return fmus
 
 
-def _parameter_set(version: str, params: list[tuple[str, str, float | int]]) -> bytes:
+def _ssv_element(version: str, kind: str, value) -> tuple[str, str]:
+    """(ssv element, value text) of a scenario value for a variable of ``kind``."""
+    if kind == "real":
+        return REAL[version], repr(float(value))
+    if kind == "boolean":
+        return "Boolean", "true" if value else "false"
+    if kind in ("string", "binary"):
+        return kind.capitalize(), value.hex() if isinstance(value, bytes) else str(value)
+    if kind == "enumeration" and isinstance(value, str):
+        return "Enumeration", value  # an item's name
+    return INTEGER[version], str(int(value))
+
+
+def _parameter_set(version: str, params: list[tuple[str, str, object]]) -> bytes:
     root = etree.Element(q(SSV, "ParameterSet"), nsmap={"ssv": SSV, "ssc": SSC}, version=version,
                          name=PARAMETER_SET)
     plist = etree.SubElement(root, q(SSV, "Parameters"))
     for name, kind, value in params:
         p = etree.SubElement(plist, q(SSV, "Parameter"), name=name)
-        if kind == "integer":
-            etree.SubElement(p, q(SSV, INTEGER[version]), value=str(int(value)))
-        else:
-            etree.SubElement(p, q(SSV, REAL[version]), value=repr(float(value)))
+        element, text = _ssv_element(version, kind, value)
+        etree.SubElement(p, q(SSV, element), value=text)
     return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
 
 
@@ -135,9 +162,9 @@ def _system_structure(scenario: Scenario, fmus: _Fmus, version: str) -> tuple[by
         params = _component(elements, scenario, name, fmus, version)
         if params:
             files[f"resources/{name}.ssv"] = _parameter_set(version, params)
-            system_params += [(f"{name}.{k}", kind, v) for k, kind, v in params]
+            system_params += [(f"{fmus.components[name]}.{k}", kind, v) for k, kind, v in params]
     files["resources/params.ssv"] = _parameter_set(version, system_params)
-    _connections(system, scenario)
+    _connections(system, scenario, fmus.components)
     _experiment(root, scenario)
     return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True), files
 
@@ -147,28 +174,36 @@ def _component(elements, scenario: Scenario, name: str, fmus: _Fmus, version: st
     (returned as (name, kind, value))."""
     inst = scenario.instances[name]
     connected = {c.target for c in scenario.connections}
-    comp = etree.SubElement(elements, q(SSD, "Component"), name=name, type=FMU_TYPE,
+    comp = etree.SubElement(elements, q(SSD, "Component"), name=fmus.components[name], type=FMU_TYPE,
                             source=f"resources/{fmus.names[fmus.files[name]]}")
     connectors = etree.SubElement(comp, q(SSD, "Connectors"))
     for var, (causality, kind) in fmus.variables[name].items():
+        if kind not in CONNECTOR_KINDS:
+            continue
         if causality == "output" or (causality == "input" and (name, var) in connected) or \
                 (causality == "parameter" and var in inst.parameters):
             con = etree.SubElement(connectors, q(SSD, "Connector"), name=var, kind=causality)
-            element = "Boolean" if kind == "boolean" else (INTEGER if kind == "integer" else REAL)[version]
+            element = "Boolean" if kind == "boolean" else (REAL if kind == "real" else INTEGER)[version]
             etree.SubElement(con, q(SSC, element))
-    params = [(k, fmus.variables[name][k][1], v) for k, v in inst.parameters.items()]
+    params = []
+    for k, v in inst.parameters.items():
+        if isinstance(v, list):
+            raise UserError(f"{scenario.label}: instances.{name}.parameters.{k}: array values are not exported "
+                            f"to SSP")
+        params.append((k, fmus.variables[name][k][1], v))
     if params:
         _binding(comp, f"resources/{name}.ssv")
     return params
 
 
-def _connections(system, scenario: Scenario) -> None:
+def _connections(system, scenario: Scenario, components: dict[str, str]) -> None:
     if not scenario.connections:  # the XSD wants at least one ssd:Connection in ssd:Connections
         return
     cons = etree.SubElement(system, q(SSD, "Connections"))
     for c in scenario.connections:
-        con = etree.SubElement(cons, q(SSD, "Connection"), startElement=c.source[0], startConnector=c.source[1],
-                               endElement=c.target[0], endConnector=c.target[1])
+        con = etree.SubElement(cons, q(SSD, "Connection"), startElement=components[c.source[0]],
+                               startConnector=c.source[1], endElement=components[c.target[0]],
+                               endConnector=c.target[1])
         if c.factor != 1.0 or c.offset != 0.0:
             etree.SubElement(con, q(SSC, "LinearTransformation"), factor=repr(c.factor), offset=repr(c.offset))
 
