@@ -39,7 +39,8 @@ def run(ssp_path: Path, stop_time: float | None = None) -> Results:
         return Results.failed(meta, str(exc))
     names = sorted(system.parameter_sets)
     pset = PARAMETER_SET if PARAMETER_SET in names or not names else names[0]
-    ids = [f"{i}::{v}" for i, outs in system.outputs.items() for v in outs]
+    signals = [(f"{system.names[i]}::{v}", f"{i}.{v}") for i, outs in system.outputs.items() for v in outs]
+    ids = [ecos for ecos, _ in signals]
     try:
         if not sim.init(start_time=system.start_time, parameter_set=pset if names else None):
             return Results.failed(meta, "init() returned false")
@@ -54,4 +55,4 @@ def run(ssp_path: Path, stop_time: float | None = None) -> Results:
         return Results.failed(meta, str(exc))
     data = np.array([first] + recorder.rows)
     times = np.round(np.array([system.start_time] + recorder.times) * NS).astype(np.int64)
-    return Results(times, {i.replace("::", "."): data[:, j] for j, i in enumerate(ids)}, meta)
+    return Results(times, {ours: data[:, j] for j, (_, ours) in enumerate(signals)}, meta)

@@ -33,6 +33,6 @@ def run(ssp_path: Path, stop_time: float | None = None) -> Results:
         return Results.failed(meta, f"{type(exc).__name__}: {exc}")
     meta["wall_seconds"] = f"{time.perf_counter() - clock:.3f}"
     times = np.round(res["time"] * NS).astype(np.int64) + round(step * NS)  # the step's end
-    values = {f"{i}.{v}": np.asarray(res[f"{i}.{v}"], dtype=float) for i, outs in system.outputs.items()
+    values = {f"{i}.{v}": np.asarray(res[f"{system.names[i]}.{v}"], dtype=float) for i, outs in system.outputs.items()
               for v in outs}
     return Results(times, values, meta)

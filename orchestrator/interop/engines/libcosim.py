@@ -56,10 +56,11 @@ def run(ssp_path: Path, stop_time: float | None = None) -> Results:
     execution.add_observer(observer)
     signals = []
     for inst, outputs in system.outputs.items():
-        refs = {v.name.decode(): v.reference for v in execution.slave_variables(slaves[inst])}
+        slave = slaves[system.names[inst]]
+        refs = {v.name.decode(): v.reference for v in execution.slave_variables(slave)}
         for name in outputs:
-            observer.start_time_series(slaves[inst], refs[name], CosimVariableType.REAL)
-            signals.append((f"{inst}.{name}", slaves[inst], refs[name]))
+            observer.start_time_series(slave, refs[name], CosimVariableType.REAL)
+            signals.append((f"{inst}.{name}", slave, refs[name]))
     clock = time.perf_counter()
     ok = execution.simulate_until(target_time=round(stop * NS))
     meta["wall_seconds"] = f"{time.perf_counter() - clock:.3f}"
