@@ -392,8 +392,8 @@ def _parameters(inst: str, values: dict[str, Value], md, fmu: Path, s: SspSystem
 
 
 def load(path: Path) -> Scenario:
-    """An SSP (archive, .ssd file or folder) as a scenario. An archive's FMUs are extracted to a
-    temporary folder that lives as long as the process. The step: the OSP annotation's, else
+    """An SSP (archive, .ssd file or folder) as a scenario (an archive's FMUs copied out into the
+    FMU cache, ``ssp_package``). The step: the OSP annotation's, else
     ours, else OMSimulator's, else the FMUs' common default experiment step, else 1 ms; the coupling
     our annotation's, else ``jacobi`` under the OSP annotation (libcosim's and Ecos' algorithm),
     else ``ordered``. An FMU whose modelDescription fails the FMI

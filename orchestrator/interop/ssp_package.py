@@ -5,21 +5,25 @@ Every file the SSD names (FMUs, ``.ssv`` files, nested ``.ssd`` files) is a rela
 archive or the SSD's folder: an absolute path, a URI, a backslash or a ``..`` is refused in one line
 before anything is read. An archive's zip directory is checked like an FMU's first (entry names,
 total size, compression ratio: ``cosim.fmu.check_archive``), and an XML file is read only up to
-``MAX_XML`` bytes.
+``MAX_XML`` bytes. An archive's FMUs are copied out into the FMU cache (``cosim.fmu_cache``),
+``<cache>/ssp/<sha256>/<name>.fmu``, through a temporary file renamed into place: nothing is
+unpacked into /tmp, and a killed run leaves nothing half-written under a final name.
 """
 
 from __future__ import annotations
 
-import atexit
+import hashlib
+import os
 import posixpath
 import re
-import shutil
 import tempfile
+import time
 import zipfile
 from pathlib import Path, PurePosixPath
 from urllib.parse import unquote
 
 from orchestrator.cosim.fmu import MAX_MODEL_DESCRIPTION, check_archive
+from orchestrator.cosim.fmu_cache import cache_dir
 from orchestrator.errors import UserError
 
 DEFAULT_SSD = "SystemStructure.ssd"
@@ -82,15 +86,17 @@ class Package:
         return name
 
 
+_STALE_SECONDS = 3600  # a temporary copy this old was left by a killed process
+
+
 class ArchivePackage(Package):
-    """A zip archive; its FMUs are extracted to a temporary folder that lives as long as the process."""
+    """A zip archive; its FMUs are copied out into the FMU cache, named by their content."""
 
     def __init__(self, path: Path):
         super().__init__(str(path), DEFAULT_SSD)
         self.path = path
         with zipfile.ZipFile(path) as z:
             self.infos = {i.filename: i for i in z.infolist() if not i.is_dir()}
-        self._tmp: Path | None = None
 
     def has(self, name: str) -> bool:
         return name in self.infos
@@ -103,13 +109,23 @@ class ArchivePackage(Package):
             return z.read(name)
 
     def file(self, name: str) -> Path:
-        if self._tmp is None:
-            self._tmp = Path(tempfile.mkdtemp(prefix="frictwin-ssp-"))
-            atexit.register(shutil.rmtree, self._tmp, True)
-        target = self._tmp / name
-        if not target.exists():
-            with zipfile.ZipFile(self.path) as z:
-                z.extract(name, self._tmp)
+        folder = cache_dir() / "ssp"
+        folder.mkdir(parents=True, exist_ok=True)
+        for stale in folder.glob(".*.part"):
+            if time.time() - stale.stat().st_mtime > _STALE_SECONDS:
+                stale.unlink(missing_ok=True)
+        h = hashlib.sha256()
+        with zipfile.ZipFile(self.path) as z, z.open(name) as src, \
+                tempfile.NamedTemporaryFile(dir=folder, prefix=".", suffix=".part", delete=False) as out:
+            for block in iter(lambda: src.read(1 << 20), b""):
+                h.update(block)
+                out.write(block)
+        target = folder / h.hexdigest() / posixpath.basename(name)
+        if target.exists():
+            os.unlink(out.name)
+        else:
+            target.parent.mkdir(exist_ok=True)
+            os.replace(out.name, target)
         return target
 
 
