@@ -352,13 +352,6 @@ def test_libcosims_crane_runs_with_its_binding_and_the_osp_jacobi_coupling(tmp_p
 
 # -- the OSP dp-ship demo ------------------------------------------------------------------
 
-def need_fmi1() -> None:
-    import importlib.util
-
-    if importlib.util.find_spec("orchestrator.cosim.fmi1_slave") is None:
-        pytest.skip("FMI 1.0 co-simulation import is not in this version (the dp-ship demo's FMUs are FMI 1.0)")
-
-
 DP_NAMES = {"DP_Controller": "DP Controller", "Observer": None, "Reference_Generator": "Reference Generator",
             "Thrust_Allocation": "Thrust Allocation", "Ship": None}
 
@@ -367,7 +360,6 @@ def test_the_dp_ship_demo_runs_from_its_folder_and_zipped_alike(tmp_path):
     """Five FMI 1.0 FMUs (20-sim and others; DPController.fmu fails the FMI schema, so it runs
     with validate = false), component names with spaces, step 0.04 s from the OSP annotation."""
     third_party(DP_SHIP)
-    need_fmi1()
     archive = zipped(DP_SHIP, tmp_path / "dp-ship.ssp")
     logs = []
     for path in (DP_SHIP, archive):
@@ -402,7 +394,6 @@ def test_the_dp_ship_demo_matches_ecos_and_libcosim(tmp_path, record_property):
         if reason:
             pytest.skip(reason)
     third_party(DP_SHIP)
-    need_fmi1()
     archive = zipped(DP_SHIP, tmp_path / "dp-ship.ssp")
     proc = frictwin("run", archive, "-o", tmp_path / "ours.mcap", "--stop-time", "10")
     assert proc.returncode == 0, proc.stderr
