@@ -55,8 +55,10 @@ def _boolean(text: str, where: str) -> bool:
 
 def parse_value(element, where: str) -> Value:
     """The value of an ssv:Parameter's type element (``<ssv:Real value="1" unit="m"/>`` ...)."""
-    kind = etree.QName(element).localname if element is not None else "nothing"
-    array = element is not None and element.getparent().find(q(SSC, "Dimension")) is not None
+    if element is None:
+        raise UserError(f"{where}: the parameter has no value element")
+    kind = etree.QName(element).localname
+    array = element.getparent().find(q(SSC, "Dimension")) is not None
     if kind in REALS or kind in INTEGERS and kind != "Enumeration":
         text = element.get("value")
         if text is None:
