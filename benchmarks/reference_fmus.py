@@ -612,10 +612,27 @@ def reference_cs(fmu: CorpusFmu, root: Path = CORPUS_DIR) -> dict[str, list]:
         shutil.rmtree(unzipdir, ignore_errors=True)
 
 
+def held_signal(fmu: CorpusFmu, root: Path, inputs: list[str], grid: list[int]) -> np.ndarray:
+    """fmpy's input for model exchange as the master applies it: the table sampled at the points
+    and held between them. fmpy interpolates a continuous input linearly between the rows it is
+    given, so where a value changes at t_k the row before it is repeated at t_k (fmpy's form of a
+    step, an input event there, as the master's CVODE restart at a changed input)."""
+    times, columns = read_table(root / fmu.inputs)
+    sampled = {n: [sample_table(times, columns[n], t) for t in grid] for n in inputs}
+    rows: list[tuple] = []
+    for k, t in enumerate(grid):
+        now = tuple(sampled[n][k] for n in inputs)
+        if rows and rows[-1][1:] != now:
+            rows.append((t / NS_PER_S, *rows[-1][1:]))
+        rows.append((t / NS_PER_S, *now))
+    return np.array(rows, dtype=[("time", np.float64)] + [(n, np.float64) for n in inputs])
+
+
 def reference_me(fmu: CorpusFmu, root: Path = CORPUS_DIR) -> dict[str, list]:
     """The compared variables at frictwin's points from ``fmpy.simulate_fmu`` (model exchange,
     CVODE at the manifest's tolerance, events not recorded), the input table given to it sampled at
-    the same points; a point fmpy does not report (within 1 ns) is a missing sample."""
+    the same points and held (``held_signal``); a point fmpy does not report (within 1 ns) is a
+    missing sample."""
     from fmpy import simulate_fmu
 
     path = fmu.location(root)
@@ -625,11 +642,7 @@ def reference_me(fmu: CorpusFmu, root: Path = CORPUS_DIR) -> dict[str, list]:
     signal = None
     inputs = connected_inputs(fmu, md, root)
     if inputs:
-        times, columns = read_table(root / fmu.inputs)
-        signal = np.zeros(len(grid), dtype=[("time", np.float64)] + [(n, np.float64) for n in inputs])
-        signal["time"] = np.array(grid) / NS_PER_S
-        for n in inputs:
-            signal[n] = [sample_table(times, columns[n], t) for t in grid]
+        signal = held_signal(fmu, root, inputs, grid)
     names = compared_names(fmu, md)
     result = simulate_fmu(
         str(path),

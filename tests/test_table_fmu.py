@@ -20,7 +20,8 @@ from orchestrator.cli import main
 from tests.test_tables import ONE, refused, write_csv
 
 FMU_ROWS = [[0.0, 0.0, 0.1, 1, -5, 2 ** 40, "true", 1], [0.37, 2.5, 0.7, 2, 7, 2 ** 63 - 1, "false", 2],
-            [0.6, -1.0, 0.3, 3, 1, 0, "false", 1], [0.6, 4.0, 0.4, 4, 2, 5, "true", 2],
+            [0.6, -1.0, 0.3, 3, 1, 0, "false", 1], [0.6, 99.0, 0.9, 9, 9, 9, "false", 1],
+            [0.6, 4.0, 0.4, 4, 2, 5, "true", 2],
             [1.0, 1.0, 0.5, 5, 3, 6, "true", 1]]
 FMU_TYPES = {"k": "Int32", "i8": "Int8", "big": "Int64", "b": "Boolean", "e": "Enumeration", "f": "Float32"}
 

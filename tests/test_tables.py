@@ -99,6 +99,19 @@ def test_sampling_edges_events_at_the_first_and_last_time_and_exact_breakpoints(
         table.sample(np.array([1001]))
 
 
+def test_a_time_repeated_more_than_twice_is_an_event_from_its_first_to_its_last_row():
+    """The FMI cross-check's _in.csv files repeat a time up to 4 times (MWORKS CoupledClutches):
+    the first row is the left limit, the last the right limit, the rows between never hold."""
+    from orchestrator.cosim.tables import Column, Table
+
+    times = np.array([0, 500, 500, 500, 500, 1000], dtype=np.int64)
+    table = Table(Path("x.csv"), times, {"u": Column("u", "Float64", np.array([0.0, 2.0, 90.0, 91.0, 4.0, 6.0]))},
+                  "")
+    assert table.sample(np.array([0, 250, 499, 500, 750, 1000]))["u"].tolist() == [0.0, 1.0, 499 * 2 / 500, 4.0,
+                                                                                    5.0, 6.0]
+    assert table.sample(np.array([499, 500]), "hold")["u"].tolist() == [0.0, 4.0]
+
+
 def test_types_come_from_the_data_or_are_declared(tmp_path):
     rows = [[0, 1, "true", "x", 7, 1, 300, "1", "00ff", 1, 0.1],
             [1, 2, "false", "y, z", -8, 0, 18446744073709551615, "0", "", 2, 0.2]]
@@ -378,7 +391,6 @@ def refused(tmp: Path, text: str, *options: str, command: str = "run", capsys=No
 ONE = 'stop_time = 1.0\nstep = 0.1\n[instances.src]\ntable = "t.csv"\n'
 CASES = [
     ("time,u\n0,1\n0.5,2\n0.4,3\n1,0\n", ONE, "t.csv: line 4: time 0.4 s is before the previous time 0.5 s"),
-    ("time,u\n0,1\n0.5,2\n0.5,3\n0.5,4\n1,0\n", ONE, "t.csv: line 5: time 0.5 s appears three times"),
     ("time,u\n0,1\n0.5,2\n", ONE, "t.csv: the table ends at 0.5 s; it must cover the run from 0.0 to 1.0 s"),
     ("time,u\n0.1,1\n1,2\n", ONE, "t.csv: the table starts at 0.1 s"),
     ("time,u\n0,1\nabc,2\n1,2\n", ONE, "t.csv: line 3: time column 'time': 'abc' is not a number"),

@@ -2,8 +2,9 @@
 
 A table is a time column (seconds in a CSV, the log time in a log) and named columns. Its
 times are integer nanoseconds (the master's time base; a CSV time is rounded to the nearest
-nanosecond from its decimal text, exactly); they must not decrease, and a time may appear
-twice, no more: an event, the left then the right limit (the FMI cross-check rules' form).
+nanosecond from its decimal text, exactly); they must not decrease. A time that appears more
+than once is an event: its first row is the left limit, its last the right limit, rows between
+are never sampled (the FMI cross-check rules' form; their _in.csv files repeat a time 4 times).
 
 Types come from the data: in a CSV a column of numbers is ``Float64`` (integers too: the FMI
 cross-check's ``_in.csv`` writes a Real input's values as ``3``, and interpolates them; an
@@ -221,18 +222,12 @@ def _times(cells: list[str], lines: list[int], name: str, here: str) -> np.ndarr
 
 
 def check_times(times: np.ndarray, here: str, row: Callable[[int], str]) -> None:
-    """UserError naming the row where the times decrease or one time appears three times."""
-    steps = np.diff(times)
-    back = np.flatnonzero(steps < 0)
+    """UserError naming the row where the times decrease."""
+    back = np.flatnonzero(np.diff(times) < 0)
     if len(back):
         k = int(back[0]) + 1
         raise UserError(f"{here}: {row(k)}: time {_s(int(times[k]))} s is before the previous time "
                         f"{_s(int(times[k - 1]))} s (the time column must not decrease)")
-    same = np.flatnonzero((steps[1:] == 0) & (steps[:-1] == 0)) if len(steps) > 1 else []
-    if len(same):
-        k = int(same[0]) + 2
-        raise UserError(f"{here}: {row(k)}: time {_s(int(times[k]))} s appears three times (at most twice: "
-                        f"an event's left and right values)")
 
 
 def _csv_column(name: str, cells: list[str], lines: list[int], declared: str | None, here: str) -> Column:

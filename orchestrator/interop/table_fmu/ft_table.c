@@ -184,8 +184,6 @@ static int parse_rows(FtTable *t, char *text) {
             return fail(t, "table.csv: line %lu: the time is not a number", (unsigned long)lineno);
         if (row && t->times[row] < t->times[row - 1])
             return fail(t, "table.csv: line %lu: the time decreases", (unsigned long)lineno);
-        if (row > 1 && t->times[row] == t->times[row - 1] && t->times[row] == t->times[row - 2])
-            return fail(t, "table.csv: line %lu: a time appears three times", (unsigned long)lineno);
         for (c = 0; c < t->cols; c++) {
             size_t k = row * t->cols + c;
             p = end + 1;
