@@ -29,9 +29,10 @@ libtbb:
 setup: $(STAMP) libtbb native
 	$(BIN)/python -m compileall -q orchestrator components
 
-# The orchestrator's native guard (orchestrator/cosim/native/guard.c; `frictwin build` builds it too).
+# Our native libraries (orchestrator/native/: the crash guard, FMI logger, stepping kernel,
+# record layout, metrics loops; `frictwin build` builds them too).
 native: $(STAMP)
-	$(BIN)/python -c 'from orchestrator.cosim.guard import build; build()'
+	$(BIN)/python -c 'from orchestrator.native import build; build()'
 
 fmus: setup
 	$(BIN)/frictwin build

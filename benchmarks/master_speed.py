@@ -38,10 +38,11 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.cosim import execution, kernel
-from orchestrator.cosim import scenario as sc
-from orchestrator.cosim.master import run
-from orchestrator.cosim.system import FLOAT64, System
+from orchestrator.cosim.run import kernel
+from orchestrator.cosim.run import loop as execution
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.master import run
+from orchestrator.cosim.run.system import FLOAT64, System
 from orchestrator.logs.recorder import McapRecorder
 from orchestrator.paths import ROOT, SCENARIO_DIR
 

@@ -27,8 +27,8 @@ from pathlib import Path
 from fmpy import extract, read_model_description
 
 from components.core import stepper as stepper_module
-from orchestrator.cosim import scenario as sc
-from orchestrator.cosim.master import run
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.master import run
 from orchestrator.paths import FMU_DIR, SCENARIO_DIR
 
 SCENARIOS = ("t1-sine-ii", "t1-sine-sm-good-prior", "t2-tracking-ii", "hydro-1-ii", "hydro-1-sm")

@@ -35,8 +35,8 @@ import numpy as np
 import orjson
 import zstandard
 
-from orchestrator.cosim import scenario as sc
-from orchestrator.cosim.master import run
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.master import run
 from orchestrator.logs import layout, mcap_writer
 from orchestrator.logs.log_file import LogFile
 from orchestrator.logs.mcap_writer import _HEADER, BatchWriter

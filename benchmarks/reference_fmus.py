@@ -2,7 +2,7 @@
 
 **Reference FMUs.** Every model in ``../shared/reference-fmus`` (FMI 2.0 and 3.0) runs through the
 command line at 1 ms communication steps, once per interface: co-simulation, and model exchange once
-``orchestrator.cosim.me_slave`` exists (the rows say "not yet" before). Each recorded output is
+``orchestrator.cosim.slaves.model_exchange.slave`` exists (the rows say "not yet" before). Each recorded output is
 compared with ``fmpy.simulate_fmu`` at the same step (and the same tolerance for model exchange) and
 with the repository's ``<Model>_out.csv`` at its sample times (the right limit at an event):
 max |a - b| / max |b| per signal, the largest over the model's outputs.
@@ -245,7 +245,7 @@ def against_csv(run: Run, model: str, root: Path = REFERENCE_DIR, topic: str = "
 
 
 def model_exchange_available() -> bool:
-    return importlib.util.find_spec("orchestrator.cosim.me_slave") is not None
+    return importlib.util.find_spec("orchestrator.cosim.slaves.model_exchange.slave") is not None
 
 
 @dataclass

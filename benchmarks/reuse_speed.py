@@ -19,12 +19,12 @@ import sys
 import threading
 import time
 
-from orchestrator.cosim import master
-from orchestrator.cosim import scenario as sc
-from orchestrator.cosim.reuse import Session
+from orchestrator.cosim.run import master
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.reuse import Session
+from orchestrator.logs.memory_log import MemoryLog
 from orchestrator.paths import SCENARIO_DIR
 from orchestrator.sweeps import worker
-from orchestrator.sweeps.memory_log import MemoryLog
 from orchestrator.sweeps.points import Point
 
 SCENARIO = SCENARIO_DIR / "t1-sine-ii.toml"

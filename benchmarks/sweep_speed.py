@@ -31,15 +31,15 @@ import tempfile
 import time
 from pathlib import Path
 
-from orchestrator.cosim import scenario as sc
-from orchestrator.cosim.master import run as run_master
-from orchestrator.cosim.reuse import Session
-from orchestrator.cosim.system import System
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.master import run as run_master
+from orchestrator.cosim.run.reuse import Session
+from orchestrator.cosim.run.system import System
+from orchestrator.logs.memory_log import MemoryLog
 from orchestrator.paths import SCENARIO_DIR
 from orchestrator.studies import metrics
 from orchestrator.sweeps import execution
 from orchestrator.sweeps.command import load
-from orchestrator.sweeps.memory_log import MemoryLog
 from orchestrator.sweeps.points import expand, scenario_for
 from orchestrator.sweeps.worker import Outcome, Scoring
 

@@ -21,9 +21,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from orchestrator.cosim.interfaces import Observer, Result
-    from orchestrator.cosim.reuse import Session
-    from orchestrator.cosim.scenario import Scenario
+    from orchestrator.cosim.run.observers import Observer, Result
+    from orchestrator.cosim.run.reuse import Session
+    from orchestrator.cosim.run.scenario import Scenario
     from orchestrator.logs.compare import SignalDiff
     from orchestrator.logs.reader import Log
 
@@ -39,7 +39,7 @@ def load_scenario(path: str | Path) -> Scenario:
         from orchestrator.interop.ssp_import import load
 
         return load(Path(path))
-    from orchestrator.cosim.scenario import load
+    from orchestrator.cosim.run.scenario import load
 
     return load(Path(path))
 
@@ -50,9 +50,9 @@ def run_scenario(scenario: Scenario | str | Path, log: str | Path | None = None,
                  session: Session | None = None) -> Result:
     """Co-simulate a scenario (or the file at that path), recorded into ``log`` (.mcap) unless
     None, with the command line's overrides; the Result says how it ended. ``session``
-    (``orchestrator.cosim.reuse.Session``): repeated runs reuse its loaded FMUs, reset."""
-    from orchestrator.cosim.master import run
-    from orchestrator.cosim.scenario import apply_overrides
+    (``orchestrator.cosim.run.reuse.Session``): repeated runs reuse its loaded FMUs, reset."""
+    from orchestrator.cosim.run.master import run
+    from orchestrator.cosim.run.scenario import apply_overrides
 
     s = load_scenario(scenario) if isinstance(scenario, str | Path) else scenario
     apply_overrides(s, stop_time=stop_time, step=step, sets=list(sets), coupling=coupling, seed=seed)
@@ -92,7 +92,7 @@ def _log_topic(path: Path, topic: str):
 
 
 def _install_log_tables() -> None:
-    from orchestrator.cosim.table_sources import register_log_reader
+    from orchestrator.cosim.tables.sources import register_log_reader
 
     register_log_reader(_log_topic)
 

@@ -52,7 +52,7 @@ class Progress:
 def _exported(args: argparse.Namespace, suffix: str):
     """The scenario to export with the command line's overrides, and the checked output path."""
     from orchestrator import load_scenario
-    from orchestrator.cosim.scenario import apply_overrides
+    from orchestrator.cosim.run.scenario import apply_overrides
 
     out = Path(args.output)
     if out.suffix != suffix:
@@ -119,8 +119,8 @@ def _run(args: argparse.Namespace) -> int:
     if timeout is not None and not 0 < timeout < math.inf:
         raise UserError(f"--step-timeout: expected a positive number of seconds, got {timeout!r}")
     from orchestrator import load_scenario
-    from orchestrator.cosim.master import run
-    from orchestrator.cosim.scenario import apply_overrides
+    from orchestrator.cosim.run.master import run
+    from orchestrator.cosim.run.scenario import apply_overrides
     from orchestrator.live.session import Watch
     from orchestrator.logs.recorder import McapRecorder
 
@@ -206,7 +206,7 @@ def _build(args: argparse.Namespace) -> int:
 
     from components import all_components
     from components.core.fmu_build import VERSIONS, build_all
-    from orchestrator.cosim import guard
+    from orchestrator import native
 
     total = len(all_components()) * len(VERSIONS)
     start = time.perf_counter()
@@ -216,11 +216,11 @@ def _build(args: argparse.Namespace) -> int:
     print(f"{len(results)} FMUs in {FMU_DIR} ({rebuilt} rebuilt, {len(results) - rebuilt} up to date) "
           f"in {time.perf_counter() - start:.1f} s")
     try:
-        fresh = guard.build(force=args.force)
-    except guard.BuildError as exc:
+        fresh = native.build(force=args.force)
+    except native.BuildError as exc:
         print(f"frictwin: error: {' '.join(str(exc).split())[:400]}", file=sys.stderr)
         return 1
-    print(f"native guard {guard.LIBRARY} ({'built' if fresh else 'up to date'})")
+    print(f"native libraries in {native.BUILD_DIR} ({'built' if fresh else 'up to date'})")
     return 0
 
 
@@ -240,7 +240,7 @@ def _compile_option(p: argparse.ArgumentParser) -> None:
 def _policies(args: argparse.Namespace) -> None:
     """Process-wide choices of the command line: --no-compile (the FMU cache's)."""
     if getattr(args, "no_compile", False):
-        from orchestrator.cosim import fmu_cache
+        from orchestrator.cosim.fmi import cache as fmu_cache
 
         fmu_cache.COMPILE = False
 

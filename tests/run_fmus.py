@@ -56,9 +56,9 @@ def build_all(folder: Path, kinds=tuple(ACTIONS), versions=(2,)) -> dict[tuple[s
 def session_fmus(tmp_path_factory) -> dict[tuple[str, int], Path]:
     """The hostile FMUs and the native guard, built once per session (the folder is reused by
     every module that asks)."""
-    from orchestrator.cosim import guard
+    from orchestrator import native
 
-    guard.build()
+    native.build()
     folder = tmp_path_factory.getbasetemp() / "hostile-fmus"
     done = folder / "done"
     if not done.exists():

@@ -16,8 +16,8 @@ import dataclasses
 import pytest
 
 from orchestrator.calibration import data, definition, fit, simulator
-from orchestrator.cosim import scenario
-from orchestrator.cosim.master import run
+from orchestrator.cosim.run import scenario
+from orchestrator.cosim.run.master import run
 from orchestrator.logs.recorder import McapRecorder
 
 TRUTH = {"theta1": 5.317, "theta2": 11.6403, "vartheta": 330.0}

@@ -216,8 +216,8 @@ def test_a_killed_run_loses_at_most_one_second(tmp_path, start_long_run):
 
 
 def test_every_simulated_second_is_on_disk_before_the_next(tmp_path):
-    from orchestrator.cosim import scenario as sc
-    from orchestrator.cosim.master import Observer, run
+    from orchestrator.cosim.run import scenario as sc
+    from orchestrator.cosim.run.master import Observer, run
     from orchestrator.logs.recorder import McapRecorder
 
     out = tmp_path / "t1.mcap"

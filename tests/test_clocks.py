@@ -1,4 +1,4 @@
-"""FMI 3.0 Clocks through ``python -m orchestrator run`` (``orchestrator.cosim.clocks``).
+"""FMI 3.0 Clocks through ``python -m orchestrator run`` (``orchestrator.cosim.slaves.clocks``).
 
 Independent expectations: the FMUs driven by hand through fmpy's own bindings, following the
 standard's calling sequences (fmpy 0.3.32's ``simulate_fmu`` runs no clocks: it never calls

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.cosim import fmu_cache
+from orchestrator.cosim.fmi import cache as fmu_cache
 from orchestrator.logs.reader import read_log
 from orchestrator.paths import FMU_DIR, ROOT, SCENARIO_DIR
 

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.cosim import scenario as sc
-from orchestrator.cosim.master import AFTER_STEP, run
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.master import AFTER_STEP, run
 from orchestrator.interop import engines, ssp_export, ssp_import
 from orchestrator.logs import compare as cmp
 from orchestrator.logs.reader import read_log

@@ -296,8 +296,8 @@ def _bits(make, sets=(), session=None) -> tuple:
 def test_session_reuse_equals_fresh_runs_bit_for_bit():
     """Two runs in one Session (CS: fmiResetSlave and the start values again; ME: a new instance)
     equal fresh runs; a reset identity has its inputs' start values back."""
-    from orchestrator.cosim import scenario as sc
-    from orchestrator.cosim.reuse import Session
+    from orchestrator.cosim.run import scenario as sc
+    from orchestrator.cosim.run.reuse import Session
 
     cs, me = mworks("cs", "BouncingBall"), mworks("me", "BouncingBall")
     need(IDENTITY)
@@ -330,10 +330,10 @@ def test_the_kernel_and_the_python_loop_agree_and_compare_says_so(tmp_path, monk
 
 
 def test_the_stepping_kernel_takes_fmi1_co_simulation():
-    from orchestrator.cosim import kernel
-    from orchestrator.cosim import scenario as sc
-    from orchestrator.cosim.algorithm import Algorithm
-    from orchestrator.cosim.system import System
+    from orchestrator.cosim.run import kernel
+    from orchestrator.cosim.run import scenario as sc
+    from orchestrator.cosim.run.algorithm import Algorithm
+    from orchestrator.cosim.run.system import System
 
     if kernel.library() is None:
         pytest.skip("the stepping kernel is not built")
@@ -385,8 +385,8 @@ def test_an_fmi1_fmu_frictwin_cannot_run_is_one_line(case, said, tmp_path):
 def test_direct_dependency_feeds_ordered_coupling(tmp_path):
     """An output's DirectDependency (none listed: no feedthrough) lets it feed its own input; without
     the element the output depends on every input and the same loop is refused as algebraic."""
-    from orchestrator.cosim import scenario as sc
-    from orchestrator.cosim.system import System
+    from orchestrator.cosim.run import scenario as sc
+    from orchestrator.cosim.run.system import System
     from orchestrator.errors import UserError
 
     def direct_dependency(md: bytes) -> bytes:
@@ -419,7 +419,7 @@ def test_close_calls_only_what_the_fmi1_state_machine_allows():
     """fmiTerminateSlave only after fmiInitializeSlave; fmiFreeSlaveInstance always once instantiated."""
     from fmpy import read_model_description
 
-    from orchestrator.cosim.fmi1_slave import Fmi1Slave
+    from orchestrator.cosim.slaves.fmi1 import Fmi1Slave
 
     path = mworks("cs", "BouncingBall")
     md = read_model_description(str(path))
@@ -478,7 +478,7 @@ def test_a_discarded_step_is_a_failure_that_says_the_last_successful_time():
     """FMI 1.0 cannot ask to stop: stop_requested is None; it asks fmiGetRealStatus(fmiLastSuccessfulTime)."""
     from fmpy import read_model_description
 
-    from orchestrator.cosim.fmi1_slave import Fmi1Slave
+    from orchestrator.cosim.slaves.fmi1 import Fmi1Slave
 
     slave = Fmi1Slave("m", need(IDENTITY), read_model_description(str(IDENTITY)))
     try:

@@ -164,7 +164,7 @@ def test_validate_false_leaves_out_internal_variables_declared_twice(tmp_path, f
 
 def test_after_a_fatal_error_the_fmu_is_not_called_again_in_the_process(tmp_path):
     from orchestrator import run_scenario
-    from orchestrator.cosim.reuse import Session
+    from orchestrator.cosim.run.reuse import Session
     from orchestrator.errors import UserError
 
     build(tmp_path, tag="fatal")  # an FMU of its own: no other test of this process may use it afterwards
@@ -191,7 +191,7 @@ def test_a_run_that_ends_well_terminates_every_instance_before_freeing_it(tmp_pa
 
 def test_after_an_error_a_session_resets_the_instance_for_the_next_run(fmus):
     from orchestrator import run_scenario
-    from orchestrator.cosim.reuse import Session
+    from orchestrator.cosim.run.reuse import Session
 
     with Session() as session:
         assert run_scenario(scenario(fmus), None, sets=["m.fail=3", "m.fail_at=0.1"], session=session).status == "error"
@@ -205,7 +205,7 @@ def _instantiate_with(fmus: Path, code: str) -> subprocess.CompletedProcess:
     program = f"""
 from fmpy import extract
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-from orchestrator.cosim.fmi_library import load
+from orchestrator.cosim.slaves.library import load
 fmu = load(FMU2Slave, guid={GUID!r}, unzipDirectory=extract({str(fmus / 'strict-plain.fmu')!r}),
            modelIdentifier="strict", instanceName="a")
 {code}
@@ -233,7 +233,7 @@ def test_control_fmpys_logger_proxy_crashes_on_its_messages(fmus):
 
 def test_control_a_state_machine_violation_aborts(fmus):
     proc = _instantiate_with(fmus, """
-from orchestrator.cosim import fmi_library
+from orchestrator.cosim.slaves import library as fmi_library
 
 class Sink:
     def log(self, category, message):

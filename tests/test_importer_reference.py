@@ -132,8 +132,8 @@ def test_an_fmu_error_is_still_an_error(status, monkeypatch):
     """A doStep that fails (an error, or a discard without fmi2Terminated) from t = 1 s ends the run
     as an error (exit code 1) with the samples up to 1 s, not as a termination."""
     from orchestrator import run_scenario
-    from orchestrator.cosim import scenario as sc
-    from orchestrator.cosim.fmi2_slave import Fmi2Slave
+    from orchestrator.cosim.run import scenario as sc
+    from orchestrator.cosim.slaves.fmi2 import Fmi2Slave
 
     original = Fmi2Slave.stepper
 

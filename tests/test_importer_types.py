@@ -240,7 +240,7 @@ def test_interface_and_tolerance_fields(tmp_path):
 
 
 def test_an_interface_without_its_slave_class_is_refused_in_one_line(monkeypatch):
-    from orchestrator.cosim import loading
+    from orchestrator.cosim.slaves import loading
     from orchestrator.errors import UserError
 
     monkeypatch.setitem(loading.SLAVES, (2, "model-exchange"), "orchestrator.cosim.no_such_module:Slave")
@@ -279,7 +279,7 @@ def test_declared_integer_boolean_and_string_outputs_through_the_master(tmp_path
     from components.core.fmu_build import build_all
     from components.core.fmu_build import fmu_path as built
     from orchestrator import run_scenario
-    from orchestrator.cosim import scenario as sc
+    from orchestrator.cosim.run import scenario as sc
     from tests.test_declared_types import NAME, declaration
 
     build_all(tmp_path, components=[declaration()])

@@ -19,10 +19,11 @@ import numpy as np
 import pytest
 
 from components.core.fmu_build import compile_binary
-from orchestrator.cosim import execution, kernel
-from orchestrator.cosim import scenario as sc
-from orchestrator.cosim.algorithm import AFTER_TRANSFER
-from orchestrator.cosim.master import run
+from orchestrator.cosim.run import kernel
+from orchestrator.cosim.run import loop as execution
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.algorithm import AFTER_TRANSFER
+from orchestrator.cosim.run.master import run
 from orchestrator.paths import FMU_DIR, SCENARIO_DIR
 
 pytestmark = pytest.mark.skipif(kernel.library() is None, reason="the stepping kernel is not built (frictwin build)")
@@ -97,7 +98,7 @@ def both(s: sc.Scenario, caplog, **options) -> dict[str, tuple]:
         kernel.ENABLED[0] = enabled
         caplog.clear()
         try:
-            with caplog.at_level(logging.DEBUG, logger="orchestrator.cosim.execution"):
+            with caplog.at_level(logging.DEBUG, logger="orchestrator.cosim.run.loop"):
                 rows = Rows()
                 result = run(s, [rows], **options)
         finally:

@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.cosim import scenario as sc
-from orchestrator.cosim.algorithm import Algorithm
-from orchestrator.cosim.controls import Refused, RunControls, read_value
-from orchestrator.cosim.master import run
-from orchestrator.cosim.scenario import apply_overrides
-from orchestrator.cosim.system import System
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.algorithm import Algorithm
+from orchestrator.cosim.run.master import run
+from orchestrator.cosim.run.scenario import apply_overrides
+from orchestrator.cosim.run.system import System
+from orchestrator.cosim.supervision.controls import Refused, RunControls, read_value
 from orchestrator.logs.reader import read_log
 from orchestrator.logs.recorder import McapRecorder
 from orchestrator.paths import SCENARIO_DIR

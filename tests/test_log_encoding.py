@@ -1,7 +1,7 @@
 """The bulk message encoder (orchestrator.logs.messages): the same bytes as json.dumps of each
 message's dict (floats as Python's repr writes them), every double read back exactly, and
 chunks that mcap's own reader reads with their CRCs checked. A log's chunks are laid out by the
-native record layout (``cosim/native/records.c``) and, where it is not built, by a %-format:
+native record layout (``native/records.c``) and, where it is not built, by a %-format:
 the chunk tests run on both."""
 
 from __future__ import annotations

@@ -9,8 +9,8 @@ import pytest
 
 from components.core.declare import Component
 from components.core.fmu_build import build_all, fmu_path
-from orchestrator.cosim import scenario as sc
-from orchestrator.cosim.master import Observer, run
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.master import Observer, run
 from orchestrator.paths import SCENARIO_DIR
 
 H = 1e-3

@@ -1,4 +1,4 @@
-"""The study metrics' C loops (``studies.native``, ``cosim/native/metrics.c``) give the bits of the
+"""The study metrics' C loops (``studies.native``, ``native/metrics.c``) give the bits of the
 numpy code that runs without them, so a metric or a sweep row does not depend on whether the
 machine that computed it had built the library: every function, and the metrics of real runs, with
 the library and without it, compared bit for bit (NaN where NaN)."""
@@ -10,12 +10,12 @@ import math
 import numpy as np
 import pytest
 
-from orchestrator.cosim import scenario as sc
-from orchestrator.cosim.guard import build
-from orchestrator.cosim.master import run as run_master
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.master import run as run_master
+from orchestrator.logs.memory_log import MemoryLog
+from orchestrator.native import build
 from orchestrator.paths import SCENARIO_DIR
 from orchestrator.studies import metrics, native
-from orchestrator.sweeps.memory_log import MemoryLog
 
 SPAN = 1.2566370614359172
 

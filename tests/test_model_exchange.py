@@ -22,11 +22,11 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 from scipy.integrate import solve_ivp
 
-from orchestrator.cosim.fmu import describe
-from orchestrator.cosim.me_slave import DEFAULT_TOLERANCE, TERMINATED, ModelExchangeSlave
+from orchestrator.cosim.fmi.model_description import describe
+from orchestrator.cosim.fmi.variables import resolve_shapes
+from orchestrator.cosim.slaves.model_exchange.slave import DEFAULT_TOLERANCE, TERMINATED, ModelExchangeSlave
 from orchestrator.cosim.status import FmiStatus
 from orchestrator.cosim.timebase import NS
-from orchestrator.cosim.variables import resolve_shapes
 from orchestrator.errors import UserError
 from orchestrator.paths import FMU_DIR
 

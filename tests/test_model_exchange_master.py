@@ -12,8 +12,8 @@ import ctypes
 import numpy as np
 import pytest
 
-from orchestrator.cosim import scenario as sc
-from orchestrator.cosim.master import Observer, run
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.master import Observer, run
 from orchestrator.cosim.status import FmiStatus, RunStatus
 from orchestrator.cosim.timebase import NS
 from tests.test_model_exchange import (
@@ -216,7 +216,7 @@ class StepEventModel:
         return 0
 
     def update_discrete_states(self):
-        from orchestrator.cosim.me_fmi import DiscreteUpdate
+        from orchestrator.cosim.slaves.model_exchange.calls import DiscreteUpdate
 
         assert self.mode == "event"
         changed = self.x >= 0.4995
@@ -227,7 +227,7 @@ class StepEventModel:
 
 
 def test_step_events_and_termination_from_completed_integrator_step():
-    from orchestrator.cosim.me_events import Integration
+    from orchestrator.cosim.slaves.model_exchange.events import Integration
 
     model, log = StepEventModel(), []
     run_ = Integration(model, True, "instance 'fake'", log.append)

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from orchestrator import run_scenario
-from orchestrator.cosim import scenario as sc
-from orchestrator.cosim.interfaces import Observer
-from orchestrator.cosim.master import Master
-from orchestrator.cosim.reuse import Session
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.master import Master
+from orchestrator.cosim.run.observers import Observer
+from orchestrator.cosim.run.reuse import Session
 from orchestrator.cosim.status import RunStatus
 from orchestrator.paths import SCENARIO_DIR
 
@@ -159,7 +159,7 @@ def test_a_slave_that_cannot_be_reset_is_replaced_by_a_new_one(monkeypatch):
     fresh = once(make, [])
     with Session() as session:
         once(make, [], session)
-        from orchestrator.cosim.fmi2_slave import Fmi2Slave
+        from orchestrator.cosim.slaves.fmi2 import Fmi2Slave
 
         def refuse(self):
             raise RuntimeError("fmi2Reset failed")
@@ -184,7 +184,7 @@ def test_a_kept_bound_plan_makes_each_runs_own_transfers(monkeypatch):
     """A session keeps the bound plan and bus of a layout (``System.bound``): runs that differ in the
     noise seed, the stop time and a connection's factor, offset, noise and quantum, in one session,
     each equal a run with fresh instances bit for bit, on the one bus the first run bound."""
-    from orchestrator.cosim import algorithm
+    from orchestrator.cosim.run import algorithm
 
     def make(seed: int, stop: float, factor: float, noise: float, quantum: float):
         def scenario():

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import os
 
-from orchestrator.cosim.reuse import instance_key
-from orchestrator.cosim.scenario import Instance
+from orchestrator.cosim.run.reuse import instance_key
+from orchestrator.cosim.run.scenario import Instance
 
 
 def test_a_rebuilt_or_replaced_fmu_is_a_new_one(tmp_path):
@@ -47,8 +47,8 @@ def test_a_link_pointed_at_another_file_is_a_new_one(tmp_path):
 
 def _rows(scenario, session=None) -> tuple:
     """(status, recorded names, every sample's bits) of a run into memory."""
-    from orchestrator.cosim.master import run
-    from orchestrator.sweeps.memory_log import MemoryLog
+    from orchestrator.cosim.run.master import run
+    from orchestrator.logs.memory_log import MemoryLog
 
     memory = MemoryLog()
     result = run(scenario, [memory], session=session)
@@ -61,8 +61,8 @@ def test_a_session_plans_again_when_the_connections_or_recorded_values_change():
     """A session keeps the plans of earlier runs by their slaves, connections and recorded values
     (``System._planned``): a run with other recorded values, the other coupling or a connection
     less equals a run with fresh instances, and each shape has its own plans."""
-    from orchestrator.cosim import scenario as sc
-    from orchestrator.cosim.reuse import Session
+    from orchestrator.cosim.run import scenario as sc
+    from orchestrator.cosim.run.reuse import Session
     from orchestrator.paths import SCENARIO_DIR
 
     def t1(record=None, coupling=None, drop=False):

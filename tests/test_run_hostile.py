@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from orchestrator.cosim import fmu_cache
+from orchestrator.cosim.fmi import cache as fmu_cache
 from orchestrator.logs.reader import read_log
 from orchestrator.paths import FMU_DIR, ROOT, SCENARIO_DIR
 from tests.logs_make import digest

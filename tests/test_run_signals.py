@@ -180,7 +180,7 @@ def test_an_fmu_that_calls_exit_is_named_and_the_log_finished(tmp_path, env, fmu
 
 
 def test_without_the_native_guard_runs_work_and_say_so_once(tmp_path, env, fmus):
-    code = ("import sys; from pathlib import Path; from orchestrator.cosim import guard; "
+    code = ("import sys; from pathlib import Path; from orchestrator.cosim.supervision import guard; "
             "guard.LIBRARY = Path('/nonexistent/libfrictwin_guard.so'); from orchestrator import cli; "
             "sys.exit(cli.main(sys.argv[1:]))")
     ok = subprocess.run([sys.executable, "-c", code, "run", SCENARIO_DIR / "t1-sine-ii.toml", "-o", tmp_path / "a.mcap",

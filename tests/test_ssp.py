@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from lxml import etree
 
-from orchestrator.cosim import scenario as sc
-from orchestrator.cosim.master import Observer, run
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.master import Observer, run
 from orchestrator.errors import UserError
 from orchestrator.interop import ssp_export, ssp_format, ssp_import
 from orchestrator.paths import FMU_DIR, ROOT, SCENARIO_DIR

@@ -437,8 +437,8 @@ def test_the_crane_is_no_farther_from_ecos_or_libcosim_than_they_are_from_each_o
         if reason:
             pytest.skip(reason)
     archive = third_party(LIBCOSIM / "ssp" / "demo" / "demo.ssp")
-    from orchestrator.cosim.master import run
-    from orchestrator.cosim.scenario import apply_overrides
+    from orchestrator.cosim.run.master import run
+    from orchestrator.cosim.run.scenario import apply_overrides
     from orchestrator.logs.recorder import McapRecorder
 
     logs, ours = {}, {}

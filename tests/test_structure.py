@@ -1,6 +1,7 @@
 """The import structure, read from the sources with ``ast`` (nothing is imported):
 
-* the orchestrator's rooms import each other only as the table ``ROOMS`` allows, and every
+* the orchestrator's rooms import each other only as the table ``ROOMS`` allows (cosim's own
+  rooms as ``COSIM_ROOMS`` does), and every
   module of the orchestrator is in a room of the table;
 * ``components`` imports nothing of the orchestrator;
 * no import cycle between modules of ``orchestrator`` or of ``components``;
@@ -30,19 +31,33 @@ ANY = None
 #: room of the orchestrator -> the other rooms its modules may import (``ANY``: every one).
 #: A room is a sub-package (``orchestrator/cosim/``) or a top-level module (``orchestrator/cli.py``);
 #: ``__init__`` is ``orchestrator/__init__.py``. A new room needs a line here.
+BASE = frozenset({"errors", "paths", "fields", "native"})  # what every room may import
 ROOMS: dict[str, frozenset[str] | None] = {
     "errors": frozenset(),
     "paths": frozenset(),
-    "cosim": frozenset({"errors", "paths", COMPONENTS}),
-    "logs": frozenset({"cosim", "errors", "paths"}),
-    "studies": frozenset({"logs", "cosim", "errors", "paths"}),
-    "interop": frozenset({"logs", "cosim", "errors", "paths", COMPONENTS}),
-    "sweeps": frozenset({"studies", "logs", "cosim", "errors", "paths"}),
-    "calibration": frozenset({"studies", "logs", "cosim", "errors", "paths"}),
-    "live": frozenset({"logs", "cosim", "errors", "paths"}),
+    "fields": frozenset({"errors"}),
+    "native": frozenset(),
+    "cosim": BASE | {COMPONENTS},
+    "logs": BASE | {"cosim"},
+    "studies": BASE | {"logs", "cosim"},
+    "interop": BASE | {"logs", "cosim", COMPONENTS},
+    "sweeps": BASE | {"studies", "logs", "cosim"},
+    "calibration": BASE | {"studies", "logs", "cosim"},
+    "live": BASE | {"logs", "cosim"},
     "cli": ANY,
     "__init__": ANY,
     "__main__": ANY,
+}
+#: the rooms inside cosim (``orchestrator/cosim/<room>/`` or ``<room>.py``), from the vocabulary
+#: every one shares up to the run that uses them all; each may import the rooms listed
+COSIM_ROOMS: dict[str, frozenset[str]] = {
+    "timebase": frozenset(),
+    "status": frozenset(),
+    "fmi": frozenset({"timebase", "status"}),
+    "tables": frozenset({"timebase", "status", "fmi"}),
+    "supervision": frozenset({"timebase", "status", "fmi"}),
+    "slaves": frozenset({"timebase", "status", "fmi", "tables", "supervision"}),
+    "run": frozenset({"timebase", "status", "fmi", "tables", "supervision", "slaves"}),
 }
 
 
@@ -141,6 +156,25 @@ def rule_violations(imports, modules: dict[str, Path], rooms=ROOMS) -> list[str]
     return out
 
 
+def cosim_room(module: str) -> str | None:
+    """The room inside cosim of a module name (``orchestrator.cosim.slaves.fmi2``: slaves)."""
+    parts = module.split(".")
+    return parts[2] if len(parts) > 2 and parts[:2] == ["orchestrator", "cosim"] else None
+
+
+def cosim_violations(imports, modules: dict[str, Path]) -> list[str]:
+    """One line per import between cosim's rooms that ``COSIM_ROOMS`` does not allow."""
+    out = []
+    for imp in imports:
+        mine, theirs = cosim_room(imp.importer), cosim_room(imp.target)
+        if mine is None or theirs is None or mine == theirs or theirs in COSIM_ROOMS.get(mine, ()):
+            continue
+        may = ", ".join(sorted({mine} | COSIM_ROOMS.get(mine, frozenset())))
+        out.append(f"{imp.where(modules)}: {imp.importer} imports {imp.target}: cosim's room '{mine}' may import "
+                   f"only {may}")
+    return out
+
+
 def unknown_rooms(modules, rooms=ROOMS) -> list[str]:
     """One line per orchestrator module whose room is not in the table."""
     return sorted({f"{modules[m].relative_to(ROOT)}: room '{room(m)}' is not in the table: add it to ROOMS in "
@@ -195,6 +229,19 @@ def test_the_orchestrator_rooms_import_only_what_the_table_allows():
     modules, imports = scan()
     problems = rule_violations(imports, modules)
     assert not problems, "imports against the dependency rule of the rooms:\n" + "\n".join(problems)
+
+
+def test_every_cosim_module_is_in_a_room_of_the_cosim_table():
+    modules, _ = scan()
+    problems = sorted(f"{modules[m].relative_to(ROOT)}: cosim's room '{cosim_room(m)}' is not in COSIM_ROOMS"
+                      for m in modules if cosim_room(m) is not None and cosim_room(m) not in COSIM_ROOMS)
+    assert not problems, "\n".join(problems)
+
+
+def test_the_cosim_rooms_import_only_what_their_table_allows():
+    modules, imports = scan()
+    problems = cosim_violations(imports, modules)
+    assert not problems, "imports against the dependency rule of cosim's rooms:\n" + "\n".join(problems)
 
 
 def test_components_import_nothing_of_the_orchestrator():
@@ -266,18 +313,29 @@ def test_imports_are_found_everywhere_and_resolved():
 
 def test_the_rule_refuses_an_upward_import_and_an_unknown_room():
     modules = {m: ROOT / (m.replace(".", "/") + ".py") for m in
-               ("orchestrator.cosim.master", "orchestrator.logs.reader", "orchestrator.gadgets.thing")}
-    imports = [Import("orchestrator.cosim.master", "orchestrator.logs.reader", 3),  # upward: refused
-               Import("orchestrator.logs.reader", "orchestrator.cosim.master", 4),  # downward: fine
-               Import("orchestrator.cosim.master", "components.core.declare", 5),  # cosim may use components
+               ("orchestrator.cosim.run.master", "orchestrator.logs.reader", "orchestrator.gadgets.thing")}
+    imports = [Import("orchestrator.cosim.run.master", "orchestrator.logs.reader", 3),  # upward: refused
+               Import("orchestrator.logs.reader", "orchestrator.cosim.run.master", 4),  # downward: fine
+               Import("orchestrator.cosim.run.master", "components.core.declare", 5),  # cosim may use components
                Import("orchestrator.logs.reader", "components", 6),  # logs may not
                Import("orchestrator.paths", "orchestrator.errors", 7),  # leaves import no other module
                Import("orchestrator.cli", "orchestrator.studies.runner", 8)]  # cli may import anything
     problems = rule_violations(imports, modules)
     assert [p.split(": ")[1] for p in problems] == [
-        "orchestrator.cosim.master imports orchestrator.logs.reader",
+        "orchestrator.cosim.run.master imports orchestrator.logs.reader",
         "orchestrator.logs.reader imports components", "orchestrator.paths imports orchestrator.errors"]
     assert [p.split(":")[0] for p in unknown_rooms(modules)] == ["orchestrator/gadgets/thing.py"]
+
+
+def test_the_cosim_rule_refuses_an_import_from_a_higher_room():
+    modules = {m: ROOT / (m.replace(".", "/") + ".py") for m in
+               ("orchestrator.cosim.run.master", "orchestrator.cosim.slaves.fmi2", "orchestrator.cosim.fmi.cache")}
+    imports = [Import("orchestrator.cosim.slaves.fmi2", "orchestrator.cosim.run.master", 3),  # upward: refused
+               Import("orchestrator.cosim.run.master", "orchestrator.cosim.slaves.fmi2", 4),  # downward: fine
+               Import("orchestrator.cosim.fmi.cache", "orchestrator.cosim.timebase", 5),  # the vocabulary: fine
+               Import("orchestrator.cosim.fmi.cache", "orchestrator.logs.reader", 6)]  # not cosim's rule
+    assert [p.split(": ")[1] for p in cosim_violations(imports, modules)] == [
+        "orchestrator.cosim.slaves.fmi2 imports orchestrator.cosim.run.master"]
 
 
 def test_cycles_are_found_with_their_modules():

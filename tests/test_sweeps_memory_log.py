@@ -9,13 +9,13 @@ import math
 import numpy as np
 import pytest
 
-from orchestrator.cosim import scenario as sc
-from orchestrator.cosim.master import run
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.master import run
+from orchestrator.logs.memory_log import MemoryLog
 from orchestrator.logs.reader import read_log
 from orchestrator.logs.recorder import McapRecorder
 from orchestrator.paths import SCENARIO_DIR
 from orchestrator.studies import metrics
-from orchestrator.sweeps.memory_log import MemoryLog
 from orchestrator.sweeps.points import Point
 from orchestrator.sweeps.worker import Scoring, run_point
 

@@ -27,7 +27,7 @@ FMU_TYPES = {"k": "Int32", "i8": "Int8", "big": "Int64", "b": "Boolean", "e": "E
 
 
 def table_instance(tmp: Path, fmi: int, interpolation: str):
-    from orchestrator.cosim.scenario import Instance
+    from orchestrator.cosim.run.scenario import Instance
 
     header = ["time", "u", "f", "k", "i8", "big", "b", "e"]
     rows = [r if fmi == 3 else [*r[:5], 7, *r[6:]] for r in FMU_ROWS]  # FMI 2.0: 32-bit integers
@@ -43,7 +43,7 @@ def test_the_table_fmu_alone_in_fmpy_equals_the_table(fmi, interpolation, tmp_pa
     from fmpy import read_model_description, simulate_fmu
     from fmpy.validation import validate_fmu
 
-    from orchestrator.cosim.table_slave import TableSlave
+    from orchestrator.cosim.slaves.table import TableSlave
     from orchestrator.interop.table_fmu.builder import table_fmu
 
     inst = table_instance(tmp_path, fmi, interpolation)

@@ -26,7 +26,7 @@ import pytest
 
 from benchmarks.reference_fmus import REFERENCE_DIR, fmu_path, frictwin_run
 from orchestrator.cli import main
-from orchestrator.cosim.tables import read_table
+from orchestrator.cosim.tables.table import read_table
 from orchestrator.paths import SCENARIO_DIR
 
 needs_reference = pytest.mark.skipif(not REFERENCE_DIR.exists(),
@@ -86,7 +86,7 @@ def test_linear_and_hold_at_and_between_breakpoints_and_at_an_event(tmp_path):
 
 
 def test_sampling_edges_events_at_the_first_and_last_time_and_exact_breakpoints():
-    from orchestrator.cosim.tables import Column, Table
+    from orchestrator.cosim.tables.table import Column, Table
 
     times = np.array([0, 0, 500, 1000, 1000], dtype=np.int64)
     table = Table(Path("x.csv"), times, {"u": Column("u", "Float64", np.array([9.0, 1.0, 2.0, 3.0, 7.0])),
@@ -102,7 +102,7 @@ def test_sampling_edges_events_at_the_first_and_last_time_and_exact_breakpoints(
 def test_a_time_repeated_more_than_twice_is_an_event_from_its_first_to_its_last_row():
     """The FMI cross-check's _in.csv files repeat a time up to 4 times (MWORKS CoupledClutches):
     the first row is the left limit, the last the right limit, the rows between never hold."""
-    from orchestrator.cosim.tables import Column, Table
+    from orchestrator.cosim.tables.table import Column, Table
 
     times = np.array([0, 500, 500, 500, 500, 1000], dtype=np.int64)
     table = Table(Path("x.csv"), times, {"u": Column("u", "Float64", np.array([0.0, 2.0, 90.0, 91.0, 4.0, 6.0]))},

@@ -7,9 +7,9 @@ import signal
 import threading
 import time
 
-from orchestrator.cosim.guard import CallMarker
 from orchestrator.cosim.status import RunStatus
-from orchestrator.cosim.watchdog import Watchdog
+from orchestrator.cosim.supervision.guard import CallMarker
+from orchestrator.cosim.supervision.watchdog import Watchdog
 
 
 def _threads() -> int:

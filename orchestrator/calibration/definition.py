@@ -28,8 +28,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from orchestrator.cosim.fields import check_keys, number, positive, read_toml, string, string_list, table, window
 from orchestrator.errors import UserError
+from orchestrator.fields import check_keys, number, positive, read_toml, string, string_list, table, window
 from orchestrator.paths import DATA_DIR
 
 CALIBRATION_DIR = DATA_DIR / "calibrations"

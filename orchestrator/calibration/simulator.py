@@ -15,8 +15,8 @@ import ctypes
 import numpy as np
 
 from orchestrator.calibration.definition import Calibration
-from orchestrator.cosim.loading import open_fmu
 from orchestrator.cosim.slaves import SlaveError
+from orchestrator.cosim.slaves.loading import open_fmu
 from orchestrator.cosim.status import LAST_SUCCESS
 from orchestrator.errors import UserError
 from orchestrator.paths import model_fmu

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import attrs
 
-from orchestrator.cosim.scenario import Scenario
+from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 from orchestrator.interop.fmu_files import instance_fmu
@@ -31,7 +31,7 @@ def _number(value: float | int, integer: bool) -> str:
 def _causal_order(scenario: Scenario) -> list:
     """The connections in the order of the direct feedthrough (the runtime transfers them one by
     one in the given order after each step, so this order makes it match our ``ordered`` coupling)."""
-    from orchestrator.cosim.system import SET, System
+    from orchestrator.cosim.run.system import SET, System
 
     system = System(scenario)
     try:

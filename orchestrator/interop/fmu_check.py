@@ -23,9 +23,17 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from orchestrator.cosim import fmu_cache, fmu_compile
-from orchestrator.cosim.fmu import Unvalidated, _located, describe, major, refuse_unsupported
-from orchestrator.cosim.loading import CO_SIMULATION, INTERFACES, MODEL_EXCHANGE, SCHEDULED_EXECUTION, _slave_class
+from orchestrator.cosim.fmi import cache as fmu_cache
+from orchestrator.cosim.fmi import compile as fmu_compile
+from orchestrator.cosim.fmi.model_description import Unvalidated, _located, describe, major
+from orchestrator.cosim.slaves.loading import (
+    CO_SIMULATION,
+    INTERFACES,
+    MODEL_EXCHANGE,
+    SCHEDULED_EXECUTION,
+    _slave_class,
+    refuse_unsupported,
+)
 from orchestrator.cosim.timebase import NS, seconds_to_ns
 from orchestrator.errors import UserError
 

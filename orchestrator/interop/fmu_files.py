@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from orchestrator.cosim.fmu import describe, major
+from orchestrator.cosim.fmi.model_description import describe, major
 from orchestrator.errors import UserError
 from orchestrator.interop.table_fmu.builder import table_fmu
 from orchestrator.paths import model_fmu

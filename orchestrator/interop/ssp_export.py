@@ -18,8 +18,8 @@ from pathlib import Path
 
 from lxml import etree
 
-from orchestrator.cosim.fmu import Unvalidated, describe
-from orchestrator.cosim.scenario import Scenario
+from orchestrator.cosim.fmi.model_description import Unvalidated, describe
+from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 from orchestrator.interop.fmu_files import instance_fmu

@@ -31,8 +31,8 @@ from pathlib import Path
 
 from lxml import etree
 
-from orchestrator.cosim.fmu import Unvalidated, describe
-from orchestrator.cosim.scenario import Scenario, from_dict
+from orchestrator.cosim.fmi.model_description import Unvalidated, describe
+from orchestrator.cosim.run.scenario import Scenario, from_dict
 from orchestrator.errors import UserError
 from orchestrator.interop.ssp_format import (
     FMU_TYPE,

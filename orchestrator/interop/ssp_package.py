@@ -22,8 +22,8 @@ import zipfile
 from pathlib import Path, PurePosixPath
 from urllib.parse import unquote
 
-from orchestrator.cosim.fmu import MAX_MODEL_DESCRIPTION, check_archive
-from orchestrator.cosim.fmu_cache import cache_dir
+from orchestrator.cosim.fmi.cache import cache_dir
+from orchestrator.cosim.fmi.model_description import MAX_MODEL_DESCRIPTION, check_archive
 from orchestrator.errors import UserError
 
 DEFAULT_SSD = "SystemStructure.ssd"

@@ -19,7 +19,7 @@ from collections.abc import Callable
 from foxglove import Parameter, ParameterType, StatusLevel
 from foxglove.websocket import ServerListener
 
-from orchestrator.cosim.controls import Refused, RunControls, Tunable
+from orchestrator.cosim.supervision.controls import Refused, RunControls, Tunable
 
 BIND_WAIT = 5.0  # seconds a request before the run has started waits for the parameters
 

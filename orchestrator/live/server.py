@@ -35,7 +35,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from orchestrator.cosim.interfaces import Result, RunInfo
+from orchestrator.cosim.run.observers import Result, RunInfo
 from orchestrator.errors import UserError
 from orchestrator.logs import layout
 from orchestrator.logs.log_file import channel_format, format_payloads

@@ -11,10 +11,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from orchestrator.cosim.controls import RunControls
-from orchestrator.cosim.interfaces import Observer, Result
-from orchestrator.cosim.master import run
-from orchestrator.cosim.scenario import Scenario
+from orchestrator.cosim.run.master import run
+from orchestrator.cosim.run.observers import Observer, Result
+from orchestrator.cosim.run.scenario import Scenario
+from orchestrator.cosim.supervision.controls import RunControls
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 from orchestrator.live.server import LiveServer, parse_address

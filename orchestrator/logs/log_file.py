@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.cosim.values import ObjectTable
+from orchestrator.cosim.slaves.values import ObjectTable
 from orchestrator.errors import UserError
 from orchestrator.logs import layout
 from orchestrator.logs.mcap_writer import BatchWriter

@@ -10,7 +10,7 @@ shortest round-trip digits are repr's; it writes exponents as ``1e-7`` and 1e-5 
 positionally, so the few values with 0 < |x| < 1e-4 are written with ``repr`` instead), and one
 %-format of a template for the whole row fills in the keys. ``ChunkEncoder`` goes one step
 further for a log: the MCAP message records of the chunk, heads included, are laid out around
-orjson's text in C (``cosim/native/records.c``: no number formatted there, it copies), or, when
+orjson's text in C (``native/records.c``: no number formatted there, it copies), or, when
 that is not built, by the same %-format (``mcap_writer.head_template``; numpy writes the heads'
 lengths and times, ``fill_lengths``), so a batch is written without a Python step per message
 or value.
@@ -37,11 +37,11 @@ from functools import cache
 import numpy as np
 import orjson
 
-from orchestrator.cosim.guard import RECORDS_LIBRARY, load
-from orchestrator.cosim.values import ObjectTable, decode
-from orchestrator.cosim.variables import TYPES
+from orchestrator.cosim.fmi.variables import TYPES
+from orchestrator.cosim.slaves.values import ObjectTable, decode
 from orchestrator.logs import layout
 from orchestrator.logs.mcap_writer import HEADER_SIZE, MESSAGE_OPCODE, fill_lengths, head_template
+from orchestrator.native import RECORDS_LIBRARY, load
 
 _TINY = 1e-4  # below this magnitude (and above 0) orjson's text differs from repr's, never its value
 
@@ -179,7 +179,7 @@ def format_payloads(channels: list[ChannelFormat], times_ns: np.ndarray, values:
 
 @cache
 def _records() -> ctypes.CDLL | None:
-    """The native record layout (``cosim/native/records.c``), or None when it is not built."""
+    """The native record layout (``native/records.c``), or None when it is not built."""
     lib = load(RECORDS_LIBRARY, 1)
     if lib is None:
         return None

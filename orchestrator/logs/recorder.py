@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.cosim.interfaces import Observer, Result, RunInfo
+from orchestrator.cosim.run.observers import Observer, Result, RunInfo
 from orchestrator.logs import layout
 from orchestrator.logs.log_file import LogFile, OutputError
 

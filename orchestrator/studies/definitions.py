@@ -15,8 +15,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from orchestrator.cosim.fields import check_keys, positive, read_toml, string, string_list, table, window
 from orchestrator.errors import UserError
+from orchestrator.fields import check_keys, positive, read_toml, string, string_list, table, window
 from orchestrator.paths import SCENARIO_DIR, STUDY_DIR
 from orchestrator.studies.figures import SIGNALS, FigureSpec, Panel, excitation_spec
 
@@ -123,7 +123,7 @@ def _runs(tables, path: Path, default_window: tuple[float, float]) -> dict[str, 
 
 
 def _run(name: str, spec, path: Path, default_window: tuple[float, float]) -> RunDef:
-    from orchestrator.cosim import scenario as sc
+    from orchestrator.cosim.run import scenario as sc
 
     where = f"runs.{name}"
     table(spec, where)

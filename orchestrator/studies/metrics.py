@@ -33,7 +33,7 @@ from functools import cache, lru_cache
 
 import numpy as np
 
-from orchestrator.cosim.fmu import describe
+from orchestrator.cosim.fmi.model_description import describe
 from orchestrator.cosim.status import RunStatus
 from orchestrator.logs.reader import Log
 from orchestrator.paths import model_fmu

@@ -1,4 +1,4 @@
-"""The study metrics' inner loops in C (``cosim/native/metrics.c``, built by ``frictwin build``),
+"""The study metrics' inner loops in C (``native/metrics.c``, built by ``frictwin build``),
 called from ``metrics`` and ``spectra``. Each gives the bits of the numpy code beside its call,
 which runs when the library is not built (``library()`` is None), so a row or a metric does not
 depend on which of the two computed it (``tests/test_metrics_native.py`` compares them).
@@ -13,7 +13,7 @@ from functools import cache
 
 import numpy as np
 
-from orchestrator.cosim.guard import METRICS_LIBRARY, load
+from orchestrator.native import METRICS_LIBRARY, load
 
 _VERSION = 2  # frictwin_metrics_version() of the sources this module speaks to
 _P, _N, _D = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double

@@ -31,7 +31,7 @@ def _sources(scenario) -> list[Path]:
 
 def stale(scenario_path: Path, log: Path) -> bool:
     """True when ``log`` is missing or older than the scenario or what it uses."""
-    from orchestrator.cosim.scenario import load
+    from orchestrator.cosim.run.scenario import load
 
     if not log.is_file():
         return True
@@ -43,8 +43,8 @@ def stale(scenario_path: Path, log: Path) -> bool:
 def ensure_log(scenario_path: Path, log: Path, where: str = "prepare") -> bool:
     """Run the scenario into ``log`` if it is missing or stale; True when it was (re)written.
     UserError when the scenario is invalid or its run does not complete."""
-    from orchestrator.cosim.master import run
-    from orchestrator.cosim.scenario import load
+    from orchestrator.cosim.run.master import run
+    from orchestrator.cosim.run.scenario import load
     from orchestrator.logs.recorder import McapRecorder
 
     scenario_path, log = Path(scenario_path), Path(log)

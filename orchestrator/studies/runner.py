@@ -38,7 +38,7 @@ from orchestrator.studies.definitions import RunDef, Study
 from orchestrator.studies.figures import FigureSpec
 
 if TYPE_CHECKING:
-    from orchestrator.cosim.scenario import Scenario
+    from orchestrator.cosim.run.scenario import Scenario
     from orchestrator.studies.metrics import RunSignals
 
 
@@ -86,8 +86,8 @@ def _worker_signal(signum, frame) -> None:
 def simulate(run: RunDef, mcap: Path, span: float, stop_cap: float | None = None) -> tuple[dict, RunSignals | None]:
     """Co-simulate one run into its log, read the log back, compute its metrics: (metrics, signals);
     an interrupted run (or one a stopped worker does not start): ({"status": ...}, None)."""
-    from orchestrator.cosim import scenario
-    from orchestrator.cosim.master import run as run_master
+    from orchestrator.cosim.run import scenario
+    from orchestrator.cosim.run.master import run as run_master
     from orchestrator.logs.reader import read_log
     from orchestrator.logs.recorder import McapRecorder
     from orchestrator.studies import metrics
@@ -141,7 +141,7 @@ def _stop_time(run: RunDef, s: Scenario) -> float:
 
 
 def _cost(run: RunDef) -> float:
-    from orchestrator.cosim import scenario
+    from orchestrator.cosim.run import scenario
 
     s = scenario.load(run.scenario)
     step = run.step if run.step is not None else s.step_ns / NS

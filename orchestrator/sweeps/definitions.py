@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.cosim.fields import (
+from orchestrator.errors import UserError
+from orchestrator.fields import (
     check_keys,
     number,
     positive,
@@ -27,7 +28,6 @@ from orchestrator.cosim.fields import (
     table,
     window,
 )
-from orchestrator.errors import UserError
 from orchestrator.paths import DATA_DIR, SCENARIO_DIR
 
 SWEEP_DIR = DATA_DIR / "sweeps"

@@ -33,7 +33,7 @@ import dask
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from orchestrator import paths
-from orchestrator.cosim.scenario import Scenario
+from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.errors import UserError
 from orchestrator.sweeps.points import Point
 from orchestrator.sweeps.worker import Outcome, Scoring, run_points

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from orchestrator.cosim.scenario import Scenario
+from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.errors import UserError
 from orchestrator.sweeps.definitions import Sample, Sweep
 from orchestrator.sweeps.probe import ArmModel

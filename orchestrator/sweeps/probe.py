@@ -14,16 +14,16 @@ import copy
 import math
 from dataclasses import dataclass, field
 
-from orchestrator.cosim import scenario as sc
-from orchestrator.cosim.master import run as run_master
-from orchestrator.cosim.scenario import Scenario
+from orchestrator.cosim.fmi.variables import start_value
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.master import run as run_master
+from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.cosim.status import RunStatus
-from orchestrator.cosim.variables import start_value
 from orchestrator.errors import UserError
+from orchestrator.logs.memory_log import MemoryLog
 from orchestrator.studies import metrics as study_metrics
 from orchestrator.studies.report import METRICS
 from orchestrator.sweeps.definitions import Arm, Sweep
-from orchestrator.sweeps.memory_log import MemoryLog
 
 PROBE_STEPS = 10
 SETTABLE = ("parameter", "input")

@@ -30,13 +30,13 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.cosim.master import run as run_master
-from orchestrator.cosim.reuse import Session
-from orchestrator.cosim.scenario import Scenario
+from orchestrator.cosim.run.master import run as run_master
+from orchestrator.cosim.run.reuse import Session
+from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.cosim.status import RunStatus
+from orchestrator.logs.memory_log import MemoryLog
 from orchestrator.logs.recorder import McapRecorder
 from orchestrator.studies import metrics
-from orchestrator.sweeps.memory_log import MemoryLog
 from orchestrator.sweeps.points import Point
 
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import importlib
 from pathlib import Path
 
-from orchestrator.cosim.algorithm import AFTER_STEP, AFTER_TRANSFER
+from orchestrator.cosim.run.algorithm import AFTER_STEP, AFTER_TRANSFER
 from orchestrator.logs.importers import Results, write_log
 
 ENGINES = {"fmpy": "fmpy_ssp", "libcosim": "libcosim", "ecos": "ecos"}

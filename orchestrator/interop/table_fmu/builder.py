@@ -33,14 +33,14 @@ from lxml import etree
 
 from components.core.fmi import C_FLAGS
 from components.core.version import package_version
-from orchestrator.cosim.fmu import describe
-from orchestrator.cosim.tables import Table, read_table
+from orchestrator.cosim.fmi.model_description import describe
+from orchestrator.cosim.tables.table import Table, read_table
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 from orchestrator.paths import FMU_DIR
 
 MODEL_IDENTIFIER = "FrictwinTable"
-#: no fused multiply-add: the FMU must round as numpy does in orchestrator/cosim/tables.py
+#: no fused multiply-add: the FMU must round as numpy does in orchestrator/cosim/tables/table.py
 SOURCE_DIR = Path(__file__).parent
 HEADERS = ["ft_table.h"]
 SOURCES = {2: ["ft_table.c", "ft_fmi2.c"], 3: ["ft_table.c", "ft_fmi3.c"]}
@@ -93,7 +93,7 @@ def _probe() -> Table:
     """A one-column table for the modelDescription the compiler step reads."""
     import numpy as np
 
-    from orchestrator.cosim.tables import Column
+    from orchestrator.cosim.tables.table import Column
 
     return Table(Path("probe.csv"), np.zeros(1, dtype=np.int64),
                  {"y": Column("y", "Float64", np.zeros(1))}, "")

@@ -7,7 +7,7 @@
  *
  * Sampling at t (ns) uses the last row at or before t (at an event time, the right limit);
  * under "linear" a Float column is w0*v0 + w1*v1 between that row and the next, w0 and w1 one
- * division each of the integer nanoseconds (exactly as orchestrator/cosim/tables.py computes
+ * division each of the integer nanoseconds (exactly as orchestrator/cosim/tables/table.py computes
  * it), and every other column holds the row's value. Column c has value reference c + 1.
  */
 #ifndef FT_TABLE_H

@@ -1,0 +1,1 @@
+"""FMU files: the modelDescription reader, the unpacking cache, variables, values and ranges."""

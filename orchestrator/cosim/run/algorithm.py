@@ -1,0 +1,231 @@
+"""The co-simulation algorithm: a bound plan's exchange (gets, transfers, sets) and steps.
+
+``ordered`` coupling propagates values at each communication point in the order of the
+declared direct feedthrough, so sensor -> observer -> controller -> plant sees the current
+sample, as a digital controller that samples, computes and holds within one period.
+``jacobi`` sets every input from the outputs of the previous step, as libcosim and Ecos do.
+A Jacobi sample holds the outputs read right after the step, before the transfer (libcosim's
+and fmpy's sampling point); ``sample=AFTER_TRANSFER`` reads them again after the transfer,
+as Ecos reports them (only direct-feedthrough outputs differ; the trajectory is the same).
+
+A slave that asks to stop (``Slave.stop_requested``) ends the run at that communication point:
+the other slaves finish the step, ``Terminated`` is raised, and ``final_sample`` takes the
+sample there without setting inputs of the slaves that stopped.
+
+Before every call the algorithm writes the call's label into its ``CallMarker`` (one int
+store), so the watchdog and the native guard can name a call that hangs or crashes
+(``cosim.guard``); ``t`` (the step under way) times the labels, an exchange at t + h.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import weakref
+from functools import partial
+
+from orchestrator.cosim.run.scenario import Scenario
+from orchestrator.cosim.run.system import SET, System, Transfer
+from orchestrator.cosim.slaves import Slave, SlaveError
+from orchestrator.cosim.status import LAST_SUCCESS, FmiStatus
+from orchestrator.cosim.supervision.guard import NO_TIME, POINT_TIME, STEP_TIME, CallMarker
+from orchestrator.cosim.timebase import NS
+
+AFTER_STEP, AFTER_TRANSFER = "after_step", "after_transfer"  # where a Jacobi sample is taken
+
+
+class Terminated(Exception):
+    """Slaves asked to stop in the step from ``t``: ``stopped`` maps their names to the time each
+    stopped at; ``complete`` says whether all of them reached the step's end."""
+
+    def __init__(self, stopped: dict[str, float], t: float, h: float) -> None:
+        self.stopped, self.t, self.h = stopped, t, h
+        self.complete = all(at >= t + h / 2 for at in stopped.values())
+        super().__init__("; ".join(f"instance '{n}' asked to stop at t={at:.9g} s" for n, at in stopped.items()))
+
+
+def failure(slave: Slave, what: str, t: float, status: int = FmiStatus.ERROR) -> SlaveError:
+    """The error of a call that returned a failing ``status``, with what the slave logged."""
+    slave.note_status(status)
+    return SlaveError(f"instance '{slave.name}' ({slave.model}): {what} failed at t={t:.9g} s: "
+                      f"{slave.last_message()}", diverged=slave.diverged)
+
+
+def call_name(slave: Slave, kind: str, vtype: str = "Float64") -> str:
+    """The FMI function a get, a set or a step of ``slave`` calls (``kind``: "get", "set", "step")."""
+    prefix = {"fmi1": "fmi", "fmi2": "fmi2", "fmi3": "fmi3"}.get(slave.kind)
+    if prefix is None:
+        return f"{kind} ({slave.kind or 'Python'} implementation)"
+    if kind == "step":
+        return f"{prefix}DoStep" if slave.interface != "model-exchange" else "the Model Exchange step (CVODE)"
+    return f"{prefix}{kind.capitalize()}{getattr(slave, 'FUNCTIONS', {}).get(vtype, vtype)}"
+
+
+def _label(slave: Slave, kind: str, vtype: str, tail: str) -> str:
+    """The text of a call's label (``CallMarker.label``): the instance, the FMI function of a get, a
+    set or a step (``kind`` "" for the initialisation), and ``tail``."""
+    what = call_name(slave, kind, vtype) if kind else "initialisation (parameters, start values, initialisation mode)"
+    return f"instance '{slave.name}' ({slave.model}): {what}{tail}"
+
+
+def _transfer(bus, tr: Transfer, k: int) -> float:
+    """quantize(factor * source + offset + noise[k]); a value too large for its quantum to
+    matter (value / quantum overflows) stays as it is."""
+    c = tr.connection
+    value = bus[tr.source] * c.factor + c.offset
+    if tr.noise is not None:
+        value += tr.noise[k]
+    if c.quantum > 0.0:
+        steps = value / c.quantum + 0.5
+        if math.isfinite(steps):
+            value = c.quantum * math.floor(steps)
+    return value
+
+
+class Algorithm:
+    """Binds a system's plan to its bus; ``before(k, t)``, ``step(t)`` and ``after(k, t)`` (None
+    for ordered coupling) are the per-step work, plain functions for the execution loop."""
+
+    def __init__(self, system: System, scenario: Scenario, sample: str = AFTER_STEP,
+                 marker: CallMarker | None = None) -> None:
+        if sample not in (AFTER_STEP, AFTER_TRANSFER):
+            raise ValueError(f"sample: expected {AFTER_STEP!r} or {AFTER_TRANSFER!r}, got {sample!r}")
+        self.system, self.scenario = system, scenario
+        self.marker = marker = marker if marker is not None else CallMarker()
+        self.jacobi = scenario.coupling == "jacobi"
+        plan, self.bus, self.bus_np = system.bound(self.jacobi, scenario.n_steps + 1)
+        self.columns: dict[str, list[tuple[str, int]]] = {}
+        for inst, name in system.recorded:
+            self.columns.setdefault(inst, []).append((name, system.slot[(inst, name)]))
+        self.actions = [(a.kind == SET, a.plain, a.special, a.call[0], a.call[1], a,
+                         marker.label(partial(_label, a.slave, a.kind, a.type, " at t="), POINT_TIME)) for a in plan]
+        gets = [x for x in self.actions if not x[0]]
+        if self.jacobi:
+            sets = [x for x in self.actions if x[0]]
+            self._before, self._after = sets + (gets if sample == AFTER_TRANSFER else []), gets
+        else:
+            self._before, self._after = self.actions, []
+        self._t, self._h = ctypes.c_double(), ctypes.c_double(scenario.step_ns / NS)
+        marker.watch_time(self._t, self._h)
+        self._steps = [(*slave.stepper(self._t, self._h), slave,
+                        marker.label(partial(_label, slave, "step", "Float64", " in the step from t="), STEP_TIME))
+                       for slave in system.slaves.values()]
+        at = f" at t={scenario.start_ns / NS!r} s"
+        self._setup = {name: marker.label(partial(_label, slave, "", "", at), NO_TIME)
+                       for name, slave in system.slaves.items()}
+        self.before = self.plain_before = self._exchanger(self._before)  # the master may hook ``before``
+        self.after = self._exchanger(self._after) if self._after else None
+        self.step = self._stepper()
+
+    def _exchanger(self, actions: list):
+        bus, mark, last = self.bus, self.marker.view, int(LAST_SUCCESS)  # a plain int compares faster
+
+        def exchange(k: int, t: float) -> None:
+            for is_set, plain, special, f, args, action, label in actions:
+                mark[0] = label
+                if is_set:
+                    for src, dst in plain:
+                        bus[dst] = bus[src]
+                    for tr in special:
+                        bus[tr.target] = _transfer(bus, tr, k)
+                if (status := f(*args)) > last:
+                    raise failure(action.slave, "set" if is_set else "get", t, status)
+
+        return exchange
+
+    def _stepper(self):
+        t_cell, steps, mark, last = self._t, self._steps, self.marker.view, int(LAST_SUCCESS)
+        flags = [slave.stop_flag for _, _, slave, _ in steps if slave.stop_flag is not None]
+        me = weakref.proxy(self)  # the step is this object's attribute: no cycle for the collector to free
+
+        def step(t: float) -> None:
+            t_cell.value = t
+            for f, args, slave, label in steps:
+                mark[0] = label
+                if (status := f(*args)) > last:
+                    me._failed(slave, status, t)
+
+        def step_flagged(t: float) -> None:  # FMI 3.0 slaves may ask to stop after a good step
+            t_cell.value = t
+            for f, args, slave, label in steps:
+                mark[0] = label
+                if (status := f(*args)) > last:
+                    me._failed(slave, status, t)
+            for flag in flags:
+                if flag.value:
+                    me._failed(None, FmiStatus.OK, t)
+
+        return step_flagged if flags else step
+
+    def _failed(self, failed: Slave | None, status: int, t: float) -> None:
+        """A step returned ``status`` (None: every step succeeded but a stop flag is set): an
+        error, or, when every slave that failed returned DISCARD or set its flag and asks to stop
+        (``stop_requested``), Terminated once the others have finished the step."""
+        stopped: dict[str, float] = {}
+        after = False
+        for f, args, slave, label in self._steps:
+            if slave is failed:
+                after, code = True, status
+            elif after:
+                self.marker.view[0] = label
+                code = f(*args)  # the slaves after the failed one finish the step
+            else:
+                code = FmiStatus.OK
+            flagged = slave.stop_flag is not None and slave.stop_flag.value
+            if code <= LAST_SUCCESS and not flagged:
+                continue
+            at = slave.stop_requested() if code in (FmiStatus.OK, FmiStatus.WARNING, FmiStatus.DISCARD) else None
+            if at is None:
+                raise failure(slave, "doStep", t, code)
+            stopped[slave.name] = at
+        raise Terminated(stopped, t, self._h.value)
+
+    def final_sample(self, k: int, t: float, stopped: set[str]) -> None:
+        """The exchange of communication point k after a Terminated step, without setting
+        inputs of the slaves in ``stopped``."""
+        if self._after:
+            self._exchanger(self._after)(k, t)
+        self._exchanger([x for x in self._before if not (x[0] and x[5].slave.name in stopped)])(k, t)
+
+    def _initial(self, t0: float) -> list:
+        """The initial exchange: the plan, and a slave that is read only once initialised
+        (``Slave.initialized_to_read``: FMI 1.0) leaves initialisation just before its first get."""
+        out, early = [], {s for s in self.system.slaves.values() if s.initialized_to_read}
+        for x in self.actions:
+            slave = x[5].slave
+            if not x[0] and slave in early:
+                early.discard(slave)
+                out.append((False, (), (), partial(self._exit, slave, t0), (), x[5], self._setup[slave.name]))
+            out.append(x)
+        return out
+
+    @staticmethod
+    def _exit(slave: Slave, t0: float) -> int:
+        try:
+            slave.exit_initialization()
+        except Exception:
+            raise failure(slave, "exitInitializationMode", t0) from None
+        return FmiStatus.OK
+
+    def initialize(self) -> None:
+        """Set up every slave with its parameters, exchange the initial values, leave initialisation."""
+        s = self.scenario
+        t0 = s.start_ns / NS
+        mark = self.marker.view
+        self._t.value = (s.start_ns - s.step_ns) / NS  # an exchange at point k is timed t + h: here t0
+        for slave in self.system.slaves.values():
+            mark[0] = self._setup[slave.name]
+            try:
+                slave.start(t0, self.system.start_values(slave.name))
+            except Exception as exc:
+                raise SlaveError(f"instance '{slave.name}' ({slave.model}): initialisation failed: "
+                                 f"{slave.last_message() if slave.messages else exc}") from None
+        self._exchanger(self._initial(t0))(0, t0)
+        for slave in self.system.slaves.values():
+            mark[0] = self._setup[slave.name]
+            try:
+                slave.exit_initialization()
+            except Exception:
+                raise failure(slave, "exitInitializationMode", t0) from None
+        if self.jacobi:
+            self._exchanger(self._after)(0, t0)

@@ -1,0 +1,1 @@
+"""Model Exchange FMUs as co-simulation slaves: CVODE between communication points."""

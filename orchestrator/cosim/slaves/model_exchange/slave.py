@@ -1,0 +1,286 @@
+"""Model Exchange FMUs as co-simulation slaves: ``ModelExchangeSlave(name, path, md, tolerance)``.
+
+The slave integrates an FMI 2.0 or 3.0 Model Exchange FMU from one communication point to the
+next, so the master steps it like a co-simulation FMU: the same ``instantiate`` / ``start`` /
+``exit_initialization`` / ``getter`` / ``setter`` / ``stepper`` / ``close`` calls (the interface
+is in ``orchestrator.cosim.slaves``), with the typed get/set of every FMI type, the FMI 3.0
+arrays and configuration mode of ``Fmi2Slave`` / ``Fmi3Slave``.
+``me_fmi`` binds the ME functions, ``me_cvode`` the solver, ``me_events`` runs the event protocol.
+
+* **Solver**: CVODE from fmpy, variable-order BDF with error control, as fmpy's ``simulate_fmu``
+  uses for ME. Chosen over scipy's ``solve_ivp`` for speed (compiled, and between communication
+  points it keeps its order and step history: an unforced plant costs about one internal step
+  and one right-hand side per 1 ms step, 10 s of VanDerPol in ~0.1 s), for stiff plants (BDF)
+  and for events (CVODE locates the indicators' zero crossings itself). Its price: a multistep
+  method restarts at order 1 whenever the right-hand side jumps, at every event and input
+  change. A plant whose inputs change at every communication point takes ~10 internal steps
+  per 1 ms step (StateSpace, 3 states: 0.65 s for 10 s) and its global error grows with the
+  restarts (at tolerance 1e-8: StateSpace 1.2e-6 of range after 10 s, VanDerPol with mu
+  changed every step 6e-5 after 3 s; 1e-6 at 1e-10), where a one-step method would not
+  accumulate it: give such plants a tighter tolerance. Tolerance: relative ``tolerance``,
+  absolute ``tolerance * nominal`` per state; it is the argument (the scenario's), else the
+  FMU's ``defaultExperiment``, else ``DEFAULT_TOLERANCE``, and the FMU is told it.
+* **Steps**: each communication step [t, t + h] is integrated exactly to its end (CVODE's stop
+  time), so the FMU is never evaluated past a communication point with stale inputs. Inputs are
+  piecewise constant: a setter whose values changed restarts CVODE at t; unchanged values cost
+  no FMI call. Continuous inputs are set in continuous-time mode (event iteration if an
+  indicator changes sign), discrete ones in event mode, followed by event iteration.
+* **Events**: time events (the integration stops at ``nextEventTime``), state events (CVODE
+  roots), step events (``completedIntegratorStep``): event mode, ``fmi2NewDiscreteStates`` /
+  ``fmi3UpdateDiscreteStates`` until no further iteration is needed, continuous-time mode,
+  CVODE restarted from the FMU's states.
+* **Termination**: when the FMU asks to stop (event iteration or ``completedIntegratorStep``), the
+  slave stays at that time, sets ``terminated`` / ``terminated_at`` (``stop_requested()`` returns
+  it), logs a message naming the instance and the time, and its stepper returns ``TERMINATED``
+  (fmiDiscard, as an FMI 2.0 co-simulation FMU's doStep does) for that step and every later one:
+  the master ends the run there with status terminated.
+  A CVODE failure is a divergence (``diverged``, status ERROR); a failing FMI call returns its
+  status, with a message naming the call and the time.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+from orchestrator.cosim.fmi.model_description import major
+from orchestrator.cosim.slaves.base import FmiState
+from orchestrator.cosim.slaves.fmi2 import Fmi2Slave
+from orchestrator.cosim.slaves.fmi3 import Fmi3Slave
+from orchestrator.cosim.slaves.fmu import FmuSlave
+from orchestrator.cosim.slaves.model_exchange.calls import MeCalls
+from orchestrator.cosim.slaves.model_exchange.cvode import Cvode, IntegratorError
+from orchestrator.cosim.slaves.model_exchange.events import CONTINUOUS, Failed, Integration
+from orchestrator.cosim.status import FmiStatus
+from orchestrator.cosim.timebase import NS
+from orchestrator.errors import UserError
+
+DEFAULT_TOLERANCE = 1e-6
+#: what the stepper returns once the FMU has asked to terminate
+TERMINATED = FmiStatus.DISCARD
+
+
+def _snapshot(values, n: int) -> Callable[[], object]:
+    """A cheap, comparable copy of the first ``n`` elements of a setter's value buffer."""
+    try:
+        bytes(memoryview(values))
+        return lambda: bytes(memoryview(values))
+    except TypeError:  # a values.Buffer, a list
+        return lambda: [values[i] for i in range(n)]
+
+
+class ModelExchangeSlave(FmuSlave):
+    """An FMI 2.0 or 3.0 Model Exchange FMU integrated between communication points."""
+
+    interface = "model-exchange"
+    rebinds_after_reset = False  # its getters and setters serve an integrator that reset makes anew
+
+    def __new__(cls, name: str, path: Path, md, tolerance: float | None = None):
+        if cls is ModelExchangeSlave:
+            cls = Fmi2ModelExchangeSlave if major(md) == 2 else Fmi3ModelExchangeSlave
+        return super().__new__(cls)
+
+    def __init__(self, name: str, path: Path, md, tolerance: float | None = None) -> None:
+        if md.modelExchange is None:
+            raise UserError(f"{path} has no Model Exchange interface")
+        default = md.defaultExperiment.tolerance if md.defaultExperiment else None
+        value = float(tolerance if tolerance is not None else default or DEFAULT_TOLERANCE)
+        if not (math.isfinite(value) and value > 0):
+            raise UserError(f"instances.{name}.tolerance: expected a positive number, got {tolerance!r}")
+        super().__init__(name, path, md, value)
+        self.calls: MeCalls | None = None
+        self.me: Integration | None = None  # from instantiate on
+        self._discrete = {n for n, v in self.variables.items() if v.causality == "input" and
+                          (v.variability or ("continuous" if v.fmi_type.kind == "float" else "discrete"))
+                          != "continuous"}
+
+    @property
+    def terminated(self) -> bool:
+        """The FMU asked to terminate; the stepper returns TERMINATED from then on."""
+        return self.me is not None and self.me.terminated
+
+    @property
+    def terminated_at(self) -> float | None:
+        return self.me.terminated_at if self.me is not None else None
+
+    @property
+    def events(self) -> dict[str, int]:
+        """Events handled so far, by cause: time, state, step, input."""
+        return self.me.events if self.me is not None else {}
+
+    @property
+    def integrator(self) -> Cvode | None:
+        return self.me.integrator if self.me is not None else None
+
+    def describe(self) -> dict[str, str]:
+        return {**super().describe(), "tolerance": repr(self.tolerance)}
+
+    # -- version-specific parts (subclasses) ---------------------------------------------
+
+    def _sizes(self) -> tuple[int, int]:
+        """(continuous states, event indicators) after initialisation."""
+        raise NotImplementedError
+
+    def _bind(self, version: int) -> None:
+        """After fmiInstantiate: the ME calls and the event state."""
+        self.calls = MeCalls(self.fmu, version)
+        self.me = self._integration()
+
+    def _integration(self) -> Integration:
+        return Integration(self.calls, bool(self.md.modelExchange.needsCompletedIntegratorStep),
+                           f"instance '{self.name}' ({self.model})", self.messages.append)
+
+    # -- initialisation ------------------------------------------------------------------
+
+    def start(self, start_time: float, parameters: dict[str, object]) -> None:
+        self.me.t = start_time
+        super().start(start_time, parameters)
+
+    def exit_initialization(self) -> None:
+        """Leave initialisation mode, run the initial event iteration, set up CVODE."""
+        self._fmi(self.fmu.exitInitializationMode)
+        self.state = FmiState.RUNNING
+        try:
+            self.me.initial_event(*self._sizes(), self.tolerance)
+        except (Failed, IntegratorError) as exc:
+            self.messages.append(f"model exchange initialisation: {exc}")
+            raise
+
+    # -- the per-step calls ----------------------------------------------------------------
+
+    def setter(self, names: list[str], values) -> tuple[Callable, tuple]:
+        """(f, ()): f() sets the Float64 ``names`` from ``values`` if they changed (see ``_inputs``)."""
+        keep = self._continuous(names)
+        part = None
+        if keep is not None:
+            buf = (ctypes.c_double * max(1, len(keep[1])))()
+            part = (buf, *super().setter(keep[0], buf), keep[1])
+        return self._inputs(names, values, super().setter(names, values), part)
+
+    def typed_setter(self, vtype: str, names: list[str], buf) -> tuple[Callable, tuple]:
+        """(f, ()): f() sets the ``vtype`` ``names`` from ``buf`` if they changed (see ``_inputs``)."""
+        keep = self._continuous(names)
+        part = None
+        if keep is not None:
+            sub = self.buffer(vtype, len(keep[1]))
+            part = (sub, *super().typed_setter(vtype, keep[0], sub), keep[1])
+        return self._inputs(names, buf, super().typed_setter(vtype, names, buf), part)
+
+    def _elements(self, names: list[str]) -> list[range]:
+        out, i = [], 0
+        for n in names:
+            size = self.variables[n].size
+            out.append(range(i, i + size))
+            i += size
+        return out
+
+    def _continuous(self, names: list[str]) -> tuple[list[str], list[int]] | None:
+        """(names, element indices) of the continuous ones among mixed continuous and discrete names."""
+        mixed = {n in self._discrete for n in names} == {True, False}
+        if not mixed:
+            return None
+        ranges = self._elements(names)
+        keep = [k for k, n in enumerate(names) if n not in self._discrete]
+        return [names[k] for k in keep], [i for k in keep for i in ranges[k]]
+
+    def _inputs(self, names: list[str], values, call: tuple, part: tuple | None) -> tuple[Callable, tuple]:
+        """Inputs are piecewise constant: unchanged values cost no FMI call; in continuous-time mode
+        changed discrete values are set in event mode (with event iteration), otherwise only the
+        continuous ones are set (``part``: their buffer, call and element indices)."""
+        f, args = call
+        ranges = self._elements(names)
+        n = sum(len(r) for r in ranges)
+        discrete = [i for k, name in enumerate(names) if name in self._discrete for i in ranges[k]]
+        snapshot, last, last_discrete = _snapshot(values, n), [None], [None]
+        set_continuous = f, args
+        if part is not None:
+            buf, g, g_args, keep = part
+
+            def copy_and_set() -> int:
+                for j, i in enumerate(keep):
+                    buf[j] = values[i]
+                return g(*g_args)
+
+            set_continuous = copy_and_set, ()
+
+        def set_inputs() -> int:
+            now = snapshot()
+            if now == last[0] or self.terminated:
+                return FmiStatus.OK
+            last[0] = now
+            held = [values[i] for i in discrete]  # a changed discrete input is an event
+            changed, last_discrete[0] = held != last_discrete[0], held
+            if self.me.mode != CONTINUOUS:  # initialisation mode
+                return f(*args)
+            if discrete and changed:
+                return self._guard(self.me.set_inputs, f, args, True)
+            return self._guard(self.me.set_inputs, *set_continuous, False)
+
+        return set_inputs, ()
+
+    def stepper(self, t, h) -> tuple[Callable, tuple]:
+        """(f, (t, h)): f integrates from t.value to t.value + h.value (on the ns time base)."""
+        return self._step, (t, h)
+
+    def _step(self, t, h) -> int:
+        if self.terminated:
+            return TERMINATED
+        t1 = (round(t.value * NS) + round(h.value * NS)) / NS
+        eps = max(1e-9 * h.value, 4 * math.ulp(t1))  # times closer than this are the same instant
+        return self._guard(self.me.advance, t1, eps)
+
+    def _guard(self, fn: Callable[..., int], *args) -> int:
+        """fn's status, or the status of what failed in it, with a message naming it."""
+        logged = len(self.messages)
+        try:
+            return fn(*args)
+        except Failed as exc:
+            what, status = f"{exc} failed at t={self.me.t:.9g} s (status {exc.status})", exc.status
+        except IntegratorError as exc:
+            if exc.fmu_status is None:
+                self.diverged = True  # CVODE could not integrate: a failing integrator
+            what, status = f"model exchange: {exc}", FmiStatus.ERROR if exc.fmu_status is None else exc.fmu_status
+        fmu = self.messages[logged:]
+        self.messages.append(f"{what}: {fmu[-1]}" if fmu else what)
+        return status
+
+    def reset(self) -> None:
+        """fmiReset, CVODE freed and the event state as after ``instantiate``."""
+        if self.me is not None:
+            self.me.free()
+        super().reset()
+        self.me = self._integration()
+
+    def close(self) -> None:
+        if self.me is not None:
+            self.me.free()
+        super().close()
+
+
+class Fmi2ModelExchangeSlave(ModelExchangeSlave, Fmi2Slave):
+    """FMI 2.0: ``FMU2Model``, instantiated and typed calls as ``Fmi2Slave``'s."""
+
+    def instantiate(self) -> None:
+        from fmpy.fmi2 import FMU2Model
+
+        self._instantiate(FMU2Model, "model-exchange", self.md.modelExchange)
+        self._bind(2)
+
+    def _sizes(self) -> tuple[int, int]:
+        return self.md.numberOfContinuousStates, self.md.numberOfEventIndicators
+
+
+class Fmi3ModelExchangeSlave(ModelExchangeSlave, Fmi3Slave):
+    """FMI 3.0: ``FMU3Model``, typed calls, arrays and configuration mode of ``Fmi3Slave``; the
+    numbers of states and indicators asked from the instance (structural parameters change them)."""
+
+    def instantiate(self) -> None:
+        from fmpy.fmi3 import FMU3Model
+
+        self._instantiate(FMU3Model, "model-exchange", self.md.modelExchange)
+        self._bind(3)
+
+    def _sizes(self) -> tuple[int, int]:
+        return self.fmu.getNumberOfContinuousStates(), self.fmu.getNumberOfEventIndicators()

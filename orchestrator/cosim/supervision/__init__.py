@@ -1,0 +1,1 @@
+"""Watching a run: the crash guard, the hang watchdog, real-time pacing and live controls."""

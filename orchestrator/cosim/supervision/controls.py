@@ -1,0 +1,233 @@
+"""Run controls: parameter changes asked for from another thread (the live view), applied by the
+master at the next communication point and reported to the observers.
+
+The contract between the thread that asks and the loop that applies, which a C stepping kernel
+must keep as the Python loop does:
+
+* ``RunControls.pending`` is a ``ctypes.c_int``, nonzero while requests wait. The loop reads it
+  once before the exchange of every communication point; that read is the whole cost of run
+  controls when nobody asks. A kernel running a batch of steps reads the same int (its address
+  is ``ctypes.addressof(controls.pending)``) before each point's exchange and, when it is
+  nonzero, returns to Python *before* exchanging that point k, saying k; Python then calls
+  ``apply(k, t_ns)``, runs point k's exchange and hands the kernel the rest.
+* ``RunControls.point`` is a ``ctypes.c_longlong``: the point whose exchange is about to start,
+  written just before ``pending`` is read. A request stores it as the point it was received
+  during; a kernel writes it too (or requests are dated at the point where it took over).
+* ``apply(k, t_ns)`` sets every waiting value before point k's exchange, so everything read at
+  point k (its sample) and the step from it use the new values: a change received while the
+  step from point j (or the wait for point j + 1) was under way is in effect at point j + 1.
+  It returns the ``Change`` records, which the master hands to every observer with a
+  ``changed(change)`` method (the recorder writes them to ``/frictwin/events``).
+* Realtime runs always take the Python path (their wait is in it, ``cosim.pacing``).
+
+What can be set: every scalar parameter of a number or Boolean type (Float, Int, UInt,
+Enumeration, Boolean); a *tunable* one is accepted, a fixed one (settable only before
+initialisation ends) is refused with a message, as is an unknown name, a value of the wrong
+type or outside the declared range. A value the slave itself refuses when it is applied is
+reported as a refused ``Change`` and the run goes on.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import threading
+from dataclasses import dataclass
+
+from orchestrator.cosim.fmi.variables import VarInfo, coerce
+from orchestrator.cosim.status import LAST_SUCCESS
+from orchestrator.errors import UserError
+
+_KINDS = ("float", "int", "bool")  # value kinds that can be set while running
+
+
+class Refused(Exception):
+    """A parameter request that is not applied; the message says why."""
+
+
+@dataclass
+class Tunable:
+    """A parameter of an instance, as the live view shows it (``instance.variable``)."""
+
+    name: str
+    instance: str
+    variable: VarInfo
+    tunable: bool  # False: a fixed parameter (shown, refused when set)
+    value: object  # the value in effect
+    bounds: tuple[float | None, float | None] = (None, None)
+
+
+@dataclass
+class Change:
+    """A parameter change applied at communication point ``k`` (time ``t_ns``); ``received_k``
+    (time ``received_ns``) is the point whose exchange had last started when it was asked for.
+    ``error``: why the slave refused it (then ``new`` was not set)."""
+
+    t_ns: int
+    k: int
+    received_k: int
+    received_ns: int
+    name: str
+    old: object
+    new: object
+    error: str = ""
+
+
+def _tunable(slave, var: VarInfo) -> bool:
+    if var.variability:
+        return var.variability == "tunable"
+    stepper = getattr(slave, "stepper_", None)  # a component's Python implementation
+    if stepper is None:
+        return False
+    from components.core.fmi import VariableKind
+
+    return stepper.gen.kind(stepper.component.variables[var.vr]) == VariableKind.TUNABLE
+
+
+def _bounds(slave, var: VarInfo) -> tuple[float | None, float | None]:
+    """The declared range (min, max) of a variable, None where there is none."""
+    md = getattr(slave, "md", None)
+    if md is not None:
+        mv = next((v for v in md.modelVariables if v.name == var.name), None)
+        return tuple(None if x is None else float(x) for x in (getattr(mv, "min", None), getattr(mv, "max", None)))
+    stepper = getattr(slave, "stepper_", None)
+    bounds = stepper.component.variables[var.vr].bounds if stepper is not None else None
+    return tuple(bounds) if bounds else (None, None)
+
+
+def _python(var: VarInfo, value) -> object:
+    kind = var.fmi_type.kind
+    return float(value) if kind == "float" else bool(value) if kind == "bool" else int(value)
+
+
+def read_value(slave, var: VarInfo) -> object:
+    """The current value of a scalar number or Boolean variable (typed get)."""
+    buf = slave.buffer(var.type, 1)
+    f, args = slave.typed_getter(var.type, [var.name], buf)
+    if f(*args) > LAST_SUCCESS:
+        raise UserError(f"instance '{slave.name}': reading {var.name} failed: {slave.last_message()}")
+    return _python(var, buf[0])
+
+
+def write_value(slave, var: VarInfo, value) -> str:
+    """Set a scalar number or Boolean variable (typed set); '' or what the slave said."""
+    buf = slave.buffer(var.type, 1)
+    buf[0] = value
+    f, args = slave.typed_setter(var.type, [var.name], buf)
+    return slave.last_message() if f(*args) > LAST_SUCCESS else ""
+
+
+class RunControls:
+    """Parameter requests from any thread, applied by the master's loop (see the module doc)."""
+
+    def __init__(self) -> None:
+        self.pending = ctypes.c_int(0)
+        self.point = ctypes.c_longlong(-1)
+        self.parameters: dict[str, Tunable] = {}
+        self._lock = threading.Lock()
+        self._queue: list[tuple[str, object, int]] = []
+        self._slaves: dict = {}
+        self._step_ns = 1
+        self.bound = threading.Event()  # set once the table is read (the run has started)
+
+    def bind(self, system) -> None:
+        """Read every settable parameter of the system's slaves (after initialisation)."""
+        table = {}
+        for inst, slave in system.slaves.items():
+            for var in slave.variables.values():
+                if var.causality != "parameter" or var.dims or var.fmi_type.kind not in _KINDS:
+                    continue
+                try:
+                    value = read_value(slave, var)
+                except UserError:
+                    continue  # a parameter the slave cannot report is not offered
+                table[f"{inst}.{var.name}"] = Tunable(f"{inst}.{var.name}", inst, var, _tunable(slave, var),
+                                                      value, _bounds(slave, var))
+        self._slaves = dict(system.slaves)
+        self._step_ns = system.scenario.step_ns
+        self.parameters = table
+        self.bound.set()
+
+    def request(self, name: str, value) -> object:
+        """Ask for ``name`` = ``value`` at the next communication point; returns the value as it
+        will be set. Refused: an unknown or fixed parameter, a wrong type, outside its range."""
+        p = self.parameters.get(name)
+        if p is None:
+            raise Refused(f"{name}: no such parameter (settable: instance.variable of a tunable parameter)")
+        if not p.tunable:
+            raise Refused(f"{name} is a fixed parameter: it can be set only before the run starts (--set)")
+        try:
+            checked = coerce(p.variable, value, name)
+        except UserError as exc:
+            raise Refused(str(exc)) from None
+        lo, hi = p.bounds
+        if (lo is not None and checked < lo) or (hi is not None and checked > hi):
+            low, high = ("-inf" if lo is None else f"{lo:g}"), ("inf" if hi is None else f"{hi:g}")
+            raise Refused(f"{name}: {checked!r} is outside its range [{low}, {high}]")
+        with self._lock:
+            self._queue.append((name, checked, self.point.value))
+            self.pending.value = 1
+        return checked
+
+    def apply(self, k: int, t_ns: int) -> list[Change]:
+        """Set every waiting value (called by the master before point k's exchange)."""
+        with self._lock:
+            queue, self._queue = self._queue, []
+            self.pending.value = 0
+        changes = []
+        for name, value, received in queue:
+            p = self.parameters[name]
+            error = write_value(self._slaves[p.instance], p.variable, value)
+            received = max(0, min(received, k - 1))
+            change = Change(t_ns, k, received, t_ns - (k - received) * self._step_ns, name, p.value, value, error)
+            if not error:
+                p.value = value
+            changes.append(change)
+        return changes
+
+
+def _marked(wait, marker):
+    view, waiting = marker.view, marker.label("waiting for the wall clock (realtime pacing)", call=False)
+
+    def marked(k: int, stop: list[bool]) -> None:
+        was, view[0] = view[0], waiting
+        wait(k, stop)
+        view[0] = was
+
+    return marked
+
+
+def hooked_exchange(before, scenario, stop: list[bool], pacer=None, controls: RunControls | None = None,
+                    observers=(), marker=None):
+    """The exchange of a communication point, ``before(k, t)``, preceded by the realtime wait
+    (``pacer``, ``cosim.pacing``) and the run controls' check (``controls``): what the master
+    runs instead of ``before`` in a paced or controlled run; ``before`` itself otherwise. While
+    it waits the call marker (``cosim.guard``) says so, so no FMU call is timed for the wait."""
+    if pacer is None and controls is None:
+        return before
+    wait = None
+    if pacer is not None:
+        wait = pacer.wait if marker is None else _marked(pacer.wait, marker)
+    if controls is None:
+        def paced(k: int, t: float) -> None:
+            wait(k, stop)
+            before(k, t)
+
+        return paced
+    listeners = [obs.changed for obs in observers if hasattr(obs, "changed")]
+    pending, point = controls.pending, controls.point
+    start_ns, step_ns = scenario.start_ns, scenario.step_ns
+
+    def apply(k: int) -> None:
+        for change in controls.apply(k, start_ns + k * step_ns):
+            for listener in listeners:
+                listener(change)
+
+    def controlled(k: int, t: float) -> None:
+        if wait is not None:
+            wait(k, stop)
+        point.value = k
+        if pending.value:
+            apply(k)
+        before(k, t)
+
+    return controlled
