@@ -190,3 +190,18 @@ def test_a_third_party_source_fmu_compiles_and_runs_as_its_binary(tmp_path):
     for output, values in logs["shipped"].items():
         assert np.array_equal(logs["compiled"][output], values), output
     assert np.ptp(logs["shipped"]["p_Crane.e[2]"]) > 1000  # it moves
+
+
+def test_concurrent_unpacking_never_replaces_another_process_s_complete_entry(tmp_path):
+    """Processes unpacking one FMU into an empty cache at once: the entry each is given stays the
+    same folder while it runs (one that finished later renamed the first one's complete entry
+    aside and its own into place, while the first was loading its library from it)."""
+    code = ("import os, sys, time; from pathlib import Path; from orchestrator.cosim.fmi import cache; "
+            "folder, _ = cache.unpack(Path(sys.argv[1])); inode = os.stat(folder).st_ino; time.sleep(0.5); "
+            "print(os.stat(folder).st_ino == inode and (folder / 'binaries/linux64/Pendulum.so').is_file())")
+    for round_ in range(3):
+        env = {**os.environ, "FRICTWIN_CACHE": str(tmp_path / f"cache{round_}")}
+        procs = [subprocess.Popen([sys.executable, "-c", code, str(FMU_DIR / "fmi2" / "Pendulum.fmu")], cwd=ROOT,
+                                  env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(4)]
+        outcomes = [p.communicate(timeout=60) for p in procs]
+        assert [out.strip() for out, _ in outcomes] == ["True"] * 4, outcomes

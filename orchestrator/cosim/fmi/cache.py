@@ -106,7 +106,8 @@ def _unpack(path: Path, folder: Path, first: Path | None = None) -> None:
             with zipfile.ZipFile(path) as zf:
                 zf.extractall(tmp)
             _provide(path, tmp, root)
-        if folder.is_dir():  # an entry unpacked before FMUs were compiled, without its binary
+        if folder.is_dir() and fmu_compile.missing(folder)[1]:  # an old entry without its binary
+            # (never another process's complete entry: it may be loading from it right now)
             aside = tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".unpacking", dir=root)
             os.rename(folder, os.path.join(aside, "old"))
             shutil.rmtree(aside, ignore_errors=True)
