@@ -36,9 +36,16 @@ def once(cal: definition.Calibration) -> dict[str, float]:
         sim.close()
     end = time.perf_counter()
     steps = len(measured.times_ns) - 1
-    return {"wall": end - start, "load": loaded - start, "fit": result.wall_seconds, "nfev": result.nfev,
-            "njev": result.njev, "simulations": result.simulations, "steps": steps,
-            **{k: result.value(k) for k in TRUTH}}
+    return {
+        "wall": end - start,
+        "load": loaded - start,
+        "fit": result.wall_seconds,
+        "nfev": result.nfev,
+        "njev": result.njev,
+        "simulations": result.simulations,
+        "steps": steps,
+        **{k: result.value(k) for k in TRUTH},
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,13 +61,16 @@ def main(argv: list[str] | None = None) -> int:
     r = min(runs, key=lambda x: abs(x["wall"] - wall))
     per_sim = r["fit"] / r["simulations"]
     n = len(cal.parameters) + len(cal.estimate_initial)
-    print(f"{n}-parameter fit to {r['steps'] * cal.step:g} s of {cal.step * 1e3:g} ms data "
-          f"({r['steps']} steps per simulation), median of {len(runs)}:")
+    print(
+        f"{n}-parameter fit to {r['steps'] * cal.step:g} s of {cal.step * 1e3:g} ms data "
+        f"({r['steps']} steps per simulation), median of {len(runs)}:"
+    )
     walls = ", ".join(f"{x['wall']:.2f}" for x in runs)
-    print(f"  wall {wall:.2f} s (all: {walls}; reading the data and loading the FMU "
-          f"{r['load']:.2f} s of it)")
-    print(f"  nfev {r['nfev']}, njev {r['njev']}, {r['simulations']} simulations: {per_sim * 1e3:.0f} ms each, "
-          f"{per_sim / r['steps'] * 1e6:.1f} us per step")
+    print(f"  wall {wall:.2f} s (all: {walls}; reading the data and loading the FMU {r['load']:.2f} s of it)")
+    print(
+        f"  nfev {r['nfev']}, njev {r['njev']}, {r['simulations']} simulations: {per_sim * 1e3:.0f} ms each, "
+        f"{per_sim / r['steps'] * 1e6:.1f} us per step"
+    )
     print("  " + ", ".join(f"{k} = {r[k]:.6g} ({100 * (r[k] - v) / v:+.2g} %)" for k, v in TRUTH.items()))
     ok = wall < TARGET
     print(f"  target < {TARGET:g} s: {'met' if ok else 'MISSED'}")

@@ -24,10 +24,20 @@ from orchestrator.paths import FMU_DIR
 H = 1e-3
 CASES = {
     # name: (source, plant, observer parameters, window start, stop)
-    "t1-sine": (dict(kind=0, A=25.0, omega=5.0), dict(vartheta=50.0),
-                dict(k1=1.0, gamma1=1.0, gamma2=1.0, vartheta=50.0), 10.0, 40.0),
-    "t1-square": (dict(kind=1, A=14.0, omega=math.pi / 3), dict(vartheta=500.0),
-                  dict(k1=0.7, gamma1=0.7, gamma2=1.0, vartheta=500.0), 10.0, 45.0),
+    "t1-sine": (
+        dict(kind=0, A=25.0, omega=5.0),
+        dict(vartheta=50.0),
+        dict(k1=1.0, gamma1=1.0, gamma2=1.0, vartheta=50.0),
+        10.0,
+        40.0,
+    ),
+    "t1-square": (
+        dict(kind=1, A=14.0, omega=math.pi / 3),
+        dict(vartheta=500.0),
+        dict(k1=0.7, gamma1=0.7, gamma2=1.0, vartheta=500.0),
+        10.0,
+        45.0,
+    ),
 }
 
 
@@ -38,8 +48,12 @@ class Fmu:
         path = FMU_DIR / "fmi2" / f"{name}.fmu"
         md = read_model_description(path)
         self.vars = {v.name: v for v in md.modelVariables}
-        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
-                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance)
+        self.slave = FMU2Slave(
+            guid=md.guid,
+            unzipDirectory=extract(path),
+            modelIdentifier=md.coSimulation.modelIdentifier,
+            instanceName=instance,
+        )
         self.slave.instantiate()
         self.slave.setupExperiment(startTime=0.0)
         self.slave.enterInitializationMode()
@@ -71,12 +85,16 @@ def square(t: float) -> float:
     return 14.0 * ((s > 0) - (s < 0))
 
 
-def open_loop(observer: str, steps: int, source: dict, plant: dict, obs: dict,
-              plant_name: str = "Pendulum") -> np.ndarray:
+def open_loop(
+    observer: str, steps: int, source: dict, plant: dict, obs: dict, plant_name: str = "Pendulum"
+) -> np.ndarray:
     """source -> plant.u, observer.u; plant.x1 -> observer.y, sampled and held at H.
     Rows: t, x2, x2_hat, theta1_hat, theta2_hat."""
-    src, pl, ob = Fmu("SignalSource", "source", **source), Fmu(plant_name, "plant", **plant), Fmu(
-        observer, "observer", **obs)
+    src, pl, ob = (
+        Fmu("SignalSource", "source", **source),
+        Fmu(plant_name, "plant", **plant),
+        Fmu(observer, "observer", **obs),
+    )
     rows = []
     for k in range(steps + 1):
         t = k * H
@@ -114,20 +132,26 @@ def main() -> None:
     for case, (source, plant, obs, t0, T) in CASES.items():
         rows = open_loop("IIObserverPendulum", int(round(T / H)), source, plant, obs)
         u_of_t = (lambda t: 25 * math.sin(5 * t)) if source["kind"] == 0 else square
-        t, x2, xh, _, _ = ref.ii_pendulum_continuous(u_of_t, T, obs["vartheta"], obs["k1"], obs["gamma1"],
-                                                     obs["gamma2"])
+        t, x2, xh, _, _ = ref.ii_pendulum_continuous(
+            u_of_t, T, obs["vartheta"], obs["k1"], obs["gamma1"], obs["gamma2"]
+        )
         w = rows[:, 0] >= t0
         sampled, continuous = rms(rows[w, 2] - rows[w, 1]), rms((xh - x2)[t >= t0])
-        print(f"I&I pendulum, {case}: RMS x2_hat - x2 over [{t0:g}, {T:g}] s: 1 ms {sampled:.3e}, "
-              f"continuous {continuous:.3e}, ratio {sampled / continuous:.3f}; theta_hat({T:g}) = "
-              f"({rows[-1, 3]:.5f}, {rows[-1, 4]:.5f}) vs Table 1 ({ref.THETA1}, {ref.THETA2})")
-    rows = open_loop("IIObserverHydro", 2000, dict(kind=0, A=15.0, omega=200.0), {}, dict(k1=0.005),
-                     plant_name="HydroMechanical")
+        print(
+            f"I&I pendulum, {case}: RMS x2_hat - x2 over [{t0:g}, {T:g}] s: 1 ms {sampled:.3e}, "
+            f"continuous {continuous:.3e}, ratio {sampled / continuous:.3f}; theta_hat({T:g}) = "
+            f"({rows[-1, 3]:.5f}, {rows[-1, 4]:.5f}) vs Table 1 ({ref.THETA1}, {ref.THETA2})"
+        )
+    rows = open_loop(
+        "IIObserverHydro", 2000, dict(kind=0, A=15.0, omega=200.0), {}, dict(k1=0.005), plant_name="HydroMechanical"
+    )
     t, x2, xh = ref.ii_hydro_continuous(2.0)
     w = rows[:, 0] >= 1.0
     sampled, continuous = rms(rows[w, 2] - rows[w, 1]), rms((xh - x2)[t >= 1.0])
-    print(f"I&I hydro: RMS x2_hat - x2 over [1, 2] s: 1 ms {sampled:.3e}, continuous {continuous:.3e}, "
-          f"ratio {sampled / continuous:.3f}")
+    print(
+        f"I&I hydro: RMS x2_hat - x2 over [1, 2] s: 1 ms {sampled:.3e}, continuous {continuous:.3e}, "
+        f"ratio {sampled / continuous:.3f}"
+    )
     print(f"({time.perf_counter() - start:.0f} s)")
 
 

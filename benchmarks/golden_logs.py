@@ -34,8 +34,12 @@ def digest(log: Path) -> str:
 def run(scenario: Path, folder: Path, stop_time: float | None) -> str:
     log = folder / f"{scenario.stem}.mcap"
     extra = ["--stop-time", repr(stop_time)] if stop_time is not None else []
-    done = subprocess.run([sys.executable, "-m", "orchestrator", "run", str(scenario), "-o", str(log), *extra],
-                          capture_output=True, text=True, cwd=ROOT)
+    done = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "run", str(scenario), "-o", str(log), *extra],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     return f"{scenario.stem} exit {done.returncode} {digest(log) if log.exists() else '-'}"
 
 
@@ -50,8 +54,10 @@ def main() -> int:
     if args.check is not None:
         before = set(args.check.read_text().split("\n")) - {""}
         changed = sorted(set(lines) ^ before)
-        print(f"{len(lines) - len(set(lines) - before)} of {len(lines)} as before" +
-              (":\n" + "\n".join(changed) if changed else ""))
+        print(
+            f"{len(lines) - len(set(lines) - before)} of {len(lines)} as before"
+            + (":\n" + "\n".join(changed) if changed else "")
+        )
         return 1 if changed else 0
     return 0
 

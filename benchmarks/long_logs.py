@@ -28,9 +28,13 @@ import numpy as np
 from orchestrator.logs.log_file import LogFile
 
 ROOT = Path(__file__).resolve().parent.parent
-INSTANCES = {"reference": ("Reference", ["xd", "xd_dot", "xd_ddot"]), "plant": ("Pendulum", ["x1", "x2", "u_applied"]),
-             "sensor": ("Sensor", ["y"]), "observer": ("IIObserverPendulum", ["x2_hat", "theta1_hat", "theta2_hat"]),
-             "controller": ("AdaptiveTrackingController", ["u"])}
+INSTANCES = {
+    "reference": ("Reference", ["xd", "xd_dot", "xd_ddot"]),
+    "plant": ("Pendulum", ["x1", "x2", "u_applied"]),
+    "sensor": ("Sensor", ["y"]),
+    "observer": ("IIObserverPendulum", ["x2_hat", "theta1_hat", "theta2_hat"]),
+    "controller": ("AdaptiveTrackingController", ["u"]),
+}
 LIMITS = {"info": (2.0, 200), "compare": (None, 1024), "export": (None, 1024)}  # (wall s, peak MB)
 
 
@@ -48,8 +52,12 @@ def write_synthetic(path: Path, size_bytes: int) -> tuple[int, float]:
     for inst, (model, names) in INSTANCES.items():
         channels.append((inst, model, [_Signal(n) for n in names], list(range(column, column + len(names)))))
         column += len(names)
-    log = LogFile(path, channels, {"frictwin.run": {"scenario": "synthetic", "step_size": "0.001"}},
-                  [("synthetic.toml", "application/toml", b"# synthetic\n")])
+    log = LogFile(
+        path,
+        channels,
+        {"frictwin.run": {"scenario": "synthetic", "step_size": "0.001"}},
+        [("synthetic.toml", "application/toml", b"# synthetic\n")],
+    )
     rng = np.random.default_rng(1)
     rows, second = 0, 0
     phases = np.linspace(0.1, 2.0, column)
@@ -68,8 +76,13 @@ def measure(args: list[str]) -> tuple[float, float, float, int, str]:
     """Run ``frictwin ARGS`` as its own process: (wall s, CPU s, peak RSS MB, exit code, stderr's
     last line). CPU time tells the cost when other processes share the machine."""
     start = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator", *args], cwd=ROOT, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "orchestrator", *args],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     err = proc.stderr.read()
     _, status, usage = os.wait4(proc.pid, 0)
     proc.returncode = os.waitstatus_to_exitcode(status)
@@ -92,18 +105,25 @@ def main(argv: list[str] | None = None) -> int:
         size = args.log.stat().st_size if args.log else int(args.size_gb * 1e9)
         if 3 * size > free and not args.log:
             size = int(free / 3 * 0.9)
-            print(f"only {free / 1e9:.1f} GB free: the log is scaled down to {size / 1e9:.2f} GB "
-                  f"(the log, its CSV export and a margin)")
+            print(
+                f"only {free / 1e9:.1f} GB free: the log is scaled down to {size / 1e9:.2f} GB "
+                f"(the log, its CSV export and a margin)"
+            )
         if args.log:
             log = args.log
             print(f"measuring {log} ({log.stat().st_size / 1e9:.2f} GB)")
         else:
             log = work / "long.mcap"
             rows, seconds = write_synthetic(log, size)
-            print(f"wrote {log.stat().st_size / 1e9:.2f} GB: {rows} rows x {len(INSTANCES)} topics = "
-                  f"{rows * len(INSTANCES)} messages, {rows / 1000 / 3600:.2f} h at 1 ms, in {seconds:.0f} s")
-        runs = {"info": ["logs", "info", log], "compare": ["compare", log, log],
-                "export": ["logs", "export", log, "--csv", work / "csv"]}
+            print(
+                f"wrote {log.stat().st_size / 1e9:.2f} GB: {rows} rows x {len(INSTANCES)} topics = "
+                f"{rows * len(INSTANCES)} messages, {rows / 1000 / 3600:.2f} h at 1 ms, in {seconds:.0f} s"
+            )
+        runs = {
+            "info": ["logs", "info", log],
+            "compare": ["compare", log, log],
+            "export": ["logs", "export", log, "--csv", work / "csv"],
+        }
         print(f"{'command':<8} {'wall s':>8} {'CPU s':>8} {'peak MB':>8} {'exit':>4}  target")
         ok = True
         for name, command in runs.items():

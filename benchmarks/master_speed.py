@@ -68,14 +68,21 @@ def plan(s: sc.Scenario) -> str:
                 var = slave.variables[key]
                 kind = {"Float64": "R", "Int32": "I", "Enumeration": "I", "Boolean": "B"}[var.type]
                 params.append(f"{i} {kind} {var.vr} {float(value)!r}")
-        lines += [f"params {len(params)}", *params, f"bus {len(system.slot) and max(system.slot.values()) + 1}",
-                  f"steps {s.n_steps} {s.step_ns}", f"actions {len(system.ordered_plan)}"]
+        lines += [
+            f"params {len(params)}",
+            *params,
+            f"bus {len(system.slot) and max(system.slot.values()) + 1}",
+            f"steps {s.n_steps} {s.step_ns}",
+            f"actions {len(system.ordered_plan)}",
+        ]
         for a in system.ordered_plan:
             assert a.type == FLOAT64 and not a.special, "the C loop copies Float64 values only"
             vrs = [a.slave.variables[n].vr for n in a.names]
             pairs = " ".join(f"{src} {dst}" for src, dst in a.plain)
-            lines.append(f"{a.kind} {names.index(a.slave.name)} {len(vrs)} {' '.join(map(str, vrs))} "
-                         f"{a.slots[0]} {len(a.plain)} {pairs}")
+            lines.append(
+                f"{a.kind} {names.index(a.slave.name)} {len(vrs)} {' '.join(map(str, vrs))} "
+                f"{a.slots[0]} {len(a.plain)} {pairs}"
+            )
         return "\n".join(lines) + "\n"
     finally:
         system.close()
@@ -112,8 +119,15 @@ class Bits:
         pass
 
 
-def master(tmp: Path, record: bool, on_kernel: bool, path: Path = SCENARIO, coupling: str | None = None,
-           overlap: bool = True, encoding: str = "json") -> tuple[float, float]:
+def master(
+    tmp: Path,
+    record: bool,
+    on_kernel: bool,
+    path: Path = SCENARIO,
+    coupling: str | None = None,
+    overlap: bool = True,
+    encoding: str = "json",
+) -> tuple[float, float]:
     """One run: (Result.wall_seconds, the whole run() call); ``overlap``: the kernel steps on its
     thread while the recorder takes the last batch (else batch after batch)."""
     kernel.ENABLED[0], execution.OVERLAP[0] = on_kernel, overlap
@@ -131,8 +145,12 @@ def master(tmp: Path, record: bool, on_kernel: bool, path: Path = SCENARIO, coup
 
 def command(tmp: Path) -> float:
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "orchestrator", "run", str(SCENARIO), "-o", str(tmp / "cli.mcap")],
-                   check=True, capture_output=True, cwd=ROOT)
+    subprocess.run(
+        [sys.executable, "-m", "orchestrator", "run", str(SCENARIO), "-o", str(tmp / "cli.mcap")],
+        check=True,
+        capture_output=True,
+        cwd=ROOT,
+    )
     return time.perf_counter() - start
 
 
@@ -166,8 +184,9 @@ def engine(name: str, ssp: Path, repeat: int) -> tuple[float, float] | None:
     installed (or fails)."""
     times = []
     for _ in range(repeat):
-        done = subprocess.run([sys.executable, "-c", _ENGINES[name].format(ssp=str(ssp))], capture_output=True,
-                              text=True, cwd=ROOT)
+        done = subprocess.run(
+            [sys.executable, "-c", _ENGINES[name].format(ssp=str(ssp))], capture_output=True, text=True, cwd=ROOT
+        )
         if done.returncode != 0:
             return None
         times.append(float(done.stdout.split()[-1]))
@@ -210,28 +229,51 @@ def main() -> None:
     same = c_bits == {f"{int(check.xor):016x}"}
     c = best([t for t, _ in got["c"]])
     ssp = tmp / "t1.ssp"
-    subprocess.run([sys.executable, "-m", "orchestrator", "export-ssp", str(ENGINE_SCENARIO), "-o", str(ssp),
-                    "--ssp-version", "1.0"], check=True, capture_output=True, cwd=ROOT)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "orchestrator",
+            "export-ssp",
+            str(ENGINE_SCENARIO),
+            "-o",
+            str(ssp),
+            "--ssp-version",
+            "1.0",
+        ],
+        check=True,
+        capture_output=True,
+        cwd=ROOT,
+    )
     engines = {name: engine(name, ssp, n) for name in _ENGINES}
 
-    print(f"t2-tracking-ii, 60 s at 1 ms = {steps} steps, 5 FMI 2.0 FMUs; fastest (median) of {n} runs, "
-          f"{os.cpu_count()} CPUs; kernel {'built' if kernel.library() else 'NOT BUILT'}")
+    print(
+        f"t2-tracking-ii, 60 s at 1 ms = {steps} steps, 5 FMI 2.0 FMUs; fastest (median) of {n} runs, "
+        f"{os.cpu_count()} CPUs; kernel {'built' if kernel.library() else 'NOT BUILT'}"
+    )
     print(f"  {'':48s} {'wall s':>15s} {'us/step':>8s} {'x C loop':>9s}")
 
     def line(label: str, t: tuple[float, float], extra: str = "", base: float = c[0], count: int = steps) -> None:
         print(f"  {label:48s} {t[0]:6.3f} ({t[1]:6.3f}) {t[0] / count * 1e6:8.2f} {t[0] / base:9.2f}  {extra}")
 
     line("plain C loop (c_loop.c)", c, "the kernel's rows: " + ("the same bits" if same else "DIFFERENT BITS"))
-    for label in ("full logging, kernel", "full logging, kernel, batch after batch",
-                  "full logging, kernel, --encoding cdr", "no logging, kernel",
-                  "full logging, Python loop", "no logging, Python loop"):
+    for label in (
+        "full logging, kernel",
+        "full logging, kernel, batch after batch",
+        "full logging, kernel, --encoding cdr",
+        "no logging, kernel",
+        "full logging, Python loop",
+        "no logging, Python loop",
+    ):
         wall, whole = best([r[0] for r in got[label]]), best([r[1] for r in got[label]])
         target = TARGETS["full" if label.startswith("full") else "bare"] if label.endswith("kernel") else None
         line(f"master, {label}", wall, f"whole run() {whole[0]:.3f} s" + (f"; target <= {target}x" if target else ""))
     line("frictwin run, whole command (full log)", best(got["command"]), f"target <= {TARGETS['command']} s")
     jacobi = best([r[0] for r in got["jacobi"]])
-    print(f"{ENGINE_SCENARIO.stem}, 40 s at 1 ms, 4 FMUs, Jacobi, no logging (the engines' stepping); "
-          "ratio to our master's")
+    print(
+        f"{ENGINE_SCENARIO.stem}, 40 s at 1 ms, 4 FMUs, Jacobi, no logging (the engines' stepping); "
+        "ratio to our master's"
+    )
     line("master, kernel, Jacobi", jacobi, base=jacobi[0], count=40_000)
     for name, seconds in engines.items():
         if seconds is None:

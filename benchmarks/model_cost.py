@@ -111,8 +111,10 @@ def timed(exe: Path, fmu: Path, parameters: dict, inputs: list[str], rows: list[
     folder = Path(extract(fmu))
     ident = md.coSimulation.modelIdentifier
     variables = {v.name: v for v in md.modelVariables}
-    lines = [f"{folder / 'binaries' / 'linux64' / (ident + '.so')} {ident} {md.guid} {(folder / 'resources').as_uri()}",
-             f"params {len(parameters)}"]
+    lines = [
+        f"{folder / 'binaries' / 'linux64' / (ident + '.so')} {ident} {md.guid} {(folder / 'resources').as_uri()}",
+        f"params {len(parameters)}",
+    ]
     for name, value in parameters.items():
         v = variables[name]
         kind = {"Real": "R", "Integer": "I", "Enumeration": "I", "Boolean": "B"}[v.type]
@@ -128,16 +130,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stop", type=float, default=10.0, help="simulated seconds per scenario (default 10)")
     parser.add_argument("--repeat", type=int, default=25, help="timed replays per FMU (default 25)")
-    parser.add_argument("--fmus", type=Path, action="append", default=[],
-                        help="time the FMUs of this folder (fmi2/<model>.fmu) too, e.g. a copy of older ones")
+    parser.add_argument(
+        "--fmus",
+        type=Path,
+        action="append",
+        default=[],
+        help="time the FMUs of this folder (fmi2/<model>.fmu) too, e.g. a copy of older ones",
+    )
     args = parser.parse_args()
     counts = counted(args.stop)
     exe = compiled()
-    print(f"per 1 ms step, {args.stop:g} s of each scenario; time: set inputs + doStep in C, "
-          f"fastest of {args.repeat}")
+    print(f"per 1 ms step, {args.stop:g} s of each scenario; time: set inputs + doStep in C, fastest of {args.repeat}")
     folders = [FMU_DIR, *args.fmus]
-    print(f"{'scenario':22s} {'instance':10s} {'model':28s} {'sub-steps':>9s} {'rejected':>8s} {'f calls':>7s} "
-          f"{'pow was':>7s} {'pow':>6s} " + " ".join(f"{'doStep ' + str(i):>9s}" for i in range(len(folders))))
+    print(
+        f"{'scenario':22s} {'instance':10s} {'model':28s} {'sub-steps':>9s} {'rejected':>8s} {'f calls':>7s} "
+        f"{'pow was':>7s} {'pow':>6s} " + " ".join(f"{'doStep ' + str(i):>9s}" for i in range(len(folders)))
+    )
     total: dict[tuple[str, int], float] = defaultdict(float)
     for (scenario, iname), (model, params, inputs, c) in counts.items():
         if not c.derivatives:
@@ -151,14 +159,18 @@ def main() -> None:
                 costs[i] = min(costs[i], timed(exe, fmu, params, inputs, c.inputs, min(5, args.repeat)))
         for i, cost in enumerate(costs):
             total[(scenario, i)] += cost
-        print(f"{scenario:22s} {iname:10s} {model:28s} {sub / c.steps:9.3f} {rejected / c.steps:8.4f} "
-              f"{c.derivatives / c.steps:7.2f} {(c.pows_before + rejected) / c.steps:7.3f} "
-              f"{(c.pows + rejected) / c.steps:6.3f} " + " ".join(f"{x * 1e9:6.0f} ns" for x in costs))
+        print(
+            f"{scenario:22s} {iname:10s} {model:28s} {sub / c.steps:9.3f} {rejected / c.steps:8.4f} "
+            f"{c.derivatives / c.steps:7.2f} {(c.pows_before + rejected) / c.steps:7.3f} "
+            f"{(c.pows + rejected) / c.steps:6.3f} " + " ".join(f"{x * 1e9:6.0f} ns" for x in costs)
+        )
     for i, folder in enumerate(folders):
         print(f"doStep {i}: {folder}")
     for scenario in dict.fromkeys(s for s, _ in total):
-        print(f"{scenario:22s} model code of its integrating FMUs per step: " +
-              ", ".join(f"{total[(scenario, i)] * 1e9:.0f} ns ({i})" for i in range(len(folders))))
+        print(
+            f"{scenario:22s} model code of its integrating FMUs per step: "
+            + ", ".join(f"{total[(scenario, i)] * 1e9:.0f} ns ({i})" for i in range(len(folders)))
+        )
 
 
 if __name__ == "__main__":

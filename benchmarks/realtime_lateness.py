@@ -41,18 +41,31 @@ async def _client(url: str) -> int:
                 if m.get("op") == "advertise":
                     new = [c["id"] for c in m["channels"] if c["id"] not in subscribed]
                     subscribed.update(new)
-                    await ws.send(json.dumps({"op": "subscribe",
-                                              "subscriptions": [{"id": i, "channelId": i} for i in new]}))
+                    await ws.send(
+                        json.dumps({"op": "subscribe", "subscriptions": [{"id": i, "channelId": i} for i in new]})
+                    )
         except ConnectionClosed:
             pass
     return received
 
 
 async def _run(out: Path, stop: float, live: bool) -> int:
-    args = [sys.executable, "-m", "orchestrator", "run", str(T2), "--stop-time", str(stop),
-            "--realtime", "1", "-o", str(out)] + (["--live", "127.0.0.1:0"] if live else [])
-    proc = await asyncio.create_subprocess_exec(*args, cwd=ROOT, stdout=asyncio.subprocess.PIPE,
-                                                stderr=asyncio.subprocess.PIPE)
+    args = [
+        sys.executable,
+        "-m",
+        "orchestrator",
+        "run",
+        str(T2),
+        "--stop-time",
+        str(stop),
+        "--realtime",
+        "1",
+        "-o",
+        str(out),
+    ] + (["--live", "127.0.0.1:0"] if live else [])
+    proc = await asyncio.create_subprocess_exec(
+        *args, cwd=ROOT, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE
+    )
     received = 0
     if live:
         line = (await proc.stdout.readline()).decode()
@@ -72,10 +85,16 @@ def measure(stop: float, live: bool) -> dict[str, float]:
         load = os.getloadavg()[0]
         received = asyncio.run(_run(out, stop, live))
         r = read_log(out).result
-    return {"mean_us": float(r["lateness_mean_s"]) * 1e6, "p99_us": float(r["lateness_p99_s"]) * 1e6,
-            "max_us": float(r["lateness_max_s"]) * 1e6, "overruns": int(r["overruns"]),
-            "points": int(r["paced_points"]), "achieved": float(r["achieved_factor"]), "load": load,
-            "received": received}
+    return {
+        "mean_us": float(r["lateness_mean_s"]) * 1e6,
+        "p99_us": float(r["lateness_p99_s"]) * 1e6,
+        "max_us": float(r["lateness_max_s"]) * 1e6,
+        "overruns": int(r["overruns"]),
+        "points": int(r["paced_points"]),
+        "achieved": float(r["achieved_factor"]),
+        "load": load,
+        "received": received,
+    }
 
 
 def main() -> None:
@@ -89,9 +108,12 @@ def main() -> None:
         for live in (False, True):
             m = measure(a.stop_time, live)
             name = "`--live`, a client subscribed to every topic" if live else "recorded, no live view"
-            print(f"| {name} | {m['mean_us']:.0f} µs | {m['p99_us']:.0f} µs | {m['max_us']:.0f} µs | "
-                  f"{m['overruns']} of {m['points']} | {m['achieved']:.5f} | {m['load']:.1f} | "
-                  f"{m['received'] if live else '—'} |", flush=True)
+            print(
+                f"| {name} | {m['mean_us']:.0f} µs | {m['p99_us']:.0f} µs | {m['max_us']:.0f} µs | "
+                f"{m['overruns']} of {m['points']} | {m['achieved']:.5f} | {m['load']:.1f} | "
+                f"{m['received'] if live else '—'} |",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -50,8 +50,10 @@ class Capture:
 
     def begin(self, info) -> None:
         signals = info.system.signals()
-        self.channels = [(inst, info.system.slaves[inst].model, signals[inst], [slot for _, slot in cols])
-                         for inst, cols in info.columns.items()]
+        self.channels = [
+            (inst, info.system.slaves[inst].model, signals[inst], [slot for _, slot in cols])
+            for inst, cols in info.columns.items()
+        ]
         self.batches = []
 
     def samples(self, times_ns: np.ndarray, values: np.ndarray) -> None:
@@ -122,9 +124,11 @@ def same_arrays(a: Path, b: Path) -> bool:
 
     ta, tb = read_log(a).topics, read_log(b).topics
     return list(ta) == list(tb) and all(
-        np.array_equal(ta[t].times_ns, tb[t].times_ns) and list(ta[t].fields) == list(tb[t].fields)
+        np.array_equal(ta[t].times_ns, tb[t].times_ns)
+        and list(ta[t].fields) == list(tb[t].fields)
         and all(np.array_equal(c.view(np.uint64), tb[t].fields[n].view(np.uint64)) for n, c in ta[t].fields.items())
-        for t in ta)
+        for t in ta
+    )
 
 
 def dicts(capture: Capture) -> list[dict]:
@@ -141,8 +145,11 @@ def chunks(path: Path) -> list[bytes]:
     from mcap.stream_reader import StreamReader
 
     with open(path, "rb") as f:
-        return [zstandard.ZstdDecompressor().decompress(r.data, max_output_size=r.uncompressed_size)
-                for r in StreamReader(f, skip_magic=False, emit_chunks=True).records if isinstance(r, Chunk)]
+        return [
+            zstandard.ZstdDecompressor().decompress(r.data, max_output_size=r.uncompressed_size)
+            for r in StreamReader(f, skip_magic=False, emit_chunks=True).records
+            if isinstance(r, Chunk)
+        ]
 
 
 def main() -> None:
@@ -167,7 +174,7 @@ def main() -> None:
             "ours, cdr": lambda i: ours(out / f"cdr{i}.mcap", capture, "cdr"),
             "per-value repr": lambda i: per_value_repr(out / f"repr{i}.mcap", capture),
             "json.dumps": lambda i: [json.dumps(r, separators=(",", ":")).encode() for r in rows],
-            "orjson.dumps": lambda i: [orjson.dumps(rows[a:a + per_batch]) for a in range(0, len(rows), per_batch)],
+            "orjson.dumps": lambda i: [orjson.dumps(rows[a : a + per_batch]) for a in range(0, len(rows), per_batch)],
             "compress": lambda i: [(compressor.compress(c), zlib.crc32(c)) for c in raw],
             "cdr records": lambda i: cdr(capture),
         }
@@ -180,13 +187,17 @@ def main() -> None:
                 case(i)
                 best[name] = min(best[name], time.perf_counter() - start)
                 gc.enable()
-    print(f"{messages:,} messages (60 s of {SCENARIO.stem} at 1 ms, {len(capture.channels)} channels), "
-          f"{sum(map(len, raw)) / 1e6:.1f} MB of records; fastest of {args.repeat}")
+    print(
+        f"{messages:,} messages (60 s of {SCENARIO.stem} at 1 ms, {len(capture.channels)} channels), "
+        f"{sum(map(len, raw)) / 1e6:.1f} MB of records; fastest of {args.repeat}"
+    )
     print(f"{'':16} {'total s':>8} {'us/message':>11} {'x ours':>7}")
     for name, seconds in best.items():
         print(f"{name:16} {seconds:8.3f} {seconds / messages * 1e6:11.3f} {seconds / best['ours']:7.2f}")
-    print(f"files: json {sizes[0]:.1f} MB, cdr {sizes[1]:.1f} MB; read back: "
-          f"{'the same arrays, bit for bit' if same else 'DIFFERENT ARRAYS'}")
+    print(
+        f"files: json {sizes[0]:.1f} MB, cdr {sizes[1]:.1f} MB; read back: "
+        f"{'the same arrays, bit for bit' if same else 'DIFFERENT ARRAYS'}"
+    )
 
 
 if __name__ == "__main__":

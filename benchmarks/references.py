@@ -28,9 +28,12 @@ def pendulum_rhs(x1: float, x2: float, u: float, vartheta: float, theta1=THETA1,
 
 
 def pendulum_jac(x1: float, x2: float, vartheta: float) -> np.ndarray:
-    return np.array([[0.0, 1.0],
-                     [-MLG * math.cos(x1) / J,
-                      -(THETA1 + THETA2 * vartheta / math.cosh(min(vartheta * x2, 700.0)) ** 2) / J]])
+    return np.array(
+        [
+            [0.0, 1.0],
+            [-MLG * math.cos(x1) / J, -(THETA1 + THETA2 * vartheta / math.cosh(min(vartheta * x2, 700.0)) ** 2) / J],
+        ]
+    )
 
 
 def pendulum_zoh(inputs: list[float], h: float, vartheta: float) -> np.ndarray:
@@ -45,17 +48,23 @@ def pendulum_zoh(inputs: list[float], h: float, vartheta: float) -> np.ndarray:
         while j < n and inputs[j] == inputs[k]:
             j += 1
         u = inputs[k]
-        sol = solve_ivp(lambda t, y, u=u: pendulum_rhs(y[0], y[1], u, vartheta), (k * h, j * h), x,
-                        method="Radau", rtol=1e-12, atol=1e-14, t_eval=np.arange(k, j + 1) * h,
-                        jac=lambda t, y: pendulum_jac(y[0], y[1], vartheta))
-        out[k:j + 1] = sol.y.T
+        sol = solve_ivp(
+            lambda t, y, u=u: pendulum_rhs(y[0], y[1], u, vartheta),
+            (k * h, j * h),
+            x,
+            method="Radau",
+            rtol=1e-12,
+            atol=1e-14,
+            t_eval=np.arange(k, j + 1) * h,
+            jac=lambda t, y: pendulum_jac(y[0], y[1], vartheta),
+        )
+        out[k : j + 1] = sol.y.T
         x = sol.y[:, -1]
         k = j
     return out
 
 
-def ii_pendulum_continuous(u_of_t, T: float, vartheta: float, k1: float, gamma1: float, gamma2: float,
-                           h: float = 1e-3):
+def ii_pendulum_continuous(u_of_t, T: float, vartheta: float, k1: float, gamma1: float, gamma2: float, h: float = 1e-3):
     """Plant and I&I observer (Prop. 1) solved together in continuous time (LSODA, rtol 1e-8).
     Returns times, x2, x2_hat, theta1_hat, theta2_hat at every h."""
     kappa = k1 / J
@@ -69,8 +78,7 @@ def ii_pendulum_continuous(u_of_t, T: float, vartheta: float, k1: float, gamma1:
         th = math.tanh(vartheta * xh)
         d = u / J - MLG / J * math.sin(x1) - (t1h + k1) * xh / J - t2h * th / J
         q = kappa * xh + d
-        return [*pendulum_rhs(x1, x2, u, vartheta), d, gamma1 * vartheta / k1 * xh * q,
-                gamma2 * vartheta / k1 * th * q]
+        return [*pendulum_rhs(x1, x2, u, vartheta), d, gamma1 * vartheta / k1 * xh * q, gamma2 * vartheta / k1 * th * q]
 
     t = np.arange(0, int(round(T / h)) + 1) * h
     sol = solve_ivp(rhs, (0, T), [0, 0, 0, 0, 0], method="LSODA", rtol=1e-8, atol=1e-10, t_eval=t)
@@ -97,10 +105,16 @@ def ii_hydro_continuous(T: float, k1: float = 0.005, h: float = 1e-3):
         th = math.tanh(vt * xh)
         d = a1 * x3h - (t1h + k1) * xh - t2h * th
         q = k1 * xh + d
-        return [x2, -th1 * x2 - th2 * math.tanh(vt * x2) + a1 * x3, -a2 * x2 - a3 * x3 + u,
-                d, -a2 * xh - a3 * x3h + u, vt / k1 * xh * q, vt / k1 * th * q]
+        return [
+            x2,
+            -th1 * x2 - th2 * math.tanh(vt * x2) + a1 * x3,
+            -a2 * x2 - a3 * x3 + u,
+            d,
+            -a2 * xh - a3 * x3h + u,
+            vt / k1 * xh * q,
+            vt / k1 * th * q,
+        ]
 
     t = np.arange(0, int(round(T / h)) + 1) * h
-    sol = solve_ivp(rhs, (0, T), [0.0] * 7, method="LSODA", rtol=1e-9, atol=1e-12, t_eval=t,
-                    max_step=1e-3)
+    sol = solve_ivp(rhs, (0, T), [0.0] * 7, method="LSODA", rtol=1e-9, atol=1e-12, t_eval=t, max_step=1e-3)
     return t, sol.y[1], sol.y[3] + k1 * sol.y[0]

@@ -28,14 +28,28 @@ from orchestrator.sweeps import worker
 from orchestrator.sweeps.points import Point
 
 SCENARIO = SCENARIO_DIR / "t1-sine-ii.toml"
-SCORING = worker.Scoring((5.0, math.inf), 1.2566370614359172,
-                         ("rms_speed_error", "final_theta1_error", "final_theta2_error"))
+SCORING = worker.Scoring(
+    (5.0, math.inf), 1.2566370614359172, ("rms_speed_error", "final_theta1_error", "final_theta2_error")
+)
 #: every metric of an open-loop pendulum run, as a sweep without a ``metrics`` list scores it (the
 #: chattering FFTs and the excitation's sliding integrals too)
-EVERY = worker.Scoring(SCORING.window, SCORING.excitation_window, (
-    "rms_speed_error", "final_theta1_error", "final_theta2_error", "max_abs_u", "peak_abs_u", "u_total_variation",
-    "chattering_index", "speed_chattering_index", "speed_error_chattering_index", "excitation_lambda_min",
-    "excitation_ratio"))
+EVERY = worker.Scoring(
+    SCORING.window,
+    SCORING.excitation_window,
+    (
+        "rms_speed_error",
+        "final_theta1_error",
+        "final_theta2_error",
+        "max_abs_u",
+        "peak_abs_u",
+        "u_total_variation",
+        "chattering_index",
+        "speed_chattering_index",
+        "speed_error_chattering_index",
+        "excitation_lambda_min",
+        "excitation_ratio",
+    ),
+)
 
 
 def scenario(seed: int) -> sc.Scenario:
@@ -103,31 +117,43 @@ def main() -> None:
     args = parser.parse_args()
     n = args.runs
     runs(3, fresh=True)  # imports, FMU cache, first calls: not timed
-    print(f"T1 sine (t1-sine-ii), 10 s at 1 ms, 4 FMUs, metrics only (run_point: co-simulated into memory, "
-          f"scored); {n} runs of each kind in one process")
+    print(
+        f"T1 sine (t1-sine-ii), 10 s at 1 ms, 4 FMUs, metrics only (run_point: co-simulated into memory, "
+        f"scored); {n} runs of each kind in one process"
+    )
     rows = None
-    for label, fresh, thread in (("new instances every run, worker thread", True, True),
-                                 ("reuse session, worker thread", False, True),
-                                 ("reuse session, main thread", False, False)):
+    for label, fresh, thread in (
+        ("new instances every run, worker thread", True, True),
+        ("reuse session, worker thread", False, True),
+        ("reuse session, main thread", False, False),
+    ):
         elapsed, masters, got = in_thread(runs, n, fresh) if thread else runs(n, fresh)
         per_run = per_run_ratio(got, masters)
         got = [{k: v for k, v in r.items() if k != "wall_s"} for r in got]
         assert rows is None or got == rows, "reuse changed a row"
         rows, one = got, statistics.median(masters)
-        print(f"{label:40s}: {elapsed:6.2f} s = {elapsed / n * 1e3:5.1f} ms/run; one run's master time "
-              f"(median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that (target with reuse <= 1.2x); "
-              f"per run (median) {per_run:.3f}x")
+        print(
+            f"{label:40s}: {elapsed:6.2f} s = {elapsed / n * 1e3:5.1f} ms/run; one run's master time "
+            f"(median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that (target with reuse <= 1.2x); "
+            f"per run (median) {per_run:.3f}x"
+        )
     elapsed, masters, got = in_thread(runs, n, False, EVERY)
     one = statistics.median(masters)
-    print(f"{'reuse session, worker thread, every metric':40s}: {elapsed:6.2f} s = {elapsed / n * 1e3:5.1f} ms/run; "
-          f"one run's master time (median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that; "
-          f"per run (median) {per_run_ratio(got, masters):.3f}x")
+    print(
+        f"{'reuse session, worker thread, every metric':40s}: {elapsed:6.2f} s = {elapsed / n * 1e3:5.1f} ms/run; "
+        f"one run's master time (median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that; "
+        f"per run (median) {per_run_ratio(got, masters):.3f}x"
+    )
     elapsed, masters = in_thread(unscored, n)
     one = statistics.median(masters)
-    print(f"{'reuse session, worker thread, not scored':40s}: {elapsed:6.2f} s = {elapsed / n * 1e3:5.1f} ms/run; "
-          f"one run's master time (median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that")
-    print(f"rows equal with and without reuse; scored: {', '.join(SCORING.metrics)} (every metric: "
-          f"{len(EVERY.metrics)}); load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    print(
+        f"{'reuse session, worker thread, not scored':40s}: {elapsed:6.2f} s = {elapsed / n * 1e3:5.1f} ms/run; "
+        f"one run's master time (median) {one * 1e3:5.1f} ms; {elapsed / (n * one):.3f}x {n} x that"
+    )
+    print(
+        f"rows equal with and without reuse; scored: {', '.join(SCORING.metrics)} (every metric: "
+        f"{len(EVERY.metrics)}); load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs"
+    )
 
 
 if __name__ == "__main__":

@@ -75,8 +75,12 @@ def serial(n: int) -> dict[str, float]:
         metrics.compute(metrics.signals(memory.log(), "bench"), (5.0, math.inf), 1.2566370614359172)
         score.append(time.perf_counter() - start)
     session.close()
-    return {"master": statistics.median(master), "build": statistics.median(build),
-            "reset": statistics.median(reset), "score": statistics.median(score)}
+    return {
+        "master": statistics.median(master),
+        "build": statistics.median(build),
+        "reset": statistics.median(reset),
+        "score": statistics.median(score),
+    }
 
 
 def on_cluster(sweep, workers: int) -> tuple[float, list[Outcome]]:
@@ -89,7 +93,7 @@ def on_cluster(sweep, workers: int) -> tuple[float, list[Outcome]]:
     outcomes: list[Outcome] = []
     with execution.client(workers, None) as c:
         c.wait_for_workers(workers)
-        warm = [(scenario_for(p, model, sweep.scales), p, scoring) for p in points[:2 * workers]]
+        warm = [(scenario_for(p, model, sweep.scales), p, scoring) for p in points[: 2 * workers]]
         # imports and the FMU shipment in every worker, not timed
         execution.execute(c, iter(warm), len(warm), shipment, lambda p, o, e: None)
         tasks = ((scenario_for(p, model, sweep.scales), p, scoring) for p in points)
@@ -111,34 +115,40 @@ def main() -> None:
     sweep = load(tmp / "bench.toml")
     ref = serial(args.serial)
     print(f"T1 sine (t1-sine-ii), 10 s at 1 ms = 10,000 steps, 4 FMUs, metrics only; {args.runs} runs per cluster")
-    print(f"in one process, per run (median of {args.serial}): master {ref['master'] * 1e3:6.1f} ms, "
-          f"build + free the system {ref['build'] * 1e3:5.1f} ms (with the FMUs of a reuse session reset: "
-          f"{ref['reset'] * 1e3:5.1f} ms), scoring {ref['score'] * 1e3:5.1f} ms")
+    print(
+        f"in one process, per run (median of {args.serial}): master {ref['master'] * 1e3:6.1f} ms, "
+        f"build + free the system {ref['build'] * 1e3:5.1f} ms (with the FMUs of a reuse session reset: "
+        f"{ref['reset'] * 1e3:5.1f} ms), scoring {ref['score'] * 1e3:5.1f} ms"
+    )
     rates = {}
     for workers in args.workers:
         before = os.getloadavg()[0]
         elapsed, outcomes = on_cluster(sweep, workers)
         rates[workers] = args.runs / elapsed
         slot = elapsed * workers / args.runs  # worker time per run
-        med = {k: statistics.median(getattr(o, k) if k != "wall_s" else o.row[k] for o in outcomes)
-               for k in ("wall_s", "master_s", "cpu_s")}
+        med = {
+            k: statistics.median(getattr(o, k) if k != "wall_s" else o.row[k] for o in outcomes)
+            for k in ("wall_s", "master_s", "cpu_s")
+        }
         mean_master = statistics.fmean(o.master_s for o in outcomes)
         mean_call = statistics.fmean(o.call_s for o in outcomes)
         busy = sum(o.row["wall_s"] for o in outcomes) / (elapsed * workers)  # the rest: Dask, idle workers
         beyond = statistics.median(o.row["wall_s"] - o.master_s for o in outcomes)  # set-up, scoring, per run
-        print(f"{workers} worker(s): {rates[workers]:6.2f} runs/s ({elapsed:6.1f} s); per run {slot * 1e3:6.1f} ms of "
-              f"a worker ({med['wall_s'] * 1e3:6.1f} ms in run_point, of which the master "
-              f"{med['master_s'] * 1e3:5.1f} ms; CPU {med['cpu_s'] * 1e3:5.1f} ms; in run_point {busy * 100:.0f} % of "
-              f"the time), overhead beyond the master's time on the workers "
-              f"{(slot / mean_master - 1) * 100:5.1f} % of its mean {mean_master * 1e3:.1f} ms "
-              f"({(slot / med['master_s'] - 1) * 100:.0f} % of its median) "
-              f"(target <= 10 %; beyond the in-process master's, measured between fresh builds and slower, "
-              f"{(slot - ref['master']) / ref['master'] * 100:.0f} %; run_point beyond its master, median "
-              f"{beyond * 1e3:.2f} ms = {beyond / med['master_s'] * 100:.1f} %; beyond the whole master call, "
-              f"set-up and teardown counted as the master's, {(slot / mean_call - 1) * 100:.0f} % of its mean "
-              f"{mean_call * 1e3:.1f} ms); "
-              f"load average before "
-              f"{before:.2f}, after {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+        print(
+            f"{workers} worker(s): {rates[workers]:6.2f} runs/s ({elapsed:6.1f} s); per run {slot * 1e3:6.1f} ms of "
+            f"a worker ({med['wall_s'] * 1e3:6.1f} ms in run_point, of which the master "
+            f"{med['master_s'] * 1e3:5.1f} ms; CPU {med['cpu_s'] * 1e3:5.1f} ms; in run_point {busy * 100:.0f} % of "
+            f"the time), overhead beyond the master's time on the workers "
+            f"{(slot / mean_master - 1) * 100:5.1f} % of its mean {mean_master * 1e3:.1f} ms "
+            f"({(slot / med['master_s'] - 1) * 100:.0f} % of its median) "
+            f"(target <= 10 %; beyond the in-process master's, measured between fresh builds and slower, "
+            f"{(slot - ref['master']) / ref['master'] * 100:.0f} %; run_point beyond its master, median "
+            f"{beyond * 1e3:.2f} ms = {beyond / med['master_s'] * 100:.1f} %; beyond the whole master call, "
+            f"set-up and teardown counted as the master's, {(slot / mean_call - 1) * 100:.0f} % of its mean "
+            f"{mean_call * 1e3:.1f} ms); "
+            f"load average before "
+            f"{before:.2f}, after {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs"
+        )
     if 1 in rates and 2 in rates:
         print(f"scaling 1 -> 2 workers: {rates[2] / rates[1]:.2f}x (target >= 1.8x)")
 

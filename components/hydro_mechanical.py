@@ -27,8 +27,12 @@ x3_start = c.parameter("x3_start", 0.0, "Pa", "Initial load pressure")
 x1 = c.state("x1", x1_start, "m", "Cylinder displacement", output=True)
 x2 = c.state("x2", x2_start, "m/s", "Cylinder velocity", output=True)
 x3 = c.state("x3", x3_start, "Pa", "Differential load pressure", output=True)
-x2_dot = c.output("x2_dot", -theta1 * x2 - theta2 * sp.tanh(vartheta * x2) + a1 * x3, "m/s2",
-                  "Acceleration, the quantity the SM observer's zeta3 estimates")
+x2_dot = c.output(
+    "x2_dot",
+    -theta1 * x2 - theta2 * sp.tanh(vartheta * x2) + a1 * x3,
+    "m/s2",
+    "Acceleration, the quantity the SM observer's zeta3 estimates",
+)
 
 c.der(x1, x2)
 c.der(x2, x2_dot)

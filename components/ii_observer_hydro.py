@@ -31,15 +31,17 @@ c1 = vartheta / (2 * k1)
 x2I = c.state("x2I", x2_hat_start - k1 * y, "m/s", "Observer state x2I")
 x3_hat = c.state("x3_hat", x3_hat_start, "Pa", "Load pressure estimate", output=True)
 theta1I = c.state("theta1I", theta1_hat_start + c1 * x2_hat_start**2, "1/s", "Observer state theta1I")
-theta2I = c.state("theta2I", theta2_hat_start + lncosh(vartheta * x2_hat_start) / k1, "m/s2",
-                  "Observer state theta2I")
+theta2I = c.state("theta2I", theta2_hat_start + lncosh(vartheta * x2_hat_start) / k1, "m/s2", "Observer state theta2I")
 
 x2_hat = c.output("x2_hat", x2I + k1 * y, "m/s", "Velocity estimate")
 theta1_hat = c.output("theta1_hat", theta1I - c1 * x2_hat**2, "1/s", "Viscous friction estimate")
-theta2_hat = c.output("theta2_hat", theta2I - lncosh(vartheta * x2_hat) / k1, "m/s2",
-                      "Coulomb friction estimate")
-x2I_dot = c.local("x2I_dot", a1 * x3_hat - (theta1_hat + k1) * x2_hat
-                  - theta2_hat * sp.tanh(vartheta * x2_hat), "m/s2", "Time derivative of x2I")
+theta2_hat = c.output("theta2_hat", theta2I - lncosh(vartheta * x2_hat) / k1, "m/s2", "Coulomb friction estimate")
+x2I_dot = c.local(
+    "x2I_dot",
+    a1 * x3_hat - (theta1_hat + k1) * x2_hat - theta2_hat * sp.tanh(vartheta * x2_hat),
+    "m/s2",
+    "Time derivative of x2I",
+)
 
 c.der(x2I, x2I_dot)
 c.der(x3_hat, -a2 * x2_hat - a3 * x3_hat + u)

@@ -33,18 +33,18 @@ kappa = k1 / J
 c1 = gamma1 * vartheta / (2 * k1)
 c2 = gamma2 / k1
 x2I = c.state("x2I", x2_hat_start - kappa * y, "rad/s", "Observer state x2I")
-theta1I = c.state("theta1I", theta1_hat_start + c1 * x2_hat_start**2, "N.m.s/rad",
-                  "Observer state theta1I")
-theta2I = c.state("theta2I", theta2_hat_start + c2 * lncosh(vartheta * x2_hat_start), "N.m",
-                  "Observer state theta2I")
+theta1I = c.state("theta1I", theta1_hat_start + c1 * x2_hat_start**2, "N.m.s/rad", "Observer state theta1I")
+theta2I = c.state("theta2I", theta2_hat_start + c2 * lncosh(vartheta * x2_hat_start), "N.m", "Observer state theta2I")
 
 x2_hat = c.output("x2_hat", x2I + kappa * y, "rad/s", "Speed estimate")
-theta1_hat = c.output("theta1_hat", theta1I - c1 * x2_hat**2, "N.m.s/rad",
-                      "Viscous friction estimate")
-theta2_hat = c.output("theta2_hat", theta2I - c2 * lncosh(vartheta * x2_hat), "N.m",
-                      "Coulomb friction estimate")
-x2I_dot = c.local("x2I_dot", u / J - m * l_b * g / J * sp.sin(y) - (theta1_hat + k1) * x2_hat / J
-                  - theta2_hat * sp.tanh(vartheta * x2_hat) / J, "rad/s2", "Time derivative of x2I")
+theta1_hat = c.output("theta1_hat", theta1I - c1 * x2_hat**2, "N.m.s/rad", "Viscous friction estimate")
+theta2_hat = c.output("theta2_hat", theta2I - c2 * lncosh(vartheta * x2_hat), "N.m", "Coulomb friction estimate")
+x2I_dot = c.local(
+    "x2I_dot",
+    u / J - m * l_b * g / J * sp.sin(y) - (theta1_hat + k1) * x2_hat / J - theta2_hat * sp.tanh(vartheta * x2_hat) / J,
+    "rad/s2",
+    "Time derivative of x2I",
+)
 
 c.der(x2I, x2I_dot)
 c.der(theta1I, gamma1 * vartheta / k1 * x2_hat * (kappa * x2_hat + x2I_dot))

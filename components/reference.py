@@ -10,18 +10,27 @@ import sympy as sp
 from components.core.declare import Component
 
 COMPONENT = c = Component("Reference", "Position reference with analytic first and second derivative")
-form = c.parameter("form", "smooth", "", "Form of the reference", items={
-    "smooth": "A(1-exp(-b t^3)) sin(wt): smooth start from rest",
-    "printed": "A[1-exp(-b t^3) sin(wt)]: the printed formula",
-    "rich": "A sin(wt): the richer reference"})
+form = c.parameter(
+    "form",
+    "smooth",
+    "",
+    "Form of the reference",
+    items={
+        "smooth": "A(1-exp(-b t^3)) sin(wt): smooth start from rest",
+        "printed": "A[1-exp(-b t^3) sin(wt)]: the printed formula",
+        "rich": "A sin(wt): the richer reference",
+    },
+)
 A = c.parameter("A", 0.3, "rad", "Amplitude")
 b = c.parameter("b", 2.0, "1/s3", "Rate of the smooth start", min=0.0)
 omega = c.parameter("omega", 7.0, "rad/s", "Angular frequency")
 
 t = c.time
-forms = [A * (1 - sp.exp(-b * t**3)) * sp.sin(omega * t),
-         A * (1 - sp.exp(-b * t**3) * sp.sin(omega * t)),
-         A * sp.sin(omega * t)]
+forms = [
+    A * (1 - sp.exp(-b * t**3)) * sp.sin(omega * t),
+    A * (1 - sp.exp(-b * t**3) * sp.sin(omega * t)),
+    A * sp.sin(omega * t),
+]
 
 
 def _select(exprs: list[sp.Expr]) -> sp.Expr:

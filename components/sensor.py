@@ -17,5 +17,4 @@ quantum = c.parameter("quantum", 0.0, "", "Quantisation step (0 = none; encoder:
 
 draw = c.state("draw", 0, "", "Index of the current noise sample")
 c.next(draw, draw + 1)
-c.output("y", quantize(x + sp.sqrt(noise_variance) * gauss(seed, draw), quantum), "",
-         "Measured position")
+c.output("y", quantize(x + sp.sqrt(noise_variance) * gauss(seed, draw), quantum), "", "Measured position")

@@ -45,14 +45,19 @@ phi1 = -x2_hat
 phi2 = -sp.tanh(vartheta * x2_hat)
 det = P11 * P22 - P12**2
 delta1 = c.local("Delta_theta1", (P22 * b1 - P12 * b2) / det, "1/s", "Parameter correction 1 (J-scaled)")
-delta2 = c.local("Delta_theta2", (P11 * b2 - P12 * b1) / det, "rad/s2",
-                 "Parameter correction 2 (J-scaled)")
+delta2 = c.local("Delta_theta2", (P11 * b2 - P12 * b1) / det, "rad/s2", "Parameter correction 2 (J-scaled)")
 c.output("theta1_hat", J * (delta1 + theta1_bar), "N.m.s/rad", "Viscous friction estimate")
 c.output("theta2_hat", J * (delta2 + theta2_bar), "N.m", "Coulomb friction estimate")
 
 c.der(x1_hat, x2_hat + alpha2 * sp.sqrt(sp.Abs(e)) * fsign(e))
-c.der(x2_hat, u / J - m * l_b * g / J * sp.sin(y) - theta1_bar * x2_hat
-      - theta2_bar * sp.tanh(vartheta * x2_hat) + alpha1 * fsign(e))
+c.der(
+    x2_hat,
+    u / J
+    - m * l_b * g / J * sp.sin(y)
+    - theta1_bar * x2_hat
+    - theta2_bar * sp.tanh(vartheta * x2_hat)
+    + alpha1 * fsign(e),
+)
 c.der(P11, phi1 * phi1)
 c.der(P12, phi1 * phi2)
 c.der(P22, phi2 * phi2)

@@ -27,18 +27,27 @@ theta_s = c.parameter("theta_s", 15.1324, "N.m", "Static (breakaway) friction le
 v_s = c.parameter("v_s", 0.05, "rad/s", "Stribeck speed", min=1e-9)
 vartheta = c.parameter("vartheta", 330.0, "s/rad", "Steepness of the tanh sign function")
 ripple = c.parameter("ripple", 0.02, "", "Relative amplitude r of the torque ripple")
-ripple_wavenumber = c.parameter("ripple_wavenumber", 40.0, "1/rad",
-                              "Spatial frequency p of the ripple sin(p x1) (2 pi/p rad per period)")
+ripple_wavenumber = c.parameter(
+    "ripple_wavenumber", 40.0, "1/rad", "Spatial frequency p of the ripple sin(p x1) (2 pi/p rad per period)"
+)
 tau_max = c.parameter("tau_max", 0.0, "N.m", "Actuator torque limit, 0 = none", min=0.0)
 x1_start = c.parameter("x1_start", 0.0, "rad", "Initial angle")
 x2_start = c.parameter("x2_start", 0.0, "rad/s", "Initial angular speed")
 
 x1 = c.state("x1", x1_start, "rad", "Angle q from the hanging position", output=True)
 x2 = c.state("x2", x2_start, "rad/s", "Angular speed", output=True)
-u_applied = c.output("u_applied", saturate(u, tau_max) * (1 + ripple * sp.sin(ripple_wavenumber * x1)), "N.m",
-                     "Torque applied: limited command times the ripple factor")
-friction = c.output("tau_friction", theta1 * x2 + (theta2 + (theta_s - theta2) * sp.exp(-(x2 / v_s) ** 2))
-                    * sp.tanh(vartheta * x2), "N.m", "Friction torque (Stribeck)")
+u_applied = c.output(
+    "u_applied",
+    saturate(u, tau_max) * (1 + ripple * sp.sin(ripple_wavenumber * x1)),
+    "N.m",
+    "Torque applied: limited command times the ripple factor",
+)
+friction = c.output(
+    "tau_friction",
+    theta1 * x2 + (theta2 + (theta_s - theta2) * sp.exp(-((x2 / v_s) ** 2))) * sp.tanh(vartheta * x2),
+    "N.m",
+    "Friction torque (Stribeck)",
+)
 
 c.der(x1, x2)
 c.der(x2, (u_applied - friction - m * l_b * g * sp.sin(x1)) / J)

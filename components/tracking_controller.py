@@ -26,5 +26,12 @@ vartheta = c.parameter("vartheta", 330.0, "s/rad", "Steepness of the tanh fricti
 J, m, l_b, g = shared_parameters.link(c)
 
 e1 = c.local("e1", y - xd, "rad", "Tracking error x1 - xd")
-c.output("u", theta1_hat * x2_hat + theta2_hat * sp.tanh(vartheta * x2_hat) + m * l_b * g * sp.sin(y)
-         + J * (xd_ddot - kp * e1 - kv * (x2_hat - xd_dot)), "N.m", "Torque command")
+c.output(
+    "u",
+    theta1_hat * x2_hat
+    + theta2_hat * sp.tanh(vartheta * x2_hat)
+    + m * l_b * g * sp.sin(y)
+    + J * (xd_ddot - kp * e1 - kv * (x2_hat - xd_dot)),
+    "N.m",
+    "Torque command",
+)

@@ -44,10 +44,18 @@ def load_scenario(path: str | Path) -> Scenario:
     return load(Path(path))
 
 
-def run_scenario(scenario: Scenario | str | Path, log: str | Path | None = None,
-                 observers: list[Observer] = (), *, stop_time: float | None = None, step: float | None = None,
-                 sets: list[str] = (), coupling: str | None = None, seed: int | None = None,
-                 session: Session | None = None) -> Result:
+def run_scenario(
+    scenario: Scenario | str | Path,
+    log: str | Path | None = None,
+    observers: list[Observer] = (),
+    *,
+    stop_time: float | None = None,
+    step: float | None = None,
+    sets: list[str] = (),
+    coupling: str | None = None,
+    seed: int | None = None,
+    session: Session | None = None,
+) -> Result:
     """Co-simulate a scenario (or the file at that path), recorded into ``log`` (.mcap) unless
     None, with the command line's overrides; the Result says how it ended. ``session``
     (``orchestrator.cosim.run.reuse.Session``): repeated runs reuse its loaded FMUs, reset."""
@@ -81,8 +89,10 @@ def _log_topic(path: Path, topic: str):
 
     log = read(Path(path), [topic])
     if log.problem:  # a gap would be interpolated over: tables read whole logs only
-        raise UserError(f"{path}: {log.problem}; a table reads complete logs only ('frictwin logs recover' "
-                        f"finishes an unfinished one)")
+        raise UserError(
+            f"{path}: {log.problem}; a table reads complete logs only ('frictwin logs recover' "
+            f"finishes an unfinished one)"
+        )
     name = topic_name(topic)
     if name not in log.topics:
         with LogSource(Path(path)) as source:
@@ -100,13 +110,13 @@ def _install_log_tables() -> None:
 _install_log_tables()
 
 
-def compare_logs(a: str | Path | Log, b: str | Path | Log, signals: list[str] | None = None,
-                 rtol: float = 1e-9, atol: float = 1e-12) -> list[SignalDiff]:
+def compare_logs(
+    a: str | Path | Log, b: str | Path | Log, signals: list[str] | None = None, rtol: float = 1e-9, atol: float = 1e-12
+) -> list[SignalDiff]:
     """Signal-by-signal differences of two logs on their common times (``passed`` per signal)."""
     from orchestrator.logs.compare import compare
 
-    return compare(*(read_log(x) if isinstance(x, str | Path) else x for x in (a, b)), signals,
-                   rtol=rtol, atol=atol)
+    return compare(*(read_log(x) if isinstance(x, str | Path) else x for x in (a, b)), signals, rtol=rtol, atol=atol)
 
 
 def export_ssp(scenario: Scenario | str | Path, out: str | Path, fmi: int = 2, version: str | None = None) -> Path:

@@ -35,9 +35,15 @@ class Progress:
         from tqdm import tqdm
 
         s = info.scenario
-        self.bar = tqdm(total=round((s.stop_ns - s.start_ns) / 1e9, 6), desc=self.label, unit="s",
-                        delay=1.0, disable=None, leave=False, bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s "
-                        "simulated [{elapsed}<{remaining}]")
+        self.bar = tqdm(
+            total=round((s.stop_ns - s.start_ns) / 1e9, 6),
+            desc=self.label,
+            unit="s",
+            delay=1.0,
+            disable=None,
+            leave=False,
+            bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s simulated [{elapsed}<{remaining}]",
+        )
         self.start_ns = s.start_ns
 
     def samples(self, times_ns, values) -> None:
@@ -68,8 +74,10 @@ def _export_ssp(args: argparse.Namespace) -> int:
     s, out = _exported(args, ".ssp")
     fmi = args.fmi or (3 if args.ssp_version == "2.0" else 2)
     version = args.ssp_version or {2: "1.0", 3: "2.0"}[fmi]
-    print(f"{ssp.export(s, out, fmi=fmi, version=version)}: SSP {version}, FMI {fmi}.0, "
-          f"{len(s.instances)} components, {len(s.connections)} connections")
+    print(
+        f"{ssp.export(s, out, fmi=fmi, version=version)}: SSP {version}, FMI {fmi}.0, "
+        f"{len(s.instances)} components, {len(s.connections)} connections"
+    )
     return 0
 
 
@@ -99,8 +107,9 @@ def _scenario_options(p: argparse.ArgumentParser, output: str, required: bool = 
     p.add_argument("-o", "--output", required=required, help=output)
     p.add_argument("--stop-time", type=float, help="override the stop time [s]")
     p.add_argument("--step", type=float, help="override the communication step [s]")
-    p.add_argument("--set", action="append", default=[], metavar="INST.VAR=VALUE",
-                   help="override a parameter (repeatable)")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="INST.VAR=VALUE", help="override a parameter (repeatable)"
+    )
     p.add_argument("--coupling", choices=["ordered", "jacobi"], help="override the coupling")
     p.add_argument("--seed", type=int, help="override the noise seed")
 
@@ -131,8 +140,9 @@ def _run(args: argparse.Namespace) -> int:
         watch.server.encoding = args.encoding  # the live view serves the log's encoding
     try:
         recorder = McapRecorder(out, events=watch.events, encoding=args.encoding)
-        result = run(s, [recorder, *watch.observers, Progress(Path(args.scenario).stem)], step_timeout=timeout,
-                     **watch.options)
+        result = run(
+            s, [recorder, *watch.observers, Progress(Path(args.scenario).stem)], step_timeout=timeout, **watch.options
+        )
     finally:
         watch.close()
     where = recorder.kept()
@@ -154,8 +164,9 @@ def _run(args: argparse.Namespace) -> int:
 def _compare(args: argparse.Namespace) -> int:
     from orchestrator.logs import compare as cmp
 
-    result = cmp.compare(Path(args.a), Path(args.b), args.signals, rtol=args.rtol, atol=args.atol, window=args.window,
-                         common=args.common)
+    result = cmp.compare(
+        Path(args.a), Path(args.b), args.signals, rtol=args.rtol, atol=args.atol, window=args.window, common=args.common
+    )
     print(cmp.table(result))
     if args.plot:
         cmp.plot_files(Path(args.a), Path(args.b), result, Path(args.plot))
@@ -164,8 +175,11 @@ def _compare(args: argparse.Namespace) -> int:
         failed = [d.signal for d in result if not d.passed]
         n = len(result.problems)
         logs = f"; {n} problem{'s' if n > 1 else ''} with the logs (see FAILED)" if n else ""
-        print(f"{len(failed)} of {len(result)} signals differ or lack samples (rtol {args.rtol:g}, "
-              f"atol {args.atol:g}){logs}", file=sys.stderr)
+        print(
+            f"{len(failed)} of {len(result)} signals differ or lack samples (rtol {args.rtol:g}, "
+            f"atol {args.atol:g}){logs}",
+            file=sys.stderr,
+        )
         return 1
     return 0
 
@@ -213,8 +227,10 @@ def _build(args: argparse.Namespace) -> int:
     with tqdm(total=total, desc="build", unit="fmu", disable=None, leave=False) as bar:
         results = build_all(FMU_DIR, force=args.force, jobs=args.jobs, progress=lambda b: bar.update())
     rebuilt = sum(r.rebuilt for r in results)
-    print(f"{len(results)} FMUs in {FMU_DIR} ({rebuilt} rebuilt, {len(results) - rebuilt} up to date) "
-          f"in {time.perf_counter() - start:.1f} s")
+    print(
+        f"{len(results)} FMUs in {FMU_DIR} ({rebuilt} rebuilt, {len(results) - rebuilt} up to date) "
+        f"in {time.perf_counter() - start:.1f} s"
+    )
     try:
         fresh = native.build(force=args.force)
     except native.BuildError as exc:
@@ -227,14 +243,22 @@ def _build(args: argparse.Namespace) -> int:
 def _check(args: argparse.Namespace) -> int:
     from orchestrator.interop.fmu_check import check
 
-    return check(Path(args.fmu), stop_time=args.stop_time, step=args.step, interface=args.interface,
-                 validate=not args.no_validate)
+    return check(
+        Path(args.fmu),
+        stop_time=args.stop_time,
+        step=args.step,
+        interface=args.interface,
+        validate=not args.no_validate,
+    )
 
 
 def _compile_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--no-compile", action="store_true",
-                   help="refuse an FMU that has sources but no binary for this platform, instead of compiling it "
-                        "once into the FMU cache")
+    p.add_argument(
+        "--no-compile",
+        action="store_true",
+        help="refuse an FMU that has sources but no binary for this platform, instead of compiling it "
+        "once into the FMU cache",
+    )
 
 
 def _policies(args: argparse.Namespace) -> None:
@@ -248,10 +272,14 @@ def _policies(args: argparse.Namespace) -> None:
 # commands whose options are added only when one of them is run (or with no command known)
 _DEFERRED = {
     "study": ("orchestrator.studies.command", "run a paper study (or all) with figures, metrics and a report"),
-    "sweep": ("orchestrator.sweeps.command", "run a parameter sweep or Monte Carlo ensemble on Dask, with results, "
-                                            "figures"),
-    "calibrate": ("orchestrator.calibration.command", "fit a model's parameters to measured data (CSV or MCAP), "
-                                                      "with a report and the calibrated twin's scenario"),
+    "sweep": (
+        "orchestrator.sweeps.command",
+        "run a parameter sweep or Monte Carlo ensemble on Dask, with results, figures",
+    ),
+    "calibrate": (
+        "orchestrator.calibration.command",
+        "fit a model's parameters to measured data (CSV or MCAP), with a report and the calibrated twin's scenario",
+    ),
 }
 
 
@@ -275,38 +303,65 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"frictwin {package_version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    b = sub.add_parser("build", help="build every FMU (FMI 2.0 and 3.0) into fmus/ and the native guard, "
-                                     "incrementally")
+    b = sub.add_parser("build", help="build every FMU (FMI 2.0 and 3.0) into fmus/ and the native guard, incrementally")
     b.add_argument("--force", action="store_true", help="rebuild even unchanged FMUs")
     b.add_argument("--jobs", type=int, default=2, help="parallel compilations (default 2)")
     b.set_defaults(func=_build)
 
     r = sub.add_parser("run", help="co-simulate a scenario into an MCAP log")
     _scenario_options(r, "log file (.mcap; default results/<scenario>.mcap)", required=False)
-    r.add_argument("--step-timeout", type=float, metavar="SECONDS",
-                   help="declare an instance hung when one FMI call takes longer (the log is finished, exit 1)")
-    r.add_argument("--realtime", type=float, nargs="?", const=1.0, metavar="FACTOR",
-                   help="pace the run to the wall clock, FACTOR times real time (default 1); the pacing "
-                        "statistics are the last line and in the log's frictwin.result")
-    r.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="[HOST:]PORT",
-                   help="serve the run to Foxglove while it goes on (default 127.0.0.1:8765), with its tunable "
-                        "parameters settable there; see the README, 'Watching a run live'")
-    r.add_argument("--encoding", choices=["json", "cdr"], default="json",
-                   help="message encoding of the log (default json); cdr: ROS 2 CDR with a ros2msg schema for "
-                        "every channel of Float64 scalars (about 3x faster to record; others stay json), read "
-                        "by Foxglove and by every frictwin command; --live serves the same")
+    r.add_argument(
+        "--step-timeout",
+        type=float,
+        metavar="SECONDS",
+        help="declare an instance hung when one FMI call takes longer (the log is finished, exit 1)",
+    )
+    r.add_argument(
+        "--realtime",
+        type=float,
+        nargs="?",
+        const=1.0,
+        metavar="FACTOR",
+        help="pace the run to the wall clock, FACTOR times real time (default 1); the pacing "
+        "statistics are the last line and in the log's frictwin.result",
+    )
+    r.add_argument(
+        "--live",
+        nargs="?",
+        const="127.0.0.1:8765",
+        metavar="[HOST:]PORT",
+        help="serve the run to Foxglove while it goes on (default 127.0.0.1:8765), with its tunable "
+        "parameters settable there; see the README, 'Watching a run live'",
+    )
+    r.add_argument(
+        "--encoding",
+        choices=["json", "cdr"],
+        default="json",
+        help="message encoding of the log (default json); cdr: ROS 2 CDR with a ros2msg schema for "
+        "every channel of Float64 scalars (about 3x faster to record; others stay json), read "
+        "by Foxglove and by every frictwin command; --live serves the same",
+    )
     _compile_option(r)
     r.set_defaults(func=_run)
 
     k = sub.add_parser("check", help="what an FMU is, then a run of it alone per interface; exit 0 only if each ran")
     k.add_argument("fmu", help="the FMU (.fmu) to check")
     k.add_argument("--stop-time", type=float, help="run until T s (default: its default experiment's stop time)")
-    k.add_argument("--step", type=float, help="communication step [s] (default: its default experiment's, or 1 ms; "
-                                              f"at most {100_000:,} steps)")
-    k.add_argument("--interface", choices=["co-simulation", "model-exchange", "scheduled-execution"],
-                   help="run this interface only")
-    k.add_argument("--no-validate", action="store_true",
-                   help="run it even if its modelDescription fails the FMI schema (the report says how)")
+    k.add_argument(
+        "--step",
+        type=float,
+        help=f"communication step [s] (default: its default experiment's, or 1 ms; at most {100_000:,} steps)",
+    )
+    k.add_argument(
+        "--interface",
+        choices=["co-simulation", "model-exchange", "scheduled-execution"],
+        help="run this interface only",
+    )
+    k.add_argument(
+        "--no-validate",
+        action="store_true",
+        help="run it even if its modelDescription fails the FMI schema (the report says how)",
+    )
     _compile_option(k)
     k.set_defaults(func=_check)
 
@@ -314,13 +369,22 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
     c.add_argument("a")
     c.add_argument("b")
     c.add_argument("--signals", nargs="+", metavar="INST.VAR", help="signals to compare (default: all common)")
-    c.add_argument("--rtol", type=float, default=1e-9,
-                   help="tolerance relative to each signal's largest magnitude (default 1e-9)")
+    c.add_argument(
+        "--rtol", type=float, default=1e-9, help="tolerance relative to each signal's largest magnitude (default 1e-9)"
+    )
     c.add_argument("--atol", type=float, default=1e-12, help="absolute tolerance (default 1e-12)")
-    c.add_argument("--window", type=float, nargs=2, metavar=("START", "END"),
-                   help="compare (and check coverage of) the samples from START to END seconds only")
-    c.add_argument("--common", action="store_true",
-                   help="compare only the signals both logs have (the others are listed, not failed)")
+    c.add_argument(
+        "--window",
+        type=float,
+        nargs=2,
+        metavar=("START", "END"),
+        help="compare (and check coverage of) the samples from START to END seconds only",
+    )
+    c.add_argument(
+        "--common",
+        action="store_true",
+        help="compare only the signals both logs have (the others are listed, not failed)",
+    )
     c.add_argument("--plot", metavar="FILE.png", help="write an overlay plot")
     c.set_defaults(func=_compare)
 
@@ -356,9 +420,13 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
     rc.set_defaults(func=_logs_recover)
     m = lsub.add_parser("import", help="turn another tool's results (CSV, .npz) into an MCAP log")
     m.add_argument("files", nargs="+", help="result files (libcosim: one CSV per instance)")
-    m.add_argument("--format", required=True, choices=["columns", "fmpy-ssp", "libcosim", "ecos"],
-                   help="columns: time + instance.variable columns (CSV or .npz); fmpy-ssp: fmpy.ssp.simulate_ssp "
-                        "rows (stamped at the step start); libcosim: create_to_dir CSVs; ecos: add_csv_writer CSV")
+    m.add_argument(
+        "--format",
+        required=True,
+        choices=["columns", "fmpy-ssp", "libcosim", "ecos"],
+        help="columns: time + instance.variable columns (CSV or .npz); fmpy-ssp: fmpy.ssp.simulate_ssp "
+        "rows (stamped at the step start); libcosim: create_to_dir CSVs; ecos: add_csv_writer CSV",
+    )
     m.add_argument("--step", type=float, help="the step [s] (fmpy-ssp; default: from the time column)")
     m.add_argument("-o", "--output", required=True, help="log file (.mcap)")
     m.set_defaults(func=_logs_import)

@@ -20,8 +20,7 @@ def read_toml(path: Path, what: str) -> tuple[dict, str]:
         if not stat.S_ISREG(os.stat(path).st_mode) and not path.is_dir():  # a FIFO, a device: never read
             raise UserError(f"{path}: not a regular file (a {what} file is TOML)")
         if os.stat(path).st_size > MAX_TOML:
-            raise UserError(f"{path}: {os.stat(path).st_size:,} bytes, more than a {what} file may have "
-                            f"({MAX_TOML:,})")
+            raise UserError(f"{path}: {os.stat(path).st_size:,} bytes, more than a {what} file may have ({MAX_TOML:,})")
         text = path.read_text()
     except FileNotFoundError:
         raise UserError(f"{path}: no such {what} file") from None
@@ -86,9 +85,16 @@ def string_list(value, where: str, what: str = "strings") -> list[str]:
 
 def window(value, where: str) -> tuple[float, float]:
     """[start, end] in seconds with 0 <= start < end (end may be inf)."""
-    if (not isinstance(value, list) or len(value) != 2
-            or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-            or math.isnan(value[0]) or math.isnan(value[1]) or not value[0] < value[1] or value[0] < 0):
-        raise UserError(f"{where}: expected [start, end] in seconds with 0 <= start < end (end may be inf), "
-                        f"got {value!r}")
+    if (
+        not isinstance(value, list)
+        or len(value) != 2
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+        or math.isnan(value[0])
+        or math.isnan(value[1])
+        or not value[0] < value[1]
+        or value[0] < 0
+    ):
+        raise UserError(
+            f"{where}: expected [start, end] in seconds with 0 <= start < end (end may be inf), got {value!r}"
+        )
     return float(value[0]), float(value[1])

@@ -17,8 +17,11 @@ _SUMMARY: list[str] = []
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
-    parser.addoption("--no-fmu-build", action="store_true",
-                     help="frictwin: test the FMUs in fmus/ as they are (no incremental build at session start)")
+    parser.addoption(
+        "--no-fmu-build",
+        action="store_true",
+        help="frictwin: test the FMUs in fmus/ as they are (no incremental build at session start)",
+    )
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -33,11 +36,15 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     try:
         built = build_all(FMU_DIR)
     except BuildError as exc:
-        pytest.exit(f"building the FMUs into {FMU_DIR} failed (--no-fmu-build tests them as they are):\n{exc}",
-                    returncode=pytest.ExitCode.INTERNAL_ERROR)
+        pytest.exit(
+            f"building the FMUs into {FMU_DIR} failed (--no-fmu-build tests them as they are):\n{exc}",
+            returncode=pytest.ExitCode.INTERNAL_ERROR,
+        )
     rebuilt = [b.path.relative_to(FMU_DIR).as_posix() for b in built if b.rebuilt]
-    _SUMMARY.append(f"FMUs in {FMU_DIR}: {len(rebuilt)} of {len(built)} rebuilt "
-                    f"({time.perf_counter() - start:.1f} s){': ' + ', '.join(rebuilt) if rebuilt else ''}")
+    _SUMMARY.append(
+        f"FMUs in {FMU_DIR}: {len(rebuilt)} of {len(built)} rebuilt "
+        f"({time.perf_counter() - start:.1f} s){': ' + ', '.join(rebuilt) if rebuilt else ''}"
+    )
 
 
 def pytest_report_header(config: pytest.Config) -> list[str]:

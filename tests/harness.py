@@ -24,7 +24,8 @@ def fmu_file(name: str, fmi: int) -> Path:
 
 _LOGS: dict[int, list[str]] = {}
 _LOGGER = fmi2CallbackLoggerTYPE(
-    lambda env, name, status, category, message: _LOGS.setdefault(env or 0, []).append(message.decode()))
+    lambda env, name, status, category, message: _LOGS.setdefault(env or 0, []).append(message.decode())
+)
 
 
 @cache
@@ -35,15 +36,18 @@ def _unzipped(path: Path) -> tuple:
 class Fmu:
     """One FMU instance; ``messages`` collects everything it logs."""
 
-    def __init__(self, name: str, fmi: int, instance: str = "a", path: Path | None = None,
-                 **params: float) -> None:
+    def __init__(self, name: str, fmi: int, instance: str = "a", path: Path | None = None, **params: float) -> None:
         self.fmi = fmi
         self.md, unzipdir = _unzipped(path or fmu_file(name, fmi))
         self.messages: list[str] = []
         self.vars = {v.name: v for v in self.md.modelVariables}
         cls = FMU2Slave if fmi == 2 else FMU3Slave
-        self.slave = cls(guid=self.md.guid, unzipDirectory=unzipdir,
-                         modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance)
+        self.slave = cls(
+            guid=self.md.guid,
+            unzipDirectory=unzipdir,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=instance,
+        )
         if fmi == 2:
             # fmpy's logger proxy holds one logger per process: route by componentEnvironment
             _LOGS[id(self)] = self.messages
@@ -55,6 +59,7 @@ class Fmu:
             self.slave.setupExperiment(startTime=0.0)
             self.slave.enterInitializationMode()
         else:
+
             def log3(env, status, category, message):
                 self.messages.append(message.decode())
 

@@ -24,11 +24,20 @@ def payload(i: int, topic: str) -> dict:
     return {"t": i / 1000, "x": i / 8, "y": -float(i)}
 
 
-def official(path: Path, n: int, topics: tuple[str, ...] = ("/a",), chunk_size: int = 1 << 20,
-             schema: dict | None = None, message: Callable[[int, str], dict | bytes] = payload,
-             encoding: str = "json", schema_encoding: str = "jsonschema", metadata: dict | None = None,
-             attachment: bytes | None = None, stamp: Callable[[int], int] = lambda i: i * MS,
-             compression: CompressionType = CompressionType.ZSTD) -> Path:
+def official(
+    path: Path,
+    n: int,
+    topics: tuple[str, ...] = ("/a",),
+    chunk_size: int = 1 << 20,
+    schema: dict | None = None,
+    message: Callable[[int, str], dict | bytes] = payload,
+    encoding: str = "json",
+    schema_encoding: str = "jsonschema",
+    metadata: dict | None = None,
+    attachment: bytes | None = None,
+    stamp: Callable[[int], int] = lambda i: i * MS,
+    compression: CompressionType = CompressionType.ZSTD,
+) -> Path:
     """A finished log: n messages per topic (all topics at each stamp), one channel per topic."""
     with open(path, "wb") as f:
         w = Writer(f, chunk_size=chunk_size, compression=compression)
@@ -76,8 +85,11 @@ def damage(path: Path, chunk_number: int, name: str) -> tuple[Path, object]:
 
 def digest(root: Path) -> dict[str, str]:
     """Every file under ``root`` with the hash of its content."""
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
 
 
 def mcap_messages(path: Path) -> list[tuple[str, int, dict]]:

@@ -34,7 +34,8 @@ def build(kind: str, folder: Path, fmi: int = 2) -> Path:
     source = model.read_text()
     assert source.count(_UPDATE) == 1, "the generated model.c changed: adapt tests/run_fmus.py"
     source = "#include <signal.h>\n#include <stdlib.h>\n#include <unistd.h>\n" + source.replace(
-        _UPDATE, f"{_UPDATE}    if (t >= {TRIGGER}) {{ {ACTIONS[kind]} }}\n")
+        _UPDATE, f"{_UPDATE}    if (t >= {TRIGGER}) {{ {ACTIONS[kind]} }}\n"
+    )
     model.write_text(source)
     compile_binary(staged, folder / f"{kind}-fmi{fmi}-build")
     fmu = folder / f"{kind}-fmi{fmi}.fmu"

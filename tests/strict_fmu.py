@@ -59,8 +59,11 @@ def build(folder: Path, variant: str = "plain", tag: str = "") -> Path:
     library = folder / "strict.so"
     if not library.exists():
         include = Path(fmpy.__file__).parent / "c-code"
-        subprocess.run(["gcc", "-shared", "-fPIC", "-O1", "-Wall", "-I", str(include), "-o", str(library),
-                        str(SOURCE), "-lm"], check=True, capture_output=True)
+        subprocess.run(
+            ["gcc", "-shared", "-fPIC", "-O1", "-Wall", "-I", str(include), "-o", str(library), str(SOURCE), "-lm"],
+            check=True,
+            capture_output=True,
+        )
     fmu = folder / f"strict-{variant}.fmu"
     with zipfile.ZipFile(fmu, "w") as zf:
         zf.comment = tag.encode()

@@ -65,8 +65,18 @@ def test_sources_inside_the_fmu_rebuild_with_fmpy_alone(tmp_path):
         for binary in (unzipped / "binaries").rglob("*.so"):
             binary.unlink()
         fmpy.build.build_platform_binary(unzipped)  # its own temporary build folder
-        rebuilt = simulate_fmu(str(unzipped), stop_time=1.0, output_interval=1e-3, output=["x2"],
-                               start_values={"x1_start": 1.0, "theta2": 0.0})
-        original = simulate_fmu(str(FMU_DIR / f"fmi{fmi}" / "Pendulum.fmu"), stop_time=1.0, output_interval=1e-3,
-                                output=["x2"], start_values={"x1_start": 1.0, "theta2": 0.0})
+        rebuilt = simulate_fmu(
+            str(unzipped),
+            stop_time=1.0,
+            output_interval=1e-3,
+            output=["x2"],
+            start_values={"x1_start": 1.0, "theta2": 0.0},
+        )
+        original = simulate_fmu(
+            str(FMU_DIR / f"fmi{fmi}" / "Pendulum.fmu"),
+            stop_time=1.0,
+            output_interval=1e-3,
+            output=["x2"],
+            start_values={"x1_start": 1.0, "theta2": 0.0},
+        )
         assert np.array_equal(rebuilt["x2"], original["x2"]) and np.abs(original["x2"]).max() > 1.0

@@ -24,7 +24,7 @@ from orchestrator.paths import SCENARIO_DIR
 TRUTH = {"theta1": 5.317, "theta2": 11.6403, "vartheta": 330.0}  # pendulum-sines-data.toml
 RIG = {"theta1": 5.317, "theta2": 11.6403, "theta_s": 15.1324}  # StribeckPendulum's defaults
 QUANTUM = 2 * math.pi / 1024000
-NOISE_RMS = math.sqrt(1e-10 + QUANTUM ** 2 / 12)
+NOISE_RMS = math.sqrt(1e-10 + QUANTUM**2 / 12)
 
 
 @pytest.fixture(scope="module")
@@ -76,8 +76,10 @@ def _within_its_uncertainty(shipped: float, fitted: dict) -> bool:
 
 def test_the_shipped_replay_scenarios_hold_the_calibrated_values(same_model, tmp_path):
     content, _, _ = same_model
-    fits = {"sines": content, "hydro": command.calibrate(definition.load("hydro-rig"), tmp_path / "h",
-                                                           show_progress=False)[0]}
+    fits = {
+        "sines": content,
+        "hydro": command.calibrate(definition.load("hydro-rig"), tmp_path / "h", show_progress=False)[0],
+    }
     for case, c in fits.items():
         for family in ("ii", "sm"):
             plant = tomllib.loads((SCENARIO_DIR / f"twin-replay-{case}-{family}.toml").read_text())
@@ -97,9 +99,16 @@ def test_a_csv_file_gives_the_same_fit_as_the_log(tmp_path):
     csv.write_text("t,torque,angle\n" + "".join(f"{a!r},{b!r},{c!r}\n" for a, b, c in rows))
     results = []
     for source, inputs, outputs in ((cal.data, {"u": "source.u"}, "sensor.y"), (csv, {"u": "torque"}, "angle")):
-        this = dataclasses.replace(cal, data=source, window=(0.0, 3.0), inputs=inputs,
-                                   outputs=[definition.Output("x1", outputs)], initial={"x1": outputs},
-                                   parameters=cal.parameters[:2], fixed={"vartheta": 330.0})
+        this = dataclasses.replace(
+            cal,
+            data=source,
+            window=(0.0, 3.0),
+            inputs=inputs,
+            outputs=[definition.Output("x1", outputs)],
+            initial={"x1": outputs},
+            parameters=cal.parameters[:2],
+            fixed={"vartheta": 330.0},
+        )
         sim = simulator.Simulator(this)
         try:
             results.append(fit.fit(this, data.read(this), sim))
@@ -121,7 +130,7 @@ def test_one_instance_reset_per_evaluation_repeats_itself():
     finally:
         sim.close()
     assert np.array_equal(first, again) and not np.array_equal(first, other)
-    truth = read_log(cal.data).signal("plant.x1")[1][:len(first)]
+    truth = read_log(cal.data).signal("plant.x1")[1][: len(first)]
     assert np.array_equal(first[:, 0], truth)  # the same trajectory as the co-simulation that made the data
 
 
@@ -153,8 +162,10 @@ def test_the_stribeck_rig_is_fitted_and_its_model_error_reported(tmp_path, capsy
     assert content["residual_autocorrelation"]["x1"] > 0.9
     assert "are not white" in captured.err and "are not white" in (tmp_path / "report.md").read_text()
     bias = {k: content["parameters"][k]["value"] - RIG[k] for k in ("theta1", "theta2")}
-    print(f"Stribeck rig, tanh fit at vartheta = 330: RMS residual {rms:.3g} rad; biases against the rig's "
-          f"theta1, theta2 (Coulomb): {bias}")
+    print(
+        f"Stribeck rig, tanh fit at vartheta = 330: RMS residual {rms:.3g} rad; biases against the rig's "
+        f"theta1, theta2 (Coulomb): {bias}"
+    )
     assert RIG["theta2"] < content["parameters"]["theta2"]["value"] < RIG["theta_s"]  # between Coulomb and static
     rig = tomllib.loads((SCENARIO_DIR / "twin-replay-rig-ii.toml").read_text())["instances"]["plant"]["parameters"]
     for name in ("theta1", "theta2"):
@@ -178,15 +189,26 @@ theta1 = {{ start = 5.0, bounds = [0.1, 50.0] }}
 GOOD = [f"{k / 1000},{1.0 * k},{0.0}" for k in range(6)]
 
 
-@pytest.mark.parametrize("rows, window, column, expected", [
-    (GOOD, (0.0, 0.004), "z", "outputs.x1: {data} has no column 'z' (columns: u, y)"),
-    (GOOD[:3] + [GOOD[4], GOOD[3]] + GOOD[5:], (0.0, 0.004), "y",
-     "data: {data}: time column 't': line 6: time 0.003 s does not come after the previous 0.004 s"),
-    (GOOD[:2] + ["0.002,2.0,nan"] + GOOD[3:], (0.0, 0.004), "y",
-     "outputs.x1: {data}: column 'y': line 4: NaN at t = 0.002 s, inside the window [0, 0.004] s"),
-    (GOOD, (0.0, 0.5), "y", "window: [0, 0.5] s is outside the data ({data} covers 0 .. 0.005 s"),
-    (GOOD, (0.01, 0.02), "y", "window: [0.01, 0.02] s is outside the data"),
-])
+@pytest.mark.parametrize(
+    "rows, window, column, expected",
+    [
+        (GOOD, (0.0, 0.004), "z", "outputs.x1: {data} has no column 'z' (columns: u, y)"),
+        (
+            GOOD[:3] + [GOOD[4], GOOD[3]] + GOOD[5:],
+            (0.0, 0.004),
+            "y",
+            "data: {data}: time column 't': line 6: time 0.003 s does not come after the previous 0.004 s",
+        ),
+        (
+            GOOD[:2] + ["0.002,2.0,nan"] + GOOD[3:],
+            (0.0, 0.004),
+            "y",
+            "outputs.x1: {data}: column 'y': line 4: NaN at t = 0.002 s, inside the window [0, 0.004] s",
+        ),
+        (GOOD, (0.0, 0.5), "y", "window: [0, 0.5] s is outside the data ({data} covers 0 .. 0.005 s"),
+        (GOOD, (0.01, 0.02), "y", "window: [0.01, 0.02] s is outside the data"),
+    ],
+)
 def test_bad_data_is_one_line_and_exit_2(tmp_path, capsys, rows, window, column, expected):
     args = _bad_data(tmp_path, rows, window, column)
     assert cli.main(["calibrate", *args]) == 2
@@ -202,15 +224,24 @@ def test_nan_outside_the_window_is_no_error(tmp_path):
     assert data.read(cal).outputs.shape == (4, 1)
 
 
-@pytest.mark.parametrize("text, field", [
-    ('model = "Pendulum"\ndata = "x.csv"\noutputs = { x1 = "y" }', "parameters"),
-    ('model = "Pendulum"\ndata = "x.csv"\noutputs = { x1 = "y" }\n[parameters]\ntheta1 = { start = 60.0, '
-     'bounds = [0.1, 50.0] }', "parameters.theta1.start"),
-    ('model = "Pendulum"\nfmu = "a.fmu"\ndata = "x.csv"', "exactly one of 'model'"),
-    ('model = "Pendulum"\ndata = "x.csv"\noutputs = { x1 = "y" }\nestimate_initial = ["x1"]\n[parameters]\n'
-     'theta1 = { start = 5.0 }', "estimate_initial"),
-    ('modle = "Pendulum"', "unknown field 'modle'"),
-])
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ('model = "Pendulum"\ndata = "x.csv"\noutputs = { x1 = "y" }', "parameters"),
+        (
+            'model = "Pendulum"\ndata = "x.csv"\noutputs = { x1 = "y" }\n[parameters]\ntheta1 = { start = 60.0, '
+            "bounds = [0.1, 50.0] }",
+            "parameters.theta1.start",
+        ),
+        ('model = "Pendulum"\nfmu = "a.fmu"\ndata = "x.csv"', "exactly one of 'model'"),
+        (
+            'model = "Pendulum"\ndata = "x.csv"\noutputs = { x1 = "y" }\nestimate_initial = ["x1"]\n[parameters]\n'
+            "theta1 = { start = 5.0 }",
+            "estimate_initial",
+        ),
+        ('modle = "Pendulum"', "unknown field 'modle'"),
+    ],
+)
 def test_bad_calibration_file_is_one_line(tmp_path, capsys, text, field):
     path = tmp_path / "bad.toml"
     path.write_text(text)

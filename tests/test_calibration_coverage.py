@@ -51,6 +51,8 @@ def test_twenty_seeds_recover_the_truth_and_the_intervals_cover_it(tmp_path):
         if sim is not None:
             sim.close()
     coverage = inside / total
-    print(f"coverage of ±2 stderr over {len(SEEDS)} seeds: {coverage:.3f} ({inside}/{total}); worst relative "
-          f"errors {worst}; {evaluations} simulations on one instance")
+    print(
+        f"coverage of ±2 stderr over {len(SEEDS)} seeds: {coverage:.3f} ({inside}/{total}); worst relative "
+        f"errors {worst}; {evaluations} simulations on one instance"
+    )
     assert coverage >= 0.9

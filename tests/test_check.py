@@ -39,8 +39,14 @@ def fmus(tmp_path_factory):
 
 def check(*args, cache: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "FRICTWIN_CACHE": str(cache)}
-    return subprocess.run([sys.executable, "-m", "orchestrator", "check", *map(str, args)], capture_output=True,
-                          text=True, cwd=ROOT, env=env, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "orchestrator", "check", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=600,
+    )
 
 
 def parsed(stdout: str) -> tuple[dict[str, str], list[str]]:
@@ -71,12 +77,19 @@ def declared(fmu: Path) -> dict:
         key = (kind, v.get("causality", "local"))
         counts[key] = counts.get(key, 0) + 1
     de = root.find("DefaultExperiment")
-    return {"counts": counts, "outputs": sum(n for (_, c), n in counts.items() if c == "output"),
-            "interfaces": [n for tag, n in (("CoSimulation", "co-simulation"), ("ModelExchange", "model-exchange"))
-                           if root.find(tag) is not None],
-            "stop": float(de.get("stopTime")) if de is not None and de.get("stopTime") else 1.0,
-            "step": float(de.get("stepSize")) if de is not None and de.get("stepSize") else 1e-3,
-            "version": root.get("fmiVersion"), "guid": root.get("guid") or root.get("instantiationToken")}
+    return {
+        "counts": counts,
+        "outputs": sum(n for (_, c), n in counts.items() if c == "output"),
+        "interfaces": [
+            n
+            for tag, n in (("CoSimulation", "co-simulation"), ("ModelExchange", "model-exchange"))
+            if root.find(tag) is not None
+        ],
+        "stop": float(de.get("stopTime")) if de is not None and de.get("stopTime") else 1.0,
+        "step": float(de.get("stepSize")) if de is not None and de.get("stepSize") else 1e-3,
+        "version": root.get("fmiVersion"),
+        "guid": root.get("guid") or root.get("instantiationToken"),
+    }
 
 
 def assert_variables(rows: dict[str, str], fmu: Path) -> None:
@@ -147,12 +160,15 @@ def test_a_clock_without_a_driver_is_refused_in_the_line_of_the_master(cache):
     assert rows["scheduled-execution"] == "Clocks: no optional capabilities"
 
 
-@pytest.mark.parametrize("kind,fmi,outcome", [
-    ("segfault", 2, "crashed: SIGSEGV in fmi2DoStep at t=1.5 s"),
-    ("segfault", 3, "crashed: SIGSEGV in fmi3DoStep at t=1.5 s"),
-    ("abort", 2, "crashed: SIGABRT in fmi2DoStep at t=1.5 s"),
-    ("exit", 2, "error: instance 'Sensor' (Sensor): fmi2DoStep in the step from t=1.5 s called exit(3)"),
-])
+@pytest.mark.parametrize(
+    "kind,fmi,outcome",
+    [
+        ("segfault", 2, "crashed: SIGSEGV in fmi2DoStep at t=1.5 s"),
+        ("segfault", 3, "crashed: SIGSEGV in fmi3DoStep at t=1.5 s"),
+        ("abort", 2, "crashed: SIGABRT in fmi2DoStep at t=1.5 s"),
+        ("exit", 2, "error: instance 'Sensor' (Sensor): fmi2DoStep in the step from t=1.5 s called exit(3)"),
+    ],
+)
 def test_a_crashing_fmu_ends_its_run_only_and_is_named(cache, fmus, kind, fmi, outcome):
     done = check(fmus[kind, fmi], "--stop-time", "3", cache=cache)
     assert done.returncode == 1, done.stdout + done.stderr  # not killed by the signal: the child was
@@ -169,8 +185,10 @@ def test_an_invalid_model_description_is_reported_and_runs_with_no_validate(cach
     assert done.returncode == 1, done.stdout + done.stderr
     assert rows["FMI schema"].startswith("fails: variable 'seed' (Integer): ERROR (line 25")
     assert "'yes' is not a valid value of the atomic type 'xs:boolean'" in rows["FMI schema"].replace("\n", " ")
-    assert outcomes == ["co-simulation: not run: its modelDescription.xml fails the FMI schema (see above); "
-                        "--no-validate runs it anyway"]
+    assert outcomes == [
+        "co-simulation: not run: its modelDescription.xml fails the FMI schema (see above); "
+        "--no-validate runs it anyway"
+    ]
     anyway = check(fmu, "--stop-time", "1", "--no-validate", cache=cache)
     assert anyway.returncode == 0, anyway.stdout + anyway.stderr
     assert_ran(parsed(anyway.stdout)[1][0], "co-simulation", "0", "1", 1000, 1)
@@ -180,8 +198,10 @@ def test_a_source_only_fmu_is_compiled_once_then_reused(tmp_path):
     fmu = repacked(FMU_DIR / "fmi3" / "Sensor.fmu", tmp_path / "Sensor.fmu")
     refused = check(fmu, "--stop-time", "1", "--no-compile", cache=tmp_path / "cache")
     rows, outcomes = parsed(refused.stdout)
-    lacking = f"{fmu} has no binary for x86_64-linux (no binaries/x86_64-linux/Sensor.so; it has no binaries); it " \
-              f"has sources for this platform, which --no-compile forbids compiling"
+    lacking = (
+        f"{fmu} has no binary for x86_64-linux (no binaries/x86_64-linux/Sensor.so; it has no binaries); it "
+        f"has sources for this platform, which --no-compile forbids compiling"
+    )
     assert refused.returncode == 1 and outcomes == [f"co-simulation: not run: {lacking}"], refused.stdout
     assert rows["binaries"] == "none" and rows["this platform"].startswith("no binary for x86_64-linux")
     first = check(fmu, "--stop-time", "1", cache=tmp_path / "cache")
@@ -194,13 +214,15 @@ def test_a_source_only_fmu_is_compiled_once_then_reused(tmp_path):
     assert again.returncode == 0 and again.stderr == "" and parsed(again.stdout)[0] == rows, again.stderr
 
 
-@pytest.mark.parametrize("args,message", [
-    (["nowhere.fmu"], "nowhere.fmu does not exist"),
-    ([FMU_DIR / "fmi2" / "Pendulum.fmu", "--interface", "model-exchange"],
-     "--interface model-exchange: "),
-    ([FMU_DIR / "fmi2" / "Pendulum.fmu", "--step", "0.003"], "--step: 0.003 s must be positive and divide the run"),
-    ([FMU_DIR / "fmi2" / "Pendulum.fmu", "--stop-time", "-1"], "--stop-time: -1 s is not after the start time 0 s"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["nowhere.fmu"], "nowhere.fmu does not exist"),
+        ([FMU_DIR / "fmi2" / "Pendulum.fmu", "--interface", "model-exchange"], "--interface model-exchange: "),
+        ([FMU_DIR / "fmi2" / "Pendulum.fmu", "--step", "0.003"], "--step: 0.003 s must be positive and divide the run"),
+        ([FMU_DIR / "fmi2" / "Pendulum.fmu", "--stop-time", "-1"], "--stop-time: -1 s is not after the start time 0 s"),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_2(cache, args, message):
     done = check(*args, cache=cache)
     lines = done.stderr.strip().splitlines()
@@ -235,8 +257,9 @@ def test_every_reference_fmu_checks(cache, fmu):
         assert done.returncode == 1 and len(outcomes) == 1 and "'inClock2'" in outcomes[0], done.stdout
         return
     if fmu.stem == "Roberts":
-        assert done.returncode == 1 and all("beyond the 9,007,199 s" in o and o.endswith("--stop-time T runs it")
-                                            for o in outcomes), done.stdout
+        assert done.returncode == 1 and all(
+            "beyond the 9,007,199 s" in o and o.endswith("--stop-time T runs it") for o in outcomes
+        ), done.stdout
         done = check(fmu, "--stop-time", "10", cache=cache)
         outcomes = parsed(done.stdout)[1]
     assert done.returncode == 0, done.stdout + done.stderr

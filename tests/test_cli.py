@@ -23,8 +23,9 @@ T2 = SCENARIO_DIR / "t2-tracking-ii.toml"
 
 
 def frictwin(*args, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "orchestrator", *map(str, args)], capture_output=True,
-                          text=True, cwd=ROOT, **kw)
+    return subprocess.run(
+        [sys.executable, "-m", "orchestrator", *map(str, args)], capture_output=True, text=True, cwd=ROOT, **kw
+    )
 
 
 def write(tmp: Path, text: str, name: str = "s.toml") -> Path:
@@ -43,46 +44,92 @@ def bad_inputs(tmp: Path) -> list[tuple[list, str]]:
     binary.write_bytes(b"\x89MCAP0\r\n")
     future = tmp / "future.fmu"
     with zipfile.ZipFile(future, "w") as zf:
-        zf.writestr("modelDescription.xml", '<?xml version="1.0"?><fmiModelDescription fmiVersion="4.0" '
-                    'modelName="Next" instantiationToken="{x}"><ModelVariables/></fmiModelDescription>')
+        zf.writestr(
+            "modelDescription.xml",
+            '<?xml version="1.0"?><fmiModelDescription fmiVersion="4.0" '
+            'modelName="Next" instantiationToken="{x}"><ModelVariables/></fmiModelDescription>',
+        )
     return [
         ([tmp / "missing.toml"], "missing.toml: no such scenario file"),
         ([binary], "binary.toml: not a text file"),
-        ([write(tmp, BASE.replace('stop_time = 40.0', 'stop_time == 40.0'), "syntax.toml")],
-         "syntax.toml: TOML syntax error"),
-        ([write(tmp, BASE.replace('"source.u -> plant.u"', '"sourse.u -> plant.u"'), "inst.toml")],
-         "inst.toml: connections[0]: unknown instance 'sourse'"),
-        ([write(tmp, BASE.replace('"plant.x1 -> sensor.x"', '"plant.x9 -> sensor.x"'), "var.toml")],
-         "var.toml: connections[1]: plant (Pendulum) has no output 'x9' (outputs: x1, x2, u_applied)"),
-        ([write(tmp, BASE.replace('"source.u -> plant.u"', '"source.u -> plant.x1"'), "caus.toml")],
-         "caus.toml: connections[0]: plant (Pendulum) has no input 'x1'"),
-        ([write(tmp, BASE.replace("kind = 0,", "kind = 0.5,"), "int.toml")],
-         "int.toml: instances.source.parameters.kind: kind is an integer parameter, got 0.5"),
-        ([write(tmp, BASE.replace("A = 25.0", 'A = "big"'), "type.toml")],
-         "type.toml: instances.source.parameters.A: expected a number, got 'big'"),
-        ([write(tmp, BASE.replace("vartheta = 50.0 }\n\n[instances.sensor]",
-                                  "vartheta9 = 50.0 }\n\n[instances.sensor]"), "param.toml")],
-         "param.toml: instances.plant.parameters.vartheta9: Pendulum has no parameter"),
-        ([write(tmp, BASE.replace('model = "Pendulum"', 'model = "Pendulun"'), "model.toml")],
-         "model.toml: instances.plant.model: unknown model 'Pendulun'"),
-        ([write(tmp, BASE.replace('model = "Pendulum"', f'fmu = "{not_zip}"'), "zip.toml")],
-         "zip.toml: instances.plant.fmu: " + str(not_zip) + " is not an FMU (not a zip archive)"),
-        ([write(tmp, BASE.replace('model = "Pendulum"', f'fmu = "{future}"'), "fmi4.toml")],
-         "fmi4.toml: instances.plant.fmu: " + str(future) + " has FMI version 4.0"),
-        ([write(tmp, BASE.replace("step = 0.001", "step = -0.001"), "step.toml")],
-         "step.toml: step: must be positive"),
-        ([write(tmp, BASE.replace("stop_time = 40.0", "stop_time = 0.0"), "stop.toml")],
-         "stop.toml: stop_time: 0.0 s is not after the start"),
+        (
+            [write(tmp, BASE.replace("stop_time = 40.0", "stop_time == 40.0"), "syntax.toml")],
+            "syntax.toml: TOML syntax error",
+        ),
+        (
+            [write(tmp, BASE.replace('"source.u -> plant.u"', '"sourse.u -> plant.u"'), "inst.toml")],
+            "inst.toml: connections[0]: unknown instance 'sourse'",
+        ),
+        (
+            [write(tmp, BASE.replace('"plant.x1 -> sensor.x"', '"plant.x9 -> sensor.x"'), "var.toml")],
+            "var.toml: connections[1]: plant (Pendulum) has no output 'x9' (outputs: x1, x2, u_applied)",
+        ),
+        (
+            [write(tmp, BASE.replace('"source.u -> plant.u"', '"source.u -> plant.x1"'), "caus.toml")],
+            "caus.toml: connections[0]: plant (Pendulum) has no input 'x1'",
+        ),
+        (
+            [write(tmp, BASE.replace("kind = 0,", "kind = 0.5,"), "int.toml")],
+            "int.toml: instances.source.parameters.kind: kind is an integer parameter, got 0.5",
+        ),
+        (
+            [write(tmp, BASE.replace("A = 25.0", 'A = "big"'), "type.toml")],
+            "type.toml: instances.source.parameters.A: expected a number, got 'big'",
+        ),
+        (
+            [
+                write(
+                    tmp,
+                    BASE.replace("vartheta = 50.0 }\n\n[instances.sensor]", "vartheta9 = 50.0 }\n\n[instances.sensor]"),
+                    "param.toml",
+                )
+            ],
+            "param.toml: instances.plant.parameters.vartheta9: Pendulum has no parameter",
+        ),
+        (
+            [write(tmp, BASE.replace('model = "Pendulum"', 'model = "Pendulun"'), "model.toml")],
+            "model.toml: instances.plant.model: unknown model 'Pendulun'",
+        ),
+        (
+            [write(tmp, BASE.replace('model = "Pendulum"', f'fmu = "{not_zip}"'), "zip.toml")],
+            "zip.toml: instances.plant.fmu: " + str(not_zip) + " is not an FMU (not a zip archive)",
+        ),
+        (
+            [write(tmp, BASE.replace('model = "Pendulum"', f'fmu = "{future}"'), "fmi4.toml")],
+            "fmi4.toml: instances.plant.fmu: " + str(future) + " has FMI version 4.0",
+        ),
+        ([write(tmp, BASE.replace("step = 0.001", "step = -0.001"), "step.toml")], "step.toml: step: must be positive"),
+        (
+            [write(tmp, BASE.replace("stop_time = 40.0", "stop_time = 0.0"), "stop.toml")],
+            "stop.toml: stop_time: 0.0 s is not after the start",
+        ),
         ([T1, "--step", "-0.001"], "--step: must be positive"),
         ([T1, "--stop-time", "-1"], "--stop-time: -1.0 s is not after the start"),
         ([T1, "--set", "plantt.vartheta=3"], "--set 'plantt.vartheta=3': unknown instance 'plantt'"),
         ([T1, "--set", "plant.vartheta"], "--set 'plant.vartheta': expected instance.variable=value"),
         ([T1, "--set", "plant.vartheta=abc"], "--set 'plant.vartheta=abc': 'abc' is not a number"),
-        ([write(tmp, BASE.replace('"source.u -> observer.u",', '"source.u -> observer.u", "sensor.y -> sensor.x",')
-                .replace('"plant.x1 -> sensor.x",', ''), "loop.toml")],
-         "loop.toml: connections: algebraic loop (direct feedthrough cycle): sensor.y -> sensor.x -> sensor.y"),
-        ([write(tmp, BASE.replace('"sensor.y -> observer.y",', '"sensor.y -> observer.y", "plant.x2 -> observer.y",'),
-                "twice.toml")], "twice.toml: connections[3]: observer.y is already connected by connections[2]"),
+        (
+            [
+                write(
+                    tmp,
+                    BASE.replace(
+                        '"source.u -> observer.u",', '"source.u -> observer.u", "sensor.y -> sensor.x",'
+                    ).replace('"plant.x1 -> sensor.x",', ""),
+                    "loop.toml",
+                )
+            ],
+            "loop.toml: connections: algebraic loop (direct feedthrough cycle): sensor.y -> sensor.x -> sensor.y",
+        ),
+        (
+            [
+                write(
+                    tmp,
+                    BASE.replace('"sensor.y -> observer.y",', '"sensor.y -> observer.y", "plant.x2 -> observer.y",'),
+                    "twice.toml",
+                )
+            ],
+            "twice.toml: connections[3]: observer.y is already connected by connections[2]",
+        ),
     ]
 
 
@@ -97,13 +144,16 @@ def test_every_bad_input_is_one_line_and_exit_code_2(tmp_path):
         assert not (tmp_path / "out.mcap").exists()
 
 
-@pytest.mark.parametrize("args, expected", [
-    (["run", T1, "--encoding", "xml"], "argument --encoding: invalid choice: 'xml'"),
-    (["run"], "the following arguments are required: scenario (see 'frictwin run --help')"),
-    (["run", T1, "--stop-time", "abc"], "argument --stop-time: invalid float value: 'abc'"),
-    (["bogus"], "argument COMMAND: invalid choice: 'bogus'"),
-    (["logs"], "the following arguments are required: ACTION (see 'frictwin logs --help')"),
-])
+@pytest.mark.parametrize(
+    "args, expected",
+    [
+        (["run", T1, "--encoding", "xml"], "argument --encoding: invalid choice: 'xml'"),
+        (["run"], "the following arguments are required: scenario (see 'frictwin run --help')"),
+        (["run", T1, "--stop-time", "abc"], "argument --stop-time: invalid float value: 'abc'"),
+        (["bogus"], "argument COMMAND: invalid choice: 'bogus'"),
+        (["logs"], "the following arguments are required: ACTION (see 'frictwin logs --help')"),
+    ],
+)
 def test_a_usage_mistake_is_one_line_too(args, expected):
     """argparse's mistakes as ours: one line (no usage block before it), exit code 2."""
     proc = frictwin(*args)
@@ -157,9 +207,15 @@ def start_long_run():
     procs: list[subprocess.Popen] = []
 
     def start(out: Path) -> subprocess.Popen:
-        procs.append(subprocess.Popen([sys.executable, "-m", "orchestrator", "run", str(T2), "-o", str(out),
-                                       "--stop-time", "600"], cwd=ROOT, stdout=subprocess.PIPE,
-                                      stderr=subprocess.PIPE, text=True))
+        procs.append(
+            subprocess.Popen(
+                [sys.executable, "-m", "orchestrator", "run", str(T2), "-o", str(out), "--stop-time", "600"],
+                cwd=ROOT,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+        )
         return procs[-1]
 
     yield start
@@ -234,8 +290,13 @@ def test_every_simulated_second_is_on_disk_before_the_next(tmp_path):
 
 
 def _noisy_scenario(tmp: Path) -> Path:
-    return write(tmp, (SCENARIO_DIR / "hydro-1-ii.toml").read_text().replace(
-        '"plant.x1 -> sensor.x",', '{ from = "plant.x1", to = "sensor.x", noise_variance = 1e-4 },'), "noisy.toml")
+    return write(
+        tmp,
+        (SCENARIO_DIR / "hydro-1-ii.toml")
+        .read_text()
+        .replace('"plant.x1 -> sensor.x",', '{ from = "plant.x1", to = "sensor.x", noise_variance = 1e-4 },'),
+        "noisy.toml",
+    )
 
 
 def test_same_seed_same_log_other_seed_other_log(tmp_path):
@@ -257,8 +318,9 @@ def test_compare_logs_info_and_csv_export(tmp_path):
     same = frictwin("compare", tmp_path / "a.mcap", tmp_path / "b.mcap")
     assert same.returncode == 0 and "observer.x2_hat" in same.stdout
     plot = tmp_path / "diff.png"
-    other = frictwin("compare", tmp_path / "a.mcap", tmp_path / "c.mcap", "--signals", "sensor.y", "plant.x1",
-                     "--plot", plot)
+    other = frictwin(
+        "compare", tmp_path / "a.mcap", tmp_path / "c.mcap", "--signals", "sensor.y", "plant.x1", "--plot", plot
+    )
     assert other.returncode == 1 and "ABOVE TOLERANCE" in other.stdout
     rows = {line.split()[0]: line for line in other.stdout.splitlines()[1:]}
     assert rows["plant.x1"].endswith("ok") and "ABOVE" in rows["sensor.y"]
@@ -288,8 +350,12 @@ def test_a_reader_that_leaves_early_gets_no_error_message(tmp_path):
     """``frictwin logs info X | head -1``: the pipe closed before we wrote; the exit code of a
     command killed by SIGPIPE, nothing on stderr."""
     assert frictwin("run", T1, "-o", tmp_path / "a.mcap", "--stop-time", "1").returncode == 0
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator", "logs", "info", tmp_path / "a.mcap"], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "orchestrator", "logs", "info", tmp_path / "a.mcap"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     proc.stdout.close()
     err = proc.stderr.read()
     assert proc.wait() == 141 and err == b""

@@ -25,8 +25,18 @@ import pytest
 from benchmarks.reference_fmus import REFERENCE_DIR, fmu_path, frictwin_run
 from orchestrator.paths import ROOT
 
-ACTIVATE = ROOT.parent / "shared" / "third-party-fmus" / "INTO-CPS-Association+maestro" / "maestro" / "src" / \
-    "test" / "resources" / "fmi3" / "periodic_clock.fmu"
+ACTIVATE = (
+    ROOT.parent
+    / "shared"
+    / "third-party-fmus"
+    / "INTO-CPS-Association+maestro"
+    / "maestro"
+    / "src"
+    / "test"
+    / "resources"
+    / "fmi3"
+    / "periodic_clock.fmu"
+)
 needs_reference = pytest.mark.skipif(not REFERENCE_DIR.exists(), reason=f"no Reference FMUs at {REFERENCE_DIR}")
 needs_activate = pytest.mark.skipif(not ACTIVATE.exists(), reason=f"the third-party corpus is not at {ACTIVATE}")
 NS = 1_000_000_000
@@ -75,11 +85,14 @@ def _clocks_scenario(tmp: Path, step: float, driven: bool = True, seconds=(0, 1,
     (tmp / "ticks.csv").write_text(f"t,tick\n{rows}10,false\n")
     lines = [f"stop_time = 10.0\nstep = {step!r}"]
     if driven:
-        lines += ['connections = ["trigger.tick -> m.inClock2"]',
-                  '[instances.trigger]\ntable = "ticks.csv"\ninterpolation = "hold"']
-    lines += [f'[instances.m]\nfmu = "{fmu_path("Clocks", 3)}"',
-              "[record]\nm = [\"inClock1\", \"inClock2\", \"inClock3\", \"outClock\", " +
-              ", ".join(f'"{c}"' for c in COUNTERS) + "]"]
+        lines += [
+            'connections = ["trigger.tick -> m.inClock2"]',
+            '[instances.trigger]\ntable = "ticks.csv"\ninterpolation = "hold"',
+        ]
+    lines += [
+        f'[instances.m]\nfmu = "{fmu_path("Clocks", 3)}"',
+        '[record]\nm = ["inClock1", "inClock2", "inClock3", "outClock", ' + ", ".join(f'"{c}"' for c in COUNTERS) + "]",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -100,8 +113,9 @@ def _clocks_by_hand(seconds=(0, 1, 8, 9)) -> dict[int, dict]:
     path = fmu_path("Clocks", 3)
     md = read_model_description(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    fmu = FMU3ScheduledExecution(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier="Clocks",
-                                 instanceName="m")
+    fmu = FMU3ScheduledExecution(
+        guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier="Clocks", instanceName="m"
+    )
     state = {"out": False, "countdown": None, "now": 0.0}
 
     def update(env):
@@ -113,10 +127,13 @@ def _clocks_by_hand(seconds=(0, 1, 8, 9)) -> dict[int, dict]:
         if qualifier[0] == 2:
             state["countdown"] = state["now"] + interval[0]
 
-    callbacks = (fmi3LogMessageCallback(lambda *a: None), fmi3ClockUpdateCallback(update),
-                 fmi3LockPreemptionCallback(lambda: None), fmi3UnlockPreemptionCallback(lambda: None))
-    fmu.component = fmu.fmi3InstantiateScheduledExecution(b"m", md.guid.encode(), b"", False, False, None,
-                                                         *callbacks)
+    callbacks = (
+        fmi3LogMessageCallback(lambda *a: None),
+        fmi3ClockUpdateCallback(update),
+        fmi3LockPreemptionCallback(lambda: None),
+        fmi3UnlockPreemptionCallback(lambda: None),
+    )
+    fmu.component = fmu.fmi3InstantiateScheduledExecution(b"m", md.guid.encode(), b"", False, False, None, *callbacks)
     fmu.enterInitializationMode(startTime=0.0)
     fmu.exitInitializationMode()
     rows = {}
@@ -131,8 +148,11 @@ def _clocks_by_hand(seconds=(0, 1, 8, 9)) -> dict[int, dict]:
             fmu.activateModelPartition(vr["inClock3"], float(second))
             ticked.add("inClock3")
         values = dict(zip(COUNTERS, fmu.getInt32([vr[c] for c in COUNTERS]), strict=True))
-        rows[second] = {**values, "outClock": state["out"], **{c: c in ticked for c in ("inClock1", "inClock2",
-                                                                                          "inClock3")}}
+        rows[second] = {
+            **values,
+            "outClock": state["out"],
+            **{c: c in ticked for c in ("inClock1", "inClock2", "inClock3")},
+        }
     fmu.terminate()
     fmu.freeInstance()
     return rows
@@ -161,8 +181,12 @@ def test_reference_clocks_runs_scheduled_as_fmpy_driven_by_hand_and_its_tick_tab
         for clock in ("inClock1", "inClock2", "inClock3", "outClock"):
             assert message[clock] == (bool(ticks) and expected[clock]), (t, clock, message)
     last = theirs[9]
-    assert (last["inClock1Ticks"], last["inClock2Ticks"], last["inClock3Ticks"], last["totalInClockTicks"]) == \
-        (10, len(seconds), 1, 11 + len(seconds))  # the table: inClock1 every second, inClock3 at 4 s
+    assert (last["inClock1Ticks"], last["inClock2Ticks"], last["inClock3Ticks"], last["totalInClockTicks"]) == (
+        10,
+        len(seconds),
+        1,
+        11 + len(seconds),
+    )  # the table: inClock1 every second, inClock3 at 4 s
     assert [s for s in range(11) if theirs[s]["inClock3"]] == [4]
     assert sum(m["inClock1"] for m in messages) == 11 and sum(m["inClock2"] for m in messages) == len(seconds)
     assert sum(m["outClock"] for m in messages) == sum(theirs[s]["outClock"] for s in range(11)) > 0
@@ -176,12 +200,20 @@ def test_a_triggered_input_clock_without_a_driver_is_refused_in_one_line(tmp_pat
 
 @needs_reference
 def test_an_output_clock_that_is_not_triggered_is_refused_in_one_line(tmp_path):
-    fmu = _patched(fmu_path("Clocks", 3), tmp_path, ('causality="output" intervalVariability="triggered"',
-                                                     'causality="output" intervalVariability="constant" '
-                                                     'intervalDecimal="1.0"'))
+    fmu = _patched(
+        fmu_path("Clocks", 3),
+        tmp_path,
+        (
+            'causality="output" intervalVariability="triggered"',
+            'causality="output" intervalVariability="constant" intervalDecimal="1.0"',
+        ),
+    )
     run = frictwin_run(_scenario(fmu, 1.0, 1e-3), tmp_path / "run")
-    _one_line_refusal(run, "clock 'outClock' (output clock, intervalVariability=\"constant\", every 1 s): an output "
-                           "clock must be triggered")
+    _one_line_refusal(
+        run,
+        "clock 'outClock' (output clock, intervalVariability=\"constant\", every 1 s): an output "
+        "clock must be triggered",
+    )
 
 
 # -- Altair Activate periodic_clock: co-simulation with event mode, model exchange -----------
@@ -195,8 +227,9 @@ def _activate_by_hand(fmu_file: Path, stop_ns: int, step_ns: int, period_ns: int
     from fmpy.fmi3 import FMU3Slave
 
     md = read_model_description(str(fmu_file))
-    fmu = FMU3Slave(guid=md.guid, unzipDirectory=extract(str(fmu_file)), modelIdentifier="periodic_clock",
-                    instanceName="m")
+    fmu = FMU3Slave(
+        guid=md.guid, unzipDirectory=extract(str(fmu_file)), modelIdentifier="periodic_clock", instanceName="m"
+    )
     fmu.instantiate(eventModeUsed=True, logMessage=lambda *a: None)
     fmu.enterInitializationMode(startTime=0.0)
     fmu.exitInitializationMode()
@@ -253,8 +286,11 @@ def test_activate_co_simulation_with_event_mode_equals_fmpy_by_hand(step, tmp_pa
 def test_a_fixed_or_tunable_clock_without_an_interval_asks_the_fmu(kind, tmp_path):
     """Declared without intervalDecimal, the interval (0.2 s) and shift come from
     fmi3GetIntervalDecimal / fmi3GetShiftDecimal in initialisation mode: the run equals fmpy's."""
-    fmu = _patched(ACTIVATE, tmp_path, ('intervalVariability="constant"   intervalDecimal="0.2"   shiftDecimal="0"',
-                                        f'intervalVariability="{kind}"'))
+    fmu = _patched(
+        ACTIVATE,
+        tmp_path,
+        ('intervalVariability="constant"   intervalDecimal="0.2"   shiftDecimal="0"', f'intervalVariability="{kind}"'),
+    )
     run = frictwin_run(_scenario(fmu, 1.0, 0.01), tmp_path / "run")
     assert run.returncode == 0 and run.status == "completed", run.stderr
     assert np.array_equal(_outputs(run), _activate_by_hand(ACTIVATE, NS, 10_000_000))
@@ -266,8 +302,17 @@ def test_activate_model_exchange_ticks_as_time_events(step, tmp_path):
     """Model exchange (CVODE at 1e-10) against the FMU's own co-simulation at the same points:
     the ticks land at the same times (out1's jumps), the values agree to the solvers' accuracy."""
     stop = 2.1
-    run = frictwin_run(_scenario(ACTIVATE, stop, step, 'interface = "model-exchange"', "tolerance = 1e-10",
-                                 record=["out1", "out2", "out3", "SampleClock"]), tmp_path)
+    run = frictwin_run(
+        _scenario(
+            ACTIVATE,
+            stop,
+            step,
+            'interface = "model-exchange"',
+            "tolerance = 1e-10",
+            record=["out1", "out2", "out3", "SampleClock"],
+        ),
+        tmp_path,
+    )
     assert run.returncode == 0 and run.status == "completed", run.stderr
     theirs = _activate_by_hand(ACTIVATE, round(stop * NS), round(step * NS))
     ours = _outputs(run)
@@ -281,11 +326,17 @@ def test_clock_refusals_for_co_simulation_are_one_line(tmp_path):
     communication points cannot be reached."""
     no_events = _patched(ACTIVATE, tmp_path, ('hasEventMode="true"', 'hasEventMode="false"'))
     run = frictwin_run(_scenario(no_events, 1.0, 0.01), tmp_path / "a")
-    _one_line_refusal(run, "clock 'SampleClock' (input clock, intervalVariability=\"constant\", every 0.2 s): its "
-                           "Co-Simulation interface has no event mode")
+    _one_line_refusal(
+        run,
+        "clock 'SampleClock' (input clock, intervalVariability=\"constant\", every 0.2 s): its "
+        "Co-Simulation interface has no event mode",
+    )
     (tmp_path / "b").mkdir()
-    fixed = _patched(ACTIVATE, tmp_path / "b", ('canHandleVariableCommunicationStepSize="true"',
-                                                'canHandleVariableCommunicationStepSize="false"'))
+    fixed = _patched(
+        ACTIVATE,
+        tmp_path / "b",
+        ('canHandleVariableCommunicationStepSize="true"', 'canHandleVariableCommunicationStepSize="false"'),
+    )
     run = frictwin_run(_scenario(fixed, 0.99, 0.03), tmp_path / "c")
     _one_line_refusal(run, "clock 'SampleClock'", "ticks between communication points of the 0.03 s step")
     run = frictwin_run(_scenario(fixed, 1.0, 0.05), tmp_path / "d")  # 50 ms divides 0.2 s: it runs
@@ -296,16 +347,24 @@ def test_clock_refusals_for_co_simulation_are_one_line(tmp_path):
 def test_an_output_clock_drives_another_instances_triggered_input_clock(tmp_path):
     """a.outClock -> b.inClock2: b's partition 2 runs exactly at the points where a's output clock
     ticked (2, 6 and 9 s, fmpy's by-hand run of a), once each."""
-    text = _clocks_scenario(tmp_path, 1e-3).replace("[instances.m]", "[instances.a]").replace(
-        "trigger.tick -> m.inClock2", "trigger.tick -> a.inClock2\", \"a.outClock -> b.inClock2")
-    text = text.split("[record]")[0] + f'[instances.b]\nfmu = "{fmu_path("Clocks", 3)}"\n' \
+    text = (
+        _clocks_scenario(tmp_path, 1e-3)
+        .replace("[instances.m]", "[instances.a]")
+        .replace("trigger.tick -> m.inClock2", 'trigger.tick -> a.inClock2", "a.outClock -> b.inClock2')
+    )
+    text = (
+        text.split("[record]")[0] + f'[instances.b]\nfmu = "{fmu_path("Clocks", 3)}"\n'
         '[record]\na = ["outClock"]\nb = ["inClock2Ticks", "inClock1Ticks"]\n'
+    )
     run = frictwin_run(text, tmp_path)
     assert run.returncode == 0 and run.status == "completed", run.stderr
     theirs = _clocks_by_hand()
     out = [t for t, m in zip(run.times_ns["/a"].tolist(), run.messages["/a"], strict=True) if m["outClock"]]
     assert out == [s * NS for s in range(11) if theirs[s]["outClock"]] == [2 * NS, 6 * NS, 9 * NS]
     b = run.messages["/b"]
-    steps = [t for t, prev, m in zip(run.times_ns["/b"].tolist()[1:], b, b[1:], strict=False)
-             if m["inClock2Ticks"] != prev["inClock2Ticks"]]
+    steps = [
+        t
+        for t, prev, m in zip(run.times_ns["/b"].tolist()[1:], b, b[1:], strict=False)
+        if m["inClock2Ticks"] != prev["inClock2Ticks"]
+    ]
     assert steps == out and b[-1]["inClock2Ticks"] == 3 and b[-1]["inClock1Ticks"] == 11

@@ -15,8 +15,9 @@ def _log(tmp_path, name: str, t: np.ndarray, **columns: np.ndarray):
     npz = tmp_path / f"{name}.npz"
     np.savez(npz, time=t, **columns)
     out = tmp_path / f"{name}.mcap"
-    subprocess.run([*CLI, "logs", "import", str(npz), "--format", "columns", "-o", str(out)], check=True,
-                   capture_output=True)
+    subprocess.run(
+        [*CLI, "logs", "import", str(npz), "--format", "columns", "-o", str(out)], check=True, capture_output=True
+    )
     return out
 
 

@@ -31,8 +31,14 @@ T1 = (SCENARIO_DIR / "t1-sine-ii.toml").read_text()
 
 def frictwin(*args, cache: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "FRICTWIN_CACHE": str(cache)}
-    return subprocess.run([sys.executable, "-m", "orchestrator", *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, env=env, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "orchestrator", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=300,
+    )
 
 
 def repacked(source: Path, out: Path, drop: tuple[str, ...] = ("binaries/",), change=None) -> Path:
@@ -78,23 +84,27 @@ def test_a_source_fmu_is_compiled_once_and_runs_as_the_shipped_binary(tmp_path, 
     source = repacked(shipped, tmp_path / "PendulumSources.fmu")
     before = sha(source)
     cache = tmp_path / "cache"
-    first = frictwin("run", with_plant(source, tmp_path), "-o", tmp_path / "first.mcap", "--stop-time", "2",
-                     cache=cache)
+    first = frictwin(
+        "run", with_plant(source, tmp_path), "-o", tmp_path / "first.mcap", "--stop-time", "2", cache=cache
+    )
     assert first.returncode == 0, first.stderr
     platform = "linux64" if fmi == 2 else "x86_64-linux"
     note = first.stderr.strip().splitlines()
-    assert len(note) == 1 and note[0].startswith(f"frictwin: note: {source} has no binary for {platform}: compiled "
-                                                 f"from its sources into the FMU cache in "), first.stderr
+    assert len(note) == 1 and note[0].startswith(
+        f"frictwin: note: {source} has no binary for {platform}: compiled from its sources into the FMU cache in "
+    ), first.stderr
     key = fmu_cache.digest(source)
     assert entries(cache, source) == [key] and (cache / key / "binaries" / platform / "Pendulum.so").is_file()
     assert sha(source) == before  # the FMU file is never written
     stamp = (cache / key / "binaries" / platform / "Pendulum.so").stat().st_mtime_ns
-    again = frictwin("run", with_plant(source, tmp_path), "-o", tmp_path / "again.mcap", "--stop-time", "2",
-                     cache=cache)
+    again = frictwin(
+        "run", with_plant(source, tmp_path), "-o", tmp_path / "again.mcap", "--stop-time", "2", cache=cache
+    )
     assert again.returncode == 0 and again.stderr == "", again.stderr  # reused without a word
     assert (cache / key / "binaries" / platform / "Pendulum.so").stat().st_mtime_ns == stamp
-    original = frictwin("run", with_plant(shipped, tmp_path), "-o", tmp_path / "shipped.mcap", "--stop-time", "2",
-                        cache=cache)
+    original = frictwin(
+        "run", with_plant(shipped, tmp_path), "-o", tmp_path / "shipped.mcap", "--stop-time", "2", cache=cache
+    )
     assert original.returncode == 0, original.stderr
     same_logs(tmp_path / "first.mcap", tmp_path / "shipped.mcap")
     same_logs(tmp_path / "again.mcap", tmp_path / "shipped.mcap")
@@ -104,13 +114,15 @@ def test_two_instances_of_a_source_fmu_share_one_compilation(tmp_path):
     source = repacked(FMU_DIR / "fmi2" / "Pendulum.fmu", tmp_path / "P.fmu")
     extra = f'\n[instances.twin]\nfmu = "{source}"\nparameters = {{ x1_start = 0.5 }}\n'
     cache = tmp_path / "cache"
-    run = frictwin("run", with_plant(source, tmp_path, extra=extra), "-o", tmp_path / "o.mcap", "--stop-time", "1",
-                   cache=cache)
+    run = frictwin(
+        "run", with_plant(source, tmp_path, extra=extra), "-o", tmp_path / "o.mcap", "--stop-time", "1", cache=cache
+    )
     assert run.returncode == 0 and run.stderr.count("compiled from its sources") == 1, run.stderr
     key = fmu_cache.digest(source)
     assert entries(cache, source) == [key, f"{key}.2"]
-    assert (cache / f"{key}.2" / "binaries" / "linux64" / "Pendulum.so").read_bytes() == \
-        (cache / key / "binaries" / "linux64" / "Pendulum.so").read_bytes()
+    assert (cache / f"{key}.2" / "binaries" / "linux64" / "Pendulum.so").read_bytes() == (
+        cache / key / "binaries" / "linux64" / "Pendulum.so"
+    ).read_bytes()
     twin = read_log(tmp_path / "o.mcap").topic("twin")["x1"]
     assert twin[0] == 0.5 and np.all(np.isfinite(twin)) and not np.all(twin == 0.5)
 
@@ -139,8 +151,11 @@ def test_no_compile_refuses_a_source_fmu_in_one_line(tmp_path):
     source = repacked(FMU_DIR / "fmi3" / "Pendulum.fmu", tmp_path / "P.fmu")
     cache = tmp_path / "cache"
     run = frictwin("run", with_plant(source, tmp_path), "-o", tmp_path / "o.mcap", "--no-compile", cache=cache)
-    one_line(run, f"{source} has no binary for x86_64-linux (no binaries/x86_64-linux/Pendulum.so; it has no "
-                  f"binaries); it has sources for this platform, which --no-compile forbids compiling")
+    one_line(
+        run,
+        f"{source} has no binary for x86_64-linux (no binaries/x86_64-linux/Pendulum.so; it has no "
+        f"binaries); it has sources for this platform, which --no-compile forbids compiling",
+    )
     assert entries(cache, source) == [] and not (tmp_path / "o.mcap").exists()
 
 
@@ -153,15 +168,21 @@ def test_an_fmu_with_neither_binary_nor_sources_names_what_it_has(tmp_path):
         zf.writestr("binaries/darwin64/Pendulum.dylib", b"\xcf\xfa")
     cache = tmp_path / "cache"
     run = frictwin("run", with_plant(fmu, tmp_path), "-o", tmp_path / "o.mcap", cache=cache)
-    one_line(run, f"{fmu} has no binary for linux64 (no binaries/linux64/Pendulum.so; it has binaries for darwin64, "
-                  f"win64) and no sources to compile one")
+    one_line(
+        run,
+        f"{fmu} has no binary for linux64 (no binaries/linux64/Pendulum.so; it has binaries for darwin64, "
+        f"win64) and no sources to compile one",
+    )
     assert entries(cache, fmu) == []
 
 
 def test_sources_that_do_not_compile_are_one_line_and_leave_no_entry(tmp_path):
     def broken(name: str, data: bytes) -> bytes:
-        return data.replace(b"#include", b"#include <no_such_header.h>\n#include", 1) if name == "sources/model.c" \
+        return (
+            data.replace(b"#include", b"#include <no_such_header.h>\n#include", 1)
+            if name == "sources/model.c"
             else data
+        )
 
     fmu = repacked(FMU_DIR / "fmi2" / "Pendulum.fmu", tmp_path / "P.fmu", change=broken)
     cache = tmp_path / "cache"
@@ -196,12 +217,23 @@ def test_concurrent_unpacking_never_replaces_another_process_s_complete_entry(tm
     """Processes unpacking one FMU into an empty cache at once: the entry each is given stays the
     same folder while it runs (one that finished later renamed the first one's complete entry
     aside and its own into place, while the first was loading its library from it)."""
-    code = ("import os, sys, time; from pathlib import Path; from orchestrator.cosim.fmi import cache; "
-            "folder, _ = cache.unpack(Path(sys.argv[1])); inode = os.stat(folder).st_ino; time.sleep(0.5); "
-            "print(os.stat(folder).st_ino == inode and (folder / 'binaries/linux64/Pendulum.so').is_file())")
+    code = (
+        "import os, sys, time; from pathlib import Path; from orchestrator.cosim.fmi import cache; "
+        "folder, _ = cache.unpack(Path(sys.argv[1])); inode = os.stat(folder).st_ino; time.sleep(0.5); "
+        "print(os.stat(folder).st_ino == inode and (folder / 'binaries/linux64/Pendulum.so').is_file())"
+    )
     for round_ in range(3):
         env = {**os.environ, "FRICTWIN_CACHE": str(tmp_path / f"cache{round_}")}
-        procs = [subprocess.Popen([sys.executable, "-c", code, str(FMU_DIR / "fmi2" / "Pendulum.fmu")], cwd=ROOT,
-                                  env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(4)]
+        procs = [
+            subprocess.Popen(
+                [sys.executable, "-c", code, str(FMU_DIR / "fmi2" / "Pendulum.fmu")],
+                cwd=ROOT,
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            for _ in range(4)
+        ]
         outcomes = [p.communicate(timeout=60) for p in procs]
         assert [out.strip() for out, _ in outcomes] == ["True"] * 4, outcomes

@@ -30,37 +30,70 @@ def declaration() -> Component:
     enable = c.input("enable", "", "A boolean input", type="Boolean")
     word = c.input("word", "", "A string input", type="String")
     label = c.parameter("label", "frictwin", "", "A string parameter", type="String")
-    mode = c.parameter("mode", "sum", "", "How n and count combine",
-                       items={"sum": "n + count", "product": "n count"})
+    mode = c.parameter("mode", "sum", "", "How n and count combine", items={"sum": "n + count", "product": "n count"})
     count = c.parameter("count", 3, "", "A bounded integer parameter", type="Integer", min=0, max=10)
     threshold = c.parameter("threshold", 0.5, "", "A bounded real parameter", min=0.0)
     steps = c.state("steps", 0, "", "Steps taken")
     c.next(steps, steps + 1)
     c.output("x_floor", sp.floor(count * x), "", "floor(count x)", type="Integer")
-    c.output("combined", sp.Piecewise((n + count, sp.Eq(mode, 0)), (n * count, True)), "",
-             "n + count or n count, by mode", type="Integer")
+    c.output(
+        "combined",
+        sp.Piecewise((n + count, sp.Eq(mode, 0)), (n * count, True)),
+        "",
+        "n + count or n count, by mode",
+        type="Integer",
+    )
     c.output("half_steps", sp.floor(steps / 2), "", "Steps taken, halved", type="Integer")
     above = c.output("above", x > threshold, "", "x > threshold", type="Boolean")
     c.output("both", sp.And(x > threshold, sp.Eq(enable, 1)), "", "x > threshold and enable", type="Boolean")
     c.output("gated", enable * x, "", "x if enable, else 0")
     c.output("echo", label, "", "The label", type="String")
-    c.output("status", [("above", sp.Eq(above, 1)), ("off", sp.Eq(enable, 0)), (word, True)], "",
-             "above, else off unless enabled, else the word", type="String")
+    c.output(
+        "status",
+        [("above", sp.Eq(above, 1)), ("off", sp.Eq(enable, 0)), (word, True)],
+        "",
+        "above, else off unless enabled, else the word",
+        type="String",
+    )
     return c
 
 
 OUTPUTS = ["x_floor", "combined", "half_steps", "above", "both", "gated", "echo", "status"]
-TYPES = {2: {"x": "Real", "n": "Integer", "enable": "Boolean", "word": "String", "label": "String",
-             "mode": "Enumeration", "count": "Integer", "threshold": "Real", "x_floor": "Integer",
-             "above": "Boolean", "gated": "Real", "echo": "String"},
-         3: {"x": "Float64", "n": "Int32", "enable": "Boolean", "word": "String", "label": "String",
-             "mode": "Enumeration", "count": "Int32", "threshold": "Float64", "x_floor": "Int32",
-             "above": "Boolean", "gated": "Float64", "echo": "String"}}
+TYPES = {
+    2: {
+        "x": "Real",
+        "n": "Integer",
+        "enable": "Boolean",
+        "word": "String",
+        "label": "String",
+        "mode": "Enumeration",
+        "count": "Integer",
+        "threshold": "Real",
+        "x_floor": "Integer",
+        "above": "Boolean",
+        "gated": "Real",
+        "echo": "String",
+    },
+    3: {
+        "x": "Float64",
+        "n": "Int32",
+        "enable": "Boolean",
+        "word": "String",
+        "label": "String",
+        "mode": "Enumeration",
+        "count": "Int32",
+        "threshold": "Float64",
+        "x_floor": "Int32",
+        "above": "Boolean",
+        "gated": "Float64",
+        "echo": "String",
+    },
+}
 #: the fmpy accessor of each type (Enumeration: Integer in FMI 2, Int64 in FMI 3)
-ACCESSOR = {2: {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean",
-                "String": "String"},
-            3: {"Float64": "Float64", "Int32": "Int32", "Enumeration": "Int64", "Boolean": "Boolean",
-                "String": "String"}}
+ACCESSOR = {
+    2: {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"},
+    3: {"Float64": "Float64", "Int32": "Int32", "Enumeration": "Int64", "Boolean": "Boolean", "String": "String"},
+}
 
 
 @pytest.fixture(scope="module")
@@ -112,11 +145,16 @@ def _expected(k: int, p: dict) -> dict:
     """The outputs after k steps, computed here from the inputs and parameters."""
     i = _inputs(k)
     above = i["x"] > p["threshold"]
-    return {"x_floor": math.floor(p["count"] * i["x"]),
-            "combined": i["n"] + p["count"] if p["mode"] == 0 else i["n"] * p["count"],
-            "half_steps": k // 2, "above": above, "both": above and i["enable"],
-            "gated": float(i["enable"]) * i["x"], "echo": p["label"],
-            "status": "above" if above else (i["word"] if i["enable"] else "off")}
+    return {
+        "x_floor": math.floor(p["count"] * i["x"]),
+        "combined": i["n"] + p["count"] if p["mode"] == 0 else i["n"] * p["count"],
+        "half_steps": k // 2,
+        "above": above,
+        "both": above and i["enable"],
+        "gated": float(i["enable"]) * i["x"],
+        "echo": p["label"],
+        "status": "above" if above else (i["word"] if i["enable"] else "off"),
+    }
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
@@ -161,17 +199,23 @@ def test_each_type_through_fmpy_equals_the_stepper_and_the_expectation(fmus, fmi
 def test_wrong_type_and_out_of_range_are_refused_alike(fmus, fmi):
     fmu, py = Slave(fmus[fmi], fmi), Stepper(declaration(), "typed")
     real = "Real" if fmi == 2 else "Float64"
-    for name, accessor, kind in [("n", real, "Integer"), ("mode", real if fmi == 2 else "Int32", "Enumeration"),
-                                 ("label", real, "String"), ("enable", real, "Boolean")]:
+    for name, accessor, kind in [
+        ("n", real, "Integer"),
+        ("mode", real if fmi == 2 else "Int32", "Enumeration"),
+        ("label", real, "String"),
+        ("enable", real, "Boolean"),
+    ]:
         with pytest.raises(FMICallException):
             fmu.get(name, accessor)
-        assert fmu.messages[-1].endswith(f"get: variable '{name}' (vr {fmu.vars[name].valueReference}) "
-                                         f"is of type {kind}")
-    for name, value, message in [("n", 101, "set: input 'n' = 101 is outside its range [-100, 100]"),
-                                 ("mode", 2, "set: parameter 'mode' = 2 is outside its range [0, 1]"),
-                                 ("count", -1, "set: parameter 'count' = -1 is outside its range [0, 10]"),
-                                 ("threshold", -0.25, "set: parameter 'threshold' = -0.25 is outside its range "
-                                                      "[0, inf]")]:
+        assert fmu.messages[-1].endswith(
+            f"get: variable '{name}' (vr {fmu.vars[name].valueReference}) is of type {kind}"
+        )
+    for name, value, message in [
+        ("n", 101, "set: input 'n' = 101 is outside its range [-100, 100]"),
+        ("mode", 2, "set: parameter 'mode' = 2 is outside its range [0, 1]"),
+        ("count", -1, "set: parameter 'count' = -1 is outside its range [0, 10]"),
+        ("threshold", -0.25, "set: parameter 'threshold' = -0.25 is outside its range [0, inf]"),
+    ]:
         with pytest.raises(FMICallException):
             fmu.set(name, value)
         assert fmu.messages[-1].endswith(message)
@@ -192,8 +236,9 @@ def test_strings_are_part_of_the_fmu_state(fmus, fmi):
     s = fmu.fmu
     s.exitInitializationMode()
     get, put = (s.getFMUstate, s.setFMUstate) if fmi == 2 else (s.getFMUState, s.setFMUState)
-    serialize, deserialize = ((s.serializeFMUstate, s.deSerializeFMUstate) if fmi == 2
-                              else (s.serializeFMUState, s.deserializeFMUState))
+    serialize, deserialize = (
+        (s.serializeFMUstate, s.deSerializeFMUstate) if fmi == 2 else (s.serializeFMUState, s.deserializeFMUState)
+    )
     fmu.set("label", "Ünïcödé ✓")
     fmu.set("word", "kept")
     state = get()

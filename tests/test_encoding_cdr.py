@@ -34,8 +34,21 @@ def logs(tmp_path_factory) -> dict[str, dict[str, Path]]:
         paths[name] = {}
         for encoding in ("json", "cdr"):
             path = out / f"{name}-{encoding}.mcap"
-            assert main(["run", str(SCENARIO_DIR / f"{name}.toml"), "-o", str(path), "--stop-time", str(stop),
-                         "--encoding", encoding]) == 0
+            assert (
+                main(
+                    [
+                        "run",
+                        str(SCENARIO_DIR / f"{name}.toml"),
+                        "-o",
+                        str(path),
+                        "--stop-time",
+                        str(stop),
+                        "--encoding",
+                        encoding,
+                    ]
+                )
+                == 0
+            )
             paths[name][encoding] = path
     return paths
 
@@ -131,21 +144,23 @@ def _signal(name: str, vtype: str = "Float64", shape: tuple[int, ...] = ()):
 
 def test_channels_that_cannot_be_cdr_stay_json_in_the_same_log(tmp_path):
     """Arrays and names that are not ros2msg identifiers stay JSON; the log reads back whole."""
-    channels = [("a", "M", [_signal("x1"), _signal("x2_hat")], [0, 1]),
-                ("b", "M", [_signal("v", shape=(2,))], [2]),
-                ("c", "M", [_signal("Upper"), _signal("ok")], [4, 5]),
-                ("d", "M", [_signal("trailing_")], [6])]
+    channels = [
+        ("a", "M", [_signal("x1"), _signal("x2_hat")], [0, 1]),
+        ("b", "M", [_signal("v", shape=(2,))], [2]),
+        ("c", "M", [_signal("Upper"), _signal("ok")], [4, 5]),
+        ("d", "M", [_signal("trailing_")], [6]),
+    ]
     times = np.arange(0, 2500, dtype=np.int64) * 1_000_000
     values = np.random.default_rng(3).standard_normal((len(times), 7)) * 10.0 ** np.arange(-6, 1)
     log = LogFile(tmp_path / "mixed.mcap", channels, {}, encoding="cdr")
     for start in range(0, len(times), 1000):
-        log.write(times[start:start + 1000], values[start:start + 1000])
+        log.write(times[start : start + 1000], values[start : start + 1000])
     log.close(layout.result_metadata("completed", "", len(times), "2.499"))
     read = read_log(tmp_path / "mixed.mcap")
-    assert {t: read.topics[t].encoding for t in read.topics} == {"/a": "cdr", "/b": "json", "/c": "json",
-                                                                 "/d": "json"}
-    assert np.array_equal(read.topics["/a"]["x1"], values[:, 0]) and np.array_equal(read.topics["/a"]["x2_hat"],
-                                                                                     values[:, 1])
+    assert {t: read.topics[t].encoding for t in read.topics} == {"/a": "cdr", "/b": "json", "/c": "json", "/d": "json"}
+    assert np.array_equal(read.topics["/a"]["x1"], values[:, 0]) and np.array_equal(
+        read.topics["/a"]["x2_hat"], values[:, 1]
+    )
     assert np.array_equal(read.topics["/b"]["v"], values[:, 2:4])
     assert np.array_equal(read.topics["/c"]["Upper"], values[:, 4])
     assert np.array_equal(read.topics["/d"]["trailing_"], values[:, 6])
@@ -160,8 +175,11 @@ def test_bad_cdr_messages_are_left_out_with_a_note(tmp_path):
     with open(path, "wb") as f:
         w = Writer(f)
         w.start()
-        sid = w.register_schema("pkg/msg/P", "ros2msg", b"# a comment\nfloat64 t\nfloat64 PI=3.14159\n"
-                                                        b"float64 x 0.0  # metres, a default value\n")
+        sid = w.register_schema(
+            "pkg/msg/P",
+            "ros2msg",
+            b"# a comment\nfloat64 t\nfloat64 PI=3.14159\nfloat64 x 0.0  # metres, a default value\n",
+        )
         cid = w.register_channel("/p", "cdr", sid)
         other = w.register_channel("/q", "cdr", w.register_schema("pkg/msg/Q", "ros2msg", b"int32 k\n"))
         w.add_message(other, 1, b"\x00\x01\x00\x00" + struct.pack("<i", 7), 1)
@@ -185,8 +203,11 @@ def test_the_live_view_serves_the_cdr_logs_channels_and_bytes(tmp_path):
     from tests.test_live import T2, log_messages, watch_plant
 
     out = tmp_path / "live.mcap"
-    client, subs, (rc, _, stderr) = asyncio.run(watch_plant(
-        str(T2), "--stop-time", "2", "--realtime", "1", "--live", "127.0.0.1:0", "--encoding", "cdr", "-o", str(out)))
+    client, subs, (rc, _, stderr) = asyncio.run(
+        watch_plant(
+            str(T2), "--stop-time", "2", "--realtime", "1", "--live", "127.0.0.1:0", "--encoding", "cdr", "-o", str(out)
+        )
+    )
     assert rc == 0, stderr
     with open(out, "rb") as f:
         summary = make_reader(f).get_summary()
@@ -195,11 +216,15 @@ def test_the_live_view_serves_the_cdr_logs_channels_and_bytes(tmp_path):
         schema = summary.schemas[channel.schema_id]
         c = channels[channel.topic]
         assert (c["encoding"], c["schemaEncoding"], c["schemaName"], c["schema"]) == (
-            "cdr", "ros2msg", schema.name, schema.data.decode())
+            "cdr",
+            "ros2msg",
+            schema.name,
+            schema.data.decode(),
+        )
     got = client.data[subs["/plant"]]
     plant = log_messages(out)["/plant"]
     times = sorted(plant)
-    assert len(got) > 1000 and [t for t, _ in got] == times[times.index(got[0][0]):]
+    assert len(got) > 1000 and [t for t, _ in got] == times[times.index(got[0][0]) :]
     assert all(payload == plant[t] for t, payload in got)
 
 

@@ -46,8 +46,9 @@ def work(tmp_path_factory) -> Path:
 
 @cache
 def _archive(work: Path, name: str, fmi: int, version: str = "1.0") -> Path:
-    return ssp_export.export(sc.load(SCENARIO_DIR / f"{name}.toml"), work / f"{name}-fmi{fmi}-ssp{version}.ssp",
-                             fmi=fmi, version=version)
+    return ssp_export.export(
+        sc.load(SCENARIO_DIR / f"{name}.toml"), work / f"{name}-fmi{fmi}-ssp{version}.ssp", fmi=fmi, version=version
+    )
 
 
 @cache
@@ -143,8 +144,15 @@ def test_sliding_mode_runs_are_bit_for_bit_where_time_bases_agree(work):
         need(engine)
     fm, ec2, ec3 = (read_log(_engine(work, e, SM, f)[1]) for e, f in [("fmpy", 2), ("ecos", 2), ("ecos", 3)])
     assert fm.topic("observer").times_ns[0] == ec2.topic("observer").times_ns[1]
-    for inst, var in [("source", "u"), ("plant", "x1"), ("plant", "x2"), ("observer", "x1_hat"),
-                      ("observer", "x2_hat"), ("observer", "theta1_hat"), ("observer", "theta2_hat")]:
+    for inst, var in [
+        ("source", "u"),
+        ("plant", "x1"),
+        ("plant", "x2"),
+        ("observer", "x1_hat"),
+        ("observer", "x2_hat"),
+        ("observer", "theta1_hat"),
+        ("observer", "theta2_hat"),
+    ]:
         assert np.array_equal(fm.topic(inst)[var], ec2.topic(inst)[var][1:]), (inst, var)
     for topic, data in ec2.topics.items():
         for var, values in data.fields.items():
@@ -191,8 +199,9 @@ UNSUPPORTED = [
 
 @pytest.mark.engines  # quick: each engine refuses at once
 @pytest.mark.parametrize("engine,fmi,version,message", UNSUPPORTED)
-def test_what_an_engine_cannot_run_is_reported_with_its_own_message(work, engine, fmi, version, message,
-                                                                    record_property):
+def test_what_an_engine_cannot_run_is_reported_with_its_own_message(
+    work, engine, fmi, version, message, record_property
+):
     need(engine)
     results = engines.run(engine, _archive(work, "hydro-1-ii", fmi, version))
     record_property("engine_message", results.message)
@@ -208,15 +217,25 @@ def test_logs_import_reads_fmpys_csv_at_full_precision(work, tmp_path):
     from fmpy.util import write_csv
 
     archive = _archive(work, "hydro-1-ii", 2)
-    result = simulate_ssp(str(archive), stop_time=2.0 - 5e-4, step_size=1e-3,
-                          parameter_set=read_ssv(str(archive), resource="resources/params.ssv"))
+    result = simulate_ssp(
+        str(archive),
+        stop_time=2.0 - 5e-4,
+        step_size=1e-3,
+        parameter_set=read_ssv(str(archive), resource="resources/params.ssv"),
+    )
     write_csv(tmp_path / "fmpy.csv", result)
-    proc = subprocess.run(FRICTWIN + ["logs", "import", tmp_path / "fmpy.csv", "--format", "fmpy-ssp", "-o",
-                                      tmp_path / "fmpy.mcap"], capture_output=True, text=True)
+    proc = subprocess.run(
+        FRICTWIN + ["logs", "import", tmp_path / "fmpy.csv", "--format", "fmpy-ssp", "-o", tmp_path / "fmpy.mcap"],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr
     assert max(max_rel(tmp_path / "fmpy.mcap", _master(work, "hydro-1-ii", 2, AFTER_STEP)).values()) <= 1e-9
-    bad = subprocess.run(FRICTWIN + ["logs", "import", tmp_path / "fmpy.csv", "--format", "ecos", "-o",
-                                     tmp_path / "x.mcap"], capture_output=True, text=True)
+    bad = subprocess.run(
+        FRICTWIN + ["logs", "import", tmp_path / "fmpy.csv", "--format", "ecos", "-o", tmp_path / "x.mcap"],
+        capture_output=True,
+        text=True,
+    )
     assert bad.returncode == 2 and "expected the columns iterations, time" in bad.stderr
 
 
@@ -254,11 +273,14 @@ def test_logs_import_reads_libcosims_and_ecos_csv(work, tmp_path, fmt):
         files = [str(tmp_path / "ecos.csv")]
         rtol, atol = 0.0, 5.01e-7
     out = tmp_path / f"{fmt}.mcap"
-    proc = subprocess.run(FRICTWIN + ["logs", "import", *files, "--format", fmt, "-o", out],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        FRICTWIN + ["logs", "import", *files, "--format", fmt, "-o", out], capture_output=True, text=True
+    )
     assert proc.returncode == 0, proc.stderr
-    plant, ours = read_log(out).topic("plant"), read_log(_master(work, "hydro-1-ii", 2, engines.SAMPLE[fmt])).topic(
-        "plant")
+    plant, ours = (
+        read_log(out).topic("plant"),
+        read_log(_master(work, "hydro-1-ii", 2, engines.SAMPLE[fmt])).topic("plant"),
+    )
     assert np.array_equal(plant.times_ns, ours.times_ns)
     assert np.allclose(plant["x1"], ours["x1"], rtol=rtol, atol=atol)
     assert not np.array_equal(plant["x1"], ours["x1"])
@@ -289,7 +311,8 @@ def test_readme_snippets_run(engine, tmp_path):
         os.symlink(ROOT / name, tmp_path / name)
     for lang, code in _blocks("setup") + _blocks(engine):
         command = ["bash", "-e", "-c", code] if lang == "sh" else [sys.executable, "-c", code]
-        proc = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True,
-                              env={**os.environ, "PYTHONPATH": str(ROOT)})
+        proc = subprocess.run(
+            command, cwd=tmp_path, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}
+        )
         assert proc.returncode == 0, (code, proc.stdout[-2000:], proc.stderr[-2000:])
     assert "ABOVE TOLERANCE" not in proc.stdout and " ok" in proc.stdout  # the last block compares

@@ -52,14 +52,19 @@ def mworks(kind: str, model: str, suffix: str = ".fmu") -> Path:
 
 # -- independent references --------------------------------------------------------------------
 
+
 def fmpy_cs(path: Path, stop: float, step_ns: int, start: dict | None = None, inputs: dict | None = None) -> dict:
     """fmpy's FMU1Slave at t_n = n * step_ns / 1e9: every output's values, t_0 included."""
     from fmpy import extract, read_model_description
     from fmpy.fmi1 import FMU1Slave
 
     md = read_model_description(str(path))
-    fmu = FMU1Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
-                    instanceName="reference")
+    fmu = FMU1Slave(
+        guid=md.guid,
+        unzipDirectory=extract(str(path)),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="reference",
+    )
     for name in ("fmi1InitializeSlave", "fmi1DoStep"):  # fmpy declares them as returning a string
         fmu._functions[name].restype = ctypes.c_int
     fmu.instantiate()
@@ -97,8 +102,15 @@ def fmpy_cs(path: Path, stop: float, step_ns: int, start: dict | None = None, in
 def fmpy_me(path: Path, stop: float, step: float, tolerance: float, signal=None) -> np.ndarray:
     from fmpy import simulate_fmu
 
-    return simulate_fmu(str(path), fmi_type="ModelExchange", stop_time=stop, output_interval=step,
-                        relative_tolerance=tolerance, record_events=False, input=signal)
+    return simulate_fmu(
+        str(path),
+        fmi_type="ModelExchange",
+        stop_time=stop,
+        output_interval=step,
+        relative_tolerance=tolerance,
+        record_events=False,
+        input=signal,
+    )
 
 
 def read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
@@ -118,8 +130,9 @@ def two_rows_per_time(src: Path, dst: Path) -> Path:
     """The table with the first and the last row of each time (an event's left and right values):
     MWORKS' _in.csv repeats a time four times, more than a table takes."""
     header, body = read_csv(src)
-    keep = [r for i, r in enumerate(body)
-            if i in (0, len(body) - 1) or body[i - 1][0] != r[0] or body[i + 1][0] != r[0]]
+    keep = [
+        r for i, r in enumerate(body) if i in (0, len(body) - 1) or body[i - 1][0] != r[0] or body[i + 1][0] != r[0]
+    ]
     with open(dst, "w", newline="") as f:
         csv.writer(f).writerows([header, *keep])
     return dst
@@ -129,8 +142,11 @@ def against_ref(run, topic: str, ref: Path) -> dict[str, float]:
     """max |ours - ref| / range(ref) per column, at the reference times on our grid (right limits)."""
     header, body = read_csv(ref)
     index = {int(t): i for i, t in enumerate(run.times_ns[topic])}
-    rows = [(index.get(round(float(r[0]) * 1e9)), r) for k, r in enumerate(body)
-            if k + 1 == len(body) or body[k + 1][0] != r[0]]
+    rows = [
+        (index.get(round(float(r[0]) * 1e9)), r)
+        for k, r in enumerate(body)
+        if k + 1 == len(body) or body[k + 1][0] != r[0]
+    ]
     rows = [(i, r) for i, r in rows if i is not None]
     assert len(rows) > 20
     out = {}
@@ -141,15 +157,22 @@ def against_ref(run, topic: str, ref: Path) -> dict[str, float]:
     return out
 
 
-def scenario(stop: float, step: float, instances: dict[str, dict], connections: list[tuple[str, str]] = (),
-             record: dict[str, list[str]] | None = None) -> str:
+def scenario(
+    stop: float,
+    step: float,
+    instances: dict[str, dict],
+    connections: list[tuple[str, str]] = (),
+    record: dict[str, list[str]] | None = None,
+) -> str:
     """Scenario text: ``instances`` name -> {key: value} (values written as TOML by repr/quotes)."""
+
     def value(v):
         if isinstance(v, str):
             return f'"{v}"'
         if isinstance(v, dict):
             return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
         return "true" if v is True else "false" if v is False else repr(v)
+
     lines = [f"stop_time = {stop!r}", f"step = {step!r}"]
     for name, keys in instances.items():
         lines += [f"[instances.{name}]", *(f"{k} = {value(v)}" for k, v in keys.items())]
@@ -169,6 +192,7 @@ def ours(text: str, tmp_path: Path, *options: str):
 
 
 # -- co-simulation -----------------------------------------------------------------------------
+
 
 def test_co_simulation_equals_fmpy_and_the_cross_check_results(tmp_path):
     """BouncingBall (10 s at 10 ms) and DFFREG (Integer outputs, 21 s at 1 ms), FMI 1.0 CS."""
@@ -191,8 +215,16 @@ def test_an_input_table_drives_an_fmi1_input(tmp_path):
     path = mworks("cs", "CoupledClutches")
     table = two_rows_per_time(mworks("cs", "CoupledClutches", "_in.csv"), tmp_path / "in.csv")
     outputs = ["J1_w", "J2_w", "J3_w", "J4_w"]
-    run = ours(scenario(1.5, 0.001, {"u": {"table": str(table), "interpolation": "hold"}, "cc": {"fmu": str(path)}},
-                        [("u.step2", "cc.step2")], {"cc": outputs}), tmp_path)
+    run = ours(
+        scenario(
+            1.5,
+            0.001,
+            {"u": {"table": str(table), "interpolation": "hold"}, "cc": {"fmu": str(path)}},
+            [("u.step2", "cc.step2")],
+            {"cc": outputs},
+        ),
+        tmp_path,
+    )
     ref = fmpy_cs(path, 1.5, 10**6, inputs={"step2": held(table, "step2")})
     for name in outputs:
         assert relative(run.values(name, "/cc"), ref[name]) <= 1e-12, name
@@ -223,14 +255,26 @@ def test_every_fmi1_type_through_a_table_and_connections(tmp_path):
     the identity's outputs are aliases of its inputs, so both equal the table at every point."""
     need(IDENTITY)
     table = tmp_path / "typed.csv"
-    table.write_text("time,r,i,b,s\n0,0.5,-3,false,a\n0.05,1.25,7,true,bc\n0.1,-2.5,2147483647,false,\n"
-                     "0.2,3.0,-2147483648,true,x y\n")
+    table.write_text(
+        "time,r,i,b,s\n0,0.5,-3,false,a\n0.05,1.25,7,true,bc\n0.1,-2.5,2147483647,false,\n"
+        "0.2,3.0,-2147483648,true,x y\n"
+    )
     types = {"i": "Int32", "b": "Boolean", "s": "String"}
     pairs = [("r", "real"), ("i", "integer"), ("b", "boolean"), ("s", "string")]
     connections = [(f"u.{c}", f"a.{v}In") for c, v in pairs] + [(f"a.{v}Out", f"b.{v}In") for _, v in pairs]
-    run = ours(scenario(0.2, 0.01, {"u": {"table": str(table), "interpolation": "hold", "types": types},
-                                    "a": {"fmu": str(IDENTITY)}, "b": {"fmu": str(IDENTITY)}}, connections),
-               tmp_path / "run")
+    run = ours(
+        scenario(
+            0.2,
+            0.01,
+            {
+                "u": {"table": str(table), "interpolation": "hold", "types": types},
+                "a": {"fmu": str(IDENTITY)},
+                "b": {"fmu": str(IDENTITY)},
+            },
+            connections,
+        ),
+        tmp_path / "run",
+    )
     header, body = read_csv(table)
     times = [float(r[0]) for r in body]
     for topic in ("/a", "/b"):
@@ -244,7 +288,7 @@ def test_every_fmi1_type_through_a_table_and_connections(tmp_path):
 
 # -- model exchange ------------------------------------------------------------------------------
 
-H = 2.0 ** -7  # fmpy's points start + n*h are exactly ours, t_n = n * step_ns / 1e9
+H = 2.0**-7  # fmpy's points start + n*h are exactly ours, t_n = n * step_ns / 1e9
 
 
 @pytest.mark.parametrize(("model", "stop", "tolerance"), [("BouncingBall", 10.0, 1e-6), ("DFFREG", 21.0, 1e-6)])
@@ -273,9 +317,16 @@ def test_model_exchange_with_an_input_event_equals_fmpy(tmp_path):
     table.write_text("time,step2\n0,0\n0.875,0\n0.875,1\n1.5,1\n")
     signal = np.array([(0.0, 0.0), (0.875, 0.0), (0.875, 1.0), (1.5, 1.0)], dtype=[("time", float), ("step2", float)])
     outputs = ["J1_w", "J2_w", "J3_w", "J4_w"]
-    run = ours(scenario(1.5, H, {"u": {"table": str(table), "interpolation": "hold"},
-                                 "cc": {"fmu": str(path), "tolerance": 1e-8}}, [("u.step2", "cc.step2")],
-                        {"cc": outputs}), tmp_path / "run")
+    run = ours(
+        scenario(
+            1.5,
+            H,
+            {"u": {"table": str(table), "interpolation": "hold"}, "cc": {"fmu": str(path), "tolerance": 1e-8}},
+            [("u.step2", "cc.step2")],
+            {"cc": outputs},
+        ),
+        tmp_path / "run",
+    )
     ref = fmpy_me(path, 1.5, H, 1e-8, signal)
     assert np.array_equal(ref["time"], run.times_ns["/cc"] / 1e9)
     for name in outputs:
@@ -283,6 +334,7 @@ def test_model_exchange_with_an_input_event_equals_fmpy(tmp_path):
 
 
 # -- sessions, the kernel, compare, failures ------------------------------------------------------
+
 
 def _bits(make, sets=(), session=None) -> tuple:
     from orchestrator import run_scenario
@@ -303,8 +355,18 @@ def test_session_reuse_equals_fresh_runs_bit_for_bit():
     need(IDENTITY)
 
     def make():
-        return sc.from_dict({"name": "fmi1", "stop_time": 3.0, "step": 0.01, "instances": {
-            "cs": {"fmu": str(cs)}, "me": {"fmu": str(me), "tolerance": 1e-6}, "id": {"fmu": str(IDENTITY)}}})
+        return sc.from_dict(
+            {
+                "name": "fmi1",
+                "stop_time": 3.0,
+                "step": 0.01,
+                "instances": {
+                    "cs": {"fmu": str(cs)},
+                    "me": {"fmu": str(me), "tolerance": 1e-6},
+                    "id": {"fmu": str(IDENTITY)},
+                },
+            }
+        )
 
     p, q = ["cs.coef=0.5", "me.coef=0.6", "id.realIn=2.5", 'id.stringIn="abc"', "id.integerIn=4"], []
     fresh_p, fresh_q = _bits(make, p), _bits(make, q)
@@ -323,9 +385,21 @@ def test_the_kernel_and_the_python_loop_agree_and_compare_says_so(tmp_path, monk
     monkeypatch.setenv("FRICTWIN_KERNEL", "0")
     python = ours(text, tmp_path / "python")
     assert kernel.messages["/cc"] == python.messages["/cc"]
-    compare = subprocess.run([sys.executable, "-m", "orchestrator", "compare", str(tmp_path / "kernel" / "run.mcap"),
-                              str(tmp_path / "python" / "run.mcap"), "--rtol", "0"], capture_output=True, text=True,
-                             cwd=ROOT)
+    compare = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "orchestrator",
+            "compare",
+            str(tmp_path / "kernel" / "run.mcap"),
+            str(tmp_path / "python" / "run.mcap"),
+            "--rtol",
+            "0",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert compare.returncode == 0, compare.stdout + compare.stderr
 
 
@@ -337,8 +411,14 @@ def test_the_stepping_kernel_takes_fmi1_co_simulation():
 
     if kernel.library() is None:
         pytest.skip("the stepping kernel is not built")
-    s = sc.from_dict({"name": "k", "stop_time": 0.1, "step": 0.01,
-                      "instances": {"cc": {"fmu": str(mworks("cs", "CoupledClutches"))}}})
+    s = sc.from_dict(
+        {
+            "name": "k",
+            "stop_time": 0.1,
+            "step": 0.01,
+            "instances": {"cc": {"fmu": str(mworks("cs", "CoupledClutches"))}},
+        }
+    )
     system = System(s)
     try:
         assert kernel.why_not(Algorithm(system, s)) == ""
@@ -359,13 +439,16 @@ def rewritten(src: Path, dst: Path, drop: str = "", md=None) -> Path:
 
 def tool_coupling(md: bytes) -> bytes:
     start, end = md.index(b"<CoSimulation_StandAlone>"), md.index(b"</CoSimulation_StandAlone>")
-    return (md[:start] + b'<CoSimulation_Tool><Capabilities/><Model entryPoint="fmu://identity.exe" '
-            b'manualStart="false" type="application/x-some-tool"/></CoSimulation_Tool>'
-            + md[end + len(b"</CoSimulation_StandAlone>"):])
+    return (
+        md[:start] + b'<CoSimulation_Tool><Capabilities/><Model entryPoint="fmu://identity.exe" '
+        b'manualStart="false" type="application/x-some-tool"/></CoSimulation_Tool>'
+        + md[end + len(b"</CoSimulation_StandAlone>") :]
+    )
 
 
-@pytest.mark.parametrize(("case", "said"), [("no-linux-binary", "identity.so"),
-                                            ("tool-coupling", "tool-coupling FMU (CoSimulation_Tool")])
+@pytest.mark.parametrize(
+    ("case", "said"), [("no-linux-binary", "identity.so"), ("tool-coupling", "tool-coupling FMU (CoSimulation_Tool")]
+)
 def test_an_fmi1_fmu_frictwin_cannot_run_is_one_line(case, said, tmp_path):
     """Without the library of its modelIdentifier for this platform, or needing its tool: exit 2, one line."""
     fmu = tmp_path / f"{case}.fmu"
@@ -375,8 +458,12 @@ def test_an_fmi1_fmu_frictwin_cannot_run_is_one_line(case, said, tmp_path):
         rewritten(need(IDENTITY), fmu, md=tool_coupling)
     path = tmp_path / "s.toml"
     path.write_text(scenario(0.1, 0.01, {"m": {"fmu": str(fmu)}}))
-    proc = subprocess.run([sys.executable, "-m", "orchestrator", "run", str(path), "-o", str(tmp_path / "o.mcap")],
-                          capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "run", str(path), "-o", str(tmp_path / "o.mcap")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "instances.m" in lines[0] and said in lines[0], proc.stderr
@@ -390,19 +477,31 @@ def test_direct_dependency_feeds_ordered_coupling(tmp_path):
     from orchestrator.errors import UserError
 
     def direct_dependency(md: bytes) -> bytes:
-        for element, names in ((b"Real                  ", b""), (b"Boolean               ",
-                                                               b"<Name>integerIn</Name><Name> realIn </Name>")):
+        for element, names in (
+            (b"Real                  ", b""),
+            (b"Boolean               ", b"<Name>integerIn</Name><Name> realIn </Name>"),
+        ):
             old = b'causality="output" alias="alias"><' + element + b"/></ScalarVariable>"
             assert md.count(old) == 1
-            md = md.replace(old, old.replace(b"/></Scalar", b"/><DirectDependency>" + names + b"</DirectDependency>"
-                                             b"</Scalar"))
+            md = md.replace(
+                old, old.replace(b"/></Scalar", b"/><DirectDependency>" + names + b"</DirectDependency></Scalar")
+            )
         return md
 
     fmu = rewritten(need(IDENTITY), tmp_path / "identity-dd.fmu", md=direct_dependency)
 
     def system(path: Path) -> System:
-        return System(sc.from_dict({"name": "dd", "stop_time": 0.1, "step": 0.01, "instances": {
-            "m": {"fmu": str(path)}}, "connections": ["m.realOut -> m.realIn"]}))
+        return System(
+            sc.from_dict(
+                {
+                    "name": "dd",
+                    "stop_time": 0.1,
+                    "step": 0.01,
+                    "instances": {"m": {"fmu": str(path)}},
+                    "connections": ["m.realOut -> m.realIn"],
+                }
+            )
+        )
 
     with pytest.raises(UserError, match="algebraic loop"):
         system(need(IDENTITY))
@@ -444,10 +543,20 @@ def test_model_exchange_with_the_cross_check_input_equals_the_co_simulation_fmu(
     Euler at 3 ms) within 1e-2."""
     table = two_rows_per_time(mworks("me", "CoupledClutches", "_in.csv"), tmp_path / "in.csv")
     outputs = ["J1_w", "J2_w", "J3_w", "J4_w"]
-    run = ours(scenario(1.5, 0.001, {
-        "u": {"table": str(table), "interpolation": "hold"}, "cs": {"fmu": str(mworks("cs", "CoupledClutches"))},
-        "me": {"fmu": str(mworks("me", "CoupledClutches")), "tolerance": 1e-6}},
-        [("u.step2", "cs.step2"), ("u.step2", "me.step2")], {"cs": outputs, "me": outputs}), tmp_path)
+    run = ours(
+        scenario(
+            1.5,
+            0.001,
+            {
+                "u": {"table": str(table), "interpolation": "hold"},
+                "cs": {"fmu": str(mworks("cs", "CoupledClutches"))},
+                "me": {"fmu": str(mworks("me", "CoupledClutches")), "tolerance": 1e-6},
+            },
+            [("u.step2", "cs.step2"), ("u.step2", "me.step2")],
+            {"cs": outputs, "me": outputs},
+        ),
+        tmp_path,
+    )
     for name in outputs:
         assert relative(run.values(name, "/me"), run.values(name, "/cs")) <= 5e-4, name
     assert max(against_ref(run, "/me", mworks("me", "CoupledClutches", "_ref.csv")).values()) <= 1e-2

@@ -31,17 +31,21 @@ def fmus(tmp_path_factory) -> Path:
     return folder
 
 
-def scenario(folder: Path, interface: str = CS, name: str = "m", stop: float = 2.0, variant: str = "plain",
-             extra: str = "") -> Path:
+def scenario(
+    folder: Path, interface: str = CS, name: str = "m", stop: float = 2.0, variant: str = "plain", extra: str = ""
+) -> Path:
     path = folder / f"{name}-{interface}-{variant}.toml"
-    path.write_text(f'stop_time = {stop}\nstep = 0.001\n[instances.{name}]\nfmu = "strict-{variant}.fmu"\n'
-                    f'interface = "{interface}"\n{extra}')
+    path.write_text(
+        f'stop_time = {stop}\nstep = 0.001\n[instances.{name}]\nfmu = "strict-{variant}.fmu"\n'
+        f'interface = "{interface}"\n{extra}'
+    )
     return path
 
 
 def frictwin(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "orchestrator", *args], capture_output=True, text=True, cwd=cwd,
-                          timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "orchestrator", *args], capture_output=True, text=True, cwd=cwd, timeout=120
+    )
 
 
 def one_line(proc: subprocess.CompletedProcess, code: int, *fragments: str) -> None:
@@ -65,37 +69,67 @@ def test_the_strict_fmu_runs_and_matches_the_exact_solution(fmus, interface):
 
 
 @pytest.mark.parametrize("interface", [CS, ME])
-@pytest.mark.parametrize(("fail", "fail_at", "said"), [
-    (1, 0.0, "initialisation failed: fmi2EnterInitializationMode failed as asked"),
-    (2, 0.0, "exitInitializationMode failed at t=0 s: fmi2ExitInitializationMode failed as asked"),
-    (3, 0.5, "failed as asked (t=0.5)"),  # an error mid-run: freeInstance, no terminate
-    (4, 0.5, "failed as asked (t=0.5)"),  # fatal: no further call at all
-    (6, 0.5, "get failed at t=0.5 s: fmi2GetReal failed as asked (t=0.5)"),
-])
+@pytest.mark.parametrize(
+    ("fail", "fail_at", "said"),
+    [
+        (1, 0.0, "initialisation failed: fmi2EnterInitializationMode failed as asked"),
+        (2, 0.0, "exitInitializationMode failed at t=0 s: fmi2ExitInitializationMode failed as asked"),
+        (3, 0.5, "failed as asked (t=0.5)"),  # an error mid-run: freeInstance, no terminate
+        (4, 0.5, "failed as asked (t=0.5)"),  # fatal: no further call at all
+        (6, 0.5, "get failed at t=0.5 s: fmi2GetReal failed as asked (t=0.5)"),
+    ],
+)
 def test_every_failure_ends_in_one_line_and_a_legal_clean_up(fmus, interface, fail, fail_at, said):
     log = fmus / f"fail-{interface}-{fail}.mcap"
-    proc = frictwin("run", str(scenario(fmus, interface)), "-o", str(log), "--set", f"m.fail={fail}",
-                    "--set", f"m.fail_at={fail_at}", cwd=fmus)
+    proc = frictwin(
+        "run",
+        str(scenario(fmus, interface)),
+        "-o",
+        str(log),
+        "--set",
+        f"m.fail={fail}",
+        "--set",
+        f"m.fail_at={fail_at}",
+        cwd=fmus,
+    )
     one_line(proc, 1, "instance 'm' (Strict)", said)
 
 
 def test_a_discarded_step_without_a_stop_request_is_an_error_and_is_terminated(fmus):
-    proc = frictwin("run", str(scenario(fmus)), "-o", str(fmus / "discard.mcap"), "--set", "m.fail=5",
-                    "--set", "m.fail_at=0.5", cwd=fmus)
+    proc = frictwin(
+        "run",
+        str(scenario(fmus)),
+        "-o",
+        str(fmus / "discard.mcap"),
+        "--set",
+        "m.fail=5",
+        "--set",
+        "m.fail_at=0.5",
+        cwd=fmus,
+    )
     one_line(proc, 1, "doStep failed at t=0.5 s: fmi2DoStep failed as asked")
 
 
 def test_a_refused_instantiation_names_the_instance_the_fmu_and_what_it_logged(fmus):
     proc = frictwin("run", str(scenario(fmus, name="refuse_me")), "-o", str(fmus / "refused.mcap"), cwd=fmus)
-    one_line(proc, 2, "instances.refuse_me:", "strict-plain.fmu could not be instantiated",
-             "the instance name refuse_me asks to be refused")
+    one_line(
+        proc,
+        2,
+        "instances.refuse_me:",
+        "strict-plain.fmu could not be instantiated",
+        "the instance name refuse_me asks to be refused",
+    )
 
 
 @pytest.mark.parametrize("interface", [CS, ME])
 def test_ctrl_c_mid_run_terminates_and_frees_legally(fmus, interface):
     log = fmus / f"interrupted-{interface}.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator", "run", str(scenario(fmus, interface, stop=1e5)),
-                             "-o", str(log)], cwd=fmus, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "orchestrator", "run", str(scenario(fmus, interface, stop=1e5)), "-o", str(log)],
+        cwd=fmus,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     time.sleep(2.0)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
@@ -110,11 +144,16 @@ def test_a_declared_capability_without_its_functions_is_refused_at_load(fmus):
 
 def test_an_fmu_failing_the_schema_runs_with_validate_false(fmus):
     refused = frictwin("run", str(scenario(fmus, variant="invalid")), "-o", str(fmus / "v.mcap"), cwd=fmus)
-    one_line(refused, 2, "instances.m.fmu:", "invalid modelDescription.xml", "exportedBy",
-             "validate = false on the instance runs it anyway")
+    one_line(
+        refused,
+        2,
+        "instances.m.fmu:",
+        "invalid modelDescription.xml",
+        "exportedBy",
+        "validate = false on the instance runs it anyway",
+    )
     log = fmus / "unvalidated.mcap"
-    ran = frictwin("run", str(scenario(fmus, variant="invalid", extra="validate = false\n")), "-o", str(log),
-                   cwd=fmus)
+    ran = frictwin("run", str(scenario(fmus, variant="invalid", extra="validate = false\n")), "-o", str(log), cwd=fmus)
     assert ran.returncode == 0, ran.stderr
     notes = [line for line in ran.stderr.splitlines() if "schema validation skipped" in line]
     assert len(notes) == 1 and "exportedBy" in notes[0], ran.stderr
@@ -134,8 +173,13 @@ def test_validate_false_still_refuses_what_a_run_cannot_do_without(tmp_path, fmu
     with zipfile.ZipFile(broken, "w") as zf:
         zf.writestr("modelDescription.xml", twice)
         zf.write(fmus / "strict.so", "binaries/linux64/strict.so")
-    proc = frictwin("run", str(scenario(tmp_path, variant="twice", extra="validate = false\n")), "-o",
-                    str(tmp_path / "t.mcap"), cwd=tmp_path)
+    proc = frictwin(
+        "run",
+        str(scenario(tmp_path, variant="twice", extra="validate = false\n")),
+        "-o",
+        str(tmp_path / "t.mcap"),
+        cwd=tmp_path,
+    )
     one_line(proc, 2, "variable 'x' is declared twice")
 
 
@@ -145,17 +189,27 @@ def test_validate_false_leaves_out_internal_variables_declared_twice(tmp_path, f
 
     from tests.strict_fmu import model_description
 
-    scratch = '<ScalarVariable name="scratch" valueReference="{}" causality="local" variability="continuous"><Real/>' \
-              '</ScalarVariable>'
-    twice = model_description("plain").replace("</ModelVariables>", scratch.format(3) + scratch.format(1) +
-                                                "</ModelVariables>")
+    scratch = (
+        '<ScalarVariable name="scratch" valueReference="{}" causality="local" variability="continuous"><Real/>'
+        "</ScalarVariable>"
+    )
+    twice = model_description("plain").replace(
+        "</ModelVariables>", scratch.format(3) + scratch.format(1) + "</ModelVariables>"
+    )
     with zipfile.ZipFile(tmp_path / "strict-repeated.fmu", "w") as zf:
         zf.writestr("modelDescription.xml", twice)
         zf.write(fmus / "strict.so", "binaries/linux64/strict.so")
     log = tmp_path / "r.mcap"
     extra = "validate = false\n[record]\nm = ['x', 'scratch']\n"
-    proc = frictwin("run", str(scenario(tmp_path, variant="repeated", extra=extra)), "-o", str(log),
-                    "--set", "m.fail_at=0.25", cwd=tmp_path)
+    proc = frictwin(
+        "run",
+        str(scenario(tmp_path, variant="repeated", extra=extra)),
+        "-o",
+        str(log),
+        "--set",
+        "m.fail_at=0.25",
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr
     said = "internal variable 'scratch' (value reference 1, declared again after value reference 3) left out"
     assert said in proc.stderr
@@ -201,12 +255,13 @@ def test_after_an_error_a_session_resets_the_instance_for_the_next_run(fmus):
 
 # -- negative controls: the FMU is as strict as claimed ------------------------------------
 
+
 def _instantiate_with(fmus: Path, code: str) -> subprocess.CompletedProcess:
     program = f"""
 from fmpy import extract
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from orchestrator.cosim.slaves.library import load
-fmu = load(FMU2Slave, guid={GUID!r}, unzipDirectory=extract({str(fmus / 'strict-plain.fmu')!r}),
+fmu = load(FMU2Slave, guid={GUID!r}, unzipDirectory=extract({str(fmus / "strict-plain.fmu")!r}),
            modelIdentifier="strict", instanceName="a")
 {code}
 """
@@ -214,7 +269,9 @@ fmu = load(FMU2Slave, guid={GUID!r}, unzipDirectory=extract({str(fmus / 'strict-
 
 
 def test_control_without_memory_functions_the_fmu_refuses_to_instantiate(fmus):
-    proc = _instantiate_with(fmus, """
+    proc = _instantiate_with(
+        fmus,
+        """
 callbacks = fmi2CallbackFunctions()
 said = []
 callbacks.logger = fmi2CallbackLoggerTYPE(lambda *args: said.append(args[4]))
@@ -222,7 +279,8 @@ try:
     fmu.instantiate(callbacks=callbacks)
 except Exception:
     print(said)
-""")
+""",
+    )
     assert "Missing callback function" in proc.stdout, proc.stderr
 
 
@@ -232,7 +290,9 @@ def test_control_fmpys_logger_proxy_crashes_on_its_messages(fmus):
 
 
 def test_control_a_state_machine_violation_aborts(fmus):
-    proc = _instantiate_with(fmus, """
+    proc = _instantiate_with(
+        fmus,
+        """
 from orchestrator.cosim.slaves import library as fmi_library
 
 class Sink:
@@ -241,6 +301,7 @@ class Sink:
 
 fmu.instantiate(callbacks=fmi_library.fmi2_callbacks(Sink(), "a"))
 fmu.terminate()  # before initialisation: the state machine forbids it
-""")
+""",
+    )
     assert proc.returncode == -signal.SIGABRT, (proc.returncode, proc.stderr)
     assert "strict FMU: fmi2Terminate called in instantiated" in proc.stderr

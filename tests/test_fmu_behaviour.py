@@ -19,9 +19,20 @@ H = 1e-3
 
 
 def test_every_interface_model_is_declared():
-    assert set(MODELS) == {"Pendulum", "HydroMechanical", "IIObserverPendulum", "SMObserverPendulum",
-                           "IIObserverHydro", "SMObserverHydro", "AdaptiveTrackingController",
-                           "Reference", "SignalSource", "Sensor", "MultiSine", "StribeckPendulum"}
+    assert set(MODELS) == {
+        "Pendulum",
+        "HydroMechanical",
+        "IIObserverPendulum",
+        "SMObserverPendulum",
+        "IIObserverHydro",
+        "SMObserverHydro",
+        "AdaptiveTrackingController",
+        "Reference",
+        "SignalSource",
+        "Sensor",
+        "MultiSine",
+        "StribeckPendulum",
+    }
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
@@ -58,8 +69,9 @@ def test_binaries_link_no_python(fmi, tmp_path):
         with zipfile.ZipFile(fmu_file(name, fmi)) as zf:
             binary = next(n for n in zf.namelist() if n.endswith(".so"))
             zf.extract(binary, tmp_path)
-        dynamic = subprocess.run(["readelf", "-d", str(tmp_path / binary)], capture_output=True,
-                                 text=True, check=True).stdout
+        dynamic = subprocess.run(
+            ["readelf", "-d", str(tmp_path / binary)], capture_output=True, text=True, check=True
+        ).stdout
         needed = [line.split("[")[1].rstrip("]") for line in dynamic.splitlines() if "(NEEDED)" in line]
         assert needed and not any("python" in lib for lib in needed), needed
 
@@ -72,12 +84,18 @@ def _dependencies(name: str, fmi: int) -> dict[str, set[str]]:
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_model_structure_declares_real_feedthrough(fmi):
     assert _dependencies("Pendulum", fmi) == {"x1": set(), "x2": set(), "u_applied": {"u"}}
-    assert _dependencies("IIObserverPendulum", fmi) == {
-        "x2_hat": {"y"}, "theta1_hat": {"y"}, "theta2_hat": {"y"}}
+    assert _dependencies("IIObserverPendulum", fmi) == {"x2_hat": {"y"}, "theta1_hat": {"y"}, "theta2_hat": {"y"}}
     assert all(d == set() for d in _dependencies("SMObserverPendulum", fmi).values())
     assert _dependencies("IIObserverHydro", fmi)["x3_hat"] == set()
     assert _dependencies("AdaptiveTrackingController", fmi)["u"] == {
-        "y", "x2_hat", "theta1_hat", "theta2_hat", "xd", "xd_dot", "xd_ddot"}
+        "y",
+        "x2_hat",
+        "theta1_hat",
+        "theta2_hat",
+        "xd",
+        "xd_dot",
+        "xd_ddot",
+    }
     assert _dependencies("Sensor", fmi) == {"y": {"x"}}
     assert _dependencies("Reference", fmi) == {"xd": set(), "xd_dot": set(), "xd_ddot": set()}
 
@@ -197,7 +215,10 @@ def test_wrong_instantiation_token_is_refused():
     from fmpy import extract
     from fmpy.fmi2 import FMU2Slave
 
-    slave = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}",
-                      unzipDirectory=extract(fmu_file("Pendulum", 2)), modelIdentifier="Pendulum")
+    slave = FMU2Slave(
+        guid="{00000000-0000-0000-0000-000000000000}",
+        unzipDirectory=extract(fmu_file("Pendulum", 2)),
+        modelIdentifier="Pendulum",
+    )
     with pytest.raises(Exception, match="instantiate"):
         slave.instantiate()

@@ -41,12 +41,14 @@ from benchmarks.reference_fmus import (
 )
 from orchestrator.cosim.status import FmiStatus
 
-pytestmark = pytest.mark.skipif(not REFERENCE_DIR.exists(),
-                                reason=f"the Reference FMUs are not at {REFERENCE_DIR} (../shared/reference-fmus)")
+pytestmark = pytest.mark.skipif(
+    not REFERENCE_DIR.exists(), reason=f"the Reference FMUs are not at {REFERENCE_DIR} (../shared/reference-fmus)"
+)
 
 RTOL = 1e-12
-CS_MODELS = [(m, 2) for m in ("BouncingBall", "Dahlquist", "Feedthrough", "Resource", "Stair", "VanDerPol")] + \
-    [(m, 3) for m in ("BouncingBall", "Dahlquist", "Feedthrough", "Resource", "Stair", "StateSpace", "VanDerPol")]
+CS_MODELS = [(m, 2) for m in ("BouncingBall", "Dahlquist", "Feedthrough", "Resource", "Stair", "VanDerPol")] + [
+    (m, 3) for m in ("BouncingBall", "Dahlquist", "Feedthrough", "Resource", "Stair", "StateSpace", "VanDerPol")
+]
 
 
 @pytest.mark.parametrize(("model", "fmi"), CS_MODELS, ids=[f"{m}-fmi{v}" for m, v in CS_MODELS])
@@ -56,8 +58,9 @@ def test_co_simulation_equals_fmpy_and_the_reference_results(model, fmi, tmp_pat
     assert run.returncode == 0, run.stderr
     assert run.status == ("terminated" if model == "Stair" else "completed")
     recorded = set(run.schemas["/m"]["properties"]) - {"t"}
-    outputs = {v.name for v in __import__("fmpy").read_model_description(str(path)).modelVariables
-               if v.causality == "output"}
+    outputs = {
+        v.name for v in __import__("fmpy").read_model_description(str(path)).modelVariables if v.causality == "output"
+    }
     assert recorded == outputs  # every output, of every type
     theirs = fmpy_run(path, stop)
     diffs = against_fmpy(run, theirs)
@@ -103,8 +106,9 @@ def test_roberts_differs_from_fmpy_only_by_the_last_bits_of_the_communication_po
     assert np.array_equal(ours, _roberts_by_hand(path, stop, [(k * 1_000_000 / 1e9, 1e-3) for k in range(n)]))
     theirs = fmpy_run(path, stop)
     fmpy_points = [(k * 1e-3, (k + 1) * 1e-3 - k * 1e-3) for k in range(n)]
-    assert np.array_equal(np.array([theirs[c] for c in ("y1", "y2", "y3")]).T,
-                          _roberts_by_hand(path, stop, fmpy_points))
+    assert np.array_equal(
+        np.array([theirs[c] for c in ("y1", "y2", "y3")]).T, _roberts_by_hand(path, stop, fmpy_points)
+    )
     assert 0 < max(against_fmpy(run, theirs).values()) < 1e-5
     _, columns = reference_csv("Roberts")
     assert set(columns) == {"h", "v"} and not against_csv(run, "Roberts")
@@ -155,8 +159,9 @@ def test_clocks_runs_scheduled_once_its_triggered_clock_is_driven(tmp_path):
     lines = run.stderr.strip().splitlines()
     assert run.returncode == 2 and len(lines) == 1 and "Traceback" not in run.stderr
     assert "input clock 'inClock2' (input clock, intervalVariability=\"triggered\") has no driver" in lines[0], lines[0]
-    run = frictwin_run(clocks_scenario(fmu_path("Clocks", 3), STOP_TIMES["Clocks"], tmp_path / "driven"),
-                       tmp_path / "driven")
+    run = frictwin_run(
+        clocks_scenario(fmu_path("Clocks", 3), STOP_TIMES["Clocks"], tmp_path / "driven"), tmp_path / "driven"
+    )
     assert run.returncode == 0 and run.status == "completed", run.stderr
     assert run.values("inClock1Ticks")[-1] == 11 and run.values("totalInClockTicks")[-1] == 16
 
@@ -164,8 +169,17 @@ def test_clocks_runs_scheduled_once_its_triggered_clock_is_driven(tmp_path):
 # -- StateSpace: arrays and structural parameters --------------------------------------------
 
 A = [[-1.0, 0.0, 0.0], [1.0, -2.0, 0.0], [0.0, 1.0, -3.0]]
-SISO = {"m": 1, "n": 3, "r": 1, "A": A, "B": [[1.0], [0.0], [0.0]], "C": [[0.0, 0.0, 1.0]], "D": [[0.5]],
-        "x0": [0.0, 0.0, 0.0], "u": [2.0]}
+SISO = {
+    "m": 1,
+    "n": 3,
+    "r": 1,
+    "A": A,
+    "B": [[1.0], [0.0], [0.0]],
+    "C": [[0.0, 0.0, 1.0]],
+    "D": [[0.5]],
+    "x0": [0.0, 0.0, 0.0],
+    "u": [2.0],
+}
 
 
 @pytest.fixture(scope="module")
@@ -186,7 +200,8 @@ def state_space_fixed(tmp_path_factory) -> Path:
     read = "    const uint64_t v = values[(*index)++];\n"
     assert text.count(read) == 1
     text = text.replace(read, "    ASSERT_NVALUES(1);\n" + read).replace(
-        "            ASSERT_NVALUES(1);\n            M(", "            M(")
+        "            ASSERT_NVALUES(1);\n            M(", "            M("
+    )
     model.write_text(text)
     build = unzipped / "sources" / "buildDescription.xml"
     build.write_text(build.read_text().replace('modelIdentifier="LinearTransform"', 'modelIdentifier="StateSpace"'))

@@ -31,22 +31,40 @@ pytestmark = pytest.mark.skipif(kernel.library() is None, reason="the stepping k
 TRIGGER = 1.5005  # simulated seconds: in the second batch, not at its start
 SCENARIOS = sorted(SCENARIO_DIR.glob("*.toml"))
 _FMI2_STEP = "    return (fmi2Status)fw_do_step(INST, currentCommunicationPoint, communicationStepSize);\n"
-_FMI2_TERMINATED = ("    if (s != fmi2Terminated) return (fmi2Status)fw_not_supported(INST, "
-                    "\"fmi2GetBooleanStatus\");\n    *value = fmi2False;\n")
+_FMI2_TERMINATED = (
+    "    if (s != fmi2Terminated) return (fmi2Status)fw_not_supported(INST, "
+    '"fmi2GetBooleanStatus");\n    *value = fmi2False;\n'
+)
 _FMI3_FLAG = "    if (terminateSimulation) *terminateSimulation = fmi3False;\n"
 _FMI3_RETURN = "    return (fmi3Status)status;\n}\n\nfmi3Status fmi3ActivateModelPartition"
 PATCHES = {  # (kind, fmi) -> [(file, old, new)]
-    ("error", 2): [("fw_fmi2.c", _FMI2_STEP,
-                    f"    if (currentCommunicationPoint >= {TRIGGER}) return fmi2Error;\n{_FMI2_STEP}")],
-    ("error", 3): [("fw_fmi3.c", _FMI3_RETURN,
-                    f"    if (currentCommunicationPoint >= {TRIGGER}) return fmi3Error;\n{_FMI3_RETURN}")],
-    ("stop", 2): [("fw_fmi2.c", _FMI2_STEP,
-                   f"    if (currentCommunicationPoint >= {TRIGGER}) {{ stopped = 1; return fmi2Discard; }}\n"
-                   f"{_FMI2_STEP}"),
-                  ("fw_fmi2.c", _FMI2_TERMINATED, _FMI2_TERMINATED.replace("fmi2False", "stopped")),
-                  ("fw_fmi2.c", "fmi2Status fmi2DoStep(", "static int stopped;\n\nfmi2Status fmi2DoStep(")],
-    ("stop", 3): [("fw_fmi3.c", _FMI3_FLAG, f"{_FMI3_FLAG}    if (terminateSimulation && "
-                                            f"currentCommunicationPoint >= {TRIGGER}) *terminateSimulation = 1;\n")],
+    ("error", 2): [
+        ("fw_fmi2.c", _FMI2_STEP, f"    if (currentCommunicationPoint >= {TRIGGER}) return fmi2Error;\n{_FMI2_STEP}")
+    ],
+    ("error", 3): [
+        (
+            "fw_fmi3.c",
+            _FMI3_RETURN,
+            f"    if (currentCommunicationPoint >= {TRIGGER}) return fmi3Error;\n{_FMI3_RETURN}",
+        )
+    ],
+    ("stop", 2): [
+        (
+            "fw_fmi2.c",
+            _FMI2_STEP,
+            f"    if (currentCommunicationPoint >= {TRIGGER}) {{ stopped = 1; return fmi2Discard; }}\n{_FMI2_STEP}",
+        ),
+        ("fw_fmi2.c", _FMI2_TERMINATED, _FMI2_TERMINATED.replace("fmi2False", "stopped")),
+        ("fw_fmi2.c", "fmi2Status fmi2DoStep(", "static int stopped;\n\nfmi2Status fmi2DoStep("),
+    ],
+    ("stop", 3): [
+        (
+            "fw_fmi3.c",
+            _FMI3_FLAG,
+            f"{_FMI3_FLAG}    if (terminateSimulation && "
+            f"currentCommunicationPoint >= {TRIGGER}) *terminateSimulation = 1;\n",
+        )
+    ],
 }
 
 

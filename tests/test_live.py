@@ -86,9 +86,16 @@ class Client:
 
 async def start(*args: str) -> tuple[asyncio.subprocess.Process, str]:
     """``frictwin run ...`` as a process; (process, the live view's URL it printed)."""
-    proc = await asyncio.create_subprocess_exec(sys.executable, "-m", "orchestrator", "run", *args,
-                                                stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
-                                                cwd=ROOT)
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable,
+        "-m",
+        "orchestrator",
+        "run",
+        *args,
+        stdout=asyncio.subprocess.PIPE,
+        stderr=asyncio.subprocess.PIPE,
+        cwd=ROOT,
+    )
     line = (await asyncio.wait_for(proc.stdout.readline(), 60)).decode()
     assert line.startswith("live view: ws://"), line + (await proc.stderr.read()).decode()
     return proc, line.split()[2]
@@ -111,8 +118,10 @@ def log_messages(path: Path) -> dict[str, dict[int, bytes]]:
 def log_schemas(path: Path) -> dict[str, tuple[str, str]]:
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
-    return {c.topic: (summary.schemas[c.schema_id].name, summary.schemas[c.schema_id].data.decode())
-            for c in summary.channels.values()}
+    return {
+        c.topic: (summary.schemas[c.schema_id].name, summary.schemas[c.schema_id].data.decode())
+        for c in summary.channels.values()
+    }
 
 
 async def watch_plant(*args: str) -> tuple[Client, dict[str, int], tuple[int, str, str]]:
@@ -132,8 +141,9 @@ def test_live_view_serves_the_logs_channels_and_messages(tmp_path: Path) -> None
     messages (same log times, same bytes): a paced run sends every communication point."""
     out = tmp_path / "t2.mcap"
 
-    client, subs, (rc, stdout, stderr) = asyncio.run(watch_plant(
-        str(T2), "--stop-time", "3", "--realtime", "1", "--live", "127.0.0.1:0", "-o", str(out)))
+    client, subs, (rc, stdout, stderr) = asyncio.run(
+        watch_plant(str(T2), "--stop-time", "3", "--realtime", "1", "--live", "127.0.0.1:0", "-o", str(out))
+    )
     assert client.ws.subprotocol == "foxglove.sdk.v1"
     assert rc == 0, stderr
     assert client.ops["serverInfo"][0]["name"] == "frictwin"
@@ -170,8 +180,9 @@ def test_set_kp_mid_run_takes_effect_at_the_next_step(tmp_path: Path) -> None:
     scenario, out, ref = kp_scenario(tmp_path), tmp_path / "live.mcap", tmp_path / "ref.mcap"
 
     async def body():
-        proc, url = await start(str(scenario), "--stop-time", "2.5", "--realtime", "1", "--live", "127.0.0.1:0",
-                                "-o", str(out))
+        proc, url = await start(
+            str(scenario), "--stop-time", "2.5", "--realtime", "1", "--live", "127.0.0.1:0", "-o", str(out)
+        )
         client = await Client.open(url)
         await client.until(lambda: "/controller" in client.channels())
         await client.send(op="getParameters", parameterNames=[], id="all")
@@ -182,8 +193,11 @@ def test_set_kp_mid_run_takes_effect_at_the_next_step(tmp_path: Path) -> None:
         await client.until(lambda: any(json.loads(m)["t"] >= 1.0 for _, m in client.data.get(sub, [])[-5:]))
         seen = max(t for t, _ in client.data[sub])
         await client.send(op="setParameters", parameters=[{"name": "controller.kp", "value": 2500}], id="kp")
-        await client.send(op="setParameters", parameters=[{"name": "observer.x2_hat_start", "value": 1.0},
-                                                          {"name": "controller.nope", "value": 1.0}], id="bad")
+        await client.send(
+            op="setParameters",
+            parameters=[{"name": "observer.x2_hat_start", "value": 1.0}, {"name": "controller.nope", "value": 1.0}],
+            id="bad",
+        )
         await client.drain()
         return client, listed, seen, await finish(proc)
 
@@ -199,7 +213,7 @@ def test_set_kp_mid_run_takes_effect_at_the_next_step(tmp_path: Path) -> None:
 
     events = log_messages(out)["/frictwin/events"]
     assert len(events) == 1
-    (t_ns, raw), = events.items()
+    ((t_ns, raw),) = events.items()
     event = json.loads(raw)
     assert (event["name"], event["old"], event["new"]) == ("controller.kp", 1600.0, 2500.0)
     assert t_ns == round(event["t"] * 1e9) and t_ns > seen_ns, "applied after the client saw t >= 1 s"
@@ -224,8 +238,9 @@ def test_ctrl_c_during_a_live_realtime_run(tmp_path: Path) -> None:
     out = tmp_path / "t2.mcap"
 
     async def body():
-        proc, url = await start(str(T2), "--stop-time", "30", "--realtime", "1", "--live", "127.0.0.1:0",
-                                "-o", str(out))
+        proc, url = await start(
+            str(T2), "--stop-time", "30", "--realtime", "1", "--live", "127.0.0.1:0", "-o", str(out)
+        )
         client = await Client.open(url)
         await client.until(lambda: "/plant" in client.channels())
         sub = (await client.subscribe(["/plant"]))["/plant"]
@@ -273,13 +288,16 @@ def test_full_speed_live_view_decimates_and_says_so(tmp_path: Path) -> None:
     assert "live view: " in stderr and "communication points sent to subscribers" in stderr
 
 
-@pytest.mark.parametrize(("args", "says"), [
-    (["--realtime", "0"], "--realtime 0: the factor must be > 0"),
-    (["--realtime", "-2"], "--realtime -2: the factor must be > 0"),
-    (["--realtime", "nan"], "--realtime nan: the factor must be > 0"),
-    (["--live", "99999"], "--live 99999: expected [HOST:]PORT"),
-    (["--live", "localhost:http"], "--live localhost:http: expected [HOST:]PORT"),
-])
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--realtime", "0"], "--realtime 0: the factor must be > 0"),
+        (["--realtime", "-2"], "--realtime -2: the factor must be > 0"),
+        (["--realtime", "nan"], "--realtime nan: the factor must be > 0"),
+        (["--live", "99999"], "--live 99999: expected [HOST:]PORT"),
+        (["--live", "localhost:http"], "--live localhost:http: expected [HOST:]PORT"),
+    ],
+)
 def test_bad_options_are_one_line(tmp_path: Path, args: list[str], says: str) -> None:
     from tests.test_cli import frictwin
 
@@ -311,5 +329,3 @@ def test_default_address(tmp_path: Path) -> None:
     r = frictwin("run", T2, "--stop-time", "0.2", "-o", tmp_path / "x.mcap", "--live")
     assert r.returncode == 0, r.stderr
     assert r.stdout.splitlines()[0].startswith("live view: ws://127.0.0.1:8765 "), r.stdout
-
-

@@ -25,8 +25,9 @@ KINDS = {"fmi2": "", "fmi3": "fmi_version = 3\n", "python": 'implementation = "p
 
 def t2(tmp_path: Path, kind: str) -> sc.Scenario:
     """T2 with the controller as ``kind``, recording u and kp, 1 s."""
-    text = T2.read_text().replace('model = "AdaptiveTrackingController"\n',
-                                  f'model = "AdaptiveTrackingController"\n{KINDS[kind]}')
+    text = T2.read_text().replace(
+        'model = "AdaptiveTrackingController"\n', f'model = "AdaptiveTrackingController"\n{KINDS[kind]}'
+    )
     path = tmp_path / f"t2-{kind}.toml"
     path.write_text(text + '\n[record]\nplant = ["x1"]\ncontroller = ["u", "kp"]\n')
     s = sc.load(path)
@@ -44,13 +45,15 @@ def test_what_may_be_set(tmp_path: Path, kind: str) -> None:
         kp = controls.parameters["controller.kp"]
         assert kp.tunable and kp.value == 1600.0
         assert not controls.parameters["observer.x2_hat_start"].tunable
-        for name, value, says in [("controller.nope", 1.0, "no such parameter"),
-                                  ("observer.x2_hat_start", 1.0, "is a fixed parameter"),
-                                  ("controller.kp", "fast", "expected a number"),
-                                  ("controller.kp", True, "expected a number"),
-                                  ("controller.kp", float("inf"), "finite"),
-                                  ("reference.b", -1.0, "outside its range [0, inf]"),
-                                  ("reference.form", 7, "not an item of its enumeration")]:
+        for name, value, says in [
+            ("controller.nope", 1.0, "no such parameter"),
+            ("observer.x2_hat_start", 1.0, "is a fixed parameter"),
+            ("controller.kp", "fast", "expected a number"),
+            ("controller.kp", True, "expected a number"),
+            ("controller.kp", float("inf"), "finite"),
+            ("reference.b", -1.0, "outside its range [0, inf]"),
+            ("reference.form", 7, "not an item of its enumeration"),
+        ]:
             with pytest.raises(Refused, match=re.escape(says)):
                 controls.request(name, value)
         assert not controls.pending.value, "nothing refused is queued"
@@ -58,7 +61,9 @@ def test_what_may_be_set(tmp_path: Path, kind: str) -> None:
         assert controls.request("reference.form", "rich") == 2
         changes = controls.apply(7, 7_000_000)
         assert [(c.name, c.old, c.new, c.k, c.error) for c in changes] == [
-            ("controller.kp", 1600.0, 2000.0, 7, ""), ("reference.form", 0, 2, 7, "")]
+            ("controller.kp", 1600.0, 2000.0, 7, ""),
+            ("reference.form", 0, 2, 7, ""),
+        ]
         assert not controls.pending.value
         slave = system.slaves["controller"]
         assert read_value(slave, slave.variables["kp"]) == 2000.0 == controls.parameters["controller.kp"].value
@@ -108,7 +113,7 @@ def test_a_change_takes_effect_at_the_next_communication_point(tmp_path: Path, k
     u, u0 = a.signal("controller.u")[1], b.signal("controller.u")[1]
     assert (u[:k] == u0[:k]).all() and u[k] != u0[k]
     x, x0 = a.signal("plant.x1")[1], b.signal("plant.x1")[1]
-    assert (x[:k + 1] == x0[:k + 1]).all() and x[k + 1] != x0[k + 1]
+    assert (x[: k + 1] == x0[: k + 1]).all() and x[k + 1] != x0[k + 1]
     events = a.topics["/frictwin/events"]
     assert list(events.times_ns) == [350_000_000] and events["new"][0] == 2500.0
     assert "/frictwin/events" not in b.topics

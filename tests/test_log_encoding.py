@@ -25,8 +25,27 @@ def _doubles(n: int, seed: int = 7) -> np.ndarray:
     bits = rng.integers(0, 2**64 - 1, n, dtype=np.uint64, endpoint=True)
     anywhere = bits.view(np.float64)
     typical = rng.standard_normal(n) * 10.0 ** rng.integers(-12, 18, n)
-    edges = [0.0, -0.0, 1e-4, -1e-4, 1e-5, 1e-9, 1e-10, 1e16, -1e16, 1e15, 5e-324, -5e-324, 2.2250738585072014e-308,
-             1.7976931348623157e308, 0.1, 1 / 3, 2.0**53, 2.0**53 + 2, 123456789.125]
+    edges = [
+        0.0,
+        -0.0,
+        1e-4,
+        -1e-4,
+        1e-5,
+        1e-9,
+        1e-10,
+        1e16,
+        -1e16,
+        1e15,
+        5e-324,
+        -5e-324,
+        2.2250738585072014e-308,
+        1.7976931348623157e308,
+        0.1,
+        1 / 3,
+        2.0**53,
+        2.0**53 + 2,
+        123456789.125,
+    ]
     near = [np.nextafter(x, d) for x in (1e-4, 1e-5, 1e-9, 1e16, 1e-10) for d in (0.0, np.inf)]
     values = np.concatenate([anywhere, typical, edges, near, 10.0 ** np.arange(-30, 31)])
     return values[np.isfinite(values)]
@@ -57,7 +76,7 @@ def _expected(signals, first: list[int], times_ns: np.ndarray, values: np.ndarra
         message = {"t": t_ns / 1e9}
         for sig, col in zip(signals, first, strict=True):
             n = int(np.prod(sig.shape)) if sig.shape else 0
-            message[sig.name] = values[row, col:col + n].tolist() if n else float(values[row, col])
+            message[sig.name] = values[row, col : col + n].tolist() if n else float(values[row, col])
         out.append(json.dumps(message, separators=(",", ":")).encode())
     return out
 
@@ -85,8 +104,10 @@ def test_typed_channels_keep_their_json_and_mix_with_float_ones():
     values[:, 3] = np.arange(50) % 2
     f, i = channel_format(floats, [0, 1]), channel_format(ints, [2, 3])
     assert not i.floats
-    typed = [json.dumps({"t": t / 1e9, "k": int(k), "b": bool(b)}, separators=(",", ":")).encode()
-             for t, k, b in zip(times.tolist(), values[:, 2].tolist(), values[:, 3].tolist(), strict=True)]
+    typed = [
+        json.dumps({"t": t / 1e9, "k": int(k), "b": bool(b)}, separators=(",", ":")).encode()
+        for t, k, b in zip(times.tolist(), values[:, 2].tolist(), values[:, 3].tolist(), strict=True)
+    ]
     assert format_payloads([f, i], times, values) == [_expected(floats, [0, 1], times, values), typed]
     assert not ChunkEncoder([f, i], [1, 2]).bulk  # such a log is written message by message
 
@@ -102,9 +123,11 @@ def record_layout(request, monkeypatch):
 
 
 def _channels():
-    return [("plant", "Plant", [_signal(n) for n in NAMES[:4]], [0, 1, 2, 3]),
-            ("arr", "Arr", [_signal("m", shape=(3,)), _signal("}{")], [4, 7]),
-            ("one", "One", [_signal("u")], [8])]
+    return [
+        ("plant", "Plant", [_signal(n) for n in NAMES[:4]], [0, 1, 2, 3]),
+        ("arr", "Arr", [_signal("m", shape=(3,)), _signal("}{")], [4, 7]),
+        ("one", "One", [_signal("u")], [8]),
+    ]
 
 
 @pytest.mark.parametrize("rows", [1, 2, 999])
@@ -123,14 +146,12 @@ def test_a_bulk_chunk_reads_back_with_mcap_crcs_checked(tmp_path, rows, record_l
         stats = reader.get_summary().statistics
     want = []
     for times, values in batches:
-        per = [_expected(sigs, first, times, values)
-               for _, _, sigs, first in channels]
+        per = [_expected(sigs, first, times, values) for _, _, sigs, first in channels]
         for r, t in enumerate(times.tolist()):
             want += [(f"/{inst}", t, t, per[c][r]) for c, (inst, *_) in enumerate(channels)]
     assert got == want
     assert stats.message_count == len(want) and stats.chunk_count == 2
     assert dict(stats.channel_message_counts) == {1: 2 * rows, 2: 2 * rows, 3: 2 * rows}
-
 
 
 def test_channel_ids_holding_a_percent_byte_keep_their_heads(record_layout):
@@ -144,11 +165,12 @@ def test_channel_ids_holding_a_percent_byte_keep_their_heads(record_layout):
     records, at = [], 0
     while at < len(raw):
         opcode, length, channel, sequence, log_time, publish_time = struct.unpack_from("<BQHIQQ", raw, at)
-        records.append((at, opcode, channel, sequence, log_time, publish_time, bytes(raw[at + 31:at + 9 + length])))
+        records.append((at, opcode, channel, sequence, log_time, publish_time, bytes(raw[at + 31 : at + 9 + length])))
         at += 9 + length
     per = [_expected(sigs, first, times, values) for _, _, sigs, first in channels]
-    assert records == [(int(starts[r, c]), 5, ids[c], 0, t, t, per[c][r])
-                       for r, t in enumerate(times.tolist()) for c in range(3)]
+    assert records == [
+        (int(starts[r, c]), 5, ids[c], 0, t, t, per[c][r]) for r, t in enumerate(times.tolist()) for c in range(3)
+    ]
 
 
 def test_a_batch_is_any_float64_array_of_rows(tmp_path, record_layout):
@@ -178,5 +200,5 @@ def test_every_double_of_a_chunk_is_written_as_repr_writes_it(record_layout):
     raw, starts = ChunkEncoder([channel_format(s, c) for _, _, s, c in channels], [1, 2, 3]).encode(times, values)
     per = [_expected(sigs, first, times, values) for _, _, sigs, first in channels]
     ends = np.append(starts.ravel()[1:], len(raw))
-    got = [bytes(raw[a + 31:b]) for a, b in zip(starts.ravel().tolist(), ends.tolist(), strict=True)]
+    got = [bytes(raw[a + 31 : b]) for a, b in zip(starts.ravel().tolist(), ends.tolist(), strict=True)]
     assert got == [per[c][r] for r in range(len(values)) for c in range(3)]

@@ -22,8 +22,9 @@ TIME = "time,a.x,a.y\n"
 
 
 def frictwin(*args) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "orchestrator", *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "orchestrator", *map(str, args)], capture_output=True, text=True, cwd=ROOT, timeout=120
+    )
 
 
 def text(tmp: Path, name: str, content: str | bytes) -> Path:
@@ -43,8 +44,14 @@ def imp(source: Path, tmp: Path, fmt: str = "columns", *more) -> list:
 
 
 def other_encoding(tmp: Path, encoding: str, schema_encoding: str) -> Path:
-    return official(tmp / f"{encoding}.mcap", 20, schema=b"\x0a\x03Foo", schema_encoding=schema_encoding,
-                    encoding=encoding, message=lambda i, t: bytes([i, 0, 1, 2]))
+    return official(
+        tmp / f"{encoding}.mcap",
+        20,
+        schema=b"\x0a\x03Foo",
+        schema_encoding=schema_encoding,
+        encoding=encoding,
+        message=lambda i, t: bytes([i, 0, 1, 2]),
+    )
 
 
 def good(tmp: Path, name: str = "good.mcap", n: int = 100) -> Path:
@@ -59,46 +66,110 @@ IMPORTS = [
     ("negative time", lambda t: imp(text(t, "r.csv", TIME + "-0.5,1,2\n0,1,2\n"), t), 2, "row 1 is not a time"),
     ("NaN time", lambda t: imp(text(t, "r.csv", TIME + "0,1,2\nnan,1,2\n"), t), 2, "row 2 is not a time"),
     ("time beyond 9e9 s", lambda t: imp(text(t, "r.csv", TIME + "1e12,1,2\n"), t), 2, "row 1 is not a time"),
-    ("time not increasing", lambda t: imp(text(t, "r.csv", TIME + "0,1,2\n0.2,1,2\n0.1,1,2\n"), t), 2,
-     "not increasing (row 3"),
+    (
+        "time not increasing",
+        lambda t: imp(text(t, "r.csv", TIME + "0,1,2\n0.2,1,2\n0.1,1,2\n"), t),
+        2,
+        "not increasing (row 3",
+    ),
     ("only a time column", lambda t: imp(text(t, "r.csv", "time\n0\n1\n"), t), 2, "no signal columns besides"),
     ("non-UTF-8 CSV", lambda t: imp(text(t, "r.csv", b"time,a.\xe9\n0,1\n"), t), 2, "not a UTF-8 text file"),
     ("NUL byte in a CSV", lambda t: imp(text(t, "r.csv", b"time,a.x\n0,\x001\n"), t), 2, "r.csv"),
-    ("duplicate columns", lambda t: imp(text(t, "r.csv", "time,a.x,a.y,a.x\n0,1,2,3\n"), t), 2,
-     "'a.x' appears twice (columns 2 and 4)"),
-    ("one signal under two spellings", lambda t: imp(text(t, "r.csv", "time,a.x,a::x\n0,1,2\n"), t), 2,
-     "are both the signal a.x"),
+    (
+        "duplicate columns",
+        lambda t: imp(text(t, "r.csv", "time,a.x,a.y,a.x\n0,1,2,3\n"), t),
+        2,
+        "'a.x' appears twice (columns 2 and 4)",
+    ),
+    (
+        "one signal under two spellings",
+        lambda t: imp(text(t, "r.csv", "time,a.x,a::x\n0,1,2\n"), t),
+        2,
+        "are both the signal a.x",
+    ),
     ("a short row", lambda t: imp(text(t, "r.csv", TIME + "0,1,2\n1,2\n"), t), 2, "row 3 has 2 values for 3 columns"),
-    ("a cell that is no number", lambda t: imp(text(t, "r.csv", TIME + "0,1,oops\n"), t), 2,
-     "row 2, column 'a.y': not a number ('oops')"),
-    ("a column that is not instance.variable", lambda t: imp(text(t, "r.csv", "time,x\n0,1\n"), t), 2,
-     "r.csv: column 'x' is not instance.variable"),
-    ("a variable named t", lambda t: imp(text(t, "r.csv", "time,a.t\n0,1\n"), t), 2,
-     "r.csv: column 'a.t': 't' is the time"),
-    ("an empty column name", lambda t: imp(text(t, "r.csv", "time,,a.x\n0,1,2\n"), t), 2,
-     "r.csv: column '' is not instance.variable"),
-    ("a name without an instance", lambda t: imp(text(t, "r.csv", "time,.x\n0,1\n"), t), 2,
-     "r.csv: column '.x' is not instance.variable"),
+    (
+        "a cell that is no number",
+        lambda t: imp(text(t, "r.csv", TIME + "0,1,oops\n"), t),
+        2,
+        "row 2, column 'a.y': not a number ('oops')",
+    ),
+    (
+        "a column that is not instance.variable",
+        lambda t: imp(text(t, "r.csv", "time,x\n0,1\n"), t),
+        2,
+        "r.csv: column 'x' is not instance.variable",
+    ),
+    (
+        "a variable named t",
+        lambda t: imp(text(t, "r.csv", "time,a.t\n0,1\n"), t),
+        2,
+        "r.csv: column 'a.t': 't' is the time",
+    ),
+    (
+        "an empty column name",
+        lambda t: imp(text(t, "r.csv", "time,,a.x\n0,1,2\n"), t),
+        2,
+        "r.csv: column '' is not instance.variable",
+    ),
+    (
+        "a name without an instance",
+        lambda t: imp(text(t, "r.csv", "time,.x\n0,1\n"), t),
+        2,
+        "r.csv: column '.x' is not instance.variable",
+    ),
     ("the input is a folder", lambda t: imp(t, t), 2, "cannot read"),
     ("a missing input", lambda t: imp(t / "nope.csv", t), 2, "nope.csv: no such file"),
-    ("a string npz column", lambda t: imp(npz(t, time=np.arange(3.0), **{"a.s": np.array(["x", "y", "z"])}), t), 2,
-     "column 'a.s' is not numeric"),
-    ("an object npz column", lambda t: imp(npz(t, time=np.arange(2.0), **{"a.o": np.array([{}, 1], dtype=object)}),
-                                           t), 2, "not a readable .npz file"),
-    ("a 0-d npz column", lambda t: imp(npz(t, time=np.arange(2.0), **{"a.x": np.array(1.0)}), t), 2,
-     "column 'a.x' is a single value"),
-    ("npz columns of other lengths", lambda t: imp(npz(t, time=np.arange(3.0), **{"a.x": np.arange(2.0)}), t), 2,
-     "column 'a.x' has 2 values for 3 time stamps"),
-    ("integers beyond 2**53", lambda t: imp(npz(t, time=np.arange(2.0), **{"a.n": np.array([1, 2**60])}), t), 2,
-     "beyond 2**53"),
+    (
+        "a string npz column",
+        lambda t: imp(npz(t, time=np.arange(3.0), **{"a.s": np.array(["x", "y", "z"])}), t),
+        2,
+        "column 'a.s' is not numeric",
+    ),
+    (
+        "an object npz column",
+        lambda t: imp(npz(t, time=np.arange(2.0), **{"a.o": np.array([{}, 1], dtype=object)}), t),
+        2,
+        "not a readable .npz file",
+    ),
+    (
+        "a 0-d npz column",
+        lambda t: imp(npz(t, time=np.arange(2.0), **{"a.x": np.array(1.0)}), t),
+        2,
+        "column 'a.x' is a single value",
+    ),
+    (
+        "npz columns of other lengths",
+        lambda t: imp(npz(t, time=np.arange(3.0), **{"a.x": np.arange(2.0)}), t),
+        2,
+        "column 'a.x' has 2 values for 3 time stamps",
+    ),
+    (
+        "integers beyond 2**53",
+        lambda t: imp(npz(t, time=np.arange(2.0), **{"a.n": np.array([1, 2**60])}), t),
+        2,
+        "beyond 2**53",
+    ),
     ("a file that is no npz", lambda t: imp(text(t, "r.npz", b"PK\x03\x04garbage"), t), 2, "not a readable .npz"),
-    ("a negative --step", lambda t: imp(text(t, "r.csv", TIME + "0,1,2\n"), t, "fmpy-ssp", "--step", "-1"), 2,
-     "--step: expected a positive step"),
+    (
+        "a negative --step",
+        lambda t: imp(text(t, "r.csv", TIME + "0,1,2\n"), t, "fmpy-ssp", "--step", "-1"),
+        2,
+        "--step: expected a positive step",
+    ),
     ("a NaN --step", lambda t: imp(text(t, "r.csv", TIME + "0,1,2\n"), t, "fmpy-ssp", "--step", "nan"), 2, "--step"),
-    ("ecos columns twice", lambda t: imp(text(t, "e.csv", "iterations,time,a::x[REAL],a.x\n0,0,1,2\n"), t, "ecos"), 2,
-     "two columns are the signal a.x"),
-    ("a libcosim file name", lambda t: imp(text(t, "plant.csv", "Time,StepCount,x\n0,0,1\n"), t, "libcosim"), 2,
-     "not a libcosim observer file"),
+    (
+        "ecos columns twice",
+        lambda t: imp(text(t, "e.csv", "iterations,time,a::x[REAL],a.x\n0,0,1,2\n"), t, "ecos"),
+        2,
+        "two columns are the signal a.x",
+    ),
+    (
+        "a libcosim file name",
+        lambda t: imp(text(t, "plant.csv", "Time,StepCount,x\n0,0,1\n"), t, "libcosim"),
+        2,
+        "not a libcosim observer file",
+    ),
 ]
 
 
@@ -117,33 +188,77 @@ LOGS = [
     ("info on a text file", lambda t: ["logs", "info", text(t, "x.mcap", "hello")], 2, "not an MCAP file"),
     ("info on an empty file", lambda t: ["logs", "info", text(t, "x.mcap", "")], 2, "not an MCAP file"),
     ("info on a folder", lambda t: ["logs", "info", t], 2, "not a regular file"),
-    ("info on garbage after the magic", lambda t: ["logs", "info", text(t, "x.mcap", b"\x89MCAP0\r\n" + bytes(64))],
-     2, "not a readable MCAP log (unreadable record at byte 8"),
-    ("compare with a negative rtol", lambda t: ["compare", good(t), good(t), "--rtol", "-1"], 2,
-     "--rtol: expected a finite number >= 0, got -1.0"),
+    (
+        "info on garbage after the magic",
+        lambda t: ["logs", "info", text(t, "x.mcap", b"\x89MCAP0\r\n" + bytes(64))],
+        2,
+        "not a readable MCAP log (unreadable record at byte 8",
+    ),
+    (
+        "compare with a negative rtol",
+        lambda t: ["compare", good(t), good(t), "--rtol", "-1"],
+        2,
+        "--rtol: expected a finite number >= 0, got -1.0",
+    ),
     ("compare with a NaN atol", lambda t: ["compare", good(t), good(t), "--atol", "nan"], 2, "--atol"),
     ("compare with an infinite atol", lambda t: ["compare", good(t), good(t), "--atol", "inf"], 2, "--atol"),
-    ("compare protobuf logs", lambda t: ["compare", other_encoding(t, "protobuf", "protobuf"),
-                                         other_encoding(t, "protobuf", "protobuf")], 2,
-     "no signal frictwin can compare (not compared: /a (message encoding 'protobuf'"),
-    ("compare a CDR signal", lambda t: ["compare", other_encoding(t, "cdr", "ros2msg"),
-                                        other_encoding(t, "cdr", "ros2msg"), "--signals", "a.x"], 2,
-     "topic /a has message encoding 'cdr', which frictwin cannot read"),
-    ("compare an unknown topic", lambda t: ["compare", good(t), good(t), "--signals", "b.x"], 2,
-     "no topic for signal 'b.x'"),
-    ("compare an unknown field", lambda t: ["compare", good(t), good(t), "--signals", "a.z"], 2,
-     "topic /a has no field 'a.z'".replace("'a.z'", "'z'")),
+    (
+        "compare protobuf logs",
+        lambda t: ["compare", other_encoding(t, "protobuf", "protobuf"), other_encoding(t, "protobuf", "protobuf")],
+        2,
+        "no signal frictwin can compare (not compared: /a (message encoding 'protobuf'",
+    ),
+    (
+        "compare a CDR signal",
+        lambda t: [
+            "compare",
+            other_encoding(t, "cdr", "ros2msg"),
+            other_encoding(t, "cdr", "ros2msg"),
+            "--signals",
+            "a.x",
+        ],
+        2,
+        "topic /a has message encoding 'cdr', which frictwin cannot read",
+    ),
+    (
+        "compare an unknown topic",
+        lambda t: ["compare", good(t), good(t), "--signals", "b.x"],
+        2,
+        "no topic for signal 'b.x'",
+    ),
+    (
+        "compare an unknown field",
+        lambda t: ["compare", good(t), good(t), "--signals", "a.z"],
+        2,
+        "topic /a has no field 'a.z'".replace("'a.z'", "'z'"),
+    ),
     ("compare a missing log", lambda t: ["compare", good(t), t / "nope.mcap"], 2, "nope.mcap: no such log file"),
     ("export into a file", lambda t: ["logs", "export", good(t), "--csv", text(t, "file", "")], 2, "file"),
-    ("export a text file", lambda t: ["logs", "export", text(t, "x.mcap", "no"), "--csv", t / "csv"], 2,
-     "not an MCAP file"),
+    (
+        "export a text file",
+        lambda t: ["logs", "export", text(t, "x.mcap", "no"), "--csv", t / "csv"],
+        2,
+        "not an MCAP file",
+    ),
     ("recover over a finished log", _recover_over, 2, "run.mcap: already exists"),
-    ("recover into a non-mcap name", lambda t: ["logs", "recover", good(t), "-o", t / "x.txt"], 2,
-     "the log must be an .mcap file"),
-    ("recover a text file", lambda t: ["logs", "recover", text(t, "x.mcap.part", "no"), "-o", t / "y.mcap"], 2,
-     "not an MCAP file"),
-    ("recover a file with no channel", lambda t: ["logs", "recover", text(t, "x.mcap.part", b"\x89MCAP0\r\n"),
-                                                  "-o", t / "y.mcap"], 2, "nothing to recover"),
+    (
+        "recover into a non-mcap name",
+        lambda t: ["logs", "recover", good(t), "-o", t / "x.txt"],
+        2,
+        "the log must be an .mcap file",
+    ),
+    (
+        "recover a text file",
+        lambda t: ["logs", "recover", text(t, "x.mcap.part", "no"), "-o", t / "y.mcap"],
+        2,
+        "not an MCAP file",
+    ),
+    (
+        "recover a file with no channel",
+        lambda t: ["logs", "recover", text(t, "x.mcap.part", b"\x89MCAP0\r\n"), "-o", t / "y.mcap"],
+        2,
+        "nothing to recover",
+    ),
 ]
 
 
@@ -152,8 +267,12 @@ def _half(t: Path) -> list:
 
 
 def _lacking_signal(t: Path) -> list:
-    fewer = official(t / "b.mcap", 100, schema={"type": "object", "properties": {"x": {"type": "number"}}},
-                     message=lambda i, _: {"t": 0, "x": i / 8})
+    fewer = official(
+        t / "b.mcap",
+        100,
+        schema={"type": "object", "properties": {"x": {"type": "number"}}},
+        message=lambda i, _: {"t": 0, "x": i / 8},
+    )
     return ["compare", good(t, "a.mcap"), fewer]
 
 
@@ -168,8 +287,13 @@ def _corrupt(t: Path) -> list:
 
 
 def _not_json(t: Path) -> list:
-    bad = official(t / "b.mcap", 100, message=lambda i, _: b"\x00\xff not json" if i == 50 else
-                   json.dumps({"t": 0, "x": i / 8, "y": -float(i)}).encode())
+    bad = official(
+        t / "b.mcap",
+        100,
+        message=lambda i, _: (
+            b"\x00\xff not json" if i == 50 else json.dumps({"t": 0, "x": i / 8, "y": -float(i)}).encode()
+        ),
+    )
     return ["compare", good(t, "a.mcap"), bad]
 
 
@@ -189,8 +313,9 @@ COMPARES = [  # exit 1: the table on stdout, one line on stderr
 ]
 
 
-@pytest.mark.parametrize("build,code,expected", [c[1:] for c in IMPORTS + LOGS + COMPARES],
-                         ids=[c[0] for c in IMPORTS + LOGS + COMPARES])
+@pytest.mark.parametrize(
+    "build,code,expected", [c[1:] for c in IMPORTS + LOGS + COMPARES], ids=[c[0] for c in IMPORTS + LOGS + COMPARES]
+)
 def test_hostile_input_is_one_line_and_leaves_nothing_behind(tmp_path, build, code, expected):
     argv = build(tmp_path)
     before = digest(tmp_path)
@@ -218,13 +343,19 @@ def test_the_compare_failures_name_times_and_signals(tmp_path):
 def test_info_lists_channels_it_cannot_read(tmp_path, encoding, schema_encoding):
     proc = frictwin("logs", "info", other_encoding(tmp_path, encoding, schema_encoding))
     assert proc.returncode == 0 and not proc.stderr
-    assert f"/a: 20 messages, 0 .. 0.019 s, message encoding {encoding} (schema s, {schema_encoding}): " \
-           f"not readable by frictwin" in proc.stdout
+    assert (
+        f"/a: 20 messages, 0 .. 0.019 s, message encoding {encoding} (schema s, {schema_encoding}): "
+        f"not readable by frictwin" in proc.stdout
+    )
 
 
 def test_a_log_with_nan_and_repeated_stamps_compares_equal_to_itself(tmp_path):
-    path = official(tmp_path / "a.mcap", 60, stamp=lambda i: (i // 3) * MS,
-                    message=lambda i, _: b'{"t":0,"x":%s,"y":%d}' % (b"NaN" if i % 5 else b"1.5", i))
+    path = official(
+        tmp_path / "a.mcap",
+        60,
+        stamp=lambda i: (i // 3) * MS,
+        message=lambda i, _: b'{"t":0,"x":%s,"y":%d}' % (b"NaN" if i % 5 else b"1.5", i),
+    )
     proc = frictwin("compare", path, path)
     assert proc.returncode == 0 and not proc.stderr and proc.stdout.count(" ok") == 2
     assert frictwin("logs", "info", path).returncode == 0

@@ -69,8 +69,11 @@ def test_a_corrupt_chunk_is_reported_and_reading_goes_on(tmp_path, finished):
     log = read_log(bad)
     lost = [t for _, t, _ in mcap_messages(path) if ci.message_start_time <= t <= ci.message_end_time]
     last = chunks(path)[-1].message_start_time
-    kept = [t for _, t, _ in mcap_messages(path) if not ci.message_start_time <= t <= ci.message_end_time
-            and (finished or t < last)]
+    kept = [
+        t
+        for _, t, _ in mcap_messages(path)
+        if not ci.message_start_time <= t <= ci.message_end_time and (finished or t < last)
+    ]
     assert np.array_equal(log.topic("a").times_ns, np.array(kept)) and len(lost) > 100
     (problem,) = [p for p in log.problems if p.damage]
     assert f"bytes {ci.chunk_start_offset}-{ci.chunk_start_offset + ci.chunk_length}" in problem.text
@@ -81,8 +84,11 @@ def test_a_corrupt_chunk_is_reported_and_reading_goes_on(tmp_path, finished):
 def test_frictwin_float_logs_read_exactly_as_mcap_and_json_decode_them(tmp_path):
     times = np.arange(0, 3001) * MS
     rng = np.random.default_rng(3)
-    values = {"plant.x1": rng.normal(size=3001), "plant.x2": rng.normal(size=3001) * 1e-300,
-              "sensor.y": np.sin(times / 1e9)}
+    values = {
+        "plant.x1": rng.normal(size=3001),
+        "plant.x2": rng.normal(size=3001) * 1e-300,
+        "sensor.y": np.sin(times / 1e9),
+    }
     path = write_log(tmp_path / "ours.mcap", Results(times, values))
     log = read_log(path)
     decoded = mcap_messages(path)
@@ -93,18 +99,32 @@ def test_frictwin_float_logs_read_exactly_as_mcap_and_json_decode_them(tmp_path)
         assert np.array_equal(log.signal(key)[1], column)
 
 
-TYPED = {"type": "object", "properties": {
-    "t": {"type": "number"},
-    "big": {"type": "integer"}, "huge": {"type": "integer"}, "flag": {"type": "boolean"},
-    "name": {"type": "string"}, "blob": {"type": "string", "contentEncoding": "base64"},
-    "v": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3, "x-shape": [3]},
-    "m": {"type": "array", "items": {"type": "integer"}, "minItems": 6, "maxItems": 6, "x-shape": [2, 3]}}}
+TYPED = {
+    "type": "object",
+    "properties": {
+        "t": {"type": "number"},
+        "big": {"type": "integer"},
+        "huge": {"type": "integer"},
+        "flag": {"type": "boolean"},
+        "name": {"type": "string"},
+        "blob": {"type": "string", "contentEncoding": "base64"},
+        "v": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3, "x-shape": [3]},
+        "m": {"type": "array", "items": {"type": "integer"}, "minItems": 6, "maxItems": 6, "x-shape": [2, 3]},
+    },
+}
 
 
 def typed(i: int, topic: str) -> dict:
-    return {"t": i / 1000, "big": 2**63 - 1 - i, "huge": 2**64 - 1 - i, "flag": i % 3 == 0, "name": f"n{i % 4}",
-            "blob": base64.b64encode(bytes([i % 256, 0, 255])).decode(), "v": [i, i + 0.5, -i],
-            "m": [i * 10 + k for k in range(6)]}
+    return {
+        "t": i / 1000,
+        "big": 2**63 - 1 - i,
+        "huge": 2**64 - 1 - i,
+        "flag": i % 3 == 0,
+        "name": f"n{i % 4}",
+        "blob": base64.b64encode(bytes([i % 256, 0, 255])).decode(),
+        "v": [i, i + 0.5, -i],
+        "m": [i * 10 + k for k in range(6)],
+    }
 
 
 def test_typed_payloads_become_typed_columns_exactly(tmp_path):
@@ -176,15 +196,23 @@ def number_schema_x() -> dict:
 def test_repeated_time_stamps_pair_in_order(tmp_path):
     a = official(tmp_path / "a.mcap", 300, stamp=lambda i: (i // 3) * MS)
     assert compare(a, a).passed and len(read_log(a).topic("a").times_ns) == 300
-    b = official(tmp_path / "b.mcap", 300, stamp=lambda i: (i // 3) * MS,
-                 message=lambda i, t: {"t": 0, "x": i / 8 + (i == 100), "y": -float(i)})
+    b = official(
+        tmp_path / "b.mcap",
+        300,
+        stamp=lambda i: (i // 3) * MS,
+        message=lambda i, t: {"t": 0, "x": i / 8 + (i == 100), "y": -float(i)},
+    )
     (x,) = [d for d in compare(a, b) if d.signal == "a.x"]
     assert x.samples == 300 and x.max_abs == 1.0 and x.worst_time == pytest.approx(0.033)
 
 
 def test_topics_with_dots_are_addressed_by_longest_prefix_or_quoted(tmp_path):
-    path = official(tmp_path / "dots.mcap", 10, topics=("/a", "/a.b"),
-                    message=lambda i, t: {"t": 0, "x": i + (100 if t == "/a.b" else 0), "y": 0.0})
+    path = official(
+        tmp_path / "dots.mcap",
+        10,
+        topics=("/a", "/a.b"),
+        message=lambda i, t: {"t": 0, "x": i + (100 if t == "/a.b" else 0), "y": 0.0},
+    )
     log = read_log(path)
     assert log.signal("a.b.x")[1][0] == 100 and log.signal('"/a".x')[1][0] == 0 and log.signal("/a.x")[1][0] == 0
     assert signal_names.split("a.b.x", ["/a", "/a.b"]) == ("/a.b", "x")
@@ -195,8 +223,12 @@ def test_topics_with_dots_are_addressed_by_longest_prefix_or_quoted(tmp_path):
 
 
 def test_nested_json_is_flattened_into_dotted_fields(tmp_path):
-    path = official(tmp_path / "nested.mcap", 20, schema_encoding="",
-                    message=lambda i, t: {"t": i, "pose": {"x": i, "q": {"w": -i}}, "ok": True})
+    path = official(
+        tmp_path / "nested.mcap",
+        20,
+        schema_encoding="",
+        message=lambda i, t: {"t": i, "pose": {"x": i, "q": {"w": -i}}, "ok": True},
+    )
     log = read_log(path)
     assert np.array_equal(log.signal("a.pose.q.w")[1], -np.arange(20)) and log.topic("a")["ok"].all()
     assert compare(path, path).passed
@@ -219,8 +251,13 @@ def test_csv_names_are_one_to_one_and_the_values_round_trip(tmp_path):
 
 
 def test_info_reads_no_message(tmp_path, monkeypatch):
-    path = official(tmp_path / "a.mcap", 5000, chunk_size=16 << 10, metadata={"frictwin.run": {"scenario": "s"}},
-                    attachment=b"x = 1\n")
+    path = official(
+        tmp_path / "a.mcap",
+        5000,
+        chunk_size=16 << 10,
+        metadata={"frictwin.run": {"scenario": "s"}},
+        attachment=b"x = 1\n",
+    )
 
     def refuse(*args):
         raise AssertionError("info decoded a message")
@@ -242,11 +279,18 @@ def test_logs_stream_one_chunk_at_a_time(tmp_path):
 def test_recover_writes_a_finished_log_any_reader_reads(tmp_path, writer):
     times = np.arange(0, 5001) * MS
     if writer == "frictwin":
-        full = write_log(tmp_path / "run.mcap", Results(times, {"plant.x1": np.cos(times / 1e9),
-                                                                "sensor.y": np.sin(times / 1e9)}))
+        full = write_log(
+            tmp_path / "run.mcap", Results(times, {"plant.x1": np.cos(times / 1e9), "sensor.y": np.sin(times / 1e9)})
+        )
     else:
-        full = official(tmp_path / "run.mcap", 5001, topics=("/plant", "/sensor"), chunk_size=8 << 10,
-                        metadata={"frictwin.run": {"scenario": "x"}}, attachment=b"stop_time = 5\n")
+        full = official(
+            tmp_path / "run.mcap",
+            5001,
+            topics=("/plant", "/sensor"),
+            chunk_size=8 << 10,
+            metadata={"frictwin.run": {"scenario": "x"}},
+            attachment=b"stop_time = 5\n",
+        )
     index = chunks(full)
     part = cut(full, index[2].chunk_start_offset + index[2].chunk_length - 3)
     before = part.read_bytes()
@@ -306,8 +350,17 @@ def test_float_channels_read_as_python_json_reads_them(tmp_path):
     rng = np.random.default_rng(5)
     doubles = rng.integers(0, 2**64 - 1, 3000, dtype=np.uint64, endpoint=True).view(np.float64)
     texts = [repr(float(x)).encode() for x in doubles[np.isfinite(doubles)]]
-    texts += [b"-0.0", b"5e-324", b"1.7976931348623157e308", str(2**70 + 1).encode(), b"-" + str(3**45).encode(),
-              b"12345678901234567890123", b"1E5", b"0.1e-400", b"1e400"]
+    texts += [
+        b"-0.0",
+        b"5e-324",
+        b"1.7976931348623157e308",
+        str(2**70 + 1).encode(),
+        b"-" + str(3**45).encode(),
+        b"12345678901234567890123",
+        b"1E5",
+        b"0.1e-400",
+        b"1e400",
+    ]
 
     def message(i, topic):
         return b'{"t": %r, "x": %s, "y": %d}' % (i / 1000, texts[i], i)
@@ -338,6 +391,8 @@ def test_csv_cells_of_floats_are_repr_of_the_values(tmp_path):
     export_csv(log, tmp_path / "csv")
     lines = (tmp_path / "csv" / "a.csv").read_text().splitlines()
     assert lines[0] == "t,x,y" and len(lines) == len(texts) + 1
-    want = [[repr(i / 1000), repr(float(json.loads(texts[i]))), repr(float(json.loads(texts[-1 - i])))]
-            for i in range(len(texts))]
+    want = [
+        [repr(i / 1000), repr(float(json.loads(texts[i]))), repr(float(json.loads(texts[-1 - i])))]
+        for i in range(len(texts))
+    ]
     assert [line.split(",") for line in lines[1:]] == want

@@ -58,14 +58,19 @@ def tiny_fmus(tmp_path_factory) -> Path:
 
 
 def chain(tiny: Path, coupling: str) -> sc.Scenario:
-    return sc.from_dict({
-        "name": "chain", "stop_time": 0.05, "coupling": coupling,
-        "connections": ["source.u -> gain.u", "gain.y -> integ.u"],
-        "instances": {
-            "source": {"model": "SignalSource", "parameters": {"kind": 0, "A": 1.0, "omega": 40.0}},
-            "gain": {"fmu": str(fmu_path(tiny, "Gain", 2)), "parameters": {"k": 3.0}},
-            "integ": {"fmu": str(fmu_path(tiny, "Integrator", 3))},
-        }})
+    return sc.from_dict(
+        {
+            "name": "chain",
+            "stop_time": 0.05,
+            "coupling": coupling,
+            "connections": ["source.u -> gain.u", "gain.y -> integ.u"],
+            "instances": {
+                "source": {"model": "SignalSource", "parameters": {"kind": 0, "A": 1.0, "omega": 40.0}},
+                "gain": {"fmu": str(fmu_path(tiny, "Gain", 2)), "parameters": {"k": 3.0}},
+                "integ": {"fmu": str(fmu_path(tiny, "Integrator", 3))},
+            },
+        }
+    )
 
 
 @pytest.mark.parametrize("coupling", ["ordered", "jacobi"])

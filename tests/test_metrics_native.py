@@ -46,16 +46,24 @@ def same(a, b) -> bool:
     if isinstance(a, np.ndarray | float):
         a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
         nan = np.isnan(a)
-        return a.shape == b.shape and np.array_equal(nan, np.isnan(b)) and \
-            np.array_equal(a[~nan].view(np.int64), b[~nan].view(np.int64))
+        return (
+            a.shape == b.shape
+            and np.array_equal(nan, np.isnan(b))
+            and np.array_equal(a[~nan].view(np.int64), b[~nan].view(np.int64))
+        )
     return a == b
 
 
 def _times() -> dict[str, np.ndarray]:
     rng = np.random.default_rng(11)
     even = np.arange(0, 10_000_000_001, 1_000_000, dtype=np.int64) / 1e9
-    return {"even": even, "offset": even + 3.0, "uneven": np.cumsum(rng.exponential(1e-3, 3000)),
-            "repeated": np.repeat(np.arange(0.0, 2.0, 0.01), 3), "two": np.array([1.0, 1.5])}
+    return {
+        "even": even,
+        "offset": even + 3.0,
+        "uneven": np.cumsum(rng.exponential(1e-3, 3000)),
+        "repeated": np.repeat(np.arange(0.0, 2.0, 0.01), 3),
+        "two": np.array([1.0, 1.5]),
+    }
 
 
 def _signals(t: np.ndarray) -> dict[str, np.ndarray]:
@@ -64,8 +72,13 @@ def _signals(t: np.ndarray) -> dict[str, np.ndarray]:
     spiky = smooth.copy()
     spiky[len(t) // 2] = np.nan
     huge = smooth * 1e160  # φφᵀ overflows: infinities and NaN through the eigenvalues
-    return {"smooth": smooth, "noisy": smooth + 1e-3 * rng.standard_normal(len(t)), "zero": np.zeros(len(t)),
-            "nan": spiky, "huge": huge}
+    return {
+        "smooth": smooth,
+        "noisy": smooth + 1e-3 * rng.standard_normal(len(t)),
+        "zero": np.zeros(len(t)),
+        "nan": spiky,
+        "huge": huge,
+    }
 
 
 @pytest.mark.parametrize("times", list(_times()))
@@ -91,9 +104,13 @@ def test_the_excitation_is_the_numpy_codes(lib, monkeypatch, times, signal, at):
 def test_the_excitation_medians_are_numpys(lib, monkeypatch, n, kind):
     rng = np.random.default_rng(n)
     lam_max = rng.uniform(0.5, 2.0, n)
-    lam_min = {"random": rng.uniform(0, 0.5, n), "ties": np.round(rng.uniform(0, 0.5, n), 1),
-               "nan": np.where(rng.uniform(size=n) < 0.3, np.nan, rng.uniform(0, 0.5, n)),
-               "zeros": np.zeros(n), "all-nan": np.full(n, np.nan)}[kind]
+    lam_min = {
+        "random": rng.uniform(0, 0.5, n),
+        "ties": np.round(rng.uniform(0, 0.5, n), 1),
+        "nan": np.where(rng.uniform(size=n) < 0.3, np.nan, rng.uniform(0, 0.5, n)),
+        "zeros": np.zeros(n),
+        "all-nan": np.full(n, np.nan),
+    }[kind]
     if kind == "zeros":
         lam_max[::2] = 0.0  # no ratio there
     got = metrics._excitation_medians(lam_min, lam_max)
@@ -127,9 +144,15 @@ def test_the_chattering_indices_are_the_numpy_codes(lib, monkeypatch, n, rows):
     others (they take no transform); scales far apart (each row is scaled to unit norm first)."""
     t = np.arange(n) * 1e-3
     rng = np.random.default_rng(3)
-    made = {0: np.sin(7 * t) + 1e-4 * rng.standard_normal(n), 1: np.sign(np.sin(300 * t)), 2: np.full(n, 2.0),
-            3: np.where(t > t[n // 2], np.inf, t), 4: rng.standard_normal(n)}
+    made = {
+        0: np.sin(7 * t) + 1e-4 * rng.standard_normal(n),
+        1: np.sign(np.sin(300 * t)),
+        2: np.full(n, 2.0),
+        3: np.where(t > t[n // 2], np.inf, t),
+        4: rng.standard_normal(n),
+    }
     xs = [made[r] if r in made else r * made[0] for r in rows]
+
     def f():
         with np.errstate(invalid="ignore"):
             return metrics.high_frequency_fractions(xs, 1e-3)
@@ -168,8 +191,14 @@ def test_the_metrics_of_runs_computed_together_are_each_ones_alone(lib, monkeypa
     three chattering rows), windows of other lengths between them, a constant and a non-finite
     signal (they take no transform), one run alone."""
     sigs = []
-    for scenario, stop, seed in [("t1-sine-ii", 4.0, 1), ("t2-tracking-sm", 4.0, 2), ("t1-sine-ii", 3.0, 3),
-                                 ("t1-sine-ii", 4.0, 4), ("t2-tracking-sm", 4.0, 5), ("t1-square-sm", 4.0, 6)]:
+    for scenario, stop, seed in [
+        ("t1-sine-ii", 4.0, 1),
+        ("t2-tracking-sm", 4.0, 2),
+        ("t1-sine-ii", 3.0, 3),
+        ("t1-sine-ii", 4.0, 4),
+        ("t2-tracking-sm", 4.0, 5),
+        ("t1-square-sm", 4.0, 6),
+    ]:
         s = sc.load(SCENARIO_DIR / f"{scenario}.toml")
         sc.apply_overrides(s, stop_time=stop, sets=[], seed=seed)
         memory = MemoryLog()
@@ -177,13 +206,21 @@ def test_the_metrics_of_runs_computed_together_are_each_ones_alone(lib, monkeypa
         sigs.append(metrics.signals(memory.log(), scenario))
     sigs[3].series["x2_hat"] = np.full(len(sigs[3].t), 0.5)
     sigs[4].series["x2_error"] = np.where(sigs[4].t > 3.0, np.inf, sigs[4].series["x2_error"])
-    only = ("rms_speed_error", "chattering_index", "speed_chattering_index", "speed_error_chattering_index",
-            "control_chattering_index", "excitation_ratio")
+    only = (
+        "rms_speed_error",
+        "chattering_index",
+        "speed_chattering_index",
+        "speed_error_chattering_index",
+        "control_chattering_index",
+        "excitation_ratio",
+    )
 
     def scored():
         with np.errstate(invalid="ignore"):
-            return (metrics.compute_runs(sigs, (1.0, math.inf), SPAN, only=only),
-                    [metrics.compute(sig, (1.0, math.inf), SPAN, only=only) for sig in sigs])
+            return (
+                metrics.compute_runs(sigs, (1.0, math.inf), SPAN, only=only),
+                [metrics.compute(sig, (1.0, math.inf), SPAN, only=only) for sig in sigs],
+            )
 
     together, alone = scored() if native_built else without_native(scored, monkeypatch)
     assert same(together, alone) and [list(a) for a in together] == [list(a) for a in alone]

@@ -16,8 +16,14 @@ def _times() -> dict[str, np.ndarray]:
     even = np.arange(0, 10_000_000_001, 1_000_000, dtype=np.int64) / 1e9  # a run's 1 ms points
     uneven = np.cumsum(rng.exponential(1e-3, 3000))  # no mean step fits: the binary search
     repeated = np.repeat(np.arange(0.0, 2.0, 0.01), 3)  # equal times: the first of them
-    return {"even": even, "offset": even + 3.0, "uneven": uneven, "repeated": repeated,
-            "one": np.array([4.0]), "two": np.array([1.0, 1.5])}
+    return {
+        "even": even,
+        "offset": even + 3.0,
+        "uneven": uneven,
+        "repeated": repeated,
+        "one": np.array([4.0]),
+        "two": np.array([1.0, 1.5]),
+    }
 
 
 @pytest.mark.parametrize("name", list(_times()))
@@ -39,13 +45,15 @@ def test_a_window_slice_selects_what_the_mask_selects(window):
     assert np.array_equal(x[index], x[metrics.window_mask(t, window)])
     twice = np.concatenate([t, t])  # times out of order, the window's samples in two runs: the mask itself
     index, mask = metrics.window_index(twice, window), metrics.window_mask(twice, window)
-    assert isinstance(index, slice) == (mask.sum() == 0) and np.array_equal(np.arange(len(twice))[index],
-                                                                             np.flatnonzero(mask))
+    assert isinstance(index, slice) == (mask.sum() == 0) and np.array_equal(
+        np.arange(len(twice))[index], np.flatnonzero(mask)
+    )
 
 
 @pytest.mark.parametrize("times", ["even", "offset", "uneven"])
-@pytest.mark.parametrize("at", [slice(2500, 10001), slice(0, 700), slice(1500, 1501), slice(9000, 9000),
-                                slice(1200, 1300)])
+@pytest.mark.parametrize(
+    "at", [slice(2500, 10001), slice(0, 700), slice(1500, 1501), slice(9000, 9000), slice(1200, 1300)]
+)
 def test_the_excitation_of_some_samples_is_that_of_every_sample_there(times, at):
     """A sweep asks for the window's excitation only (``at``), summed from where the window of its
     first sample starts: NaN elsewhere, and there the values of every sample's to rounding, each

@@ -31,8 +31,10 @@ from orchestrator.errors import UserError
 from orchestrator.paths import FMU_DIR
 
 REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference-fmus"
-pytestmark = pytest.mark.skipif(not REF.is_dir(), reason=f"the FMI Reference FMUs are not at {REF} "
-                                "(../shared/reference-fmus relative to the repository)")
+pytestmark = pytest.mark.skipif(
+    not REF.is_dir(),
+    reason=f"the FMI Reference FMUs are not at {REF} (../shared/reference-fmus relative to the repository)",
+)
 
 STEP_NS = 1_000_000
 H = STEP_NS / NS
@@ -55,8 +57,15 @@ def start_value(model: str, fmi: int, name: str) -> float:
 class Driven:
     """One ME slave stepped by hand like the master does: get the outputs at t_k, step."""
 
-    def __init__(self, model: str, fmi: int, tolerance: float | None = TOL, parameters: dict | None = None,
-                 outputs: list[str] | None = None, configure: bool = False) -> None:
+    def __init__(
+        self,
+        model: str,
+        fmi: int,
+        tolerance: float | None = TOL,
+        parameters: dict | None = None,
+        outputs: list[str] | None = None,
+        configure: bool = False,
+    ) -> None:
         path = ref(model, fmi)
         self.slave = ModelExchangeSlave(model.lower(), path, read_model_description(path), tolerance)
         self.slave.instantiate()
@@ -74,7 +83,7 @@ class Driven:
     def sample(self) -> list[float]:
         f, args = self.get
         assert f(*args) == FmiStatus.OK, self.slave.messages
-        return list(self.out)[:len(self.names)]
+        return list(self.out)[: len(self.names)]
 
     def advance(self, k: int) -> int:
         self.t.value = k * STEP_NS / NS
@@ -137,10 +146,10 @@ def bouncing_ball(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     h, v = np.zeros_like(t), np.zeros_like(t)
     ts, hs, vs, events = 0.0, h0, 0.0, []
     while True:
-        te = ts + (vs + np.sqrt(vs ** 2 + 2 * g * hs)) / g  # the next impact
+        te = ts + (vs + np.sqrt(vs**2 + 2 * g * hs)) / g  # the next impact
         flight = (t >= ts) & (t < te)
         tau = t[flight] - ts
-        h[flight], v[flight] = hs + vs * tau - g * tau ** 2 / 2, vs - g * tau
+        h[flight], v[flight] = hs + vs * tau - g * tau**2 / 2, vs - g * tau
         events.append(te)
         ts, hs, vs = te, 0.0, e * g * (te - ts) - e * vs
         if vs < v_min:
@@ -152,8 +161,9 @@ def relative_errors(sim: np.ndarray, expected: np.ndarray, t: np.ndarray, events
     away = np.ones(t.shape, bool)
     for te in events:
         away &= np.abs(t - te) > H * (1 + 1e-9)
-    return [float(np.abs(sim[away, i] - expected[away, i]).max() / np.ptp(expected[:, i]))
-            for i in range(expected.shape[1])]
+    return [
+        float(np.abs(sim[away, i] - expected[away, i]).max() / np.ptp(expected[:, i])) for i in range(expected.shape[1])
+    ]
 
 
 def report(label: str, errors: list[float]) -> None:
@@ -175,8 +185,15 @@ def test_model_exchange_against_the_true_solution(model, fmi):
 @pytest.mark.parametrize(("model", "fmi"), CASES)
 def test_model_exchange_against_fmpy(model, fmi):
     t, sim = ours(model, fmi)
-    res = simulate_fmu(str(ref(model, fmi)), fmi_type="ModelExchange", relative_tolerance=TOL,
-                       output_interval=H, stop_time=STOP, record_events=False, output=OUTPUTS[model])
+    res = simulate_fmu(
+        str(ref(model, fmi)),
+        fmi_type="ModelExchange",
+        relative_tolerance=TOL,
+        output_interval=H,
+        stop_time=STOP,
+        record_events=False,
+        output=OUTPUTS[model],
+    )
     assert np.abs(res["time"] - t).max() < 1e-12
     theirs = np.stack([res[n] for n in OUTPUTS[model]], axis=1)
     errors = relative_errors(sim, theirs, t, truth(model, tuple(t))[1])

@@ -31,8 +31,10 @@ from tests.test_model_exchange import (
     truth,
 )
 
-pytestmark = pytest.mark.skipif(not REF.is_dir(), reason=f"the FMI Reference FMUs are not at {REF} "
-                                "(../shared/reference-fmus relative to the repository)")
+pytestmark = pytest.mark.skipif(
+    not REF.is_dir(),
+    reason=f"the FMI Reference FMUs are not at {REF} (../shared/reference-fmus relative to the repository)",
+)
 
 # -- through the master ---------------------------------------------------------------------
 
@@ -62,16 +64,22 @@ def me(model: str, fmi: int, **extra) -> dict:
 def test_model_exchange_instances_in_a_system_with_co_simulation_fmus(coupling):
     """SignalSource (CS, FMI 2.0) -> Feedthrough (ME, FMI 3.0); VanDerPol (ME, FMI 2.0) -> Sensor
     (CS, FMI 3.0): the same sample under ordered coupling, one step later under Jacobi."""
-    scenario = sc.from_dict({
-        "name": "me", "stop_time": STOP, "step": H, "coupling": coupling,
-        "connections": ["src.u -> ft.Float64_continuous_input", "vdp.x0 -> sensor.x"],
-        "instances": {
-            "src": {"model": "SignalSource", "fmi_version": 2, "parameters": {"kind": 0, "A": 1.0, "omega": 3.0}},
-            "ft": me("Feedthrough", 3),
-            "vdp": me("VanDerPol", 2),
-            "sensor": {"model": "Sensor", "fmi_version": 3, "parameters": {"noise_variance": 0.0, "quantum": 0.0}},
-        },
-        "record": {"src": ["u"], "ft": ["Float64_continuous_output"], "vdp": ["x0", "x1"], "sensor": ["y"]}})
+    scenario = sc.from_dict(
+        {
+            "name": "me",
+            "stop_time": STOP,
+            "step": H,
+            "coupling": coupling,
+            "connections": ["src.u -> ft.Float64_continuous_input", "vdp.x0 -> sensor.x"],
+            "instances": {
+                "src": {"model": "SignalSource", "fmi_version": 2, "parameters": {"kind": 0, "A": 1.0, "omega": 3.0}},
+                "ft": me("Feedthrough", 3),
+                "vdp": me("VanDerPol", 2),
+                "sensor": {"model": "Sensor", "fmi_version": 3, "parameters": {"noise_variance": 0.0, "quantum": 0.0}},
+            },
+            "record": {"src": ["u"], "ft": ["Float64_continuous_output"], "vdp": ["x0", "x1"], "sensor": ["y"]},
+        }
+    )
     cap = Capture()
     result = run(scenario, [cap])
     assert result.completed, result.message
@@ -95,34 +103,47 @@ def test_typed_and_discrete_inputs_of_a_model_exchange_fmu_through_the_master(co
     discrete Float64 and Boolean inputs (ME, both versions): discrete inputs go through event
     mode at every change, and every output follows its input as under co-simulation."""
     for fmi in (2, 3):
-        scenario = sc.from_dict({
-            "name": "typed", "stop_time": 3.0, "step": H, "coupling": coupling,
-            "connections": ["stair.counter -> ft.Int32_input", "src.u -> ft.Float64_discrete_input",
-                            "src.u -> ft.Float64_continuous_input"],
-            "instances": {
-                "stair": {"fmu": str(ref("Stair", 3))},
-                "src": {"model": "SignalSource", "parameters": {"kind": 0, "A": 1.0, "omega": 3.0}},
-                "ft": me("Feedthrough", fmi, parameters={"Boolean_input": True}),
-            },
-            "record": {"stair": ["counter"], "src": ["u"],
-                       "ft": ["Int32_output", "Float64_discrete_output", "Float64_continuous_output",
-                              "Boolean_output"]}})
+        scenario = sc.from_dict(
+            {
+                "name": "typed",
+                "stop_time": 3.0,
+                "step": H,
+                "coupling": coupling,
+                "connections": [
+                    "stair.counter -> ft.Int32_input",
+                    "src.u -> ft.Float64_discrete_input",
+                    "src.u -> ft.Float64_continuous_input",
+                ],
+                "instances": {
+                    "stair": {"fmu": str(ref("Stair", 3))},
+                    "src": {"model": "SignalSource", "parameters": {"kind": 0, "A": 1.0, "omega": 3.0}},
+                    "ft": me("Feedthrough", fmi, parameters={"Boolean_input": True}),
+                },
+                "record": {
+                    "stair": ["counter"],
+                    "src": ["u"],
+                    "ft": ["Int32_output", "Float64_discrete_output", "Float64_continuous_output", "Boolean_output"],
+                },
+            }
+        )
         cap = Capture()
         result = run(scenario, [cap])
         assert result.completed, result.message
         counter, u = cap["stair.counter"], cap["src.u"]
         assert counter[0] == 1 and counter[-1] == 4 and np.all(cap["ft.Boolean_output"] == 1.0)
         lag = 0 if coupling == "ordered" else 1
-        for out, source in (("Int32_output", counter), ("Float64_discrete_output", u),
-                            ("Float64_continuous_output", u)):
-            np.testing.assert_array_equal(cap[f"ft.{out}"][lag:], source[:len(source) - lag], err_msg=out)
+        for out, source in (
+            ("Int32_output", counter),
+            ("Float64_discrete_output", u),
+            ("Float64_continuous_output", u),
+        ):
+            np.testing.assert_array_equal(cap[f"ft.{out}"][lag:], source[: len(source) - lag], err_msg=out)
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_stair_through_the_master_ends_terminated_where_it_asks(fmi):
     """status terminated at t = 9 s, every sample kept, the counter as in Stair_out.csv."""
-    scenario = sc.from_dict({"name": "stair", "stop_time": 12.0, "step": H,
-                             "instances": {"stair": me("Stair", fmi)}})
+    scenario = sc.from_dict({"name": "stair", "stop_time": 12.0, "step": H, "instances": {"stair": me("Stair", fmi)}})
     cap = Capture()
     result = run(scenario, [cap])
     assert result.status == RunStatus.TERMINATED and result.ended_well

@@ -19,8 +19,7 @@ def square(t: float) -> float:
     return 14.0 * ((s > 0) - (s < 0))
 
 
-def open_loop(observer: str, fmi: int, steps: int, source: dict, plant: dict, obs: dict,
-              plant_name: str = "Pendulum"):
+def open_loop(observer: str, fmi: int, steps: int, source: dict, plant: dict, obs: dict, plant_name: str = "Pendulum"):
     """source -> plant.u, observer.u; plant.x1 -> observer.y, sampled and held at H."""
     src = Fmu("SignalSource", fmi, "source", **source).start()
     pl = Fmu(plant_name, fmi, "plant", **plant).start()
@@ -122,10 +121,20 @@ def test_reference_derivatives_match_finite_differences(form):
 
 CASES = {
     # name: (source, plant, observer params, window start, stop, continuous RMS in docs/model-notes.md)
-    "t1-sine": (dict(kind=0, A=25.0, omega=5.0), dict(vartheta=50.0),
-                dict(k1=1.0, gamma1=1.0, gamma2=1.0, vartheta=50.0), 10.0, 40.0),
-    "t1-square": (dict(kind=1, A=14.0, omega=math.pi / 3), dict(vartheta=500.0),
-                  dict(k1=0.7, gamma1=0.7, gamma2=1.0, vartheta=500.0), 10.0, 45.0),
+    "t1-sine": (
+        dict(kind=0, A=25.0, omega=5.0),
+        dict(vartheta=50.0),
+        dict(k1=1.0, gamma1=1.0, gamma2=1.0, vartheta=50.0),
+        10.0,
+        40.0,
+    ),
+    "t1-square": (
+        dict(kind=1, A=14.0, omega=math.pi / 3),
+        dict(vartheta=500.0),
+        dict(k1=0.7, gamma1=0.7, gamma2=1.0, vartheta=500.0),
+        10.0,
+        45.0,
+    ),
 }
 
 
@@ -139,8 +148,9 @@ def test_ii_observer_reproduces_continuous_time_theory(case):
         u_of_t = lambda t: 25 * math.sin(5 * t)  # noqa: E731
     else:
         u_of_t = square
-    t, x2, xh, t1h, t2h = ref.ii_pendulum_continuous(u_of_t, T, obs["vartheta"], obs["k1"],
-                                                      obs["gamma1"], obs["gamma2"])
+    t, x2, xh, t1h, t2h = ref.ii_pendulum_continuous(
+        u_of_t, T, obs["vartheta"], obs["k1"], obs["gamma1"], obs["gamma2"]
+    )
     window = rows[:, 0] >= t0
     sampled = rms(rows[window, 2] - rows[window, 1])
     continuous = rms((xh - x2)[t >= t0])
@@ -175,9 +185,13 @@ def test_lncosh_does_not_overflow():
 
 def test_sm_observer_with_large_initial_gain_stays_finite():
     """T1 square settings, Gamma(0) = 1000 I: the information form keeps every signal finite."""
-    rows = open_loop("SMObserverPendulum", 2, 20_000, dict(kind=1, A=14.0, omega=math.pi / 3),
-                     dict(vartheta=500.0),
-                     dict(alpha1=200.0, alpha2=2000.0, gamma0=1000.0, vartheta=500.0,
-                          theta1_bar=7.0, theta2_bar=15.0))
+    rows = open_loop(
+        "SMObserverPendulum",
+        2,
+        20_000,
+        dict(kind=1, A=14.0, omega=math.pi / 3),
+        dict(vartheta=500.0),
+        dict(alpha1=200.0, alpha2=2000.0, gamma0=1000.0, vartheta=500.0, theta1_bar=7.0, theta2_bar=15.0),
+    )
     assert np.all(np.isfinite(rows))
     assert np.max(np.abs(rows[:, 3:])) < 1e3

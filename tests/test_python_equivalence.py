@@ -42,26 +42,34 @@ def _hydro_drive():
 
 
 def _controller_drive():
-    return [{"y": 0.3 * math.sin(7 * t), "x2_hat": 2.1 * math.cos(7 * t), "theta1_hat": 5 + math.sin(t),
-             "theta2_hat": 11 + 0.5 * math.cos(2 * t), "xd": 0.3 * math.sin(7 * t + 0.01),
-             "xd_dot": 2.1 * math.cos(7 * t), "xd_ddot": -14.7 * math.sin(7 * t)}
-            for t in (k * H for k in range(STEPS))]
+    return [
+        {
+            "y": 0.3 * math.sin(7 * t),
+            "x2_hat": 2.1 * math.cos(7 * t),
+            "theta1_hat": 5 + math.sin(t),
+            "theta2_hat": 11 + 0.5 * math.cos(2 * t),
+            "xd": 0.3 * math.sin(7 * t + 0.01),
+            "xd_dot": 2.1 * math.cos(7 * t),
+            "xd_ddot": -14.7 * math.sin(7 * t),
+        }
+        for t in (k * H for k in range(STEPS))
+    ]
 
 
 CASES = {  # model: (parameters, inputs per step)
-    "Pendulum": (dict(vartheta=500.0, tau_max=20.0), lambda: [{"u": 25 * math.sin(5 * k * H)}
-                                                              for k in range(STEPS)]),
+    "Pendulum": (dict(vartheta=500.0, tau_max=20.0), lambda: [{"u": 25 * math.sin(5 * k * H)} for k in range(STEPS)]),
     "HydroMechanical": ({}, lambda: [{"u": 15 * math.sin(200 * k * H)} for k in range(STEPS)]),
     "IIObserverPendulum": (dict(vartheta=500.0, k1=0.7, gamma1=0.7), _pendulum_drive),
-    "SMObserverPendulum": (dict(vartheta=500.0, alpha1=200.0, alpha2=2000.0, gamma0=1000.0),
-                           _pendulum_drive),
+    "SMObserverPendulum": (dict(vartheta=500.0, alpha1=200.0, alpha2=2000.0, gamma0=1000.0), _pendulum_drive),
     "IIObserverHydro": ({}, _hydro_drive),
     "SMObserverHydro": (dict(c4=1.1), _hydro_drive),
     "AdaptiveTrackingController": ({}, _controller_drive),
     "Reference": ({}, lambda: [{}] * STEPS),
     "SignalSource": (dict(kind=1, A=14.0, omega=math.pi / 3), lambda: [{}] * STEPS),
-    "Sensor": (dict(noise_variance=1e-4, seed=11, quantum=2 * math.pi / 1024000),
-               lambda: [{"x": math.sin(3 * k * H)} for k in range(STEPS)]),
+    "Sensor": (
+        dict(noise_variance=1e-4, seed=11, quantum=2 * math.pi / 1024000),
+        lambda: [{"x": math.sin(3 * k * H)} for k in range(STEPS)],
+    ),
     "MultiSine": (dict(offset=0.5), lambda: [{}] * STEPS),
     "StribeckPendulum": (dict(tau_max=20.0), lambda: [{"u": 25 * math.sin(5 * k * H)} for k in range(STEPS)]),
 }

@@ -60,9 +60,14 @@ def test_ranges_and_enumerations_are_in_the_model_description(fmi):
     sensor = {v.name: v for v in read_model_description(fmu_file("Sensor", fmi)).modelVariables}
     assert (sensor["noise_variance"].min, sensor["quantum"].min, sensor["noise_variance"].max) == ("0.0", "0.0", None)
     assert (sensor["seed"].type, sensor["seed"].min, sensor["seed"].max) == (
-        "Integer" if fmi == 2 else "Int32", "-2147483648", "2147483647")
-    for model, name, items in [("Reference", "form", ["smooth", "printed", "rich"]),
-                               ("SignalSource", "kind", ["sine", "square", "constant"])]:
+        "Integer" if fmi == 2 else "Int32",
+        "-2147483648",
+        "2147483647",
+    )
+    for model, name, items in [
+        ("Reference", "form", ["smooth", "printed", "rich"]),
+        ("SignalSource", "kind", ["sine", "square", "constant"]),
+    ]:
         md = read_model_description(fmu_file(model, fmi))
         variable = next(v for v in md.modelVariables if v.name == name)
         assert (variable.type, variable.start, variable.min, variable.max) == ("Enumeration", "0", "0", "2")
@@ -73,8 +78,9 @@ def test_ranges_and_enumerations_are_in_the_model_description(fmi):
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_an_enumeration_takes_its_own_fmi_call(fmi):
     """fmpy sets an Enumeration with fmi2SetInteger / fmi3SetInt64; form 2 is A sin(wt)."""
-    result = simulate_fmu(str(fmu_file("Reference", fmi)), stop_time=1.0, output_interval=1e-3,
-                          start_values={"form": 2}, output=["xd"])
+    result = simulate_fmu(
+        str(fmu_file("Reference", fmi)), stop_time=1.0, output_interval=1e-3, start_values={"form": 2}, output=["xd"]
+    )
     assert np.abs(result["xd"] - 0.3 * np.sin(7.0 * result["time"])).max() < 1e-15
     f = Fmu("Reference", fmi, form=2)
     assert f.get("form") == 2
@@ -88,8 +94,9 @@ def test_integers_beyond_32_bits_are_refused_by_the_stepper_and_wrap_in_an_impor
     py = stepper("Sensor")
     with pytest.raises(StepError) as err:
         py.set("seed", 2**32 + 1)
-    assert _message(py, err.value) == ("set: parameter 'seed' = 4294967297 is outside its range "
-                                       "[-2147483648, 2147483647]")
+    assert _message(py, err.value) == (
+        "set: parameter 'seed' = 4294967297 is outside its range [-2147483648, 2147483647]"
+    )
     py.set("seed", 2**31 - 1)
     assert py.get("seed") == 2**31 - 1
     # The FMU's C API takes 32 bits, so the FMU never sees 2**32 + 1: an importer converting with
@@ -126,8 +133,10 @@ def test_do_step_refuses_stepping_back_or_skipping_ahead(model, fmi):
             f.do_step(k * H, H)
             py.do_step(k * H, H)
         now = steps * H
-        message = (f"{model}: doStep from t={t:.17g}, but the time is {now:.17g} (the end of the last step): "
-                   "stepping back or skipping ahead is refused")
+        message = (
+            f"{model}: doStep from t={t:.17g}, but the time is {now:.17g} (the end of the last step): "
+            "stepping back or skipping ahead is refused"
+        )
         with pytest.raises(FMICallException):
             f.do_step(t, H)
         assert f.messages[-1].endswith(message), f.messages

@@ -19,8 +19,15 @@ from orchestrator.paths import SCENARIO_DIR
 from tests.test_cli import frictwin
 
 T2 = SCENARIO_DIR / "t2-tracking-ii.toml"
-PACING_KEYS = ("realtime_factor", "achieved_factor", "lateness_mean_s", "lateness_p99_s", "lateness_max_s",
-               "overruns", "paced_points")
+PACING_KEYS = (
+    "realtime_factor",
+    "achieved_factor",
+    "lateness_mean_s",
+    "lateness_p99_s",
+    "lateness_max_s",
+    "overruns",
+    "paced_points",
+)
 
 
 def busy() -> bool:
@@ -37,8 +44,9 @@ def paced_run(tmp: Path, stop: float, factor: str) -> tuple[float, dict[str, str
 
 
 @pytest.mark.parametrize(("stop", "factor", "expected"), [(5.0, "1", 5.0), (4.0, "2", 2.0)])
-def test_a_paced_run_takes_its_simulated_time_over_the_factor(tmp_path: Path, stop: float, factor: str,
-                                                              expected: float) -> None:
+def test_a_paced_run_takes_its_simulated_time_over_the_factor(
+    tmp_path: Path, stop: float, factor: str, expected: float
+) -> None:
     """5 s at --realtime 1 take 5 s ± 2 % (4 s at 2: 2 s), counted from the run's start (FMU
     loading excluded, initialisation included): ``wall_seconds`` of its frictwin.result."""
     wall, result, stdout = paced_run(tmp_path, stop, factor)

@@ -49,6 +49,7 @@ class Capture(Observer):
 
 def file(name: str, stop: float, fmi: int | None = None, python: tuple[str, ...] = ()):
     """A shipped scenario, stopped at ``stop``, its FMUs of FMI ``fmi``, ``python`` instances in Python."""
+
     def make():
         s = sc.load(SCENARIO_DIR / f"{name}.toml")
         sc.apply_overrides(s, stop_time=stop)
@@ -58,6 +59,7 @@ def file(name: str, stop: float, fmi: int | None = None, python: tuple[str, ...]
             if inst.name in python:
                 inst.implementation = "python"
         return s
+
     return make
 
 
@@ -68,13 +70,21 @@ def reference_mix():
 
     def me(model: str, fmi: int) -> dict:
         return {"fmu": str(REF / f"fmi{fmi}" / f"{model}.fmu"), "interface": "model-exchange", "tolerance": 1e-8}
-    return sc.from_dict({
-        "name": "me", "stop_time": 2.0, "step": 0.001,
-        "connections": ["src.u -> ft.Float64_continuous_input", "vdp.x0 -> sensor.x"],
-        "instances": {
-            "src": {"model": "SignalSource", "fmi_version": 2, "parameters": {"kind": 0, "A": 1.0, "omega": 3.0}},
-            "ft": me("Feedthrough", 3), "vdp": me("VanDerPol", 2),
-            "sensor": {"model": "Sensor", "fmi_version": 3, "parameters": {"noise_variance": 1e-4}}}})
+
+    return sc.from_dict(
+        {
+            "name": "me",
+            "stop_time": 2.0,
+            "step": 0.001,
+            "connections": ["src.u -> ft.Float64_continuous_input", "vdp.x0 -> sensor.x"],
+            "instances": {
+                "src": {"model": "SignalSource", "fmi_version": 2, "parameters": {"kind": 0, "A": 1.0, "omega": 3.0}},
+                "ft": me("Feedthrough", 3),
+                "vdp": me("VanDerPol", 2),
+                "sensor": {"model": "Sensor", "fmi_version": 3, "parameters": {"noise_variance": 1e-4}},
+            },
+        }
+    )
 
 
 CASES = {  # name: (scenario factory, parameters P, parameters Q)
@@ -125,6 +135,7 @@ def test_a_run_after_one_that_was_interrupted_equals_a_fresh_run():
     make = file("t2-tracking-ii", 2.0)
     fresh = once(make, [])
     with Session() as session:
+
         class Stop(Capture):
             def samples(self, times_ns, values):
                 super().samples(times_ns, values)
@@ -144,8 +155,15 @@ def test_model_exchange_that_terminated_runs_again_as_new():
         pytest.skip(f"the FMI Reference FMUs are not at {REF}")
 
     def make():
-        return sc.from_dict({"name": "stair", "stop_time": 12.0, "step": 0.001, "instances": {"stair": {
-            "fmu": str(REF / "fmi3" / "Stair.fmu"), "interface": "model-exchange"}}})
+        return sc.from_dict(
+            {
+                "name": "stair",
+                "stop_time": 12.0,
+                "step": 0.001,
+                "instances": {"stair": {"fmu": str(REF / "fmi3" / "Stair.fmu"), "interface": "model-exchange"}},
+            }
+        )
+
     fresh = once(make, [])
     assert fresh[0] == RunStatus.TERMINATED and fresh[3][0] == 9001
     with Session() as session:
@@ -163,6 +181,7 @@ def test_a_slave_that_cannot_be_reset_is_replaced_by_a_new_one(monkeypatch):
 
         def refuse(self):
             raise RuntimeError("fmi2Reset failed")
+
         monkeypatch.setattr(Fmi2Slave, "reset", refuse)
         assert once(make, [], session) == fresh
         assert (session.loaded, session.reused) == (8, 0)
@@ -193,6 +212,7 @@ def test_a_kept_bound_plan_makes_each_runs_own_transfers(monkeypatch):
             c = next(c for c in s.connections if c.target[0] == "observer")
             c.factor, c.offset, c.noise_variance, c.quantum = factor, 1e-3 * factor, noise, quantum
             return s
+
         return scenario
 
     variants = [(1, 1.0, 1.0, 1e-6, 0.0), (2, 0.7, 1.01, 1e-6, 1e-4), (1, 1.0, 1.0, 1e-6, 0.0), (3, 1.2, 1.0, 0.0, 0.0)]
@@ -239,6 +259,7 @@ def test_a_session_records_and_checks_what_each_run_asks_for():
             s = file("t1-sine-ii", 0.2)()
             s.record = record
             return s
+
         return scenario
 
     few = {"plant": ["x1"], "observer": ["x2_hat"]}

@@ -53,8 +53,11 @@ def _rows(scenario, session=None) -> tuple:
     memory = MemoryLog()
     result = run(scenario, [memory], session=session)
     log = memory.log()
-    return (str(result.status), {t: list(topic.fields) for t, topic in log.topics.items()},
-            [(t, f, v.tobytes()) for t, topic in log.topics.items() for f, v in topic.fields.items()])
+    return (
+        str(result.status),
+        {t: list(topic.fields) for t, topic in log.topics.items()},
+        [(t, f, v.tobytes()) for t, topic in log.topics.items() for f, v in topic.fields.items()],
+    )
 
 
 def test_a_session_plans_again_when_the_connections_or_recorded_values_change():

@@ -37,13 +37,25 @@ def env(tmp_path):
 
 
 def start(*args, env) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "orchestrator", *map(str, args)], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "orchestrator", *map(str, args)],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def frictwin(*args, env, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "orchestrator", *map(str, args)], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "orchestrator", *map(str, args)],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def finished(path: Path) -> dict[str, str]:
@@ -126,13 +138,24 @@ def test_a_second_signal_ends_a_hung_run_at_once(tmp_path, env, fmus):
 def test_step_timeout_names_the_hung_instance_and_call(tmp_path, env, fmus, fmi):
     out = tmp_path / "hang.mcap"
     began = time.monotonic()
-    proc = frictwin("run", scenario_with(fmus["hang", fmi], tmp_path), "-o", out, "--stop-time", "10",
-                    "--step-timeout", "0.5", env=env, timeout=60)
+    proc = frictwin(
+        "run",
+        scenario_with(fmus["hang", fmi], tmp_path),
+        "-o",
+        out,
+        "--stop-time",
+        "10",
+        "--step-timeout",
+        "0.5",
+        env=env,
+        timeout=60,
+    )
     assert proc.returncode == 1, proc.stderr
     assert time.monotonic() - began < 15
     lines = proc.stderr.strip().splitlines()
-    assert lines[0] == (f"frictwin: run error: {CALL.format(fmi)} did not return within the step timeout of "
-                        f"0.5 s: the instance is hung"), proc.stderr
+    assert lines[0] == (
+        f"frictwin: run error: {CALL.format(fmi)} did not return within the step timeout of 0.5 s: the instance is hung"
+    ), proc.stderr
     assert lines[1] == f"log kept: 1000 samples up to t=0.999 s in {out}"
     result = finished(out)
     assert result["status"] == "error" and "did not return within the step timeout" in result["message"]
@@ -140,8 +163,9 @@ def test_step_timeout_names_the_hung_instance_and_call(tmp_path, env, fmus, fmi)
 
 def test_a_step_timeout_does_not_fire_on_a_healthy_run(tmp_path, env):
     out = tmp_path / "t1.mcap"
-    proc = frictwin("run", SCENARIO_DIR / "t1-sine-ii.toml", "-o", out, "--stop-time", "3", "--step-timeout",
-                    "0.05", env=env)
+    proc = frictwin(
+        "run", SCENARIO_DIR / "t1-sine-ii.toml", "-o", out, "--stop-time", "3", "--step-timeout", "0.05", env=env
+    )
     assert proc.returncode == 0 and not proc.stderr, proc.stderr
     assert finished(out)["status"] == "completed"
 
@@ -149,10 +173,15 @@ def test_a_step_timeout_does_not_fire_on_a_healthy_run(tmp_path, env):
 # -- crashing and exiting FMUs ----------------------------------------------------------------
 
 
-@pytest.mark.parametrize("kind,sig,name,fmi", [("segfault", signal.SIGSEGV, "SIGSEGV", 2),
-                                               ("segfault", signal.SIGSEGV, "SIGSEGV", 3),
-                                               ("abort", signal.SIGABRT, "SIGABRT", 2),
-                                               ("overflow", signal.SIGSEGV, "SIGSEGV", 2)])
+@pytest.mark.parametrize(
+    "kind,sig,name,fmi",
+    [
+        ("segfault", signal.SIGSEGV, "SIGSEGV", 2),
+        ("segfault", signal.SIGSEGV, "SIGSEGV", 3),
+        ("abort", signal.SIGABRT, "SIGABRT", 2),
+        ("overflow", signal.SIGSEGV, "SIGSEGV", 2),
+    ],
+)
 def test_a_crashing_fmu_is_named_and_its_part_is_readable(tmp_path, env, fmus, kind, sig, name, fmi):
     out = tmp_path / "crash.mcap"
     part = out.with_name("crash.mcap.part")
@@ -173,22 +202,55 @@ def test_an_fmu_that_calls_exit_is_named_and_the_log_finished(tmp_path, env, fmu
     out = tmp_path / "exit.mcap"
     proc = frictwin("run", scenario_with(fmus["exit", 2], tmp_path), "-o", out, "--stop-time", "10", env=env)
     assert proc.returncode == 1, proc.stderr
-    assert proc.stderr.splitlines() == [f"frictwin: run error: {CALL.format(2)} called exit(3)",
-                                        f"log kept: 1000 samples up to t=0.999 s in {out}"]
+    assert proc.stderr.splitlines() == [
+        f"frictwin: run error: {CALL.format(2)} called exit(3)",
+        f"log kept: 1000 samples up to t=0.999 s in {out}",
+    ]
     result = finished(out)
     assert result["status"] == "error" and "called exit(3)" in result["message"]
 
 
 def test_without_the_native_guard_runs_work_and_say_so_once(tmp_path, env, fmus):
-    code = ("import sys; from pathlib import Path; from orchestrator.cosim.supervision import guard; "
-            "guard.LIBRARY = Path('/nonexistent/libfrictwin_guard.so'); from orchestrator import cli; "
-            "sys.exit(cli.main(sys.argv[1:]))")
-    ok = subprocess.run([sys.executable, "-c", code, "run", SCENARIO_DIR / "t1-sine-ii.toml", "-o", tmp_path / "a.mcap",
-                         "--stop-time", "1"], cwd=ROOT, env=env, capture_output=True, text=True)
+    code = (
+        "import sys; from pathlib import Path; from orchestrator.cosim.supervision import guard; "
+        "guard.LIBRARY = Path('/nonexistent/libfrictwin_guard.so'); from orchestrator import cli; "
+        "sys.exit(cli.main(sys.argv[1:]))"
+    )
+    ok = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            code,
+            "run",
+            SCENARIO_DIR / "t1-sine-ii.toml",
+            "-o",
+            tmp_path / "a.mcap",
+            "--stop-time",
+            "1",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     assert ok.returncode == 0 and ok.stderr.count("native guard is not built") == 1, ok.stderr
-    crash = subprocess.run([sys.executable, "-c", code, "run", scenario_with(fmus["segfault", 2], tmp_path),
-                            "-o", tmp_path / "b.mcap", "--stop-time", "10"], cwd=ROOT, env=env, capture_output=True,
-                           text=True)
+    crash = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            code,
+            "run",
+            scenario_with(fmus["segfault", 2], tmp_path),
+            "-o",
+            tmp_path / "b.mcap",
+            "--stop-time",
+            "10",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     assert crash.returncode == -signal.SIGSEGV and "frictwin: fatal" not in crash.stderr
     assert len(read_log(tmp_path / "b.mcap.part").topic("sensor").times_ns) == 1000
 

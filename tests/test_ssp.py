@@ -59,8 +59,11 @@ def test_exported_ssd_and_ssv_validate_against_the_standard(tmp_path, fmi, versi
         names = set(z.namelist())
         ssd = z.read("SystemStructure.ssd")
         ssvs = {n: z.read(n) for n in names if n.endswith(".ssv")}
-        fmu_version = {n: etree.fromstring(zipfile.ZipFile(z.open(n)).read("modelDescription.xml")).get("fmiVersion")
-                       for n in names if n.endswith(".fmu")}
+        fmu_version = {
+            n: etree.fromstring(zipfile.ZipFile(z.open(n)).read("modelDescription.xml")).get("fmiVersion")
+            for n in names
+            if n.endswith(".fmu")
+        }
     assert ssp_format.validate(ssd, version) == []
     assert ssvs and all(ssp_format.validate(x, version, "SystemStructureParameterValues") == [] for x in ssvs.values())
     root = etree.fromstring(ssd)
@@ -70,7 +73,7 @@ def test_exported_ssd_and_ssv_validate_against_the_standard(tmp_path, fmi, versi
     assert osp.get("baseStepSize") == "0.001" and osp.getparent().tag == f"{{{ssp_format.OSP}}}Algorithm"
     assert root.nsmap["osp"] == ssp_format.OSP  # libcosim reads the annotation only with xmlns:osp on the root
     # the schema is not a rubber stamp: a component without a name is refused
-    broken = ssd.replace(b'<ssd:Component name="plant"', b'<ssd:Component')
+    broken = ssd.replace(b'<ssd:Component name="plant"', b"<ssd:Component")
     assert any("name" in p for p in ssp_format.validate(broken, version))
     if version == "2.0":  # and SSP 1.0's schema refuses version="2.0"
         assert ssp_format.validate(ssd, "1.0")
@@ -83,10 +86,14 @@ def test_fmpy_reads_our_archive_with_its_own_schema_and_parser(tmp_path):
     ssd = read_ssd(str(archive))  # validates against fmpy's bundled SSP 1.0 XSD
     assert [c.name for c in ssd.system.elements] == ["source", "plant", "sensor", "observer"]
     assert {(c.startElement, c.startConnector, c.endElement, c.endConnector) for c in ssd.system.connections} == {
-        ("source", "u", "plant", "u"), ("plant", "x1", "sensor", "x"), ("sensor", "y", "observer", "y"),
-        ("source", "u", "observer", "u")}
-    params = {p.name: (p.type, float(p.value)) for p in
-              read_ssv(str(archive), resource="resources/params.ssv").parameters}
+        ("source", "u", "plant", "u"),
+        ("plant", "x1", "sensor", "x"),
+        ("sensor", "y", "observer", "y"),
+        ("source", "u", "observer", "u"),
+    }
+    params = {
+        p.name: (p.type, float(p.value)) for p in read_ssv(str(archive), resource="resources/params.ssv").parameters
+    }
     assert params["source.kind"] == ("Integer", 0) and params["source.A"] == ("Real", 25.0)
     assert params["observer.k1"] == ("Real", 1.0) and len(params) == 8
 
@@ -161,9 +168,11 @@ def test_a_foreign_archive_with_bindings_and_a_linear_transformation(tmp_path):
     s.record = {"src": ["u"], "sen": ["x", "y"]}
     cap = simulate(s)
     assert np.all(cap["src.u"] == 7.0) and np.all(cap["sen.x"] == 15.0) and np.all(cap["sen.y"] == 15.0)
-    override = ('<ssd:ParameterBinding><ssd:ParameterValues><ssv:ParameterSet version="1.0" name="sys">'
-                '<ssv:Parameters><ssv:Parameter name="src.A"><ssv:Real value="7.2"/></ssv:Parameter>'
-                '</ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues></ssd:ParameterBinding>')
+    override = (
+        '<ssd:ParameterBinding><ssd:ParameterValues><ssv:ParameterSet version="1.0" name="sys">'
+        '<ssv:Parameters><ssv:Parameter name="src.A"><ssv:Real value="7.2"/></ssv:Parameter>'
+        "</ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues></ssd:ParameterBinding>"
+    )
     s = ssp_import.load(foreign_archive(tmp_path / "g.ssp", override))
     s.record = {"sen": ["x", "y"]}
     cap = simulate(s)
@@ -176,8 +185,12 @@ def test_frictwin_run_takes_an_ssp_archive_and_attaches_it_as_a_scenario(tmp_pat
     from orchestrator.logs.reader import read_log
 
     archive = ssp_export.export(short(T1, seconds=1.0), tmp_path / "t1.ssp")
-    proc = subprocess.run([sys.executable, "-m", "orchestrator", "run", archive, "-o", tmp_path / "t1.mcap",
-                           "--coupling", "jacobi"], capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "run", archive, "-o", tmp_path / "t1.mcap", "--coupling", "jacobi"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert proc.returncode == 0, proc.stderr
     log = read_log(tmp_path / "t1.mcap")
     assert log.run["coupling"] == "jacobi" and log.run["scenario"] == "t1-sine-ii"
@@ -197,20 +210,44 @@ def test_bad_archives_are_one_line_errors_naming_the_place(tmp_path):
         (tmp_path / "missing.ssp", "missing.ssp: no such SSP archive"),
         (not_zip, "nozip.ssp: not an SSP archive (not a zip file)"),
         (empty, "empty.ssp: not an SSP archive (no SystemStructure.ssd)"),
-        (foreign_archive(tmp_path / "fmu.ssp", ssd=FOREIGN_SSD.format(system_binding="").replace(
-            "resources/Sensor.fmu", "resources/Sensr.fmu")), "Component 'sen': its FMU 'resources/Sensr.fmu' is not"),
-        (foreign_archive(tmp_path / "map.ssp", ssd=FOREIGN_SSD.format(system_binding="").replace(
-            '<ssc:LinearTransformation factor="2" offset="1"/>', '<ssc:BooleanMappingTransformation/>')),
-         "Connection 1 (src.u -> sen.x): BooleanMappingTransformation is not supported"),
-        (foreign_archive(tmp_path / "conn.ssp", ssd=FOREIGN_SSD.format(system_binding="").replace(
-            'endConnector="x"', 'endConnector="z"')),
-         "Connection 1 (src.u -> sen.z): sen (Sensor) has no input 'z'"),
-        (foreign_archive(tmp_path / "par.ssp", ssd=FOREIGN_SSD.format(system_binding="").replace(
-            '<ssv:Real value="7"/>', '<ssv:Real value="seven"/>')), "parameter A: 'seven' is not a number"),
+        (
+            foreign_archive(
+                tmp_path / "fmu.ssp",
+                ssd=FOREIGN_SSD.format(system_binding="").replace("resources/Sensor.fmu", "resources/Sensr.fmu"),
+            ),
+            "Component 'sen': its FMU 'resources/Sensr.fmu' is not",
+        ),
+        (
+            foreign_archive(
+                tmp_path / "map.ssp",
+                ssd=FOREIGN_SSD.format(system_binding="").replace(
+                    '<ssc:LinearTransformation factor="2" offset="1"/>', "<ssc:BooleanMappingTransformation/>"
+                ),
+            ),
+            "Connection 1 (src.u -> sen.x): BooleanMappingTransformation is not supported",
+        ),
+        (
+            foreign_archive(
+                tmp_path / "conn.ssp",
+                ssd=FOREIGN_SSD.format(system_binding="").replace('endConnector="x"', 'endConnector="z"'),
+            ),
+            "Connection 1 (src.u -> sen.z): sen (Sensor) has no input 'z'",
+        ),
+        (
+            foreign_archive(
+                tmp_path / "par.ssp",
+                ssd=FOREIGN_SSD.format(system_binding="").replace('<ssv:Real value="7"/>', '<ssv:Real value="seven"/>'),
+            ),
+            "parameter A: 'seven' is not a number",
+        ),
     ]
     for path, expected in cases:
-        proc = subprocess.run([sys.executable, "-m", "orchestrator", "run", path, "-o", tmp_path / "x.mcap"],
-                              capture_output=True, text=True, cwd=ROOT)
+        proc = subprocess.run(
+            [sys.executable, "-m", "orchestrator", "run", path, "-o", tmp_path / "x.mcap"],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+        )
         lines = proc.stderr.strip().splitlines()
         assert proc.returncode == 2 and len(lines) == 1, (path, proc.stderr)
         assert expected in lines[0] and str(path.name) in lines[0], (expected, lines[0])
@@ -221,8 +258,12 @@ def test_export_refuses_what_ssp_cannot_say(tmp_path):
     s.connections[1].noise_variance = 1e-6
     with pytest.raises(UserError, match=r"connections\[1\]: noise_variance and quantum .* no SSP equivalent"):
         ssp_export.export(s, tmp_path / "x.ssp")
-    proc = subprocess.run([sys.executable, "-m", "orchestrator", "export-ssp", T1, "-o", tmp_path / "x.zip"],
-                          capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "export-ssp", T1, "-o", tmp_path / "x.zip"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert proc.returncode == 2 and "-o " in proc.stderr and "must be a .ssp file" in proc.stderr
 
 
@@ -235,8 +276,12 @@ def test_the_system_as_one_fmu_validates_and_matches_the_master(tmp_path):
 
     s = short(T2, seconds=3.0)
     s.connections.reverse()
-    proc = subprocess.run([sys.executable, "-m", "orchestrator", "export-fmu", T2, "-o", tmp_path / "t2.fmu",
-                           "--stop-time", "3"], capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "export-fmu", T2, "-o", tmp_path / "t2.fmu", "--stop-time", "3"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert proc.returncode == 0, proc.stderr
     from orchestrator.interop.container import export_fmu
 
@@ -245,14 +290,25 @@ def test_the_system_as_one_fmu_validates_and_matches_the_master(tmp_path):
     md = read_model_description(str(fmu))
     variables = {v.name: v for v in md.modelVariables}
     assert {v.name for v in md.modelVariables if v.causality == "output"} == {
-        "reference.xd", "reference.xd_dot", "reference.xd_ddot", "plant.x1", "plant.x2", "plant.u_applied",
-        "sensor.y", "observer.x2_hat", "observer.theta1_hat", "observer.theta2_hat", "controller.u"}
+        "reference.xd",
+        "reference.xd_dot",
+        "reference.xd_ddot",
+        "plant.x1",
+        "plant.x2",
+        "plant.u_applied",
+        "sensor.y",
+        "observer.x2_hat",
+        "observer.theta1_hat",
+        "observer.theta2_hat",
+        "controller.u",
+    }
     assert variables["controller.kv"].causality == "parameter" and float(variables["controller.kv"].start) == 1100
     assert float(variables["plant.vartheta"].start) == 330.0
     runs = {}
     for kv in (1100.0, 900.0):
-        result = simulate_fmu(str(fmu), stop_time=3.0, output_interval=1e-3,
-                              start_values={} if kv == 1100.0 else {"controller.kv": kv})
+        result = simulate_fmu(
+            str(fmu), stop_time=3.0, output_interval=1e-3, start_values={} if kv == 1100.0 else {"controller.kv": kv}
+        )
         runs[kv] = cap = simulate(short(T2, seconds=3.0, sets=[f"controller.kv={kv}"]))
         assert len(result) == len(cap.t_ns) == 3001
         for name in result.dtype.names[1:]:

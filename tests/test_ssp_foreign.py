@@ -62,9 +62,11 @@ def simulate(path: Path, out: Path, **overrides):
     return read_log(out)
 
 
-NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
-      "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+}
 SSD = """<?xml version="1.0" encoding="UTF-8"?>
 <ssd:SystemStructureDescription xmlns:ssd="{ssd}" xmlns:ssc="{ssc}" xmlns:ssv="{ssv}" name="named" version="1.0">
   <ssd:System name="named">
@@ -127,13 +129,30 @@ def zipped(folder: Path, out: Path) -> Path:
 
 
 def test_instance_names_keep_identifiers_and_map_free_text_deterministically():
-    names = ["DP Controller", "Observer", "DP_Controller", "Thrust  Allocation", "2nd sensor", "SuT.motor",
-             "x-1", "x_1", "", "Wärme tauscher"]
+    names = [
+        "DP Controller",
+        "Observer",
+        "DP_Controller",
+        "Thrust  Allocation",
+        "2nd sensor",
+        "SuT.motor",
+        "x-1",
+        "x_1",
+        "",
+        "Wärme tauscher",
+    ]
     assert instance_names(names) == {
         "DP Controller": "DP_Controller_2",  # DP_Controller is an identifier and keeps its name
-        "Observer": "Observer", "DP_Controller": "DP_Controller", "Thrust  Allocation": "Thrust_Allocation",
-        "2nd sensor": "_2nd_sensor", "SuT.motor": "SuT_motor", "x-1": "x_1_2", "x_1": "x_1",
-        "": "component", "Wärme tauscher": "Wärme_tauscher"}
+        "Observer": "Observer",
+        "DP_Controller": "DP_Controller",
+        "Thrust  Allocation": "Thrust_Allocation",
+        "2nd sensor": "_2nd_sensor",
+        "SuT.motor": "SuT_motor",
+        "x-1": "x_1_2",
+        "x_1": "x_1",
+        "": "component",
+        "Wärme tauscher": "Wärme_tauscher",
+    }
     assert instance_names(["a b", "a b c"]) == {"a b": "a_b", "a b c": "a_b_c"}
 
 
@@ -156,13 +175,21 @@ def test_free_text_names_run_set_log_and_export_back(tmp_path):
     assert attached["instances"]["Signal_Source_2"]["ssp_name"] == "Signal Source"
     archive = export_ssp(load_scenario(folder), tmp_path / "back.ssp")
     root = etree.fromstring(zipfile.ZipFile(archive).read("SystemStructure.ssd"))
-    assert [c.get("name") for c in root.iterfind(".//ssd:Component", NS)] == ["Signal Source", "Signal_Source",
-                                                                             "2nd sensor"]
+    assert [c.get("name") for c in root.iterfind(".//ssd:Component", NS)] == [
+        "Signal Source",
+        "Signal_Source",
+        "2nd sensor",
+    ]
     assert {(c.get("startElement"), c.get("endElement")) for c in root.iterfind(".//ssd:Connection", NS)} == {
-        ("Signal Source", "Signal_Source"), ("Signal Source", "2nd sensor")}
+        ("Signal Source", "Signal_Source"),
+        ("Signal Source", "2nd sensor"),
+    }
     back = load_scenario(archive)
     assert {n: i.ssp_name for n, i in back.instances.items()} == {
-        "Signal_Source_2": "Signal Source", "Signal_Source": None, "_2nd_sensor": "2nd sensor"}
+        "Signal_Source_2": "Signal Source",
+        "Signal_Source": None,
+        "_2nd_sensor": "2nd sensor",
+    }
     assert back.instances["Signal_Source_2"].parameters["omega"] == pytest.approx(5.0, rel=1e-15)
 
 
@@ -190,11 +217,15 @@ def test_ssv_reals_are_converted_into_their_variables_units(tmp_path):
     s = load_scenario(named_system(tmp_path / "rad", omega="2.5", unit="rad/s"))
     assert s.instances["Signal_Source_2"].parameters["omega"] == 2.5
     line = refusal(named_system(tmp_path / "mm", unit="mm"))
-    assert line.startswith(f"{tmp_path / 'mm'}: values/source.ssv: parameter omega: unit 'mm' does not convert to "
-                           f"the variable's 'rad/s' (different dimensions)"), line
+    assert line.startswith(
+        f"{tmp_path / 'mm'}: values/source.ssv: parameter omega: unit 'mm' does not convert to "
+        f"the variable's 'rad/s' (different dimensions)"
+    ), line
     line = refused("run", named_system(tmp_path / "fur", unit="furlong/s"), "-o", tmp_path / "x.mcap")
-    assert "parameter omega: unit 'furlong/s' differs from the variable's 'rad/s' and 'furlong/s' has no " \
-           "definition" in line
+    assert (
+        "parameter omega: unit 'furlong/s' differs from the variable's 'rad/s' and 'furlong/s' has no "
+        "definition" in line
+    )
 
 
 def test_sources_and_bindings_that_leave_the_folder_or_name_nothing_are_one_line_errors(tmp_path):
@@ -210,19 +241,31 @@ def test_sources_and_bindings_that_leave_the_folder_or_name_nothing_are_one_line
         (case("abs", fmu, f'source="{FMU_DIR}/fmi2/SignalSource.fmu"'), "is absolute (a path or a URI)"),
         (case("uri", fmu, 'source="file:///tmp/SignalSource.fmu"'), "is absolute (a path or a URI)"),
         (case("bs", fmu, 'source="fmus\\SignalSource.fmu"'), "holds a backslash"),
-        (case("ssv", '"values/source.ssv"', '"values/../../x.ssv"'), "Component 'Signal Source' ParameterBinding "
-                                                                   "1: source 'values/../../x.ssv' climbs out"),
+        (
+            case("ssv", '"values/source.ssv"', '"values/../../x.ssv"'),
+            "Component 'Signal Source' ParameterBinding 1: source 'values/../../x.ssv' climbs out",
+        ),
         (case("gone", fmu, 'source="fmus/Other.fmu"'), "its FMU 'fmus/Other.fmu' is not in the folder"),
-        (case("var", '<ssv:Parameter name="quantum">', '<ssv:Parameter name="quantumm">'),
-         "ParameterBinding 1: parameter quantumm: Sensor.fmu (component '2nd sensor') has no variable 'quantumm'"),
-        (case("elem", 'endElement="Signal_Source"', 'endElement="Signal Sink"'),
-         "Connection 1 (Signal Source.u -> Signal Sink.x): 'Signal Sink' is no element of the system"),
-        (case("twice", 'endElement="2nd sensor" endConnector="x"', 'endElement="Signal_Source" endConnector="x"'),
-         "Connection 2 (Signal Source.u -> Signal_Source.x): Signal_Source.x is already fed by"),
-        (case("ssp", 'source="fmus/Sensor.fmu"/>', 'source="fmus/Sensor.fmu" type="application/x-ssp-package"/>'),
-         "Component 'Signal_Source': nested SSP archives are not supported"),
-        (case("sig", "<ssd:Elements>", '<ssd:Elements><ssd:SignalDictionaryReference name="d" dictionary="x"/>'),
-         "SignalDictionaryReference 'd': SignalDictionaryReference elements are not supported"),
+        (
+            case("var", '<ssv:Parameter name="quantum">', '<ssv:Parameter name="quantumm">'),
+            "ParameterBinding 1: parameter quantumm: Sensor.fmu (component '2nd sensor') has no variable 'quantumm'",
+        ),
+        (
+            case("elem", 'endElement="Signal_Source"', 'endElement="Signal Sink"'),
+            "Connection 1 (Signal Source.u -> Signal Sink.x): 'Signal Sink' is no element of the system",
+        ),
+        (
+            case("twice", 'endElement="2nd sensor" endConnector="x"', 'endElement="Signal_Source" endConnector="x"'),
+            "Connection 2 (Signal Source.u -> Signal_Source.x): Signal_Source.x is already fed by",
+        ),
+        (
+            case("ssp", 'source="fmus/Sensor.fmu"/>', 'source="fmus/Sensor.fmu" type="application/x-ssp-package"/>'),
+            "Component 'Signal_Source': nested SSP archives are not supported",
+        ),
+        (
+            case("sig", "<ssd:Elements>", '<ssd:Elements><ssd:SignalDictionaryReference name="d" dictionary="x"/>'),
+            "SignalDictionaryReference 'd': SignalDictionaryReference elements are not supported",
+        ),
         (tmp_path, "a folder without SystemStructure.ssd"),
         (evil, "zip entry '../SystemStructure.ssd' climbs out of the archive with '..'; refused"),
         (tmp_path / "none.ssd", "none.ssd: no such SSD file"),
@@ -244,9 +287,14 @@ def test_a_nested_system_file_and_bound_system_connectors_are_flattened(tmp_path
     (folder / "sub").mkdir(parents=True)
     for model in ("SignalSource", "Sensor"):
         shutil.copy(FMU_DIR / "fmi2" / f"{model}.fmu", folder / "sub")
-    head = '<?xml version="1.0"?><ssd:SystemStructureDescription xmlns:ssd="{ssd}" xmlns:ssc="{ssc}" ' \
-           'xmlns:ssv="{ssv}" name="{name}" version="1.0">'
-    (folder / "sub" / "inner.ssd").write_text((head + """<ssd:System name="inner">
+    head = (
+        '<?xml version="1.0"?><ssd:SystemStructureDescription xmlns:ssd="{ssd}" xmlns:ssc="{ssc}" '
+        'xmlns:ssv="{ssv}" name="{name}" version="1.0">'
+    )
+    (folder / "sub" / "inner.ssd").write_text(
+        (
+            head
+            + """<ssd:System name="inner">
       <ssd:Connectors><ssd:Connector name="level" kind="parameter"/><ssd:Connector name="out" kind="output"/>
         <ssd:Connector name="back" kind="input"/></ssd:Connectors>
       <ssd:Elements><ssd:Component name="source one" source="SignalSource.fmu"/>
@@ -257,8 +305,13 @@ def test_a_nested_system_file_and_bound_system_connectors_are_flattened(tmp_path
         <ssd:Connection startElement="source one" startConnector="u" endConnector="out">
           <ssc:LinearTransformation factor="3"/></ssd:Connection>
         <ssd:Connection startConnector="back" endElement="sen" endConnector="x"/>
-      </ssd:Connections></ssd:System></ssd:SystemStructureDescription>""").format(name="inner", **NS))
-    (folder / "SystemStructure.ssd").write_text((head + """<ssd:System name="outer">
+      </ssd:Connections></ssd:System></ssd:SystemStructureDescription>"""
+        ).format(name="inner", **NS)
+    )
+    (folder / "SystemStructure.ssd").write_text(
+        (
+            head
+            + """<ssd:System name="outer">
       <ssd:Elements><ssd:Component name="Sub" type="application/x-ssp-definition" source="sub/inner.ssd">
         <ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>
           <ssv:ParameterSet version="1.0" name="p"><ssv:Parameters>
@@ -268,11 +321,11 @@ def test_a_nested_system_file_and_bound_system_connectors_are_flattened(tmp_path
       </ssd:Component></ssd:Elements>
       <ssd:Connections><ssd:Connection startElement="Sub" startConnector="out" endElement="Sub" endConnector="back">
         <ssc:LinearTransformation factor="0.5"/></ssd:Connection></ssd:Connections>
-      </ssd:System><ssd:DefaultExperiment stopTime="0.01"/></ssd:SystemStructureDescription>""").format(
-        name="outer", **NS))
+      </ssd:System><ssd:DefaultExperiment stopTime="0.01"/></ssd:SystemStructureDescription>"""
+        ).format(name="outer", **NS)
+    )
     s = load_scenario(folder)
-    assert {n: i.ssp_name for n, i in s.instances.items()} == {"Sub_source_one": "Sub.source one",
-                                                               "Sub_sen": "Sub.sen"}
+    assert {n: i.ssp_name for n, i in s.instances.items()} == {"Sub_source_one": "Sub.source one", "Sub_sen": "Sub.sen"}
     assert s.instances["Sub_source_one"].parameters == {"A": 14.0, "kind": 2}
     [c] = s.connections
     assert (str(c), c.factor, c.offset) == ("Sub_source_one.u -> Sub_sen.x", 1.5, 0.0)
@@ -297,9 +350,9 @@ def test_libcosims_ssp2_scalars_reach_every_type_of_the_reference_feedthrough(tm
     log = simulate(tmp_path / "SystemStructure.ssd", tmp_path / "s.mcap", stop_time=0.01)
     last = {k: v[-1] for k, v in log.topic("feedthrough").fields.items()}
     assert last["Float64_continuous_output"] == 1.25 and last["Float32_continuous_output"] == -2.5
-    assert [int(last[f"{t}_output"]) for t in ("Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64",
-                                              "UInt64")] == [-128, 255, -32768, 65535, -2**31, 2**32 - 1, -2**63,
-                                                             2**64 - 1]
+    assert [
+        int(last[f"{t}_output"]) for t in ("Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64")
+    ] == [-128, 255, -32768, 65535, -(2**31), 2**32 - 1, -(2**63), 2**64 - 1]
     assert last["Boolean_output"] and last["String_output"] == "  exact text  "
     assert last["Binary_output"] == bytes.fromhex("000afeff") and last["Enumeration_output"] == 2  # "Option 2"
 
@@ -329,7 +382,10 @@ def test_omsimulators_parameters_through_system_connectors(tmp_path):
     log = simulate(third_party(OMS / "import_export_parameters1"), tmp_path / "p.mcap", stop_time=0.01)
     assert np.all(log.signal("addP.y")[1] == -600.0)
     assert tomllib.loads(log.attachments[0].data.decode())["instances"]["addP"]["parameters"] == {
-        "k2": -1.0, "k1": 30.0, "u1": -20.0}
+        "k2": -1.0,
+        "k1": 30.0,
+        "u1": -20.0,
+    }
     s = load_scenario(third_party(OMS / "toplevelparameter1"))
     assert s.instances["addP"].parameters == {"k1": -200.0, "k2": -300.0}
 
@@ -352,8 +408,13 @@ def test_libcosims_crane_runs_with_its_binding_and_the_osp_jacobi_coupling(tmp_p
 
 # -- the OSP dp-ship demo ------------------------------------------------------------------
 
-DP_NAMES = {"DP_Controller": "DP Controller", "Observer": None, "Reference_Generator": "Reference Generator",
-            "Thrust_Allocation": "Thrust Allocation", "Ship": None}
+DP_NAMES = {
+    "DP_Controller": "DP Controller",
+    "Observer": None,
+    "Reference_Generator": "Reference Generator",
+    "Thrust_Allocation": "Thrust Allocation",
+    "Ship": None,
+}
 
 
 def test_the_dp_ship_demo_runs_from_its_folder_and_zipped_alike(tmp_path):

@@ -26,8 +26,9 @@ print(json.dumps({"code": code, "modules": sorted(sys.modules)}))
 
 def _imported(tmp_path, *argv: str) -> tuple[int, set[str]]:
     env = {**os.environ, "FRICTWIN_CACHE": str(tmp_path / "cache")}
-    done = subprocess.run([sys.executable, "-c", PROBE, *argv], capture_output=True, text=True, cwd=ROOT, env=env,
-                          timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-c", PROBE, *argv], capture_output=True, text=True, cwd=ROOT, env=env, timeout=120
+    )
     report = json.loads(done.stdout.strip().splitlines()[-1])
     return report["code"], {name.split(".")[0] for name in report["modules"]}
 
@@ -51,8 +52,17 @@ def _cache(root) -> dict[str, tuple[int, int]]:
 
 
 def test_fmus_are_unpacked_once_into_the_cache(tmp_path):
-    run = [sys.executable, "-m", "orchestrator", "run", str(SCENARIO), "-o", str(tmp_path / "t2.mcap"),
-           "--stop-time", "0.1"]
+    run = [
+        sys.executable,
+        "-m",
+        "orchestrator",
+        "run",
+        str(SCENARIO),
+        "-o",
+        str(tmp_path / "t2.mcap"),
+        "--stop-time",
+        "0.1",
+    ]
     env = {**os.environ, "FRICTWIN_CACHE": str(tmp_path / "cache")}
     subprocess.run(run, check=True, capture_output=True, cwd=ROOT, env=env, timeout=120)
     first = _cache(tmp_path)

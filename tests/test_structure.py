@@ -85,8 +85,9 @@ def _is_import_module(func: ast.expr) -> bool:
     return isinstance(func, ast.Name) and func.id in ("import_module", "__import__")
 
 
-def imports_of(name: str, is_package: bool, source: str, known: set[str],
-               tops: tuple[str, ...] = PACKAGES) -> list[tuple[str, int]]:
+def imports_of(
+    name: str, is_package: bool, source: str, known: set[str], tops: tuple[str, ...] = PACKAGES
+) -> list[tuple[str, int]]:
     """(module depended on, line) for every import in ``source`` of a module under ``tops``.
     ``name`` is the importing module, ``known`` every module name there is."""
     package = name if is_package else name.rpartition(".")[0]
@@ -99,16 +100,21 @@ def imports_of(name: str, is_package: bool, source: str, known: set[str],
                 base = package.split(".") if package else []
                 if node.level > len(base):
                     raise ValueError(f"{name}:{node.lineno}: relative import beyond the top-level package")
-                base = base[:len(base) - (node.level - 1)]
+                base = base[: len(base) - (node.level - 1)]
                 module = ".".join(base + ([node.module] if node.module else []))
             else:
                 module = node.module
             for alias in node.names:
                 sub = f"{module}.{alias.name}"
                 found.append((sub if sub in known else module, node.lineno))
-        elif (isinstance(node, ast.Call) and _is_import_module(node.func) and node.args
-              and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)
-              and not node.args[0].value.startswith(".")):
+        elif (
+            isinstance(node, ast.Call)
+            and _is_import_module(node.func)
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)
+            and not node.args[0].value.startswith(".")
+        ):
             found.append((node.args[0].value, node.lineno))
     return [(target, line) for target, line in found if target.split(".")[0] in tops]
 
@@ -123,11 +129,15 @@ def existing(target: str, known: set[str]) -> str | None:
 @cache
 def scan(tops: tuple[str, ...] = PACKAGES) -> tuple[dict[str, Path], tuple[Import, ...]]:
     """Every module under ``ROOT/<top>`` and every import of a module under ``tops``."""
-    modules = {module_name(p): p for top in tops for p in sorted((ROOT / top).rglob("*.py"))
-               if "__pycache__" not in p.parts}
+    modules = {
+        module_name(p): p for top in tops for p in sorted((ROOT / top).rglob("*.py")) if "__pycache__" not in p.parts
+    }
     known = set(modules)
-    imports = [Import(name, target, line) for name, path in modules.items()
-               for target, line in imports_of(name, path.name == "__init__.py", path.read_text(), known, tops)]
+    imports = [
+        Import(name, target, line)
+        for name, path in modules.items()
+        for target, line in imports_of(name, path.name == "__init__.py", path.read_text(), known, tops)
+    ]
     return modules, tuple(imports)
 
 
@@ -151,8 +161,7 @@ def rule_violations(imports, modules: dict[str, Path], rooms=ROOMS) -> list[str]
         if mine == theirs or allowed is ANY or theirs in allowed:
             continue
         may = ", ".join(sorted({mine} | allowed))
-        out.append(f"{imp.where(modules)}: {imp.importer} imports {imp.target}: room '{mine}' may import only "
-                   f"{may}")
+        out.append(f"{imp.where(modules)}: {imp.importer} imports {imp.target}: room '{mine}' may import only {may}")
     return out
 
 
@@ -170,16 +179,22 @@ def cosim_violations(imports, modules: dict[str, Path]) -> list[str]:
         if mine is None or theirs is None or mine == theirs or theirs in COSIM_ROOMS.get(mine, ()):
             continue
         may = ", ".join(sorted({mine} | COSIM_ROOMS.get(mine, frozenset())))
-        out.append(f"{imp.where(modules)}: {imp.importer} imports {imp.target}: cosim's room '{mine}' may import "
-                   f"only {may}")
+        out.append(
+            f"{imp.where(modules)}: {imp.importer} imports {imp.target}: cosim's room '{mine}' may import only {may}"
+        )
     return out
 
 
 def unknown_rooms(modules, rooms=ROOMS) -> list[str]:
     """One line per orchestrator module whose room is not in the table."""
-    return sorted({f"{modules[m].relative_to(ROOT)}: room '{room(m)}' is not in the table: add it to ROOMS in "
-                   f"tests/test_structure.py with the rooms it may import"
-                   for m in modules if m.startswith("orchestrator") and room(m) not in rooms})
+    return sorted(
+        {
+            f"{modules[m].relative_to(ROOT)}: room '{room(m)}' is not in the table: add it to ROOMS in "
+            f"tests/test_structure.py with the rooms it may import"
+            for m in modules
+            if m.startswith("orchestrator") and room(m) not in rooms
+        }
+    )
 
 
 def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -212,6 +227,7 @@ def import_graph(imports, modules) -> tuple[dict[str, set[str]], dict[tuple[str,
 
 # -- the tree ------------------------------------------------------------------------------------
 
+
 def test_the_scan_sees_the_tree():
     modules, imports = scan()
     assert "orchestrator.cli" in modules and "components.core.declare" in modules
@@ -233,8 +249,11 @@ def test_the_orchestrator_rooms_import_only_what_the_table_allows():
 
 def test_every_cosim_module_is_in_a_room_of_the_cosim_table():
     modules, _ = scan()
-    problems = sorted(f"{modules[m].relative_to(ROOT)}: cosim's room '{cosim_room(m)}' is not in COSIM_ROOMS"
-                      for m in modules if cosim_room(m) is not None and cosim_room(m) not in COSIM_ROOMS)
+    problems = sorted(
+        f"{modules[m].relative_to(ROOT)}: cosim's room '{cosim_room(m)}' is not in COSIM_ROOMS"
+        for m in modules
+        if cosim_room(m) is not None and cosim_room(m) not in COSIM_ROOMS
+    )
     assert not problems, "\n".join(problems)
 
 
@@ -246,8 +265,11 @@ def test_the_cosim_rooms_import_only_what_their_table_allows():
 
 def test_components_import_nothing_of_the_orchestrator():
     modules, imports = scan()
-    problems = [f"{i.where(modules)}: {i.importer} imports {i.target}" for i in imports
-                if i.importer.startswith(COMPONENTS) and i.target.split(".")[0] == "orchestrator"]
+    problems = [
+        f"{i.where(modules)}: {i.importer} imports {i.target}"
+        for i in imports
+        if i.importer.startswith(COMPONENTS) and i.target.split(".")[0] == "orchestrator"
+    ]
     assert not problems, "components must not import the orchestrator:\n" + "\n".join(problems)
 
 
@@ -266,17 +288,29 @@ def test_no_import_cycle(package):
 def test_benchmarks_import_nothing_from_tests():
     """Benchmarks stand alone; tests may use the benchmarks' independent references."""
     modules, imports = scan(("tests", "benchmarks"))
-    problems = [f"{i.where(modules)}: {i.importer} imports {i.target}" for i in imports
-                if i.importer.split(".")[0] == "benchmarks" and i.target.split(".")[0] == "tests"]
+    problems = [
+        f"{i.where(modules)}: {i.importer} imports {i.target}"
+        for i in imports
+        if i.importer.split(".")[0] == "benchmarks" and i.target.split(".")[0] == "tests"
+    ]
     assert not problems, "\n".join(problems)
 
 
 # -- the checks themselves, on made-up modules ---------------------------------------------------
 
-KNOWN = {"orchestrator", "orchestrator.cosim", "orchestrator.cosim.scenario", "orchestrator.cosim.master",
-         "orchestrator.logs", "orchestrator.logs.reader", "orchestrator.paths", "components", "components.core",
-         "components.core.declare"}
-SOURCE = '''
+KNOWN = {
+    "orchestrator",
+    "orchestrator.cosim",
+    "orchestrator.cosim.scenario",
+    "orchestrator.cosim.master",
+    "orchestrator.logs",
+    "orchestrator.logs.reader",
+    "orchestrator.paths",
+    "components",
+    "components.core",
+    "components.core.declare",
+}
+SOURCE = """
 from __future__ import annotations
 import os
 import orchestrator.logs.reader as r
@@ -294,48 +328,68 @@ def f():
     import importlib
     importlib.import_module("orchestrator.logs")
     importlib.import_module(f"orchestrator.{os.name}")
-'''
+"""
 
 
 def test_imports_are_found_everywhere_and_resolved():
     found = imports_of("orchestrator.cosim.system", False, SOURCE, KNOWN)
     assert sorted(found, key=lambda f: f[1]) == [
-        ("orchestrator.logs.reader", 4), ("orchestrator.cosim.scenario", 6), ("orchestrator.cosim", 6),
-        ("orchestrator.cosim.master", 7), ("orchestrator.paths", 8), ("orchestrator.logs.reader", 9),
-        ("orchestrator.logs", 10), ("components.core.declare", 12), ("components", 15),
-        ("orchestrator.logs", 17)]
+        ("orchestrator.logs.reader", 4),
+        ("orchestrator.cosim.scenario", 6),
+        ("orchestrator.cosim", 6),
+        ("orchestrator.cosim.master", 7),
+        ("orchestrator.paths", 8),
+        ("orchestrator.logs.reader", 9),
+        ("orchestrator.logs", 10),
+        ("components.core.declare", 12),
+        ("components", 15),
+        ("orchestrator.logs", 17),
+    ]
     # in a package's __init__, "." is the package itself
     assert imports_of("orchestrator.cosim", True, "from . import master\nfrom .scenario import load\n", KNOWN) == [
-        ("orchestrator.cosim.master", 1), ("orchestrator.cosim.scenario", 2)]
+        ("orchestrator.cosim.master", 1),
+        ("orchestrator.cosim.scenario", 2),
+    ]
     with pytest.raises(ValueError, match="beyond the top-level package"):
         imports_of("orchestrator.paths", False, "from .. import x\n", KNOWN)
 
 
 def test_the_rule_refuses_an_upward_import_and_an_unknown_room():
-    modules = {m: ROOT / (m.replace(".", "/") + ".py") for m in
-               ("orchestrator.cosim.run.master", "orchestrator.logs.reader", "orchestrator.gadgets.thing")}
-    imports = [Import("orchestrator.cosim.run.master", "orchestrator.logs.reader", 3),  # upward: refused
-               Import("orchestrator.logs.reader", "orchestrator.cosim.run.master", 4),  # downward: fine
-               Import("orchestrator.cosim.run.master", "components.core.declare", 5),  # cosim may use components
-               Import("orchestrator.logs.reader", "components", 6),  # logs may not
-               Import("orchestrator.paths", "orchestrator.errors", 7),  # leaves import no other module
-               Import("orchestrator.cli", "orchestrator.studies.runner", 8)]  # cli may import anything
+    modules = {
+        m: ROOT / (m.replace(".", "/") + ".py")
+        for m in ("orchestrator.cosim.run.master", "orchestrator.logs.reader", "orchestrator.gadgets.thing")
+    }
+    imports = [
+        Import("orchestrator.cosim.run.master", "orchestrator.logs.reader", 3),  # upward: refused
+        Import("orchestrator.logs.reader", "orchestrator.cosim.run.master", 4),  # downward: fine
+        Import("orchestrator.cosim.run.master", "components.core.declare", 5),  # cosim may use components
+        Import("orchestrator.logs.reader", "components", 6),  # logs may not
+        Import("orchestrator.paths", "orchestrator.errors", 7),  # leaves import no other module
+        Import("orchestrator.cli", "orchestrator.studies.runner", 8),
+    ]  # cli may import anything
     problems = rule_violations(imports, modules)
     assert [p.split(": ")[1] for p in problems] == [
         "orchestrator.cosim.run.master imports orchestrator.logs.reader",
-        "orchestrator.logs.reader imports components", "orchestrator.paths imports orchestrator.errors"]
+        "orchestrator.logs.reader imports components",
+        "orchestrator.paths imports orchestrator.errors",
+    ]
     assert [p.split(":")[0] for p in unknown_rooms(modules)] == ["orchestrator/gadgets/thing.py"]
 
 
 def test_the_cosim_rule_refuses_an_import_from_a_higher_room():
-    modules = {m: ROOT / (m.replace(".", "/") + ".py") for m in
-               ("orchestrator.cosim.run.master", "orchestrator.cosim.slaves.fmi2", "orchestrator.cosim.fmi.cache")}
-    imports = [Import("orchestrator.cosim.slaves.fmi2", "orchestrator.cosim.run.master", 3),  # upward: refused
-               Import("orchestrator.cosim.run.master", "orchestrator.cosim.slaves.fmi2", 4),  # downward: fine
-               Import("orchestrator.cosim.fmi.cache", "orchestrator.cosim.timebase", 5),  # the vocabulary: fine
-               Import("orchestrator.cosim.fmi.cache", "orchestrator.logs.reader", 6)]  # not cosim's rule
+    modules = {
+        m: ROOT / (m.replace(".", "/") + ".py")
+        for m in ("orchestrator.cosim.run.master", "orchestrator.cosim.slaves.fmi2", "orchestrator.cosim.fmi.cache")
+    }
+    imports = [
+        Import("orchestrator.cosim.slaves.fmi2", "orchestrator.cosim.run.master", 3),  # upward: refused
+        Import("orchestrator.cosim.run.master", "orchestrator.cosim.slaves.fmi2", 4),  # downward: fine
+        Import("orchestrator.cosim.fmi.cache", "orchestrator.cosim.timebase", 5),  # the vocabulary: fine
+        Import("orchestrator.cosim.fmi.cache", "orchestrator.logs.reader", 6),
+    ]  # not cosim's rule
     assert [p.split(": ")[1] for p in cosim_violations(imports, modules)] == [
-        "orchestrator.cosim.slaves.fmi2 imports orchestrator.cosim.run.master"]
+        "orchestrator.cosim.slaves.fmi2 imports orchestrator.cosim.run.master"
+    ]
 
 
 def test_cycles_are_found_with_their_modules():
@@ -343,8 +397,10 @@ def test_cycles_are_found_with_their_modules():
         return set(itertools.pairwise(cycle))
 
     graph = {"a": {"b"}, "b": {"c"}, "c": {"a", "d"}, "d": set(), "e": {"f"}, "f": {"e"}, "g": {"a"}}
-    assert sorted(map(rotations, cycles(graph)), key=sorted) == [{("a", "b"), ("b", "c"), ("c", "a")},
-                                                                {("e", "f"), ("f", "e")}]
+    assert sorted(map(rotations, cycles(graph)), key=sorted) == [
+        {("a", "b"), ("b", "c"), ("c", "a")},
+        {("e", "f"), ("f", "e")},
+    ]
     assert all(len(c) > 2 and c[0] == c[-1] for c in cycles({"a": {"b", "c"}, "b": {"a", "c"}, "c": {"b"}}))
     assert cycles({"a": {"b"}, "b": {"c"}, "c": set(), "d": {"d"}}) == []  # a module importing itself is no cycle
     chain = {f"m{i:05d}": {f"m{i + 1:05d}"} for i in range(5000)} | {"m05000": {"m00000"}}

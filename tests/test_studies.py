@@ -58,8 +58,13 @@ def family(meta: dict) -> str:
 @pytest.fixture(scope="module")
 def results(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("studies")
-    proc = subprocess.run([sys.executable, "-m", "orchestrator", "study", "all", "-o", str(out),
-                           "--stop-time", str(SHORT)], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "study", "all", "-o", str(out), "--stop-time", str(SHORT)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     (out / "stdout.txt").write_text(proc.stdout)
     return out
@@ -86,8 +91,13 @@ def test_all_writes_every_study_with_the_interface_layout(results):
             meta = metadata(results / name / f"{run}.mcap")
             model = meta["frictwin.run"]["plant.model"]
             closed = meta["frictwin.run"].get("controller.model") is not None
-            required = {"rms_speed_error", "max_abs_u", "u_total_variation", "chattering_index",
-                        "excitation_lambda_min"}
+            required = {
+                "rms_speed_error",
+                "max_abs_u",
+                "u_total_variation",
+                "chattering_index",
+                "excitation_lambda_min",
+            }
             required |= {"final_theta1_error", "final_theta2_error"} if model == "Pendulum" else set()
             required |= {"rms_tracking_error"} if closed else set()
             assert required <= set(m), (name, run, required - set(m))
@@ -158,8 +168,17 @@ def two_sided_high_fraction(x: np.ndarray, fs: float, cutoff: float = 50.0) -> f
     return float(power[np.abs(np.fft.fftfreq(len(x), 1 / fs)) > cutoff].sum() / power.sum())
 
 
-@pytest.mark.parametrize("study, run", [("t1-sine", "ii"), ("t1-square", "sm"), ("t2-tracking", "sm"),
-                                        ("t2-rich", "ii"), ("hydro-2", "sm"), ("hydro-2", "ii")])
+@pytest.mark.parametrize(
+    "study, run",
+    [
+        ("t1-sine", "ii"),
+        ("t1-square", "sm"),
+        ("t2-tracking", "sm"),
+        ("t2-rich", "ii"),
+        ("hydro-2", "sm"),
+        ("hydro-2", "ii"),
+    ],
+)
 def test_metrics_match_a_direct_recomputation_from_the_log(results, study, run):
     m = metrics(results, study)[run]
     topics, meta = decode(results / study / f"{run}.mcap")
@@ -220,7 +239,7 @@ def test_divergent_run_is_detected_and_reported_with_its_log(tmp_path, capsys):
 name = "unstable"
 window = [0.5, inf]
 [runs.negative-kv]
-scenario = "{SCENARIO_DIR / 't2-tracking-ii.toml'}"
+scenario = "{SCENARIO_DIR / "t2-tracking-ii.toml"}"
 set = ["controller.kv=-1100"]
 stop_time = 2.0
 [runs.nominal]
@@ -243,17 +262,29 @@ panels = [{{ signal = "e1", runs = ["negative-kv", "nominal"] }}]
     assert (tmp_path / "out" / "unstable" / "tracking.png").is_file()
 
 
-@pytest.mark.parametrize("text, field", [
-    ('name = "x"\n[runs.a]\nscenario = "t1-sine-ii.toml"\nwindoww = [1.0, 2.0]\n', "runs.a: unknown field 'windoww'"),
-    ('[runs.a]\nscenario = "nope.toml"\n', "runs.a.scenario"),
-    ('[runs.a]\nscenario = "t1-sine-ii.toml"\nset = ["sensor.quantum"]\n', "runs.a: --set"),
-    ('[runs.a]\nscenario = "t1-sine-ii.toml"\n[[figures]]\nfile = "f.png"\n'
-     'panels = [{ signal = "speed", runs = ["b"] }]\n', "figures[0].panels[0].runs"),
-    ('[runs.a]\nscenario = "t1-sine-ii.toml"\n[[figures]]\nfile = "f.png"\n'
-     'panels = [{ signal = "sped", runs = ["a"] }]\n', "figures[0].panels[0].signal"),
-    ('window = [5.0, 1.0]\n[runs.a]\nscenario = "t1-sine-ii.toml"\n', "window"),
-    ('[runs.a]\nscenario = "t1-sine-ii.toml"\nbaseline = "a"\n', "runs.a.baseline"),
-])
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        (
+            'name = "x"\n[runs.a]\nscenario = "t1-sine-ii.toml"\nwindoww = [1.0, 2.0]\n',
+            "runs.a: unknown field 'windoww'",
+        ),
+        ('[runs.a]\nscenario = "nope.toml"\n', "runs.a.scenario"),
+        ('[runs.a]\nscenario = "t1-sine-ii.toml"\nset = ["sensor.quantum"]\n', "runs.a: --set"),
+        (
+            '[runs.a]\nscenario = "t1-sine-ii.toml"\n[[figures]]\nfile = "f.png"\n'
+            'panels = [{ signal = "speed", runs = ["b"] }]\n',
+            "figures[0].panels[0].runs",
+        ),
+        (
+            '[runs.a]\nscenario = "t1-sine-ii.toml"\n[[figures]]\nfile = "f.png"\n'
+            'panels = [{ signal = "sped", runs = ["a"] }]\n',
+            "figures[0].panels[0].signal",
+        ),
+        ('window = [5.0, 1.0]\n[runs.a]\nscenario = "t1-sine-ii.toml"\n', "window"),
+        ('[runs.a]\nscenario = "t1-sine-ii.toml"\nbaseline = "a"\n', "runs.a.baseline"),
+    ],
+)
 def test_bad_study_definition_is_a_one_line_error(tmp_path, capsys, text, field):
     path = tmp_path / "bad.toml"
     path.write_text(text)

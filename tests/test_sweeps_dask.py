@@ -69,8 +69,14 @@ LONG_ROWS = 3 * ROWS // 2  # with seeds = 3
 
 
 def frictwin(*args, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "orchestrator", *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=600, **kw)
+    return subprocess.run(
+        [sys.executable, "-m", "orchestrator", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+        **kw,
+    )
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
@@ -88,8 +94,9 @@ def files(tmp_path_factory) -> dict[str, Path]:
     tmp = tmp_path_factory.mktemp("sweep-files")
     (tmp / "small.toml").write_text(SWEEP)
     # longer runs, so that a worker can be killed and a sweep interrupted while runs are in flight
-    (tmp / "long.toml").write_text(SWEEP.replace("stop_time = 1.0", "stop_time = 4.0").replace(
-        "seeds = 2", "seeds = 3"))
+    (tmp / "long.toml").write_text(
+        SWEEP.replace("stop_time = 1.0", "stop_time = 4.0").replace("seeds = 2", "seeds = 3")
+    )
     return {"small": tmp / "small.toml", "long": tmp / "long.toml", "tmp": tmp}
 
 
@@ -98,8 +105,19 @@ class Cluster:
 
     def __init__(self, tmp: Path) -> None:
         self.tmp, self.file, self.workers = tmp, tmp / "scheduler.json", []
-        self.scheduler = self._start(["distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0",
-                                      "--no-dashboard", "--scheduler-file", str(self.file)], "scheduler")
+        self.scheduler = self._start(
+            [
+                "distributed.cli.dask_scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--no-dashboard",
+                "--scheduler-file",
+                str(self.file),
+            ],
+            "scheduler",
+        )
         deadline = time.monotonic() + 60
         while not self.file.exists() and time.monotonic() < deadline:
             time.sleep(0.1)
@@ -111,8 +129,20 @@ class Cluster:
 
     def add_worker(self) -> subprocess.Popen:
         n = len(self.workers)
-        worker = self._start(["distributed.cli.dask_worker", "--scheduler-file", str(self.file), "--nthreads", "1",
-                              "--no-nanny", "--no-dashboard", "--local-directory", str(self.tmp / f"w{n}")], f"w{n}")
+        worker = self._start(
+            [
+                "distributed.cli.dask_worker",
+                "--scheduler-file",
+                str(self.file),
+                "--nthreads",
+                "1",
+                "--no-nanny",
+                "--no-dashboard",
+                "--local-directory",
+                str(self.tmp / f"w{n}"),
+            ],
+            f"w{n}",
+        )
         self.workers.append(worker)
         return worker
 
@@ -161,10 +191,28 @@ def remote(files, cluster) -> Path:
 def test_a_local_cluster_and_a_tcp_cluster_give_identical_results(local, remote):
     a, b = read_rows(local / "results.csv"), read_rows(remote / "results.csv")
     assert len(a) == ROWS and values(a) == values(b)
-    assert list(a[0]) == ["run", "arm", "seed", "sensor.noise_variance", "obs_vartheta", "plant.theta1", "status",
-                          "message", "rms_speed_error", "final_theta1_error", "final_theta2_error", "max_abs_u",
-                          "peak_abs_u", "u_total_variation", "chattering_index", "speed_chattering_index",
-                          "speed_error_chattering_index", "excitation_lambda_min", "excitation_ratio", "wall_s"]
+    assert list(a[0]) == [
+        "run",
+        "arm",
+        "seed",
+        "sensor.noise_variance",
+        "obs_vartheta",
+        "plant.theta1",
+        "status",
+        "message",
+        "rms_speed_error",
+        "final_theta1_error",
+        "final_theta2_error",
+        "max_abs_u",
+        "peak_abs_u",
+        "u_total_variation",
+        "chattering_index",
+        "speed_chattering_index",
+        "speed_error_chattering_index",
+        "excitation_lambda_min",
+        "excitation_ratio",
+        "wall_s",
+    ]
     assert {r["status"] for r in a if r["arm"] == "unstable"} == {"diverged"}
     assert {r["status"] for r in a if r["arm"] != "unstable"} == {"completed"}
     assert all("doStep failed at t=0.022 s" in r["message"] for r in a if r["arm"] == "unstable")
@@ -175,8 +223,11 @@ def test_a_local_cluster_and_a_tcp_cluster_give_identical_results(local, remote)
         for key, text in row.items():
             expected = None if text == "" and key not in ("message",) else text
             value = got[key]
-            assert (value is None and expected is None) or str(value) == expected or (
-                isinstance(value, float) and value == float(expected)), (key, value, text)
+            assert (
+                (value is None and expected is None)
+                or str(value) == expected
+                or (isinstance(value, float) and value == float(expected))
+            ), (key, value, text)
     assert pq.read_schema(local / "results.parquet").field("seed").type == "int64"
 
 
@@ -195,8 +246,17 @@ def single_run(tmp: Path, row: dict[str, str], spec: dict, via_cli: bool) -> dic
         sets.append(f"observer.vartheta={base['observer']['parameters']['vartheta'] * float(row['obs_vartheta'])!r}")
     log = tmp / f"{row['run']}.mcap"
     if via_cli:
-        proc = frictwin("run", scenario, "-o", log, "--stop-time", spec["stop_time"], "--seed", seed,
-                        *[a for s in sets for a in ("--set", s)])
+        proc = frictwin(
+            "run",
+            scenario,
+            "-o",
+            log,
+            "--stop-time",
+            spec["stop_time"],
+            "--seed",
+            seed,
+            *[a for s in sets for a in ("--set", s)],
+        )
         assert proc.returncode == (0 if row["status"] == "completed" else 1), proc.stderr
     else:
         run_scenario(scenario, log, stop_time=spec["stop_time"], sets=sets, seed=seed)
@@ -210,8 +270,17 @@ def test_every_row_equals_a_single_run_of_its_point(local, files, tmp_path):
     checked = 0
     for row in rows:
         expected = single_run(tmp_path, row, spec, row["run"] in cli_rows)
-        for key in ("rms_speed_error", "final_theta1_error", "final_theta2_error", "max_abs_u", "u_total_variation",
-                    "chattering_index", "speed_error_chattering_index", "excitation_lambda_min", "excitation_ratio"):
+        for key in (
+            "rms_speed_error",
+            "final_theta1_error",
+            "final_theta2_error",
+            "max_abs_u",
+            "u_total_variation",
+            "chattering_index",
+            "speed_error_chattering_index",
+            "excitation_lambda_min",
+            "excitation_ratio",
+        ):
             value = expected[key]
             if math.isfinite(value):
                 assert float(row[key]) == value, (row["run"], key, row[key], value)  # repr: exact
@@ -254,9 +323,23 @@ def test_a_worker_killed_mid_sweep_loses_no_run(files, cluster):
     victim = cluster.add_worker()
     cluster.wait_for(3)
     out = files["tmp"] / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator", "sweep", str(files["long"]), "-o", str(out),
-                             "--scheduler", cluster.address], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "orchestrator",
+            "sweep",
+            str(files["long"]),
+            "-o",
+            str(out),
+            "--scheduler",
+            cluster.address,
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     wait_for_rows(out / "results.csv", 3, proc)
     victim.kill()
     stdout, stderr = proc.communicate(timeout=600)
@@ -279,9 +362,15 @@ def test_ctrl_c_keeps_the_finished_rows_and_resume_completes_the_sweep(files):
     out = files["tmp"] / "interrupted"
     # a terminal's Ctrl-C: SIGINT to the whole process group (the local workers too); SIGINT as a
     # terminal leaves it (a shell without job control starts background jobs with it ignored)
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator", "sweep", str(files["long"]), "-o", str(out),
-                             "--workers", "2"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "orchestrator", "sweep", str(files["long"]), "-o", str(out), "--workers", "2"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     wait_for_rows(out / "results.csv", 4, proc)
     os.killpg(proc.pid, signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
@@ -316,5 +405,7 @@ def test_a_local_worker_keeps_freed_memory_for_the_next_runs(monkeypatch):
     with execution.client(1, None) as c:
         c.wait_for_workers(1)
         (seen,) = c.run(_malloc_environment).values()
-    assert seen == {"MALLOC_MMAP_THRESHOLD_": execution.MALLOC["MALLOC_MMAP_THRESHOLD_"],
-                    "MALLOC_TRIM_THRESHOLD_": "123456789"}
+    assert seen == {
+        "MALLOC_MMAP_THRESHOLD_": execution.MALLOC["MALLOC_MMAP_THRESHOLD_"],
+        "MALLOC_TRIM_THRESHOLD_": "123456789",
+    }

@@ -21,10 +21,12 @@ from orchestrator.sweeps.worker import Scoring, run_point
 
 #: (scenario, stop time, overrides, window, excitation window): open loop, closed loop, hydro with
 #: noise, and a run that diverges
-RUNS = [("t1-sine-sm-good-prior", 2.0, [], (1.0, math.inf), 1.2566370614359172),
-        ("t2-tracking-ii", 1.5, [], (0.5, math.inf), 0.8975979010256552),
-        ("hydro-2-sm", 0.5, [], (0.2, math.inf), 0.031415926535897934),
-        ("t1-sine-ii", 1.0, ["plant.theta1=-1000"], (0.0, math.inf), 0.01)]
+RUNS = [
+    ("t1-sine-sm-good-prior", 2.0, [], (1.0, math.inf), 1.2566370614359172),
+    ("t2-tracking-ii", 1.5, [], (0.5, math.inf), 0.8975979010256552),
+    ("hydro-2-sm", 0.5, [], (0.2, math.inf), 0.031415926535897934),
+    ("t1-sine-ii", 1.0, ["plant.theta1=-1000"], (0.0, math.inf), 0.01),
+]
 
 
 def same(a, b) -> bool:
@@ -52,8 +54,9 @@ def test_the_memory_log_scores_exactly_like_the_mcap_file(tmp_path, name, stop, 
     expected = metrics.compute(metrics.signals(on_disk, "r"), window, span)
     got = metrics.compute(metrics.signals(in_memory, "r"), window, span)
     assert list(got) == list(expected)
-    assert all(same(got[k], expected[k]) for k in expected), {k: (got[k], expected[k]) for k in expected
-                                                              if not same(got[k], expected[k])}
+    assert all(same(got[k], expected[k]) for k in expected), {
+        k: (got[k], expected[k]) for k in expected if not same(got[k], expected[k])
+    }
     replayed = tmp_path / "replayed.mcap"
     memory.replay(McapRecorder(replayed))
     assert replayed.read_bytes() == (tmp_path / "run.mcap").read_bytes()
@@ -108,10 +111,15 @@ def test_a_task_scored_in_groups_gives_each_run_its_own_row(tmp_path, monkeypatc
     runs = []
     for i, (seed, theta1) in enumerate([(1, 4.0), (2, 4.0), (3, -1000.0), (1, 6.0), (5, 4.0)]):
         s = sc.load(SCENARIO_DIR / "t1-sine-ii.toml")
-        sc.apply_overrides(s, stop_time=1.0, sets=["sensor.noise_variance=1e-6", f"sensor.seed={seed}",
-                                                   f"plant.theta1={theta1}"], seed=seed)
-        runs.append((s, Point(f"r{i}", "a", seed, {"plant.theta1": theta1}, i),
-                     Scoring((0.5, math.inf), 0.25, keys, "failed")))
+        sc.apply_overrides(
+            s,
+            stop_time=1.0,
+            sets=["sensor.noise_variance=1e-6", f"sensor.seed={seed}", f"plant.theta1={theta1}"],
+            seed=seed,
+        )
+        runs.append(
+            (s, Point(f"r{i}", "a", seed, {"plant.theta1": theta1}, i), Scoring((0.5, math.inf), 0.25, keys, "failed"))
+        )
     alone = [run_point(*r) for r in runs]
     grouped = worker.run_points(iter(runs))
     assert [o.row["status"] for o in grouped] == ["completed", "completed", "diverged", "completed", "completed"]

@@ -19,10 +19,14 @@ from benchmarks.reference_fmus import Run, frictwin_run, read_mcap
 from orchestrator.cli import main
 from tests.test_tables import ONE, refused, write_csv
 
-FMU_ROWS = [[0.0, 0.0, 0.1, 1, -5, 2 ** 40, "true", 1], [0.37, 2.5, 0.7, 2, 7, 2 ** 63 - 1, "false", 2],
-            [0.6, -1.0, 0.3, 3, 1, 0, "false", 1], [0.6, 99.0, 0.9, 9, 9, 9, "false", 1],
-            [0.6, 4.0, 0.4, 4, 2, 5, "true", 2],
-            [1.0, 1.0, 0.5, 5, 3, 6, "true", 1]]
+FMU_ROWS = [
+    [0.0, 0.0, 0.1, 1, -5, 2**40, "true", 1],
+    [0.37, 2.5, 0.7, 2, 7, 2**63 - 1, "false", 2],
+    [0.6, -1.0, 0.3, 3, 1, 0, "false", 1],
+    [0.6, 99.0, 0.9, 9, 9, 9, "false", 1],
+    [0.6, 4.0, 0.4, 4, 2, 5, "true", 2],
+    [1.0, 1.0, 0.5, 5, 3, 6, "true", 1],
+]
 FMU_TYPES = {"k": "Int32", "i8": "Int8", "big": "Int64", "b": "Boolean", "e": "Enumeration", "f": "Float32"}
 
 
@@ -50,15 +54,33 @@ def test_the_table_fmu_alone_in_fmpy_equals_the_table(fmi, interpolation, tmp_pa
     path, md = table_fmu(inst, fmi, out_dir=tmp_path)
     assert validate_fmu(str(path)) == []
     names = {v.name: v.type for v in read_model_description(str(path)).modelVariables if v.causality == "output"}
-    expect = {"u": "Float64", "f": "Float32", "k": "Int32", "i8": "Int8", "big": "Int64", "b": "Boolean",
-              "e": "Enumeration"} if fmi == 3 else {"u": "Real", "f": "Real", "k": "Integer", "i8": "Integer",
-                                                    "big": "Integer", "b": "Boolean", "e": "Enumeration"}
+    expect = (
+        {"u": "Float64", "f": "Float32", "k": "Int32", "i8": "Int8", "big": "Int64", "b": "Boolean", "e": "Enumeration"}
+        if fmi == 3
+        else {
+            "u": "Real",
+            "f": "Real",
+            "k": "Integer",
+            "i8": "Integer",
+            "big": "Integer",
+            "b": "Boolean",
+            "e": "Enumeration",
+        }
+    )
     assert names == expect
     with zipfile.ZipFile(path) as z:
         assert {"resources/table.csv", "resources/table.cfg", "sources/ft_table.c"} <= set(z.namelist())
     result = simulate_fmu(str(path), start_time=0.0, stop_time=1.0, output_interval=0.01, output=list(names))
-    slave = TableSlave("tab", inst.table, "x", start_ns=0, step_ns=10_000_000, n_steps=100,
-                       interpolation=interpolation, types=inst.types)
+    slave = TableSlave(
+        "tab",
+        inst.table,
+        "x",
+        start_ns=0,
+        step_ns=10_000_000,
+        n_steps=100,
+        interpolation=interpolation,
+        types=inst.types,
+    )
     assert len(result) == 101
     for name in names:
         ours = slave.samples[name]
@@ -138,15 +160,18 @@ def test_fmpy_simulate_ssp_runs_the_exported_tables_as_our_master_does_under_jac
 def test_export_refuses_what_the_table_fmu_cannot_hold_in_one_line(tmp_path):
     (tmp_path / "t.csv").write_text("time,s,u\n0,a,1\n1,b,2\n")
     assert "instances.src.table: " in refused(tmp_path, ONE, command="export-ssp")
-    assert "column 's' is a String; the table FMU holds numbers and Booleans only" in \
-        refused(tmp_path, ONE, command="export-ssp")
+    assert "column 's' is a String; the table FMU holds numbers and Booleans only" in refused(
+        tmp_path, ONE, command="export-ssp"
+    )
     (tmp_path / "t.csv").write_text("time,k\n0,1\n1,1099511627776\n")
     wide = ONE + 'types = { k = "Int64" }\n'
-    assert "column 'k' (Int64): 1099511627776 does not fit FMI 2.0's 32-bit Integer (export with --fmi 3)" in \
-        refused(tmp_path, wide, command="export-ssp")
+    assert "column 'k' (Int64): 1099511627776 does not fit FMI 2.0's 32-bit Integer (export with --fmi 3)" in refused(
+        tmp_path, wide, command="export-ssp"
+    )
     assert main(["export-ssp", str(tmp_path / "bad.toml"), "-o", str(tmp_path / "ok.ssp"), "--fmi", "3"]) == 0
-    assert "the table ends at 1.0 s; it must cover the run from 0.0 to 2.0 s" in \
-        refused(tmp_path, wide, "--stop-time", "2", "--fmi", "3", command="export-ssp")
+    assert "the table ends at 1.0 s; it must cover the run from 0.0 to 2.0 s" in refused(
+        tmp_path, wide, "--stop-time", "2", "--fmi", "3", command="export-ssp"
+    )
 
 
 def test_a_table_in_the_fmu_container_export(tmp_path):
@@ -154,8 +179,10 @@ def test_a_table_in_the_fmu_container_export(tmp_path):
     from fmpy import simulate_fmu
 
     (tmp_path / "t.csv").write_text("time,u\n0,0\n0.5,1\n0.5,2\n1,0\n")
-    text = ONE.replace("[instances.src]", 'connections = ["src.u -> sensor.x"]\n[instances.src]') + \
-        '[instances.sensor]\nmodel = "Sensor"\n'
+    text = (
+        ONE.replace("[instances.src]", 'connections = ["src.u -> sensor.x"]\n[instances.src]')
+        + '[instances.sensor]\nmodel = "Sensor"\n'
+    )
     (tmp_path / "s.toml").write_text(text)
     assert main(["export-fmu", str(tmp_path / "s.toml"), "-o", str(tmp_path / "s.fmu")]) == 0
     result = simulate_fmu(str(tmp_path / "s.fmu"), stop_time=1.0, output_interval=0.1)

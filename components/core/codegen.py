@@ -19,8 +19,12 @@ from components.core.declare import DEFAULT_TOLERANCE, Component, Variable
 from components.core.fmi import VariableKind, VariableType
 from components.core.printers import to_c, to_python
 
-KINDS = {"input": VariableKind.INPUT, "output": VariableKind.OUTPUT, "local": VariableKind.LOCAL,
-         "independent": VariableKind.TIME}
+KINDS = {
+    "input": VariableKind.INPUT,
+    "output": VariableKind.OUTPUT,
+    "local": VariableKind.LOCAL,
+    "independent": VariableKind.TIME,
+}
 
 
 def _ref(name: str) -> sp.Symbol:
@@ -111,8 +115,7 @@ class Generated:
             expr = sp.Tuple(*(cond for _, cond in var.text), *(x for x, _ in var.text if isinstance(x, sp.Symbol)))
         expr = self.expand(expr)
         if at_init:
-            expr = expr.xreplace({s.symbol: self.expand(s.initial) for s in self.c.variables
-                                  if s.is_state})
+            expr = expr.xreplace({s.symbol: self.expand(s.initial) for s in self.c.variables if s.is_state})
         symbols = expr.free_symbols
         wanted = ("input", "parameter") if at_init else ("input",)
         return [v for v in self.c.variables if v.causality in wanted and v.symbol in symbols]
@@ -165,24 +168,28 @@ class Generated:
     @cached_property
     def outputs(self) -> Block:
         alg = self.c.algebraic
-        return self._block([f"v[{v.vr}]" for v in alg], [self._algebraic[v.symbol] for v in alg],
-                           self._base_map(_ref("t")))
+        return self._block(
+            [f"v[{v.vr}]" for v in alg], [self._algebraic[v.symbol] for v in alg], self._base_map(_ref("t"))
+        )
 
     @cached_property
     def initialize(self) -> Block:
         states = [v for v in self.c.variables if v.is_state]
-        return self._block([f"v[{v.vr}]" for v in states], [self.expand(v.initial) for v in states],
-                           self._base_map(_ref("t")))
+        return self._block(
+            [f"v[{v.vr}]" for v in states], [self.expand(v.initial) for v in states], self._base_map(_ref("t"))
+        )
 
     @cached_property
     def update(self) -> Block:
         states = self.c.discrete_states
-        block = self._block([f"v[{v.vr}]" for v in states], [self.expand(v.update) for v in states],
-                            self._base_map(_ref("t")))
+        block = self._block(
+            [f"v[{v.vr}]" for v in states], [self.expand(v.update) for v in states], self._base_map(_ref("t"))
+        )
         # simultaneous update: evaluate every new value before assigning any
         fresh = [(_ref(f"n{i}"), e) for i, (_, e) in enumerate(block.assignments)]
-        return Block(block.temporaries + fresh,
-                     [(t, s) for (t, _), (s, _) in zip(block.assignments, fresh, strict=False)])
+        return Block(
+            block.temporaries + fresh, [(t, s) for (t, _), (s, _) in zip(block.assignments, fresh, strict=False)]
+        )
 
     @cached_property
     def strings(self) -> list[Variable]:
@@ -202,8 +209,11 @@ class Generated:
         text = value(default)
         for item, cond in reversed(cases):
             cond = cond.xreplace(mapping)
-            text = (f"({to_c(cond, self.c_names)} ? {value(item)} : {text})" if c
-                    else f"({value(item)} if {to_python(cond)} else {text})")
+            text = (
+                f"({to_c(cond, self.c_names)} ? {value(item)} : {text})"
+                if c
+                else f"({value(item)} if {to_python(cond)} else {text})"
+            )
         return text
 
     # -- text --------------------------------------------------------------------------
@@ -211,9 +221,31 @@ class Generated:
     @cached_property
     def token(self) -> str:
         """Instantiation token: a GUID that changes whenever the declaration changes."""
-        text = "\n".join([self.c.name, self.c.integrator, repr(DEFAULT_TOLERANCE)] + [
-            sp.srepr((v.name, v.causality, v.unit, v.description, v.type.value, v.start, v.min, v.max, v.items,
-                      v.expr, v.text, v.derivative, v.update, v.initial, v.extrapolate)) for v in self.c.variables])
+        text = "\n".join(
+            [self.c.name, self.c.integrator, repr(DEFAULT_TOLERANCE)]
+            + [
+                sp.srepr(
+                    (
+                        v.name,
+                        v.causality,
+                        v.unit,
+                        v.description,
+                        v.type.value,
+                        v.start,
+                        v.min,
+                        v.max,
+                        v.items,
+                        v.expr,
+                        v.text,
+                        v.derivative,
+                        v.update,
+                        v.initial,
+                        v.extrapolate,
+                    )
+                )
+                for v in self.c.variables
+            ]
+        )
         h = hashlib.sha256(text.encode()).hexdigest()
         return f"{{{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}}}"
 
@@ -237,60 +269,99 @@ class Generated:
             doc = getattr(Layout, name).__doc__.rstrip(".")
             rows.append((f"SLOT_{name.upper()}", getattr(lay, name), doc[0].lower() + doc[1:]))
         for i, v in enumerate(self.extrapolated):
-            rows += [(f"PREV_{_c_id(v.name)}", lay.extrap + 2 * i, f"{v.name}: previous sample"),
-                     (f"SLOPE_{_c_id(v.name)}", lay.extrap + 2 * i + 1, f"{v.name}: slope")]
+            rows += [
+                (f"PREV_{_c_id(v.name)}", lay.extrap + 2 * i, f"{v.name}: previous sample"),
+                (f"SLOPE_{_c_id(v.name)}", lay.extrap + 2 * i + 1, f"{v.name}: slope"),
+            ]
         return rows
 
     def c_source(self) -> str:
         """model.c: the equations and the FwModel descriptor the runtime (fw_runtime.h) steps."""
         c = self.c
-        enums = [_c_enum("value references: the index of each variable in v[]", self._c_variables(),
-                         ("N_VARIABLES", len(c.variables))),
-                 _c_enum("internal slots, after the variables", self._c_slots(),
-                         ("N_VALUES", self.layout.n_values))]
+        enums = [
+            _c_enum(
+                "value references: the index of each variable in v[]",
+                self._c_variables(),
+                ("N_VARIABLES", len(c.variables)),
+            ),
+            _c_enum("internal slots, after the variables", self._c_slots(), ("N_VALUES", self.layout.n_values)),
+        ]
         tables = ["static const FwVariable variables[N_VARIABLES] = {", *map(self._c_row, c.variables), "};"]
         if self.states:
-            enums.append(_c_enum("continuous states: the index of each in x[] and dx[]",
-                                 [(f"X_{_c_id(v.name)}", i, "") for i, v in enumerate(self.states)],
-                                 ("N_STATES", len(self.states))))
+            enums.append(
+                _c_enum(
+                    "continuous states: the index of each in x[] and dx[]",
+                    [(f"X_{_c_id(v.name)}", i, "") for i, v in enumerate(self.states)],
+                    ("N_STATES", len(self.states)),
+                )
+            )
             tables.append(f"static const unsigned states[N_STATES] = {{{_c_vrs(self.states)}}};")
         if self.extrapolated:
             tables.append(f"static const unsigned extrapolated[] = {{{_c_vrs(self.extrapolated)}}};")
-        starts = [f"    v[VR_{_c_id(v.name)}] = {float(v.start)!r};" for v in c.variables
-                  if v.start is not None and v.type.numeric]
+        starts = [
+            f"    v[VR_{_c_id(v.name)}] = {float(v.start)!r};"
+            for v in c.variables
+            if v.start is not None and v.type.numeric
+        ]
         texts = [f"    s[VR_{_c_id(v.name)}] = {self._text(v, c=True)};" for v in self.strings]
         function = partial(_c_function, names=self.c_names)
-        return "\n".join([
-            f"/* {c.name}: generated by frictwin from its declaration. Do not edit. */",
-            '#include <math.h>\n#include "fw_runtime.h"\n',
-            *enums,
-            *tables, "",
-            "static void start_values(double *v) {", *(starts or ["    (void)v;"]), "}", "",
-            function("static void outputs(double *v, double t)", self.outputs, ["v", "t"]),
-            function("static void initialize(double *v, double t)", self.initialize, ["v", "t"],
-                     tail="    outputs(v, t);"),
-            function("static void derivatives(const double *v, double t0, double s, const double *x, double *dx)",
-                     self.derivatives, ["v", "t0", "s", "x", "dx"]),
-            function("static void update(double *v, double t)", self.update, ["v", "t"]),
-            "static void texts(const double *v, const char **s) {",
-            *(texts or ["    (void)v;", "    (void)s;"]), "}", "",
-            "FW_HIDDEN const FwModel fw_model = {",
-            *(f"    .{key} = {value}," for key, value in self._c_descriptor().items()),
-            "};",
-        ]) + "\n"
+        return (
+            "\n".join(
+                [
+                    f"/* {c.name}: generated by frictwin from its declaration. Do not edit. */",
+                    '#include <math.h>\n#include "fw_runtime.h"\n',
+                    *enums,
+                    *tables,
+                    "",
+                    "static void start_values(double *v) {",
+                    *(starts or ["    (void)v;"]),
+                    "}",
+                    "",
+                    function("static void outputs(double *v, double t)", self.outputs, ["v", "t"]),
+                    function(
+                        "static void initialize(double *v, double t)",
+                        self.initialize,
+                        ["v", "t"],
+                        tail="    outputs(v, t);",
+                    ),
+                    function(
+                        "static void derivatives(const double *v, double t0, double s, const double *x, double *dx)",
+                        self.derivatives,
+                        ["v", "t0", "s", "x", "dx"],
+                    ),
+                    function("static void update(double *v, double t)", self.update, ["v", "t"]),
+                    "static void texts(const double *v, const char **s) {",
+                    *(texts or ["    (void)v;", "    (void)s;"]),
+                    "}",
+                    "",
+                    "FW_HIDDEN const FwModel fw_model = {",
+                    *(f"    .{key} = {value}," for key, value in self._c_descriptor().items()),
+                    "};",
+                ]
+            )
+            + "\n"
+        )
 
     def _c_descriptor(self) -> dict[str, str]:
         c, states, extrapolated = self.c, self.states, self.extrapolated
         return {
-            "name": f'"{c.name}"', "token": f'"{self.token}"',
-            "n_variables": "N_VARIABLES", "n_values": "N_VALUES", "variables": "variables",
-            "n_states": "N_STATES" if states else "0", "states": "states" if states else "NULL",
+            "name": f'"{c.name}"',
+            "token": f'"{self.token}"',
+            "n_variables": "N_VARIABLES",
+            "n_values": "N_VALUES",
+            "variables": "variables",
+            "n_states": "N_STATES" if states else "0",
+            "states": "states" if states else "NULL",
             "n_extrapolated": str(len(extrapolated)),
             "extrapolated": "extrapolated" if extrapolated else "NULL",
             "integrator": f"FW_INTEGRATOR_{c.integrator.upper()}",
             "default_tolerance": repr(DEFAULT_TOLERANCE),
-            "slot_time": "VR_time", "slot_hprop": "SLOT_HPROP", "slot_tolerance": "SLOT_TOLERANCE",
-            "slot_have_prev": "SLOT_HAVE_PREV", "slot_t_prev": "SLOT_T_PREV", "slot_extrap": "SLOT_EXTRAP",
+            "slot_time": "VR_time",
+            "slot_hprop": "SLOT_HPROP",
+            "slot_tolerance": "SLOT_TOLERANCE",
+            "slot_have_prev": "SLOT_HAVE_PREV",
+            "slot_t_prev": "SLOT_T_PREV",
+            "slot_extrap": "SLOT_EXTRAP",
             **{f: f for f in ("start_values", "initialize", "derivatives", "outputs", "update", "texts")},
         }
 
@@ -305,21 +376,29 @@ class Generated:
 
     def python_source(self) -> str:
         c = self.c
-        starts = "\n".join(f"    v[{v.vr}] = {float(v.start) if v.type.numeric else v.start!r}"
-                           for v in c.variables if v.start is not None)
+        starts = "\n".join(
+            f"    v[{v.vr}] = {float(v.start) if v.type.numeric else v.start!r}"
+            for v in c.variables
+            if v.start is not None
+        )
         texts = "\n".join(f"    v[{v.vr}] = {self._text(v, c=False)}" for v in self.strings)
-        return "\n".join([
-            f'"""{c.name}: generated by frictwin. Do not edit."""',
-            "import math",
-            "from components.core.pyruntime import fw_gauss, fw_lncosh, fw_quantize, fw_saturate, fw_sign",
-            "",
-            f"def start_values(v):\n{starts or '    pass'}\n",
-            _py_function("def outputs(v, t):", self.outputs),
-            _py_function("def initialize(v, t):", self.initialize, tail="    outputs(v, t)"),
-            _py_function("def derivatives(v, t0, s, x, dx):", self.derivatives),
-            _py_function("def update(v, t):", self.update),
-            f"def texts(v):\n{texts or '    pass'}",
-        ]) + "\n"
+        return (
+            "\n".join(
+                [
+                    f'"""{c.name}: generated by frictwin. Do not edit."""',
+                    "import math",
+                    "from components.core.pyruntime import fw_gauss, fw_lncosh, fw_quantize, fw_saturate, fw_sign",
+                    "",
+                    f"def start_values(v):\n{starts or '    pass'}\n",
+                    _py_function("def outputs(v, t):", self.outputs),
+                    _py_function("def initialize(v, t):", self.initialize, tail="    outputs(v, t)"),
+                    _py_function("def derivatives(v, t0, s, x, dx):", self.derivatives),
+                    _py_function("def update(v, t):", self.update),
+                    f"def texts(v):\n{texts or '    pass'}",
+                ]
+            )
+            + "\n"
+        )
 
 
 def _c_id(name: str) -> str:
@@ -332,8 +411,10 @@ def _c_number(x: float) -> str:
 
 def _c_string(text: str) -> str:
     """A C string literal: printable ASCII as is, every other byte of the UTF-8 as an octal escape."""
-    chars = [f"\\{c}" if c in '"\\' else c if " " <= c <= "~" and c != "?" else
-             "".join(f"\\{b:03o}" for b in c.encode()) for c in text]
+    chars = [
+        f"\\{c}" if c in '"\\' else c if " " <= c <= "~" and c != "?" else "".join(f"\\{b:03o}" for b in c.encode())
+        for c in text
+    ]
     return f'"{"".join(chars)}"'
 
 

@@ -113,9 +113,17 @@ class Component:
 
     # -- declaration API ---------------------------------------------------------------
 
-    def parameter(self, name: str, start: float | str, unit: str, description: str,
-                  type: TypeName = "Real", min: float | None = None, max: float | None = None,
-                  items: Mapping[str, str] | None = None) -> sp.Symbol:
+    def parameter(
+        self,
+        name: str,
+        start: float | str,
+        unit: str,
+        description: str,
+        type: TypeName = "Real",
+        min: float | None = None,
+        max: float | None = None,
+        items: Mapping[str, str] | None = None,
+    ) -> sp.Symbol:
         """Declare a parameter with its default value, optionally bounded by ``min``/``max``.
         ``items`` (name: description, values 0, 1, ...) makes it an Enumeration; its start may
         be given by name."""
@@ -124,33 +132,61 @@ class Component:
             if isinstance(start, str) and start not in names:
                 raise ValueError(f"{self.name}.{name}: start {start!r} is not one of {names}")
             start = names.index(start) if isinstance(start, str) else start
-        return self._add(name, "parameter", unit, description, type=VariableType(type), start=start,
-                         min=min, max=max, items=tuple((items or {}).items()))
+        return self._add(
+            name,
+            "parameter",
+            unit,
+            description,
+            type=VariableType(type),
+            start=start,
+            min=min,
+            max=max,
+            items=tuple((items or {}).items()),
+        )
 
-    def input(self, name: str, unit: str, description: str, start: float | str | None = None,
-              extrapolate: bool = False, type: TypeName = "Real", min: float | None = None,
-              max: float | None = None) -> sp.Symbol:
+    def input(
+        self,
+        name: str,
+        unit: str,
+        description: str,
+        start: float | str | None = None,
+        extrapolate: bool = False,
+        type: TypeName = "Real",
+        min: float | None = None,
+        max: float | None = None,
+    ) -> sp.Symbol:
         """Declare an input. ``extrapolate`` marks a sampled measurement that is
         extrapolated linearly from its last two samples inside a step. ``start`` defaults to
         zero (false, the empty string)."""
-        return self._add(name, "input", unit, description, type=VariableType(type), start=start,
-                         min=min, max=max, extrapolate=extrapolate)
+        return self._add(
+            name,
+            "input",
+            unit,
+            description,
+            type=VariableType(type),
+            start=start,
+            min=min,
+            max=max,
+            extrapolate=extrapolate,
+        )
 
-    def state(self, name: str, initial: sp.Expr | float, unit: str, description: str,
-              output: bool = False) -> sp.Symbol:
+    def state(
+        self, name: str, initial: sp.Expr | float, unit: str, description: str, output: bool = False
+    ) -> sp.Symbol:
         """Declare a state (continuous with :meth:`der`, or discrete with :meth:`next`)."""
-        return self._add(name, "output" if output else "local", unit, description,
-                         initial=sp.sympify(initial))
+        return self._add(name, "output" if output else "local", unit, description, initial=sp.sympify(initial))
 
-    def output(self, name: str, expr: sp.Expr | Text, unit: str, description: str,
-               type: TypeName = "Real") -> sp.Symbol:
+    def output(
+        self, name: str, expr: sp.Expr | Text, unit: str, description: str, type: TypeName = "Real"
+    ) -> sp.Symbol:
         """Declare an output computed from states, inputs, parameters and time: a Real or
         Integer expression (floor, sign, Piecewise of integers), a relation for a Boolean, a
         :data:`Text` for a String."""
         kind = VariableType(type)
         if kind is VariableType.STRING:
-            return self._add(name, "output", unit, description, type=kind,
-                             text=_text_cases(expr, f"{self.name}.{name}"))
+            return self._add(
+                name, "output", unit, description, type=kind, text=_text_cases(expr, f"{self.name}.{name}")
+            )
         expr = sp.sympify(expr)
         if kind is VariableType.BOOLEAN:
             if not isinstance(expr, sp.logic.boolalg.Boolean):
@@ -230,8 +266,9 @@ class Component:
 
     # -- internals ---------------------------------------------------------------------
 
-    def _add(self, name: str, causality: Causality, unit: str, description: str,
-             symbol: sp.Symbol | None = None, **kw) -> sp.Symbol:
+    def _add(
+        self, name: str, causality: Causality, unit: str, description: str, symbol: sp.Symbol | None = None, **kw
+    ) -> sp.Symbol:
         if any(v.name == name for v in self.variables):
             raise ValueError(f"{self.name}: variable {name!r} declared twice")
         symbol = symbol if symbol is not None else sp.Symbol(name, real=True)
@@ -278,8 +315,13 @@ def _typed(var: Variable) -> None:
         if not isinstance(var.start, str):
             raise ValueError(f"a String starts with a str, got {var.start!r}")
         return
-    var.start = (bool(var.start) if t is VariableType.BOOLEAN else
-                 _integral(var.start, "start") if var.integer else float(var.start))
+    var.start = (
+        bool(var.start)
+        if t is VariableType.BOOLEAN
+        else _integral(var.start, "start")
+        if var.integer
+        else float(var.start)
+    )
     low = -math.inf if var.min is None else var.min
     high = math.inf if var.max is None else var.max
     if not low <= var.start <= high:

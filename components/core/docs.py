@@ -50,13 +50,18 @@ def _values(v: Variable) -> str:
 def table(component: Component) -> str:
     gen = generate(component)
     extrapolated = [v.name for v in gen.extrapolated]
-    lines = [f"### `{component.name}`", "", f"{component.description}. "
-             f"{STEPPING[component.integrator][0].upper()}{STEPPING[component.integrator][1:]}"
-             + (f"; `{'`, `'.join(extrapolated)}` extrapolated linearly within a step" if extrapolated
-                else "") + ".", "",
-             "| variable | causality | unit | start | values | description |", "|---|---|---|---|---|---|"]
-    rows = sorted((v for v in component.variables if v.causality in ORDER),
-                  key=lambda v: ORDER[v.causality])
+    lines = [
+        f"### `{component.name}`",
+        "",
+        f"{component.description}. "
+        f"{STEPPING[component.integrator][0].upper()}{STEPPING[component.integrator][1:]}"
+        + (f"; `{'`, `'.join(extrapolated)}` extrapolated linearly within a step" if extrapolated else "")
+        + ".",
+        "",
+        "| variable | causality | unit | start | values | description |",
+        "|---|---|---|---|---|---|",
+    ]
+    rows = sorted((v for v in component.variables if v.causality in ORDER), key=lambda v: ORDER[v.causality])
     for v in rows:
         causality = v.causality
         if causality == "parameter":
@@ -69,11 +74,13 @@ def table(component: Component) -> str:
 
 
 def tables() -> str:
-    intro = ("Generated from the declarations in `components/`. \"output ← u\" marks direct "
-             "feedthrough (the model structure in modelDescription.xml); fixed parameters can only be "
-             "set before initialisation ends. \"values\" gives the type unless Real and the range "
-             "(min/max in modelDescription.xml) or the items of an Enumeration: the FMUs and the Python "
-             "stepper refuse to set anything else.")
+    intro = (
+        'Generated from the declarations in `components/`. "output ← u" marks direct '
+        "feedthrough (the model structure in modelDescription.xml); fixed parameters can only be "
+        'set before initialisation ends. "values" gives the type unless Real and the range '
+        "(min/max in modelDescription.xml) or the items of an Enumeration: the FMUs and the Python "
+        "stepper refuse to set anything else."
+    )
     return "\n\n".join([intro] + [table(c) for c in all_components().values()])
 
 

@@ -122,8 +122,11 @@ ALLOWED: dict[Call, frozenset[Mode]] = {
 }
 
 #: The call that sets a variable of each kind.
-SETTER = {VariableKind.FIXED: Call.SET_FIXED, VariableKind.TUNABLE: Call.SET_TUNABLE,
-          VariableKind.INPUT: Call.SET_INPUT}
+SETTER = {
+    VariableKind.FIXED: Call.SET_FIXED,
+    VariableKind.TUNABLE: Call.SET_TUNABLE,
+    VariableKind.INPUT: Call.SET_INPUT,
+}
 
 
 def settable_in(kind: VariableKind) -> frozenset[Mode]:
@@ -136,15 +139,17 @@ def c_header() -> str:
     """``fw_fmi.h``: this module printed as C."""
     kinds = "\n".join(f"#define FW_KIND_{k.name} '{k.value}'" for k in VariableKind)
     types = "\n".join(f"#define FW_TYPE_{t.name} '{t.code}'" for t in VariableType)
-    type_names = "".join(f"(type) == FW_TYPE_{t.name} ? \"{t.value}\" : " for t in VariableType)
+    type_names = "".join(f'(type) == FW_TYPE_{t.name} ? "{t.value}" : ' for t in VariableType)
     modes = ",\n".join(f"    FW_MODE_{m.name} = {m.value}" for m in Mode)
     categories = "\n".join(f'#define FW_LOG_{c.name} "{c.value}"' for c in LogCategory)
     width = max(len(call.name) for call in ALLOWED)
     allowed = "\n".join(
         f"#define FW_ALLOWED_{call.name:<{width}} ({' | '.join(f'FW_IN({m.name})' for m in sorted(modes))})"
-        for call, modes in ALLOWED.items())
-    settable = "".join(f"    (kind) == FW_KIND_{kind.name} ? FW_ALLOWED(inst, {call.name}) : \\\n"
-                       for kind, call in SETTER.items())
+        for call, modes in ALLOWED.items()
+    )
+    settable = "".join(
+        f"    (kind) == FW_KIND_{kind.name} ? FW_ALLOWED(inst, {call.name}) : \\\n" for kind, call in SETTER.items()
+    )
     return f"""\
 /* Generated from components/core/fmi.py, the tables the Python stepper uses too. Do not edit. */
 #ifndef FW_FMI_H

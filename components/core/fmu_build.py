@@ -27,8 +27,10 @@ from components.core.declare import Component
 from components.core.fmi import C_FLAGS, FMPY_SCHEMA_LOCK, c_header
 from components.core.version import package_version
 
-RUNTIME_FILES = {2: ["fw_runtime.h", "fw_runtime.c", "fw_state.c", "fw_integrators.c", "fw_fmi2.c"],
-                 3: ["fw_runtime.h", "fw_runtime.c", "fw_state.c", "fw_integrators.c", "fw_fmi3.c"]}
+RUNTIME_FILES = {
+    2: ["fw_runtime.h", "fw_runtime.c", "fw_state.c", "fw_integrators.c", "fw_fmi2.c"],
+    3: ["fw_runtime.h", "fw_runtime.c", "fw_state.c", "fw_integrators.c", "fw_fmi3.c"],
+}
 #: generated next to the runtime: the tables it shares with the Python stepper
 TABLES_HEADER = "fw_fmi.h"
 VERSIONS = (2, 3)
@@ -63,8 +65,7 @@ def stage(component: Component, fmi: int, directory: Path) -> list[str]:
     (sources_dir / "model.c").write_text(gen.c_source())
     model_description.write(gen, fmi, package_version(), directory / "modelDescription.xml", compiled)
     if fmi == 3:
-        model_description.write_build_description(gen, sources_dir / "buildDescription.xml",
-                                                  compiled, C_FLAGS)
+        model_description.write_build_description(gen, sources_dir / "buildDescription.xml", compiled, C_FLAGS)
     return compiled
 
 
@@ -81,13 +82,19 @@ def compile_binary(directory: Path, build_dir: Path) -> None:
     """Compile the sources of an unzipped FMU into its binaries/ folder."""
     build_dir.mkdir(parents=True, exist_ok=True)
     with FMPY_SCHEMA_LOCK:  # fmpy validates the modelDescription: one at a time; the compiling is not
-        fmpy.build.create_cmake_settings(directory, build_dir, cmake_options={
-            "CMAKE_C_FLAGS:STRING": C_FLAGS,
-            "CMAKE_C_STANDARD_LIBRARIES:STRING": "-lm",
-        })
+        fmpy.build.create_cmake_settings(
+            directory,
+            build_dir,
+            cmake_options={
+                "CMAKE_C_FLAGS:STRING": C_FLAGS,
+                "CMAKE_C_STANDARD_LIBRARIES:STRING": "-lm",
+            },
+        )
     cmake_source = Path(fmpy.build.__file__).parent / "c-code"
-    for command in (["cmake", "-S", str(cmake_source), "-B", str(build_dir)],
-                    ["cmake", "--build", str(build_dir), "--target", "install", "--config", "Release"]):
+    for command in (
+        ["cmake", "-S", str(cmake_source), "-B", str(build_dir)],
+        ["cmake", "--build", str(build_dir), "--target", "install", "--config", "Release"],
+    ):
         result = subprocess.run(command, capture_output=True, text=True)
         if result.returncode != 0:
             tail = "\n".join((result.stdout + result.stderr).splitlines()[-25:])
@@ -106,8 +113,13 @@ def _zip(directory: Path, target: Path) -> None:
     tmp.replace(target)
 
 
-def build_all(out_dir: Path, force: bool = False, jobs: int = 2, progress: Callable[[Built], None] | None = None,
-              components: list[Component] | None = None) -> list[Built]:
+def build_all(
+    out_dir: Path,
+    force: bool = False,
+    jobs: int = 2,
+    progress: Callable[[Built], None] | None = None,
+    components: list[Component] | None = None,
+) -> list[Built]:
     """Build every component for FMI 2 and 3 into ``out_dir/fmi<v>/<Model>.fmu``.
 
     Sources are staged here (sympy is not thread-safe); only compilation runs in parallel.

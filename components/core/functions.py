@@ -44,5 +44,10 @@ class gauss(sp.Function):
 
 
 #: name printed in generated C and Python for each function
-RUNTIME_NAMES = {"fsign": "fw_sign", "lncosh": "fw_lncosh", "saturate": "fw_saturate",
-                 "quantize": "fw_quantize", "gauss": "fw_gauss"}
+RUNTIME_NAMES = {
+    "fsign": "fw_sign",
+    "lncosh": "fw_lncosh",
+    "saturate": "fw_saturate",
+    "quantize": "fw_quantize",
+    "gauss": "fw_gauss",
+}

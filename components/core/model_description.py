@@ -43,9 +43,12 @@ def _variability(gen: Generated, var: Variable) -> str:
 
 def _enumeration(gen: Generated, var: Variable) -> SimpleType:
     """The Enumeration type of a variable: its items, numbered from 0."""
-    return SimpleType(name=f"{gen.c.name}.{var.name}", type="Enumeration", description=var.description,
-                      items=[Item(name=name, value=str(i), description=text)
-                             for i, (name, text) in enumerate(var.items)])
+    return SimpleType(
+        name=f"{gen.c.name}.{var.name}",
+        type="Enumeration",
+        description=var.description,
+        items=[Item(name=name, value=str(i), description=text) for i, (name, text) in enumerate(var.items)],
+    )
 
 
 def build(gen: Generated, fmi: int, version: str) -> ModelDescription:
@@ -65,15 +68,21 @@ def build(gen: Generated, fmi: int, version: str) -> ModelDescription:
             canSerializeFMUstate=True,
             canNotUseMemoryManagementFunctions=True,
         ),
-        defaultExperiment=DefaultExperiment(startTime="0.0", stopTime=repr(float(c.stop_time)),
-                                            stepSize=repr(DEFAULT_STEP)),
+        defaultExperiment=DefaultExperiment(
+            startTime="0.0", stopTime=repr(float(c.stop_time)), stepSize=repr(DEFAULT_STEP)
+        ),
         logCategories=[Category(name, text) for name, text in CATEGORY_DESCRIPTIONS.items()],
     )
     md.unitDefinitions = unit_definitions({v.unit for v in c.variables if v.unit})
     by_var: dict[int, ModelVariable] = {}
     for var in c.variables:
-        mv = ModelVariable(name=var.name, valueReference=var.vr, description=var.description,
-                           causality=var.causality, type=var.type.value if fmi == 2 else var.type.fmi3)
+        mv = ModelVariable(
+            name=var.name,
+            valueReference=var.vr,
+            description=var.description,
+            causality=var.causality,
+            type=var.type.value if fmi == 2 else var.type.fmi3,
+        )
         mv.unit = var.unit or None
         mv.variability = _variability(gen, var)
         if var.causality == "parameter":
@@ -90,11 +99,10 @@ def build(gen: Generated, fmi: int, version: str) -> ModelDescription:
         by_var[var.vr] = mv
         md.modelVariables.append(mv)
     for var in c.outputs:
-        md.outputs.append(Unknown(variable=by_var[var.vr],
-                                  dependencies=[by_var[d.vr] for d in gen.dependencies(var)]))
-        md.initialUnknowns.append(Unknown(
-            variable=by_var[var.vr],
-            dependencies=[by_var[d.vr] for d in gen.dependencies(var, at_init=True)]))
+        md.outputs.append(Unknown(variable=by_var[var.vr], dependencies=[by_var[d.vr] for d in gen.dependencies(var)]))
+        md.initialUnknowns.append(
+            Unknown(variable=by_var[var.vr], dependencies=[by_var[d.vr] for d in gen.dependencies(var, at_init=True)])
+        )
     return md
 
 

@@ -34,11 +34,16 @@ A21 = 1.0 / 5.0
 A31, A32 = 3.0 / 40.0, 9.0 / 40.0
 A41, A42, A43 = 44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0
 A51, A52, A53, A54 = 19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0
-A61, A62, A63, A64, A65 = (9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0,
-                           -5103.0 / 18656.0)
+A61, A62, A63, A64, A65 = (9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0)
 B1, B3, B4, B5, B6 = 35.0 / 384.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0
-E1, E3, E4, E5, E6, E7 = (71.0 / 57600.0, -71.0 / 16695.0, 71.0 / 1920.0, -17253.0 / 339200.0,
-                          22.0 / 525.0, -1.0 / 40.0)
+E1, E3, E4, E5, E6, E7 = (
+    71.0 / 57600.0,
+    -71.0 / 16695.0,
+    71.0 / 1920.0,
+    -17253.0 / 339200.0,
+    22.0 / 525.0,
+    -1.0 / 40.0,
+)
 
 
 class StepError(RuntimeError):
@@ -138,8 +143,10 @@ class Stepper:
 
     def enter_initialization(self) -> None:
         if self.mode not in ALLOWED[Call.ENTER_INITIALIZATION]:
-            self._fail("enterInitializationMode: initialization mode can only be entered after "
-                       f"instantiation (t={self.v[0]:g})")
+            self._fail(
+                "enterInitializationMode: initialization mode can only be entered after "
+                f"instantiation (t={self.v[0]:g})"
+            )
         self.mode = Mode.INITIALIZATION
 
     def exit_initialization(self) -> None:
@@ -187,8 +194,7 @@ class Stepper:
             var = self.component.variables[vr]
             if self.mode not in self._settable[vr]:
                 fixed = self.gen.kind(var) == VariableKind.FIXED
-                why = ("after initialization (it is a fixed parameter)" if fixed
-                       else "(it is not a parameter or input)")
+                why = "after initialization (it is a fixed parameter)" if fixed else "(it is not a parameter or input)"
                 raise StepError(f"set: variable '{var.name}' (vr {vr}) cannot be set {why}")
             self.v[vr] = self._typed(var, value)
             numbers = numbers or var.type.numeric
@@ -210,8 +216,9 @@ class Stepper:
         bounds = self._ranges[var.vr]
         if bounds and (number < bounds[0] or number > bounds[1]):
             kind = "input" if var.causality == "input" else "parameter"
-            raise StepError(f"set: {kind} '{var.name}' = {number:.15g} is outside its range "
-                            f"[{bounds[0]:.15g}, {bounds[1]:.15g}]")
+            raise StepError(
+                f"set: {kind} '{var.name}' = {number:.15g} is outside its range [{bounds[0]:.15g}, {bounds[1]:.15g}]"
+            )
         return number
 
     def get(self, name: str) -> float | int | bool | str:
@@ -240,8 +247,10 @@ class Stepper:
         if not (h > 0.0) or not math.isfinite(t + h):
             self._fail(f"{name}: doStep needs a finite time and a positive, finite step (t={t:.9g}, h={h:.9g})")
         if not abs(t - v[0]) <= min(TIME_TOLERANCE * max(1.0, abs(v[0])), 0.5 * h):
-            self._fail(f"{name}: doStep from t={t:.17g}, but the time is {v[0]:.17g} (the end of the last step): "
-                       "stepping back or skipping ahead is refused")
+            self._fail(
+                f"{name}: doStep from t={t:.17g}, but the time is {v[0]:.17g} (the end of the last step): "
+                "stepping back or skipping ahead is refused"
+            )
         v[0] = t
         self._check(self._checked_inputs, "doStep")
         for i, vr in enumerate(self._extrap):
@@ -257,13 +266,15 @@ class Stepper:
             else:
                 rc = self._call(self._dopri5, t, h, x)
             if rc != 0:
-                self._fail(f"{name}: the integrator failed (step size too small or too many "
-                           f"sub-steps) in the step from t={t:.9g}", diverged=True)
+                self._fail(
+                    f"{name}: the integrator failed (step size too small or too many "
+                    f"sub-steps) in the step from t={t:.9g}",
+                    diverged=True,
+                )
             for i, vr in enumerate(self._states):
                 if not math.isfinite(x[i]):
                     state = self.component.variables[vr].name
-                    self._fail(f"doStep: state '{state}' became non-finite in the step from t={t:.9g}",
-                               diverged=True)
+                    self._fail(f"doStep: state '{state}' became non-finite in the step from t={t:.9g}", diverged=True)
             for i, vr in enumerate(self._states):
                 v[vr] = x[i]
         for i, vr in enumerate(self._extrap):
@@ -321,15 +332,13 @@ class Stepper:
                 y[i] = x[i] + hh * (A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i])
             f(v, t0, s + C5 * hh, y, k5)
             for i in rn:
-                y[i] = x[i] + hh * (A61 * k1[i] + A62 * k2[i] + A63 * k3[i] + A64 * k4[i]
-                                    + A65 * k5[i])
+                y[i] = x[i] + hh * (A61 * k1[i] + A62 * k2[i] + A63 * k3[i] + A64 * k4[i] + A65 * k5[i])
             f(v, t0, s + hh, y, k6)
             for i in rn:
                 y5[i] = x[i] + hh * (B1 * k1[i] + B3 * k3[i] + B4 * k4[i] + B5 * k5[i] + B6 * k6[i])
             f(v, t0, s + hh, y5, k7)
             for i in rn:
-                e = hh * (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i]
-                          + E7 * k7[i])
+                e = hh * (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i] + E7 * k7[i])
                 sc = tol + tol * max(abs(x[i]), abs(y5[i]))
                 err += (e / sc) * (e / sc)
             err = math.sqrt(err / n)
@@ -375,19 +384,21 @@ class Stepper:
             var = self.component.variables[vr]
             if math.isfinite(value):
                 bounds = self._ranges[vr]
-                if not computed or var.type is not VariableType.INTEGER or (
-                        value == math.floor(value) and bounds[0] <= value <= bounds[1]):
+                if (
+                    not computed
+                    or var.type is not VariableType.INTEGER
+                    or (value == math.floor(value) and bounds[0] <= value <= bounds[1])
+                ):
                     continue
-            kind = ("input" if var.causality == "input" else
-                    "parameter" if var.causality == "parameter" else "variable")
+            kind = "input" if var.causality == "input" else "parameter" if var.causality == "parameter" else "variable"
             problem = "is not finite" if not math.isfinite(value) else "is not a 32-bit integer"
-            self._fail(f"{what}: {kind} '{var.name}' {problem} ({value:g}) at t={self.v[0]:.9g}",
-                       diverged=kind == "variable")
+            self._fail(
+                f"{what}: {kind} '{var.name}' {problem} ({value:g}) at t={self.v[0]:.9g}", diverged=kind == "variable"
+            )
 
     def _call(self, fn, *args):
         """Python's math raises where C returns inf or nan: report it as C would."""
         try:
             return fn(*args)
         except (OverflowError, ValueError, ZeroDivisionError) as exc:
-            self._fail(f"{self.component.name}: non-finite arithmetic ({exc}) at t={self.v[0]:.9g}",
-                       diverged=True)
+            self._fail(f"{self.component.name}: non-finite arithmetic ({exc}) at t={self.v[0]:.9g}", diverged=True)

@@ -28,8 +28,11 @@ FIGURE = "fit.png"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``frictwin calibrate``."""
-    parser.add_argument("file", metavar="FILE", help=f"calibration file (.toml) or the name of a shipped one "
-                                                     f"({', '.join(definition.names())})")
+    parser.add_argument(
+        "file",
+        metavar="FILE",
+        help=f"calibration file (.toml) or the name of a shipped one ({', '.join(definition.names())})",
+    )
     parser.add_argument("-o", "--output", metavar="DIR", help="output folder (default results/calibrations/<name>/)")
 
 
@@ -43,8 +46,13 @@ def calibrate(cal: definition.Calibration, out: Path, show_progress: bool = True
     measured = measured_data.read(cal)
     sim = Simulator(cal)
     try:
-        bar = tqdm(desc=f"calibrate {cal.name}", unit="sim", disable=None if show_progress else True, leave=False,
-                   bar_format="{desc}: {n} simulations [{elapsed}, {rate_fmt}] {postfix}")
+        bar = tqdm(
+            desc=f"calibrate {cal.name}",
+            unit="sim",
+            disable=None if show_progress else True,
+            leave=False,
+            bar_format="{desc}: {n} simulations [{elapsed}, {rate_fmt}] {postfix}",
+        )
 
         def progress(evaluations: int, cost: float) -> None:
             bar.update()
@@ -73,8 +81,10 @@ def calibrate(cal: definition.Calibration, out: Path, show_progress: bool = True
 def summary(content: dict, units: dict[str, str] | None = None) -> list[str]:
     """The printed result: one line per parameter and initial state, then the fit's figures."""
     width = max(len(n) for n in [*content["parameters"], *(f"initial {s}" for s in content["initial"])])
-    lines = [f"{content['name']}: {content['model']} fitted to {content['data']} over "
-             f"[{content['window'][0]:g}, {content['window'][1]:g}] s ({content['samples']} samples)"]
+    lines = [
+        f"{content['name']}: {content['model']} fitted to {content['data']} over "
+        f"[{content['window'][0]:g}, {content['window'][1]:g}] s ({content['samples']} samples)"
+    ]
     for name, p in content["parameters"].items():
         rel = f" ({100 * p['relative_stderr']:.2g} %)" if p["relative_stderr"] is not None else ""
         lines.append(f"  {name:<{width}} = {p['value']:.6g} ± {report._num(p['stderr'])}{rel}")
@@ -82,9 +92,11 @@ def summary(content: dict, units: dict[str, str] | None = None) -> list[str]:
         how = f"± {report._num(s['stderr'])} (fitted)" if s["estimated"] else "(from the data)"
         lines.append(f"  {'initial ' + state:<{width}} = {s['value']:.6g} {how}")
     rms = ", ".join(f"{k} {v:.3g}" for k, v in content["rms_residual"].items())
-    lines.append(f"  RMS residual {rms}; condition {report._num(content['condition'])}; {content['simulations']} "
-                 f"simulations (nfev {content['nfev']}, njev {content['njev']}) in {content['wall_seconds']:.1f} s; "
-                 f"{content['message']}")
+    lines.append(
+        f"  RMS residual {rms}; condition {report._num(content['condition'])}; {content['simulations']} "
+        f"simulations (nfev {content['nfev']}, njev {content['njev']}) in {content['wall_seconds']:.1f} s; "
+        f"{content['message']}"
+    )
     return lines
 
 

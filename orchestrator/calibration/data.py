@@ -67,26 +67,36 @@ def _read(cal: Calibration) -> Measured:
     last = min(int(s.times_ns[-1]) for s in series.values())
     end_ns = last if math.isinf(cal.window[1]) else round(cal.window[1] * NS)
     if start_ns < first or end_ns > last or start_ns >= end_ns:
-        raise UserError(f"window: [{cal.window[0]:g}, {cal.window[1]:g}] s is outside the data ({label} covers "
-                        f"{first / NS:g} .. {last / NS:g} s in every column used)")
+        raise UserError(
+            f"window: [{cal.window[0]:g}, {cal.window[1]:g}] s is outside the data ({label} covers "
+            f"{first / NS:g} .. {last / NS:g} s in every column used)"
+        )
     n = (end_ns - start_ns) // step_ns
     if n < 1:
         raise UserError(f"window: [{cal.window[0]:g}, {cal.window[1]:g}] s is shorter than one step ({cal.step:g} s)")
     grid = start_ns + step_ns * np.arange(n + 1, dtype=np.int64)
-    on_grid = {c: _interpolate(s, grid, start_ns, int(grid[-1]), f"{columns[c]}: {label}: column {c!r}")
-               for c, s in series.items()}
+    on_grid = {
+        c: _interpolate(s, grid, start_ns, int(grid[-1]), f"{columns[c]}: {label}: column {c!r}")
+        for c, s in series.items()
+    }
     initial = {k: float(on_grid[v][0]) if isinstance(v, str) else v for k, v in cal.initial.items()}
-    return Measured(grid, np.column_stack([on_grid[c] for c in cal.inputs.values()]) if cal.inputs
-                    else np.zeros((n + 1, 0)), np.column_stack([on_grid[o.column] for o in cal.outputs]),
-                    initial, label)
+    return Measured(
+        grid,
+        np.column_stack([on_grid[c] for c in cal.inputs.values()]) if cal.inputs else np.zeros((n + 1, 0)),
+        np.column_stack([on_grid[o.column] for o in cal.outputs]),
+        initial,
+        label,
+    )
 
 
 def _check_times(s: Series, here: str) -> None:
     back = np.flatnonzero(np.diff(s.times_ns) <= 0)
     if len(back):
         k = int(back[0]) + 1
-        raise UserError(f"{here}: {s.rows[k]}: time {s.times_ns[k] / NS:g} s does not come after the previous "
-                        f"{s.times_ns[k - 1] / NS:g} s (the time column must increase)")
+        raise UserError(
+            f"{here}: {s.rows[k]}: time {s.times_ns[k] / NS:g} s does not come after the previous "
+            f"{s.times_ns[k - 1] / NS:g} s (the time column must increase)"
+        )
 
 
 def _interpolate(s: Series, grid: np.ndarray, start_ns: int, end_ns: int, here: str) -> np.ndarray:
@@ -96,8 +106,10 @@ def _interpolate(s: Series, grid: np.ndarray, start_ns: int, end_ns: int, here: 
     bad = np.flatnonzero(~np.isfinite(s.values[lo:hi]))
     if len(bad):
         k = lo + int(bad[0])
-        raise UserError(f"{here}: {s.rows[k]}: NaN at t = {s.times_ns[k] / NS:g} s, inside the window "
-                        f"[{start_ns / NS:g}, {end_ns / NS:g}] s")
+        raise UserError(
+            f"{here}: {s.rows[k]}: NaN at t = {s.times_ns[k] / NS:g} s, inside the window "
+            f"[{start_ns / NS:g}, {end_ns / NS:g}] s"
+        )
     return np.interp(grid.astype(np.float64), s.times_ns[lo:hi].astype(np.float64), s.values[lo:hi])
 
 
@@ -164,9 +176,15 @@ def _from_log(path: Path, columns: dict[str, str]) -> dict[str, Series]:
         if found is None or name not in found.fields:
             every = read_log(path).topics
             available = [f"{t.lstrip('/')}.{f}" for t, tp in every.items() for f in tp.fields]
-            raise UserError(f"{where}: {path} has no column {column!r} (an MCAP log's columns are topic.field: "
-                            f"{', '.join(available)})")
+            raise UserError(
+                f"{where}: {path} has no column {column!r} (an MCAP log's columns are topic.field: "
+                f"{', '.join(available)})"
+            )
         times = np.asarray(found.times_ns, dtype=np.int64)
-        out[column] = Series(times, np.asarray(found.fields[name], dtype=np.float64),
-                             [f"message {k + 1}" for k in range(len(times))], f"topic /{topic}")
+        out[column] = Series(
+            times,
+            np.asarray(found.fields[name], dtype=np.float64),
+            [f"message {k + 1}" for k in range(len(times))],
+            f"topic /{topic}",
+        )
     return out

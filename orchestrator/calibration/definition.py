@@ -36,9 +36,26 @@ CALIBRATION_DIR = DATA_DIR / "calibrations"
 CONDITION_LIMIT = 1e3
 RELATIVE_STDERR_LIMIT = 0.2
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
-_TOP = {"name", "description", "data", "generate", "model", "fmu", "fmi_version", "inputs", "outputs", "window",
-        "step", "fixed", "initial", "estimate_initial", "parameters", "tolerance", "condition_limit",
-        "relative_stderr_limit"}
+_TOP = {
+    "name",
+    "description",
+    "data",
+    "generate",
+    "model",
+    "fmu",
+    "fmi_version",
+    "inputs",
+    "outputs",
+    "window",
+    "step",
+    "fixed",
+    "initial",
+    "estimate_initial",
+    "parameters",
+    "tolerance",
+    "condition_limit",
+    "relative_stderr_limit",
+}
 
 
 @dataclass
@@ -81,9 +98,11 @@ class Calibration:
     def columns(self) -> dict[str, str]:
         """Every data column used -> the first field that names it."""
         used: dict[str, str] = {}
-        for column, where in [*((c, f"inputs.{n}") for n, c in self.inputs.items()),
-                              *((o.column, f"outputs.{o.name}") for o in self.outputs),
-                              *((c, f"initial.{n}") for n, c in self.initial.items() if isinstance(c, str))]:
+        for column, where in [
+            *((c, f"inputs.{n}") for n, c in self.inputs.items()),
+            *((o.column, f"outputs.{o.name}") for o in self.outputs),
+            *((c, f"initial.{n}") for n, c in self.initial.items() if isinstance(c, str)),
+        ]:
             used.setdefault(column, where)
         return used
 
@@ -116,11 +135,15 @@ def _calibration(data: dict, path: Path) -> Calibration:
     if ("model" in data) == ("fmu" in data):
         raise UserError("top level: give exactly one of 'model' (a model name) or 'fmu' (a path)")
     cal = Calibration(
-        name=name, path=path, data=(base / string(data, "data", "top level")).resolve(),
+        name=name,
+        path=path,
+        data=(base / string(data, "data", "top level")).resolve(),
         window=window(data.get("window", [0.0, math.inf]), "window"),
-        inputs=_columns(data.get("inputs", {}), "inputs"), outputs=_outputs(data.get("outputs"), "outputs"),
+        inputs=_columns(data.get("inputs", {}), "inputs"),
+        outputs=_outputs(data.get("outputs"), "outputs"),
         parameters=_parameters(data.get("parameters"), "parameters"),
-        description=string(data, "description", "top level", ""))
+        description=string(data, "description", "top level", ""),
+    )
     if "model" in data:
         cal.model = string(data, "model", "top level")
     else:
@@ -134,11 +157,14 @@ def _calibration(data: dict, path: Path) -> Calibration:
     if "tolerance" in data:
         cal.tolerance = positive(data["tolerance"], "tolerance", "a positive tolerance")
     cal.condition_limit = positive(data.get("condition_limit", CONDITION_LIMIT), "condition_limit", "a number > 1")
-    cal.relative_stderr_limit = positive(data.get("relative_stderr_limit", RELATIVE_STDERR_LIMIT),
-                                         "relative_stderr_limit", "a positive fraction")
+    cal.relative_stderr_limit = positive(
+        data.get("relative_stderr_limit", RELATIVE_STDERR_LIMIT), "relative_stderr_limit", "a positive fraction"
+    )
     cal.fixed = {k: float(number(v, f"fixed.{k}")) for k, v in table(data.get("fixed", {}), "fixed").items()}
-    cal.initial = {k: v if isinstance(v, str) else float(number(v, f"initial.{k}"))
-                   for k, v in table(data.get("initial", {}), "initial").items()}
+    cal.initial = {
+        k: v if isinstance(v, str) else float(number(v, f"initial.{k}"))
+        for k, v in table(data.get("initial", {}), "initial").items()
+    }
     cal.estimate_initial = string_list(data.get("estimate_initial", []), "estimate_initial", "state names")
     for state in cal.estimate_initial:
         if state not in cal.initial:
@@ -157,24 +183,31 @@ def _columns(value, where: str) -> dict[str, str]:
 
 def _outputs(value, where: str) -> list[Output]:
     if not isinstance(value, dict) or not value:
-        raise UserError(f"{where}: name at least one model output and its data column ({{ x1 = \"y\" }})")
+        raise UserError(f'{where}: name at least one model output and its data column ({{ x1 = "y" }})')
     out = []
     for key, spec in value.items():
         if isinstance(spec, str) and spec:
             out.append(Output(key, spec))
             continue
         if not isinstance(spec, dict):
-            raise UserError(f"{where}.{key}: expected a column name or {{ column = \"y\", scale = 1.0 }}")
+            raise UserError(f'{where}.{key}: expected a column name or {{ column = "y", scale = 1.0 }}')
         check_keys(spec, {"column", "scale"}, f"{where}.{key}")
-        out.append(Output(key, string(spec, "column", f"{where}.{key}"),
-                          positive(spec.get("scale", 1.0), f"{where}.{key}.scale", "a positive scale")))
+        out.append(
+            Output(
+                key,
+                string(spec, "column", f"{where}.{key}"),
+                positive(spec.get("scale", 1.0), f"{where}.{key}.scale", "a positive scale"),
+            )
+        )
     return out
 
 
 def _parameters(value, where: str) -> list[Parameter]:
     if not isinstance(value, dict) or not value:
-        raise UserError(f"{where}: a calibration fits at least one parameter ([parameters] name = "
-                        f"{{ start = ..., bounds = [low, high] }})")
+        raise UserError(
+            f"{where}: a calibration fits at least one parameter ([parameters] name = "
+            f"{{ start = ..., bounds = [low, high] }})"
+        )
     out = []
     for key, spec in value.items():
         here = f"{where}.{key}"
@@ -183,8 +216,9 @@ def _parameters(value, where: str) -> list[Parameter]:
             raise UserError(f"{here}: give the start value (start = ...)")
         start = float(number(spec["start"], f"{here}.start"))
         bounds = spec.get("bounds", [-math.inf, math.inf])
-        numbers = isinstance(bounds, list) and all(isinstance(b, int | float) and not isinstance(b, bool)
-                                                   for b in bounds)
+        numbers = isinstance(bounds, list) and all(
+            isinstance(b, int | float) and not isinstance(b, bool) for b in bounds
+        )
         if not numbers or len(bounds) != 2 or not bounds[0] < bounds[1]:
             raise UserError(f"{here}.bounds: expected [low, high] with low < high, got {bounds!r}")
         if not bounds[0] <= start <= bounds[1]:

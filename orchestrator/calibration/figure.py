@@ -30,8 +30,7 @@ def render(path: Path, cal: Calibration, fit: Fit, measured: Measured, units: di
     """Write the PNG: two rows (signal, residual) per output, the whole window left, a zoom right."""
     t = measured.t
     rows = 2 * len(cal.outputs)
-    fig, axes = plt.subplots(rows, 2, figsize=(12, 2.6 * rows), squeeze=False,
-                             gridspec_kw={"width_ratios": [3, 1]})
+    fig, axes = plt.subplots(rows, 2, figsize=(12, 2.6 * rows), squeeze=False, gridspec_kw={"width_ratios": [3, 1]})
     for i, out in enumerate(cal.outputs):
         unit = units.get(out.name, "")
         res = fit.residuals[:, i]
@@ -39,8 +38,9 @@ def render(path: Path, cal: Calibration, fit: Fit, measured: Measured, units: di
         inside = (t >= zoom[0]) & (t <= zoom[1])
         for j, cut in enumerate((slice(None), inside)):
             top, bottom = axes[2 * i, j], axes[2 * i + 1, j]
-            top.plot(t[cut], measured.outputs[cut, i], color=MEASURED, lw=2.0 if j else 1.2,
-                     label=f"measured {out.column}")
+            top.plot(
+                t[cut], measured.outputs[cut, i], color=MEASURED, lw=2.0 if j else 1.2, label=f"measured {out.column}"
+            )
             top.plot(t[cut], fit.simulated[cut, i], color=SIMULATED, lw=0.9, label=f"simulated {out.name}")
             bottom.plot(t[cut], res[cut], color=RESIDUAL, lw=0.6)
             bottom.axhline(0.0, color="black", lw=0.5)
@@ -52,10 +52,14 @@ def render(path: Path, cal: Calibration, fit: Fit, measured: Measured, units: di
         axes[2 * i, 0].legend(loc="upper right", fontsize=8)
         axes[2 * i, 0].axvspan(*zoom, color="#ffd700", alpha=0.25, lw=0)
         axes[2 * i, 1].set_title(f"zoom {zoom[0]:.2f}–{zoom[1]:.2f} s (largest residual)", fontsize=9)
-        axes[2 * i + 1, 0].set_title(f"residual: RMS {fit.rms_residual[out.name]:.3g} {unit}, lag-1 "
-                                     f"autocorrelation {fit.autocorrelation[out.name]:.3f}", fontsize=9)
-    shown = ", ".join(f"{n} = {v:.4g}" for n, v in zip(fit.names, fit.values, strict=True)
-                      if n in {p.name for p in cal.parameters})
+        axes[2 * i + 1, 0].set_title(
+            f"residual: RMS {fit.rms_residual[out.name]:.3g} {unit}, lag-1 "
+            f"autocorrelation {fit.autocorrelation[out.name]:.3f}",
+            fontsize=9,
+        )
+    shown = ", ".join(
+        f"{n} = {v:.4g}" for n, v in zip(fit.names, fit.values, strict=True) if n in {p.name for p in cal.parameters}
+    )
     fig.suptitle(f"{cal.name}: {shown}", fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

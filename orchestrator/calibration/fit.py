@@ -60,8 +60,9 @@ class Fit:
         return float(self.values[self.names.index(name)])
 
 
-def fit(cal: Calibration, measured: Measured, sim: Simulator,
-        progress: Callable[[int, float], None] | None = None) -> Fit:
+def fit(
+    cal: Calibration, measured: Measured, sim: Simulator, progress: Callable[[int, float], None] | None = None
+) -> Fit:
     """Fit ``cal.parameters`` (and ``cal.estimate_initial``) to the measured outputs."""
     estimated = {s: sim.initial[s] for s in cal.estimate_initial}
     names = [p.name for p in cal.parameters] + list(estimated.values())
@@ -88,8 +89,15 @@ def fit(cal: Calibration, measured: Measured, sim: Simulator,
         return r
 
     first = sim.evaluations
-    result = least_squares(residuals, x0, bounds=(low, high), x_scale="jac", diff_step=DIFF_STEP, method="trf",
-                           ftol=max(1e-10, FTOL_SAMPLES / len(measured.outputs.ravel())))
+    result = least_squares(
+        residuals,
+        x0,
+        bounds=(low, high),
+        x_scale="jac",
+        diff_step=DIFF_STEP,
+        method="trf",
+        ftol=max(1e-10, FTOL_SAMPLES / len(measured.outputs.ravel())),
+    )
     simulations = sim.evaluations - first
     y = sim.run({**held, **dict(zip(names, result.x.tolist(), strict=True))}, measured.inputs, start_ns)
     out = _statistics(cal, names, result, y, measured)
@@ -115,10 +123,23 @@ def _statistics(cal: Calibration, names: list[str], result, y: np.ndarray, measu
     _, ssv, svt = np.linalg.svd(scaled, full_matrices=False)
     condition = float(ssv[0] / ssv[-1]) if ssv[-1] > 0 else math.inf
     residual = y - measured.outputs
-    fit = Fit(names, np.asarray(result.x, dtype=float), stderr, corr, condition,
-              {o.name: float(np.sqrt(np.mean(residual[:, i] ** 2))) for i, o in enumerate(cal.outputs)},
-              {o.name: _lag1(residual[:, i]) for i, o in enumerate(cal.outputs)}, y, residual,
-              int(result.nfev), int(result.njev or 0), 0, int(result.status), str(result.message), 0.0)
+    fit = Fit(
+        names,
+        np.asarray(result.x, dtype=float),
+        stderr,
+        corr,
+        condition,
+        {o.name: float(np.sqrt(np.mean(residual[:, i] ** 2))) for i, o in enumerate(cal.outputs)},
+        {o.name: _lag1(residual[:, i]) for i, o in enumerate(cal.outputs)},
+        y,
+        residual,
+        int(result.nfev),
+        int(result.njev or 0),
+        0,
+        int(result.status),
+        str(result.message),
+        0.0,
+    )
     step = np.linalg.lstsq(J, -np.asarray(result.fun, dtype=float), rcond=None)[0]  # Gauss-Newton, from the end
     fit.undetermined = _undetermined(cal, fit, result.active_mask, step, ssv, svt)
     return fit
@@ -141,8 +162,9 @@ def _bound_side(p, value: float, step: float, active: int) -> str | None:
     return "upper" if value + step > p.high else None
 
 
-def _undetermined(cal: Calibration, fit: Fit, active: np.ndarray, step: np.ndarray, sv: np.ndarray,
-                  vt: np.ndarray) -> dict[str, str]:
+def _undetermined(
+    cal: Calibration, fit: Fit, active: np.ndarray, step: np.ndarray, sv: np.ndarray, vt: np.ndarray
+) -> dict[str, str]:
     """The fitted parameters the data does not determine, with the reason."""
     why: dict[str, str] = {}
     for i, p in enumerate(cal.parameters):
@@ -153,14 +175,17 @@ def _undetermined(cal: Calibration, fit: Fit, active: np.ndarray, step: np.ndarr
             reasons.append(f"standard error {share} of the value (limit {100 * cal.relative_stderr_limit:g} %)")
         side = _bound_side(p, value, float(step[i]), int(active[i]))
         if side:
-            reasons.append(f"ends at its {side} bound ({p.low if side == 'lower' else p.high:g}), the fit would go "
-                           f"beyond it")
+            reasons.append(
+                f"ends at its {side} bound ({p.low if side == 'lower' else p.high:g}), the fit would go beyond it"
+            )
         if reasons:
             why[p.name] = "; ".join(reasons)
     if fit.condition > cal.condition_limit:
         for k in np.flatnonzero(sv < sv[0] / cal.condition_limit):
             for i in np.flatnonzero(np.abs(vt[k]) >= WEAK_COMPONENT):
                 name = fit.names[i]
-                why.setdefault(name, f"in a direction the data hardly sees (condition {fit.condition:.3g} > "
-                                     f"{cal.condition_limit:g})")
+                why.setdefault(
+                    name,
+                    f"in a direction the data hardly sees (condition {fit.condition:.3g} > {cal.condition_limit:g})",
+                )
     return why

@@ -48,10 +48,16 @@ class Simulator:
         path = cal.fmu if cal.fmu is not None else model_fmu(cal.model, cal.fmi_version)
         if cal.fmu is None and not path.is_file():
             built = sorted(p.stem for p in path.parent.glob("*.fmu"))
-            raise UserError(f"model: no FMU {path} for {cal.model!r} (built: {', '.join(built) or 'none'}; "
-                            f"'make fmus' builds ours)")
-        self.slave = open_fmu("plant", path, "fmu" if cal.fmu is not None else "model",
-                              fmi_version=cal.fmi_version if cal.fmu is None else None, tolerance=cal.tolerance)
+            raise UserError(
+                f"model: no FMU {path} for {cal.model!r} (built: {', '.join(built) or 'none'}; 'make fmus' builds ours)"
+            )
+        self.slave = open_fmu(
+            "plant",
+            path,
+            "fmu" if cal.fmu is not None else "model",
+            fmi_version=cal.fmi_version if cal.fmu is None else None,
+            tolerance=cal.tolerance,
+        )
         self.path = path
         self.inputs, self.outputs = list(cal.inputs), [o.name for o in cal.outputs]
         self.initial = {state: self.start_parameter(state) for state in cal.initial}
@@ -68,8 +74,10 @@ class Simulator:
         for name in (f"{state}_start", state):
             if name in variables and variables[name].causality == "parameter":
                 return name
-        raise UserError(f"initial.{state}: {self.path.name} has no parameter {state}_start (nor a parameter "
-                        f"{state}) that sets this initial state")
+        raise UserError(
+            f"initial.{state}: {self.path.name} has no parameter {state}_start (nor a parameter "
+            f"{state}) that sets this initial state"
+        )
 
     def _check(self) -> None:
         """Every name of the file is a variable of the right kind (Float64)."""
@@ -82,8 +90,10 @@ class Simulator:
             if name not in v:
                 raise UserError(f"{where}: {self.path.name} has no variable {name!r}")
             if v[name].causality not in allowed or v[name].type != "Float64":
-                raise UserError(f"{where}: {name} is a {v[name].type} {v[name].causality} of {self.path.name}, "
-                                f"expected a Float64 {' or '.join(allowed)}")
+                raise UserError(
+                    f"{where}: {name} is a {v[name].type} {v[name].causality} of {self.path.name}, "
+                    f"expected a Float64 {' or '.join(allowed)}"
+                )
         fitted = {p.name for p in self.cal.parameters} | set(self.cal.fixed)
         for state, name in self.initial.items():
             if name in fitted:
@@ -115,8 +125,9 @@ class Simulator:
                 setter(*setargs)
             t.value = t_ns / NS
             if step(*sargs) > LAST_SUCCESS:
-                raise SlaveError(f"{self.model}: the step at t={t_ns / NS:g} s failed: {s.last_message()}",
-                                 diverged=s.diverged)
+                raise SlaveError(
+                    f"{self.model}: the step at t={t_ns / NS:g} s failed: {s.last_message()}", diverged=s.diverged
+                )
             t_ns += step_ns
         get(*gargs)
         keep(out)

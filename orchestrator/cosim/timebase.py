@@ -20,8 +20,10 @@ def seconds_to_ns(value: float, where: str) -> int:
     if not math.isfinite(value):
         raise UserError(f"{where}: expected a finite time, got {value!r}")
     if abs(value) > MAX_NS / NS:
-        raise UserError(f"{where}: {value!r} s is beyond the {MAX_NS / NS:,.0f} s (2^53 ns, about 104 days) "
-                        f"frictwin's time base holds")
+        raise UserError(
+            f"{where}: {value!r} s is beyond the {MAX_NS / NS:,.0f} s (2^53 ns, about 104 days) "
+            f"frictwin's time base holds"
+        )
     return round(value * NS)
 
 

@@ -47,8 +47,10 @@ def export_fmu(scenario: Scenario, out: Path) -> Path:
 
     for c in scenario.connections:
         if not c.plain:
-            raise UserError(f"{scenario.label}: {c.where}: the FMU container passes values unchanged; "
-                            f"factor, offset, noise and quantum on a connection are not supported")
+            raise UserError(
+                f"{scenario.label}: {c.where}: the FMU container passes values unchanged; "
+                f"factor, offset, noise and quantum on a connection are not supported"
+            )
     components, variables = _components(scenario)
     container_vars, mappings = _container_variables(scenario, components, variables)
     connections = []
@@ -56,9 +58,13 @@ def export_fmu(scenario: Scenario, out: Path) -> Path:
         src = attrs.evolve(variables[c.source[0]][c.source[1]], type="Float64")  # the runtime's type names
         dst = attrs.evolve(variables[c.target[0]][c.target[1]], type="Float64")
         connections.append(Connection(components[c.source[0]], [src], components[c.target[0]], [dst]))
-    config = Configuration(parallelDoStep=False, modelDescription=_model_description(scenario, container_vars,
-                                                                                     components),
-                           components=list(components.values()), connections=connections, variableMappings=mappings)
+    config = Configuration(
+        parallelDoStep=False,
+        modelDescription=_model_description(scenario, container_vars, components),
+        components=list(components.values()),
+        connections=connections,
+        variableMappings=mappings,
+    )
     return _write(config, Path(out))
 
 
@@ -74,8 +80,9 @@ def _components(scenario: Scenario) -> tuple[dict, dict]:
         variables[name] = {v.name: v for v in md.modelVariables}
         for key in inst.parameters:
             if key not in variables[name] or variables[name][key].causality != "parameter":
-                raise UserError(f"{scenario.label}: instances.{name}.parameters.{key}: "
-                                f"{md.modelName} has no parameter {key!r}")
+                raise UserError(
+                    f"{scenario.label}: instances.{name}.parameters.{key}: {md.modelName} has no parameter {key!r}"
+                )
     if len({c.filename.name for c in components.values()}) < len({c.filename for c in components.values()}):
         raise UserError(f"{scenario.label}: two different FMU files share a name; the container keeps one per name")
     return components, variables
@@ -86,19 +93,29 @@ def _container_variables(scenario: Scenario, components: dict, variables: dict) 
     what each maps to inside."""
     from fmpy.model_description import ModelVariable
 
-    container_vars = [ModelVariable(name="time", type="Real", causality="independent", variability="continuous",
-                                    description="Simulation time")]
+    container_vars = [
+        ModelVariable(
+            name="time", type="Real", causality="independent", variability="continuous", description="Simulation time"
+        )
+    ]
     mappings = {}
 
     def expose(name: str, inner, **kw) -> None:
         kind = "Integer" if inner.type == "Enumeration" else inner.type  # the container runtime's type names
-        outer = ModelVariable(name=f"{name}.{inner.name}", type=kind, variability=inner.variability,
-                              description=inner.description, unit=inner.unit, **kw)
+        outer = ModelVariable(
+            name=f"{name}.{inner.name}",
+            type=kind,
+            variability=inner.variability,
+            description=inner.description,
+            unit=inner.unit,
+            **kw,
+        )
         container_vars.append(outer)
         mappings[outer] = [(components[name], inner)]
 
-    recorded = scenario.record or {n: [v for v, mv in vs.items() if mv.causality == "output"]
-                                   for n, vs in variables.items()}
+    recorded = scenario.record or {
+        n: [v for v, mv in vs.items() if mv.causality == "output"] for n, vs in variables.items()
+    }
     for name, names in recorded.items():
         for var in names:
             inner = variables.get(name, {}).get(var)
@@ -122,16 +139,23 @@ def _model_description(scenario: Scenario, container_vars: list, components: dic
     step = scenario.step_ns / NS
     units = {v.unit for v in container_vars}
     md = ModelDescription(
-        fmiVersion="2.0", modelName=scenario.name, instantiationToken=f"{{{uuid.uuid4()}}}",
+        fmiVersion="2.0",
+        modelName=scenario.name,
+        instantiationToken=f"{{{uuid.uuid4()}}}",
         description=f"frictwin scenario {scenario.name} as one co-simulation FMU"
-                    + (f": {scenario.description}" if scenario.description else ""),
+        + (f": {scenario.description}" if scenario.description else ""),
         generationTool="frictwin export-fmu (fmpy container_fmu)",
-        defaultExperiment=DefaultExperiment(startTime=repr(scenario.start_ns / NS),
-                                            stopTime=repr(scenario.stop_ns / NS), stepSize=repr(step)),
+        defaultExperiment=DefaultExperiment(
+            startTime=repr(scenario.start_ns / NS), stopTime=repr(scenario.stop_ns / NS), stepSize=repr(step)
+        ),
         coSimulation=CoSimulation(modelIdentifier="container_fmu", fixedInternalStepSize=step),
         modelVariables=container_vars,
-        unitDefinitions=list({u.name: u for c in components.values() for u in c.modelDescription.unitDefinitions
-                              if u.name in units}.values()))
+        unitDefinitions=list(
+            {
+                u.name: u for c in components.values() for u in c.modelDescription.unitDefinitions if u.name in units
+            }.values()
+        ),
+    )
     md.outputs = [Unknown(index=i + 1, variable=v) for i, v in enumerate(container_vars) if v.causality == "output"]
     md.initialUnknowns = list(md.outputs)
     return md

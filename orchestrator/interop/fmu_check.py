@@ -43,16 +43,37 @@ DEFAULT_STEP_NS = 1_000_000
 WIDTH = 21  # the report's label column
 #: flags of an interface worth knowing before running it, in FMI's names (shown when true)
 FLAGS = {
-    CO_SIMULATION: ("canHandleVariableCommunicationStepSize", "canGetAndSetFMUstate", "canSerializeFMUstate",
-                    "canInterpolateInputs", "providesDirectionalDerivative", "providesAdjointDerivatives",
-                    "hasEventMode", "providesIntermediateUpdate", "mightReturnEarlyFromDoStep",
-                    "canReturnEarlyAfterIntermediateUpdate", "canRunAsynchronuously",
-                    "canBeInstantiatedOnlyOncePerProcess", "needsExecutionTool"),
-    MODEL_EXCHANGE: ("needsCompletedIntegratorStep", "completedIntegratorStepNotNeeded", "canGetAndSetFMUstate",
-                     "canSerializeFMUstate", "providesDirectionalDerivative", "providesAdjointDerivatives",
-                     "canBeInstantiatedOnlyOncePerProcess", "needsExecutionTool"),
-    SCHEDULED_EXECUTION: ("canGetAndSetFMUState", "canSerializeFMUState", "canBeInstantiatedOnlyOncePerProcess",
-                          "needsExecutionTool"),
+    CO_SIMULATION: (
+        "canHandleVariableCommunicationStepSize",
+        "canGetAndSetFMUstate",
+        "canSerializeFMUstate",
+        "canInterpolateInputs",
+        "providesDirectionalDerivative",
+        "providesAdjointDerivatives",
+        "hasEventMode",
+        "providesIntermediateUpdate",
+        "mightReturnEarlyFromDoStep",
+        "canReturnEarlyAfterIntermediateUpdate",
+        "canRunAsynchronuously",
+        "canBeInstantiatedOnlyOncePerProcess",
+        "needsExecutionTool",
+    ),
+    MODEL_EXCHANGE: (
+        "needsCompletedIntegratorStep",
+        "completedIntegratorStepNotNeeded",
+        "canGetAndSetFMUstate",
+        "canSerializeFMUstate",
+        "providesDirectionalDerivative",
+        "providesAdjointDerivatives",
+        "canBeInstantiatedOnlyOncePerProcess",
+        "needsExecutionTool",
+    ),
+    SCHEDULED_EXECUTION: (
+        "canGetAndSetFMUState",
+        "canSerializeFMUState",
+        "canBeInstantiatedOnlyOncePerProcess",
+        "needsExecutionTool",
+    ),
 }
 CAUSALITIES = ("parameter", "calculatedParameter", "structuralParameter", "input", "output", "local", "independent")
 _FATAL = re.compile(r"frictwin: fatal: (SIG\w+)[^;]*? in instance '[^']*' \([^)]*\): (\w+)(?:[^;]*?t=([-\d.e+]+))?")
@@ -70,8 +91,13 @@ class Plan:
         return (self.stop_ns - self.start_ns) // self.step_ns
 
 
-def check(path: Path, stop_time: float | None = None, step: float | None = None, interface: str | None = None,
-          validate: bool = True) -> int:
+def check(
+    path: Path,
+    stop_time: float | None = None,
+    step: float | None = None,
+    interface: str | None = None,
+    validate: bool = True,
+) -> int:
     """Print the report and one line per run; 0 if every run ran, 1 if one did not (UserError for
     a file that is no FMU or an option the FMU cannot take)."""
     path = Path(path)
@@ -80,8 +106,9 @@ def check(path: Path, stop_time: float | None = None, step: float | None = None,
     md = md.md if isinstance(md, Unvalidated) else md
     has = [i for i in INTERFACES if _element(md, i) is not None]
     if interface is not None and interface not in has:
-        raise UserError(f"--interface {interface}: {path} has no {interface} interface "
-                        f"(it has {', '.join(has) or 'no interface'})")
+        raise UserError(
+            f"--interface {interface}: {path} has no {interface} interface (it has {', '.join(has) or 'no interface'})"
+        )
     try:
         plan: Plan | str = _plan(md, stop_time, step)
     except NotRunnable as exc:
@@ -97,8 +124,12 @@ def check(path: Path, stop_time: float | None = None, step: float | None = None,
         elif isinstance(plan, str):
             lines.append((False, f"not run: {plan}"))
         elif problems and validate:
-            lines.append((False, "not run: its modelDescription.xml fails the FMI schema (see above); "
-                                 "--no-validate runs it anyway"))
+            lines.append(
+                (
+                    False,
+                    "not run: its modelDescription.xml fails the FMI schema (see above); --no-validate runs it anyway",
+                )
+            )
         else:
             lines.append(_run(path, md, name, plan, validate))
         print(f"{name}: {lines[-1][1]}", flush=True)
@@ -110,47 +141,86 @@ def check(path: Path, stop_time: float | None = None, step: float | None = None,
 # -- what the FMU is --------------------------------------------------------------------------
 
 
-def _report(path: Path, md, has: list[str], binary: str, runnable: bool, problems: list[str],
-            unsupported: list[str], plan: Plan | str) -> list[tuple[str, str]]:
-    rows = [("FMU", str(path)),
-            ("model", md.modelName + (f": {_short(md.description)}" if md.description else "")),
-            ("FMI version", md.fmiVersion),
-            ("generated by", ", ".join(x for x in (md.generationTool, md.generationDateAndTime) if x) or "(not said)"),
-            ("instantiation token" if major(md) >= 3 else "GUID", md.guid or "(none)")]
+def _report(
+    path: Path,
+    md,
+    has: list[str],
+    binary: str,
+    runnable: bool,
+    problems: list[str],
+    unsupported: list[str],
+    plan: Plan | str,
+) -> list[tuple[str, str]]:
+    rows = [
+        ("FMU", str(path)),
+        ("model", md.modelName + (f": {_short(md.description)}" if md.description else "")),
+        ("FMI version", md.fmiVersion),
+        ("generated by", ", ".join(x for x in (md.generationTool, md.generationDateAndTime) if x) or "(not said)"),
+        ("instantiation token" if major(md) >= 3 else "GUID", md.guid or "(none)"),
+    ]
     for name in has:
         element = _element(md, name)
         flags = [f for f in FLAGS[name] if getattr(element, f, False) is True]
         if name == CO_SIMULATION:
-            flags += [f"{f}={getattr(element, f)}" for f in ("maxOutputDerivativeOrder", "fixedInternalStepSize")
-                      if getattr(element, f, None) not in (None, 0, "0")]
+            flags += [
+                f"{f}={getattr(element, f)}"
+                for f in ("maxOutputDerivativeOrder", "fixedInternalStepSize")
+                if getattr(element, f, None) not in (None, 0, "0")
+            ]
         elif name == MODEL_EXCHANGE:
-            flags += [f"{f}={getattr(md, f)}" for f in ("numberOfContinuousStates", "numberOfEventIndicators")
-                      if getattr(md, f, None)]
+            flags += [
+                f"{f}={getattr(md, f)}"
+                for f in ("numberOfContinuousStates", "numberOfEventIndicators")
+                if getattr(md, f, None)
+            ]
         rows += _wrapped(name, f"{element.modelIdentifier}: " + (", ".join(flags) or "no optional capabilities"))
     with zipfile.ZipFile(path) as zf:
         names = [n for n in zf.namelist() if not n.endswith("/")]
     platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
     sources = [n for n in names if n.startswith("sources/")]
     rows.append(("binaries", ", ".join(platforms) or "none"))
-    rows += _wrapped("this platform", binary if runnable else
-                     binary.replace(f"{path} has ", "", 1).replace(f"{path}: ", "", 1))
+    rows += _wrapped(
+        "this platform", binary if runnable else binary.replace(f"{path} has ", "", 1).replace(f"{path}: ", "", 1)
+    )
     listed = sum(len(s.sourceFiles) for c in md.buildConfigurations for s in c.sourceFileSets)
-    rows.append(("sources", f"{len(sources)} files" + (f", {listed} listed to compile" if listed else
-                                                        ", none listed to compile") if sources else "none"))
+    rows.append(
+        (
+            "sources",
+            f"{len(sources)} files" + (f", {listed} listed to compile" if listed else ", none listed to compile")
+            if sources
+            else "none",
+        )
+    )
     rows += _variables(md)
     de = md.defaultExperiment
     if de is not None and any(getattr(de, a) is not None for a in ("startTime", "stopTime", "tolerance", "stepSize")):
-        rows.append(("default experiment", ", ".join(f"{label} {value}" for label, value in (
-            ("start", de.startTime), ("stop", de.stopTime), ("step", de.stepSize), ("tolerance", de.tolerance))
-            if value is not None)))
+        rows.append(
+            (
+                "default experiment",
+                ", ".join(
+                    f"{label} {value}"
+                    for label, value in (
+                        ("start", de.startTime),
+                        ("stop", de.stopTime),
+                        ("step", de.stepSize),
+                        ("tolerance", de.tolerance),
+                    )
+                    if value is not None
+                ),
+            )
+        )
     else:
         rows.append(("default experiment", "none"))
     more = f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else ""
     rows += _wrapped("FMI schema", f"fails: {_located(path, problems[0])}{more}" if problems else "valid")
     for line in unsupported or ["nothing"]:
         rows += _wrapped("not supported", line)
-    rows += _wrapped("run", plan if isinstance(plan, str) else f"{_s(plan.start_ns)}..{_s(plan.stop_ns)} s at "
-                     f"{_s(plan.step_ns)} s: {plan.steps:,} steps ({plan.why})")
+    rows += _wrapped(
+        "run",
+        plan
+        if isinstance(plan, str)
+        else f"{_s(plan.start_ns)}..{_s(plan.stop_ns)} s at {_s(plan.step_ns)} s: {plan.steps:,} steps ({plan.why})",
+    )
     return rows
 
 
@@ -204,8 +274,11 @@ def _binary(path: Path, md) -> tuple[str, bool]:
 
 def _element(md, interface: str):
     """The modelDescription's element of an interface (None when the FMU has not got it)."""
-    return {CO_SIMULATION: md.coSimulation, MODEL_EXCHANGE: md.modelExchange,
-            SCHEDULED_EXECUTION: getattr(md, "scheduledExecution", None)}[interface]
+    return {
+        CO_SIMULATION: md.coSimulation,
+        MODEL_EXCHANGE: md.modelExchange,
+        SCHEDULED_EXECUTION: getattr(md, "scheduledExecution", None),
+    }[interface]
 
 
 def _unsupported(md, path: Path, has: list[str]) -> list[str]:
@@ -236,8 +309,13 @@ def _plan(md, stop_time: float | None, step: float | None) -> Plan:
     NotRunnable for a default experiment that does not."""
     de = md.defaultExperiment
     start, stop = _float(de and de.startTime, 0.0), _float(de and de.stopTime, None)
-    why = "the default experiment" if stop is not None and stop_time is None else \
-        "--stop-time" if stop_time is not None else "1 s: no default stop time"
+    why = (
+        "the default experiment"
+        if stop is not None and stop_time is None
+        else "--stop-time"
+        if stop_time is not None
+        else "1 s: no default stop time"
+    )
     try:
         start_ns = seconds_to_ns(start, "its default experiment's startTime")
         if stop_time is None:
@@ -263,11 +341,13 @@ def _plan(md, stop_time: float | None, step: float | None) -> Plan:
     elif why != "the default experiment":
         why += "; the default experiment's step"
     n = max(1, min(-(-span // wanted), MAX_STEPS))
-    n = next((m for m in range(n, MAX_STEPS + 1) if span % m == 0), None) or \
-        next(m for m in range(n, 0, -1) if span % m == 0)
+    n = next((m for m in range(n, MAX_STEPS + 1) if span % m == 0), None) or next(
+        m for m in range(n, 0, -1) if span % m == 0
+    )
     if span // n != wanted:
-        why += f"; {_s(wanted)} s made {_s(span // n)} s: " + \
-            (f"at most {MAX_STEPS:,} steps" if -(-span // wanted) > MAX_STEPS else "a whole number of steps")
+        why += f"; {_s(wanted)} s made {_s(span // n)} s: " + (
+            f"at most {MAX_STEPS:,} steps" if -(-span // wanted) > MAX_STEPS else "a whole number of steps"
+        )
     return Plan(start_ns, stop_ns, span // n, why)
 
 
@@ -280,14 +360,18 @@ def _run(path: Path, md, interface: str, plan: Plan, validate: bool) -> tuple[bo
         scenario, log = Path(tmp) / "check.toml", Path(tmp) / "check.mcap"
         scenario.write_text(
             f'name = "check"\nstart_time = {plan.start_ns / NS!r}\nstop_time = {plan.stop_ns / NS!r}\n'
-            f'step = {plan.step_ns / NS!r}\n\n[instances.{name}]\nfmu = {_toml(str(path.resolve()))}\n'
-            f'interface = "{interface}"\n' + ("" if validate else "validate = false\n"))
+            f"step = {plan.step_ns / NS!r}\n\n[instances.{name}]\nfmu = {_toml(str(path.resolve()))}\n"
+            f'interface = "{interface}"\n' + ("" if validate else "validate = false\n")
+        )
         command = [sys.executable, "-m", "orchestrator", "run", str(scenario), "-o", str(log)]
         if not fmu_cache.COMPILE:
             command.append("--no-compile")
         done = subprocess.run(command, capture_output=True, text=True, stdin=subprocess.DEVNULL)
-        errors = [line for line in done.stderr.splitlines() if line.startswith("frictwin: ")
-                  and not line.startswith("frictwin: note: ")]
+        errors = [
+            line
+            for line in done.stderr.splitlines()
+            if line.startswith("frictwin: ") and not line.startswith("frictwin: note: ")
+        ]
         if done.returncode < 0:
             return False, _crash(-done.returncode, done.stderr)
         if done.returncode == 130:
@@ -339,8 +423,11 @@ def _crash(signum: int, stderr: str) -> str:
         sig = signal.Signals(signum).name
     except ValueError:
         sig = f"signal {signum}"
-    return f"crashed: {sig} (the native guard, not built, would name the call; run 'frictwin build')" \
-        if "frictwin: fatal" not in stderr else f"crashed: {sig}"
+    return (
+        f"crashed: {sig} (the native guard, not built, would name the call; run 'frictwin build')"
+        if "frictwin: fatal" not in stderr
+        else f"crashed: {sig}"
+    )
 
 
 # -- formatting -------------------------------------------------------------------------------
@@ -365,7 +452,7 @@ def _float(text, default: float) -> float:
 
 def _short(text: str, n: int = 80) -> str:
     text = " ".join(text.split())
-    return text if len(text) <= n else text[:n - 1] + "…"
+    return text if len(text) <= n else text[: n - 1] + "…"
 
 
 def _toml(text: str) -> str:

@@ -22,8 +22,9 @@ def instance_fmu(inst, fmi: int, scenario=None) -> tuple[Path, object]:
         path = Path(inst.fmu)
         md = describe(path, f"{where}.fmu")
         if major(md) != fmi:
-            raise UserError(f"{where}.fmu: {path} is an FMI {md.fmiVersion} FMU; this export writes FMI {fmi}.0 "
-                            f"(--fmi {major(md)})")
+            raise UserError(
+                f"{where}.fmu: {path} is an FMI {md.fmiVersion} FMU; this export writes FMI {fmi}.0 (--fmi {major(md)})"
+            )
         return path, md
     path = model_fmu(inst.model, fmi)
     if not path.exists():

@@ -61,12 +61,15 @@ def export(scenario: Scenario, out: Path, fmi: int = 2, version: str | None = No
         raise UserError(f"SSP {version} with FMI {fmi}: expected SSP 1.0 or 2.0 and FMI 2 or 3")
     for c in scenario.connections:
         if c.noise_variance or c.quantum:
-            raise UserError(f"{scenario.label}: {c.where}: noise_variance and quantum on a connection have no "
-                            f"SSP equivalent (use a Sensor instance)")
+            raise UserError(
+                f"{scenario.label}: {c.where}: noise_variance and quantum on a connection have no "
+                f"SSP equivalent (use a Sensor instance)"
+            )
     fmus = _fmus(scenario, fmi)
     ssd, files = _system_structure(scenario, fmus, version)
-    problems = validate(ssd, version) + [f"{n}: {p}" for n, data in files.items()
-                                         for p in validate(data, version, "SystemStructureParameterValues")]
+    problems = validate(ssd, version) + [
+        f"{n}: {p}" for n, data in files.items() for p in validate(data, version, "SystemStructureParameterValues")
+    ]
     if problems:  # a bug here, not a user error
         raise RuntimeError(f"the SSD written for {scenario.label} does not validate: {problems[0]}")
     return _write(Path(out), ssd, files, fmus.names)
@@ -77,8 +80,15 @@ def _model_variables(md) -> dict[str, tuple[str, str]]:
     an FMU's variables."""
     out = {}
     for v in md.modelVariables:
-        kind = "real" if v.type in REALS else "enumeration" if v.type == "Enumeration" else \
-            "integer" if v.type in INTEGERS else v.type.lower()
+        kind = (
+            "real"
+            if v.type in REALS
+            else "enumeration"
+            if v.type == "Enumeration"
+            else "integer"
+            if v.type in INTEGERS
+            else v.type.lower()
+        )
         if kind in ("real", "integer", "enumeration", "boolean", "string", "binary"):
             out[v.name] = (v.causality or "local", kind)
     return out
@@ -107,13 +117,16 @@ def _fmus(scenario: Scenario, fmi: int) -> _Fmus:
             fmus.names[path] = path.name if path.name not in taken else f"{inst.name}-{path.name}"
     twice = {c for c in fmus.components.values() if list(fmus.components.values()).count(c) > 1}
     if twice:
-        raise UserError(f"{scenario.label}: two instances would be the SSP component {sorted(twice)[0]!r} "
-                        f"(their ssp_name)")
+        raise UserError(
+            f"{scenario.label}: two instances would be the SSP component {sorted(twice)[0]!r} (their ssp_name)"
+        )
     for name, inst in scenario.instances.items():
         for key in inst.parameters:
             if fmus.variables[name].get(key, ("",))[0] not in ("parameter", "input"):
-                raise UserError(f"{scenario.label}: instances.{name}.parameters.{key}: "
-                                f"{fmus.files[name].name} has no parameter {key!r}")
+                raise UserError(
+                    f"{scenario.label}: instances.{name}.parameters.{key}: "
+                    f"{fmus.files[name].name} has no parameter {key!r}"
+                )
     return fmus
 
 
@@ -131,8 +144,7 @@ def _ssv_element(version: str, kind: str, value) -> tuple[str, str]:
 
 
 def _parameter_set(version: str, params: list[tuple[str, str, object]]) -> bytes:
-    root = etree.Element(q(SSV, "ParameterSet"), nsmap={"ssv": SSV, "ssc": SSC}, version=version,
-                         name=PARAMETER_SET)
+    root = etree.Element(q(SSV, "ParameterSet"), nsmap={"ssv": SSV, "ssc": SSC}, version=version, name=PARAMETER_SET)
     plist = etree.SubElement(root, q(SSV, "Parameters"))
     for name, kind, value in params:
         p = etree.SubElement(plist, q(SSV, "Parameter"), name=name)
@@ -149,8 +161,7 @@ def _binding(parent, source: str) -> None:
 def _system_structure(scenario: Scenario, fmus: _Fmus, version: str) -> tuple[bytes, dict[str, bytes]]:
     """(SystemStructure.ssd, {archive path: .ssv file})."""
     nsmap = {"ssd": SSD, "ssc": SSC, "ssv": SSV, "osp": OSP, "frictwin": FRICTWIN}
-    root = etree.Element(q(SSD, "SystemStructureDescription"), nsmap=nsmap, version=version,
-                         name=scenario.name)
+    root = etree.Element(q(SSD, "SystemStructureDescription"), nsmap=nsmap, version=version, name=scenario.name)
     system = etree.SubElement(root, q(SSD, "System"), name=scenario.name)
     if scenario.description:
         system.set("description", scenario.description)
@@ -174,22 +185,29 @@ def _component(elements, scenario: Scenario, name: str, fmus: _Fmus, version: st
     (returned as (name, kind, value))."""
     inst = scenario.instances[name]
     connected = {c.target for c in scenario.connections}
-    comp = etree.SubElement(elements, q(SSD, "Component"), name=fmus.components[name], type=FMU_TYPE,
-                            source=f"resources/{fmus.names[fmus.files[name]]}")
+    comp = etree.SubElement(
+        elements,
+        q(SSD, "Component"),
+        name=fmus.components[name],
+        type=FMU_TYPE,
+        source=f"resources/{fmus.names[fmus.files[name]]}",
+    )
     connectors = etree.SubElement(comp, q(SSD, "Connectors"))
     for var, (causality, kind) in fmus.variables[name].items():
         if kind not in CONNECTOR_KINDS:
             continue
-        if causality == "output" or (causality == "input" and (name, var) in connected) or \
-                (causality == "parameter" and var in inst.parameters):
+        if (
+            causality == "output"
+            or (causality == "input" and (name, var) in connected)
+            or (causality == "parameter" and var in inst.parameters)
+        ):
             con = etree.SubElement(connectors, q(SSD, "Connector"), name=var, kind=causality)
             element = "Boolean" if kind == "boolean" else (REAL if kind == "real" else INTEGER)[version]
             etree.SubElement(con, q(SSC, element))
     params = []
     for k, v in inst.parameters.items():
         if isinstance(v, list):
-            raise UserError(f"{scenario.label}: instances.{name}.parameters.{k}: array values are not exported "
-                            f"to SSP")
+            raise UserError(f"{scenario.label}: instances.{name}.parameters.{k}: array values are not exported to SSP")
         params.append((k, fmus.variables[name][k][1], v))
     if params:
         _binding(comp, f"resources/{name}.ssv")
@@ -201,9 +219,14 @@ def _connections(system, scenario: Scenario, components: dict[str, str]) -> None
         return
     cons = etree.SubElement(system, q(SSD, "Connections"))
     for c in scenario.connections:
-        con = etree.SubElement(cons, q(SSD, "Connection"), startElement=components[c.source[0]],
-                               startConnector=c.source[1], endElement=components[c.target[0]],
-                               endConnector=c.target[1])
+        con = etree.SubElement(
+            cons,
+            q(SSD, "Connection"),
+            startElement=components[c.source[0]],
+            startConnector=c.source[1],
+            endElement=components[c.target[0]],
+            endConnector=c.target[1],
+        )
         if c.factor != 1.0 or c.offset != 0.0:
             etree.SubElement(con, q(SSC, "LinearTransformation"), factor=repr(c.factor), offset=repr(c.offset))
 
@@ -211,13 +234,15 @@ def _connections(system, scenario: Scenario, components: dict[str, str]) -> None
 def _experiment(root, scenario: Scenario) -> None:
     """The default experiment with the OSP step annotation, and our annotation of the scenario."""
     step = repr(scenario.step_ns / NS)
-    experiment = etree.SubElement(root, q(SSD, "DefaultExperiment"), startTime=repr(scenario.start_ns / NS),
-                                  stopTime=repr(scenario.stop_ns / NS))
-    osp = etree.SubElement(etree.SubElement(etree.SubElement(experiment, q(SSD, "Annotations")),
-                                            q(SSC, "Annotation"), type=OSP_TYPE), q(OSP, "Algorithm"))
+    experiment = etree.SubElement(
+        root, q(SSD, "DefaultExperiment"), startTime=repr(scenario.start_ns / NS), stopTime=repr(scenario.stop_ns / NS)
+    )
+    osp = etree.SubElement(
+        etree.SubElement(etree.SubElement(experiment, q(SSD, "Annotations")), q(SSC, "Annotation"), type=OSP_TYPE),
+        q(OSP, "Algorithm"),
+    )
     etree.SubElement(osp, q(OSP, "FixedStepAlgorithm"), baseStepSize=step)
-    note = etree.SubElement(etree.SubElement(root, q(SSD, "Annotations")), q(SSC, "Annotation"),
-                            type=FRICTWIN_TYPE)
+    note = etree.SubElement(etree.SubElement(root, q(SSD, "Annotations")), q(SSC, "Annotation"), type=FRICTWIN_TYPE)
     etree.SubElement(note, q(FRICTWIN, "Scenario"), step=step, coupling=scenario.coupling, seed=str(scenario.seed))
 
 

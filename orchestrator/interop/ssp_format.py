@@ -8,8 +8,9 @@ from pathlib import Path
 
 from lxml import etree
 
-SSD, SSC, SSV = (f"http://ssp-standard.org/SSP1/SystemStructure{n}" for n in
-                 ("Description", "Common", "ParameterValues"))
+SSD, SSC, SSV = (
+    f"http://ssp-standard.org/SSP1/SystemStructure{n}" for n in ("Description", "Common", "ParameterValues")
+)
 OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 OMS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"  # OMSimulator's
 FRICTWIN = "https://frictwin.invalid/SSP/Annotations"  # names our annotation's elements

@@ -195,8 +195,13 @@ class _Reader:
             root = self.document(source, here)
             self.files.append(source)
             self.children[path][name] = "system"
-            self.system(root.find(q(SSD, "System")), path + (name,), posixpath.dirname(source),
-                        f"{source} (Component {name!r})", outer=el)
+            self.system(
+                root.find(q(SSD, "System")),
+                path + (name,),
+                posixpath.dirname(source),
+                f"{source} (Component {name!r})",
+                outer=el,
+            )
             self.files.pop()
             return
         if kind != FMU_TYPE:
@@ -209,10 +214,12 @@ class _Reader:
         if not self.package.has(source):
             raise UserError(f"{here}: its FMU {source!r} is not in the {self.package.kind}")
         self.children[path][name] = "component"
-        outputs = [c.get("name") for c in el.iterfind(f"{{{SSD}}}Connectors/{{{SSD}}}Connector")
-                   if c.get("kind") == "output"]
-        self.components[path + (name,)] = _Component(path + (name,), source, IMPLEMENTATIONS[implementation],
-                                                     outputs, self.bindings(el, base, here), here)
+        outputs = [
+            c.get("name") for c in el.iterfind(f"{{{SSD}}}Connectors/{{{SSD}}}Connector") if c.get("kind") == "output"
+        ]
+        self.components[path + (name,)] = _Component(
+            path + (name,), source, IMPLEMENTATIONS[implementation], outputs, self.bindings(el, base, here), here
+        )
 
     def assign(self, path: tuple, key: str, value: Value) -> None:
         """A system's binding of ``key``: a variable of a component inside it ("comp.var", the
@@ -220,7 +227,7 @@ class _Reader:
         children = self.children[path]
         for child in sorted(children, key=len, reverse=True):
             if key.startswith(child + "."):
-                rest = key[len(child) + 1:]
+                rest = key[len(child) + 1 :]
                 if children[child] == "system":
                     return self.assign(path + (child,), rest, value)
                 self.components[path + (child,)].parameters[rest] = value
@@ -228,8 +235,10 @@ class _Reader:
         if key in self.connectors[path]:
             self.values[(path, key)] = value
             return None
-        raise UserError(f"{value.where}: {key!r} names no variable of an element of the system nor one of its "
-                        f"connectors (elements: {', '.join(children) or 'none'})")
+        raise UserError(
+            f"{value.where}: {key!r} names no variable of an element of the system nor one of its "
+            f"connectors (elements: {', '.join(children) or 'none'})"
+        )
 
     def bindings(self, element, base: str, where: str) -> dict[str, Value]:
         """The parameter values an element's bindings give, their prefix removed (later ones override)."""
@@ -277,8 +286,10 @@ class _Reader:
         here = f"{where}: Connection {i + 1} ({a + '.' if a else ''}{u} -> {b + '.' if b else ''}{v})"
         for element in (a, b):
             if element and element not in self.children[path]:
-                raise UserError(f"{here}: {element!r} is no element of the system "
-                                f"(elements: {', '.join(self.children[path]) or 'none'})")
+                raise UserError(
+                    f"{here}: {element!r} is no element of the system "
+                    f"(elements: {', '.join(self.children[path]) or 'none'})"
+                )
         factor, offset = 1.0, 0.0
         for child in c:
             if not isinstance(child.tag, str) or etree.QName(child).localname in ("Annotations", "ConnectionGeometry"):
@@ -420,15 +431,22 @@ def load(path: Path) -> Scenario:
     except UserError as exc:
         raise UserError(f"{label}: {exc}") from None
     common = steps.pop() if len(steps) == 1 else None
-    data = {"name": s.name, "description": s.description or f"imported from {Path(label).name}",
-            "start_time": s.start_time, "step": s.step or common or 1e-3, "coupling": s.coupling or "ordered",
-            "instances": instances, "connections": s.connections}
+    data = {
+        "name": s.name,
+        "description": s.description or f"imported from {Path(label).name}",
+        "start_time": s.start_time,
+        "step": s.step or common or 1e-3,
+        "coupling": s.coupling or "ordered",
+        "instances": instances,
+        "connections": s.connections,
+    }
     if s.stop_time is not None:
         data["stop_time"] = s.stop_time
     if s.seed is not None:
         data["seed"] = s.seed
-    text = to_toml(data, f"{Path(label).name} (SSP {s.version}) as a frictwin scenario; FMU paths are where "
-                         f"this run found them")
+    text = to_toml(
+        data, f"{Path(label).name} (SSP {s.version}) as a frictwin scenario; FMU paths are where this run found them"
+    )
     try:
         scenario = from_dict(data, path=path, text=text)
     except UserError as exc:
@@ -440,6 +458,7 @@ def load(path: Path) -> Scenario:
 
 def to_toml(data: dict, comment: str = "") -> str:
     """A scenario table as TOML text (the form ``scenario.load`` reads)."""
+
     def text(v: str) -> str:
         return json.dumps(v, ensure_ascii=False)  # JSON's string escapes are TOML's
 
@@ -451,8 +470,13 @@ def to_toml(data: dict, comment: str = "") -> str:
         if isinstance(v, list):
             return "[" + ", ".join(value(x) for x in v) + "]"
         if isinstance(v, dict):
-            return "{ " + ", ".join(f"{k if re.fullmatch(r'[A-Za-z0-9_-]+', k) else text(k)} = {value(x)}"
-                                    for k, x in v.items()) + " }"
+            return (
+                "{ "
+                + ", ".join(
+                    f"{k if re.fullmatch(r'[A-Za-z0-9_-]+', k) else text(k)} = {value(x)}" for k, x in v.items()
+                )
+                + " }"
+            )
         return repr(v)
 
     lines = [f"# {comment}"] if comment else []

@@ -54,8 +54,9 @@ class Package:
         if not self.has(name):
             raise UserError(f"{where}: {name} is not in the {self.kind}")
         if self._size(name) > MAX_XML:
-            raise UserError(f"{where}: {name} is {self._size(name)} bytes, more than the {MAX_XML} frictwin reads; "
-                            f"refused")
+            raise UserError(
+                f"{where}: {name} is {self._size(name)} bytes, more than the {MAX_XML} frictwin reads; refused"
+            )
         return self._read(name)
 
     def file(self, name: str) -> Path:
@@ -76,8 +77,9 @@ class Package:
         elif ".." in PurePosixPath(text).parts:
             why = "climbs out with '..'"
         if why:
-            raise UserError(f"{where}: source {source!r} {why}; an SSP's files must be relative paths inside "
-                            f"its {self.kind}")
+            raise UserError(
+                f"{where}: source {source!r} {why}; an SSP's files must be relative paths inside its {self.kind}"
+            )
         name = posixpath.normpath(posixpath.join(base, text))
         if not self.has(name) and "%" in text:  # a URI's escapes, "My%20Model.fmu"
             escaped = posixpath.normpath(posixpath.join(base, unquote(text)))
@@ -115,8 +117,11 @@ class ArchivePackage(Package):
             if time.time() - stale.stat().st_mtime > _STALE_SECONDS:
                 stale.unlink(missing_ok=True)
         h = hashlib.sha256()
-        with zipfile.ZipFile(self.path) as z, z.open(name) as src, \
-                tempfile.NamedTemporaryFile(dir=folder, prefix=".", suffix=".part", delete=False) as out:
+        with (
+            zipfile.ZipFile(self.path) as z,
+            z.open(name) as src,
+            tempfile.NamedTemporaryFile(dir=folder, prefix=".", suffix=".part", delete=False) as out,
+        ):
             for block in iter(lambda: src.read(1 << 20), b""):
                 h.update(block)
                 out.write(block)

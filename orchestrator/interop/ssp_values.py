@@ -71,8 +71,13 @@ def parse_value(element, where: str) -> Value:
         items = [v.get("value", "") for v in element.iterfind(q(SSV, "Value"))]
         if not items and element.get("value") is None:
             raise UserError(f"{where}: the {kind} value has no value attribute")
-        texts = items if items else ([element.get("value")] if kind in ("String", "Binary", "Enumeration")
-                                     else element.get("value").split())
+        texts = (
+            items
+            if items
+            else (
+                [element.get("value")] if kind in ("String", "Binary", "Enumeration") else element.get("value").split()
+            )
+        )
         values = [_boolean(t, where) for t in texts] if kind == "Boolean" else texts
         if kind == "Binary":
             for t in values:
@@ -81,8 +86,10 @@ def parse_value(element, where: str) -> Value:
                 except ValueError:
                     raise UserError(f"{where}: {t!r} is not hexadecimal bytes") from None
         return Value(values if items or len(values) != 1 or array else values[0], None, where)
-    raise UserError(f"{where}: {kind} values are not supported (Real, Float, Integer, Int/UInt, Boolean, "
-                    f"String, Enumeration and Binary are)")
+    raise UserError(
+        f"{where}: {kind} values are not supported (Real, Float, Integer, Int/UInt, Boolean, "
+        f"String, Enumeration and Binary are)"
+    )
 
 
 def units(element) -> dict[str, Unit]:
@@ -95,8 +102,11 @@ def units(element) -> dict[str, Unit]:
         if base is None:
             continue
         try:
-            out[u.get("name", "")] = (tuple(int(base.get(e, "0")) for e in EXPONENTS),
-                                      float(base.get("factor", "1")), float(base.get("offset", "0")))
+            out[u.get("name", "")] = (
+                tuple(int(base.get(e, "0")) for e in EXPONENTS),
+                float(base.get("factor", "1")),
+                float(base.get("offset", "0")),
+            )
         except ValueError:
             raise UserError(f"unit {u.get('name')!r}: its BaseUnit holds a non-number") from None
     return out
@@ -108,8 +118,11 @@ def fmu_units(md) -> dict[str, Unit]:
     for u in getattr(md, "unitDefinitions", None) or []:
         b = getattr(u, "baseUnit", None)
         if b is not None:
-            out[u.name] = (tuple(int(getattr(b, e, 0) or 0) for e in EXPONENTS), float(b.factor or 1.0),
-                           float(b.offset or 0.0))
+            out[u.name] = (
+                tuple(int(getattr(b, e, 0) or 0) for e in EXPONENTS),
+                float(b.factor or 1.0),
+                float(b.offset or 0.0),
+            )
     return out
 
 
@@ -120,11 +133,14 @@ def convert(value: Value, to: str, ssp_units: dict[str, Unit], fmu: dict[str, Un
     a, b = ssp_units.get(value.unit) or fmu.get(value.unit), fmu.get(to) or ssp_units.get(to)
     if a is None or b is None:
         missing = value.unit if a is None else to
-        raise UserError(f"{value.where}: unit {value.unit!r} differs from the variable's {to!r} and {missing!r} "
-                        f"has no definition to convert by")
+        raise UserError(
+            f"{value.where}: unit {value.unit!r} differs from the variable's {to!r} and {missing!r} "
+            f"has no definition to convert by"
+        )
     if a[0] != b[0]:
-        raise UserError(f"{value.where}: unit {value.unit!r} does not convert to the variable's {to!r} "
-                        f"(different dimensions)")
+        raise UserError(
+            f"{value.where}: unit {value.unit!r} does not convert to the variable's {to!r} (different dimensions)"
+        )
     if a[1:] == b[1:]:
         return value.value
 

@@ -35,17 +35,34 @@ def layout_json() -> str:
     import foxglove.layouts as fl
 
     def plot(title: str, series: list[tuple[str, str]]):
-        return fl.PlotPanel(title=title, config=fl.PlotConfig(
-            paths=[fl.PlotSeries(value=path, label=label) for path, label in series], show_legend=True,
-            time_window_mode="sliding", following_view_width=WINDOW))
+        return fl.PlotPanel(
+            title=title,
+            config=fl.PlotConfig(
+                paths=[fl.PlotSeries(value=path, label=label) for path, label in series],
+                show_legend=True,
+                time_window_mode="sliding",
+                following_view_width=WINDOW,
+            ),
+        )
 
     plots = fl.SplitContainer(direction="column", items=[fl.SplitItem(content=plot(t, s)) for t, s in PLOTS.items()])
-    side = fl.SplitContainer(direction="column", items=[
-        fl.SplitItem(proportion=2, content=fl.ParametersPanel(title="parameters (instance.variable)")),
-        fl.SplitItem(proportion=1, content=fl.RawMessagesPanel(
-            title="parameter changes", config=fl.RawMessagesConfig(topic_path=EVENTS_TOPIC, expansion="all")))])
-    layout = fl.Layout(content=fl.SplitContainer(direction="row", items=[
-        fl.SplitItem(proportion=3, content=plots), fl.SplitItem(proportion=1, content=side)]))
+    side = fl.SplitContainer(
+        direction="column",
+        items=[
+            fl.SplitItem(proportion=2, content=fl.ParametersPanel(title="parameters (instance.variable)")),
+            fl.SplitItem(
+                proportion=1,
+                content=fl.RawMessagesPanel(
+                    title="parameter changes", config=fl.RawMessagesConfig(topic_path=EVENTS_TOPIC, expansion="all")
+                ),
+            ),
+        ],
+    )
+    layout = fl.Layout(
+        content=fl.SplitContainer(
+            direction="row", items=[fl.SplitItem(proportion=3, content=plots), fl.SplitItem(proportion=1, content=side)]
+        )
+    )
     return json.dumps(json.loads(layout.to_json()), indent=1) + "\n"
 
 

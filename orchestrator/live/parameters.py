@@ -50,8 +50,7 @@ class ParameterBridge(ServerListener):
         names = param_names or list(table)
         return [parameter(table[n]) for n in names if n in table]
 
-    def on_set_parameters(self, client, parameters: list[Parameter],
-                          request_id: str | None = None) -> list[Parameter]:
+    def on_set_parameters(self, client, parameters: list[Parameter], request_id: str | None = None) -> list[Parameter]:
         self.controls.bound.wait(BIND_WAIT)
         reply = []
         for asked in parameters:

@@ -58,9 +58,16 @@ def parse_address(text: str) -> tuple[str, int]:
 class LiveServer:
     """Serves a run to Foxglove clients; ``start`` before the run, ``close`` after it."""
 
-    def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, controls=None, paced: bool = False,
-                 rate: float = FULL_SPEED_RATE, encoding: str = "json",
-                 announce: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        host: str = DEFAULT_HOST,
+        port: int = DEFAULT_PORT,
+        controls=None,
+        paced: bool = False,
+        rate: float = FULL_SPEED_RATE,
+        encoding: str = "json",
+        announce: Callable[[str], None] | None = None,
+    ) -> None:
         import foxglove
 
         self.host, self.port, self.controls, self.paced, self.rate = host, port, controls, paced, rate
@@ -106,9 +113,15 @@ class LiveServer:
             self.bridge = ParameterBridge(self.controls, self._status)
             capabilities.append(Capability.Parameters)
         try:
-            self.server = foxglove.start_server(name="frictwin", host=self.host, port=self.port,
-                                                capabilities=capabilities, server_listener=self.bridge,
-                                                context=self.context, message_backlog_size=BACKLOG)
+            self.server = foxglove.start_server(
+                name="frictwin",
+                host=self.host,
+                port=self.port,
+                capabilities=capabilities,
+                server_listener=self.bridge,
+                context=self.context,
+                message_backlog_size=BACKLOG,
+            )
         except Exception as exc:  # the SDK raises RuntimeError for a port in use or a bad host
             raise self._cannot(exc) from None
         self.port = self.server.port
@@ -140,15 +153,18 @@ class LiveServer:
             fmt = channel_format(signals[inst], [slot for _, slot in cols], self.encoding)
             name, schema_encoding, data, encoding = layout.channel_schema(inst, model, signals[inst], fmt.cdr)
             schema = foxglove.Schema(name=name, encoding=schema_encoding, data=data)
-            self.channels.append(foxglove.Channel(layout.topic(inst), schema=schema, message_encoding=encoding,
-                                                  context=self.context))
+            self.channels.append(
+                foxglove.Channel(layout.topic(inst), schema=schema, message_encoding=encoding, context=self.context)
+            )
             self.formats.append(fmt)
         self.events = None
         if self.controls is not None:
-            schema = foxglove.Schema(name=layout.EVENTS_SCHEMA_NAME, encoding=layout.SCHEMA_ENCODING,
-                                     data=layout.events_schema())
-            self.events = foxglove.Channel(layout.EVENTS_TOPIC, schema=schema,
-                                           message_encoding=layout.MESSAGE_ENCODING, context=self.context)
+            schema = foxglove.Schema(
+                name=layout.EVENTS_SCHEMA_NAME, encoding=layout.SCHEMA_ENCODING, data=layout.events_schema()
+            )
+            self.events = foxglove.Channel(
+                layout.EVENTS_TOPIC, schema=schema, message_encoding=layout.MESSAGE_ENCODING, context=self.context
+            )
         self._listen()
         self.objects = getattr(info.system, "objects", None)
         self.budget, self.clock = 0.0, time.perf_counter()
@@ -199,12 +215,15 @@ class LiveServer:
 
         p = self.controls.parameters[change.name]
         if change.error:
-            self._status(f"frictwin: {change.name} = {change.new!r} refused by the instance: {change.error}",
-                         StatusLevel.Error)
+            self._status(
+                f"frictwin: {change.name} = {change.new!r} refused by the instance: {change.error}", StatusLevel.Error
+            )
         else:
             self.changes += 1
-            self.events.log(layout.event_message(change.t_ns, change.name, change.old, change.new,
-                                                 change.received_ns), log_time=change.t_ns)
+            self.events.log(
+                layout.event_message(change.t_ns, change.name, change.old, change.new, change.received_ns),
+                log_time=change.t_ns,
+            )
         if self.server is not None:
             self.server.publish_parameter_values([parameter(p)])
 
@@ -212,7 +231,9 @@ class LiveServer:
         from foxglove import StatusLevel
 
         if not self.paced and self.sent < self.offered:
-            result.notes.append(f"live view: {self.sent} of {self.offered} communication points sent to "
-                                f"subscribers (full speed: at most {self.rate:g} per second of wall time, within "
-                                f"{BUDGET:.0%} of it)")
+            result.notes.append(
+                f"live view: {self.sent} of {self.offered} communication points sent to "
+                f"subscribers (full speed: at most {self.rate:g} per second of wall time, within "
+                f"{BUDGET:.0%} of it)"
+            )
         self._status(f"frictwin: run {result.status} at t={result.end_ns / 1e9:g} s", StatusLevel.Info)

@@ -39,8 +39,13 @@ class Watch:
     (``realtime``, ``controls``, ``batch_ns``), ``events`` (the recorder writes
     ``/frictwin/events``); ``close`` after the run. Neither: adds nothing."""
 
-    def __init__(self, scenario: Scenario, realtime: float | None = None, live: str | None = None,
-                 announce: Callable[[str], None] = print) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        realtime: float | None = None,
+        live: str | None = None,
+        announce: Callable[[str], None] = print,
+    ) -> None:
         check_factor(realtime)
         self.paced = realtime is not None
         self.server = None
@@ -52,8 +57,11 @@ class Watch:
             self.server.start()  # the address checked; the URL is announced once the run's server listens
         self.events = controls is not None
         self.observers: list[Observer] = [self.server] if self.server is not None else []
-        self.options = {"realtime": realtime, "controls": controls,
-                        "batch_ns": batch_ns(scenario, realtime) if self.paced else None}
+        self.options = {
+            "realtime": realtime,
+            "controls": controls,
+            "batch_ns": batch_ns(scenario, realtime) if self.paced else None,
+        }
 
     def close(self) -> None:
         if self.server is not None:
@@ -64,8 +72,15 @@ class Watch:
         return pacing_line(result) if self.paced else None
 
 
-def run_watched(scenario: Scenario, out: Path, observers: list[Observer] = (), *, realtime: float | None = None,
-                live: str | None = None, announce: Callable[[str], None] = print) -> Result:
+def run_watched(
+    scenario: Scenario,
+    out: Path,
+    observers: list[Observer] = (),
+    *,
+    realtime: float | None = None,
+    live: str | None = None,
+    announce: Callable[[str], None] = print,
+) -> Result:
     """Run ``scenario`` into the log ``out``, paced by ``realtime`` and/or served at ``live``
     (``[HOST:]PORT``), as ``frictwin run`` does; ``announce`` hears where the live view is."""
     watch = Watch(scenario, realtime, live, announce)
@@ -82,6 +97,8 @@ def pacing_line(result: Result) -> str:
     if "lateness_mean_s" not in t:
         return f"realtime {t.get('realtime_factor', 0):g}x: no communication point paced"
     us = {key: t[key] * 1e6 for key in ("lateness_mean_s", "lateness_p99_s", "lateness_max_s")}
-    return (f"realtime {t['realtime_factor']:g}x: achieved {t['achieved_factor']:.4g}x; lateness mean "
-            f"{us['lateness_mean_s']:.0f} us, p99 {us['lateness_p99_s']:.0f} us, max {us['lateness_max_s']:.0f} us; "
-            f"{t['overruns']} of {t['paced_points']} points more than one step late")
+    return (
+        f"realtime {t['realtime_factor']:g}x: achieved {t['achieved_factor']:.4g}x; lateness mean "
+        f"{us['lateness_mean_s']:.0f} us, p99 {us['lateness_p99_s']:.0f} us, max {us['lateness_max_s']:.0f} us; "
+        f"{t['overruns']} of {t['paced_points']} points more than one step late"
+    )

@@ -64,8 +64,9 @@ class Side:
             out = {}
             for cid, (times, data) in block.messages.items():
                 if cid not in self.decoders:
-                    self.decoders.update({k: v for k, v in reader.decoders(self.source).items()
-                                          if k not in self.decoders})
+                    self.decoders.update(
+                        {k: v for k, v in reader.decoders(self.source).items() if k not in self.decoders}
+                    )
                 dec = self.decoders[cid]
                 if dec.topic in topics:
                     out[dec.topic] = dec.decode(times, data)

@@ -30,7 +30,7 @@ def walk(raw: bytes, register: Callable[[bytes], None], register_only: bool = Fa
     while pos < end:
         if pos + 9 > end:
             raise ValueError(f"a record head is cut at byte {pos} of the chunk")
-        op, length = raw[pos], int.from_bytes(raw[pos + 1:pos + 9], "little")
+        op, length = raw[pos], int.from_bytes(raw[pos + 1 : pos + 9], "little")
         stop = pos + 9 + length
         if stop > end:
             raise ValueError(f"a record at byte {pos} of the chunk runs past its end")
@@ -42,7 +42,7 @@ def walk(raw: bytes, register: Callable[[bytes], None], register_only: bool = Fa
             if entry is None:
                 entry = out[cid] = ([], [])
             entry[0].append(stamp)
-            entry[1].append(raw[pos + 31:stop])
+            entry[1].append(raw[pos + 31 : stop])
         elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
             register(raw[pos:stop])
         pos = stop
@@ -66,8 +66,13 @@ def indexed(raw: bytes, positions: dict[int, np.ndarray]) -> Messages | None:
     head = np.frombuffer(raw, dtype=np.uint8)[at[:, None] + np.arange(31)]
     lengths = _u(head, 1, 9, "<u8")
     ends = at + 9 + lengths
-    if (np.any(head[:, 0] != Opcode.MESSAGE) or np.any(lengths < 22) or np.any(ends[:-1] != at[1:])
-            or ends[-1] != len(raw) or np.any(_u(head, 9, 11, "<u2") != owner)):
+    if (
+        np.any(head[:, 0] != Opcode.MESSAGE)
+        or np.any(lengths < 22)
+        or np.any(ends[:-1] != at[1:])
+        or ends[-1] != len(raw)
+        or np.any(_u(head, 9, 11, "<u2") != owner)
+    ):
         return None
     stamps = _u(head, 15, 23, "<u8")
     out: Messages = {}

@@ -135,8 +135,7 @@ class _Collector:
         s.scale = max(s.scale, scale)
 
 
-def _selection(sides: tuple[Side, Side], signals: list[str] | None, topics: list[str]
-               ) -> dict[str, set[str] | None]:
+def _selection(sides: tuple[Side, Side], signals: list[str] | None, topics: list[str]) -> dict[str, set[str] | None]:
     """Topic -> the signal field names asked for (None: every one)."""
     if not signals:
         return dict.fromkeys(topics)
@@ -146,16 +145,21 @@ def _selection(sides: tuple[Side, Side], signals: list[str] | None, topics: list
         where = signal_names.split(spec, topics)
         if where is None:
             inst = spec.lstrip("/").partition(".")[0]
-            raise UserError(f"{sides[0].path}, {sides[1].path}: no topic for signal {spec!r} "
-                            f"(no /{inst}; topics: {', '.join(topics)})")
+            raise UserError(
+                f"{sides[0].path}, {sides[1].path}: no topic for signal {spec!r} "
+                f"(no /{inst}; topics: {', '.join(topics)})"
+            )
         topic, name = where
         enc = next(e[topic] for e in encodings if topic in e)
         if enc != reader.READABLE_ENCODING:
             raise reader.unreadable(topic, enc, sides[0].path if topic in encodings[0] else sides[1].path)
         specs = [s.specs(topic) for s in sides]
         known = [sp for sp in specs if sp]  # fields declared by a schema
-        if known and len(known) == sum(sp is not None for sp in specs) and not any(name in accessors(sp)
-                                                                                   for sp in known):
+        if (
+            known
+            and len(known) == sum(sp is not None for sp in specs)
+            and not any(name in accessors(sp) for sp in known)
+        ):
             side = sides[0] if specs[0] is not None else sides[1]
             raise UserError(f"{side.path}: topic {topic} has no field {name!r} (fields: {', '.join(known[0])})")
         chosen.setdefault(topic, set()).add(name)
@@ -172,9 +176,15 @@ def _log_problems(sides: tuple[Side, Side]) -> list[str]:
     return out
 
 
-def compare(a: reader.Log | Path | str, b: reader.Log | Path | str, signals: list[str] | None = None,
-            rtol: float = 1e-9, atol: float = 1e-12, window: tuple[float, float] | None = None,
-            common: bool = False) -> Comparison:
+def compare(
+    a: reader.Log | Path | str,
+    b: reader.Log | Path | str,
+    signals: list[str] | None = None,
+    rtol: float = 1e-9,
+    atol: float = 1e-12,
+    window: tuple[float, float] | None = None,
+    common: bool = False,
+) -> Comparison:
     """Per-signal differences of two logs (paths are streamed; ``Log`` objects are used as they
     are); a signal passes when max |a-b| <= atol + rtol max |b| and neither log lacks a sample
     (of those in ``window``, [start, end] seconds, when given). A signal or topic only one log
@@ -186,11 +196,17 @@ def compare(a: reader.Log | Path | str, b: reader.Log | Path | str, signals: lis
         encodings = [s.encodings() for s in sides]
         topics = list(dict.fromkeys([*encodings[0], *encodings[1]]))
         selection = _selection(sides, signals, topics)
-        notes = [f"not compared: {t} (message encoding {next(e[t] for e in encodings if t in e)!r}; "
-                 f"frictwin reads {reader.READABLE_ENCODING})" for t in selection
-                 if any(e.get(t, reader.READABLE_ENCODING) != reader.READABLE_ENCODING for e in encodings)]
-        readable = {t: w for t, w in selection.items()
-                    if all(e.get(t, reader.READABLE_ENCODING) == reader.READABLE_ENCODING for e in encodings)}
+        notes = [
+            f"not compared: {t} (message encoding {next(e[t] for e in encodings if t in e)!r}; "
+            f"frictwin reads {reader.READABLE_ENCODING})"
+            for t in selection
+            if any(e.get(t, reader.READABLE_ENCODING) != reader.READABLE_ENCODING for e in encodings)
+        ]
+        readable = {
+            t: w
+            for t, w in selection.items()
+            if all(e.get(t, reader.READABLE_ENCODING) == reader.READABLE_ENCODING for e in encodings)
+        }
         collector = _Collector()
         joins = {t: TopicJoin(t, w, collector, window=span) for t, w in readable.items()}
         align(sides, joins)
@@ -202,8 +218,11 @@ def compare(a: reader.Log | Path | str, b: reader.Log | Path | str, signals: lis
             why = f" ({'; '.join(notes)})" if notes else ""
             raise UserError(f"{sides[0].path} and {sides[1].path} have no signal frictwin can compare{why}")
         problems = _log_problems(sides)
-        single = [f"{t}: only in {'A' if t in encodings[0] else 'B'}" for t in selection
-                  if t not in readable and sum(t in e for e in encodings) == 1]
+        single = [
+            f"{t}: only in {'A' if t in encodings[0] else 'B'}"
+            for t in selection
+            if t not in readable and sum(t in e for e in encodings) == 1
+        ]
         problems, notes = (problems, notes + single) if common else (problems + single, notes)
         return Comparison(diffs, problems, notes)
     finally:
@@ -221,16 +240,32 @@ def _diffs(sides, joins, collector, topics, rtol, atol) -> list[SignalDiff]:
             label = signal_names.name(topic, name, topics)
             only = "" if (name in fa and name in fb) else ("A" if name in fa else "B" if name in fb else "")
             if not only and not (name in fa or name in fb):
-                raise UserError(f"{sides[0].path if present[0] else sides[1].path}: topic {topic} has no "
-                                f"field {name!r} (fields: {', '.join(fa or fb)})")
+                raise UserError(
+                    f"{sides[0].path if present[0] else sides[1].path}: topic {topic} has no "
+                    f"field {name!r} (fields: {', '.join(fa or fb)})"
+                )
             s = collector.stats.get((topic, name), _Stats())
             lacks = (join.lacks[0], join.lacks[1]) if not only else (Gap(), Gap())
             rms = math.sqrt(s.sumsq / s.samples) if s.samples else 0.0
             rel = s.max_abs / s.scale if s.scale > 0 else s.max_abs
             above = s.max_abs > (atol + rtol * s.scale if s.kind == "number" else 0.0)
             passed = not only and not above and not lacks[0].count and not lacks[1].count
-            diffs.append(SignalDiff(label, s.samples, s.max_abs, rms, rel, s.worst_ns / 1e9, passed, s.kind,
-                                    only, lacks[0], lacks[1], above))
+            diffs.append(
+                SignalDiff(
+                    label,
+                    s.samples,
+                    s.max_abs,
+                    rms,
+                    rel,
+                    s.worst_ns / 1e9,
+                    passed,
+                    s.kind,
+                    only,
+                    lacks[0],
+                    lacks[1],
+                    above,
+                )
+            )
     return diffs
 
 
@@ -263,8 +298,9 @@ def table(diffs: list[SignalDiff]) -> str:
     width = max([len("signal")] + [len(d.signal) for d in diffs])
     lines = [f"{'signal':<{width}}  {'samples':>8}  {'max |a-b|':>10}  {'rms a-b':>10}  {'max rel':>10}  result"]
     for d in diffs:
-        lines.append(f"{d.signal:<{width}}  {d.samples:>8}  {d.max_abs:>10.3g}  {d.rms:>10.3g}  "
-                     f"{d.max_rel:>10.3g}  {verdict(d)}")
+        lines.append(
+            f"{d.signal:<{width}}  {d.samples:>8}  {d.max_abs:>10.3g}  {d.rms:>10.3g}  {d.max_rel:>10.3g}  {verdict(d)}"
+        )
     if isinstance(diffs, Comparison):
         lines += [f"note: {n}" for n in diffs.notes] + [f"FAILED: {p}" for p in diffs.problems]
     return "\n".join(lines)
@@ -287,8 +323,9 @@ def plot(a: reader.Log, b: reader.Log, diffs: list[SignalDiff], path: Path, limi
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    chosen = sorted([d for d in diffs if d.samples and d.kind in ("number", "integer", "boolean")],
-                    key=lambda d: -d.max_rel)[:limit]
+    chosen = sorted(
+        [d for d in diffs if d.samples and d.kind in ("number", "integer", "boolean")], key=lambda d: -d.max_rel
+    )[:limit]
     if not chosen:
         raise UserError(f"--plot {path}: no numeric signal both logs have")
     fig, axes = plt.subplots(len(chosen), 2, figsize=(12, 2.4 * len(chosen)), squeeze=False)

@@ -74,19 +74,22 @@ def _check_columns(path: Path, results: Results) -> dict[str, np.ndarray]:
             raise UserError(f"{path}: column {key!r}: 't' is the time of every message; rename the variable")
         v = np.asarray(values)
         if v.dtype.kind not in "biuf" or v.ndim != 1:
-            raise UserError(f"{path}: column {key!r} is not one number per time stamp (dtype {v.dtype}, "
-                            f"shape {v.shape})")
+            raise UserError(
+                f"{path}: column {key!r} is not one number per time stamp (dtype {v.dtype}, shape {v.shape})"
+            )
         if v.dtype.kind in "iu" and len(v) and np.max(np.abs(v.astype(np.float64))) > _EXACT:
-            raise UserError(f"{path}: column {key!r} holds integers beyond 2**53, which a log's float64 numbers "
-                            f"cannot hold exactly")
+            raise UserError(
+                f"{path}: column {key!r} holds integers beyond 2**53, which a log's float64 numbers cannot hold exactly"
+            )
         if len(v) != len(results.times_ns):
             raise UserError(f"{path}: column {key!r} has {len(v)} values for {len(results.times_ns)} time stamps")
         columns[key] = v.astype(np.float64)
     return columns
 
 
-def write_log(path: Path, results: Results, models: dict[str, str] | None = None,
-              units: dict[str, tuple[str, str]] | None = None) -> Path:
+def write_log(
+    path: Path, results: Results, models: dict[str, str] | None = None, units: dict[str, tuple[str, str]] | None = None
+) -> Path:
     """Write ``results`` as an MCAP log: one topic per instance, one message per stamp. Rows from
     the first non-finite value on are dropped (JSON has no NaN), and the status says so. Nothing
     is left behind when it fails."""
@@ -108,14 +111,20 @@ def write_log(path: Path, results: Results, models: dict[str, str] | None = None
         topics.setdefault(inst, []).append(var)
     units = units or {}
     names = list(columns)
-    channels = [(inst, (models or {}).get(inst, inst),
-                 [_Signal(n, *units.get(f"{inst}.{n}", ("", ""))) for n in fields],
-                 [names.index(f"{inst}.{n}") for n in fields]) for inst, fields in topics.items()]
+    channels = [
+        (
+            inst,
+            (models or {}).get(inst, inst),
+            [_Signal(n, *units.get(f"{inst}.{n}", ("", ""))) for n in fields],
+            [names.index(f"{inst}.{n}") for n in fields],
+        )
+        for inst, fields in topics.items()
+    ]
     table = np.column_stack([columns[n] for n in names]) if names else np.empty((len(times), 0))
     log = LogFile(Path(path), channels, {IMPORT_METADATA: results.metadata})
     try:
         for start in range(0, len(times), _ROWS_PER_CHUNK):
-            log.write(times[start:start + _ROWS_PER_CHUNK], table[start:start + _ROWS_PER_CHUNK])
+            log.write(times[start : start + _ROWS_PER_CHUNK], table[start : start + _ROWS_PER_CHUNK])
         end = repr(float(times[-1] / NS)) if len(times) else "nan"
         log.close(result_metadata(status, message, len(times), end))
     except BaseException:
@@ -131,13 +140,16 @@ def _stamps(seconds: np.ndarray, where: str) -> np.ndarray:
     seconds = np.asarray(seconds, dtype=float)
     bad = np.flatnonzero(~np.isfinite(seconds) | (seconds < 0) | (seconds > 9e9))
     if len(bad):
-        raise UserError(f"{where}: time {float(seconds[bad[0]])!r} in row {bad[0] + 1} is not a time a log can hold "
-                        f"(0 to 9e9 s)")
+        raise UserError(
+            f"{where}: time {float(seconds[bad[0]])!r} in row {bad[0] + 1} is not a time a log can hold (0 to 9e9 s)"
+        )
     ns = np.round(seconds * NS).astype(np.int64)
     steps = np.flatnonzero(np.diff(ns) <= 0)
     if len(steps):
-        raise UserError(f"{where}: the time column is not increasing (row {steps[0] + 2}: "
-                        f"{float(seconds[steps[0] + 1])!r} s after {float(seconds[steps[0]])!r} s)")
+        raise UserError(
+            f"{where}: the time column is not increasing (row {steps[0] + 2}: "
+            f"{float(seconds[steps[0] + 1])!r} s after {float(seconds[steps[0]])!r} s)"
+        )
     return ns
 
 
@@ -170,10 +182,12 @@ def _read_table(path: Path) -> tuple[list[str], np.ndarray]:
     try:
         data = np.array([[float(x) for x in r] for r in rows[1:]], dtype=float)
     except ValueError:
-        number, column = next((n, j) for n, r in enumerate(rows[1:], start=2) for j, x in enumerate(r)
-                              if not _is_number(x))
-        raise UserError(f"{path}: row {number}, column {header[column]!r}: not a number "
-                        f"({rows[number - 1][column]!r})") from None
+        number, column = next(
+            (n, j) for n, r in enumerate(rows[1:], start=2) for j, x in enumerate(r) if not _is_number(x)
+        )
+        raise UserError(
+            f"{path}: row {number}, column {header[column]!r}: not a number ({rows[number - 1][column]!r})"
+        ) from None
     return header, data
 
 
@@ -214,8 +228,9 @@ def _npz(path: Path) -> dict[str, np.ndarray]:
     table: dict[str, np.ndarray] = {}
     for key, values in arrays.items():
         if values.dtype.kind not in "biuf":
-            raise UserError(f"{path}: column {key!r} is not numeric (dtype {values.dtype}); the columns format "
-                            f"takes numbers")
+            raise UserError(
+                f"{path}: column {key!r} is not numeric (dtype {values.dtype}); the columns format takes numbers"
+            )
         try:
             table.update(_elements(key, values) if key not in ("time", "t") else {key: values})
         except UserError as exc:

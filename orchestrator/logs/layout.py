@@ -137,8 +137,9 @@ def schema(instance: str, model: str, signals) -> bytes:
             n = math.prod(shape)
             prop = {"type": "array", "items": prop, "minItems": n, "maxItems": n, "x-shape": list(shape)}
         props[sig.name] = {**prop, "description": f"{sig.description}{unit}"}
-    return json.dumps({"title": f"{instance} ({model})", "type": "object", "properties": props,
-                       "required": list(props)}).encode()
+    return json.dumps(
+        {"title": f"{instance} ({model})", "type": "object", "properties": props, "required": list(props)}
+    ).encode()
 
 
 def channel_schema(instance: str, model: str, signals, cdr: tuple[str, ...] = ()) -> tuple[str, str, bytes, str]:
@@ -157,20 +158,26 @@ EVENTS_SCHEMA_NAME = "frictwin.ParameterChange"
 def events_schema() -> bytes:
     """The jsonschema of ``/frictwin/events``: a parameter changed while the run went on."""
     value = {"type": ["number", "integer", "boolean"]}
-    props = {"t": {"type": "number", "description": "simulation time the change took effect at [s]"},
-             "name": {"type": "string", "description": "the parameter, instance.variable"},
-             "old": {**value, "description": "the value before"},
-             "new": {**value, "description": "the value from t on"},
-             "received_t": {"type": "number", "description": "simulation time of the communication point "
-                                                             "under way when the change was asked for [s]"}}
-    return json.dumps({"title": "parameter change", "type": "object", "properties": props,
-                       "required": list(props)}).encode()
+    props = {
+        "t": {"type": "number", "description": "simulation time the change took effect at [s]"},
+        "name": {"type": "string", "description": "the parameter, instance.variable"},
+        "old": {**value, "description": "the value before"},
+        "new": {**value, "description": "the value from t on"},
+        "received_t": {
+            "type": "number",
+            "description": "simulation time of the communication point under way when the change was asked for [s]",
+        },
+    }
+    return json.dumps(
+        {"title": "parameter change", "type": "object", "properties": props, "required": list(props)}
+    ).encode()
 
 
 def event_message(t_ns: int, name: str, old, new, received_ns: int) -> bytes:
     """One ``/frictwin/events`` message (floats as ``repr`` writes them, like every message)."""
-    return json.dumps({"t": t_ns / 1e9, "name": name, "old": old, "new": new,
-                       "received_t": received_ns / 1e9}, separators=(",", ":")).encode()
+    return json.dumps(
+        {"t": t_ns / 1e9, "name": name, "old": old, "new": new, "received_t": received_ns / 1e9}, separators=(",", ":")
+    ).encode()
 
 
 def message_template(signals) -> str:
@@ -183,11 +190,12 @@ def message_template(signals) -> str:
         element = "%r" if vtype in ("Float64", "Float32") else "%s"
         value = "[" + ",".join([element] * math.prod(shape)) + "]" if shape else element
         parts.append(json.dumps(sig.name).replace("%", "%%") + ":" + value)
-    return "{\"t\":%s" + "".join("," + p for p in parts) + "}\n"
+    return '{"t":%s' + "".join("," + p for p in parts) + "}\n"
 
 
-def result_metadata(status: str, message: str, samples: int, end_time: str,
-                    wall_seconds: float | None = None) -> dict[str, str]:
+def result_metadata(
+    status: str, message: str, samples: int, end_time: str, wall_seconds: float | None = None
+) -> dict[str, str]:
     """The ``frictwin.result`` record: how the run (or the imported results) ended."""
     result = {"status": status, "message": message, "samples": str(samples), "end_time": end_time}
     if wall_seconds is not None:

@@ -104,11 +104,14 @@ def _refuse_existing(part: Path, stale: str) -> None:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise OutputError(f"{part}: another run is writing this log ({_holder(fd)}); "
-                              f"choose another -o or wait for it") from None
+            raise OutputError(
+                f"{part}: another run is writing this log ({_holder(fd)}); choose another -o or wait for it"
+            ) from None
         if stale != "replace":
-            raise OutputError(f"{part}: left by a run that did not finish; recover its samples with "
-                              f"'frictwin logs recover {part}' or delete it")
+            raise OutputError(
+                f"{part}: left by a run that did not finish; recover its samples with "
+                f"'frictwin logs recover {part}' or delete it"
+            )
         part.unlink(missing_ok=True)
     finally:
         os.close(fd)
@@ -123,7 +126,7 @@ class _Stream:
     def write(self, data: bytes) -> None:
         view = memoryview(data)
         while view:
-            view = view[os.write(self.fd, view):]
+            view = view[os.write(self.fd, view) :]
 
     def flush(self) -> None:
         pass
@@ -146,9 +149,16 @@ class LogFile:
     was written.
     """
 
-    def __init__(self, path: Path, channels: list[tuple[str, str, list, list[int]]],
-                 metadata: dict[str, dict[str, str]], attachments: list[tuple[str, str, bytes]] = (),
-                 objects: ObjectTable | None = None, stale: str = "replace", encoding: str = "json") -> None:
+    def __init__(
+        self,
+        path: Path,
+        channels: list[tuple[str, str, list, list[int]]],
+        metadata: dict[str, dict[str, str]],
+        attachments: list[tuple[str, str, bytes]] = (),
+        objects: ObjectTable | None = None,
+        stale: str = "replace",
+        encoding: str = "json",
+    ) -> None:
         if encoding not in layout.ENCODINGS:
             raise OutputError(f"{path}: unknown encoding {encoding!r} (expected {' or '.join(layout.ENCODINGS)})")
         self.encoding = encoding
@@ -179,8 +189,9 @@ class LogFile:
             cid = self.writer.register_channel(layout.topic(instance), message_encoding, sid)
             self.channels.append((cid, fmt))
         formats, ids = [f for _, f in self.channels], [cid for cid, _ in self.channels]
-        self.encoder = CdrChunkEncoder(formats, ids) if formats and all(f.cdr for f in formats) else ChunkEncoder(
-            formats, ids)
+        self.encoder = (
+            CdrChunkEncoder(formats, ids) if formats and all(f.cdr for f in formats) else ChunkEncoder(formats, ids)
+        )
         for name, data in metadata.items():
             self.writer.add_metadata(name, data)
         for name, media_type, data in attachments:
@@ -200,9 +211,15 @@ class LogFile:
         """Another JSON channel (``/frictwin/events``), written with ``write_messages``; its id."""
         with self.lock:
             ids: list[int] = []
-            self._guarded(lambda: ids.append(self.writer.register_channel(
-                topic, layout.MESSAGE_ENCODING, self.writer.register_schema(schema_name, layout.SCHEMA_ENCODING,
-                                                                            schema))))
+            self._guarded(
+                lambda: ids.append(
+                    self.writer.register_channel(
+                        topic,
+                        layout.MESSAGE_ENCODING,
+                        self.writer.register_schema(schema_name, layout.SCHEMA_ENCODING, schema),
+                    )
+                )
+            )
             return ids[0]
 
     def write_messages(self, channel: int, times_ns: list[int], payloads: list[bytes]) -> None:
@@ -239,8 +256,7 @@ class LogFile:
                 return self.where
             try:
                 self._rescue_if_deleted()
-                self._guarded(lambda: (self.writer.add_metadata(layout.RESULT_METADATA, result),
-                                       self.writer.finish()))
+                self._guarded(lambda: (self.writer.add_metadata(layout.RESULT_METADATA, result), self.writer.finish()))
                 target = self.path if complete or not self.path.exists() else beside(self.path, result["status"])
                 try:
                     os.fsync(self.stream.fd)
@@ -269,14 +285,21 @@ class LogFile:
         """Run ``write`` on the BatchWriter; if the file refuses it, cut the file back to where it
         was, restore the writer's indexes and statistics, and raise OutputError."""
         w = self.writer
-        saved = (w.offset, len(w.chunk_indexes), len(w.metadata_indexes), len(w.attachment_indexes),
-                 len(w.schemas), len(w.channels), copy.deepcopy(w.stats))
+        saved = (
+            w.offset,
+            len(w.chunk_indexes),
+            len(w.metadata_indexes),
+            len(w.attachment_indexes),
+            len(w.schemas),
+            len(w.channels),
+            copy.deepcopy(w.stats),
+        )
         try:
             write()
         except OSError as exc:
             w.offset = saved[0]
-            del w.chunk_indexes[saved[1]:], w.metadata_indexes[saved[2]:], w.attachment_indexes[saved[3]:]
-            del w.schemas[saved[4]:], w.channels[saved[5]:]
+            del w.chunk_indexes[saved[1] :], w.metadata_indexes[saved[2] :], w.attachment_indexes[saved[3] :]
+            del w.schemas[saved[4] :], w.channels[saved[5] :]
             w.stats = saved[6]
             try:
                 os.ftruncate(self.stream.fd, w.offset)
@@ -294,8 +317,9 @@ class LogFile:
         try:
             fd = _exclusive(self.part, "refuse")
         except OutputError as exc:
-            raise OutputError(f"{self.part}: {what} during the run and cannot be made again ({exc}): "
-                              f"the log is lost") from None
+            raise OutputError(
+                f"{self.part}: {what} during the run and cannot be made again ({exc}): the log is lost"
+            ) from None
         try:
             offset = 0
             while offset < self.writer.offset:
@@ -306,8 +330,9 @@ class LogFile:
                 offset += len(data)
         except OSError as exc:
             os.close(fd)
-            raise OutputError(f"{self.part}: {what} during the run and could not be copied again "
-                              f"({exc.strerror}): the log is lost") from None
+            raise OutputError(
+                f"{self.part}: {what} during the run and could not be copied again ({exc.strerror}): the log is lost"
+            ) from None
         self.stream.close()
         self.stream.fd = fd
         return f"{what} during the run; it was made again with everything written so far"

@@ -38,15 +38,32 @@ from mcap.records import (
 )
 
 MAGIC = b"\x89MCAP0\r\n"
-_HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
-                    ("log_time", "<u8"), ("publish_time", "<u8")])  # a message record's 31-byte head
+_HEADER = np.dtype(
+    [
+        ("opcode", "u1"),
+        ("length", "<u8"),
+        ("channel", "<u2"),
+        ("sequence", "<u4"),
+        ("log_time", "<u8"),
+        ("publish_time", "<u8"),
+    ]
+)  # a message record's 31-byte head
 HEADER_SIZE = _HEADER.itemsize
 _AT = np.arange(HEADER_SIZE, dtype=np.int64)
 MESSAGE_OPCODE = int(Opcode.MESSAGE)
 LEVEL = 1  # zstd's level 1: on our chunks faster than 3 and smaller (60 s of T2: 8.1 against 8.7 MB)
 
-__all__ = ["HEADER_SIZE", "LEVEL", "MAGIC", "MESSAGE_OPCODE", "BatchWriter", "compressor", "fill_headers",
-           "fill_lengths", "head_template"]
+__all__ = [
+    "HEADER_SIZE",
+    "LEVEL",
+    "MAGIC",
+    "MESSAGE_OPCODE",
+    "BatchWriter",
+    "compressor",
+    "fill_headers",
+    "fill_lengths",
+    "head_template",
+]
 
 
 def compressor(level: int = LEVEL) -> zstandard.ZstdCompressor:
@@ -54,8 +71,9 @@ def compressor(level: int = LEVEL) -> zstandard.ZstdCompressor:
     (instead of 512 KiB and 16 Ki), which on our chunks is 12 % faster and as small."""
     if level != LEVEL:
         return zstandard.ZstdCompressor(level=level)
-    return zstandard.ZstdCompressor(compression_params=zstandard.ZstdCompressionParameters.from_level(
-        level, window_log=17, hash_log=12))
+    return zstandard.ZstdCompressor(
+        compression_params=zstandard.ZstdCompressionParameters.from_level(level, window_log=17, hash_log=12)
+    )
 
 
 def fill_headers(raw: bytearray, lengths: np.ndarray, channels: np.ndarray, stamps: np.ndarray) -> np.ndarray:
@@ -107,9 +125,17 @@ class BatchWriter:
         self.chunk_indexes: list[ChunkIndex] = []
         self.metadata_indexes: list[MetadataIndex] = []
         self.attachment_indexes: list[AttachmentIndex] = []
-        self.stats = Statistics(attachment_count=0, channel_count=0, channel_message_counts=defaultdict(int),
-                                chunk_count=0, message_count=0, message_end_time=0, message_start_time=0,
-                                metadata_count=0, schema_count=0)
+        self.stats = Statistics(
+            attachment_count=0,
+            channel_count=0,
+            channel_message_counts=defaultdict(int),
+            chunk_count=0,
+            message_count=0,
+            message_end_time=0,
+            message_start_time=0,
+            metadata_count=0,
+            schema_count=0,
+        )
         self.compressor = compressor(level)
 
     def _write(self, data: bytes) -> None:
@@ -135,10 +161,16 @@ class BatchWriter:
         self._record(schema)
         return schema.id
 
-    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
-                         metadata: dict[str, str] | None = None) -> int:
-        channel = Channel(id=len(self.channels) + 1, topic=topic, message_encoding=message_encoding,
-                          schema_id=schema_id, metadata=metadata or {})
+    def register_channel(
+        self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str] | None = None
+    ) -> int:
+        channel = Channel(
+            id=len(self.channels) + 1,
+            topic=topic,
+            message_encoding=message_encoding,
+            schema_id=schema_id,
+            metadata=metadata or {},
+        )
         self.channels.append(channel)
         self.stats.channel_count += 1
         self._record(channel)
@@ -149,13 +181,21 @@ class BatchWriter:
         self.metadata_indexes.append(MetadataIndex(offset=start, length=length, name=name))
         self.stats.metadata_count += 1
 
-    def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int = 0,
-                       create_time: int = 0) -> None:
-        start, length = self._record(Attachment(create_time=create_time, log_time=log_time, name=name,
-                                                media_type=media_type, data=data))
-        self.attachment_indexes.append(AttachmentIndex(
-            offset=start, length=length, log_time=log_time, create_time=create_time, data_size=len(data),
-            name=name, media_type=media_type))
+    def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int = 0, create_time: int = 0) -> None:
+        start, length = self._record(
+            Attachment(create_time=create_time, log_time=log_time, name=name, media_type=media_type, data=data)
+        )
+        self.attachment_indexes.append(
+            AttachmentIndex(
+                offset=start,
+                length=length,
+                log_time=log_time,
+                create_time=create_time,
+                data_size=len(data),
+                name=name,
+                media_type=media_type,
+            )
+        )
         self.stats.attachment_count += 1
 
     def add_batch(self, stamps: np.ndarray, channel_ids: list[int], payloads: list[list[bytes]]) -> None:
@@ -169,12 +209,15 @@ class BatchWriter:
         parts = [b"\0" * HEADER_SIZE] * (2 * rows * n)
         parts[1::2] = interleaved
         raw = bytearray(b"".join(parts))
-        starts = fill_headers(raw, lengths, np.tile(np.asarray(channel_ids, dtype=np.uint16), rows),
-                              np.repeat(np.asarray(stamps, dtype=np.uint64), n))
+        starts = fill_headers(
+            raw,
+            lengths,
+            np.tile(np.asarray(channel_ids, dtype=np.uint16), rows),
+            np.repeat(np.asarray(stamps, dtype=np.uint64), n),
+        )
         self.add_chunk(stamps, channel_ids, raw, starts.reshape(rows, n))
 
-    def add_chunk(self, stamps: np.ndarray, channel_ids: list[int], raw: bytes | bytearray,
-                  starts: np.ndarray) -> None:
+    def add_chunk(self, stamps: np.ndarray, channel_ids: list[int], raw: bytes | bytearray, starts: np.ndarray) -> None:
         """One chunk of message records already laid out (``raw``: for every stamp one record per
         channel, ``starts[row, channel]`` their offsets, as ``fill_headers`` made them); then its
         message indexes."""
@@ -183,9 +226,16 @@ class BatchWriter:
             return
         first, last = int(stamps[0]), int(stamps[-1])
         compressed, crc, size = self.compressor.compress(raw), zlib.crc32(raw), len(raw)
-        chunk_start, chunk_length = self._record(Chunk(
-            compression="zstd", data=compressed, message_start_time=first, message_end_time=last,
-            uncompressed_crc=crc, uncompressed_size=size))
+        chunk_start, chunk_length = self._record(
+            Chunk(
+                compression="zstd",
+                data=compressed,
+                message_start_time=first,
+                message_end_time=last,
+                uncompressed_crc=crc,
+                uncompressed_size=size,
+            )
+        )
         offsets, index_start = {}, self.offset
         pairs = np.empty((rows, 2), dtype="<u8")
         pairs[:, 0] = stamps
@@ -195,11 +245,19 @@ class BatchWriter:
             body = struct.pack("<HI", cid, 16 * rows) + pairs.tobytes()
             self._write(struct.pack("<BQ", Opcode.MESSAGE_INDEX, len(body)) + body)
             self.stats.channel_message_counts[cid] += rows
-        self.chunk_indexes.append(ChunkIndex(
-            message_start_time=first, message_end_time=last, chunk_start_offset=chunk_start,
-            chunk_length=chunk_length, message_index_offsets=offsets,
-            message_index_length=self.offset - index_start, compression="zstd",
-            compressed_size=len(compressed), uncompressed_size=size))
+        self.chunk_indexes.append(
+            ChunkIndex(
+                message_start_time=first,
+                message_end_time=last,
+                chunk_start_offset=chunk_start,
+                chunk_length=chunk_length,
+                message_index_offsets=offsets,
+                message_index_length=self.offset - index_start,
+                compression="zstd",
+                compressed_size=len(compressed),
+                uncompressed_size=size,
+            )
+        )
         st = self.stats
         st.message_start_time = first if st.message_count == 0 else min(st.message_start_time, first)
         st.message_end_time = max(st.message_end_time, last)
@@ -215,18 +273,25 @@ class BatchWriter:
         summary_start = self.offset
         builder = RecordBuilder()
         offsets: list[SummaryOffset] = []
-        groups = [(Opcode.SCHEMA, self.schemas), (Opcode.CHANNEL, self.channels),
-                  (Opcode.STATISTICS, [self.stats]), (Opcode.CHUNK_INDEX, self.chunk_indexes),
-                  (Opcode.ATTACHMENT_INDEX, self.attachment_indexes),
-                  (Opcode.METADATA_INDEX, self.metadata_indexes)]
+        groups = [
+            (Opcode.SCHEMA, self.schemas),
+            (Opcode.CHANNEL, self.channels),
+            (Opcode.STATISTICS, [self.stats]),
+            (Opcode.CHUNK_INDEX, self.chunk_indexes),
+            (Opcode.ATTACHMENT_INDEX, self.attachment_indexes),
+            (Opcode.METADATA_INDEX, self.metadata_indexes),
+        ]
         for opcode, records in groups:
             if not records:
                 continue
             begin = builder.count
             for record in records:
                 record.write(builder)
-            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + begin,
-                                         group_length=builder.count - begin))
+            offsets.append(
+                SummaryOffset(
+                    group_opcode=opcode, group_start=summary_start + begin, group_length=builder.count - begin
+                )
+            )
         summary_offset_start = summary_start + builder.count
         for offset in offsets:
             offset.write(builder)
@@ -234,7 +299,6 @@ class BatchWriter:
         crc = zlib.crc32(summary)
         crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start), crc)
         self._write(summary)
-        self._record(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
-                            summary_crc=crc))
+        self._record(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc))
         self._write(MAGIC)
         self.stream.flush()

@@ -45,8 +45,8 @@ class MemoryLog(Observer):
         n, m = self._n, len(times_ns)
         if n + m > self._columns.shape[1] or values.shape[1] != self._columns.shape[0]:
             self._grow(values.shape[1], n + m)  # the first batch, or more points than the run has
-        self._columns[:, n:n + m] = values.T  # the master reuses its buffers: copied here
-        self._times[n:n + m] = times_ns
+        self._columns[:, n : n + m] = values.T  # the master reuses its buffers: copied here
+        self._times[n : n + m] = times_ns
         self._batches.append(m)
         self._n = n + m
 
@@ -55,7 +55,7 @@ class MemoryLog(Observer):
         size = max(needed, self.info.scenario.n_steps + 1 if self.info else 0, 2 * self._columns.shape[1])
         columns, times = np.empty((width, size)), np.empty(size, dtype=np.int64)
         if self._n:
-            columns[:, :self._n], times[:self._n] = self._columns[:, :self._n], self._times[:self._n]
+            columns[:, : self._n], times[: self._n] = self._columns[:, : self._n], self._times[: self._n]
         self._columns, self._times = columns, times
 
     def end(self, result: Result) -> None:
@@ -71,9 +71,9 @@ class MemoryLog(Observer):
         info, result = self.info, self.result
         if info is None or result is None:
             raise RuntimeError("MemoryLog.log() before the run ended")
-        times = self._times[:self._n]
+        times = self._times[: self._n]
         times.flags.writeable = False  # one array for every topic (read_log gives each its own)
-        columns = self._columns[:, :self._n]
+        columns = self._columns[:, : self._n]
         signals = info.system.signals()
         topics = {}
         for inst, cols in info.columns.items():
@@ -82,11 +82,19 @@ class MemoryLog(Observer):
             fields = {var: columns[slot] for var, slot in cols}
             topics[name] = Topic(name, times, fields, _schema(inst, model, signals[inst]))
         s = info.scenario
-        attachment = Attachment(create_time=0, log_time=0, name=f"{s.path.stem if s.path else s.name}.toml",
-                                media_type=layout.SCENARIO_MEDIA_TYPE, data=s.text.encode())
-        metadata = {layout.RUN_METADATA: dict(info.metadata),
-                    layout.RESULT_METADATA: layout.result_metadata(str(result.status), result.message, result.samples,
-                                                                   repr(result.end_ns / 1e9), result.wall_seconds)}
+        attachment = Attachment(
+            create_time=0,
+            log_time=0,
+            name=f"{s.path.stem if s.path else s.name}.toml",
+            media_type=layout.SCENARIO_MEDIA_TYPE,
+            data=s.text.encode(),
+        )
+        metadata = {
+            layout.RUN_METADATA: dict(info.metadata),
+            layout.RESULT_METADATA: layout.result_metadata(
+                str(result.status), result.message, result.samples, repr(result.end_ns / 1e9), result.wall_seconds
+            ),
+        }
         return Log(self.path, topics, metadata, [attachment], finished=True)
 
     def replay(self, observer: Observer) -> None:
@@ -94,7 +102,7 @@ class MemoryLog(Observer):
         observer.begin(self.info)
         at = 0
         for m in self._batches:
-            observer.samples(self._times[at:at + m], np.ascontiguousarray(self._columns[:, at:at + m].T))
+            observer.samples(self._times[at : at + m], np.ascontiguousarray(self._columns[:, at : at + m].T))
             at += m
         observer.end(self.result)
 

@@ -95,8 +95,9 @@ def channel_format(signals, columns: list[int], encoding: str = "json") -> Chann
     if all(TYPES[vtype].kind == "float" for vtype, _ in typed):
         cols = [c + i for (_, shape), c in zip(typed, columns, strict=True) for i in range(math.prod(shape))]
         return ChannelFormat(float_template(signals), cols, None, True, pieces=float_pieces(signals))
-    decoders = [(vtype, col, math.prod(shape) * TYPES[vtype].width)
-                for (vtype, shape), col in zip(typed, columns, strict=True)]
+    decoders = [
+        (vtype, col, math.prod(shape) * TYPES[vtype].width) for (vtype, shape), col in zip(typed, columns, strict=True)
+    ]
     return ChannelFormat(layout.message_template(signals), list(columns), decoders, False)
 
 
@@ -139,10 +140,11 @@ def _float_messages(fmt: ChannelFormat, seconds: np.ndarray, values: np.ndarray)
     return ((fmt.template + b"\n") * rows % tuple(tokens)).split(b"\n")[:-1]
 
 
-def _typed_messages(fmt: ChannelFormat, seconds: np.ndarray, values: np.ndarray,
-                    objects: ObjectTable | None) -> list[bytes]:
+def _typed_messages(
+    fmt: ChannelFormat, seconds: np.ndarray, values: np.ndarray, objects: ObjectTable | None
+) -> list[bytes]:
     rows = len(seconds)
-    elements = [e for vtype, col, width in fmt.decoders for e in decode(vtype, values[:, col:col + width], objects)]
+    elements = [e for vtype, col, width in fmt.decoders for e in decode(vtype, values[:, col : col + width], objects)]
     table = np.empty((rows, 1 + len(elements)), dtype=object)
     table[:, 0] = list(map(repr, seconds.tolist()))
     for i, element in enumerate(elements):
@@ -163,18 +165,25 @@ def cdr_table(fmt: ChannelFormat, seconds: np.ndarray, values: np.ndarray) -> np
 def cdr_messages(fmt: ChannelFormat, seconds: np.ndarray, values: np.ndarray) -> list[bytes]:
     """A CDR channel's messages of a batch, each its bytes."""
     raw, size = cdr_table(fmt, seconds, values).tobytes(), 4 + 8 * len(fmt.cdr)
-    return [raw[i:i + size] for i in range(0, len(raw), size)]
+    return [raw[i : i + size] for i in range(0, len(raw), size)]
 
 
-def format_payloads(channels: list[ChannelFormat], times_ns: np.ndarray, values: np.ndarray,
-                    objects: ObjectTable | None = None) -> list[list[bytes]]:
+def format_payloads(
+    channels: list[ChannelFormat], times_ns: np.ndarray, values: np.ndarray, objects: ObjectTable | None = None
+) -> list[list[bytes]]:
     """Every row's message per channel (``channel_format``s), each channel in one operation.
     The log and the live view (``orchestrator.live``) send these same bytes."""
     if len(times_ns) == 0:
         return [[] for _ in channels]
     seconds = _seconds(times_ns)
-    return [cdr_messages(f, seconds, values) if f.cdr else _float_messages(f, seconds, values) if f.floats
-            else _typed_messages(f, seconds, values, objects) for f in channels]
+    return [
+        cdr_messages(f, seconds, values)
+        if f.cdr
+        else _float_messages(f, seconds, values)
+        if f.floats
+        else _typed_messages(f, seconds, values, objects)
+        for f in channels
+    ]
 
 
 @cache
@@ -185,9 +194,23 @@ def _records() -> ctypes.CDLL | None:
         return None
     lib.frictwin_records_layout.restype = ctypes.c_int64
     lib.frictwin_records_layout.argtypes = [
-        ctypes.c_void_p, ctypes.c_int64, ctypes.c_char_p, ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p,
-        ctypes.c_char_p, ctypes.c_int64, ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p,
-        ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p, ctypes.c_void_p]
+        ctypes.c_void_p,
+        ctypes.c_int64,
+        ctypes.c_char_p,
+        ctypes.c_int64,
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+        ctypes.c_char_p,
+        ctypes.c_int64,
+        ctypes.c_int64,
+        ctypes.c_void_p,
+        ctypes.c_int64,
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+        ctypes.c_char_p,
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+    ]
     return lib
 
 
@@ -211,8 +234,10 @@ class ChunkEncoder:
         self.per_message = np.zeros((len(gather), len(formats)), dtype=np.int64)
         self.per_message[np.arange(len(gather)), np.repeat(np.arange(len(formats)), [len(s) for s in slots])] = 1
         self.literal = np.array([len(f.template % ((b"",) * len(s))) for f, s in zip(formats, slots, strict=True)])
-        self.row_template = b"".join(head_template(int(cid)).replace(b"%", b"%%") + f.template
-                                     for cid, f in zip(channel_ids, formats, strict=True))
+        self.row_template = b"".join(
+            head_template(int(cid)).replace(b"%", b"%%") + f.template
+            for cid, f in zip(channel_ids, formats, strict=True)
+        )
         pieces = [p for f in formats for p in f.pieces]
         self.literals = b"".join(pieces)
         self.at = np.cumsum([0, *map(len, pieces)], dtype=np.int64)
@@ -241,9 +266,23 @@ class ChunkEncoder:
         raw, starts = bytearray(capacity), np.empty((rows, n), dtype=np.int64)
         stamps = np.ascontiguousarray(times_ns, dtype=np.uint64)
         used = lib.frictwin_records_layout(
-            np.frombuffer(raw, dtype=np.uint8).ctypes.data, capacity, body, len(body), tiny.ctypes.data,
-            swap_start.ctypes.data, swap_text, len(swaps), rows, stamps.ctypes.data, n, self.ids.ctypes.data,
-            self.tokens.ctypes.data, self.literals, self.at.ctypes.data, starts.ctypes.data)
+            np.frombuffer(raw, dtype=np.uint8).ctypes.data,
+            capacity,
+            body,
+            len(body),
+            tiny.ctypes.data,
+            swap_start.ctypes.data,
+            swap_text,
+            len(swaps),
+            rows,
+            stamps.ctypes.data,
+            n,
+            self.ids.ctypes.data,
+            self.tokens.ctypes.data,
+            self.literals,
+            self.at.ctypes.data,
+            starts.ctypes.data,
+        )
         if used < 0:
             raise RuntimeError("the record layout did not fit its buffer")  # a bug, not the user's
         del raw[used:]
@@ -262,8 +301,16 @@ class CdrChunkEncoder:
             return
         fields: list = []
         for c, f in enumerate(formats):
-            fields += [(f"op{c}", "u1"), (f"len{c}", "<u8"), (f"ch{c}", "<u2"), (f"seq{c}", "<u4"),
-                       (f"log{c}", "<u8"), (f"pub{c}", "<u8"), (f"enc{c}", "V4"), (f"t{c}", "<f8")]
+            fields += [
+                (f"op{c}", "u1"),
+                (f"len{c}", "<u8"),
+                (f"ch{c}", "<u2"),
+                (f"seq{c}", "<u4"),
+                (f"log{c}", "<u8"),
+                (f"pub{c}", "<u8"),
+                (f"enc{c}", "V4"),
+                (f"t{c}", "<f8"),
+            ]
             fields += [(f"v{c}_{i}", "<f8") for i in range(len(f.columns))]
         self.row = np.dtype(fields)
         self.template = np.zeros(1, dtype=self.row)

@@ -81,8 +81,9 @@ def specs_from_schema(schema: dict, prefix: tuple[str, ...] = ()) -> dict[str, F
             if not (isinstance(shape, list) and shape and all(isinstance(d, int) and d > 0 for d in shape)):
                 shape = [count] if isinstance(count, int) and count > 0 else []
             element = _kind(items) if _kind(items) in _ELEMENT_DTYPES or _kind(items) == "string" else "object"
-            out[name] = FieldSpec(name, path, "array", element, tuple(shape)) if shape else FieldSpec(
-                name, path, "object")
+            out[name] = (
+                FieldSpec(name, path, "array", element, tuple(shape)) if shape else FieldSpec(name, path, "object")
+            )
         else:
             out[name] = FieldSpec(name, path, kind)
     return out
@@ -119,10 +120,10 @@ def infer_specs(rows: list[dict], known: dict[str, FieldSpec]) -> dict[str, Fiel
                 found.setdefault(name, FieldSpec(name, path, ""))
             elif isinstance(value, list):
                 kinds = {_kind_of(v) for v in value}
-                element = kinds.pop() if len(kinds) == 1 else ("number" if kinds <= {"integer", "number"}
-                                                               else "object")
-                found[name] = FieldSpec(name, path, "array", element, (len(value),)) if value else FieldSpec(
-                    name, path, "object")
+                element = kinds.pop() if len(kinds) == 1 else ("number" if kinds <= {"integer", "number"} else "object")
+                found[name] = (
+                    FieldSpec(name, path, "array", element, (len(value),)) if value else FieldSpec(name, path, "object")
+                )
             else:
                 found[name] = FieldSpec(name, path, _kind_of(value))
 
@@ -235,8 +236,11 @@ def _array(values: list, spec: FieldSpec) -> tuple[np.ndarray, int]:
     if all(good) and dtype is not None:
         try:
             a = np.array(values)
-            if a.shape == (n, count) and (a.dtype.kind in "fiub" if dtype is np.float64 else a.dtype == dtype
-                                          or (dtype is np.int64 and a.dtype.kind == "u")):
+            if a.shape == (n, count) and (
+                a.dtype.kind in "fiub"
+                if dtype is np.float64
+                else a.dtype == dtype or (dtype is np.int64 and a.dtype.kind == "u")
+            ):
                 return (a.astype(np.float64) if dtype is np.float64 else a), 0
         except (ValueError, TypeError, OverflowError):
             pass

@@ -100,8 +100,9 @@ def status(metadata: dict[str, dict[str, str]], finished: bool) -> str:
 
 
 def unreadable(topic: str, encoding: str, path: Path) -> UserError:
-    return UserError(f"{path}: topic {topic} has message encoding {encoding!r}, which frictwin cannot read "
-                     f"(it reads {READS})")
+    return UserError(
+        f"{path}: topic {topic} has message encoding {encoding!r}, which frictwin cannot read (it reads {READS})"
+    )
 
 
 def field_values(topic: Topic, name: str, path: Path) -> np.ndarray:
@@ -115,8 +116,10 @@ def field_values(topic: Topic, name: str, path: Path) -> np.ndarray:
     if spec is not None and spec.kind == "array":
         flat = signal_names.flat_index(parts[1], spec.shape)
         if flat is None:
-            raise UserError(f"{path}: {name} is out of range: {topic.name} field {spec.name!r} has shape "
-                            f"{'x'.join(map(str, spec.shape))}")
+            raise UserError(
+                f"{path}: {name} is out of range: {topic.name} field {spec.name!r} has shape "
+                f"{'x'.join(map(str, spec.shape))}"
+            )
         return topic.fields[spec.name][:, flat]
     raise UserError(f"{path}: topic {topic.name} has no field {name!r} (fields: {', '.join(topic.fields)})")
 
@@ -145,12 +148,16 @@ class ChannelDecoder:
                 self.problems["schema"] = Problem(f"{topic}: its jsonschema is not JSON; fields taken from the data")
         self.declared = payloads.specs_from_schema(self.schema) if isinstance(self.schema, dict) else {}
         self.numbers = bool(self.declared) and all(  # every field a float (frictwin's): orjson parses it
-            s.kind == "number" or (s.kind == "array" and s.element == "number") for s in self.declared.values())
+            s.kind == "number" or (s.kind == "array" and s.element == "number") for s in self.declared.values()
+        )
         self.specs: dict[str, FieldSpec] | None = None
         self.top: set[str] = set()
         self.cdr: np.dtype | None = None  # a CDR channel of float64 fields: its messages' layout
-        if (self.encoding == layout.CDR_MESSAGE_ENCODING and schema is not None
-                and schema.encoding == layout.CDR_SCHEMA_ENCODING):
+        if (
+            self.encoding == layout.CDR_MESSAGE_ENCODING
+            and schema is not None
+            and schema.encoding == layout.CDR_SCHEMA_ENCODING
+        ):
             names = layout.ros2msg_fields(schema.data)
             if names is not None:
                 self.cdr = layout.cdr_dtype(names)
@@ -161,8 +168,11 @@ class ChannelDecoder:
         return self.encoding == READABLE_ENCODING or self.cdr is not None
 
     def fields(self) -> dict[str, FieldSpec]:
-        return self.specs if self.specs is not None else {
-            n: s if s.kind else FieldSpec(n, s.path, "number") for n, s in self.declared.items()}
+        return (
+            self.specs
+            if self.specs is not None
+            else {n: s if s.kind else FieldSpec(n, s.path, "number") for n, s in self.declared.items()}
+        )
 
     def _note(self, key: str, text: str, at: int | None) -> None:
         if key not in self.problems:
@@ -176,8 +186,12 @@ class ChannelDecoder:
             return self._decode_cdr(times, data)
         rows, bad = payloads.parse_rows(data, self.numbers)
         if bad:
-            self._note("json", f"{self.topic}: messages that are not JSON objects are left out (the first at "
-                               f"t={seconds(int(times[bad[0]]))} s)", int(times[bad[0]]))
+            self._note(
+                "json",
+                f"{self.topic}: messages that are not JSON objects are left out (the first at "
+                f"t={seconds(int(times[bad[0]]))} s)",
+                int(times[bad[0]]),
+            )
             times = np.delete(times, bad)
         if self.specs is None and rows:
             self.specs = payloads.infer_specs(rows, self.declared)
@@ -185,12 +199,19 @@ class ChannelDecoder:
         elif rows:
             extra = set().union(*rows) - self.top
             if extra:
-                self._note("extra", f"{self.topic}: fields {', '.join(sorted(extra))} appear only after "
-                                    f"t={seconds(int(times[0]))} s and are left out", int(times[0]))
+                self._note(
+                    "extra",
+                    f"{self.topic}: fields {', '.join(sorted(extra))} appear only after "
+                    f"t={seconds(int(times[0]))} s and are left out",
+                    int(times[0]),
+                )
         cols, misfits = payloads.columns(rows, self.fields())
         for name in misfits:
-            self._note(f"misfit {name}", f"{self.topic}: values of {name!r} that are not "
-                                         f"{self.fields()[name].kind} read as NaN or None", int(times[0]))
+            self._note(
+                f"misfit {name}",
+                f"{self.topic}: values of {name!r} that are not {self.fields()[name].kind} read as NaN or None",
+                int(times[0]),
+            )
         return times, cols
 
     def _decode_cdr(self, times: np.ndarray, data: list[bytes]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -202,8 +223,12 @@ class ChannelDecoder:
         if table is None or not good.all():
             fits = np.fromiter((len(p) == size and p[:4] == layout.CDR_LE for p in data), bool, len(data))
             first = int(times[np.flatnonzero(~fits)[0]])
-            self._note("cdr", f"{self.topic}: CDR messages that are not little-endian {size}-byte records of its "
-                              f"float64 fields are left out (the first at t={seconds(first)} s)", first)
+            self._note(
+                "cdr",
+                f"{self.topic}: CDR messages that are not little-endian {size}-byte records of its "
+                f"float64 fields are left out (the first at t={seconds(first)} s)",
+                first,
+            )
             times = times[fits]
             table = np.frombuffer(b"".join(p for p, ok in zip(data, fits, strict=True) if ok), dtype=self.cdr)
         return times, {name: table[name].astype(np.float64) for name in self.specs}
@@ -218,8 +243,9 @@ class ChannelDecoder:
 
 def decoders(source: LogSource) -> dict[int, ChannelDecoder]:
     names = topic_names(source.channels)
-    return {cid: ChannelDecoder(names[cid], ch, source.schemas.get(ch.schema_id))
-            for cid, ch in source.channels.items()}
+    return {
+        cid: ChannelDecoder(names[cid], ch, source.schemas.get(ch.schema_id)) for cid, ch in source.channels.items()
+    }
 
 
 def read_log(path: Path, topics: list[str] | None = None) -> Log:
@@ -254,8 +280,16 @@ def read_log(path: Path, topics: list[str] | None = None) -> Log:
             empty = dec.empty()
             columns = {n: c if c is not None else empty[n] for n, c in columns.items()} if stamps else empty
             times = np.concatenate(stamps) if stamps else np.empty(0, np.int64)
-            result[dec.topic] = Topic(dec.topic, times, columns if dec.readable else {}, dec.schema, dec.fields(),
-                                      dec.encoding, dec.readable)
+            result[dec.topic] = Topic(
+                dec.topic, times, columns if dec.readable else {}, dec.schema, dec.fields(), dec.encoding, dec.readable
+            )
         problems = source.problems + [p for d in decs.values() for p in d.problems.values()]
-        return Log(path, result, source.metadata, source.attachments(), source.finished,
-                   "; ".join(p.text for p in problems), problems)
+        return Log(
+            path,
+            result,
+            source.metadata,
+            source.attachments(),
+            source.finished,
+            "; ".join(p.text for p in problems),
+            problems,
+        )

@@ -48,13 +48,21 @@ class McapRecorder(Observer):
 
     def begin(self, info: RunInfo) -> None:
         signals = info.system.signals()
-        channels = [(inst, info.system.slaves[inst].model, signals[inst], [slot for _, slot in cols])
-                    for inst, cols in info.columns.items()]
+        channels = [
+            (inst, info.system.slaves[inst].model, signals[inst], [slot for _, slot in cols])
+            for inst, cols in info.columns.items()
+        ]
         s = info.scenario
         name = f"{s.path.stem if s.path else s.name}.toml"  # the scenario as TOML (also when read from SSP)
-        self.log = LogFile(self.path, channels, {layout.RUN_METADATA: info.metadata},
-                           [(name, layout.SCENARIO_MEDIA_TYPE, s.text.encode())],
-                           getattr(info.system, "objects", None), stale=self.stale, encoding=self.encoding)
+        self.log = LogFile(
+            self.path,
+            channels,
+            {layout.RUN_METADATA: info.metadata},
+            [(name, layout.SCENARIO_MEDIA_TYPE, s.text.encode())],
+            getattr(info.system, "objects", None),
+            stale=self.stale,
+            encoding=self.encoding,
+        )
         self.events_channel: int | None = None
 
     def crash_note(self) -> str:
@@ -75,16 +83,21 @@ class McapRecorder(Observer):
         """A parameter change the master applied (``cosim.controls.Change``); a refused one
         changed nothing and is not recorded."""
         if self.events and not change.error:
-            self._due.append((change.t_ns, layout.event_message(change.t_ns, change.name, change.old, change.new,
-                                                                change.received_ns)))
+            self._due.append(
+                (
+                    change.t_ns,
+                    layout.event_message(change.t_ns, change.name, change.old, change.new, change.received_ns),
+                )
+            )
 
     def _write_events(self, upto_ns: float) -> None:
         due = [e for e in self._due if e[0] <= upto_ns]
         if due:
-            self._due = self._due[len(due):]
+            self._due = self._due[len(due) :]
             if self.events_channel is None:
-                self.events_channel = self.log.add_channel(layout.EVENTS_TOPIC, layout.EVENTS_SCHEMA_NAME,
-                                                           layout.events_schema())
+                self.events_channel = self.log.add_channel(
+                    layout.EVENTS_TOPIC, layout.EVENTS_SCHEMA_NAME, layout.events_schema()
+                )
             self.log.write_messages(self.events_channel, [t for t, _ in due], [m for _, m in due])
 
     def end(self, result: Result) -> None:
@@ -95,14 +108,18 @@ class McapRecorder(Observer):
         except OutputError as exc:
             cause, at = self._failure or (str(exc), None)
             stopped = f"; the run stopped at t={_seconds(at)} s" if at is not None else ""
-            raise OutputError(f"{cause}{stopped}; the unfinished log {self.where} holds {self.log.rows} samples up "
-                              f"to t={_seconds(self.log.last_ns)} s (recover them with 'frictwin logs recover "
-                              f"{self.where}')") from None
+            raise OutputError(
+                f"{cause}{stopped}; the unfinished log {self.where} holds {self.log.rows} samples up "
+                f"to t={_seconds(self.log.last_ns)} s (recover them with 'frictwin logs recover "
+                f"{self.where}')"
+            ) from None
         if self._failure is not None:
             cause, at = self._failure
-            raise OutputError(f"{cause}; the run stopped at t={_seconds(at)} s: its log {self.where} holds "
-                              f"{self.log.rows} samples up to t={_seconds(self.log.last_ns)} s (status "
-                              f"{result.status})")
+            raise OutputError(
+                f"{cause}; the run stopped at t={_seconds(at)} s: its log {self.where} holds "
+                f"{self.log.rows} samples up to t={_seconds(self.log.last_ns)} s (status "
+                f"{result.status})"
+            )
 
     def abandon(self, result: Result) -> str | None:
         """Finish the log from another thread with what was written (the master gives up a run
@@ -128,10 +145,12 @@ class McapRecorder(Observer):
         log = self.log
         if self._due:
             self._write_events(float("inf"))
-        meta = layout.result_metadata(result.status, result.message, log.rows, repr((log.last_ns or 0) / 1e9),
-                                      result.wall_seconds)
-        meta.update({key: f"{value:.9g}" if isinstance(value, float) else str(value)
-                     for key, value in result.timing.items()})  # a paced run's statistics
+        meta = layout.result_metadata(
+            result.status, result.message, log.rows, repr((log.last_ns or 0) / 1e9), result.wall_seconds
+        )
+        meta.update(
+            {key: f"{value:.9g}" if isinstance(value, float) else str(value) for key, value in result.timing.items()}
+        )  # a paced run's statistics
         try:
             self.where = log.close(meta, complete=result.status.exit_code == 0)
         finally:

@@ -27,7 +27,7 @@ RECOVERED = "recovered"  # the frictwin.result status of a recovered log
 def default_output(part: Path) -> Path:
     """``X.mcap.part`` -> ``X.mcap`` (anything else -> ``X.recovered.mcap``)."""
     if part.name.endswith(".mcap.part"):
-        return part.with_name(part.name[:-len(".part")])
+        return part.with_name(part.name[: -len(".part")])
     return part.with_name(f"{part.stem}.recovered.mcap")
 
 
@@ -43,8 +43,9 @@ def _copy(source: LogSource, writer: BatchWriter) -> tuple[int, int | None, int 
             if ch.schema_id and ch.schema_id not in schema_ids and ch.schema_id in source.schemas:
                 s = source.schemas[ch.schema_id]
                 schema_ids[ch.schema_id] = writer.register_schema(s.name, s.encoding, s.data)
-            channel_ids[cid] = writer.register_channel(ch.topic, ch.message_encoding, schema_ids.get(ch.schema_id, 0),
-                                                       dict(ch.metadata))
+            channel_ids[cid] = writer.register_channel(
+                ch.topic, ch.message_encoding, schema_ids.get(ch.schema_id, 0), dict(ch.metadata)
+            )
         return channel_ids.get(cid)
 
     for cid in source.channels:
@@ -53,8 +54,9 @@ def _copy(source: LogSource, writer: BatchWriter) -> tuple[int, int | None, int 
         if name != layout.RESULT_METADATA:
             writer.add_metadata(name, data)
     for a in source.attachments():
-        writer.add_attachment(name=a.name, media_type=a.media_type, data=a.data, log_time=a.log_time,
-                              create_time=a.create_time)
+        writer.add_attachment(
+            name=a.name, media_type=a.media_type, data=a.data, log_time=a.log_time, create_time=a.create_time
+        )
     counts: dict[int, int] = {}
     first = last = None
     for block in source.blocks():
@@ -107,18 +109,29 @@ def recover(part: Path, out: Path | None = None) -> tuple[Path, str]:
             with os.fdopen(fd, "wb") as stream:
                 writer = BatchWriter(stream)
                 header = source.header
-                writer.start(library=header.library if header else layout.LIBRARY, profile=header.profile if header
-                             else "")
+                writer.start(
+                    library=header.library if header else layout.LIBRARY, profile=header.profile if header else ""
+                )
                 samples, first, last, messages = _copy(source, writer)
                 lost = "; ".join(p.text for p in source.problems) or "nothing"
                 before = source.metadata.get(layout.RESULT_METADATA)
-                earlier = f"; the writer had recorded: {before.get('status')} {before.get('message', '')}".rstrip() \
-                    if before else ""
-                kept = (f"{messages} messages, log times {seconds(first)} .. {seconds(last)} s"
-                        if messages else "no message")
+                earlier = (
+                    f"; the writer had recorded: {before.get('status')} {before.get('message', '')}".rstrip()
+                    if before
+                    else ""
+                )
+                kept = (
+                    f"{messages} messages, log times {seconds(first)} .. {seconds(last)} s"
+                    if messages
+                    else "no message"
+                )
                 message = f"recovered from {part.name}: {kept}; lost: {lost}{earlier}"
-                writer.add_metadata(layout.RESULT_METADATA, layout.result_metadata(
-                    RECOVERED, message, samples, repr(last / 1e9) if last is not None else "nan"))
+                writer.add_metadata(
+                    layout.RESULT_METADATA,
+                    layout.result_metadata(
+                        RECOVERED, message, samples, repr(last / 1e9) if last is not None else "nan"
+                    ),
+                )
                 writer.finish()
             _publish(Path(tmp), out)
         except FileExistsError:

@@ -31,15 +31,15 @@ def split(spec: str, topics: Iterable[str]) -> tuple[str, str] | None:
     topics = set(topics)
     if spec.startswith('"'):
         close = spec.find('"', 1)
-        if close < 0 or spec[close + 1:close + 2] != "." or len(spec) <= close + 2:
+        if close < 0 or spec[close + 1 : close + 2] != "." or len(spec) <= close + 2:
             return None
         topic = spec[1:close]
-        return (topic, spec[close + 2:]) if topic in topics else None
+        return (topic, spec[close + 2 :]) if topic in topics else None
     dots = [i for i, c in enumerate(spec) if c == "."]
     for i in reversed(dots):
         topic = _topic_of(spec[:i], topics)
         if topic is not None and i + 1 < len(spec):
-            return topic, spec[i + 1:]
+            return topic, spec[i + 1 :]
     return None
 
 

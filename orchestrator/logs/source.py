@@ -38,8 +38,14 @@ from orchestrator.logs import chunk_records
 MAGIC = b"\x89MCAP0\r\n"
 _RUN_LIMIT = 4 << 20  # messages outside chunks are decoded in runs of at most this many bytes
 _SMALL = {Opcode.SCHEMA, Opcode.CHANNEL, Opcode.METADATA, Opcode.ATTACHMENT, Opcode.HEADER, Opcode.FOOTER}
-_SUMMARY = {Opcode.DATA_END, Opcode.CHUNK_INDEX, Opcode.ATTACHMENT_INDEX, Opcode.METADATA_INDEX,
-            Opcode.STATISTICS, Opcode.SUMMARY_OFFSET}
+_SUMMARY = {
+    Opcode.DATA_END,
+    Opcode.CHUNK_INDEX,
+    Opcode.ATTACHMENT_INDEX,
+    Opcode.METADATA_INDEX,
+    Opcode.STATISTICS,
+    Opcode.SUMMARY_OFFSET,
+}
 
 
 def seconds(ns: int | None) -> str:
@@ -149,9 +155,17 @@ class LogSource:
         if summary.statistics is not None:
             self.counts = dict(summary.statistics.channel_message_counts)
         for ci in summary.chunk_indexes:
-            self.segments.append(Segment(ci.chunk_start_offset, ci.chunk_length, ci.message_start_time,
-                                         ci.message_end_time, True, set(ci.message_index_offsets) or None,
-                                         index_offsets=dict(ci.message_index_offsets)))
+            self.segments.append(
+                Segment(
+                    ci.chunk_start_offset,
+                    ci.chunk_length,
+                    ci.message_start_time,
+                    ci.message_end_time,
+                    True,
+                    set(ci.message_index_offsets) or None,
+                    index_offsets=dict(ci.message_index_offsets),
+                )
+            )
         self.attachment_list = [(a.name, a.media_type, a.data_size) for a in summary.attachment_indexes]
         for index in summary.metadata_indexes:
             record = self._record_at(index.offset, index.length)
@@ -182,8 +196,13 @@ class LogSource:
             op, length = head[0], int.from_bytes(head[1:], "little")
             end = pos + 9 + length
             if end > self.size:
-                self.problems.append(Problem(f"the file ends inside a record at byte {pos} ({_name(op)}, "
-                                             f"{length} bytes, {self.size - pos - 9} of them present)", damage=False))
+                self.problems.append(
+                    Problem(
+                        f"the file ends inside a record at byte {pos} ({_name(op)}, "
+                        f"{length} bytes, {self.size - pos - 9} of them present)",
+                        damage=False,
+                    )
+                )
                 break
             if op == 0 or 0x10 <= op < 0x80:
                 self.problems.append(Problem(f"unreadable record at byte {pos} (opcode {op:#04x})"))
@@ -353,10 +372,15 @@ class LogSource:
                     loaded = self.load(segment)
                 except Exception as exc:  # noqa: BLE001 - damage is reported, reading goes on
                     kind = "chunk" if segment.chunk else "records"
-                    self.problems.append(Problem(
-                        f"the {kind} at bytes {segment.offset}-{segment.offset + segment.length} (log times "
-                        f"{seconds(segment.start_ns)} .. {seconds(segment.end_ns)} s) is unreadable "
-                        f"({type(exc).__name__}: {exc}); its messages are missing", segment.start_ns, segment.end_ns))
+                    self.problems.append(
+                        Problem(
+                            f"the {kind} at bytes {segment.offset}-{segment.offset + segment.length} (log times "
+                            f"{seconds(segment.start_ns)} .. {seconds(segment.end_ns)} s) is unreadable "
+                            f"({type(exc).__name__}: {exc}); its messages are missing",
+                            segment.start_ns,
+                            segment.end_ns,
+                        )
+                    )
                     continue
                 for cid, (stamps, payloads) in loaded.items():
                     entry = merged.setdefault(cid, ([], []))
@@ -371,8 +395,13 @@ class LogSource:
             self._discover()
         for cid, (stamps, payloads) in merged.items():
             if cid not in self.channels:
-                self.problems.append(Problem(f"{len(stamps)} messages of channel id {cid}, which no channel "
-                                             f"record declares, are left out", min(stamps), max(stamps)))
+                self.problems.append(
+                    Problem(
+                        f"{len(stamps)} messages of channel id {cid}, which no channel record declares, are left out",
+                        min(stamps),
+                        max(stamps),
+                    )
+                )
                 continue
             if channel_ids is not None and cid not in channel_ids:
                 continue
@@ -382,8 +411,12 @@ class LogSource:
                 times, payloads = times[order], [payloads[i] for i in order]
             low, high = min(s.start_ns for s in group), max(s.end_ns for s in group)
             if len(times) and (times[0] < low or times[-1] > high):
-                self.problems.append(Problem(f"{self.channels[cid].topic}: messages outside the log times their chunk "
-                                             f"declares ({seconds(int(times[0]))} .. {seconds(int(times[-1]))} s)"))
+                self.problems.append(
+                    Problem(
+                        f"{self.channels[cid].topic}: messages outside the log times their chunk "
+                        f"declares ({seconds(int(times[0]))} .. {seconds(int(times[-1]))} s)"
+                    )
+                )
             out[cid] = (times, payloads)
         return out
 

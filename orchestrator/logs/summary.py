@@ -65,12 +65,16 @@ def _run_lines(metadata: dict) -> list[str]:
     run = metadata.get("frictwin.run", {})
     if not run:
         return []
-    lines = [f"  scenario  {run.get('scenario', '?')} ({run.get('scenario_file', '')})",
-             f"  run       step {run.get('step_size')} s, stop {run.get('stop_time')} s, "
-             f"coupling {run.get('coupling')}, seed {run.get('seed')}, frictwin {run.get('frictwin_version')}"]
+    lines = [
+        f"  scenario  {run.get('scenario', '?')} ({run.get('scenario_file', '')})",
+        f"  run       step {run.get('step_size')} s, stop {run.get('stop_time')} s, "
+        f"coupling {run.get('coupling')}, seed {run.get('seed')}, frictwin {run.get('frictwin_version')}",
+    ]
     for inst in filter(None, run.get("instances", "").split(",")):
-        lines.append(f"  instance  {inst}: {run.get(f'{inst}.model')} "
-                     f"(FMI {run.get(f'{inst}.fmi_version')}) {run.get(f'{inst}.path')}")
+        lines.append(
+            f"  instance  {inst}: {run.get(f'{inst}.model')} "
+            f"(FMI {run.get(f'{inst}.fmi_version')}) {run.get(f'{inst}.path')}"
+        )
     return lines
 
 
@@ -91,15 +95,16 @@ def info(path: Path) -> str:
             lines.append(f"  message   {result['message']}")
         lines += _run_lines(source.metadata)
         spans = _spans(source)
-        problems += [p.text for p in source.problems[len(problems):]]
+        problems += [p.text for p in source.problems[len(problems) :]]
         for cid, dec in reader.decoders(source).items():
             n, first, last = spans.get(cid, [0, None, None])
             span = f"{seconds(first)} .. {seconds(last)} s" if n else "empty"
             text = f"  topic     {dec.topic}: {n} messages, {span}, "
             if dec.readable:
                 fields = dec.fields()
-                text += (f"fields {', '.join(s.describe() for s in fields.values())}" if fields
-                         else "fields not declared")
+                text += (
+                    f"fields {', '.join(s.describe() for s in fields.values())}" if fields else "fields not declared"
+                )
             else:
                 schema = source.schemas.get(source.channels[cid].schema_id)
                 what = f" (schema {schema.name}, {schema.encoding})" if schema is not None else ""

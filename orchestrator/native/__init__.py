@@ -44,13 +44,14 @@ def build(force: bool = False) -> bool:
     """Compile the native libraries with CMake unless it is up to date; True if it was (re)built.
     The library is replaced atomically, so running processes keep the one they loaded."""
     fingerprint = _fingerprint()
-    if not force and all(p.exists() for p in (*_LIBRARIES, _STAMP)) \
-            and _STAMP.read_text() == fingerprint:
+    if not force and all(p.exists() for p in (*_LIBRARIES, _STAMP)) and _STAMP.read_text() == fingerprint:
         return False
     BUILD_DIR.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="cmake-", dir=BUILD_DIR) as tmp:
-        for command in (["cmake", "-S", str(NATIVE_DIR), "-B", tmp, "-DCMAKE_BUILD_TYPE=Release"],
-                        ["cmake", "--build", tmp, "--config", "Release"]):
+        for command in (
+            ["cmake", "-S", str(NATIVE_DIR), "-B", tmp, "-DCMAKE_BUILD_TYPE=Release"],
+            ["cmake", "--build", tmp, "--config", "Release"],
+        ):
             try:
                 done = subprocess.run(command, capture_output=True, text=True)
             except FileNotFoundError:
@@ -75,5 +76,3 @@ def load(library: Path, version: int) -> ctypes.CDLL | None:
         return lib if getattr(lib, f"frictwin_{name}_version")() == version else None
     except (OSError, AttributeError):
         return None
-
-

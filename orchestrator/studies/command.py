@@ -25,13 +25,25 @@ from orchestrator.studies.runner import run_studies
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``frictwin study``."""
-    parser.add_argument("study", nargs="+", metavar="NAME|all|FILE.toml",
-                        help=f"study name ({', '.join(ORDER)}), 'all', or a study definition file")
+    parser.add_argument(
+        "study",
+        nargs="+",
+        metavar="NAME|all|FILE.toml",
+        help=f"study name ({', '.join(ORDER)}), 'all', or a study definition file",
+    )
     parser.add_argument("-o", "--output", metavar="DIR", help="output folder (default results/)")
-    parser.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
-                        help="worker processes (default: 2, or 1 on a single core)")
-    parser.add_argument("--stop-time", type=float, metavar="T",
-                        help="cap every run at T seconds (a shortened study; windows shrink to fit)")
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        default=min(2, os.cpu_count() or 1),
+        help="worker processes (default: 2, or 1 on a single core)",
+    )
+    parser.add_argument(
+        "--stop-time",
+        type=float,
+        metavar="T",
+        help="cap every run at T seconds (a shortened study; windows shrink to fit)",
+    )
 
 
 def command(args: argparse.Namespace) -> int:
@@ -54,15 +66,19 @@ def command(args: argparse.Namespace) -> int:
     table = summary_table(report)
     print(table)
     if every:
-        (out / "summary.md").write_text("# Summary of the paper's studies\n\n" + table + "\n\n"
-                                        f"{sum(len(r) for r in report.values())} runs, {elapsed:.1f} s wall time "
-                                        f"with {args.jobs} worker(s).\n")
+        (out / "summary.md").write_text(
+            "# Summary of the paper's studies\n\n" + table + "\n\n"
+            f"{sum(len(r) for r in report.values())} runs, {elapsed:.1f} s wall time "
+            f"with {args.jobs} worker(s).\n"
+        )
     runs = [(st, name, m) for st, r in report.items() for name, m in r.items()]
     for st, name, m in runs:
         if m["status"] != RunStatus.COMPLETED:
             print(f"frictwin: {st}/{name} {m['status']}: {m.get('message', '')}", file=sys.stderr)
-    print(f"{len(runs)} runs of {len(report)} studies in {elapsed:.1f} s: {out}"
-          + (f" (summary: {out / 'summary.md'})" if every else ""))
+    print(
+        f"{len(runs)} runs of {len(report)} studies in {elapsed:.1f} s: {out}"
+        + (f" (summary: {out / 'summary.md'})" if every else "")
+    )
     return _exit_code({m["status"] for _, _, m in runs})
 
 

@@ -97,9 +97,17 @@ def _study(data: dict, path: Path) -> Study:
     files = [f.file for f in figures]
     if len(set(files)) != len(files) or "excitation-lambda-min.png" in files:
         raise UserError("figures: file names must be unique (excitation-lambda-min.png is reserved)")
-    return Study(name, string(data, "title", "top level", name) or name, string(data, "paper", "top level", ""),
-                 string(data, "paper_findings", "top level", ""), path.resolve(), runs, figures, span,
-                 [_prepare(p, path, f"prepare[{i}]") for i, p in enumerate(_list(data.get("prepare", []), "prepare"))])
+    return Study(
+        name,
+        string(data, "title", "top level", name) or name,
+        string(data, "paper", "top level", ""),
+        string(data, "paper_findings", "top level", ""),
+        path.resolve(),
+        runs,
+        figures,
+        span,
+        [_prepare(p, path, f"prepare[{i}]") for i, p in enumerate(_list(data.get("prepare", []), "prepare"))],
+    )
 
 
 def _prepare(spec, path: Path, where: str) -> tuple[Path, Path]:
@@ -130,9 +138,12 @@ def _run(name: str, spec, path: Path, default_window: tuple[float, float]) -> Ru
     if not _NAME.match(name):
         raise UserError(f"{where}: run names are file names (letters, digits, '-', '_', '.')")
     check_keys(spec, _RUN, where)
-    run = RunDef(name, _scenario_path(string(spec, "scenario", where), path, f"{where}.scenario"),
-                 string(spec, "label", where, name) or name,
-                 window(spec["window"], f"{where}.window") if "window" in spec else default_window)
+    run = RunDef(
+        name,
+        _scenario_path(string(spec, "scenario", where), path, f"{where}.scenario"),
+        string(spec, "label", where, name) or name,
+        window(spec["window"], f"{where}.window") if "window" in spec else default_window,
+    )
     run.sets = string_list(spec.get("set", []), f"{where}.set", '"instance.variable=value" strings')
     for key in ("stop_time", "step"):
         if key in spec:
@@ -156,8 +167,9 @@ def _figure(spec, runs: dict[str, RunDef], where: str) -> FigureSpec:
     file = string(spec, "file", where)
     if not file.endswith(".png") or not _NAME.match(file):
         raise UserError(f"{where}.file: expected a plain file name ending in .png, got {file!r}")
-    panels = [_panel(p, runs, f"{where}.panels[{j}]")
-              for j, p in enumerate(_list(spec.get("panels"), f"{where}.panels"))]
+    panels = [
+        _panel(p, runs, f"{where}.panels[{j}]") for j, p in enumerate(_list(spec.get("panels"), f"{where}.panels"))
+    ]
     if not panels:
         raise UserError(f"{where}.panels: a figure needs at least one panel")
     columns = spec.get("columns", 1)

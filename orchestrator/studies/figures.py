@@ -25,8 +25,18 @@ COLOURS = {II: "#1f77b4", SM: "#d62728"}
 FAMILY = {II: "I&I", SM: "SM"}
 TRUTH = "black"
 STYLES = ("-", "--", ":", "-.")
-SIGNALS = ("x2_error", "theta1_error", "theta2_error", "speed", "e1", "u", "x3_error", "accel_error",
-           "excitation", "excitation_ratio")
+SIGNALS = (
+    "x2_error",
+    "theta1_error",
+    "theta2_error",
+    "speed",
+    "e1",
+    "u",
+    "x3_error",
+    "accel_error",
+    "excitation",
+    "excitation_ratio",
+)
 LOG_SIGNALS = ("excitation", "excitation_ratio")
 
 
@@ -68,8 +78,7 @@ def label(run: RunSignals, signal: str) -> tuple[str, str]:
         "u": ("$u$", run.units["u"]),
         "x3_error": (r"$\hat{x}_3 - x_3$", run.units.get("x3", "")),
         "accel_error": (r"$\hat{\zeta}_3 - \dot{x}_2$", run.units.get("x2_dot", "")),
-        "excitation": (r"$\lambda_{min}((1/T)\int\varphi\varphi^T)$",
-                       f"({pretty_unit(run.units['x2'])})², φ2 in 1"),
+        "excitation": (r"$\lambda_{min}((1/T)\int\varphi\varphi^T)$", f"({pretty_unit(run.units['x2'])})², φ2 in 1"),
         "excitation_ratio": (r"$\lambda_{min}/\lambda_{max}$", ""),
     }
     return names[signal]
@@ -79,8 +88,10 @@ def _lines(run: RunSignals, signal: str, style: str) -> list[tuple[np.ndarray, n
     """(t, y, plot keywords) for one run's signal; 'speed' is the truth and the estimate."""
     colour = COLOURS[run.family]
     if signal == "speed":
-        return [(run.t, run.series["x2"], dict(color=TRUTH, lw=1.0, label="x2 (actual)")),
-                (run.t, run.series["x2_hat"], dict(color=colour, lw=0.8, ls=style, label=f"estimate, {run.label}"))]
+        return [
+            (run.t, run.series["x2"], dict(color=TRUTH, lw=1.0, label="x2 (actual)")),
+            (run.t, run.series["x2_hat"], dict(color=colour, lw=0.8, ls=style, label=f"estimate, {run.label}")),
+        ]
     if signal not in run.series:
         return []
     y = run.series[signal]
@@ -118,9 +129,10 @@ def _zoom(ax, lines, window: tuple[float, float]) -> None:
 def render(spec: FigureSpec, runs: dict[str, RunSignals], directory: Path) -> Path:
     """Draw one figure of a study into directory/spec.file."""
     rows = math.ceil(len(spec.panels) / spec.columns)
-    fig, axes = plt.subplots(rows, spec.columns, figsize=(10 + 2 * (spec.columns - 1), 0.7 + 2.3 * rows),
-                             sharex=True, squeeze=False)
-    for ax in axes.flat[len(spec.panels):]:
+    fig, axes = plt.subplots(
+        rows, spec.columns, figsize=(10 + 2 * (spec.columns - 1), 0.7 + 2.3 * rows), sharex=True, squeeze=False
+    )
+    for ax in axes.flat[len(spec.panels) :]:
         ax.set_visible(False)
     for ax, panel in zip(axes.flat, spec.panels, strict=False):
         lines, seen = [], {II: 0, SM: 0}
@@ -136,8 +148,11 @@ def render(spec: FigureSpec, runs: dict[str, RunSignals], directory: Path) -> Pa
         if spec.log_y or panel.signal in LOG_SIGNALS:
             ax.set_yscale("log")
         ax.set_ylabel(f"{quantity} [{pretty_unit(unit)}]" if unit else quantity, fontsize=9)
-        ax.set_title(", ".join(runs[n].label for n in panel.runs) if panel.signal not in LOG_SIGNALS else "",
-                     fontsize=9, loc="left")
+        ax.set_title(
+            ", ".join(runs[n].label for n in panel.runs) if panel.signal not in LOG_SIGNALS else "",
+            fontsize=9,
+            loc="left",
+        )
         ax.grid(True, lw=0.3, alpha=0.6)
         if len(lines) > 1:
             ax.legend(fontsize=7, loc="lower left")
@@ -159,7 +174,8 @@ def render(spec: FigureSpec, runs: dict[str, RunSignals], directory: Path) -> Pa
 
 def excitation_spec(title: str, run_names: list[str], span: float) -> FigureSpec:
     """The excitation diagnostic of a study: λmin and λmin/λmax of the windowed ∫φφᵀ for every run."""
-    return FigureSpec(file="excitation-lambda-min.png",
-                      title=f"{title}: excitation, eigenvalues of (1/T)∫φφᵀ over [t − T, t], T = {span:.4g} s, "
-                            "φ = [x̂2, tanh(ϑx̂2)]",
-                      panels=[Panel("excitation", list(run_names)), Panel("excitation_ratio", list(run_names))])
+    return FigureSpec(
+        file="excitation-lambda-min.png",
+        title=f"{title}: excitation, eigenvalues of (1/T)∫φφᵀ over [t − T, t], T = {span:.4g} s, φ = [x̂2, tanh(ϑx̂2)]",
+        panels=[Panel("excitation", list(run_names)), Panel("excitation_ratio", list(run_names))],
+    )

@@ -126,10 +126,21 @@ def signals(log: Log, name: str = "", label: str = "") -> RunSignals:
     units["x2_error"] = units["x2_hat"] = units["x2"]
     # hydro: the largest |output| of the observer, the largest of each field's (no stacked copy; the same value)
     peaks = [np.max(np.abs(obs[k][cut])) for k in obs.fields] if obs.fields and n and system == HYDRO else [0.0]
-    return RunSignals(name=name, label=label or name, system=system, family=family, closed_loop=closed,
-                      t=plant.times_ns[cut] / 1e9, series=s, units=units, truth=truth, status=log.status,
-                      message=log.result.get("message", ""), stop_time=float(log.run.get("stop_time", "nan")),
-                      extra={"max_abs_estimate": float(np.max(peaks)) if n else math.nan} if system == HYDRO else {})
+    return RunSignals(
+        name=name,
+        label=label or name,
+        system=system,
+        family=family,
+        closed_loop=closed,
+        t=plant.times_ns[cut] / 1e9,
+        series=s,
+        units=units,
+        truth=truth,
+        status=log.status,
+        message=log.result.get("message", ""),
+        stop_time=float(log.run.get("stop_time", "nan")),
+        extra={"max_abs_estimate": float(np.max(peaks)) if n else math.nan} if system == HYDRO else {},
+    )
 
 
 def window_mask(t: np.ndarray, window: tuple[float, float]) -> np.ndarray:
@@ -143,7 +154,7 @@ def window_index(t: np.ndarray, window: tuple[float, float]) -> slice | np.ndarr
     m = window_mask(t, window)
     count = int(np.count_nonzero(m))
     first = int(m.argmax()) if count else 0
-    return slice(first, first + count) if m[first:first + count].all() else m
+    return slice(first, first + count) if m[first : first + count].all() else m
 
 
 def rms(x: np.ndarray) -> float:
@@ -195,7 +206,7 @@ def _numpy_fractions(xs: list[np.ndarray], window: np.ndarray, first_high: int) 
             out.append(math.nan)
             continue
         p = next(power)
-        p[1:n - len(p) + 1] *= 2  # one-sided: every bin but DC (and Nyquist, for even length)
+        p[1 : n - len(p) + 1] *= 2  # one-sided: every bin but DC (and Nyquist, for even length)
         total = float(p.sum())
         out.append(float(p[first_high:].sum() / total) if total > 0 else 0.0)
     return out
@@ -212,8 +223,9 @@ def total_variation_rate(x: np.ndarray, duration: float) -> float:
     return float(np.abs(np.diff(x)).sum() / duration) if len(x) > 1 and duration > 0 else math.nan
 
 
-def _sliding_integrals(t: np.ndarray, fs: tuple[np.ndarray, ...], span: float,
-                       at: slice = slice(None)) -> list[np.ndarray]:
+def _sliding_integrals(
+    t: np.ndarray, fs: tuple[np.ndarray, ...], span: float, at: slice = slice(None)
+) -> list[np.ndarray]:
     """[∫_{t−span}^{t} f ds by the trapezoidal rule for each f] at the samples ``at``, from t[0]'s
     cumulative sums."""
     dt = np.diff(t)
@@ -246,8 +258,9 @@ def _first_at_or_after(t: np.ndarray, q: np.ndarray) -> np.ndarray:
     return np.searchsorted(t, q)
 
 
-def excitation(t: np.ndarray, x2_hat: np.ndarray, vartheta: float, span: float,
-               at: slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
+def excitation(
+    t: np.ndarray, x2_hat: np.ndarray, vartheta: float, span: float, at: slice = slice(None)
+) -> tuple[np.ndarray, np.ndarray]:
     """(λmin, λmax) of (1/span)∫_{t−span}^{t} φφᵀ ds, φ = [x̂2, tanh(ϑ x̂2)], at every sample; NaN before
     t = span. ``at``: only these samples (a slice), NaN at the others, from the samples their
     windows need (the cumulative sums start where the first one's window starts, not at t[0]: the
@@ -287,13 +300,18 @@ def effective_window(window: tuple[float, float], stop_time: float) -> tuple[flo
     return start, end
 
 
-CHATTERING_METRICS = ("chattering_index", "speed_chattering_index", "speed_error_chattering_index",
-                      "control_chattering_index")
+CHATTERING_METRICS = (
+    "chattering_index",
+    "speed_chattering_index",
+    "speed_error_chattering_index",
+    "control_chattering_index",
+)
 EXCITATION_METRICS = ("excitation_lambda_min", "excitation_ratio")
 
 
-def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float,
-            only: Collection[str] | None = None) -> dict[str, float | str]:
+def compute(
+    sig: RunSignals, window: tuple[float, float], excitation_span: float, only: Collection[str] | None = None
+) -> dict[str, float | str]:
     """The metrics of one run over its evaluation window (module docstring); without ``only``, also
     stores λmin(t) and λmin/λmax as the series ``excitation`` and ``excitation_ratio``. ``only``: the
     metrics wanted; the chattering indices and the excitation (the costly ones: FFTs, sliding
@@ -302,8 +320,9 @@ def compute(sig: RunSignals, window: tuple[float, float], excitation_span: float
     return compute_runs([sig], window, excitation_span, only)[0]
 
 
-def compute_runs(sigs: list[RunSignals], window: tuple[float, float], excitation_span: float,
-                 only: Collection[str] | None = None) -> list[dict[str, float | str]]:
+def compute_runs(
+    sigs: list[RunSignals], window: tuple[float, float], excitation_span: float, only: Collection[str] | None = None
+) -> list[dict[str, float | str]]:
     """``compute`` of each run, the same values; the chattering signals of runs of one window
     length and step are transformed together (``native``; a T1 run's scoring, 5,001 samples: 0.52 ->
     0.42 ms)."""
@@ -318,16 +337,21 @@ def compute_runs(sigs: list[RunSignals], window: tuple[float, float], excitation
     return outs
 
 
-def _compute(sig: RunSignals, window: tuple[float, float], excitation_span: float, only: Collection[str] | None,
-             chatter: dict) -> dict[str, float | str]:
+def _compute(
+    sig: RunSignals, window: tuple[float, float], excitation_span: float, only: Collection[str] | None, chatter: dict
+) -> dict[str, float | str]:
     """``compute`` but the chattering indices, left to the caller in ``chatter`` (``_chattering``)."""
     w = effective_window(window, sig.stop_time)
     m = window_index(sig.t, w)
     t = sig.t[m]
     duration = float(t[-1] - t[0]) if len(t) > 1 else 0.0
     s = sig.series
-    out: dict[str, float | str] = {"status": sig.status, "window_start": w[0], "window_end": w[1],
-                                   "rms_speed_error": rms(s["x2_error"][m])}
+    out: dict[str, float | str] = {
+        "status": sig.status,
+        "window_start": w[0],
+        "window_end": w[1],
+        "rms_speed_error": rms(s["x2_error"][m]),
+    }
     if sig.has("theta1_error"):
         for k in ("theta1", "theta2"):
             out[f"final_{k}_error"] = float(s[f"{k}_error"][-1]) if len(sig.t) else math.nan
@@ -351,8 +375,7 @@ def _compute(sig: RunSignals, window: tuple[float, float], excitation_span: floa
     return out
 
 
-def _chattering(out: dict, sig: RunSignals, m: slice | np.ndarray, t: np.ndarray, u: np.ndarray,
-                chatter: dict) -> None:
+def _chattering(out: dict, sig: RunSignals, m: slice | np.ndarray, t: np.ndarray, u: np.ndarray, chatter: dict) -> None:
     """The chattering signals of the window ``m`` (its times ``t``, its control ``u``) into
     ``chatter`` by (length, sampling step), their indices' places in ``out`` kept (NaN until
     ``compute_runs`` fills them)."""
@@ -395,8 +418,10 @@ def _excitation_medians(lam_min: np.ndarray, lam_max: np.ndarray) -> tuple[float
     sel = np.isfinite(lam_min)  # the window's samples with a full excitation window, in order
     ratio = ratio[sel]
     finite = np.isfinite(ratio)
-    return (float(np.median(lam_min[sel])) if sel.any() else math.nan,
-            float(np.median(ratio[finite])) if finite.any() else math.nan)
+    return (
+        float(np.median(lam_min[sel])) if sel.any() else math.nan,
+        float(np.median(ratio[finite])) if finite.any() else math.nan,
+    )
 
 
 RATIO_METRICS = ("rms_speed_error", "rms_x3_error", "rms_accel_error")

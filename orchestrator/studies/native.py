@@ -44,14 +44,25 @@ def _c(x: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(x, dtype=np.float64)
 
 
-def excitation(lib: ctypes.CDLL, t: np.ndarray, phi1: np.ndarray, phi2: np.ndarray, lo: int, first: int,
-               stop: int, span: float) -> tuple[np.ndarray, np.ndarray]:
+def excitation(
+    lib: ctypes.CDLL, t: np.ndarray, phi1: np.ndarray, phi2: np.ndarray, lo: int, first: int, stop: int, span: float
+) -> tuple[np.ndarray, np.ndarray]:
     """(λmin, λmax) at the samples first … stop − 1 (``metrics.excitation``'s numpy lines);
     phi1, phi2: the samples lo … stop − 1."""
     t, phi1, phi2 = _c(t), _c(phi1), _c(phi2)
     cum, lam_min, lam_max = np.empty(3 * (stop - lo)), np.empty(stop - first), np.empty(stop - first)
-    lib.frictwin_excitation(t.ctypes.data, phi1.ctypes.data, phi2.ctypes.data, lo, first, stop, span,
-                            cum.ctypes.data, lam_min.ctypes.data, lam_max.ctypes.data)
+    lib.frictwin_excitation(
+        t.ctypes.data,
+        phi1.ctypes.data,
+        phi2.ctypes.data,
+        lo,
+        first,
+        stop,
+        span,
+        cum.ctypes.data,
+        lam_min.ctypes.data,
+        lam_max.ctypes.data,
+    )
     return lam_min, lam_max
 
 
@@ -59,8 +70,9 @@ def excitation_medians(lib: ctypes.CDLL, lam_min: np.ndarray, lam_max: np.ndarra
     """(median of the finite λmin, median of the finite λmin/λmax there), NaN for none."""
     lam_min, lam_max = _c(lam_min), _c(lam_max)
     scratch, out = np.empty(2 * len(lam_min)), np.empty(2)
-    lib.frictwin_excitation_medians(lam_min.ctypes.data, lam_max.ctypes.data, len(lam_min), scratch.ctypes.data,
-                                    out.ctypes.data)
+    lib.frictwin_excitation_medians(
+        lam_min.ctypes.data, lam_max.ctypes.data, len(lam_min), scratch.ctypes.data, out.ctypes.data
+    )
     return float(out[0]), float(out[1])
 
 
@@ -84,8 +96,9 @@ def pairwise_sum(lib: ctypes.CDLL, x: np.ndarray) -> float:
 TRANSFORMS = 4
 
 
-def chattering_fractions(lib: ctypes.CDLL, groups: list[list[np.ndarray]], window: np.ndarray, first_high: int,
-                         dft) -> list[list[float]]:
+def chattering_fractions(
+    lib: ctypes.CDLL, groups: list[list[np.ndarray]], window: np.ndarray, first_high: int, dft
+) -> list[list[float]]:
     """``metrics.high_frequency_fractions`` of each group of rows, all of one length n: the fraction
     of each row's power at the bins from ``first_high``; NaN for a row with a value that is not
     finite, 0 for a constant one. A group's rows are paired among themselves (a pair per complex
@@ -101,8 +114,9 @@ def chattering_fractions(lib: ctypes.CDLL, groups: list[list[np.ndarray]], windo
     return out
 
 
-def _fractions(lib: ctypes.CDLL, groups: list[list[np.ndarray]], window: np.ndarray, first_high: int,
-               dft) -> list[list[float]]:
+def _fractions(
+    lib: ctypes.CDLL, groups: list[list[np.ndarray]], window: np.ndarray, first_high: int, dft
+) -> list[list[float]]:
     n = len(window)
     z = np.empty((sum((len(rows) + 1) // 2 for rows in groups), n), complex)
     scratch = np.empty(max(n, 2 * (n // 2 + 1)))
@@ -110,9 +124,15 @@ def _fractions(lib: ctypes.CDLL, groups: list[list[np.ndarray]], window: np.ndar
     at = 0
     for rows in groups:
         status = np.empty(len(rows), dtype=np.int32)
-        pairs = lib.frictwin_chatter_pack((ctypes.c_void_p * len(rows))(*[r.ctypes.data for r in rows]), len(rows), n,
-                                          window.ctypes.data, status.ctypes.data, z[at:].ctypes.data,
-                                          scratch.ctypes.data)
+        pairs = lib.frictwin_chatter_pack(
+            (ctypes.c_void_p * len(rows))(*[r.ctypes.data for r in rows]),
+            len(rows),
+            n,
+            window.ctypes.data,
+            status.ctypes.data,
+            z[at:].ctypes.data,
+            scratch.ctypes.data,
+        )
         packed.append((status, at, pairs))
         at += pairs
     spectra = dft(z[:at]) if at else z[:0]  # rows of n contiguous values each

@@ -21,13 +21,17 @@ METRICS = {
     "max_abs_u": ("max abs u", "max |u| over the window"),
     "peak_abs_u": ("peak abs u", "max |u| over the whole run"),
     "u_total_variation": ("u total variation", "Σ|Δu| per second over the window"),
-    "chattering_index": ("chattering index", "power fraction above 50 Hz: control (closed loop), speed estimate "
-                                             "(open loop)"),
+    "chattering_index": (
+        "chattering index",
+        "power fraction above 50 Hz: control (closed loop), speed estimate (open loop)",
+    ),
     "speed_chattering_index": ("speed chattering", "power fraction above 50 Hz of the speed estimate"),
     "control_chattering_index": ("control chattering", "power fraction above 50 Hz of the control"),
     "speed_error_chattering_index": ("speed error chattering", "power fraction above 50 Hz of the speed error"),
-    "excitation_lambda_min": ("excitation λmin", "median λmin of (1/T)∫φφᵀ over a sliding window of T s, "
-                                                 "φ = [x̂2, tanh(ϑx̂2)]"),
+    "excitation_lambda_min": (
+        "excitation λmin",
+        "median λmin of (1/T)∫φφᵀ over a sliding window of T s, φ = [x̂2, tanh(ϑx̂2)]",
+    ),
     "excitation_ratio": ("excitation λmin/λmax", "median λmin/λmax of the windowed ∫φφᵀ (0: collinear)"),
     "rms_x3_error": ("RMS x̃3", "RMS of x̂3 − x3 (I&I, hydro) [Pa]"),
     "rms_accel_error": ("RMS ζ̃3", "RMS of ζ̂3 − ẋ2 (SM, hydro) [m/s²]"),
@@ -36,8 +40,16 @@ METRICS = {
     "rms_x3_error_ratio": ("x̃3 ratio", "RMS x̃3 over the baseline run's"),
     "rms_accel_error_ratio": ("ζ̃3 ratio", "RMS ζ̃3 over the baseline run's"),
 }
-SUMMARY = ("rms_speed_error", "final_theta1_error", "final_theta2_error", "rms_tracking_error", "max_abs_u",
-           "u_total_variation", "chattering_index", "excitation_lambda_min")
+SUMMARY = (
+    "rms_speed_error",
+    "final_theta1_error",
+    "final_theta2_error",
+    "rms_tracking_error",
+    "max_abs_u",
+    "u_total_variation",
+    "chattering_index",
+    "excitation_lambda_min",
+)
 
 
 def number(value: float | str | None) -> str:
@@ -67,8 +79,11 @@ def metrics_table(runs: dict[str, dict], labels: dict[str, str]) -> str:
     head = "| metric | " + " | ".join(f"`{n}` ({labels.get(n, n)})" for n in names) + " |"
     lines = [head, "|---|" + "---|" * len(names)]
     lines.append("| status | " + " | ".join(runs[n].get("status", "?") for n in names) + " |")
-    lines.append("| window [s] | " + " | ".join(
-        f"{number(runs[n].get('window_start'))}–{number(runs[n].get('window_end'))}" for n in names) + " |")
+    lines.append(
+        "| window [s] | "
+        + " | ".join(f"{number(runs[n].get('window_start'))}–{number(runs[n].get('window_end'))}" for n in names)
+        + " |"
+    )
     for key, (heading, _) in METRICS.items():
         if any(key in runs[n] for n in names):
             lines.append(f"| {heading} | " + " | ".join(number(runs[n].get(key)) for n in names) + " |")
@@ -81,8 +96,9 @@ def summary_table(studies: dict[str, dict[str, dict]]) -> str:
     lines = [head, "|---|---|---|" + "---|" * len(SUMMARY)]
     for study, runs in studies.items():
         for run, m in runs.items():
-            lines.append(f"| {study} | {run} | {m.get('status', '?')} | "
-                         + " | ".join(number(m.get(k)) for k in SUMMARY) + " |")
+            lines.append(
+                f"| {study} | {run} | {m.get('status', '?')} | " + " | ".join(number(m.get(k)) for k in SUMMARY) + " |"
+            )
     return "\n".join(lines)
 
 
@@ -94,9 +110,18 @@ def legend() -> str:
 def write_report(directory: Path, study: Study, runs: dict[str, dict], figures: list[FigureSpec]) -> Path:
     """report.md of one study: what the paper reports, the runs, the metrics table, the figures."""
     labels = {name: run.label for name, run in study.runs.items()}
-    parts = [f"# {study.name}: {study.title}", "", f"Paper: {study.paper}.", "",
-             "**What the paper reports.** " + " ".join(study.findings.split()), "", "## Runs", "",
-             "| run | label | scenario | status | message |", "|---|---|---|---|---|"]
+    parts = [
+        f"# {study.name}: {study.title}",
+        "",
+        f"Paper: {study.paper}.",
+        "",
+        "**What the paper reports.** " + " ".join(study.findings.split()),
+        "",
+        "## Runs",
+        "",
+        "| run | label | scenario | status | message |",
+        "|---|---|---|---|---|",
+    ]
     for name, run in study.runs.items():
         m = runs.get(name, {})
         message = (m.get("message", "") or "").replace("|", "\\|")

@@ -164,8 +164,10 @@ def _figure_data(spec: FigureSpec, signals: dict[str, RunSignals]) -> dict[str, 
 
 # ---------------------------------------------------------------- running studies
 
-def run_studies(studies: list[Study], out: Path, jobs: int = 2, stop_cap: float | None = None,
-                progress: bool = True) -> dict[str, dict[str, dict]]:
+
+def run_studies(
+    studies: list[Study], out: Path, jobs: int = 2, stop_cap: float | None = None, progress: bool = True
+) -> dict[str, dict[str, dict]]:
     """Run every run of the studies, then their figures and reports; metrics by study and run.
     KeyboardInterrupt (Ctrl-C, SIGTERM, an interrupted run) stops them promptly (see the module)."""
     from orchestrator.studies.prepare import ensure_log
@@ -178,8 +180,11 @@ def run_studies(studies: list[Study], out: Path, jobs: int = 2, stop_cap: float 
     tasks = sorted(((st, run) for st in studies for run in st.runs.values()), key=lambda x: -_cost(x[1]))
     total = len(tasks) + sum(len(st.all_figures()) for st in studies)
     _STOPPED[0] = False
-    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init, initargs=(os.getpid(),)) \
-        if jobs > 1 else _Serial()
+    pool = (
+        ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init, initargs=(os.getpid(),))
+        if jobs > 1
+        else _Serial()
+    )
     results: dict[str, dict[str, tuple]] = {st.name: {} for st in studies}
     pending: dict[Future, tuple] = {}
     stopped: list[str] = []  # runs that came back interrupted
@@ -209,21 +214,28 @@ def run_studies(studies: list[Study], out: Path, jobs: int = 2, stop_cap: float 
     except BrokenProcessPool:
         under_way = sorted({f"{st.name}/{what}" for kind, st, what in pending.values() if kind == "run"})
         _stop(pool, pending)
-        raise RunIncomplete(f"a worker process died (an FMU crashed it or exited? see its message above); the "
-                            f"study stopped; runs not done: {', '.join(under_way[:6])}"
-                            f"{' ...' if len(under_way) > 6 else ''}") from None
+        raise RunIncomplete(
+            f"a worker process died (an FMU crashed it or exited? see its message above); the "
+            f"study stopped; runs not done: {', '.join(under_way[:6])}"
+            f"{' ...' if len(under_way) > 6 else ''}"
+        ) from None
     except BaseException:
         stopped += _stop(pool, pending)
         if stopped:
-            print(f"frictwin: study interrupted: {len(stopped)} run(s) under way stopped with their logs "
-                  f"finished as interrupted ({', '.join(stopped[:4])}{' ...' if len(stopped) > 4 else ''}); "
-                  f"the queued runs were cancelled", file=sys.stderr)
+            print(
+                f"frictwin: study interrupted: {len(stopped)} run(s) under way stopped with their logs "
+                f"finished as interrupted ({', '.join(stopped[:4])}{' ...' if len(stopped) > 4 else ''}); "
+                f"the queued runs were cancelled",
+                file=sys.stderr,
+            )
         raise
     finally:
         bar.close()
     pool.shutdown()
-    return {st.name: _write_reports(st, {name: results[st.name][name][0] for name in st.runs}, out / st.name)
-            for st in studies}
+    return {
+        st.name: _write_reports(st, {name: results[st.name][name][0] for name in st.runs}, out / st.name)
+        for st in studies
+    }
 
 
 def _stop(pool, pending: dict[Future, tuple]) -> list[str]:

@@ -28,7 +28,7 @@ def power_spectra(rows: Sequence[np.ndarray]) -> list[np.ndarray]:
     units = [_unit(row) for row in rows]
     live = [i for i, u in enumerate(units) if u is not None]
     out = [np.zeros(half) if u is None else None for u in units]  # zeros for a row of zeros, the others below
-    for pair in (live[i:i + 2] for i in range(0, len(live), 2)):
+    for pair in (live[i : i + 2] for i in range(0, len(live), 2)):
         z = np.empty(n, complex)
         z.real = units[pair[0]]
         z.imag = units[pair[1]] if len(pair) > 1 else 0.0
@@ -38,7 +38,7 @@ def power_spectra(rows: Sequence[np.ndarray]) -> list[np.ndarray]:
             continue
         mirror = np.empty(half, complex)  # conj Z_{n-k}, k = 0 … n // 2
         mirror[0] = spectrum[0]
-        mirror[1:] = spectrum[:n - half:-1]
+        mirror[1:] = spectrum[: n - half : -1]
         np.conjugate(mirror, out=mirror)
         out[pair[0]], out[pair[1]] = _power(spectrum[:half] + mirror) / 4, _power(spectrum[:half] - mirror) / 4
     return out
@@ -71,7 +71,7 @@ def _bluestein(n: int) -> tuple[int, np.ndarray, np.ndarray]:
     chirp = np.exp(-1j * np.pi * ((k * k) % (2 * n)) / n)  # k² reduced exactly: the phase keeps its bits
     kernel = np.zeros(m, complex)
     kernel[:n] = chirp.conj()
-    kernel[m - n + 1:] = chirp[:0:-1].conj()
+    kernel[m - n + 1 :] = chirp[:0:-1].conj()
     kernel = fft.fft(kernel)
     for a in (chirp, kernel):
         a.flags.writeable = False

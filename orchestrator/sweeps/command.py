@@ -35,16 +35,25 @@ LOGS = ("none", "failed", "all")  # --logs: which runs' MCAP logs DIR/logs/ keep
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``frictwin sweep``."""
-    parser.add_argument("file", metavar="FILE", help=f"sweep file (.toml) or the name of a shipped one "
-                                                     f"({', '.join(names())})")
+    parser.add_argument(
+        "file", metavar="FILE", help=f"sweep file (.toml) or the name of a shipped one ({', '.join(names())})"
+    )
     parser.add_argument("-o", "--output", metavar="DIR", help="output folder (default results/sweeps/<name>/)")
-    parser.add_argument("--workers", type=int, help="worker processes of the local Dask cluster "
-                                                    "(default: one per core)")
-    parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="run on an existing Dask cluster, e.g. tcp://host:8786, instead of a local one")
+    parser.add_argument(
+        "--workers", type=int, help="worker processes of the local Dask cluster (default: one per core)"
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on an existing Dask cluster, e.g. tcp://host:8786, instead of a local one",
+    )
     parser.add_argument("--resume", action="store_true", help="skip the runs already in DIR/results.csv")
-    parser.add_argument("--logs", choices=LOGS, default="none",
-                        help="MCAP logs to keep in DIR/logs/: none (default), failed (runs that did not complete), all")
+    parser.add_argument(
+        "--logs",
+        choices=LOGS,
+        default="none",
+        help="MCAP logs to keep in DIR/logs/: none (default), failed (runs that did not complete), all",
+    )
 
 
 def load(spec: str | Path) -> Sweep:
@@ -73,10 +82,13 @@ def command(args: argparse.Namespace) -> int:
     results = Results(out, columns(sweep.names, sweep.metrics), resume=args.resume)
     (out / "sweep.toml").write_text(sweep.text)
     todo = [p for p in points if p.run not in results.rows]
-    print(f"{sweep.name}: {len(points)} runs in {len(sweep.arms)} arms"
-          + (f", {len(points) - len(todo)} already done" if args.resume else "")
-          + (f" ({results.dropped} cut line dropped)" if results.dropped else "")
-          + f"; {'cluster ' + args.scheduler if args.scheduler else f'{workers} local workers'}", flush=True)
+    print(
+        f"{sweep.name}: {len(points)} runs in {len(sweep.arms)} arms"
+        + (f", {len(points) - len(todo)} already done" if args.resume else "")
+        + (f" ({results.dropped} cut line dropped)" if results.dropped else "")
+        + f"; {'cluster ' + args.scheduler if args.scheduler else f'{workers} local workers'}",
+        flush=True,
+    )
     tally: Counter = Counter()
     start = time.perf_counter()
     previous = signal.signal(signal.SIGTERM, _sigterm)
@@ -85,8 +97,11 @@ def command(args: argparse.Namespace) -> int:
             _run(sweep, todo, results, tally, out, args, workers, execution)
     except KeyboardInterrupt:
         results.finish([p.run for p in points])
-        print(f"frictwin: interrupted: {len(results.rows)} of {len(points)} runs in {results.csv_path} "
-              f"(--resume continues)", file=sys.stderr)
+        print(
+            f"frictwin: interrupted: {len(results.rows)} of {len(points)} runs in {results.csv_path} "
+            f"(--resume continues)",
+            file=sys.stderr,
+        )
         return 130
     finally:
         signal.signal(signal.SIGTERM, previous)
@@ -96,26 +111,47 @@ def command(args: argparse.Namespace) -> int:
 
     report = write(sweep, rows, out, elapsed)
     statuses = Counter(r["status"] for r in rows)
-    print(f"{len(rows)} runs ({', '.join(f'{n} {s}' for s, n in sorted(statuses.items()))}) in {elapsed:.1f} s: "
-          f"{results.csv_path}, {report}")
+    print(
+        f"{len(rows)} runs ({', '.join(f'{n} {s}' for s, n in sorted(statuses.items()))}) in {elapsed:.1f} s: "
+        f"{results.csv_path}, {report}"
+    )
     if tally["lost"]:
-        print(f"frictwin: {tally['lost']} runs could not be run on the cluster (no row; --resume retries them)",
-              file=sys.stderr)
+        print(
+            f"frictwin: {tally['lost']} runs could not be run on the cluster (no row; --resume retries them)",
+            file=sys.stderr,
+        )
     return 1 if tally["lost"] or statuses.get("error") else 0
 
 
-def _run(sweep: Sweep, todo: list[Point], results: Results, tally: Counter, out: Path, args: argparse.Namespace,
-         workers: int, execution: ModuleType) -> None:
+def _run(
+    sweep: Sweep,
+    todo: list[Point],
+    results: Results,
+    tally: Counter,
+    out: Path,
+    args: argparse.Namespace,
+    workers: int,
+    execution: ModuleType,
+) -> None:
     """The points on the cluster, each row added as its run ends, with a progress bar."""
     from orchestrator.sweeps.points import scenario_for
     from orchestrator.sweeps.worker import Scoring
 
-    scoring = {name: Scoring(arm.window, arm.excitation_window, tuple(sweep.metrics), args.logs)
-               for name, arm in sweep.arms.items()}
+    scoring = {
+        name: Scoring(arm.window, arm.excitation_window, tuple(sweep.metrics), args.logs)
+        for name, arm in sweep.arms.items()
+    }
     shipment = execution.Shipment([m.scenario for m in sweep.probes.values()])
     tasks = ((scenario_for(p, sweep.probes[p.arm], sweep.scales), p, scoring[p.arm]) for p in todo)
-    bar = tqdm(total=len(todo), desc=sweep.name, unit="run", disable=None, leave=False, smoothing=0.05,
-               bar_format="{l_bar}{bar}| {n}/{total} runs [{elapsed}<{remaining}, {rate_fmt}]{postfix}")
+    bar = tqdm(
+        total=len(todo),
+        desc=sweep.name,
+        unit="run",
+        disable=None,
+        leave=False,
+        smoothing=0.05,
+        bar_format="{l_bar}{bar}| {n}/{total} runs [{elapsed}<{remaining}, {rate_fmt}]{postfix}",
+    )
 
     def done(point: Point, outcome: Outcome | None, error: str) -> None:
         if outcome is None:
@@ -127,8 +163,7 @@ def _run(sweep: Sweep, todo: list[Point], results: Results, tally: Counter, out:
             if outcome.log is not None:
                 (out / "logs").mkdir(exist_ok=True)
                 (out / "logs" / f"{point.run}.mcap").write_bytes(outcome.log)
-        bar.set_postfix_str(", ".join(f"{n} {s}" for s, n in sorted(tally.items()) if s != "completed"),
-                            refresh=False)
+        bar.set_postfix_str(", ".join(f"{n} {s}" for s, n in sorted(tally.items()) if s != "completed"), refresh=False)
         bar.update()
 
     try:

@@ -121,8 +121,21 @@ def read_sweep(spec: str | Path) -> Sweep:
         raise UserError(f"{path}: {exc}") from None
 
 
-_TOP = {"name", "description", "stop_time", "step", "window", "excitation_window", "seeds", "seed_parameters",
-        "metrics", "scales", "arms", "grid", "sample"}
+_TOP = {
+    "name",
+    "description",
+    "stop_time",
+    "step",
+    "window",
+    "excitation_window",
+    "seeds",
+    "seed_parameters",
+    "metrics",
+    "scales",
+    "arms",
+    "grid",
+    "sample",
+}
 _ARM = {"scenario", "label", "set", "stop_time", "step", "window", "excitation_window", "grid", "sample"}
 
 
@@ -131,10 +144,14 @@ def _sweep(data: dict, path: Path, text: str) -> Sweep:
     name = string(data, "name", "top level", path.stem) or path.stem
     if not _NAME.match(name):
         raise UserError(f"name: {name!r} cannot be a folder name (letters, digits, '-', '_', '.')")
-    defaults = {"stop_time": _optional_time(data, "stop_time", ""), "step": _optional_time(data, "step", ""),
-                "window": window(data.get("window", [0.0, math.inf]), "window"),
-                "excitation_window": positive(data.get("excitation_window", 1.0), "excitation_window",
-                                              "a positive duration in seconds")}
+    defaults = {
+        "stop_time": _optional_time(data, "stop_time", ""),
+        "step": _optional_time(data, "step", ""),
+        "window": window(data.get("window", [0.0, math.inf]), "window"),
+        "excitation_window": positive(
+            data.get("excitation_window", 1.0), "excitation_window", "a positive duration in seconds"
+        ),
+    }
     scales = {}
     for key, members in table(data.get("scales", {}), "scales").items():
         if not _SCALE.match(key):
@@ -160,8 +177,17 @@ def _sweep(data: dict, path: Path, text: str) -> Sweep:
         metrics = string_list(data["metrics"], "metrics", "metric names")
         if not metrics or len(set(metrics)) != len(metrics):
             raise UserError("metrics: expected a non-empty list of distinct metric names")
-    return Sweep(name, string(data, "description", "top level", ""), path.resolve(), text,
-                 _seeds(data.get("seeds", 1)), seed_parameters, metrics, scales, arms)
+    return Sweep(
+        name,
+        string(data, "description", "top level", ""),
+        path.resolve(),
+        text,
+        _seeds(data.get("seeds", 1)),
+        seed_parameters,
+        metrics,
+        scales,
+        arms,
+    )
 
 
 def _optional_time(spec: dict, key: str, where: str) -> float | None:
@@ -183,13 +209,15 @@ def _seeds(value) -> list[int]:
 
 def _variable_name(name: str, where: str) -> None:
     if not _VARIABLE.match(name):
-        raise UserError(f"{where}: {name!r} is not an \"instance.variable\" name")
+        raise UserError(f'{where}: {name!r} is not an "instance.variable" name')
 
 
 def _swept_name(name: str, where: str, scales: dict[str, list[str]]) -> None:
     if name not in scales and not _VARIABLE.match(name):
-        raise UserError(f"{where}: {name!r} is neither an \"instance.variable\" name nor a scale of [scales] "
-                        f"({', '.join(scales) or 'none'})")
+        raise UserError(
+            f'{where}: {name!r} is neither an "instance.variable" name nor a scale of [scales] '
+            f"({', '.join(scales) or 'none'})"
+        )
 
 
 def grid_values(spec, where: str) -> list[float]:
@@ -199,8 +227,11 @@ def grid_values(spec, where: str) -> list[float]:
     elif isinstance(spec, dict) and len(spec) == 2 and "n" in spec and ({"linear", "log"} & set(spec)):
         kind = "log" if "log" in spec else "linear"
         ends = spec[kind]
-        if (not isinstance(ends, list) or len(ends) != 2
-                or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in ends)):
+        if (
+            not isinstance(ends, list)
+            or len(ends) != 2
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in ends)
+        ):
             raise UserError(f"{where}.{kind}: expected [first, last], two finite numbers, got {ends!r}")
         n = number(spec["n"], f"{where}.n", integer=True)
         if n < 1:
@@ -210,8 +241,10 @@ def grid_values(spec, where: str) -> list[float]:
         space = np.geomspace if kind == "log" else np.linspace
         values = [float(v) for v in space(float(ends[0]), float(ends[1]), n)]
     else:
-        raise UserError(f"{where}: expected a list of numbers, {{ linear = [a, b], n = k }} or "
-                        f"{{ log = [a, b], n = k }}, got {spec!r}")
+        raise UserError(
+            f"{where}: expected a list of numbers, {{ linear = [a, b], n = k }} or "
+            f"{{ log = [a, b], n = k }}, got {spec!r}"
+        )
     if not values:
         raise UserError(f"{where}: an empty axis (give at least one value)")
     if len(set(values)) != len(values):
@@ -222,7 +255,7 @@ def grid_values(spec, where: str) -> list[float]:
 def _grid(spec, where: str, scales: dict[str, list[str]]) -> dict[str, list[float]]:
     axes = table(spec, where)
     if not axes:
-        raise UserError(f"{where}: an empty grid (name at least one \"instance.variable\" with its values)")
+        raise UserError(f'{where}: an empty grid (name at least one "instance.variable" with its values)')
     out = {}
     for name, values in axes.items():
         _swept_name(name, f"{where}", scales)
@@ -233,11 +266,16 @@ def _grid(spec, where: str, scales: dict[str, list[str]]) -> dict[str, list[floa
 def distribution(name: str, spec, where: str) -> Distribution:
     """``{ uniform = [a, b] }``, ``{ loguniform = [a, b] }`` (0 < a < b) or ``{ normal = [mean, sd] }``."""
     if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in DISTRIBUTIONS:
-        raise UserError(f"{where}: expected one of {{ uniform = [a, b] }}, {{ loguniform = [a, b] }}, "
-                        f"{{ normal = [mean, sd] }}, got {spec!r}")
+        raise UserError(
+            f"{where}: expected one of {{ uniform = [a, b] }}, {{ loguniform = [a, b] }}, "
+            f"{{ normal = [mean, sd] }}, got {spec!r}"
+        )
     kind, args = next(iter(spec.items()))
-    if (not isinstance(args, list) or len(args) != 2
-            or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in args)):
+    if (
+        not isinstance(args, list)
+        or len(args) != 2
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in args)
+    ):
         raise UserError(f"{where}.{kind}: expected two finite numbers, got {args!r}")
     a, b = float(args[0]), float(args[1])
     if kind == "normal" and not b > 0:
@@ -265,7 +303,7 @@ def _sample(spec, where: str, scales: dict[str, list[str]]) -> Sample:
         _swept_name(name, where, scales)
         dists.append(distribution(name, value, f'{where}."{name}"'))
     if not dists:
-        raise UserError(f"{where}: name at least one \"instance.variable\" with its distribution")
+        raise UserError(f'{where}: name at least one "instance.variable" with its distribution')
     return Sample(n, method, seed, dists)
 
 
@@ -290,15 +328,22 @@ def _arm(name: str, spec, path: Path, grid: dict, sample: Sample | None, scales:
         _variable_name(key, f"{where}.set")
         sets[key] = float(number(value, f'{where}.set."{key}"'))
     own = _grid(spec["grid"], f"{where}.grid", scales) if "grid" in spec else {}
-    arm = Arm(name=name, label=string(spec, "label", where, name) or name,
-              scenario=scenario_path(string(spec, "scenario", where), path, f"{where}.scenario"), sets=sets,
-              grid={**grid, **own}, sample=_sample(spec["sample"], f"{where}.sample", scales) if "sample" in spec
-              else sample, stop_time=_optional_time(spec, "stop_time", f"{where}.") or defaults["stop_time"],
-              step=_optional_time(spec, "step", f"{where}.") or defaults["step"],
-              window=window(spec["window"], f"{where}.window") if "window" in spec else defaults["window"],
-              excitation_window=positive(spec["excitation_window"], f"{where}.excitation_window",
-                                         "a positive duration in seconds") if "excitation_window" in spec
-              else defaults["excitation_window"])
+    arm = Arm(
+        name=name,
+        label=string(spec, "label", where, name) or name,
+        scenario=scenario_path(string(spec, "scenario", where), path, f"{where}.scenario"),
+        sets=sets,
+        grid={**grid, **own},
+        sample=_sample(spec["sample"], f"{where}.sample", scales) if "sample" in spec else sample,
+        stop_time=_optional_time(spec, "stop_time", f"{where}.") or defaults["stop_time"],
+        step=_optional_time(spec, "step", f"{where}.") or defaults["step"],
+        window=window(spec["window"], f"{where}.window") if "window" in spec else defaults["window"],
+        excitation_window=positive(
+            spec["excitation_window"], f"{where}.excitation_window", "a positive duration in seconds"
+        )
+        if "excitation_window" in spec
+        else defaults["excitation_window"],
+    )
     swept = arm.names
     twice = sorted({n for n in swept if swept.count(n) > 1})
     if twice:

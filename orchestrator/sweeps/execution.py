@@ -61,10 +61,12 @@ MALLOC = {"MALLOC_MMAP_THRESHOLD_": "67108864", "MALLOC_TRIM_THRESHOLD_": "26843
 #: dashboard's profile page), the system monitor every 0.5 s and the nannies' memory check every
 #: 0.1 s. Without the profiler and with the others at 1-5 s it is 1.3 % (the dashboard still shows
 #: tasks, progress, memory and CPU; a worker over its memory limit is still restarted, within a second)
-LOCAL_WORKER_CONFIG = {"distributed.admin.tick.interval": "1s",
-                       "distributed.worker.profile.enabled": False,
-                       "distributed.admin.system-monitor.interval": "5s",
-                       "distributed.worker.memory.monitor-interval": "1s"}
+LOCAL_WORKER_CONFIG = {
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
 _SHIPPED: dict[str, Path] = {}  # shipment digest -> where this worker process wrote its FMUs
 
 
@@ -174,8 +176,13 @@ def client(workers: int, scheduler: str | None) -> Iterator:
     try:
         environ = {f"distributed.nanny.pre-spawn-environ.{k}": os.environ.get(k, v) for k, v in MALLOC.items()}
         with dask.config.set({**LOCAL_WORKER_CONFIG, **environ}):
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                                   silence_logs=logging.CRITICAL)  # its shutdown logs are no news
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=":0",
+                silence_logs=logging.CRITICAL,
+            )  # its shutdown logs are no news
     finally:
         signal.signal(signal.SIGINT, previous)
     c = Client(cluster)
@@ -191,8 +198,9 @@ def _threads(c) -> int:
     return sum(w.get("nthreads", 1) for w in c.scheduler_info().get("workers", {}).values())
 
 
-def execute(c, tasks: Iterator[Task], total: int, shipment: Shipment,
-            done: Callable[[Point, Outcome | None, str], None]) -> None:
+def execute(
+    c, tasks: Iterator[Task], total: int, shipment: Shipment, done: Callable[[Point, Outcome | None, str], None]
+) -> None:
     """Run the ``total`` tasks on the cluster of client ``c``; ``done(point, outcome, error)`` as each
     run ends (``outcome`` None and ``error`` the reason when the cluster could not run it)."""
     from distributed import as_completed
@@ -205,8 +213,14 @@ def execute(c, tasks: Iterator[Task], total: int, shipment: Shipment,
     finished = as_completed()
 
     def send(batch: list[Task], attempt: int = 0) -> None:
-        future = c.submit(remote_runs, batch, shipment.digest, shipment.explicit,
-                          key=f"frictwin-{batch[0][1].run}-{len(batch)}-{token}-{attempt}", pure=False)
+        future = c.submit(
+            remote_runs,
+            batch,
+            shipment.digest,
+            shipment.explicit,
+            key=f"frictwin-{batch[0][1].run}-{len(batch)}-{token}-{attempt}",
+            pure=False,
+        )
         running[future] = (batch, attempt)
         finished.add(future)
 

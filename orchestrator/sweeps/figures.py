@@ -78,8 +78,7 @@ def against(sweep: Sweep, rows: list[dict], name: str, directory: Path) -> Path:
     for ax in flat[n:]:
         ax.set_visible(False)
     flat[0].legend(fontsize=7)
-    fig.suptitle(f"{sweep.name}: metrics against {name} (median, 10–90 % band over seeds and other names)",
-                 fontsize=10)
+    fig.suptitle(f"{sweep.name}: metrics against {name} (median, 10–90 % band over seeds and other names)", fontsize=10)
     _space(fig, 0.5, 0.55)
     path = directory / file_name("vs", name)
     fig.savefig(path, dpi=110)
@@ -109,8 +108,16 @@ def heatmap(sweep: Sweep, rows: list[dict], arm_name: str, directory: Path) -> P
             if bad:
                 ax.text(i, j, "×", ha="center", va="center", color="red", fontsize=11, fontweight="bold")
             elif small and np.isfinite(shown[j, i]):
-                ax.text(i, j, f"{shown[j, i]:.2g}", ha="center", va="center", fontsize=6, color="white",
-                        path_effects=[patheffects.withStroke(linewidth=1.5, foreground="black")])
+                ax.text(
+                    i,
+                    j,
+                    f"{shown[j, i]:.2g}",
+                    ha="center",
+                    va="center",
+                    fontsize=6,
+                    color="white",
+                    path_effects=[patheffects.withStroke(linewidth=1.5, foreground="black")],
+                )
         ax.set_xticks(range(len(values[0])), [f"{v:.3g}" for v in values[0]], fontsize=7, rotation=45)
         ax.set_yticks(range(len(values[1])), [f"{v:.3g}" for v in values[1]], fontsize=7)
         ax.set_xlabel(names[0], fontsize=8)
@@ -118,8 +125,9 @@ def heatmap(sweep: Sweep, rows: list[dict], arm_name: str, directory: Path) -> P
         ax.set_title(heading(metric), fontsize=9)
     for ax in axes.ravel()[n:]:
         ax.set_visible(False)
-    fig.suptitle(f"{sweep.name}, {arm.label}: median over seeds (× a run did not complete, grey: none did)",
-                 fontsize=10)
+    fig.suptitle(
+        f"{sweep.name}, {arm.label}: median over seeds (× a run did not complete, grey: none did)", fontsize=10
+    )
     _space(fig, 0.8, 0.5)
     path = directory / file_name("heatmap", arm_name)
     fig.savefig(path, dpi=110)
@@ -130,8 +138,7 @@ def heatmap(sweep: Sweep, rows: list[dict], arm_name: str, directory: Path) -> P
 def _space(fig, below: float, hspace: float) -> None:
     """Fixed margins in inches (tight_layout costs seconds on figures of many panels)."""
     w, h = fig.get_size_inches()
-    fig.subplots_adjust(left=0.75 / w, right=1 - 0.3 / w, bottom=below / h, top=1 - 0.85 / h, hspace=hspace,
-                        wspace=0.3)
+    fig.subplots_adjust(left=0.75 / w, right=1 - 0.3 / w, bottom=below / h, top=1 - 0.85 / h, hspace=hspace, wspace=0.3)
 
 
 def heatmap_arms(sweep: Sweep) -> list[str]:

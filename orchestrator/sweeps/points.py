@@ -81,8 +81,10 @@ def expand(sweep: Sweep) -> list[Point]:
         for g in grid:
             for extra in sampled:
                 values = {**g, **extra}
-                points += [Point(run_id(arm.name, values, seed), arm.name, seed, values, len(points) + i)
-                           for i, seed in enumerate(sweep.seeds)]
+                points += [
+                    Point(run_id(arm.name, values, seed), arm.name, seed, values, len(points) + i)
+                    for i, seed in enumerate(sweep.seeds)
+                ]
     seen: dict[str, Point] = {}
     for p in points:
         if p.run in seen:

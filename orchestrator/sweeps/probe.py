@@ -77,14 +77,24 @@ def _probe(arm: Arm, sweep: Sweep) -> ArmModel:
         raise UserError(f"{where}: the arm's scenario does not run ({result.status}: {result.message})")
     system = memory.info.system
     connected = {c.target for c in s.connections}
-    variables = {inst: {v.name: Variable("connected input" if (inst, v.name) in connected else v.causality,
-                                         v.fmi_type.kind if not v.dims else "array", start_value(v))
-                        for v in slave.variables.values()} for inst, slave in system.slaves.items()}
+    variables = {
+        inst: {
+            v.name: Variable(
+                "connected input" if (inst, v.name) in connected else v.causality,
+                v.fmi_type.kind if not v.dims else "array",
+                start_value(v),
+            )
+            for v in slave.variables.values()
+        }
+        for inst, slave in system.slaves.items()
+    }
     try:
         keys = study_metrics.compute(study_metrics.signals(memory.log(), arm.name), arm.window, arm.excitation_window)
     except UserError as exc:
-        raise UserError(f"{where}: the study metrics need instances named plant, sensor, observer and source "
-                        f"(open loop) or reference and controller (closed loop): {exc}") from None
+        raise UserError(
+            f"{where}: the study metrics need instances named plant, sensor, observer and source "
+            f"(open loop) or reference and controller (closed loop): {exc}"
+        ) from None
     for key, value in arm.sets.items():
         _settable(key, variables, f'{where}.set."{key}"', [value], s)
         inst, _, var = key.partition(".")
@@ -100,8 +110,10 @@ def _probe(arm: Arm, sweep: Sweep) -> ArmModel:
         for member in sweep.scales.get(name, []):
             model.base[member] = _base_value(member, s, variables)
             if not model.base[member]:  # 0 or NaN: a factor would change nothing
-                raise UserError(f'{where}: scale "{name}": {member} is {model.base[member]!r} in the arm, '
-                                f"so a factor cannot change it (sweep the parameter itself)")
+                raise UserError(
+                    f'{where}: scale "{name}": {member} is {model.base[member]!r} in the arm, '
+                    f"so a factor cannot change it (sweep the parameter itself)"
+                )
     return model
 
 
@@ -115,8 +127,9 @@ def _settable(name: str, variables: dict, where: str, values: list[float] | None
     if found is None or found.causality not in SETTABLE:
         names = [n for n, v in variables[inst].items() if v.causality in SETTABLE]
         model = s.instances[inst].model or s.instances[inst].fmu
-        raise UserError(f"{where}: {inst} ({model}) has no parameter or unconnected input {var!r} "
-                        f"(it has: {', '.join(names)})")
+        raise UserError(
+            f"{where}: {inst} ({model}) has no parameter or unconnected input {var!r} (it has: {', '.join(names)})"
+        )
     if found.kind not in ("float", "int"):
         raise UserError(f"{where}: {name} is not a number (a {found.kind} variable); a sweep sets numbers")
     if found.kind == "int":
@@ -131,8 +144,11 @@ def _settable(name: str, variables: dict, where: str, values: list[float] | None
 def _seed_parameters(sweep: Sweep, variables: dict, where: str) -> list[tuple[str, str]]:
     """The parameters a run's seed sets: the listed ones, or every parameter named ``seed``."""
     if sweep.seed_parameters is None:
-        return [(inst, "seed") for inst, names in variables.items()
-                if "seed" in names and names["seed"].causality == "parameter"]
+        return [
+            (inst, "seed")
+            for inst, names in variables.items()
+            if "seed" in names and names["seed"].causality == "parameter"
+        ]
     out = []
     for name in sweep.seed_parameters:
         inst, _, var = name.partition(".")

@@ -25,8 +25,16 @@ SNAPSHOT_SECONDS = 5.0
 
 def columns(names: list[str], metrics: list[str]) -> dict[str, str]:
     """Column -> type: run, arm, seed, the swept names, status, message, the metrics, wall_s."""
-    return {"run": STRING, "arm": STRING, "seed": INTEGER, **dict.fromkeys(names, FLOAT), "status": STRING,
-            "message": STRING, **dict.fromkeys(metrics, FLOAT), "wall_s": FLOAT}
+    return {
+        "run": STRING,
+        "arm": STRING,
+        "seed": INTEGER,
+        **dict.fromkeys(names, FLOAT),
+        "status": STRING,
+        "message": STRING,
+        **dict.fromkeys(metrics, FLOAT),
+        "wall_s": FLOAT,
+    }
 
 
 def _cell(value) -> str:
@@ -55,8 +63,10 @@ class Results:
         self.dropped = 0  # lines of an earlier run that could not be read (a crash cut the last one)
         if self.csv_path.exists() and (resume or _has_rows(self.csv_path)):
             if not resume:
-                raise UserError(f"{self.csv_path}: holds the results of an earlier sweep; --resume continues it "
-                                f"(or give another -o, or remove the folder)")
+                raise UserError(
+                    f"{self.csv_path}: holds the results of an earlier sweep; --resume continues it "
+                    f"(or give another -o, or remove the folder)"
+                )
             self._read()
         self.directory.mkdir(parents=True, exist_ok=True)
         self._write_csv(list(self.rows.values()))  # a clean file (no cut line) to append to
@@ -71,8 +81,10 @@ class Results:
         header = list(self.types)
         if not lines or lines[0] != header:
             found = ", ".join(lines[0]) if lines else "nothing"
-            raise UserError(f"{self.csv_path}: its columns are not this sweep's (found: {found}; expected: "
-                            f"{', '.join(header)}); resume only the sweep that wrote it")
+            raise UserError(
+                f"{self.csv_path}: its columns are not this sweep's (found: {found}; expected: "
+                f"{', '.join(header)}); resume only the sweep that wrote it"
+            )
         for number, cells in enumerate(lines[1:], start=2):
             try:
                 if len(cells) != len(header):
@@ -99,8 +111,12 @@ class Results:
         import pyarrow.parquet as pq
 
         rows = list(self.rows.values()) if rows is None else rows
-        table = pa.table({k: pa.array([_typed(r.get(k), kind) for r in rows], type=getattr(pa, kind)())
-                          for k, kind in self.types.items()})
+        table = pa.table(
+            {
+                k: pa.array([_typed(r.get(k), kind) for r in rows], type=getattr(pa, kind)())
+                for k, kind in self.types.items()
+            }
+        )
         part = self.parquet_path.with_name(self.parquet_path.name + ".part")
         pq.write_table(table, part)
         os.replace(part, self.parquet_path)

@@ -66,8 +66,9 @@ def curve(rows: list[dict], name: str, metric: str, sampled: bool = False) -> Cu
     return Curve(xs, np.array(med), np.array(low), np.array(high), np.array(runs), np.array(failed), binned)
 
 
-def cells(rows: list[dict], names: tuple[str, str], values: tuple[list[float], list[float]],
-          metric: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def cells(
+    rows: list[dict], names: tuple[str, str], values: tuple[list[float], list[float]], metric: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(median over completed runs, runs, runs not completed) on a 2-D grid, [i, j] for
     values[0][i], values[1][j]."""
     shape = (len(values[0]), len(values[1]))
@@ -94,8 +95,7 @@ def overall(rows: list[dict], metric: str) -> dict[str, float]:
     if not len(v):
         return dict.fromkeys(("median", "p10", "p90", "min", "max"), math.nan)
     q = np.quantile(v, [0.5, 0.1, 0.9])
-    return {"median": float(q[0]), "p10": float(q[1]), "p90": float(q[2]), "min": float(v.min()),
-            "max": float(v.max())}
+    return {"median": float(q[0]), "p10": float(q[1]), "p90": float(q[2]), "min": float(v.min()), "max": float(v.max())}
 
 
 def wide(values: np.ndarray, ratio: float = 100.0) -> bool:

@@ -129,8 +129,9 @@ def simulate(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = F
     except Exception as exc:  # a mistake the probe could not see: this run's failure, not the sweep's
         status, message = str(RunStatus.ERROR), f"{type(exc).__name__}: {exc}"
     call = time.perf_counter() - call
-    return Simulated(point, scoring, memory, status, message, master_s, call,
-                     time.perf_counter() - start, time.thread_time() - cpu)
+    return Simulated(
+        point, scoring, memory, status, message, master_s, call, time.perf_counter() - start, time.thread_time() - cpu
+    )
 
 
 def score_group(runs: list[Simulated]) -> list[Outcome]:
@@ -169,14 +170,21 @@ def _outcome(run: Simulated, values: dict | Exception, share: float, cpu_share: 
     point, scoring, memory, message = run.point, run.scoring, run.memory, run.message
     if isinstance(values, Exception):
         message, values = f"{message}; metrics: {type(values).__name__}: {values}".lstrip("; "), {}
-    row: dict[str, object] = {"run": point.run, "arm": point.arm, "seed": point.seed, **point.values,
-                              "status": run.status, "message": message}
+    row: dict[str, object] = {
+        "run": point.run,
+        "arm": point.arm,
+        "seed": point.seed,
+        **point.values,
+        "status": run.status,
+        "message": message,
+    }
     for key in scoring.metrics:
         value = values.get(key)
         row[key] = float(value) if isinstance(value, int | float) and math.isfinite(value) else None
     log = None
-    if memory.result is not None and (scoring.logs == "all" or (scoring.logs == "failed"
-                                                                  and run.status != RunStatus.COMPLETED)):
+    if memory.result is not None and (
+        scoring.logs == "all" or (scoring.logs == "failed" and run.status != RunStatus.COMPLETED)
+    ):
         log = _mcap(memory)
     row["wall_s"] = run.seconds + share + time.perf_counter() - start
     return Outcome(row, log, run.master_s, run.cpu_s + cpu_share + time.thread_time() - cpu, run.call_s)

@@ -31,7 +31,7 @@ def _c_range(ctype) -> tuple[int, int] | None:
         return None
     bits = 8 * ctypes.sizeof(ctype)
     signed = ctype(-1).value == -1
-    return (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if signed else (0, 2 ** bits - 1)
+    return (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if signed else (0, 2**bits - 1)
 
 
 _DECLARED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # slave -> {name: declared(...)}
@@ -84,6 +84,8 @@ def check(slave, name: str, value, where: str) -> None:
     lo, hi = bounds
     for v in numbers:
         if not lo <= v <= hi:
-            raise UserError(f"{where}: {v!r} is outside the range [{lo:g}, {hi:g}] that {slave.model} declares "
-                            f"for {name}" if isinstance(lo, float) or isinstance(hi, float) else
-                            f"{where}: {v!r} is outside the range [{lo}, {hi}] that {slave.model} declares for {name}")
+            raise UserError(
+                f"{where}: {v!r} is outside the range [{lo:g}, {hi:g}] that {slave.model} declares for {name}"
+                if isinstance(lo, float) or isinstance(hi, float)
+                else f"{where}: {v!r} is outside the range [{lo}, {hi}] that {slave.model} declares for {name}"
+            )

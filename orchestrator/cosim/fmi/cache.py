@@ -97,8 +97,9 @@ def _unpack(path: Path, folder: Path, first: Path | None = None) -> None:
         _clean(root)
         tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".unpacking", dir=root))
     except OSError as exc:
-        raise UserError(f"{root}: cannot unpack FMUs into the cache ({exc.strerror}); set FRICTWIN_CACHE "
-                        f"to a writable folder") from None
+        raise UserError(
+            f"{root}: cannot unpack FMUs into the cache ({exc.strerror}); set FRICTWIN_CACHE to a writable folder"
+        ) from None
     try:
         if first is not None and first.is_dir() and not fmu_compile.missing(first)[1]:
             shutil.copytree(first, tmp, symlinks=True, dirs_exist_ok=True)
@@ -131,13 +132,18 @@ def _provide(path: Path, tmp: Path, root: Path) -> None:
     if not fmu_compile.has_sources(tmp):
         raise UserError(f"{fmu_compile.lacking(path, tmp, major, ids)} and no sources to compile one")
     if not COMPILE:
-        raise UserError(f"{fmu_compile.lacking(path, tmp, major, ids)}; it has sources for this platform, which "
-                        f"--no-compile forbids compiling")
+        raise UserError(
+            f"{fmu_compile.lacking(path, tmp, major, ids)}; it has sources for this platform, which "
+            f"--no-compile forbids compiling"
+        )
     start = time.perf_counter()
     fmu_compile.compile_into(path, tmp, major, ids, root)
-    print(f"frictwin: note: {path} has no binary for {fmu_compile.platform_dir(major)}: compiled from its sources "
-          f"into the FMU cache in {time.perf_counter() - start:.1f} s (the FMU file is unchanged)",
-          file=sys.stderr, flush=True)
+    print(
+        f"frictwin: note: {path} has no binary for {fmu_compile.platform_dir(major)}: compiled from its sources "
+        f"into the FMU cache in {time.perf_counter() - start:.1f} s (the FMU file is unchanged)",
+        file=sys.stderr,
+        flush=True,
+    )
 
 
 def _clean(root: Path) -> None:

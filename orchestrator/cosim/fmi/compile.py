@@ -42,8 +42,9 @@ def identifiers(folder: Path) -> tuple[int, list[str]]:
     found: list[str] = []
     root = None
     try:
-        for _, element in etree.iterparse(str(folder / "modelDescription.xml"), events=("start",),
-                                          resolve_entities=False, no_network=True):
+        for _, element in etree.iterparse(
+            str(folder / "modelDescription.xml"), events=("start",), resolve_entities=False, no_network=True
+        ):
             if root is None:
                 root = element
                 major = int((element.get("fmiVersion") or "0").split(".")[0] or 0)
@@ -103,23 +104,28 @@ def compile_into(path: Path, folder: Path, major: int, ids: list[str], scratch: 
     from fmpy import read_model_description
 
     if major not in (2, 3):
-        raise UserError(f"{lacking(path, folder, major, ids)}; it has sources, but frictwin compiles the sources "
-                        f"of FMI 2.0 and 3.0 FMUs only")
+        raise UserError(
+            f"{lacking(path, folder, major, ids)}; it has sources, but frictwin compiles the sources "
+            f"of FMI 2.0 and 3.0 FMUs only"
+        )
     try:
         md = read_model_description(str(folder), validate=False)
     except Exception as exc:  # noqa: BLE001 - fmpy raises plain Exceptions for a bad buildDescription
         raise UserError(f"{path}: cannot read what to compile ({' '.join(str(exc).split())})") from None
     if shutil.which("cmake") is None:
-        raise UserError(f"{lacking(path, folder, major, ids)}; compiling its sources needs cmake, which is not "
-                        f"installed")
+        raise UserError(
+            f"{lacking(path, folder, major, ids)}; compiling its sources needs cmake, which is not installed"
+        )
     for identifier in ids:
         config = next((c for c in md.buildConfigurations if c.modelIdentifier == identifier), None)
         if config is None and len(md.buildConfigurations) == 1:
             config = md.buildConfigurations[0]
         if config is None or not any(s.sourceFiles for s in config.sourceFileSets):
             lists = "<SourceFiles> in modelDescription.xml" if major == 2 else "sources/buildDescription.xml"
-            raise UserError(f"{lacking(path, folder, major, ids)}; it has sources, but no {lists} lists the files "
-                            f"to compile for {identifier}")
+            raise UserError(
+                f"{lacking(path, folder, major, ids)}; it has sources, but no {lists} lists the files "
+                f"to compile for {identifier}"
+            )
         build = Path(tempfile.mkdtemp(prefix=f".{folder.name}.build.", suffix=".unpacking", dir=scratch))
         try:
             _write_settings(build / "CMakeCache.txt", folder, config, identifier, platform_dir(major))
@@ -141,16 +147,25 @@ def _write_settings(cache: Path, folder: Path, config, identifier: str, plat: st
         if standard:
             number = {"89": "90"}.get(standard.group(2), standard.group(2))
             options[f"CMAKE_{'CXX' if standard.group(1) else 'C'}_STANDARD"] = number
-    for name, into, make in (("defines.def", definitions, str), ("includes.txt", includes,
-                                                                  lambda d: (sources / d).as_posix())):
+    for name, into, make in (
+        ("defines.def", definitions, str),
+        ("includes.txt", includes, lambda d: (sources / d).as_posix()),
+    ):
         if (sources / name).is_file():  # 20-sim's: its definitions (NO_FUNCTION_PREFIX) and include folders
-            into += [make(line.strip()) for line in (sources / name).read_text(errors="replace").splitlines()
-                     if line.strip()]
-    lines = ["CMAKE_BUILD_TYPE:STRING=Release", f"FMI_MODEL_IDENTIFIER:STRING={identifier}",
-             f"FMI_INCLUDE_DIRS:STRING={';'.join(includes)}", f"FMI_SOURCES:STRING={';'.join(files)}",
-             f"FMI_DEFINITIONS:STRING={';'.join(definitions)}",
-             f"FMI_TARGET_DIR:STRING={(folder / 'binaries' / plat).as_posix()}", "FMI_ALL_WARNINGS:BOOL=OFF",
-             "CMAKE_C_STANDARD_LIBRARIES:STRING=-lm", *(f"{k}={v}" for k, v in options.items())]
+            into += [
+                make(line.strip()) for line in (sources / name).read_text(errors="replace").splitlines() if line.strip()
+            ]
+    lines = [
+        "CMAKE_BUILD_TYPE:STRING=Release",
+        f"FMI_MODEL_IDENTIFIER:STRING={identifier}",
+        f"FMI_INCLUDE_DIRS:STRING={';'.join(includes)}",
+        f"FMI_SOURCES:STRING={';'.join(files)}",
+        f"FMI_DEFINITIONS:STRING={';'.join(definitions)}",
+        f"FMI_TARGET_DIR:STRING={(folder / 'binaries' / plat).as_posix()}",
+        "FMI_ALL_WARNINGS:BOOL=OFF",
+        "CMAKE_C_STANDARD_LIBRARIES:STRING=-lm",
+        *(f"{k}={v}" for k, v in options.items()),
+    ]
     cache.write_text("\n".join(lines) + "\n")
 
 
@@ -158,9 +173,20 @@ def _cmake(path: Path, build: Path, folder: Path) -> None:
     import fmpy.build
 
     project = Path(fmpy.build.__file__).parent / "c-code"
-    for command in (["cmake", "-S", str(project), "-B", str(build)],
-                    ["cmake", "--build", str(build), "--target", "install", "--config", "Release",
-                     "--parallel", str(os.cpu_count() or 1)]):
+    for command in (
+        ["cmake", "-S", str(project), "-B", str(build)],
+        [
+            "cmake",
+            "--build",
+            str(build),
+            "--target",
+            "install",
+            "--config",
+            "Release",
+            "--parallel",
+            str(os.cpu_count() or 1),
+        ],
+    ):
         done = subprocess.run(command, capture_output=True, text=True, stdin=subprocess.DEVNULL)
         if done.returncode != 0:
             line = last_error(done.stdout + done.stderr).replace(f"{folder.as_posix()}/", "")

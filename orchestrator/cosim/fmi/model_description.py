@@ -75,14 +75,19 @@ def check_archive(path: Path) -> None:
             raise UserError(f"{path}: zip entry {info.filename!r} {why}; refused")
         total += info.file_size
         if info.file_size > RATIO_FROM and info.file_size > MAX_RATIO * max(1, info.compress_size):
-            raise UserError(f"{path}: zip entry {info.filename!r} unpacks {_size(info.compress_size)} to "
-                            f"{_size(info.file_size)} (more than {MAX_RATIO}:1); refused as a zip bomb")
+            raise UserError(
+                f"{path}: zip entry {info.filename!r} unpacks {_size(info.compress_size)} to "
+                f"{_size(info.file_size)} (more than {MAX_RATIO}:1); refused as a zip bomb"
+            )
         if info.filename == "modelDescription.xml" and info.file_size > MAX_MODEL_DESCRIPTION:
-            raise UserError(f"{path}: modelDescription.xml is {_size(info.file_size)}, more than the "
-                            f"{_size(MAX_MODEL_DESCRIPTION)} frictwin reads; refused")
+            raise UserError(
+                f"{path}: modelDescription.xml is {_size(info.file_size)}, more than the "
+                f"{_size(MAX_MODEL_DESCRIPTION)} frictwin reads; refused"
+            )
     if total > MAX_UNPACKED:
-        raise UserError(f"{path}: unpacks to {_size(total)}, more than the {_size(MAX_UNPACKED)} frictwin "
-                        f"unpacks; refused")
+        raise UserError(
+            f"{path}: unpacks to {_size(total)}, more than the {_size(MAX_UNPACKED)} frictwin unpacks; refused"
+        )
 
 
 def fmi_version(path: Path) -> str:
@@ -110,8 +115,9 @@ class Unvalidated(NamedTuple):
 
     def note(self, path: Path) -> str:
         more = f" (and {len(self.problems) - 1} more problems)" if len(self.problems) > 1 else ""
-        return f"{path}: schema validation skipped (validate = false); it fails: " \
-               f"{_located(path, self.problems[0])}{more}"
+        return (
+            f"{path}: schema validation skipped (validate = false); it fails: {_located(path, self.problems[0])}{more}"
+        )
 
 
 def describe(path: Path, where: str, validate: bool = True):
@@ -137,8 +143,10 @@ def describe(path: Path, where: str, validate: bool = True):
             problems = [" ".join(p.split()) for p in exc.problems] or [" ".join(str(exc).split())]
             if validate:
                 more = f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else ""
-                raise UserError(f"{where}: {path}: invalid modelDescription.xml: {_located(path, problems[0])}{more}"
-                                f" (validate = false on the instance runs it anyway)") from None
+                raise UserError(
+                    f"{where}: {path}: invalid modelDescription.xml: {_located(path, problems[0])}{more}"
+                    f" (validate = false on the instance runs it anyway)"
+                ) from None
             md = read_model_description(str(path), validate=False)
             return Unvalidated(md, problems, _check_essentials(md, path, where))
     except UserError:
@@ -161,16 +169,20 @@ def _check_essentials(md, path: Path, where: str) -> list[str]:
         if not v.name:
             raise UserError(f"{where}: {path}: a variable has no name")
         if v.valueReference is None or not v.type:
-            raise UserError(f"{where}: {path}: variable {v.name!r} has no " +
-                            ("value reference" if v.valueReference is None else "type"))
+            raise UserError(
+                f"{where}: {path}: variable {v.name!r} has no "
+                + ("value reference" if v.valueReference is None else "type")
+            )
         first = seen.setdefault(v.name, v)
         if first is v:
             continue
         if first.causality not in _INTERNAL or v.causality not in _INTERNAL:
             raise UserError(f"{where}: {path}: variable {v.name!r} is declared twice")
         md.modelVariables.remove(v)
-        dropped.append(f"{v.name!r} (value reference {v.valueReference}, declared again after "
-                       f"value reference {first.valueReference})")
+        dropped.append(
+            f"{v.name!r} (value reference {v.valueReference}, declared again after "
+            f"value reference {first.valueReference})"
+        )
     return dropped
 
 
@@ -185,11 +197,20 @@ def _located(path: Path, problem: str) -> str:
         root = etree.fromstring(zf.read("modelDescription.xml"))
     for element in root.iter():
         if element.sourceline == int(line.group(1)):
-            variable = next((e for e in [element, *element.iterancestors()]
-                             if e.getparent() is not None and e.getparent().tag == "ModelVariables"), None)
+            variable = next(
+                (
+                    e
+                    for e in [element, *element.iterancestors()]
+                    if e.getparent() is not None and e.getparent().tag == "ModelVariables"
+                ),
+                None,
+            )
             if variable is not None and variable.get("name") is not None:
-                kind = variable.tag if variable.tag != "ScalarVariable" else next(
-                    (c.tag for c in variable if isinstance(c.tag, str)), "?")
+                kind = (
+                    variable.tag
+                    if variable.tag != "ScalarVariable"
+                    else next((c.tag for c in variable if isinstance(c.tag, str)), "?")
+                )
                 return f"variable {variable.get('name')!r} ({kind}): {problem}"
     return problem
 

@@ -31,21 +31,41 @@ class FmiType:
 
 
 def _int(name: str, bits: int, signed: bool, width: int = 1) -> FmiType:
-    lo, hi = (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if signed else (0, 2 ** bits - 1)
+    lo, hi = (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if signed else (0, 2**bits - 1)
     return FmiType(name, "int", "integer", width, lo, hi)
 
 
-TYPES: dict[str, FmiType] = {t.name: t for t in (
-    FmiType("Float64", "float", "number"), FmiType("Float32", "float", "number"),
-    _int("Int8", 8, True), _int("UInt8", 8, False), _int("Int16", 16, True), _int("UInt16", 16, False),
-    _int("Int32", 32, True), _int("UInt32", 32, False), _int("Int64", 64, True, 3), _int("UInt64", 64, False, 3),
-    FmiType("Boolean", "bool", "boolean"), FmiType("String", "string", "string"),
-    FmiType("Binary", "binary", "string"), _int("Enumeration", 64, True))}
-FMI2_NAMES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String",
-              "Enumeration": "Enumeration"}
+TYPES: dict[str, FmiType] = {
+    t.name: t
+    for t in (
+        FmiType("Float64", "float", "number"),
+        FmiType("Float32", "float", "number"),
+        _int("Int8", 8, True),
+        _int("UInt8", 8, False),
+        _int("Int16", 16, True),
+        _int("UInt16", 16, False),
+        _int("Int32", 32, True),
+        _int("UInt32", 32, False),
+        _int("Int64", 64, True, 3),
+        _int("UInt64", 64, False, 3),
+        FmiType("Boolean", "bool", "boolean"),
+        FmiType("String", "string", "string"),
+        FmiType("Binary", "binary", "string"),
+        _int("Enumeration", 64, True),
+    )
+}
+FMI2_NAMES = {
+    "Real": "Float64",
+    "Integer": "Int32",
+    "Boolean": "Boolean",
+    "String": "String",
+    "Enumeration": "Enumeration",
+}
 #: types that widen into each float type (besides itself): integers exactly representable, Float32
-WIDENS_INTO = {"Float64": {"Float32", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64"},
-               "Float32": {"Int8", "UInt8", "Int16", "UInt16"}}
+WIDENS_INTO = {
+    "Float64": {"Float32", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64"},
+    "Float32": {"Int8", "UInt8", "Int16", "UInt16"},
+}
 PARAMETERS = ("parameter", "structuralParameter", "input")  # what a scenario may set
 RECORDABLE = ("output", "local", "input", "parameter", "calculatedParameter", "structuralParameter")
 TIME_FIELD = "t"  # every message's time field: no variable may be recorded under this name
@@ -91,20 +111,37 @@ class VarInfo:
 
 def from_model_description(md) -> dict[str, VarInfo]:
     """Every variable of an fmpy ``ModelDescription`` (Clock variables are refused on load)."""
-    deps = {u.variable.name: [d.name for d in u.dependencies] if u.dependencies is not None else None
-            for u in md.outputs}
+    deps = {
+        u.variable.name: [d.name for d in u.dependencies] if u.dependencies is not None else None for u in md.outputs
+    }
     out = {}
     for v in md.modelVariables:
         vtype = FMI2_NAMES.get(v.type, v.type) if md.fmiVersion in ("1.0", "2.0") else v.type
         if vtype not in TYPES:
             continue
-        items = {i.name: int(i.value) for i in v.declaredType.items} if v.declaredType is not None and \
-            getattr(v.declaredType, "items", None) else {}
-        dims = [(int(d.start) if d.start is not None else None, d.valueReference if d.start is None else None)
-                for d in getattr(v, "dimensions", None) or []]
-        out[v.name] = VarInfo(v.name, v.valueReference, v.causality or "local", vtype, v.unit or "",
-                              v.description or "", deps.get(v.name), v.variability or "", v.start, dims,
-                              tuple(getattr(v, "shape", None) or ()), items)
+        items = (
+            {i.name: int(i.value) for i in v.declaredType.items}
+            if v.declaredType is not None and getattr(v.declaredType, "items", None)
+            else {}
+        )
+        dims = [
+            (int(d.start) if d.start is not None else None, d.valueReference if d.start is None else None)
+            for d in getattr(v, "dimensions", None) or []
+        ]
+        out[v.name] = VarInfo(
+            v.name,
+            v.valueReference,
+            v.causality or "local",
+            vtype,
+            v.unit or "",
+            v.description or "",
+            deps.get(v.name),
+            v.variability or "",
+            v.start,
+            dims,
+            tuple(getattr(v, "shape", None) or ()),
+            items,
+        )
     return out
 
 
@@ -141,8 +178,10 @@ def resolve_shapes(variables: dict[str, VarInfo], values: dict[str, object], whe
                 param = by_vr.get(vr)
                 value = None if param is None else values.get(param.name, start_value(param))
                 if not isinstance(value, int) or isinstance(value, bool) or value < 0:
-                    raise UserError(f"{where}: the dimension of {var.name} refers to value reference {vr}, "
-                                    f"which is not a structural parameter with a size (got {value!r})")
+                    raise UserError(
+                        f"{where}: the dimension of {var.name} refers to value reference {vr}, "
+                        f"which is not a structural parameter with a size (got {value!r})"
+                    )
                 size = value
             shape.append(size)
         var.shape = tuple(shape)
@@ -202,8 +241,9 @@ def _scalar(var: VarInfo, value, where: str):
         try:
             return bytes.fromhex(value)
         except ValueError:
-            raise UserError(f"{where}: {var.name} is a Binary, expected its bytes as a hex string "
-                            f"(\"666f6f\"), got {value!r}") from None
+            raise UserError(
+                f'{where}: {var.name} is a Binary, expected its bytes as a hex string ("666f6f"), got {value!r}'
+            ) from None
     return value
 
 
@@ -218,8 +258,10 @@ def _integer(var: VarInfo, value, where: str) -> int:
     if not t.lo <= number <= t.hi:
         raise UserError(f"{where}: {var.name} is an {var.type}: {number} is out of range ({t.lo}..{t.hi})")
     if var.items and number not in var.items.values():
-        raise UserError(f"{where}: {var.name}: {number} is not an item of its enumeration "
-                        f"({', '.join(f'{k} = {v}' for k, v in var.items.items())})")
+        raise UserError(
+            f"{where}: {var.name}: {number} is not an item of its enumeration "
+            f"({', '.join(f'{k} = {v}' for k, v in var.items.items())})"
+        )
     return number
 
 

@@ -47,8 +47,10 @@ class Terminated(Exception):
 def failure(slave: Slave, what: str, t: float, status: int = FmiStatus.ERROR) -> SlaveError:
     """The error of a call that returned a failing ``status``, with what the slave logged."""
     slave.note_status(status)
-    return SlaveError(f"instance '{slave.name}' ({slave.model}): {what} failed at t={t:.9g} s: "
-                      f"{slave.last_message()}", diverged=slave.diverged)
+    return SlaveError(
+        f"instance '{slave.name}' ({slave.model}): {what} failed at t={t:.9g} s: {slave.last_message()}",
+        diverged=slave.diverged,
+    )
 
 
 def call_name(slave: Slave, kind: str, vtype: str = "Float64") -> str:
@@ -86,8 +88,9 @@ class Algorithm:
     """Binds a system's plan to its bus; ``before(k, t)``, ``step(t)`` and ``after(k, t)`` (None
     for ordered coupling) are the per-step work, plain functions for the execution loop."""
 
-    def __init__(self, system: System, scenario: Scenario, sample: str = AFTER_STEP,
-                 marker: CallMarker | None = None) -> None:
+    def __init__(
+        self, system: System, scenario: Scenario, sample: str = AFTER_STEP, marker: CallMarker | None = None
+    ) -> None:
         if sample not in (AFTER_STEP, AFTER_TRANSFER):
             raise ValueError(f"sample: expected {AFTER_STEP!r} or {AFTER_TRANSFER!r}, got {sample!r}")
         self.system, self.scenario = system, scenario
@@ -97,8 +100,18 @@ class Algorithm:
         self.columns: dict[str, list[tuple[str, int]]] = {}
         for inst, name in system.recorded:
             self.columns.setdefault(inst, []).append((name, system.slot[(inst, name)]))
-        self.actions = [(a.kind == SET, a.plain, a.special, a.call[0], a.call[1], a,
-                         marker.label(partial(_label, a.slave, a.kind, a.type, " at t="), POINT_TIME)) for a in plan]
+        self.actions = [
+            (
+                a.kind == SET,
+                a.plain,
+                a.special,
+                a.call[0],
+                a.call[1],
+                a,
+                marker.label(partial(_label, a.slave, a.kind, a.type, " at t="), POINT_TIME),
+            )
+            for a in plan
+        ]
         gets = [x for x in self.actions if not x[0]]
         if self.jacobi:
             sets = [x for x in self.actions if x[0]]
@@ -107,12 +120,18 @@ class Algorithm:
             self._before, self._after = self.actions, []
         self._t, self._h = ctypes.c_double(), ctypes.c_double(scenario.step_ns / NS)
         marker.watch_time(self._t, self._h)
-        self._steps = [(*slave.stepper(self._t, self._h), slave,
-                        marker.label(partial(_label, slave, "step", "Float64", " in the step from t="), STEP_TIME))
-                       for slave in system.slaves.values()]
+        self._steps = [
+            (
+                *slave.stepper(self._t, self._h),
+                slave,
+                marker.label(partial(_label, slave, "step", "Float64", " in the step from t="), STEP_TIME),
+            )
+            for slave in system.slaves.values()
+        ]
         at = f" at t={scenario.start_ns / NS!r} s"
-        self._setup = {name: marker.label(partial(_label, slave, "", "", at), NO_TIME)
-                       for name, slave in system.slaves.items()}
+        self._setup = {
+            name: marker.label(partial(_label, slave, "", "", at), NO_TIME) for name, slave in system.slaves.items()
+        }
         self.before = self.plain_before = self._exchanger(self._before)  # the master may hook ``before``
         self.after = self._exchanger(self._after) if self._after else None
         self.step = self._stepper()
@@ -218,8 +237,10 @@ class Algorithm:
             try:
                 slave.start(t0, self.system.start_values(slave.name))
             except Exception as exc:
-                raise SlaveError(f"instance '{slave.name}' ({slave.model}): initialisation failed: "
-                                 f"{slave.last_message() if slave.messages else exc}") from None
+                raise SlaveError(
+                    f"instance '{slave.name}' ({slave.model}): initialisation failed: "
+                    f"{slave.last_message() if slave.messages else exc}"
+                ) from None
         self._exchanger(self._initial(t0))(0, t0)
         for slave in self.system.slaves.values():
             mark[0] = self._setup[slave.name]

@@ -40,31 +40,82 @@ _p, _i32, _i64, _size = ctypes.c_void_p, ctypes.c_int32, ctypes.c_int64, ctypes.
 
 
 class _Action(ctypes.Structure):
-    _fields_ = [("fn", _p), ("instance", _p), ("vrs", _p), ("nvr", _size), ("values", _p), ("nvalues", _size),
-                ("fmi3", _i32), ("is_set", _i32), ("label", _i64), ("plain0", _i64), ("plain_n", _i64),
-                ("special0", _i64), ("special_n", _i64), ("table", _p), ("width", _i64)]
+    _fields_ = [
+        ("fn", _p),
+        ("instance", _p),
+        ("vrs", _p),
+        ("nvr", _size),
+        ("values", _p),
+        ("nvalues", _size),
+        ("fmi3", _i32),
+        ("is_set", _i32),
+        ("label", _i64),
+        ("plain0", _i64),
+        ("plain_n", _i64),
+        ("special0", _i64),
+        ("special_n", _i64),
+        ("table", _p),
+        ("width", _i64),
+    ]
 
 
 class _Transfer(ctypes.Structure):
-    _fields_ = [("source", _i64), ("target", _i64), ("factor", ctypes.c_double), ("offset", ctypes.c_double),
-                ("quantum", ctypes.c_double), ("noise", _p)]
+    _fields_ = [
+        ("source", _i64),
+        ("target", _i64),
+        ("factor", ctypes.c_double),
+        ("offset", ctypes.c_double),
+        ("quantum", ctypes.c_double),
+        ("noise", _p),
+    ]
 
 
 class _Step(ctypes.Structure):
-    _fields_ = [("fn", _p), ("instance", _p), ("fmi3", _i32), ("no_set_prior", _i32), ("label", _i64),
-                ("event", _p), ("terminate", _p), ("early", _p), ("last", _p)]
+    _fields_ = [
+        ("fn", _p),
+        ("instance", _p),
+        ("fmi3", _i32),
+        ("no_set_prior", _i32),
+        ("label", _i64),
+        ("event", _p),
+        ("terminate", _p),
+        ("early", _p),
+        ("last", _p),
+    ]
 
 
 class Run(ctypes.Structure):
     """One run as the kernel sees it (``run`` in kernel.c); ``k``, ``row``, ``index`` and
     ``status`` say where it returned."""
 
-    _fields_ = [("bus", _p), ("bus_len", _i64), ("before", _p), ("after", _p), ("n_before", _i64),
-                ("n_after", _i64), ("plain", _p), ("special", _p), ("steps", _p), ("n_steps", _i64),
-                ("marker", _p), ("marker_width", _i64), ("t_cell", _p), ("h", ctypes.c_double),
-                ("start_ns", _i64), ("step_ns", _i64), ("last_k", _i64), ("buf", _p), ("times", _p),
-                ("rows", _i64), ("budget_ns", _i64), ("rest_label", _i64), ("k", _i64), ("row", _i64), ("index", _i64),
-                ("status", _i64)]
+    _fields_ = [
+        ("bus", _p),
+        ("bus_len", _i64),
+        ("before", _p),
+        ("after", _p),
+        ("n_before", _i64),
+        ("n_after", _i64),
+        ("plain", _p),
+        ("special", _p),
+        ("steps", _p),
+        ("n_steps", _i64),
+        ("marker", _p),
+        ("marker_width", _i64),
+        ("t_cell", _p),
+        ("h", ctypes.c_double),
+        ("start_ns", _i64),
+        ("step_ns", _i64),
+        ("last_k", _i64),
+        ("buf", _p),
+        ("times", _p),
+        ("rows", _i64),
+        ("budget_ns", _i64),
+        ("rest_label", _i64),
+        ("k", _i64),
+        ("row", _i64),
+        ("index", _i64),
+        ("status", _i64),
+    ]
 
 
 @cache
@@ -212,12 +263,29 @@ def prepare(execution) -> Plan | None:
     special_arr = (_Transfer * max(1, len(special)))(*[_Transfer(*x) for x in special])
     steps = _steps(a)
     keep += [before, after, plain_arr, special_arr, steps, marker.cells]
-    r = Run(bus=ctypes.addressof(a.bus), bus_len=len(a.bus_np), before=ctypes.addressof(before),
-            after=ctypes.addressof(after), n_before=len(a._before), n_after=len(a._after),
-            plain=ctypes.addressof(plain_arr), special=ctypes.addressof(special_arr),
-            steps=ctypes.addressof(steps), n_steps=len(a._steps), marker=ctypes.addressof(marker.cells),
-            marker_width=marker.width, t_cell=ctypes.addressof(a._t), h=a._h.value, start_ns=s.start_ns,
-            step_ns=s.step_ns, last_k=s.n_steps, buf=execution.buf.ctypes.data,
-            times=execution.times.ctypes.data, rows=execution.rows, budget_ns=BUDGET_NS, rest_label=-1)
+    r = Run(
+        bus=ctypes.addressof(a.bus),
+        bus_len=len(a.bus_np),
+        before=ctypes.addressof(before),
+        after=ctypes.addressof(after),
+        n_before=len(a._before),
+        n_after=len(a._after),
+        plain=ctypes.addressof(plain_arr),
+        special=ctypes.addressof(special_arr),
+        steps=ctypes.addressof(steps),
+        n_steps=len(a._steps),
+        marker=ctypes.addressof(marker.cells),
+        marker_width=marker.width,
+        t_cell=ctypes.addressof(a._t),
+        h=a._h.value,
+        start_ns=s.start_ns,
+        step_ns=s.step_ns,
+        last_k=s.n_steps,
+        buf=execution.buf.ctypes.data,
+        times=execution.times.ctypes.data,
+        rows=execution.rows,
+        budget_ns=BUDGET_NS,
+        rest_label=-1,
+    )
     tables = tuple((slave, i) for i, (_, _, slave, _) in enumerate(a._steps) if isinstance(slave, TableSlave))
     return Plan(r, tuple(keep), tables=tables)

@@ -44,8 +44,14 @@ class Execution:
     applies requested parameter changes (``cosim.controls.hooked_exchange``), so a run without
     them costs nothing per step."""
 
-    def __init__(self, algorithm: Algorithm, observers: list[Observer], result: Result, stop: list[bool],
-                 batch_ns: int | None = None) -> None:
+    def __init__(
+        self,
+        algorithm: Algorithm,
+        observers: list[Observer],
+        result: Result,
+        stop: list[bool],
+        batch_ns: int | None = None,
+    ) -> None:
         s = algorithm.scenario
         self.algorithm, self.observers, self.result, self.stop = algorithm, observers, result, stop
         # one simulated second per batch, or ``batch_ns`` (a live view at realtime pace wants ~20 ms)
@@ -94,8 +100,12 @@ class Execution:
 
     def _run_kernel(self, plan: kernel.Plan) -> None:
         try:
-            if self.observers and OVERLAP[0] and threading.current_thread() is threading.main_thread() \
-                    and plan.thread():
+            if (
+                self.observers
+                and OVERLAP[0]
+                and threading.current_thread() is threading.main_thread()
+                and plan.thread()
+            ):
                 self._run_overlapped(plan)
             else:
                 self._run_serial(plan)
@@ -244,8 +254,9 @@ class Execution:
             slot = int(np.argmin(np.isfinite(buf[bad])))
             system = self.algorithm.system
             inst, name = next(key for key, value in system.slot.items() if value == slot)
-            raise NonFinite(f"instance '{inst}' variable '{name}' is not finite "
-                            f"({buf[bad, slot]}) at t={times[bad] / NS:.9g} s")
+            raise NonFinite(
+                f"instance '{inst}' variable '{name}' is not finite ({buf[bad, slot]}) at t={times[bad] / NS:.9g} s"
+            )
 
     def sample(self, t_ns: int) -> None:
         """Record the bus as one more communication point (the last one of a terminated run)."""

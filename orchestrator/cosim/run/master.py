@@ -55,10 +55,18 @@ class Master:
     the slaves it keeps from earlier runs, reset, and keep this run's for the next
     (``cosim.reuse``)."""
 
-    def __init__(self, scenario: Scenario, observers: list[Observer] = (), sample: str = AFTER_STEP,
-                 step_timeout: float | None = None, *, realtime: float | None = None,
-                 controls: RunControls | None = None, batch_ns: int | None = None,
-                 session: Session | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        observers: list[Observer] = (),
+        sample: str = AFTER_STEP,
+        step_timeout: float | None = None,
+        *,
+        realtime: float | None = None,
+        controls: RunControls | None = None,
+        batch_ns: int | None = None,
+        session: Session | None = None,
+    ) -> None:
         self.scenario = scenario
         self.session = session
         self.observers = list(observers)
@@ -124,8 +132,9 @@ class Master:
             try:
                 obs.begin(info)
             except BaseException:
-                self._end_observers(self.observers[:i], replace(result, status=RunStatus.ERROR,
-                                                               message="an output could not be opened"))
+                self._end_observers(
+                    self.observers[:i], replace(result, status=RunStatus.ERROR, message="an output could not be opened")
+                )
                 raise
         self.marker.note("; ".join(n for obs in self.observers if (n := getattr(obs, "crash_note", lambda: "")())))
         failure = None
@@ -143,8 +152,10 @@ class Master:
             self._end(result, RunStatus.DIVERGED if exc.diverged else RunStatus.ERROR, str(exc), execution)
         except Exception as exc:  # an observer that cannot write, or a fault of ours: the log still ends
             failure = exc
-            result.status, result.message = RunStatus.ERROR, f"{type(exc).__name__}: {exc}" \
-                if not isinstance(exc, UserError) else str(exc)
+            result.status, result.message = (
+                RunStatus.ERROR,
+                f"{type(exc).__name__}: {exc}" if not isinstance(exc, UserError) else str(exc),
+            )
         self.marker.view[0] = guard.IDLE
         result.wall_seconds = time.perf_counter() - self._clock
         if self.pacer is not None:
@@ -172,8 +183,9 @@ class Master:
         time and applies the parameter changes asked for (nothing changes without them)."""
         if self.controls is not None:
             self.controls.bind(system)
-        algorithm.before = hooked_exchange(algorithm.before, self.scenario, self._stop, self.pacer, self.controls,
-                                           self.observers, self.marker)
+        algorithm.before = hooked_exchange(
+            algorithm.before, self.scenario, self._stop, self.pacer, self.controls, self.observers, self.marker
+        )
 
     def _terminated(self, result: Result, exc: Terminated, algorithm: Algorithm, execution: Execution) -> None:
         """Slaves asked to stop in the step from point k: the run ends at point k + 1 (sampled there
@@ -214,8 +226,7 @@ class Master:
                 if not self.marker.in_call(self.marker.current):
                     return
                 message = f"{message} (after the run had ended; its logs are finished)"
-            r = replace(self._result, status=status, message=message,
-                        wall_seconds=time.perf_counter() - self._clock)
+            r = replace(self._result, status=status, message=message, wall_seconds=time.perf_counter() - self._clock)
             kept = []
             for obs in [] if self._ended else self.observers:
                 abandon = getattr(obs, "abandon", None)
@@ -237,8 +248,13 @@ class Master:
         self._give_up(RunStatus.ERROR, f"{self.marker.describe() or 'an FMU'} called exit({code})")
 
 
-def run(scenario: Scenario, observers: list[Observer] = (), sample: str = AFTER_STEP,
-        step_timeout: float | None = None, **options) -> Result:
+def run(
+    scenario: Scenario,
+    observers: list[Observer] = (),
+    sample: str = AFTER_STEP,
+    step_timeout: float | None = None,
+    **options,
+) -> Result:
     """Co-simulate a scenario with the given observers (``sample``: see ``cosim.algorithm``;
     ``step_timeout`` and ``options`` (``realtime``, ``controls``, ``batch_ns``, ``session``): see
     ``Master``)."""

@@ -96,16 +96,26 @@ def run_description(scenario: Scenario, system: System) -> dict[str, str]:
         "seed": str(s.seed),
         "frictwin_version": package_version(),
         "instances": ",".join(system.slaves),
-        "connections": json.dumps([{"from": f"{c.source[0]}.{c.source[1]}", "to": f"{c.target[0]}.{c.target[1]}",
-                                    "factor": c.factor, "offset": c.offset,
-                                    "noise_variance": c.noise_variance, "quantum": c.quantum}
-                                   for c in s.connections]),
+        "connections": json.dumps(
+            [
+                {
+                    "from": f"{c.source[0]}.{c.source[1]}",
+                    "to": f"{c.target[0]}.{c.target[1]}",
+                    "factor": c.factor,
+                    "offset": c.offset,
+                    "noise_variance": c.noise_variance,
+                    "quantum": c.quantum,
+                }
+                for c in s.connections
+            ]
+        ),
     }
     for name, slave in system.slaves.items():
         info = slave.describe()
         meta[f"{name}.model"] = info["model"]
         meta[f"{name}.fmi_version"] = {"fmi1": "1.0", "fmi2": "2.0", "fmi3": "3.0", "table": "table"}.get(
-            info["implementation"], "python")
+            info["implementation"], "python"
+        )
         meta[f"{name}.path"] = info["path"]
         meta[f"{name}.token"] = info["token"]
         meta[f"{name}.interface"] = slave.interface

@@ -68,8 +68,17 @@ def instance_key(inst, scenario, resolved: dict | None = None, models: dict | No
     """What a kept slave must have been made from to serve this scenario instance (``resolved``:
     see ``_file``; ``models``: see ``_model_fmu``)."""
     if inst.table is not None:
-        return (inst.name, "table", _file(inst.table, resolved), inst.topic, inst.interpolation,
-                tuple(sorted(inst.types.items())), scenario.start_ns, scenario.step_ns, scenario.n_steps)
+        return (
+            inst.name,
+            "table",
+            _file(inst.table, resolved),
+            inst.topic,
+            inst.interpolation,
+            tuple(sorted(inst.types.items())),
+            scenario.start_ns,
+            scenario.step_ns,
+            scenario.n_steps,
+        )
     if inst.implementation == "python":
         return (inst.name, "python", inst.model, inst.tolerance)
     path = inst.fmu if inst.fmu is not None else _model_fmu(inst.model, inst.fmi_version, models)

@@ -105,10 +105,30 @@ def load(path: Path) -> Scenario:
         raise UserError(f"{path}: {exc}") from None
 
 
-_TOP = {"name", "description", "start_time", "stop_time", "step", "coupling", "seed", "fmi_version", "instances",
-        "connections", "record"}
-_INSTANCE = {"model", "fmu", "implementation", "fmi_version", "parameters", "interface", "tolerance", "validate",
-             "ssp_name"}
+_TOP = {
+    "name",
+    "description",
+    "start_time",
+    "stop_time",
+    "step",
+    "coupling",
+    "seed",
+    "fmi_version",
+    "instances",
+    "connections",
+    "record",
+}
+_INSTANCE = {
+    "model",
+    "fmu",
+    "implementation",
+    "fmi_version",
+    "parameters",
+    "interface",
+    "tolerance",
+    "validate",
+    "ssp_name",
+}
 _TABLE = {"table", "topic", "interpolation", "types"}
 _TRANSFER = ("factor", "offset", "noise_variance", "quantum")
 
@@ -120,8 +140,11 @@ def from_dict(data: dict, path: Path | None = None, text: str = "") -> Scenario:
     if not isinstance(name, str) or not name:
         raise UserError(f"name: expected a non-empty string, got {name!r}")
     s = Scenario(name=name, path=path, text=text, description=str(data.get("description", "")))
-    for key, attr, default in (("start_time", "start_ns", 0.0), ("stop_time", "stop_ns", 10.0),
-                               ("step", "step_ns", 1e-3)):
+    for key, attr, default in (
+        ("start_time", "start_ns", 0.0),
+        ("stop_time", "stop_ns", 10.0),
+        ("step", "step_ns", 1e-3),
+    ):
         setattr(s, attr, seconds_to_ns(number(data.get(key, default), key), key))
     s.coupling = data.get("coupling", "ordered")
     if s.coupling not in COUPLINGS:
@@ -139,11 +162,15 @@ def from_dict(data: dict, path: Path | None = None, text: str = "") -> Scenario:
         raise UserError("connections: expected a list")
     s.connections = [_connection(item, f"connections[{i}]") for i, item in enumerate(connections)]
     if "record" in data:
-        s.record = {iname: string_list(names, f"record.{iname}", "variable names")
-                    for iname, names in table(data["record"], "record").items()}
+        s.record = {
+            iname: string_list(names, f"record.{iname}", "variable names")
+            for iname, names in table(data["record"], "record").items()
+        }
         if not s.record:
-            raise UserError("record: the table is empty, so nothing would be recorded (leave [record] out to "
-                            "record every output, or list variables per instance)")
+            raise UserError(
+                "record: the table is empty, so nothing would be recorded (leave [record] out to "
+                "record every output, or list variables per instance)"
+            )
     check_times(s)
     return s
 
@@ -165,8 +192,10 @@ def _instance(name: str, spec, base: Path, default_fmi: int) -> Instance:
     check_keys(spec, _INSTANCE, where)
     inst = Instance(name=name)
     if ("model" in spec) == ("fmu" in spec):
-        raise UserError(f"{where}: give exactly one of 'model' (a model name), 'fmu' (a path) or 'table' "
-                        f"(a CSV file or an MCAP log)")
+        raise UserError(
+            f"{where}: give exactly one of 'model' (a model name), 'fmu' (a path) or 'table' "
+            f"(a CSV file or an MCAP log)"
+        )
     if "model" in spec:
         inst.model = string(spec, "model", where)
     else:
@@ -200,19 +229,22 @@ def _table_instance(name: str, spec: dict, base: Path, where: str) -> Instance:
     """An input table: ``table`` (a CSV file or an MCAP log, relative to the scenario file),
     ``topic`` (a log's), ``interpolation``, ``types`` (column -> type name, checked on reading)."""
     if "model" in spec or "fmu" in spec:
-        raise UserError(f"{where}: give exactly one of 'model' (a model name), 'fmu' (a path) or 'table' "
-                        f"(a CSV file or an MCAP log)")
+        raise UserError(
+            f"{where}: give exactly one of 'model' (a model name), 'fmu' (a path) or 'table' "
+            f"(a CSV file or an MCAP log)"
+        )
     check_keys(spec, _TABLE, where)
     inst = Instance(name=name, table=(base / string(spec, "table", where)).resolve())
     if "topic" in spec:
         inst.topic = string(spec, "topic", where)
     inst.interpolation = spec.get("interpolation", "linear")
     if inst.interpolation not in INTERPOLATIONS:
-        raise UserError(f"{where}.interpolation: expected one of {', '.join(INTERPOLATIONS)}, "
-                        f"got {inst.interpolation!r}")
+        raise UserError(
+            f"{where}.interpolation: expected one of {', '.join(INTERPOLATIONS)}, got {inst.interpolation!r}"
+        )
     for key, value in table(spec.get("types", {}), f"{where}.types").items():
         if not isinstance(value, str):
-            raise UserError(f"{where}.types.{key}: expected a type name (\"Int32\", \"Boolean\", ...), got {value!r}")
+            raise UserError(f'{where}.types.{key}: expected a type name ("Int32", "Boolean", ...), got {value!r}')
         inst.types[key] = value
     return inst
 
@@ -230,8 +262,9 @@ def _connection(item, where: str) -> Connection:
     if c.noise_variance < 0 or c.quantum < 0:
         raise UserError(f"{where}: noise_variance and quantum must not be negative")
     if 0 < c.quantum < sys.float_info.min:
-        raise UserError(f"{where}.quantum: {c.quantum!r} is too small to round to (expected 0 or at least "
-                        f"{sys.float_info.min:.3g})")
+        raise UserError(
+            f"{where}.quantum: {c.quantum!r} is too small to round to (expected 0 or at least {sys.float_info.min:.3g})"
+        )
     return c
 
 
@@ -252,12 +285,20 @@ def check_times(s: Scenario, stop: str = "stop_time", step: str = "step") -> Non
     if s.stop_ns <= s.start_ns:
         raise UserError(f"{stop}: {s.stop_ns / NS!r} s is not after the start ({s.start_ns / NS!r} s)")
     if (s.stop_ns - s.start_ns) % s.step_ns:
-        raise UserError(f"{stop}: the run of {(s.stop_ns - s.start_ns) / NS!r} s is not a "
-                        f"whole number of {s.step_ns / NS!r} s steps")
+        raise UserError(
+            f"{stop}: the run of {(s.stop_ns - s.start_ns) / NS!r} s is not a "
+            f"whole number of {s.step_ns / NS!r} s steps"
+        )
 
 
-def apply_overrides(s: Scenario, stop_time: float | None = None, step: float | None = None,
-                    sets: list[str] = (), coupling: str | None = None, seed: int | None = None) -> None:
+def apply_overrides(
+    s: Scenario,
+    stop_time: float | None = None,
+    step: float | None = None,
+    sets: list[str] = (),
+    coupling: str | None = None,
+    seed: int | None = None,
+) -> None:
     """Command-line overrides; errors name the option."""
     if stop_time is not None:
         s.stop_ns = seconds_to_ns(stop_time, "--stop-time")
@@ -272,8 +313,9 @@ def apply_overrides(s: Scenario, stop_time: float | None = None, step: float | N
     for item in sets:
         inst, var, value = parse_set(item, s)
         s.instances[inst].parameters[var] = value
-    check_times(s, stop="--stop-time" if stop_time is not None else "stop_time",
-                step="--step" if step is not None else "step")
+    check_times(
+        s, stop="--stop-time" if stop_time is not None else "stop_time", step="--step" if step is not None else "step"
+    )
 
 
 def parse_set(item: str, s: Scenario) -> tuple[str, str, object]:
@@ -286,7 +328,7 @@ def parse_set(item: str, s: Scenario) -> tuple[str, str, object]:
     if inst not in s.instances:
         raise UserError(f"--set {item!r}: unknown instance {inst!r} (known: {', '.join(s.instances)})")
     text = value.strip()
-    if re.fullmatch(r"[+-]?\d+", text) and abs(int(text)) > 2 ** 53:
+    if re.fullmatch(r"[+-]?\d+", text) and abs(int(text)) > 2**53:
         return inst, var, int(text)  # an Int64/UInt64 value beyond the doubles' integers
     try:
         return inst, var, float(text)
@@ -295,6 +337,7 @@ def parse_set(item: str, s: Scenario) -> tuple[str, str, object]:
     try:
         parsed = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
-        raise UserError(f"--set {item!r}: {text!r} is not a number (nor true/false, a \"quoted string\" "
-                        f"or a [list])") from None
+        raise UserError(
+            f'--set {item!r}: {text!r} is not a number (nor true/false, a "quoted string" or a [list])'
+        ) from None
     return inst, var, toml_value(parsed, f"--set {item!r}")

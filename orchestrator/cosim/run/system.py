@@ -124,8 +124,10 @@ class System:
         try:
             slave.instantiate()
         except Exception as exc:
-            raise UserError(f"instances.{name}: {slave.path} could not be instantiated: "
-                            f"{slave.last_message() if slave.messages else exc}") from None
+            raise UserError(
+                f"instances.{name}: {slave.path} could not be instantiated: "
+                f"{slave.last_message() if slave.messages else exc}"
+            ) from None
         return slave
 
     def _slave(self, inst) -> Slave:
@@ -144,8 +146,7 @@ class System:
             from components import all_components
 
             if inst.model not in all_components():
-                raise UserError(f"{where}.model: unknown model {inst.model!r} "
-                                f"(known: {', '.join(all_components())})")
+                raise UserError(f"{where}.model: unknown model {inst.model!r} (known: {', '.join(all_components())})")
         return open_fmu(inst.name, path, f"{where}.model", inst.fmi_version, **options)
 
     def _parameters(self, name: str, slave: Slave) -> dict[str, object]:
@@ -173,21 +174,27 @@ class System:
         for key in given:
             var = slave.variables.get(key)
             if var is None or var.causality not in PARAMETERS:
-                names = [v.name for v in slave.variables.values()
-                         if v.causality in ("parameter", "structuralParameter")]
-                raise UserError(f"{where}.{key}: {slave.model} has no parameter {key!r} "
-                                f"(parameters: {', '.join(names)})")
-        structural = {k: coerce(slave.variables[k], v, f"{where}.{k}") for k, v in given.items()
-                      if slave.variables[k].causality == "structuralParameter"}
+                names = [
+                    v.name for v in slave.variables.values() if v.causality in ("parameter", "structuralParameter")
+                ]
+                raise UserError(
+                    f"{where}.{key}: {slave.model} has no parameter {key!r} (parameters: {', '.join(names)})"
+                )
+        structural = {
+            k: coerce(slave.variables[k], v, f"{where}.{k}")
+            for k, v in given.items()
+            if slave.variables[k].causality == "structuralParameter"
+        }
         for key, value in structural.items():
             bounds.check(slave, key, value, f"{where}.{key}")
         if structural:
             try:
                 slave.configure(structural)
             except Exception as exc:
-                raise UserError(f"{where}: {slave.model} refused the structural parameters "
-                                f"{', '.join(structural)}: {slave.last_message() if slave.messages else exc}"
-                                ) from None
+                raise UserError(
+                    f"{where}: {slave.model} refused the structural parameters "
+                    f"{', '.join(structural)}: {slave.last_message() if slave.messages else exc}"
+                ) from None
         resolve_shapes(slave.variables, structural, f"instances.{name}")
         values = {k: coerce(slave.variables[k], v, f"{where}.{k}") for k, v in given.items() if k not in structural}
         for key, value in values.items():
@@ -208,8 +215,9 @@ class System:
         if var is None or var.causality not in causality:
             kind = " or ".join(causality)
             names = [v.name for v in slave.variables.values() if v.causality in causality]
-            raise UserError(f"{where}: {inst} ({slave.model}) has no {kind} {name!r} "
-                            f"({kind}s: {', '.join(names) or 'none'})")
+            raise UserError(
+                f"{where}: {inst} ({slave.model}) has no {kind} {name!r} ({kind}s: {', '.join(names) or 'none'})"
+            )
         return var
 
     def _check_connections(self) -> None:
@@ -219,15 +227,18 @@ class System:
             dst = self._variable(c.target, c.where, ("input",))
             ends = f"{c.source[0]}.{src.name} ({src.label()}) -> {c.target[0]}.{dst.name} ({dst.label()})"
             if not connectable(src, dst):
-                raise UserError(f"{c.where}: {ends}: a {src.type} output cannot drive a {dst.type} input "
-                                f"(connections join equal types or widen a number into a float)")
+                raise UserError(
+                    f"{c.where}: {ends}: a {src.type} output cannot drive a {dst.type} input "
+                    f"(connections join equal types or widen a number into a float)"
+                )
             if src.shape != dst.shape:
                 raise UserError(f"{c.where}: {ends}: the shapes differ")
             if src.size == 0:
                 raise UserError(f"{c.where}: {ends}: the arrays have no elements")
             if not c.plain and (dst.fmi_type.kind != "float" or dst.dims):
-                raise UserError(f"{c.where}: {ends}: factor, offset, noise and quantum apply to scalar "
-                                f"Float inputs only")
+                raise UserError(
+                    f"{c.where}: {ends}: factor, offset, noise and quantum apply to scalar Float inputs only"
+                )
             if c.target in seen:
                 raise UserError(f"{c.where}: {c.target[0]}.{c.target[1]} is already connected by {seen[c.target]}")
             seen[c.target] = c.where
@@ -280,12 +291,19 @@ class System:
         depend; its plans as new unbound actions, made when a run needs them (``bound``)."""
         memo = getattr(self.session, "layouts", None)
         if memo is not None:
-            structural = tuple((n, repr(values[n])) for name, values in self.values.items()
-                               for n in sorted(self.slaves[name].structural) if n in values)
+            structural = tuple(
+                (n, repr(values[n]))
+                for name, values in self.values.items()
+                for n in sorted(self.slaves[name].structural)
+                if n in values
+            )
             record = self.scenario.record
-            key = (tuple((n, id(slave)) for n, slave in self.slaves.items()),  # the memo holds them: ids stay theirs
-                   tuple((c.source, c.target, c.plain) for c in self.scenario.connections),
-                   None if record is None else tuple((i, tuple(names)) for i, names in record.items()), structural)
+            key = (
+                tuple((n, id(slave)) for n, slave in self.slaves.items()),  # the memo holds them: ids stay theirs
+                tuple((c.source, c.target, c.plain) for c in self.scenario.connections),
+                None if record is None else tuple((i, tuple(names)) for i, names in record.items()),
+                structural,
+            )
             kept = memo.get(key)
             if kept is not None:
                 self.levels, self.recorded, self._layout_kept = kept.levels, kept.recorded, kept
@@ -298,16 +316,18 @@ class System:
         if memo is not None:
             if len(memo) >= 16:
                 memo.clear()
-            self._layout_kept = memo[key] = Layout(self.levels, self._plans.get(False), self._plans[True],
-                                                   self.recorded, self.notes[said:])
+            self._layout_kept = memo[key] = Layout(
+                self.levels, self._plans.get(False), self._plans[True], self.recorded, self.notes[said:]
+            )
             self._plans = {}  # the kept ones stay unbound: this run binds copies
 
     def _plan(self, jacobi: bool) -> list[Action]:
         """The plan of a coupling; of a session's layout, a copy of its unbound actions."""
         plan = self._plans.get(jacobi)
         if plan is None and not jacobi and (self._loop or self._layout_kept.ordered is None):
-            raise UserError(self._loop or "connections: an algebraic loop (direct feedthrough cycle) that only "
-                                          "jacobi coupling runs")
+            raise UserError(
+                self._loop or "connections: an algebraic loop (direct feedthrough cycle) that only jacobi coupling runs"
+            )
         if plan is None:
             kept = self._layout_kept.jacobi if jacobi else self._layout_kept.ordered
             plan = self._plans[jacobi] = [Action(a.kind, a.slave, list(a.names), [], type=a.type) for a in kept]
@@ -326,8 +346,9 @@ class System:
         for inst, name in fetched:
             slave = self.slaves[inst]
             var = slave.variables[name]
-            inputs = (slave.depends(name) if var.causality == "output" else
-                      slave.inputs() if var.causality == "local" else [])
+            inputs = (
+                slave.depends(name) if var.causality == "output" else slave.inputs() if var.causality == "local" else []
+            )
             deps[(GET, inst, name)] = {(SET, inst, i) for i in inputs if (inst, i) in connected_inputs}
         for c in self.scenario.connections:
             deps[(SET, *c.target)] = {(GET, *c.source)}
@@ -342,8 +363,9 @@ class System:
         grouped: dict[tuple[str, str, str], list[str]] = defaultdict(list)
         for node in sorted(deps, key=lambda n: (n[0] == SET, list(self.slaves).index(n[1]), *self._key(n))):
             grouped[(node[0], node[1], self._type(node))].append(node[2])
-        self._plans[True] = [Action(kind, self.slaves[inst], names, [], type=t)
-                             for (kind, inst, t), names in grouped.items()]
+        self._plans[True] = [
+            Action(kind, self.slaves[inst], names, [], type=t) for (kind, inst, t), names in grouped.items()
+        ]
 
     def _ordered(self, deps: dict[tuple, set[tuple]]) -> list[Action]:
         """Gets as early as their inputs allow (one call per instance, level and type); each set
@@ -351,15 +373,25 @@ class System:
         gets: list[Action] = []
         for node in sorted((n for n in deps if n[0] == GET), key=lambda n: (self.levels[n], n[1], *self._key(n))):
             last = gets[-1] if gets else None
-            if last and last.slave.name == node[1] and last.type == self._type(node) and \
-                    self.levels[(GET, node[1], last.names[0])] == self.levels[node]:
+            if (
+                last
+                and last.slave.name == node[1]
+                and last.type == self._type(node)
+                and self.levels[(GET, node[1], last.names[0])] == self.levels[node]
+            ):
                 last.names.append(node[2])
             else:
                 gets.append(Action(GET, self.slaves[node[1]], [node[2]], [], type=self._type(node)))
         before: dict[int, dict[tuple[str, str], list[str]]] = defaultdict(lambda: defaultdict(list))
         for node in (n for n in deps if n[0] == SET):
-            consumer = next((i for i, g in enumerate(gets) if g.slave.name == node[1] and
-                             any(node in deps[(GET, node[1], o)] for o in g.names)), len(gets))
+            consumer = next(
+                (
+                    i
+                    for i, g in enumerate(gets)
+                    if g.slave.name == node[1] and any(node in deps[(GET, node[1], o)] for o in g.names)
+                ),
+                len(gets),
+            )
             before[consumer][(node[1], self._type(node))].append(node[2])
         plan: list[Action] = []
         for i in range(len(gets) + 1):
@@ -385,8 +417,11 @@ class System:
             plan = self.jacobi_plan if jacobi else self.ordered_plan
             bus, _ = self.bind(plan, n_samples)
         self._plans[jacobi] = plan
-        if layout is not None and all(slave.rebinds_after_reset for slave in self.slaves.values()) \
-                and all(action.type == FLOAT64 for action in plan):
+        if (
+            layout is not None
+            and all(slave.rebinds_after_reset for slave in self.slaves.values())
+            and all(action.type == FLOAT64 for action in plan)
+        ):
             self._keep_bound = (layout, jacobi, plan, bus)
         return plan, bus, np.frombuffer(bus, dtype=np.float64)
 
@@ -438,8 +473,9 @@ class System:
                 continue
             ws, wd = src.fmi_type.width, dst.fmi_type.width
             copied = ws if src.type == dst.type else 1
-            action.plain += [(t.source + i * ws + j, t.target + i * wd + j) for i in range(dst.size)
-                             for j in range(copied)]
+            action.plain += [
+                (t.source + i * ws + j, t.target + i * wd + j) for i in range(dst.size) for j in range(copied)
+            ]
 
     def signals(self) -> dict[str, list[Signal]]:
         """Recorded signals per instance, in recording order."""
@@ -484,7 +520,7 @@ def _levels(deps: dict[tuple, set[tuple]]) -> dict[tuple, int]:
         if state.get(node) == 2:
             return level[node]
         if state.get(node) == 1:
-            cycle = path[path.index(node):] + [node]
+            cycle = path[path.index(node) :] + [node]
             names = " -> ".join(f"{n[1]}.{n[2]}" for n in cycle)
             raise UserError(f"connections: algebraic loop (direct feedthrough cycle): {names}")
         state[node] = 1

@@ -50,5 +50,4 @@ from orchestrator.cosim.slaves.fmi3 import Fmi3Slave
 from orchestrator.cosim.slaves.fmu import FmuSlave
 from orchestrator.cosim.slaves.python import PythonSlave
 
-__all__ = ["DIVERGENCE_CATEGORY", "Fmi2Slave", "Fmi3Slave", "FmuSlave", "PythonSlave", "Slave", "SlaveError",
-           "VarInfo"]
+__all__ = ["DIVERGENCE_CATEGORY", "Fmi2Slave", "Fmi3Slave", "FmuSlave", "PythonSlave", "Slave", "SlaveError", "VarInfo"]

@@ -85,9 +85,17 @@ def declarations(path: Path, md) -> dict[str, ClockDecl]:
         name = e.get("name")
         interval = _fraction(e.get("intervalDecimal"), e.get("intervalCounter"), e.get("resolution"))
         shift = _fraction(e.get("shiftDecimal"), e.get("shiftCounter"), e.get("resolution")) or Fraction(0)
-        out[name] = ClockDecl(name, int(e.get("valueReference")), e.get("causality", "local"),
-                              e.get("intervalVariability") or "", interval, shift, int(e.get("priority") or 0),
-                              interval is not None, e.get("description") or "")
+        out[name] = ClockDecl(
+            name,
+            int(e.get("valueReference")),
+            e.get("causality", "local"),
+            e.get("intervalVariability") or "",
+            interval,
+            shift,
+            int(e.get("priority") or 0),
+            interval is not None,
+            e.get("description") or "",
+        )
     return out
 
 
@@ -108,8 +116,10 @@ def refusal(md, path: Path, interface: str) -> str:
         return ""
     if interface == "co-simulation" and not getattr(md.coSimulation, "hasEventMode", False):
         first = next(iter(clocks.values()))
-        return (f"clock {first.label()}: its Co-Simulation interface has no event mode (hasEventMode is not "
-                f"true), which FMI 3.0 clocks need")
+        return (
+            f"clock {first.label()}: its Co-Simulation interface has no event mode (hasEventMode is not "
+            f"true), which FMI 3.0 clocks need"
+        )
     for c in clocks.values():
         if c.causality == "input" and c.kind not in TIME_BASED + ("triggered",):
             return f"clock {c.label()}: frictwin does not run input clocks of this kind"
@@ -188,15 +198,25 @@ class Clocked:
     def _setup_clocks(self, path: Path, md) -> None:
         self.clock_decls = declarations(path, md)
         self.clocked = {n: cs for n, cs in clocked_by(md).items() if n in self.variables or n in self.clock_decls}
-        deps = {u.variable.name: [d.name for d in u.dependencies] if u.dependencies is not None else None
-                for u in md.outputs}
+        deps = {
+            u.variable.name: [d.name for d in u.dependencies] if u.dependencies is not None else None
+            for u in md.outputs
+        }
         for c in self.clock_decls.values():
-            self.variables[c.name] = VarInfo(c.name, c.vr, c.causality, "Boolean", "", c.description or
-                                             f"1 when the clock ticked in the step ending here ({c.kind})",
-                                             deps.get(c.name), "discrete")
+            self.variables[c.name] = VarInfo(
+                c.name,
+                c.vr,
+                c.causality,
+                "Boolean",
+                "",
+                c.description or f"1 when the clock ticked in the step ending here ({c.kind})",
+                deps.get(c.name),
+                "discrete",
+            )
         self.schedule = Schedule([c for c in self.clock_decls.values() if c.time_based])
-        self.triggered_inputs = [c.name for c in self.clock_decls.values()
-                                 if c.causality == "input" and c.kind == "triggered"]
+        self.triggered_inputs = [
+            c.name for c in self.clock_decls.values() if c.causality == "input" and c.kind == "triggered"
+        ]
         self.polled = [c.name for c in self.clock_decls.values() if c.causality in ("output", "local")]
         self._driven: set[str] = set()  # triggered input clocks a setter drives
         self.terminated_flag = ctypes.c_bool(False)  # the stop flag the master reads (co-simulation)
@@ -229,8 +249,12 @@ class Clocked:
 
     def set_clocks(self, names: list[str]) -> None:
         if names:
-            self._c("SetClock", self._vrs(names), ctypes.c_size_t(len(names)),
-                    (ctypes.c_bool * len(names))(*[True] * len(names)))
+            self._c(
+                "SetClock",
+                self._vrs(names),
+                ctypes.c_size_t(len(names)),
+                (ctypes.c_bool * len(names))(*[True] * len(names)),
+            )
 
     def poll_clocks(self, t_ns: int) -> list[str]:
         """fmi3GetClock of the output (and local) clocks: those active now, marked as ticked."""
@@ -265,15 +289,19 @@ class Clocked:
         for c in self.schedule.clocks.values():
             if c.kind == "constant" or (c.kind in ("fixed", "tunable") and c.decimal_given):
                 if c.kind != "constant":
-                    self._c("SetIntervalDecimal", self._vrs([c.name]), ctypes.c_size_t(1),
-                            (ctypes.c_double * 1)(float(c.interval) / NS))
+                    self._c(
+                        "SetIntervalDecimal",
+                        self._vrs([c.name]),
+                        ctypes.c_size_t(1),
+                        (ctypes.c_double * 1)(float(c.interval) / NS),
+                    )
                 self.schedule.periodic(c.name, start_ns + round(c.shift), c.interval)
             elif c.kind in ("fixed", "tunable"):
-                (interval, _), = self.intervals([c.name])  # asked in initialisation mode, whatever the qualifier
-                shift, = self.shifts([c.name])
+                ((interval, _),) = self.intervals([c.name])  # asked in initialisation mode, whatever the qualifier
+                (shift,) = self.shifts([c.name])
                 self.schedule.periodic(c.name, start_ns + round(_ns(shift)), _ns(interval))
             else:  # changing, countdown: the first interval counts from the start
-                (interval, qualifier), = self.intervals([c.name])
+                ((interval, qualifier),) = self.intervals([c.name])
                 if qualifier != NOT_YET_KNOWN or c.kind == "changing":
                     self.schedule.at(c.name, start_ns + round(_ns(interval)))
 
@@ -282,15 +310,15 @@ class Clocked:
         interval, changing clocks that ticked, countdown clocks when ``countdown``)."""
         for c in self.schedule.clocks.values():
             if c.kind == "tunable" and not c.decimal_given:
-                (interval, qualifier), = self.intervals([c.name])
+                ((interval, qualifier),) = self.intervals([c.name])
                 if qualifier == CHANGED:
                     self.schedule.periodic(c.name, t_ns, _ns(interval), first=1)
             elif c.kind == "changing" and c.name in ticked:
-                (interval, qualifier), = self.intervals([c.name])
+                ((interval, qualifier),) = self.intervals([c.name])
                 if qualifier != NOT_YET_KNOWN:
                     self.schedule.at(c.name, t_ns + round(_ns(interval)))
             elif c.kind == "countdown" and countdown:
-                (interval, qualifier), = self.intervals([c.name])
+                ((interval, qualifier),) = self.intervals([c.name])
                 if qualifier == CHANGED:
                     self.schedule.at(c.name, t_ns + round(_ns(interval)))
 
@@ -309,8 +337,14 @@ class Clocked:
 
     def clocked_names(self, clocks: list[str], causalities: tuple[str, ...]) -> list[str]:
         want = set(clocks)
-        return [n for n, cs in self.clocked.items() if want.intersection(cs) and n in self.variables
-                and self.variables[n].causality in causalities and n not in self.clock_decls]
+        return [
+            n
+            for n, cs in self.clocked.items()
+            if want.intersection(cs)
+            and n in self.variables
+            and self.variables[n].causality in causalities
+            and n not in self.clock_decls
+        ]
 
     def read_clocked(self, clocks: list[str]) -> None:
         """Hold the values of the variables clocked by ``clocks`` (read while they are active)."""
@@ -320,8 +354,11 @@ class Clocked:
 
     def write_clocked(self, clocks: list[str]) -> None:
         """Set the clocked inputs of ``clocks`` whose values changed since they were last set."""
-        names = [n for n in self.clocked_names(clocks, ("input",))
-                 if n in self.pending and self.applied.get(n) != self.pending[n]]
+        names = [
+            n
+            for n in self.clocked_names(clocks, ("input",))
+            if n in self.pending and self.applied.get(n) != self.pending[n]
+        ]
         if names:
             self._plain_set(names, [self.pending[n] for n in names])
             self.applied.update((n, self.pending[n]) for n in names)
@@ -408,8 +445,9 @@ class Clocked:
         sizes = [self.variables[n].size for n in names]
         offsets = [sum(sizes[:i]) for i in range(len(names))]
         special = [(n, offsets[i], sizes[i]) for i, n in enumerate(names) if self._special(n)]
-        plain_offsets = [o for i, n in enumerate(names) if not self._special(n) for o in
-                         range(offsets[i], offsets[i] + sizes[i])]
+        plain_offsets = [
+            o for i, n in enumerate(names) if not self._special(n) for o in range(offsets[i], offsets[i] + sizes[i])
+        ]
 
         def get() -> int:
             self._catch_up()
@@ -437,8 +475,9 @@ class Clocked:
         sizes = [self.variables[n].size for n in names]
         offsets = [sum(sizes[:i]) for i in range(len(names))]
         special = [(n, offsets[i], sizes[i]) for i, n in enumerate(names) if self._special(n)]
-        plain_offsets = [o for i, n in enumerate(names) if not self._special(n) for o in
-                         range(offsets[i], offsets[i] + sizes[i])]
+        plain_offsets = [
+            o for i, n in enumerate(names) if not self._special(n) for o in range(offsets[i], offsets[i] + sizes[i])
+        ]
         self._driven.update(n for n, _, _ in special if n in self.triggered_inputs)
 
         def put() -> int:
@@ -447,8 +486,9 @@ class Clocked:
                     if source[o] and self.last_tick.get(n) != self.now_ns:  # once per time instant
                         self.triggers.add(n)
                 else:
-                    self.pending[n] = source[o] if size == 1 and not self.variables[n].dims else \
-                        [source[o + j] for j in range(size)]
+                    self.pending[n] = (
+                        source[o] if size == 1 and not self.variables[n].dims else [source[o + j] for j in range(size)]
+                    )
             if plain_call is None:
                 return FmiStatus.OK
             if sub is not source:
@@ -497,14 +537,17 @@ class Clocked:
         self.h_ns = max(1, round(h * NS))
         for n in self.triggered_inputs:
             if n not in self._driven:
-                raise UserError(f"instances.{self.name}: input clock {self.clock_decls[n].label()} has no driver: "
-                                f"connect a Boolean output or an output clock to it")
+                raise UserError(
+                    f"instances.{self.name}: input clock {self.clock_decls[n].label()} has no driver: "
+                    f"connect a Boolean output or an output clock to it"
+                )
 
     def _ask_to_stop(self, t_ns: int) -> None:
         self.terminated_flag.value = True
         self.clock_terminated_at = t_ns / NS
-        self.messages.append(f"instance '{self.name}' ({self.model}) asked to terminate the simulation at "
-                             f"t={t_ns / NS:.9g} s")
+        self.messages.append(
+            f"instance '{self.name}' ({self.model}) asked to terminate the simulation at t={t_ns / NS:.9g} s"
+        )
 
 
 def aligned(clock: ClockDecl, step_ns: int) -> bool:

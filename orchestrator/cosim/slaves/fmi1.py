@@ -52,22 +52,36 @@ def read_extras(path: Path, where: str) -> dict[str, list[str]]:
     tool = root.find("Implementation/CoSimulation_Tool")
     if tool is not None:
         model = tool.find("Model")
-        raise UserError(f"{where}: {path} is an FMI 1.0 tool-coupling FMU (CoSimulation_Tool, type "
-                        f"{model.get('type') if model is not None else '?'}); frictwin runs stand-alone FMI 1.0 "
-                        f"co-simulation FMUs")
-    return {v.get("name"): [(n.text or "").strip() for n in dep.findall("Name")]
-            for v in root.iterfind("ModelVariables/ScalarVariable")
-            if v.get("causality") == "output" and (dep := v.find("DirectDependency")) is not None}
+        raise UserError(
+            f"{where}: {path} is an FMI 1.0 tool-coupling FMU (CoSimulation_Tool, type "
+            f"{model.get('type') if model is not None else '?'}); frictwin runs stand-alone FMI 1.0 "
+            f"co-simulation FMUs"
+        )
+    return {
+        v.get("name"): [(n.text or "").strip() for n in dep.findall("Name")]
+        for v in root.iterfind("ModelVariables/ScalarVariable")
+        if v.get("causality") == "output" and (dep := v.find("DirectDependency")) is not None
+    }
 
 
 class Fmi1Fmu(FmuSlave):
     """Typed calls, dependencies, start values and callbacks of an FMI 1.0 FMU (CS and ME)."""
 
     PREFIX = "fmi"  # the instance's: "<modelIdentifier>_fmi"
-    CTYPES = {"Float64": ctypes.c_double, "Int32": ctypes.c_int, "Enumeration": ctypes.c_int,
-              "Boolean": ctypes.c_bool, "String": ctypes.c_char_p}
-    FUNCTIONS = {"Float64": "Real", "Int32": "Integer", "Enumeration": "Integer", "Boolean": "Boolean",
-                 "String": "String"}
+    CTYPES = {
+        "Float64": ctypes.c_double,
+        "Int32": ctypes.c_int,
+        "Enumeration": ctypes.c_int,
+        "Boolean": ctypes.c_bool,
+        "String": ctypes.c_char_p,
+    }
+    FUNCTIONS = {
+        "Float64": "Real",
+        "Int32": "Integer",
+        "Enumeration": "Integer",
+        "Boolean": "Boolean",
+        "String": "String",
+    }
     INTERFACE = "co-simulation"
 
     def __init__(self, name: str, path: Path, md, tolerance: float | None = None) -> None:
@@ -91,8 +105,10 @@ class Fmi1Fmu(FmuSlave):
         self._create(fmu)
         if not fmu.component:
             fmu.component = None
-            raise SlaveError(f"fmi{'InstantiateSlave' if self.INTERFACE == 'co-simulation' else 'InstantiateModel'} "
-                             f"returned no instance: {self.last_message()}")
+            raise SlaveError(
+                f"fmi{'InstantiateSlave' if self.INTERFACE == 'co-simulation' else 'InstantiateModel'} "
+                f"returned no instance: {self.last_message()}"
+            )
         self.state = FmiState.INSTANTIATED
         self._raw()
 
@@ -113,8 +129,11 @@ class Fmi1Fmu(FmuSlave):
     def _restore(self) -> None:
         """The declared start values of what the last run set and of every input (after a reset)."""
         names = self._touched | set(self.inputs())
-        settable = [n for n in self.variables if n in names and self.variables[n].causality in PARAMETERS and
-                    start_value(self.variables[n]) is not None]
+        settable = [
+            n
+            for n in self.variables
+            if n in names and self.variables[n].causality in PARAMETERS and start_value(self.variables[n]) is not None
+        ]
         self.set_values(settable, [start_value(self.variables[n]) for n in settable])
         self._touched.clear()
 

@@ -15,10 +15,20 @@ class Fmi2Slave(FmuSlave):
     rebinds_after_reset = True  # the calls take the instance's pointer and arrays, which reset keeps
 
     PREFIX = "fmi2"
-    CTYPES = {"Float64": ctypes.c_double, "Int32": ctypes.c_int, "Enumeration": ctypes.c_int,
-              "Boolean": ctypes.c_int, "String": ctypes.c_char_p}
-    FUNCTIONS = {"Float64": "Real", "Int32": "Integer", "Enumeration": "Integer", "Boolean": "Boolean",
-                 "String": "String"}
+    CTYPES = {
+        "Float64": ctypes.c_double,
+        "Int32": ctypes.c_int,
+        "Enumeration": ctypes.c_int,
+        "Boolean": ctypes.c_int,
+        "String": ctypes.c_char_p,
+    }
+    FUNCTIONS = {
+        "Float64": "Real",
+        "Int32": "Integer",
+        "Enumeration": "Integer",
+        "Boolean": "Boolean",
+        "String": "String",
+    }
 
     def instantiate(self) -> None:
         from fmpy.fmi2 import FMU2Slave
@@ -49,8 +59,7 @@ class Fmi2Slave(FmuSlave):
         return self._get, (self._component, self._arrays(names), ctypes.c_size_t(len(names)), out)
 
     def setter(self, names, values):
-        return self._set, (self._component, self._arrays(names), ctypes.c_size_t(len(names)),
-                                               values)
+        return self._set, (self._component, self._arrays(names), ctypes.c_size_t(len(names)), values)
 
     def stepper(self, t, h):
         return self._step, (self._component, t, h, ctypes.c_int(1))

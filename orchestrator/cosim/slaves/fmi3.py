@@ -16,10 +16,22 @@ from orchestrator.cosim.status import LAST_SUCCESS, FmiStatus
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 
-_C = {"Float64": ctypes.c_double, "Float32": ctypes.c_float, "Int8": ctypes.c_int8, "UInt8": ctypes.c_uint8,
-      "Int16": ctypes.c_int16, "UInt16": ctypes.c_uint16, "Int32": ctypes.c_int32, "UInt32": ctypes.c_uint32,
-      "Int64": ctypes.c_int64, "UInt64": ctypes.c_uint64, "Boolean": ctypes.c_bool, "String": ctypes.c_char_p,
-      "Binary": "binary", "Enumeration": ctypes.c_int64}
+_C = {
+    "Float64": ctypes.c_double,
+    "Float32": ctypes.c_float,
+    "Int8": ctypes.c_int8,
+    "UInt8": ctypes.c_uint8,
+    "Int16": ctypes.c_int16,
+    "UInt16": ctypes.c_uint16,
+    "Int32": ctypes.c_int32,
+    "UInt32": ctypes.c_uint32,
+    "Int64": ctypes.c_int64,
+    "UInt64": ctypes.c_uint64,
+    "Boolean": ctypes.c_bool,
+    "String": ctypes.c_char_p,
+    "Binary": "binary",
+    "Enumeration": ctypes.c_int64,
+}
 
 
 class Fmi3Slave(FmuSlave):
@@ -77,8 +89,7 @@ class Fmi3Slave(FmuSlave):
 
     def _args(self, names: list[str], values: tuple, n_values: int) -> tuple:
         """(instance, vr, nvr, values..., nValues): nValues counts every element of arrays."""
-        return (self._component, self._arrays(names), ctypes.c_size_t(len(names)), *values,
-                ctypes.c_size_t(n_values))
+        return (self._component, self._arrays(names), ctypes.c_size_t(len(names)), *values, ctypes.c_size_t(n_values))
 
     def getter(self, names, out):
         return self._get, self._args(names, (out,), sum(self.variables[n].size for n in names))
@@ -173,10 +184,12 @@ class Fmi3ClockedSlave(Clocked, Fmi3Slave):
         if not self.variable_steps:
             for c in self.schedule.clocks.values():
                 if c.kind in ("constant", "fixed") and not aligned(c, step_ns):
-                    raise UserError(f"instances.{self.name}: clock {c.label()} ticks between communication points "
-                                    f"of the {h.value!r} s step, and the FMU cannot vary its communication step "
-                                    f"(canHandleVariableCommunicationStepSize is not true): choose a step that "
-                                    f"divides its interval and shift")
+                    raise UserError(
+                        f"instances.{self.name}: clock {c.label()} ticks between communication points "
+                        f"of the {h.value!r} s step, and the FMU cannot vary its communication step "
+                        f"(canHandleVariableCommunicationStepSize is not true): choose a step that "
+                        f"divides its interval and shift"
+                    )
         self.stop_flag = self.terminated_flag
         return self._guarded(lambda: self._advance(t.value, h.value), "doStep"), ()
 
@@ -191,8 +204,10 @@ class Fmi3ClockedSlave(Clocked, Fmi3Slave):
             tick = self.schedule.first()
             stop = tick if tick is not None and cur < tick < end else end
             if stop != end and not self.variable_steps:
-                raise SlaveError(f"a clock ticks at t={stop / NS:.9g} s inside the step from t={t:.9g} s, and the "
-                                 f"FMU cannot vary its communication step")
+                raise SlaveError(
+                    f"a clock ticks at t={stop / NS:.9g} s inside the step from t={t:.9g} s, and the "
+                    f"FMU cannot vary its communication step"
+                )
             status, event, terminate = self._do_step(cur, stop)
             worst = max(worst, status)
             if status > LAST_SUCCESS:
@@ -212,8 +227,14 @@ class Fmi3ClockedSlave(Clocked, Fmi3Slave):
 
     def _do_step(self, t0: int, t1: int) -> tuple[int, bool, bool]:
         flags, last = [ctypes.c_bool() for _ in range(3)], ctypes.c_double()
-        status = self._step(self._component, ctypes.c_double(t0 / NS), ctypes.c_double((t1 - t0) / NS),
-                            ctypes.c_bool(True), *(ctypes.byref(f) for f in flags), ctypes.byref(last))
+        status = self._step(
+            self._component,
+            ctypes.c_double(t0 / NS),
+            ctypes.c_double((t1 - t0) / NS),
+            ctypes.c_bool(True),
+            *(ctypes.byref(f) for f in flags),
+            ctypes.byref(last),
+        )
         return status, flags[0].value, flags[1].value
 
     def stop_requested(self) -> float | None:

@@ -77,8 +77,9 @@ class FmuSlave(Slave):
         try:
             return getattr(self._dll, name)
         except AttributeError:
-            raise fmi_library.MissingFunction(f"instance '{self.name}' ({self.model}): the FMU does not export "
-                                              f"{name}, which this run calls") from None
+            raise fmi_library.MissingFunction(
+                f"instance '{self.name}' ({self.model}): the FMU does not export {name}, which this run calls"
+            ) from None
 
     @property
     def _get(self):
@@ -92,10 +93,16 @@ class FmuSlave(Slave):
     def _load(self, cls, interface: str, element):
         """The fmpy FMU object of class ``cls`` for ``interface`` (``element``: its modelDescription
         element), its library loaded; UserError if it lacks a function the run needs."""
-        self.fmu = fmi_library.load(cls, guid=self.md.guid, unzipDirectory=self.unzipdir,
-                                    modelIdentifier=element.modelIdentifier, instanceName=self.name)
-        fmi_library.check_functions(self.fmu, int(self.kind[-1]), interface, element,
-                                    f"instance '{self.name}' ({self.path})")
+        self.fmu = fmi_library.load(
+            cls,
+            guid=self.md.guid,
+            unzipDirectory=self.unzipdir,
+            modelIdentifier=element.modelIdentifier,
+            instanceName=self.name,
+        )
+        fmi_library.check_functions(
+            self.fmu, int(self.kind[-1]), interface, element, f"instance '{self.name}' ({self.path})"
+        )
         return self.fmu
 
     def _fmi(self, call: Callable, *args):

@@ -72,8 +72,10 @@ def load(cls: type, **kwargs):
     for an FMU that returned fmiFatal earlier in this process (its library stays loaded, and the
     standard allows no further call to any of its instances)."""
     if (kwargs["unzipDirectory"], kwargs["modelIdentifier"]) in _FATAL:
-        raise UserError(f"instance '{kwargs['instanceName']}': this FMU returned fmiFatal earlier in this process, "
-                        f"after which the FMI standard allows no further call to it")
+        raise UserError(
+            f"instance '{kwargs['instanceName']}': this FMU returned fmiFatal earlier in this process, "
+            f"after which the FMI standard allows no further call to it"
+        )
     return _tolerant(cls)(**kwargs)
 
 
@@ -84,39 +86,97 @@ def fatal(fmu) -> None:
 
 #: what the master calls in every run, by FMI version and interface (fmpy's names)
 _ALWAYS = {
-    (1, "co-simulation"): ("fmi1InstantiateSlave", "fmi1InitializeSlave", "fmi1DoStep", "fmi1TerminateSlave",
-                           "fmi1FreeSlaveInstance"),
-    (1, "model-exchange"): ("fmi1InstantiateModel", "fmi1Initialize", "fmi1SetTime", "fmi1SetContinuousStates",
-                            "fmi1GetContinuousStates", "fmi1GetDerivatives", "fmi1GetEventIndicators",
-                            "fmi1GetNominalContinuousStates", "fmi1CompletedIntegratorStep", "fmi1EventUpdate",
-                            "fmi1Terminate", "fmi1FreeModelInstance"),
-    (2, "co-simulation"): ("fmi2Instantiate", "fmi2SetupExperiment", "fmi2EnterInitializationMode",
-                           "fmi2ExitInitializationMode", "fmi2DoStep", "fmi2Terminate", "fmi2FreeInstance"),
-    (2, "model-exchange"): ("fmi2Instantiate", "fmi2SetupExperiment", "fmi2EnterInitializationMode",
-                            "fmi2ExitInitializationMode", "fmi2SetTime", "fmi2SetContinuousStates",
-                            "fmi2GetContinuousStates", "fmi2GetDerivatives", "fmi2CompletedIntegratorStep",
-                            "fmi2EnterEventMode", "fmi2NewDiscreteStates", "fmi2EnterContinuousTimeMode",
-                            "fmi2Terminate", "fmi2FreeInstance"),
-    (3, "co-simulation"): ("fmi3InstantiateCoSimulation", "fmi3EnterInitializationMode",
-                           "fmi3ExitInitializationMode", "fmi3DoStep", "fmi3Terminate", "fmi3FreeInstance"),
-    (3, "model-exchange"): ("fmi3InstantiateModelExchange", "fmi3EnterInitializationMode",
-                            "fmi3ExitInitializationMode", "fmi3SetTime", "fmi3SetContinuousStates",
-                            "fmi3GetContinuousStates", "fmi3GetContinuousStateDerivatives",
-                            "fmi3CompletedIntegratorStep", "fmi3EnterEventMode", "fmi3UpdateDiscreteStates",
-                            "fmi3EnterContinuousTimeMode", "fmi3Terminate", "fmi3FreeInstance"),
-    (3, "scheduled-execution"): ("fmi3InstantiateScheduledExecution", "fmi3EnterInitializationMode",
-                                 "fmi3ExitInitializationMode", "fmi3ActivateModelPartition", "fmi3Terminate",
-                                 "fmi3FreeInstance"),
+    (1, "co-simulation"): (
+        "fmi1InstantiateSlave",
+        "fmi1InitializeSlave",
+        "fmi1DoStep",
+        "fmi1TerminateSlave",
+        "fmi1FreeSlaveInstance",
+    ),
+    (1, "model-exchange"): (
+        "fmi1InstantiateModel",
+        "fmi1Initialize",
+        "fmi1SetTime",
+        "fmi1SetContinuousStates",
+        "fmi1GetContinuousStates",
+        "fmi1GetDerivatives",
+        "fmi1GetEventIndicators",
+        "fmi1GetNominalContinuousStates",
+        "fmi1CompletedIntegratorStep",
+        "fmi1EventUpdate",
+        "fmi1Terminate",
+        "fmi1FreeModelInstance",
+    ),
+    (2, "co-simulation"): (
+        "fmi2Instantiate",
+        "fmi2SetupExperiment",
+        "fmi2EnterInitializationMode",
+        "fmi2ExitInitializationMode",
+        "fmi2DoStep",
+        "fmi2Terminate",
+        "fmi2FreeInstance",
+    ),
+    (2, "model-exchange"): (
+        "fmi2Instantiate",
+        "fmi2SetupExperiment",
+        "fmi2EnterInitializationMode",
+        "fmi2ExitInitializationMode",
+        "fmi2SetTime",
+        "fmi2SetContinuousStates",
+        "fmi2GetContinuousStates",
+        "fmi2GetDerivatives",
+        "fmi2CompletedIntegratorStep",
+        "fmi2EnterEventMode",
+        "fmi2NewDiscreteStates",
+        "fmi2EnterContinuousTimeMode",
+        "fmi2Terminate",
+        "fmi2FreeInstance",
+    ),
+    (3, "co-simulation"): (
+        "fmi3InstantiateCoSimulation",
+        "fmi3EnterInitializationMode",
+        "fmi3ExitInitializationMode",
+        "fmi3DoStep",
+        "fmi3Terminate",
+        "fmi3FreeInstance",
+    ),
+    (3, "model-exchange"): (
+        "fmi3InstantiateModelExchange",
+        "fmi3EnterInitializationMode",
+        "fmi3ExitInitializationMode",
+        "fmi3SetTime",
+        "fmi3SetContinuousStates",
+        "fmi3GetContinuousStates",
+        "fmi3GetContinuousStateDerivatives",
+        "fmi3CompletedIntegratorStep",
+        "fmi3EnterEventMode",
+        "fmi3UpdateDiscreteStates",
+        "fmi3EnterContinuousTimeMode",
+        "fmi3Terminate",
+        "fmi3FreeInstance",
+    ),
+    (3, "scheduled-execution"): (
+        "fmi3InstantiateScheduledExecution",
+        "fmi3EnterInitializationMode",
+        "fmi3ExitInitializationMode",
+        "fmi3ActivateModelPartition",
+        "fmi3Terminate",
+        "fmi3FreeInstance",
+    ),
 }
 #: the functions a declared capability promises (the attribute of the interface element)
 _CAPABILITIES = {
-    2: {"canGetAndSetFMUstate": ("fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate"),
+    2: {
+        "canGetAndSetFMUstate": ("fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate"),
         "canSerializeFMUstate": ("fmi2SerializedFMUstateSize", "fmi2SerializeFMUstate", "fmi2DeSerializeFMUstate"),
-        "providesDirectionalDerivative": ("fmi2GetDirectionalDerivative",)},
-    3: {"canGetAndSetFMUState": ("fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState"),
+        "providesDirectionalDerivative": ("fmi2GetDirectionalDerivative",),
+    },
+    3: {
+        "canGetAndSetFMUState": ("fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState"),
         "canSerializeFMUState": ("fmi3SerializedFMUStateSize", "fmi3SerializeFMUState", "fmi3DeserializeFMUState"),
         "providesDirectionalDerivatives": ("fmi3GetDirectionalDerivative",),
-        "providesAdjointDerivatives": ("fmi3GetAdjointDerivative",)},
+        "providesAdjointDerivatives": ("fmi3GetAdjointDerivative",),
+    },
 }
 
 
@@ -134,13 +194,14 @@ def check_functions(fmu, version: int, interface: str, element, where: str) -> N
     identifier = element.modelIdentifier
     for name in _ALWAYS[(version, interface)]:
         if _c_name(name, identifier) in missing:
-            raise UserError(f"{where}: the FMU does not export {_c_name(name, identifier)}, which every "
-                            f"{interface} run calls")
+            raise UserError(
+                f"{where}: the FMU does not export {_c_name(name, identifier)}, which every {interface} run calls"
+            )
     for capability, names in _CAPABILITIES.get(version, {}).items():
         if getattr(element, capability, False):
             for name in names:
                 if name in missing:
-                    raise UserError(f"{where}: the FMU declares {capability}=\"true\" but does not export {name}")
+                    raise UserError(f'{where}: the FMU declares {capability}="true" but does not export {name}')
 
 
 # -- callbacks --------------------------------------------------------------------------------

@@ -36,8 +36,13 @@ def refuse_unsupported(md, path: Path, where: str, interface: str | None = None)
     """UserError, one line naming the clock and its kind, for FMI 3.0 Clocks the chosen
     ``interface`` cannot run (``clocks.refusal``); without one, the interface a run would pick."""
     if interface is None:
-        interface = "co-simulation" if md.coSimulation is not None else \
-            "model-exchange" if md.modelExchange is not None else "scheduled-execution"
+        interface = (
+            "co-simulation"
+            if md.coSimulation is not None
+            else "model-exchange"
+            if md.modelExchange is not None
+            else "scheduled-execution"
+        )
     why = refusal(md, path, interface)
     if why:
         raise UserError(f"{where}: {path}: {why}")
@@ -48,32 +53,45 @@ def _slave_class(version: int, interface: str, where: str) -> type:
     try:
         return getattr(importlib.import_module(module), name)
     except (ModuleNotFoundError, AttributeError):
-        raise UserError(f"{where}: FMI {version}.0 {interface.replace('-', ' ')} import is not available in "
-                        f"this version") from None
+        raise UserError(
+            f"{where}: FMI {version}.0 {interface.replace('-', ' ')} import is not available in this version"
+        ) from None
 
 
-def open_fmu(name: str, path: Path, where: str, fmi_version: int | None = None, interface: str | None = None,
-             tolerance: float | None = None, validate: bool = True) -> Slave:
+def open_fmu(
+    name: str,
+    path: Path,
+    where: str,
+    fmi_version: int | None = None,
+    interface: str | None = None,
+    tolerance: float | None = None,
+    validate: bool = True,
+) -> Slave:
     """A slave for the FMU at ``path``; UserError for anything wrong with the file or the choice."""
     md = describe(path, where, validate)
     notes = []
     if isinstance(md, Unvalidated):
-        notes = [f"instance '{name}': {md.note(path)}"] + \
-            [f"instance '{name}': internal variable {d} left out" for d in md.dropped]
+        notes = [f"instance '{name}': {md.note(path)}"] + [
+            f"instance '{name}': internal variable {d} left out" for d in md.dropped
+        ]
         md = md.md
     version = major(md)
     if fmi_version is not None and fmi_version != version:
         raise UserError(f"{where}: {path} is an FMI {version} FMU, the scenario asks for FMI {fmi_version}")
-    has = {CO_SIMULATION: md.coSimulation is not None, MODEL_EXCHANGE: md.modelExchange is not None,
-           SCHEDULED_EXECUTION: getattr(md, "scheduledExecution", None) is not None}
+    has = {
+        CO_SIMULATION: md.coSimulation is not None,
+        MODEL_EXCHANGE: md.modelExchange is not None,
+        SCHEDULED_EXECUTION: getattr(md, "scheduledExecution", None) is not None,
+    }
     if interface is None:
         interface = next((i for i in INTERFACES if has[i]), None)
         if interface is None:
             raise UserError(f"{where}: {path} has neither a Co-Simulation nor a Model Exchange interface")
     elif not has[interface]:
         other = [i for i in INTERFACES if has[i]]
-        raise UserError(f"instances.{name}.interface: {path} has no {interface} interface "
-                        f"(it has {', '.join(other) or 'neither'})")
+        raise UserError(
+            f"instances.{name}.interface: {path} has no {interface} interface (it has {', '.join(other) or 'neither'})"
+        )
     refuse_unsupported(md, path, where, interface)
     cls = _slave_class(version, interface, where)
     try:
@@ -88,5 +106,14 @@ def open_fmu(name: str, path: Path, where: str, fmi_version: int | None = None, 
 
 def open_table(inst, start_ns: int, step_ns: int, n_steps: int) -> TableSlave:
     """A scenario's table instance sampled on the run's grid; UserError for a bad or short table."""
-    return TableSlave(inst.name, inst.table, f"instances.{inst.name}.table", start_ns=start_ns, step_ns=step_ns,
-                      n_steps=n_steps, topic=inst.topic, interpolation=inst.interpolation, types=inst.types)
+    return TableSlave(
+        inst.name,
+        inst.table,
+        f"instances.{inst.name}.table",
+        start_ns=start_ns,
+        step_ns=step_ns,
+        n_steps=n_steps,
+        topic=inst.topic,
+        interpolation=inst.interpolation,
+        types=inst.types,
+    )

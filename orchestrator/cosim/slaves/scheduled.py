@@ -50,13 +50,16 @@ class Fmi3ScheduledSlave(Clocked, Fmi3Slave):
         )
 
         fmu = self._load(FMU3ScheduledExecution, "scheduled-execution", self.md.scheduledExecution)
-        self._callbacks = (fmi3LogMessageCallback(lambda env, status, category, message: self.log(category, message)),
-                           fmi3ClockUpdateCallback(lambda env: self._clock_update()),
-                           fmi3LockPreemptionCallback(lambda: None), fmi3UnlockPreemptionCallback(lambda: None))
+        self._callbacks = (
+            fmi3LogMessageCallback(lambda env, status, category, message: self.log(category, message)),
+            fmi3ClockUpdateCallback(lambda env: self._clock_update()),
+            fmi3LockPreemptionCallback(lambda: None),
+            fmi3UnlockPreemptionCallback(lambda: None),
+        )
         resources = os.path.join(self.unzipdir, "resources") + os.path.sep
         fmu.component = fmu.fmi3InstantiateScheduledExecution(
-            self.name.encode(), (self.md.guid or "").encode(), resources.encode(), False, False, None,
-            *self._callbacks)
+            self.name.encode(), (self.md.guid or "").encode(), resources.encode(), False, False, None, *self._callbacks
+        )
         if not fmu.component:
             raise SlaveError(f"fmi3InstantiateScheduledExecution failed: {self.last_message()}")
         self.state = FmiState.INSTANTIATED
@@ -111,8 +114,9 @@ class Fmi3ScheduledSlave(Clocked, Fmi3Slave):
         while ticking := [n for n in self._ticks_at(t_ns) if n not in done]:
             for name in ticking:
                 self.write_clocked([name])
-                status = self._activate(self._component, ctypes.c_uint(self.clock_decls[name].vr),
-                                        ctypes.c_double(t_ns / NS))
+                status = self._activate(
+                    self._component, ctypes.c_uint(self.clock_decls[name].vr), ctypes.c_double(t_ns / NS)
+                )
                 if status > FmiStatus.WARNING:
                     self.note_status(status)
                     raise ClockCallFailed(f"fmi3ActivateModelPartition({name})", status)

@@ -29,8 +29,19 @@ class TableSlave(Slave):
     kind = "table"
     interface = "table"
 
-    def __init__(self, name: str, path: Path, where: str, *, start_ns: int, step_ns: int, n_steps: int,
-                 topic: str | None = None, interpolation: str = "linear", types: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        path: Path,
+        where: str,
+        *,
+        start_ns: int,
+        step_ns: int,
+        n_steps: int,
+        topic: str | None = None,
+        interpolation: str = "linear",
+        types: dict[str, str] | None = None,
+    ) -> None:
         super().__init__(name)
         self.table = read_table(path, topic, types, where)
         self.table.check_covers(start_ns, start_ns + n_steps * step_ns, where)
@@ -45,9 +56,16 @@ class TableSlave(Slave):
         for vr, col in enumerate(self.table.columns.values(), start=1):
             moving = col.interpolable and interpolation == "linear"
             what = f"{col.description or source.format(repr(col.name))} of {Path(path).name}"
-            self.variables[col.name] = VarInfo(col.name, vr, "output", col.type, col.unit,
-                                               f"{what} ({'linear' if moving else 'held'})", [],
-                                               "continuous" if moving else "discrete")
+            self.variables[col.name] = VarInfo(
+                col.name,
+                vr,
+                "output",
+                col.type,
+                col.unit,
+                f"{what} ({'linear' if moving else 'held'})",
+                [],
+                "continuous" if moving else "discrete",
+            )
 
     def describe(self) -> dict[str, str]:
         topic = {"topic": self.table.topic} if self.table.topic else {}

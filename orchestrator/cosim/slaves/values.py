@@ -56,7 +56,7 @@ class ObjectTable:
         """The JSON text of every value, by index: a string (``kind`` "string", UTF-8 with
         replacement) or base64 (``kind`` "binary"); extended as the table grows."""
         done = self._json[kind]
-        for v in self.values[len(done):]:
+        for v in self.values[len(done) :]:
             done.append(json.dumps(v.decode(errors="replace") if kind == "string" else base64.b64encode(v).decode()))
         return done
 
@@ -103,21 +103,28 @@ def _encode(vtype: str, objects: ObjectTable) -> Callable:
     """f(bus, slot, value): write one element's slots."""
     kind = TYPES[vtype].kind
     if TYPES[vtype].width == 3:
+
         def wide(bus, s, v):
             v = int(v)
             bus[s], bus[s + 1], bus[s + 2] = float(v), float(v >> 32), float(v & _MASK)
+
         return wide
     if kind == "bool":
+
         def boolean(bus, s, v):
             bus[s] = 1.0 if v else 0.0
+
         return boolean
     if kind in ("string", "binary"):
+
         def interned(bus, s, v):
             bus[s] = float(objects.id(v))
+
         return interned
 
     def number(bus, s, v):
         bus[s] = float(v)
+
     return number
 
 
@@ -144,8 +151,9 @@ def _elements(variables: list[VarInfo], slots: list[int]) -> list[int]:
     return out
 
 
-def reader(slave: Slave, vtype: str, names: list[str], slots: list[int], bus: ctypes.Array,
-           objects: ObjectTable) -> tuple[Callable[[], int], tuple]:
+def reader(
+    slave: Slave, vtype: str, names: list[str], slots: list[int], bus: ctypes.Array, objects: ObjectTable
+) -> tuple[Callable[[], int], tuple]:
     """(f, ()) of a typed get: the slave's getter, then every element encoded into the bus."""
     variables = [slave.variables[n] for n in names]
     elements = _elements(variables, slots)
@@ -163,8 +171,9 @@ def reader(slave: Slave, vtype: str, names: list[str], slots: list[int], bus: ct
     return get, ()
 
 
-def writer(slave: Slave, vtype: str, names: list[str], slots: list[int], bus: ctypes.Array,
-           objects: ObjectTable) -> tuple[Callable[[], int], tuple]:
+def writer(
+    slave: Slave, vtype: str, names: list[str], slots: list[int], bus: ctypes.Array, objects: ObjectTable
+) -> tuple[Callable[[], int], tuple]:
     """(f, ()) of a typed set: every element decoded from the bus, then the slave's setter."""
     variables = [slave.variables[n] for n in names]
     elements = _elements(variables, slots)
@@ -186,7 +195,7 @@ def decode(vtype: str, block: np.ndarray, objects: ObjectTable | None) -> list:
     of booleans, strings and base64 binary."""
     t = TYPES[vtype]
     n = block.shape[1] // t.width
-    cols = [block[:, i * t.width:(i + 1) * t.width] for i in range(n)]
+    cols = [block[:, i * t.width : (i + 1) * t.width] for i in range(n)]
     if t.kind == "float":
         return [c[:, 0].tolist() for c in cols]
     if t.width == 3:

@@ -140,8 +140,9 @@ class RunControls:
                     value = read_value(slave, var)
                 except UserError:
                     continue  # a parameter the slave cannot report is not offered
-                table[f"{inst}.{var.name}"] = Tunable(f"{inst}.{var.name}", inst, var, _tunable(slave, var),
-                                                      value, _bounds(slave, var))
+                table[f"{inst}.{var.name}"] = Tunable(
+                    f"{inst}.{var.name}", inst, var, _tunable(slave, var), value, _bounds(slave, var)
+                )
         self._slaves = dict(system.slaves)
         self._step_ns = system.scenario.step_ns
         self.parameters = table
@@ -196,8 +197,9 @@ def _marked(wait, marker):
     return marked
 
 
-def hooked_exchange(before, scenario, stop: list[bool], pacer=None, controls: RunControls | None = None,
-                    observers=(), marker=None):
+def hooked_exchange(
+    before, scenario, stop: list[bool], pacer=None, controls: RunControls | None = None, observers=(), marker=None
+):
     """The exchange of a communication point, ``before(k, t)``, preceded by the realtime wait
     (``pacer``, ``cosim.pacing``) and the run controls' check (``controls``): what the master
     runs instead of ``before`` in a paced or controlled run; ``before`` itself otherwise. While
@@ -208,6 +210,7 @@ def hooked_exchange(before, scenario, stop: list[bool], pacer=None, controls: Ru
     if pacer is not None:
         wait = pacer.wait if marker is None else _marked(pacer.wait, marker)
     if controls is None:
+
         def paced(k: int, t: float) -> None:
             wait(k, stop)
             before(k, t)

@@ -31,8 +31,9 @@ _INTERFACE_VERSION = 3  # frictwin_guard_version() of the sources this module sp
 #: master's t cell), or the communication point after it (t + h: the exchange at that point)
 NO_TIME, STEP_TIME, POINT_TIME = 0, 1, 2
 IDLE = 0  # cells[0] when no FMU call is under way
-MISSING_NOTE = ("the native guard is not built (run 'frictwin build'), so a crashing FMU is not named; "
-                "runs work as before")
+MISSING_NOTE = (
+    "the native guard is not built (run 'frictwin build'), so a crashing FMU is not named; runs work as before"
+)
 _EXIT_CALLBACK = ctypes.CFUNCTYPE(None, ctypes.c_int)
 
 
@@ -172,8 +173,9 @@ class CallMarker:
 
     def _watch(self) -> None:
         if self._native is not None and self._view is not None:
-            self._native.frictwin_guard_watch(ctypes.addressof(self.cells), self.width, self._address(self.t_cell),
-                                              self._address(self.h_cell))
+            self._native.frictwin_guard_watch(
+                ctypes.addressof(self.cells), self.width, self._address(self.t_cell), self._address(self.h_cell)
+            )
 
     @staticmethod
     def _address(cell: ctypes.c_double | None) -> int | None:

@@ -80,13 +80,17 @@ class Pacer:
 
     def statistics(self) -> dict[str, float]:
         """Lateness mean, p99 and max (seconds), overruns, requested and achieved factor."""
-        late = self.late[:self.count]
+        late = self.late[: self.count]
         if not len(late):
             return {"realtime_factor": self.factor}
         wall = self.last - self.origin
         simulated = (self.count - 1) * self.step_wall * self.factor
-        return {"realtime_factor": self.factor,
-                "achieved_factor": simulated / wall if wall > 0 else math.inf,
-                "lateness_mean_s": float(late.mean()), "lateness_p99_s": float(np.percentile(late, 99)),
-                "lateness_max_s": float(late.max()), "overruns": int((late > self.step_wall).sum()),
-                "paced_points": self.count}
+        return {
+            "realtime_factor": self.factor,
+            "achieved_factor": simulated / wall if wall > 0 else math.inf,
+            "lateness_mean_s": float(late.mean()),
+            "lateness_p99_s": float(np.percentile(late, 99)),
+            "lateness_max_s": float(late.max()),
+            "overruns": int((late > self.step_wall).sum()),
+            "paced_points": self.count,
+        }

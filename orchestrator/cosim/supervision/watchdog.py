@@ -43,8 +43,13 @@ _WAKE = b"\0"  # what ``start`` writes for a run with a step timeout (no signal 
 class Watchdog:
     """Watches one run; ``start`` in the thread that runs it, ``stop`` when it has ended."""
 
-    def __init__(self, marker: CallMarker, give_up: Callable[[RunStatus, str], None],
-                 step_timeout: float | None = None, grace: float = GRACE_SECONDS) -> None:
+    def __init__(
+        self,
+        marker: CallMarker,
+        give_up: Callable[[RunStatus, str], None],
+        step_timeout: float | None = None,
+        grace: float = GRACE_SECONDS,
+    ) -> None:
         self.marker, self.give_up, self.step_timeout, self.grace = marker, give_up, step_timeout, grace
         self._watcher: _Watcher | None = None
 
@@ -153,8 +158,11 @@ class _Watcher:
                     dog.give_up(RunStatus.INTERRUPTED, _interrupted(dog, signals, now - first))
                     first, signals = None, 0  # the run was ending after all: watch on
                 elif dog.step_timeout is not None and stuck >= dog.step_timeout:
-                    dog.give_up(RunStatus.ERROR, f"{marker.describe(current[0])} did not return within the "
-                                                 f"step timeout of {dog.step_timeout:g} s: the instance is hung")
+                    dog.give_up(
+                        RunStatus.ERROR,
+                        f"{marker.describe(current[0])} did not return within the "
+                        f"step timeout of {dog.step_timeout:g} s: the instance is hung",
+                    )
                     seen = None
 
 

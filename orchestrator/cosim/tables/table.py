@@ -43,17 +43,45 @@ from orchestrator.cosim.tables.sources import log_reader
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 
-TABLE_TYPES = ("Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64",
-               "Boolean", "String", "Binary", "Enumeration")
+TABLE_TYPES = (
+    "Float64",
+    "Float32",
+    "Int8",
+    "UInt8",
+    "Int16",
+    "UInt16",
+    "Int32",
+    "UInt32",
+    "Int64",
+    "UInt64",
+    "Boolean",
+    "String",
+    "Binary",
+    "Enumeration",
+)
 LOG_SUFFIXES = (".mcap", ".part")
 _INT = re.compile(r"[+-]?\d+")
 _FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
 _DECIMAL = re.compile(r"([+-]?)(\d*)\.?(\d*)")
 _HEX = re.compile(r"([0-9a-fA-F]{2})*")
 _BOOLS = {"true": True, "false": False, "1": True, "0": False}
-_DTYPES = {"Float64": np.float64, "Float32": np.float32, "Int8": np.int64, "UInt8": np.int64, "Int16": np.int64,
-           "UInt16": np.int64, "Int32": np.int64, "UInt32": np.int64, "Int64": np.int64, "UInt64": np.uint64,
-           "Enumeration": np.int64, "Boolean": np.bool_, "String": object, "Binary": object}
+_DTYPES = {
+    "Float64": np.float64,
+    "Float32": np.float32,
+    "Int8": np.int64,
+    "UInt8": np.int64,
+    "Int16": np.int64,
+    "UInt16": np.int64,
+    "Int32": np.int64,
+    "UInt32": np.int64,
+    "Int64": np.int64,
+    "UInt64": np.uint64,
+    "Enumeration": np.int64,
+    "Boolean": np.bool_,
+    "String": object,
+    "Binary": object,
+}
+
 
 @dataclass
 class Column:
@@ -87,11 +115,14 @@ class Table:
         first, last = int(self.times_ns[0]), int(self.times_ns[-1])
         if first > start_ns or last < stop_ns:
             missing = f"starts at {_s(first)} s" if first > start_ns else f"ends at {_s(last)} s"
-            raise UserError(f"{where}: {self.label}: the table {missing}; it must cover the run from "
-                            f"{_s(start_ns)} to {_s(stop_ns)} s (its times span {_s(first)} .. {_s(last)} s)")
+            raise UserError(
+                f"{where}: {self.label}: the table {missing}; it must cover the run from "
+                f"{_s(start_ns)} to {_s(stop_ns)} s (its times span {_s(first)} .. {_s(last)} s)"
+            )
 
-    def sample(self, times_ns: np.ndarray, interpolation: str = "linear",
-               names: list[str] | None = None) -> dict[str, np.ndarray]:
+    def sample(
+        self, times_ns: np.ndarray, interpolation: str = "linear", names: list[str] | None = None
+    ) -> dict[str, np.ndarray]:
         """The columns' values at ``times_ns`` (int64, inside the table): linear or held."""
         t, q = self.times_ns, np.asarray(times_ns, dtype=np.int64)
         i = np.searchsorted(t, q, side="right") - 1  # the last row at or before each time
@@ -119,8 +150,9 @@ def _s(ns: int) -> str:
     return repr(ns / NS)
 
 
-def read_table(path: Path, topic: str | None = None, types: dict[str, str] | None = None,
-               where: str = "table") -> Table:
+def read_table(
+    path: Path, topic: str | None = None, types: dict[str, str] | None = None, where: str = "table"
+) -> Table:
     """A CSV file, or one topic of an MCAP log, as a checked Table; UserError names ``where``,
     the file and the line, column or time."""
     path = Path(path)
@@ -138,7 +170,7 @@ def read_table(path: Path, topic: str | None = None, types: dict[str, str] | Non
     is_log = path.suffix in LOG_SUFFIXES or data[:5] == b"\x89MCAP"
     if is_log:
         if topic is None:
-            raise UserError(f"{where}: {path} is an MCAP log: give the topic to read (topic = \"/plant\")")
+            raise UserError(f'{where}: {path} is an MCAP log: give the topic to read (topic = "/plant")')
         table = _from_log(path, topic, types, where, digest)
     else:
         if topic is not None:
@@ -146,8 +178,10 @@ def read_table(path: Path, topic: str | None = None, types: dict[str, str] | Non
         table = _from_csv(path, data, types, where, digest)
     unknown = sorted(set(types) - set(table.columns))
     if unknown:
-        raise UserError(f"{where}: types.{unknown[0]}: {table.label} has no column {unknown[0]!r} "
-                        f"(columns: {', '.join(table.columns)})")
+        raise UserError(
+            f"{where}: types.{unknown[0]}: {table.label} has no column {unknown[0]!r} "
+            f"(columns: {', '.join(table.columns)})"
+        )
     return table
 
 
@@ -211,10 +245,16 @@ def _times(cells: list[str], lines: list[int], name: str, here: str) -> np.ndarr
         ns = _ns(cell.strip())
         if ns is None:
             raise UserError(f"{here}: line {lines[k]}: time column {name!r}: {cell!r} is not a number")
-        if out and ns == out[-1] and cell.strip() != cells[k - 1].strip() and \
-                Decimal(cell.strip()) != Decimal(cells[k - 1].strip()):
-            raise UserError(f"{here}: line {lines[k]}: time {cell.strip()} is less than 1 ns after "
-                            f"{cells[k - 1].strip()} (the master's time base is 1 ns)")
+        if (
+            out
+            and ns == out[-1]
+            and cell.strip() != cells[k - 1].strip()
+            and Decimal(cell.strip()) != Decimal(cells[k - 1].strip())
+        ):
+            raise UserError(
+                f"{here}: line {lines[k]}: time {cell.strip()} is less than 1 ns after "
+                f"{cells[k - 1].strip()} (the master's time base is 1 ns)"
+            )
         out.append(ns)
     times = np.array(out, dtype=np.int64)
     check_times(times, here, lambda k: f"line {lines[k]}")
@@ -226,19 +266,23 @@ def check_times(times: np.ndarray, here: str, row: Callable[[int], str]) -> None
     back = np.flatnonzero(np.diff(times) < 0)
     if len(back):
         k = int(back[0]) + 1
-        raise UserError(f"{here}: {row(k)}: time {_s(int(times[k]))} s is before the previous time "
-                        f"{_s(int(times[k - 1]))} s (the time column must not decrease)")
+        raise UserError(
+            f"{here}: {row(k)}: time {_s(int(times[k]))} s is before the previous time "
+            f"{_s(int(times[k - 1]))} s (the time column must not decrease)"
+        )
 
 
 def _csv_column(name: str, cells: list[str], lines: list[int], declared: str | None, here: str) -> Column:
     fast = _floats(cells, declared or "Float64") if declared in (None, "Float64", "Float32") else None
     vtype = declared or ("Float64" if fast is not None else _infer(cells))
     where = f"{here}: column {name!r} ({vtype})"
-    if fast is not None and not declared and np.abs(fast).max() >= 2 ** 53:
+    if fast is not None and not declared and np.abs(fast).max() >= 2**53:
         for line, cell in zip(lines, cells, strict=True):
             if _INT.fullmatch(cell.strip()) and float(int(cell)) != int(cell):
-                raise UserError(f"{where}: line {line}: the integer {cell.strip()} is not exact as a Float64; "
-                                f"declare the column's type (types = {{ {name} = \"Int64\" }})")
+                raise UserError(
+                    f"{where}: line {line}: the integer {cell.strip()} is not exact as a Float64; "
+                    f'declare the column\'s type (types = {{ {name} = "Int64" }})'
+                )
     if fast is not None:
         return Column(name, vtype, fast, declared is not None)
     parse = _PARSERS[TYPES[vtype].kind if vtype != "Enumeration" else "int"]
@@ -310,7 +354,7 @@ def _parse_bool(cell: str, vtype: str) -> bool:
 def _parse_binary(cell: str, vtype: str) -> bytes:
     text = cell.strip()
     if not _HEX.fullmatch(text):
-        raise ValueError("is not hex text (a Binary's bytes, \"666f6f\")")
+        raise ValueError('is not hex text (a Binary\'s bytes, "666f6f")')
     return bytes.fromhex(text)
 
 
@@ -318,8 +362,13 @@ def _parse_string(cell: str, vtype: str) -> str:
     return cell
 
 
-_PARSERS = {"float": _parse_float, "int": _parse_int, "bool": _parse_bool, "binary": _parse_binary,
-            "string": _parse_string}
+_PARSERS = {
+    "float": _parse_float,
+    "int": _parse_int,
+    "bool": _parse_bool,
+    "binary": _parse_binary,
+    "string": _parse_string,
+}
 
 
 def _array(values: list, vtype: str) -> np.ndarray:
@@ -333,9 +382,25 @@ def _array(values: list, vtype: str) -> np.ndarray:
 # -- MCAP logs -----------------------------------------------------------------------------------
 
 _LOG_KINDS = {"number": "Float64", "boolean": "Boolean", "string": "String", "binary": "Binary"}
-_FROM_KIND = {"number": {"Float64", "Float32"}, "boolean": {"Boolean"}, "string": {"String"},
-              "binary": {"Binary"}, "integer": {"Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16", "Int32",
-                                                "UInt32", "Int64", "UInt64", "Enumeration"}}
+_FROM_KIND = {
+    "number": {"Float64", "Float32"},
+    "boolean": {"Boolean"},
+    "string": {"String"},
+    "binary": {"Binary"},
+    "integer": {
+        "Float64",
+        "Float32",
+        "Int8",
+        "UInt8",
+        "Int16",
+        "UInt16",
+        "Int32",
+        "UInt32",
+        "Int64",
+        "UInt64",
+        "Enumeration",
+    },
+}
 
 
 def _from_log(path: Path, topic: str, types: dict[str, str], where: str, digest: str) -> Table:
@@ -356,8 +421,9 @@ def _from_log(path: Path, topic: str, types: dict[str, str], where: str, digest:
         kind = spec.kind
         if kind not in _FROM_KIND:
             if name in types:
-                raise UserError(f"{here}: types.{name}: field {name!r} is a {kind or 'untyped'} field; a table "
-                                f"column holds scalars")
+                raise UserError(
+                    f"{here}: types.{name}: field {name!r} is a {kind or 'untyped'} field; a table column holds scalars"
+                )
             table.notes.append(f"{here}: field {name!r} ({kind or 'untyped'}) left out: a table column holds scalars")
             continue
         col = table.columns[name] = _log_column(name, kind, read.fields[name], types.get(name), times, here)
@@ -371,8 +437,7 @@ def _from_log(path: Path, topic: str, types: dict[str, str], where: str, digest:
     return table
 
 
-def _log_column(name: str, kind: str, values: np.ndarray, declared: str | None, times: np.ndarray,
-                here: str) -> Column:
+def _log_column(name: str, kind: str, values: np.ndarray, declared: str | None, times: np.ndarray, here: str) -> Column:
     vtype = declared or _LOG_KINDS.get(kind) or ("UInt64" if values.dtype == np.uint64 else "Int64")
     where = f"{here}: field {name!r}"
     if vtype not in _FROM_KIND[kind]:

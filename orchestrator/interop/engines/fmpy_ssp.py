@@ -27,12 +27,20 @@ def run(ssp_path: Path, stop_time: float | None = None) -> Results:
     try:
         params = read_ssv(str(ssp_path), resource="resources/params.ssv")
         # stop_time = T would step once more (accumulated time stays below T): stop half a step early
-        res = simulate_ssp(str(ssp_path), start_time=system.start_time, stop_time=system.start_time + (n - 0.5) * step,
-                           step_size=step, parameter_set=params)
+        res = simulate_ssp(
+            str(ssp_path),
+            start_time=system.start_time,
+            stop_time=system.start_time + (n - 0.5) * step,
+            step_size=step,
+            parameter_set=params,
+        )
     except Exception as exc:
         return Results.failed(meta, f"{type(exc).__name__}: {exc}")
     meta["wall_seconds"] = f"{time.perf_counter() - clock:.3f}"
     times = np.round(res["time"] * NS).astype(np.int64) + round(step * NS)  # the step's end
-    values = {f"{i}.{v}": np.asarray(res[f"{system.names[i]}.{v}"], dtype=float) for i, outs in system.outputs.items()
-              for v in outs}
+    values = {
+        f"{i}.{v}": np.asarray(res[f"{system.names[i]}.{v}"], dtype=float)
+        for i, outs in system.outputs.items()
+        for v in outs
+    }
     return Results(times, values, meta)

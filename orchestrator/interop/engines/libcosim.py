@@ -24,10 +24,21 @@ def _samples(observer, slave: int, vr: int, count: int) -> tuple[np.ndarray, np.
     from libcosimpy.CosimObserver import CosimObserver
 
     values, steps, points = (ctypes.c_double * count)(), (ctypes.c_int64 * count)(), (ctypes.c_int64 * count)()
-    get = wrap_function(lib=libcosimc(), funcname="cosim_observer_slave_get_real_samples",
-                        argtypes=[ctypes.POINTER(CosimObserver), ctypes.c_int, ctypes.c_uint32, ctypes.c_int64,
-                                  ctypes.c_size_t, ctypes.c_double * count, ctypes.c_int64 * count,
-                                  ctypes.c_int64 * count], restype=ctypes.c_int64)
+    get = wrap_function(
+        lib=libcosimc(),
+        funcname="cosim_observer_slave_get_real_samples",
+        argtypes=[
+            ctypes.POINTER(CosimObserver),
+            ctypes.c_int,
+            ctypes.c_uint32,
+            ctypes.c_int64,
+            ctypes.c_size_t,
+            ctypes.c_double * count,
+            ctypes.c_int64 * count,
+            ctypes.c_int64 * count,
+        ],
+        restype=ctypes.c_int64,
+    )
     n = get(observer.ptr(), slave, vr, 0, count, values, steps, points)
     if n < 0:
         raise RuntimeError("cosim_observer_slave_get_real_samples failed")

@@ -46,7 +46,7 @@ HEADERS = ["ft_table.h"]
 SOURCES = {2: ["ft_table.c", "ft_fmi2.c"], 3: ["ft_table.c", "ft_fmi3.c"]}
 CACHE = FMU_DIR / ".build" / "table"
 _FMI2 = {"Float64": "Real", "Float32": "Real", "Boolean": "Boolean", "Enumeration": "Enumeration"}
-_INT32 = (-(2 ** 31), 2 ** 31 - 1)
+_INT32 = (-(2**31), 2**31 - 1)
 _OUT: list[Path] = []
 
 
@@ -95,8 +95,7 @@ def _probe() -> Table:
 
     from orchestrator.cosim.tables.table import Column
 
-    return Table(Path("probe.csv"), np.zeros(1, dtype=np.int64),
-                 {"y": Column("y", "Float64", np.zeros(1))}, "")
+    return Table(Path("probe.csv"), np.zeros(1, dtype=np.int64), {"y": Column("y", "Float64", np.zeros(1))}, "")
 
 
 def _stage(directory: Path, fmi: int, model_description: bytes) -> None:
@@ -112,8 +111,9 @@ def _stage(directory: Path, fmi: int, model_description: bytes) -> None:
         files = etree.SubElement(config, "SourceFileSet", language="C99", compilerOptions=C_FLAGS)
         for name in SOURCES[fmi]:
             etree.SubElement(files, "SourceFile", name=name)
-        (sources / "buildDescription.xml").write_bytes(etree.tostring(root, xml_declaration=True, encoding="UTF-8",
-                                                                      pretty_print=True))
+        (sources / "buildDescription.xml").write_bytes(
+            etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+        )
 
 
 def _seconds(ns: int) -> str:
@@ -148,27 +148,36 @@ def _check(table: Table, fmi: int, where: str) -> None:
     """UserError for a column the FMU cannot hold."""
     for col in table.columns.values():
         if col.type in ("String", "Binary"):
-            raise UserError(f"{where}: {table.label}: column {col.name!r} is a {col.type}; the table FMU holds "
-                            f"numbers and Booleans only")
+            raise UserError(
+                f"{where}: {table.label}: column {col.name!r} is a {col.type}; the table FMU holds "
+                f"numbers and Booleans only"
+            )
         if any(ch in col.name for ch in "\r\n"):
             raise UserError(f"{where}: {table.label}: column {col.name!r}: a name with a line break cannot be exported")
         if fmi == 2 and col.type not in _FMI2 and len(col.values):
             lo, hi = int(col.values.min()), int(col.values.max())
             if lo < _INT32[0] or hi > _INT32[1]:
-                raise UserError(f"{where}: {table.label}: column {col.name!r} ({col.type}): "
-                                f"{lo if lo < _INT32[0] else hi} does not fit FMI 2.0's 32-bit Integer "
-                                f"(export with --fmi 3)")
+                raise UserError(
+                    f"{where}: {table.label}: column {col.name!r} ({col.type}): "
+                    f"{lo if lo < _INT32[0] else hi} does not fit FMI 2.0's 32-bit Integer "
+                    f"(export with --fmi 3)"
+                )
 
 
-def _model_description(table: Table, fmi: int, token: str, step_ns: int | None,
-                       interpolation: str = "linear") -> bytes:
+def _model_description(table: Table, fmi: int, token: str, step_ns: int | None, interpolation: str = "linear") -> bytes:
     v2 = fmi == 2
-    root = etree.Element("fmiModelDescription", fmiVersion="2.0" if v2 else "3.0", modelName=MODEL_IDENTIFIER,
-                         description=f"Input table {table.label} ({interpolation})",
-                         generationTool=f"frictwin {package_version()}", variableNamingConvention="flat",
-                         **({"guid": token, "numberOfEventIndicators": "0"} if v2 else {"instantiationToken": token}))
-    cs = etree.SubElement(root, "CoSimulation", modelIdentifier=MODEL_IDENTIFIER,
-                          canHandleVariableCommunicationStepSize="true")
+    root = etree.Element(
+        "fmiModelDescription",
+        fmiVersion="2.0" if v2 else "3.0",
+        modelName=MODEL_IDENTIFIER,
+        description=f"Input table {table.label} ({interpolation})",
+        generationTool=f"frictwin {package_version()}",
+        variableNamingConvention="flat",
+        **({"guid": token, "numberOfEventIndicators": "0"} if v2 else {"instantiationToken": token}),
+    )
+    cs = etree.SubElement(
+        root, "CoSimulation", modelIdentifier=MODEL_IDENTIFIER, canHandleVariableCommunicationStepSize="true"
+    )
     if v2:
         files = etree.SubElement(cs, "SourceFiles")
         for name in SOURCES[2]:
@@ -178,8 +187,9 @@ def _model_description(table: Table, fmi: int, token: str, step_ns: int | None,
         etree.SubElement(units, "Unit", name=name)
     _enumerations(root, table, v2)
     categories = etree.SubElement(root, "LogCategories")
-    etree.SubElement(categories, "Category", name="logStatusError",
-                     description="Errors: a bad table, a time outside it")
+    etree.SubElement(
+        categories, "Category", name="logStatusError", description="Errors: a bad table, a time outside it"
+    )
     experiment = {"startTime": repr(int(table.times_ns[0]) / NS), "stopTime": repr(int(table.times_ns[-1]) / NS)}
     if step_ns:
         experiment["stepSize"] = repr(step_ns / NS)
@@ -214,23 +224,33 @@ def _enumerations(root, table: Table, v2: bool) -> None:
 
 def _variables(parent, table: Table, v2: bool, interpolation: str) -> None:
     """The independent time (value reference 0), then one output per column."""
-    time = {"name": "time" if "time" not in table.columns else "table.time", "valueReference": "0",
-            "causality": "independent", "variability": "continuous", "description": "Simulation time"}
+    time = {
+        "name": "time" if "time" not in table.columns else "table.time",
+        "valueReference": "0",
+        "causality": "independent",
+        "variability": "continuous",
+        "description": "Simulation time",
+    }
     if v2:
         etree.SubElement(etree.SubElement(parent, "ScalarVariable", **time), "Real", unit="s")
     else:
         etree.SubElement(parent, "Float64", **time, unit="s")
     for vr, col in enumerate(table.columns.values(), start=1):
         moving = col.interpolable and interpolation == "linear"
-        attrs = {"name": col.name, "valueReference": str(vr), "causality": "output",
-                 "variability": "continuous" if moving else "discrete",
-                 "description": col.description or f"column {col.name} of {table.path.name}"}
+        attrs = {
+            "name": col.name,
+            "valueReference": str(vr),
+            "causality": "output",
+            "variability": "continuous" if moving else "discrete",
+            "description": col.description or f"column {col.name} of {table.path.name}",
+        }
         extra = {"declaredType": f"{col.name}.values"} if col.type == "Enumeration" else {}
         if col.unit and col.interpolable:
             extra["unit"] = col.unit
         if v2:
-            etree.SubElement(etree.SubElement(parent, "ScalarVariable", **attrs), _FMI2.get(col.type, "Integer"),
-                             **extra)
+            etree.SubElement(
+                etree.SubElement(parent, "ScalarVariable", **attrs), _FMI2.get(col.type, "Integer"), **extra
+            )
         else:
             etree.SubElement(parent, col.type, **attrs, **extra)
 

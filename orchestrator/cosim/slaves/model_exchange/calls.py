@@ -101,11 +101,16 @@ class MeCalls:
         if self.version == 2:
             info = self._info
             status = self._update(self._c, byref(info))
-            return DiscreteUpdate(status, bool(info.newDiscreteStatesNeeded), bool(info.terminateSimulation),
-                                  bool(info.nominalsOfContinuousStatesChanged),
-                                  bool(info.valuesOfContinuousStatesChanged),
-                                  info.nextEventTime if info.nextEventTimeDefined else None)
+            return DiscreteUpdate(
+                status,
+                bool(info.newDiscreteStatesNeeded),
+                bool(info.terminateSimulation),
+                bool(info.nominalsOfContinuousStatesChanged),
+                bool(info.valuesOfContinuousStatesChanged),
+                info.nextEventTime if info.nextEventTimeDefined else None,
+            )
         f = self._flags
         status = self._update(self._c, *(byref(x) for x in f), byref(self._next))
-        return DiscreteUpdate(status, f[0].value, f[1].value, f[2].value, f[3].value,
-                              self._next.value if f[4].value else None)
+        return DiscreteUpdate(
+            status, f[0].value, f[1].value, f[2].value, f[3].value, self._next.value if f[4].value else None
+        )

@@ -32,23 +32,39 @@ def _bind():
         return ctypes.CDLL(cdll._name, handle=cdll._handle)
 
     core, nv = lib(libraries.sundials_core), lib(libraries.sundials_nvecserial)
-    mat, ls, cv = lib(libraries.sundials_sunmatrixdense), lib(libraries.sundials_sunlinsoldense), \
-        lib(libraries.sundials_cvode)
+    mat, ls, cv = (
+        lib(libraries.sundials_sunmatrixdense),
+        lib(libraries.sundials_sunlinsoldense),
+        lib(libraries.sundials_cvode),
+    )
     v, i = c_void_p, c_int
     table = {  # name: (library, restype, argtypes)
-        "SUNContext_Create": (core, i, [i, POINTER(v)]), "SUNContext_Free": (core, i, [POINTER(v)]),
-        "SUNContext_ClearErrHandlers": (core, i, [v]), "SUNContext_PushErrHandler": (core, i, [v, _ErrFn, v]),
-        "N_VNew_Serial": (nv, v, [c_int64, v]), "N_VGetArrayPointer": (core, v, [v]),
-        "N_VDestroy": (core, None, [v]), "SUNDenseMatrix": (mat, v, [c_int64, c_int64, v]),
-        "SUNMatDestroy": (core, None, [v]), "SUNLinSol_Dense": (ls, v, [v, v, v]),
-        "SUNLinSolFree": (core, i, [v]), "CVodeCreate": (cv, v, [i, v]),
-        "CVodeInit": (cv, i, [v, _RhsFn, c_double, v]), "CVodeReInit": (cv, i, [v, c_double, v]),
-        "CVodeSVtolerances": (cv, i, [v, c_double, v]), "CVodeRootInit": (cv, i, [v, i, _RootFn]),
-        "CVodeSetLinearSolver": (cv, i, [v, v, v]), "CVodeSetMaxNumSteps": (cv, i, [v, c_long]),
-        "CVodeSetNoInactiveRootWarn": (cv, i, [v]), "CVodeSetStopTime": (cv, i, [v, c_double]),
-        "CVode": (cv, i, [v, c_double, v, POINTER(c_double), i]), "CVodeGetRootInfo": (cv, i, [v, POINTER(i)]),
-        "CVodeGetNumSteps": (cv, i, [v, POINTER(c_long)]), "CVodeGetNumRhsEvals": (cv, i, [v, POINTER(c_long)]),
-        "CVodeGetReturnFlagName": (cv, c_char_p, [c_long]), "CVodeFree": (cv, None, [POINTER(v)]),
+        "SUNContext_Create": (core, i, [i, POINTER(v)]),
+        "SUNContext_Free": (core, i, [POINTER(v)]),
+        "SUNContext_ClearErrHandlers": (core, i, [v]),
+        "SUNContext_PushErrHandler": (core, i, [v, _ErrFn, v]),
+        "N_VNew_Serial": (nv, v, [c_int64, v]),
+        "N_VGetArrayPointer": (core, v, [v]),
+        "N_VDestroy": (core, None, [v]),
+        "SUNDenseMatrix": (mat, v, [c_int64, c_int64, v]),
+        "SUNMatDestroy": (core, None, [v]),
+        "SUNLinSol_Dense": (ls, v, [v, v, v]),
+        "SUNLinSolFree": (core, i, [v]),
+        "CVodeCreate": (cv, v, [i, v]),
+        "CVodeInit": (cv, i, [v, _RhsFn, c_double, v]),
+        "CVodeReInit": (cv, i, [v, c_double, v]),
+        "CVodeSVtolerances": (cv, i, [v, c_double, v]),
+        "CVodeRootInit": (cv, i, [v, i, _RootFn]),
+        "CVodeSetLinearSolver": (cv, i, [v, v, v]),
+        "CVodeSetMaxNumSteps": (cv, i, [v, c_long]),
+        "CVodeSetNoInactiveRootWarn": (cv, i, [v]),
+        "CVodeSetStopTime": (cv, i, [v, c_double]),
+        "CVode": (cv, i, [v, c_double, v, POINTER(c_double), i]),
+        "CVodeGetRootInfo": (cv, i, [v, POINTER(i)]),
+        "CVodeGetNumSteps": (cv, i, [v, POINTER(c_long)]),
+        "CVodeGetNumRhsEvals": (cv, i, [v, POINTER(c_long)]),
+        "CVodeGetReturnFlagName": (cv, c_char_p, [c_long]),
+        "CVodeFree": (cv, None, [POINTER(v)]),
     }
     out = {}
     for name, (library, restype, argtypes) in table.items():
@@ -221,8 +237,12 @@ class Cvode:
         if self.mem:
             s["CVodeFree"](byref(self.mem))
             self.mem = c_void_p()
-        for name, attr in (("SUNLinSolFree", "LS"), ("SUNMatDestroy", "A"), ("N_VDestroy", "x"),
-                           ("N_VDestroy", "atol")):
+        for name, attr in (
+            ("SUNLinSolFree", "LS"),
+            ("SUNMatDestroy", "A"),
+            ("N_VDestroy", "x"),
+            ("N_VDestroy", "atol"),
+        ):
             if getattr(self, attr):
                 s[name](getattr(self, attr))
                 setattr(self, attr, None)

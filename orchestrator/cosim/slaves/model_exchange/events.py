@@ -126,8 +126,9 @@ class Integration:
             if not update.again:
                 break
         else:
-            raise Failed(f"event iteration at t={self.t:.9g} s did not converge in {MAX_EVENTS} iterations",
-                         FmiStatus.ERROR)
+            raise Failed(
+                f"event iteration at t={self.t:.9g} s did not converge in {MAX_EVENTS} iterations", FmiStatus.ERROR
+            )
         self.next_event = update.next_time
         if self.clocks is not None:
             self.clocks.after_iteration(self.t)

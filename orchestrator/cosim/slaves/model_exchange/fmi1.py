@@ -99,9 +99,14 @@ class Fmi1MeCalls:
 
     def _update(self, status: int) -> DiscreteUpdate:
         i = self._info
-        return DiscreteUpdate(status, i.iterationConverged == _FALSE, i.terminateSimulation != _FALSE,
-                              i.stateValueReferencesChanged != _FALSE, i.stateValuesChanged != _FALSE,
-                              i.nextEventTime if i.upcomingTimeEvent != _FALSE else None)
+        return DiscreteUpdate(
+            status,
+            i.iterationConverged == _FALSE,
+            i.terminateSimulation != _FALSE,
+            i.stateValueReferencesChanged != _FALSE,
+            i.stateValuesChanged != _FALSE,
+            i.nextEventTime if i.upcomingTimeEvent != _FALSE else None,
+        )
 
     def update_discrete_states(self) -> DiscreteUpdate:
         pending, self._pending = self._pending, None

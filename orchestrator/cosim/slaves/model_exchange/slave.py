@@ -92,9 +92,12 @@ class ModelExchangeSlave(FmuSlave):
         super().__init__(name, path, md, value)
         self.calls: MeCalls | None = None
         self.me: Integration | None = None  # from instantiate on
-        self._discrete = {n for n, v in self.variables.items() if v.causality == "input" and
-                          (v.variability or ("continuous" if v.fmi_type.kind == "float" else "discrete"))
-                          != "continuous"}
+        self._discrete = {
+            n
+            for n, v in self.variables.items()
+            if v.causality == "input"
+            and (v.variability or ("continuous" if v.fmi_type.kind == "float" else "discrete")) != "continuous"
+        }
 
     @property
     def terminated(self) -> bool:
@@ -129,8 +132,12 @@ class ModelExchangeSlave(FmuSlave):
         self.me = self._integration()
 
     def _integration(self) -> Integration:
-        return Integration(self.calls, bool(self.md.modelExchange.needsCompletedIntegratorStep),
-                           f"instance '{self.name}' ({self.model})", self.messages.append)
+        return Integration(
+            self.calls,
+            bool(self.md.modelExchange.needsCompletedIntegratorStep),
+            f"instance '{self.name}' ({self.model})",
+            self.messages.append,
+        )
 
     # -- initialisation ------------------------------------------------------------------
 
