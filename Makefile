@@ -61,8 +61,9 @@ figures: fmus
 readme: setup
 	$(BIN)/python -m components.core.docs README.md
 
-lint: setup
+lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 clean:
 	rm -rf fmus/fmi2 fmus/fmi3 fmus/.build
