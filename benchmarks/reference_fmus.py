@@ -7,7 +7,7 @@ compared with ``fmpy.simulate_fmu`` at the same step (and the same tolerance for
 with the repository's ``<Model>_out.csv`` at its sample times (the right limit at an event):
 max |a - b| / max |b| per signal, the largest over the model's outputs.
 
-**Third-party corpus.** Every FMU of ``tests/corpus/manifest.toml`` (files in
+**Third-party corpus.** Every FMU of ``tests/support/corpus/manifest.toml`` (files in
 ``../shared/third-party-fmus``: FMI 1.0, 2.0 and 3.0 from many exporting tools) runs through the
 command line per interface, with its ``_in.csv`` as an input table where it has one, and again through
 fmpy at the same communication points: co-simulation driven here with fmpy's ``FMU1Slave`` /
@@ -24,7 +24,7 @@ library and ``json`` alone. Prints Markdown tables with counts:
     .venv/bin/python -m benchmarks.reference_fmus [--dir ../shared/reference-fmus]
         [--corpus ../shared/third-party-fmus] [--set reference|corpus|both] [--only ID ...]
 
-``tests/test_importer_reference.py`` and ``tests/test_third_party_corpus.py`` use the helpers here.
+``tests/cosim/test_importer_reference.py`` and ``tests/cosim/test_third_party_corpus.py`` use the helpers here.
 """
 
 from __future__ import annotations
@@ -260,7 +260,7 @@ class Row:
 
 def clocks_scenario(path: Path, stop: float, directory: Path) -> str:
     """Clocks (Scheduled Execution only): its triggered input clock inClock2 driven by a table true
-    at the points 0, 1, 8 and 9 s, as its modelDescription's tick table says (tests/test_clocks.py)."""
+    at the points 0, 1, 8 and 9 s, as its modelDescription's tick table says (tests/cosim/test_clocks.py)."""
     directory.mkdir(parents=True, exist_ok=True)
     rows = "".join(f"{s},true\n{s + STEP / 2!r},false\n" for s in (0, 1, 8, 9))
     (directory / "ticks.csv").write_text(f"t,tick\n{rows}{stop!r},false\n")
@@ -315,7 +315,7 @@ def table(rows: list[Row]) -> str:
 # -- the third-party corpus ----------------------------------------------------------------------
 
 CORPUS_DIR = ROOT.parent / "shared" / "third-party-fmus"
-MANIFEST = ROOT / "tests" / "corpus" / "manifest.toml"
+MANIFEST = ROOT / "tests" / "support" / "corpus" / "manifest.toml"
 #: interface in the manifest -> frictwin's scenario name
 CORPUS_INTERFACES = {"cs": "co-simulation", "me": "model-exchange"}
 #: agreement required: max |a - b| <= RTOL * max |b| + ATOL per signal

@@ -2,7 +2,7 @@
 numpy for scipy.
 
 Nothing here imports the declarations: these are the independent expectations of the fidelity
-benchmark and of tests/test_numerics.py.
+benchmark and of tests/components/test_numerics.py.
 """
 
 from __future__ import annotations

@@ -118,7 +118,7 @@ double frictwin_median_step(const double *t, int64_t n, double *scratch) {
 
 /* numpy's pairwise summation (np.sum, np.mean's sum) of a contiguous float64 array, with its
  * bits: 8 accumulators over blocks of up to 128 values, halves (at a multiple of 8) above.
- * tests/test_metrics_native.py checks frictwin_sum against np.sum. */
+ * tests/studies/test_metrics_native.py checks frictwin_sum against np.sum. */
 static double pairwise(const double *a, int64_t n) {
     if (n < 8) {
         double res = 0.0;

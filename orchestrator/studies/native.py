@@ -1,7 +1,7 @@
 """The study metrics' inner loops in C (``native/metrics.c``, built by ``frictwin build``),
 called from ``metrics`` and ``spectra``. Each gives the bits of the numpy code beside its call,
 which runs when the library is not built (``library()`` is None), so a row or a metric does not
-depend on which of the two computed it (``tests/test_metrics_native.py`` compares them).
+depend on which of the two computed it (``tests/studies/test_metrics_native.py`` compares them).
 Arguments are contiguous float64 arrays (complex: interleaved).
 """
 

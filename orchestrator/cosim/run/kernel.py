@@ -9,7 +9,7 @@ slaves bound; nothing is loaded again), the transfers with their noise draws (dr
 System from the run's seeded Generators, indexed by the point as the Python path does), the
 call-marker cells and time cell (``cosim.guard``: the watchdog and the native guard name the
 call under way as before) and the batch buffer. Anything else returns None and the run takes
-the Python loop; both give the same bits (tests/test_kernel.py).
+the Python loop; both give the same bits (tests/cosim/test_kernel.py).
 
 The library is built with the native guard (``orchestrator.native.build``, ``frictwin build``) into
 ``native/build/libfrictwin_kernel.so``; without it every run takes the Python loop.

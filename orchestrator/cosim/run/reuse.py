@@ -14,7 +14,7 @@ its model; a table: its file and sampling grid). ``Slave.reset`` puts it back wh
 ``instantiate`` left it (``fmi2Reset`` / ``fmi3Reset``: the start values of the
 modelDescription; messages, divergence and termination forgotten), so the run sets its
 parameters and start values from scratch and reproduces a run with fresh instances bit for
-bit (tests/test_reuse.py). The plans of a run (which calls, in which order, on which slots of the
+bit (tests/cosim/test_reuse.py). The plans of a run (which calls, in which order, on which slots of the
 bus) are kept too, by the slaves, connections and recorded values they were made for, and bound
 ones with their bus when the slaves' calls survive a reset (co-simulation FMUs), so the next run
 of the same layout binds nothing again (its transfers, factors and noise are its own); and the
