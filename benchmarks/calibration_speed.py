@@ -1,4 +1,5 @@
-"""Speed of ``frictwin calibrate``: one fit of 3 parameters to 20 s of 1 ms data (target: < 10 s).
+"""Speed of ``frictwin calibrate``: one fit of 3 parameters to 20 s of 1 ms data (target: < 10 s),
+and the time of one evaluation against the same scenario through the master.
 
 The fit is the shipped same-model calibration (data/calibrations/pendulum-sines.toml: our
 Pendulum against its own data with encoder noise), with theta1, theta2, vartheta fitted and the
@@ -7,7 +8,13 @@ initial angle too (4). Printed: wall time of the fit, least_squares' nfev and nj
 simulations run (each 20,000 steps on one FMU instance, reset in between), seconds per
 simulation and microseconds per step, and the recovered parameters against the truth.
 
-    .venv/bin/python -m benchmarks.calibration_speed [--repeat 3] [--estimate-initial]
+Then, in the same process and interleaved, ``--evaluations`` evaluations (``Simulator.run``, new
+parameter values each time, as a fit's) against the baseline: the same model driven by the
+data's log through an input table, run by the master with a reuse session and a ``MemoryLog``
+(what a sweep does per run), the same values; the medians and their ratio, and the check that
+both give the same outputs bit for bit.
+
+    .venv/bin/python -m benchmarks.calibration_speed [--repeat 3] [--evaluations 20] [--estimate-initial]
 """
 
 from __future__ import annotations
@@ -18,7 +25,13 @@ import statistics
 import sys
 import time
 
+import numpy as np
+
 from orchestrator.calibration import data, definition, fit, simulator
+from orchestrator.cosim.run import master
+from orchestrator.cosim.run import scenario as sc
+from orchestrator.cosim.run.reuse import Session
+from orchestrator.logs.memory_log import MemoryLog
 from orchestrator.studies.prepare import ensure_log
 
 TRUTH = {"theta1": 5.317, "theta2": 11.6403, "vartheta": 330.0}
@@ -48,9 +61,59 @@ def once(cal: definition.Calibration) -> dict[str, float]:
     }
 
 
+def baseline(cal: definition.Calibration, measured: data.Measured) -> sc.Scenario:
+    """The calibrated model driven by the data's log through an input table (the twin's form)."""
+    return sc.from_dict(
+        {
+            "name": f"{cal.name}-baseline",
+            "start_time": measured.times_ns[0] / data.NS,
+            "stop_time": measured.times_ns[-1] / data.NS,
+            "step": cal.step,
+            "connections": ["data.u -> plant.u"],
+            "instances": {
+                "plant": {"model": cal.model, "parameters": {}},
+                "data": {"table": str(cal.data), "topic": "/source"},
+            },
+            "record": {"plant": [o.name for o in cal.outputs]},
+        },
+        path=None,
+    )
+
+
+def evaluations(cal: definition.Calibration, count: int) -> dict[str, float]:
+    """Median seconds of an evaluation and of the baseline's master run, interleaved, same values."""
+    measured = data.read(cal)
+    start_ns = int(measured.times_ns[0])
+    scenario = baseline(cal, measured)
+    sim, session = simulator.Simulator(cal), Session()
+    times: dict[str, list[float]] = {"evaluation": [], "master": []}
+    try:
+        for i in range(count + 1):  # the first of each warms up
+            values = {**{k: v * (1 + 1e-6 * i) for k, v in TRUTH.items()}, "x1_start": float(measured.initial["x1"])}
+            t0 = time.perf_counter()
+            y = sim.run(values, measured.inputs, start_ns)
+            t1 = time.perf_counter()
+            scenario.instances["plant"].parameters = dict(values)
+            memory = MemoryLog()
+            result = master.run(scenario, [memory], session=session)
+            t2 = time.perf_counter()
+            assert result.completed, result.message
+            x1 = memory.log().topics["/plant"].fields["x1"]
+            if not np.array_equal(y[:, 0], x1):
+                raise SystemExit(f"evaluation {i}: the evaluation's x1 differs from the master's")
+            if i:
+                times["evaluation"].append(t1 - t0)
+                times["master"].append(t2 - t1)
+    finally:
+        sim.close()
+        session.close()
+    return {k: statistics.median(v) for k, v in times.items()} | {"steps": len(measured.times_ns) - 1}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=3, help="fits to time (the median is reported)")
+    p.add_argument("--evaluations", type=int, default=20, help="evaluations timed against the master (median)")
     p.add_argument("--estimate-initial", action="store_true", help="fit the initial angle too (4 parameters)")
     args = p.parse_args(argv)
     cal = definition.load("pendulum-sines")
@@ -72,6 +135,13 @@ def main(argv: list[str] | None = None) -> int:
         f"{per_sim / r['steps'] * 1e6:.1f} us per step"
     )
     print("  " + ", ".join(f"{k} = {r[k]:.6g} ({100 * (r[k] - v) / v:+.2g} %)" for k, v in TRUTH.items()))
+    e = evaluations(cal, args.evaluations)
+    us = {k: e[k] / e["steps"] * 1e6 for k in ("evaluation", "master")}
+    print(
+        f"  one evaluation {e['evaluation'] * 1e3:.1f} ms ({us['evaluation']:.2f} us per step), the same run "
+        f"through the master (session, MemoryLog) {e['master'] * 1e3:.1f} ms ({us['master']:.2f} us per step): "
+        f"ratio {e['evaluation'] / e['master']:.3f} (medians of {args.evaluations}, interleaved; same bits)"
+    )
     ok = wall < TARGET
     print(f"  target < {TARGET:g} s: {'met' if ok else 'MISSED'}")
     return 0 if ok else 1
