@@ -10,9 +10,9 @@ hands them to the next run that needs the same instance, reset instead of re-ins
 
 A slave is reused for an instance of the same name made from the same file (an FMU: path,
 size and modification time, the interface, FMI version and tolerance; a Python implementation:
-its model; a table: its file and sampling grid). ``Slave.reset`` puts it back where
-``instantiate`` left it (``fmi2Reset`` / ``fmi3Reset``: the start values of the
-modelDescription; messages, divergence and termination forgotten), so the run sets its
+its model; a table: its file, or the very ``Table`` it was given, and sampling grid).
+``Slave.reset`` puts it back where ``instantiate`` left it (``fmi2Reset`` / ``fmi3Reset``: the
+start values of the modelDescription; messages, divergence and termination forgotten), so the run sets its
 parameters and start values from scratch and reproduces a run with fresh instances bit for
 bit (tests/cosim/test_reuse.py). The plans of a run (which calls, in which order, on which slots of the
 bus) are kept too, by the slaves, connections and recorded values they were made for, and bound
@@ -71,7 +71,7 @@ def instance_key(inst, scenario, resolved: dict | None = None, models: dict | No
         return (
             inst.name,
             "table",
-            _file(inst.table, resolved),
+            _file(inst.table, resolved) if isinstance(inst.table, str | os.PathLike) else id(inst.table),
             inst.topic,
             inst.interpolation,
             tuple(sorted(inst.types.items())),

@@ -38,7 +38,7 @@ class Instance:
     interface: str | None = None  # None: co-simulation when the FMU has it, else model exchange
     tolerance: float | None = None  # passed to the FMU (CS) or the integrator (ME); None: theirs
     validate: bool = True  # False: an FMU failing the FMI schema runs (what the run needs is still checked)
-    table: Path | None = None  # an input table: a CSV file or an MCAP log (cosim.tables)
+    table: Path | None = None  # an input table: a CSV file or an MCAP log (cosim.tables), or a Table made in memory
     topic: str | None = None  # the log's topic whose fields a table's columns are
     interpolation: str = "linear"  # a table's: "linear" or "hold"
     types: dict[str, str] = field(default_factory=dict)  # a table's declared column types

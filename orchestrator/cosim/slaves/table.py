@@ -18,13 +18,14 @@ from orchestrator.cosim.fmi.variables import VarInfo
 from orchestrator.cosim.slaves.base import Slave
 from orchestrator.cosim.slaves.values import Buffer
 from orchestrator.cosim.status import FmiStatus
-from orchestrator.cosim.tables.table import read_table
+from orchestrator.cosim.tables.table import Table, read_table
 
 MODEL = "Table"
 
 
 class TableSlave(Slave):
-    """A table sampled on the run's communication points (``start_ns + k * step_ns``, k = 0..n_steps)."""
+    """A table sampled on the run's communication points (``start_ns + k * step_ns``, k = 0..n_steps);
+    ``path`` a file to read, or a ``Table`` already made (a calibration's measured inputs)."""
 
     kind = "table"
     interface = "table"
@@ -32,7 +33,7 @@ class TableSlave(Slave):
     def __init__(
         self,
         name: str,
-        path: Path,
+        path: Path | Table,
         where: str,
         *,
         start_ns: int,
@@ -43,7 +44,8 @@ class TableSlave(Slave):
         types: dict[str, str] | None = None,
     ) -> None:
         super().__init__(name)
-        self.table = read_table(path, topic, types, where)
+        self.table = path if isinstance(path, Table) else read_table(path, topic, types, where)
+        path = self.table.path
         self.table.check_covers(start_ns, start_ns + n_steps * step_ns, where)
         self.interpolation = interpolation
         self.notes = list(self.table.notes)
