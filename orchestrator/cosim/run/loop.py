@@ -8,8 +8,8 @@ take a batch the call marker says so (``recording``), so no FMU call is blamed f
 A run the stepping kernel covers (``cosim.kernel``: FMI co-simulation FMUs and input tables
 exchanging Float64 values, no pacing or run controls) has the same loop run in C, one call
 per batch (or per 20 ms of wall time), with the same rows, failures and marker; in the main
-thread, with observers, on the kernel's thread while they take the previous batch. ``path``
-says which loop ran.
+thread, with observers and more than one batch, on the kernel's thread while they take the
+previous batch. ``path`` says which loop ran.
 """
 
 from __future__ import annotations
@@ -103,6 +103,7 @@ class Execution:
             if (
                 self.observers
                 and OVERLAP[0]
+                and self.algorithm.scenario.n_steps >= self.rows  # one batch: nothing to overlap
                 and threading.current_thread() is threading.main_thread()
                 and plan.thread()
             ):
