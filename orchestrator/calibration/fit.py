@@ -79,7 +79,7 @@ def fit(
             y = sim.run({**held, **dict(zip(names, x.tolist(), strict=True))}, measured.inputs, start_ns)
         except SlaveError as exc:
             if not penalty:
-                raise UserError(f"parameters: the model fails at the start values: {exc}") from None
+                raise UserError(f"{cal.path}: parameters: the model fails at the start values: {exc}") from None
             return penalty[0]  # a failing trial point: the trust region shrinks away from it
         r = ((y - measured.outputs) / scales).ravel()
         if not penalty:

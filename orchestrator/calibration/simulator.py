@@ -1,47 +1,55 @@
 """The model of a calibration, simulated open loop over the data's grid, again and again.
 
-The FMU is loaded and instantiated once (``cosim.loading.open_fmu``); every evaluation resets
-it (``fmi2Reset`` / ``fmi3Reset``), sets the parameters, initialises and steps through the
-measured inputs with the slave's ctypes fast path: at each communication point t_k the outputs
-are read, the inputs of sample k set and held over the step, as the master does (the same
-t_k = k·step in integer nanoseconds), so a scenario of the calibrated model driven by the same
-data (``report.twin_scenario``) reproduces the fitted simulation.
+Every evaluation is a run of the master (``cosim.run.master``): the model as instance ``plant``
+with the evaluation's parameter values, driven by the measured inputs on the grid through an
+input table made in memory (instance ``data``, one column per model input, held over each
+step), its outputs kept by a ``MemoryLog``. A reuse session (``cosim.run.reuse``) loads the FMU
+once and resets it between evaluations, so a scenario of the calibrated model driven by the same
+data (``report.twin_scenario``) reproduces the fitted simulation bit for bit.
 """
 
 from __future__ import annotations
 
-import ctypes
+import hashlib
 
 import numpy as np
 
 from orchestrator.calibration.definition import Calibration
+from orchestrator.cosim.run.master import Master
+from orchestrator.cosim.run.reuse import Session
+from orchestrator.cosim.run.scenario import Connection, Instance, Scenario
 from orchestrator.cosim.slaves import SlaveError
 from orchestrator.cosim.slaves.loading import open_fmu
-from orchestrator.cosim.status import LAST_SUCCESS
+from orchestrator.cosim.status import RunStatus
+from orchestrator.cosim.tables.table import Column, Table
+from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
+from orchestrator.logs.memory_log import MemoryLog
 from orchestrator.paths import model_fmu
 
-NS = 1_000_000_000
+PLANT, DATA = "plant", "data"  # the instances of an evaluation: the model, the measured inputs
 
 
 class Simulator:
-    """One FMU instance of the calibrated model; ``run(values, inputs)`` -> outputs on the grid."""
+    """The calibrated model in a reuse session; ``run(values, inputs, start_ns)`` -> outputs on the grid."""
 
     def __init__(self, cal: Calibration) -> None:
         self.cal = cal
+        self.inputs, self.outputs = list(cal.inputs), [o.name for o in cal.outputs]
+        self.plant = Instance(PLANT, cal.model, cal.fmu, fmi_version=cal.fmi_version, tolerance=cal.tolerance)
+        self.scenario = Scenario(cal.name, None, "", step_ns=round(cal.step * NS), record={PLANT: self.outputs})
+        self.scenario.instances[PLANT] = self.plant
+        self.session = Session()
+        self._fed: tuple | None = None  # (inputs, start_ns) the scenario's table holds
         try:
             self._open()
         except UserError as exc:
             if hasattr(self, "slave"):
                 self.slave.close()
             raise UserError(f"{cal.path}: {exc}") from None
-        self._in = (ctypes.c_double * max(1, len(self.inputs)))()
-        self._out = (ctypes.c_double * len(self.outputs))()
-        self._t, self._h = ctypes.c_double(0.0), ctypes.c_double(cal.step)
-        self._get = self.slave.getter(self.outputs, self._out)
-        self._set = self.slave.setter(self.inputs, self._in) if self.inputs else None
-        self._step = self.slave.stepper(self._t, self._h)
-        self.evaluations = 0  # simulations run (every one after the first starts with a reset)
+        self.session.slave(self.plant, self.scenario, lambda: self.slave)  # the session's from now on:
+        self.session.give(self.slave)  # kept for the first evaluation, which resets it
+        self.evaluations = 0  # simulations run (every one starts with a reset)
 
     def _open(self) -> None:
         cal = self.cal
@@ -52,14 +60,13 @@ class Simulator:
                 f"model: no FMU {path} for {cal.model!r} (built: {', '.join(built) or 'none'}; 'make fmus' builds ours)"
             )
         self.slave = open_fmu(
-            "plant",
+            PLANT,
             path,
             "fmu" if cal.fmu is not None else "model",
             fmi_version=cal.fmi_version if cal.fmu is None else None,
             tolerance=cal.tolerance,
         )
         self.path = path
-        self.inputs, self.outputs = list(cal.inputs), [o.name for o in cal.outputs]
         self.initial = {state: self.start_parameter(state) for state in cal.initial}
         self._check()
         self.slave.instantiate()
@@ -99,39 +106,39 @@ class Simulator:
             if name in fitted:
                 raise UserError(f"initial.{state}: its parameter {name} is also fitted or fixed")
 
+    def _feed(self, inputs: np.ndarray, start_ns: int) -> None:
+        """The scenario over the grid of ``inputs`` (n+1 rows from ``start_ns``), its table holding them."""
+        fed = self._fed
+        if fed is not None and fed[1] == start_ns and (fed[0] is inputs or np.array_equal(fed[0], inputs)):
+            return
+        s, n = self.scenario, len(inputs) - 1
+        s.start_ns, s.stop_ns = start_ns, start_ns + n * s.step_ns
+        s.instances = {PLANT: self.plant}
+        s.connections = [Connection((DATA, i), (PLANT, i), where=f"inputs.{i}") for i in self.inputs]
+        if self.inputs:
+            times = start_ns + s.step_ns * np.arange(n + 1, dtype=np.int64)
+            columns = {i: Column(i, "Float64", np.ascontiguousarray(inputs[:, k])) for k, i in enumerate(self.inputs)}
+            digest = hashlib.sha256(times.tobytes() + np.ascontiguousarray(inputs).tobytes()).hexdigest()
+            s.instances[DATA] = Instance(DATA, table=Table(self.cal.data, times, columns, digest))
+        self._fed = (inputs, start_ns)
+
     def run(self, values: dict[str, float], inputs: np.ndarray, start_ns: int) -> np.ndarray:
         """The outputs (n+1, number of outputs) at ``start + k·step``, k = 0..n, driven by ``inputs``
-        (n+1 rows; row k held over step k); SlaveError if the FMU fails."""
-        s = self.slave
-        if self.evaluations:
-            s.reset()  # fmi2Reset / fmi3Reset, and what the slave kept of the last evaluation
+        (n+1 rows; row k held over step k); SlaveError if the model fails (or refuses a value)."""
+        self._feed(inputs, start_ns)
+        self.plant.parameters = {**self.cal.fixed, **values}
         self.evaluations += 1
-        s.start(start_ns / NS, {**self.cal.fixed, **values})
-        s.exit_initialization()
-        n = len(inputs) - 1
-        get, gargs = self._get
-        step, sargs = self._step
-        out, uin, t = self._out, self._in, self._t
-        rows = inputs.tolist()
-        setter, setargs = self._set or (None, ())
-        step_ns, t_ns = round(self.cal.step * NS), start_ns
-        result: list[float] = []
-        keep = result.extend
-        for k in range(n):
-            get(*gargs)
-            keep(out)
-            if setter is not None:
-                uin[:] = rows[k]
-                setter(*setargs)
-            t.value = t_ns / NS
-            if step(*sargs) > LAST_SUCCESS:
-                raise SlaveError(
-                    f"{self.model}: the step at t={t_ns / NS:g} s failed: {s.last_message()}", diverged=s.diverged
-                )
-            t_ns += step_ns
-        get(*gargs)
-        keep(out)
-        return np.array(result).reshape(n + 1, len(self.outputs))
+        memory = MemoryLog()
+        try:
+            result = Master(self.scenario, [memory], session=self.session).run()
+        except UserError as exc:  # a value the model declares out of its range
+            raise SlaveError(str(exc)) from None
+        if result.status == RunStatus.INTERRUPTED:
+            raise KeyboardInterrupt
+        if not result.completed:
+            raise SlaveError(result.message, diverged=result.status == RunStatus.DIVERGED)
+        fields = memory.log().topics[f"/{PLANT}"].fields
+        return np.column_stack([fields[name] for name in self.outputs])
 
     def close(self) -> None:
-        self.slave.close()
+        self.session.close()

@@ -127,6 +127,8 @@ def test_one_instance_reset_per_evaluation_repeats_itself():
         other = sim.run({**TRUTH, "theta1": 9.0, "x1_start": 0.0}, measured.inputs, 0)
         again = sim.run({**TRUTH, "x1_start": 0.0}, measured.inputs, 0)
         assert sim.evaluations == 3
+        # the master's runs in one session: the FMU and the inputs' table made once, then reset
+        assert (sim.session.loaded, sim.session.reused) == (2, 3 + 2)
     finally:
         sim.close()
     assert np.array_equal(first, again) and not np.array_equal(first, other)
@@ -222,6 +224,24 @@ def test_nan_outside_the_window_is_no_error(tmp_path):
     args = _bad_data(tmp_path, GOOD[:5] + ["0.005,5.0,nan"], (0.0, 0.003))
     cal = definition.load(args[0])
     assert data.read(cal).outputs.shape == (4, 1)
+
+
+@pytest.mark.parametrize(
+    "fixed, expected",
+    [
+        ("J = 0.0", "instance 'plant' (Pendulum): doStep failed at t=0 s: Pendulum: the integrator failed"),
+        ("tau_max = -1.0", "tau_max: -1.0 is outside the range [0, inf] that Pendulum declares for tau_max"),
+    ],
+)
+def test_a_model_failing_at_the_start_values_is_one_line(tmp_path, capsys, fixed, expected):
+    args = _bad_data(tmp_path, GOOD)
+    cal = tmp_path / "cal.toml"
+    cal.write_text(cal.read_text().replace("[parameters]", f"fixed = {{ {fixed} }}\n[parameters]"))
+    assert cli.main(["calibrate", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith(f"frictwin: error: {cal}: parameters: the model fails at the start values: ")
+    assert expected in err
 
 
 @pytest.mark.parametrize(
