@@ -48,7 +48,7 @@ test-all: fmus
 study: fmus
 	$(BIN)/frictwin study all
 
-# The README's key figures (docs/figures/<study>-<figure>.png), from a full run of the studies.
+# The key figures of docs/results.md (docs/figures/<study>-<figure>.png), from a full run of the studies.
 KEY_FIGURES := t1-sine/fig06-speed-estimates.png t1-square/fig10-estimation-errors.png \
 	t2-tracking/fig14-tracking-errors.png t2-tracking/fig15-ii-control.png t2-tracking/fig16-sm-control.png \
 	hydro-1/fig20-estimation-errors.png hydro-2/fig21-estimation-errors.png
@@ -59,7 +59,7 @@ figures: fmus
 	for f in $(KEY_FIGURES); do cp results/$$f docs/figures/$$(echo $$f | tr / -); done
 
 readme: setup
-	$(BIN)/python -m components.core.docs README.md
+	$(BIN)/python -m components.core.docs docs/fmus.md
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -331,7 +331,7 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
         const="127.0.0.1:8765",
         metavar="[HOST:]PORT",
         help="serve the run to Foxglove while it goes on (default 127.0.0.1:8765), with its tunable "
-        "parameters settable there; see the README, 'Watching a run live'",
+        "parameters settable there; see docs/live-view.md",
     )
     r.add_argument(
         "--encoding",

@@ -1,4 +1,4 @@
-"""The README's generated tables are current and its Python example runs."""
+"""docs/fmus.md's generated tables are current and the README's Python examples run."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ README = (ROOT / "README.md").read_text()
 
 
 def test_fmu_tables_are_generated_from_the_declarations():
-    section = README.split(BEGIN)[1].split(END)[0].strip()
+    section = (ROOT / "docs" / "fmus.md").read_text().split(BEGIN)[1].split(END)[0].strip()
     assert section == tables().strip(), "run: make readme"
 
 

@@ -1,7 +1,7 @@
 """The one declaration of a component: variables and equations as sympy expressions.
 
 A model module builds a :class:`Component` and binds it to ``COMPONENT``. Everything else
-(the Python stepper, the generated C, the modelDescription, the README tables) is derived
+(the Python stepper, the generated C, the modelDescription, the docs/fmus.md tables) is derived
 from it; this module imports nothing from those.
 
 Variables are Real unless declared ``type="Integer"`` (32 bits), ``"Boolean"`` or ``"String"``;

@@ -1,7 +1,7 @@
 """Reference tables of every component, generated from the declarations.
 
-``python -m components.core.docs README.md`` rewrites the part of the README between the
-markers; a test checks that the README is current.
+``python -m components.core.docs [FILE]`` rewrites the part of FILE (default docs/fmus.md)
+between the markers; a test checks that docs/fmus.md is current.
 """
 
 from __future__ import annotations
@@ -14,8 +14,9 @@ from components.core.codegen import generate
 from components.core.declare import Component, Variable
 from components.core.fmi import INT32_MAX, INT32_MIN, VariableType
 
-BEGIN = "<!-- BEGIN GENERATED FMU TABLES (python -m components.core.docs README.md) -->"
+BEGIN = "<!-- BEGIN GENERATED FMU TABLES (python -m components.core.docs) -->"
 END = "<!-- END GENERATED FMU TABLES -->"
+TARGET = Path(__file__).resolve().parents[2] / "docs" / "fmus.md"  # the page that holds the tables
 ORDER = {"input": 0, "output": 1, "parameter": 2, "local": 3}
 STEPPING = {
     "dopri5": "continuous states integrated inside each step by error-controlled Dormand-Prince 5(4)",
@@ -84,9 +85,11 @@ def tables() -> str:
     return "\n\n".join([intro] + [table(c) for c in all_components().values()])
 
 
-def update_readme(path: Path) -> bool:
+def update_tables(path: Path) -> bool:
     """Rewrite the generated section; True if the file changed."""
     text = path.read_text()
+    if BEGIN not in text or END not in text:
+        raise ValueError(f"{path}: no generated-tables markers ({BEGIN} ... {END})")
     head, _, rest = text.partition(BEGIN)
     _, _, tail = rest.partition(END)
     new = f"{head}{BEGIN}\n{tables()}\n{END}{tail}"
@@ -96,4 +99,8 @@ def update_readme(path: Path) -> bool:
 
 
 if __name__ == "__main__":
-    print("updated" if update_readme(Path(sys.argv[1])) else "up to date")
+    try:
+        print("updated" if update_tables(Path(sys.argv[1]) if sys.argv[1:] else TARGET) else "up to date")
+    except (OSError, ValueError) as error:
+        print(error, file=sys.stderr)
+        sys.exit(2)

@@ -1,4 +1,4 @@
-"""The layout of a frictwin MCAP log (docs/log-layout.md#mcap-logs): what the writer, the
+"""The layout of a frictwin MCAP log (docs/log-format.md#mcap-logs): what the writer, the
 recorder, the importers and the reader agree on.
 
 - one JSON channel per instance, topic ``/<instance>``, schema ``frictwin.<model>``: a

@@ -1,4 +1,4 @@
-"""MCAP recording of a run: an observer of the master (docs/log-layout.md#mcap-logs).
+"""MCAP recording of a run: an observer of the master (docs/log-format.md#mcap-logs).
 
 One topic per instance with recorded signals, one message per communication point, every FMI
 type in its JSON form (``orchestrator.logs.layout``),

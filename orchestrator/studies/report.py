@@ -69,7 +69,7 @@ def _json_safe(value):
 
 
 def write_metrics(path: Path, study: str, runs: dict[str, dict]) -> None:
-    """metrics.json as docs/log-layout.md#study-outputs-and-metricsjson fixes it; non-finite values are null."""
+    """metrics.json as docs/cli.md#study-outputs-and-metricsjson fixes it; non-finite values are null."""
     Path(path).write_text(json.dumps(_json_safe({"study": study, "runs": runs}), indent=2) + "\n")
 
 

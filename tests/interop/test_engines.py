@@ -2,8 +2,8 @@
 scenarios exported to SSP; their results, brought into MCAP, must match our master's ``jacobi``
 runs (1e-9 relative to each signal's largest value for the smooth systems; for the sliding-mode
 observer bit for bit where two engines share a time base, else RMS errors within 1%). Where an
-engine cannot run a case, the test checks and records the engine's own message. The README's
-engine snippets are executed here too."""
+engine cannot run a case, the test checks and records the engine's own message. The engine
+snippets of docs/interop.md are executed here too."""
 
 from __future__ import annotations
 
@@ -286,9 +286,9 @@ def test_logs_import_reads_libcosims_and_ecos_csv(work, tmp_path, fmt):
     assert not np.array_equal(plant["x1"], ours["x1"])
 
 
-# -- the README's snippets --------------------------------------------------------------------
+# -- docs/interop.md's snippets ---------------------------------------------------------------
 
-SECTION = (ROOT / "README.md").read_text().split("## Use frictwin parts in other tools")[1].split("\n## ")[0]
+SECTION = (ROOT / "docs" / "interop.md").read_text().split("## Use frictwin parts in other tools")[1].split("\n## ")[0]
 BLOCKS = re.findall(r"```(sh|python)\n(.*?)```", SECTION, re.S)
 
 
@@ -301,11 +301,11 @@ def _blocks(tag: str) -> list[tuple[str, str]]:
 @pytest.mark.parametrize("engine", ["fmpy", "libcosim", "ecos"])
 def test_readme_snippets_run(engine, tmp_path):
     need(engine)
-    assert _blocks("setup") and _blocks(engine), f"README has no '# {engine}' snippet"
+    assert _blocks("setup") and _blocks(engine), f"docs/interop.md has no '# {engine}' snippet"
     # the snippets say .venv/bin/frictwin, run from a checkout: give them this interpreter's venv
     venv = Path(sys.prefix)
     if not (venv / "bin" / "frictwin").is_file():
-        pytest.skip(f"the README snippets call .venv/bin/frictwin; {venv} has no bin/frictwin")
+        pytest.skip(f"the docs/interop.md snippets call .venv/bin/frictwin; {venv} has no bin/frictwin")
     os.symlink(venv, tmp_path / ".venv")
     for name in ("data", "fmus"):
         os.symlink(ROOT / name, tmp_path / name)

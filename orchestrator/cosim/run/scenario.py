@@ -2,8 +2,8 @@
 
 A scenario names instances (an FMU by model name or path, or a component's Python
 implementation; the FMU's interface and tolerance), parameter values, connections, the step,
-the stop time, the coupling, noise injections and what to record. See the README for the
-format. Names and value types are checked against model descriptions later, in
+the stop time, the coupling, noise injections and what to record. See docs/scenario-format.md
+for the format. Names and value types are checked against model descriptions later, in
 ``orchestrator.cosim.run.system``.
 """
 

@@ -3,7 +3,7 @@
 One runner per engine (``fmpy_ssp``, ``libcosim``, ``ecos``), each ``run(ssp_path, stop_time=None)
 -> Results``: every output connector of the SSD at full double precision, stamped with the
 communication point it belongs to (integer ns), so ``frictwin compare`` aligns it with our master.
-All three couple by pure Jacobi; where they sample differs (FINDINGS in the README section "Use
+All three couple by pure Jacobi; where they sample differs (FINDINGS in docs/interop.md, "Use
 frictwin parts in other tools"):
 
 - fmpy and libcosim: the outputs right after the step, before the transfer — our master's
