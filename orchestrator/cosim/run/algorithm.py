@@ -22,16 +22,41 @@ from __future__ import annotations
 import ctypes
 import math
 import weakref
+from collections.abc import Callable
 from functools import partial
+from typing import NamedTuple
 
 from orchestrator.cosim.run.scenario import Scenario
-from orchestrator.cosim.run.system import SET, System, Transfer
+from orchestrator.cosim.run.system import SET, Action, System, Transfer
 from orchestrator.cosim.slaves import Slave, SlaveError
 from orchestrator.cosim.status import LAST_SUCCESS, FmiStatus
 from orchestrator.cosim.supervision.guard import NO_TIME, POINT_TIME, STEP_TIME, CallMarker
 from orchestrator.cosim.timebase import NS
 
 AFTER_STEP, AFTER_TRANSFER = "after_step", "after_transfer"  # where a Jacobi sample is taken
+
+
+class Exchange(NamedTuple):
+    """A get or set of a communication point, bound: a set first copies its inputs on the bus
+    (``plain`` slot pairs, ``special`` transfers); then ``f(*args)`` returns the FMI status.
+    ``label`` is its call marker's, ``action`` the plan's action it binds."""
+
+    is_set: bool
+    plain: list[tuple[int, int]]
+    special: list[Transfer]
+    f: Callable[..., int]
+    args: tuple
+    action: Action
+    label: int
+
+
+class Step(NamedTuple):
+    """A slave's step, bound: ``f(*args)`` steps it from the time cell and returns the status."""
+
+    f: Callable[..., int]
+    args: tuple
+    slave: Slave
+    label: int
 
 
 class Terminated(Exception):
@@ -101,27 +126,26 @@ class Algorithm:
         for inst, name in system.recorded:
             self.columns.setdefault(inst, []).append((name, system.slot[(inst, name)]))
         self.actions = [
-            (
+            Exchange(
                 a.kind == SET,
                 a.plain,
                 a.special,
-                a.call[0],
-                a.call[1],
+                *a.call,
                 a,
                 marker.label(partial(_label, a.slave, a.kind, a.type, " at t="), POINT_TIME),
             )
             for a in plan
         ]
-        gets = [x for x in self.actions if not x[0]]
+        gets = [x for x in self.actions if not x.is_set]
         if self.jacobi:
-            sets = [x for x in self.actions if x[0]]
+            sets = [x for x in self.actions if x.is_set]
             self._before, self._after = sets + (gets if sample == AFTER_TRANSFER else []), gets
         else:
             self._before, self._after = self.actions, []
         self._t, self._h = ctypes.c_double(), ctypes.c_double(scenario.step_ns / NS)
         marker.watch_time(self._t, self._h)
         self._steps = [
-            (
+            Step(
                 *slave.stepper(self._t, self._h),
                 slave,
                 marker.label(partial(_label, slave, "step", "Float64", " in the step from t="), STEP_TIME),
@@ -136,8 +160,9 @@ class Algorithm:
         self.after = self._exchanger(self._after) if self._after else None
         self.step = self._stepper()
 
-    def _exchanger(self, actions: list):
+    def _exchanger(self, actions: list[Exchange]):
         bus, mark, last = self.bus, self.marker.view, int(LAST_SUCCESS)  # a plain int compares faster
+        actions = [tuple(x) for x in actions]  # exact tuples: CPython unpacks a subclass through its iterator
 
         def exchange(k: int, t: float) -> None:
             for is_set, plain, special, f, args, action, label in actions:
@@ -153,8 +178,9 @@ class Algorithm:
         return exchange
 
     def _stepper(self):
-        t_cell, steps, mark, last = self._t, self._steps, self.marker.view, int(LAST_SUCCESS)
-        flags = [slave.stop_flag for _, _, slave, _ in steps if slave.stop_flag is not None]
+        t_cell, mark, last = self._t, self.marker.view, int(LAST_SUCCESS)
+        steps = [tuple(s) for s in self._steps]  # exact tuples, as in ``_exchanger``
+        flags = [s.slave.stop_flag for s in self._steps if s.slave.stop_flag is not None]
         me = weakref.proxy(self)  # the step is this object's attribute: no cycle for the collector to free
 
         def step(t: float) -> None:
@@ -204,17 +230,19 @@ class Algorithm:
         inputs of the slaves in ``stopped``."""
         if self._after:
             self._exchanger(self._after)(k, t)
-        self._exchanger([x for x in self._before if not (x[0] and x[5].slave.name in stopped)])(k, t)
+        self._exchanger([x for x in self._before if not (x.is_set and x.action.slave.name in stopped)])(k, t)
 
-    def _initial(self, t0: float) -> list:
+    def _initial(self, t0: float) -> list[Exchange]:
         """The initial exchange: the plan, and a slave that is read only once initialised
         (``Slave.initialized_to_read``: FMI 1.0) leaves initialisation just before its first get."""
         out, early = [], {s for s in self.system.slaves.values() if s.initialized_to_read}
         for x in self.actions:
-            slave = x[5].slave
-            if not x[0] and slave in early:
+            slave = x.action.slave
+            if not x.is_set and slave in early:
                 early.discard(slave)
-                out.append((False, (), (), partial(self._exit, slave, t0), (), x[5], self._setup[slave.name]))
+                out.append(
+                    Exchange(False, [], [], partial(self._exit, slave, t0), (), x.action, self._setup[slave.name])
+                )
             out.append(x)
         return out
 

@@ -22,6 +22,7 @@ import ctypes
 import os
 from functools import cache
 
+from orchestrator.cosim.run.algorithm import Exchange
 from orchestrator.cosim.run.system import FLOAT64
 from orchestrator.cosim.slaves.fmi1 import Fmi1Slave
 from orchestrator.cosim.slaves.fmi2 import Fmi2Slave
@@ -187,13 +188,14 @@ def why_not(algorithm) -> str:
     for slave in algorithm.system.slaves.values():
         if type(slave) not in (Fmi1Slave, Fmi2Slave, Fmi3Slave, TableSlave):
             return f"instance '{slave.name}' is no FMI co-simulation FMU ({slave.kind or 'Python'}, {slave.interface})"
-    for action in (x[5] for x in algorithm.actions):
+    for x in algorithm.actions:
+        action = x.action
         if action.type != FLOAT64:
             return f"instance '{action.slave.name}' exchanges {action.type} values"
         if isinstance(action.slave, TableSlave):
-            if _table_get(action.call[0]) is None:
+            if _table_get(x.f) is None:
                 return f"instance '{action.slave.name}': a table getter of another kind"
-        elif action.call[0] is not (action.slave._set if action.kind == "set" else action.slave._get):
+        elif x.f is not (action.slave._set if x.is_set else action.slave._get):
             return f"instance '{action.slave.name}' has its own {action.kind} call"
     for f, args, slave, _ in algorithm._steps:
         if isinstance(slave, TableSlave):
@@ -212,20 +214,20 @@ def _table_get(f) -> dict | None:
     return cells if {"dst", "src", "width"} <= cells.keys() else None
 
 
-def _actions(entries: list, plain: list, special: list, keep: list) -> ctypes.Array:
+def _actions(entries: list[Exchange], plain: list, special: list, keep: list) -> ctypes.Array:
     out = (_Action * max(1, len(entries)))()
-    for a, (is_set, pairs, transfers, f, args, action, label) in zip(out, entries, strict=False):
-        if isinstance(action.slave, TableSlave):  # row k of its samples, copied into the bus
-            cells = _table_get(f)
-            a.fmi3, a.label, a.values, a.table, a.width = 2, label, cells["dst"], cells["src"], cells["width"]
+    for a, x in zip(out, entries, strict=False):
+        if isinstance(x.action.slave, TableSlave):  # row k of its samples, copied into the bus
+            cells = _table_get(x.f)
+            a.fmi3, a.label, a.values, a.table, a.width = 2, x.label, cells["dst"], cells["src"], cells["width"]
             continue
-        fmi3 = action.slave.kind == "fmi3"
-        a.fn, a.instance, a.vrs = ctypes.cast(f, _p).value, args[0].value, ctypes.addressof(args[1])
+        fmi3, args = x.action.slave.kind == "fmi3", x.args
+        a.fn, a.instance, a.vrs = ctypes.cast(x.f, _p).value, args[0].value, ctypes.addressof(args[1])
         a.nvr, a.values = args[2].value, ctypes.addressof(args[3])
-        a.nvalues, a.fmi3, a.is_set, a.label = args[4].value if fmi3 else 0, fmi3, is_set, label
-        a.plain0, a.plain_n, a.special0, a.special_n = len(plain), len(pairs), len(special), len(transfers)
-        plain += pairs
-        for tr in transfers:
+        a.nvalues, a.fmi3, a.is_set, a.label = args[4].value if fmi3 else 0, fmi3, x.is_set, x.label
+        a.plain0, a.plain_n, a.special0, a.special_n = len(plain), len(x.plain), len(special), len(x.special)
+        plain += x.plain
+        for tr in x.special:
             c = tr.connection
             noise = None if tr.noise is None else tr.noise.ctypes.data
             if tr.noise is not None:
@@ -236,12 +238,13 @@ def _actions(entries: list, plain: list, special: list, keep: list) -> ctypes.Ar
 
 def _steps(algorithm) -> ctypes.Array:
     out = (_Step * len(algorithm._steps))()
-    for s, (f, args, slave, label) in zip(out, algorithm._steps, strict=True):
-        if isinstance(slave, TableSlave):
-            s.fmi3, s.label = 2, label
+    for s, step in zip(out, algorithm._steps, strict=True):
+        args = step.args
+        if isinstance(step.slave, TableSlave):
+            s.fmi3, s.label = 2, step.label
             continue
-        s.fn, s.instance, s.label = ctypes.cast(f, _p).value, args[0].value, label
-        s.fmi3, s.no_set_prior = slave.kind == "fmi3", int(args[3].value)
+        s.fn, s.instance, s.label = ctypes.cast(step.f, _p).value, args[0].value, step.label
+        s.fmi3, s.no_set_prior = step.slave.kind == "fmi3", int(args[3].value)
         if s.fmi3:  # the slave's own out-cells (byref), which stop_requested reads
             s.event, s.terminate, s.early, s.last = (ctypes.addressof(ref._obj) for ref in args[4:8])
     return out
@@ -287,5 +290,5 @@ def prepare(execution) -> Plan | None:
         budget_ns=BUDGET_NS,
         rest_label=-1,
     )
-    tables = tuple((slave, i) for i, (_, _, slave, _) in enumerate(a._steps) if isinstance(slave, TableSlave))
+    tables = tuple((step.slave, i) for i, step in enumerate(a._steps) if isinstance(step.slave, TableSlave))
     return Plan(r, tuple(keep), tables=tables)

@@ -223,9 +223,9 @@ class Execution:
         elif code in (kernel.BEFORE, kernel.AFTER):
             entry = (a._before if code == kernel.BEFORE else a._after)[r.index]
             at = t if code == kernel.BEFORE else (s.start_ns + (r.k + 1) * s.step_ns) / NS
-            raise failure(entry[5].slave, "set" if entry[0] else "get", at, int(r.status))
+            raise failure(entry.action.slave, "set" if entry.is_set else "get", at, int(r.status))
         elif code == kernel.STEP:
-            a._failed(a._steps[r.index][2], int(r.status), t)
+            a._failed(a._steps[r.index].slave, int(r.status), t)
         elif code == kernel.FLAG:
             a._failed(None, FmiStatus.OK, t)
         raise RuntimeError(f"stepping kernel: unexpected return {code} at point {r.k}")

@@ -15,7 +15,7 @@ import math
 from collections import defaultdict
 from dataclasses import dataclass, field
 from functools import partial
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -42,6 +42,14 @@ if TYPE_CHECKING:
 GET, SET = "get", "set"
 FLOAT64 = "Float64"
 _RANK = {t: i for i, t in enumerate(TYPES)}  # Float64 first: a Float64-only plan keeps its order
+
+
+class Node(NamedTuple):
+    """A get or set of one variable in the plan's dependency graph."""
+
+    kind: str  # GET or SET
+    instance: str
+    name: str
 
 
 @dataclass
@@ -277,11 +285,11 @@ class System:
 
     # -- plan --------------------------------------------------------------------------
 
-    def _type(self, node: tuple) -> str:
-        return self.slaves[node[1]].variables[node[2]].type
+    def _type(self, node: Node) -> str:
+        return self.slaves[node.instance].variables[node.name].type
 
-    def _key(self, node: tuple) -> tuple:
-        var = self.slaves[node[1]].variables[node[2]]
+    def _key(self, node: Node) -> tuple:
+        var = self.slaves[node.instance].variables[node.name]
         return _RANK[var.type], var.vr
 
     def _planned(self) -> None:
@@ -342,16 +350,16 @@ class System:
         fetched = {c.source for c in self.scenario.connections}
         fetched |= {r for r in self.recorded if r not in connected_inputs}
         # dependency graph on variables
-        deps: dict[tuple, set[tuple]] = {}
+        deps: dict[Node, set[Node]] = {}
         for inst, name in fetched:
             slave = self.slaves[inst]
             var = slave.variables[name]
             inputs = (
                 slave.depends(name) if var.causality == "output" else slave.inputs() if var.causality == "local" else []
             )
-            deps[(GET, inst, name)] = {(SET, inst, i) for i in inputs if (inst, i) in connected_inputs}
+            deps[Node(GET, inst, name)] = {Node(SET, inst, i) for i in inputs if (inst, i) in connected_inputs}
         for c in self.scenario.connections:
-            deps[(SET, *c.target)] = {(GET, *c.source)}
+            deps[Node(SET, *c.target)] = {Node(GET, *c.source)}
         try:
             self.levels = _levels(deps)
             self._plans[False] = self._ordered(deps)
@@ -361,38 +369,40 @@ class System:
             self.levels, self._loop = {}, str(loop)
         # Jacobi: every get (values after the last step), then every set
         grouped: dict[tuple[str, str, str], list[str]] = defaultdict(list)
-        for node in sorted(deps, key=lambda n: (n[0] == SET, list(self.slaves).index(n[1]), *self._key(n))):
-            grouped[(node[0], node[1], self._type(node))].append(node[2])
+        for node in sorted(deps, key=lambda n: (n.kind == SET, list(self.slaves).index(n.instance), *self._key(n))):
+            grouped[(node.kind, node.instance, self._type(node))].append(node.name)
         self._plans[True] = [
             Action(kind, self.slaves[inst], names, [], type=t) for (kind, inst, t), names in grouped.items()
         ]
 
-    def _ordered(self, deps: dict[tuple, set[tuple]]) -> list[Action]:
+    def _ordered(self, deps: dict[Node, set[Node]]) -> list[Action]:
         """Gets as early as their inputs allow (one call per instance, level and type); each set
         as late as possible, merged per instance and type, just before the first get that needs it."""
         gets: list[Action] = []
-        for node in sorted((n for n in deps if n[0] == GET), key=lambda n: (self.levels[n], n[1], *self._key(n))):
+        for node in sorted(
+            (n for n in deps if n.kind == GET), key=lambda n: (self.levels[n], n.instance, *self._key(n))
+        ):
             last = gets[-1] if gets else None
             if (
                 last
-                and last.slave.name == node[1]
+                and last.slave.name == node.instance
                 and last.type == self._type(node)
-                and self.levels[(GET, node[1], last.names[0])] == self.levels[node]
+                and self.levels[Node(GET, node.instance, last.names[0])] == self.levels[node]
             ):
-                last.names.append(node[2])
+                last.names.append(node.name)
             else:
-                gets.append(Action(GET, self.slaves[node[1]], [node[2]], [], type=self._type(node)))
+                gets.append(Action(GET, self.slaves[node.instance], [node.name], [], type=self._type(node)))
         before: dict[int, dict[tuple[str, str], list[str]]] = defaultdict(lambda: defaultdict(list))
-        for node in (n for n in deps if n[0] == SET):
+        for node in (n for n in deps if n.kind == SET):
             consumer = next(
                 (
                     i
                     for i, g in enumerate(gets)
-                    if g.slave.name == node[1] and any(node in deps[(GET, node[1], o)] for o in g.names)
+                    if g.slave.name == node.instance and any(node in deps[Node(GET, node.instance, o)] for o in g.names)
                 ),
                 len(gets),
             )
-            before[consumer][(node[1], self._type(node))].append(node[2])
+            before[consumer][(node.instance, self._type(node))].append(node.name)
         plan: list[Action] = []
         for i in range(len(gets) + 1):
             plan += [Action(SET, self.slaves[inst], names, [], type=t) for (inst, t), names in before[i].items()]
@@ -511,17 +521,17 @@ def _element_names(var) -> list[str]:
     return [f"{var.name}[{','.join(map(str, ix))}]" for ix in index.tolist()]
 
 
-def _levels(deps: dict[tuple, set[tuple]]) -> dict[tuple, int]:
+def _levels(deps: dict[Node, set[Node]]) -> dict[Node, int]:
     """Longest-path level of every node; UserError names the variables of a feedthrough cycle."""
-    level: dict[tuple, int] = {}
-    state: dict[tuple, int] = {}  # 1 visiting, 2 done
+    level: dict[Node, int] = {}
+    state: dict[Node, int] = {}  # 1 visiting, 2 done
 
-    def visit(node: tuple, path: list[tuple]) -> int:
+    def visit(node: Node, path: list[Node]) -> int:
         if state.get(node) == 2:
             return level[node]
         if state.get(node) == 1:
             cycle = path[path.index(node) :] + [node]
-            names = " -> ".join(f"{n[1]}.{n[2]}" for n in cycle)
+            names = " -> ".join(f"{n.instance}.{n.name}" for n in cycle)
             raise UserError(f"connections: algebraic loop (direct feedthrough cycle): {names}")
         state[node] = 1
         level[node] = 1 + max((visit(d, path + [node]) for d in deps.get(node, ())), default=-1)
