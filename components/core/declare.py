@@ -1,15 +1,11 @@
 """The one declaration of a component: variables and equations as sympy expressions.
 
-A model module builds a :class:`Component` and binds it to ``COMPONENT``. Everything else
-(the Python stepper, the generated C, the modelDescription, the README tables) is derived
-from it; this module imports nothing from those.
-
-Variables are Real unless declared ``type="Integer"`` (32 bits), ``"Boolean"`` or ``"String"``;
-a parameter with ``items`` is an Enumeration. ``min``/``max`` bound Real and Integer parameters
-and inputs: an importer cannot set a value outside them (nor outside 32 bits, nor outside the
-items). Integer outputs are integer-valued expressions (floor, sign, Piecewise of integers),
-Boolean outputs relations, String outputs literals or String parameters and inputs chosen by
-conditions (:data:`Text`).
+A model module builds a :class:`Component` and binds it to ``COMPONENT``; the Python stepper,
+the generated C, the modelDescription and the README tables are derived from it, and this module
+imports none of them. Variables are Real unless declared Integer (32 bits), Boolean or String; a
+parameter with ``items`` is an Enumeration; ``min``/``max`` bound what an importer may set.
+Integer outputs are integer-valued expressions, Boolean outputs relations, String outputs
+literals or String parameters and inputs chosen by conditions (:data:`Text`).
 """
 
 from __future__ import annotations

@@ -14,10 +14,8 @@ from enum import Enum, IntEnum, StrEnum, auto
 #: no fused multiply-add: the binaries must round exactly as the Python stepper does
 C_FLAGS = "-O2 -ffp-contract=off"
 
-#: held around every fmpy call that validates a modelDescription against the FMI XSD (building an
-#: FMU, reading one): libxml2 cannot parse schemas in two threads at once ("xmlSchemaPValAttrNodeValue,
-#: the given type is not a built-in type", seen in a fresh `make fmus`; a sweep worker's threads
-#: load FMUs side by side)
+#: held around every fmpy call that validates a modelDescription against the FMI XSD: libxml2 cannot parse
+#: schemas in two threads at once ("the given type is not a built-in type"), as a sweep worker's threads would
 FMPY_SCHEMA_LOCK = threading.Lock()
 
 
@@ -64,9 +62,8 @@ class VariableType(StrEnum):
 #: the range of an FMI 2 Integer / FMI 3 Int32
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 
-#: doStep's communication point must equal the instance's time (the end of the previous step)
-#: within this relative tolerance (absolute below 1 s), and within half the step: importers
-#: compute t = k*h or t0 + k*h, which differs from the previous t + h by rounding only.
+#: doStep's communication point must equal the instance's time within this relative tolerance (absolute
+#: below 1 s) and half the step: importers compute t0 + k*h, which differs from t + h by rounding only
 TIME_TOLERANCE = 1e-9
 
 

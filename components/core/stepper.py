@@ -80,9 +80,8 @@ def _number(value: float, integer: bool) -> float | None:
     return None if integer and (isinstance(value, bool) or not number.is_integer()) else number
 
 
-# Where the clip to [0.2, 5] or the comparison with 1 decides the step-size factor 0.9 err^-0.2,
-# it is not computed (as in fw_integrators.c): 0.9 * 1.88e-4^-0.2 = 5.0051, 0.9 * 0.59^-0.2 =
-# 1.00017, 0.9 * 1900^-0.2 = 0.19883, so the result does not depend on pow's last bit.
+# errors beyond which the clip to [0.2, 5] or the comparison with 1 decides 0.9 err^-0.2 (5.0051, 1.00017,
+# 0.19883 there): it is not computed, so no result depends on pow's last bit (as in fw_integrators.c)
 ERR_FAC_MAX, ERR_FAC_ONE, ERR_FAC_MIN = 1.88e-4, 0.59, 1900.0
 
 

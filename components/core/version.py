@@ -4,7 +4,7 @@ from functools import cache
 from importlib.metadata import PackageNotFoundError, version
 
 
-@cache  # reading the installed metadata costs ~8 ms, once per run of a sweep without it
+@cache  # reading the installed metadata is slow: once per process, not per run of a sweep
 def package_version() -> str:
     try:
         return version("frictwin")

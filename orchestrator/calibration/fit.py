@@ -1,18 +1,10 @@
 """The fit: bounded nonlinear least squares on the output residuals, and what the data determines.
 
-scipy's ``least_squares`` (trust-region reflective, Jacobian by forward differences with a
-relative step of 1e-6, ``x_scale="jac"``, stopping when a step changes the cost by less than
-0.01/m of it for m residuals) minimises Σ ((simulated − measured) / scale)² over the window. At
-the optimum, with J the Jacobian and s² = Σ r² / (m − p) the residual variance, cov = s² (JᵀJ)⁻¹
-gives the standard errors and the correlation matrix; they assume white residuals, which the
-lag-1 autocorrelation of the residuals checks. ``condition`` is the condition number of J with
-every column scaled to unit length (1 for orthogonal parameter effects, whatever the units).
-
-The data does not determine a parameter when its standard error exceeds
-``relative_stderr_limit`` (20 %) of its value, when it ends at a bound or a Gauss-Newton step
-from its end would cross one (the bound, not the data, holds it), or, with ``condition`` above
-``condition_limit``, when it takes part (≥ 0.3) in a singular direction weaker than the
-strongest by more than that limit.
+scipy's ``least_squares`` (trust-region reflective, forward-difference Jacobian, ``x_scale="jac"``)
+minimises the scaled residuals over the window; at the optimum s² (JᵀJ)⁻¹ gives the standard
+errors and correlations, which assume white residuals (their lag-1 autocorrelation checks it),
+and ``condition`` is that of J with unit columns. ``_undetermined`` names the parameters the data
+does not hold: too large a standard error, a bound that stops the fit, a weak singular direction.
 """
 
 from __future__ import annotations

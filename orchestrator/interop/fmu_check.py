@@ -1,14 +1,10 @@
 """``frictwin check FMU``: what a user runs first on an FMU someone sent them.
 
-It reports what the FMU is (FMI version, generating tool, token, interfaces and the capabilities
-that matter, platforms, sources, variables by type and causality, default experiment, the FMI
-schema's verdict, what frictwin does not support in it), then runs it alone for its default
-experiment (or ``--stop-time``), once per interface, and says how each run ended in one line.
-
-Each run is ``frictwin run`` on a generated one-instance scenario, in a child process with a
-temporary log: the real master with its native guard armed, so an FMU that crashes the process
-(a signal the guard names but cannot survive) ends only the child, and the check reports
-``crashed: SIGSEGV in fmi2DoStep at t=1.5 s``. Exit 0 only if every run ran.
+It reports what the FMU is (versions, tool, interfaces and capabilities, platforms, variables, the
+schema's verdict, what frictwin does not support), then runs it alone for its default experiment,
+once per interface, each run a ``frictwin run`` in a child process, so an FMU that crashes ends
+only the child and the check says ``crashed: SIGSEGV in fmi2DoStep at t=1.5 s``. Exit 0 only if
+every run ran.
 """
 
 from __future__ import annotations

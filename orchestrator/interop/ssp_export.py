@@ -1,13 +1,11 @@
 """A scenario exported as an SSP archive.
 
 ``export`` writes ``SystemStructure.ssd`` (validated against the standard's XSD), the FMUs under
-``resources/``, the parameter values as parameter bindings and the step size both in the
-default experiment's Open Simulation Platform annotation (libcosim needs it) and in a frictwin
-annotation that also keeps the coupling and the seed. Parameters are bound twice with the same
-values: per component (``resources/<instance>.ssv``, unprefixed names, the form libcosim and Ecos
-apply; Ecos only under ``init(parameter_set="params")``) and for the whole system
-(``resources/params.ssv``, ``instance.variable`` names, what fmpy's ``simulate_ssp`` takes as
-``parameter_set=``). SSP 1.0 with FMI 2.0 FMUs by default; SSP 2.0 with FMI 3.0 on request.
+``resources/``, the step size in the Open Simulation Platform annotation (libcosim needs it) and
+in a frictwin one with the coupling and the seed, and the parameters bound twice: per component
+(``resources/<instance>.ssv``, what libcosim and Ecos apply) and for the system
+(``resources/params.ssv``, what fmpy's ``simulate_ssp`` takes). SSP 1.0 with FMI 2.0 FMUs by
+default; SSP 2.0 with FMI 3.0 on request.
 """
 
 from __future__ import annotations

@@ -1,23 +1,10 @@
 """SSP systems read back as scenarios.
 
-``load`` reads an SSP 1.0/2.0 system of FMU components, ours or another tool's, in any of its three
-forms (an ``.ssp`` archive, an ``.ssd`` file, a folder holding ``SystemStructure.ssd``:
-``ssp_package``): connections with their linear transformations, parameter bindings (per component
-or per system, inline or in ``.ssv`` files, ``prefix`` honoured; a system's override those inside
-it; ``ssp_values`` reads the values and converts units), the start and stop time and the step.
-
-* **Names**: SSP names are free text, instance names identifiers. ``instance_names`` keeps a name
-  that is an identifier and maps any other one by replacing every run of other characters with
-  ``_`` ("DP Controller" -> ``DP_Controller``; ``_`` in front of a leading non-letter), made unique
-  in document order by ``_2``, ``_3``; names that are identifiers already are never renamed. The
-  SSP's name stays on the instance (``ssp_name``), in the log's metadata and in an export.
-* **Nested systems** (``ssd:System`` elements, or components whose source is another ``.ssd``)
-  are flattened: their components become instances named after their path ("SuT.motor" ->
-  ``SuT_motor``), a connection through systems' connectors becomes one connection with the
-  transformations composed, a system connector bound to a value gives that value to what it feeds,
-  and one fed by nothing (an unconnected input of the whole system) leaves its inputs at their
-  start values.
-
+``load`` reads an SSP 1.0/2.0 system of FMU components, ours or another tool's, in any of its
+three forms (``ssp_package``): connections with their linear transformations, parameter bindings
+(``ssp_values``), the start and stop time and the step. SSP names are free text: ``instance_names``
+maps them to identifiers (the SSP's name stays on the instance as ``ssp_name``); nested systems
+are flattened into instances named after their path, their connections composed.
 ``read`` is what the SSD says, for the engines that run SSPs themselves.
 """
 

@@ -1,13 +1,10 @@
 """Where an SSP's files come from: a zip archive (``.ssp``), a folder holding ``SystemStructure.ssd``,
 or an ``.ssd`` file with its files beside it (the three forms libcosim and Ecos accept).
 
-Every file the SSD names (FMUs, ``.ssv`` files, nested ``.ssd`` files) is a relative path inside the
-archive or the SSD's folder: an absolute path, a URI, a backslash or a ``..`` is refused in one line
-before anything is read. An archive's zip directory is checked like an FMU's first (entry names,
-total size, compression ratio: ``cosim.fmu.check_archive``), and an XML file is read only up to
-``MAX_XML`` bytes. An archive's FMUs are copied out into the FMU cache (``cosim.fmu_cache``),
-``<cache>/ssp/<sha256>/<name>.fmu``, through a temporary file renamed into place: nothing is
-unpacked into /tmp, and a killed run leaves nothing half-written under a final name.
+Every file the SSD names is a relative path inside the archive or the SSD's folder: an absolute
+path, a URI, a backslash or ``..`` is refused before anything is read. An archive's zip directory
+is checked like an FMU's, an XML file read up to ``MAX_XML`` bytes, and its FMUs copied into the
+FMU cache (``<cache>/ssp/<sha256>/<name>.fmu``) through a temporary file renamed into place.
 """
 
 from __future__ import annotations

@@ -1,15 +1,11 @@
 """Foxglove parameters for a run's tunable parameters (the ``Parameters`` capability).
 
-Every tunable scalar parameter of every instance (``controller.kp``) is a Foxglove parameter of
-that name, with the value in effect. A client's *get* lists them (all of them for an empty
-list of names); a *set* hands each value to the run controls (``cosim.controls.RunControls``),
-which the master applies at the next communication point; the reply carries the value asked
-for, and once applied the new value is published to every client subscribed to it. A fixed
-parameter, an unknown name or a bad value is refused: the client gets an error status message
-saying why and the reply carries the value still in effect; the run goes on.
-
-The callbacks run on the server's threads; they only read the parameter table and queue
-requests (``RunControls.request``), never call a slave.
+Every tunable scalar parameter (``controller.kp``) is a Foxglove parameter of that name with the
+value in effect. A *set* hands each value to the run controls, which the master applies at the
+next communication point; once applied the value is published to its subscribers. A fixed
+parameter, an unknown name or a bad value is refused with an error status and the value still
+in effect. The callbacks run on the server's threads: they only read the table and queue
+requests, never call a slave.
 """
 
 from __future__ import annotations

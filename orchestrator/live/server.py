@@ -1,29 +1,11 @@
 """The live view: a Foxglove WebSocket server (foxglove-sdk) as an observer of the master.
 
-It serves the log's channels while the run goes on: topic ``/<instance>``, message encoding
-``json``, schema ``frictwin.<Model>`` with the log's jsonschema (with ``encoding = "cdr"``, as
-the log of ``--encoding cdr``: ``cdr`` with its ``ros2msg`` schema where the channel is CDR), and
-each message the very bytes the recorder writes (``logs.log_file.format_payloads``), log time =
-simulated time in ns; plus ``/frictwin/events`` (JSON) when parameters can be set
-(``live.parameters``).
-
-What a client receives:
-
-* **paced runs** (``--realtime``): every communication point, one batch per ~20 ms of wall
-  time. A client that cannot keep up loses the oldest messages of its queue (the SDK drops
-  them when ``BACKLOG`` messages wait); the run does not wait for it.
-* **full speed**: evenly spread communication points of each batch (every n-th sample), at
-  most ``FULL_SPEED_RATE`` per second of wall time and only as many as fit in ``BUDGET`` of the
-  run's wall time (the cost per point measured as the run goes), so publishing slows the run by
-  a few per cent at most; the run's notes say how many were sent.
-
-Nothing is formatted for a channel nobody subscribes to.
-
-The server starts listening at the run's ``begin``, once its channels exist (``start`` before
-the run only checks that the address can be listened on): foxglove-sdk can advertise a channel
-added while a client is connecting without registering it for that client, which then cannot
-subscribe to it ("Unknown channel ID"); channels that exist before any client connects are
-advertised with the client's registration.
+It serves the log's channels while the run goes on, each message the very bytes the recorder
+writes, plus ``/frictwin/events`` when parameters can be set (``live.parameters``). A paced run
+sends every communication point, a batch per ~20 ms of wall time, and drops the oldest messages
+of a client that cannot keep up (``BACKLOG``) rather than wait; a run at full speed sends evenly
+spread points, within ``FULL_SPEED_RATE`` and ``BUDGET``. Nothing is formatted for a channel
+nobody subscribes to.
 """
 
 from __future__ import annotations
@@ -102,7 +84,9 @@ class LiveServer:
         return UserError(f"--live {self.host}:{self.port}: cannot serve the live view: {why}")
 
     def _listen(self) -> None:
-        """Start the server (its channels made: they are advertised to every client)."""
+        """Start the server once the channels exist (at ``begin``): foxglove-sdk may advertise a
+        channel added while a client connects without registering it for that client, which then
+        cannot subscribe to it ("Unknown channel ID")."""
         import foxglove
         from foxglove import Capability
 

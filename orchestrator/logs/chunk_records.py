@@ -1,13 +1,11 @@
 """The records inside a decompressed MCAP chunk (or a run of records outside chunks), taken
 apart in bulk.
 
-mcap's ``breakup_chunk`` builds a ``Message`` object per message (about 4.5 µs a message here);
-``walk`` keeps each message as (channel, log time, payload bytes) at about 0.6 µs and hands
-schema and channel records to mcap's record classes, so channels declared inside a chunk are
-registered where they are met. ``indexed`` is the fast way for a chunk whose message indexes
-account for every record in it (frictwin's files and most others): the record heads are read
-with numpy at the offsets the indexes give, checked against each other, and only the payloads
-are sliced one by one.
+``walk`` keeps each message as (channel, log time, payload bytes) rather than the ``Message``
+object mcap's ``breakup_chunk`` builds, and hands schema and channel records to mcap's classes,
+so channels declared inside a chunk are registered where they are met. ``indexed`` serves a chunk
+whose message indexes account for every record: the heads are read with numpy at the indexed
+offsets, checked against each other, and only the payloads are sliced one by one.
 """
 
 from __future__ import annotations

@@ -1,17 +1,11 @@
 """Compare two logs signal by signal on their common log times, streaming both.
 
-A signal passes when max |a - b| <= atol + rtol * max |b| over the common samples (the tolerance
-is relative to the signal's range, so a zero crossing does not fail a comparison that agrees to
-the last digits everywhere else) *and* neither log lacks any of its samples: coverage is part of
-the verdict. A signal only one log has fails, and so does the whole comparison when a log's
-writer did not finish or part of a log cannot be read (a damaged chunk, messages that are not
-JSON), naming the log times concerned. NaN equals NaN at the same place (a log compared with
-itself passes); NaN against a number is an infinite difference. The tolerances apply to floats;
-integers (compared exactly, not through float64), booleans, strings and binary values must be
-equal. Signals are named as
-``orchestrator.logs.signal_names`` says (``instance.variable``, ``inst.var[2]`` for an element of
-an array). Both logs are read block by block in log-time order with running statistics per
-signal (``orchestrator.logs.alignment``), in memory bounded by a chunk, whatever their lengths.
+A signal passes when max |a - b| <= atol + rtol * max |b| (relative to the signal's range, so a
+zero crossing does not fail it) *and* neither log lacks any of its samples; a signal only one log
+has, a writer that did not finish or an unreadable part of a log fails the comparison. NaN equals
+NaN at the same place; integers, booleans, strings and binary values must be equal. Signals are
+named as ``signal_names`` says; both logs are read block by block with running statistics per
+signal (``alignment``), in memory bounded by a chunk.
 """
 
 from __future__ import annotations

@@ -1,16 +1,9 @@
 """A log as CSV files: what ``frictwin logs export`` writes.
 
-One CSV per readable topic: ``t`` (seconds), then every field, full precision (the shortest
-decimal that reads back to the same double); an array field has one column per element
-(``x[1]``, ``x[2]``, ... as FMI names them), booleans are ``true``/``false``, binary values
-base64, a missing value empty. The log is streamed chunk by chunk, so any length exports in
-bounded memory; each file is written as ``NAME.csv.part`` and renamed when the export is done.
-
-File names are one-to-one with topics: a topic ``/NAME`` gives ``NAME.csv`` with every character
-other than letters, digits, ``_``, ``-``, ``.`` and ``~`` percent-encoded (``/a/b`` ->
-``a%2Fb.csv``, ``/a_b`` -> ``a_b.csv``); any other topic (one without a leading ``/``, or ``/``
-itself) gives ``+`` and its whole name encoded (``a`` -> ``+a.csv``), a name no ``/NAME`` topic
-can give.
+One CSV per readable topic: ``t`` (seconds), then every field at full precision, an array field
+one column per element (``x[1]``, ...), booleans ``true``/``false``, binary values base64, a
+missing value empty; streamed chunk by chunk, each file written as ``NAME.csv.part`` and renamed
+at the end. File names are one-to-one with topics (``csv_name``: ``/a/b`` -> ``a%2Fb.csv``).
 """
 
 from __future__ import annotations

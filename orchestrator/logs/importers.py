@@ -1,19 +1,10 @@
 """Other tools' results as frictwin MCAP logs (the layout of ``orchestrator.logs.layout``).
 
-``write_log`` turns arrays (``{"instance.variable": values}`` on integer-nanosecond stamps) into
-a log; ``read_results`` reads them from a tool's files:
-
-- ``columns``: a CSV or .npz with a ``time`` (or ``t``) column and ``instance.variable`` (or
-  Ecos' ``instance::variable``) columns, values at their stamps (fmpy's ``write_csv`` of a
-  ``simulate_fmu`` result, arrays saved with ``numpy.savez``);
-- ``fmpy-ssp``: the same columns from ``fmpy.ssp.simulate_ssp``, whose rows are stamped with the
-  step's start but hold the values after the step: stamped here at the step's end;
-- ``libcosim``: the CSV files libcosim's ``create_to_dir`` observer writes, one per instance
-  (``<instance>_<date>_<time>.csv``: Time, StepCount, variables);
-- ``ecos``: the CSV of Ecos' ``add_csv_writer`` (iterations, time, ``instance::variable[REAL]``).
-
-libcosim's and Ecos' CSV files hold 6 digits only; read their values in code for comparisons at
-full precision (arrays: ``columns``).
+``write_log`` turns arrays (``{"instance.variable": values}`` on integer-ns stamps) into a log;
+``read_results`` reads them from a tool's files: ``columns`` (a CSV or .npz of ``instance.variable``
+columns), ``fmpy-ssp`` (``simulate_ssp``'s rows, restamped at the step's end), ``libcosim``
+(``create_to_dir``'s CSV per instance) and ``ecos`` (``add_csv_writer``'s CSV). libcosim's and
+Ecos' CSV files hold 6 digits: read their values in code for comparisons at full precision.
 """
 
 from __future__ import annotations

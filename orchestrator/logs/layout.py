@@ -1,29 +1,11 @@
-"""The layout of a frictwin MCAP log (docs/log-layout.md#mcap-logs): what the writer, the
-recorder, the importers and the reader agree on.
+"""The layout of a frictwin MCAP log: what the writer, the recorder, the importers and the reader
+agree on, as docs/log-layout.md#mcap-logs describes it.
 
-- one JSON channel per instance, topic ``/<instance>``, schema ``frictwin.<model>``: a
-  jsonschema object with ``t`` (simulation time in seconds) and one property per signal, whose
-  description ends with the unit, typed by the signal's FMI type: ``number`` (Float64, Float32),
-  ``integer`` (every integer type and Enumeration, exact also for Int64/UInt64), ``boolean``,
-  ``string`` (String), ``string`` with ``"contentEncoding": "base64"`` (Binary); an FMI 3.0
-  array is ``{"type": "array", "items": <element>, "minItems": n, "maxItems": n, "x-shape":
-  [dims]}`` and its value a flat JSON list in row-major order;
-- one message per communication point, ``{"t": <seconds>, "<signal>": <value>, ...}``, with
-  log time = publish time = simulated time in integer ns; keys are JSON-encoded, floats written
-  with ``repr`` (Float32 as the double it widens to);
-- metadata ``frictwin.run`` (the run's description) or ``frictwin.import`` (where imported
-  results come from), and ``frictwin.result`` once the writer finished: ``status`` (a
-  ``RunStatus`` value), ``message``, ``samples``, ``end_time`` and, for runs, ``wall_seconds``;
-- with ``--encoding cdr`` (``frictwin run``), a channel whose signals are all Float64 scalars
-  with names that are ros2msg identifiers is ROS 2 CDR instead: schema encoding ``ros2msg``,
-  schema name ``frictwin/msg/<Model>``, the definition ``float64 t`` then ``float64 <signal>``
-  per signal (``ros2msg``), each message the little-endian CDR encapsulation ``00 01 00 00``
-  and the float64s back to back (``cdr_dtype``: 8-byte aligned from after the header, so no
-  padding); ``t`` is the same seconds as in JSON. Other channels stay JSON in the same log;
-- the scenario of a run as a TOML attachment;
-- in a run whose parameters could be changed while it ran (``--live``), the channel
-  ``/frictwin/events`` (schema ``frictwin.ParameterChange``): one message per change, log time
-  the communication point it took effect at, ``{"t", "name", "old", "new", "received_t"}``.
+One channel per instance (topic ``/<instance>``, a jsonschema object typed by the signals' FMI
+types, or ROS 2 CDR with ``--encoding cdr``), one message per communication point with log time
+= publish time = simulated ns, the metadata ``frictwin.run`` / ``frictwin.import`` and
+``frictwin.result``, the scenario as a TOML attachment, and ``/frictwin/events`` in a run whose
+parameters could be changed while it ran.
 """
 
 from __future__ import annotations

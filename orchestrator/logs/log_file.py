@@ -1,24 +1,11 @@
 """The writer of a frictwin log (the layout of ``orchestrator.logs.layout``), for the recorder
 and for imported results.
 
-The file is written as ``OUT.mcap.part`` and renamed once finished, so a ``.part`` file is one
-whose writer never finished. What it guarantees:
-
-* **one writer**: the ``.part`` is created exclusively (``O_EXCL``) and locked (``flock``) until
-  it is finished; a second writer is refused at once, naming the process that holds it. A
-  ``.part`` left by a writer that died holds that run's samples: refused too (recover it with
-  ``frictwin logs recover``, or delete it), unless ``stale="replace"``.
-* **a readable prefix**: every ``write`` is one chunk written straight to the file (no buffer);
-  a write that fails (a full disk) is undone, the file cut back to its last whole chunk, so a
-  killed process loses at most the last batch and a failed write loses nothing written before.
-* **a deleted folder** is noticed at the next write: the folder is made again, what had been
-  written is copied into a new ``.part`` with the batch at hand, and ``OutputError`` stops the run.
-* ``close`` writes the result, the summary and the footer, fsyncs, and renames the file to
-  ``OUT.mcap``; a run that did not complete (``complete=False``) never replaces an existing
-  ``OUT.mcap``: it becomes ``OUT-<status>.mcap`` beside it. ``close`` may come from another
-  thread (the master's watchdog): every operation holds the file's lock.
-
-Errors are ``OutputError``: one line naming the file.
+It writes ``OUT.mcap.part`` and renames it once finished, so a ``.part`` is a log whose writer
+never finished. One writer per file (created with ``O_EXCL``, locked with ``flock``); every
+``write`` is one chunk straight to the file, undone if it fails, so a killed process loses at
+most the last batch; a deleted folder is made again. A run that did not complete never replaces
+an existing ``OUT.mcap`` (``OUT-<status>.mcap`` beside it). Errors are ``OutputError``.
 """
 
 from __future__ import annotations

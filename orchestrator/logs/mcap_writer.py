@@ -1,14 +1,12 @@
 """An MCAP writer for whole batches of messages.
 
-mcap's ``Writer`` builds every message record field by field (about 12 µs per message on this
-machine, more than the co-simulation step itself); here a batch is one chunk whose records are
-laid out in bulk: ``add_batch`` packs given payloads, ``add_chunk`` takes records already laid
-out (``messages.ChunkEncoder``: JSON text and record heads in one pass).
-(Compressing pieces of a chunk on a second thread while the next is made was tried: 12 % slower
-on 60 s of T2, the threads contending for the GIL.) Everything else — header,
-schemas, channels, metadata, attachments, chunk and message indexes, statistics, summary,
-footer — is written with mcap's own record classes, so the files are plain MCAP that mcap's
-readers and Foxglove read (the tests read them back with mcap alone, CRCs checked)."""
+mcap's ``Writer`` builds every message record field by field, which costs more than a
+co-simulation step; here a batch is one chunk whose records are laid out in bulk: ``add_batch``
+packs given payloads, ``add_chunk`` takes records already laid out (``messages.ChunkEncoder``).
+Everything else (header, schemas, channels, metadata, attachments, indexes, statistics, summary,
+footer) is written with mcap's own record classes, so the files are plain MCAP that mcap's
+readers and Foxglove read.
+"""
 
 from __future__ import annotations
 
@@ -51,7 +49,7 @@ _HEADER = np.dtype(
 HEADER_SIZE = _HEADER.itemsize
 _AT = np.arange(HEADER_SIZE, dtype=np.int64)
 MESSAGE_OPCODE = int(Opcode.MESSAGE)
-LEVEL = 1  # zstd's level 1: on our chunks faster than 3 and smaller (60 s of T2: 8.1 against 8.7 MB)
+LEVEL = 1  # zstd's level 1: on our chunks faster than 3 and smaller (docs/performance.md)
 
 __all__ = [
     "HEADER_SIZE",
@@ -68,7 +66,7 @@ __all__ = [
 
 def compressor(level: int = LEVEL) -> zstandard.ZstdCompressor:
     """The chunks' zstd compressor. At level 1 with a 128 KiB window and a 4 Ki-entry hash table
-    (instead of 512 KiB and 16 Ki), which on our chunks is 12 % faster and as small."""
+    (instead of 512 KiB and 16 Ki), which on our chunks is faster and as small."""
     if level != LEVEL:
         return zstandard.ZstdCompressor(level=level)
     return zstandard.ZstdCompressor(

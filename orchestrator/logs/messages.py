@@ -1,29 +1,12 @@
-"""The JSON messages of a frictwin log, encoded in bulk from rows of values.
+"""The messages of a frictwin log, encoded in bulk from rows of values (docs/log-layout.md).
 
-A batch of rows (``times_ns``, ``values``: rows = communication points, columns = the bus) becomes
-one message per row and channel, ``{"t":<seconds>,"<name>":<value>,...}`` with every float the
-shortest decimal that reads back to the same double, exactly as Python's ``repr`` writes it.
-
-Channels of floats only (Float64 and Float32, scalars and arrays: the paper's scenarios) take the
-fast path: the batch's floats are gathered into one table, formatted by orjson in one call (its
-shortest round-trip digits are repr's; it writes exponents as ``1e-7`` and 1e-5 ≤ |x| < 1e-4
-positionally, so the few values with 0 < |x| < 1e-4 are written with ``repr`` instead), and one
-%-format of a template for the whole row fills in the keys. ``ChunkEncoder`` goes one step
-further for a log: the MCAP message records of the chunk, heads included, are laid out around
-orjson's text in C (``native/records.c``: no number formatted there, it copies), or, when
-that is not built, by the same %-format (``mcap_writer.head_template``; numpy writes the heads'
-lengths and times, ``fill_lengths``), so a batch is written without a Python step per message
-or value.
-Channels with integers, booleans, strings or binary values are formatted per value (``decode``).
-
-With ``encoding="cdr"`` a channel of Float64 scalars (``layout.cdr_fields``) is ROS 2 CDR
-instead: fixed-size records, no formatting at all. ``CdrChunkEncoder`` lays out a batch's
-whole chunk — record heads, encapsulation, time and values — as one numpy structured array
-when every channel is CDR; a log mixing CDR and JSON channels goes through ``format_payloads``
-(``cdr_messages``: one array per channel, cut into messages).
-
-Non-finite floats (never recorded: the master stops a run at the first) would be written as JSON
-``null``, which the reader reads as NaN.
+A batch of rows (communication points x the bus) becomes one message per row and channel,
+``{"t":<seconds>,"<name>":<value>,...}``, every float as ``repr`` writes it. Channels of floats
+only take the fast path: orjson formats the batch's floats in one call and one %-format per row
+fills in the keys; ``ChunkEncoder`` lays out a chunk's whole records around that text
+(``native/records.c``, else a %-format), so no Python step runs per message or value. Other
+channels are formatted per value (``decode``); with ``encoding="cdr"`` a channel of Float64
+scalars is ROS 2 CDR (``CdrChunkEncoder``: one numpy structured array per chunk).
 """
 
 from __future__ import annotations

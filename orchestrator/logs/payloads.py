@@ -1,14 +1,10 @@
 """JSON messages into typed columns: the payload contract of a frictwin channel.
 
-Each message is one JSON object ``{"t": <seconds>, "<var>": <value>, ...}``; the channel's
-jsonschema gives each property's ``type``: ``number`` (float64), ``integer`` (every integer
-type and enumerations: int64, uint64 or object when out of range, never through float64),
-``boolean``, ``string`` (object), ``string`` with ``"contentEncoding": "base64"`` (binary: bytes
-objects), and ``array`` with ``items`` of an element type, ``minItems = maxItems`` = element
-count and ``"x-shape": [dims]``, values as flat row-major lists (columns of shape (n, count)).
-Nested objects are flattened into dotted field names (``pose.x``). Without a schema (or for a
-property without a type) the kind is taken from the first value met. JSON ``null`` in a number
-is NaN. Values that do not fit their field become NaN (numbers) or None and are counted.
+Each message is one JSON object ``{"t": <seconds>, "<var>": <value>, ...}`` typed by the
+channel's jsonschema (docs/log-layout.md#channels-and-messages): numbers as float64, integers
+exactly (never through float64), booleans, strings, base64 binary, arrays as (n, count) columns.
+Nested objects become dotted names (``pose.x``); without a schema the first value gives the kind.
+JSON ``null`` is NaN; values that do not fit their field become NaN or None and are counted.
 """
 
 from __future__ import annotations
@@ -135,9 +131,9 @@ def infer_specs(rows: list[dict], known: dict[str, FieldSpec]) -> dict[str, Fiel
 
 def parse_rows(payloads: list[bytes], numbers: bool = False) -> tuple[list[dict], list[int]]:
     """The payloads as dicts, and the indexes of those that are not a JSON object. ``numbers``:
-    the schema declares floats only, so orjson may parse them (about 4x faster than json: the
-    same values, but an integer beyond 64 bits would become a float, so not for other fields);
-    what it refuses (NaN, Infinity, 1e400, lone surrogates) goes to json, which reads them."""
+    the schema declares floats only, so orjson may parse them (faster than json: the same values,
+    but an integer beyond 64 bits would become a float, so not for other fields); what it refuses
+    (NaN, Infinity, 1e400, lone surrogates) goes to json, which reads them."""
     joined = b"[" + b",".join(payloads) + b"]"
     for loads in (orjson.loads, json.loads) if numbers else (json.loads,):
         try:

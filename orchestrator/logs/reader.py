@@ -1,14 +1,10 @@
 """Reading MCAP logs into arrays: frictwin's own and any other writer's.
 
-``read_log`` gives every message of every (or the given) topic as a ``Topic`` of columns. The
-file is read by ``orchestrator.logs.source`` (through the summary when the file has one, by a
-record scan when not, a damaged chunk reported and skipped), the JSON payloads are typed by
-``orchestrator.logs.payloads``, and signals are named as ``orchestrator.logs.signal_names``
-says. CDR channels with a ``ros2msg`` schema of float64 fields (what ``frictwin run --encoding
-cdr`` writes, ``layout.cdr_fields``) are read by one ``numpy.frombuffer`` per block, their
-``t`` left out as JSON's is; channels in other message encodings or layouts (protobuf, CDR of
-other types, ...) are listed with their log times but no fields. ``ChannelDecoder`` is the per-channel step that
-``compare`` and ``logs export`` use to stream a log block by block.
+``read_log`` gives every message of every (or the given) topic as a ``Topic`` of columns: the
+file read by ``source`` (summary or record scan, a damaged chunk reported and skipped), JSON
+payloads typed by ``payloads``, signals named as ``signal_names`` says, CDR channels of float64
+fields read by one ``numpy.frombuffer`` per block. Channels of other encodings are listed with
+their log times but no fields. ``ChannelDecoder`` streams one channel block by block.
 """
 
 from __future__ import annotations

@@ -1,13 +1,9 @@
 """``frictwin logs recover``: a log whose writer never finished (``X.mcap.part``) made whole.
 
-Every message that can still be read (every complete chunk, a damaged one skipped and named)
-is written again, with the schemas, channels, metadata and attachments, into a finished MCAP
-file with chunk and message indexes, statistics and a summary (``mcap_writer.BatchWriter``), so
-any MCAP reader reads it. Its ``frictwin.result`` says ``recovered``, what was lost and the log
-times kept; a result the dead writer had already recorded is kept in that message. Messages
-are copied byte for byte with their log times; the publish time becomes the log time (as in
-every frictwin log) and sequence numbers are not kept. The output is written beside itself
-under a temporary name and appears only when complete; an existing file is never replaced.
+Every message that can still be read is written again, byte for byte with its log time, with the
+schemas, channels, metadata and attachments, into a finished MCAP file (``mcap_writer``) that any
+reader reads; its ``frictwin.result`` says ``recovered``, what was lost and the times kept. The
+output appears under its name only when complete; an existing file is never replaced.
 """
 
 from __future__ import annotations

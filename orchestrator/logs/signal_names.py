@@ -1,13 +1,9 @@
 """Signal names: how ``compare`` and ``Log.signal`` address one value of a log.
 
-A signal is ``TOPIC.FIELD``. The topic is found in the log's topic list by the *longest prefix*
-of the name, up to a ``.``, that is a topic (with or without its leading ``/``): with topics
-``/a`` and ``/a.b``, ``a.b.c`` is field ``c`` of ``/a.b``. ``"TOPIC".FIELD`` names the topic
-explicitly (``"/a".b.c`` is field ``b.c`` of ``/a``), for the rare name the longest prefix
-does not reach. The field may hold dots (nested JSON objects are flattened to ``pose.x``) and
-ends, for an element of an array field, in a 1-based index as FMI names array elements:
-``x[2]``, ``m[1,3]`` (row-major over the field's ``x-shape``); a field whose own name is
-``x[2]`` (an FMI 2 scalar) is found first.
+A signal is ``TOPIC.FIELD``; the topic is the *longest prefix* of the name, up to a ``.``, that is
+a topic (with or without its ``/``), and ``"TOPIC".FIELD`` names it explicitly. The field may
+hold dots (``pose.x``) and, for an element of an array field, end in a 1-based index as FMI names
+them (``x[2]``, ``m[1,3]``, row-major); a field whose own name is ``x[2]`` is found first.
 """
 
 from __future__ import annotations

@@ -1,21 +1,11 @@
 """Where a log's records are and how to get its messages, with mcap's reader and record classes.
 
-A finished file is located through its summary (``mcap.reader.SeekingReader.get_summary``):
-the chunk indexes say where every chunk is and which log times it holds, the metadata and
-attachment indexes where those records are. A file without a readable summary (a ``.part`` whose
-writer never finished, a cut or damaged file, a file written without a summary) is scanned
-record by record from the start, reading only record heads and the small records (schemas,
-channels, metadata, attachments, message indexes), so every chunk is located without being
-decompressed; the scan ends at the first record the file cuts off.
-
-Either way the data section becomes a list of *segments* (a chunk, or a run of messages outside
-chunks) with their bytes and log times. ``blocks`` decodes them in log-time order, segments
-whose time ranges overlap together, one group at a time: a log of any length streams in memory
-bounded by its largest chunk. A segment that cannot be read (CRC mismatch, bad compression, a
-broken record inside) is reported with its bytes and log times, and reading goes on with the
-next one. Channels and schemas are registered as they are met, also inside chunks.
-
-Inside a decompressed chunk the records are taken apart by ``orchestrator.logs.chunk_records``.
+A finished file is located through its summary; one without a readable summary (a ``.part``, a
+cut or damaged file) is scanned record by record, reading only heads and small records, so no
+chunk is decompressed to be found. The data becomes *segments* (a chunk, or a run of messages
+outside chunks) that ``blocks`` decodes in log-time order, overlapping ones together, in memory
+bounded by the largest chunk. A segment that cannot be read is reported with its bytes and log
+times, and reading goes on; chunks are taken apart by ``orchestrator.logs.chunk_records``.
 """
 
 from __future__ import annotations

@@ -1,26 +1,8 @@
 """The signals of a study run, taken from its MCAP log, and the metrics computed from them.
 
 ``signals(log)`` names what the figures and metrics need (speed error, parameter errors,
-tracking error, control, ...) whatever the observer; ``compute(...)`` gives the metrics of
-docs/metrics.md over an evaluation window. Definitions (``w`` = evaluation window):
-
-- ``rms_speed_error``: RMS over w of x̂2 − x2 (ζ̂2 − x2 for the hydro SM observer);
-- ``final_theta1_error``, ``final_theta2_error``: θ̂ − θ at the last sample of the run;
-- ``rms_tracking_error``: RMS over w of e1 = x1 − xd (closed loop); ``mean_tracking_error``
-  its mean (a drift away from the reference shows here);
-- ``max_abs_u``: max |u| over w, ``peak_abs_u`` over the whole run (u: the command);
-- ``u_total_variation``: Σ|Δu| over w divided by the length of w [unit of u per second];
-- ``chattering_index``: fraction of the power above 50 Hz (Hann-windowed periodogram of the
-  mean-removed signal over w) of the control in closed loop, of the speed estimate in open
-  loop (where the input is prescribed); ``speed_chattering_index`` and
-  ``control_chattering_index`` name the signal;
-- ``speed_error_chattering_index``: the same power fraction of the speed error x̂2 − x2;
-- ``excitation_lambda_min``: median over w of the smallest eigenvalue of (1/T)∫φφᵀ over the
-  sliding window [t − T, t], φ = [x̂2, tanh(ϑ x̂2)] (Assumption 1, condition (14)); divided by
-  T so that studies with different windows compare; ``excitation_ratio``: median of
-  λmin/λmax (0: the two components of φ are collinear, nothing separates θ1 from θ2);
-- hydro: ``rms_x3_error`` (I&I x̂3 − x3), ``rms_accel_error`` (SM ζ̂3 − ẋ2),
-  ``max_abs_estimate`` (largest |output| of the observer over the run).
+tracking error, control, ...) whatever the observer; ``compute(...)`` gives the metrics over an
+evaluation window, each defined in docs/metrics.md#metric-definitions.
 """
 
 from __future__ import annotations
@@ -324,8 +306,7 @@ def compute_runs(
     sigs: list[RunSignals], window: tuple[float, float], excitation_span: float, only: Collection[str] | None = None
 ) -> list[dict[str, float | str]]:
     """``compute`` of each run, the same values; the chattering signals of runs of one window
-    length and step are transformed together (``native``; a T1 run's scoring, 5,001 samples: 0.52 ->
-    0.42 ms)."""
+    length and step are transformed together (``native``)."""
     chatter: dict[tuple[int, float], list[tuple[dict, list[np.ndarray], bool]]] = {}
     outs = [_compute(sig, window, excitation_span, only, chatter) for sig in sigs]
     for (_, dt), runs in chatter.items():

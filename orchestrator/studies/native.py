@@ -90,9 +90,8 @@ def pairwise_sum(lib: ctypes.CDLL, x: np.ndarray) -> float:
     return lib.frictwin_sum(x.ctypes.data, len(x))
 
 
-#: complex rows transformed in one ``dft`` call: pocketfft transforms two at once in SIMD lanes (0.27
-#: -> 0.21 ms a row of 5,001), and four with their Bluestein buffers stay in a core's L2 cache (32 at
-#: once were no faster than one by one in a run's scoring)
+#: complex rows transformed in one ``dft`` call: pocketfft transforms two at once in SIMD lanes, and
+#: four with their Bluestein buffers stay in a core's L2 cache (docs/performance.md)
 TRANSFORMS = 4
 
 

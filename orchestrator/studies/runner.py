@@ -1,18 +1,11 @@
 """Running studies: every run co-simulated into its log, its metrics, then the figures and reports.
 
-A study (``data/studies/<name>.toml``, see ``orchestrator.studies.definitions``) lists runs
-and figures. Every run is co-simulated into ``DIR/<study>/<run>.mcap``; its metrics are
-computed from the log it wrote (``orchestrator.studies.metrics``); then the figures,
-``metrics.json`` and ``report.md`` are written. Independent runs and figures are spread over
-worker processes. A run that diverges keeps its log and is reported as diverged: a finding, not
-a failure. The command line is ``orchestrator.studies.command``.
-
-Stopping: the workers run in their own process group, so Ctrl-C reaches the parent alone. On
-Ctrl-C or SIGTERM the parent cancels the queued runs and sends each worker one SIGINT: the runs
-under way stop at a step boundary with their logs finished as ``interrupted``, and a worker
-that was told to stop starts no further run. A worker whose parent dies (SIGKILL) gets SIGTERM
-from the kernel (``PR_SET_PDEATHSIG``; a thread watching ``os.getppid()`` elsewhere) and stops
-the same way, then exits.
+A study (``orchestrator.studies.definitions``) lists runs and figures. Every run is co-simulated
+into ``DIR/<study>/<run>.mcap`` and scored from that log; then the figures, ``metrics.json`` and
+``report.md`` are written, independent runs and figures spread over worker processes. A run that
+diverges is a finding, not a failure. On Ctrl-C or SIGTERM the parent cancels the queued runs and
+sends each worker (in its own process group) one SIGINT, so the runs under way finish their logs
+as ``interrupted``; a worker whose parent dies gets SIGTERM (``PR_SET_PDEATHSIG``) and does the same.
 """
 
 from __future__ import annotations

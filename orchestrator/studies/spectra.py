@@ -1,15 +1,11 @@
 """Power spectra of real signals of one length, two signals per complex transform.
 
 Two real rows x, y share the transform Z of z = x + iy: X_k = (Z_k + conj Z_{n-k}) / 2 and
-Y_k = (Z_k - conj Z_{n-k}) / 2i. Each row is scaled to unit norm first, so that neither loses
-precision to the other (the error of a transform is relative to the norm of what it transforms),
-and the chattering indices, power fractions, do not depend on scale.
-
-(``studies.native`` does the same passes in C, with these bits, for the chattering indices.)
-A length that pocketfft has no fast passes for is transformed by Bluestein's chirp convolution at a
-fast length, with the chirp and its spectrum kept per length. An inclusive window at 1 ms has
-1000 T + 1 samples (5,001 = 3 × 1,667); numpy's own Bluestein recomputes the chirp at every call:
-two rows of 5,001 take 0.23 ms here instead of 0.28-0.7 ms.
+Y_k = (Z_k - conj Z_{n-k}) / 2i. Each row is scaled to unit norm first, so neither loses
+precision to the other and the chattering indices, power fractions, do not depend on scale. A
+length pocketfft has no fast passes for (an inclusive window at 1 ms has 1000 T + 1 samples) is
+transformed by Bluestein's chirp convolution with the chirp kept per length, which numpy's own
+recomputes at every call. ``studies.native`` does the same passes in C, with these bits.
 """
 
 from __future__ import annotations

@@ -1,18 +1,11 @@
 """The runs of a sweep on a Dask cluster (dask.distributed).
 
 By default a local cluster of ``workers`` processes, one thread each; with ``scheduler`` an
-existing cluster (``dask scheduler``, ``dask worker`` on other machines, frictwin installed on
-each). A task is one run (``worker.run_point``) or, once runs have been timed, as many as take
-about a second (Dask's cost per task is then a small part of a run's); at most a few tasks
-per worker thread are queued at a time, so a Ctrl-C or a lost worker leaves little in flight.
-The FMUs travel with the work: the client ships the files its arms use as a worker plugin,
-which every worker, also one that joins or restarts later, writes once into its local
-directory; the worker's model lookups (``paths.FMU_DIR``) and the scenarios' explicit FMU paths
-then point there, so a worker needs no ``frictwin build`` and runs the very FMUs of the client.
-The scheduler reruns elsewhere the task of a worker that died (up to distributed's
-``allowed-failures``), and a task whose finished result was lost with its worker (future
-status ``lost``) is sent again, up to ``LOST_RETRIES`` times; a run that still fails is reported
-to ``done`` with an error message and no outcome.
+existing cluster with frictwin installed on each machine. A task is one run or, once runs have
+been timed, as many as take ``TASK_SECONDS``, and only a few tasks per worker thread are queued,
+so a Ctrl-C or a lost worker leaves little in flight. The client ships the FMUs its arms use as a
+worker plugin, so workers run the very FMUs of the client without ``frictwin build``. A task lost
+with its worker is sent again (``LOST_RETRIES``); a run that still fails is reported to ``done``.
 """
 
 from __future__ import annotations
@@ -39,28 +32,16 @@ from orchestrator.sweeps.points import Point
 from orchestrator.sweeps.worker import Outcome, Scoring, run_points
 
 Task = tuple[Scenario, Point, Scoring]
-#: the work of one task: little Dask overhead per run, little lost to a dead worker or Ctrl-C. The
-#: client process (which holds a local cluster's scheduler) spends 3-4 ms of CPU per task, taken
-#: from the workers when they use every core: 0.40 -> 0.29 ms a run at 1 s instead of 0.5 s, and
-#: the overhead beyond the masters 8.9-9.3 -> 8.2-8.6 % (2 workers, 3 alternations)
+#: the work of one task: the client's CPU per task (taken from the workers when they use every core)
+#: spread over enough runs, little lost to a dead worker or Ctrl-C (docs/performance.md)
 TASK_SECONDS = 1.0
 MAX_BATCH = 64
 LOST_RETRIES = 3  # a task whose result was lost with its worker (status "lost") is sent again
-#: glibc's malloc in a local worker (a value in the environment wins): arrays below 64 MB come
-#: from its heap, and it keeps up to 256 MB of freed memory for the next runs. With glibc's
-#: defaults a run's sample arrays (1 MB for T1 over 10 s) were mapped and unmapped every run:
-#: freeing those of a group of runs cost 0.06-0.07 ms a run (1.7 us with these), and the next
-#: masters wrote into fresh pages; with distributed's MALLOC_TRIM_THRESHOLD_=65536 (which also turns
-#: glibc's adaptive mapping threshold off) every array a run made had fresh pages: 2 ms of a 14 ms
-#: run (the memory log view 0.3 -> 0.8 ms, scoring 1.4 -> 2.9 ms)
+#: glibc's malloc in a local worker (the environment wins): a run's arrays come from the heap and
+#: freed memory is kept for the next runs, instead of fresh pages every run (docs/performance.md)
 MALLOC = {"MALLOC_MMAP_THRESHOLD_": "67108864", "MALLOC_TRIM_THRESHOLD_": "268435456"}
-#: A local cluster's other settings: the background work of an idle cluster of 2 workers took 10 %
-#: of a core (the client's process, with the scheduler, 3-5 %, each worker 2-3.5 %), CPU a sweep's
-#: runs compete for: the event loops' tick every 20 ms (it only times how late a loop is, for a
-#: warning), the workers' statistical profiler sampling every thread's stack every 10 ms (for the
-#: dashboard's profile page), the system monitor every 0.5 s and the nannies' memory check every
-#: 0.1 s. Without the profiler and with the others at 1-5 s it is 1.3 % (the dashboard still shows
-#: tasks, progress, memory and CPU; a worker over its memory limit is still restarted, within a second)
+#: a local cluster's background work, which a sweep's runs compete with for CPU, made rare: no profiler,
+#: ticks and monitors at 1-5 s (the dashboard still works; a worker over its memory limit is still restarted)
 LOCAL_WORKER_CONFIG = {
     "distributed.admin.tick.interval": "1s",
     "distributed.worker.profile.enabled": False,

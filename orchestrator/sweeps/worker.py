@@ -1,20 +1,11 @@
 """One run of a sweep, as a worker does it: ``run_point(scenario, point, scoring) -> Outcome``.
 
-The run is co-simulated with its samples kept in memory (``MemoryLog``), scored by the studies'
-code (``studies.metrics.signals`` then ``compute``), so a row equals a ``frictwin run`` of that
-point scored by ``frictwin study``. A failing model is a row with its status (``diverged``,
-``error``), never an exception. The MCAP log is written only when ``scoring.logs`` asks for it,
-and returned as bytes so that it reaches the client's folder from any machine.
-
-The FMUs are loaded once per worker thread and scenario: each thread keeps a ``Session``
-(``cosim.reuse``) per scenario, whose instances every later run of that scenario resets
-(``fmi2Reset`` / ``fmi3Reset``) instead of loading and instantiating them again; a reset
-instance reproduces a new one bit for bit, so a row does not depend on which runs the worker
-did before; ``fresh=True`` makes new instances for one run only.
-
-A task's runs (``run_points``) are co-simulated in groups and then scored together (``simulate``,
-then ``score_group``), not each right after its own master: the same rows, less time
-(``SCORE_GROUP``).
+The run is co-simulated into memory (``MemoryLog``) and scored by the studies' code, so a row
+equals a ``frictwin run`` of that point scored by ``frictwin study``; a failing model is a row
+with its status, never an exception, and the log is returned as bytes only when asked for. Each
+worker thread keeps a ``Session`` per scenario, so its FMUs are reset rather than loaded again
+(a reset instance reproduces a new one bit for bit). A task's runs are co-simulated in groups
+and then scored together (``simulate``, ``score_group``): the same rows, less time.
 """
 
 from __future__ import annotations
@@ -73,9 +64,8 @@ def session_for(scenario: Scenario) -> Session:
     return sessions[key]
 
 
-#: a task scores its runs in groups, after their masters: a run scored right after its own master
-#: finds the interpreter's caches filled by the co-simulation (1.7 -> 1.3 ms a run, paired, at a
-#: slow moment); a group holds at most this many runs' samples, and at most SCORE_BYTES of them
+#: runs scored together, after their masters (scoring right after each master finds the caches
+#: filled by the co-simulation); at most this many runs' samples, and at most SCORE_BYTES of them
 SCORE_GROUP = 32
 SCORE_BYTES = 64 << 20
 

@@ -1,23 +1,11 @@
 """One content-addressed cache of unpacked FMUs, shared by every slave and every process.
 
-An FMU is unpacked once, into ``<cache>/<sha256 of the FMU file>/``, where ``<cache>`` is
-``$FRICTWIN_CACHE``, else ``$XDG_CACHE_HOME/frictwin/fmus``, else ``~/.cache/frictwin/fmus``.
-It is unpacked into a temporary folder inside the cache and renamed into place, so a folder
-under its final name is always complete, whatever process was killed while unpacking, and
-concurrent processes agree on one copy (the first rename wins). Nothing is left in /tmp, and
-a crash or a kill leaves nothing to clean.
-
-A process that runs two instances of one FMU at the same time gets a second copy,
-``<sha256>.2``, ... (``unpack`` hands out copies no other instance of this process uses): an
-FMU's library is loaded once per path, and two instances must not share its global state, as
-they did not when every instance unpacked its own copy; it is copied from the first, which
-saves unpacking and compiling again.
-
-An FMU that ships C sources but no binary for this platform is compiled into its entry while
-the entry is still the temporary folder (``cosim.fmu_compile``), once: one line on stderr says
-so, the FMU file is never written, and the entry (keyed by the FMU's content) is reused from then
-on without a word. ``COMPILE = False`` (``--no-compile``) refuses such an FMU instead; an FMU
-with neither binary nor sources is refused in one line naming the platforms it has.
+An FMU is unpacked once, into ``<cache>/<sha256 of the FMU file>/`` (``cache_dir``), through a
+temporary folder renamed into place, so a folder under its final name is always complete and
+concurrent processes agree on one copy. Two instances of one FMU in one process get copies
+``<sha256>.2``, ... (a library is loaded once per path; instances must not share its globals).
+An FMU with sources but no binary for this platform is compiled into its entry once
+(``fmi.compile``; ``COMPILE = False`` refuses it instead).
 """
 
 from __future__ import annotations

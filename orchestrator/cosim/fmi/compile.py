@@ -1,15 +1,10 @@
 """The binary of an FMU that ships C sources but no binary for this platform, compiled here.
 
-20-sim exports ship C sources and Windows binaries only, and so do many SSPs' FMUs. ``missing``
-names the libraries an unpacked FMU lacks on this platform (one per interface's
-modelIdentifier: ``binaries/linux64/<id>.so`` for FMI 1.0 and 2.0, ``binaries/x86_64-linux/<id>.so``
-for FMI 3.0); ``compile_into`` builds them from the sources its modelDescription lists (FMI 2.0
-``<SourceFiles>``, FMI 3.0 ``sources/buildDescription.xml``) with fmpy's CMake project and the
-settings ``fmpy.build.create_cmake_settings`` writes (plus what 20-sim puts beside its sources:
-``sources/defines.def`` and ``sources/includes.txt``), run here so that the compiler's output is
-kept (its last error line is the message), the modelDescription is read without the schema
-check (an FMU run with ``validate = false`` compiles too) and every interface's identifier gets
-its library. The FMU cache (``cosim.fmu_cache``) calls it on a folder it has just unpacked.
+20-sim exports and many SSPs' FMUs ship C sources and Windows binaries only. ``missing`` names
+the libraries an unpacked FMU lacks here; ``compile_into`` builds them from the sources its
+modelDescription lists with fmpy's CMake project and settings (plus 20-sim's ``defines.def`` and
+``includes.txt``), run here so the compiler's last error line is the message, without the
+schema check, one library per interface. The FMU cache calls it on a folder just unpacked.
 """
 
 from __future__ import annotations

@@ -1,15 +1,10 @@
 """FMU files: the one reader of a modelDescription.
 
-Slaves, SSP export and import, and the container export all read FMUs through ``describe``,
-so an FMU is checked the same way wherever it enters: the modelDescription is validated
-against the FMI schema (fmpy's validation), so an invalid causality or type is refused, not
-silently dropped, unless the instance says ``validate = false`` (tools export FMUs that fail
-the schema in ways that do not matter for running them).
-
-Before anything is read, ``check_archive`` accepts regular files only (not a device, a FIFO or
-a folder) and bounds what the archive may unpack to from its zip directory alone: the
-modelDescription's size, the total size, the compression ratio of large entries; entry names
-that are absolute, climb out with ``..``, hold a backslash or a drive letter are refused.
+Slaves, SSP export and import and the container export read FMUs through ``describe``, so an FMU
+is checked the same way wherever it enters: validated against the FMI schema, so an invalid
+causality or type is refused rather than dropped, unless the instance says ``validate = false``.
+``check_archive`` first accepts regular files only and bounds what the zip may unpack to (sizes,
+compression ratio) and the entry names it may hold (no absolute path, ``..``, backslash, drive).
 """
 
 from __future__ import annotations

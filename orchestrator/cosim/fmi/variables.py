@@ -2,14 +2,10 @@
 scenario's value for it is checked.
 
 Types are named as in FMI 3.0 (``Float64``, ``Int8`` ... ``UInt64``, ``Boolean``, ``String``,
-``Binary``, ``Enumeration``); FMI 2.0's ``Real`` is ``Float64`` and ``Integer`` is ``Int32``.
-An FMI 3.0 array has a ``shape`` (its dimensions, fixed or given by structural parameters);
-its values travel flat, in row-major order.
-
-Scenario values (``parameters``, ``--set``): numbers for Float and Int types (integers within
-the type's range), ``true``/``false`` for Boolean, strings for String, **hex strings** for
-Binary (as the modelDescription writes Binary start values, ``"666f6f"``), an integer or an
-item name for Enumeration; a TOML array (flat, or nested as the shape) for an array variable.
+``Binary``, ``Enumeration``; FMI 2.0's ``Real`` is ``Float64``, ``Integer`` ``Int32``); an array
+has a ``shape`` and travels flat, row-major. A scenario gives numbers, ``true``/``false``,
+strings, **hex strings** for Binary (as modelDescriptions write them), an integer or item name
+for Enumeration, and a TOML array (flat or nested as the shape) for an array variable.
 """
 
 from __future__ import annotations

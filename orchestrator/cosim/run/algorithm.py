@@ -1,20 +1,11 @@
 """The co-simulation algorithm: a bound plan's exchange (gets, transfers, sets) and steps.
 
-``ordered`` coupling propagates values at each communication point in the order of the
-declared direct feedthrough, so sensor -> observer -> controller -> plant sees the current
-sample, as a digital controller that samples, computes and holds within one period.
-``jacobi`` sets every input from the outputs of the previous step, as libcosim and Ecos do.
-A Jacobi sample holds the outputs read right after the step, before the transfer (libcosim's
-and fmpy's sampling point); ``sample=AFTER_TRANSFER`` reads them again after the transfer,
-as Ecos reports them (only direct-feedthrough outputs differ; the trajectory is the same).
-
-A slave that asks to stop (``Slave.stop_requested``) ends the run at that communication point:
-the other slaves finish the step, ``Terminated`` is raised, and ``final_sample`` takes the
-sample there without setting inputs of the slaves that stopped.
-
-Before every call the algorithm writes the call's label into its ``CallMarker`` (one int
-store), so the watchdog and the native guard can name a call that hangs or crashes
-(``cosim.guard``); ``t`` (the step under way) times the labels, an exchange at t + h.
+``ordered`` coupling propagates values at each communication point in the order of the declared
+direct feedthrough; ``jacobi`` sets every input from the outputs of the previous step (sampled
+right after it, or after the transfer with ``sample=AFTER_TRANSFER``): docs/cosimulation.md.
+A slave that asks to stop ends the run at that point (``Terminated``, then ``final_sample``).
+Before every call its label goes into the ``CallMarker`` (one int store), so the watchdog and
+the native guard can name a call that hangs or crashes.
 """
 
 from __future__ import annotations

@@ -1,19 +1,11 @@
 """The stepping kernel (``native/kernel.c``): the execution loop's per-step work in C.
 
-``prepare(execution)`` hands the kernel an algorithm's plan when it can run it: every instance
-an FMI 1.0, 2.0 or 3.0 co-simulation FMU or an input table (``cosim.table_slave``: its rows are
-copied, its step count set where the kernel returns), every exchanged value Float64, no
-realtime pacing or run controls hooked into the exchange. It takes the very C functions and arguments the Python loop
-calls (the functions cast to pointers, the instances, value-reference arrays and bus views the
-slaves bound; nothing is loaded again), the transfers with their noise draws (drawn by the
-System from the run's seeded Generators, indexed by the point as the Python path does), the
-call-marker cells and time cell (``cosim.guard``: the watchdog and the native guard name the
-call under way as before) and the batch buffer. Anything else returns None and the run takes
-the Python loop; both give the same bits (tests/cosim/test_kernel.py).
-
-The library is built with the native guard (``orchestrator.native.build``, ``frictwin build``) into
-``native/build/libfrictwin_kernel.so``; without it every run takes the Python loop.
-``FRICTWIN_KERNEL=0`` in the environment (or ``ENABLED[0] = False``) does too.
+``prepare(execution)`` hands the kernel an algorithm's plan when it can run it (``why_not``:
+FMI co-simulation FMUs and input tables exchanging Float64, no pacing or run controls): the very
+C functions and arguments the Python loop calls, the transfers with their noise draws, the
+call-marker and time cells and the batch buffer; nothing is loaded again. Otherwise the run takes
+the Python loop; both give the same bits (tests/cosim/test_kernel.py). Without the library
+(``frictwin build``), or with ``FRICTWIN_KERNEL=0``, every run takes the Python loop.
 """
 
 from __future__ import annotations

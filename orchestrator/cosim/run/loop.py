@@ -1,15 +1,11 @@
-"""The execution loop: steps the algorithm, copies each communication point's bus into a
-batch buffer, hands full batches (one simulated second) to the observers, stops on request.
+"""The execution loop: steps the algorithm, copies each communication point's bus into a batch
+buffer, hands full batches (one simulated second) to the observers, stops on request.
 
-The loop does no lookups by name: per step it runs the exchange, one copy of the bus and the
-slaves' steps; non-finite values are found per batch, when it is flushed. While the observers
-take a batch the call marker says so (``recording``), so no FMU call is blamed for their time.
-
-A run the stepping kernel covers (``cosim.kernel``: FMI co-simulation FMUs and input tables
-exchanging Float64 values, no pacing or run controls) has the same loop run in C, one call
-per batch (or per 20 ms of wall time), with the same rows, failures and marker; in the main
-thread, with observers, on the kernel's thread while they take the previous batch. ``path``
-says which loop ran.
+Per step it runs the exchange, one copy of the bus and the slaves' steps, no lookups by name;
+non-finite values are found per batch, when it is flushed, and the call marker says
+``recording`` meanwhile, so no FMU call is blamed for the observers' time. A run the stepping
+kernel covers has the same loop run in C (``kernel``), a call per batch, with the same rows,
+failures and marker, on the kernel's thread while the observers take the previous batch.
 """
 
 from __future__ import annotations
@@ -243,7 +239,7 @@ class Execution:
     def _hand_over(self, upto: int, buf: np.ndarray | None = None, times: np.ndarray | None = None) -> None:
         buf, times = (self.buf, self.times) if buf is None else (buf, times)
         finite = np.isfinite(buf[:upto])
-        bad = -1 if finite.all() else int(np.argmin(finite.all(axis=1)))  # a whole-array all() first: 5x faster
+        bad = -1 if finite.all() else int(np.argmin(finite.all(axis=1)))  # all() first: batches are finite
         good = upto if bad < 0 else bad
         if good:
             for obs in self.observers:

@@ -1,19 +1,11 @@
 """The master: runs one scenario and maps how it ended to a Result.
 
-It builds the system, lets the algorithm (``cosim.algorithm``) initialise it and the
-execution loop (``cosim.execution``) run it with its observers, answers Ctrl-C and SIGTERM
-by stopping at the next step boundary, and turns every way a run can end into a status:
-completed, terminated (an FMU asked to stop: the run ends at that communication point),
-diverged (a non-finite value, or an FMU reporting divergence), error (an FMU error),
-interrupted. A failing model never raises out of ``run``; a user mistake does, and so does an
-observer that fails (a log that cannot be written), after every observer has ended.
-
-What the main thread cannot do, the watchdog (``cosim.watchdog``) does from another thread: a
-run still going 2 s after Ctrl-C or SIGTERM (an FMU call that never returns), or an FMI call
-longer than ``step_timeout``, is given up: every observer that can (``abandon``) finishes its
-log with the samples up to the last flush, two lines say why and where the log is, and the
-process exits (130 interrupted, 1 error). An FMU that crashes the process is named by the
-native guard (``cosim.guard``); one that calls ``exit()`` is given up the same way.
+It builds the system, lets the algorithm initialise it and the execution loop run it with its
+observers, stops at the next step boundary on Ctrl-C or SIGTERM, and turns every end into a
+status: completed, terminated, diverged, error, interrupted. A failing model never raises out
+of ``run``; a user mistake does, and so does an observer that fails, after every observer has
+ended. What the main thread cannot stop (a call that never returns, one longer than
+``step_timeout``) the watchdog gives up: the logs keep the samples up to the last flush.
 """
 
 from __future__ import annotations

@@ -1,27 +1,11 @@
 """Repeated runs in one process: a ``Session`` keeps the loaded slaves of finished runs and
 hands them to the next run that needs the same instance, reset instead of re-instantiated.
 
-    from orchestrator.cosim.run.reuse import Session
-
-    with Session() as session:
-        for vartheta in (40.0, 50.0, 60.0):
-            run_scenario("data/scenarios/t1-sine-ii.toml", f"t1-{vartheta:g}.mcap",
-                         sets=[f"plant.vartheta={vartheta}"], session=session)
-
-A slave is reused for an instance of the same name made from the same file (an FMU: path,
-size and modification time, the interface, FMI version and tolerance; a Python implementation:
-its model; a table: its file and sampling grid). ``Slave.reset`` puts it back where
-``instantiate`` left it (``fmi2Reset`` / ``fmi3Reset``: the start values of the
-modelDescription; messages, divergence and termination forgotten), so the run sets its
-parameters and start values from scratch and reproduces a run with fresh instances bit for
-bit (tests/cosim/test_reuse.py). The plans of a run (which calls, in which order, on which slots of the
-bus) are kept too, by the slaves, connections and recorded values they were made for, and bound
-ones with their bus when the slaves' calls survive a reset (co-simulation FMUs), so the next run
-of the same layout binds nothing again (its transfers, factors and noise are its own); and the
-parameter values a slave was given, checked. At the end of a run a slave is terminated and kept,
-one per instance name (one made from another file is freed when a run needs a new one); one that cannot
-be reset (an FMU in a fatal state) is freed and the next run instantiates a new one. A session
-is for one thread at a time; ``close()`` frees every slave it keeps.
+A slave serves an instance of the same name made from the same file (``instance_key``); its
+``reset`` puts it back where ``instantiate`` left it, so the run reproduces one with fresh
+instances bit for bit (tests/cosim/test_reuse.py). The plans of a run, bound ones with their
+bus, and the checked parameter values are kept too, so the next run of the same layout binds
+nothing again. A slave that cannot be reset is freed; a session is for one thread at a time.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The base of every slave (the interface is described in ``orchestrator.cosim.slaves``)."""
+"""The base of every slave: ``Slave``, the interface through which the master steps them all."""
 
 from __future__ import annotations
 
@@ -40,7 +40,12 @@ def text(value: bytes | None) -> str:
 
 
 class Slave:
-    """Common part: variables, messages, the termination protocol."""
+    """An instance the master steps; this class holds the variables, messages and termination protocol.
+
+    The master calls, in order: ``instantiate``, ``configure``, ``start``, the bound ``getter`` /
+    ``setter`` (Float64, on the bus) and typed calls, ``exit_initialization``, the bound ``stepper``
+    at every step, ``stop_requested`` after a step that failed or set ``stop_flag``, then
+    ``end_run`` or ``close``. ``variables`` (name -> ``VarInfo``) is filled on construction."""
 
     kind = ""  # "fmi2", "fmi3", "python"
     interface = "co-simulation"
@@ -96,21 +101,24 @@ class Slave:
     def describe(self) -> dict[str, str]:
         return {"model": self.model, "implementation": self.kind, "path": self.path, "token": self.token}
 
-    # interface implemented by subclasses (see orchestrator.cosim.slaves)
+    # interface implemented by subclasses, in the order the master calls it
     def instantiate(self) -> None:
-        """Load and instantiate; after this the call tuples can be bound."""
+        """Load and instantiate (an FMU slave sets ``self.fmu``); after this the calls can be bound."""
 
     def configure(self, values: dict[str, object]) -> None:
-        """Set the structural parameters among ``values`` (FMI 3.0 configuration mode)."""
+        """Set the structural parameters among ``values`` (FMI 3.0 configuration mode); the System
+        resolves the array shapes after it."""
 
     def start(self, start_time: float, parameters: dict[str, object]) -> None:
-        """Set up the experiment, set parameters and start values, enter initialisation mode."""
+        """Set up the experiment (the tolerance), set parameters and start values (Python values as
+        ``variables.coerce`` gives them), enter initialisation mode; raises on failure."""
 
     def exit_initialization(self) -> None:
         """Leave initialisation mode."""
 
     def getter(self, names: list[str], out) -> tuple[Callable, tuple]:
-        """(f, args): f(*args) writes the Float64 values of ``names`` into ``out``, returns a status."""
+        """(f, args): f(*args) writes the Float64 values of ``names`` (arrays row-major) into ``out``,
+        a ``ctypes.c_double`` view of the bus, and returns the FMI status. The per-step fast path."""
         raise NotImplementedError
 
     def setter(self, names: list[str], values) -> tuple[Callable, tuple]:
@@ -118,7 +126,8 @@ class Slave:
         raise NotImplementedError
 
     def buffer(self, vtype: str, n: int):
-        """A ``values.Buffer`` for ``n`` elements of ``vtype`` as this slave's typed calls take them."""
+        """A ``values.Buffer`` for ``n`` elements of ``vtype`` as this slave's typed calls take them
+        (``buf.args`` the C arguments, ``buf[i]`` Python values)."""
         raise NotImplementedError
 
     def typed_getter(self, vtype: str, names: list[str], buf) -> tuple[Callable, tuple]:
@@ -135,7 +144,8 @@ class Slave:
 
     def stop_requested(self) -> float | None:
         """After a step that failed or set ``stop_flag``: the time the slave stopped at if it asks
-        to end the run, else None (a failure)."""
+        to end the run, else None (a failure). A slave asks by setting ``stop_flag`` (FMI 3.0's
+        terminateSimulation) or by returning DISCARD from its step."""
         return self.terminated_at if self.terminated else None
 
     def reset(self) -> None:

@@ -1,19 +1,11 @@
 """FMI 3.0 Clocks: what an FMU declares, when its input clocks tick, what a run can and cannot do.
 
-* ``declarations(path, md)``: every Clock with the attributes fmpy does not read (interval,
-  shift, counters, resolution, priority), the interval and shift as exact fractions of ns.
-* ``refusal(md, path, interface)``: the one line naming a clock whose kind the interface cannot
-  run ('' when every clock can run).
-* ``Schedule``: the next tick of every time-based input clock on the master's integer-ns time
-  base: periodic ticks at shift + round(i * interval) (no drift), an interval that changes at an
-  event counting from that event, aperiodic ticks as the FMU announces them.
-* ``Clocked``: what the clocked slaves (co-simulation with event mode, model exchange,
-  scheduled execution) share: clocks as Boolean variables on the bus ("ticked in the step that
-  ended at this point"), clocked variables held between their clock's ticks (read while the
-  clock is active, as the standard allows), clocked inputs applied at their clock's ticks,
-  triggered input clocks ticked by a Boolean (or a clock) connected to them, and ticks that fall
-  on a communication point handled at that point, after the inputs are set, before any output
-  is read.
+``declarations`` reads what fmpy does not (intervals and shifts as exact fractions of ns,
+counters, priorities); ``refusal`` names a clock the interface cannot run; ``Schedule`` gives the
+next tick of every time-based input clock on the integer-ns time base, without drift; ``Clocked``
+is what the clocked slaves share: clocks as Booleans on the bus, clocked variables held between
+ticks, clocked inputs applied at their ticks, triggered clocks ticked by what is connected to
+them, and ticks on a communication point handled after its inputs are set, before any get.
 """
 
 from __future__ import annotations

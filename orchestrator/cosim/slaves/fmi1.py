@@ -1,28 +1,11 @@
 """FMI 1.0 co-simulation FMUs (fmpy's ``FMU1Slave``), and what FMI 1.0 CS and ME share (``Fmi1Fmu``).
 
-FMI 1.0 differs from 2.0 in ways the slave interface hides:
-
-* Symbols carry the model identifier (``BouncingBall_fmiGetReal``): ``PREFIX`` is the instance's.
-* There is no initialisation mode, and some FMUs refuse a get before fmiInitializeSlave. ``start``
-  sets parameters and start values on the instantiated FMU; the master's initial exchange sets
-  the inputs and calls ``exit_initialization`` (fmiInitializeSlave(tStart, StopTimeDefined =
-  false)) just before the first get of the slave (``initialized_to_read``): fmpy's order (start
-  values, inputs, initialise) in ordered coupling; in Jacobi coupling, where every get comes
-  first, the inputs are set after it.
-* ``fmiBoolean`` is a char (Boolean buffers are ``c_bool``); Enumeration goes through fmiGet/SetInteger;
-  parameters are ``variability="parameter"`` (fmpy gives them causality ``parameter``).
-* An output's ``DirectDependency`` (the inputs it depends on directly; all when absent), which fmpy
-  does not read, comes from the modelDescription for the master's ordered coupling.
-* fmiInstantiateSlave takes the FMU's location (file URI of the unpacked folder), the MIME type
-  ``application/x-fmu-sharedlibrary``, no timeout, not visible, not interactive: stand-alone FMUs
-  only (a ``CoSimulation_Tool`` FMU, which needs its tool running, is refused on load).
-* A discarded step is a failure: FMI 1.0 has no ``fmiTerminated`` status; the message says
-  ``fmiLastSuccessfulTime`` when the FMU tells it.
-* ``reset``: fmiResetSlave, then the start values of what the last run set (its parameters and
-  the inputs), as FMI 1.0 does not say fmiResetSlave restores them.
-
-fmpy's FMU1Slave declares fmiInitializeSlave, fmiDoStep and fmiGet*Status as returning a string,
-so those are called here through the library directly.
+FMI 1.0 differs from 2.0 in ways the slave interface hides: symbols carry the model identifier,
+there is no initialisation mode (``initialized_to_read``: fmiInitializeSlave runs just before
+the slave's first get), ``fmiBoolean`` is a char, outputs' ``DirectDependency`` is read here,
+stand-alone FMUs only, a discarded step is a failure, and ``reset`` sets the last run's start
+values again. fmpy declares fmiInitializeSlave, fmiDoStep and fmiGet*Status as returning a
+string, so those are called through the library directly.
 """
 
 from __future__ import annotations

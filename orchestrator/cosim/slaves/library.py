@@ -1,15 +1,10 @@
 """An FMU's shared library through fmpy, as the field exports them: FMI plumbing written once.
 
-* ``load(cls, ...)``: an fmpy FMU object (``FMU2Slave``, ``FMU3Model`` ...) whose functions the
-  library does not export are placeholders that raise ``MissingFunction`` when called, instead
-  of refusing the FMU at load (many FMUs leave out what they never need: ``fmi2CancelStep``,
-  ``fmi2Get*Status``, the serialisation of a state they cannot serialise).
-* ``check_functions``: the functions the master calls in every run, and those of every
-  capability the modelDescription declares, must be there; UserError naming the first missing.
-* ``fmi2_callbacks`` / ``fmi1_callbacks``: the callback structs the standard asks for, built in
-  one place for co-simulation and model exchange: ``calloc``/``free`` for memory, no
-  ``stepFinished`` (no asynchronous stepping), a logger that formats safely (``fmi_logger.c``)
-  and reaches the instance's slave.
+``load`` gives an fmpy FMU object whose missing functions raise ``MissingFunction`` when called
+instead of refusing the FMU (many leave out what they never need); ``check_functions`` requires
+those the master calls in every run and those of every capability the modelDescription declares;
+``fmi2_callbacks`` / ``fmi1_callbacks`` build the callback structs (``calloc``/``free``, no
+``stepFinished``, a logger that formats safely and reaches the instance's slave).
 """
 
 from __future__ import annotations

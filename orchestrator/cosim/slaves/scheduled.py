@@ -1,16 +1,11 @@
 """FMI 3.0 Scheduled Execution: ``Fmi3ScheduledSlave(name, path, md, tolerance)``.
 
-The FMU has no doStep: the master's step from t to t + h activates the model partition of
-every input clock that ticks in (t, t + h], in time order and, at one time, by the clocks'
-``priority`` (smaller first), with ``fmi3ActivateModelPartition`` (a tick on t + h waits for that
-point's exchange, ``clocks.Clocked``). The inputs the master sets are set on the FMU just
-before the next activation (the standard forbids a get after a set without an activation
-between), clocked outputs are read after their partition ran. When a partition calls
-``clockUpdate``, the output clocks are asked (``fmi3GetClock``) and the countdown clocks'
-intervals (``fmi3GetIntervalDecimal``), in that callback, as the standard's Clock Update Mode
-says; a countdown interval of 0 activates its partition at the same time, after the one that
-announced it. Partitions run one after the other in the caller's thread: no preemption, so
-lockPreemption and unlockPreemption do nothing.
+The FMU has no doStep: the master's step from t to t + h activates the model partition of every
+input clock that ticks in (t, t + h], in time order, then by ``priority`` (a tick on t + h waits
+for that point's exchange). Inputs are set just before the next activation and clocked outputs
+read after their partition ran; output and countdown clocks are asked in the ``clockUpdate``
+callback, as the standard's Clock Update Mode says. Partitions run one after the other in the
+caller's thread: no preemption, so lockPreemption and unlockPreemption do nothing.
 """
 
 from __future__ import annotations

@@ -1,17 +1,11 @@
 """How values of every type live in the master's one float64 bus, outside the Float64 fast path.
 
-Every element takes ``FmiType.width`` slots of the bus, each a finite float64, so a sample is
-still one copy of the bus and the non-finite check still covers every slot:
-
-* Float64, Float32 (widened exactly), integers up to 32 bits, Enumeration: the value;
-* Int64, UInt64: the value as a float (what a widening connection copies), then the high and
-  the low 32 bits, from which the value is rebuilt exactly;
-* Boolean: 0.0 or 1.0;
-* String, Binary: the index of the bytes in the run's ``ObjectTable``.
-
-A typed get (``reader``) calls the slave's typed getter into a ``Buffer`` and encodes into the
-bus; a typed set (``writer``) decodes the bus into a ``Buffer`` and calls the typed setter.
-``decode`` turns recorded bus columns back into JSON-ready values, exactly.
+Every element takes ``FmiType.width`` slots, each a finite float64, so a sample is still one copy
+of the bus and the non-finite check still covers every slot: numbers up to 32 bits as the value
+(Float32 widened exactly), Int64 and UInt64 as the value then its high and low 32 bits (rebuilt
+exactly), Boolean as 0.0 or 1.0, String and Binary as an index into the run's ``ObjectTable``.
+``reader`` and ``writer`` are the typed get and set through a ``Buffer``; ``decode`` turns
+recorded bus columns back into JSON-ready values, exactly.
 """
 
 from __future__ import annotations

@@ -1,30 +1,11 @@
 """Run controls: parameter changes asked for from another thread (the live view), applied by the
 master at the next communication point and reported to the observers.
 
-The contract between the thread that asks and the loop that applies, which a C stepping kernel
-must keep as the Python loop does:
-
-* ``RunControls.pending`` is a ``ctypes.c_int``, nonzero while requests wait. The loop reads it
-  once before the exchange of every communication point; that read is the whole cost of run
-  controls when nobody asks. A kernel running a batch of steps reads the same int (its address
-  is ``ctypes.addressof(controls.pending)``) before each point's exchange and, when it is
-  nonzero, returns to Python *before* exchanging that point k, saying k; Python then calls
-  ``apply(k, t_ns)``, runs point k's exchange and hands the kernel the rest.
-* ``RunControls.point`` is a ``ctypes.c_longlong``: the point whose exchange is about to start,
-  written just before ``pending`` is read. A request stores it as the point it was received
-  during; a kernel writes it too (or requests are dated at the point where it took over).
-* ``apply(k, t_ns)`` sets every waiting value before point k's exchange, so everything read at
-  point k (its sample) and the step from it use the new values: a change received while the
-  step from point j (or the wait for point j + 1) was under way is in effect at point j + 1.
-  It returns the ``Change`` records, which the master hands to every observer with a
-  ``changed(change)`` method (the recorder writes them to ``/frictwin/events``).
-* Realtime runs always take the Python path (their wait is in it, ``cosim.pacing``).
-
-What can be set: every scalar parameter of a number or Boolean type (Float, Int, UInt,
-Enumeration, Boolean); a *tunable* one is accepted, a fixed one (settable only before
-initialisation ends) is refused with a message, as is an unknown name, a value of the wrong
-type or outside the declared range. A value the slave itself refuses when it is applied is
-reported as a refused ``Change`` and the run goes on.
+``RunControls`` holds the requests and says what the loop (Python or a C kernel) must do with
+them; ``hooked_exchange`` puts the realtime wait and the changes in front of a point's exchange,
+so a run with neither costs nothing per step. Every scalar parameter of a number or Boolean type
+can be asked for; a tunable one is accepted, a fixed one, an unknown name or a bad value refused
+with a message, and a value the slave refuses when applied is a refused ``Change``: the run goes on.
 """
 
 from __future__ import annotations
@@ -117,7 +98,15 @@ def write_value(slave, var: VarInfo, value) -> str:
 
 
 class RunControls:
-    """Parameter requests from any thread, applied by the master's loop (see the module doc)."""
+    """Parameter requests from any thread, applied by the master's loop; the contract a loop keeps.
+
+    ``pending`` (a ``c_int``, nonzero while requests wait) is read once before every point's
+    exchange: the whole cost when nobody asks. A C kernel reads it at its address and, when it is
+    set, returns *before* exchanging point k, so Python calls ``apply(k, t_ns)`` and goes on.
+    ``point`` (a ``c_longlong``) is the point whose exchange is about to start, written before
+    ``pending`` is read; a request is dated by it. A change asked for while the step from point j
+    was under way is in effect at j + 1; ``apply`` returns the ``Change`` records, which the
+    master hands to every observer with a ``changed`` method."""
 
     def __init__(self) -> None:
         self.pending = ctypes.c_int(0)

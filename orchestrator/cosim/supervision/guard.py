@@ -1,19 +1,11 @@
 """The current-call marker, and the native guard that names the FMU call a crash happened in.
 
-``CallMarker`` is what the master writes before every FMI call: ``cells`` is a plain array of
-integers (``cells[0]`` the index of a label such as ``instance 'sensor' (Sensor): fmi2DoStep in
-the step from t=``; 0 when no FMU call is under way), one store per call from the Python loop,
-so a C stepping kernel can write the same cells. The watchdog
-(``cosim.supervision.watchdog``) reads it to name a hung call; the native guard reads it to name a
-crashing one.
-
-The native guard is ``orchestrator/native/guard.c`` (built by ``orchestrator.native``), loaded
-with ctypes (``native``). While a run is
-``arm``-ed it prints one line on SIGSEGV, SIGBUS, SIGABRT, SIGFPE or SIGILL naming the signal,
-the call under way and its time, then lets the signal kill the process as before; and when an
-FMU calls ``exit()`` during its call it hands over to a callback (the master finishes the log).
-Without the library (not built) runs work as before, without crash naming, and the first run
-of the process says so in a note.
+``CallMarker`` is what the master writes before every FMI call: ``cells[0]`` is the index of a
+label such as ``instance 'sensor' (Sensor): fmi2DoStep in the step from t=`` (0: no call), one
+store per call, which a C stepping kernel can make too. The watchdog reads it to name a hung
+call. The native guard (``orchestrator/native/guard.c``), while ``arm``-ed, prints one line on a
+fatal signal naming it, the call and the time, then lets it kill the process; an FMU calling
+``exit()`` is handed to a callback. Without the library, runs go on without crash naming.
 """
 
 from __future__ import annotations
@@ -66,7 +58,7 @@ def _text(text: str | Callable[[], str]) -> str:
 
 class CallMarker:
     """The call under way: ``view[0] = label`` before each FMI call. ``view`` is a bytearray
-    (a store costs about 20 ns in the master's loop, against 35 ns for a memoryview of int64)
+    (the cheapest store in the master's loop)
     while there are at most 255 labels, else a memoryview of int64 cells; C reads either
     (``cells``, ``width`` bytes each). ``view`` is made on first use, once the algorithm has
     made its labels. ``t_cell`` and ``h_cell`` are the master's ctypes doubles (the step under

@@ -1,26 +1,11 @@
 """Realtime pacing: each communication point waits for its wall-clock time.
 
-Point k of a run paced by ``factor`` starts at wall time w0 + (t_k - t_0) / factor, w0 being
-the start of point 0 (factor 1: real time, 2: twice as fast). ``Pacer.wait`` sleeps until
-``spin`` seconds before that time and spins on ``time.perf_counter`` for the rest: a sleep
-alone overshoots by 50-150 µs on this machine (ms under load), more than a 1 ms step allows;
-the thread's timer slack is set to 1 ns first (Linux ``PR_SET_TIMERSLACK``), which takes about
-40 µs off every overshoot.
-
-``SPIN`` is 1 ms, so a run at 1 ms steps spins all the time and takes a core. That meets 1 ms
-steps on an idle machine (10 s of T2: lateness mean 3.5 µs, p99 153 µs, 3 points of 10,001
-more than one step late; a 200 µs spin: 12 µs, 305 µs, 12), but on a machine whose cores are
-busy with other processes a shorter spin does better, because the scheduler lets other
-processes preempt a loop that never sleeps (load 2.5: 570 late points with a 200 µs spin
-against 2,650 with 1 ms). ``Pacer(spin=...)`` chooses.
-
-Falling behind is not an error: a point that is late starts at once, and the lateness of every
-point is kept, from which ``statistics`` gives the mean, p99 and maximum, the *overruns* (points
-that started more than one step late: the run lost a whole step against the clock) and the
-achieved real-time factor (simulated time over wall time).
-
-The master waits inside the exchange of each point (``cosim.controls.hooked_exchange``), so a
-run without pacing has no per-step cost at all; the wait is the first thing a point does.
+Point k of a run paced by ``factor`` starts at wall time w0 + (t_k - t_0) / factor, w0 being the
+start of point 0. ``Pacer.wait`` sleeps until ``spin`` seconds before that time and spins on
+``time.perf_counter`` for the rest, since a sleep alone overshoots by more than a step allows;
+a shorter spin suits a machine whose cores are busy (``Pacer(spin=...)``). Falling behind is not
+an error: a late point starts at once, and ``statistics`` reports the lateness, the overruns
+and the achieved factor. The wait runs inside the exchange (``controls.hooked_exchange``).
 """
 
 from __future__ import annotations

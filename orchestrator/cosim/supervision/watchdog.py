@@ -1,24 +1,11 @@
 """The watchdog: a thread that ends a run its main thread cannot end (an FMU call that never returns).
 
-Python runs signal handlers in the main thread, between bytecodes: while the main thread sits
-in a C call that never returns, Ctrl-C and SIGTERM only set a flag nobody reads. CPython's
-C-level handler also writes the signal's number to the ``signal.set_wakeup_fd`` pipe at once,
-which this thread waits on. After a signal the main thread normally stops at the next step
-boundary and finishes its log within milliseconds; if the run is still going ``grace`` seconds
-after the first signal (30 s while it writes the log; at a second signal, when one FMI call has
-been under way for 0.1 s),
-the watchdog calls ``give_up`` with status ``interrupted``: the master finishes the logs with
-the samples up to the last flush and ends the process.
-
-With a ``step_timeout`` it also polls the ``CallMarker``: an FMI call that is still under way
-(the same label at the same step time) after ``step_timeout`` seconds is declared hung and
-``give_up`` is called with status ``error``, naming the instance, the call and the time.
-
-The thread and its pipe are made once, at the first run that needs them, and wait idle between
-runs (starting and joining a thread per run cost 1.5-6 ms on a loaded machine, and so does
-waking it: it is woken only by a signal, or to poll for a step timeout): a ``Watchdog`` borrows
-an idle watcher at ``start`` and hands it back at ``stop``; a run in another thread while one is
-watched borrows a second one. A forked child makes its own.
+Python runs signal handlers in the main thread between bytecodes, so while it sits in a C call
+Ctrl-C and SIGTERM only set a flag; this thread waits on the ``signal.set_wakeup_fd`` pipe, which
+CPython writes at once. If the run is still going ``grace`` seconds after a signal, or a call
+outlasts ``step_timeout`` (polled on the ``CallMarker``), it calls ``give_up``: the master
+finishes the logs up to the last flush and ends the process. The threads are made once and wait
+idle between runs, since starting and waking one per run costs time a sweep's short runs notice.
 """
 
 from __future__ import annotations

@@ -1,29 +1,11 @@
 """Input tables: a CSV file or a topic of an MCAP log, read, typed, checked and sampled.
 
-A table is a time column (seconds in a CSV, the log time in a log) and named columns. Its
-times are integer nanoseconds (the master's time base; a CSV time is rounded to the nearest
-nanosecond from its decimal text, exactly); they must not decrease. A time that appears more
-than once is an event: its first row is the left limit, its last the right limit, rows between
-are never sampled (the FMI cross-check rules' form; their _in.csv files repeat a time 4 times).
-
-Types come from the data: in a CSV a column of numbers is ``Float64`` (integers too: the FMI
-cross-check's ``_in.csv`` writes a Real input's values as ``3``, and interpolates them; an
-integer a double cannot hold exactly is refused), of ``true``/``false`` ``Boolean``, anything
-else ``String``; in a log the schema's types (``number`` Float64, ``integer`` Int64 or UInt64,
-``boolean``, ``string``, base64 ``Binary``; array fields are left out with a note).
-``types = { column = "Int32" }`` declares a column's FMI 3.0 type instead (any of
-``TABLE_TYPES``; integer inputs need it, connections join equal types; a CSV Boolean may then be
-0/1, Binary is hex text).
-
-Sampling at a time t: the row used is the last one at or before t, so at an event time the
-right limit holds from it on. ``linear`` interpolates Float64 and Float32 columns between that
-row and the next (w0 = (t1 - t)/(t1 - t0) and w1 = (t - t0)/(t1 - t0), each one division of the
-integer nanoseconds, value w0·v0 + w1·v1; a breakpoint's own value exactly at it); every other
-column, and every column under ``hold``, holds the row's value. The table FMU of
-``orchestrator.interop.table_fmu`` computes the same.
-
-CSV files are read here; an MCAP log through ``orchestrator.logs.reader``, which
-``orchestrator/__init__`` installs in ``cosim.table_sources`` (cosim may not import logs).
+A table is a time column on the master's integer-ns time base (a CSV's decimal seconds read
+exactly) and named columns typed from the data or by ``types``. A time given more than once is
+an event (first row the left limit, last the right). At t the row used is the last at or before
+t; ``linear`` interpolates Float64 and Float32 columns from it to the next, every other column
+is held: docs/log-layout.md#input-tables (the table FMU computes the same). Logs are read by
+the reader installed in ``tables.sources``, as cosim may not import the logs room.
 """
 
 from __future__ import annotations

@@ -1,16 +1,10 @@
 """Third-party co-simulation engines running our SSP archives, results in our MCAP layout.
 
 One runner per engine (``fmpy_ssp``, ``libcosim``, ``ecos``), each ``run(ssp_path, stop_time=None)
--> Results``: every output connector of the SSD at full double precision, stamped with the
-communication point it belongs to (integer ns), so ``frictwin compare`` aligns it with our master.
-All three couple by pure Jacobi; where they sample differs (FINDINGS in the README section "Use
-frictwin parts in other tools"):
-
-- fmpy and libcosim: the outputs right after the step, before the transfer — our master's
-  ``jacobi`` samples;
-- Ecos: after the transfer and a re-read — our master's ``jacobi`` with ``sample="after_transfer"``.
-
-An engine that cannot run a case gives ``status="error"`` and the engine's own message.
+-> Results``: every output connector of the SSD at full double precision, stamped with its
+communication point, so ``frictwin compare`` aligns it with our master. All three couple by pure
+Jacobi: fmpy and libcosim sample as our ``jacobi`` does, Ecos as ``sample="after_transfer"``. An
+engine that cannot run a case gives ``status="error"`` and the engine's own message.
 """
 
 from __future__ import annotations

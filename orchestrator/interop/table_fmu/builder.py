@@ -1,18 +1,11 @@
 """A scenario's table instance as a co-simulation FMU, so other tools run the same system.
 
-The binary is the same for every table: the C sources next to this module, compiled once per
-FMI version by ``components/core/fmu_build.py``'s ``compile_binary``, as our component FMUs are
-(fmpy's CMake settings and the system cmake, the same flags), into
-``fmus/.build/table/`` under the fingerprint of the sources, the flags and fmpy, and rebuilt
-only when one of them changes. Each table instance then gets its own FMU, ``table-<name>.fmu``:
-that binary, the sources (``fmpy compile`` rebuilds it elsewhere), a modelDescription with one
-output per column (value reference = column number, no inputs, no feedthrough) and the data in
-``resources/``: ``table.csv`` (times as exact decimal seconds, values as C literals) and
-``table.cfg`` (the instantiation token, the interpolation, the column types).
-
-FMI 3.0 keeps every numeric type of the table; FMI 2.0 has Real (Float64, Float32), Integer
-(32-bit: integer columns whose values fit) and Boolean, Enumeration as Integer items. String
-and Binary columns are refused, in one line.
+The binary is the same for every table: the C sources next to this module, compiled once per FMI
+version as our component FMUs are (``compile_binary``), into ``fmus/.build/table/`` under the
+fingerprint of the sources, flags and fmpy. Each table instance gets its own ``table-<name>.fmu``:
+that binary, the sources, a modelDescription with one output per column and the data in
+``resources/`` (``table.csv``, ``table.cfg``). FMI 3.0 keeps every numeric type; FMI 2.0 has
+Real, 32-bit Integer and Boolean; String and Binary columns are refused, in one line.
 """
 
 from __future__ import annotations

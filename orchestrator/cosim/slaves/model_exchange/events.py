@@ -1,13 +1,10 @@
 """One ME instance from communication point to communication point: integration and events.
 
-``Integration`` holds what persists between communication points (the time reached, the next
-time event, CVODE) and runs the FMI event protocol: integrate to the end of the step, the next
-time event or a state event (CVODE root), whichever is first; call completedIntegratorStep when
-the FMU needs it; on any event enter event mode, iterate the discrete states until the FMU
-needs no further iteration, go back to continuous-time mode and restart CVODE from the FMU's
-states. An FMU asking to terminate ends it at that time (``terminated``, ``terminated_at``).
-Failing FMI calls raise ``Failed`` (CVODE failures ``IntegratorError``); the slave turns them
-into statuses and messages.
+``Integration`` holds what persists between points (the time reached, the next time event,
+CVODE) and runs the FMI event protocol: integrate to the step's end, the next time event or a
+state event, whichever is first; on an event iterate the discrete states in event mode and
+restart CVODE from the FMU's states. An FMU asking to terminate ends it there. Failing FMI calls
+raise ``Failed`` (CVODE's ``IntegratorError``); the slave turns them into statuses and messages.
 """
 
 from __future__ import annotations

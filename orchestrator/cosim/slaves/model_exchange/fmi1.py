@@ -1,17 +1,11 @@
 """FMI 1.0 Model Exchange FMUs, integrated by the FMI 2.0/3.0 Model Exchange slave's CVODE and event loop.
 
-``Fmi1MeCalls`` gives FMI 1.0's functions the interface of ``me_fmi.MeCalls``, so ``me_events`` and
-``me_cvode`` run them unchanged: FMI 1.0 has no event or continuous-time mode (entering them is a
-no-op), fmiEventUpdate(intermediateResults = false) is the event iteration (``iterationConverged``
-ends it; ``stateValueReferencesChanged`` is taken as changed nominals), and fmiCompletedIntegratorStep
-is called after every integrator step (FMI 1.0 has no ``completedIntegratorStepNotNeeded``) and cannot
-ask to terminate. fmiInitialize(toleranceControlled = true, the tolerance) runs the initial event
-iteration itself: its eventInfo is the first iteration's result, so the FMU is not asked for another
-event update at the start time unless it has not converged.
-
-``Fmi1ModelExchangeSlave``: fmiSetTime(start) and the start values in ``start``, fmiInitialize in
-``exit_initialization`` (after the master's initial inputs). FMI 1.0 Model Exchange has no reset:
-a session frees the instance and makes a new one.
+``Fmi1MeCalls`` gives FMI 1.0's functions the interface of ``calls.MeCalls``, so ``events`` and
+``cvode`` run them unchanged: entering event or continuous-time mode is a no-op, fmiEventUpdate
+is the event iteration, fmiCompletedIntegratorStep follows every integrator step, and
+fmiInitialize runs the initial event iteration itself. ``Fmi1ModelExchangeSlave`` calls
+fmiInitialize in ``exit_initialization``, after the master's initial inputs; FMI 1.0 Model
+Exchange has no reset, so a session makes a new instance.
 """
 
 from __future__ import annotations

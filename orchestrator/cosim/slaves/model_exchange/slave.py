@@ -1,41 +1,11 @@
 """Model Exchange FMUs as co-simulation slaves: ``ModelExchangeSlave(name, path, md, tolerance)``.
 
-The slave integrates an FMI 2.0 or 3.0 Model Exchange FMU from one communication point to the
-next, so the master steps it like a co-simulation FMU: the same ``instantiate`` / ``start`` /
-``exit_initialization`` / ``getter`` / ``setter`` / ``stepper`` / ``close`` calls (the interface
-is in ``orchestrator.cosim.slaves``), with the typed get/set of every FMI type, the FMI 3.0
-arrays and configuration mode of ``Fmi2Slave`` / ``Fmi3Slave``.
-``me_fmi`` binds the ME functions, ``me_cvode`` the solver, ``me_events`` runs the event protocol.
-
-* **Solver**: CVODE from fmpy, variable-order BDF with error control, as fmpy's ``simulate_fmu``
-  uses for ME. Chosen over scipy's ``solve_ivp`` for speed (compiled, and between communication
-  points it keeps its order and step history: an unforced plant costs about one internal step
-  and one right-hand side per 1 ms step, 10 s of VanDerPol in ~0.1 s), for stiff plants (BDF)
-  and for events (CVODE locates the indicators' zero crossings itself). Its price: a multistep
-  method restarts at order 1 whenever the right-hand side jumps, at every event and input
-  change. A plant whose inputs change at every communication point takes ~10 internal steps
-  per 1 ms step (StateSpace, 3 states: 0.65 s for 10 s) and its global error grows with the
-  restarts (at tolerance 1e-8: StateSpace 1.2e-6 of range after 10 s, VanDerPol with mu
-  changed every step 6e-5 after 3 s; 1e-6 at 1e-10), where a one-step method would not
-  accumulate it: give such plants a tighter tolerance. Tolerance: relative ``tolerance``,
-  absolute ``tolerance * nominal`` per state; it is the argument (the scenario's), else the
-  FMU's ``defaultExperiment``, else ``DEFAULT_TOLERANCE``, and the FMU is told it.
-* **Steps**: each communication step [t, t + h] is integrated exactly to its end (CVODE's stop
-  time), so the FMU is never evaluated past a communication point with stale inputs. Inputs are
-  piecewise constant: a setter whose values changed restarts CVODE at t; unchanged values cost
-  no FMI call. Continuous inputs are set in continuous-time mode (event iteration if an
-  indicator changes sign), discrete ones in event mode, followed by event iteration.
-* **Events**: time events (the integration stops at ``nextEventTime``), state events (CVODE
-  roots), step events (``completedIntegratorStep``): event mode, ``fmi2NewDiscreteStates`` /
-  ``fmi3UpdateDiscreteStates`` until no further iteration is needed, continuous-time mode,
-  CVODE restarted from the FMU's states.
-* **Termination**: when the FMU asks to stop (event iteration or ``completedIntegratorStep``), the
-  slave stays at that time, sets ``terminated`` / ``terminated_at`` (``stop_requested()`` returns
-  it), logs a message naming the instance and the time, and its stepper returns ``TERMINATED``
-  (fmiDiscard, as an FMI 2.0 co-simulation FMU's doStep does) for that step and every later one:
-  the master ends the run there with status terminated.
-  A CVODE failure is a divergence (``diverged``, status ERROR); a failing FMI call returns its
-  status, with a message naming the call and the time.
+The slave integrates an FMI 2.0 or 3.0 Model Exchange FMU from one communication point exactly to
+the next with fmpy's CVODE (variable-order BDF: compiled, for stiff plants, locating the event
+indicators' zero crossings itself), so the master steps it like a co-simulation FMU. Inputs are
+piecewise constant: a changed input, like an event, restarts CVODE at order 1, so a plant whose
+inputs change at every point wants a tighter tolerance. ``calls`` binds the ME functions,
+``cvode`` the solver, ``events`` the event protocol; docs/cosimulation.md has the details.
 """
 
 from __future__ import annotations
@@ -72,7 +42,11 @@ def _snapshot(values, n: int) -> Callable[[], object]:
 
 
 class ModelExchangeSlave(FmuSlave):
-    """An FMI 2.0 or 3.0 Model Exchange FMU integrated between communication points."""
+    """An FMI 2.0 or 3.0 Model Exchange FMU integrated between communication points. The
+    tolerance (the scenario's, else the FMU's ``defaultExperiment``, else ``DEFAULT_TOLERANCE``)
+    is CVODE's relative one, ``tolerance * nominal`` the absolute one per state, and the FMU is
+    told it. An FMU asking to terminate stays at that time (``terminated_at``) and its stepper
+    returns ``TERMINATED`` from then on; a CVODE failure is a divergence."""
 
     interface = "model-exchange"
     rebinds_after_reset = False  # its getters and setters serve an integrator that reset makes anew
