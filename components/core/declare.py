@@ -1,10 +1,10 @@
 """The one declaration of a component: variables and equations as sympy expressions.
 
 A model module builds a :class:`Component` and binds it to ``COMPONENT``; the Python stepper,
-the generated C, the modelDescription and the README tables are derived from it, and this module
-imports none of them. Variables are Real unless declared Integer (32 bits), Boolean or String; a
-parameter with ``items`` is an Enumeration; ``min``/``max`` bound what an importer may set.
-Integer outputs are integer-valued expressions, Boolean outputs relations, String outputs
+the generated C, the modelDescription and the docs/fmus.md tables are derived from it, and this
+module imports none of them. Variables are Real unless declared Integer (32 bits), Boolean or
+String; a parameter with ``items`` is an Enumeration; ``min``/``max`` bound what an importer may
+set. Integer outputs are integer-valued expressions, Boolean outputs relations, String outputs
 literals or String parameters and inputs chosen by conditions (:data:`Text`).
 """
 

@@ -1,5 +1,5 @@
-"""The layout of a frictwin MCAP log: what the writer, the recorder, the importers and the reader
-agree on, as docs/log-layout.md#mcap-logs describes it.
+"""The layout of a frictwin MCAP log (docs/log-format.md#mcap-logs): what the writer, the
+recorder, the importers and the reader agree on.
 
 One channel per instance (topic ``/<instance>``, a jsonschema object typed by the signals' FMI
 types, or ROS 2 CDR with ``--encoding cdr``), one message per communication point with log time

@@ -1,4 +1,4 @@
-"""The messages of a frictwin log, encoded in bulk from rows of values (docs/log-layout.md).
+"""The messages of a frictwin log, encoded in bulk from rows of values (docs/log-format.md).
 
 A batch of rows (communication points x the bus) becomes one message per row and channel,
 ``{"t":<seconds>,"<name>":<value>,...}``, every float as ``repr`` writes it. Channels of floats

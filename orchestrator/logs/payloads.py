@@ -1,7 +1,7 @@
 """JSON messages into typed columns: the payload contract of a frictwin channel.
 
 Each message is one JSON object ``{"t": <seconds>, "<var>": <value>, ...}`` typed by the
-channel's jsonschema (docs/log-layout.md#channels-and-messages): numbers as float64, integers
+channel's jsonschema (docs/log-format.md#channels-and-messages): numbers as float64, integers
 exactly (never through float64), booleans, strings, base64 binary, arrays as (n, count) columns.
 Nested objects become dotted names (``pose.x``); without a schema the first value gives the kind.
 JSON ``null`` is NaN; values that do not fit their field become NaN or None and are counted.

@@ -4,7 +4,7 @@ A table is a time column on the master's integer-ns time base (a CSV's decimal s
 exactly) and named columns typed from the data or by ``types``. A time given more than once is
 an event (first row the left limit, last the right). At t the row used is the last at or before
 t; ``linear`` interpolates Float64 and Float32 columns from it to the next, every other column
-is held: docs/log-layout.md#input-tables (the table FMU computes the same). Logs are read by
+is held: docs/scenario-format.md#input-tables (the table FMU computes the same). Logs are read by
 the reader installed in ``tables.sources``, as cosim may not import the logs room.
 """
 

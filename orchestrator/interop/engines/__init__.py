@@ -3,8 +3,9 @@
 One runner per engine (``fmpy_ssp``, ``libcosim``, ``ecos``), each ``run(ssp_path, stop_time=None)
 -> Results``: every output connector of the SSD at full double precision, stamped with its
 communication point, so ``frictwin compare`` aligns it with our master. All three couple by pure
-Jacobi: fmpy and libcosim sample as our ``jacobi`` does, Ecos as ``sample="after_transfer"``. An
-engine that cannot run a case gives ``status="error"`` and the engine's own message.
+Jacobi: fmpy and libcosim sample as our ``jacobi`` does, Ecos as ``sample="after_transfer"``
+(docs/interop.md#use-frictwin-parts-in-other-tools). An engine that cannot run a case gives
+``status="error"`` and the engine's own message.
 """
 
 from __future__ import annotations
