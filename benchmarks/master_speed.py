@@ -41,7 +41,7 @@ import numpy as np
 from orchestrator.cosim.run import kernel
 from orchestrator.cosim.run import loop as execution
 from orchestrator.cosim.run import scenario as sc
-from orchestrator.cosim.run.master import run
+from orchestrator.cosim.run.master import Observer, run
 from orchestrator.cosim.run.system import FLOAT64, System
 from orchestrator.logs.recorder import McapRecorder
 from orchestrator.paths import ROOT, SCENARIO_DIR
@@ -106,7 +106,7 @@ def c_run(exe: Path, text: str) -> tuple[float, str]:
     return float(seconds), bits
 
 
-class Bits:
+class Bits(Observer):
     """An observer: the XOR of the bits of every recorded row (as c_loop.c prints it)."""
 
     def begin(self, info):

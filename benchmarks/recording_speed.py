@@ -36,7 +36,7 @@ import orjson
 import zstandard
 
 from orchestrator.cosim.run import scenario as sc
-from orchestrator.cosim.run.master import run
+from orchestrator.cosim.run.master import Observer, run
 from orchestrator.logs import layout, mcap_writer
 from orchestrator.logs.log_file import LogFile
 from orchestrator.logs.mcap_writer import _HEADER, BatchWriter
@@ -45,7 +45,7 @@ from orchestrator.paths import SCENARIO_DIR
 SCENARIO = SCENARIO_DIR / "t2-tracking-ii.toml"
 
 
-class Capture:
+class Capture(Observer):
     """An observer keeping copies of the batches and the recorded columns."""
 
     def begin(self, info) -> None:

@@ -17,11 +17,12 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from components.core.version import package_version
+from orchestrator.cosim.run.observers import Observer
 from orchestrator.errors import RunIncomplete, UserError
 from orchestrator.paths import FMU_DIR, ROOT
 
 
-class Progress:
+class Progress(Observer):
     """A progress bar over simulated time, shown only for runs longer than a second on a terminal."""
 
     def __init__(self, label: str) -> None:

@@ -35,7 +35,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from orchestrator.cosim.run.observers import Result, RunInfo
+from orchestrator.cosim.run.observers import Observer, Result, RunInfo
 from orchestrator.errors import UserError
 from orchestrator.logs import layout
 from orchestrator.logs.log_file import channel_format, format_payloads
@@ -55,7 +55,7 @@ def parse_address(text: str) -> tuple[str, int]:
     return host, int(port)
 
 
-class LiveServer:
+class LiveServer(Observer):
     """Serves a run to Foxglove clients; ``start`` before the run, ``close`` after it."""
 
     def __init__(

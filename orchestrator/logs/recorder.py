@@ -1,18 +1,12 @@
 """MCAP recording of a run: an observer of the master (docs/log-layout.md#mcap-logs).
 
-One topic per instance with recorded signals, one message per communication point, every FMI
-type in its JSON form (``orchestrator.logs.layout``),
-the run's description as ``frictwin.run``, how it ended as ``frictwin.result``, the scenario as
-an attachment. Every batch (one simulated second) is one chunk, written at once
-(``orchestrator.logs.log_file``: an exclusive, locked ``.part``; a run that did not complete
-goes beside an existing log). A log that cannot be written stops the run: ``end`` raises
-``OutputError``, one line saying what happened and where the samples are.
-
-With ``events=True`` (a run whose parameters can be changed while it runs) every change the
-master applied (``changed``) goes to the channel ``/frictwin/events``, written after the batch
-holding its communication point; the channel is added with the first change, so a run in which
-nothing changed has the same topics as any other. A paced run's statistics (``Result.timing``) are part
-of ``frictwin.result``.
+One topic per instance, one message per communication point (``logs.layout``), the run as
+``frictwin.run``, how it ended as ``frictwin.result`` (with a paced run's statistics), the
+scenario as an attachment. Every batch is one chunk, written at once (``logs.log_file``: a
+locked ``.part``; a run that did not complete goes beside an existing log). A log that cannot be
+written stops the run: ``end`` raises ``OutputError`` saying where the samples are. With
+``events=True`` every parameter change applied (``changed``) goes to ``/frictwin/events`` after
+the batch holding it, the channel added with the first change.
 """
 
 from __future__ import annotations

@@ -23,7 +23,7 @@ from orchestrator.cosim.run import kernel
 from orchestrator.cosim.run import loop as execution
 from orchestrator.cosim.run import scenario as sc
 from orchestrator.cosim.run.algorithm import AFTER_TRANSFER
-from orchestrator.cosim.run.master import run
+from orchestrator.cosim.run.master import Observer, run
 from orchestrator.paths import FMU_DIR, SCENARIO_DIR
 
 pytestmark = pytest.mark.skipif(kernel.library() is None, reason="the stepping kernel is not built (frictwin build)")
@@ -94,7 +94,7 @@ def failing(tmp_path_factory) -> dict[tuple[str, int], Path]:
         return dict(zip(PATCHES, pool.map(lambda key: _build(*key, folder), PATCHES), strict=True))
 
 
-class Rows:
+class Rows(Observer):
     """Every batch an observer receives, kept."""
 
     def begin(self, info):

@@ -11,7 +11,7 @@ import pytest
 
 from orchestrator.cosim.run import scenario as sc
 from orchestrator.cosim.run.algorithm import Algorithm
-from orchestrator.cosim.run.master import run
+from orchestrator.cosim.run.master import Observer, run
 from orchestrator.cosim.run.scenario import apply_overrides
 from orchestrator.cosim.run.system import System
 from orchestrator.cosim.supervision.controls import Refused, RunControls, read_value
@@ -71,7 +71,7 @@ def test_what_may_be_set(tmp_path: Path, kind: str) -> None:
         system.close()
 
 
-class AskAt:
+class AskAt(Observer):
     """An observer that asks for a change while handling the batch ending at ``t_ns`` (as a
     live client's request arrives between two communication points) and keeps the changes."""
 

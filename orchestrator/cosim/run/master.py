@@ -1,19 +1,12 @@
-"""The master: runs one scenario and maps how it ended to a Result.
+"""The master: runs one scenario with its observers and maps how it ended to a Result.
 
-It builds the system, lets the algorithm (``cosim.algorithm``) initialise it and the
-execution loop (``cosim.execution``) run it with its observers, answers Ctrl-C and SIGTERM
-by stopping at the next step boundary, and turns every way a run can end into a status:
-completed, terminated (an FMU asked to stop: the run ends at that communication point),
-diverged (a non-finite value, or an FMU reporting divergence), error (an FMU error),
-interrupted. A failing model never raises out of ``run``; a user mistake does, and so does an
-observer that fails (a log that cannot be written), after every observer has ended.
-
-What the main thread cannot do, the watchdog (``cosim.watchdog``) does from another thread: a
-run still going 2 s after Ctrl-C or SIGTERM (an FMU call that never returns), or an FMI call
-longer than ``step_timeout``, is given up: every observer that can (``abandon``) finishes its
-log with the samples up to the last flush, two lines say why and where the log is, and the
-process exits (130 interrupted, 1 error). An FMU that crashes the process is named by the
-native guard (``cosim.guard``); one that calls ``exit()`` is given up the same way.
+It builds the system, has the algorithm (``run.algorithm``) initialise it and the loop
+(``run.loop``) step it, stops at the next step boundary on Ctrl-C or SIGTERM, and names every end
+a status: completed, terminated (an FMU asked to stop), diverged, error, interrupted. A failing
+model never raises out of ``run``; a user mistake does, and so does an observer that fails, after
+every observer has ended. A run the main thread cannot end (a call that never returns, one longer
+than ``step_timeout``, an FMU calling ``exit()``) the watchdog gives up from another thread: each
+observer's ``abandon`` finishes its log, two lines say why and where, and the process exits.
 """
 
 from __future__ import annotations
@@ -136,7 +129,7 @@ class Master:
                     self.observers[:i], replace(result, status=RunStatus.ERROR, message="an output could not be opened")
                 )
                 raise
-        self.marker.note("; ".join(n for obs in self.observers if (n := getattr(obs, "crash_note", lambda: "")())))
+        self.marker.note("; ".join(n for obs in self.observers if (n := obs.crash_note())))
         failure = None
         try:
             algorithm.initialize()
@@ -229,14 +222,12 @@ class Master:
             r = replace(self._result, status=status, message=message, wall_seconds=time.perf_counter() - self._clock)
             kept = []
             for obs in [] if self._ended else self.observers:
-                abandon = getattr(obs, "abandon", None)
-                if abandon is not None:
-                    try:
-                        where = abandon(r)
-                    except Exception as exc:  # noqa: BLE001 - said, then the process ends anyway
-                        where = f"not finished ({exc})"
-                    if where:
-                        kept.append(where)
+                try:
+                    where = obs.abandon(r)
+                except Exception as exc:  # noqa: BLE001 - said, then the process ends anyway
+                    where = f"not finished ({exc})"
+                if where:
+                    kept.append(where)
             print(f"frictwin: run {status}: {message}", file=sys.stderr)
             for where in kept:
                 print(f"log kept: {where}", file=sys.stderr)

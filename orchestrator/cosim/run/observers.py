@@ -1,9 +1,8 @@
 """What the co-simulation core shares with the other roles: observers, run info, results.
 
-Recording, progress bars and live views are observers: they receive a run's samples in
-batches (one simulated second; ``Master(batch_ns=...)`` for a paced run's shorter ones), never
-inside the per-step loop. An observer with a ``changed(change)`` method also hears of every
-parameter change the master applied during the run (``cosim.controls.Change``).
+Recording, progress bars and live views are observers (``Observer``): they receive a run's
+samples in batches (one simulated second; ``Master(batch_ns=...)`` for a paced run's shorter
+ones), never inside the per-step loop, and may answer the master's other calls.
 """
 
 from __future__ import annotations
@@ -11,7 +10,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,6 +20,7 @@ from orchestrator.cosim.timebase import NS
 if TYPE_CHECKING:
     from orchestrator.cosim.run.scenario import Scenario
     from orchestrator.cosim.run.system import System
+    from orchestrator.cosim.supervision.controls import Change
 
 
 @dataclass
@@ -61,8 +61,8 @@ class RunInfo:
         return run_description(self.scenario, self.system)
 
 
-class Observer(Protocol):
-    """Receives the samples of a run in batches (optionally ``changed``, see the module doc).
+class Observer:
+    """What the master calls on each observer of a run, each call doing nothing here.
 
     A batch is two arrays, whichever loop stepped (Python or the C kernel): ``times_ns``, int64
     of shape (rows,), the communication points' times (start + k * step); ``values``, float64 of
@@ -71,11 +71,26 @@ class Observer(Protocol):
     batch buffer is filled again afterwards): an observer copies what it keeps. The recorder
     encodes a whole batch in bulk (``orchestrator.logs.messages``), 1 to 100,000 rows."""
 
-    def begin(self, info: RunInfo) -> None: ...
+    def begin(self, info: RunInfo) -> None:
+        """The run starts: what it is, before its first batch."""
 
-    def samples(self, times_ns: np.ndarray, values: np.ndarray) -> None: ...
+    def samples(self, times_ns: np.ndarray, values: np.ndarray) -> None:
+        """A batch of communication points (see the class)."""
 
-    def end(self, result: Result) -> None: ...
+    def changed(self, change: Change) -> None:
+        """A parameter change the master applied during the run (``cosim.controls``)."""
+
+    def end(self, result: Result) -> None:
+        """The run ended, however it did: after its last batch."""
+
+    def crash_note(self) -> str:
+        """What to say if the process dies in an FMU call (the native guard prints it); "" nothing."""
+        return ""
+
+    def abandon(self, result: Result) -> str | None:
+        """The run is given up from another thread (``cosim.watchdog``): finish what can be, and say
+        where it is (None: nothing to say); the process exits afterwards."""
+        return None
 
 
 def run_description(scenario: Scenario, system: System) -> dict[str, str]:

@@ -216,7 +216,7 @@ def hooked_exchange(
             before(k, t)
 
         return paced
-    listeners = [obs.changed for obs in observers if hasattr(obs, "changed")]
+    listeners = [obs.changed for obs in observers]
     pending, point = controls.pending, controls.point
     start_ns, step_ns = scenario.start_ns, scenario.step_ns
 
