@@ -18,6 +18,7 @@ from pathlib import Path
 
 from components.core.version import package_version
 from orchestrator.cosim.run.observers import Observer
+from orchestrator.cosim.timebase import NS
 from orchestrator.errors import RunIncomplete, UserError
 from orchestrator.paths import FMU_DIR, ROOT
 
@@ -37,7 +38,7 @@ class Progress(Observer):
 
         s = info.scenario
         self.bar = tqdm(
-            total=round((s.stop_ns - s.start_ns) / 1e9, 6),
+            total=round((s.stop_ns - s.start_ns) / NS, 6),
             desc=self.label,
             unit="s",
             delay=1.0,
@@ -49,7 +50,7 @@ class Progress(Observer):
 
     def samples(self, times_ns, values) -> None:
         if self.bar is not None:
-            self.bar.update(round(times_ns[-1] - self.start_ns) / 1e9 - self.bar.n)
+            self.bar.update(round(times_ns[-1] - self.start_ns) / NS - self.bar.n)
 
     def end(self, result) -> None:
         if self.bar is not None:

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.calibration.definition import Calibration
+from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 
-NS = 1_000_000_000
 LOG_SUFFIXES = (".mcap", ".part")
 
 

@@ -16,9 +16,10 @@ import math
 import os
 from pathlib import Path
 
-from orchestrator.calibration.data import NS, Measured
+from orchestrator.calibration.data import Measured
 from orchestrator.calibration.definition import Calibration
 from orchestrator.calibration.fit import Fit
+from orchestrator.cosim.timebase import NS
 from orchestrator.paths import ROOT
 
 

@@ -1,7 +1,9 @@
 """The master's time base: integer nanoseconds, so 60 s at 1 ms is exactly 60,000 steps.
 
-Times are bounded by ``MAX_NS`` = 2^53 ns (about 104 days): every time up to it is a float64
-number of nanoseconds exactly, and a log's uint64 times hold it with room to spare.
+Every conversion goes through ``NS``: seconds are ``t_ns / NS``, nanoseconds ``round(t * NS)``,
+or ``seconds_to_ns`` for a time read from input (checked). Times are bounded by ``MAX_NS`` =
+2^53 ns (about 104 days): every time up to it is a float64 number of nanoseconds exactly, and a
+log's uint64 times hold it with room to spare.
 """
 
 from __future__ import annotations
@@ -25,7 +27,3 @@ def seconds_to_ns(value: float, where: str) -> int:
             f"frictwin's time base holds"
         )
     return round(value * NS)
-
-
-def ns_to_seconds(value: int) -> float:
-    return value / NS

@@ -36,6 +36,7 @@ from collections.abc import Callable
 import numpy as np
 
 from orchestrator.cosim.run.observers import Observer, Result, RunInfo
+from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 from orchestrator.logs import layout
 from orchestrator.logs.log_file import channel_format, format_payloads
@@ -236,4 +237,4 @@ class LiveServer(Observer):
                 f"subscribers (full speed: at most {self.rate:g} per second of wall time, within "
                 f"{BUDGET:.0%} of it)"
             )
-        self._status(f"frictwin: run {result.status} at t={result.end_ns / 1e9:g} s", StatusLevel.Info)
+        self._status(f"frictwin: run {result.status} at t={result.end_ns / NS:g} s", StatusLevel.Info)

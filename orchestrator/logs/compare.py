@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 from orchestrator.logs import reader, signal_names
 from orchestrator.logs.alignment import Gap, Side, TopicJoin, accessors, align, pair
@@ -78,7 +79,7 @@ def check_window(window: tuple[float, float]) -> tuple[int, int]:
     start, end = (float(w) for w in window)
     if not (math.isfinite(start) and math.isfinite(end) and start <= end):
         raise UserError(f"--window: expected START <= END in seconds, got {start!r} {end!r}")
-    return round(start * 1e9), round(end * 1e9)
+    return round(start * NS), round(end * NS)
 
 
 def _numeric(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
@@ -257,7 +258,7 @@ def _diffs(sides, joins, collector, topics, rtol, atol) -> list[SignalDiff]:
                     s.max_abs,
                     rms,
                     rel,
-                    s.worst_ns / 1e9,
+                    s.worst_ns / NS,
                     passed,
                     s.kind,
                     only,
@@ -333,12 +334,12 @@ def plot(a: reader.Log, b: reader.Log, diffs: list[SignalDiff], path: Path, limi
         (ta, va), (tb, vb) = a.signal(d.signal), b.signal(d.signal)
         va, vb = va.astype(np.float64), vb.astype(np.float64)
         unit = _unit(a, d.signal)
-        row[0].plot(ta / 1e9, va, label=f"A: {a.path.name}", lw=1.2)
-        row[0].plot(tb / 1e9, vb, "--", label=f"B: {b.path.name}", lw=1.0)
+        row[0].plot(ta / NS, va, label=f"A: {a.path.name}", lw=1.2)
+        row[0].plot(tb / NS, vb, "--", label=f"B: {b.path.name}", lw=1.0)
         row[0].set_ylabel(f"{d.signal}{unit}")
         row[0].legend(loc="upper right", fontsize=7)
         ia, ib = pair(ta, tb)
-        row[1].plot(ta[ia] / 1e9, va[ia] - vb[ib], lw=0.8, color="tab:red")
+        row[1].plot(ta[ia] / NS, va[ia] - vb[ib], lw=0.8, color="tab:red")
         row[1].set_ylabel(f"A - B{unit}")
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")

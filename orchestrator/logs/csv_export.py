@@ -23,6 +23,7 @@ from urllib.parse import quote
 
 import numpy as np
 
+from orchestrator.cosim.timebase import NS
 from orchestrator.logs.alignment import Side
 from orchestrator.logs.messages import float_tokens
 from orchestrator.logs.payloads import FieldSpec
@@ -60,7 +61,7 @@ def _rows(times: np.ndarray, columns: list[np.ndarray]) -> str:
     """The CSV text of a block: floats as repr writes them, formatted in bulk (``float_tokens``:
     orjson, repr where its text differs; repr for NaN and infinities too, which JSON has not) and
     laid out by one %-format; anything else by csv.writer."""
-    matrix = [(times / 1e9)[:, None]] + [c.reshape(len(times), -1) for c in columns]
+    matrix = [(times / NS)[:, None]] + [c.reshape(len(times), -1) for c in columns]
     if all(m.dtype == np.float64 for m in matrix):
         table = np.hstack(matrix)
         tokens, _ = float_tokens(table)

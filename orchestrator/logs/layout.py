@@ -35,6 +35,8 @@ import re
 import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
+from orchestrator.cosim.timebase import NS
+
 RUN_METADATA = "frictwin.run"
 RESULT_METADATA = "frictwin.result"
 IMPORT_METADATA = "frictwin.import"
@@ -176,7 +178,7 @@ def events_schema() -> bytes:
 def event_message(t_ns: int, name: str, old, new, received_ns: int) -> bytes:
     """One ``/frictwin/events`` message (floats as ``repr`` writes them, like every message)."""
     return json.dumps(
-        {"t": t_ns / 1e9, "name": name, "old": old, "new": new, "received_t": received_ns / 1e9}, separators=(",", ":")
+        {"t": t_ns / NS, "name": name, "old": old, "new": new, "received_t": received_ns / NS}, separators=(",", ":")
     ).encode()
 
 

@@ -17,6 +17,7 @@ import numpy as np
 from mcap.records import Attachment
 
 from orchestrator.cosim.run.observers import Observer, Result, RunInfo
+from orchestrator.cosim.timebase import NS
 from orchestrator.logs import layout
 from orchestrator.logs.reader import Log, Topic
 
@@ -92,7 +93,7 @@ class MemoryLog(Observer):
         metadata = {
             layout.RUN_METADATA: dict(info.metadata),
             layout.RESULT_METADATA: layout.result_metadata(
-                str(result.status), result.message, result.samples, repr(result.end_ns / 1e9), result.wall_seconds
+                str(result.status), result.message, result.samples, repr(result.end_ns / NS), result.wall_seconds
             ),
         }
         return Log(self.path, topics, metadata, [attachment], finished=True)

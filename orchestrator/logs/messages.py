@@ -39,6 +39,7 @@ import orjson
 
 from orchestrator.cosim.fmi.variables import TYPES
 from orchestrator.cosim.slaves.values import ObjectTable, decode
+from orchestrator.cosim.timebase import NS
 from orchestrator.logs import layout
 from orchestrator.logs.mcap_writer import HEADER_SIZE, MESSAGE_OPCODE, fill_lengths, head_template
 from orchestrator.native import RECORDS_LIBRARY, load
@@ -128,7 +129,7 @@ def repr_swaps(flat: np.ndarray) -> tuple[np.ndarray, list[bytes]]:
 
 
 def _seconds(times_ns: np.ndarray) -> np.ndarray:
-    return np.asarray(times_ns) / 1e9
+    return np.asarray(times_ns) / NS
 
 
 def _float_messages(fmt: ChannelFormat, seconds: np.ndarray, values: np.ndarray) -> list[bytes]:

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from mcap.records import Attachment, Channel, Schema
 
+from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 from orchestrator.logs import layout, payloads, signal_names
 from orchestrator.logs.payloads import FieldSpec
@@ -42,7 +43,7 @@ class Topic:
 
     @property
     def t(self) -> np.ndarray:
-        return self.times_ns / 1e9
+        return self.times_ns / NS
 
     @property
     def readable(self) -> bool:

@@ -16,12 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.cosim.run.observers import Observer, Result, RunInfo
+from orchestrator.cosim.timebase import NS
 from orchestrator.logs import layout
 from orchestrator.logs.log_file import LogFile, OutputError
 
 
 def _seconds(ns: int | None) -> str:
-    return f"{(ns or 0) / 1e9:.9g}"
+    return f"{(ns or 0) / NS:.9g}"
 
 
 class McapRecorder(Observer):
@@ -140,7 +141,7 @@ class McapRecorder(Observer):
         if self._due:
             self._write_events(float("inf"))
         meta = layout.result_metadata(
-            result.status, result.message, log.rows, repr((log.last_ns or 0) / 1e9), result.wall_seconds
+            result.status, result.message, log.rows, repr((log.last_ns or 0) / NS), result.wall_seconds
         )
         meta.update(
             {key: f"{value:.9g}" if isinstance(value, float) else str(value) for key, value in result.timing.items()}

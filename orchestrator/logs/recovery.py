@@ -16,6 +16,7 @@ import os
 import tempfile
 from pathlib import Path
 
+from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 from orchestrator.logs import layout
 from orchestrator.logs.mcap_writer import BatchWriter
@@ -128,9 +129,7 @@ def recover(part: Path, out: Path | None = None) -> tuple[Path, str]:
                 message = f"recovered from {part.name}: {kept}; lost: {lost}{earlier}"
                 writer.add_metadata(
                     layout.RESULT_METADATA,
-                    layout.result_metadata(
-                        RECOVERED, message, samples, repr(last / 1e9) if last is not None else "nan"
-                    ),
+                    layout.result_metadata(RECOVERED, message, samples, repr(last / NS) if last is not None else "nan"),
                 )
                 writer.finish()
             _publish(Path(tmp), out)

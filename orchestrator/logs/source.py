@@ -32,6 +32,7 @@ from mcap.reader import SeekingReader
 from mcap.records import Attachment, Channel, Chunk, Footer, Header, Metadata, Schema
 from mcap.stream_reader import StreamReader, get_chunk_data_stream
 
+from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 from orchestrator.logs import chunk_records
 
@@ -49,7 +50,7 @@ _SUMMARY = {
 
 
 def seconds(ns: int | None) -> str:
-    return "?" if ns is None else f"{ns / 1e9:.9g}"
+    return "?" if ns is None else f"{ns / NS:.9g}"
 
 
 @dataclass

@@ -35,6 +35,7 @@ import numpy as np
 
 from orchestrator.cosim.fmi.model_description import describe
 from orchestrator.cosim.status import RunStatus
+from orchestrator.cosim.timebase import NS
 from orchestrator.logs.reader import Log
 from orchestrator.paths import model_fmu
 from orchestrator.studies import native, spectra
@@ -132,7 +133,7 @@ def signals(log: Log, name: str = "", label: str = "") -> RunSignals:
         system=system,
         family=family,
         closed_loop=closed,
-        t=plant.times_ns[cut] / 1e9,
+        t=plant.times_ns[cut] / NS,
         series=s,
         units=units,
         truth=truth,

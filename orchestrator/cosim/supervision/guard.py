@@ -22,6 +22,7 @@ import ctypes
 from collections.abc import Callable
 from functools import cache
 
+from orchestrator.cosim.timebase import NS
 from orchestrator.native import GUARD_LIBRARY as LIBRARY
 from orchestrator.native import load
 
@@ -54,8 +55,8 @@ def native() -> ctypes.CDLL | None:
 
 def _seconds(t: float) -> str:
     """Seconds as the guard prints them: the nanosecond, trailing zeros dropped."""
-    ns = round(t * 1e9)
-    whole, frac = divmod(abs(ns), 1_000_000_000)
+    ns = round(t * NS)
+    whole, frac = divmod(abs(ns), NS)
     text = f"{'-' if ns < 0 else ''}{whole}" + (f".{frac:09d}".rstrip("0") if frac else "")
     return text
 
