@@ -17,44 +17,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from components.core.version import package_version
-from orchestrator.cosim.run.observers import Observer
-from orchestrator.cosim.timebase import NS
 from orchestrator.errors import RunIncomplete, UserError
 from orchestrator.paths import FMU_DIR, ROOT
-
-
-class Progress(Observer):
-    """A progress bar over simulated time, shown only for runs longer than a second on a terminal."""
-
-    def __init__(self, label: str) -> None:
-        self.label = label
-
-    bar = None
-
-    def begin(self, info) -> None:
-        if not sys.stderr.isatty():  # as tqdm's disable=None decides, without importing it
-            return
-        from tqdm import tqdm
-
-        s = info.scenario
-        self.bar = tqdm(
-            total=round((s.stop_ns - s.start_ns) / NS, 6),
-            desc=self.label,
-            unit="s",
-            delay=1.0,
-            disable=None,
-            leave=False,
-            bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s simulated [{elapsed}<{remaining}]",
-        )
-        self.start_ns = s.start_ns
-
-    def samples(self, times_ns, values) -> None:
-        if self.bar is not None:
-            self.bar.update(round(times_ns[-1] - self.start_ns) / NS - self.bar.n)
-
-    def end(self, result) -> None:
-        if self.bar is not None:
-            self.bar.close()
 
 
 def _exported(args: argparse.Namespace, suffix: str):
@@ -134,6 +98,7 @@ def _run(args: argparse.Namespace) -> int:
     from orchestrator.cosim.run.scenario import apply_overrides
     from orchestrator.live.session import Watch
     from orchestrator.logs.recorder import McapRecorder
+    from orchestrator.progress import Progress
 
     s = load_scenario(args.scenario)
     apply_overrides(s, **_overrides(args))
@@ -218,15 +183,14 @@ def _logs_recover(args: argparse.Namespace) -> int:
 
 
 def _build(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from components import all_components
     from components.core.fmu_build import VERSIONS, build_all
     from orchestrator import native
+    from orchestrator.progress import counter
 
     total = len(all_components()) * len(VERSIONS)
     start = time.perf_counter()
-    with tqdm(total=total, desc="build", unit="fmu", disable=None, leave=False) as bar:
+    with counter("build", "fmu", total) as bar:
         results = build_all(FMU_DIR, force=args.force, jobs=args.jobs, progress=lambda b: bar.update())
     rebuilt = sum(r.rebuilt for r in results)
     print(

@@ -14,14 +14,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from tqdm import tqdm
-
 from orchestrator.calibration import data as measured_data
 from orchestrator.calibration import definition, figure, report
 from orchestrator.calibration.data import LOG_SUFFIXES
 from orchestrator.calibration.fit import Fit, fit
 from orchestrator.calibration.simulator import Simulator
 from orchestrator.paths import ROOT
+from orchestrator.progress import counter
 
 FIGURE = "fit.png"
 
@@ -46,11 +45,10 @@ def calibrate(cal: definition.Calibration, out: Path, show_progress: bool = True
     measured = measured_data.read(cal)
     sim = Simulator(cal)
     try:
-        bar = tqdm(
-            desc=f"calibrate {cal.name}",
-            unit="sim",
-            disable=None if show_progress else True,
-            leave=False,
+        bar = counter(
+            f"calibrate {cal.name}",
+            "sim",
+            show=show_progress,
             bar_format="{desc}: {n} simulations [{elapsed}, {rate_fmt}] {postfix}",
         )
 

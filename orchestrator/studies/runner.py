@@ -29,11 +29,10 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from tqdm import tqdm
-
 from orchestrator.cosim.status import RunStatus
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import RunIncomplete
+from orchestrator.progress import counter
 from orchestrator.studies.definitions import RunDef, Study
 from orchestrator.studies.figures import FigureSpec
 
@@ -188,7 +187,7 @@ def run_studies(
     results: dict[str, dict[str, tuple]] = {st.name: {} for st in studies}
     pending: dict[Future, tuple] = {}
     stopped: list[str] = []  # runs that came back interrupted
-    bar = tqdm(total=total, desc="study", unit="task", disable=None if progress else True, leave=False)
+    bar = counter("study", "task", total, show=progress)
     try:
         for st, run in tasks:
             future = pool.submit(simulate, run, out / st.name / f"{run.name}.mcap", st.excitation_window, stop_cap)

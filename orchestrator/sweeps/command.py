@@ -19,8 +19,6 @@ from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING
 
-from tqdm import tqdm
-
 from orchestrator.errors import UserError
 from orchestrator.paths import ROOT
 from orchestrator.sweeps.definitions import Sweep, names, read_sweep
@@ -134,6 +132,7 @@ def _run(
     execution: ModuleType,
 ) -> None:
     """The points on the cluster, each row added as its run ends, with a progress bar."""
+    from orchestrator.progress import counter
     from orchestrator.sweeps.points import scenario_for
     from orchestrator.sweeps.worker import Scoring
 
@@ -143,12 +142,10 @@ def _run(
     }
     shipment = execution.Shipment([m.scenario for m in sweep.probes.values()])
     tasks = ((scenario_for(p, sweep.probes[p.arm], sweep.scales), p, scoring[p.arm]) for p in todo)
-    bar = tqdm(
-        total=len(todo),
-        desc=sweep.name,
-        unit="run",
-        disable=None,
-        leave=False,
+    bar = counter(
+        sweep.name,
+        "run",
+        len(todo),
         smoothing=0.05,
         bar_format="{l_bar}{bar}| {n}/{total} runs [{elapsed}<{remaining}, {rate_fmt}]{postfix}",
     )
@@ -156,7 +153,7 @@ def _run(
     def done(point: Point, outcome: Outcome | None, error: str) -> None:
         if outcome is None:
             tally["lost"] += 1
-            tqdm.write(f"frictwin: {point.run}: not run: {error}", file=sys.stderr)
+            bar.write(f"frictwin: {point.run}: not run: {error}", file=sys.stderr)
         else:
             results.add(outcome.row)
             tally[outcome.row["status"]] += 1
