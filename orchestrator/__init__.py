@@ -4,21 +4,18 @@ The Python API for one run (each function imports what it needs only when called
 
     from orchestrator import load_scenario, run_scenario, read_log, compare_logs, export_ssp
 
-    s = load_scenario("data/scenarios/t2-tracking-ii.toml")    # a TOML scenario or an SSP (.ssp, .ssd, folder)
+    s = load_scenario("t2-tracking-ii")  # a shipped name, a TOML file or an SSP (.ssp, .ssd, folder)
     result = run_scenario(s, "t2.mcap", stop_time=10.0, sets=["controller.kv=900"])
-    log = read_log("t2.mcap")                                     # log.signal("plant.x1") -> (t_ns, x1)
-    diffs = compare_logs("t2.mcap", "other.mcap", signals=["plant.x1"])
-    export_ssp(s, "t2.ssp")
-
-Rooms: ``cosim`` (scenarios, systems, slaves, the master), ``logs`` (MCAP layout, writer,
-recorder, reader, importers, compare), ``studies`` (the paper's studies), ``interop`` (SSP,
-FMU containers, third-party engines); ``cli`` is the ``frictwin`` command.
+    log = read_log("t2.mcap")  # log.signal("plant.x1") -> (t_ns, x1); compare_logs, export_ssp alike
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+from orchestrator.definitions import Shipped
+from orchestrator.paths import SCENARIO_DIR
 
 if TYPE_CHECKING:
     from orchestrator.cosim.run.observers import Observer, Result
@@ -29,19 +26,29 @@ if TYPE_CHECKING:
 
 __all__ = ["compare_logs", "export_ssp", "load_scenario", "read_log", "run_scenario"]
 
+SCENARIOS = Shipped(
+    "scenario",
+    SCENARIO_DIR,
+    suffixes=(".toml", ".ssp", ".ssd"),
+    paths="a .toml, .ssp or .ssd file or a folder holding SystemStructure.ssd",
+    folders=True,
+)
 
-def load_scenario(path: str | Path) -> Scenario:
-    """A scenario from a TOML file or an SSP (an ``.ssp`` archive, an ``.ssd`` file with its files
-    beside it, or a folder holding ``SystemStructure.ssd``), checked field by field."""
+
+def load_scenario(spec: str | Path) -> Scenario:
+    """A scenario by name (``data/scenarios/NAME.toml``), from a TOML file or from an SSP (an
+    ``.ssp`` archive, an ``.ssd`` file with its files beside it, or a folder holding
+    ``SystemStructure.ssd``), checked field by field."""
     from orchestrator.interop.ssp_package import is_ssp
 
+    path = SCENARIOS.find(spec)
     if is_ssp(path):
         from orchestrator.interop.ssp_import import load
 
-        return load(Path(path))
+        return load(path)
     from orchestrator.cosim.run.scenario import load
 
-    return load(Path(path))
+    return load(path)
 
 
 def run_scenario(

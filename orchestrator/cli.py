@@ -69,7 +69,11 @@ def _logs_import(args: argparse.Namespace) -> int:
 
 def _scenario_options(p: argparse.ArgumentParser, output: str, required: bool = True) -> None:
     """The scenario argument, ``-o`` and the overrides shared by run and the exports."""
-    p.add_argument("scenario", help="scenario file (.toml), or an SSP: archive (.ssp), .ssd file or folder")
+    p.add_argument(
+        "scenario",
+        help="a shipped scenario's name (data/scenarios/NAME.toml), a scenario file (.toml), or an SSP: "
+        "archive (.ssp), .ssd file or folder",
+    )
     p.add_argument("-o", "--output", required=required, help=output)
     p.add_argument("--stop-time", type=float, help="override the stop time [s]")
     p.add_argument("--step", type=float, help="override the communication step [s]")

@@ -15,8 +15,14 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from orchestrator import load_scenario
+from orchestrator.calibration import definition as calibration_definition
+from orchestrator.definitions import Shipped
+from orchestrator.errors import UserError
 from orchestrator.logs.reader import read_log
-from orchestrator.paths import FMU_DIR, ROOT, SCENARIO_DIR
+from orchestrator.paths import DATA_DIR, FMU_DIR, ROOT, SCENARIO_DIR
+from orchestrator.studies import definitions as study_definitions
+from orchestrator.sweeps import definitions as sweep_definitions
 
 T1 = SCENARIO_DIR / "t1-sine-ii.toml"
 T2 = SCENARIO_DIR / "t2-tracking-ii.toml"
@@ -365,3 +371,58 @@ def test_a_reader_that_leaves_early_gets_no_error_message(tmp_path):
 def test_missing_logs_are_user_errors(command):
     proc = frictwin(*command)
     assert proc.returncode == 2 and "nope.mcap: no such log file" in proc.stderr
+
+
+# -- shipped definitions by name or path --------------------------------------------------------
+
+
+def test_a_shipped_scenario_runs_by_name_from_another_folder(tmp_path):
+    out = tmp_path / "t2.mcap"
+    proc = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "run", "t2-tracking-ii", "--stop-time", "0.1", "-o", out],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr
+    log = read_log(out)
+    assert log.run["scenario_file"] == str(T2) and len(log.topic("plant").times_ns) == 101
+
+
+def _shipped(kind: str) -> list[str]:
+    return sorted(p.stem for p in (DATA_DIR / kind).glob("*.toml") if not p.stem.endswith("-data"))
+
+
+@pytest.mark.parametrize("kind", ["studies", "sweeps", "calibrations", "scenarios"])
+def test_every_kind_is_found_by_name_and_an_unknown_name_lists_the_shipped_ones(kind):
+    load, what = {
+        "studies": (study_definitions.load, "study"),
+        "sweeps": (sweep_definitions.load, "sweep"),
+        "calibrations": (calibration_definition.load, "calibration"),
+        "scenarios": (load_scenario, "scenario"),
+    }[kind]
+    names = _shipped(kind)
+    assert len(names) >= 4
+    assert Path(load(names[0]).path) == (DATA_DIR / kind / f"{names[0]}.toml").resolve()
+    with pytest.raises(UserError) as err:
+        load("no-such-name")
+    message = str(err.value)
+    assert message.startswith(f"{what} 'no-such-name': no such {what} (shipped: ")
+    assert all(name in message for name in names) and "-data" not in message and "\n" not in message
+
+
+@pytest.mark.parametrize("command", ["run", "study", "sweep", "calibrate"])
+def test_a_path_that_does_not_exist_is_one_line_naming_it(tmp_path, command):
+    missing = tmp_path / "nowhere" / "missing.toml"
+    proc = frictwin(command, missing)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert proc.stderr.startswith(f"frictwin: error: {missing}: no such ") and "file" in proc.stderr
+
+
+def test_a_folder_named_like_a_study_is_not_taken_for_it(tmp_path, monkeypatch):
+    """``frictwin study t1-sine -o .`` leaves a folder t1-sine/ here: the name still means the study."""
+    (tmp_path / "t1-sine").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert study_definitions.load("t1-sine").path == DATA_DIR / "studies" / "t1-sine.toml"
+    assert Shipped("x", tmp_path).is_name("t1-sine") and not Shipped("x", tmp_path, folders=True).is_name("t1-sine")
+    assert not Shipped("x", tmp_path).is_name("sub/t1-sine") and not Shipped("x", tmp_path).is_name("T.TOML")

@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "file",
         metavar="FILE",
-        help=f"calibration file (.toml) or the name of a shipped one ({', '.join(definition.names())})",
+        help=f"calibration file (.toml) or the name of a shipped one ({', '.join(definition.SHIPPED.names())})",
     )
     parser.add_argument("-o", "--output", metavar="DIR", help="output folder (default results/calibrations/<name>/)")
 

@@ -1,24 +1,11 @@
-"""Calibration files (``data/calibrations/*.toml``), read and checked field by field.
-
-```toml
-name = "pendulum-friction"
-data = "rig.csv"              # CSV: a time column [s], then named columns; or an MCAP log, columns "topic.field"
-generate = "rig-data.toml"    # optional: a scenario that writes `data` (an MCAP log) when it is missing or stale
-model = "Pendulum"            # one of our models, or fmu = "path.fmu"
-inputs = { u = "u" }          # model input <- data column (linear between samples, held over each step)
-outputs = { x1 = "y" }        # model output compared with a data column; or { column = "y", scale = 1e-5 }
-window = [0.0, 20.0]          # fit window [s]
-step = 0.001
-fixed = { tau_max = 200.0 }   # parameters held at given values
-initial = { x1 = "y" }        # initial states (their <state>_start parameters) from the data's first sample
-estimate_initial = ["x1"]     # optional: initial states fitted too, starting from `initial`
-[parameters]                  # the fitted ones: start value and bounds
-theta1 = { start = 5.0, bounds = [0.1, 50.0] }
-```
-
-Optional: ``fmi_version`` (2), ``tolerance`` (the FMU's integrator), ``condition_limit`` (1e3) and
-``relative_stderr_limit`` (0.2), the thresholds above which the data is reported as not
-determining parameters. Paths are relative to the file. Errors name the file and the field.
+"""Calibration files (``data/calibrations/*.toml``; the format in the README, "Calibrating the
+twin from measured data"), read and checked field by field: the data (CSV or MCAP) and the
+scenario that may ``generate`` it, the model (``model`` or ``fmu``), its ``inputs`` and
+``outputs`` mapped to data columns, the fit ``window`` and ``step``, ``fixed`` parameters,
+``initial`` states (``estimate_initial``: fitted too) and the fitted ``[parameters]``. Optional:
+``fmi_version`` (2), ``tolerance``, ``condition_limit`` (1e3) and ``relative_stderr_limit``
+(0.2), the thresholds above which the data is reported as not determining parameters. Paths are
+relative to the file. Errors name the file and the field.
 """
 
 from __future__ import annotations
@@ -28,11 +15,12 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from orchestrator.definitions import Shipped
 from orchestrator.errors import UserError
 from orchestrator.fields import check_keys, number, positive, read_toml, string, string_list, table, window
 from orchestrator.paths import DATA_DIR
 
-CALIBRATION_DIR = DATA_DIR / "calibrations"
+SHIPPED = Shipped("calibration", DATA_DIR / "calibrations", others="-data")  # NAME-data.toml: its data's scenario
 CONDITION_LIMIT = 1e3
 RELATIVE_STDERR_LIMIT = 0.2
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
@@ -107,18 +95,9 @@ class Calibration:
         return used
 
 
-def names() -> list[str]:
-    """The shipped calibration files (data/calibrations/*.toml that are calibrations, not scenarios)."""
-    return sorted(p.stem for p in CALIBRATION_DIR.glob("*.toml") if not p.stem.endswith("-data"))
-
-
 def load(spec: str | Path) -> Calibration:
-    """A calibration by path or by the name of a shipped one; UserError names the file and field."""
-    path = Path(spec)
-    if path.suffix != ".toml":
-        path = CALIBRATION_DIR / f"{spec}.toml"
-        if not path.is_file():
-            raise UserError(f"calibration {spec!r}: no such file (shipped: {', '.join(names())}, or a .toml file)")
+    """A calibration by name (data/calibrations/NAME.toml) or path; UserError names the file and field."""
+    path = SHIPPED.find(spec)
     data, _ = read_toml(path, "calibration")
     try:
         return _calibration(data, path.resolve())

@@ -19,7 +19,7 @@ from pathlib import Path
 from orchestrator.cosim.status import RunStatus
 from orchestrator.errors import UserError
 from orchestrator.paths import ROOT
-from orchestrator.studies.definitions import ORDER, load_study, names
+from orchestrator.studies.definitions import ORDER, SHIPPED, load
 from orchestrator.studies.runner import run_studies
 
 
@@ -55,8 +55,8 @@ def command(args: argparse.Namespace) -> int:
     if args.stop_time is not None and not 0 < args.stop_time < math.inf:
         raise UserError(f"--stop-time: expected a positive time, got {args.stop_time!r}")
     every = "all" in args.study
-    specs = names() if every else args.study
-    studies = [load_study(s) for s in specs]
+    specs = SHIPPED.names() if every else args.study
+    studies = [load(s) for s in specs]
     out = Path(args.output) if args.output else ROOT / "results"
     for sig in (signal.SIGINT, signal.SIGTERM):  # also when started with SIGINT ignored (a background job)
         signal.signal(sig, _stop)

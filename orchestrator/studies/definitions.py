@@ -14,13 +14,18 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from orchestrator.definitions import Shipped
 from orchestrator.errors import UserError
 from orchestrator.fields import check_keys, positive, read_toml, string, string_list, table, window
 from orchestrator.paths import SCENARIO_DIR, STUDY_DIR
-from orchestrator.studies.figures import SIGNALS, FigureSpec, Panel, excitation_spec
+
+if TYPE_CHECKING:  # the figures' module plots: imported when a study's figures are read
+    from orchestrator.studies.figures import FigureSpec, Panel
 
 ORDER = ("t1-sine", "t1-square", "t2-tracking", "t2-rich", "hydro-1", "hydro-2")
+SHIPPED = Shipped("study", STUDY_DIR, first=ORDER)  # the paper's order first
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
@@ -50,13 +55,9 @@ class Study:
 
     def all_figures(self) -> list[FigureSpec]:
         """The study's figures and its excitation diagnostic."""
+        from orchestrator.studies.figures import excitation_spec
+
         return self.figures + [excitation_spec(self.name, list(self.runs), self.excitation_window)]
-
-
-def names() -> list[str]:
-    """Study names in data/studies/, the paper's order first."""
-    found = sorted(p.stem for p in STUDY_DIR.glob("*.toml"))
-    return [n for n in ORDER if n in found] + [n for n in found if n not in ORDER]
 
 
 def _scenario_path(value: str, study_path: Path, where: str) -> Path:
@@ -66,13 +67,9 @@ def _scenario_path(value: str, study_path: Path, where: str) -> Path:
     raise UserError(f"{where}: no scenario {value!r} next to the study or in {SCENARIO_DIR}")
 
 
-def load_study(spec: str | Path) -> Study:
+def load(spec: str | Path) -> Study:
     """A study by name (data/studies/NAME.toml) or path; UserError names the file and field."""
-    path = Path(spec)
-    if path.suffix != ".toml":
-        path = STUDY_DIR / f"{spec}.toml"
-        if not path.is_file():
-            raise UserError(f"study {spec!r}: no such study (known: {', '.join(names())}, or a .toml file)")
+    path = SHIPPED.find(spec)
     data, _ = read_toml(path, "study")
     try:
         return _study(data, path)
@@ -163,6 +160,8 @@ def _list(value, where: str) -> list:
 
 
 def _figure(spec, runs: dict[str, RunDef], where: str) -> FigureSpec:
+    from orchestrator.studies.figures import FigureSpec
+
     check_keys(table(spec, where), _FIGURE, where)
     file = string(spec, "file", where)
     if not file.endswith(".png") or not _NAME.match(file):
@@ -183,6 +182,8 @@ def _figure(spec, runs: dict[str, RunDef], where: str) -> FigureSpec:
 
 
 def _panel(spec, runs: dict[str, RunDef], where: str) -> Panel:
+    from orchestrator.studies.figures import SIGNALS, Panel
+
     if not isinstance(spec, dict):
         raise UserError(f"{where}: expected {{ signal = ..., runs = [...] }}")
     check_keys(spec, {"signal", "runs"}, where)

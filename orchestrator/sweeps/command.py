@@ -21,7 +21,8 @@ from typing import TYPE_CHECKING
 
 from orchestrator.errors import UserError
 from orchestrator.paths import ROOT
-from orchestrator.sweeps.definitions import Sweep, names, read_sweep
+from orchestrator.sweeps import definitions
+from orchestrator.sweeps.definitions import SHIPPED, Sweep
 
 if TYPE_CHECKING:
     from orchestrator.sweeps.points import Point
@@ -34,7 +35,7 @@ LOGS = ("none", "failed", "all")  # --logs: which runs' MCAP logs DIR/logs/ keep
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``frictwin sweep``."""
     parser.add_argument(
-        "file", metavar="FILE", help=f"sweep file (.toml) or the name of a shipped one ({', '.join(names())})"
+        "file", metavar="FILE", help=f"sweep file (.toml) or the name of a shipped one ({', '.join(SHIPPED.names())})"
     )
     parser.add_argument("-o", "--output", metavar="DIR", help="output folder (default results/sweeps/<name>/)")
     parser.add_argument(
@@ -58,7 +59,7 @@ def load(spec: str | Path) -> Sweep:
     """A sweep file read and checked against every arm's models."""
     from orchestrator.sweeps import probe
 
-    sweep = read_sweep(spec)
+    sweep = definitions.load(spec)
     probe.check(sweep)
     return sweep
 

@@ -15,8 +15,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
+from orchestrator.definitions import Shipped
 from orchestrator.errors import UserError
 from orchestrator.fields import (
     check_keys,
@@ -30,7 +29,7 @@ from orchestrator.fields import (
 )
 from orchestrator.paths import DATA_DIR, SCENARIO_DIR
 
-SWEEP_DIR = DATA_DIR / "sweeps"
+SHIPPED = Shipped("sweep", DATA_DIR / "sweeps")
 METHODS = ("random", "lhs", "sobol")
 DISTRIBUTIONS = ("uniform", "loguniform", "normal")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
@@ -95,25 +94,10 @@ class Sweep:
         return list(dict.fromkeys(n for arm in self.arms.values() for n in arm.names))
 
 
-def names() -> list[str]:
-    """The sweeps shipped in data/sweeps/."""
-    return sorted(p.stem for p in SWEEP_DIR.glob("*.toml"))
-
-
-def sweep_path(spec: str | Path) -> Path:
-    """A sweep file by path, or by name in data/sweeps/."""
-    path = Path(spec)
-    if path.suffix == ".toml":
-        return path
-    path = SWEEP_DIR / f"{spec}.toml"
-    if not path.is_file():
-        raise UserError(f"sweep {str(spec)!r}: no such sweep (shipped: {', '.join(names())}, or a .toml file)")
-    return path
-
-
-def read_sweep(spec: str | Path) -> Sweep:
-    """A sweep file's content, checked field by field (not yet against the models)."""
-    path = sweep_path(spec)
+def load(spec: str | Path) -> Sweep:
+    """A sweep by name (data/sweeps/NAME.toml) or path, checked field by field (``probe.check``
+    then checks it against the models)."""
+    path = SHIPPED.find(spec)
     data, text = read_toml(path, "sweep")
     try:
         return _sweep(data, path, text)
@@ -238,6 +222,8 @@ def grid_values(spec, where: str) -> list[float]:
             raise UserError(f"{where}.n: expected at least 1 value, got {n}")
         if kind == "log" and not min(ends) > 0:
             raise UserError(f"{where}.log: a log-spaced axis needs positive ends, got {ends!r}")
+        import numpy as np  # only here: reading a sweep's form needs no numpy otherwise
+
         space = np.geomspace if kind == "log" else np.linspace
         values = [float(v) for v in space(float(ends[0]), float(ends[1]), n)]
     else:

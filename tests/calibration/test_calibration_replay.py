@@ -18,15 +18,14 @@ import pytest
 
 from orchestrator import cli, read_log
 from orchestrator.paths import DATA_DIR
-from orchestrator.studies import prepare
-from orchestrator.studies.definitions import load_study
+from orchestrator.studies import definitions, prepare
 from orchestrator.studies.runner import run_studies
 
 
 @pytest.fixture(scope="module")
 def replay(tmp_path_factory):
     out = tmp_path_factory.mktemp("twin-replay")
-    metrics = run_studies([load_study("twin-replay")], out, jobs=1, progress=False)["twin-replay"]
+    metrics = run_studies([definitions.load("twin-replay")], out, jobs=1, progress=False)["twin-replay"]
     return out / "twin-replay", metrics
 
 

@@ -154,7 +154,7 @@ def test_noise_raises_sm_errors_far_more_than_ii(results):
 
 
 def test_noisy_runs_are_reproducible(tmp_path):
-    study = definitions.load_study("hydro-2")
+    study = definitions.load("hydro-2")
     a = studies.simulate(study.runs["sm"], tmp_path / "a.mcap", study.excitation_window)[1]
     b = studies.simulate(study.runs["sm"], tmp_path / "b.mcap", study.excitation_window)[1]
     assert np.array_equal(a.series["x2_hat"], b.series["x2_hat"])

@@ -300,8 +300,8 @@ def test_distributions_map_the_unit_coordinates():
 
 
 def test_the_shipped_sweeps_are_valid():
-    for name in definitions.names():
+    for name in definitions.SHIPPED.names():
         sweep = load(name)
         runs = points.expand(sweep)
         assert runs and len({p.run for p in runs}) == len(runs), name
-    assert set(definitions.names()) >= {"noise-robustness", "t2-gains", "friction-mismatch", "hydro-sm-gains"}
+    assert set(definitions.SHIPPED.names()) >= {"noise-robustness", "t2-gains", "friction-mismatch", "hydro-sm-gains"}
