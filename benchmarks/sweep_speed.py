@@ -38,8 +38,7 @@ from orchestrator.cosim.run.system import System
 from orchestrator.logs.memory_log import MemoryLog
 from orchestrator.paths import SCENARIO_DIR
 from orchestrator.studies import metrics
-from orchestrator.sweeps import execution
-from orchestrator.sweeps.command import load
+from orchestrator.sweeps import definitions, execution, probe
 from orchestrator.sweeps.points import expand, scenario_for
 from orchestrator.sweeps.worker import Outcome, Scoring
 
@@ -112,7 +111,8 @@ def main() -> None:
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="frictwin-bench-"))
     (tmp / "bench.toml").write_text(SWEEP.format(runs=args.runs, scenario=SCENARIO))
-    sweep = load(tmp / "bench.toml")
+    sweep = definitions.load(tmp / "bench.toml")
+    probe.check(sweep)
     ref = serial(args.serial)
     print(f"T1 sine (t1-sine-ii), 10 s at 1 ms = 10,000 steps, 4 FMUs, metrics only; {args.runs} runs per cluster")
     print(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import signal
@@ -15,7 +16,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from orchestrator import load_scenario
+from orchestrator import cli, load_scenario
 from orchestrator.calibration import definition as calibration_definition
 from orchestrator.definitions import Shipped
 from orchestrator.errors import UserError
@@ -373,7 +374,7 @@ def test_missing_logs_are_user_errors(command):
     assert proc.returncode == 2 and "nope.mcap: no such log file" in proc.stderr
 
 
-# -- shipped definitions by name or path --------------------------------------------------------
+# -- shipped definitions by name or path, the command table -------------------------------------
 
 
 def test_a_shipped_scenario_runs_by_name_from_another_folder(tmp_path):
@@ -426,3 +427,31 @@ def test_a_folder_named_like_a_study_is_not_taken_for_it(tmp_path, monkeypatch):
     assert study_definitions.load("t1-sine").path == DATA_DIR / "studies" / "t1-sine.toml"
     assert Shipped("x", tmp_path).is_name("t1-sine") and not Shipped("x", tmp_path, folders=True).is_name("t1-sine")
     assert not Shipped("x", tmp_path).is_name("sub/t1-sine") and not Shipped("x", tmp_path).is_name("T.TOML")
+
+
+def test_every_command_of_the_table_has_the_same_contract():
+    for name in cli.COMMANDS:
+        module = cli.command_module(name)
+        assert callable(module.add_arguments) and callable(module.run), name
+        parser = argparse.ArgumentParser(prog=f"frictwin {name}")
+        module.add_arguments(parser)  # its options, without error
+
+
+PROBE = """
+import sys
+from orchestrator import cli
+try:
+    cli.main(sys.argv[1:])
+except SystemExit:
+    pass
+print("loaded:", ",".join(sorted(m for m in sys.modules if m.startswith("orchestrator.commands."))))
+"""
+
+
+@pytest.mark.parametrize(
+    "argv, loaded",
+    [(["--help"], ""), (["run", "--help"], "orchestrator.commands.options,orchestrator.commands.run")],
+)
+def test_a_command_module_is_imported_only_for_its_command(argv, loaded):
+    done = subprocess.run([sys.executable, "-c", PROBE, *argv], capture_output=True, text=True, cwd=ROOT)
+    assert done.stdout.splitlines()[-1] == f"loaded: {loaded}", done.stdout

@@ -42,7 +42,9 @@ def test_run_imports_no_plotting_fitting_or_cluster_library(tmp_path):
 
 def test_the_probe_sees_what_a_command_imports(tmp_path):
     """The same probe on a command that plots: matplotlib is seen (so the test above can fail)."""
-    code, modules = _imported(tmp_path, "study", "--help")
+    log = tmp_path / "t2.mcap"
+    assert _imported(tmp_path, "run", str(SCENARIO), "-o", str(log), "--stop-time", "0.05")[0] == 0
+    code, modules = _imported(tmp_path, "compare", str(log), str(log), "--plot", str(tmp_path / "same.png"))
     assert code == 0
     assert "matplotlib" in modules
 

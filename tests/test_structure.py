@@ -46,6 +46,7 @@ ROOMS: dict[str, frozenset[str] | None] = {
     "sweeps": BASE | {"studies", "logs", "cosim", "progress"},
     "calibration": BASE | {"studies", "logs", "cosim", "progress"},
     "live": BASE | {"logs", "cosim"},
+    "commands": ANY,
     "cli": ANY,
     "__init__": ANY,
     "__main__": ANY,

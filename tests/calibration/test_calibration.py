@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from orchestrator import cli, read_log, run_scenario
-from orchestrator.calibration import command, data, definition, fit, simulator
+from orchestrator.calibration import data, definition, fit, simulator
+from orchestrator.calibration.calibrate import calibrate
 from orchestrator.paths import SCENARIO_DIR
 
 TRUTH = {"theta1": 5.317, "theta2": 11.6403, "vartheta": 330.0}  # pendulum-sines-data.toml
@@ -31,7 +32,7 @@ NOISE_RMS = math.sqrt(1e-10 + QUANTUM**2 / 12)
 def same_model(tmp_path_factory):
     """The shipped same-model calibration, 20 s of the sum of sines: (calibration.json, fit, out)."""
     out = tmp_path_factory.mktemp("pendulum-sines")
-    content, result = command.calibrate(definition.load("pendulum-sines"), out, show_progress=False)
+    content, result = calibrate(definition.load("pendulum-sines"), out, show_progress=False)
     return content, result, out
 
 
@@ -78,7 +79,7 @@ def test_the_shipped_replay_scenarios_hold_the_calibrated_values(same_model, tmp
     content, _, _ = same_model
     fits = {
         "sines": content,
-        "hydro": command.calibrate(definition.load("hydro-rig"), tmp_path / "h", show_progress=False)[0],
+        "hydro": calibrate(definition.load("hydro-rig"), tmp_path / "h", show_progress=False)[0],
     }
     for case, c in fits.items():
         for family in ("ii", "sm"):
@@ -139,7 +140,7 @@ def test_square_wave_that_leaves_the_pendulum_at_rest_is_flagged(tmp_path, capsy
     speed = read_log(cal.data if cal.data.is_file() else _generated(cal)).signal("plant.x2")[1]
     assert np.max(np.abs(speed)) < 0.01  # it never breaks away: creep only
     short = dataclasses.replace(cal, window=(0.0, 10.0))
-    content, result = command.calibrate(short, tmp_path, show_progress=False)
+    content, result = calibrate(short, tmp_path, show_progress=False)
     assert "theta1" in content["undetermined"]
     assert content["parameters"]["theta1"]["relative_stderr"] > 0.2
     report = (tmp_path / "report.md").read_text()

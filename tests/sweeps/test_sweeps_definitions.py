@@ -16,8 +16,15 @@ import pytest
 
 from orchestrator import cli
 from orchestrator.paths import ROOT, SCENARIO_DIR
-from orchestrator.sweeps import definitions, points
-from orchestrator.sweeps.command import load
+from orchestrator.sweeps import definitions, points, probe
+
+
+def load(spec):
+    """A sweep as ``frictwin sweep`` reads it: the file, then checked against its models."""
+    sweep = definitions.load(spec)
+    probe.check(sweep)
+    return sweep
+
 
 BASE = """name = "s"
 stop_time = 1.0

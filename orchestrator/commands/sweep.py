@@ -1,10 +1,10 @@
 """``frictwin sweep FILE [-o DIR] [--workers N] [--scheduler ADDRESS] [--resume] [--logs none|failed|all]``.
 
-Checks the sweep file against every arm's models, runs the points on a Dask cluster, appends
-each run's row to ``DIR/results.csv`` (and ``results.parquet``) as it finishes, then writes the
-figures and ``report.md``. A diverged run is a row with its status, not a failure. Exit code 0
-when every run has its row and none ended in an FMU error, 1 otherwise, 2 for a mistake in the
-input, 130 when interrupted (the finished runs' rows are kept; ``--resume`` continues).
+Checks the sweep against every arm's models, runs the points on a Dask cluster, appends each
+run's row to ``DIR/results.csv`` (and ``results.parquet``) as it finishes, then writes the
+figures and ``report.md``. Exit code 0 when every run has its row and none ended in an FMU
+error (a diverged run is a row, not a failure), 1 otherwise, 2 for a mistake in the input, 130
+when interrupted (the finished runs' rows are kept; ``--resume`` continues).
 """
 
 from __future__ import annotations
@@ -21,10 +21,10 @@ from typing import TYPE_CHECKING
 
 from orchestrator.errors import UserError
 from orchestrator.paths import ROOT
-from orchestrator.sweeps import definitions
-from orchestrator.sweeps.definitions import SHIPPED, Sweep
+from orchestrator.sweeps.definitions import SHIPPED
 
 if TYPE_CHECKING:
+    from orchestrator.sweeps.definitions import Sweep
     from orchestrator.sweeps.points import Point
     from orchestrator.sweeps.results import Results
     from orchestrator.sweeps.worker import Outcome
@@ -33,7 +33,6 @@ LOGS = ("none", "failed", "all")  # --logs: which runs' MCAP logs DIR/logs/ keep
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``frictwin sweep``."""
     parser.add_argument(
         "file", metavar="FILE", help=f"sweep file (.toml) or the name of a shipped one ({', '.join(SHIPPED.names())})"
     )
@@ -55,18 +54,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def load(spec: str | Path) -> Sweep:
-    """A sweep file read and checked against every arm's models."""
-    from orchestrator.sweeps import probe
-
-    sweep = definitions.load(spec)
-    probe.check(sweep)
-    return sweep
-
-
-def command(args: argparse.Namespace) -> int:
-    """``frictwin sweep``: the exit code."""
-    from orchestrator.sweeps import execution
+def run(args: argparse.Namespace) -> int:
+    from orchestrator.sweeps import definitions, execution, probe
     from orchestrator.sweeps.points import expand
     from orchestrator.sweeps.results import Results, columns
 
@@ -75,7 +64,8 @@ def command(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None else os.cpu_count() or 1
     if workers < 1:
         raise UserError(f"--workers: expected at least 1, got {workers}")
-    sweep = load(args.file)
+    sweep = definitions.load(args.file)
+    probe.check(sweep)
     points = expand(sweep)
     out = Path(args.output) if args.output else ROOT / "results" / "sweeps" / sweep.name
     results = Results(out, columns(sweep.names, sweep.metrics), resume=args.resume)

@@ -1,9 +1,8 @@
-"""The paper's studies from one command: ``frictwin study NAME|all|FILE.toml [-o DIR]``.
+"""``frictwin study NAME|all|FILE.toml [-o DIR]``: the paper's studies into ``DIR/<study>/``.
 
-Runs the studies (``orchestrator.studies.runner``) into ``DIR/<study>/`` and prints the summary
-table of their runs, for ``all`` also written to ``DIR/summary.md``. A run that diverges is
-reported as diverged: a finding, not a failure. Exit code 1 only if a run ended in an FMU error
-(or was interrupted: 130).
+Prints the summary table of their runs, for ``all`` also written to ``DIR/summary.md``. A run
+that diverges is reported as diverged: a finding, not a failure. Exit code 1 only if a run ended
+in an FMU error (or was interrupted: 130).
 """
 
 from __future__ import annotations
@@ -16,15 +15,12 @@ import sys
 import time
 from pathlib import Path
 
-from orchestrator.cosim.status import RunStatus
 from orchestrator.errors import UserError
 from orchestrator.paths import ROOT
-from orchestrator.studies.definitions import ORDER, SHIPPED, load
-from orchestrator.studies.runner import run_studies
+from orchestrator.studies.definitions import ORDER, SHIPPED
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``frictwin study``."""
     parser.add_argument(
         "study",
         nargs="+",
@@ -46,17 +42,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def command(args: argparse.Namespace) -> int:
-    """``frictwin study``: run, report, print the summary; the exit code."""
+def run(args: argparse.Namespace) -> int:
+    """Run, report, print the summary; the exit code."""
+    from orchestrator.cosim.status import RunStatus
+    from orchestrator.studies.definitions import load
     from orchestrator.studies.report import summary_table
+    from orchestrator.studies.runner import run_studies
 
     if args.jobs < 1:
         raise UserError(f"--jobs: expected at least 1, got {args.jobs}")
     if args.stop_time is not None and not 0 < args.stop_time < math.inf:
         raise UserError(f"--stop-time: expected a positive time, got {args.stop_time!r}")
     every = "all" in args.study
-    specs = SHIPPED.names() if every else args.study
-    studies = [load(s) for s in specs]
+    studies = [load(s) for s in (SHIPPED.names() if every else args.study)]
     out = Path(args.output) if args.output else ROOT / "results"
     for sig in (signal.SIGINT, signal.SIGTERM):  # also when started with SIGINT ignored (a background job)
         signal.signal(sig, _stop)
@@ -79,12 +77,8 @@ def command(args: argparse.Namespace) -> int:
         f"{len(runs)} runs of {len(report)} studies in {elapsed:.1f} s: {out}"
         + (f" (summary: {out / 'summary.md'})" if every else "")
     )
-    return _exit_code({m["status"] for _, _, m in runs})
-
-
-def _exit_code(statuses: set[str]) -> int:
-    """130 if a run was interrupted, else 1 if one ended in an FMU error; diverged runs are findings."""
-    for status in (RunStatus.INTERRUPTED, RunStatus.ERROR):
+    statuses = {m["status"] for _, _, m in runs}
+    for status in (RunStatus.INTERRUPTED, RunStatus.ERROR):  # diverged runs are findings, not failures
         if status in statuses:
             return status.exit_code
     return 0

@@ -1,0 +1,90 @@
+"""``frictwin run SCENARIO``: co-simulate one scenario into an MCAP log (paced and served live
+with ``--realtime``/``--live``); the exit code says how the run ended."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from orchestrator.commands import options
+from orchestrator.errors import UserError
+from orchestrator.paths import ROOT
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    options.add_scenario(parser, "log file (.mcap; default results/<scenario>.mcap)", required=False)
+    parser.add_argument(
+        "--step-timeout",
+        type=float,
+        metavar="SECONDS",
+        help="declare an instance hung when one FMI call takes longer (the log is finished, exit 1)",
+    )
+    parser.add_argument(
+        "--realtime",
+        type=float,
+        nargs="?",
+        const=1.0,
+        metavar="FACTOR",
+        help="pace the run to the wall clock, FACTOR times real time (default 1); the pacing "
+        "statistics are the last line and in the log's frictwin.result",
+    )
+    parser.add_argument(
+        "--live",
+        nargs="?",
+        const="127.0.0.1:8765",
+        metavar="[HOST:]PORT",
+        help="serve the run to Foxglove while it goes on (default 127.0.0.1:8765), with its tunable "
+        "parameters settable there; see the README, 'Watching a run live'",
+    )
+    parser.add_argument(
+        "--encoding",
+        choices=["json", "cdr"],
+        default="json",
+        help="message encoding of the log (default json); cdr: ROS 2 CDR with a ros2msg schema for "
+        "every channel of Float64 scalars (about 3x faster to record; others stay json), read "
+        "by Foxglove and by every frictwin command; --live serves the same",
+    )
+    options.add_no_compile(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    options.apply_no_compile(args)
+    out = Path(args.output) if args.output else ROOT / "results" / f"{Path(args.scenario).stem}.mcap"
+    if out.suffix != ".mcap":
+        raise UserError(f"-o {out}: the log must be an .mcap file")
+    if out.is_dir():
+        raise UserError(f"-o {out}: is a folder, not a log file")
+    timeout = args.step_timeout
+    if timeout is not None and not 0 < timeout < math.inf:
+        raise UserError(f"--step-timeout: expected a positive number of seconds, got {timeout!r}")
+    from orchestrator.cosim.run import master
+    from orchestrator.live.session import Watch
+    from orchestrator.logs.recorder import McapRecorder
+    from orchestrator.progress import Progress
+
+    s = options.scenario(args)
+    watch = Watch(s, args.realtime, args.live)  # --realtime / --live: pacing, live view (nothing without them)
+    if watch.server is not None:
+        watch.server.encoding = args.encoding  # the live view serves the log's encoding
+    try:
+        recorder = McapRecorder(out, events=watch.events, encoding=args.encoding)
+        observers = [recorder, *watch.observers, Progress(Path(args.scenario).stem)]
+        result = master.run(s, observers, step_timeout=timeout, **watch.options)
+    finally:
+        watch.close()
+    where = recorder.kept()
+    for note in result.notes:  # e.g. variables a channel cannot hold
+        print(f"frictwin: note: {note}", file=sys.stderr)
+    if result.completed:
+        print(f"completed in {result.wall_seconds:.2f} s: {where}")
+    elif result.status.exit_code == 0:  # terminated: an FMU asked to stop, not an error
+        print(f"{result.status} in {result.wall_seconds:.2f} s: {result.message}; {where}")
+    else:
+        print(f"frictwin: run {result.status}: {result.message}", file=sys.stderr)
+        print(f"log kept: {where}", file=sys.stderr)
+    if watch.paced:  # the pacing statistics are the last line
+        sys.stderr.flush()
+        print(watch.last_line(result))
+    return result.status.exit_code
