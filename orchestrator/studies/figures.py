@@ -22,7 +22,6 @@ from orchestrator.cosim.status import RunStatus  # noqa: E402
 from orchestrator.studies.metrics import HYDRO, II, SM, RunSignals  # noqa: E402
 
 COLOURS = {II: "#1f77b4", SM: "#d62728"}
-FAMILY = {II: "I&I", SM: "SM"}
 TRUTH = "black"
 STYLES = ("-", "--", ":", "-.")
 SIGNALS = (

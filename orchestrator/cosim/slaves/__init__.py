@@ -43,11 +43,7 @@ The interface, in the order the master uses it (``slave_base.Slave``):
 
 from __future__ import annotations
 
-from orchestrator.cosim.fmi.variables import VarInfo
-from orchestrator.cosim.slaves.base import DIVERGENCE_CATEGORY, Slave, SlaveError
-from orchestrator.cosim.slaves.fmi2 import Fmi2Slave
-from orchestrator.cosim.slaves.fmi3 import Fmi3Slave
-from orchestrator.cosim.slaves.fmu import FmuSlave
+from orchestrator.cosim.slaves.base import Slave, SlaveError
 from orchestrator.cosim.slaves.python import PythonSlave
 
-__all__ = ["DIVERGENCE_CATEGORY", "Fmi2Slave", "Fmi3Slave", "FmuSlave", "PythonSlave", "Slave", "SlaveError", "VarInfo"]
+__all__ = ["PythonSlave", "Slave", "SlaveError"]

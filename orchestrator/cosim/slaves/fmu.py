@@ -181,10 +181,6 @@ class FmuSlave(Slave):
             groups.setdefault(self.variables[name].type, []).append((name, value))
         return groups
 
-    def _set_parameter(self, var, value) -> None:
-        """Set one variable to a Python value (kept for the Model Exchange slave)."""
-        self.set_values([var.name], [value])
-
     def reset(self) -> None:
         """fmi2Reset / fmi3Reset: the instance as instantiated (fmpy raises on a failing status);
         an instance that returned fmiFatal cannot be reset."""
