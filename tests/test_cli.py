@@ -374,7 +374,7 @@ def test_missing_logs_are_user_errors(command):
     assert proc.returncode == 2 and "nope.mcap: no such log file" in proc.stderr
 
 
-# -- shipped definitions by name or path, the command table -------------------------------------
+# -- shipped definitions by name, the command table, the observer base -------------------------
 
 
 def test_a_shipped_scenario_runs_by_name_from_another_folder(tmp_path):
@@ -455,3 +455,33 @@ print("loaded:", ",".join(sorted(m for m in sys.modules if m.startswith("orchest
 def test_a_command_module_is_imported_only_for_its_command(argv, loaded):
     done = subprocess.run([sys.executable, "-c", PROBE, *argv], capture_output=True, text=True, cwd=ROOT)
     assert done.stdout.splitlines()[-1] == f"loaded: {loaded}", done.stdout
+
+
+def test_an_observer_that_overrides_nothing_works_in_a_run(tmp_path):
+    """The base Observer's hooks, all called (a parameter change included), change nothing."""
+    from orchestrator.cosim.run import scenario as sc
+    from orchestrator.cosim.run.master import Observer, run
+    from orchestrator.cosim.supervision.controls import RunControls
+    from orchestrator.logs.recorder import McapRecorder
+
+    class Ask(Observer):  # asks for a change during the first batch (up to 0.999 s): made at 1 s
+        def __init__(self, controls):
+            self.controls = controls
+
+        def samples(self, times_ns, values):
+            if times_ns[0] == 0:
+                self.controls.request("controller.kp", 2000.0)
+
+    logs = []
+    for extra in ([], [Observer()]):
+        s = sc.load(T2)
+        s.stop_ns = 2 * 10**9
+        controls = RunControls()
+        logs.append(tmp_path / f"{len(extra)}.mcap")
+        observers = [McapRecorder(logs[-1], events=True), Ask(controls), *extra]
+        assert run(s, observers, controls=controls).completed
+    a, b = (read_log(p) for p in logs)
+    assert list(a.topics["/frictwin/events"].times_ns) == [10**9]
+    for topic in a.topics:
+        for field in a.topics[topic].fields:
+            assert np.array_equal(a.topics[topic][field], b.topics[topic][field]), (topic, field)
