@@ -1,4 +1,4 @@
-"""MCAP recording of a run: an observer of the master (docs/log-layout.md#mcap-logs).
+"""MCAP recording of a run: an observer of the master (docs/log-format.md#mcap-logs).
 
 One topic per instance, one message per communication point (``logs.layout``), the run as
 ``frictwin.run``, how it ended as ``frictwin.result`` (with a paced run's statistics), the

@@ -1,15 +1,12 @@
-"""The execution loop: steps the algorithm, copies each communication point's bus into a
-batch buffer, hands full batches (one simulated second) to the observers, stops on request.
+"""The execution loop: steps the algorithm, copies each communication point's bus into a batch
+buffer, hands full batches (one simulated second) to the observers, stops on request.
 
-The loop does no lookups by name: per step it runs the exchange, one copy of the bus and the
-slaves' steps; non-finite values are found per batch, when it is flushed. While the observers
-take a batch the call marker says so (``recording``), so no FMU call is blamed for their time.
-
-A run the stepping kernel covers (``cosim.kernel``: FMI co-simulation FMUs and input tables
-exchanging Float64 values, no pacing or run controls) has the same loop run in C, one call
-per batch (or per 20 ms of wall time), with the same rows, failures and marker; in the main
-thread, with observers, on the kernel's thread while they take the previous batch. ``path``
-says which loop ran.
+Per step it runs the exchange, one copy of the bus and the slaves' steps, no lookups by name;
+non-finite values are found per batch, when it is flushed, and the call marker says
+``recording`` meanwhile, so no FMU call is blamed for the observers' time. A run the stepping
+kernel covers has the same loop run in C (``kernel``), a call per batch, with the same rows,
+failures and marker, on the kernel's thread while the observers take the previous batch (a
+run of one batch stays in the main thread).
 """
 
 from __future__ import annotations
@@ -103,6 +100,7 @@ class Execution:
             if (
                 self.observers
                 and OVERLAP[0]
+                and self.algorithm.scenario.n_steps >= self.rows  # one batch: nothing to overlap
                 and threading.current_thread() is threading.main_thread()
                 and plan.thread()
             ):
@@ -223,9 +221,9 @@ class Execution:
         elif code in (kernel.BEFORE, kernel.AFTER):
             entry = (a._before if code == kernel.BEFORE else a._after)[r.index]
             at = t if code == kernel.BEFORE else (s.start_ns + (r.k + 1) * s.step_ns) / NS
-            raise failure(entry[5].slave, "set" if entry[0] else "get", at, int(r.status))
+            raise failure(entry.action.slave, "set" if entry.is_set else "get", at, int(r.status))
         elif code == kernel.STEP:
-            a._failed(a._steps[r.index][2], int(r.status), t)
+            a._failed(a._steps[r.index].slave, int(r.status), t)
         elif code == kernel.FLAG:
             a._failed(None, FmiStatus.OK, t)
         raise RuntimeError(f"stepping kernel: unexpected return {code} at point {r.k}")
@@ -243,7 +241,7 @@ class Execution:
     def _hand_over(self, upto: int, buf: np.ndarray | None = None, times: np.ndarray | None = None) -> None:
         buf, times = (self.buf, self.times) if buf is None else (buf, times)
         finite = np.isfinite(buf[:upto])
-        bad = -1 if finite.all() else int(np.argmin(finite.all(axis=1)))  # a whole-array all() first: 5x faster
+        bad = -1 if finite.all() else int(np.argmin(finite.all(axis=1)))  # all() first: batches are finite
         good = upto if bad < 0 else bad
         if good:
             for obs in self.observers:

@@ -56,8 +56,8 @@ class RunInfo:
     @cached_property
     def metadata(self) -> dict[str, str]:
         """The run's description (``run_description``), made when an observer first asks for it:
-        at the start, or a run kept in memory after it ended, with the other runs' scoring (after a
-        master it took twice as long); its slaves' descriptions do not change."""
+        at the start, or for a run kept in memory after it ended, with the other runs' scoring (not
+        in the master's time); its slaves' descriptions do not change."""
         return run_description(self.scenario, self.system)
 
 

@@ -2,8 +2,8 @@
 
 A scenario names instances (an FMU by model name or path, or a component's Python
 implementation; the FMU's interface and tolerance), parameter values, connections, the step,
-the stop time, the coupling, noise injections and what to record. See the README for the
-format. Names and value types are checked against model descriptions later, in
+the stop time, the coupling, noise injections and what to record. See docs/scenario-format.md
+for the format. Names and value types are checked against model descriptions later, in
 ``orchestrator.cosim.run.system``.
 """
 
@@ -38,7 +38,7 @@ class Instance:
     interface: str | None = None  # None: co-simulation when the FMU has it, else model exchange
     tolerance: float | None = None  # passed to the FMU (CS) or the integrator (ME); None: theirs
     validate: bool = True  # False: an FMU failing the FMI schema runs (what the run needs is still checked)
-    table: Path | None = None  # an input table: a CSV file or an MCAP log (cosim.tables)
+    table: Path | None = None  # an input table: a CSV file or an MCAP log (cosim.tables), or a Table made in memory
     topic: str | None = None  # the log's topic whose fields a table's columns are
     interpolation: str = "linear"  # a table's: "linear" or "hold"
     types: dict[str, str] = field(default_factory=dict)  # a table's declared column types
