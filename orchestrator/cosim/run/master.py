@@ -1,12 +1,11 @@
-"""The master: runs one scenario with its observers and maps how it ended to a Result.
+"""The master: runs one scenario and maps how it ended to a Result.
 
-It builds the system, has the algorithm (``run.algorithm``) initialise it and the loop
-(``run.loop``) step it, stops at the next step boundary on Ctrl-C or SIGTERM, and names every end
-a status: completed, terminated (an FMU asked to stop), diverged, error, interrupted. A failing
-model never raises out of ``run``; a user mistake does, and so does an observer that fails, after
-every observer has ended. A run the main thread cannot end (a call that never returns, one longer
-than ``step_timeout``, an FMU calling ``exit()``) the watchdog gives up from another thread: each
-observer's ``abandon`` finishes its log, two lines say why and where, and the process exits.
+It builds the system, lets the algorithm initialise it and the execution loop run it with its
+observers, stops at the next step boundary on Ctrl-C or SIGTERM, and turns every end into a
+status: completed, terminated, diverged, error, interrupted. A failing model never raises out
+of ``run``; a user mistake does, and so does an observer that fails, after every observer has
+ended. What the main thread cannot stop (a call that never returns, one longer than
+``step_timeout``) the watchdog gives up: the logs keep the samples up to the last flush.
 """
 
 from __future__ import annotations
