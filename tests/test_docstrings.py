@@ -26,21 +26,7 @@ MAX_CONSTANT_COMMENT = 2
 
 #: being rewritten by another change: its docstrings are its own until it lands
 SKIPPED = {
-    "orchestrator/cli.py",
-    "orchestrator/commands",
-    "orchestrator/studies/command.py",
-    "orchestrator/sweeps/command.py",
-    "orchestrator/calibration/command.py",
-    "orchestrator/studies/definitions.py",
-    "orchestrator/sweeps/definitions.py",
-    "orchestrator/calibration/definition.py",
     "orchestrator/calibration/simulator.py",
-    "orchestrator/__init__.py",
-    "orchestrator/paths.py",
-    "orchestrator/cosim/run/observers.py",
-    "orchestrator/logs/recorder.py",
-    "orchestrator/live/session.py",
-    "orchestrator/cosim/timebase.py",
 }
 
 _NUMBER = r"\d+(?:[.,]\d+)?(?:\s?[-–]\s?\d+(?:\.\d+)?)?"  # 0.06, 1,300, 1.5-6
@@ -152,7 +138,7 @@ def _where(path: Path, line: int) -> str:
 def test_the_scan_sees_the_tree():
     names = {p.relative_to(ROOT).as_posix() for p in modules()}
     assert {"orchestrator/cosim/run/algorithm.py", "components/core/declare.py"} <= names
-    assert "orchestrator/cli.py" not in names and not any(n.startswith("orchestrator/commands/") for n in names)
+    assert "orchestrator/calibration/simulator.py" not in names
 
 
 def test_module_docstrings_are_at_most_ten_lines():

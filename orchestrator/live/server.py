@@ -17,7 +17,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from orchestrator.cosim.run.observers import Result, RunInfo
+from orchestrator.cosim.run.observers import Observer, Result, RunInfo
+from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 from orchestrator.logs import layout
 from orchestrator.logs.log_file import channel_format, format_payloads
@@ -37,7 +38,7 @@ def parse_address(text: str) -> tuple[str, int]:
     return host, int(port)
 
 
-class LiveServer:
+class LiveServer(Observer):
     """Serves a run to Foxglove clients; ``start`` before the run, ``close`` after it."""
 
     def __init__(
@@ -220,4 +221,4 @@ class LiveServer:
                 f"subscribers (full speed: at most {self.rate:g} per second of wall time, within "
                 f"{BUDGET:.0%} of it)"
             )
-        self._status(f"frictwin: run {result.status} at t={result.end_ns / 1e9:g} s", StatusLevel.Info)
+        self._status(f"frictwin: run {result.status} at t={result.end_ns / NS:g} s", StatusLevel.Info)

@@ -1,18 +1,12 @@
 """MCAP recording of a run: an observer of the master (docs/log-format.md#mcap-logs).
 
-One topic per instance with recorded signals, one message per communication point, every FMI
-type in its JSON form (``orchestrator.logs.layout``),
-the run's description as ``frictwin.run``, how it ended as ``frictwin.result``, the scenario as
-an attachment. Every batch (one simulated second) is one chunk, written at once
-(``orchestrator.logs.log_file``: an exclusive, locked ``.part``; a run that did not complete
-goes beside an existing log). A log that cannot be written stops the run: ``end`` raises
-``OutputError``, one line saying what happened and where the samples are.
-
-With ``events=True`` (a run whose parameters can be changed while it runs) every change the
-master applied (``changed``) goes to the channel ``/frictwin/events``, written after the batch
-holding its communication point; the channel is added with the first change, so a run in which
-nothing changed has the same topics as any other. A paced run's statistics (``Result.timing``) are part
-of ``frictwin.result``.
+One topic per instance, one message per communication point (``logs.layout``), the run as
+``frictwin.run``, how it ended as ``frictwin.result`` (with a paced run's statistics), the
+scenario as an attachment. Every batch is one chunk, written at once (``logs.log_file``: a
+locked ``.part``; a run that did not complete goes beside an existing log). A log that cannot be
+written stops the run: ``end`` raises ``OutputError`` saying where the samples are. With
+``events=True`` every parameter change applied (``changed``) goes to ``/frictwin/events`` after
+the batch holding it, the channel added with the first change.
 """
 
 from __future__ import annotations
@@ -22,12 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.cosim.run.observers import Observer, Result, RunInfo
+from orchestrator.cosim.timebase import NS
 from orchestrator.logs import layout
 from orchestrator.logs.log_file import LogFile, OutputError
 
 
 def _seconds(ns: int | None) -> str:
-    return f"{(ns or 0) / 1e9:.9g}"
+    return f"{(ns or 0) / NS:.9g}"
 
 
 class McapRecorder(Observer):
@@ -146,7 +141,7 @@ class McapRecorder(Observer):
         if self._due:
             self._write_events(float("inf"))
         meta = layout.result_metadata(
-            result.status, result.message, log.rows, repr((log.last_ns or 0) / 1e9), result.wall_seconds
+            result.status, result.message, log.rows, repr((log.last_ns or 0) / NS), result.wall_seconds
         )
         meta.update(
             {key: f"{value:.9g}" if isinstance(value, float) else str(value) for key, value in result.timing.items()}

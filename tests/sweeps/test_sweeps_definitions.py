@@ -16,8 +16,15 @@ import pytest
 
 from orchestrator import cli
 from orchestrator.paths import ROOT, SCENARIO_DIR
-from orchestrator.sweeps import definitions, points
-from orchestrator.sweeps.command import load
+from orchestrator.sweeps import definitions, points, probe
+
+
+def load(spec):
+    """A sweep as ``frictwin sweep`` reads it: the file, then checked against its models."""
+    sweep = definitions.load(spec)
+    probe.check(sweep)
+    return sweep
+
 
 BASE = """name = "s"
 stop_time = 1.0
@@ -300,8 +307,8 @@ def test_distributions_map_the_unit_coordinates():
 
 
 def test_the_shipped_sweeps_are_valid():
-    for name in definitions.names():
+    for name in definitions.SHIPPED.names():
         sweep = load(name)
         runs = points.expand(sweep)
         assert runs and len({p.run for p in runs}) == len(runs), name
-    assert set(definitions.names()) >= {"noise-robustness", "t2-gains", "friction-mismatch", "hydro-sm-gains"}
+    assert set(definitions.SHIPPED.names()) >= {"noise-robustness", "t2-gains", "friction-mismatch", "hydro-sm-gains"}

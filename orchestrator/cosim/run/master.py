@@ -128,7 +128,7 @@ class Master:
                     self.observers[:i], replace(result, status=RunStatus.ERROR, message="an output could not be opened")
                 )
                 raise
-        self.marker.note("; ".join(n for obs in self.observers if (n := getattr(obs, "crash_note", lambda: "")())))
+        self.marker.note("; ".join(n for obs in self.observers if (n := obs.crash_note())))
         failure = None
         try:
             algorithm.initialize()
@@ -221,14 +221,12 @@ class Master:
             r = replace(self._result, status=status, message=message, wall_seconds=time.perf_counter() - self._clock)
             kept = []
             for obs in [] if self._ended else self.observers:
-                abandon = getattr(obs, "abandon", None)
-                if abandon is not None:
-                    try:
-                        where = abandon(r)
-                    except Exception as exc:  # noqa: BLE001 - said, then the process ends anyway
-                        where = f"not finished ({exc})"
-                    if where:
-                        kept.append(where)
+                try:
+                    where = obs.abandon(r)
+                except Exception as exc:  # noqa: BLE001 - said, then the process ends anyway
+                    where = f"not finished ({exc})"
+                if where:
+                    kept.append(where)
             print(f"frictwin: run {status}: {message}", file=sys.stderr)
             for where in kept:
                 print(f"log kept: {where}", file=sys.stderr)

@@ -1,10 +1,10 @@
 """``frictwin sweep FILE [-o DIR] [--workers N] [--scheduler ADDRESS] [--resume] [--logs none|failed|all]``.
 
-Checks the sweep file against every arm's models, runs the points on a Dask cluster, appends
-each run's row to ``DIR/results.csv`` (and ``results.parquet``) as it finishes, then writes the
-figures and ``report.md``. A diverged run is a row with its status, not a failure. Exit code 0
-when every run has its row and none ended in an FMU error, 1 otherwise, 2 for a mistake in the
-input, 130 when interrupted (the finished runs' rows are kept; ``--resume`` continues).
+Checks the sweep against every arm's models, runs the points on a Dask cluster, appends each
+run's row to ``DIR/results.csv`` (and ``results.parquet``) as it finishes, then writes the
+figures and ``report.md``. Exit code 0 when every run has its row and none ended in an FMU
+error (a diverged run is a row, not a failure), 1 otherwise, 2 for a mistake in the input, 130
+when interrupted (the finished runs' rows are kept; ``--resume`` continues).
 """
 
 from __future__ import annotations
@@ -19,13 +19,12 @@ from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING
 
-from tqdm import tqdm
-
 from orchestrator.errors import UserError
 from orchestrator.paths import ROOT
-from orchestrator.sweeps.definitions import Sweep, names, read_sweep
+from orchestrator.sweeps.definitions import SHIPPED
 
 if TYPE_CHECKING:
+    from orchestrator.sweeps.definitions import Sweep
     from orchestrator.sweeps.points import Point
     from orchestrator.sweeps.results import Results
     from orchestrator.sweeps.worker import Outcome
@@ -34,9 +33,8 @@ LOGS = ("none", "failed", "all")  # --logs: which runs' MCAP logs DIR/logs/ keep
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``frictwin sweep``."""
     parser.add_argument(
-        "file", metavar="FILE", help=f"sweep file (.toml) or the name of a shipped one ({', '.join(names())})"
+        "file", metavar="FILE", help=f"sweep file (.toml) or the name of a shipped one ({', '.join(SHIPPED.names())})"
     )
     parser.add_argument("-o", "--output", metavar="DIR", help="output folder (default results/sweeps/<name>/)")
     parser.add_argument(
@@ -56,18 +54,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def load(spec: str | Path) -> Sweep:
-    """A sweep file read and checked against every arm's models."""
-    from orchestrator.sweeps import probe
-
-    sweep = read_sweep(spec)
-    probe.check(sweep)
-    return sweep
-
-
-def command(args: argparse.Namespace) -> int:
-    """``frictwin sweep``: the exit code."""
-    from orchestrator.sweeps import execution
+def run(args: argparse.Namespace) -> int:
+    from orchestrator.sweeps import definitions, execution, probe
     from orchestrator.sweeps.points import expand
     from orchestrator.sweeps.results import Results, columns
 
@@ -76,7 +64,8 @@ def command(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None else os.cpu_count() or 1
     if workers < 1:
         raise UserError(f"--workers: expected at least 1, got {workers}")
-    sweep = load(args.file)
+    sweep = definitions.load(args.file)
+    probe.check(sweep)
     points = expand(sweep)
     out = Path(args.output) if args.output else ROOT / "results" / "sweeps" / sweep.name
     results = Results(out, columns(sweep.names, sweep.metrics), resume=args.resume)
@@ -134,6 +123,7 @@ def _run(
     execution: ModuleType,
 ) -> None:
     """The points on the cluster, each row added as its run ends, with a progress bar."""
+    from orchestrator.progress import counter
     from orchestrator.sweeps.points import scenario_for
     from orchestrator.sweeps.worker import Scoring
 
@@ -143,12 +133,10 @@ def _run(
     }
     shipment = execution.Shipment([m.scenario for m in sweep.probes.values()])
     tasks = ((scenario_for(p, sweep.probes[p.arm], sweep.scales), p, scoring[p.arm]) for p in todo)
-    bar = tqdm(
-        total=len(todo),
-        desc=sweep.name,
-        unit="run",
-        disable=None,
-        leave=False,
+    bar = counter(
+        sweep.name,
+        "run",
+        len(todo),
         smoothing=0.05,
         bar_format="{l_bar}{bar}| {n}/{total} runs [{elapsed}<{remaining}, {rate_fmt}]{postfix}",
     )
@@ -156,7 +144,7 @@ def _run(
     def done(point: Point, outcome: Outcome | None, error: str) -> None:
         if outcome is None:
             tally["lost"] += 1
-            tqdm.write(f"frictwin: {point.run}: not run: {error}", file=sys.stderr)
+            bar.write(f"frictwin: {point.run}: not run: {error}", file=sys.stderr)
         else:
             results.add(outcome.row)
             tally[outcome.row["status"]] += 1
