@@ -25,9 +25,7 @@ MAX_MODULE_DOC = 10
 MAX_CONSTANT_COMMENT = 2
 
 #: being rewritten by another change: its docstrings are its own until it lands
-SKIPPED = {
-    "orchestrator/calibration/simulator.py",
-}
+SKIPPED: set[str] = set()
 
 _NUMBER = r"\d+(?:[.,]\d+)?(?:\s?[-–]\s?\d+(?:\.\d+)?)?"  # 0.06, 1,300, 1.5-6
 _TIME = r"(?:ms|µs|us|ns|s)\b"
@@ -138,7 +136,6 @@ def _where(path: Path, line: int) -> str:
 def test_the_scan_sees_the_tree():
     names = {p.relative_to(ROOT).as_posix() for p in modules()}
     assert {"orchestrator/cosim/run/algorithm.py", "components/core/declare.py"} <= names
-    assert "orchestrator/calibration/simulator.py" not in names
 
 
 def test_module_docstrings_are_at_most_ten_lines():

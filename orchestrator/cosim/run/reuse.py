@@ -3,9 +3,10 @@ hands them to the next run that needs the same instance, reset instead of re-ins
 
 A slave serves an instance of the same name made from the same file (``instance_key``; a table:
 its file, or the very ``Table`` it was given); its ``reset`` puts it back where ``instantiate``
-left it, so the run reproduces one with fresh instances bit for bit (tests/cosim/test_reuse.py). The plans of a run, bound ones with their
-bus, and the checked parameter values are kept too, so the next run of the same layout binds
-nothing again. A slave that cannot be reset is freed; a session is for one thread at a time.
+left it, so the run reproduces one with fresh instances bit for bit (tests/cosim/test_reuse.py).
+The plans of a run, bound ones with their bus, and the checked parameter values are kept too,
+so the next run of the same layout binds nothing again. A slave that cannot be reset is freed;
+a session is for one thread at a time.
 """
 
 from __future__ import annotations
