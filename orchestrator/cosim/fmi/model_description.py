@@ -115,11 +115,27 @@ class Unvalidated(NamedTuple):
         )
 
 
+#: (path, size, mtime, validate) -> what ``describe`` returned: one reading per FMU file
+_READ: dict[tuple, object] = {}
+
+
 def describe(path: Path, where: str, validate: bool = True):
     """The parsed modelDescription (fmpy's ``ModelDescription``) of an FMI 1.0, 2.0 or 3.0 FMU;
     UserError names ``where`` and the file for anything wrong with it. ``validate=False`` reads
     an FMU that fails the FMI schema (fmpy's structural reading still checks the variables,
-    their types and value references) and returns ``Unvalidated(md, problems)`` when it fails."""
+    their types and value references) and returns ``Unvalidated(md, problems)`` when it fails.
+    A file read before (same size and modification time) is not parsed again."""
+    try:
+        st = os.stat(Path(path, "modelDescription.xml") if os.path.isdir(path) else path)
+        key = (os.path.realpath(path), st.st_size, st.st_mtime_ns, validate)
+    except OSError:
+        return _describe(path, where, validate)
+    if key not in _READ:
+        _READ[key] = _describe(path, where, validate)
+    return _READ[key]
+
+
+def _describe(path: Path, where: str, validate: bool):
     from fmpy import read_model_description
 
     try:

@@ -11,7 +11,7 @@ for Enumeration, and a TOML array (flat or nested as the shape) for an array var
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from orchestrator.errors import UserError
 
@@ -105,8 +105,20 @@ class VarInfo:
         return f"{self.type}[{'x'.join(map(str, self.shape))}]" if self.dims else self.type
 
 
+#: id(md) -> (md, its variables): many instances of one FMU share one reading
+_READ: dict[int, tuple[object, dict[str, VarInfo]]] = {}
+
+
 def from_model_description(md) -> dict[str, VarInfo]:
-    """Every variable of an fmpy ``ModelDescription`` (Clock variables are refused on load)."""
+    """Every variable of an fmpy ``ModelDescription`` (Clock variables are refused on load); arrays
+    are copies per call, as each instance resolves their shape from its own parameters."""
+    read = _READ.get(id(md))
+    if read is None or read[0] is not md:
+        read = _READ[id(md)] = (md, _read(md))
+    return {name: replace(v) if v.dims else v for name, v in read[1].items()}
+
+
+def _read(md) -> dict[str, VarInfo]:
     deps = {
         u.variable.name: [d.name for d in u.dependencies] if u.dependencies is not None else None for u in md.outputs
     }
