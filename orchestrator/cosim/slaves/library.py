@@ -10,6 +10,8 @@ those the master calls in every run and those of every capability the modelDescr
 from __future__ import annotations
 
 import ctypes
+import inspect
+import threading
 from collections.abc import Callable
 from functools import cache
 
@@ -45,13 +47,34 @@ class _Exports:
             return _Missing(name)
 
 
+_SIGNATURE, _SIGNATURE_LOCK = inspect.signature, threading.Lock()
+
+
+@cache
+def _bound_signature(function) -> inspect.Signature:
+    signature = _SIGNATURE(function)
+    return signature.replace(parameters=list(signature.parameters.values())[1:])
+
+
+def _signature(f, **kwargs) -> inspect.Signature:
+    """``inspect.signature``, read once per method: fmpy reads the signature of every FMI function
+    for every instance it loads, most of the time an instance takes to load."""
+    function = getattr(f, "__func__", None)
+    return _SIGNATURE(f, **kwargs) if function is None or kwargs else _bound_signature(function)
+
+
 @cache
 def _tolerant(cls: type) -> type:
     def _loadFunctions(self) -> None:  # noqa: N802 - fmpy's name
         dll, self.missing = self.dll, []
         self.dll = _Exports(dll, self.missing)
         try:
-            cls._loadFunctions(self)
+            with _SIGNATURE_LOCK:
+                inspect.signature = _signature
+                try:
+                    cls._loadFunctions(self)
+                finally:
+                    inspect.signature = _SIGNATURE
         finally:
             self.dll = dll
 
