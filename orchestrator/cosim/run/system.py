@@ -369,7 +369,8 @@ class System:
             self.levels, self._loop = {}, str(loop)
         # Jacobi: every get (values after the last step), then every set
         grouped: dict[tuple[str, str, str], list[str]] = defaultdict(list)
-        for node in sorted(deps, key=lambda n: (n.kind == SET, list(self.slaves).index(n.instance), *self._key(n))):
+        order = {name: i for i, name in enumerate(self.slaves)}
+        for node in sorted(deps, key=lambda n: (n.kind == SET, order[n.instance], *self._key(n))):
             grouped[(node.kind, node.instance, self._type(node))].append(node.name)
         self._plans[True] = [
             Action(kind, self.slaves[inst], names, [], type=t) for (kind, inst, t), names in grouped.items()
@@ -393,12 +394,15 @@ class System:
             else:
                 gets.append(Action(GET, self.slaves[node.instance], [node.name], [], type=self._type(node)))
         before: dict[int, dict[tuple[str, str], list[str]]] = defaultdict(lambda: defaultdict(list))
+        gets_of = defaultdict(list)  # instance -> its (index, get action): the plan is linear in size
+        for i, g in enumerate(gets):
+            gets_of[g.slave.name].append((i, g))
         for node in (n for n in deps if n.kind == SET):
             consumer = next(
                 (
                     i
-                    for i, g in enumerate(gets)
-                    if g.slave.name == node.instance and any(node in deps[Node(GET, node.instance, o)] for o in g.names)
+                    for i, g in gets_of[node.instance]
+                    if any(node in deps[Node(GET, node.instance, o)] for o in g.names)
                 ),
                 len(gets),
             )
