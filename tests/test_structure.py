@@ -31,11 +31,12 @@ ANY = None
 #: room of the orchestrator -> the other rooms its modules may import (``ANY``: every one).
 #: A room is a sub-package (``orchestrator/cosim/``) or a top-level module (``orchestrator/cli.py``);
 #: ``__init__`` is ``orchestrator/__init__.py``. A new room needs a line here.
-BASE = frozenset({"errors", "paths", "fields", "native", "definitions"})  # what every room may import
+BASE = frozenset({"errors", "paths", "fields", "files", "native", "definitions"})  # what every room may import
 ROOMS: dict[str, frozenset[str] | None] = {
     "errors": frozenset(),
     "paths": frozenset(),
     "fields": frozenset({"errors"}),
+    "files": frozenset({"errors"}),
     "definitions": frozenset({"errors"}),
     "native": frozenset(),
     "cosim": BASE | {COMPONENTS},

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from orchestrator.calibration.definition import SHIPPED
+from orchestrator.files import output_folder
 from orchestrator.paths import ROOT
 
 
@@ -23,6 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    output_folder(args.output)  # a folder or nothing yet (not "", a file, a FIFO)
     from orchestrator.calibration import definition, report
     from orchestrator.calibration.calibrate import FIGURE, calibrate
 

@@ -31,8 +31,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from orchestrator.files import output_file
     from orchestrator.logs import compare as cmp
 
+    output_file(args.plot, "--plot", "plot")
     result = cmp.compare(
         Path(args.a), Path(args.b), args.signals, rtol=args.rtol, atol=args.atol, window=args.window, common=args.common
     )

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from orchestrator.errors import UserError
+from orchestrator.files import output_file, output_folder
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -47,6 +48,7 @@ def _info(args: argparse.Namespace) -> int:
 def _export(args: argparse.Namespace) -> int:
     from orchestrator.logs.csv_export import export_csv
 
+    output_folder(args.csv, "--csv")
     files, problems, skipped = export_csv(Path(args.file), Path(args.csv))
     for path in files:
         print(path)
@@ -63,6 +65,7 @@ def _export(args: argparse.Namespace) -> int:
 def _recover(args: argparse.Namespace) -> int:
     from orchestrator.logs.recovery import recover
 
+    output_file(args.output, "-o", "log file")
     out, message = recover(Path(args.file), Path(args.output) if args.output else None)
     print(f"{out}: {message}")
     return 0
@@ -71,10 +74,14 @@ def _recover(args: argparse.Namespace) -> int:
 def _import(args: argparse.Namespace) -> int:
     from orchestrator.logs.importers import read_results, write_log
 
+    output_file(args.output, "-o", "log file")
     out = Path(args.output)
     if out.suffix != ".mcap":
         raise UserError(f"-o {out}: the log must be an .mcap file")
     results = read_results([Path(f) for f in args.files], args.format, args.step)
     write_log(out, results)
+    print(
+        *(f"frictwin: note: {n}" for n in results.notes), sep="\n", file=sys.stderr, end="\n" if results.notes else ""
+    )
     print(f"{out}: {len(results.times_ns)} samples of {len(results.values)} signals")
     return 0

@@ -4,9 +4,9 @@ export-fmu) and ``--no-compile`` (run, check)."""
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from orchestrator.errors import UserError
+from orchestrator.files import output_file
 
 
 def add_scenario(p: argparse.ArgumentParser, output: str, required: bool = True) -> None:
@@ -38,7 +38,7 @@ def scenario(args: argparse.Namespace):
 
 def exported(args: argparse.Namespace, suffix: str):
     """The scenario to export with the command line's overrides, and the checked output path."""
-    out = Path(args.output)
+    out = output_file(args.output, "-o", f"{suffix} file")
     if out.suffix != suffix:
         raise UserError(f"-o {out}: the output must be a {suffix} file")
     return scenario(args), out

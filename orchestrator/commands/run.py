@@ -10,6 +10,7 @@ from pathlib import Path
 
 from orchestrator.commands import options
 from orchestrator.errors import UserError
+from orchestrator.files import output_file
 from orchestrator.paths import ROOT
 
 
@@ -50,6 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    output_file(args.output, "-o", "log file")  # a regular file or nothing yet (not "", a FIFO, a device)
     options.apply_no_compile(args)
     out = Path(args.output) if args.output else ROOT / "results" / f"{Path(args.scenario).stem}.mcap"
     if out.suffix != ".mcap":

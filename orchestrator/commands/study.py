@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from orchestrator.errors import UserError
+from orchestrator.files import output_folder
 from orchestrator.paths import ROOT
 from orchestrator.studies.definitions import ORDER, SHIPPED
 
@@ -44,6 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run, report, print the summary; the exit code."""
+    output_folder(args.output)  # a folder or nothing yet (not "", a file, a FIFO)
     from orchestrator.cosim.status import RunStatus
     from orchestrator.studies.definitions import load
     from orchestrator.studies.report import summary_table

@@ -20,6 +20,7 @@ from types import ModuleType
 from typing import TYPE_CHECKING
 
 from orchestrator.errors import UserError
+from orchestrator.files import output_folder
 from orchestrator.paths import ROOT
 from orchestrator.sweeps.definitions import SHIPPED
 
@@ -55,6 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    output_folder(args.output)  # a folder or nothing yet (not "", a file, a FIFO)
     from orchestrator.sweeps import definitions, execution, probe
     from orchestrator.sweeps.points import expand
     from orchestrator.sweeps.results import Results, columns

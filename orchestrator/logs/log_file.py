@@ -20,6 +20,7 @@ import numpy as np
 
 from orchestrator.cosim.slaves.values import ObjectTable
 from orchestrator.errors import UserError
+from orchestrator.files import output_file
 from orchestrator.logs import layout
 from orchestrator.logs.mcap_writer import BatchWriter
 from orchestrator.logs.messages import CdrChunkEncoder, ChunkEncoder, channel_format, format_payloads
@@ -157,6 +158,7 @@ class LogFile:
         self.rows, self.last_ns = 0, None
         if self.path.is_dir():
             raise OutputError(f"{self.path}: is a folder, not a log file")
+        output_file(self.path, "", "log file"), output_file(self.part, "", "log file")  # never over a FIFO, a device
         self.stream = _Stream(_exclusive(self.part, stale))
         try:
             self.writer = BatchWriter(self.stream)
