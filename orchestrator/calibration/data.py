@@ -4,31 +4,50 @@ A CSV file has a time column [s] first, then named columns (``nan`` or an empty 
 sample); an MCAP log gives its fields as ``topic.field`` columns (``sensor.y``), at their messages'
 log times. Each column used must exist, its times must increase, the window must lie inside its
 times and it must have no NaN there. The grid is ``window start + k·step`` (integer
-nanoseconds, as the master's); columns are interpolated linearly onto it, which leaves a
-sample exactly on a grid time unchanged.
+nanoseconds, as the master's, at most ``MAX_GRID`` points); columns are interpolated linearly
+onto it, which leaves a sample exactly on a grid time unchanged. The data is a regular file of at
+most ``MAX_DATA`` bytes, a CSV read as a stream keeping only the columns used.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import math
+from array import array
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from orchestrator.calibration.definition import Calibration
-from orchestrator.cosim.timebase import NS
+from orchestrator.cosim.timebase import MAX_NS, NS
 from orchestrator.errors import UserError
+from orchestrator.files import open_input
 
 LOG_SUFFIXES = (".mcap", ".part")
+MAX_DATA = 1 << 30  # the largest data file read (bytes)
+MAX_GRID = 10_000_000  # grid points at most: each simulation and its Jacobian hold several floats per point
+
+
+class _Rows:
+    """How to name sample i in a message: ``{word} {numbers[i]}`` ("line 12", "message 3")."""
+
+    def __init__(self, word: str, numbers) -> None:
+        self.word, self.numbers = word, numbers
+
+    def __getitem__(self, i: int) -> str:
+        return f"{self.word} {self.numbers[i]}"
+
+    def __len__(self) -> int:
+        return len(self.numbers)
 
 
 @dataclass
 class Series:
     times_ns: np.ndarray  # int64
     values: np.ndarray  # float64
-    rows: list[str]  # how to name sample i in a message ("line 12", "message at t=0.5 s")
+    rows: _Rows  # how to name sample i in a message ("line 12", "message 3")
     clock: str  # where its times come from, for messages ("time column 't'", "topic /sensor")
 
 
@@ -71,7 +90,14 @@ def _read(cal: Calibration) -> Measured:
             f"window: [{cal.window[0]:g}, {cal.window[1]:g}] s is outside the data ({label} covers "
             f"{first / NS:g} .. {last / NS:g} s in every column used)"
         )
+    if step_ns < 1:
+        raise UserError(f"step: {cal.step:g} s is less than the time base's 1 ns")
     n = (end_ns - start_ns) // step_ns
+    if n + 1 > MAX_GRID:
+        raise UserError(
+            f"step: {cal.step:g} s over the window [{start_ns / NS:g}, {end_ns / NS:g}] s makes {n + 1:,} grid "
+            f"points, more than the {MAX_GRID:,} a calibration holds; take a longer step or a shorter window"
+        )
     if n < 1:
         raise UserError(f"window: [{cal.window[0]:g}, {cal.window[1]:g}] s is shorter than one step ({cal.step:g} s)")
     grid = start_ns + step_ns * np.arange(n + 1, dtype=np.int64)
@@ -114,40 +140,58 @@ def _interpolate(s: Series, grid: np.ndarray, start_ns: int, end_ns: int, here: 
 
 
 def _read_columns(path: Path, columns: dict[str, str]) -> dict[str, Series]:
-    if not path.is_file():
-        raise UserError(f"data: {path}: no such file")
-    with open(path, "rb") as f:
-        is_log = path.suffix in LOG_SUFFIXES or f.read(5) == b"\x89MCAP"
-    return _from_log(path, columns) if is_log else _from_csv(path, columns)
+    with open_input(path, "calibration data", MAX_DATA, "data") as f:
+        if path.suffix in LOG_SUFFIXES or f.peek(5)[:5] == b"\x89MCAP":
+            is_log = True
+        else:
+            is_log = False
+            out = _from_csv(path, f, columns)
+    return _from_log(path, columns) if is_log else out
 
 
-def _from_csv(path: Path, columns: dict[str, str]) -> dict[str, Series]:
+def _from_csv(path: Path, f, columns: dict[str, str]) -> dict[str, Series]:
+    """The columns used of the CSV stream ``f``, read row by row (the others are not kept)."""
+    reader = csv.reader(io.TextIOWrapper(f, encoding="utf-8-sig", newline=""))
     try:
-        lines = path.read_text(encoding="utf-8-sig").splitlines()
-        rows = list(csv.reader(lines))
+        header = [h.strip() for h in next(reader, [])]
+        if not header:
+            raise UserError(f"data: {path}: expected a header (time, then column names) and data rows")
+        missing = [(c, where) for c, where in columns.items() if c not in header[1:]]
+        if missing:
+            column, where = missing[0]
+            raise UserError(f"{where}: {path} has no column {column!r} (columns: {', '.join(header[1:])})")
+        keys = [(column, header.index(column)) for column in columns]
+        lines, times = array("q"), array("q")
+        values = {column: array("d") for column in columns}
+        for row in reader:
+            if not row:
+                continue
+            n = reader.line_num
+            if len(row) != len(header):
+                raise UserError(f"data: {path}: line {n}: {len(row)} cells, the header has {len(header)}")
+            lines.append(n)
+            times.append(_time(row[0], path, n, header[0]))
+            for column, k in keys:
+                values[column].append(_cell(row[k], path, n, column))
     except (UnicodeDecodeError, csv.Error) as exc:
         raise UserError(f"data: {path}: not a CSV file ({exc})") from None
-    if len(rows) < 2:
+    if not lines:
         raise UserError(f"data: {path}: expected a header (time, then column names) and data rows")
-    header = [h.strip() for h in rows[0]]
-    missing = [(c, f) for c, f in columns.items() if c not in header[1:]]
-    if missing:
-        column, where = missing[0]
-        raise UserError(f"{where}: {path} has no column {column!r} (columns: {', '.join(header[1:])})")
-    body = [(n, r) for n, r in enumerate(rows[1:], start=2) if r]
-    names = [f"line {n}" for n, _ in body]
-    width = len(header)
-    for n, r in body:
-        if len(r) != width:
-            raise UserError(f"data: {path}: line {n}: {len(r)} cells, the header has {width}")
-    times = np.array([_cell(r[0], path, n, header[0], missing_ok=False) for n, r in body])
-    times_ns = np.round(times * NS).astype(np.int64)
-    out = {}
-    for column in columns:
-        k = header.index(column)
-        values = np.array([_cell(r[k], path, n, column) for n, r in body])
-        out[column] = Series(times_ns, values, names, f"time column {header[0]!r}")
-    return out
+    times_ns = np.frombuffer(times, dtype=np.int64)
+    rows = _Rows("line", lines)
+    clock = f"time column {header[0]!r}"
+    return {c: Series(times_ns, np.frombuffer(values[c], dtype=np.float64), rows, clock) for c in columns}
+
+
+def _time(text: str, path: Path, line: int, column: str) -> int:
+    """A time cell in integer ns; UserError for what is not a finite time of the time base."""
+    seconds = _cell(text, path, line, column, missing_ok=False)
+    if abs(seconds) > MAX_NS / NS:
+        raise UserError(
+            f"data: {path}: line {line}: time {text.strip()!r} is beyond the {MAX_NS / NS:,.0f} s (2^53 ns) "
+            f"frictwin's time base holds"
+        )
+    return round(seconds * NS)
 
 
 def _cell(text: str, path: Path, line: int, column: str, missing_ok: bool = True) -> float:
@@ -184,7 +228,7 @@ def _from_log(path: Path, columns: dict[str, str]) -> dict[str, Series]:
         out[column] = Series(
             times,
             np.asarray(found.fields[name], dtype=np.float64),
-            [f"message {k + 1}" for k in range(len(times))],
+            _Rows("message", range(1, len(times) + 1)),
             f"topic /{topic}",
         )
     return out

@@ -3,16 +3,22 @@
 ``write_log`` turns arrays (``{"instance.variable": values}`` on integer-ns stamps) into a log;
 ``read_results`` reads them from a tool's files: ``columns`` (a CSV or .npz of ``instance.variable``
 columns), ``fmpy-ssp`` (``simulate_ssp``'s rows, restamped at the step's end), ``libcosim``
-(``create_to_dir``'s CSV per instance) and ``ecos`` (``add_csv_writer``'s CSV). libcosim's and
-Ecos' CSV files hold 6 digits: read their values in code for comparisons at full precision.
+(``create_to_dir``'s CSV per instance) and ``ecos`` (``add_csv_writer``'s CSV; its string columns,
+``[STR]``, are left out with a note). libcosim's and Ecos' CSV files hold 6 digits: read their
+values in code for comparisons at full precision. Each file is a regular file of at most
+``MAX_RESULTS`` bytes; a CSV is read as a stream into float64 columns.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import re
+import zipfile
+from array import array
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,11 +27,13 @@ import numpy as np
 from orchestrator.cosim.status import RunStatus
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
+from orchestrator.files import open_input, size_text
 from orchestrator.logs.layout import IMPORT_METADATA, result_metadata
 from orchestrator.logs.log_file import LogFile
 
 FORMATS = ("columns", "fmpy-ssp", "libcosim", "ecos")
 _ROWS_PER_CHUNK = 1000
+MAX_RESULTS = 1 << 30  # the largest result file read (bytes; a .npz: its arrays unpacked)
 
 
 @dataclass
@@ -44,6 +52,7 @@ class Results:
     metadata: dict[str, str] = field(default_factory=dict)
     status: str = RunStatus.COMPLETED
     message: str = ""
+    notes: list[str] = field(default_factory=list)  # what was left out, in words
 
     @classmethod
     def failed(cls, metadata: dict[str, str], message: str) -> Results:
@@ -144,42 +153,48 @@ def _stamps(seconds: np.ndarray, where: str) -> np.ndarray:
     return ns
 
 
-def _rows(path: Path) -> list[list[str]]:
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as f:
-            rows = list(csv.reader(f, skipinitialspace=True))
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError as exc:
-        raise UserError(f"{path}: not a UTF-8 text file (byte {exc.start} is {exc.object[exc.start]:#04x})") from None
-    except csv.Error as exc:
-        raise UserError(f"{path}: not a CSV file ({exc})") from None
-    return [r for r in rows if any(cell.strip() for cell in r)]  # blank lines are no rows
+def _read_table(path: Path, keep: Callable[[str], bool] = lambda name: True) -> tuple[list[str], np.ndarray, list[str]]:
+    """(header, values, left out) of a CSV of numbers, read row by row: the columns whose header
+    ``keep`` accepts, as float64 (rows, columns), and the others' names; blank lines are no rows."""
+    with open_input(path, "a result file", MAX_RESULTS) as f:
+        reader = csv.reader(io.TextIOWrapper(f, encoding="utf-8-sig", newline=""), skipinitialspace=True)
+        try:
+            return _numbers(path, reader, keep)
+        except UnicodeDecodeError as exc:
+            raise UserError(
+                f"{path}: not a UTF-8 text file (byte {exc.start} is {exc.object[exc.start]:#04x})"
+            ) from None
+        except csv.Error as exc:
+            raise UserError(f"{path}: not a CSV file ({exc})") from None
 
 
-def _read_table(path: Path) -> tuple[list[str], np.ndarray]:
-    rows = _rows(path)
-    if len(rows) < 2:
-        raise UserError(f"{path}: expected a header and at least one row")
-    header = [h.strip() for h in rows[0]]
+def _numbers(path: Path, reader, keep: Callable[[str], bool]) -> tuple[list[str], np.ndarray, list[str]]:
+    rows = (r for r in reader if any(cell.strip() for cell in r))
+    header = [h.strip() for h in next(rows, [])]
     seen: dict[str, int] = {}
     for i, h in enumerate(header):
         if h in seen:
             raise UserError(f"{path}: column {h!r} appears twice (columns {seen[h] + 1} and {i + 1})")
         seen[h] = i
-    for number, r in enumerate(rows[1:], start=2):
+    kept = [i for i, h in enumerate(header) if keep(h)]
+    columns = [array("d") for _ in kept]
+    number = 1
+    for number, r in enumerate(rows, start=2):
         if len(r) != len(header):
-            raise UserError(f"{path}: row {number} has {len(r)} values for {len(header)} columns")
-    try:
-        data = np.array([[float(x) for x in r] for r in rows[1:]], dtype=float)
-    except ValueError:
-        number, column = next(
-            (n, j) for n, r in enumerate(rows[1:], start=2) for j, x in enumerate(r) if not _is_number(x)
-        )
-        raise UserError(
-            f"{path}: row {number}, column {header[column]!r}: not a number ({rows[number - 1][column]!r})"
-        ) from None
-    return header, data
+            strings = " (a string column's value holds the separator: Ecos writes strings unquoted)"
+            raise UserError(
+                f"{path}: row {number} has {len(r)} values for {len(header)} columns"
+                + (strings if len(kept) < len(header) else "")
+            )
+        for column, i in zip(columns, kept, strict=True):
+            try:
+                column.append(float(r[i]))
+            except ValueError:
+                raise UserError(f"{path}: row {number}, column {header[i]!r}: not a number ({r[i][:60]!r})") from None
+    if number < 2:
+        raise UserError(f"{path}: expected a header and at least one row")
+    data = np.column_stack([np.frombuffer(c, dtype=np.float64) for c in columns]) if columns else np.empty((0, 0))
+    return [header[i] for i in kept], data, [h for h in header if not keep(h)]
 
 
 def _is_number(text: str) -> bool:
@@ -209,6 +224,16 @@ def _elements(name: str, values: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def _npz(path: Path) -> dict[str, np.ndarray]:
+    with open_input(path, "a result file", MAX_RESULTS):  # a regular file, not too large
+        pass
+    try:
+        unpacked = sum(i.file_size for i in zipfile.ZipFile(path).infolist())
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise UserError(f"{path}: not a readable .npz file ({exc})") from None
+    if unpacked > MAX_RESULTS:
+        raise UserError(
+            f"{path}: its arrays unpack to {size_text(unpacked)}, more than the {size_text(MAX_RESULTS)} read"
+        )
     try:
         with np.load(path) as z:
             arrays = {k: z[k] for k in z.files}
@@ -234,7 +259,7 @@ def _columns(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     if path.suffix == ".npz":
         table = _npz(path)
     else:
-        header, data = _read_table(path)
+        header, data, _ = _read_table(path)
         table = {h: data[:, i] for i, h in enumerate(header)}
     key = next((k for k in ("time", "t") if k in table), None)
     if key is None:
@@ -262,7 +287,7 @@ def _libcosim(paths: list[Path]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         match = re.match(r"(.+?)_\d{8}_\d{6}_\d+$", p.stem)
         if not match:
             raise UserError(f"{p}: not a libcosim observer file (<instance>_<date>_<time>.csv)")
-        header, data = _read_table(p)
+        header, data, _ = _read_table(p)
         if header[:2] != ["Time", "StepCount"]:
             raise UserError(f"{p}: expected the columns Time, StepCount, ... (got {', '.join(header[:2])})")
         stamps = _stamps(data[:, 0], str(p))
@@ -277,17 +302,21 @@ def _libcosim(paths: list[Path]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     return times, values
 
 
-def _ecos(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """(stamps, values) of the CSV file of Ecos' add_csv_writer."""
-    header, data = _read_table(path)
+def _ecos(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray], list[str]]:
+    """(stamps, values, notes) of the CSV file of Ecos' add_csv_writer; its string columns
+    (``[STR]``, which Ecos writes for every String variable) are left out, as a log holds numbers."""
+    header, data, strings = _read_table(path, keep=lambda name: not name.endswith("[STR]"))
     if header[:2] != ["iterations", "time"]:
         raise UserError(f"{path}: expected the columns iterations, time, ... (got {', '.join(header[:2])})")
+    names = [_signal_name(h) for h in strings]
+    more = ", ..." if len(names) > 4 else ""
+    notes = [f"{path}: left out the string columns {', '.join(names[:4])}{more}: a log holds numbers"] if names else []
     values: dict[str, np.ndarray] = {}
     for i, h in enumerate(header[2:], start=2):
         if _signal_name(h) in values:
             raise UserError(f"{path}: two columns are the signal {_signal_name(h)} ({h!r} is the second)")
         values[_signal_name(h)] = data[:, i]
-    return _stamps(data[:, 1], str(path)), values
+    return _stamps(data[:, 1], str(path)), values, notes
 
 
 def _step_ends(times: np.ndarray, step: float | None, path: Path) -> tuple[np.ndarray, int]:
@@ -314,7 +343,8 @@ def read_results(paths: list[Path], fmt: str, step: float | None = None) -> Resu
     if fmt == "libcosim":
         results = Results(*_libcosim(paths), meta)
     elif fmt == "ecos":
-        results = Results(*_ecos(paths[0]), meta)
+        times, values, notes = _ecos(paths[0])
+        results = Results(times, values, meta, notes=notes)
     else:
         seconds, values = _columns(paths[0])
         times = _stamps(seconds, str(paths[0]))

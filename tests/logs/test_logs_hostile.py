@@ -118,7 +118,7 @@ IMPORTS = [
         2,
         "r.csv: column '.x' is not instance.variable",
     ),
-    ("the input is a folder", lambda t: imp(t, t), 2, "cannot read"),
+    ("the input is a folder", lambda t: imp(t, t), 2, "is a folder, not a regular file"),
     ("a missing input", lambda t: imp(t / "nope.csv", t), 2, "nope.csv: no such file"),
     (
         "a string npz column",

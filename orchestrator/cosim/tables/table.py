@@ -5,14 +5,18 @@ exactly) and named columns typed from the data or by ``types``. A time given mor
 an event (first row the left limit, last the right). At t the row used is the last at or before
 t; ``linear`` interpolates Float64 and Float32 columns from it to the next, every other column
 is held: docs/scenario-format.md#input-tables (the table FMU computes the same). Logs are read by
-the reader installed in ``tables.sources``, as cosim may not import the logs room.
+the reader installed in ``tables.sources``, as cosim may not import the logs room. A table is a
+regular file of at most ``MAX_TABLE`` bytes; a CSV is read as a stream, its number columns kept
+as float64 (a column of other cells is read again for its text).
 """
 
 from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import re
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from decimal import ROUND_HALF_EVEN, Decimal
@@ -22,8 +26,11 @@ import numpy as np
 
 from orchestrator.cosim.fmi.variables import TYPES
 from orchestrator.cosim.tables.sources import log_reader
-from orchestrator.cosim.timebase import NS
+from orchestrator.cosim.timebase import MAX_NS, NS
 from orchestrator.errors import UserError
+from orchestrator.files import open_input
+
+MAX_TABLE = 1 << 30  # the largest table file read (bytes): a CSV of about 60 million numbers
 
 TABLE_TYPES = (
     "Float64",
@@ -142,22 +149,20 @@ def read_table(
     for name, vtype in types.items():
         if vtype not in TABLE_TYPES:
             raise UserError(f"{where}: types.{name}: {vtype!r} is not a table type (one of {', '.join(TABLE_TYPES)})")
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise UserError(f"{where}: {path}: no such file") from None
-    except OSError as exc:
-        raise UserError(f"{where}: {path}: cannot read ({exc.strerror or exc})") from None
-    digest = hashlib.sha256(data).hexdigest()
-    is_log = path.suffix in LOG_SUFFIXES or data[:5] == b"\x89MCAP"
+    with open_input(path, "an input table", MAX_TABLE, where) as f:
+        is_log = path.suffix in LOG_SUFFIXES or f.peek(5)[:5] == b"\x89MCAP"
+        if is_log:
+            h = hashlib.sha256()
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+        elif topic is not None:
+            raise UserError(f"{where}: {path} is a CSV file; 'topic' applies to MCAP logs only")
+        else:
+            table = _from_csv(path, f, types, where)
     if is_log:
         if topic is None:
             raise UserError(f'{where}: {path} is an MCAP log: give the topic to read (topic = "/plant")')
-        table = _from_log(path, topic, types, where, digest)
-    else:
-        if topic is not None:
-            raise UserError(f"{where}: {path} is a CSV file; 'topic' applies to MCAP logs only")
-        table = _from_csv(path, data, types, where, digest)
+        table = _from_log(path, topic, types, where, h.hexdigest())
     unknown = sorted(set(types) - set(table.columns))
     if unknown:
         raise UserError(
@@ -170,19 +175,63 @@ def read_table(
 # -- CSV ---------------------------------------------------------------------------------------
 
 
-def _from_csv(path: Path, data: bytes, types: dict[str, str], where: str, digest: str) -> Table:
+class _Hashed(io.RawIOBase):
+    """A binary stream read through, every byte added to ``digest``."""
+
+    def __init__(self, inner, digest) -> None:
+        self.inner, self.digest = inner, digest
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer) -> int:
+        n = self.inner.readinto(buffer)
+        self.digest.update(memoryview(buffer)[:n])
+        return n
+
+
+def _csv_rows(f, digest, where: str, path: Path):
+    """(line, cells) of every non-blank row of the CSV stream ``f`` (UTF-8), hashed as read."""
+    text = io.TextIOWrapper(io.BufferedReader(_Hashed(f, digest)), encoding="utf-8-sig", newline="")
+    reader = csv.reader(text)
     try:
-        text = data.decode("utf-8-sig")
+        for row in reader:
+            if row:
+                yield reader.line_num, row
     except UnicodeDecodeError:
         raise UserError(f"{where}: {path}: not a UTF-8 text file (a table is a CSV file or an MCAP log)") from None
-    try:
-        rows = [(n, r) for n, r in enumerate(csv.reader(text.splitlines()), start=1) if r]
     except csv.Error as exc:
         raise UserError(f"{where}: {path}: not a CSV file ({exc})") from None
-    if not rows:
+
+
+class _Numbers:
+    """A column read as float64 while every cell is a finite number (``fast``), else read again."""
+
+    def __init__(self, declared: str | None) -> None:
+        self.declared = declared
+        self.fast = declared in (None, "Float64", "Float32")
+        self.values = array("d")
+        self.inexact: tuple[int, str] | None = None  # the first integer a float64 cannot hold
+
+    def add(self, cell: str, line: int) -> None:
+        try:
+            value = float(cell)
+        except ValueError:
+            self.fast = False
+            return
+        if value - value != 0 or "_" in cell:  # float() reads "inf", "nan", "1_000"
+            self.fast = False
+            return
+        self.values.append(value)
+        if abs(value) >= 2**53 and self.inexact is None and not self.declared and _INT.fullmatch(cell.strip()):
+            if float(int(cell)) != int(cell):
+                self.inexact = (line, cell.strip())
+
+
+def _header(first: tuple[int, list[str]] | None, path: Path, where: str) -> list[str]:
+    if first is None:
         raise UserError(f"{where}: {path}: empty (expected a header line: time, then the column names)")
-    (_, header), body = rows[0], rows[1:]
-    names = [h.strip() for h in header]
+    names = [h.strip() for h in first[1]]
     if len(names) < 2:
         raise UserError(f"{where}: {path}: line 1: expected a time column and at least one named column")
     for k, name in enumerate(names[1:], start=2):
@@ -190,57 +239,121 @@ def _from_csv(path: Path, data: bytes, types: dict[str, str], where: str, digest
             raise UserError(f"{where}: {path}: line 1: column {k} has no name")
         if names.index(name) != k - 1:
             raise UserError(f"{where}: {path}: line 1: column {name!r} appears twice")
-    if not body:
-        raise UserError(f"{where}: {path}: no data rows after the header")
-    for line, row in body:
-        if len(row) != len(names):
-            raise UserError(f"{where}: {path}: line {line}: {len(row)} cells, the header has {len(names)}")
-    lines = [line for line, _ in body]
+    return names
+
+
+def _from_csv(path: Path, f, types: dict[str, str], where: str) -> Table:
+    """The CSV stream ``f`` as a Table: one pass keeps the times and the number columns; the
+    columns holding other cells are read again as text (``_csv_column``)."""
+    digest = hashlib.sha256()
+    rows = _csv_rows(f, digest, where, path)
+    names = _header(next(rows, None), path, where)
     here = f"{where}: {path}"
-    times = _times([r[0] for _, r in body], lines, names[0], here)
-    columns = {}
-    for k, name in enumerate(names[1:], start=1):
-        cells = [r[k] for _, r in body]
-        columns[name] = _csv_column(name, cells, lines, types.get(name), here)
-    return Table(path, times, columns, digest)
+    columns = [_Numbers(types.get(name)) for name in names[1:]]
+    lines, times = array("q"), array("q")
+    previous = ""
+    for line, row in rows:
+        if len(row) != len(names):
+            raise UserError(f"{here}: line {line}: {len(row)} cells, the header has {len(names)}")
+        ns = _time(row[0], line, names[0], here)
+        if times and ns == times[-1] and row[0].strip() != previous and Decimal(row[0].strip()) != Decimal(previous):
+            raise UserError(
+                f"{here}: line {line}: time {row[0].strip()} is less than 1 ns after {previous} "
+                f"(the master's time base is 1 ns)"
+            )
+        times.append(ns)
+        lines.append(line)
+        previous = row[0].strip()
+        for column, cell in zip(columns, row[1:], strict=True):
+            if column.fast:
+                column.add(cell, line)
+    if not lines:
+        raise UserError(f"{here}: no data rows after the header")
+    times_ns = np.frombuffer(times, dtype=np.int64)
+    check_times(times_ns, here, lambda k: f"line {lines[k]}")
+    out = {name: _number_column(name, column, here) for name, column in zip(names[1:], columns, strict=True)}
+    again = [k for k, name in enumerate(names[1:], start=1) if out[name] is None]
+    if again:
+        cells = _text_again(f, digest, again, len(names), where, path)
+        for k in again:
+            out[names[k]] = _csv_column(names[k], cells[k], lines, types.get(names[k]), here)
+    return Table(path, times_ns, out, digest.hexdigest())
+
+
+def _number_column(name: str, column: _Numbers, here: str) -> Column | None:
+    """The column of numbers read in the first pass (None: it is to be read as text)."""
+    values = np.frombuffer(column.values, dtype=np.float64)
+    if column.fast and column.declared == "Float32":
+        values = values.astype(np.float32)
+        column.fast = bool(np.isfinite(values).all())
+    if not column.fast:
+        return None
+    if column.inexact is not None:
+        line, cell = column.inexact
+        raise UserError(
+            f"{here}: column {name!r} (Float64): line {line}: the integer {cell} is not exact as a Float64; "
+            f'declare the column\'s type (types = {{ {name} = "Int64" }})'
+        )
+    return Column(name, column.declared or "Float64", values, column.declared is not None)
+
+
+def _text_again(f, digest, keys: list[int], width: int, where: str, path: Path) -> dict[int, list[str]]:
+    """The cells of the columns ``keys``, the file read again from its start (and refused if it
+    changed meanwhile)."""
+    cells: dict[int, list[str]] = {k: [] for k in keys}
+    second = hashlib.sha256()
+    f.seek(0)
+    rows = _csv_rows(f, second, where, path)
+    next(rows, None)  # the header
+    for _, row in rows:
+        if len(row) != width:
+            break
+        for k in keys:
+            cells[k].append(row[k])
+    if second.digest() != digest.digest():
+        raise UserError(f"{where}: {path}: changed while it was read; refused")
+    return cells
+
+
+def _time(cell: str, line: int, name: str, here: str) -> int:
+    """A CSV time in integer ns; UserError naming the line for what is not a time of the time base."""
+    text = cell.strip()
+    ns = _ns(text)
+    if ns is None:
+        raise UserError(f"{here}: line {line}: time column {name!r}: {_shown(cell)} is not a number")
+    if abs(ns) > MAX_NS:
+        raise UserError(
+            f"{here}: line {line}: time column {name!r}: {_shown(text)} s is beyond the {MAX_NS / NS:,.0f} s "
+            f"(2^53 ns, about 104 days) frictwin's time base holds"
+        )
+    return ns
+
+
+def _shown(cell: str) -> str:
+    """A cell as a message shows it: its repr, cut to 60 characters."""
+    text = repr(cell)
+    return text if len(text) <= 60 else f"{text[:50]}... ({len(cell):,} characters)"
 
 
 def _ns(text: str) -> int | None:
-    """Decimal seconds to integer ns, exactly (half to even); None for what is not a number."""
+    """Decimal seconds to integer ns, exactly (half to even); None for what is not a number; a
+    number beyond ``MAX_NS`` is some number beyond it (never computed digit by digit)."""
     found = _DECIMAL.fullmatch(text)
     if found is None or not (found.group(2) or found.group(3)):
         if not _FLOAT.fullmatch(text):
             return None
-        return int((Decimal(text) * NS).to_integral_value(ROUND_HALF_EVEN))  # with an exponent
+        value = Decimal(text)
+        if value.copy_abs() > MAX_NS:  # seconds: far beyond, whatever its exponent
+            return MAX_NS + 1
+        return int((value * NS).to_integral_value(ROUND_HALF_EVEN))  # with an exponent
     sign, whole, frac = found.groups()
+    if len(whole.lstrip("0")) > 12:
+        return MAX_NS + 1
     ns = int(whole or "0") * NS + int(frac[:9].ljust(9, "0"))
     rest = frac[9:].rstrip("0")
     if rest and (rest[0] > "5" or (rest[0] == "5" and (len(rest) > 1 or ns % 2))):
         ns += 1
     return -ns if sign == "-" else ns
-
-
-def _times(cells: list[str], lines: list[int], name: str, here: str) -> np.ndarray:
-    """The time column in integer ns, checked: finite decimals, not decreasing, at most two equal."""
-    out = []
-    for k, cell in enumerate(cells):
-        ns = _ns(cell.strip())
-        if ns is None:
-            raise UserError(f"{here}: line {lines[k]}: time column {name!r}: {cell!r} is not a number")
-        if (
-            out
-            and ns == out[-1]
-            and cell.strip() != cells[k - 1].strip()
-            and Decimal(cell.strip()) != Decimal(cells[k - 1].strip())
-        ):
-            raise UserError(
-                f"{here}: line {lines[k]}: time {cell.strip()} is less than 1 ns after "
-                f"{cells[k - 1].strip()} (the master's time base is 1 ns)"
-            )
-        out.append(ns)
-    times = np.array(out, dtype=np.int64)
-    check_times(times, here, lambda k: f"line {lines[k]}")
-    return times
 
 
 def check_times(times: np.ndarray, here: str, row: Callable[[int], str]) -> None:
