@@ -11,8 +11,9 @@ one block.
 
 from __future__ import annotations
 
+import glob
+import os
 import shutil
-import tempfile
 import uuid
 from pathlib import Path
 
@@ -161,17 +162,39 @@ def _model_description(scenario: Scenario, container_vars: list, components: dic
     return md
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
 def _write(config, out: Path) -> Path:
-    """The container FMU built in a temporary folder and moved to ``out``."""
+    """The container FMU built beside ``out`` (``.<name>.<pid>.build/``, zipped into
+    ``.<name>.<pid>.part``, renamed to ``out``), never in the temporary folder: what a failed
+    export leaves is removed at once, what a killed one left by the next export to ``out``."""
     from fmpy.container_fmu.cli import create_container_fmu
 
     out = out.resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix="frictwin-container-"))
+    for stale in out.parent.glob(f".{glob.escape(out.name)}.*"):
+        pid = stale.name[len(out.name) + 2 :].split(".")[0]
+        if stale.suffix not in (".build", ".part") or not pid.isdigit() or _alive(int(pid)):
+            continue
+        if stale.is_dir():
+            shutil.rmtree(stale, ignore_errors=True)
+        else:
+            stale.unlink(missing_ok=True)
+    work = out.with_name(f".{out.name}.{os.getpid()}.build")
+    part = out.with_name(f".{out.name}.{os.getpid()}.part")
     try:
-        part = work.parent / f"{work.name}.fmu"
+        work.mkdir()
         create_container_fmu(config, work, part)  # deletes and refills `work`
-        shutil.move(part, out)
+        os.replace(part, out)
     finally:
         shutil.rmtree(work, ignore_errors=True)
+        part.unlink(missing_ok=True)
     return out

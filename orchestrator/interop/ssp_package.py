@@ -2,9 +2,11 @@
 or an ``.ssd`` file with its files beside it (the three forms libcosim and Ecos accept).
 
 Every file the SSD names is a relative path inside the archive or the SSD's folder: an absolute
-path, a URI, a backslash or ``..`` is refused before anything is read. An archive's zip directory
-is checked like an FMU's, an XML file read up to ``MAX_XML`` bytes, and its FMUs copied into the
-FMU cache (``<cache>/ssp/<sha256>/<name>.fmu``) through a temporary file renamed into place.
+path, a URI, a backslash, ``..`` or (in a folder) a symbolic link leading out of the folder is
+refused before anything is read. An archive's zip directory is checked like an FMU's (every
+member's size and ratio) before anything is unpacked, an XML file read up to ``MAX_XML`` bytes,
+and its FMUs copied into the FMU cache (``<cache>/ssp/<sha256>/<name>.fmu``) through a temporary
+file named by the process and renamed into place (one left by a killed process is removed).
 """
 
 from __future__ import annotations
@@ -14,7 +16,6 @@ import os
 import posixpath
 import re
 import tempfile
-import time
 import zipfile
 from pathlib import Path, PurePosixPath
 from urllib.parse import unquote
@@ -81,11 +82,22 @@ class Package:
         if not self.has(name) and "%" in text:  # a URI's escapes, "My%20Model.fmu"
             escaped = posixpath.normpath(posixpath.join(base, unquote(text)))
             if ".." not in PurePosixPath(escaped).parts and self.has(escaped):
-                return escaped
+                name = escaped
+        self.within(name, f"{where}: source {source!r}")
         return name
 
+    def within(self, name: str, what: str) -> None:
+        """UserError unless the file ``name`` is inside the package (in a folder: after links)."""
 
-_STALE_SECONDS = 3600  # a temporary copy this old was left by a killed process
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
 
 
 class ArchivePackage(Package):
@@ -110,24 +122,23 @@ class ArchivePackage(Package):
     def file(self, name: str) -> Path:
         folder = cache_dir() / "ssp"
         folder.mkdir(parents=True, exist_ok=True)
-        for stale in folder.glob(".*.part"):
-            if time.time() - stale.stat().st_mtime > _STALE_SECONDS:
+        for stale in folder.glob(".*.part"):  # .<pid>.<random>.part of a process that is gone
+            pid = stale.name.split(".")[1]
+            if not pid.isdigit() or not _alive(int(pid)):
                 stale.unlink(missing_ok=True)
         h = hashlib.sha256()
-        with (
-            zipfile.ZipFile(self.path) as z,
-            z.open(name) as src,
-            tempfile.NamedTemporaryFile(dir=folder, prefix=".", suffix=".part", delete=False) as out,
-        ):
-            for block in iter(lambda: src.read(1 << 20), b""):
-                h.update(block)
-                out.write(block)
-        target = folder / h.hexdigest() / posixpath.basename(name)
-        if target.exists():
-            os.unlink(out.name)
-        else:
-            target.parent.mkdir(exist_ok=True)
-            os.replace(out.name, target)
+        out = tempfile.NamedTemporaryFile(dir=folder, prefix=f".{os.getpid()}.", suffix=".part", delete=False)
+        try:
+            with out, zipfile.ZipFile(self.path) as z, z.open(name) as src:
+                for block in iter(lambda: src.read(1 << 20), b""):
+                    h.update(block)
+                    out.write(block)
+            target = folder / h.hexdigest() / posixpath.basename(name)
+            if not target.exists():
+                target.parent.mkdir(exist_ok=True)
+                os.replace(out.name, target)
+        finally:
+            Path(out.name).unlink(missing_ok=True)
         return target
 
 
@@ -143,16 +154,26 @@ class FolderPackage(Package):
     def has(self, name: str) -> bool:
         return (self.folder / name).is_file()
 
+    def within(self, name: str, what: str) -> None:
+        real, top = os.path.realpath(self.folder / name), os.path.realpath(self.folder)
+        if os.path.commonpath([real, top]) != top:
+            raise UserError(
+                f"{what} leads out of the folder {top} (through a symbolic link, to {real}); "
+                f"an SSP's files must be inside its folder"
+            )
+
     def _size(self, name: str) -> int:
         return (self.folder / name).stat().st_size
 
     def _read(self, name: str) -> bytes:
+        self.within(name, f"{self.label}: {name}")
         try:
             return (self.folder / name).read_bytes()
         except OSError as exc:
             raise UserError(f"{self.folder / name}: cannot read ({exc.strerror})") from None
 
     def file(self, name: str) -> Path:
+        self.within(name, f"{self.label}: {name}")
         return (self.folder / name).absolute()
 
 

@@ -1,0 +1,224 @@
+"""Hostile archives (issue 28): an SSP whose component sources lead outside it (``..``, absolute
+paths, URIs, backslashes, symbolic links in an SSD's folder), with or without a decoy member of
+that name; an SSP whose members unpack to far more than they hold; and what an export leaves
+when it fails or is killed (nothing in the temporary folder, nothing for long beside the output).
+Each refusal is one line and exit 2, nothing left behind (``tests/support/hostile.py``)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from orchestrator.paths import ROOT, SCENARIO_DIR
+from tests.support.hostile import Case, check, frictwin, in_process, names
+
+T1 = SCENARIO_DIR / "t1-sine-ii.toml"
+SSP: dict[str, Path] = {}
+SENSOR = 'source="resources/Sensor.fmu"'
+
+
+@pytest.fixture(scope="module", autouse=True)
+def exported(tmp_path_factory):
+    """T1 as an SSP archive (its components are resources/<Model>.fmu)."""
+    path = tmp_path_factory.mktemp("ssp") / "t1.ssp"
+    code, _, err = in_process("export-ssp", T1, "-o", path)
+    assert code == 0, err
+    SSP["t1"] = path
+
+
+def ssp_with(tmp: Path, source: str, decoy: str | None = None, extra: dict[str, bytes] | None = None) -> Path:
+    """T1's SSP with the Sensor's source replaced, a decoy member holding the Sensor FMU, and
+    other members added."""
+    path = tmp / "e.ssp"
+    with zipfile.ZipFile(SSP["t1"]) as z, zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as out:
+        for info in z.infolist():
+            data = z.read(info)
+            if info.filename == "SystemStructure.ssd":
+                data = data.replace(SENSOR.encode(), f'source="{source}"'.encode())
+            out.writestr(info.filename, data)
+        if decoy:
+            out.writestr(zipfile.ZipInfo(decoy), z.read("resources/Sensor.fmu"))
+        for name, data in (extra or {}).items():
+            out.writestr(name, data)
+    return path
+
+
+def folder_with(tmp: Path, links: dict[str, str], ssd: tuple[str, str] | None = None) -> Path:
+    """T1's SSP unpacked into a folder, with members replaced by symbolic links and the SSD edited."""
+    folder = tmp / "sys"
+    with zipfile.ZipFile(SSP["t1"]) as z:
+        z.extractall(folder)
+    outside = tmp / "outside"
+    outside.mkdir()
+    (outside / "x.fmu").write_bytes((folder / "resources" / "Sensor.fmu").read_bytes())
+    (outside / "x.ssv").write_bytes((folder / "resources" / "params.ssv").read_bytes())
+    for name, target in links.items():
+        (folder / name).unlink(missing_ok=True)
+        (folder / name).symlink_to(target.format(outside=outside))
+    if ssd:
+        text = (folder / "SystemStructure.ssd").read_text()
+        (folder / "SystemStructure.ssd").write_text(text.replace(*ssd))
+    return folder
+
+
+def run(path: Path, tmp: Path) -> list:
+    return ["run", path, "--stop-time", "0.1", "-o", tmp / "out.mcap"]
+
+
+OUTSIDE = "an SSP's files must be relative paths inside its archive"
+LINKED = "(through a symbolic link, to "
+BOMB = b"\0" * (50 << 20)  # 50 MiB of zeros: about 50 kB deflated, 1000:1
+
+CASES = [
+    Case(
+        "source ../../outside with a decoy",
+        lambda t: run(ssp_with(t, "../../outside/x.fmu", "../../outside/x.fmu"), t),
+        2,
+        "zip entry '../../outside/x.fmu' climbs out of the archive with '..'; refused",
+    ),
+    Case(
+        "source ../x.fmu",
+        lambda t: run(ssp_with(t, "../x.fmu"), t),
+        2,
+        f"source '../x.fmu' climbs out with '..'; {OUTSIDE}",
+    ),
+    Case(
+        "source resources/../../x.fmu",
+        lambda t: run(ssp_with(t, "resources/../../x.fmu"), t),
+        2,
+        "climbs out with '..'",
+    ),
+    Case(
+        "an absolute source with a decoy",
+        lambda t: run(ssp_with(t, "/tmp/outside/x.fmu", "/tmp/outside/x.fmu"), t),
+        2,
+        "zip entry '/tmp/outside/x.fmu' is an absolute path; refused",
+    ),
+    Case(
+        "an absolute source",
+        lambda t: run(ssp_with(t, str(SCENARIO_DIR.parent / "x.fmu")), t),
+        2,
+        f"is absolute (a path or a URI); {OUTSIDE}",
+    ),
+    Case("a file: URI source", lambda t: run(ssp_with(t, "file:///tmp/x.fmu"), t), 2, "is absolute (a path or a URI)"),
+    Case("a backslash source", lambda t: run(ssp_with(t, "..\\\\x.fmu"), t), 2, "holds a backslash"),
+    Case(
+        "a member that is a zip bomb",
+        lambda t: run(ssp_with(t, "resources/Sensor.fmu", extra={"resources/big.bin": BOMB}), t),
+        2,
+        "zip entry 'resources/big.bin' unpacks",
+    ),
+    Case(
+        "the named FMU is a zip bomb",
+        lambda t: run(ssp_with(t, "resources/bomb.fmu", extra={"resources/bomb.fmu": BOMB}), t),
+        2,
+        "zip entry 'resources/bomb.fmu' unpacks",
+    ),
+    Case(
+        "a folder's FMU is a link outside",
+        lambda t: run(folder_with(t, {"resources/Sensor.fmu": "{outside}/x.fmu"}), t),
+        2,
+        f"source 'resources/Sensor.fmu' leads out of the folder",
+    ),
+    Case(
+        "a folder's resources are a link outside",
+        lambda t: run(folder_with(t, {"out": "{outside}"}, (SENSOR, 'source="out/x.fmu"')), t),
+        2,
+        f"source 'out/x.fmu' leads out of the folder",
+    ),
+    Case(
+        "a folder's SSV is a link outside",
+        lambda t: run(folder_with(t, {"resources/params.ssv": "{outside}/x.ssv"}), t),
+        2,
+        f"source 'resources/params.ssv' leads out of the folder",
+    ),
+    Case(
+        "a folder's SSV is a link to /etc/passwd",
+        lambda t: run(folder_with(t, {"resources/params.ssv": "/etc/passwd"}), t),
+        2,
+        f"{LINKED}/etc/passwd)",
+    ),
+    Case(
+        "an SSP that is a FIFO",
+        lambda t: os.mkfifo(t / "f.ssp") or run(t / "f.ssp", t),
+        2,
+        "f.ssp: not an SSP archive (not a zip file)",
+    ),
+    Case(
+        "an SSP that is /dev/zero",
+        lambda t: (t / "z.ssp").symlink_to("/dev/zero") or run(t / "z.ssp", t),
+        2,
+        "z.ssp: not an SSP archive (not a zip file)",
+    ),
+]
+
+
+@pytest.mark.parametrize("case", CASES, ids=names(CASES))
+def test_hostile_archive(tmp_path, case, monkeypatch):
+    monkeypatch.setenv("FRICTWIN_CACHE", str(tmp_path / "cache"))
+    check(case, tmp_path)
+    assert not list((tmp_path / "cache").rglob("*.fmu")), "nothing unpacked into the FMU cache"
+
+
+def test_an_extraction_left_by_a_killed_process_is_removed(tmp_path, monkeypatch):
+    """An SSP's FMU half copied into the cache by a process that is gone (``.<pid>.*.part``) is
+    removed by the next run; one of a live process is kept."""
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("FRICTWIN_CACHE", str(cache))
+    (cache / "ssp").mkdir(parents=True)
+    dead = subprocess.Popen([sys.executable, "-c", ""])
+    dead.wait()
+    (cache / "ssp" / f".{dead.pid}.abc.part").write_bytes(b"half")
+    (cache / "ssp" / f".{os.getpid()}.def.part").write_bytes(b"ours")
+    code, _, err = in_process(*run(SSP["t1"], tmp_path))
+    assert code == 0, err
+    left = sorted(p.name for p in (cache / "ssp").iterdir() if p.name.startswith("."))
+    assert left == [f".{os.getpid()}.def.part"]
+
+
+def test_export_fmu_builds_beside_the_output_and_a_killed_one_is_cleaned(tmp_path):
+    """export-fmu builds its container beside the output, never in the temporary folder (here
+    its own, TMPDIR); killed while it builds, what it left (``.x.fmu.<pid>.*``) is removed by
+    the next export to that output."""
+    scratch, out = tmp_path / "tmp", tmp_path / "x.fmu"
+    scratch.mkdir()
+    env = {**os.environ, "TMPDIR": str(scratch)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "orchestrator", "export-fmu", str(T1), "-o", str(out)],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    work = tmp_path / f".x.fmu.{proc.pid}.build"
+    deadline = time.time() + 60
+    while not (work.exists() or any(scratch.iterdir())) and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    if proc.returncode != -signal.SIGKILL:
+        pytest.skip("the export finished before it could be killed")
+    assert not list(scratch.iterdir()), "nothing in the temporary folder"
+    done = frictwin("export-fmu", T1, "-o", out, env=env)
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tmp", "x.fmu"]
+    assert not list(scratch.iterdir())
+    assert zipfile.ZipFile(out).testzip() is None
+
+
+def test_a_failed_export_fmu_leaves_nothing(tmp_path):
+    """The container cannot be written (its folder is a file's name below a file): one line,
+    nothing beside it, nothing in the temporary folder."""
+    (tmp_path / "f").write_text("a file\\n")
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    code, _, err = in_process("export-fmu", T1, "-o", tmp_path / "f" / "x.fmu", tmpdir=scratch)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f", "tmp"] and not list(scratch.iterdir())
