@@ -6,8 +6,7 @@ an event (first row the left limit, last the right). At t the row used is the la
 t; ``linear`` interpolates Float64 and Float32 columns from it to the next, every other column
 is held: docs/scenario-format.md#input-tables (the table FMU computes the same). Logs are read by
 the reader installed in ``tables.sources``, as cosim may not import the logs room. A table is a
-regular file of at most ``MAX_TABLE`` bytes; a CSV is read as a stream, its number columns kept
-as float64 (a column of other cells is read again for its text).
+regular file of at most ``MAX_TABLE`` bytes, a CSV read as a stream (``_from_csv``).
 """
 
 from __future__ import annotations
