@@ -11,6 +11,7 @@ from pathlib import Path
 from orchestrator.commands import options
 from orchestrator.errors import UserError
 from orchestrator.files import output_file
+from orchestrator.live import options as live_options
 from orchestrator.paths import ROOT
 
 
@@ -31,14 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="pace the run to the wall clock, FACTOR times real time (default 1); the pacing "
         "statistics are the last line and in the log's frictwin.result",
     )
-    parser.add_argument(
-        "--live",
-        nargs="?",
-        const="127.0.0.1:8765",
-        metavar="[HOST:]PORT",
-        help="serve the run to Foxglove while it goes on (default 127.0.0.1:8765), with its tunable "
-        "parameters settable there; see docs/live-view.md",
-    )
+    live_options.add_arguments(parser)  # --live, --live-tune, --live-origin
     parser.add_argument(
         "--encoding",
         choices=["json", "cdr"],
@@ -67,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     from orchestrator.progress import Progress
 
     s = options.scenario(args)
-    watch = Watch(s, args.realtime, args.live)  # --realtime / --live: pacing, live view (nothing without them)
+    watch = Watch(s, args.realtime, args.live, tune=args.live_tune, origins=args.live_origin)  # pacing, live view
     if watch.server is not None:
         watch.server.encoding = args.encoding  # the live view serves the log's encoding
     try:

@@ -5,13 +5,14 @@ writes, plus ``/frictwin/events`` when parameters can be set (``live.parameters`
 sends every communication point, a batch per ~20 ms of wall time, and drops the oldest messages
 of a client that cannot keep up (``BACKLOG``) rather than wait; a run at full speed sends evenly
 spread points, within ``FULL_SPEED_RATE`` and ``BUDGET``. Nothing is formatted for a channel
-nobody subscribes to.
+nobody subscribes to. Clients reach the SDK's server through ``live.relay``, which checks each
+handshake (``live.access``: the Origin, the run's secret).
 """
 
 from __future__ import annotations
 
 import math
-import socket
+import secrets
 import time
 from collections.abc import Callable
 
@@ -20,13 +21,15 @@ import numpy as np
 from orchestrator.cosim.run.observers import Observer, Result, RunInfo
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
+from orchestrator.live.access import Access, is_loopback
+from orchestrator.live.options import DEFAULT_HOST, DEFAULT_PORT
+from orchestrator.live.relay import BROWSER_REFUSED, Relay, mark_frame
 from orchestrator.logs import layout
 from orchestrator.logs.log_file import channel_format, format_payloads
 
 FULL_SPEED_RATE = 1000  # at most this many communication points per second of wall time at full speed
 BUDGET = 0.03  # and at most this share of the run's wall time spent publishing (at full speed)
 BACKLOG = 8192  # messages queued per client before the oldest are dropped
-DEFAULT_HOST, DEFAULT_PORT = "127.0.0.1", 8765
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -50,11 +53,18 @@ class LiveServer(Observer):
         rate: float = FULL_SPEED_RATE,
         encoding: str = "json",
         announce: Callable[[str], None] | None = None,
+        access: Access | None = None,
+        warn: Callable[[str], None] | None = None,
     ) -> None:
         import foxglove
 
         self.host, self.port, self.controls, self.paced, self.rate = host, port, controls, paced, rate
         self.announce = announce  # hears the URL once the server listens (at the run's begin)
+        self.access = access or Access()
+        self.warn = warn  # hears, before the run, that an address is reachable from the network
+        self.token = secrets.token_hex(16)  # the relay's mark of connections that may change parameters
+        self.relay: Relay | None = None
+        self.inner_port: int | None = None  # the SDK server's loopback port
         self.encoding = encoding  # the log's (frictwin run --encoding): read at the run's begin
         self.context = foxglove.Context()
         self.server = None
@@ -67,19 +77,22 @@ class LiveServer(Observer):
     @property
     def url(self) -> str:
         host = f"[{self.host}]" if ":" in self.host else self.host
-        return f"ws://{host}:{self.port}"
+        return f"ws://{host}:{self.port}{self.access.query()}"
 
     def start(self) -> None:
-        """Check, before the run, that the address can be listened on (``port`` 0: a free port
-        is chosen, then ``port`` is that one); the server listens from the run's ``begin``."""
+        """Listen at the address before the run (``port`` 0: a free port is chosen, then
+        ``port`` is that one); connections are served from the run's ``begin``."""
         try:
-            family, kind, proto, _, address = socket.getaddrinfo(self.host, self.port, type=socket.SOCK_STREAM)[0]
-            with socket.socket(family, kind, proto) as probe:
-                probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-                probe.bind(address)
-                self.port = probe.getsockname()[1]
+            self.relay = Relay(self.host, self.port, self.access)
         except OSError as exc:
             raise self._cannot(exc.strerror or exc) from None
+        self.port = self.relay.port
+        if self.warn is not None and not is_loopback(self.host):
+            changes = "; changes need the URL's secret, which travels unencrypted" if self.access.tune else ""
+            self.warn(
+                f"--live {self.host}:{self.port} is reachable from the network: anyone who can connect "
+                f"to it watches the run{changes}"
+            )
 
     def _cannot(self, why) -> UserError:
         return UserError(f"--live {self.host}:{self.port}: cannot serve the live view: {why}")
@@ -95,36 +108,45 @@ class LiveServer(Observer):
 
         capabilities = []
         if self.controls is not None:
-            self.bridge = ParameterBridge(self.controls, self._status)
+            self.bridge = ParameterBridge(self.controls, self._status, self.access.tune, self.token)
             capabilities.append(Capability.Parameters)
-        try:
-            self.server = foxglove.start_server(
-                name="frictwin",
-                host=self.host,
-                port=self.port,
-                capabilities=capabilities,
-                server_listener=self.bridge,
-                context=self.context,
-                message_backlog_size=BACKLOG,
-            )
-        except Exception as exc:  # the SDK raises RuntimeError for a port in use or a bad host
-            raise self._cannot(exc) from None
-        self.port = self.server.port
+        problem = None
+        for port in (*BROWSER_REFUSED, 0):  # the first free one (0: any port)
+            try:
+                self.server = foxglove.start_server(
+                    name="frictwin",
+                    host="127.0.0.1",
+                    port=port,
+                    capabilities=capabilities,
+                    server_listener=self.bridge,
+                    context=self.context,
+                    message_backlog_size=BACKLOG,
+                )
+                break
+            except Exception as exc:  # the SDK raises RuntimeError for a port in use
+                problem = exc
+        else:
+            raise self._cannot(problem) from None
+        self.inner_port = self.server.port
+        self.relay.serve(self.inner_port, mark_frame(self.token))
         if self.announce is not None:
-            self.announce(f"live view: {self.url} (Foxglove: Open connection -> Foxglove WebSocket)")
+            how = "may change parameters" if self.access.tune else "read-only: --live-tune accepts changes"
+            self.announce(f"live view: {self.url} (Foxglove: Open connection -> Foxglove WebSocket; {how})")
 
     def _status(self, message: str, level) -> None:
         if self.server is not None:
             self.server.publish_status(message, level)
 
     def close(self) -> None:
-        """Stop serving (clients are disconnected); never raises."""
+        """Stop serving (the SDK's server closes its connections, then the relay); never raises."""
         server, self.server = self.server, None
         if server is not None:
             try:
                 server.stop()
             except Exception:
                 pass
+        if self.relay is not None:
+            self.relay.close()
 
     # -- the observer ------------------------------------------------------------------
 
@@ -215,6 +237,14 @@ class LiveServer(Observer):
     def end(self, result: Result) -> None:
         from foxglove import StatusLevel
 
+        if self.relay is not None and self.relay.refused:
+            n = len(self.relay.refused)
+            result.notes.append(f"live view: refused {n} connection{'s' if n > 1 else ''}: {self.relay.refused[0]}")
+        if self.inner_port is not None and self.inner_port not in BROWSER_REFUSED:
+            result.notes.append(
+                f"live view: every port browsers refuse was taken; web pages that find port {self.inner_port} "
+                f"on this machine can watch the run"
+            )
         if not self.paced and self.sent < self.offered:
             result.notes.append(
                 f"live view: {self.sent} of {self.offered} communication points sent to "

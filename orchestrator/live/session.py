@@ -8,6 +8,7 @@ batch (a chunk of 20 points) stays well inside one step's slack, so it does not 
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.cosim.supervision.controls import RunControls
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
+from orchestrator.live.access import Access, check_origins
 from orchestrator.live.server import LiveServer, parse_address
 from orchestrator.logs.recorder import McapRecorder
 
@@ -28,6 +30,10 @@ def batch_ns(scenario: Scenario, factor: float) -> int:
     return max(scenario.step_ns, min(NS, round(BATCH_WALL * factor * NS)))
 
 
+def warn(text: str) -> None:
+    print(f"frictwin: warning: {text}", file=sys.stderr, flush=True)
+
+
 def check_factor(factor: float | None) -> None:
     if factor is not None and not factor > 0:  # also NaN
         raise UserError(f"--realtime {factor:g}: the factor must be > 0 (1 = real time, 2 = twice as fast)")
@@ -37,7 +43,8 @@ class Watch:
     """What ``--realtime`` and ``--live`` add to a run: ``observers`` (the live server, its
     address checked: it listens from the run's begin), ``options`` for the master
     (``realtime``, ``controls``, ``batch_ns``), ``events`` (the recorder writes
-    ``/frictwin/events``); ``close`` after the run. Neither: adds nothing."""
+    ``/frictwin/events``); ``close`` after the run. Neither: adds nothing. ``tune`` and
+    ``origins``: who may change parameters and which web pages may connect (``live.access``)."""
 
     def __init__(
         self,
@@ -45,15 +52,22 @@ class Watch:
         realtime: float | None = None,
         live: str | None = None,
         announce: Callable[[str], None] = print,
+        tune: bool = False,
+        origins: list[str] | None = None,
     ) -> None:
         check_factor(realtime)
+        if live is None and (tune or origins):
+            raise UserError(f"{'--live-tune' if tune else '--live-origin'}: only with --live")
+        access = Access(tune, check_origins(origins))
         self.paced = realtime is not None
         self.server = None
         controls = None
         if live is not None:
             host, port = parse_address(live)
             controls = RunControls()
-            self.server = LiveServer(host, port, controls, paced=self.paced, announce=announce)
+            self.server = LiveServer(
+                host, port, controls, paced=self.paced, announce=announce, access=access, warn=warn
+            )
             self.server.start()  # the address checked; the URL is announced once the run's server listens
         self.events = controls is not None
         self.observers: list[Observer] = [self.server] if self.server is not None else []
@@ -80,10 +94,12 @@ def run_watched(
     realtime: float | None = None,
     live: str | None = None,
     announce: Callable[[str], None] = print,
+    tune: bool = False,
 ) -> Result:
     """Run ``scenario`` into the log ``out``, paced by ``realtime`` and/or served at ``live``
-    (``[HOST:]PORT``), as ``frictwin run`` does; ``announce`` hears where the live view is."""
-    watch = Watch(scenario, realtime, live, announce)
+    (``[HOST:]PORT``, changes accepted with ``tune``), as ``frictwin run`` does; ``announce``
+    hears where the live view is."""
+    watch = Watch(scenario, realtime, live, announce, tune)
     try:
         recorder = McapRecorder(out, events=watch.events)
         return run(scenario, [recorder, *watch.observers, *observers], **watch.options)

@@ -172,7 +172,8 @@ def kp_scenario(tmp_path: Path) -> Path:
 
 
 def test_set_kp_mid_run_takes_effect_at_the_next_step(tmp_path: Path) -> None:
-    """The client reads the parameters, sets controller.kp once the run has passed t = 1 s, and
+    """With --live-tune, the client of the URL the run printed reads the parameters, sets
+    controller.kp once the run has passed t = 1 s, and
     asks for a fixed parameter and an unknown one: both refused with an error status, the run goes
     on. The log's /frictwin/events holds the change at the step after the one during which it was
     received; kp in the log changes exactly there, and the trajectory equals the unchanged run's
@@ -181,13 +182,23 @@ def test_set_kp_mid_run_takes_effect_at_the_next_step(tmp_path: Path) -> None:
 
     async def body():
         proc, url = await start(
-            str(scenario), "--stop-time", "2.5", "--realtime", "1", "--live", "127.0.0.1:0", "-o", str(out)
+            str(scenario),
+            "--stop-time",
+            "2.5",
+            "--realtime",
+            "1",
+            "--live",
+            "127.0.0.1:0",
+            "--live-tune",
+            "-o",
+            str(out),
         )
         client = await Client.open(url)
         await client.until(lambda: "/controller" in client.channels())
         await client.send(op="getParameters", parameterNames=[], id="all")
-        await client.until(lambda: "parameterValues" in client.ops)
-        listed = {p["name"]: p["value"] for p in client.ops["parameterValues"][0]["parameters"]}
+        await client.until(lambda: any(m.get("id") == "all" for m in client.ops.get("parameterValues", [])))
+        (reply,) = [m for m in client.ops["parameterValues"] if m.get("id") == "all"]
+        listed = {p["name"]: p["value"] for p in reply["parameters"]}
         await client.send(op="subscribeParameterUpdates", parameterNames=["controller.kp"])
         sub = (await client.subscribe(["/controller"]))["/controller"]
         await client.until(lambda: any(json.loads(m)["t"] >= 1.0 for _, m in client.data.get(sub, [])[-5:]))
