@@ -125,19 +125,19 @@ CASES = [
         "a folder's FMU is a link outside",
         lambda t: run(folder_with(t, {"resources/Sensor.fmu": "{outside}/x.fmu"}), t),
         2,
-        f"source 'resources/Sensor.fmu' leads out of the folder",
+        "source 'resources/Sensor.fmu' leads out of the folder",
     ),
     Case(
         "a folder's resources are a link outside",
         lambda t: run(folder_with(t, {"out": "{outside}"}, (SENSOR, 'source="out/x.fmu"')), t),
         2,
-        f"source 'out/x.fmu' leads out of the folder",
+        "source 'out/x.fmu' leads out of the folder",
     ),
     Case(
         "a folder's SSV is a link outside",
         lambda t: run(folder_with(t, {"resources/params.ssv": "{outside}/x.ssv"}), t),
         2,
-        f"source 'resources/params.ssv' leads out of the folder",
+        "source 'resources/params.ssv' leads out of the folder",
     ),
     Case(
         "a folder's SSV is a link to /etc/passwd",
