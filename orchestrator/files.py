@@ -4,14 +4,19 @@ An input is a regular file of at most a given size, opened without blocking (a F
 command) and read through a stream that stops at that size (a file that grows while it is read).
 An output is a regular file or nothing yet: a folder, a FIFO, a device, a socket or an empty name
 is refused in one line, so a log is never renamed over a device node; an output folder is a
-folder or nothing yet.
+folder or nothing yet. A scratch folder in the temporary folder carries its process's id, so
+what a killed process left there is removed by the next one that makes such a folder.
 """
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
+import shutil
 import stat
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 from orchestrator.errors import UserError
@@ -128,3 +133,42 @@ def output_folder(value: str | os.PathLike | None, option: str = "-o") -> Path |
     if mode is not None and not stat.S_ISDIR(mode):
         raise UserError(f"{option} {value}: is {kind(mode)}, not a folder")
     return Path(value)
+
+
+def alive(pid: int) -> bool:
+    """Whether a process ``pid`` runs (one of another user's counts; a zombie does not)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            return f.read().rpartition(b")")[2].split()[0] != b"Z"
+    except (OSError, IndexError):
+        return True
+
+
+def scratch_folder(prefix: str) -> Path:
+    """A new folder ``frictwin-<prefix>.<pid>.<random>`` in the temporary folder, made after
+    removing every such folder that a process now gone left (ours only, never a link)."""
+    top = Path(tempfile.gettempdir())
+    for stale in top.glob("frictwin-*.*.*"):
+        parts = stale.name.split(".")
+        with contextlib.suppress(OSError):
+            st = stale.lstat()
+            if len(parts) == 3 and parts[1].isdigit() and stat.S_ISDIR(st.st_mode) and st.st_uid == os.geteuid():
+                if not alive(int(parts[1])):
+                    shutil.rmtree(stale, ignore_errors=True)
+    return Path(tempfile.mkdtemp(prefix=f"frictwin-{prefix}.{os.getpid()}.", dir=top))
+
+
+@contextlib.contextmanager
+def scratch(prefix: str) -> Iterator[Path]:
+    """A ``scratch_folder`` removed when the block ends."""
+    folder = scratch_folder(prefix)
+    try:
+        yield folder
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)

@@ -22,6 +22,7 @@ import attrs
 from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
+from orchestrator.files import alive
 from orchestrator.interop.fmu_files import instance_fmu
 
 
@@ -162,16 +163,6 @@ def _model_description(scenario: Scenario, container_vars: list, components: dic
     return md
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:
-        return True
-    return True
-
-
 def _write(config, out: Path) -> Path:
     """The container FMU built beside ``out`` (``.<name>.<pid>.build/``, zipped into
     ``.<name>.<pid>.part``, renamed to ``out``), never in the temporary folder: what a failed
@@ -182,7 +173,7 @@ def _write(config, out: Path) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     for stale in out.parent.glob(f".{glob.escape(out.name)}.*"):
         pid = stale.name[len(out.name) + 2 :].split(".")[0]
-        if stale.suffix not in (".build", ".part") or not pid.isdigit() or _alive(int(pid)):
+        if stale.suffix not in (".build", ".part") or not pid.isdigit() or alive(int(pid)):
             continue
         if stale.is_dir():
             shutil.rmtree(stale, ignore_errors=True)

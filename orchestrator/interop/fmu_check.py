@@ -14,7 +14,6 @@ import re
 import signal
 import subprocess
 import sys
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +31,7 @@ from orchestrator.cosim.slaves.loading import (
 )
 from orchestrator.cosim.timebase import NS, seconds_to_ns
 from orchestrator.errors import UserError
+from orchestrator.files import scratch
 
 #: the most steps the default run takes (a longer default experiment gets a longer step)
 MAX_STEPS = 100_000
@@ -352,8 +352,8 @@ def _run(path: Path, md, interface: str, plan: Plan, validate: bool) -> tuple[bo
     element = _element(md, interface)
     name = re.sub(r"\W", "_", element.modelIdentifier or "fmu")
     name = name if re.match(r"[A-Za-z_]", name) else f"_{name}"
-    with tempfile.TemporaryDirectory(prefix="frictwin-check-") as tmp:
-        scenario, log = Path(tmp) / "check.toml", Path(tmp) / "check.mcap"
+    with scratch("check") as tmp:
+        scenario, log = tmp / "check.toml", tmp / "check.mcap"
         scenario.write_text(
             f'name = "check"\nstart_time = {plan.start_ns / NS!r}\nstop_time = {plan.stop_ns / NS!r}\n'
             f"step = {plan.step_ns / NS!r}\n\n[instances.{name}]\nfmu = {_toml(str(path.resolve()))}\n"

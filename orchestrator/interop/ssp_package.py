@@ -23,6 +23,7 @@ from urllib.parse import unquote
 from orchestrator.cosim.fmi.cache import cache_dir
 from orchestrator.cosim.fmi.model_description import MAX_MODEL_DESCRIPTION, check_archive
 from orchestrator.errors import UserError
+from orchestrator.files import alive
 
 DEFAULT_SSD = "SystemStructure.ssd"
 #: the largest SSD or SSV file read (bytes, uncompressed)
@@ -90,16 +91,6 @@ class Package:
         """UserError unless the file ``name`` is inside the package (in a folder: after links)."""
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:
-        return True
-    return True
-
-
 class ArchivePackage(Package):
     """A zip archive; its FMUs are copied out into the FMU cache, named by their content."""
 
@@ -124,7 +115,7 @@ class ArchivePackage(Package):
         folder.mkdir(parents=True, exist_ok=True)
         for stale in folder.glob(".*.part"):  # .<pid>.<random>.part of a process that is gone
             pid = stale.name.split(".")[1]
-            if not pid.isdigit() or not _alive(int(pid)):
+            if not pid.isdigit() or not alive(int(pid)):
                 stale.unlink(missing_ok=True)
         h = hashlib.sha256()
         out = tempfile.NamedTemporaryFile(dir=folder, prefix=f".{os.getpid()}.", suffix=".part", delete=False)

@@ -222,3 +222,56 @@ def test_a_failed_export_fmu_leaves_nothing(tmp_path):
     code, _, err = in_process("export-fmu", T1, "-o", tmp_path / "f" / "x.fmu", tmpdir=scratch)
     assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f", "tmp"] and not list(scratch.iterdir())
+
+
+@pytest.mark.slow
+def test_a_killed_table_export_leaves_nothing_in_temp_for_long(tmp_path):
+    """export-ssp of a scenario with a table instance stages the table's FMU in the temporary
+    folder (``frictwin-table-*.<pid>.*``); killed there, what it left is removed by the next
+    export, which leaves nothing itself."""
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    env = {**os.environ, "TMPDIR": str(scratch)}
+    replay = SCENARIO_DIR / "twin-replay-sines-ii.toml"
+    command = [sys.executable, "-m", "orchestrator", "export-ssp", str(replay), "-o", str(tmp_path / "a.ssp")]
+    proc = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.time() + 60
+    while not any(scratch.iterdir()) and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    if proc.returncode != -signal.SIGKILL:
+        pytest.skip("the export finished before it could be killed")
+    assert all(p.name.startswith("frictwin-table-") and f".{proc.pid}." in p.name for p in scratch.iterdir())
+    done = frictwin("export-ssp", replay, "-o", tmp_path / "b.ssp", env=env)
+    assert done.returncode == 0, done.stderr
+    assert not list(scratch.iterdir()), sorted(p.name for p in scratch.iterdir())
+    assert not (tmp_path / "a.ssp").exists() and zipfile.ZipFile(tmp_path / "b.ssp").testzip() is None
+
+
+def test_scratch_folders_of_processes_gone_are_removed(tmp_path, monkeypatch):
+    """``scratch_folder`` removes the ``frictwin-*.<pid>.*`` folders of dead processes, of any
+    prefix; it keeps those of live ones, links, files and other names."""
+    from orchestrator.files import scratch_folder
+
+    monkeypatch.setattr("tempfile.tempdir", str(tmp_path))
+    dead = subprocess.Popen([sys.executable, "-c", ""])
+    dead.wait()
+    for name in (f"frictwin-check.{dead.pid}.a", f"frictwin-table-fmu.{dead.pid}.b", f"frictwin-x.{os.getpid()}.c"):
+        (tmp_path / name / "sub").mkdir(parents=True)
+    (tmp_path / "target").mkdir()
+    (tmp_path / f"frictwin-link.{dead.pid}.d").symlink_to(tmp_path / "target")
+    (tmp_path / f"frictwin-file.{dead.pid}.e").write_text("x")
+    (tmp_path / f"frictwin-sweep-{dead.pid}").mkdir()
+    made = scratch_folder("table-stage")
+    assert made.name.startswith(f"frictwin-table-stage.{os.getpid()}.") and made.is_dir()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [
+            made.name,
+            f"frictwin-x.{os.getpid()}.c",
+            "target",
+            f"frictwin-link.{dead.pid}.d",
+            f"frictwin-file.{dead.pid}.e",
+            f"frictwin-sweep-{dead.pid}",
+        ]
+    )

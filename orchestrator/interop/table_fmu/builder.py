@@ -15,7 +15,6 @@ import csv
 import hashlib
 import io
 import shutil
-import tempfile
 import uuid
 import zipfile
 from pathlib import Path
@@ -30,6 +29,7 @@ from orchestrator.cosim.fmi.model_description import describe
 from orchestrator.cosim.tables.table import Table, read_table
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
+from orchestrator.files import scratch, scratch_folder
 from orchestrator.paths import FMU_DIR
 
 MODEL_IDENTIFIER = "FrictwinTable"
@@ -70,10 +70,10 @@ def binary(fmi: int) -> Path:
     cached = CACHE / f"fmi{fmi}-{_fingerprint(fmi)}" / f"{MODEL_IDENTIFIER}.so"
     if cached.exists():
         return cached
-    with tempfile.TemporaryDirectory(prefix="frictwin-table-build-") as tmp:
-        staged = Path(tmp) / "fmu"
+    with scratch("table-build") as tmp:
+        staged = tmp / "fmu"
         _stage(staged, fmi, _model_description(_probe(), fmi, "{0}", None))
-        _compile(staged, Path(tmp) / "build")
+        _compile(staged, tmp / "build")
         built = staged / "binaries" / _platform(fmi) / f"{MODEL_IDENTIFIER}.so"
         cached.parent.mkdir(parents=True, exist_ok=True)
         part = cached.with_name(f"{cached.name}.{uuid.uuid4().hex}.part")
@@ -250,7 +250,7 @@ def _variables(parent, table: Table, v2: bool, interpolation: str) -> None:
 
 def _output_dir() -> Path:
     if not _OUT:
-        _OUT.append(Path(tempfile.mkdtemp(prefix="frictwin-table-fmu-")))
+        _OUT.append(scratch_folder("table-fmu"))
         atexit.register(shutil.rmtree, _OUT[0], True)
     return _OUT[0]
 
@@ -271,8 +271,7 @@ def table_fmu(inst, fmi: int, scenario=None, out_dir: Path | None = None) -> tup
     lib = binary(fmi)
     path = (out_dir or _output_dir()) / inst.name / f"table-{inst.name}.fmu"
     path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="frictwin-table-stage-") as tmp:
-        staged = Path(tmp)
+    with scratch("table-stage") as staged:
         _stage(staged, fmi, model_description)
         (staged / "resources").mkdir()
         (staged / "resources" / "table.csv").write_bytes(data)
