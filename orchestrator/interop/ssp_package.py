@@ -17,6 +17,7 @@ import posixpath
 import re
 import tempfile
 import zipfile
+import zlib
 from pathlib import Path, PurePosixPath
 from urllib.parse import unquote
 
@@ -107,8 +108,11 @@ class ArchivePackage(Package):
         return self.infos[name].file_size
 
     def _read(self, name: str) -> bytes:
-        with zipfile.ZipFile(self.path) as z:
-            return z.read(name)
+        try:
+            with zipfile.ZipFile(self.path) as z:
+                return z.read(name)
+        except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
+            raise UserError(f"{self.path}: member {name} is damaged ({exc})") from None
 
     def file(self, name: str) -> Path:
         folder = cache_dir() / "ssp"
@@ -120,10 +124,13 @@ class ArchivePackage(Package):
         h = hashlib.sha256()
         out = tempfile.NamedTemporaryFile(dir=folder, prefix=f".{os.getpid()}.", suffix=".part", delete=False)
         try:
-            with out, zipfile.ZipFile(self.path) as z, z.open(name) as src:
-                for block in iter(lambda: src.read(1 << 20), b""):
-                    h.update(block)
-                    out.write(block)
+            try:
+                with out, zipfile.ZipFile(self.path) as z, z.open(name) as src:
+                    for block in iter(lambda: src.read(1 << 20), b""):
+                        h.update(block)
+                        out.write(block)
+            except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
+                raise UserError(f"{self.path}: member {name} is damaged ({exc})") from None
             target = folder / h.hexdigest() / posixpath.basename(name)
             if not target.exists():
                 target.parent.mkdir(exist_ok=True)

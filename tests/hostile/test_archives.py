@@ -6,6 +6,7 @@ Each refusal is one line and exit 2, nothing left behind (``tests/support/hostil
 
 from __future__ import annotations
 
+import hashlib
 import os
 import signal
 import subprocess
@@ -160,11 +161,233 @@ CASES = [
 ]
 
 
+def ssp_edit(
+    tmp: Path,
+    ssd=None,
+    drop: tuple[str, ...] = (),
+    extra: dict[str, bytes] | None = None,
+    member=None,
+) -> Path:
+    """T1's SSP rebuilt: the SSD's text through ``ssd``, members dropped, members added (raw
+    bytes), and each member's ZipInfo through ``member`` (a symbolic link's mode, a lying size)."""
+    path = tmp / "e.ssp"
+    with zipfile.ZipFile(SSP["t1"]) as z, zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as out:
+        for info in z.infolist():
+            if info.filename in drop:
+                continue
+            data = z.read(info)
+            if info.filename == "SystemStructure.ssd" and ssd:
+                data = ssd(data.decode()).encode()
+            new = zipfile.ZipInfo(info.filename, info.date_time)
+            new.compress_type = zipfile.ZIP_DEFLATED
+            if member:
+                member(new)
+            out.writestr(new, data)
+        for name, data in (extra or {}).items():
+            out.writestr(name, data)
+    return path
+
+
+def doctype(entities: str):
+    """An SSD with a DOCTYPE of ``entities`` and the system's name replaced by ``&z;``."""
+    return lambda text: text.replace(
+        "<ssd:SystemStructureDescription",
+        f"<!DOCTYPE ssd:SystemStructureDescription [{entities}]>\n<ssd:SystemStructureDescription",
+        1,
+    ).replace('<ssd:System name="t1-sine-ii"', '<ssd:System name="&z;"', 1)
+
+
+LAUGHS = (
+    '<!ENTITY a "aaaaaaaaaa">'
+    + "".join(f'<!ENTITY {b} "{("&" + a + ";") * 10}">' for a, b in zip("abcdefgh", "bcdefghi", strict=True))
+    + '<!ENTITY z "&i;">'
+)  # 10^9 characters
+
+
+def link_member(tmp: Path) -> Path:
+    """T1's SSP whose Sensor FMU is a symbolic link member to /etc/passwd (Unix mode S_IFLNK
+    in its external attributes, the target as its bytes, as ``zip --symlinks`` stores it)."""
+    path = ssp_edit(tmp, drop=("resources/Sensor.fmu",))
+    info = zipfile.ZipInfo("resources/Sensor.fmu")
+    info.external_attr = 0o120777 << 16
+    with zipfile.ZipFile(path, "a") as z:
+        z.writestr(info, "/etc/passwd")
+    return path
+
+
+def stored_ssd(tmp: Path, size: int) -> Path:
+    """T1's SSP whose SSD is ``size`` bytes stored without compression (a comment pads it)."""
+    path = ssp_edit(tmp, drop=("SystemStructure.ssd",))
+    with zipfile.ZipFile(SSP["t1"]) as z:
+        ssd = z.read("SystemStructure.ssd")
+    end = b"</ssd:SystemStructureDescription>"
+    pad = size - len(ssd) - len(b"<!---->")
+    with zipfile.ZipFile(path, "a", zipfile.ZIP_STORED) as z:
+        z.writestr("SystemStructure.ssd", ssd.replace(end, b"<!--" + b" " * pad + b"-->" + end))
+    return path
+
+
+def truncated(tmp: Path) -> Path:
+    path = tmp / "e.ssp"
+    path.write_bytes(SSP["t1"].read_bytes()[: SSP["t1"].stat().st_size // 2])
+    return path
+
+
+def corrupt_crc(tmp: Path) -> Path:
+    """T1's SSP with one byte of the Sensor FMU's compressed data flipped (the directory intact)."""
+    path = tmp / "e.ssp"
+    data = bytearray(SSP["t1"].read_bytes())
+    with zipfile.ZipFile(SSP["t1"]) as z:
+        info = z.getinfo("resources/Sensor.fmu")
+    at = info.header_offset + 30 + len(info.filename) + len(info.extra) + info.compress_size // 2
+    data[at] ^= 0xFF
+    path.write_bytes(bytes(data))
+    return path
+
+
+def ssd_file(tmp: Path, source: str) -> Path:
+    """T1's SSP unpacked, run as its .ssd file, with the Sensor's source replaced."""
+    folder = folder_with(tmp, {}, (SENSOR, f'source="{source}"'))
+    return folder / "SystemStructure.ssd"
+
+
+CASES += [
+    Case("source %2e%2e/x.fmu", lambda t: run(ssp_with(t, "%2e%2e/x.fmu"), t), 2, "is not in the archive"),
+    Case("source ./../x.fmu", lambda t: run(ssp_with(t, "./../x.fmu"), t), 2, "climbs out with '..'"),
+    Case("source an http: URI", lambda t: run(ssp_with(t, "http://evil.example/x.fmu"), t), 2, "is absolute"),
+    Case("source a Windows drive", lambda t: run(ssp_with(t, "C:/x.fmu"), t), 2, "is absolute (a path or a URI)"),
+    Case("an empty source", lambda t: run(ssp_with(t, ""), t), 2, "source '' is empty"),
+    Case("a source of spaces", lambda t: run(ssp_with(t, "   "), t), 2, "is empty"),
+    Case("source a missing member", lambda t: run(ssp_with(t, "resources/none.fmu"), t), 2, "is not in the archive"),
+    Case("source a folder member", lambda t: run(ssp_with(t, "resources"), t), 2, "is not in the archive"),
+    Case(
+        "a decoy member named ../x.fmu only",
+        lambda t: run(ssp_with(t, "resources/Sensor.fmu", "../x.fmu"), t),
+        2,
+        "zip entry '../x.fmu' climbs out of the archive with '..'",
+    ),
+    Case(
+        "a decoy member with a drive",
+        lambda t: run(ssp_with(t, "resources/Sensor.fmu", "C:x.fmu"), t),
+        2,
+        "zip entry 'C:x.fmu' names a drive; refused",
+    ),
+    Case(
+        "a member that is a symbolic link to /etc/passwd",
+        lambda t: run(link_member(t), t),
+        2,
+        "Sensor.fmu is not an FMU (not a zip archive)",
+    ),
+    Case("a truncated SSP", lambda t: run(truncated(t), t), 2, "e.ssp: not an SSP archive (not a zip file)"),
+    Case("an empty SSP file", lambda t: text_file(t, "e.ssp", b"") and run(t / "e.ssp", t), 2, "not an SSP archive"),
+    Case(
+        "an SSP of junk",
+        lambda t: text_file(t, "e.ssp", b"PK\x03\x04" + b"\x00" * 64) and run(t / "e.ssp", t),
+        2,
+        "not an SSP archive",
+    ),
+    Case(
+        "an SSP without its SSD", lambda t: run(ssp_edit(t, drop=("SystemStructure.ssd",)), t), 2, "SystemStructure.ssd"
+    ),
+    Case("an SSD that is no XML", lambda t: run(ssp_edit(t, ssd=lambda x: "not xml <"), t), 2, "SystemStructure.ssd"),
+    Case(
+        "an SSD with an external entity (XXE)",
+        lambda t: run(ssp_edit(t, ssd=doctype('<!ENTITY z SYSTEM "file:///etc/passwd">')), t),
+        2,
+        "SystemStructure.ssd",
+    ),
+    Case(
+        "an SSD with a billion laughs",
+        lambda t: run(ssp_edit(t, ssd=doctype(LAUGHS)), t),
+        2,
+        "SystemStructure.ssd",
+    ),
+    Case(
+        "an SSD of 100 MiB of spaces",
+        lambda t: run(
+            ssp_edit(
+                t,
+                ssd=lambda x: x.replace(
+                    "</ssd:SystemStructureDescription>",
+                    "<!--" + " " * (100 << 20) + "-->\n</ssd:SystemStructureDescription>",
+                ),
+            ),
+            t,
+        ),
+        2,
+        "to 100.0 MiB (more than 200:1); refused as a zip bomb",
+    ),
+    Case(
+        "an SSD of 65 MiB, stored",
+        lambda t: run(stored_ssd(t, 65 << 20), t),
+        2,
+        "SystemStructure.ssd is 68157440 bytes, more than the 67108864 frictwin reads; refused",
+    ),
+    Case(
+        "an SSV that is no XML",
+        lambda t: run(ssp_edit(t, drop=("resources/params.ssv",), extra={"resources/params.ssv": b"<"}), t),
+        2,
+        "params.ssv",
+    ),
+    Case(
+        "the named FMU is no zip",
+        lambda t: run(ssp_edit(t, drop=("resources/Sensor.fmu",), extra={"resources/Sensor.fmu": b"not a zip"}), t),
+        2,
+        "Sensor.fmu",
+    ),
+    Case(
+        "the named FMU is an SSP",
+        lambda t: run(
+            ssp_edit(t, drop=("resources/Sensor.fmu",), extra={"resources/Sensor.fmu": SSP["t1"].read_bytes()}), t
+        ),
+        2,
+        "Sensor.fmu",
+    ),
+    Case(
+        "an FMU inside whose entry climbs out",
+        lambda t: run(ssp_edit(t, drop=("resources/Sensor.fmu",), extra={"resources/Sensor.fmu": slipping_fmu()}), t),
+        2,
+        "zip entry '../../evil.txt' climbs out of the archive with '..'",
+    ),
+    Case("a damaged FMU member (bad CRC)", lambda t: run(corrupt_crc(t), t), 2, "Sensor.fmu"),
+    Case("an .ssd file's source ../x.fmu", lambda t: run(ssd_file(t, "../x.fmu"), t), 2, "climbs out with '..'"),
+    Case("an .ssd file's absolute source", lambda t: run(ssd_file(t, "/etc/passwd"), t), 2, "is absolute"),
+    Case("a folder's missing source", lambda t: run(folder_with(t, {}, (SENSOR, 'source="x.fmu"')), t), 2, "x.fmu"),
+]
+
+
+def text_file(tmp: Path, name: str, data: bytes) -> Path:
+    (tmp / name).write_bytes(data)
+    return tmp / name
+
+
+def copy_of(tmp: Path) -> Path:
+    path = tmp / "e.ssp"
+    path.write_bytes(SSP["t1"].read_bytes())
+    return path
+
+
+def slipping_fmu() -> bytes:
+    """The Sensor FMU with an entry ``../../evil.txt`` added."""
+    import io
+
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(SSP["t1"]) as z, zipfile.ZipFile(buffer, "w") as out:
+        inner = zipfile.ZipFile(io.BytesIO(z.read("resources/Sensor.fmu")))
+        for info in inner.infolist():
+            out.writestr(info, inner.read(info))
+        out.writestr("../../evil.txt", b"evil")
+    return buffer.getvalue()
+
+
 @pytest.mark.parametrize("case", CASES, ids=names(CASES))
 def test_hostile_archive(tmp_path, case, monkeypatch):
     monkeypatch.setenv("FRICTWIN_CACHE", str(tmp_path / "cache"))
     check(case, tmp_path)
-    assert not list((tmp_path / "cache").rglob("*.fmu")), "nothing unpacked into the FMU cache"
+    for path in (tmp_path / "cache").rglob("*"):  # only whole FMUs, each under its sha256
+        assert not path.name.startswith("."), f"left in the FMU cache: {path}"
+        if path.is_file():
+            assert hashlib.sha256(path.read_bytes()).hexdigest() == path.parent.name, path
 
 
 def test_an_extraction_left_by_a_killed_process_is_removed(tmp_path, monkeypatch):
