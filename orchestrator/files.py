@@ -83,6 +83,12 @@ def open_input(path: Path | str, what: str, limit: int, where: str = "") -> io.B
     except IsADirectoryError:
         raise UserError(f"{label}: is a folder, not a regular file") from None
     except OSError as exc:
+        try:
+            mode = os.stat(path).st_mode
+        except OSError:
+            mode = stat.S_IFREG
+        if not stat.S_ISREG(mode):  # a socket: ENXIO
+            raise UserError(f"{label}: is {kind(mode)}, not a regular file") from None
         raise UserError(f"{label}: cannot read ({exc.strerror or exc})") from None
     try:
         st = os.fstat(fd)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import os
+import socket
 import zipfile
 from pathlib import Path
 
@@ -210,6 +211,268 @@ CASES = [
     # a FIFO as a process: nothing may block the command
     Case("table a FIFO (process)", lambda t: table_run(t, fifo(t, "u.csv")), 2, "is a FIFO", process=True),
 ]
+
+
+def sock(tmp: Path, name: str) -> Path:
+    """A listening Unix socket at ``name`` (kept open for the case)."""
+    server = socket.socket(socket.AF_UNIX)
+    server.bind(str(tmp / name))
+    SOCKETS.append(server)
+    return tmp / name
+
+
+def wide(tmp: Path, n: int) -> Path:
+    """A table of ``n`` columns (two rows) whose last column's name repeats the first's."""
+    names = [f"c{i}" for i in range(n - 1)] + ["c0"]
+    return text(
+        tmp, "u.csv", "time," + ",".join(names) + "\n" + "".join(f"{t}," + ",".join("1" * n) + "\n" for t in (0, 2))
+    )
+
+
+def npz_objects(tmp: Path) -> Path:
+    """An .npz whose column is an object array (loading it would unpickle)."""
+    path = tmp / "r.npz"
+    np.savez(path, time=np.arange(3.0), **{"a.x": np.array([{}, 1, 2], dtype=object)})
+    return path
+
+
+SOCKETS: list[socket.socket] = []
+TAB = "/case/u.csv"  # the scenario names the table by its whole path
+
+CASES += [
+    # input tables: their content
+    Case("table time nan", lambda t: table_run(t, text(t, "u.csv", times("nan"))), 2, f"{TAB}: line 3: time column"),
+    Case("table time inf", lambda t: table_run(t, text(t, "u.csv", times("inf"))), 2, "'inf' is not a number"),
+    Case(
+        "table times decreasing",
+        lambda t: table_run(t, text(t, "u.csv", "time,u\n0,1\n2,2\n1,3\n")),
+        2,
+        f"{TAB}: line 4: time 1.0 s is before the previous time 2.0 s",
+    ),
+    Case(
+        "table times 1 ps apart",
+        lambda t: table_run(t, text(t, "u.csv", "time,u\n0,1\n1e-12,2\n2,3\n")),
+        2,
+        "line 3: time 1e-12 is less than 1 ns after 0 (the master's time base is 1 ns)",
+    ),
+    Case("table empty", lambda t: table_run(t, text(t, "u.csv", "")), 2, f"{TAB}: empty (expected a header line"),
+    Case("table header only", lambda t: table_run(t, text(t, "u.csv", "time,u\n")), 2, f"{TAB}: no data rows"),
+    Case(
+        "table a short row",
+        lambda t: table_run(t, text(t, "u.csv", "time,u\n0,1\n1\n")),
+        2,
+        "line 3: 1 cells, the header has 2",
+    ),
+    Case(
+        "table a long row",
+        lambda t: table_run(t, text(t, "u.csv", "time,u\n0,1\n1,2,3\n")),
+        2,
+        "line 3: 3 cells, the header has 2",
+    ),
+    Case(
+        "table a nameless column",
+        lambda t: table_run(t, text(t, "u.csv", "time,\n0,1\n")),
+        2,
+        "line 1: column 2 has no name",
+    ),
+    Case(
+        "table a column twice",
+        lambda t: table_run(t, text(t, "u.csv", "time,u,u\n0,1,1\n")),
+        2,
+        "column 'u' appears twice",
+    ),
+    Case("table 100,000 columns, one twice", lambda t: table_run(t, wide(t, 100_000)), 2, "column 'c0' appears twice"),
+    Case(
+        "table value nan",
+        lambda t: table_run(t, text(t, "u.csv", "time,u\n0,nan\n2,3\n")),
+        2,
+        "line 2: 'nan' is not a number",
+    ),
+    Case(
+        "table value 1e400",
+        lambda t: table_run(t, text(t, "u.csv", "time,u\n0,1e400\n2,3\n")),
+        2,
+        "'1e400' is not a finite Float64",
+    ),
+    Case(
+        "table too short for the run",
+        lambda t: table_run(t, text(t, "u.csv", "time,u\n0,1\n0.5,2\n")),
+        2,
+        "the table ends at 0.5 s",
+    ),
+    Case("table missing", lambda t: table_run(t, t / "none.csv"), 2, "none.csv: no such file"),
+    Case("table a socket", lambda t: table_run(t, sock(t, "u.csv")), 2, f"{TAB}: is a socket, not a regular file"),
+    Case(
+        "table an MCAP of junk",
+        lambda t: table_run(t, text(t, "u.mcap", bytes(range(256)) * 8), 'topic = "/x"\n'),
+        2,
+        "u.mcap: not an MCAP file",
+    ),
+    # calibration data: its content and the step
+    Case(
+        "data nan inside the window",
+        lambda t: calibrate(t, measured(t, ["0,0,0", "0.5,0,nan", "1,0,0"])),
+        2,
+        "column 'y': line 3: NaN at t = 0.5 s",
+    ),
+    Case(
+        "data without the output column",
+        lambda t: calibrate(t, text(t, "d.csv", "time,u\n0,0\n1,0\n").name),
+        2,
+        "d.csv has no column 'y'",
+    ),
+    Case("data empty", lambda t: calibrate(t, text(t, "d.csv", "").name), 2, "/case/d.csv: expected a header"),
+    Case(
+        "data shorter than the window",
+        lambda t: calibrate(t, measured(t, ["0,0,0", "0.5,0,0"])),
+        2,
+        "window: [0, 1] s is outside the data",
+    ),
+    Case(
+        "data times decreasing",
+        lambda t: calibrate(t, measured(t, ["0,0,0", "1,0,0", "0.5,0,0"])),
+        2,
+        "line 4: time 0.5 s does not come after",
+    ),
+    Case(
+        "data random bytes",
+        lambda t: calibrate(t, text(t, "d.csv", bytes(range(128, 256)) * 32).name),
+        2,
+        "/case/d.csv: not a CSV file",
+    ),
+    Case("data missing", lambda t: calibrate(t, "none.csv"), 2, "/case/none.csv: no such file"),
+    Case(
+        "data a link to /dev/zero",
+        lambda t: calibrate(t, link(t, "d.csv", "/dev/zero")),
+        2,
+        "/dev/zero: is a character device",
+    ),
+    Case("data a socket", lambda t: calibrate(t, sock(t, "d.csv")), 2, "d.csv: is a socket, not a regular file"),
+    Case("step -1", lambda t: calibrate(t, measured(t), "-1"), 2, "step: expected a positive time in seconds, got -1"),
+    Case(
+        "step nan", lambda t: calibrate(t, measured(t), "nan"), 2, "step: expected a positive time in seconds, got nan"
+    ),
+    Case(
+        "step inf", lambda t: calibrate(t, measured(t), "inf"), 2, "step: expected a positive time in seconds, got inf"
+    ),
+    Case(
+        "step 1e30",
+        lambda t: calibrate(t, measured(t), "1e30"),
+        2,
+        "window: [0, 1] s is shorter than one step (1e+30 s)",
+    ),
+    Case(
+        "step a string",
+        lambda t: calibrate(t, measured(t), '"x"'),
+        2,
+        "step: expected a positive time in seconds, got 'x'",
+    ),
+    # imported results: their content
+    Case(
+        "import random bytes",
+        lambda t: imported(t, text(t, "r.csv", bytes(range(128, 256)) * 32)),
+        2,
+        "r.csv: not a UTF-8 text file",
+    ),
+    Case(
+        "import empty", lambda t: imported(t, text(t, "r.csv", "")), 2, "r.csv: expected a header and at least one row"
+    ),
+    Case(
+        "import header only",
+        lambda t: imported(t, text(t, "r.csv", "time,a.x\n")),
+        2,
+        "expected a header and at least one row",
+    ),
+    Case(
+        "import time nan",
+        lambda t: imported(t, text(t, "r.csv", "time,a.x\n0,1\nnan,2\n")),
+        2,
+        "time nan in row 2 is not a time a log can hold",
+    ),
+    Case(
+        "import time -1",
+        lambda t: imported(t, text(t, "r.csv", "time,a.x\n-1,1\n2,2\n")),
+        2,
+        "time -1.0 in row 1 is not a time",
+    ),
+    Case(
+        "import times decreasing",
+        lambda t: imported(t, text(t, "r.csv", "time,a.x\n0,1\n2,2\n1,3\n")),
+        2,
+        "the time column is not increasing (row 3",
+    ),
+    Case(
+        "import time of 100,000 digits",
+        lambda t: imported(t, text(t, "r.csv", "time,a.x\n0,1\n" + "9" * 100_000 + ",2\n")),
+        2,
+        "in row 2 is not a time a log can hold",
+    ),
+    Case(
+        "import no time column",
+        lambda t: imported(t, text(t, "r.csv", "a.x,b.y\n0,1\n")),
+        2,
+        "r.csv: no 'time' column (columns: a.x, b.y)",
+    ),
+    Case(
+        "import a column not instance.variable",
+        lambda t: imported(t, text(t, "r.csv", "time,x\n0,1\n")),
+        2,
+        "column 'x' is not instance.variable",
+    ),
+    Case(
+        "import a cell of 200 kB",
+        lambda t: imported(t, text(t, "r.csv", "time,a.x\n0," + "1" * 200_000 + "\n")),
+        2,
+        "field larger than field limit",
+    ),
+    Case("import a folder", lambda t: imported(t, t), 2, "is a folder, not a regular file"),
+    Case("import /dev/urandom", lambda t: imported(t, "/dev/urandom"), 2, "/dev/urandom: is a character device"),
+    Case("import a socket", lambda t: imported(t, sock(t, "r.csv")), 2, "r.csv: is a socket, not a regular file"),
+    Case(
+        "import an .npz of junk",
+        lambda t: imported(t, text(t, "r.npz", bytes(range(256)) * 16)),
+        2,
+        "r.npz: not a readable .npz file",
+    ),
+    Case(
+        "import an .npz that would unpickle",
+        lambda t: imported(t, npz_objects(t)),
+        2,
+        "Object arrays cannot be loaded when allow_pickle=False",
+    ),
+    Case("import ecos /dev/zero", lambda t: imported(t, "/dev/zero", "ecos"), 2, "/dev/zero: is a character device"),
+    Case(
+        "import ecos random bytes",
+        lambda t: imported(t, text(t, "e.csv", bytes(range(128, 256)) * 32), "ecos"),
+        2,
+        "e.csv: not a UTF-8 text file",
+    ),
+    Case(
+        "import ecos 2 GiB sparse",
+        lambda t: imported(t, sparse(t, "e.csv", 2 << 30), "ecos"),
+        2,
+        "e.csv: 2.0 GiB, more than the 1.0 GiB",
+    ),
+    Case(
+        "import ecos without time",
+        lambda t: imported(t, text(t, "e.csv", "iterations, a::x[REAL]\n0, 1\n"), "ecos"),
+        2,
+        "expected the columns iterations, time, ...",
+    ),
+    Case(
+        "import ecos time 1e30",
+        lambda t: imported(t, text(t, "e.csv", "iterations, time, a::x[REAL]\n0, 0, 1\n1, 1e30, 2\n"), "ecos"),
+        2,
+        "time 1e+30 in row 2 is not a time a log can hold",
+    ),
+]
+
+
+@pytest.fixture(autouse=True)
+def _close_sockets():
+    yield
+    while SOCKETS:
+        SOCKETS.pop().close()
 
 
 @pytest.mark.parametrize("case", CASES, ids=names(CASES))

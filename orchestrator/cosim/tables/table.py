@@ -233,11 +233,13 @@ def _header(first: tuple[int, list[str]] | None, path: Path, where: str) -> list
     names = [h.strip() for h in first[1]]
     if len(names) < 2:
         raise UserError(f"{where}: {path}: line 1: expected a time column and at least one named column")
+    seen = {names[0]}
     for k, name in enumerate(names[1:], start=2):
         if not name:
             raise UserError(f"{where}: {path}: line 1: column {k} has no name")
-        if names.index(name) != k - 1:
+        if name in seen:
             raise UserError(f"{where}: {path}: line 1: column {name!r} appears twice")
+        seen.add(name)
     return names
 
 
