@@ -6,6 +6,8 @@ line and exit 2, and the node at the output path is left as it was (``tests/supp
 from __future__ import annotations
 
 import os
+import socket
+import stat
 from pathlib import Path
 
 import pytest
@@ -160,6 +162,97 @@ CASES = [
     # as a process: a FIFO never blocks the command
     Case("run -o a FIFO (process)", lambda t: ["run", T1, "-o", fifo(t, "x.mcap")], 2, FIFO, process=True),
 ]
+
+
+def block(tmp: Path, name: str) -> Path:
+    """A block device node at ``name`` (a loop device's numbers); a link to one without root."""
+    path = tmp / name
+    try:
+        os.mknod(path, 0o600 | stat.S_IFBLK, os.makedev(7, 0))
+    except PermissionError:
+        found = next((d for d in Path("/dev").iterdir() if d.is_block_device()), None)
+        if found is None:
+            pytest.skip("no block device to link to, and mknod needs root")
+        path.symlink_to(found)
+    return path
+
+
+def sock(tmp: Path, name: str) -> Path:
+    """A listening Unix socket at ``name`` (kept open for the case)."""
+    server = socket.socket(socket.AF_UNIX)
+    server.bind(str(tmp / name))
+    SOCKETS.append(server)
+    return tmp / name
+
+
+def to_fifo(tmp: Path, name: str) -> Path:
+    """A symbolic link at ``name`` to a FIFO beside it."""
+    (tmp / name).symlink_to(fifo(tmp, "pipe"))
+    return tmp / name
+
+
+SOCKETS: list[socket.socket] = []
+LONG = "x" * 300  # longer than a file name may be (255 bytes)
+BLOCK = "is a block device, not a"
+SOCKET = "is a socket, not a"
+
+CASES += [
+    Case("run -o a socket", lambda t: ["run", T1, "-o", sock(t, "x.mcap")], 2, f"x.mcap: {SOCKET} log file"),
+    Case("run -o a block device", lambda t: ["run", T1, "-o", block(t, "x.mcap")], 2, f"x.mcap: {BLOCK} log file"),
+    Case("run -o a link to a FIFO", lambda t: ["run", T1, "-o", to_fifo(t, "x.mcap")], 2, f"x.mcap: {FIFO} log file"),
+    Case("run -o .", lambda t: ["run", T1, "-o", "."], 2, "-o .: is a folder, not a log file"),
+    Case("run -o a folder's name", lambda t: ["run", T1, "-o", f"{t}/new/"], 2, "the log must be an .mcap file"),
+    Case(
+        "run -o a name of 300 characters",
+        lambda t: ["run", T1, "-o", t / f"{LONG}.mcap"],
+        2,
+        "cannot check the output (File name too long)",
+    ),
+    Case("compare --plot a socket", lambda t: compare(t, sock(t, "p.png")), 2, f"p.png: {SOCKET} plot"),
+    Case(
+        "logs export --csv a block device",
+        lambda t: ["logs", "export", log(t), "--csv", block(t, "csv")],
+        2,
+        f"csv: {BLOCK} folder",
+    ),
+    Case(
+        "logs recover -o a folder",
+        lambda t: ["logs", "recover", file(t, "x.mcap.part"), "-o", folder(t, "y.mcap")],
+        2,
+        "y.mcap: is a folder, not a log file",
+    ),
+    Case(
+        "logs import -o a folder",
+        lambda t: ["logs", "import", csv(t), "--format", "columns", "-o", folder(t, "y.mcap")],
+        2,
+        "y.mcap: is a folder, not a log file",
+    ),
+    Case("export-ssp -o a socket", lambda t: ["export-ssp", T1, "-o", sock(t, "x.ssp")], 2, f"x.ssp: {SOCKET} .ssp"),
+    Case(
+        "export-ssp -o a name of 300 characters",
+        lambda t: ["export-ssp", T1, "-o", t / f"{LONG}.ssp"],
+        2,
+        "cannot check the output (File name too long)",
+    ),
+    Case("export-fmu -o a folder", lambda t: ["export-fmu", T1, "-o", folder(t, "x.fmu")], 2, "x.fmu: is a folder"),
+    Case("export-fmu -o a socket", lambda t: ["export-fmu", T1, "-o", sock(t, "x.fmu")], 2, f"x.fmu: {SOCKET} .fmu"),
+    Case("study -o a block device", lambda t: ["study", "t1-sine", "-o", block(t, "d")], 2, f"d: {BLOCK} folder"),
+    Case("sweep -o a FIFO", lambda t: ["sweep", "t2-gains", "-o", fifo(t, "d")], 2, f"d: {FIFO} folder"),
+    Case(
+        "sweep -o a file", lambda t: ["sweep", "t2-gains", "-o", file(t, "d")], 2, "d: is a regular file, not a folder"
+    ),
+    Case("calibrate -o a file", lambda t: ["calibrate", "stribeck-rig", "-o", file(t, "d")], 2, "d: is a regular file"),
+    Case(
+        "calibrate -o a socket", lambda t: ["calibrate", "stribeck-rig", "-o", sock(t, "d")], 2, f"d: {SOCKET} folder"
+    ),
+]
+
+
+@pytest.fixture(autouse=True)
+def _close_sockets():
+    yield
+    while SOCKETS:
+        SOCKETS.pop().close()
 
 
 @pytest.fixture(scope="module", autouse=True)
