@@ -289,33 +289,38 @@ CASES += [
     Case(
         "an SSP without its SSD", lambda t: run(ssp_edit(t, drop=("SystemStructure.ssd",)), t), 2, "SystemStructure.ssd"
     ),
-    Case("an SSD that is no XML", lambda t: run(ssp_edit(t, ssd=lambda x: "not xml <"), t), 2, "SystemStructure.ssd"),
+    Case(
+        "an SSD that is no XML",
+        lambda t: run(ssp_edit(t, ssd=lambda x: "not xml <"), t),
+        2,
+        "SystemStructure.ssd is not XML",
+    ),
     Case(
         "an SSD with an external entity (XXE)",
         lambda t: run(ssp_edit(t, ssd=doctype('<!ENTITY z SYSTEM "file:///etc/passwd">')), t),
         2,
-        "SystemStructure.ssd",
+        "SystemStructure.ssd is not XML (",
     ),
     Case(
         "an SSD with a billion laughs",
         lambda t: run(ssp_edit(t, ssd=doctype(LAUGHS)), t),
         2,
-        "SystemStructure.ssd",
+        "SystemStructure.ssd is not XML (",
     ),
     Case(
-        "an SSD of 100 MiB of spaces",
+        "an SSD of 20 MiB of spaces",
         lambda t: run(
             ssp_edit(
                 t,
                 ssd=lambda x: x.replace(
                     "</ssd:SystemStructureDescription>",
-                    "<!--" + " " * (100 << 20) + "-->\n</ssd:SystemStructureDescription>",
+                    "<!--" + " " * (20 << 20) + "-->\n</ssd:SystemStructureDescription>",
                 ),
             ),
             t,
         ),
         2,
-        "to 100.0 MiB (more than 200:1); refused as a zip bomb",
+        "to 20.0 MiB (more than 200:1); refused as a zip bomb",
     ),
     Case(
         "an SSD of 65 MiB, stored",

@@ -30,7 +30,7 @@ from websockets.exceptions import InvalidStatus
 
 from orchestrator.errors import UserError
 from orchestrator.live.access import FOXGLOVE_ORIGINS, Access, check_origins
-from orchestrator.live.relay import BROWSER_REFUSED, HEAD_LIMIT, MAX_CONNECTIONS
+from orchestrator.live.relay import BROWSER_REFUSED, HEAD_LIMIT, MARK, MAX_CONNECTIONS
 from orchestrator.logs.reader import read_log
 from orchestrator.paths import ROOT, SCENARIO_DIR
 from tests.live.test_live import PROTOCOLS, Client
@@ -72,6 +72,20 @@ ADMIT = [
     (TUNE, f"/?secret={SECRET}", "https://my.example", "", True),
     (TUNE, f"/?secret={SECRET}", "https://evil.example", "may not connect", False),
     (TUNE, f"/?secret={SECRET.upper()}", None, "wrong secret", False),
+    (TUNE, f"/#secret={SECRET}", None, "", False),  # a fragment is no query: watch
+    (TUNE, f"/?Secret={SECRET}", None, "", False),
+    (TUNE, f"/?secret={SECRET};x=1", None, "wrong secret", False),
+    (TUNE, f"/?secret=%73{SECRET[1:]}", None, "", True),  # percent-escaped, the same secret
+    (READ_ONLY, f"/?secret={SECRET}x", None, "", False),  # read-only: a secret changes nothing
+    (READ_ONLY, "/", "https://app.foxglove.dev@evil.example", "may not connect", False),
+    (READ_ONLY, "/", "file://evil.example", "may not connect", False),
+    (READ_ONLY, "/", "https://studio.foxglove.dev", "", False),
+    (READ_ONLY, "/", "chrome-extension://abcdefghijklmnop", "may not connect", False),
+    (READ_ONLY, "/", "http://localhost:8765", "may not connect", False),
+    (READ_ONLY, "/", "https://127.0.0.1", "may not connect", False),
+    (READ_ONLY, "/", "https://xn--pp-foxglove-dev.example", "may not connect", False),
+    (TUNE, f"/?secret={SECRET}", "https://my.example:443", "may not connect", False),
+    (TUNE, f"/?secret={SECRET}", "http://my.example", "may not connect", False),
 ]
 
 
@@ -393,6 +407,68 @@ def test_a_tuned_run_takes_changes_only_from_its_url(tmp_path):
     ]
     assert set(log.signal("reference.omega")[1].tolist()) == {7.0}
     assert set(log.signal("controller.kp")[1].tolist()) == {1600.0, 2500.0}
+
+
+def raw(port: int, data: bytes) -> bytes:
+    """What the run answers to ``data`` sent on a fresh connection (until it closes it)."""
+    with socket.create_connection(("127.0.0.1", port), timeout=15) as sock:
+        sock.sendall(data)
+        answer = b""
+        try:
+            while chunk := sock.recv(4096):
+                answer += chunk
+        except (TimeoutError, ConnectionResetError):
+            pass
+    return answer
+
+
+MALFORMED = {
+    "a TLS hello": (b"\x16\x03\x01\x02\x00\x01\x00\x01\xfc\x03\x03" + b"\0" * 32 + b"\r\n\r\n", b"400"),
+    "a POST": (b"POST / HTTP/1.1\r\nHost: x\r\nContent-Length: 0\r\n\r\n", b"400"),
+    "HTTP/2's preface": (b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n", b"400"),
+    "a header without a colon": (b"GET / HTTP/1.1\r\nHost x\r\n\r\n", b"400"),
+    "a bare request line": (b"GET /\r\n\r\n", b"400"),
+    "HTTP/0.9 junk": (b"\x00\xff" * 100 + b"\r\n\r\n", b"400"),
+    "an evil Origin on a plain GET": (b"GET / HTTP/1.1\r\nHost: x\r\nOrigin: https://evil.example\r\n\r\n", b"403"),
+}
+
+
+@pytest.mark.slow
+def test_malformed_handshakes_and_forged_marks_change_nothing(tmp_path):
+    """A --live-tune run: each malformed handshake gets its HTTP status and the run goes on; a
+    client without the secret that sends the relay's mark itself (a guessed token, through the
+    run's port and through the SDK's own) is refused its changes; the holder of the URL still
+    changes kp. The log holds that change only."""
+    proc, url, out = start(tmp_path, "--live-tune")
+    try:
+        front = urlsplit(url).port
+        (inner,) = listening_ports(proc.pid) - {front}
+        answers = {name: raw(front, data) for name, (data, _) in MALFORMED.items()}
+        forged = {}
+        for name, port in (("front", front), ("inner", inner)):
+            client = RawClient(port)
+            client.send(op="setParameters", parameters=[{"name": MARK, "value": "A" * 32}], id=MARK)
+            forged[name] = client.refused("controller.kv")
+            client.close()
+
+        async def owner():
+            me = await Client.open(url)
+            await me.until(lambda: "/controller" in me.channels())
+            said = await set_and_hear(me, "controller.kp", 2500.0)
+            await asyncio.sleep(0.5)
+            return said
+
+        said = asyncio.run(owner())
+    finally:
+        code, stdout, stderr = stop(proc)
+    for name, (_, status) in MALFORMED.items():
+        assert answers[name].startswith(b"HTTP/1.1 " + status), (name, answers[name][:80])
+    need = "changes need the run's secret"
+    assert need in forged["front"][0] and need in forged["inner"][0], forged
+    assert said == ([], [2500.0]), said
+    assert code == 130, stderr
+    events = read_log(out).topics["/frictwin/events"]
+    assert list(zip(events["name"], events["new"], strict=True)) == [("controller.kp", 2500.0)]
 
 
 def test_an_address_reachable_from_the_network_is_said_in_one_line(tmp_path):
