@@ -8,6 +8,7 @@ batch (a chunk of 20 points) stays well inside one step's slack, so it does not 
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -16,7 +17,7 @@ from orchestrator.cosim.run.master import run
 from orchestrator.cosim.run.observers import Observer, Result
 from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.cosim.supervision.controls import RunControls
-from orchestrator.cosim.timebase import NS
+from orchestrator.cosim.timebase import MAX_NS, NS
 from orchestrator.errors import UserError
 from orchestrator.live.access import Access, check_origins
 from orchestrator.live.server import LiveServer, parse_address
@@ -34,9 +35,20 @@ def warn(text: str) -> None:
     print(f"frictwin: warning: {text}", file=sys.stderr, flush=True)
 
 
-def check_factor(factor: float | None) -> None:
-    if factor is not None and not factor > 0:  # also NaN
-        raise UserError(f"--realtime {factor:g}: the factor must be > 0 (1 = real time, 2 = twice as fast)")
+def check_factor(factor: float | None, scenario: Scenario | None = None) -> None:
+    """UserError unless ``factor`` is a finite number > 0 under which the ``scenario``'s run
+    takes a wall time the time base holds."""
+    if factor is None:
+        return
+    if not 0 < factor < math.inf:  # also NaN
+        raise UserError(f"--realtime {factor:g}: the factor must be > 0 and finite (1 = real time, 2 = twice as fast)")
+    wall = (scenario.stop_ns - scenario.start_ns) / factor if scenario is not None else 0.0
+    if wall > MAX_NS:
+        raise UserError(
+            f"--realtime {factor:g}: the run's {(scenario.stop_ns - scenario.start_ns) / NS:g} s would take "
+            f"{wall / NS:.3g} s of wall time, beyond the {MAX_NS / NS:,.0f} s (2^53 ns, about 104 days) "
+            f"frictwin's time base holds"
+        )
 
 
 class Watch:
@@ -55,7 +67,7 @@ class Watch:
         tune: bool = False,
         origins: list[str] | None = None,
     ) -> None:
-        check_factor(realtime)
+        check_factor(realtime, scenario)
         if live is None and (tune or origins):
             raise UserError(f"{'--live-tune' if tune else '--live-origin'}: only with --live")
         access = Access(tune, check_origins(origins))

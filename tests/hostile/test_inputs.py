@@ -18,6 +18,7 @@ from orchestrator.calibration.data import MAX_GRID
 from orchestrator.cosim.tables.table import MAX_TABLE
 from orchestrator.logs.importers import MAX_RESULTS
 from orchestrator.logs.reader import read_log
+from orchestrator.paths import SCENARIO_DIR
 from tests.support.hostile import Case, check, in_process, names
 
 TABLE_SCENARIO = 'stop_time = 1.0\nstep = 0.125\n[instances.tab]\ntable = "{table}"\n{more}'
@@ -464,6 +465,36 @@ CASES += [
         lambda t: imported(t, text(t, "e.csv", "iterations, time, a::x[REAL]\n0, 0, 1\n1, 1e30, 2\n"), "ecos"),
         2,
         "time 1e+30 in row 2 is not a time a log can hold",
+    ),
+]
+
+
+T1 = SCENARIO_DIR / "t1-sine-ii.toml"
+CASES += [
+    # a paced run's factor: finite, and the run's wall time within the time base
+    Case(
+        "--realtime inf",
+        lambda t: ["run", T1, "--realtime", "inf", "-o", t / "x.mcap"],
+        2,
+        "--realtime inf: the factor must be > 0 and finite",
+    ),
+    Case(
+        "--realtime=-inf",
+        lambda t: ["run", T1, "--realtime=-inf", "-o", t / "x.mcap"],
+        2,
+        "--realtime -inf: the factor must be > 0",
+    ),
+    Case(
+        "--realtime 1e-300",
+        lambda t: ["run", T1, "--realtime", "1e-300", "--stop-time", "0.01", "-o", t / "x.mcap"],
+        2,
+        "--realtime 1e-300: the run's 0.01 s would take 1e+298 s of wall time, beyond the 9,007,199 s",
+    ),
+    Case(
+        "--realtime 1e-6 over 40 s",
+        lambda t: ["run", T1, "--realtime", "1e-6", "-o", t / "x.mcap"],
+        2,
+        "the run's 40 s would take 4e+07 s of wall time, beyond",
     ),
 ]
 
