@@ -59,7 +59,12 @@ def run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):  # also when started with SIGINT ignored (a background job)
         signal.signal(sig, _stop)
     start = time.perf_counter()
-    report = run_studies(studies, out, jobs=args.jobs, stop_cap=args.stop_time)
+    try:
+        report = run_studies(studies, out, jobs=args.jobs, stop_cap=args.stop_time)
+    except KeyboardInterrupt:
+        for sig in (signal.SIGINT, signal.SIGTERM):  # the workers are gone: further signals change nothing
+            signal.signal(sig, signal.SIG_IGN)
+        raise
     elapsed = time.perf_counter() - start
     table = summary_table(report)
     print(table)

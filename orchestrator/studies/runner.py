@@ -4,8 +4,9 @@ A study (``orchestrator.studies.definitions``) lists runs and figures. Every run
 into ``DIR/<study>/<run>.mcap`` and scored from that log; then the figures, ``metrics.json`` and
 ``report.md`` are written, independent runs and figures spread over worker processes. A run that
 diverges is a finding, not a failure. On Ctrl-C or SIGTERM the parent cancels the queued runs and
-sends each worker (in its own process group) one SIGINT, so the runs under way finish their logs
-as ``interrupted``; a worker whose parent dies gets SIGTERM (``PR_SET_PDEATHSIG``) and does the same.
+sends each worker (in its own process group) a SIGINT, so the runs under way finish their logs
+as ``interrupted``, and then ends the workers (killed if they have not ended within seconds); a worker whose
+parent dies gets SIGTERM (``PR_SET_PDEATHSIG``) and does the same.
 """
 
 from __future__ import annotations
@@ -40,6 +41,11 @@ _STOPPED = [False]  # this process was told to stop: no further run starts
 _PARENT = [0]  # the parent's pid, in a worker
 CANCELLED = "cancelled"  # the status of a run a stopped worker did not start
 _PR_SET_PDEATHSIG = 1
+#: after the first Ctrl-C, how long the runs under way have to end (the master gives up a hung FMU
+#: call after 2 s, at once on a second signal) before the workers are killed
+STOP_SECONDS = 5.0
+_IDLE_END_SECONDS = 2.0  # how long idle workers have to end when told to
+_POLL_SECONDS = 0.05  # how often the parent looks for a stop signal while it waits for its workers
 
 
 def _worker_init(parent: int) -> None:
@@ -181,12 +187,17 @@ def run_studies(
     pending: dict[Future, tuple] = {}
     stopped: list[str] = []  # runs that came back interrupted
     bar = counter("study", "task", total, show=progress)
+    asked = _StopAsked()
     try:
         for st, run in tasks:
+            if asked.is_set():
+                raise KeyboardInterrupt
             future = pool.submit(simulate, run, out / st.name / f"{run.name}.mcap", st.excitation_window, stop_cap)
             pending[future] = ("run", st, run.name)
         while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            done, _ = wait(pending, timeout=_POLL_SECONDS, return_when=FIRST_COMPLETED)
+            if asked.is_set():
+                raise KeyboardInterrupt
             for future in done:
                 kind, st, what = pending.pop(future)
                 value = future.result()
@@ -222,6 +233,7 @@ def run_studies(
             )
         raise
     finally:
+        asked.restore()
         bar.close()
     pool.shutdown()
     return {
@@ -230,32 +242,73 @@ def run_studies(
     }
 
 
+class _StopAsked:
+    """Ctrl-C and SIGTERM noted while the study runs (the main loop stops at its next look), not
+    raised wherever the parent happens to be (inside concurrent.futures' locks, say). The handler
+    only sets a flag: a lock taken in a handler can be the one the interrupted code holds."""
+
+    def __init__(self) -> None:
+        self._asked = False
+        self._previous: dict = {}
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {sig: signal.signal(sig, self._note) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def _note(self, signum, frame) -> None:
+        self._asked = True
+
+    def is_set(self) -> bool:
+        return self._asked
+
+    def restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+
+
 def _stop(pool, pending: dict[Future, tuple]) -> list[str]:
-    """Cancel the queued runs, tell every worker once to stop (a SIGINT: the run under way stops
-    at a step boundary, its log finished), wait for them; the runs that were stopped."""
-    for future in pending:
-        future.cancel()
-    processes = list(getattr(pool, "_processes", {}).values())
-    for process in processes:
-        try:
-            os.kill(process.pid, signal.SIGINT)
-        except (ProcessLookupError, TypeError):
-            pass
+    """Cancel the queued runs, tell every worker to stop (a SIGINT: the run under way stops at a
+    step boundary, its log finished) and wait for the runs under way, at most ``STOP_SECONDS``;
+    meanwhile a further signal is passed on to the workers (the second ends a hung FMU call at
+    once). Then the workers end, or are killed; the runs that were stopped."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+
+    def passed_on(signum, frame) -> None:
+        _signal(processes, signal.SIGINT)
+
+    main = threading.current_thread() is threading.main_thread()
+    previous = {sig: signal.signal(sig, passed_on) for sig in (signal.SIGINT, signal.SIGTERM)} if main else {}
     try:
-        pool.shutdown(wait=True, cancel_futures=True)
-    except BaseException:  # a second Ctrl-C: the workers got a second signal, they end at once
+        for future in pending:
+            future.cancel()
+        _signal(processes, signal.SIGINT)
+        under_way = [f for f in pending if not f.cancelled()]
+        deadline = time.monotonic() + STOP_SECONDS
+        while not all(f.done() for f in under_way) and time.monotonic() < deadline:
+            wait(under_way, timeout=0.05)
+        pool.shutdown(wait=False, cancel_futures=True)  # the idle workers are told to end
+        deadline = time.monotonic() + _IDLE_END_SECONDS
+        while any(p.is_alive() for p in processes) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        _signal([p for p in processes if p.is_alive()], signal.SIGKILL)
         for process in processes:
-            try:
-                os.kill(process.pid, signal.SIGINT)
-            except (ProcessLookupError, TypeError):
-                pass
-        raise
+            process.join(timeout=5)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     stopped = []
     for future, (kind, st, what) in pending.items():
         if kind == "run" and future.done() and not future.cancelled() and future.exception() is None:
             if future.result()[0]["status"] == RunStatus.INTERRUPTED:
                 stopped.append(f"{st.name}/{what}")
     return stopped
+
+
+def _signal(processes: list, sig: int) -> None:
+    for process in processes:
+        try:
+            os.kill(process.pid, sig)
+        except (ProcessLookupError, TypeError):
+            pass
 
 
 def _write_reports(study: Study, runs: dict[str, dict], directory: Path) -> dict[str, dict]:
