@@ -11,12 +11,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import sys
 import time
 from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
-from types import ModuleType
 from typing import TYPE_CHECKING
 
 from orchestrator.errors import UserError
@@ -25,6 +24,7 @@ from orchestrator.sweeps.definitions import SHIPPED
 
 if TYPE_CHECKING:
     from orchestrator.sweeps.definitions import Sweep
+    from orchestrator.sweeps.interrupts import Interrupts
     from orchestrator.sweeps.points import Point
     from orchestrator.sweeps.results import Results
     from orchestrator.sweeps.worker import Outcome
@@ -55,9 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from orchestrator.sweeps import definitions, execution, probe
-    from orchestrator.sweeps.points import expand
-    from orchestrator.sweeps.results import Results, columns
+    from orchestrator.sweeps import definitions, execution, folder_lock, probe
+    from orchestrator.sweeps.interrupts import Interrupts
+    from orchestrator.sweeps.points import check_distinct
 
     if args.workers is not None and args.scheduler:
         raise UserError("--workers: a cluster given by --scheduler has its own workers")
@@ -66,36 +66,53 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--workers: expected at least 1, got {workers}")
     sweep = definitions.load(args.file)
     probe.check(sweep)
-    points = expand(sweep)
+    check_distinct(sweep)
+    if args.scheduler:
+        execution.check_scheduler(args.scheduler)
     out = Path(args.output) if args.output else ROOT / "results" / "sweeps" / sweep.name
-    results = Results(out, columns(sweep.names, sweep.metrics), resume=args.resume)
-    (out / "sweep.toml").write_text(sweep.text)
-    todo = [p for p in points if p.run not in results.rows]
+    stop = Interrupts()
+    with stop.installed(), folder_lock.held(out) as note:
+        if note:
+            print(f"frictwin: {note}", file=sys.stderr, flush=True)
+        return _sweep(sweep, out, args, workers, stop)
+
+
+def _sweep(sweep: Sweep, out: Path, args: argparse.Namespace, workers: int, stop: Interrupts) -> int:
+    """The sweep in ``out``, whose lock this process holds: the rows, the report; the exit code."""
+    from orchestrator.sweeps.points import count, points
+    from orchestrator.sweeps.results import Results, columns
+    from orchestrator.sweeps.worker import HUNG
+
+    with stop.held():
+        results = Results(out, columns(sweep.names, sweep.metrics), resume=args.resume)
+        (out / "sweep.toml").write_text(sweep.text)
+        total = count(sweep)
+        done_before = results.locate((p.run, p.index) for p in points(sweep)) if results.rows else 0
+    todo = total - done_before
     print(
-        f"{sweep.name}: {len(points)} runs in {len(sweep.arms)} arms"
-        + (f", {len(points) - len(todo)} already done" if args.resume else "")
+        f"{sweep.name}: {total} runs in {len(sweep.arms)} arms"
+        + (f", {done_before} already done" if args.resume else "")
         + (f" ({results.dropped} cut line dropped)" if results.dropped else "")
         + f"; {'cluster ' + args.scheduler if args.scheduler else f'{workers} local workers'}",
         flush=True,
     )
     tally: Counter = Counter()
     start = time.perf_counter()
-    previous = signal.signal(signal.SIGTERM, _sigterm)
     try:
         if todo:
-            _run(sweep, todo, results, tally, out, args, workers, execution)
+            pending = (p for p in points(sweep) if p.run not in results.rows)
+            _run(sweep, pending, todo, results, tally, out, args, workers, stop)
     except KeyboardInterrupt:
-        results.finish([p.run for p in points])
+        stop.ignore()  # what follows is the end: further signals change nothing
+        results.finish()
         print(
-            f"frictwin: interrupted: {len(results.rows)} of {len(points)} runs in {results.csv_path} "
-            f"(--resume continues)",
+            f"frictwin: interrupted: {len(results.rank)} of {total} runs in {results.csv_path} (--resume continues)",
             file=sys.stderr,
         )
         return 130
-    finally:
-        signal.signal(signal.SIGTERM, previous)
     elapsed = time.perf_counter() - start
-    rows = results.finish([p.run for p in points])
+    stop.ignore()
+    rows = results.finish()
     from orchestrator.sweeps.report import write
 
     report = write(sweep, rows, out, elapsed)
@@ -109,26 +126,28 @@ def run(args: argparse.Namespace) -> int:
             f"frictwin: {tally['lost']} runs could not be run on the cluster (no row; --resume retries them)",
             file=sys.stderr,
         )
-    return 1 if tally["lost"] or statuses.get("error") else 0
+    return 1 if tally["lost"] or statuses.get("error") or statuses.get(HUNG) else 0
 
 
 def _run(
     sweep: Sweep,
-    todo: list[Point],
+    todo: Iterator[Point],
+    n: int,
     results: Results,
     tally: Counter,
     out: Path,
     args: argparse.Namespace,
     workers: int,
-    execution: ModuleType,
+    stop: Interrupts,
 ) -> None:
-    """The points on the cluster, each row added as its run ends, with a progress bar."""
+    """The ``n`` points on the cluster, each row added as its run ends, with a progress bar."""
     from orchestrator.progress import counter
+    from orchestrator.sweeps import execution
     from orchestrator.sweeps.points import scenario_for
     from orchestrator.sweeps.worker import Scoring
 
     scoring = {
-        name: Scoring(arm.window, arm.excitation_window, tuple(sweep.metrics), args.logs)
+        name: Scoring(arm.window, arm.excitation_window, tuple(sweep.metrics), args.logs, sweep.step_timeout)
         for name, arm in sweep.arms.items()
     }
     shipment = execution.Shipment([m.scenario for m in sweep.probes.values()])
@@ -136,30 +155,29 @@ def _run(
     bar = counter(
         sweep.name,
         "run",
-        len(todo),
+        n,
         smoothing=0.05,
         bar_format="{l_bar}{bar}| {n}/{total} runs [{elapsed}<{remaining}, {rate_fmt}]{postfix}",
     )
 
     def done(point: Point, outcome: Outcome | None, error: str) -> None:
-        if outcome is None:
-            tally["lost"] += 1
-            bar.write(f"frictwin: {point.run}: not run: {error}", file=sys.stderr)
-        else:
-            results.add(outcome.row)
-            tally[outcome.row["status"]] += 1
-            if outcome.log is not None:
-                (out / "logs").mkdir(exist_ok=True)
-                (out / "logs" / f"{point.run}.mcap").write_bytes(outcome.log)
-        bar.set_postfix_str(", ".join(f"{n} {s}" for s, n in sorted(tally.items()) if s != "completed"), refresh=False)
-        bar.update()
+        with stop.held():  # a row is written whole
+            if outcome is None:
+                tally["lost"] += 1
+                bar.write(f"frictwin: {point.run}: not run: {error}", file=sys.stderr)
+            else:
+                results.add(outcome.row, point.index)
+                tally[outcome.row["status"]] += 1
+                if outcome.log is not None:
+                    (out / "logs").mkdir(exist_ok=True)
+                    (out / "logs" / f"{point.run}.mcap").write_bytes(outcome.log)
+            bar.set_postfix_str(
+                ", ".join(f"{n} {s}" for s, n in sorted(tally.items()) if s != "completed"), refresh=False
+            )
+            bar.update()
 
     try:
-        with execution.client(workers, args.scheduler) as c:
-            execution.execute(c, tasks, len(todo), shipment, done)
+        with execution.client(workers, args.scheduler, stop) as c:
+            execution.execute(c, tasks, n, shipment, done)
     finally:
         bar.close()
-
-
-def _sigterm(signum, frame) -> None:
-    raise KeyboardInterrupt

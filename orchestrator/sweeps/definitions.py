@@ -31,6 +31,9 @@ from orchestrator.paths import DATA_DIR, SCENARIO_DIR
 
 SHIPPED = Shipped("sweep", DATA_DIR / "sweeps")
 METHODS = ("random", "lhs", "sobol")
+#: the runs a sweep may have: the client holds every row (about 1.7 KB) for the report at the end
+MAX_RUNS = 2_000_000
+STEP_TIMEOUT = 60.0  # seconds of wall time one FMI call of a run may take before the run is hung
 DISTRIBUTIONS = ("uniform", "loguniform", "normal")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 _VARIABLE = re.compile(r"^[A-Za-z_]\w*\.\S+$")
@@ -87,6 +90,7 @@ class Sweep:
     scales: dict[str, list[str]]
     arms: dict[str, Arm]
     probes: dict = field(default_factory=dict)  # arm -> probe.ArmModel, filled by probe.check
+    step_timeout: float = STEP_TIMEOUT  # seconds one FMI call may take: longer, the run is hung
 
     @property
     def names(self) -> list[str]:
@@ -115,6 +119,7 @@ _TOP = {
     "seeds",
     "seed_parameters",
     "metrics",
+    "step_timeout",
     "scales",
     "arms",
     "grid",
@@ -151,6 +156,8 @@ def _sweep(data: dict, path: Path, text: str) -> Sweep:
     if not arms_table:
         raise UserError("arms: a sweep needs at least one [arms.NAME] table")
     arms = {arm: _arm(arm, spec, path, grid, sample, scales, defaults) for arm, spec in arms_table.items()}
+    seeds = _seeds(data.get("seeds", 1))
+    _check_size(arms, seeds)
     seed_parameters = None
     if "seed_parameters" in data:
         seed_parameters = string_list(data["seed_parameters"], "seed_parameters", '"instance.parameter" names')
@@ -166,11 +173,12 @@ def _sweep(data: dict, path: Path, text: str) -> Sweep:
         string(data, "description", "top level", ""),
         path.resolve(),
         text,
-        _seeds(data.get("seeds", 1)),
+        seeds,
         seed_parameters,
         metrics,
         scales,
         arms,
+        step_timeout=positive(data.get("step_timeout", STEP_TIMEOUT), "step_timeout", "a positive duration in seconds"),
     )
 
 
@@ -188,7 +196,34 @@ def _seeds(value) -> list[int]:
     n = number(value, "seeds", integer=True)
     if n < 1:
         raise UserError(f"seeds: expected at least 1 (seeds 1..n) or a list, got {value!r}")
+    _at_most(n, "seeds")
     return list(range(1, n + 1))
+
+
+def _at_most(n: int, where: str) -> None:
+    if n > MAX_RUNS:
+        raise UserError(f"{where}: {n:,} is more runs than a sweep may have ({MAX_RUNS:,}); split the sweep")
+
+
+def runs(arm: Arm, seeds: list[int]) -> int:
+    """How many runs an arm has: its grid points x its sampled points x the seeds."""
+    return math.prod(len(v) for v in arm.grid.values()) * (arm.sample.n if arm.sample else 1) * len(seeds)
+
+
+def _check_size(arms: dict[str, Arm], seeds: list[int]) -> None:
+    """The design's size, from the axes' lengths alone (before any point is made)."""
+    total = 0
+    for arm in arms.values():
+        n = runs(arm, seeds)
+        total += n
+        if n > MAX_RUNS:
+            sizes = [f"{len(v):,}" for v in arm.grid.values()] + ([f"{arm.sample.n:,} sampled"] if arm.sample else [])
+            raise UserError(
+                f"arms.{arm.name}: {' x '.join(sizes + [f'{len(seeds):,} seeds'])} = {n:,} runs, more than a "
+                f"sweep may have ({MAX_RUNS:,}); split the sweep"
+            )
+    if total > MAX_RUNS:
+        raise UserError(f"arms: {total:,} runs in all, more than a sweep may have ({MAX_RUNS:,}); split the sweep")
 
 
 def _variable_name(name: str, where: str) -> None:
@@ -220,6 +255,7 @@ def grid_values(spec, where: str) -> list[float]:
         n = number(spec["n"], f"{where}.n", integer=True)
         if n < 1:
             raise UserError(f"{where}.n: expected at least 1 value, got {n}")
+        _at_most(n, f"{where}.n")
         if kind == "log" and not min(ends) > 0:
             raise UserError(f"{where}.log: a log-spaced axis needs positive ends, got {ends!r}")
         import numpy as np  # only here: reading a sweep's form needs no numpy otherwise
@@ -278,6 +314,7 @@ def _sample(spec, where: str, scales: dict[str, list[str]]) -> Sample:
     n = number(spec.get("n"), f"{where}.n", integer=True) if "n" in spec else None
     if n is None or n < 1:
         raise UserError(f"{where}.n: expected the number of sampled points (at least 1)")
+    _at_most(n, f"{where}.n")
     method = spec.get("method", "sobol")
     if method not in METHODS:
         raise UserError(f"{where}.method: expected one of {', '.join(METHODS)}, got {method!r}")

@@ -28,6 +28,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 from orchestrator import paths
 from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.errors import UserError
+from orchestrator.sweeps.interrupts import Interrupts
 from orchestrator.sweeps.points import Point
 from orchestrator.sweeps.worker import Outcome, Scoring, run_points
 
@@ -48,6 +49,9 @@ LOCAL_WORKER_CONFIG = {
     "distributed.admin.system-monitor.interval": "5s",
     "distributed.worker.memory.monitor-interval": "1s",
 }
+SCHEDULER_TIMEOUT = 10.0  # seconds a --scheduler has to answer as a Dask scheduler
+HANDSHAKE_BYTES = 1 << 20  # a scheduler's handshake is a few hundred bytes
+CLOSE_SECONDS = 10  # seconds the local cluster has to close, its workers included
 _SHIPPED: dict[str, Path] = {}  # shipment digest -> where this worker process wrote its FMUs
 
 
@@ -136,14 +140,61 @@ class Batches:
         return max(1, min(fill, MAX_BATCH, self.remaining // (2 * self.threads)))
 
 
+def check_scheduler(address: str, timeout: float = SCHEDULER_TIMEOUT) -> None:
+    """UserError in one line unless a Dask scheduler answers at ``address`` (``tcp://`` or
+    ``host:port``) within ``timeout`` seconds: it speaks first, a frame of its handshake, which an
+    HTTP server or a silent peer does not send (dask's client would wait for ever)."""
+    import socket
+
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.protocol import loads
+    from distributed.protocol.utils import unpack_frames
+
+    where = f"--scheduler {address}"
+    try:
+        scheme, location = parse_address(address if "://" in address else f"tcp://{address}")
+        if scheme != "tcp":
+            return  # tls:// and others: their handshake is dask's own, checked as it connects
+        host, port = parse_host_port(location)
+    except ValueError as exc:
+        raise UserError(f"{where}: not an address of a Dask scheduler, e.g. tcp://host:8786 ({exc})") from None
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            sock.settimeout(timeout)
+            size = int.from_bytes(_read(sock, 8), "little")
+            if size > HANDSHAKE_BYTES:
+                raise ValueError(f"its first {size:,} bytes are no Dask handshake")
+            message = loads(unpack_frames(_read(sock, size)))
+            if not isinstance(message, dict) or "compression" not in message:
+                raise ValueError("what it sent is no Dask handshake")
+    except TimeoutError:
+        raise UserError(f"{where}: no answer as a Dask scheduler within {timeout:g} s") from None
+    except OSError as exc:
+        raise UserError(f"{where}: cannot connect ({exc.strerror or exc})") from None
+    except Exception as exc:  # noqa: BLE001 - whatever the bytes were, they are not Dask's
+        raise UserError(f"{where}: does not speak Dask's protocol ({exc})") from None
+
+
+def _read(sock, n: int) -> bytes:
+    data = b""
+    while len(data) < n:
+        chunk = sock.recv(min(n - len(data), 1 << 16))
+        if not chunk:
+            raise ValueError(f"it closed the connection after {len(data)} bytes")
+        data += chunk
+    return data
+
+
 @contextmanager
-def client(workers: int, scheduler: str | None) -> Iterator:
-    """A dask.distributed client of a new local cluster, or of the cluster at ``scheduler``."""
+def client(workers: int, scheduler: str | None, stop: Interrupts | None = None) -> Iterator:
+    """A dask.distributed client of a new local cluster, or of the cluster at ``scheduler``;
+    ``stop``: the sweep's signal handler (a signal while the cluster starts ends it once started)."""
     from distributed import Client, LocalCluster
 
+    stop = stop if stop is not None else Interrupts()
     if scheduler is not None:
         try:
-            c = Client(scheduler, timeout="10s")
+            c = Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT:g}s")
         except (OSError, TimeoutError, ValueError) as exc:
             raise UserError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
         try:
@@ -153,26 +204,31 @@ def client(workers: int, scheduler: str | None) -> Iterator:
         return
     # a terminal's Ctrl-C reaches the whole process group: the local workers, started with SIGINT
     # ignored (a disposition a new process keeps), leave it to this process to stop the cluster
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    cluster = c = None
     try:
-        environ = {f"distributed.nanny.pre-spawn-environ.{k}": os.environ.get(k, v) for k, v in MALLOC.items()}
-        with dask.config.set({**LOCAL_WORKER_CONFIG, **environ}):
-            cluster = LocalCluster(
-                n_workers=workers,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=":0",
-                silence_logs=logging.CRITICAL,
-            )  # its shutdown logs are no news
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    c = Client(cluster)
-    c.register_plugin(IgnoreInterrupt(), name="frictwin-ignore-interrupt")  # also workers restarted later
-    try:
+        with stop.held():
+            previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+            try:
+                environ = {f"distributed.nanny.pre-spawn-environ.{k}": os.environ.get(k, v) for k, v in MALLOC.items()}
+                with dask.config.set({**LOCAL_WORKER_CONFIG, **environ}):
+                    cluster = LocalCluster(
+                        n_workers=workers,
+                        threads_per_worker=1,
+                        processes=True,
+                        dashboard_address=":0",
+                        silence_logs=logging.CRITICAL,
+                    )  # its shutdown logs are no news
+            finally:
+                signal.signal(signal.SIGINT, previous)
+            c = Client(cluster)
+            c.register_plugin(IgnoreInterrupt(), name="frictwin-ignore-interrupt")  # also workers restarted later
         yield c
     finally:
-        c.close()
-        cluster.close()
+        stop.ignore()  # the shutdown is not cut short: no worker is left behind
+        if c is not None:
+            c.close()
+        if cluster is not None:
+            cluster.close(timeout=CLOSE_SECONDS)
 
 
 def _threads(c) -> int:

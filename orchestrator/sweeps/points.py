@@ -1,10 +1,8 @@
 """The runs of a sweep: grid points × sampled points × seeds per arm, their ids and scenarios.
 
-Sampled points come from ``scipy.stats.qmc`` (``lhs``: Latin hypercube, ``sobol``: scrambled
-Sobol' points) or numpy's generator (``random``), seeded by the sample's ``seed``, mapped to
-each name's distribution through its inverse CDF. A run's id is ``<arm>-<digest>-s<seed>``,
-the digest a hash of the swept values: the same point keeps its id when other points are added
-or the order changes, which ``--resume`` relies on.
+Sampled points come from ``sampling``. A run's id is ``<arm>-<digest>-s<seed>``,
+the digest the SHA-1 of the swept values: the same point keeps its id when other points are added
+or the order changes, which ``--resume`` relies on. The points are made as they are asked for.
 """
 
 from __future__ import annotations
@@ -13,16 +11,16 @@ import copy
 import hashlib
 import itertools
 import json
-import math
-import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
 from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.errors import UserError
-from orchestrator.sweeps.definitions import Sample, Sweep
+from orchestrator.sweeps.definitions import Sweep, runs
 from orchestrator.sweeps.probe import ArmModel
+from orchestrator.sweeps.sampling import sample_matrix
 
 
 @dataclass(frozen=True)
@@ -36,61 +34,64 @@ class Point:
     index: int  # position in the sweep's order
 
 
-def unit_sample(sample: Sample) -> np.ndarray:
-    """``sample.n`` points in the unit cube of ``len(distributions)`` dimensions, seeded."""
-    from scipy.stats import qmc
-
-    d = len(sample.distributions)
-    if sample.method == "random":
-        return np.random.default_rng(sample.seed).random((sample.n, d))
-    if sample.method == "lhs":
-        return qmc.LatinHypercube(d, rng=np.random.default_rng(sample.seed)).random(sample.n)
-    with warnings.catch_warnings():  # Sobol' balance is best at powers of 2; other n are still valid points
-        warnings.simplefilter("ignore", UserWarning)
-        return qmc.Sobol(d, scramble=True, rng=np.random.default_rng(sample.seed)).random(sample.n)
-
-
-def sampled_values(sample: Sample) -> list[dict[str, float]]:
-    """The sample's points, each name's unit coordinate mapped through its distribution."""
-    from scipy import stats
-
-    u = np.clip(unit_sample(sample), 1e-12, 1 - 1e-12)  # normal's inverse CDF is infinite at 0 and 1
-    columns = []
-    for j, dist in enumerate(sample.distributions):
-        if dist.kind == "uniform":
-            columns.append(dist.a + (dist.b - dist.a) * u[:, j])
-        elif dist.kind == "loguniform":
-            columns.append(np.exp(math.log(dist.a) + (math.log(dist.b) - math.log(dist.a)) * u[:, j]))
-        else:
-            columns.append(stats.norm.ppf(u[:, j], loc=dist.a, scale=dist.b))
-    return [{d.name: float(columns[j][i]) for j, d in enumerate(sample.distributions)} for i in range(sample.n)]
-
-
 def run_id(arm: str, values: dict[str, float], seed: int) -> str:
-    """``<arm>-<10 hex digits of the swept values>-s<seed>``."""
-    canonical = json.dumps(sorted((k, repr(float(v))) for k, v in values.items()))
-    return f"{arm}-{hashlib.sha1(canonical.encode()).hexdigest()[:10]}-s{seed}"
+    """``<arm>-<the SHA-1 of the swept values, 40 hex digits>-s<seed>``."""
+    return f"{arm}-{_digest([(k, json.dumps(k), json.dumps(repr(float(v)))) for k, v in values.items()])}-s{seed}"
+
+
+def _digest(pairs: list[tuple[str, str, str]]) -> str:
+    """The SHA-1 of the values' canonical text, the JSON of their (name, repr) pairs sorted by
+    name, from (name, name in JSON, repr in JSON) triples."""
+    text = "[" + ", ".join(f"[{k}, {v}]" for _, k, v in sorted(pairs)) + "]"
+    return hashlib.sha1(text.encode()).hexdigest()
+
+
+def count(sweep: Sweep) -> int:
+    """How many runs the sweep has (from its axes, without making them)."""
+    return sum(runs(arm, sweep.seeds) for arm in sweep.arms.values())
+
+
+def points(sweep: Sweep) -> Iterator[Point]:
+    """Every run of the sweep, made as they are asked for: per arm, grid x sample x seeds, in
+    that order (a point's values and digest once for its seeds)."""
+    index = 0
+    for arm in sweep.arms.values():
+        names = list(arm.grid)
+        axes = [[(float(v), json.dumps(repr(float(v)))) for v in arm.grid[n]] for n in names]
+        keys = [(n, json.dumps(n)) for n in names]
+        sampled = [d.name for d in arm.sample.distributions] if arm.sample else []
+        matrix = sample_matrix(arm.sample) if arm.sample else np.empty((1, 0))
+        skeys = [(n, json.dumps(n)) for n in sampled]
+        for combo in itertools.product(*axes):
+            grid_pairs = [(n, k, text) for (n, k), (_, text) in zip(keys, combo, strict=True)]
+            grid_values = dict(zip(names, (v for v, _ in combo), strict=True))
+            for row in matrix:
+                extra = row.tolist()
+                values = {**grid_values, **dict(zip(sampled, extra, strict=True))}
+                digest = _digest(
+                    grid_pairs + [(n, k, json.dumps(repr(v))) for (n, k), v in zip(skeys, extra, strict=True)]
+                )
+                for seed in sweep.seeds:
+                    yield Point(f"{arm.name}-{digest}-s{seed}", arm.name, seed, values, index)
+                    index += 1
 
 
 def expand(sweep: Sweep) -> list[Point]:
-    """Every run of the sweep: per arm, grid × sample × seeds, in that order."""
-    points: list[Point] = []
+    """Every run of the sweep as a list (``points``; tests and benchmarks)."""
+    return list(points(sweep))
+
+
+def check_distinct(sweep: Sweep) -> None:
+    """UserError when two sampled points of an arm coincide (a narrow range of few floats): two
+    runs with the same values and seed. Grid points are distinct, as their axes' values are."""
     for arm in sweep.arms.values():
-        grid = [dict(zip(arm.grid, combo, strict=True)) for combo in itertools.product(*arm.grid.values())]
-        sampled = sampled_values(arm.sample) if arm.sample else [{}]
-        for g in grid:
-            for extra in sampled:
-                values = {**g, **extra}
-                points += [
-                    Point(run_id(arm.name, values, seed), arm.name, seed, values, len(points) + i)
-                    for i, seed in enumerate(sweep.seeds)
-                ]
-    seen: dict[str, Point] = {}
-    for p in points:
-        if p.run in seen:
-            raise UserError(f"{sweep.path}: arms.{p.arm}: two runs have the same values and seed ({p.values})")
-        seen[p.run] = p
-    return points
+        if arm.sample and arm.sample.n > 1:
+            matrix = sample_matrix(arm.sample)
+            unique, first = np.unique(matrix, axis=0, return_index=True)
+            if len(unique) < len(matrix):
+                i = int(np.setdiff1d(np.arange(len(matrix)), first)[0])
+                values = dict(zip([d.name for d in arm.sample.distributions], matrix[i].tolist(), strict=True))
+                raise UserError(f"{sweep.path}: arms.{arm.name}: two runs have the same values and seed ({values})")
 
 
 def scenario_for(point: Point, model: ArmModel, scales: dict[str, list[str]]) -> Scenario:

@@ -14,7 +14,8 @@ import copy
 import math
 from dataclasses import dataclass, field
 
-from orchestrator.cosim.fmi.variables import start_value
+from orchestrator.cosim.fmi import bounds
+from orchestrator.cosim.fmi.variables import coerce, start_value
 from orchestrator.cosim.run import scenario as sc
 from orchestrator.cosim.run.master import run as run_master
 from orchestrator.cosim.run.scenario import Scenario
@@ -97,6 +98,7 @@ def _probe(arm: Arm, sweep: Sweep) -> ArmModel:
         ) from None
     for key, value in arm.sets.items():
         _settable(key, variables, f'{where}.set."{key}"', [value], s)
+        _in_range(key, [value], system.slaves, f'{where}.set."{key}"')
         inst, _, var = key.partition(".")
         s.instances[inst].parameters[var] = value
     model = ArmModel(s, variables, [k for k in keys if k not in NOT_METRICS], _seed_parameters(sweep, variables, where))
@@ -114,7 +116,45 @@ def _probe(arm: Arm, sweep: Sweep) -> ArmModel:
                     f'{where}: scale "{name}": {member} is {model.base[member]!r} in the arm, '
                     f"so a factor cannot change it (sweep the parameter itself)"
                 )
+    _check_ranges(arm, sweep, model, system.slaves, where)
     return model
+
+
+def _check_ranges(arm: Arm, sweep: Sweep, model: ArmModel, slaves: dict, where: str) -> None:
+    """Every value a run of the arm sets, within the range its model declares (as ``frictwin run
+    --set`` checks it): each grid value, the smallest and largest sampled value, times the
+    arm's value of each member of a scale."""
+    from orchestrator.sweeps.sampling import sample_matrix
+
+    columns = {}
+    if arm.sample:
+        matrix = sample_matrix(arm.sample)
+        columns = {
+            d.name: (float(matrix[:, j].min()), float(matrix[:, j].max()))
+            for j, d in enumerate(arm.sample.distributions)
+        }
+    for name in arm.names:
+        values, what = (arm.grid[name], "grid name") if name in arm.grid else (columns[name], "sampled name")
+        for member in sweep.scales.get(name, [name]):
+            factor = model.base.get(member, 1.0) if name in sweep.scales else 1.0
+            _in_range(
+                member,
+                [factor * v for v in values],
+                slaves,
+                f'{where}: {what} "{name}"' + (f" ({member})" if member != name else ""),
+            )
+
+
+def _in_range(member: str, values: list[float], slaves: dict, where: str) -> None:
+    """UserError naming the value and the range when one of ``values`` is outside what the
+    model declares for the variable (or what its integer type holds, or its enumeration)."""
+    inst, _, var = member.partition(".")
+    slave = slaves[inst]
+    variable = slave.variables[var]
+    for value in values:
+        bounds.check(slave, var, value, where)
+        if variable.fmi_type.kind == "int":
+            coerce(variable, value, where)
 
 
 def _settable(name: str, variables: dict, where: str, values: list[float] | None, s: Scenario) -> str:

@@ -15,6 +15,7 @@ import csv
 import math
 import os
 import time
+from collections.abc import Iterable
 from pathlib import Path
 
 from orchestrator.errors import UserError
@@ -60,6 +61,7 @@ class Results:
         self.parquet_path = self.directory / "results.parquet"
         self.types = types
         self.rows: dict[str, dict] = {}
+        self.rank: dict[str, int] = {}  # run -> its place in the sweep's order (``add``, ``locate``)
         self.dropped = 0  # lines of an earlier run that could not be read (a crash cut the last one)
         if self.csv_path.exists() and (resume or _has_rows(self.csv_path)):
             if not resume:
@@ -76,8 +78,11 @@ class Results:
         self.write_parquet()
 
     def _read(self) -> None:
-        with open(self.csv_path, newline="") as f:
-            lines = list(csv.reader(f))
+        try:
+            with open(self.csv_path, newline="") as f:
+                lines = list(csv.reader(f))
+        except (UnicodeDecodeError, csv.Error) as exc:  # binary junk, a NUL byte
+            raise UserError(f"{self.csv_path}: not a results file of a sweep ({_reason(exc)})") from None
         header = list(self.types)
         if not lines or lines[0] != header:
             found = ", ".join(lines[0]) if lines else "nothing"
@@ -97,9 +102,22 @@ class Results:
                 raise UserError(f"{self.csv_path}: line {number}: not a row of this sweep ({exc})") from None
             self.rows[row["run"]] = row
 
-    def add(self, row: dict) -> None:
-        """Append one finished run's row (flushed at once); the parquet file follows every few seconds."""
+    def locate(self, runs: Iterable[tuple[str, int]]) -> int:
+        """Note the place in the sweep's order of the rows read back, from the sweep's (run, index)
+        pairs; how many of them have a row."""
+        found = 0
+        for run, index in runs:
+            if run in self.rows:
+                self.rank[run] = index
+                found += 1
+        return found
+
+    def add(self, row: dict, index: int | None = None) -> None:
+        """Append one finished run's row (flushed at once), ``index`` its place in the sweep's order;
+        the parquet file follows every few seconds."""
         self.rows[row["run"]] = row
+        if index is not None:
+            self.rank[row["run"]] = index
         self.writer.writerow([_cell(row.get(k)) for k in self.types])
         self.stream.flush()
         if time.monotonic() - self.snapshot_at > SNAPSHOT_SECONDS:
@@ -130,21 +148,28 @@ class Results:
             writer.writerows([_cell(r.get(k)) for k in self.types] for r in rows)
         os.replace(part, self.csv_path)
 
-    def finish(self, order: list[str]) -> list[dict]:
-        """Both files rewritten in the sweep's ``order`` of run ids (rows of runs no longer in the
-        sweep last); the rows in that order."""
+    def finish(self) -> list[dict]:
+        """Both files rewritten in the sweep's order (``rank``; rows of runs no longer in the sweep
+        last); the rows in that order."""
         self.stream.close()
-        rank = {run: i for i, run in enumerate(order)}
-        rows = sorted(self.rows.values(), key=lambda r: (rank.get(r["run"], len(rank)), r["run"]))
+        last = len(self.rows) + max(self.rank.values(), default=0)
+        rows = sorted(self.rows.values(), key=lambda r: (self.rank.get(r["run"], last), r["run"]))
         self._write_csv(rows)
         self.write_parquet(rows)
         return rows
 
 
 def _has_rows(path: Path) -> bool:
-    """More than a header line (a sweep that stopped before its first run left only that)."""
-    with open(path) as f:
+    """More than a header line (a sweep that stopped before its first run left only that; any
+    other content counts as rows)."""
+    with open(path, "rb") as f:
         return sum(1 for line in f if line.strip()) > 1
+
+
+def _reason(exc: Exception) -> str:
+    if isinstance(exc, UnicodeDecodeError):
+        return f"byte {exc.start} is not UTF-8 text"
+    return str(exc)
 
 
 def _typed(value, kind: str):

@@ -11,17 +11,20 @@ and then scored together (``simulate``, ``score_group``): the same rows, less ti
 from __future__ import annotations
 
 import math
+import queue
 import tempfile
 import threading
 import time
 import warnings
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from orchestrator.cosim.run.master import Master
 from orchestrator.cosim.run.master import run as run_master
+from orchestrator.cosim.run.observers import Result
 from orchestrator.cosim.run.reuse import Session
 from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.cosim.status import RunStatus
@@ -39,6 +42,7 @@ class Scoring:
     excitation_window: float
     metrics: tuple[str, ...]
     logs: str = "none"  # "none", "failed" or "all": which runs return their log
+    step_timeout: float | None = None  # seconds one FMI call may take (None: no limit); longer: HUNG
 
 
 @dataclass
@@ -108,13 +112,28 @@ def run_points(runs: Iterable[tuple[Scenario, Point, Scoring]]) -> list[Outcome]
 
 
 def simulate(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = False) -> Simulated:
-    """The first half of ``run_point``: the co-simulation, its samples kept in memory."""
+    """The first half of ``run_point``: the co-simulation, its samples kept in memory; with a
+    step timeout in this thread's runner (``_Runner``), so that a hung run is one row."""
+    if scoring.step_timeout is None:
+        return _simulate(scenario, point, scoring, fresh)
+    runner = getattr(_LOCAL, "runner", None)
+    if runner is None or runner.abandoned:
+        runner = _LOCAL.runner = _Runner()
+    return runner.simulate(scenario, point, scoring, fresh)
+
+
+def _simulate(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool, job: _Job | None = None) -> Simulated:
     start, cpu = time.perf_counter(), time.thread_time()
     memory = MemoryLog(f"<{point.run}>")
     master_s = math.nan
     call = time.perf_counter()
     try:
-        result = run_master(scenario, [memory], session=None if fresh else session_for(scenario))
+        session = None if fresh else session_for(scenario)
+        if job is None:
+            result = run_master(scenario, [memory], session=session)
+        else:
+            job.memory = memory
+            result = _SweepMaster(job, scenario, [memory], step_timeout=scoring.step_timeout, session=session).run()
         status, message, master_s = str(result.status), result.message, result.wall_seconds
     except Exception as exc:  # a mistake the probe could not see: this run's failure, not the sweep's
         status, message = str(RunStatus.ERROR), f"{type(exc).__name__}: {exc}"
@@ -122,6 +141,98 @@ def simulate(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = F
     return Simulated(
         point, scoring, memory, status, message, master_s, call, time.perf_counter() - start, time.thread_time() - cpu
     )
+
+
+HUNG = "hung"  # the status of a run one of whose FMI calls outlasted the step timeout
+
+
+class _Job:
+    """One run handed to a runner: ended by the runner (its Simulated) or, first, by the
+    watchdog (hung)."""
+
+    def __init__(self, args: tuple) -> None:
+        self.args, self.started, self.cpu = args, time.perf_counter(), time.thread_time()
+        self.memory: MemoryLog | None = None
+        self.outcome: Simulated | None = None
+        self._lock = threading.Lock()
+        self.done = threading.Event()
+
+    def end(self, outcome: Simulated) -> bool:
+        with self._lock:
+            if self.outcome is not None:
+                return False
+            self.outcome = outcome
+        self.done.set()
+        return True
+
+    def hung(self, result: Result) -> None:
+        """The run's FMU call outlasted the step timeout (the watchdog's thread): its row holds
+        the samples up to the last flush, its log (if kept) says ``error`` and why."""
+        scenario, point, scoring, _ = self.args
+        kept = None
+        if self.memory is not None and self.memory.info is not None:
+            kept = MemoryLog(self.memory.path)
+            self.memory.replay(kept)  # the batches handed over so far, copied
+            kept.end(result)
+        seconds = time.perf_counter() - self.started
+        self.end(
+            Simulated(
+                point,
+                scoring,
+                kept or MemoryLog(f"<{point.run}>"),
+                HUNG,
+                result.message,
+                math.nan,
+                seconds,
+                seconds,
+                math.nan,
+            )
+        )
+
+
+class _SweepMaster(Master):
+    """The master of a run in a runner: a call that outlasts the step timeout ends the run, not
+    the worker process, which serves the sweep's other runs (``Master._give_up`` ends it)."""
+
+    def __init__(self, job: _Job, *args, **options) -> None:
+        super().__init__(*args, **options)
+        self.job, self.thread = job, threading.current_thread()
+
+    def _give_up(self, status: RunStatus, message: str) -> None:
+        if threading.current_thread() is self.thread:  # an FMU called exit(): the process ends anyway
+            super()._give_up(status, message)
+            return
+        with self._ending:
+            if self._ended and not self.marker.in_call(self.marker.current):
+                return  # the run ended meanwhile
+            self._stop[0] = True  # should the call ever return, the run stops there
+            self.job.hung(replace(self._result, status=status, message=message))
+
+
+class _Runner:
+    """A thread that co-simulates the runs of one worker thread, which waits for each: when a run's
+    FMU call hangs, the waiting thread takes its row and goes on with a new runner, leaving this
+    one to the call (and to end, should the call return)."""
+
+    def __init__(self) -> None:
+        self.jobs: queue.SimpleQueue = queue.SimpleQueue()
+        self.abandoned = False
+        threading.Thread(target=self._loop, name="frictwin-sweep-runner", daemon=True).start()
+
+    def simulate(self, scenario: Scenario, point: Point, scoring: Scoring, fresh: bool) -> Simulated:
+        job = _Job((scenario, point, scoring, fresh))
+        self.jobs.put(job)
+        job.done.wait()
+        if job.outcome.status == HUNG:
+            self.abandoned = True
+            self.jobs.put(None)
+        return job.outcome
+
+    def _loop(self) -> None:
+        while (job := self.jobs.get()) is not None:
+            outcome = _simulate(*job.args, job)
+            if not job.end(outcome):  # hung, and then the call returned after all
+                return
 
 
 def score_group(runs: list[Simulated]) -> list[Outcome]:

@@ -16,7 +16,7 @@ import pytest
 
 from orchestrator import cli
 from orchestrator.paths import ROOT, SCENARIO_DIR
-from orchestrator.sweeps import definitions, points, probe
+from orchestrator.sweeps import definitions, points, probe, sampling
 
 
 def load(spec):
@@ -270,7 +270,7 @@ def unit_cube(method: str, n: int, d: int = 2) -> np.ndarray:
     sample = definitions.Sample(
         n, method, 5, [definitions.Distribution(f"a.x{j}", "uniform", 0.0, 1.0) for j in range(d)]
     )
-    return np.array([[p[f"a.x{j}"] for j in range(d)] for p in points.sampled_values(sample)])
+    return np.array([[p[f"a.x{j}"] for j in range(d)] for p in sampling.sampled_values(sample)])
 
 
 @pytest.mark.parametrize("method", ["random", "lhs", "sobol"])
@@ -298,7 +298,7 @@ def test_distributions_map_the_unit_coordinates():
             definitions.Distribution("a.z", "uniform", 4.0, 6.5),
         ],
     )
-    values = points.sampled_values(sample)
+    values = sampling.sampled_values(sample)
     x, y, z = (np.array([v[k] for v in values]) for k in ("a.x", "a.y", "a.z"))
     assert abs(x.mean() - 330.0) < 3 * 30 / math.sqrt(n) and abs(x.std() / 30.0 - 1) < 0.03
     assert abs(np.mean(np.abs(x - 330.0) < 30.0) - 0.6827) < 0.02  # one sigma
