@@ -30,9 +30,19 @@ class Side:
         self.log = log if isinstance(log, reader.Log) else None
         self.source = None if self.log is not None else LogSource(Path(log))
         self.path = self.log.path if self.log is not None else self.source.path
+        self._by_topic: dict[str, reader.ChannelDecoder] = {}  # the first decoder of each topic
+        self._encodings: dict[str, str] | None = None
         if self.source is not None:
             self.source.ensure_channels()
             self.decoders = reader.decoders(self.source)
+            self._index()
+
+    def _index(self) -> None:
+        """Per topic its decoder and encoding, kept: looked up per topic and block, a scan of the
+        decoders would make a log of many topics quadratic."""
+        for d in self.decoders.values():
+            self._by_topic.setdefault(d.topic, d)
+        self._encodings = None
 
     def close(self) -> None:
         if self.source is not None:
@@ -41,9 +51,14 @@ class Side:
     def encodings(self) -> dict[str, str]:
         """Topic -> message encoding, for every topic the log declares; ``json`` for every topic
         frictwin reads (a CDR topic of float64 fields too)."""
-        if self.log is not None:
-            return {n: reader.READABLE_ENCODING if t.readable else t.encoding for n, t in self.log.topics.items()}
-        return {d.topic: reader.READABLE_ENCODING if d.readable else d.encoding for d in self.decoders.values()}
+        if self._encodings is None:
+            if self.log is not None:
+                topics = self.log.topics.items()
+                self._encodings = {n: reader.READABLE_ENCODING if t.readable else t.encoding for n, t in topics}
+            else:
+                decoders = self.decoders.values()
+                self._encodings = {d.topic: reader.READABLE_ENCODING if d.readable else d.encoding for d in decoders}
+        return dict(self._encodings)
 
     def specs(self, topic: str) -> dict[str, FieldSpec] | None:
         """The topic's fields as far as known (None: no such topic)."""
@@ -52,7 +67,8 @@ class Side:
                 return None
             t = self.log.topics[topic]
             return t.specs or {n: payloads.spec_of(n, c) for n, c in t.fields.items()}
-        return next((d.fields() for d in self.decoders.values() if d.topic == topic), None)
+        d = self._by_topic.get(topic)
+        return d.fields() if d is not None else None
 
     def blocks(self, topics: set[str]) -> Iterator[tuple[dict[str, tuple[np.ndarray, dict]], float]]:
         """(topic -> (times, columns), horizon) in log-time order."""
@@ -67,6 +83,7 @@ class Side:
                     self.decoders.update(
                         {k: v for k, v in reader.decoders(self.source).items() if k not in self.decoders}
                     )
+                    self._index()
                 dec = self.decoders[cid]
                 if dec.topic in topics:
                     out[dec.topic] = dec.decode(times, data)
@@ -197,6 +214,7 @@ def align(sides: tuple[Side, Side], joins: dict[str, TopicJoin]) -> None:
     """Advance both sides in log-time order, flushing every join below the common horizon."""
     iterators = [s.blocks(set(joins)) for s in sides]
     horizons, done = [-np.inf, -np.inf], [False, False]
+    buffered: set[str] = set()  # the joins holding samples: only they are flushed (many topics, few per block)
     while not all(done):
         i = 0 if not done[0] and (done[1] or horizons[0] <= horizons[1]) else 1
         try:
@@ -206,9 +224,13 @@ def align(sides: tuple[Side, Side], joins: dict[str, TopicJoin]) -> None:
         else:
             for topic, (times, columns) in block.items():
                 joins[topic].add(i, times, columns, sides[i].specs(topic) or {})
+                buffered.add(topic)
             horizons[i] = horizon
-        for join in joins.values():
+        for topic in list(buffered):
+            join = joins[topic]
             join.flush(min(horizons))
+            if not join.buffers[0] and not join.buffers[1]:
+                buffered.discard(topic)
     for i, side in enumerate(sides):
         for topic, join in joins.items():
             if not join.fields[i]:

@@ -227,8 +227,10 @@ def compare(
 
 def _diffs(sides, joins, collector, topics, rtol, atol) -> list[SignalDiff]:
     diffs = []
+    encodings = [s.encodings() for s in sides]
+    topics = set(topics)
     for topic, join in joins.items():
-        present = [topic in s.encodings() for s in sides]
+        present = [topic in e for e in encodings]
         fa, fb = join.fields
         names = list(dict.fromkeys([*fa, *fb])) if join.wanted is None else sorted(join.wanted)
         for name in names:

@@ -23,6 +23,8 @@ from orchestrator.logs.payloads import FieldSpec
 from orchestrator.logs.reader import Log
 from orchestrator.logs.source import Problem
 
+MAX_OPEN = 64  # CSV files open at once (``_Target``): far below any open-files limit
+
 
 def csv_name(topic: str) -> str:
     """The file a topic exports to (one-to-one, see the module's docstring)."""
@@ -72,20 +74,52 @@ def _rows(times: np.ndarray, columns: list[np.ndarray]) -> str:
 
 
 class _Target:
-    def __init__(self, path: Path) -> None:
+    """One topic's CSV, open only while written to: at most ``MAX_OPEN`` of them are (``opened``,
+    least recently written first), so a log of thousands of topics stays under the open-files
+    limit; a file closed meanwhile is opened again to append."""
+
+    def __init__(self, path: Path, opened: dict[_Target, None]) -> None:
         self.path = path
         self.part = path.with_name(path.name + ".part")
-        self.file = open(self.part, "w", newline="")
+        self.opened = opened
+        self.file = None
+        self.started = False
         self.header: list[str] | None = None
         self.names: list[str] = []
+
+    def _open(self):
+        if self.file is None:
+            while len(self.opened) >= MAX_OPEN:
+                oldest = next(iter(self.opened))
+                oldest.close()
+            self.file = open(self.part, "a" if self.started else "w", newline="")
+            self.started = True
+        else:
+            del self.opened[self]
+        self.opened[self] = None  # the most recent
+        return self.file
+
+    def close(self) -> None:
+        if self.file is not None:
+            self.opened.pop(self, None)
+            self.file.close()
+            self.file = None
 
     def write(self, times: np.ndarray, columns: dict[str, np.ndarray], specs: dict[str, FieldSpec]) -> None:
         if self.header is None:
             self.names = list(specs)
             self.header = _header(specs)
-            self.file.write(",".join(_quote(h) for h in self.header) + "\n")
+            self._open().write(",".join(_quote(h) for h in self.header) + "\n")
         if len(times):
-            self.file.write(_rows(times, [columns[n] for n in self.names]))
+            self._open().write(_rows(times, [columns[n] for n in self.names]))
+
+    def finish(self, specs: dict[str, FieldSpec]) -> None:
+        """Its header (for a topic without messages), closed, renamed into place."""
+        self.write(np.empty(0, np.int64), {}, specs)
+        if not self.started:
+            self._open()
+        self.close()
+        self.part.replace(self.path)
 
 
 def _quote(text: str) -> str:
@@ -100,24 +134,23 @@ def export_csv(log: Log | Path | str, directory: Path) -> tuple[list[Path], list
     directory = Path(directory)
     side = Side(log)
     targets: dict[str, _Target] = {}
+    opened: dict[_Target, None] = {}
     try:
         encodings = side.encodings()
         readable = {t for t, e in encodings.items() if e == "json"}
         skipped = [f"{t} (message encoding {e!r})" for t, e in encodings.items() if e != "json"]
         directory.mkdir(parents=True, exist_ok=True)
         for topic in readable:
-            targets[topic] = _Target(directory / csv_name(topic))
+            targets[topic] = _Target(directory / csv_name(topic), opened)
         for block, _ in side.blocks(readable):
             for topic, (times, columns) in block.items():
                 targets[topic].write(times, columns, side.specs(topic) or {})
         for topic, target in targets.items():
-            target.write(np.empty(0, np.int64), {}, side.specs(topic) or {})
-            target.file.close()
-            target.part.replace(target.path)
+            target.finish(side.specs(topic) or {})
         return [targets[t].path for t in encodings if t in targets], side.problems(), skipped
     except BaseException:
         for target in targets.values():
-            target.file.close()
+            target.close()
             target.part.unlink(missing_ok=True)
         raise
     finally:

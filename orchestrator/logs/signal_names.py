@@ -24,7 +24,7 @@ def _topic_of(prefix: str, topics: set[str]) -> str | None:
 
 def split(spec: str, topics: Iterable[str]) -> tuple[str, str] | None:
     """(topic, field) of a signal name, or None when no topic of the list starts it."""
-    topics = set(topics)
+    topics = topics if isinstance(topics, set | frozenset) else set(topics)
     if spec.startswith('"'):
         close = spec.find('"', 1)
         if close < 0 or spec[close + 1 : close + 2] != "." or len(spec) <= close + 2:
@@ -40,8 +40,9 @@ def split(spec: str, topics: Iterable[str]) -> tuple[str, str] | None:
 
 
 def name(topic: str, field: str, topics: Iterable[str]) -> str:
-    """The shortest name that ``split`` reads back as (topic, field) against ``topics``."""
-    topics = set(topics) | {topic}
+    """The shortest name that ``split`` reads back as (topic, field) against ``topics`` (a set
+    is used as it is: a name per signal of many topics costs no copy of them)."""
+    topics = topics if isinstance(topics, set | frozenset) and topic in topics else set(topics) | {topic}
     for candidate in (f"{topic.removeprefix('/')}.{field}", f"{topic}.{field}"):
         if split(candidate, topics) == (topic, field):
             return candidate
