@@ -21,6 +21,7 @@ import orjson
 
 KINDS = ("number", "integer", "boolean", "string", "binary", "array", "object")
 _ELEMENT_DTYPES = {"number": np.float64, "integer": np.int64, "boolean": np.bool_}
+MAX_DEPTH = 64  # nesting levels a message or schema may have: deeper ones are left out, not recursed into
 
 
 @dataclass(frozen=True)
@@ -130,29 +131,49 @@ def infer_specs(rows: list[dict], known: dict[str, FieldSpec]) -> dict[str, Fiel
 
 
 def parse_rows(payloads: list[bytes], numbers: bool = False) -> tuple[list[dict], list[int]]:
-    """The payloads as dicts, and the indexes of those that are not a JSON object. ``numbers``:
-    the schema declares floats only, so orjson may parse them (faster than json: the same values,
-    but an integer beyond 64 bits would become a float, so not for other fields); what it refuses
-    (NaN, Infinity, 1e400, lone surrogates) goes to json, which reads them."""
+    """The payloads as dicts, and the indexes of those that are not a JSON object or nest deeper
+    than ``MAX_DEPTH``. ``numbers``: the schema declares floats only, so orjson may parse them
+    (faster than json: the same values, but an integer beyond 64 bits would become a float, so not
+    for other fields); what it refuses (NaN, Infinity, 1e400, lone surrogates) goes to json."""
     joined = b"[" + b",".join(payloads) + b"]"
+    # brackets beyond one object per message bound every message's depth: deeper ones are looked for
+    # only when there are that many (a block of frictwin's messages has none)
+    nested = joined.count(b"[") + joined.count(b"{") - 1 - len(payloads) > MAX_DEPTH
+    suspects = {i for i, p in enumerate(payloads) if p.count(b"[") + p.count(b"{") > MAX_DEPTH} if nested else ()
     for loads in (orjson.loads, json.loads) if numbers else (json.loads,):
         try:
             rows = loads(joined)
             if set(map(type, rows)) <= {dict}:  # every one a JSON object (a C loop, not a generator)
-                return rows, []
-        except ValueError:  # JSONDecodeError (orjson's too), UnicodeDecodeError
+                if not suspects:
+                    return rows, []
+                bad = [i for i in sorted(suspects) if deeper(rows[i], MAX_DEPTH)]
+                dropped = set(bad)
+                return ([r for i, r in enumerate(rows) if i not in dropped] if bad else rows), bad
+        except (ValueError, RecursionError):  # JSONDecodeError (orjson's too), UnicodeDecodeError; too deep
             pass
     rows, bad = [], []
     for i, p in enumerate(payloads):
         try:
             row = json.loads(p)
-        except ValueError:
+        except (ValueError, RecursionError):
             row = None
-        if type(row) is dict:
+        if type(row) is dict and (i not in suspects or not deeper(row, MAX_DEPTH)):
             rows.append(row)
         else:
             bad.append(i)
     return rows, bad
+
+
+def deeper(value, limit: int) -> bool:
+    """Whether a parsed value nests deeper than ``limit`` (without recursion)."""
+    stack = [(value, 1)]
+    while stack:
+        v, d = stack.pop()
+        if d > limit:
+            return True
+        children = v.values() if isinstance(v, dict) else v if isinstance(v, list) else ()
+        stack.extend((x, d + 1) for x in children if isinstance(x, dict | list))
+    return False
 
 
 def _values(rows: list[dict], path: tuple[str, ...]) -> list:

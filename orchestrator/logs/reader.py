@@ -141,8 +141,14 @@ class ChannelDecoder:
         if schema is not None and schema.encoding == layout.SCHEMA_ENCODING:
             try:
                 self.schema = json.loads(schema.data)
-            except ValueError:
-                self.problems["schema"] = Problem(f"{topic}: its jsonschema is not JSON; fields taken from the data")
+                if payloads.deeper(self.schema, payloads.MAX_DEPTH):
+                    raise ValueError("too deep")
+            except (ValueError, RecursionError):
+                self.schema = {}
+                self.problems["schema"] = Problem(
+                    f"{topic}: its jsonschema is not JSON of at most {payloads.MAX_DEPTH} levels; "
+                    "fields taken from the data"
+                )
         self.declared = payloads.specs_from_schema(self.schema) if isinstance(self.schema, dict) else {}
         self.numbers = bool(self.declared) and all(  # every field a float (frictwin's): orjson parses it
             s.kind == "number" or (s.kind == "array" and s.element == "number") for s in self.declared.values()
@@ -176,7 +182,8 @@ class ChannelDecoder:
             self.problems[key] = Problem(text, at, at)
 
     def decode(self, times: np.ndarray, data: list[bytes]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """(times, columns) of a block's messages; messages that are not JSON objects are left out."""
+        """(times, columns) of a block's messages; messages that are not JSON objects (or nest deeper
+        than ``payloads.MAX_DEPTH``) are left out."""
         if not self.readable or not len(times):
             return times, {}
         if self.cdr is not None:
@@ -185,8 +192,8 @@ class ChannelDecoder:
         if bad:
             self._note(
                 "json",
-                f"{self.topic}: messages that are not JSON objects are left out (the first at "
-                f"t={seconds(int(times[bad[0]]))} s)",
+                f"{self.topic}: messages that are not JSON objects of at most {payloads.MAX_DEPTH} levels are left "
+                f"out (the first at t={seconds(int(times[bad[0]]))} s)",
                 int(times[bad[0]]),
             )
             times = np.delete(times, bad)
