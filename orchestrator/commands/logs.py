@@ -52,10 +52,11 @@ def _export(args: argparse.Namespace) -> int:
         print(path)
     for topic in skipped:
         print(f"not exported: {topic}, which frictwin cannot read")
-    damage = [p for p in problems if p.damage]
-    if damage:
-        more = f" (and {len(damage) - 1} more problems)" if len(damage) > 1 else ""
-        print(f"frictwin: {args.file}: {damage[0].text}{more}", file=sys.stderr)
+    if problems:  # damage first; else the end of a log whose writer did not finish
+        problems = sorted(problems, key=lambda p: not p.damage)
+        more = f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else ""
+        cut = "" if problems[0].damage else "; the CSVs hold what it had written"
+        print(f"frictwin: {args.file}: {problems[0].text}{more}{cut}", file=sys.stderr)
         return 1
     return 0
 
