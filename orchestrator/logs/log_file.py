@@ -37,7 +37,7 @@ def beside(path: Path, status: str) -> Path:
     return path.with_name(f"{path.stem}-{status}{path.suffix}")
 
 
-def _holder(fd: int) -> str:
+def holder(fd: int) -> str:
     """The process holding the flock of the open file ``fd`` (from /proc/locks, on Linux)."""
     st = os.fstat(fd)
     key = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
@@ -92,7 +92,7 @@ def _refuse_existing(part: Path, stale: str) -> None:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             raise OutputError(
-                f"{part}: another run is writing this log ({_holder(fd)}); choose another -o or wait for it"
+                f"{part}: another run is writing this log ({holder(fd)}); choose another -o or wait for it"
             ) from None
         if stale != "replace":
             raise OutputError(

@@ -8,13 +8,17 @@ output appears under its name only when complete; an existing file is never repl
 
 from __future__ import annotations
 
+import fcntl
 import os
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 from orchestrator.logs import layout
+from orchestrator.logs.log_file import holder
 from orchestrator.logs.mcap_writer import BatchWriter
 from orchestrator.logs.source import LogSource, seconds
 
@@ -88,6 +92,30 @@ def _publish(tmp: Path, out: Path) -> None:
         os.replace(tmp, out)
 
 
+@contextmanager
+def _not_being_written(part: Path) -> Iterator[None]:
+    """Holds a shared lock on ``part`` while it is read; UserError when its writer, a run still
+    going, holds its exclusive lock (the recovered log would be a copy of a log still growing)."""
+    try:
+        fd = os.open(part, os.O_RDONLY | os.O_CLOEXEC)
+    except OSError:
+        yield  # LogSource says why it cannot be read
+        return
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise UserError(
+                f"{part}: a run is still writing this log ({holder(fd)}); it finishes the log itself, "
+                "recover it only if that run ends without doing so"
+            ) from None
+        except OSError:
+            pass  # a file system without flock: nothing to tell
+        yield
+    finally:
+        os.close(fd)
+
+
 def recover(part: Path, out: Path | None = None) -> tuple[Path, str]:
     """Write the readable content of ``part`` as a finished log ``out``; (out, what was kept)."""
     part = Path(part)
@@ -96,7 +124,7 @@ def recover(part: Path, out: Path | None = None) -> tuple[Path, str]:
         raise UserError(f"-o {out}: the log must be an .mcap file")
     if out.exists() or out.is_symlink():
         raise UserError(f"{out}: already exists; recover into another file with -o")
-    with LogSource(part) as source:
+    with _not_being_written(part), LogSource(part) as source:
         source.ensure_channels()
         if not source.channels:
             raise UserError(f"{part}: nothing to recover (no channel; {'; '.join(p.text for p in source.problems)})")
