@@ -55,8 +55,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from orchestrator.sweeps import definitions, execution, folder_lock, probe
     from orchestrator.sweeps.interrupts import Interrupts
+
+    stop = Interrupts()
+    with stop.installed():  # first: before any thread is started
+        return _checked(args, stop)
+
+
+def _checked(args: argparse.Namespace, stop: Interrupts) -> int:
+    """The sweep checked (its file, its models, the cluster's address), then run in its folder."""
+    from orchestrator.sweeps import definitions, execution, folder_lock, probe
     from orchestrator.sweeps.points import check_distinct
 
     if args.workers is not None and args.scheduler:
@@ -70,8 +78,7 @@ def run(args: argparse.Namespace) -> int:
     if args.scheduler:
         execution.check_scheduler(args.scheduler)
     out = Path(args.output) if args.output else ROOT / "results" / "sweeps" / sweep.name
-    stop = Interrupts()
-    with stop.installed(), folder_lock.held(out) as note:
+    with folder_lock.held(out) as note:
         if note:
             print(f"frictwin: {note}", file=sys.stderr, flush=True)
         return _sweep(sweep, out, args, workers, stop)

@@ -1,14 +1,17 @@
 """Ctrl-C and SIGTERM of a sweep: the first one ends it, the rows so far kept.
 
 Both are caught also when the sweep was started with SIGINT ignored (``CMD &`` in a shell without
-job control). The first raises KeyboardInterrupt in the main thread, or, while a row is written or
-the cluster starts (``held``), as soon as that is done; later ones are noted and ignored, so that
+job control), and while the local cluster starts (``installed``). The first raises
+KeyboardInterrupt in the main thread, or, while a row is written or the cluster starts
+(``held``), as soon as that is done; later ones are noted and ignored, so that
 the cluster's shutdown is not cut short and leaves no worker behind.
 """
 
 from __future__ import annotations
 
+import _thread
 import signal
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -35,12 +38,21 @@ class Interrupts:
 
     @contextmanager
     def installed(self) -> Iterator[None]:
-        previous = {sig: signal.signal(sig, self._handle) for sig in SIGNALS}
+        """From the start of the command: SIGINT and SIGTERM blocked in this thread, and so in every
+        thread started later (numpy's, Dask's, the watchdog's), and taken by one of ours
+        (``sigwait``), which hands them to the main thread; SIGINT ignored meanwhile, which the
+        cluster's worker processes keep, so a terminal's Ctrl-C to the process group is ours alone,
+        also while the cluster starts."""
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
+        previous = {signal.SIGINT: signal.signal(signal.SIGINT, signal.SIG_IGN)}
+        previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, self._handle)
+        threading.Thread(target=_forward, name="frictwin-sweep-signals", daemon=True).start()
         try:
             yield
         finally:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
     @contextmanager
     def held(self) -> Iterator[None]:
@@ -61,3 +73,11 @@ class Interrupts:
     def ignore(self) -> None:
         """Signals from now on change nothing (the sweep is ending)."""
         self._ignoring, self._pending = True, False
+
+
+def _forward() -> None:
+    """Each SIGINT or SIGTERM as a SIGTERM to the main thread's handler (``Interrupts._handle``, or
+    the master's while a probe runs)."""
+    while True:
+        signal.sigwait(SIGNALS)
+        _thread.interrupt_main(signal.SIGTERM)

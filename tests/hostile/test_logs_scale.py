@@ -81,7 +81,7 @@ def test_compare_time_grows_linearly_with_the_topics(tmp_path):
         began = time.process_time()
         result = compare(log, log)
         cpu[n] = time.process_time() - began
-        assert len(result.diffs) == 2 * n and all(d.passed for d in result.diffs)
+        assert len(result) == 2 * n and result.passed and all(d.samples == 3 for d in result)
     assert cpu[4000] < 7 * cpu[1000], cpu
 
 

@@ -349,6 +349,23 @@ def test_a_signal_ends_a_local_sweep_within_seconds(tmp_path, env, how, backgrou
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("delay", [0.3, 1.5])
+def test_ctrl_c_while_the_local_cluster_starts_ends_the_sweep(tmp_path, env, delay):
+    """The cluster's workers start with SIGINT ignored: the Ctrl-C is the sweep's, not lost."""
+    path = sweep_file(tmp_path, "long.toml", stop_time=200.0, seeds=40)
+    proc = start("sweep", path, "-o", tmp_path / "out", "--workers", "2", env=env)
+    assert "2 local workers" in proc.stdout.readline()  # the cluster starts now
+    time.sleep(delay)
+    started = descendants(proc.pid)
+    sent = time.monotonic()
+    os.killpg(proc.pid, signal.SIGINT)
+    code, _, err, _ = ended(proc, timeout=60)
+    assert code == 130 and time.monotonic() - sent < 10, (code, err)
+    assert "interrupted: 0 of 40 runs" in one_line(err)
+    assert_none_left(started)
+
+
+@pytest.mark.slow
 def test_a_signal_ends_a_sweep_on_a_tcp_cluster_within_seconds(tmp_path, env):
     from tests.sweeps.test_sweeps_dask import Cluster
 
