@@ -17,6 +17,7 @@ import sympy as sp
 
 from components.core.declare import DEFAULT_TOLERANCE, Component, Variable
 from components.core.fmi import VariableKind, VariableType
+from components.core.functions import saturate
 from components.core.printers import to_c, to_python
 
 KINDS = {
@@ -34,7 +35,8 @@ def _ref(name: str) -> sp.Symbol:
 @dataclass(frozen=True)
 class Layout:
     """Where every value lives in the value array ``v``: the variables (index = value
-    reference), then the internal slots."""
+    reference: the declared ones, then the derivatives and event indicators of Model Exchange),
+    then the internal slots."""
 
     n_variables: int
     n_extrapolated: int
@@ -60,9 +62,19 @@ class Layout:
         return self.n_variables + 3
 
     @property
+    def init_given(self) -> int:
+        """1 once an input the initial values depend on was set before initialisation ended."""
+        return self.n_variables + 4
+
+    @property
+    def init_pending(self) -> int:
+        """1 while the initial values wait for such an input (none was set in time)."""
+        return self.n_variables + 5
+
+    @property
     def extrap(self) -> int:
         """Pairs (previous sample, slope) per extrapolated input start here."""
-        return self.n_variables + 4
+        return self.n_variables + 6
 
     @property
     def n_values(self) -> int:
@@ -84,9 +96,15 @@ class Generated:
         component.validate()
         self.c = component
         self.extrapolated = [v for v in component.inputs if v.extrapolate]
-        self.layout = Layout(len(component.variables), len(self.extrapolated))
         self.states = component.continuous_states
         self._algebraic = self._resolve_algebraic()
+        #: continuous models (``dopri5``) have a Model Exchange interface too
+        self.model_exchange = component.integrator == "dopri5"
+        self.derivative_variables, self.indicators = self._derived() if self.model_exchange else ([], [])
+        #: every variable an importer sees: the declared ones, then the derived ones
+        self.variables = component.variables + self.derivative_variables + [v for v, _ in self.indicators]
+        self.layout = Layout(len(self.variables), len(self.extrapolated))
+        self.max_tolerance = next((v for v in component.parameters if v.name == "max_tolerance"), None)
 
     # -- structure ---------------------------------------------------------------------
 
@@ -135,6 +153,61 @@ class Generated:
                 raise ValueError(f"{self.c.name}: algebraic loop among {names}")
         return resolved
 
+    def _derived(self) -> tuple[list[Variable], list[tuple[Variable, sp.Expr]]]:
+        """The Model Exchange variables: der(x) of every continuous state, and two event
+        indicators per saturate(a, limit) in the derivatives (limit - a and a + limit, zero
+        where the limit starts or stops acting; 1 when there is no limit)."""
+        n = len(self.c.variables)
+        ders = []
+        for i, v in enumerate(self.states):
+            unit = _per_second(v.unit)
+            ders.append(
+                Variable(f"der({v.name})", "local", unit, f"Time derivative of {v.name}", _ref(f"der_{v.name}"), n + i)
+            )
+        found: list[sp.Expr] = []
+        for v in self.states:
+            for node in sp.preorder_traversal(self.expand(v.derivative)):
+                if isinstance(node, saturate) and node not in found:
+                    found.append(node)
+        indicators = []
+        for k, node in enumerate(found):
+            value, limit = node.args
+            label = self.c.of(value).name if value in self.c._by_symbol else f"{k + 1}"
+            unit = self.c.of(limit).unit if limit in self.c._by_symbol else ""
+            for side, expr, text in (
+                ("upper", limit - value, f"{limit} - {value}"),
+                ("lower", value + limit, f"{value} + {limit}"),
+            ):
+                vr = n + len(ders) + len(indicators)
+                var = Variable(
+                    f"indicator_{label}_{side}",
+                    "local",
+                    unit,
+                    f"Event indicator {text}: zero where {value} reaches the {side} limit (1 without a limit)",
+                    _ref(f"indicator_{label}_{side}"),
+                    vr,
+                )
+                indicators.append((var, sp.Piecewise((expr, limit > 0), (sp.Float(1.0), True))))
+        return ders, indicators
+
+    @cached_property
+    def initial_inputs(self) -> list[Variable]:
+        """Inputs the initial values depend on (the I&I observers' y)."""
+        used: set[sp.Symbol] = set()
+        for v in self.c.variables:
+            if v.initial is not None:
+                used |= self.expand(v.initial).free_symbols
+        return [v for v in self.c.inputs if v.symbol in used]
+
+    def depends_on(self, expr: sp.Expr, causalities: tuple[str, ...], states: bool = False) -> list[Variable]:
+        """Variables of these causalities (and the continuous states) in an expression, in order."""
+        symbols = self.expand(expr).free_symbols
+        return [
+            v
+            for v in self.c.variables
+            if v.symbol in symbols and (v.causality in causalities or (states and v.is_continuous_state))
+        ]
+
     # -- symbol maps for each generated function -----------------------------------------
 
     def _base_map(self, time: sp.Expr) -> dict[sp.Symbol, sp.Expr]:
@@ -164,6 +237,11 @@ class Generated:
     def derivatives(self) -> Block:
         exprs = [self.expand(v.derivative) for v in self.states]
         return self._block([f"dx[{i}]" for i in range(len(exprs))], exprs, self._derivative_map())
+
+    @cached_property
+    def indicator_block(self) -> Block:
+        exprs = [self.expand(e) for _, e in self.indicators]
+        return self._block([f"z[{i}]" for i in range(len(exprs))], exprs, self._derivative_map())
 
     @cached_property
     def outputs(self) -> Block:
@@ -259,13 +337,13 @@ class Generated:
 
     def _c_variables(self) -> list[tuple[str, int, str]]:
         """(C name, index in v, comment) of every variable."""
-        return [(f"VR_{_c_id(v.name)}", v.vr, "") for v in self.c.variables]
+        return [(f"VR_{_c_id(v.name)}", v.vr, "") for v in self.variables]
 
     def _c_slots(self) -> list[tuple[str, int, str]]:
         """(C name, index in v, comment) of every internal slot."""
         lay = self.layout
         rows = []
-        for name in ("hprop", "tolerance", "have_prev", "t_prev", "extrap"):
+        for name in ("hprop", "tolerance", "have_prev", "t_prev", "init_given", "init_pending", "extrap"):
             doc = getattr(Layout, name).__doc__.rstrip(".")
             rows.append((f"SLOT_{name.upper()}", getattr(lay, name), doc[0].lower() + doc[1:]))
         for i, v in enumerate(self.extrapolated):
@@ -282,11 +360,11 @@ class Generated:
             _c_enum(
                 "value references: the index of each variable in v[]",
                 self._c_variables(),
-                ("N_VARIABLES", len(c.variables)),
+                ("N_VARIABLES", len(self.variables)),
             ),
             _c_enum("internal slots, after the variables", self._c_slots(), ("N_VALUES", self.layout.n_values)),
         ]
-        tables = ["static const FwVariable variables[N_VARIABLES] = {", *map(self._c_row, c.variables), "};"]
+        tables = ["static const FwVariable variables[N_VARIABLES] = {", *map(self._c_row, self.variables), "};"]
         if self.states:
             enums.append(
                 _c_enum(
@@ -298,6 +376,8 @@ class Generated:
             tables.append(f"static const unsigned states[N_STATES] = {{{_c_vrs(self.states)}}};")
         if self.extrapolated:
             tables.append(f"static const unsigned extrapolated[] = {{{_c_vrs(self.extrapolated)}}};")
+        if self.initial_inputs:
+            tables.append(f"static const unsigned initial_inputs[] = {{{_c_vrs(self.initial_inputs)}}};")
         starts = [
             f"    v[VR_{_c_id(v.name)}] = {float(v.start)!r};"
             for v in c.variables
@@ -330,6 +410,11 @@ class Generated:
                         ["v", "t0", "s", "x", "dx"],
                     ),
                     function("static void update(double *v, double t)", self.update, ["v", "t"]),
+                    function(
+                        "static void indicators(const double *v, double t0, double s, const double *x, double *z)",
+                        self.indicator_block,
+                        ["v", "t0", "s", "x", "z"],
+                    ),
                     "static void texts(const double *v, const char **s) {",
                     *(texts or ["    (void)v;", "    (void)s;"]),
                     "}",
@@ -348,21 +433,29 @@ class Generated:
             "name": f'"{c.name}"',
             "token": f'"{self.token}"',
             "n_variables": "N_VARIABLES",
+            "n_declared": str(len(c.variables)),
             "n_values": "N_VALUES",
             "variables": "variables",
             "n_states": "N_STATES" if states else "0",
             "states": "states" if states else "NULL",
             "n_extrapolated": str(len(extrapolated)),
             "extrapolated": "extrapolated" if extrapolated else "NULL",
+            "n_initial_inputs": str(len(self.initial_inputs)),
+            "initial_inputs": "initial_inputs" if self.initial_inputs else "NULL",
             "integrator": f"FW_INTEGRATOR_{c.integrator.upper()}",
             "default_tolerance": repr(DEFAULT_TOLERANCE),
+            "vr_max_tolerance": f"VR_{_c_id(self.max_tolerance.name)}" if self.max_tolerance else "-1",
+            "model_exchange": "1" if self.model_exchange else "0",
+            "n_indicators": str(len(self.indicators)),
             "slot_time": "VR_time",
             "slot_hprop": "SLOT_HPROP",
             "slot_tolerance": "SLOT_TOLERANCE",
             "slot_have_prev": "SLOT_HAVE_PREV",
             "slot_t_prev": "SLOT_T_PREV",
+            "slot_init_given": "SLOT_INIT_GIVEN",
+            "slot_init_pending": "SLOT_INIT_PENDING",
             "slot_extrap": "SLOT_EXTRAP",
-            **{f: f for f in ("start_values", "initialize", "derivatives", "outputs", "update", "texts")},
+            **{f: f for f in ("start_values", "initialize", "derivatives", "indicators", "outputs", "update", "texts")},
         }
 
     def _c_row(self, v: Variable) -> str:
@@ -399,6 +492,19 @@ class Generated:
             )
             + "\n"
         )
+
+
+def _per_second(unit: str) -> str:
+    """The unit of a quantity's time derivative: rad -> rad/s, m/s -> m/s2, 1/s -> 1/s2."""
+    if not unit:
+        return "1/s"
+    head, slash, tail = unit.partition("/")
+    if not slash:
+        return f"{unit}/s"
+    for power, higher in (("s", "s2"), ("s2", "s3"), ("s3", "s4")):
+        if tail == power or tail.endswith("." + power):
+            return f"{head}/{tail[: -len(power)]}{higher}"
+    return f"{head}/{tail}.s"
 
 
 def _c_id(name: str) -> str:

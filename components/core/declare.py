@@ -29,6 +29,9 @@ Text = str | sp.Symbol | list[tuple[str | sp.Symbol, sp.Basic | bool]]
 DEFAULT_STEP = 1e-3
 #: Local error tolerance of the error-controlled integrator when the importer gives none.
 DEFAULT_TOLERANCE = 1e-10
+#: Start of ``max_tolerance``, the loosest tolerance an importer may impose: a looser one (OMSimulator's
+#: 1e-4) integrates at this bound, so by default every importer gets the trajectory of our default.
+MAX_TOLERANCE = DEFAULT_TOLERANCE
 
 
 @dataclass
@@ -242,7 +245,17 @@ class Component:
         return self._by_symbol[symbol]
 
     def validate(self) -> None:
-        """Check the declaration is complete and consistent; raise ValueError if not."""
+        """Complete the declaration with the runtime's parameters (``max_tolerance`` of a
+        ``dopri5`` component, declared last), then check it is consistent; ValueError if not."""
+        if self.integrator == "dopri5" and not any(v.name == "max_tolerance" for v in self.variables):
+            self.parameter(
+                "max_tolerance",
+                MAX_TOLERANCE,
+                "",
+                "Bound on the integration tolerance: the importer's tolerance applies when tighter",
+                min=1e-15,
+                max=1.0,
+            )
         for v in self.variables:
             if v.is_state and (v.derivative is None) == (v.update is None):
                 raise ValueError(f"{self.name}.{v.name}: a state needs exactly one of der() or next()")

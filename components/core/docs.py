@@ -51,18 +51,20 @@ def _values(v: Variable) -> str:
 def table(component: Component) -> str:
     gen = generate(component)
     extrapolated = [v.name for v in gen.extrapolated]
+    interfaces = "Co-Simulation and Model Exchange" if gen.model_exchange else "Co-Simulation"
     lines = [
         f"### `{component.name}`",
         "",
         f"{component.description}. "
         f"{STEPPING[component.integrator][0].upper()}{STEPPING[component.integrator][1:]}"
         + (f"; `{'`, `'.join(extrapolated)}` extrapolated linearly within a step" if extrapolated else "")
-        + ".",
+        + f". {interfaces}.",
         "",
         "| variable | causality | unit | start | values | description |",
         "|---|---|---|---|---|---|",
     ]
-    rows = sorted((v for v in component.variables if v.causality in ORDER), key=lambda v: ORDER[v.causality])
+    derived = gen.derivative_variables + [v for v, _ in gen.indicators]
+    rows = sorted((v for v in component.variables + derived if v.causality in ORDER), key=lambda v: ORDER[v.causality])
     for v in rows:
         causality = v.causality
         if causality == "parameter":

@@ -75,6 +75,8 @@ class Mode(IntEnum):
     STEP = 2
     TERMINATED = 3
     ERROR = 4
+    EVENT = 5  # Model Exchange: event mode (after initialisation, at events)
+    CONTINUOUS = 6  # Model Exchange: continuous-time mode (the importer integrates)
 
 
 class LogCategory(StrEnum):
@@ -102,9 +104,15 @@ class Call(Enum):
     SET_FIXED = auto()
     SET_TUNABLE = auto()
     SET_INPUT = auto()
+    ENTER_EVENT = auto()  # Model Exchange from here on
+    ENTER_CONTINUOUS = auto()
+    UPDATE_DISCRETE = auto()  # newDiscreteStates (FMI 2), updateDiscreteStates (FMI 3)
+    SET_TIME = auto()
+    SET_STATES = auto()  # setContinuousStates, completedIntegratorStep
 
 
 _BEFORE_STEP = frozenset({Mode.INSTANTIATED, Mode.INITIALIZATION})
+_MODEL_EXCHANGE = frozenset({Mode.EVENT, Mode.CONTINUOUS})
 
 #: The modes in which each call is allowed. Every call not listed (get, terminate, reset,
 #: FMU state) is allowed in every mode; variables of other kinds can never be set.
@@ -114,8 +122,13 @@ ALLOWED: dict[Call, frozenset[Mode]] = {
     Call.EXIT_INITIALIZATION: frozenset({Mode.INITIALIZATION}),
     Call.DO_STEP: frozenset({Mode.STEP}),
     Call.SET_FIXED: _BEFORE_STEP,
-    Call.SET_TUNABLE: _BEFORE_STEP | {Mode.STEP},
-    Call.SET_INPUT: _BEFORE_STEP | {Mode.STEP},
+    Call.SET_TUNABLE: _BEFORE_STEP | {Mode.STEP, Mode.EVENT},
+    Call.SET_INPUT: _BEFORE_STEP | {Mode.STEP} | _MODEL_EXCHANGE,
+    Call.ENTER_EVENT: _MODEL_EXCHANGE,
+    Call.ENTER_CONTINUOUS: frozenset({Mode.EVENT}),
+    Call.UPDATE_DISCRETE: frozenset({Mode.EVENT}),
+    Call.SET_TIME: _MODEL_EXCHANGE,
+    Call.SET_STATES: frozenset({Mode.CONTINUOUS}),
 }
 
 #: The call that sets a variable of each kind.

@@ -28,8 +28,8 @@ from components.core.fmi import C_FLAGS, FMPY_SCHEMA_LOCK, c_header
 from components.core.version import package_version
 
 RUNTIME_FILES = {
-    2: ["fw_runtime.h", "fw_runtime.c", "fw_state.c", "fw_integrators.c", "fw_fmi2.c"],
-    3: ["fw_runtime.h", "fw_runtime.c", "fw_state.c", "fw_integrators.c", "fw_fmi3.c"],
+    2: ["fw_runtime.h", "fw_runtime.c", "fw_state.c", "fw_integrators.c", "fw_model_exchange.c", "fw_fmi2.c"],
+    3: ["fw_runtime.h", "fw_runtime.c", "fw_state.c", "fw_integrators.c", "fw_model_exchange.c", "fw_fmi3.c"],
 }
 #: generated next to the runtime: the tables it shares with the Python stepper
 TABLES_HEADER = "fw_fmi.h"

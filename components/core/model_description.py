@@ -1,4 +1,5 @@
-"""modelDescription.xml (FMI 2.0 and 3.0 Co-Simulation) from a declaration, via fmpy's classes."""
+"""modelDescription.xml (FMI 2.0 and 3.0, Co-Simulation and, for continuous models, Model
+Exchange in the same FMU) from a declaration, via fmpy's classes."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from fmpy.model_description import (
     DefaultExperiment,
     Item,
     ModelDescription,
+    ModelExchange,
     ModelVariable,
     SimpleType,
     Unknown,
@@ -54,6 +56,15 @@ def _enumeration(gen: Generated, var: Variable) -> SimpleType:
 def build(gen: Generated, fmi: int, version: str) -> ModelDescription:
     """The fmpy ModelDescription of a component for FMI 2 or 3."""
     c = gen.c
+    model_exchange = None
+    if gen.model_exchange:
+        model_exchange = ModelExchange(
+            modelIdentifier=c.name,
+            canGetAndSetFMUstate=True,
+            canSerializeFMUstate=True,
+            canNotUseMemoryManagementFunctions=True,
+        )
+        model_exchange.completedIntegratorStepNotNeeded = fmi == 2
     md = ModelDescription(
         fmiVersion="2.0" if fmi == 2 else "3.0",
         modelName=c.name,
@@ -68,14 +79,16 @@ def build(gen: Generated, fmi: int, version: str) -> ModelDescription:
             canSerializeFMUstate=True,
             canNotUseMemoryManagementFunctions=True,
         ),
+        modelExchange=model_exchange,
         defaultExperiment=DefaultExperiment(
             startTime="0.0", stopTime=repr(float(c.stop_time)), stepSize=repr(DEFAULT_STEP)
         ),
         logCategories=[Category(name, text) for name, text in CATEGORY_DESCRIPTIONS.items()],
     )
-    md.unitDefinitions = unit_definitions({v.unit for v in c.variables if v.unit})
+    md.numberOfEventIndicators = len(gen.indicators)
+    md.unitDefinitions = unit_definitions({v.unit for v in gen.variables if v.unit})
     by_var: dict[int, ModelVariable] = {}
-    for var in c.variables:
+    for var in gen.variables:
         mv = ModelVariable(
             name=var.name,
             valueReference=var.vr,
@@ -98,11 +111,31 @@ def build(gen: Generated, fmi: int, version: str) -> ModelDescription:
             md.typeDefinitions.append(mv.declaredType)
         by_var[var.vr] = mv
         md.modelVariables.append(mv)
+    pairs = list(zip(gen.derivative_variables, gen.states, strict=True)) if gen.model_exchange else []
+    for der, state in pairs:
+        by_var[der.vr].derivative = by_var[state.vr]
     for var in c.outputs:
         md.outputs.append(Unknown(variable=by_var[var.vr], dependencies=[by_var[d.vr] for d in gen.dependencies(var)]))
-        md.initialUnknowns.append(
-            Unknown(variable=by_var[var.vr], dependencies=[by_var[d.vr] for d in gen.dependencies(var, at_init=True)])
-        )
+    for der, state in pairs:
+        deps = gen.depends_on(state.derivative, ("input",), states=True)
+        md.derivatives.append(Unknown(variable=by_var[der.vr], dependencies=[by_var[d.vr] for d in deps]))
+    for var, expr in gen.indicators:
+        deps = gen.depends_on(expr, ("input",), states=True)
+        md.eventIndicators.append(Unknown(variable=by_var[var.vr], dependencies=[by_var[d.vr] for d in deps]))
+    # outputs, then (Model Exchange) the calculated states and the derivatives, in index order
+    initial = list(c.outputs)
+    if gen.model_exchange:
+        initial += [v for v in gen.states if v.causality != "output"] + gen.derivative_variables
+    initial_values = {v.symbol: gen.expand(v.initial) for v in c.variables if v.is_state}
+    for var in sorted(initial, key=lambda v: v.vr):
+        if var in gen.derivative_variables:
+            state = gen.states[gen.derivative_variables.index(var)]
+            deps = gen.depends_on(gen.expand(state.derivative).xreplace(initial_values), ("input", "parameter"))
+        elif var.is_state:
+            deps = gen.depends_on(initial_values[var.symbol], ("input", "parameter"))
+        else:
+            deps = gen.dependencies(var, at_init=True)
+        md.initialUnknowns.append(Unknown(variable=by_var[var.vr], dependencies=[by_var[d.vr] for d in deps]))
     return md
 
 
@@ -115,9 +148,11 @@ def write(gen: Generated, fmi: int, version: str, path: Path, sources: list[str]
     root = tree.getroot()
     root.find("DefaultExperiment").set("tolerance", repr(DEFAULT_TOLERANCE))
     if fmi == 2:
-        files = etree.SubElement(root.find("CoSimulation"), "SourceFiles")
-        for name in sources:
-            etree.SubElement(files, "File", name=name)
+        for interface in ("ModelExchange", "CoSimulation"):
+            if root.find(interface) is not None:
+                files = etree.SubElement(root.find(interface), "SourceFiles")
+                for name in sources:
+                    etree.SubElement(files, "File", name=name)
     else:
         for mv, element in zip(md.modelVariables, root.find("ModelVariables"), strict=True):
             for attribute in ("min", "max"):

@@ -122,6 +122,9 @@ class Stepper:
         lay = self.gen.layout
         self._slot_hprop, self._slot_tol = lay.hprop, lay.tolerance
         self._slot_have_prev, self._slot_t_prev, self._slot_extrap = lay.have_prev, lay.t_prev, lay.extrap
+        self._slot_given, self._slot_pending = lay.init_given, lay.init_pending
+        self._initial_inputs = {v.vr for v in self.gen.initial_inputs}
+        self._vr_max_tol = self.gen.max_tolerance.vr if self.gen.max_tolerance else None
         self.reset()
 
     # -- life cycle --------------------------------------------------------------------
@@ -155,6 +158,8 @@ class Stepper:
         self._call(self._initialize, self.v, self.v[0])
         self.dirty = False
         self._check(self._checked_outputs, "exitInitializationMode", computed=True)
+        # no input the initial values depend on was set: computed again from what the first step sees
+        self.v[self._slot_pending] = 1.0 if self._initial_inputs and self.v[self._slot_given] == 0.0 else 0.0
         self.mode = Mode.STEP
 
     def initialize(self, start_time: float = 0.0, tolerance: float | None = None) -> None:
@@ -171,7 +176,8 @@ class Stepper:
     def get_values(self, vrs: Sequence[int]) -> list[float | str]:
         """The values as held: numbers (Boolean 0.0/1.0), and str for String variables."""
         if self.dirty and self.mode in (Mode.STEP, Mode.INITIALIZATION):
-            fn = self._initialize if self.mode == Mode.INITIALIZATION else self._outputs
+            initial = self.mode == Mode.INITIALIZATION or self.v[self._slot_pending] != 0.0
+            fn = self._initialize if initial else self._outputs
             self._call(fn, self.v, self.v[0])
             self.dirty = False
         if self._texts:
@@ -197,6 +203,8 @@ class Stepper:
                 raise StepError(f"set: variable '{var.name}' (vr {vr}) cannot be set {why}")
             self.v[vr] = self._typed(var, value)
             numbers = numbers or var.type.numeric
+            if vr in self._initial_inputs and self.mode in (Mode.INSTANTIATED, Mode.INITIALIZATION):
+                self.v[self._slot_given] = 1.0
         if numbers:
             self.dirty = True
 
@@ -252,6 +260,10 @@ class Stepper:
             )
         v[0] = t
         self._check(self._checked_inputs, "doStep")
+        if v[self._slot_pending] != 0.0:
+            self._call(self._initialize, v, t)
+            v[self._slot_pending] = 0.0
+            self.dirty = False
         for i, vr in enumerate(self._extrap):
             slot = self._slot_extrap + 2 * i
             if v[self._slot_have_prev] != 0.0 and t > v[self._slot_t_prev]:
@@ -298,7 +310,7 @@ class Stepper:
         v, f = self.v, self._derivatives
         n = len(x)
         rn = range(n)
-        tol = v[self._slot_tol]
+        tol = v[self._slot_tol] if self._vr_max_tol is None else min(v[self._slot_tol], v[self._vr_max_tol])
         hp = v[self._slot_hprop]
         s = 0.0
         count = 0

@@ -46,9 +46,19 @@ def test_fmu_validates_and_describes_itself(name, fmi):
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
     for v in md.modelVariables:
         assert v.description, f"{v.name} has no description"
-    declared = {v.name: v for v in all_components()[name].variables}
-    assert [v.name for v in md.modelVariables] == list(declared)
-    for v in md.modelVariables:
+    component = all_components()[name]
+    declared = {v.name: v for v in component.variables}
+    names = [v.name for v in md.modelVariables]
+    assert names[: len(declared)] == list(declared)
+    states = [v.name for v in component.continuous_states]
+    if component.integrator == "dopri5":  # Model Exchange: der(x), then event indicators
+        assert md.modelExchange is not None and md.modelExchange.modelIdentifier == name
+        assert names[len(declared) : len(declared) + len(states)] == [f"der({s})" for s in states]
+        assert [d.variable.name for d in md.derivatives] == [f"der({s})" for s in states]
+        assert [d.variable.derivative.name for d in md.derivatives] == states
+    else:
+        assert md.modelExchange is None and names == list(declared)
+    for v in md.modelVariables[: len(declared)]:
         d = declared[v.name]
         assert (v.unit or "") == d.unit
         assert v.type == (d.type.value if fmi == 2 else d.type.fmi3)

@@ -1,4 +1,5 @@
-/* FMI 2.0 Co-Simulation interface on top of the frictwin runtime (shared by every model). */
+/* FMI 2.0 Co-Simulation and Model Exchange interfaces on top of the frictwin runtime (shared by every
+ * model; Model Exchange where the model provides it). */
 #include <stdlib.h>
 #include <string.h>
 
@@ -82,11 +83,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         free(copy);
         return NULL;
     }
-    if (fmuType != fmi2CoSimulation) {
+    if (fmuType != fmi2CoSimulation && !(fmuType == fmi2ModelExchange && fw_model.model_exchange)) {
         fw_log(inst, FW_ERROR, FW_LOG_ERROR, "%s supports Co-Simulation only", fw_model.name);
         fmi2FreeInstance(inst);
         return NULL;
     }
+    inst->model_exchange = fmuType == fmi2ModelExchange;
     if (fw_check_token(inst, fmuGUID) != FW_OK) {
         fmi2FreeInstance(inst);
         return NULL;
@@ -270,17 +272,65 @@ UNSUPPORTED(fmi2GetDirectionalDerivative,
              fmi2Real dvUnknown[]),
             ((void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown))
 
-/* Model Exchange is not provided; the functions exist so that every importer can load us. */
-UNSUPPORTED(fmi2EnterEventMode, NONE, (void)0)
-UNSUPPORTED(fmi2EnterContinuousTimeMode, NONE, (void)0)
-UNSUPPORTED(fmi2NewDiscreteStates, (fmi2Component c, fmi2EventInfo *info), (void)info)
-UNSUPPORTED(fmi2CompletedIntegratorStep,
-            (fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint, fmi2Boolean *enterEventMode,
-             fmi2Boolean *terminateSimulation),
-            ((void)noSetFMUStatePriorToCurrentPoint, (void)enterEventMode, (void)terminateSimulation))
-UNSUPPORTED(fmi2SetTime, (fmi2Component c, fmi2Real time), (void)time)
-UNSUPPORTED(fmi2SetContinuousStates, ARRAY(const), ((void)values, (void)n))
-UNSUPPORTED(fmi2GetDerivatives, ARRAY(), ((void)values, (void)n))
-UNSUPPORTED(fmi2GetEventIndicators, ARRAY(), ((void)values, (void)n))
-UNSUPPORTED(fmi2GetContinuousStates, ARRAY(), ((void)values, (void)n))
-UNSUPPORTED(fmi2GetNominalsOfContinuousStates, ARRAY(), ((void)values, (void)n))
+/* ---------------------------------------------------------------- Model Exchange */
+
+fmi2Status fmi2EnterEventMode(fmi2Component c) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_me_enter_event(INST);
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_me_enter_continuous(INST);
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
+    CHECK_INSTANCE;
+    if (!info) return fmi2Error;
+    info->newDiscreteStatesNeeded = fmi2False;
+    info->terminateSimulation = fmi2False;
+    info->nominalsOfContinuousStatesChanged = fmi2False;
+    info->valuesOfContinuousStatesChanged = fmi2False;
+    info->nextEventTimeDefined = fmi2False;
+    info->nextEventTime = 0.0;
+    return (fmi2Status)fw_me_update_discrete(INST);
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
+    (void)noSetFMUStatePriorToCurrentPoint;
+    CHECK_INSTANCE;
+    if (enterEventMode) *enterEventMode = fmi2False;
+    if (terminateSimulation) *terminateSimulation = fmi2False;
+    return (fmi2Status)fw_me_completed_step(INST);
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_me_set_time(INST, time);
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_me_set_states(INST, x, nx);
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_me_get_derivatives(INST, derivatives, nx);
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_me_get_indicators(INST, eventIndicators, ni);
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_me_get_states(INST, x, nx);
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
+    CHECK_INSTANCE;
+    return (fmi2Status)fw_me_get_nominals(INST, x_nominal, nx);
+}

@@ -1,4 +1,5 @@
-/* FMI 3.0 Co-Simulation interface on top of the frictwin runtime (shared by every model). */
+/* FMI 3.0 Co-Simulation and Model Exchange interfaces on top of the frictwin runtime (shared by every
+ * model; Model Exchange where the model provides it). */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -79,13 +80,29 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3String resourcePath, fmi3Boolean visible,
                                           fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
                                           fmi3LogMessageCallback logMessage) {
-    (void)instanceName;
-    (void)instantiationToken;
+    FwInstance *inst;
+    Callbacks3 *cb;
     (void)resourcePath;
     (void)visible;
-    (void)loggingOn;
-    if (logMessage) logMessage(instanceEnvironment, fmi3Error, FW_LOG_ERROR, "Model Exchange is not supported");
-    return NULL;
+    if (!fw_model.model_exchange) {
+        if (logMessage)
+            logMessage(instanceEnvironment, fmi3Error, FW_LOG_ERROR, "Model Exchange is not supported");
+        return NULL;
+    }
+    cb = (Callbacks3 *)malloc(sizeof *cb);
+    if (!cb) return NULL;
+    cb->log_message = logMessage;
+    inst = fw_instantiate(instanceName, fmi3_log, instanceEnvironment, cb, loggingOn);
+    if (!inst) {
+        free(cb);
+        return NULL;
+    }
+    inst->model_exchange = 1;
+    if (fw_check_token(inst, instantiationToken) != FW_OK) {
+        fmi3FreeInstance(inst);
+        return NULL;
+    }
+    return inst;
 }
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
@@ -166,7 +183,8 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
     CHECK_INSTANCE;
-    return (fmi3Status)fw_not_supported(INST, "fmi3EnterEventMode");
+    if (!INST->model_exchange) return (fmi3Status)fw_not_supported(INST, "fmi3EnterEventMode");
+    return (fmi3Status)fw_me_enter_event(INST);
 }
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
@@ -363,8 +381,12 @@ UNSUPPORTED_DERIVATIVE(fmi3GetAdjointDerivative)
 UNSUPPORTED_0(fmi3EnterConfigurationMode)
 UNSUPPORTED_0(fmi3ExitConfigurationMode)
 UNSUPPORTED_0(fmi3EvaluateDiscreteStates)
-UNSUPPORTED_0(fmi3EnterContinuousTimeMode)
 UNSUPPORTED_0(fmi3EnterStepMode)
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
+    CHECK_INSTANCE;
+    return (fmi3Status)fw_me_enter_continuous(INST);
+}
 
 fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                                   size_t nValueReferences, fmi3Float64 intervals[],
@@ -453,54 +475,71 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
                                     fmi3Boolean *nominalsOfContinuousStatesChanged,
                                     fmi3Boolean *valuesOfContinuousStatesChanged,
                                     fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime) {
-    (void)discreteStatesNeedUpdate;
-    (void)terminateSimulation;
-    (void)nominalsOfContinuousStatesChanged;
-    (void)valuesOfContinuousStatesChanged;
-    (void)nextEventTimeDefined;
-    (void)nextEventTime;
     CHECK_INSTANCE;
-    return (fmi3Status)fw_not_supported(INST, "fmi3UpdateDiscreteStates");
+    if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
+    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = fmi3False;
+    if (nextEventTimeDefined) *nextEventTimeDefined = fmi3False;
+    if (nextEventTime) *nextEventTime = 0.0;
+    return (fmi3Status)fw_me_update_discrete(INST);
 }
 
 fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
     (void)noSetFMUStatePriorToCurrentPoint;
-    (void)enterEventMode;
-    (void)terminateSimulation;
     CHECK_INSTANCE;
-    return (fmi3Status)fw_not_supported(INST, "fmi3CompletedIntegratorStep");
+    if (enterEventMode) *enterEventMode = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    return (fmi3Status)fw_me_completed_step(INST);
 }
 
 fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
-    (void)time;
     CHECK_INSTANCE;
-    return (fmi3Status)fw_not_supported(INST, "fmi3SetTime");
+    return (fmi3Status)fw_me_set_time(INST, time);
 }
 
-#define UNSUPPORTED_ARRAY(NAME, CONST)                                          \
-    fmi3Status NAME(fmi3Instance instance, CONST fmi3Float64 values[], size_t n) { \
-        (void)values;                                                           \
-        (void)n;                                                                \
-        CHECK_INSTANCE;                                                         \
-        return (fmi3Status)fw_not_supported(INST, #NAME);                       \
-    }
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates) {
+    CHECK_INSTANCE;
+    return (fmi3Status)fw_me_set_states(INST, continuousStates, nContinuousStates);
+}
 
-UNSUPPORTED_ARRAY(fmi3SetContinuousStates, const)
-UNSUPPORTED_ARRAY(fmi3GetContinuousStateDerivatives, )
-UNSUPPORTED_ARRAY(fmi3GetEventIndicators, )
-UNSUPPORTED_ARRAY(fmi3GetContinuousStates, )
-UNSUPPORTED_ARRAY(fmi3GetNominalsOfContinuousStates, )
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
+                                             size_t nContinuousStates) {
+    CHECK_INSTANCE;
+    return (fmi3Status)fw_me_get_derivatives(INST, derivatives, nContinuousStates);
+}
 
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators) {
+    CHECK_INSTANCE;
+    return (fmi3Status)fw_me_get_indicators(INST, eventIndicators, nEventIndicators);
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates) {
+    CHECK_INSTANCE;
+    return (fmi3Status)fw_me_get_states(INST, continuousStates, nContinuousStates);
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
+                                             size_t nContinuousStates) {
+    CHECK_INSTANCE;
+    return (fmi3Status)fw_me_get_nominals(INST, nominals, nContinuousStates);
+}
+
+/* the numbers of the Model Exchange interface (0 where the model has none) */
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
     CHECK_INSTANCE;
-    *nEventIndicators = 0;
+    if (!nEventIndicators) return fmi3Error;
+    *nEventIndicators = fw_model.model_exchange ? fw_model.n_indicators : 0;
     return fmi3OK;
 }
 
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates) {
     CHECK_INSTANCE;
-    *nContinuousStates = 0;
+    if (!nContinuousStates) return fmi3Error;
+    *nContinuousStates = fw_model.model_exchange ? fw_model.n_states : 0;
     return fmi3OK;
 }
 

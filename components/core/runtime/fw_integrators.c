@@ -31,7 +31,9 @@ int fw_dopri5(FwInstance *inst, double t0, double H, double *x) {
     double *w = inst->work;
     double *k1 = w, *k2 = w + n, *k3 = w + 2 * n, *k4 = w + 3 * n, *k5 = w + 4 * n;
     double *k6 = w + 5 * n, *k7 = w + 6 * n, *y = w + 7 * n, *y5 = w + 8 * n;
-    const double tol = inst->v[M->slot_tolerance];
+    /* the importer's tolerance (or the default), but never looser than max_tolerance */
+    const double tol = M->vr_max_tolerance >= 0 ? fmin(inst->v[M->slot_tolerance], inst->v[M->vr_max_tolerance])
+                                                : inst->v[M->slot_tolerance];
     double hp = inst->v[M->slot_hprop];
     double s = 0.0;
     long count = 0;

@@ -1,5 +1,5 @@
 /* frictwin runtime: instance life cycle, get/set, doStep, helpers (integrators: fw_integrators.c,
- * FMU state: fw_state.c).
+ * FMU state: fw_state.c, Model Exchange: fw_model_exchange.c).
  * Written once; every generated model links it. See fw_runtime.h. */
 #include "fw_runtime.h"
 
@@ -63,8 +63,7 @@ void fw_log(FwInstance *inst, FwStatus status, const char *category, const char 
 
 /* log an error under `category` (FW_LOG_DIVERGENCE: a computed value became non-finite or the
  * integrator failed; FW_LOG_ERROR: anything else) and leave the instance in error mode */
-static FwStatus fail(FwInstance *inst, const char *category, const char *fmt, ...) FW_PRINTF(3, 4);
-static FwStatus fail(FwInstance *inst, const char *category, const char *fmt, ...) {
+FwStatus fw_fail(FwInstance *inst, const char *category, const char *fmt, ...) {
     char message[1024];
     va_list args;
     va_start(args, fmt);
@@ -124,9 +123,9 @@ static int is_set_by_importer(char kind) {
  * 0 (the computed outputs and locals); 0 if the list could not be allocated */
 static int list_checked(FwInstance *inst, int set_by_importer) {
     size_t i, n = 0;
-    unsigned *list = (unsigned *)malloc((M->n_variables + 1) * sizeof(unsigned));
+    unsigned *list = (unsigned *)malloc((M->n_declared + 1) * sizeof(unsigned));
     if (!list) return 0;
-    for (i = 0; i < M->n_variables; i++) {
+    for (i = 0; i < M->n_declared; i++) { /* der(x) and event indicators are computed when read */
         const FwVariable *var = &M->variables[i];
         if (is_set_by_importer(var->kind) == set_by_importer && var->kind != FW_KIND_TIME &&
             var->type != FW_TYPE_STRING)
@@ -150,7 +149,7 @@ FwInstance *fw_instantiate(const char *name, FwLogFunction log, void *env, void 
     inst->name = (char *)malloc(strlen(name ? name : "") + 1);
     inst->v = (double *)calloc(model->n_values, sizeof(double));
     inst->text = (const char **)calloc(model->n_variables, sizeof(char *));
-    inst->work = (double *)calloc(10 * model->n_states + 1, sizeof(double));
+    inst->work = (double *)calloc(10 * model->n_states + model->n_indicators + 1, sizeof(double));
     if (!inst->name || !inst->v || !inst->text || !inst->work || !list_checked(inst, 0) ||
         !list_checked(inst, 1) || !clear(inst)) {
         fw_free(inst);
@@ -186,7 +185,7 @@ FwStatus fw_check_token(FwInstance *inst, const char *token) {
 
 FwStatus fw_setup(FwInstance *inst, int tolerance_defined, double tolerance, double start_time) {
     if (!FW_ALLOWED(inst, SETUP))
-        return fail(inst, FW_LOG_ERROR,
+        return fw_fail(inst, FW_LOG_ERROR,
                     "%s: the experiment can only be set up after instantiation (t=%g)", "setup",
                     start_time);
     if (tolerance_defined && tolerance > 0.0 && isfinite(tolerance))
@@ -197,7 +196,7 @@ FwStatus fw_setup(FwInstance *inst, int tolerance_defined, double tolerance, dou
 
 FwStatus fw_enter_initialization(FwInstance *inst) {
     if (!FW_ALLOWED(inst, ENTER_INITIALIZATION))
-        return fail(inst, FW_LOG_ERROR,
+        return fw_fail(inst, FW_LOG_ERROR,
                     "%s: initialization mode can only be entered after instantiation (t=%g)",
                     "enterInitializationMode", inst->v[M->slot_time]);
     inst->mode = FW_MODE_INITIALIZATION;
@@ -210,7 +209,7 @@ static const char *kind_name(char kind) {
 
 /* inputs and parameters (set_by_importer = 1): finite; else the computed outputs and locals:
  * finite, and Integer outputs whole numbers in their range */
-static FwStatus check_values(FwInstance *inst, const char *what, int set_by_importer) {
+FwStatus fw_check_values(FwInstance *inst, const char *what, int set_by_importer) {
     const unsigned *list = inst->checked[set_by_importer];
     size_t i, n = inst->n_checked[set_by_importer];
     for (i = 0; i < n; i++) {
@@ -221,7 +220,7 @@ static FwStatus check_values(FwInstance *inst, const char *what, int set_by_impo
                             (x == floor(x) && x >= var->min && x <= var->max)))
             continue;
         problem = !isfinite(x) ? "is not finite" : "is not a 32-bit integer";
-        return fail(inst, set_by_importer ? FW_LOG_ERROR : FW_LOG_DIVERGENCE, "%s: %s '%s' %s (%g) at t=%.9g",
+        return fw_fail(inst, set_by_importer ? FW_LOG_ERROR : FW_LOG_DIVERGENCE, "%s: %s '%s' %s (%g) at t=%.9g",
                     what, kind_name(var->kind), var->name, problem, x, inst->v[M->slot_time]);
     }
     return FW_OK;
@@ -229,14 +228,23 @@ static FwStatus check_values(FwInstance *inst, const char *what, int set_by_impo
 
 FwStatus fw_exit_initialization(FwInstance *inst) {
     if (!FW_ALLOWED(inst, EXIT_INITIALIZATION))
-        return fail(inst, FW_LOG_ERROR, "%s: not in initialization mode (t=%g)",
+        return fw_fail(inst, FW_LOG_ERROR, "%s: not in initialization mode (t=%g)",
                     "exitInitializationMode", inst->v[M->slot_time]);
-    if (check_values(inst, "exitInitializationMode", 1) != FW_OK) return FW_ERROR;
+    if (fw_check_values(inst, "exitInitializationMode", 1) != FW_OK) return FW_ERROR;
     M->initialize(inst->v, inst->v[M->slot_time]);
     inst->dirty = 0;
-    if (check_values(inst, "exitInitializationMode", 0) != FW_OK) return FW_ERROR;
-    inst->mode = FW_MODE_STEP;
+    if (fw_check_values(inst, "exitInitializationMode", 0) != FW_OK) return FW_ERROR;
+    /* no input the initial values depend on was set: they are computed again from the inputs
+     * the first step (or continuous-time mode) sees, as if they had been set in time */
+    inst->v[M->slot_init_pending] = M->n_initial_inputs > 0 && inst->v[M->slot_init_given] == 0.0;
+    inst->mode = inst->model_exchange ? FW_MODE_EVENT : FW_MODE_STEP;
     return FW_OK;
+}
+
+void fw_initial_values(FwInstance *inst) {
+    M->initialize(inst->v, inst->v[M->slot_time]);
+    inst->v[M->slot_init_pending] = 0.0;
+    inst->dirty = 0;
 }
 
 FwStatus fw_terminate(FwInstance *inst) {
@@ -263,10 +271,13 @@ static int valid_vr(FwInstance *inst, unsigned vr, const char *types, const char
     return 1;
 }
 
-/* the outputs, computed if inputs or parameters changed since */
+/* the outputs, computed if inputs, parameters, time or states changed since (the initial values
+ * while initialising or waiting for their inputs) */
 static void refresh(FwInstance *inst) {
-    if (inst->dirty && (inst->mode == FW_MODE_STEP || inst->mode == FW_MODE_INITIALIZATION)) {
-        if (inst->mode == FW_MODE_INITIALIZATION)
+    const FwMode mode = inst->mode;
+    if (inst->dirty && (mode == FW_MODE_STEP || mode == FW_MODE_INITIALIZATION || mode == FW_MODE_EVENT ||
+                        mode == FW_MODE_CONTINUOUS)) {
+        if (mode == FW_MODE_INITIALIZATION || inst->v[M->slot_init_pending] != 0.0)
             M->initialize(inst->v, inst->v[M->slot_time]);
         else
             M->outputs(inst->v, inst->v[M->slot_time]);
@@ -274,12 +285,26 @@ static void refresh(FwInstance *inst) {
     }
 }
 
+/* der(x) and the event indicators into their places in v[], from the current states */
+static void derived(FwInstance *inst) {
+    double *x = inst->work + 9 * M->n_states;
+    size_t i;
+    for (i = 0; i < M->n_states; i++) x[i] = inst->v[M->states[i]];
+    M->derivatives(inst->v, inst->v[M->slot_time], 0.0, x, inst->v + M->n_declared);
+    M->indicators(inst->v, inst->v[M->slot_time], 0.0, x, inst->v + M->n_declared + M->n_states);
+}
+
 FwStatus fw_get(FwInstance *inst, const unsigned vr[], size_t n, double values[], const char *types) {
     size_t i;
+    int computed = 0;
     if (n > 0 && (!vr || !values)) return FW_ERROR;
     refresh(inst);
     for (i = 0; i < n; i++) {
         if (!valid_vr(inst, vr[i], types, "get")) return FW_ERROR;
+        if (vr[i] >= M->n_declared && !computed) {
+            derived(inst);
+            computed = 1;
+        }
         values[i] = inst->v[vr[i]];
     }
     return FW_OK;
@@ -324,6 +349,11 @@ FwStatus fw_set(FwInstance *inst, const unsigned vr[], size_t n, const double va
             return FW_ERROR;
         }
         inst->v[vr[i]] = values[i];
+        if (inst->mode <= FW_MODE_INITIALIZATION && var->kind == FW_KIND_INPUT) {
+            size_t j;
+            for (j = 0; j < M->n_initial_inputs; j++)
+                if (M->initial_inputs[j] == vr[i]) inst->v[M->slot_init_given] = 1.0;
+        }
     }
     if (n > 0) inst->dirty = 1;
     return FW_OK;
@@ -353,15 +383,16 @@ FwStatus fw_do_step(FwInstance *inst, double t, double h) {
     size_t i;
     int rc = 0;
     if (!FW_ALLOWED(inst, DO_STEP))
-        return fail(inst, FW_LOG_ERROR, "%s: doStep called outside step mode (t=%.9g)", M->name, t);
+        return fw_fail(inst, FW_LOG_ERROR, "%s: doStep called outside step mode (t=%.9g)", M->name, t);
     if (!(h > 0.0) || !isfinite(t + h))
-        return fail(inst, FW_LOG_ERROR, "%s: doStep needs a finite time and a positive, finite step "
+        return fw_fail(inst, FW_LOG_ERROR, "%s: doStep needs a finite time and a positive, finite step "
                     "(t=%.9g, h=%.9g)", M->name, t, h);
     if (!(fabs(t - v[M->slot_time]) <= fmin(FW_TIME_TOLERANCE * fmax(1.0, fabs(v[M->slot_time])), 0.5 * h)))
-        return fail(inst, FW_LOG_ERROR, "%s: doStep from t=%.17g, but the time is %.17g (the end of the last "
+        return fw_fail(inst, FW_LOG_ERROR, "%s: doStep from t=%.17g, but the time is %.17g (the end of the last "
                     "step): stepping back or skipping ahead is refused", M->name, t, v[M->slot_time]);
     v[M->slot_time] = t;
-    if (check_values(inst, "doStep", 1) != FW_OK) return FW_ERROR;
+    if (fw_check_values(inst, "doStep", 1) != FW_OK) return FW_ERROR;
+    if (v[M->slot_init_pending] != 0.0) fw_initial_values(inst);
     for (i = 0; i < M->n_extrapolated; i++) {
         unsigned in = M->extrapolated[i], slot = M->slot_extrap + 2 * (unsigned)i;
         v[slot + 1] = (v[M->slot_have_prev] != 0.0 && t > v[M->slot_t_prev])
@@ -372,11 +403,11 @@ FwStatus fw_do_step(FwInstance *inst, double t, double h) {
         for (i = 0; i < n; i++) x[i] = v[M->states[i]];
         rc = M->integrator == FW_INTEGRATOR_EULER ? fw_euler(inst, t, h, x) : fw_dopri5(inst, t, h, x);
         if (rc != 0)
-            return fail(inst, FW_LOG_DIVERGENCE, "%s: the integrator failed (step size too small or "
+            return fw_fail(inst, FW_LOG_DIVERGENCE, "%s: the integrator failed (step size too small or "
                         "too many sub-steps) in the step from t=%.9g", M->name, t);
         for (i = 0; i < n; i++) {
             if (!isfinite(x[i]))
-                return fail(inst, FW_LOG_DIVERGENCE,
+                return fw_fail(inst, FW_LOG_DIVERGENCE,
                             "doStep: state '%s' became non-finite in the step from t=%.9g",
                             M->variables[M->states[i]].name, t);
         }
@@ -389,6 +420,6 @@ FwStatus fw_do_step(FwInstance *inst, double t, double h) {
     v[M->slot_time] = t + h;
     M->outputs(v, t + h);
     inst->dirty = 0;
-    if (check_values(inst, "doStep", 0) != FW_OK) return FW_ERROR;
+    if (fw_check_values(inst, "doStep", 0) != FW_OK) return FW_ERROR;
     return FW_OK;
 }

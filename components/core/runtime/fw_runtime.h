@@ -44,21 +44,29 @@ typedef struct {
 typedef struct {
     const char *name;
     const char *token;
-    size_t n_variables; /* declared variables, value references 0 .. n_variables-1 */
+    size_t n_variables; /* variables, value references 0 .. n_variables-1 */
+    size_t n_declared;  /* the declared ones first; then der(x) and event indicators, computed when read */
     size_t n_values;    /* n_variables plus internal slots */
     const FwVariable *variables;
     size_t n_states;
     const unsigned *states; /* value references of the continuous states */
     size_t n_extrapolated;
     const unsigned *extrapolated; /* value references of extrapolated inputs */
+    size_t n_initial_inputs;
+    const unsigned *initial_inputs; /* value references of the inputs the initial values depend on */
     FwIntegrator integrator;
     double default_tolerance;
+    int vr_max_tolerance; /* the parameter bounding the tolerance, -1 if none */
+    int model_exchange;   /* 1: the Model Exchange interface is provided */
+    size_t n_indicators;  /* event indicators (Model Exchange) */
     /* internal slots */
-    unsigned slot_time, slot_hprop, slot_tolerance, slot_have_prev, slot_t_prev, slot_extrap;
+    unsigned slot_time, slot_hprop, slot_tolerance, slot_have_prev, slot_t_prev;
+    unsigned slot_init_given, slot_init_pending, slot_extrap;
     /* generated equations */
     void (*start_values)(double *v);
     void (*initialize)(double *v, double t);
     void (*derivatives)(const double *v, double t0, double s, const double *x, double *dx);
+    void (*indicators)(const double *v, double t0, double s, const double *x, double *z);
     void (*outputs)(double *v, double t);
     void (*update)(double *v, double t);
     void (*texts)(const double *v, const char **s); /* String outputs from v[] and the owned strings */
@@ -77,7 +85,8 @@ struct FwInstance {
     size_t n_checked[2];
     char *name;
     FwMode mode;
-    int dirty; /* inputs or parameters changed since outputs were computed */
+    int model_exchange; /* instantiated for Model Exchange */
+    int dirty; /* inputs, parameters, time or states changed since outputs were computed */
     int logging_on;
     FwLogFunction log;
     void *env;      /* importer's environment pointer */
@@ -112,6 +121,21 @@ FW_HIDDEN int fw_owns_text(const FwVariable *var);
 FW_HIDDEN char *fw_strdup(const char *text);
 FW_HIDDEN int fw_to_int32(double x);
 FW_HIDDEN FwStatus fw_do_step(FwInstance *inst, double t, double h);
+/* Model Exchange (fw_model_exchange.c): the importer integrates the states */
+FW_HIDDEN FwStatus fw_me_enter_event(FwInstance *inst);
+FW_HIDDEN FwStatus fw_me_enter_continuous(FwInstance *inst);
+FW_HIDDEN FwStatus fw_me_update_discrete(FwInstance *inst);
+FW_HIDDEN FwStatus fw_me_set_time(FwInstance *inst, double t);
+FW_HIDDEN FwStatus fw_me_set_states(FwInstance *inst, const double x[], size_t n);
+FW_HIDDEN FwStatus fw_me_get_states(FwInstance *inst, double x[], size_t n);
+FW_HIDDEN FwStatus fw_me_get_derivatives(FwInstance *inst, double dx[], size_t n);
+FW_HIDDEN FwStatus fw_me_get_indicators(FwInstance *inst, double z[], size_t n);
+FW_HIDDEN FwStatus fw_me_get_nominals(FwInstance *inst, double x[], size_t n);
+FW_HIDDEN FwStatus fw_me_completed_step(FwInstance *inst);
+/* shared with fw_model_exchange.c */
+FW_HIDDEN FwStatus fw_fail(FwInstance *inst, const char *category, const char *fmt, ...) FW_PRINTF(3, 4);
+FW_HIDDEN FwStatus fw_check_values(FwInstance *inst, const char *what, int set_by_importer);
+FW_HIDDEN void fw_initial_values(FwInstance *inst);
 /* advance x (the continuous states) from s = 0 to s = H of the step from t0; 0 on success */
 FW_HIDDEN int fw_dopri5(FwInstance *inst, double t0, double H, double *x);
 FW_HIDDEN int fw_euler(FwInstance *inst, double t0, double H, double *x);
