@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "export-ssp": ("export_ssp", "write a scenario as an SSP archive (SSP 1.0 + FMI 2.0 by default)"),
     "export-fmu": ("export_fmu", "write a scenario as one co-simulation FMU (an FMU container)"),
+    "export-cross-check": ("export_cross_check", "write our FMUs as an FMI cross-check vendor tree (fmi2/3, cs/me)"),
     "logs": ("logs", "inspect, export or import logs"),
 }
 

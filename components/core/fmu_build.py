@@ -1,6 +1,7 @@
 """Build native FMI 2.0 / 3.0 co-simulation FMUs from declarations, incrementally.
 
-Each FMU holds its modelDescription, its C sources (shared runtime plus the generated
+Each FMU holds its modelDescription, its documentation (documentation/index.html: what an
+importer must do to reproduce our runs), its C sources (shared runtime plus the generated
 model.c) and the binary for this platform, compiled with fmpy's CMake settings
 (``fmpy.build.create_cmake_settings``) and the system cmake. An FMU whose inputs (sources,
 model description, compiler flags, fmpy version) are unchanged is not rebuilt.
@@ -64,6 +65,8 @@ def stage(component: Component, fmi: int, directory: Path) -> list[str]:
     (sources_dir / TABLES_HEADER).write_text(c_header())
     (sources_dir / "model.c").write_text(gen.c_source())
     model_description.write(gen, fmi, package_version(), directory / "modelDescription.xml", compiled)
+    (directory / "documentation").mkdir()
+    (directory / "documentation" / "index.html").write_text(model_description.documentation(gen))
     if fmi == 3:
         model_description.write_build_description(gen, sources_dir / "buildDescription.xml", compiled, C_FLAGS)
     return compiled
