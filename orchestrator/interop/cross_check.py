@@ -2,7 +2,7 @@
 
 ``fmus/<2.0|3.0>/<cs|me>/<platform>/frictwin/<version>/<Model>/`` holds the FMU, ``_in.csv``
 (the paper's inputs, 1 s, held between 1 ms samples: the signals feeding the model in a shipped
-scenario, our master's run),
+scenario, our master's run), ``me`` for the continuous models without a sampled input,
 ``_ref.csv`` (our master's run of the FMU alone on them: Jacobi coupling, as the cross-check's
 importers sample, the FMU's defaults), ``_ref.opt``, ReadMe.md and
 LICENSE.txt, as the rules of the FMI cross-check repository ask (docs/interop.md).
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from components import all_components
-from components.core.codegen import generate
+from components.core.codegen import Generated, generate
 from components.core.version import package_version
 from orchestrator.errors import UserError
 from orchestrator.paths import FMU_DIR, ROOT, SCENARIO_DIR
@@ -32,8 +32,6 @@ STEP = 1e-3
 #: the run's length: fmpy's cross-check simulates co-simulation FMUs at the default experiment's
 #: step (1 ms), doubled until at most 1,000 steps cover the run, so 1 s keeps the reference's step
 STOP_TIME = 1.0
-#: _ref.csv holds every sample (1,001 rows)
-REF_EVERY = 1
 
 
 @dataclass(frozen=True)
@@ -58,6 +56,13 @@ SOURCES = {
     "AdaptiveTrackingController": Source("t2-tracking-ii", "controller"),
     "Reference": Source("t2-tracking-ii", "reference"),
 }
+
+
+def kinds(gen: Generated) -> tuple[str, ...]:
+    """The interfaces a model is submitted with: Model Exchange for the continuous models whose
+    inputs are not sampled measurements. Held between samples, the I&I observers' y makes their
+    estimates jump at every sample (docs/interop.md), outside the rules' band of the values before."""
+    return ("cs", "me") if gen.model_exchange and not gen.extrapolated else ("cs",)
 
 
 def model_dir(tree: Path, fmi: int, kind: str, model: str) -> Path:
@@ -134,7 +139,7 @@ README = """# {model} ({interface}, FMI {fmi}.0), exported by frictwin {version}
   the next sample (two rows per time: the value before and after), as the experiment applied them.
 * `{model}_ref.csv`: frictwin's master running this FMU alone on `{model}_in.csv` with the
   FMU's default parameters, {step:g} s communication steps, Jacobi coupling (outputs read right
-  after each step, as the cross-check importers read them){solver}; every {dt:g} s.
+  after each step, as the cross-check importers read them){solver}; every {step:g} s.
 * `{model}_ref.opt`: start, stop, step and relative tolerance of that run.
 
 What an importer must do to reproduce frictwin's runs is in the FMU's documentation/index.html:
@@ -168,7 +173,7 @@ def export(
                 fmu = fmu_path(fmu_dir, model, fmi)
                 if not fmu.exists():
                     raise UserError(f"{fmu}: no such FMU (run 'frictwin build' first)")
-                for kind in ("cs", "me") if gen.model_exchange else ("cs",):
+                for kind in kinds(gen):
                     folder = model_dir(tree, fmi, kind, model)
                     folder.mkdir(parents=True, exist_ok=True)
                     shutil.copyfile(fmu, folder / f"{model}.fmu")
@@ -179,7 +184,7 @@ def export(
                     _write_csv(
                         folder / f"{model}_ref.csv",
                         ["time", *names],
-                        [t[::REF_EVERY], *(outputs[n][::REF_EVERY] for n in names)],
+                        [t, *(outputs[n] for n in names)],
                     )
                     (folder / f"{model}_ref.opt").write_text(
                         f"StartTime, 0.0\nStopTime, {STOP_TIME!r}\nStepSize, {STEP!r}\nRelTol, 1e-10\n"
@@ -197,7 +202,6 @@ def export(
                                 if inputs
                                 else " (none: the model has no inputs)"
                             ),
-                            dt=STEP * REF_EVERY,
                             step=STEP,
                             solver=(
                                 ", integrated by frictwin's CVODE (relative tolerance 1e-10) with inputs held "

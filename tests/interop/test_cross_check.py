@@ -62,9 +62,9 @@ def check_tree(tree) -> None:
         me = folder.parts[-5] == "me"
         if not me:  # the same FMU and inputs as our run: the same values
             assert max(deviations.values()) < 1e-9, (folder, deviations)
-        elif not folder.name.startswith("IIObserver"):  # another importer's CVODE: the states
+        else:  # another importer's CVODE: the states
             states = {v.name for v in load(folder.name).continuous_states}
-            assert max(d for n, d in deviations.items() if n in states) < 1e-6, (folder, deviations)
+            assert max(d for n, d in deviations.items() if n in states) < 1e-7, (folder, deviations)
 
 
 def test_cross_check_tree_of_a_plant_and_an_observer(tmp_path):
@@ -74,7 +74,6 @@ def test_cross_check_tree_of_a_plant_and_an_observer(tmp_path):
             ["2.0", "cs", "Pendulum"],
             ["2.0", "me", "Pendulum"],
             ["2.0", "cs", "IIObserverPendulum"],
-            ["2.0", "me", "IIObserverPendulum"],
             ["2.0", "cs", "AdaptiveTrackingController"],
         ]
     )
@@ -90,5 +89,5 @@ def test_export_cross_check_command_writes_a_valid_tree(tmp_path):
         cwd=ROOT,
     )
     assert done.returncode == 0, done.stderr
-    assert "34 FMUs" in done.stdout
+    assert "30 FMUs" in done.stdout
     check_tree(tmp_path)
