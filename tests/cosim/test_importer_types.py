@@ -311,7 +311,7 @@ def test_an_invalid_model_description_is_refused_naming_the_variable(tmp_path):
 def test_interface_and_tolerance_fields(tmp_path):
     ours = FMU_DIR / "fmi2" / "Pendulum.fmu"
     one_line_error(
-        frictwin_run(scenario(ours, 0.1, interface="model-exchange"), tmp_path),
+        frictwin_run(scenario(FMU_DIR / "fmi2" / "Sensor.fmu", 0.1, interface="model-exchange"), tmp_path),
         "instances.m.interface: ",
         "has no model-exchange interface (it has co-simulation)",
     )
@@ -335,12 +335,12 @@ def test_an_interface_without_its_slave_class_is_refused_in_one_line(monkeypatch
 
 
 def test_the_tolerance_reaches_a_co_simulation_fmu(tmp_path):
-    """Our Pendulum FMU integrates under the importer's tolerance: with tolerance = 1e-4 it equals
-    its Python implementation stepped by hand at that tolerance, bit for bit, and differs from
-    the default (1e-10)."""
+    """Our Pendulum FMU integrates under the importer's tolerance when its max_tolerance allows
+    it: with tolerance = 1e-4 it equals its Python implementation stepped by hand at that
+    tolerance, bit for bit, and differs from the default (1e-10)."""
     from components import stepper
 
-    params = {"x1_start": 1.0, "vartheta": 50.0}
+    params = {"x1_start": 1.0, "vartheta": 50.0, "max_tolerance": 1.0}
     runs = {
         tol: frictwin_run(
             scenario(FMU_DIR / "fmi2" / "Pendulum.fmu", 1.0, tolerance=tol, parameters=params, record=["x1"]),

@@ -35,7 +35,10 @@ _FMI2_TERMINATED = (
     "    if (s != fmi2Terminated) return (fmi2Status)fw_not_supported(INST, "
     '"fmi2GetBooleanStatus");\n    *value = fmi2False;\n'
 )
-_FMI3_FLAG = "    if (terminateSimulation) *terminateSimulation = fmi3False;\n"
+_FMI3_FLAG = (
+    "    if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;\n"
+    "    if (terminateSimulation) *terminateSimulation = fmi3False;\n"
+)
 _FMI3_RETURN = "    return (fmi3Status)status;\n}\n\nfmi3Status fmi3ActivateModelPartition"
 PATCHES = {  # (kind, fmi) -> [(file, old, new)]
     ("error", 2): [

@@ -315,5 +315,5 @@ def test_failures_are_errors_or_divergences(fmi):
     finally:
         d.slave.close()
     with pytest.raises(UserError, match="no Model Exchange interface"):
-        path = FMU_DIR / "fmi2" / "Pendulum.fmu"
+        path = FMU_DIR / "fmi2" / "Sensor.fmu"
         ModelExchangeSlave("p", path, describe(path, "test"))

@@ -118,12 +118,14 @@ def test_our_fmu_reports_what_it_is_and_runs(cache):
     assert rows["FMU"] == str(fmu) and rows["FMI version"] == "2.0" and rows["GUID"] == md["guid"]
     assert rows["co-simulation"].startswith("Pendulum: canHandleVariableCommunicationStepSize, canGetAndSetFMUstate")
     assert rows["this platform"] == "linux64: binaries/linux64/Pendulum.so in the FMU"
-    assert rows["sources"] == "7 files, 5 listed to compile" and rows["FMI schema"] == "valid"
+    assert rows["model-exchange"].startswith("Pendulum: canGetAndSetFMUstate, canSerializeFMUstate")
+    assert rows["sources"] == "8 files, 6 listed to compile" and rows["FMI schema"] == "valid"
     assert rows["not supported"] == "nothing" and rows["default experiment"].startswith("start 0.0, stop 10.0")
     assert_variables(rows, fmu)
     assert rows["run"] == "0..2 s at 0.001 s: 2,000 steps (--stop-time; the default experiment's step)"
-    assert len(outcomes) == 1
-    assert_ran(outcomes[0], "co-simulation", "0", "2", 2000, 3)  # x1, x2, u_applied
+    assert len(outcomes) == 2
+    for outcome, interface in zip(outcomes, ["co-simulation", "model-exchange"], strict=True):
+        assert_ran(outcome, interface, "0", "2", 2000, 3)  # x1, x2, u_applied
 
 
 def test_a_reference_fmu_runs_both_interfaces_for_its_default_experiment(cache):
@@ -218,7 +220,7 @@ def test_a_source_only_fmu_is_compiled_once_then_reused(tmp_path):
     "args,message",
     [
         (["nowhere.fmu"], "nowhere.fmu does not exist"),
-        ([FMU_DIR / "fmi2" / "Pendulum.fmu", "--interface", "model-exchange"], "--interface model-exchange: "),
+        ([FMU_DIR / "fmi2" / "Sensor.fmu", "--interface", "model-exchange"], "--interface model-exchange: "),
         ([FMU_DIR / "fmi2" / "Pendulum.fmu", "--step", "0.003"], "--step: 0.003 s must be positive and divide the run"),
         ([FMU_DIR / "fmi2" / "Pendulum.fmu", "--stop-time", "-1"], "--stop-time: -1 s is not after the start time 0 s"),
     ],
