@@ -57,7 +57,8 @@ class Simulator:
         if cal.fmu is None and not path.is_file():
             built = sorted(p.stem for p in path.parent.glob("*.fmu"))
             raise UserError(
-                f"model: no FMU {path} for {cal.model!r} (built: {', '.join(built) or 'none'}; 'make fmus' builds ours)"
+                f"model: no FMU {path} for {cal.model!r} (built: {', '.join(built) or 'none'}; "
+                "'frictwin build' builds ours)"
             )
         self.slave = open_fmu(
             PLANT,

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from orchestrator.calibration.definition import SHIPPED
-from orchestrator.paths import ROOT
+from orchestrator.paths import RESULTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
     from orchestrator.calibration.calibrate import FIGURE, calibrate
 
     cal = definition.load(args.file)
-    out = Path(args.output) if args.output else ROOT / "results" / "calibrations" / cal.name
+    out = Path(args.output) if args.output else RESULTS / "calibrations" / cal.name
     content, result = calibrate(cal, out)
     print("\n".join(summary(content)))
     for line in report.warnings(result):

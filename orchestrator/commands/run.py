@@ -10,7 +10,7 @@ from pathlib import Path
 
 from orchestrator.commands import options
 from orchestrator.errors import UserError
-from orchestrator.paths import ROOT
+from orchestrator.paths import RESULTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     options.apply_no_compile(args)
-    out = Path(args.output) if args.output else ROOT / "results" / f"{Path(args.scenario).stem}.mcap"
+    out = Path(args.output) if args.output else RESULTS / f"{Path(args.scenario).stem}.mcap"
     if out.suffix != ".mcap":
         raise UserError(f"-o {out}: the log must be an .mcap file")
     if out.is_dir():

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 from orchestrator.errors import UserError
-from orchestrator.paths import ROOT
+from orchestrator.paths import RESULTS
 from orchestrator.studies.definitions import ORDER, SHIPPED
 
 
@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--stop-time: expected a positive time, got {args.stop_time!r}")
     every = "all" in args.study
     studies = [load(s) for s in (SHIPPED.names() if every else args.study)]
-    out = Path(args.output) if args.output else ROOT / "results"
+    out = Path(args.output) if args.output else RESULTS
     for sig in (signal.SIGINT, signal.SIGTERM):  # also when started with SIGINT ignored (a background job)
         signal.signal(sig, _stop)
     start = time.perf_counter()

@@ -20,7 +20,7 @@ from types import ModuleType
 from typing import TYPE_CHECKING
 
 from orchestrator.errors import UserError
-from orchestrator.paths import ROOT
+from orchestrator.paths import RESULTS
 from orchestrator.sweeps.definitions import SHIPPED
 
 if TYPE_CHECKING:
@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     sweep = definitions.load(args.file)
     probe.check(sweep)
     points = expand(sweep)
-    out = Path(args.output) if args.output else ROOT / "results" / "sweeps" / sweep.name
+    out = Path(args.output) if args.output else RESULTS / "sweeps" / sweep.name
     results = Results(out, columns(sweep.names, sweep.metrics), resume=args.resume)
     (out / "sweep.toml").write_text(sweep.text)
     todo = [p for p in points if p.run not in results.rows]

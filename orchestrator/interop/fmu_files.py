@@ -28,5 +28,5 @@ def instance_fmu(inst, fmi: int, scenario=None) -> tuple[Path, object]:
         return path, md
     path = model_fmu(inst.model, fmi)
     if not path.exists():
-        raise UserError(f"{where}.model: {path} does not exist (run 'make fmus' to build the FMUs)")
+        raise UserError(f"{where}.model: {path} does not exist ('frictwin build' builds ours)")
     return path, describe(path, f"{where}.model")

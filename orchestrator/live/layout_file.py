@@ -15,9 +15,9 @@ import sys
 from pathlib import Path
 
 from orchestrator.logs.layout import EVENTS_TOPIC
-from orchestrator.paths import ROOT
+from orchestrator.paths import LAYOUT_FILE
 
-LAYOUT = ROOT / "data" / "foxglove" / "frictwin-layout.json"
+LAYOUT = LAYOUT_FILE
 WINDOW = 10.0  # seconds of simulated time the plots follow
 
 #: plot title -> (signal path, label) of its series

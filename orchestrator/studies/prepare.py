@@ -12,7 +12,7 @@ import os
 from pathlib import Path
 
 from orchestrator.errors import UserError
-from orchestrator.paths import model_fmu
+from orchestrator.paths import model_fmu, shipped
 
 
 def _sources(scenario) -> list[Path]:
@@ -35,6 +35,8 @@ def stale(scenario_path: Path, log: Path) -> bool:
 
     if not log.is_file():
         return True
+    if shipped(log):  # an installed wheel's, made from its FMUs when it was built (pip sets no mtimes)
+        return False
     made = log.stat().st_mtime
     sources = [scenario_path, *_sources(load(scenario_path))]
     return any(p.is_file() and p.stat().st_mtime > made for p in sources)

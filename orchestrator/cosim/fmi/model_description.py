@@ -53,7 +53,7 @@ def check_archive(path: Path) -> None:
     try:
         mode = os.stat(path).st_mode
     except FileNotFoundError:
-        raise UserError(f"{path} does not exist (run 'make fmus' to build the FMUs)") from None
+        raise UserError(f"{path} does not exist ('frictwin build' builds our models' FMUs)") from None
     except OSError as exc:
         raise UserError(f"{path}: cannot read ({exc.strerror})") from None
     if not stat.S_ISREG(mode):
