@@ -1,18 +1,21 @@
 """One content-addressed cache of unpacked FMUs, shared by every slave and every process.
 
 An FMU is unpacked once, into ``<cache>/<sha256 of the FMU file>/`` (``cache_dir``), through a
-temporary folder renamed into place, so a folder under its final name is always complete and
-concurrent processes agree on one copy. Two instances of one FMU in one process get copies
-``<sha256>.2``, ... (a library is loaded once per path; instances must not share its globals).
-An FMU with sources but no binary for this platform is compiled into its entry once
-(``fmi.compile``; ``COMPILE = False`` refuses it instead).
+temporary folder renamed into place, with a manifest of its files' sha256 (``MANIFEST``) checked
+before every use: a damaged entry is unpacked again. The cache folder is created mode 0700 and
+refused unless it is this user's and writable by nobody else (``trusted``). Two instances of one
+FMU in one process get copies ``<sha256>.2``, ... (a library is loaded once per path). An FMU
+with sources but no binary for this platform is compiled into its entry once (``fmi.compile``;
+``COMPILE = False`` refuses it instead).
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
+import stat
 import sys
 import tempfile
 import threading
@@ -27,6 +30,8 @@ from orchestrator.errors import UserError
 
 #: compile FMUs that have sources but no binary for this platform (False: refuse them; --no-compile)
 COMPILE = True
+#: in each entry: {"fmu": the FMU file's sha256, "files": {path: sha256}} of every file unpacked or compiled
+MANIFEST = ".frictwin-manifest.json"
 
 _STALE_SECONDS = 3600  # an unpacking folder this old was left by a killed process
 _lock = threading.Lock()
@@ -34,11 +39,63 @@ _in_use: set[str] = set()  # copies this process's instances use
 
 
 def cache_dir() -> Path:
-    """Where unpacked FMUs are kept."""
+    """Where unpacked FMUs are kept: ``$FRICTWIN_CACHE``, else ``fmus/`` in the per-user cache
+    folder (platformdirs: ``$XDG_CACHE_HOME/frictwin``, default ``~/.cache/frictwin``). Created
+    mode 0700 when missing; UserError unless ``trusted``."""
     if os.environ.get("FRICTWIN_CACHE"):
-        return Path(os.environ["FRICTWIN_CACHE"])
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "frictwin" / "fmus"
+        folder = Path(os.environ["FRICTWIN_CACHE"]).absolute()
+    else:
+        import platformdirs
+
+        folder = Path(platformdirs.user_cache_dir("frictwin", appauthor=False)).absolute() / "fmus"
+    if not folder.exists():
+        try:
+            if not os.environ.get("FRICTWIN_CACHE"):
+                _mkdir(folder.parent)  # frictwin's own folder in the user's cache: private too
+            _mkdir(folder)
+        except OSError as exc:
+            raise UserError(
+                f"{folder}: cannot create the FMU cache ({exc.strerror}); set FRICTWIN_CACHE to a writable folder"
+            ) from None
+    problem = trusted(folder)
+    if problem:
+        raise UserError(f"{folder}: refusing the FMU cache: {problem} (set FRICTWIN_CACHE to a folder of your own)")
+    return folder
+
+
+def _mkdir(folder: Path) -> None:
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.mkdir(folder, 0o700)
+    except FileExistsError:
+        return
+    os.chmod(folder, 0o700)  # whatever the umask
+
+
+def trusted(folder: Path) -> str:
+    """Why no FMU may be loaded from ``folder`` ('' when it may): it must be a folder owned by
+    this user and writable by nobody else, inside folders that nobody else can rename it out of
+    (owned by this user or root, and not writable by others unless sticky, as /tmp)."""
+    me = os.geteuid()
+    try:
+        st = os.stat(folder)
+    except OSError as exc:
+        return f"cannot read it ({exc.strerror})"
+    if not stat.S_ISDIR(st.st_mode):
+        return "it is not a folder"
+    if st.st_uid != me:
+        return f"it belongs to uid {st.st_uid}, not to you (uid {me})"
+    if st.st_mode & 0o022:
+        return (
+            f"it is writable by {'others' if st.st_mode & 0o002 else 'its group'} (mode {stat.S_IMODE(st.st_mode):o})"
+        )
+    for parent in Path(os.path.realpath(folder)).parents:
+        ps = os.stat(parent)
+        if ps.st_uid not in (me, 0):
+            return f"{parent} belongs to uid {ps.st_uid}, who could replace it"
+        if ps.st_mode & 0o022 and not ps.st_mode & stat.S_ISVTX:
+            return f"{parent} is writable by others (mode {stat.S_IMODE(ps.st_mode):o}), who could replace it"
+    return ""
 
 
 def digest(path: Path) -> str:
@@ -48,6 +105,31 @@ def digest(path: Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def _write_manifest(folder: Path, key: str) -> None:
+    files = {
+        p.relative_to(folder).as_posix(): digest(p)
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and not p.is_symlink() and p.name != MANIFEST
+    }
+    (folder / MANIFEST).write_text(json.dumps({"fmu": key, "files": files}, indent=0))
+
+
+def intact(folder: Path, key: str) -> bool:
+    """True when ``folder`` is a complete entry of the FMU whose sha256 is ``key``: its manifest
+    names that FMU and every file it lists is there, a regular file with that content."""
+    try:
+        manifest = json.loads((folder / MANIFEST).read_text())
+        if manifest.get("fmu") != key or not isinstance(manifest.get("files"), dict):
+            return False
+        for name, sha in manifest["files"].items():
+            path = folder / name
+            if not stat.S_ISREG(os.lstat(path).st_mode) or digest(path) != sha:
+                return False
+    except (OSError, ValueError, AttributeError, TypeError):
+        return False
+    return True
 
 
 def unpack(path: Path) -> tuple[Path, Callable[[], None]]:
@@ -67,21 +149,21 @@ def unpack(path: Path) -> tuple[Path, Callable[[], None]]:
             _in_use.discard(name)
 
     try:
-        folder = cache_dir() / name
-        if not folder.is_dir() or fmu_compile.missing(folder)[1]:
-            _unpack(path, folder, cache_dir() / key if name != key else None)
+        root = cache_dir()
+        folder = root / name
+        if not intact(folder, key):
+            _unpack(path, folder, key, root / key if name != key else None)
     except BaseException:
         release()
         raise
     return folder, release
 
 
-def _unpack(path: Path, folder: Path, first: Path | None = None) -> None:
-    """Unpack (or copy the complete entry ``first`` of the same FMU), compile what it lacks, and
-    rename into place."""
+def _unpack(path: Path, folder: Path, key: str, first: Path | None = None) -> None:
+    """Unpack (or copy the intact entry ``first`` of the same FMU), compile what it lacks, write the
+    manifest, and rename into place (replacing a damaged entry there)."""
     root = folder.parent
     try:
-        root.mkdir(parents=True, exist_ok=True)
         _clean(root)
         tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".unpacking", dir=root))
     except OSError as exc:
@@ -89,14 +171,18 @@ def _unpack(path: Path, folder: Path, first: Path | None = None) -> None:
             f"{root}: cannot unpack FMUs into the cache ({exc.strerror}); set FRICTWIN_CACHE to a writable folder"
         ) from None
     try:
-        if first is not None and first.is_dir() and not fmu_compile.missing(first)[1]:
+        if first is not None and intact(first, key):
             shutil.copytree(first, tmp, symlinks=True, dirs_exist_ok=True)
         else:
             with zipfile.ZipFile(path) as zf:
                 zf.extractall(tmp)
             _provide(path, tmp, root)
-        if folder.is_dir() and fmu_compile.missing(folder)[1]:  # an old entry without its binary
-            # (never another process's complete entry: it may be loading from it right now)
+            _write_manifest(tmp, key)
+        if os.path.lexists(folder):
+            if intact(folder, key):  # another process's, placed meanwhile
+                return
+            # damaged, or unpacked before entries had manifests: renamed away first (a library
+            # loaded from it stays mapped), then deleted
             aside = tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".unpacking", dir=root)
             os.rename(folder, os.path.join(aside, "old"))
             shutil.rmtree(aside, ignore_errors=True)
