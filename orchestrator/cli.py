@@ -18,7 +18,7 @@ from orchestrator.errors import RunIncomplete, UserError
 
 #: command -> (its module in orchestrator/commands/, its line in ``frictwin --help``)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "build": ("build", "build every FMU (FMI 2.0 and 3.0) into fmus/ and the native guard, incrementally"),
+    "build": ("build", "write our FMUs (FMI 2.0 and 3.0) into fmus/ or -o DIR: built, or copied when installed"),
     "run": ("run", "co-simulate a scenario into an MCAP log"),
     "check": ("check", "what an FMU is, then a run of it alone per interface; exit 0 only if each ran"),
     "compare": ("compare", "compare two logs; non-zero exit above tolerance"),
@@ -32,6 +32,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "export-fmu": ("export_fmu", "write a scenario as one co-simulation FMU (an FMU container)"),
     "logs": ("logs", "inspect, export or import logs"),
 }
+
+#: the top-level module of an optional dependency -> the extra of pyproject.toml that installs it
+EXTRAS = {"dask": "sweep", "distributed": "sweep", "pyarrow": "sweep", "foxglove": "live", "sympy": "models"}
 
 
 def command_module(name: str):
@@ -87,6 +90,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("frictwin: interrupted", file=sys.stderr)
         return 130
+    except ModuleNotFoundError as exc:  # an optional dependency: name the extra that brings it
+        extra = EXTRAS.get((exc.name or "").partition(".")[0])
+        if extra is None:
+            raise
+        print(
+            f"frictwin: error: {args.command} needs {exc.name}, which is not installed: "
+            f"pip install 'frictwin[{extra}]'",
+            file=sys.stderr,
+        )
+        return 2
 
 
 if __name__ == "__main__":

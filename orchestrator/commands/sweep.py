@@ -55,6 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import pyarrow.parquet  # noqa: F401  (results.parquet is written at the end: a missing extra is said first)
+
     from orchestrator.sweeps import definitions, execution, probe
     from orchestrator.sweeps.points import expand
     from orchestrator.sweeps.results import Results, columns

@@ -1,11 +1,11 @@
 """frictwin's native libraries: one CMake project (``CMakeLists.txt``), one build, one loader.
 
-``build`` compiles them into ``build/`` (``frictwin build`` and ``make native`` call it) when
-their sources changed; ``load`` opens one by path and checks its interface version. Each
-library's Python binding lives in its room: the crash guard and the FMI logger
-(``cosim.supervision.guard``), the stepping kernel (``cosim.run.kernel``), the record layout
-(``logs.messages``), the study metrics' loops (``studies.native``). Without a built library
-each room falls back to Python.
+``build`` compiles them into ``build/`` when their sources changed (``make native``, in a
+checkout ``frictwin build``; a wheel's build hook prebuilds them there); ``load`` opens one by
+path and checks its interface version. Each library's Python binding lives in its room: the
+crash guard and the FMI logger (``cosim.supervision.guard``), the stepping kernel
+(``cosim.run.kernel``), the record layout (``logs.messages``), the study metrics' loops
+(``studies.native``). Without a built library each room falls back to Python.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ GUARD_LIBRARY = BUILD_DIR / "libfrictwin_guard.so"  # the crash guard and the FM
 KERNEL_LIBRARY = BUILD_DIR / "libfrictwin_kernel.so"  # the stepping kernel
 RECORDS_LIBRARY = BUILD_DIR / "libfrictwin_records.so"  # the record layout
 METRICS_LIBRARY = BUILD_DIR / "libfrictwin_metrics.so"  # the study metrics' loops
-_STAMP = BUILD_DIR / "libfrictwin_guard.sha256"
+_STAMP = "libfrictwin_guard.sha256"
 _LIBRARIES = (GUARD_LIBRARY, KERNEL_LIBRARY, RECORDS_LIBRARY, METRICS_LIBRARY)
 _SOURCES = ("guard.c", "fmi_logger.c", "kernel.c", "records.c", "metrics.c", "CMakeLists.txt")
 
@@ -40,14 +40,16 @@ def _fingerprint() -> str:
     return h.hexdigest()
 
 
-def build(force: bool = False) -> bool:
-    """Compile the native libraries with CMake unless it is up to date; True if it was (re)built.
-    The library is replaced atomically, so running processes keep the one they loaded."""
-    fingerprint = _fingerprint()
-    if not force and all(p.exists() for p in (*_LIBRARIES, _STAMP)) and _STAMP.read_text() == fingerprint:
+def build(force: bool = False, directory: Path = BUILD_DIR) -> bool:
+    """Compile the native libraries with CMake into ``directory`` unless they are up to date there;
+    True if they were (re)built. Each is replaced atomically, so running processes keep the one
+    they loaded."""
+    fingerprint, stamp = _fingerprint(), directory / _STAMP
+    libraries = [directory / library.name for library in _LIBRARIES]
+    if not force and all(p.exists() for p in (*libraries, stamp)) and stamp.read_text() == fingerprint:
         return False
-    BUILD_DIR.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="cmake-", dir=BUILD_DIR) as tmp:
+    directory.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="cmake-", dir=directory) as tmp:
         for command in (
             ["cmake", "-S", str(NATIVE_DIR), "-B", tmp, "-DCMAKE_BUILD_TYPE=Release"],
             ["cmake", "--build", tmp, "--config", "Release"],
@@ -59,11 +61,11 @@ def build(force: bool = False) -> bool:
             if done.returncode != 0:
                 tail = "\n".join((done.stdout + done.stderr).splitlines()[-25:])
                 raise BuildError(f"native libraries: {' '.join(command[:2])} failed:\n{tail}")
-        for library in _LIBRARIES:
-            fresh = BUILD_DIR / f".{library.name}.{os.getpid()}"
+        for library in libraries:
+            fresh = directory / f".{library.name}.{os.getpid()}"
             shutil.copyfile(Path(tmp) / library.name, fresh)
             os.replace(fresh, library)
-    _STAMP.write_text(fingerprint)
+    stamp.write_text(fingerprint)
     return True
 
 
