@@ -4,13 +4,21 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup libtbb native fmus test test-all study figures readme lint clean
+.PHONY: setup lock libtbb native fmus test test-all test-lowest study figures readme lint clean
 
-$(STAMP): pyproject.toml
+# The venv from the lock (every package at its locked version and hash, nothing resolved here),
+# then frictwin itself, editable, built with the locked setuptools (no download of a build env).
+$(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test,engines]'
+	$(BIN)/python -m pip install --quiet --require-hashes --no-deps -r requirements.lock
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
+
+# requirements.lock: pyproject.toml's dependencies with the test and engines extras resolved for
+# every platform and Python >= 3.11, with hashes. Run after changing a dependency.
+lock: $(STAMP)
+	$(BIN)/uv pip compile pyproject.toml --extra test --extra engines --universal --python-version 3.11 \
+		--generate-hashes --quiet -o requirements.lock
 
 # Ecos (ecospy) links libtbb.so.12 from Debian's libtbb12. Installed when missing if we are root
 # with apt-get; otherwise say why and go on: the tests that need Ecos then report as skipped.
@@ -44,6 +52,11 @@ test: fmus
 
 test-all: fmus
 	$(BIN)/python -m pytest -q
+
+# The wheel with the lowest versions pyproject.toml allows (uv's lowest-direct resolution) in a
+# fresh venv, then the core commands from an empty folder (.ci/product). Needs the package registry.
+test-lowest: $(STAMP)
+	.ci/product --lowest
 
 study: fmus
 	$(BIN)/frictwin study all
