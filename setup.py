@@ -110,8 +110,8 @@ class BdistWheel(bdist_wheel):
         for fmu in sorted(built.rglob("*.fmu")):
             with zipfile.ZipFile(fmu) as zf:
                 elf += [zf.read(n) for n in zf.namelist() if n.endswith(".so")]
-        if not elf:
-            raise RuntimeError(f"no built library in {built}: cannot tag the wheel")
+        if not elf:  # an editable install's wheel, which carries none
+            return super().get_tag()
         major, minor = glibc_needed(elf)
         return "py3", "none", f"manylinux_{major}_{minor}_{platform.machine()}"
 
