@@ -54,9 +54,11 @@ test-all: fmus
 	$(BIN)/python -m pytest -q
 
 # The wheel with the lowest versions pyproject.toml allows (uv's lowest-direct resolution) in a
-# fresh venv, then the core commands from an empty folder (.ci/product). Needs the package registry.
+# fresh venv: the core commands from an empty folder (.ci/product), then with the extras every
+# command (the slow test, offline in the suite, here allowed to fetch). Needs the package registry.
 test-lowest: $(STAMP)
 	.ci/product --lowest
+	UV_OFFLINE=0 $(BIN)/python -m pytest -q -m slow tests/test_package.py -k lowest
 
 study: fmus
 	$(BIN)/frictwin study all

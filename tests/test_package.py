@@ -8,6 +8,7 @@ a fresh venv as a user does; ``make test-lowest`` does so at the lowest allowed 
 from __future__ import annotations
 
 import importlib.metadata
+import json
 import os
 import re
 import subprocess
@@ -173,3 +174,77 @@ def test_the_unpacked_wheel_runs_its_shipped_definitions_from_another_folder(whe
         assert (work / "fm" / fmu.parent.name / fmu.name).read_bytes() == fmu.read_bytes()
     after = sorted((p.relative_to(site), p.stat().st_size, p.stat().st_mtime) for p in site.rglob("*"))
     assert [e for e in after if "__pycache__" not in str(e[0])] == [e for e in before]
+
+
+TINY_SWEEP = """name = "tiny"
+description = "T2 at two gains"
+stop_time = 1.0
+window = [0.5, 1.0]
+excitation_window = 0.8975979010256552
+metrics = ["rms_tracking_error"]
+[arms.ii]
+scenario = "t2-tracking-ii"
+label = "I&I"
+[grid]
+"controller.kp" = { log = [1000.0, 2000.0], n = 2 }
+"""
+
+
+def built_parts(fmu: Path) -> dict[str, bytes]:
+    """An FMU's files but its C sources (sympy's printers differ between versions: ``0`` or ``0.0``)."""
+    with zipfile.ZipFile(fmu) as zf:
+        return {n: zf.read(n) for n in zf.namelist() if not n.startswith("sources/")}
+
+
+@pytest.mark.slow
+def test_the_lowest_allowed_versions_install_and_run_every_command(wheel, tmp_path):
+    """The wheel with every requirement of pyproject.toml (the core and the extras) at its lowest
+    allowed version (uv's lowest-direct), offline from uv's cache (``make test-lowest`` fills it)."""
+    from packaging.requirements import Requirement
+    from packaging.version import Version
+
+    uv = Path(sys.executable).parent / "uv"
+    project = PYPROJECT["project"]
+    extras = project["optional-dependencies"]
+    direct = [Requirement(r) for r in [*project["dependencies"], *extras["sweep"], *extras["live"], *extras["models"]]]
+    (tmp_path / "direct.txt").write_text("\n".join(map(str, direct)))
+    venv = tmp_path / "venv"
+    env = {**os.environ, "UV_OFFLINE": os.environ.get("UV_OFFLINE", "1")}
+    install = [
+        [uv, "venv", "-q", "--python", sys.executable, venv],
+        [uv, "pip", "install", "-q", "--python", venv / "bin" / "python", "--resolution", "lowest-direct"]
+        + [f"{wheel}[all]", "-r", tmp_path / "direct.txt"],
+    ]
+    for command in install:
+        done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=600)
+        if "Network connectivity is disabled" in done.stderr or "network was disabled" in done.stderr:
+            pytest.skip("the lowest allowed versions are not in uv's cache: make test-lowest fetches them")
+        assert done.returncode == 0, done.stderr
+    listed = subprocess.run(
+        [uv, "pip", "list", "--python", venv / "bin" / "python", "--format", "json"], capture_output=True, text=True
+    )
+    installed = {p["name"].lower().replace("_", "-"): Version(p["version"]) for p in json.loads(listed.stdout)}
+    for requirement in direct:  # each lower bound is a version that installs with all the others
+        (bound,) = [Version(s.version) for s in requirement.specifier if s.operator == ">="]
+        assert installed[requirement.name.lower()] == bound, requirement
+
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "tiny.toml").write_text(TINY_SWEEP)
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "xdg")}
+    env.pop("FRICTWIN_CACHE", None)
+    for args in (
+        ["--version"],
+        ["run", "t1-sine-ii", "--stop-time", "0.5"],
+        ["run", "t1-sine-ii", "--live", "0", "--stop-time", "0.3", "-o", "live.mcap"],
+        ["study", "t1-sine", "--stop-time", "0.5", "-o", "st"],
+        ["calibrate", "hydro-rig", "-o", "cal"],
+        ["sweep", "tiny.toml", "--workers", "1", "-o", "sw"],
+        ["build", "-o", "fm", "--force"],
+    ):
+        done = subprocess.run([venv / "bin" / "frictwin", *args], capture_output=True, text=True, cwd=work, env=env)
+        assert done.returncode == 0, (args, done.stderr)
+    assert (work / "results" / "t1-sine-ii.mcap").is_file() and (work / "sw" / "results.parquet").is_file()
+    assert (work / "sw" / "results.csv").read_text().count(",completed,") == 2
+    for fmu in sorted(FMU_DIR.glob("fmi[23]/*.fmu")):  # the same binaries from the lowest sympy
+        assert built_parts(work / "fm" / fmu.parent.name / fmu.name) == built_parts(fmu), fmu
