@@ -47,6 +47,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "by Foxglove and by every frictwin command; --live serves the same",
     )
     options.add_no_compile(parser)
+    parser.add_argument(
+        "--no-unit-check",
+        action="store_true",
+        help='connect every connection whatever its ends\' units (as units = "ignore" on each does)',
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     from orchestrator.progress import Progress
 
     s = options.scenario(args)
+    s.check_units = not args.no_unit_check
     watch = Watch(s, args.realtime, args.live)  # --realtime / --live: pacing, live view (nothing without them)
     if watch.server is not None:
         watch.server.encoding = args.encoding  # the live view serves the log's encoding

@@ -24,6 +24,7 @@ from orchestrator.paths import ROOT
 COUPLINGS = ("ordered", "jacobi")
 INTERPOLATIONS = ("linear", "hold")
 INTERFACES = ("co-simulation", "model-exchange", "scheduled-execution")
+UNITS = ("check", "ignore")  # a connection's ``units``: its ends' units compared (cosim.run.units) or not
 _CONNECTION = re.compile(r"^\s*([A-Za-z_]\w*)\.(\S+)\s*->\s*([A-Za-z_]\w*)\.(\S+)\s*$")
 
 
@@ -53,6 +54,7 @@ class Connection:
     offset: float = 0.0
     noise_variance: float = 0.0
     quantum: float = 0.0
+    units: str = "check"  # "ignore": the ends' units are not compared (a deliberate mismatch or gain)
     where: str = ""  # the field it came from, for messages
 
     def __str__(self) -> str:
@@ -78,6 +80,7 @@ class Scenario:
     instances: dict[str, Instance] = field(default_factory=dict)
     connections: list[Connection] = field(default_factory=list)
     record: dict[str, list[str]] | None = None  # None: every output of every instance
+    check_units: bool = True  # False (``run --no-unit-check``): no connection's units are compared
 
     @property
     def n_steps(self) -> int:
@@ -252,13 +255,16 @@ def _table_instance(name: str, spec: dict, base: Path, where: str) -> Instance:
 def _connection(item, where: str) -> Connection:
     if not isinstance(item, dict):
         return Connection(*parse_connection(item, where), where=where)
-    check_keys(item, {"from", "to", *_TRANSFER}, where)
+    check_keys(item, {"from", "to", "units", *_TRANSFER}, where)
     if "from" not in item or "to" not in item:
         raise UserError(f"{where}: needs 'from' and 'to'")
     c = Connection(*parse_connection(f"{item['from']} -> {item['to']}", where), where=where)
     for key in _TRANSFER:
         if key in item:
             setattr(c, key, float(number(item[key], f"{where}.{key}")))
+    c.units = item.get("units", "check")
+    if c.units not in UNITS:
+        raise UserError(f"{where}.units: expected one of {', '.join(map(repr, UNITS))}, got {c.units!r}")
     if c.noise_variance < 0 or c.quantum < 0:
         raise UserError(f"{where}: noise_variance and quantum must not be negative")
     if 0 < c.quantum < sys.float_info.min:

@@ -29,6 +29,7 @@ from orchestrator.cosim.fmi.variables import (
     connectable,
     resolve_shapes,
 )
+from orchestrator.cosim.run import units
 from orchestrator.cosim.run.scenario import Connection, Scenario
 from orchestrator.cosim.slaves import PythonSlave, Slave
 from orchestrator.cosim.slaves.loading import open_fmu, open_table
@@ -230,6 +231,7 @@ class System:
 
     def _check_connections(self) -> None:
         seen: dict[tuple[str, str], str] = {}
+        tables: dict[str, tuple[dict, dict]] = {}
         for c in self.scenario.connections:
             src = self._variable(c.source, c.where, ("output",))
             dst = self._variable(c.target, c.where, ("input",))
@@ -250,6 +252,24 @@ class System:
             if c.target in seen:
                 raise UserError(f"{c.where}: {c.target[0]}.{c.target[1]} is already connected by {seen[c.target]}")
             seen[c.target] = c.where
+            if self.scenario.check_units and c.units != "ignore":
+                self._check_units(c, tables)
+
+    def _check_units(self, c: Connection, tables: dict[str, tuple[dict, dict]]) -> None:
+        """The ends' units agree, or the connection's factor and offset convert between them;
+        ``tables`` keeps each instance's (variable -> unit, unit definitions) for the next."""
+        ends = []
+        for inst, name in (c.source, c.target):
+            if inst not in tables:
+                slave = self.slaves[inst]
+                md = getattr(slave, "md", None)  # a Python or table slave has none: its units are read by name
+                tables[inst] = (
+                    ({n: v.unit for n, v in slave.variables.items() if v.unit}, {})
+                    if md is None
+                    else (units.variable_units(md), units.fmu_definitions(md))
+                )
+            ends.append((tables[inst][0].get(name, ""), tables[inst][1]))
+        units.check(c, *ends)
 
     @staticmethod
     def _unrecordable(var) -> str:
