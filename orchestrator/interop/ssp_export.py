@@ -1,8 +1,9 @@
-"""A scenario exported as an SSP archive.
+"""A scenario exported as an SSP archive that the strictest SSP tools load as it is.
 
-``export`` writes ``SystemStructure.ssd`` (validated against the standard's XSD), the FMUs under
-``resources/``, the step size in the Open Simulation Platform annotation (libcosim needs it) and
-in a frictwin one with the coupling and the seed, and the parameters bound twice: per component
+``export`` writes ``SystemStructure.ssd`` (validated against the standard's XSD; identifiers for
+names, the scenario's name in descriptions), the FMUs under ``resources/``, the units of the
+connectors with their SI definitions, the step in the annotations libcosim, OMSimulator and frictwin
+read (the coupling and the seed in ours), and the parameters bound per component
 (``resources/<instance>.ssv``, what libcosim and Ecos apply) and for the system
 (``resources/params.ssv``, what fmpy's ``simulate_ssp`` takes). SSP 1.0 with FMI 2.0 FMUs by
 default; SSP 2.0 with FMI 3.0 on request.
@@ -10,13 +11,15 @@ default; SSP 2.0 with FMI 3.0 on request.
 
 from __future__ import annotations
 
+import re
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from lxml import etree
 
 from orchestrator.cosim.fmi.model_description import Unvalidated, describe
+from orchestrator.cosim.run import units
 from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
@@ -27,6 +30,8 @@ from orchestrator.interop.ssp_format import (
     FRICTWIN_TYPE,
     INTEGER,
     INTEGERS,
+    OMS,
+    OMS_TYPE,
     OSP,
     OSP_TYPE,
     PARAMETER_SET,
@@ -40,6 +45,15 @@ from orchestrator.interop.ssp_format import (
 )
 
 CONNECTOR_KINDS = ("real", "integer", "enumeration", "boolean")  # what connectors declare (as Real, Integer, Boolean)
+OMS_MASTER = "oms-ma"  # OMSimulator's fixed-step master (steps every FMU, then feeds through: ordered)
+OMS_TOLERANCE = 1e-4  # the relative tolerance OMSimulator passes to co-simulation FMUs by default
+
+
+def identifier(name: str) -> str:
+    """``name`` as an identifier OMSimulator accepts (``[A-Za-z][A-Za-z0-9_]*``): ``t1-sine-ii`` ->
+    ``t1_sine_ii``, ``2nd sensor`` -> ``n_2nd_sensor``."""
+    out = re.sub(r"[^A-Za-z0-9_]+", "_", name)
+    return out if re.match(r"[A-Za-z]", out) else "n" + ("" if out.startswith("_") else "_") + out
 
 
 @dataclass
@@ -49,7 +63,10 @@ class _Fmus:
     files: dict[str, Path]  # instance -> FMU file
     names: dict[Path, str]  # FMU file -> its name in resources/
     variables: dict[str, dict[str, tuple[str, str]]]  # instance -> variable -> (causality, "real" | "integer")
-    components: dict[str, str]  # instance -> its component's name (the SSP's, for one imported from an SSP)
+    components: dict[str, str]  # instance -> its component's name (an identifier)
+    units: dict[str, dict[str, str]] = field(default_factory=dict)  # instance -> variable -> its unit
+    definitions: dict[str, dict[str, units.Definition]] = field(default_factory=dict)  # instance -> its FMU's
+    tolerances: set[float] = field(default_factory=set)  # the instances' (else their FMUs' default) tolerances
 
 
 def export(scenario: Scenario, out: Path, fmi: int = 2, version: str | None = None) -> Path:
@@ -108,15 +125,26 @@ def _fmus(scenario: Scenario, fmi: int) -> _Fmus:
     for inst in scenario.instances.values():
         path, md = _fmu(inst, fmi, scenario)
         fmus.files[inst.name] = path
-        fmus.components[inst.name] = inst.ssp_name or inst.name
+        fmus.components[inst.name] = identifier(inst.name)
         fmus.variables[inst.name] = _model_variables(md)
+        fmus.units[inst.name], fmus.definitions[inst.name] = units.variable_units(md), units.fmu_definitions(md)
+        default = md.defaultExperiment.tolerance if md.defaultExperiment is not None else None
+        if inst.tolerance or default:
+            fmus.tolerances.add(float(inst.tolerance or default))
         if path not in fmus.names:
             taken = set(fmus.names.values())
             fmus.names[path] = path.name if path.name not in taken else f"{inst.name}-{path.name}"
+    for c in scenario.connections:  # what the run refuses, and OMSimulator with the units written
+        if scenario.check_units and c.units != "ignore":
+            try:
+                units.check(c, *[(fmus.units[i].get(v, ""), fmus.definitions[i]) for i, v in (c.source, c.target)])
+            except UserError as exc:
+                raise UserError(f"{scenario.label}: {exc}") from None
     twice = {c for c in fmus.components.values() if list(fmus.components.values()).count(c) > 1}
     if twice:
         raise UserError(
-            f"{scenario.label}: two instances would be the SSP component {sorted(twice)[0]!r} (their ssp_name)"
+            f"{scenario.label}: two instances would be the SSP component {sorted(twice)[0]!r} (names "
+            f"are identifiers there)"
         )
     for name, inst in scenario.instances.items():
         for key in inst.parameters:
@@ -128,17 +156,17 @@ def _fmus(scenario: Scenario, fmi: int) -> _Fmus:
     return fmus
 
 
-def _ssv_element(version: str, kind: str, value) -> tuple[str, str]:
+def _ssv_element(kind: str, value) -> tuple[str, str]:
     """(ssv element, value text) of a scenario value for a variable of ``kind``."""
     if kind == "real":
-        return REAL[version], repr(float(value))
+        return REAL, repr(float(value))
     if kind == "boolean":
         return "Boolean", "true" if value else "false"
     if kind in ("string", "binary"):
         return kind.capitalize(), value.hex() if isinstance(value, bytes) else str(value)
     if kind == "enumeration" and isinstance(value, str):
         return "Enumeration", value  # an item's name
-    return INTEGER[version], str(int(value))
+    return INTEGER, str(int(value))
 
 
 def _parameter_set(version: str, params: list[tuple[str, str, object]]) -> bytes:
@@ -146,7 +174,7 @@ def _parameter_set(version: str, params: list[tuple[str, str, object]]) -> bytes
     plist = etree.SubElement(root, q(SSV, "Parameters"))
     for name, kind, value in params:
         p = etree.SubElement(plist, q(SSV, "Parameter"), name=name)
-        element, text = _ssv_element(version, kind, value)
+        element, text = _ssv_element(kind, value)
         etree.SubElement(p, q(SSV, element), value=text)
     return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
 
@@ -158,31 +186,37 @@ def _binding(parent, source: str) -> None:
 
 def _system_structure(scenario: Scenario, fmus: _Fmus, version: str) -> tuple[bytes, dict[str, bytes]]:
     """(SystemStructure.ssd, {archive path: .ssv file})."""
-    nsmap = {"ssd": SSD, "ssc": SSC, "ssv": SSV, "osp": OSP, "frictwin": FRICTWIN}
-    root = etree.Element(q(SSD, "SystemStructureDescription"), nsmap=nsmap, version=version, name=scenario.name)
-    system = etree.SubElement(root, q(SSD, "System"), name=scenario.name)
-    if scenario.description:
-        system.set("description", scenario.description)
+    nsmap = {"ssd": SSD, "ssc": SSC, "ssv": SSV, "osp": OSP, "oms": OMS, "frictwin": FRICTWIN}
+    name = identifier(scenario.name)
+    root = etree.Element(
+        q(SSD, "SystemStructureDescription"), nsmap=nsmap, version=version, name=name, description=scenario.name
+    )
+    system = etree.SubElement(root, q(SSD, "System"), name=name, description=scenario.description or scenario.name)
     _binding(system, "resources/params.ssv")
     elements = etree.SubElement(system, q(SSD, "Elements"))
     files: dict[str, bytes] = {}
     system_params = []
-    for name in scenario.instances:
-        params = _component(elements, scenario, name, fmus, version)
+    used: dict[str, units.Definition] = {}
+    for inst in scenario.instances:
+        params = _component(elements, scenario, inst, fmus, used)
         if params:
-            files[f"resources/{name}.ssv"] = _parameter_set(version, params)
-            system_params += [(f"{fmus.components[name]}.{k}", kind, v) for k, kind, v in params]
+            files[f"resources/{inst}.ssv"] = _parameter_set(version, params)
+            system_params += [(f"{fmus.components[inst]}.{k}", kind, v) for k, kind, v in params]
     files["resources/params.ssv"] = _parameter_set(version, system_params)
     _connections(system, scenario, fmus.components)
+    _system_annotations(system, scenario, min(fmus.tolerances, default=OMS_TOLERANCE))
+    if used:
+        _units(root, used)
     _experiment(root, scenario)
     return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True), files
 
 
-def _component(elements, scenario: Scenario, name: str, fmus: _Fmus, version: str) -> list[tuple]:
-    """An instance's ssd:Component: its connected connectors and the binding of its parameters
-    (returned as (name, kind, value))."""
+def _component(elements, scenario: Scenario, name: str, fmus: _Fmus, used: dict) -> list[tuple]:
+    """An instance's ssd:Component: its connected connectors with their units (their definitions
+    added to ``used``) and the binding of its parameters (returned as (name, kind, value))."""
     inst = scenario.instances[name]
     connected = {c.target for c in scenario.connections}
+    unchecked = {c.target for c in scenario.connections if c.units == "ignore" or not scenario.check_units}
     comp = etree.SubElement(
         elements,
         q(SSD, "Component"),
@@ -190,6 +224,8 @@ def _component(elements, scenario: Scenario, name: str, fmus: _Fmus, version: st
         type=FMU_TYPE,
         source=f"resources/{fmus.names[fmus.files[name]]}",
     )
+    if inst.ssp_name and inst.ssp_name != fmus.components[name]:
+        comp.set("description", inst.ssp_name)
     connectors = etree.SubElement(comp, q(SSD, "Connectors"))
     for var, (causality, kind) in fmus.variables[name].items():
         if kind not in CONNECTOR_KINDS:
@@ -200,8 +236,12 @@ def _component(elements, scenario: Scenario, name: str, fmus: _Fmus, version: st
             or (causality == "parameter" and var in inst.parameters)
         ):
             con = etree.SubElement(connectors, q(SSD, "Connector"), name=var, kind=causality)
-            element = "Boolean" if kind == "boolean" else (REAL if kind == "real" else INTEGER)[version]
-            etree.SubElement(con, q(SSC, element))
+            element = "Boolean" if kind == "boolean" else REAL if kind == "real" else INTEGER
+            typed = etree.SubElement(con, q(SSC, element))
+            unit = fmus.units[name].get(var, "") if kind == "real" and (name, var) not in unchecked else ""
+            definition = units.resolve(unit, fmus.definitions[name]) if unit else None
+            if definition is not None and used.setdefault(unit, definition) == definition:
+                typed.set("unit", unit)  # the input of an unchecked connection has none: tools check none
     params = []
     for k, v in inst.parameters.items():
         if isinstance(v, list):
@@ -210,6 +250,20 @@ def _component(elements, scenario: Scenario, name: str, fmus: _Fmus, version: st
     if params:
         _binding(comp, f"resources/{name}.ssv")
     return params
+
+
+def _units(root, used: dict[str, units.Definition]) -> None:
+    """The ssd:Units the connectors name: each unit's SI exponents, factor and offset."""
+    element = etree.SubElement(root, q(SSD, "Units"))
+    for name, (exps, factor, offset) in sorted(used.items()):
+        base = etree.SubElement(etree.SubElement(element, q(SSC, "Unit"), name=name), q(SSC, "BaseUnit"))
+        for e, p in zip(units.EXPONENTS, exps, strict=True):
+            if p:
+                base.set(e, str(p))
+        if factor != 1.0:
+            base.set("factor", repr(factor))
+        if offset != 0.0:
+            base.set("offset", repr(offset))
 
 
 def _connections(system, scenario: Scenario, components: dict[str, str]) -> None:
@@ -227,11 +281,37 @@ def _connections(system, scenario: Scenario, components: dict[str, str]) -> None
         )
         if c.factor != 1.0 or c.offset != 0.0:
             etree.SubElement(con, q(SSC, "LinearTransformation"), factor=repr(c.factor), offset=repr(c.offset))
+        if c.units == "ignore":
+            note = etree.SubElement(etree.SubElement(con, q(SSD, "Annotations")), q(SSC, "Annotation"))
+            note.set("type", FRICTWIN_TYPE)
+            etree.SubElement(note, q(FRICTWIN, "Connection"), units="ignore")
+
+
+def _system_annotations(system, scenario: Scenario, tolerance: float) -> None:
+    """OMSimulator's (first: it reads no other) with its fixed-step master, the step and the
+    tolerance it passes to every FMU (the instances' smallest); then ours with the scenario's name,
+    step, coupling and seed."""
+    step = repr(scenario.step_ns / NS)
+    notes = etree.SubElement(system, q(SSD, "Annotations"))
+    oms = etree.SubElement(notes, q(SSC, "Annotation"), type=OMS_TYPE)
+    info = etree.SubElement(etree.SubElement(oms, q(OMS, "Annotations")), q(OMS, "SimulationInformation"))
+    etree.SubElement(
+        info, q(OMS, "FixedStepMaster"), description=OMS_MASTER, stepSize=step, relativeTolerance=repr(tolerance)
+    )
+    ours = etree.SubElement(notes, q(SSC, "Annotation"), type=FRICTWIN_TYPE)
+    etree.SubElement(
+        ours,
+        q(FRICTWIN, "Scenario"),
+        name=scenario.name,
+        step=step,
+        coupling=scenario.coupling,
+        seed=str(scenario.seed),
+    )
 
 
 def _experiment(root, scenario: Scenario) -> None:
-    """The default experiment with the OSP step annotation, and our annotation of the scenario."""
-    step = repr(scenario.step_ns / NS)
+    """The default experiment (start and stop, as SSP 1.0 and 2.0 have it) with the step in the
+    Open Simulation Platform's annotation (libcosim needs it there)."""
     experiment = etree.SubElement(
         root, q(SSD, "DefaultExperiment"), startTime=repr(scenario.start_ns / NS), stopTime=repr(scenario.stop_ns / NS)
     )
@@ -239,9 +319,7 @@ def _experiment(root, scenario: Scenario) -> None:
         etree.SubElement(etree.SubElement(experiment, q(SSD, "Annotations")), q(SSC, "Annotation"), type=OSP_TYPE),
         q(OSP, "Algorithm"),
     )
-    etree.SubElement(osp, q(OSP, "FixedStepAlgorithm"), baseStepSize=step)
-    note = etree.SubElement(etree.SubElement(root, q(SSD, "Annotations")), q(SSC, "Annotation"), type=FRICTWIN_TYPE)
-    etree.SubElement(note, q(FRICTWIN, "Scenario"), step=step, coupling=scenario.coupling, seed=str(scenario.seed))
+    etree.SubElement(osp, q(OSP, "FixedStepAlgorithm"), baseStepSize=repr(scenario.step_ns / NS))
 
 
 def _write(out: Path, ssd: bytes, files: dict[str, bytes], names: dict[Path, str]) -> Path:

@@ -14,15 +14,16 @@ SSD, SSC, SSV = (
 OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 OMS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"  # OMSimulator's
 FRICTWIN = "https://frictwin.invalid/SSP/Annotations"  # names our annotation's elements
-OSP_TYPE, FRICTWIN_TYPE = "com.opensimulationplatform", "org.frictwin.scenario"
+OSP_TYPE, FRICTWIN_TYPE, OMS_TYPE = "com.opensimulationplatform", "org.frictwin.scenario", "org.openmodelica"
 PARAMETER_SET = "params"  # the ssv:ParameterSet name (Ecos: init(parameter_set="params"))
 PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 SSD_TYPE, SSP_TYPE = "application/x-ssp-definition", "application/x-ssp-package"  # nested systems' files
 SCHEMAS = Path(__file__).parent / "schemas"
 
-#: the element of a real and of an integer value, by SSP version
-REAL, INTEGER = {"1.0": "Real", "2.0": "Float64"}, {"1.0": "Integer", "2.0": "Int32"}
+#: the element of a real and of an integer value written, in SSP 1.0 and 2.0 alike: SSP 2.0 keeps
+#: them beside Float64 and Int32, and OMSimulator reads no other
+REAL, INTEGER = "Real", "Integer"
 #: the value elements (and FMI variable types) read as real and as integer numbers
 REALS = {"Real", "Float64", "Float32"}
 INTEGERS = {"Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64", "Enumeration"}

@@ -1,8 +1,9 @@
 """SSP systems read back as scenarios.
 
 ``load`` reads an SSP 1.0/2.0 system of FMU components, ours or another tool's, in any of its
-three forms (``ssp_package``): connections with their linear transformations, parameter bindings
-(``ssp_values``), the start and stop time and the step. SSP names are free text: ``instance_names``
+three forms (``ssp_package``): connections with their linear transformations and their ends' units
+checked (``cosim.run.units``), parameter bindings (``ssp_values``), the start and stop time and the
+step. SSP names are free text: ``instance_names``
 maps them to identifiers (the SSP's name stays on the instance as ``ssp_name``); nested systems
 are flattened into instances named after their path, their connections composed.
 ``read`` is what the SSD says, for the engines that run SSPs themselves.
@@ -19,11 +20,13 @@ from pathlib import Path
 from lxml import etree
 
 from orchestrator.cosim.fmi.model_description import Unvalidated, describe
+from orchestrator.cosim.run import units as unit_check
 from orchestrator.cosim.run.scenario import Scenario, from_dict
 from orchestrator.errors import UserError
 from orchestrator.interop.ssp_format import (
     FMU_TYPE,
     FRICTWIN,
+    FRICTWIN_TYPE,
     OMS,
     OSP,
     PARAMETER_SET_TYPE,
@@ -35,7 +38,7 @@ from orchestrator.interop.ssp_format import (
     q,
 )
 from orchestrator.interop.ssp_package import Package, open_package
-from orchestrator.interop.ssp_values import Unit, Value, convert, fmu_units, parse_value, units
+from orchestrator.interop.ssp_values import Unit, Value, convert, parse_value, units
 
 IMPLEMENTATIONS = {"any": None, "CoSimulation": "co-simulation", "ModelExchange": "model-exchange"}
 MAX_DEPTH = 16  # nested systems and SSD files
@@ -52,6 +55,7 @@ class SspSystem:
     names: dict[str, str] = field(default_factory=dict)  # instance -> SSP component name (nested: a.b)
     interfaces: dict[str, str | None] = field(default_factory=dict)  # instance -> interface (None: any)
     outputs: dict[str, list[str]] = field(default_factory=dict)  # instance -> its output connectors
+    connector_units: dict[str, dict[str, str]] = field(default_factory=dict)  # instance -> connector -> unit
     parameters: dict[str, dict[str, Value]] = field(default_factory=dict)
     connections: list[dict] = field(default_factory=list)  # scenario.from_dict connection tables
     where: list[str] = field(default_factory=list)  # per connection, for messages
@@ -60,6 +64,7 @@ class SspSystem:
     step: float | None = None
     coupling: str | None = None
     seed: int | None = None
+    tolerance: float | None = None  # OMSimulator's relativeTolerance (its engine passes it to the FMUs)
     description: str = ""
     parameter_sets: set[str] = field(default_factory=set)  # names of the ssv:ParameterSets
     units: dict[str, Unit] = field(default_factory=dict)  # the SSD's and SSV files' unit definitions
@@ -103,6 +108,7 @@ class _Component:
     outputs: list[str]
     parameters: dict[str, Value]
     where: str
+    units: dict[str, str] = field(default_factory=dict)  # connector -> the unit its type element names
 
 
 @dataclass
@@ -112,6 +118,7 @@ class _Edge:
     factor: float
     offset: float
     where: str
+    ignore_units: bool = False  # our annotation: units = "ignore"
 
 
 class _Reader:
@@ -201,11 +208,18 @@ class _Reader:
         if not self.package.has(source):
             raise UserError(f"{here}: its FMU {source!r} is not in the {self.package.kind}")
         self.children[path][name] = "component"
-        outputs = [
-            c.get("name") for c in el.iterfind(f"{{{SSD}}}Connectors/{{{SSD}}}Connector") if c.get("kind") == "output"
-        ]
+        connectors = list(el.iterfind(f"{{{SSD}}}Connectors/{{{SSD}}}Connector"))
+        outputs = [c.get("name") for c in connectors if c.get("kind") == "output"]
+        typed = [(c.get("name", ""), next((t for t in c if isinstance(t.tag, str)), None)) for c in connectors]
+        declared = {n: t.get("unit") for n, t in typed if t is not None and t.get("unit")}
         self.components[path + (name,)] = _Component(
-            path + (name,), source, IMPLEMENTATIONS[implementation], outputs, self.bindings(el, base, here), here
+            path + (name,),
+            source,
+            IMPLEMENTATIONS[implementation],
+            outputs,
+            self.bindings(el, base, here),
+            here,
+            declared,
         )
 
     def assign(self, path: tuple, key: str, value: Value) -> None:
@@ -278,6 +292,7 @@ class _Reader:
                     f"(elements: {', '.join(self.children[path]) or 'none'})"
                 )
         factor, offset = 1.0, 0.0
+        ours = c.find(f"{{{SSD}}}Annotations/{{{SSC}}}Annotation[@type='{FRICTWIN_TYPE}']/{{{FRICTWIN}}}Connection")
         for child in c:
             if not isinstance(child.tag, str) or etree.QName(child).localname in ("Annotations", "ConnectionGeometry"):
                 continue
@@ -286,6 +301,7 @@ class _Reader:
             factor = _float(child.get("factor", "1"), here)
             offset = _float(child.get("offset", "0"), here)
         edge = _Edge((path + (a,) if a else path, u), (path + (b,) if b else path, v), factor, offset, here)
+        edge.ignore_units = ours is not None and ours.get("units") == "ignore"
         if edge.end in self.edges:
             raise UserError(f"{here}: {b + '.' if b else ''}{v} is already fed by {self.edges[edge.end].where}")
         self.edges[edge.end] = edge
@@ -298,10 +314,12 @@ class _Reader:
             if edge.end[0] not in self.components:
                 continue  # it feeds a system's connector: followed from what that feeds
             start, factor, offset, seen = edge.start, edge.factor, edge.offset, set()
+            ignore = edge.ignore_units
             while start[0] not in self.components and start in self.edges and start not in seen:
                 seen.add(start)
                 inner = self.edges[start]
                 factor, offset = factor * inner.factor, factor * inner.offset + offset
+                ignore = ignore or inner.ignore_units
                 start = inner.start
             if start in seen:
                 raise UserError(f"{edge.where}: the connections through systems' connectors form a loop")
@@ -309,6 +327,8 @@ class _Reader:
                 table = {"from": f"{names[start[0]]}.{start[1]}", "to": f"{names[edge.end[0]]}.{edge.end[1]}"}
                 if (factor, offset) != (1.0, 0.0):
                     table.update(factor=factor, offset=offset)
+                if ignore:
+                    table["units"] = "ignore"
                 self.s.connections.append(table)
                 self.s.where.append(edge.where)
             elif start in self.values:
@@ -344,7 +364,7 @@ def _read(package: Package) -> SspSystem:
     for p, comp in reader.components.items():
         inst = by_path[p]
         s.components[inst], s.names[inst], s.interfaces[inst] = comp.source, ".".join(p), comp.interface
-        s.outputs[inst], s.parameters[inst] = comp.outputs, comp.parameters
+        s.outputs[inst], s.parameters[inst], s.connector_units[inst] = comp.outputs, comp.parameters, comp.units
     if not s.components:
         raise UserError(f"{package.ssd}: the system has no FMU component")
     _experiment(root, s, package.ssd)
@@ -364,12 +384,14 @@ def _experiment(root, s: SspSystem, where: str) -> None:
         s.coupling = "jacobi"
     ours = root.find(f".//{{{FRICTWIN}}}Scenario")
     if ours is not None:
+        s.name = ours.get("name") or s.name  # the SSD's name is its identifier form
         s.step = s.step or _float(ours.get("step"), f"{where}: frictwin:Scenario step")
         s.coupling = ours.get("coupling", s.coupling)
         s.seed = int(ours.get("seed", "1"))
     oms = root.find(f"{{{SSD}}}System/{{{SSD}}}Annotations//{{{OMS}}}FixedStepMaster")
-    if s.step is None and oms is not None:
-        s.step = _float(oms.get("stepSize"), f"{where}: oms:FixedStepMaster stepSize")
+    if oms is not None:
+        s.step = s.step or _float(oms.get("stepSize"), f"{where}: oms:FixedStepMaster stepSize")
+        s.tolerance = _float(oms.get("relativeTolerance"), f"{where}: oms:FixedStepMaster relativeTolerance")
 
 
 # -- as a scenario -------------------------------------------------------------------------
@@ -377,16 +399,27 @@ def _experiment(root, s: SspSystem, where: str) -> None:
 
 def _parameters(inst: str, values: dict[str, Value], md, fmu: Path, s: SspSystem) -> dict[str, object]:
     """An instance's bound values checked against its FMU's variables and converted to their units."""
-    variables = {v.name: v for v in md.modelVariables}
-    defined = fmu_units(md)
+    variables = {v.name for v in md.modelVariables}
+    var_units, defined = unit_check.variable_units(md), unit_check.fmu_definitions(md)
     out = {}
     for name, value in values.items():
-        var = variables.get(name)
-        if var is None:
+        if name not in variables:
             raise UserError(f"{value.where}: {fmu.name} (component {s.names[inst]!r}) has no variable {name!r}")
-        unit = var.unit or (getattr(var.declaredType, "unit", None) if var.declaredType is not None else None)
-        out[name] = convert(value, unit or "", s.units, defined)
+        out[name] = convert(value, var_units.get(name, ""), s.units, defined)
     return out
+
+
+def _check_connectors(inst: str, md, fmu: Path, s: SspSystem) -> None:
+    """A connector whose unit is not its FMU variable's (another dimension or scale) is refused: the
+    run checks each connection's units by the FMUs' (``cosim.run.units``)."""
+    var_units, fmu_defs = unit_check.variable_units(md), unit_check.fmu_definitions(md)
+    for name, unit in s.connector_units[inst].items():
+        theirs = var_units.get(name, "")
+        if theirs and unit != theirs and unit_check.resolve(unit, s.units) != unit_check.resolve(theirs, fmu_defs):
+            raise UserError(
+                f"component {s.names[inst]!r}: connector {name!r} declares the unit {unit!r}, but "
+                f"{fmu.name}'s variable {name!r} is in {theirs!r}"
+            )
 
 
 def load(path: Path) -> Scenario:
@@ -412,6 +445,7 @@ def load(path: Path) -> Scenario:
             if s.interfaces[inst]:
                 spec["interface"] = s.interfaces[inst]
             spec["parameters"] = _parameters(inst, s.parameters[inst], md, fmu, s)
+            _check_connectors(inst, md, fmu, s)
             instances[inst] = spec
             de = md.defaultExperiment
             steps.add(float(de.stepSize) if de is not None and de.stepSize is not None else None)

@@ -16,12 +16,10 @@ from dataclasses import dataclass
 
 from lxml import etree
 
+from orchestrator.cosim.run.units import EXPONENTS
+from orchestrator.cosim.run.units import Definition as Unit
 from orchestrator.errors import UserError
 from orchestrator.interop.ssp_format import INTEGERS, REALS, SSC, SSV, q
-
-#: an SI unit definition: the exponents of kg, m, s, A, K, mol, cd, rad, then factor and offset
-Unit = tuple[tuple[int, ...], float, float]
-EXPONENTS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 
 
 @dataclass
@@ -109,20 +107,6 @@ def units(element) -> dict[str, Unit]:
             )
         except ValueError:
             raise UserError(f"unit {u.get('name')!r}: its BaseUnit holds a non-number") from None
-    return out
-
-
-def fmu_units(md) -> dict[str, Unit]:
-    """name -> SI definition of an fmpy ModelDescription's unit definitions (those with a BaseUnit)."""
-    out = {}
-    for u in getattr(md, "unitDefinitions", None) or []:
-        b = getattr(u, "baseUnit", None)
-        if b is not None:
-            out[u.name] = (
-                tuple(int(getattr(b, e, 0) or 0) for e in EXPONENTS),
-                float(b.factor or 1.0),
-                float(b.offset or 0.0),
-            )
     return out
 
 

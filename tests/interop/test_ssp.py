@@ -315,3 +315,123 @@ def test_the_system_as_one_fmu_validates_and_matches_the_master(tmp_path):
             ours = cap[name]
             assert np.max(np.abs(result[name] - ours)) <= 1e-9 * np.max(np.abs(ours)), name
     assert np.max(np.abs(runs[900.0]["plant.x1"] - runs[1100.0]["plant.x1"])) > 1e-4  # kv reached the controller
+
+
+NS = {"ssd": ssp_format.SSD, "ssc": ssp_format.SSC, "oms": ssp_format.OMS, "frictwin": ssp_format.FRICTWIN}
+
+
+def test_the_export_names_by_identifiers_and_writes_units_and_annotations_where_tools_read_them(tmp_path):
+    """Identifiers for the system (the scenario's name in the descriptions and our annotation);
+    OMSimulator's annotation first in the system's, ours after it, none at the top level (its schema
+    check refuses one there); every real connector's unit as its FMU declares it (fmpy's reading),
+    defined in ssd:Units as the FMU defines it."""
+    from fmpy import read_model_description
+
+    archive = ssp_export.export(sc.load(T2), tmp_path / "t2.ssp")
+    root = etree.fromstring(zipfile.ZipFile(archive).read("SystemStructure.ssd"))
+    system = root.find("ssd:System", NS)
+    assert (root.get("name"), system.get("name"), root.get("description")) == ("t2_tracking_ii",) * 2 + (
+        "t2-tracking-ii",
+    )
+    assert root.find("ssd:Annotations", NS) is None
+    notes = system.findall("ssd:Annotations/ssc:Annotation", NS)
+    assert [n.get("type") for n in notes] == ["org.openmodelica", "org.frictwin.scenario"]
+    master = notes[0].find("oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster", NS)
+    assert (master.get("description"), master.get("stepSize"), master.get("relativeTolerance")) == (
+        "oms-ma",
+        "0.001",
+        "1e-10",  # our FMUs' default tolerance, which our master leaves them
+    )
+    assert notes[1].find("frictwin:Scenario", NS).get("name") == "t2-tracking-ii"
+    defined = {
+        u.get("name"): {k: v for k, v in u.find("ssc:BaseUnit", NS).attrib.items()}
+        for u in root.iterfind("ssd:Units/ssc:Unit", NS)
+    }
+    seen = set()
+    for comp in system.iterfind("ssd:Elements/ssd:Component", NS):
+        md = read_model_description(str(FMU_DIR / "fmi2" / Path(comp.get("source")).name))
+        fmu_units = {v.name: v.unit for v in md.modelVariables}
+        base = {u.name: u.baseUnit for u in md.unitDefinitions}
+        for con in comp.iterfind("ssd:Connectors/ssd:Connector", NS):
+            typed = con[0]
+            if typed.tag != f"{{{ssp_format.SSC}}}Real":
+                continue
+            assert typed.get("unit") == fmu_units[con.get("name")], (comp.get("name"), con.get("name"))
+            if typed.get("unit"):
+                b = base[typed.get("unit")]
+                expected = {
+                    e: str(getattr(b, e)) for e in ("kg", "m", "s", "A", "K", "mol", "cd", "rad") if getattr(b, e)
+                }
+                assert defined[typed.get("unit")] == expected
+                seen.add(typed.get("unit"))
+    assert seen == set(defined) and {"rad", "rad/s", "N.m", "N.m.s/rad"} <= seen
+
+
+def test_export_refuses_a_unit_mismatch_and_carries_a_deliberate_one(tmp_path):
+    s = short(T1)
+    c = next(c for c in s.connections if c.target == ("observer", "y"))
+    c.source = ("plant", "x2")
+    with pytest.raises(UserError, match=r"plant\.x2 \(rad/s\) -> observer\.y \(rad\): the units differ") as refused:
+        ssp_export.export(s, tmp_path / "x.ssp")
+    assert "\n" not in str(refused.value)
+    c.units = "ignore"
+    archive = ssp_export.export(s, tmp_path / "ignored.ssp")
+    root = etree.fromstring(zipfile.ZipFile(archive).read("SystemStructure.ssd"))
+    y = root.find(".//ssd:Component[@name='observer']/ssd:Connectors/ssd:Connector[@name='y']/ssc:Real", NS)
+    assert y.get("unit") is None  # tools that check connector units (OMSimulator) check none here
+    connection = root.find(".//ssd:Connection[@endElement='observer'][@endConnector='y']", NS)
+    assert connection.find(".//frictwin:Connection", NS).get("units") == "ignore"
+    assert ssp_format.validate(etree.tostring(root), "1.0") == []
+    back = ssp_import.load(archive)
+    assert next(c for c in back.connections if c.target == ("observer", "y")).units == "ignore"
+    a, b = simulate(s), simulate(back)
+    assert a.result.completed and np.array_equal(a.all, b.all)
+
+
+def test_import_refuses_a_connector_unit_that_is_not_its_variables(tmp_path):
+    archive = ssp_export.export(short(T1), tmp_path / "t1.ssp")
+    with zipfile.ZipFile(archive) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    ssd = members["SystemStructure.ssd"].decode()
+    head, sep, tail = ssd.partition('<ssd:Component name="observer"')
+    members["SystemStructure.ssd"] = (
+        head + sep + tail.replace('<ssc:Real unit="rad"/>', '<ssc:Real unit="rad/s"/>', 1)
+    ).encode()
+    bad = tmp_path / "bad.ssp"
+    with zipfile.ZipFile(bad, "w") as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+    with pytest.raises(UserError) as refused:
+        ssp_import.load(bad)
+    message = str(refused.value)
+    assert "\n" not in message and message.startswith(str(bad))
+    assert (
+        "component 'observer': connector 'y' declares the unit 'rad/s', but IIObserverPendulum.fmu's variable"
+        in message
+    )
+
+
+def test_an_ssp_runs_metadata_names_fmus_that_outlive_the_run(tmp_path):
+    """<instance>.path in the log of an SSP run names the FMU the run loaded: in the FMU cache, not
+    in a temporary folder removed when the run ends (the system temp dir is a folder of its own here)."""
+    import os
+
+    from orchestrator.logs.reader import read_log
+
+    archive = ssp_export.export(short(T1, seconds=0.01), tmp_path / "t1.ssp")
+    cache, temp = tmp_path / "cache", tmp_path / "tmp"
+    temp.mkdir()
+    env = {**os.environ, "FRICTWIN_CACHE": str(cache), "TMPDIR": str(temp)}
+    proc = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "run", archive, "-o", tmp_path / "t1.mcap"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+    )
+    assert proc.returncode == 0, proc.stderr
+    run_meta = read_log(tmp_path / "t1.mcap").run
+    paths = [Path(run_meta[f"{i}.path"]) for i in ("source", "plant", "sensor", "observer")]
+    for path in paths:
+        assert path.is_file() and path.is_relative_to(cache), path
+    assert len({p.name for p in paths}) == 4 and list(temp.iterdir()) == []

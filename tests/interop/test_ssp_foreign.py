@@ -175,20 +175,21 @@ def test_free_text_names_run_set_log_and_export_back(tmp_path):
     assert attached["instances"]["Signal_Source_2"]["ssp_name"] == "Signal Source"
     archive = export_ssp(load_scenario(folder), tmp_path / "back.ssp")
     root = etree.fromstring(zipfile.ZipFile(archive).read("SystemStructure.ssd"))
-    assert [c.get("name") for c in root.iterfind(".//ssd:Component", NS)] == [
-        "Signal Source",
-        "Signal_Source",
-        "2nd sensor",
+    # the export names components by identifiers (OMSimulator refuses others), the SSP's names described
+    assert [(c.get("name"), c.get("description")) for c in root.iterfind(".//ssd:Component", NS)] == [
+        ("Signal_Source_2", "Signal Source"),
+        ("Signal_Source", None),
+        ("n_2nd_sensor", "2nd sensor"),
     ]
     assert {(c.get("startElement"), c.get("endElement")) for c in root.iterfind(".//ssd:Connection", NS)} == {
-        ("Signal Source", "Signal_Source"),
-        ("Signal Source", "2nd sensor"),
+        ("Signal_Source_2", "Signal_Source"),
+        ("Signal_Source_2", "n_2nd_sensor"),
     }
     back = load_scenario(archive)
     assert {n: i.ssp_name for n, i in back.instances.items()} == {
-        "Signal_Source_2": "Signal Source",
+        "Signal_Source_2": None,
         "Signal_Source": None,
-        "_2nd_sensor": "2nd sensor",
+        "n_2nd_sensor": None,
     }
     assert back.instances["Signal_Source_2"].parameters["omega"] == pytest.approx(5.0, rel=1e-15)
 
