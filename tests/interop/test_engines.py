@@ -1,12 +1,15 @@
-"""Cross-checks in three engines none of us wrote: fmpy's simulate_ssp, libcosim and Ecos run our
+"""Cross-checks in engines none of us wrote: fmpy's simulate_ssp, libcosim and Ecos run our
 scenarios exported to SSP; their results, brought into MCAP, must match our master's ``jacobi``
 runs (1e-9 relative to each signal's largest value for the smooth systems; for the sliding-mode
-observer bit for bit where two engines share a time base, else RMS errors within 1%). Where an
-engine cannot run a case, the test checks and records the engine's own message. The engine
-snippets of docs/interop.md are executed here too."""
+observer bit for bit where two engines share a time base, else RMS errors within 1%).
+OMSimulator's command line and Python API (when built: ``$OMSIMULATOR_HOME``) run the same
+archives as our ``ordered`` runs; its own SSPs of our FMUs run in our master as the scenario does.
+Where an engine cannot run a case, the test checks and records the engine's own message. The
+engine snippets of docs/interop.md are executed here too."""
 
 from __future__ import annotations
 
+import io
 import os
 import re
 import subprocess
@@ -62,10 +65,20 @@ def _master(work: Path, name: str, fmi: int, sample: str) -> Path:
 
 
 @cache
-def _engine(work: Path, engine: str, name: str, fmi: int, stop_time: float | None = None):
-    archive = _archive(work, name, fmi)
+def _ordered(work: Path, name: str, fmi: int, version: str) -> Path:
+    """Our master's run of the exported archive as it says (``ordered``, our annotation)."""
+    s = ssp_import.load(_archive(work, name, fmi, version))
+    assert s.coupling == "ordered"
+    out = work / f"{name}-fmi{fmi}-ssp{version}-master-ordered.mcap"
+    run(s, [McapRecorder(out)])
+    return out
+
+
+@cache
+def _engine(work: Path, engine: str, name: str, fmi: int, stop_time: float | None = None, version: str = "1.0"):
+    archive = _archive(work, name, fmi, version)
     results = engines.run(engine, archive, stop_time)
-    path = engines.to_log(results, work / f"{name}-fmi{fmi}-{engine}-{stop_time}.mcap", archive)
+    path = engines.to_log(results, work / f"{name}-fmi{fmi}-ssp{version}-{engine}-{stop_time}.mcap", archive)
     return results, path
 
 
@@ -298,7 +311,7 @@ def _blocks(tag: str) -> list[tuple[str, str]]:
 
 @pytest.mark.slow
 @pytest.mark.engines
-@pytest.mark.parametrize("engine", ["fmpy", "libcosim", "ecos"])
+@pytest.mark.parametrize("engine", ["fmpy", "libcosim", "ecos", "omsimulator"])
 def test_readme_snippets_run(engine, tmp_path):
     need(engine)
     assert _blocks("setup") and _blocks(engine), f"docs/interop.md has no '# {engine}' snippet"
@@ -309,10 +322,188 @@ def test_readme_snippets_run(engine, tmp_path):
     os.symlink(venv, tmp_path / ".venv")
     for name in ("data", "fmus"):
         os.symlink(ROOT / name, tmp_path / name)
+    from orchestrator.interop.engines import omsimulator
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT), omsimulator.HOME: str(omsimulator.home())}
     for lang, code in _blocks("setup") + _blocks(engine):
         command = ["bash", "-e", "-c", code] if lang == "sh" else [sys.executable, "-c", code]
-        proc = subprocess.run(
-            command, cwd=tmp_path, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}
-        )
+        proc = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, env=env)
         assert proc.returncode == 0, (code, proc.stdout[-2000:], proc.stderr[-2000:])
     assert "ABOVE TOLERANCE" not in proc.stdout and " ok" in proc.stdout  # the last block compares
+
+
+# -- OMSimulator (built from its sources, docs/interop.md#omsimulator) ------------------------
+
+OMS = ["omsimulator", "omsimulator-api"]
+OMS_RUNS = [(2, "1.0"), (3, "2.0"), (3, "1.0")]
+
+
+@pytest.mark.slow
+@pytest.mark.engines
+@pytest.mark.parametrize("name", SMOOTH + [SM, T2])
+@pytest.mark.parametrize("fmi,version", OMS_RUNS)
+@pytest.mark.parametrize("engine", OMS)
+def test_omsimulator_runs_our_archives_as_our_ordered_master(work, engine, fmi, version, name, record_property):
+    """Its fixed-step master steps every FMU, then feeds through in order: our ``ordered``, on an
+    accumulated time base (t += h). Smooth systems agree to 1e-9 relative on every output; T2's
+    high-gain loop amplifies the time base's last bits to 1e-7 over 60 s (1e-11 up to 1 s); the
+    sliding-mode observer's RMS errors agree within 1%. T2 with FMI 3.0 FMUs: see the next test."""
+    need(engine)
+    if name == T2 and fmi == 3:
+        pytest.skip(
+            "OMSimulator 3.0 orders FMI 3.0 feedthrough wrongly: test_omsimulator_reads_fmi3_dependencies_as_indices"
+        )
+    results, log = _engine(work, engine, name, fmi, version=version)
+    assert results.status == "completed", results.message
+    master = _ordered(work, name, fmi, version)
+    diffs = max_rel(log, master)
+    record_property("max_rel", max(diffs.values()))
+    assert set(diffs) == {f"{n.strip('/')}.{f}" for n, t in read_log(master).topics.items() for f in t.fields}
+    assert np.array_equal(read_log(log).topic("plant").times_ns, read_log(master).topic("plant").times_ns)
+    if name == SM:
+        for a, b in SM_METRICS:
+            ours, theirs = _rms(master, a, b), _rms(log, a, b)
+            assert abs(theirs - ours) <= 0.01 * ours, (a, ours, theirs)
+    elif name == T2:
+        assert max(diffs.values()) <= 1e-7, max(diffs.items(), key=lambda kv: kv[1])
+        assert max(max_rel(log, master, until_ns=1_000_000_000).values()) <= 1e-11
+    else:
+        assert max(diffs.values()) <= 1e-9, {k: v for k, v in diffs.items() if v > 1e-9}
+
+
+def _mismatched(work: Path) -> Path:
+    """T1 with the plant's speed as the observer's angle, deliberately (units = "ignore")."""
+    s = sc.load(SCENARIO_DIR / "t1-sine-ii.toml")
+    sc.apply_overrides(s, stop_time=1.0)
+    c = next(c for c in s.connections if c.target == ("observer", "y"))
+    c.source, c.units = ("plant", "x2"), "ignore"
+    return ssp_export.export(s, work / "t1-mismatched.ssp")
+
+
+@pytest.mark.engines  # quick: a one-second run and a refusal
+def test_omsimulator_checks_units_where_it_reads_them(work, record_property):
+    """Its command line takes the connectors' units from the SSD (the deliberate connection's input
+    carries none) and runs it as our master does; its Python API reads them from the FMUs and
+    refuses the connection."""
+    for engine in OMS:
+        need(engine)
+    archive = _mismatched(work)
+    cli = engines.run("omsimulator", archive)
+    assert cli.status == "completed", cli.message
+    s = ssp_import.load(archive)
+    run(s, [McapRecorder(work / "t1-mismatched.mcap")])
+    log = engines.to_log(cli, work / "t1-mismatched-oms.mcap", archive)
+    assert max(max_rel(log, work / "t1-mismatched.mcap").values()) <= 1e-9
+    api = engines.run("omsimulator-api", archive)
+    record_property("engine_message", api.message)
+    assert api.status == "error" and "Unit mismatch in connection: plant.x2 -> observer.y" in api.message
+
+
+BUILD_WITH_OMSIMULATOR = """
+import sys, tomllib
+from OMSimulator import SSP, CRef
+
+fmus, scenario, out = sys.argv[1:]
+s = tomllib.load(open(scenario, "rb"))
+ssp = SSP()
+for name, inst in s["instances"].items():
+    ssp.addResource(f"{fmus}/{inst['model']}.fmu", new_name=f"resources/{inst['model']}.fmu")
+    ssp.addComponent(CRef("default", name), f"resources/{inst['model']}.fmu")
+    for key, value in inst.get("parameters", {}).items():
+        ssp.setValue(CRef("default", name, key), value)
+for text in s["connections"]:
+    a, b = (part.strip().split(".") for part in text.split("->"))
+    ssp.addConnection(CRef("default", *a), CRef("default", *b))
+ssp.activeVariant.stopTime = s["stop_time"]
+ssp.export(out)
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.engines
+@pytest.mark.parametrize("name", ["t1-sine-ii", "t2-tracking-ii"])
+def test_omsimulators_ssp_of_our_fmus_runs_in_our_master_as_the_scenario(work, name, record_property):
+    """OMSimulator's Python API builds the scenario's system from our FMI 2.0 FMUs and exports it
+    (SSP 2.0, its own layout: inline bindings, ssc:Enumeration connectors, no step): our master runs
+    it bit for bit as the TOML scenario. Its own command line refuses that SSP (no
+    oms:SimulationInformation); exported again by us, it runs there."""
+    need("omsimulator-api")
+    from orchestrator.interop.engines import omsimulator
+
+    theirs = work / f"{name}-by-omsimulator.ssp"
+    library = str(omsimulator._library())
+    proc = subprocess.run(
+        [sys.executable, "-c", BUILD_WITH_OMSIMULATOR, ROOT / "fmus" / "fmi2", SCENARIO_DIR / f"{name}.toml", theirs],
+        capture_output=True,
+        text=True,
+        cwd=work,
+        env={**os.environ, "PYTHONPATH": library, "LD_LIBRARY_PATH": library},
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    imported = ssp_import.load(theirs)
+    assert imported.coupling == "ordered" and imported.step_ns == 1_000_000
+    toml = sc.load(SCENARIO_DIR / f"{name}.toml")
+    a, b = work / f"{name}-toml.mcap", work / f"{name}-their-ssp.mcap"
+    run(toml, [McapRecorder(a)])
+    run(imported, [McapRecorder(b)])
+    la, lb = read_log(a), read_log(b)
+    assert la.topics.keys() == lb.topics.keys()
+    for topic, data in la.topics.items():
+        for var, values in data.fields.items():
+            assert np.array_equal(values, lb.topics[topic][var]), (topic, var)
+    refused = engines.run("omsimulator", theirs)
+    record_property("engine_message", refused.message)
+    assert refused.status == "error" and "[NewSystem] internal error" in refused.message
+    again = ssp_export.export(imported, work / f"{name}-again.ssp")
+    assert engines.run("omsimulator", again, stop_time=1.0).status == "completed"
+
+
+def _as_indices(archive: Path, out: Path) -> Path:
+    """The archive with every FMI 3.0 output's ``dependencies`` (value references) rewritten as
+    FMI 2.0 would give them: 1-based indices into the variables (ours: value reference + 1)."""
+    import re
+    import zipfile
+
+    def shift(fmu: bytes) -> bytes:
+        with zipfile.ZipFile(io.BytesIO(fmu)) as z:
+            members = {n: z.read(n) for n in z.namelist()}
+        md = members["modelDescription.xml"].decode()
+        members["modelDescription.xml"] = re.sub(
+            r'(<Output valueReference="\d+" dependencies=")([^"]*)"',
+            lambda m: m.group(1) + " ".join(str(int(v) + 1) for v in m.group(2).split()) + '"',
+            md,
+        ).encode()
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as z:
+            for name, data in members.items():
+                z.writestr(name, data)
+        return buffer.getvalue()
+
+    with zipfile.ZipFile(archive) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
+        for name in src.namelist():
+            data = src.read(name)
+            dst.writestr(name, shift(data) if name.endswith(".fmu") else data)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.engines
+def test_omsimulator_reads_fmi3_dependencies_as_indices(work, record_property):
+    """OMSimulator 3.0 reads an FMI 3.0 output's ``dependencies`` (value references, FMI 3.0
+    section 2.4.8) as FMI 2.0's 1-based indices (ComponentFMU3CS.cpp: ``allVariables[index - 1]``),
+    so it feeds T2's loop through in a wrong order: the reference agrees, the loop does not (the
+    observer's estimates reach the controller before the new angle reaches the observer). With the
+    dependencies rewritten as indices the same FMUs agree with our ordered run to 1e-9 up to 2 s."""
+    need("omsimulator")
+    s = sc.load(SCENARIO_DIR / f"{T2}.toml")
+    sc.apply_overrides(s, stop_time=2.0)
+    archive = ssp_export.export(s, work / "t2-2s-fmi3.ssp", fmi=3)
+    ours = work / "t2-2s-fmi3-ordered.mcap"
+    run(ssp_import.load(archive), [McapRecorder(ours)])
+    wrong = max_rel(engines.to_log(engines.run("omsimulator", archive), work / "t2-oms3.mcap", archive), ours)
+    record_property("max_rel", max(wrong.values()))
+    assert max(wrong[f"reference.{v}"] for v in ("xd", "xd_dot", "xd_ddot")) <= 1e-9
+    assert wrong["controller.u"] > 1e-3 and wrong["observer.x2_hat"] > 1e-3
+    fixed = _as_indices(archive, work / "t2-2s-fmi3-indices.ssp")
+    right = max_rel(engines.to_log(engines.run("omsimulator", fixed), work / "t2-oms3-indices.mcap", fixed), ours)
+    assert max(right.values()) <= 1e-9, max(right.items(), key=lambda kv: kv[1])
