@@ -1,17 +1,18 @@
 """OMSimulator (OpenModelica's, v3.0 built from its sources): its command line (``run``) and its
 Python API (``run_api``, in a child process) run an SSP archive; found at ``$OMSIMULATOR_HOME``,
-else ``../tools/omsimulator`` beside the checkout. Its fixed-step master steps every FMU, then feeds
-the outputs through in the order of the direct feedthrough (our ``ordered``), time accumulating
-t += h; its result file holds every variable as a double, twice per point (before and after the
-feed-through): the last row of each time is the sample. The command line ignores the SSD's stop
-time and tolerance (its defaults 1 s and 1e-4 apply); the Python API its step and tolerance (it
-sets 1e-4 on the FMUs inside ``SSP.instantiate()``): the runners pass them from the SSD's
-``oms:FixedStepMaster``. A refusal gives OMSimulator's error lines.
+else on the PATH, else in ``../tools/omsimulator``. Its fixed-step master steps every FMU, then
+feeds the outputs through in the order of the direct feedthrough (our ``ordered``), time
+accumulating t += h; its result file holds every variable as a double, twice per point (before and
+after the feed-through): the last row of each time is the sample. The command line ignores the
+SSD's stop time and tolerance (its defaults 1 s and 1e-4 apply); the Python API its step and
+tolerance (it sets 1e-4 on the FMUs inside ``SSP.instantiate()``): the runners pass them from the
+SSD's ``oms:FixedStepMaster``. A refusal gives OMSimulator's error lines.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -56,8 +57,12 @@ model.delete()
 
 
 def home() -> Path:
-    """Where OMSimulator is installed: ``$OMSIMULATOR_HOME``, else ``../tools/omsimulator``."""
-    return Path(os.environ.get(HOME) or ROOT.parent / "tools" / "omsimulator")
+    """Where OMSimulator is installed: ``$OMSIMULATOR_HOME``, else the prefix of the ``OMSimulator``
+    on the PATH, else ``../tools/omsimulator`` beside the checkout."""
+    if os.environ.get(HOME):
+        return Path(os.environ[HOME])
+    found = shutil.which("OMSimulator")
+    return Path(found).resolve().parent.parent if found else ROOT.parent / "tools" / "omsimulator"
 
 
 def _library() -> Path | None:
