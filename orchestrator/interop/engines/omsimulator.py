@@ -149,14 +149,18 @@ def _names(chars) -> list[str]:
 
 def read_result(path: Path, system: SspSystem, meta: dict | None = None) -> Results:
     """Every output connector of the SSD from an OMSimulator result file (MAT v4, ``dataInfo``:
-    matrix 1 constants, 2 series; a negative index negates), the last row of each time."""
+    matrix 1 constants, 2 series; a negative index negates), the last row of each time. Its time
+    accumulates (t += h) to just short of the stop time, and one more, tiny step reaches it: of two
+    times on one ns stamp the first is the communication point."""
     from scipy.io import loadmat
 
     mat = loadmat(str(path))
     names, info = _names(mat["name"]), mat["dataInfo"]
     series = mat["data_2"]
-    stamps = np.round(series[0] * NS).astype(np.int64)
-    last = np.r_[np.diff(stamps) != 0, True]
+    rows = np.flatnonzero(np.r_[np.diff(series[0]) != 0, True])  # the last row of each time
+    stamps = np.round(series[0][rows] * NS).astype(np.int64)
+    last = rows[np.r_[True, np.diff(stamps) != 0]]
+    stamps = np.round(series[0][last] * NS).astype(np.int64)
     values = {}
     for inst, outputs in system.outputs.items():
         for var in outputs:
@@ -166,5 +170,5 @@ def read_result(path: Path, system: SspSystem, meta: dict | None = None) -> Resu
                 continue
             matrix, index = int(info[0, j]), int(info[1, j])
             column = np.sign(index) * (series if matrix in (0, 2) else mat["data_1"])[abs(index) - 1]
-            values[f"{inst}.{var}"] = column[last] if matrix in (0, 2) else np.full(int(last.sum()), column[0])
-    return Results(stamps[last], values, meta or {})
+            values[f"{inst}.{var}"] = column[last] if matrix in (0, 2) else np.full(len(last), column[0])
+    return Results(stamps, values, meta or {})
