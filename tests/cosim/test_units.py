@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 from components.core.units import definition, exponents
-from orchestrator import load_scenario
 from orchestrator.cosim.run import scenario as sc
 from orchestrator.cosim.run import units
 from orchestrator.cosim.run.master import run
@@ -27,7 +26,8 @@ from orchestrator.cosim.run.system import System
 from orchestrator.errors import UserError
 from orchestrator.logs.reader import read_log
 from orchestrator.logs.recorder import McapRecorder
-from orchestrator.paths import FMU_DIR, ROOT, SCENARIO_DIR
+from orchestrator.paths import FMU_DIR, SCENARIO_DIR
+from tests.support import shipped
 
 DEG = math.pi / 180
 MISMATCH = """name = "mismatch"
@@ -196,24 +196,8 @@ def test_mm_into_metres_on_the_hydraulic_rig(tmp_path):
     System(s).close()
 
 
-def measured(tmp_path: Path) -> dict[str, Path]:
-    """The measured logs the twin-replay scenarios read, from their data scenarios."""
-    out = {}
-    for data in sorted((ROOT / "data" / "calibrations").glob("*-data.toml")):
-        path = tmp_path / f"{data.name.removesuffix('-data.toml')}.mcap"
-        run(load_scenario(data), [McapRecorder(path)])
-        out[path.name] = path
-    return out
-
-
 def test_every_shipped_scenario_passes_the_unit_check(tmp_path):
-    logs = measured(tmp_path)
-    checked = []
-    for path in sorted(SCENARIO_DIR.glob("*.toml")):
-        s = load_scenario(path)
-        for inst in s.instances.values():
-            if inst.table is not None and inst.table.suffix == ".mcap":
-                inst.table = logs[inst.table.name]
-        System(s).close()
-        checked.append(path.name)
-    assert len(checked) >= 24 and "t2-tracking-ii.toml" in checked and "twin-replay-rig-ii.toml" in checked
+    logs = shipped.measured_logs(tmp_path)
+    for name in shipped.NAMES:
+        System(shipped.scenario(name, logs)).close()
+    assert len(shipped.NAMES) >= 24 and "t2-tracking-ii" in shipped.NAMES and "twin-replay-rig-ii" in shipped.NAMES

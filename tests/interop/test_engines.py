@@ -27,6 +27,7 @@ from orchestrator.logs import compare as cmp
 from orchestrator.logs.reader import read_log
 from orchestrator.logs.recorder import McapRecorder
 from orchestrator.paths import ROOT, SCENARIO_DIR
+from tests.support import shipped
 
 SMOOTH = ["t1-sine-ii", "hydro-1-ii"]
 SM = "t1-sine-sm-good-prior"
@@ -369,6 +370,67 @@ def test_omsimulator_runs_our_archives_as_our_ordered_master(work, engine, fmi, 
         assert max(max_rel(log, master, until_ns=1_000_000_000).values()) <= 1e-11
     else:
         assert max(diffs.values()) <= 1e-9, {k: v for k, v in diffs.items() if v > 1e-9}
+
+
+SHIPPED_STOP = 2.0  # seconds of each shipped scenario (the hydraulic ones are 2 s long)
+FMI3_ORDER = (
+    "OMSimulator 3.0 misreads FMI 3.0 dependencies (test_omsimulator_reads_fmi3_dependencies_as_indices): "
+    "it finds an algebraic loop in T2's FMI 3.0 FMUs, feeds it through wrongly or cannot initialise it"
+)
+
+
+@pytest.fixture(scope="module")
+def measured(work) -> dict[str, Path]:
+    folder = work / "measured"
+    folder.mkdir()
+    return shipped.measured_logs(folder)
+
+
+def _rms_rel(a: Path, b: Path) -> dict[str, float]:
+    """RMS of a - b over the RMS of b, per signal, on the common stamps."""
+    la, lb = read_log(a), read_log(b)
+    out = {}
+    for spec in cmp.common_signals(la, lb):
+        (ta, va), (tb, vb) = la.signal(spec), lb.signal(spec)
+        _, ia, ib = np.intersect1d(ta, tb, return_indices=True)
+        out[spec] = float(np.sqrt(np.mean((va[ia] - vb[ib]) ** 2) / max(np.mean(vb[ib] ** 2), 1e-300)))
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.engines
+@pytest.mark.parametrize("fmi,version", [(2, "1.0"), (3, "2.0")])
+@pytest.mark.parametrize("name", shipped.NAMES)
+def test_omsimulators_command_line_runs_every_shipped_scenario_as_exported(
+    work, measured, name, fmi, version, record_property
+):
+    """Every shipped scenario, exported as it is (2 s of it), loads and runs in OMSimulator's command
+    line, which gets nothing but the SSD's stop time and tolerance: the same outputs at the same
+    stamps as our ordered run of the archive, to 1e-9 of each signal's range; with a sliding-mode
+    observer, whose sign() may switch a step apart on the last bits of the time, each signal's RMS
+    difference within 0.1% of its RMS."""
+    need("omsimulator")
+    s = shipped.scenario(name, measured)
+    if fmi == 3 and any(inst.model == "AdaptiveTrackingController" for inst in s.instances.values()):
+        pytest.skip(FMI3_ORDER)
+    sc.apply_overrides(s, stop_time=min(SHIPPED_STOP, s.stop_ns / 1e9))
+    archive = ssp_export.export(s, work / f"shipped-{name}-fmi{fmi}.ssp", fmi=fmi, version=version)
+    results = engines.run("omsimulator", archive)
+    assert results.status == "completed", results.message
+    log = engines.to_log(results, work / f"shipped-{name}-fmi{fmi}-oms.mcap", archive)
+    ours = work / f"shipped-{name}-fmi{fmi}-ordered.mcap"
+    run(ssp_import.load(archive), [McapRecorder(ours)])
+    assert read_log(ours).status == "completed"
+    diffs = max_rel(log, ours)
+    record_property("max_rel", max(diffs.values()))
+    assert set(diffs) == {f"{n.strip('/')}.{f}" for n, t in read_log(ours).topics.items() for f in t.fields}
+    assert all(np.array_equal(read_log(log).topics[t].times_ns, d.times_ns) for t, d in read_log(ours).topics.items())
+    if any((inst.model or "").startswith("SMObserver") for inst in s.instances.values()):
+        rms = _rms_rel(log, ours)
+        record_property("rms_rel", max(rms.values()))
+        assert max(rms.values()) <= 1e-3, max(rms.items(), key=lambda kv: kv[1])
+    else:
+        assert max(diffs.values()) <= 1e-9, max(diffs.items(), key=lambda kv: kv[1])
 
 
 def _mismatched(work: Path) -> Path:
