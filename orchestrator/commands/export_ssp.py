@@ -13,12 +13,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--ssp-version", choices=["1.0", "2.0"], help="SSP version (default 1.0 for FMI 2, 2.0 for FMI 3)"
     )
+    options.add_no_unit_check(parser)  # the connections whose units differ are exported as units = "ignore"
 
 
 def run(args: argparse.Namespace) -> int:
     from orchestrator.interop import ssp_export as ssp
 
     s, out = options.exported(args, ".ssp")
+    s.check_units = not args.no_unit_check
     fmi = args.fmi or (3 if args.ssp_version == "2.0" else 2)
     version = args.ssp_version or {2: "1.0", 3: "2.0"}[fmi]
     print(

@@ -44,6 +44,14 @@ def exported(args: argparse.Namespace, suffix: str):
     return scenario(args), out
 
 
+def add_no_unit_check(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--no-unit-check",
+        action="store_true",
+        help='connect every connection whatever its ends\' units (as units = "ignore" on each does)',
+    )
+
+
 def add_no_compile(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--no-compile",

@@ -47,11 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "by Foxglove and by every frictwin command; --live serves the same",
     )
     options.add_no_compile(parser)
-    parser.add_argument(
-        "--no-unit-check",
-        action="store_true",
-        help='connect every connection whatever its ends\' units (as units = "ignore" on each does)',
-    )
+    options.add_no_unit_check(parser)
 
 
 def run(args: argparse.Namespace) -> int:

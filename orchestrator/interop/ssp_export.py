@@ -67,6 +67,7 @@ class _Fmus:
     units: dict[str, dict[str, str]] = field(default_factory=dict)  # instance -> variable -> its unit
     definitions: dict[str, dict[str, units.Definition]] = field(default_factory=dict)  # instance -> its FMU's
     tolerances: set[float] = field(default_factory=set)  # the instances' (else their FMUs' default) tolerances
+    unchecked: set[int] = field(default_factory=set)  # the connections (by position) exported as units = "ignore"
 
 
 def export(scenario: Scenario, out: Path, fmi: int = 2, version: str | None = None) -> Path:
@@ -134,12 +135,16 @@ def _fmus(scenario: Scenario, fmi: int) -> _Fmus:
         if path not in fmus.names:
             taken = set(fmus.names.values())
             fmus.names[path] = path.name if path.name not in taken else f"{inst.name}-{path.name}"
-    for c in scenario.connections:  # what the run refuses, and OMSimulator with the units written
-        if scenario.check_units and c.units != "ignore":
-            try:
-                units.check(c, *[(fmus.units[i].get(v, ""), fmus.definitions[i]) for i, v in (c.source, c.target)])
-            except UserError as exc:
+    for k, c in enumerate(scenario.connections):  # what the run refuses, and OMSimulator with the units written
+        if c.units == "ignore":
+            fmus.unchecked.add(k)
+            continue
+        try:
+            units.check(c, *[(fmus.units[i].get(v, ""), fmus.definitions[i]) for i, v in (c.source, c.target)])
+        except UserError as exc:
+            if scenario.check_units:
                 raise UserError(f"{scenario.label}: {exc}") from None
+            fmus.unchecked.add(k)  # --no-unit-check: exported as units = "ignore"
     twice = {c for c in fmus.components.values() if list(fmus.components.values()).count(c) > 1}
     if twice:
         raise UserError(
@@ -203,7 +208,7 @@ def _system_structure(scenario: Scenario, fmus: _Fmus, version: str) -> tuple[by
             files[f"resources/{inst}.ssv"] = _parameter_set(version, params)
             system_params += [(f"{fmus.components[inst]}.{k}", kind, v) for k, kind, v in params]
     files["resources/params.ssv"] = _parameter_set(version, system_params)
-    _connections(system, scenario, fmus.components)
+    _connections(system, scenario, fmus)
     _system_annotations(system, scenario, min(fmus.tolerances, default=OMS_TOLERANCE))
     if used:
         _units(root, used)
@@ -216,7 +221,7 @@ def _component(elements, scenario: Scenario, name: str, fmus: _Fmus, used: dict)
     added to ``used``) and the binding of its parameters (returned as (name, kind, value))."""
     inst = scenario.instances[name]
     connected = {c.target for c in scenario.connections}
-    unchecked = {c.target for c in scenario.connections if c.units == "ignore" or not scenario.check_units}
+    unchecked = {c.target for k, c in enumerate(scenario.connections) if k in fmus.unchecked}
     comp = etree.SubElement(
         elements,
         q(SSD, "Component"),
@@ -266,11 +271,12 @@ def _units(root, used: dict[str, units.Definition]) -> None:
             base.set("offset", repr(offset))
 
 
-def _connections(system, scenario: Scenario, components: dict[str, str]) -> None:
+def _connections(system, scenario: Scenario, fmus: _Fmus) -> None:
+    components = fmus.components
     if not scenario.connections:  # the XSD wants at least one ssd:Connection in ssd:Connections
         return
     cons = etree.SubElement(system, q(SSD, "Connections"))
-    for c in scenario.connections:
+    for k, c in enumerate(scenario.connections):
         con = etree.SubElement(
             cons,
             q(SSD, "Connection"),
@@ -281,7 +287,7 @@ def _connections(system, scenario: Scenario, components: dict[str, str]) -> None
         )
         if c.factor != 1.0 or c.offset != 0.0:
             etree.SubElement(con, q(SSC, "LinearTransformation"), factor=repr(c.factor), offset=repr(c.offset))
-        if c.units == "ignore":
+        if k in fmus.unchecked:
             note = etree.SubElement(etree.SubElement(con, q(SSD, "Annotations")), q(SSC, "Annotation"))
             note.set("type", FRICTWIN_TYPE)
             etree.SubElement(note, q(FRICTWIN, "Connection"), units="ignore")

@@ -388,6 +388,37 @@ def test_export_refuses_a_unit_mismatch_and_carries_a_deliberate_one(tmp_path):
     assert a.result.completed and np.array_equal(a.all, b.all)
 
 
+def test_export_ssp_no_unit_check_exports_only_the_mismatched_connection_as_ignored(tmp_path):
+    """The command line refuses the mismatch in one line naming both ends; --no-unit-check exports
+    that connection (and no other) as units = "ignore", and the archive runs without the option."""
+    toml = tmp_path / "mismatch.toml"
+    toml.write_text(T1.read_text().replace('"sensor.y -> observer.y"', '"plant.x2 -> observer.y"'))
+    cli = [sys.executable, "-m", "orchestrator"]
+    refused = subprocess.run(
+        cli + ["export-ssp", toml, "-o", tmp_path / "x.ssp", "--stop-time", "0.5"], capture_output=True, text=True
+    )
+    lines = refused.stderr.strip().splitlines()
+    assert refused.returncode == 2 and len(lines) == 1
+    assert "plant.x2 (rad/s) -> observer.y (rad): the units differ" in lines[0] and "--no-unit-check" in lines[0]
+    out = tmp_path / "ignored.ssp"
+    done = subprocess.run(
+        cli + ["export-ssp", toml, "-o", out, "--stop-time", "0.5", "--no-unit-check"], capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    root = etree.fromstring(zipfile.ZipFile(out).read("SystemStructure.ssd"))
+    ignored = {
+        (c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
+        for c in root.iterfind(".//ssd:Connection", NS)
+        if c.find(".//frictwin:Connection", NS) is not None
+    }
+    assert ignored == {("plant", "x2", "observer", "y")}
+    connector = ".//ssd:Component[@name='{}']/ssd:Connectors/ssd:Connector[@name='{}']/ssc:Real"
+    assert root.find(connector.format("observer", "y"), NS).get("unit") is None
+    assert root.find(connector.format("plant", "u"), NS).get("unit") == "N.m"
+    ran = subprocess.run(cli + ["run", out, "-o", tmp_path / "ignored.mcap"], capture_output=True, text=True)
+    assert ran.returncode == 0, ran.stderr
+
+
 def test_import_refuses_a_connector_unit_that_is_not_its_variables(tmp_path):
     archive = ssp_export.export(short(T1), tmp_path / "t1.ssp")
     with zipfile.ZipFile(archive) as z:

@@ -80,7 +80,7 @@ class Scenario:
     instances: dict[str, Instance] = field(default_factory=dict)
     connections: list[Connection] = field(default_factory=list)
     record: dict[str, list[str]] | None = None  # None: every output of every instance
-    check_units: bool = True  # False (``run --no-unit-check``): no connection's units are compared
+    check_units: bool = True  # False (``--no-unit-check`` of run, export-ssp): no connection's units compared
 
     @property
     def n_steps(self) -> int:

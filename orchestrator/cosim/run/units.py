@@ -108,5 +108,5 @@ def check(c: Connection, source: tuple[str, dict[str, Definition]], target: tupl
     if why:
         raise UserError(
             f"{c.where}: {c.source[0]}.{c.source[1]} ({source[0]}) -> {c.target[0]}.{c.target[1]} ({target[0]}): "
-            f'{why}; units = "ignore" on the connection (or run --no-unit-check) connects them as they are'
+            f'{why}; units = "ignore" on the connection (or --no-unit-check) connects them as they are'
         )
