@@ -405,7 +405,8 @@ def test_omsimulators_command_line_runs_every_shipped_scenario_as_exported(
     work, measured, name, fmi, version, record_property
 ):
     """Every shipped scenario, exported as it is (2 s of it), loads and runs in OMSimulator's command
-    line, which gets nothing but the SSD's stop time and tolerance: the same outputs at the same
+    line, which gets nothing but the SSD's stop time and tolerance, without a warning (its check of
+    the SSD against the standard's XSD among them): the same outputs at the same
     stamps as our ordered run of the archive, to 1e-9 of each signal's range; with a sliding-mode
     observer, whose sign() may switch a step apart on the last bits of the time, each signal's RMS
     difference within 0.1% of its RMS."""
@@ -417,6 +418,7 @@ def test_omsimulators_command_line_runs_every_shipped_scenario_as_exported(
     archive = ssp_export.export(s, work / f"shipped-{name}-fmi{fmi}.ssp", fmi=fmi, version=version)
     results = engines.run("omsimulator", archive)
     assert results.status == "completed", results.message
+    assert results.metadata["warnings"] == ""  # its XSD check among them
     log = engines.to_log(results, work / f"shipped-{name}-fmi{fmi}-oms.mcap", archive)
     ours = work / f"shipped-{name}-fmi{fmi}-ordered.mcap"
     run(ssp_import.load(archive), [McapRecorder(ours)])
@@ -431,6 +433,28 @@ def test_omsimulators_command_line_runs_every_shipped_scenario_as_exported(
         assert max(rms.values()) <= 1e-3, max(rms.items(), key=lambda kv: kv[1])
     else:
         assert max(diffs.values()) <= 1e-9, max(diffs.items(), key=lambda kv: kv[1])
+
+
+@pytest.mark.engines  # quick: a tenth of a second
+def test_omsimulators_schema_check_is_active(work):
+    """What makes the no-warning check above mean something: an SSD attribute the standard's XSD
+    does not declare gets OMSimulator's schema warning (the run goes on)."""
+    import zipfile
+
+    need("omsimulator")
+    s = sc.load(SCENARIO_DIR / "t1-sine-ii.toml")
+    sc.apply_overrides(s, stop_time=0.1)
+    good = ssp_export.export(s, work / "t1-schema.ssp")
+    bad = work / "t1-schema-bad.ssp"
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(bad, "w") as dst:
+        for name in src.namelist():
+            data = src.read(name)
+            dst.writestr(name, data.replace(b'<ssd:Component name="plant"', b'<ssd:Component bogus="1" name="plant"'))
+    assert engines.run("omsimulator", good).metadata["warnings"] == ""
+    warned = engines.run("omsimulator", bad)
+    assert warned.status == "completed"
+    assert "attribute 'bogus' is not declared for element 'Component'" in warned.metadata["warnings"]
+    assert "does not conform to the SSP standard schema" in warned.metadata["warnings"]
 
 
 def _mismatched(work: Path) -> Path:

@@ -80,9 +80,13 @@ def missing(api: bool = False) -> str | None:
 
 
 def _outcome(proc: subprocess.CompletedProcess, result: Path, system: SspSystem, meta: dict) -> Results:
-    """The result file's values, or OMSimulator's error lines (and how it exited) when it wrote errors."""
+    """The result file's values, or OMSimulator's error lines (and how it exited) when it wrote
+    errors; its warnings (a schema check it failed, for one) in ``metadata["warnings"]``."""
     text = proc.stdout + proc.stderr
     errors = [" ".join(line.split()[1:]) for line in text.splitlines() if line.startswith("error:")]
+    meta["warnings"] = "; ".join(
+        " ".join(line.split()[1:]) for line in text.splitlines() if line.startswith("warning:")
+    )
     if proc.returncode != 0 or not result.is_file() or errors:
         rc = proc.returncode
         how = f"killed by {signal.Signals(-rc).name}" if rc < 0 else f"exit {rc}"
