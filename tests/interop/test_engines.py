@@ -457,6 +457,26 @@ def test_omsimulators_schema_check_is_active(work):
     assert "does not conform to the SSP standard schema" in warned.metadata["warnings"]
 
 
+@pytest.mark.engines  # quick: two runs of a tenth of a second
+def test_omsimulator_runners_leave_no_temporary_files(work, tmp_path, monkeypatch):
+    """Its Python API's SSP class makes a temporary folder of its own and leaves it: the runner
+    gives it ours (TMPDIR), removed with everything else."""
+    import tempfile
+
+    for engine in OMS:
+        need(engine)
+    s = sc.load(SCENARIO_DIR / "t1-sine-ii.toml")
+    sc.apply_overrides(s, stop_time=0.1)
+    archive = ssp_export.export(s, work / "t1-temp.ssp")
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    monkeypatch.setenv("TMPDIR", str(scratch))
+    for engine in OMS:
+        assert engines.run(engine, archive).status == "completed"
+        assert list(scratch.iterdir()) == [], engine
+
+
 def _mismatched(work: Path) -> Path:
     """T1 with the plant's speed as the observer's angle, deliberately (units = "ignore")."""
     s = sc.load(SCENARIO_DIR / "t1-sine-ii.toml")
@@ -523,7 +543,7 @@ def test_omsimulators_ssp_of_our_fmus_runs_in_our_master_as_the_scenario(work, n
         capture_output=True,
         text=True,
         cwd=work,
-        env={**os.environ, "PYTHONPATH": library, "LD_LIBRARY_PATH": library},
+        env={**os.environ, "PYTHONPATH": library, "LD_LIBRARY_PATH": library, "TMPDIR": str(work)},
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     imported = ssp_import.load(theirs)

@@ -132,8 +132,9 @@ def run_api(ssp_path: Path, stop_time: float | None = None) -> Results:
     if missing(api=True):
         return Results.failed(meta, missing(api=True))
     library = str(_library())
-    env = {**os.environ, "PYTHONPATH": library, "LD_LIBRARY_PATH": library}
     with tempfile.TemporaryDirectory(prefix="frictwin-oms-") as tmp:
+        # TMPDIR: its SSP class makes a temporary folder of its own (tempfile.mkdtemp) and leaves it
+        env = {**os.environ, "PYTHONPATH": library, "LD_LIBRARY_PATH": library, "TMPDIR": tmp}
         result = Path(tmp) / "result.mat"
         command = [sys.executable, "-c", API_SCRIPT, str(Path(ssp_path).resolve()), tmp, str(result)]
         clock = time.perf_counter()
