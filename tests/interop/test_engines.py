@@ -3,7 +3,8 @@ scenarios exported to SSP; their results, brought into MCAP, must match our mast
 runs (1e-9 relative to each signal's largest value for the smooth systems; for the sliding-mode
 observer bit for bit where two engines share a time base, else RMS errors within 1%).
 OMSimulator's command line and Python API (when built: ``$OMSIMULATOR_HOME``) run the same
-archives as our ``ordered`` runs; its own SSPs of our FMUs run in our master as the scenario does.
+archives as our ``ordered`` runs, its command line every shipped scenario's without a warning; its
+own SSPs of our FMUs run in our master as the scenario does.
 Where an engine cannot run a case, the test checks and records the engine's own message. The
 engine snippets of docs/interop.md are executed here too."""
 
@@ -22,6 +23,7 @@ import pytest
 
 from orchestrator.cosim.run import scenario as sc
 from orchestrator.cosim.run.master import AFTER_STEP, run
+from orchestrator.cosim.timebase import NS
 from orchestrator.interop import engines, ssp_export, ssp_import
 from orchestrator.logs import compare as cmp
 from orchestrator.logs.reader import read_log
@@ -414,7 +416,7 @@ def test_omsimulators_command_line_runs_every_shipped_scenario_as_exported(
     s = shipped.scenario(name, measured)
     if fmi == 3 and any(inst.model == "AdaptiveTrackingController" for inst in s.instances.values()):
         pytest.skip(FMI3_ORDER)
-    sc.apply_overrides(s, stop_time=min(SHIPPED_STOP, s.stop_ns / 1e9))
+    sc.apply_overrides(s, stop_time=min(SHIPPED_STOP, s.stop_ns / NS))
     archive = ssp_export.export(s, work / f"shipped-{name}-fmi{fmi}.ssp", fmi=fmi, version=version)
     results = engines.run("omsimulator", archive)
     assert results.status == "completed", results.message
