@@ -383,6 +383,7 @@ FMI3_ORDER = (
 
 @pytest.fixture(scope="module")
 def measured(work) -> dict[str, Path]:
+    need("omsimulator")  # its only user: nothing to record without it
     folder = work / "measured"
     folder.mkdir()
     return shipped.measured_logs(folder)
