@@ -20,7 +20,6 @@ def run(args: argparse.Namespace) -> int:
     from orchestrator.interop import ssp_export as ssp
 
     s, out = options.exported(args, ".ssp")
-    s.check_units = not args.no_unit_check
     fmi = args.fmi or (3 if args.ssp_version == "2.0" else 2)
     version = args.ssp_version or {2: "1.0", 3: "2.0"}[fmi]
     print(

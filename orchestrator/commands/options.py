@@ -1,5 +1,5 @@
 """Options more than one command shares: a scenario with its overrides (run, export-ssp,
-export-fmu) and ``--no-compile`` (run, check)."""
+export-fmu), ``--no-compile`` (run, check) and ``--no-unit-check`` (run, export-ssp)."""
 
 from __future__ import annotations
 
@@ -33,6 +33,7 @@ def scenario(args: argparse.Namespace):
 
     s = load_scenario(args.scenario)
     apply_overrides(s, stop_time=args.stop_time, step=args.step, sets=args.set, coupling=args.coupling, seed=args.seed)
+    s.check_units = not getattr(args, "no_unit_check", False)  # the commands with add_no_unit_check
     return s
 
 

@@ -66,7 +66,6 @@ def run(args: argparse.Namespace) -> int:
     from orchestrator.progress import Progress
 
     s = options.scenario(args)
-    s.check_units = not args.no_unit_check
     watch = Watch(s, args.realtime, args.live)  # --realtime / --live: pacing, live view (nothing without them)
     if watch.server is not None:
         watch.server.encoding = args.encoding  # the live view serves the log's encoding
