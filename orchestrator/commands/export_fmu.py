@@ -9,6 +9,7 @@ from orchestrator.commands import options
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_scenario(parser, "the FMU (.fmu) to write")
+    options.add_no_unit_check(parser)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,5 +1,5 @@
 """Options more than one command shares: a scenario with its overrides (run, export-ssp,
-export-fmu), ``--no-compile`` (run, check) and ``--no-unit-check`` (run, export-ssp)."""
+export-fmu), ``--no-compile`` (run, check) and ``--no-unit-check`` (run, export-ssp, export-fmu)."""
 
 from __future__ import annotations
 

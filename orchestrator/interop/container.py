@@ -18,6 +18,7 @@ from pathlib import Path
 
 import attrs
 
+from orchestrator.cosim.run import units
 from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
@@ -52,6 +53,7 @@ def export_fmu(scenario: Scenario, out: Path) -> Path:
                 f"factor, offset, noise and quantum on a connection are not supported"
             )
     components, variables = _components(scenario)
+    _check_units(scenario, components)
     container_vars, mappings = _container_variables(scenario, components, variables)
     connections = []
     for c in _causal_order(scenario):
@@ -66,6 +68,21 @@ def export_fmu(scenario: Scenario, out: Path) -> Path:
         variableMappings=mappings,
     )
     return _write(config, Path(out))
+
+
+def _check_units(scenario: Scenario, components: dict) -> None:
+    """What the run refuses (``cosim.run.units``), the container refuses: it converts nothing."""
+    for c in scenario.connections:
+        if scenario.check_units and c.units != "ignore":
+            mds = {i: components[i].modelDescription for i in (c.source[0], c.target[0])}
+            ends = [
+                (units.variable_units(mds[i]).get(v, ""), units.fmu_definitions(mds[i]))
+                for i, v in (c.source, c.target)
+            ]
+            try:
+                units.check(c, *ends)
+            except UserError as exc:
+                raise UserError(f"{scenario.label}: {exc}") from None
 
 
 def _components(scenario: Scenario) -> tuple[dict, dict]:

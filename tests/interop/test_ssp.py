@@ -419,6 +419,19 @@ def test_export_ssp_no_unit_check_exports_only_the_mismatched_connection_as_igno
     assert ran.returncode == 0, ran.stderr
 
 
+def test_export_fmu_refuses_a_unit_mismatch_as_the_run_does(tmp_path):
+    from orchestrator.interop.container import export_fmu
+
+    s = short(T1)
+    c = next(c for c in s.connections if c.target == ("observer", "y"))
+    c.source = ("plant", "x2")
+    with pytest.raises(UserError, match=r"plant\.x2 \(rad/s\) -> observer\.y \(rad\): the units differ") as refused:
+        export_fmu(s, tmp_path / "x.fmu")
+    assert "\n" not in str(refused.value) and not (tmp_path / "x.fmu").exists()
+    s.check_units = False  # export-fmu --no-unit-check
+    assert export_fmu(s, tmp_path / "x.fmu").is_file()
+
+
 def test_import_refuses_a_connector_unit_that_is_not_its_variables(tmp_path):
     archive = ssp_export.export(short(T1), tmp_path / "t1.ssp")
     with zipfile.ZipFile(archive) as z:
