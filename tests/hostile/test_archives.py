@@ -194,7 +194,7 @@ def doctype(entities: str):
         "<ssd:SystemStructureDescription",
         f"<!DOCTYPE ssd:SystemStructureDescription [{entities}]>\n<ssd:SystemStructureDescription",
         1,
-    ).replace('<ssd:System name="t1-sine-ii"', '<ssd:System name="&z;"', 1)
+    ).replace('<ssd:System name="t1_sine_ii"', '<ssd:System name="&z;"', 1)
 
 
 LAUGHS = (
