@@ -13,6 +13,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--ssp-version", choices=["1.0", "2.0"], help="SSP version (default 1.0 for FMI 2, 2.0 for FMI 3)"
     )
+    options.add_no_unit_check(parser)  # the connections whose units differ are exported as units = "ignore"
 
 
 def run(args: argparse.Namespace) -> int:

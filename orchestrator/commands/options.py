@@ -1,5 +1,5 @@
 """Options more than one command shares: a scenario with its overrides (run, export-ssp,
-export-fmu) and ``--no-compile`` (run, check)."""
+export-fmu), ``--no-compile`` (run, check) and ``--no-unit-check`` (run, export-ssp, export-fmu)."""
 
 from __future__ import annotations
 
@@ -33,6 +33,7 @@ def scenario(args: argparse.Namespace):
 
     s = load_scenario(args.scenario)
     apply_overrides(s, stop_time=args.stop_time, step=args.step, sets=args.set, coupling=args.coupling, seed=args.seed)
+    s.check_units = not getattr(args, "no_unit_check", False)  # the commands with add_no_unit_check
     return s
 
 
@@ -42,6 +43,14 @@ def exported(args: argparse.Namespace, suffix: str):
     if out.suffix != suffix:
         raise UserError(f"-o {out}: the output must be a {suffix} file")
     return scenario(args), out
+
+
+def add_no_unit_check(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--no-unit-check",
+        action="store_true",
+        help='connect every connection whatever its ends\' units (as units = "ignore" on each does)',
+    )
 
 
 def add_no_compile(p: argparse.ArgumentParser) -> None:

@@ -42,6 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "by Foxglove and by every frictwin command; --live serves the same",
     )
     options.add_no_compile(parser)
+    options.add_no_unit_check(parser)
 
 
 def run(args: argparse.Namespace) -> int:
