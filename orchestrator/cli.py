@@ -11,10 +11,15 @@ import argparse
 import importlib
 import os
 import sys
+import time
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from components.core.version import package_version
 from orchestrator.errors import RunIncomplete, UserError
+
+if TYPE_CHECKING:
+    import logging
 
 #: command -> (its module in orchestrator/commands/, its line in ``frictwin --help``)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -52,11 +57,26 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"frictwin: error: {message} (see '{self.prog} --help')\n")
 
 
+def _output_options(p: argparse.ArgumentParser, top: bool) -> None:
+    """``-q`` and ``-v``, before the command or after it (a command's own leave the top's default)."""
+    default = {} if top else {"default": argparse.SUPPRESS}
+    group = p.add_mutually_exclusive_group()
+    group.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress (errors and the summary stay)", **default
+    )
+    group.add_argument("-v", "--verbose", action="store_true", help="also the debug log on stderr", **default)
+    for action in p._actions:  # the actions of a command (logs info, logs export, ...)
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                _output_options(sub, False)
+
+
 def parser(command: str | None = None) -> argparse.ArgumentParser:
     """The command line's parser, with the options of ``command`` alone (the others' modules are
     not imported: ``frictwin --help`` lists the commands from the table)."""
     p = _Parser(prog="frictwin", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"frictwin {package_version()}")
+    _output_options(p, True)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (_, text) in COMMANDS.items():
         sp = sub.add_parser(name, help=text)
@@ -64,13 +84,55 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
             module = command_module(name)
             module.add_arguments(sp)
             sp.set_defaults(func=module.run)
+            _output_options(sp, False)
     return p
+
+
+def _debug_log() -> logging.Handler:
+    """``-v``: the debug log of frictwin's modules on stderr (Python logging); the handler."""
+    import logging
+
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("frictwin: %(levelname)s %(relativeCreated)d ms %(name)s: %(message)s"))
+    for name in ("orchestrator", "components"):
+        logger = logging.getLogger(name)
+        logger.setLevel(logging.DEBUG)
+        logger.addHandler(handler)
+    return handler
+
+
+def _undo(quiet: bool, handler: logging.Handler | None) -> None:
+    """What ``-q`` and ``-v`` set, unset (``main`` called again in the same process)."""
+    if quiet:
+        from orchestrator import progress
+
+        progress.configure(quiet=False)
+    if handler is not None:
+        import logging
+
+        for name in ("orchestrator", "components"):
+            logger = logging.getLogger(name)
+            logger.removeHandler(handler)
+            logger.setLevel(logging.NOTSET)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser(_command(argv)).parse_args(argv)
+    if args.quiet:
+        from orchestrator import progress
+
+        progress.configure(quiet=True)
+    handler = _debug_log() if args.verbose else None
     try:
-        return args.func(args)
+        return _guarded(args, argv)
+    finally:
+        _undo(args.quiet, handler)
+
+
+def _guarded(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
+    """The command's exit code, its errors as one line each."""
+    try:
+        return _run(args, argv)
     except UserError as exc:
         print(f"frictwin: error: {exc}", file=sys.stderr)
         return 2
@@ -87,6 +149,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("frictwin: interrupted", file=sys.stderr)
         return 130
+
+
+def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
+    """The command, with debug lines of its start and end (``-v``)."""
+    if not args.verbose:
+        return args.func(args)
+    import logging
+
+    log = logging.getLogger(__name__)
+    start = time.perf_counter()
+    log.debug("frictwin %s", " ".join(sys.argv[1:] if argv is None else argv))
+    try:
+        code = args.func(args)
+    except BaseException as exc:
+        log.debug("%s stopped by %s after %.3f s", args.command, type(exc).__name__, time.perf_counter() - start)
+        raise
+    log.debug("%s ended in %.3f s, exit code %s", args.command, time.perf_counter() - start, code)
+    return code
 
 
 if __name__ == "__main__":

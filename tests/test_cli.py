@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -485,3 +486,90 @@ def test_an_observer_that_overrides_nothing_works_in_a_run(tmp_path):
     for topic in a.topics:
         for field in a.topics[topic].fields:
             assert np.array_equal(a.topics[topic][field], b.topics[topic][field]), (topic, field)
+
+
+# -- batch-friendly output: progress lines off a terminal, -q, -v ---------------------------------
+
+LINE = re.compile(
+    r"(?P<desc>[\w-]+): (?P<n>\d+)/(?P<total>\d+) (?P<unit>.+?) \((?P<pct>\d+) %\), (?P<elapsed>\d\d:\d\d) elapsed"
+    r"(, (?P<remaining>\d\d:\d\d) remaining)?(; (?P<postfix>.*))?"
+)
+
+
+def test_a_run_in_a_pipe_prints_progress_lines_and_q_silences_them(tmp_path):
+    """stderr a pipe: a line every FRICTWIN_PROGRESS_SECONDS (done/total, elapsed, remaining), no
+    bar; -q: none, the summary stays; the log is the same either way."""
+    env = {**os.environ, "FRICTWIN_PROGRESS_SECONDS": "0.15"}
+    args = ["run", T2, "--stop-time", "3", "--realtime", "4"]
+    loud = frictwin(*args, "-o", tmp_path / "a.mcap", env=env)
+    assert loud.returncode == 0, loud.stderr
+    lines = loud.stderr.splitlines()
+    found = [LINE.fullmatch(line) for line in lines]
+    assert len(lines) >= 3 and all(found) and "\r" not in loud.stderr, loud.stderr
+    done = [int(m["n"]) for m in found]
+    assert done == sorted(done) and done[0] < 3 and {m["total"] for m in found} == {"3"}
+    assert {m["desc"] for m in found} == {"t2-tracking-ii"} and {m["unit"] for m in found} == {"s simulated"}
+    assert all(m["remaining"] for m in found if int(m["n"]) > 0)
+    quiet = frictwin(*args, "-o", tmp_path / "b.mcap", "-q", env=env)
+    assert quiet.returncode == 0 and quiet.stderr.startswith("realtime") is False
+    assert not any(LINE.fullmatch(line) for line in quiet.stderr.splitlines()), quiet.stderr
+    assert quiet.stdout.startswith("completed in ") and "realtime 4x" in quiet.stdout
+    a, b = read_log(tmp_path / "a.mcap"), read_log(tmp_path / "b.mcap")
+    assert np.array_equal(a.signal("plant.x1")[1], b.signal("plant.x1")[1])
+
+
+def test_a_study_in_a_pipe_counts_its_tasks(tmp_path):
+    env = {**os.environ, "FRICTWIN_PROGRESS_SECONDS": "0.2"}
+    proc = frictwin("study", "t1-sine", "-o", tmp_path, "--stop-time", "2", "--jobs", "1", env=env)
+    assert proc.returncode == 0, proc.stderr
+    found = [LINE.fullmatch(line) for line in proc.stderr.splitlines()]
+    assert found and all(found), proc.stderr
+    assert {m["desc"] for m in found} == {"study"} and {m["unit"] for m in found} == {"tasks"}
+    assert all(m["postfix"].startswith("t1-sine/") for m in found)
+    runs, figures = len(study_definitions.load("t1-sine").runs), len(study_definitions.load("t1-sine").all_figures())
+    assert {int(m["total"]) for m in found} == {runs + figures}
+
+
+def test_v_adds_the_debug_log_on_stderr(tmp_path):
+    proc = frictwin("-v", "run", T2, "--stop-time", "0.5", "-o", tmp_path / "a.mcap")
+    assert proc.returncode == 0
+    debug = [line for line in proc.stderr.splitlines() if line.startswith("frictwin: DEBUG ")]
+    assert len(debug) == len(proc.stderr.splitlines()) >= 3, proc.stderr
+    assert "orchestrator.cosim.run.loop: stepping: " in proc.stderr
+    assert debug[-1].endswith("orchestrator.cli: run ended in " + debug[-1].split(" ended in ")[1])
+    assert "exit code 0" in debug[-1]
+    plain = frictwin("run", T2, "--stop-time", "0.5", "-o", tmp_path / "b.mcap")
+    assert plain.returncode == 0 and plain.stderr == "", plain.stderr
+
+
+def test_progress_lines_as_tqdm_bars_have_them(capsys, monkeypatch):
+    """``Lines`` in-process: a line once an interval passed and the count moved, a heartbeat when
+    it did not, none before the first interval or after close; its write() stays with -q."""
+    from orchestrator import progress
+
+    monkeypatch.setenv("FRICTWIN_PROGRESS_SECONDS", "0.05")
+    with progress.counter("calibrate c", "simulation") as bar:  # no total: no percentage, no remaining
+        bar.update()
+        bar.set_postfix_str("cost 1.5")
+        time.sleep(0.08)
+    first = capsys.readouterr().err.splitlines()
+    assert first and first[0] == "calibrate c: 1 simulations, 00:00 elapsed; cost 1.5", first
+    bar = progress.counter("x", "run", 4)
+    time.sleep(0.05 * (progress.HEARTBEAT + 1.5))  # nothing moved: one heartbeat line
+    bar.close()
+    time.sleep(0.1)
+    assert capsys.readouterr().err.splitlines() == ["x: 0/4 runs (0 %), 00:00 elapsed"]
+    progress.configure(quiet=True)
+    try:
+        bar = progress.counter("x", "run", 4)
+        bar.update(2)
+        time.sleep(0.12)
+        bar.write("frictwin: r1: not run: lost")
+        bar.close()
+    finally:
+        progress.configure(quiet=False)
+    assert capsys.readouterr().err == "frictwin: r1: not run: lost\n"
+    lines = progress.Lines("s", "s", 60.0, show=False, count="{n:.0f}/{total:.0f} s simulated")
+    lines.update(15.0)
+    assert lines.line(lines.start + 3.2) == "s: 15/60 s simulated (25 %), 00:03 elapsed, 00:09 remaining"
+    assert progress.clock(3725) == "1:02:05" and progress.clock(59.9) == "00:59"

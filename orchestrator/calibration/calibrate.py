@@ -30,7 +30,7 @@ def calibrate(cal: Calibration, out: Path, show_progress: bool = True) -> tuple[
     try:
         bar = counter(
             f"calibrate {cal.name}",
-            "sim",
+            "simulation",
             show=show_progress,
             bar_format="{desc}: {n} simulations [{elapsed}, {rate_fmt}] {postfix}",
         )

@@ -21,7 +21,7 @@ def run(args: argparse.Namespace) -> int:
 
     total = len(all_components()) * len(VERSIONS)
     start = time.perf_counter()
-    with counter("build", "fmu", total) as bar:
+    with counter("build", "FMU", total) as bar:
         results = build_all(FMU_DIR, force=args.force, jobs=args.jobs, progress=lambda b: bar.update())
     rebuilt = sum(r.rebuilt for r in results)
     print(

@@ -4,6 +4,7 @@ with ``--realtime``/``--live``); the exit code says how the run ended."""
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import sys
 from pathlib import Path
@@ -65,6 +66,16 @@ def run(args: argparse.Namespace) -> int:
     from orchestrator.progress import Progress
 
     s = options.scenario(args)
+    logging.getLogger(__name__).debug(
+        "%s: %d instances, %s steps of %s s (%s); log %s (%s)",
+        s.path or s.name,
+        len(s.instances),
+        s.n_steps,
+        s.step_ns / 1e9,
+        s.coupling,
+        out,
+        args.encoding,
+    )
     watch = Watch(s, args.realtime, args.live)  # --realtime / --live: pacing, live view (nothing without them)
     if watch.server is not None:
         watch.server.encoding = args.encoding  # the live view serves the log's encoding

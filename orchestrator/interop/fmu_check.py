@@ -359,7 +359,7 @@ def _run(path: Path, md, interface: str, plan: Plan, validate: bool) -> tuple[bo
             f"step = {plan.step_ns / NS!r}\n\n[instances.{name}]\nfmu = {_toml(str(path.resolve()))}\n"
             f'interface = "{interface}"\n' + ("" if validate else "validate = false\n")
         )
-        command = [sys.executable, "-m", "orchestrator", "run", str(scenario), "-o", str(log)]
+        command = [sys.executable, "-m", "orchestrator", "run", str(scenario), "-o", str(log), "-q"]
         if not fmu_cache.COMPILE:
             command.append("--no-compile")
         done = subprocess.run(command, capture_output=True, text=True, stdin=subprocess.DEVNULL)

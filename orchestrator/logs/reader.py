@@ -10,6 +10,8 @@ their log times but no fields. ``ChannelDecoder`` streams one channel block by b
 from __future__ import annotations
 
 import json
+import logging
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,6 +26,7 @@ from orchestrator.logs.source import LogSource, Problem, seconds
 
 READABLE_ENCODING = "json"
 READS = "json, and cdr of float64 fields"  # what frictwin reads, in words
+_log = logging.getLogger(__name__)
 _EMPTY = {"number": np.float64, "integer": np.int64, "boolean": np.bool_}
 
 
@@ -247,7 +250,7 @@ def decoders(source: LogSource) -> dict[int, ChannelDecoder]:
 
 def read_log(path: Path, topics: list[str] | None = None) -> Log:
     """Every message of every (or the given) topic as arrays; UserError if unreadable."""
-    path = Path(path)
+    path, start = Path(path), time.perf_counter()
     wanted = None if topics is None else {layout.topic(t) for t in topics}
     with LogSource(path) as source:
         ids = None
@@ -281,6 +284,14 @@ def read_log(path: Path, topics: list[str] | None = None) -> Log:
                 dec.topic, times, columns if dec.readable else {}, dec.schema, dec.fields(), dec.encoding, dec.readable
             )
         problems = source.problems + [p for d in decs.values() for p in d.problems.values()]
+        _log.debug(
+            "read %s: %d topics, %d messages in %.3f s%s",
+            path,
+            len(result),
+            sum(len(t.times_ns) for t in result.values()),
+            time.perf_counter() - start,
+            f"; {len(problems)} problems" if problems else "",
+        )
         return Log(
             path,
             result,
