@@ -341,9 +341,9 @@ def test_compare_logs_info_and_csv_export(tmp_path):
     assert export.returncode == 0
     lines = (tmp_path / "csv" / "observer.csv").read_text().splitlines()
     header = lines[0].split(",")
-    assert header[0] == "t" and "x2_hat" in header and len(lines) == 2002
+    assert header[0] == "t [s]" and "x2_hat [m/s]" in header and len(lines) == 2002
     log = read_log(tmp_path / "a.mcap")
-    assert float(lines[-1].split(",")[header.index("x2_hat")]) == log.topic("observer")["x2_hat"][-1]
+    assert float(lines[-1].split(",")[header.index("x2_hat [m/s]")]) == log.topic("observer")["x2_hat"][-1]
 
 
 def test_an_output_that_cannot_be_written_is_a_user_error(tmp_path):

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.calibration.definition import Calibration
+from orchestrator.cosim.tables.table import column_name
 from orchestrator.cosim.timebase import NS
 from orchestrator.errors import UserError
 
@@ -129,7 +130,7 @@ def _from_csv(path: Path, columns: dict[str, str]) -> dict[str, Series]:
         raise UserError(f"data: {path}: not a CSV file ({exc})") from None
     if len(rows) < 2:
         raise UserError(f"data: {path}: expected a header (time, then column names) and data rows")
-    header = [h.strip() for h in rows[0]]
+    header = [column_name(h) for h in rows[0]]  # "y [rad]" is the column y
     missing = [(c, f) for c, f in columns.items() if c not in header[1:]]
     if missing:
         column, where = missing[0]

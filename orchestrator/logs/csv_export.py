@@ -1,9 +1,10 @@
 """A log as CSV files: what ``frictwin logs export`` writes.
 
-One CSV per readable topic: ``t`` (seconds), then every field at full precision, an array field
-one column per element (``x[1]``, ...), booleans ``true``/``false``, binary values base64, a
-missing value empty; streamed chunk by chunk, each file written as ``NAME.csv.part`` and renamed
-at the end. File names are one-to-one with topics (``csv_name``: ``/a/b`` -> ``a%2Fb.csv``).
+One CSV per readable topic: ``t [s]``, then every field at full precision, its unit in its name
+(``x1 [rad]``), an array field one column per element (``x[1]``, ...), booleans ``true``/``false``,
+binary values base64, a missing value empty; streamed chunk by chunk, each file written as
+``NAME.csv.part`` and renamed at the end. File names are one-to-one with topics (``csv_name``:
+``/a/b`` -> ``a%2Fb.csv``).
 """
 
 from __future__ import annotations
@@ -31,11 +32,20 @@ def csv_name(topic: str) -> str:
     return f"+{quote(topic, safe='')}.csv"
 
 
-def _header(specs: dict[str, FieldSpec]) -> list[str]:
-    out = ["t"]
+def _header(specs: dict[str, FieldSpec], units: dict[str, str]) -> list[str]:
+    """``t [s]``, then every field (an array field's elements), each with its unit if it has one:
+    ``x1 [rad]``, ``v[2] [m]``."""
+    out = ["t [s]"]
     for name, spec in specs.items():
-        out += spec.element_names() if spec.kind == "array" else [name]
+        unit = f" [{units[name]}]" if units.get(name) else ""
+        out += [f"{n}{unit}" for n in (spec.element_names() if spec.kind == "array" else [name])]
     return out
+
+
+def _units(side: Side, topic: str) -> dict[str, str]:
+    if side.log is not None:
+        return side.log.topics[topic].units
+    return next((d.units for d in side.decoders.values() if d.topic == topic), {})
 
 
 def _cell(value) -> str:
@@ -79,10 +89,12 @@ class _Target:
         self.header: list[str] | None = None
         self.names: list[str] = []
 
-    def write(self, times: np.ndarray, columns: dict[str, np.ndarray], specs: dict[str, FieldSpec]) -> None:
+    def write(
+        self, times: np.ndarray, columns: dict[str, np.ndarray], specs: dict[str, FieldSpec], units: dict[str, str]
+    ) -> None:
         if self.header is None:
             self.names = list(specs)
-            self.header = _header(specs)
+            self.header = _header(specs, units)
             self.file.write(",".join(_quote(h) for h in self.header) + "\n")
         if len(times):
             self.file.write(_rows(times, [columns[n] for n in self.names]))
@@ -107,11 +119,12 @@ def export_csv(log: Log | Path | str, directory: Path) -> tuple[list[Path], list
         directory.mkdir(parents=True, exist_ok=True)
         for topic in readable:
             targets[topic] = _Target(directory / csv_name(topic))
+        units = {t: _units(side, t) for t in readable}
         for block, _ in side.blocks(readable):
             for topic, (times, columns) in block.items():
-                targets[topic].write(times, columns, side.specs(topic) or {})
+                targets[topic].write(times, columns, side.specs(topic) or {}, units[topic])
         for topic, target in targets.items():
-            target.write(np.empty(0, np.int64), {}, side.specs(topic) or {})
+            target.write(np.empty(0, np.int64), {}, side.specs(topic) or {}, units[topic])
             target.file.close()
             target.part.replace(target.path)
         return [targets[t].path for t in encodings if t in targets], side.problems(), skipped

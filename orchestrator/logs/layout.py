@@ -28,6 +28,8 @@ SCENARIO_MEDIA_TYPE = "application/toml"
 ENCODINGS = ("json", "cdr")  # frictwin run --encoding
 CDR_SCHEMA_ENCODING, CDR_MESSAGE_ENCODING = SchemaEncoding.ROS2, MessageEncoding.CDR  # "ros2msg", "cdr"
 CDR_LE = b"\x00\x01\x00\x00"  # the CDR encapsulation header: little-endian plain CDR, options 0
+TIME_DESCRIPTION = "simulation time [s]"  # the messages' field t
+_UNIT = re.compile(r"\[([^\[\]]+)\]\s*$")  # the unit a description or a ros2msg comment ends in
 # a ROS 2 field name: lower case letters, digits and single underscores, starting with a letter, not ending in one
 _ROS2_FIELD = re.compile(r"^(?!.*__)[a-z](?:[a-z0-9_]*[a-z0-9])?$")
 
@@ -58,9 +60,32 @@ def cdr_fields(signals) -> list[str] | None:
     return names
 
 
-def ros2msg(fields: list[str]) -> bytes:
-    """The ros2msg definition of a channel of float64 fields (``cdr_fields``): one line each."""
-    return "".join(f"float64 {name}\n" for name in fields).encode()
+def ros2msg(fields: list[str], signals=()) -> bytes:
+    """The ros2msg definition of a channel of float64 fields (``cdr_fields``): one line each,
+    with the signal's description and unit as a comment (``float64 x1  # angle [rad]``, as ROS
+    messages give units) where ``signals`` have them."""
+    notes = {"t": TIME_DESCRIPTION} | {sig.name: _described(sig) for sig in signals}
+    lines = []
+    for name in fields:
+        note = " ".join(notes.get(name, "").split())  # one line
+        lines.append(f"float64 {name}  # {note}\n" if note else f"float64 {name}\n")
+    return "".join(lines).encode()
+
+
+def ros2msg_units(text: bytes) -> dict[str, str]:
+    """Field -> unit (``t`` aside) of a ros2msg definition whose field comments end in ``[unit]``."""
+    units = {}
+    try:
+        lines = text.decode().splitlines()
+    except UnicodeDecodeError:
+        return units
+    for line in lines:
+        code, _, comment = line.partition("#")
+        parts = code.split()
+        found = _UNIT.search(comment)
+        if len(parts) >= 2 and parts[1] != "t" and "=" not in code and found:
+            units[parts[1]] = found.group(1)
+    return units
 
 
 def ros2msg_fields(text: bytes) -> list[str] | None:
@@ -109,21 +134,54 @@ def _value_schema(vtype: str) -> dict:
     return {"type": "integer"}
 
 
+def _described(sig) -> str:
+    """A signal's description with its unit: ``angle [rad]``."""
+    return f"{sig.description} [{sig.unit}]" if sig.unit else sig.description
+
+
 def schema(instance: str, model: str, signals) -> bytes:
     """The jsonschema of an instance's messages; ``signals`` have a name, a unit, a description
-    and optionally an FMI ``type`` and a ``shape``."""
-    props = {"t": {"type": "number", "description": "simulation time [s]"}}
+    and optionally an FMI ``type`` and a ``shape``. A field with a unit says it twice: as the
+    keyword ``"unit"`` (machine-readable) and at the end of its description."""
+    props = {"t": {"type": "number", "unit": "s", "description": TIME_DESCRIPTION}}
     for sig in signals:
-        unit = f" [{sig.unit}]" if sig.unit else ""
         vtype, shape = signal_type(sig)
         prop = _value_schema(vtype)
         if shape:
             n = math.prod(shape)
             prop = {"type": "array", "items": prop, "minItems": n, "maxItems": n, "x-shape": list(shape)}
-        props[sig.name] = {**prop, "description": f"{sig.description}{unit}"}
+        if sig.unit:
+            prop["unit"] = sig.unit
+        props[sig.name] = {**prop, "description": _described(sig)}
     return json.dumps(
         {"title": f"{instance} ({model})", "type": "object", "properties": props, "required": list(props)}
     ).encode()
+
+
+def schema_units(schema: dict, prefix: str = "", legacy: bool | None = None) -> dict[str, str]:
+    """Field -> unit of a jsonschema object: each property's ``"unit"``; in a schema without the
+    keyword (logs written before it, other writers) the ``[unit]`` a description ends in. Nested
+    objects' fields are dotted, as the reader names them."""
+    units: dict[str, str] = {}
+    props = schema.get("properties") if isinstance(schema, dict) else None
+    if not isinstance(props, dict):
+        return units
+    if legacy is None:
+        legacy = not (isinstance(props.get("t"), dict) and "unit" in props["t"])
+    for key, prop in props.items():
+        if not isinstance(prop, dict) or (not prefix and key == "t"):
+            continue
+        name = f"{prefix}{key}"
+        if isinstance(prop.get("properties"), dict):
+            units.update(schema_units(prop, f"{name}.", legacy))
+            continue
+        unit, text = prop.get("unit"), prop.get("description")
+        found = _UNIT.search(text) if legacy and isinstance(text, str) else None
+        if isinstance(unit, str) and unit:
+            units[name] = unit
+        elif found:
+            units[name] = found.group(1)
+    return units
 
 
 def channel_schema(instance: str, model: str, signals, cdr: tuple[str, ...] = ()) -> tuple[str, str, bytes, str]:
@@ -131,7 +189,7 @@ def channel_schema(instance: str, model: str, signals, cdr: tuple[str, ...] = ()
     with its jsonschema, or with ``cdr`` (its ros2msg fields, ``cdr_fields``) ROS 2 CDR. The log
     and the live view declare their channels alike."""
     if cdr:
-        return cdr_schema_name(model), CDR_SCHEMA_ENCODING, ros2msg(list(cdr)), CDR_MESSAGE_ENCODING
+        return cdr_schema_name(model), CDR_SCHEMA_ENCODING, ros2msg(list(cdr), signals), CDR_MESSAGE_ENCODING
     return schema_name(model), SCHEMA_ENCODING, schema(instance, model, signals), MESSAGE_ENCODING
 
 
@@ -143,12 +201,13 @@ def events_schema() -> bytes:
     """The jsonschema of ``/frictwin/events``: a parameter changed while the run went on."""
     value = {"type": ["number", "integer", "boolean"]}
     props = {
-        "t": {"type": "number", "description": "simulation time the change took effect at [s]"},
+        "t": {"type": "number", "unit": "s", "description": "simulation time the change took effect at [s]"},
         "name": {"type": "string", "description": "the parameter, instance.variable"},
         "old": {**value, "description": "the value before"},
         "new": {**value, "description": "the value from t on"},
         "received_t": {
             "type": "number",
+            "unit": "s",
             "description": "simulation time of the communication point under way when the change was asked for [s]",
         },
     }

@@ -39,6 +39,11 @@ class Topic:
     specs: dict[str, FieldSpec] = field(default_factory=dict)
     encoding: str = READABLE_ENCODING  # the channel's message encoding
     decodable: bool | None = None  # whether frictwin read its fields (None: when it is JSON)
+    units: dict[str, str] | None = None  # field -> unit (None: the schema's, ``layout.schema_units``)
+
+    def __post_init__(self) -> None:
+        if self.units is None:
+            self.units = layout.schema_units(self.schema)
 
     @property
     def t(self) -> np.ndarray:
@@ -147,6 +152,7 @@ class ChannelDecoder:
             except ValueError:
                 self.problems["schema"] = Problem(f"{topic}: its jsonschema is not JSON; fields taken from the data")
         self.declared = payloads.specs_from_schema(self.schema) if isinstance(self.schema, dict) else {}
+        self.units = layout.schema_units(self.schema)
         self.numbers = bool(self.declared) and all(  # every field a float (frictwin's): orjson parses it
             s.kind == "number" or (s.kind == "array" and s.element == "number") for s in self.declared.values()
         )
@@ -162,6 +168,7 @@ class ChannelDecoder:
             if names is not None:
                 self.cdr = layout.cdr_dtype(names)
                 self.specs = {n: FieldSpec(n, (n,), "number") for n in names if n != "t"}
+                self.units = layout.ros2msg_units(schema.data)
 
     @property
     def readable(self) -> bool:
@@ -281,7 +288,14 @@ def read_log(path: Path, topics: list[str] | None = None) -> Log:
             columns = {n: c if c is not None else empty[n] for n, c in columns.items()} if stamps else empty
             times = np.concatenate(stamps) if stamps else np.empty(0, np.int64)
             result[dec.topic] = Topic(
-                dec.topic, times, columns if dec.readable else {}, dec.schema, dec.fields(), dec.encoding, dec.readable
+                dec.topic,
+                times,
+                columns if dec.readable else {},
+                dec.schema,
+                dec.fields(),
+                dec.encoding,
+                dec.readable,
+                dec.units,
             )
         problems = source.problems + [p for d in decs.values() for p in d.problems.values()]
         _log.debug(

@@ -5,6 +5,7 @@ what they give for the JSON log of the same run."""
 
 from __future__ import annotations
 
+import json
 import re
 import struct
 from pathlib import Path
@@ -88,7 +89,7 @@ def test_every_message_is_little_endian_cdr_of_the_json_messages_values(logs):
         for schema, channel, message in reader.iter_messages():
             assert (schema.encoding, channel.message_encoding) == ("ros2msg", "cdr")
             names = [line.split()[1] for line in schema.data.decode().splitlines()]
-            assert schema.data.decode() == "".join(f"float64 {n}\n" for n in names)
+            assert all(re.fullmatch(r"float64 \w+(  # [^#\n]+)?", line) for line in schema.data.decode().splitlines())
             data = message.data
             assert data[:4] == b"\x00\x01\x00\x00" and len(data) == 4 + 8 * len(names)
             values = struct.unpack(f"<{len(names)}d", data[4:])
@@ -105,12 +106,32 @@ def test_the_schemas_follow_ros2msg_rules(logs):
     for schema in summary.schemas.values():
         assert re.fullmatch(r"frictwin/msg/[A-Z][A-Za-z0-9]*", schema.name)
         lines = schema.data.decode().splitlines()
-        assert lines[0] == "float64 t"
+        assert lines[0] == "float64 t  # simulation time [s]"
         for line in lines:
-            kind, name = line.split(" ")
+            kind, name = line.partition("#")[0].split()
             assert kind == "float64" and ROS2_FIELD.match(name) and not name.endswith("_")
     for channel in summary.channels.values():
         assert channel.message_encoding == "cdr" and summary.schemas[channel.schema_id].encoding == "ros2msg"
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_both_encodings_carry_every_unit(logs, name):
+    """The JSON schema's "unit" keyword and the ros2msg comment's [unit] name the same units, the
+    model's (its modelDescription, read by fmpy)."""
+    from fmpy import read_model_description
+
+    with open(logs[name]["json"], "rb") as f:
+        summary = make_reader(f).get_summary()
+    a, b = read_log(logs[name]["json"]), read_log(logs[name]["cdr"])
+    for channel in summary.channels.values():
+        schema = json.loads(summary.schemas[channel.schema_id].data)
+        declared = {k: p["unit"] for k, p in schema["properties"].items() if "unit" in p and k != "t"}
+        assert schema["properties"]["t"]["unit"] == "s"
+        assert a.topics[channel.topic].units == declared == b.topics[channel.topic].units
+        instance = channel.topic[1:]
+        md = read_model_description(a.run[f"{instance}.path"])
+        units = {v.name: v.unit or (v.declaredType.unit if v.declaredType else None) for v in md.modelVariables}
+        assert declared == {k: units[k] for k in a.topics[channel.topic].fields if units.get(k)}
 
 
 def test_mcap_ros2_decodes_the_messages(logs):

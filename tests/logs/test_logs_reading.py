@@ -244,7 +244,7 @@ def test_csv_names_are_one_to_one_and_the_values_round_trip(tmp_path):
     assert [p.name for p in written] == ["a%2Fb.csv", "a_b.csv"] and not problems and not skipped
     lines = (tmp_path / "csv" / "a_b.csv").read_text().splitlines()
     header = lines[0].split(",")
-    assert header[:3] == ["t", "big", "huge"] and "v[3]" in header and '"m[2,3]"' in lines[0]
+    assert header[:3] == ["t [s]", "big", "huge"] and "v[3]" in header and '"m[2,3]"' in lines[0]
     row = next(iter(__import__("csv").reader([lines[8]])))
     assert int(row[header.index("big")]) == 2**63 - 8 and row[header.index("flag")] == "false"
     assert float(row[header.index("v[2]")]) == 7.5 and row[0] == repr(0.007)
@@ -390,7 +390,7 @@ def test_csv_cells_of_floats_are_repr_of_the_values(tmp_path):
     log = official(tmp_path / "a.mcap", len(texts), message=message)
     export_csv(log, tmp_path / "csv")
     lines = (tmp_path / "csv" / "a.csv").read_text().splitlines()
-    assert lines[0] == "t,x,y" and len(lines) == len(texts) + 1
+    assert lines[0] == "t [s],x,y" and len(lines) == len(texts) + 1
     want = [
         [repr(i / 1000), repr(float(json.loads(texts[i]))), repr(float(json.loads(texts[-1 - i])))]
         for i in range(len(texts))

@@ -169,6 +169,13 @@ def read_table(
 
 # -- CSV ---------------------------------------------------------------------------------------
 
+_UNIT = re.compile(r"\s+\[[^\[\]]*\]$")  # " [rad]" after a name: the unit `frictwin logs export` writes
+
+
+def column_name(header: str) -> str:
+    """A CSV column's name without the unit it may carry: ``x1 [rad]`` -> ``x1`` (``v[2]`` is kept)."""
+    return _UNIT.sub("", header.strip())
+
 
 def _from_csv(path: Path, data: bytes, types: dict[str, str], where: str, digest: str) -> Table:
     try:
@@ -182,7 +189,7 @@ def _from_csv(path: Path, data: bytes, types: dict[str, str], where: str, digest
     if not rows:
         raise UserError(f"{where}: {path}: empty (expected a header line: time, then the column names)")
     (_, header), body = rows[0], rows[1:]
-    names = [h.strip() for h in header]
+    names = [column_name(h) for h in header]
     if len(names) < 2:
         raise UserError(f"{where}: {path}: line 1: expected a time column and at least one named column")
     for k, name in enumerate(names[1:], start=2):
