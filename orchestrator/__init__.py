@@ -6,7 +6,7 @@ The Python API for one run (each function imports what it needs only when called
 
     s = load_scenario("t2-tracking-ii")  # a shipped name, a TOML file or an SSP (.ssp, .ssd, folder)
     result = run_scenario(s, "t2.mcap", stop_time=10.0, sets=["controller.kv=900"])
-    log = read_log("t2.mcap")  # log.signal("plant.x1") -> (t_ns, x1); compare_logs, export_ssp alike
+    log = read_log("t2.mcap")  # .signal("plant.x1") -> (t_ns, x1), .topic("/plant").to_pandas()
 """
 
 from __future__ import annotations
@@ -18,10 +18,11 @@ from orchestrator.definitions import Shipped
 from orchestrator.paths import SCENARIO_DIR
 
 if TYPE_CHECKING:
-    from orchestrator.cosim.run.observers import Observer, Result
+    from orchestrator.cosim.run.observers import Observer
     from orchestrator.cosim.run.reuse import Session
     from orchestrator.cosim.run.scenario import Scenario
     from orchestrator.logs.compare import SignalDiff
+    from orchestrator.logs.memory_log import RunResult
     from orchestrator.logs.reader import Log
 
 __all__ = ["compare_logs", "export_ssp", "load_scenario", "read_log", "run_scenario"]
@@ -62,21 +63,28 @@ def run_scenario(
     coupling: str | None = None,
     seed: int | None = None,
     session: Session | None = None,
-) -> Result:
-    """Co-simulate a scenario (or the file at that path), recorded into ``log`` (.mcap) unless
-    None, with the command line's overrides; the Result says how it ended. ``session``
+) -> RunResult:
+    """Co-simulate a scenario (or the file at that path), recorded into ``log`` (.mcap), or
+    kept in memory when ``log`` is None, with the command line's overrides. The result says how
+    it ended (``Result``) and has the run's log: ``result.log`` is the ``Log`` ``read_log`` gives
+    (``.topic("/plant").to_pandas()``, ``.signal("plant.x1")``). ``session``
     (``orchestrator.cosim.run.reuse.Session``): repeated runs reuse its loaded FMUs, reset."""
     from orchestrator.cosim.run.master import run
     from orchestrator.cosim.run.scenario import apply_overrides
+    from orchestrator.logs.memory_log import MemoryLog, RunResult
 
     s = load_scenario(scenario) if isinstance(scenario, str | Path) else scenario
     apply_overrides(s, stop_time=stop_time, step=step, sets=list(sets), coupling=coupling, seed=seed)
-    recorders = []
     if log is not None:
         from orchestrator.logs.recorder import McapRecorder
 
-        recorders.append(McapRecorder(Path(log)))
-    return run(s, recorders + list(observers), session=session)
+        keeper = McapRecorder(Path(log))
+    else:
+        keeper = MemoryLog(f"<{s.name}>")
+    result = run(s, [keeper, *observers], session=session)
+    if isinstance(keeper, MemoryLog):
+        return RunResult.of(result, memory=keeper.log() if keeper.result is not None else None)
+    return RunResult.of(result, path=keeper.where)
 
 
 def read_log(path: str | Path, topics: list[str] | None = None) -> Log:

@@ -11,15 +11,18 @@ observer, e.g. a recorder, to write the log after all (``--logs failed``).
 from __future__ import annotations
 
 import json
+import math
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
-from mcap.records import Attachment
+from mcap.records import Attachment, Channel, Schema
 
 from orchestrator.cosim.run.observers import Observer, Result, RunInfo
 from orchestrator.cosim.timebase import NS
 from orchestrator.logs import layout
-from orchestrator.logs.reader import Log, Topic
+from orchestrator.logs.messages import channel_format, format_payloads
+from orchestrator.logs.reader import ChannelDecoder, Log, Topic
 
 
 class MemoryLog(Observer):
@@ -41,8 +44,21 @@ class MemoryLog(Observer):
     def begin(self, info: RunInfo) -> None:
         self.info, self.result, self._batches, self._n = info, None, [], 0
         self._columns, self._times = np.empty((0, 0)), np.empty(0, dtype=np.int64)  # an earlier log() keeps its own
+        signals = info.system.signals()
+        self._formats = {
+            inst: channel_format(signals[inst], [slot for _, slot in cols]) for inst, cols in info.columns.items()
+        }
+        # channels of other values than floats (integers, strings, ...): their messages, made per
+        # batch (strings are read from the run's object table while they are current)
+        self._messages: dict[str, list[bytes]] = {inst: [] for inst, f in self._formats.items() if not f.floats}
 
     def samples(self, times_ns: np.ndarray, values: np.ndarray) -> None:
+        if self._messages:
+            objects = getattr(self.info.system, "objects", None)
+            insts = list(self._messages)
+            made = format_payloads([self._formats[i] for i in insts], times_ns, values, objects)
+            for inst, payloads in zip(insts, made, strict=True):
+                self._messages[inst] += payloads
         n, m = self._n, len(times_ns)
         if n + m > self._columns.shape[1] or values.shape[1] != self._columns.shape[0]:
             self._grow(values.shape[1], n + m)  # the first batch, or more points than the run has
@@ -80,8 +96,15 @@ class MemoryLog(Observer):
         for inst, cols in info.columns.items():
             model = info.system.slaves[inst].model
             name = layout.topic(inst)
-            fields = {var: columns[slot] for var, slot in cols}
-            topics[name] = Topic(name, times, fields, _schema(inst, model, signals[inst]))
+            schema = _schema(inst, model, signals[inst])
+            if inst in self._messages:
+                topics[name] = _decoded(name, model, schema, times, self._messages[inst])
+                continue
+            fields = {}
+            for sig, (var, slot) in zip(signals[inst], cols, strict=True):
+                count = math.prod(layout.signal_type(sig)[1])
+                fields[var] = columns[slot] if not layout.signal_type(sig)[1] else columns[slot : slot + count].T
+            topics[name] = Topic(name, times, fields, schema)
         s = info.scenario
         attachment = Attachment(
             create_time=0,
@@ -106,6 +129,38 @@ class MemoryLog(Observer):
             observer.samples(self._times[at : at + m], np.ascontiguousarray(self._columns[:, at : at + m].T))
             at += m
         observer.end(self.result)
+
+
+@dataclass
+class RunResult(Result):
+    """How a run ended (``Result``) and its log (``run_scenario``): ``log`` is the run's ``Log``,
+    kept in memory when nothing was recorded, else read from ``path`` when first asked for."""
+
+    path: Path | None = None  # the log file the run was recorded to
+    memory: Log | None = field(default=None, repr=False)
+
+    @classmethod
+    def of(cls, result: Result, path: Path | None = None, memory: Log | None = None) -> RunResult:
+        return cls(**{f.name: getattr(result, f.name) for f in fields(Result)}, path=path, memory=memory)
+
+    @property
+    def log(self) -> Log | None:
+        """The run's log (None: the run recorded nothing, e.g. it failed before its first step)."""
+        if self.memory is None and self.path is not None and self.path.exists():
+            from orchestrator.logs.reader import read_log
+
+            self.memory = read_log(self.path)
+        return self.memory
+
+
+def _decoded(name: str, model: str, schema: dict, times: np.ndarray, messages: list[bytes]) -> Topic:
+    """A channel of typed values from its messages, as the reader decodes them."""
+    channel = Channel(id=1, topic=name, message_encoding=layout.MESSAGE_ENCODING, metadata={}, schema_id=1)
+    data = json.dumps(schema).encode()
+    record = Schema(id=1, name=layout.schema_name(model), encoding=layout.SCHEMA_ENCODING, data=data)
+    decoder = ChannelDecoder(name, channel, record)
+    stamps, fields = decoder.decode(np.array(times), messages)
+    return Topic(name, stamps, fields or decoder.empty(), decoder.schema, decoder.fields(), units=decoder.units)
 
 
 _SCHEMAS: dict[tuple, dict] = {}  # an instance's channel -> its parsed jsonschema, the same every run

@@ -4,6 +4,7 @@ and a run replayed into the recorder afterwards (``--logs failed``) is the same 
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -14,7 +15,7 @@ from orchestrator.cosim.run.master import run
 from orchestrator.logs.memory_log import MemoryLog
 from orchestrator.logs.reader import read_log
 from orchestrator.logs.recorder import McapRecorder
-from orchestrator.paths import SCENARIO_DIR
+from orchestrator.paths import ROOT, SCENARIO_DIR
 from orchestrator.studies import metrics
 from orchestrator.sweeps.points import Point
 from orchestrator.sweeps.worker import Scoring, run_point
@@ -164,3 +165,33 @@ def test_a_run_whose_metrics_fail_fails_alone_in_its_group(monkeypatch):
     for i in (0, 2):
         assert all(same(grouped[i].row[k], alone[i].row[k]) for k in alone[i].row if k != "wall_s")
         assert math.isfinite(grouped[i].row["chattering_index"])
+
+
+REFERENCE = ROOT.parent / "shared" / "reference-fmus"
+
+
+@pytest.mark.skipif(not REFERENCE.exists(), reason=f"the Reference FMUs are not at {REFERENCE}")
+@pytest.mark.parametrize("fmi, model", [(3, "Feedthrough"), (2, "Feedthrough"), (3, "StateSpace")])
+def test_a_log_in_memory_types_every_value_as_the_reader_does(tmp_path, fmi, model):
+    """Integers (exactly, 64 bits too), booleans, strings, binary values and arrays: the in-memory
+    log has the reader's columns, dtypes and values (``run_scenario(s, None).log``)."""
+    from orchestrator import run_scenario
+
+    starts = {"Int32_input": -7, "Boolean_input": True, "String_input": 'ünï "q"'}
+    if fmi == 3:
+        starts |= {"Int64_input": -(2**63), "UInt64_input": 2**64 - 1, "Binary_input": "00ff10"}
+    parameters = ", ".join(f"{k} = {json.dumps(v)}" for k, v in starts.items()) if model == "Feedthrough" else ""
+    path = tmp_path / "s.toml"
+    path.write_text(
+        f'stop_time = 0.5\nstep = 0.01\n[instances.m]\nfmu = "{REFERENCE / f"fmi{fmi}" / f"{model}.fmu"}"\n'
+        + (f"parameters = {{ {parameters} }}\n" if parameters else "")
+    )
+    memory, recorded = run_scenario(path, None), run_scenario(path, tmp_path / "s.mcap")
+    assert memory.completed and recorded.completed
+    a, b = memory.log.topic("/m"), read_log(tmp_path / "s.mcap").topic("/m")
+    assert list(a.fields) == list(b.fields) and len(b.fields) > 0 and np.array_equal(a.times_ns, b.times_ns)
+    for name, column in b.fields.items():
+        assert a.fields[name].dtype == column.dtype and a.fields[name].shape == column.shape, name
+        assert a.fields[name].tolist() == column.tolist(), name
+    if model == "Feedthrough":
+        assert b.fields["String_output"][-1] == starts["String_input"] and b.fields["Int32_output"].dtype == np.int64
