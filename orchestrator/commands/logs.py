@@ -1,4 +1,4 @@
-"""``frictwin logs ACTION``: inspect a log (``info``), write it as CSV (``export``), finish an
+"""``frictwin logs ACTION``: inspect a log (``info``), write it as CSV or Parquet (``export``), finish an
 unfinished one (``recover``), or make one from another tool's results (``import``)."""
 
 from __future__ import annotations
@@ -14,9 +14,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     actions = parser.add_subparsers(dest="logs_command", required=True, metavar="ACTION")
     i = actions.add_parser("info", help="summarise a log")
     i.add_argument("file")
-    e = actions.add_parser("export", help="write one CSV per topic")
+    e = actions.add_parser("export", help="write one CSV (or Parquet file) per topic")
     e.add_argument("file")
-    e.add_argument("--csv", required=True, metavar="DIR", help="output folder")
+    e.add_argument("--csv", metavar="DIR", help="one CSV per topic into DIR (units in the header: 'x1 [rad]')")
+    e.add_argument(
+        "--parquet",
+        metavar="DIR",
+        help="one Parquet file per topic into DIR (t_ns, then the fields with their units; needs pyarrow)",
+    )
     rc = actions.add_parser("recover", help="write a finished log from a .part file whose writer never finished")
     rc.add_argument("file", help="the unfinished log (X.mcap.part)")
     rc.add_argument("-o", "--output", help="the finished log (default X.mcap; never replaced if it exists)")
@@ -45,19 +50,35 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from orchestrator.logs.csv_export import export_csv
+    if not (args.csv or args.parquet):
+        raise UserError("logs export: give --csv DIR, --parquet DIR or both")
+    problems = []
+    if args.csv:
+        from orchestrator.logs.csv_export import export_csv
 
-    files, problems, skipped = export_csv(Path(args.file), Path(args.csv))
-    for path in files:
-        print(path)
-    for topic in skipped:
-        print(f"not exported: {topic}, which frictwin cannot read")
+        problems = _exported(*export_csv(Path(args.file), Path(args.csv)))
+    if args.parquet:
+        from orchestrator.logs.parquet_export import export_parquet
+
+        try:
+            problems = _exported(*export_parquet(Path(args.file), Path(args.parquet)))
+        except ImportError as exc:
+            raise UserError(f"--parquet: {exc}") from None
     damage = [p for p in problems if p.damage]
     if damage:
         more = f" (and {len(damage) - 1} more problems)" if len(damage) > 1 else ""
         print(f"frictwin: {args.file}: {damage[0].text}{more}", file=sys.stderr)
         return 1
     return 0
+
+
+def _exported(files: list[Path], problems: list, skipped: list[str]) -> list:
+    """Print what an export wrote and left out; its problems."""
+    for path in files:
+        print(path)
+    for topic in skipped:
+        print(f"not exported: {topic}, which frictwin cannot read")
+    return problems
 
 
 def _recover(args: argparse.Namespace) -> int:

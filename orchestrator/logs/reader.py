@@ -49,6 +49,29 @@ class Topic:
     def t(self) -> np.ndarray:
         return self.times_ns / NS
 
+    def to_arrow(self):
+        """The topic as a ``pyarrow.Table``: ``t_ns`` (int64), then every field, units and
+        descriptions as field metadata (``logs.tables``; needs pyarrow: ``frictwin[sweep]``)."""
+        from orchestrator.logs import tables
+
+        self._check_readable()
+        return tables.to_arrow(self)
+
+    def to_pandas(self):
+        """The topic as a ``pandas.DataFrame`` indexed by ``t`` (seconds): ``t_ns``, then every
+        field (an array field one column per element, ``x[1]``, ...); ``attrs["units"]``."""
+        from orchestrator.logs import tables
+
+        self._check_readable()
+        return tables.to_pandas(self)
+
+    def _check_readable(self) -> None:
+        if not self.readable:
+            raise UserError(
+                f"topic {self.name} has message encoding {self.encoding!r}, which frictwin cannot read "
+                f"(it reads {READS})"
+            )
+
     @property
     def readable(self) -> bool:
         return self.encoding == READABLE_ENCODING if self.decodable is None else self.decodable
