@@ -10,12 +10,12 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import sys
 import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-from components.core.version import package_version
 from orchestrator.errors import RunIncomplete, UserError
 
 if TYPE_CHECKING:
@@ -37,6 +37,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "export-fmu": ("export_fmu", "write a scenario as one co-simulation FMU (an FMU container)"),
     "logs": ("logs", "inspect, export or import logs"),
 }
+#: what ``frictwin --version`` says frictwin imports: FMI version -> interfaces (as
+#: ``cosim.slaves.loading.SLAVES`` has them, which imports too much to be read here)
+FMI_IMPORT = {
+    "1.0": ("co-simulation", "model-exchange"),
+    "2.0": ("co-simulation", "model-exchange"),
+    "3.0": ("co-simulation", "model-exchange", "scheduled-execution"),
+}
 
 
 def command_module(name: str):
@@ -57,6 +64,63 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"frictwin: error: {message} (see '{self.prog} --help')\n")
 
 
+def _normal(name: str) -> str:
+    """A distribution's name as its .dist-info folder writes it (PEP 503 normalised, ``_``)."""
+    return re.sub(r"[-_.]+", "_", name).lower()
+
+
+def installed_versions(*names: str) -> dict[str, str]:
+    """The versions of installed distributions, from their ``NAME-VERSION.dist-info`` folders on
+    sys.path (one look at a few folders: importlib.metadata, the fallback, imports ~60 modules)."""
+    wanted = {_normal(name): name for name in names}
+    found: dict[str, str] = {}
+    for entry in sys.path:
+        try:
+            with os.scandir(entry or ".") as folder:
+                for item in folder:
+                    stem, dot, version = item.name.removesuffix(".dist-info").partition("-")
+                    if item.name.endswith(".dist-info") and dot and _normal(stem) in wanted:
+                        found.setdefault(wanted[_normal(stem)], version)
+        except OSError:
+            continue
+    for name in set(names) - set(found):
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            found[name] = version(name)
+        except PackageNotFoundError:
+            pass
+    return found
+
+
+def version_text() -> str:
+    """``frictwin --version``: frictwin's, what it imports, fmpy's and Python's versions (from the
+    installed packages' metadata: nothing of them is imported)."""
+    found = installed_versions("frictwin", "fmpy", "mcap")
+
+    def installed(name: str) -> str:
+        return f"{name} {found[name]}" if name in found else f"{name} not installed"
+
+    fmi = "; ".join(f"FMI {v}: {', '.join(i)}" for v, i in FMI_IMPORT.items())
+    return (
+        f"frictwin {found.get('frictwin', '0+unknown')}\n"
+        f"imports {fmi}\n"
+        f"{installed('fmpy')}, {installed('mcap')}, Python {sys.version.split()[0]} on {sys.platform} "
+        f"{os.uname().machine}\n"
+    )
+
+
+class _Version(argparse.Action):
+    """``--version``, its text made only when asked for."""
+
+    def __init__(self, option_strings, dest, **kw) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        sys.stdout.write(version_text())
+        parser.exit(0)
+
+
 def _output_options(p: argparse.ArgumentParser, top: bool) -> None:
     """``-q`` and ``-v``, before the command or after it (a command's own leave the top's default)."""
     default = {} if top else {"default": argparse.SUPPRESS}
@@ -75,7 +139,7 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
     """The command line's parser, with the options of ``command`` alone (the others' modules are
     not imported: ``frictwin --help`` lists the commands from the table)."""
     p = _Parser(prog="frictwin", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--version", action="version", version=f"frictwin {package_version()}")
+    p.add_argument("--version", action=_Version, help="show the versions and what frictwin imports, and exit")
     _output_options(p, True)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (_, text) in COMMANDS.items():
