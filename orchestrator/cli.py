@@ -36,6 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "export-ssp": ("export_ssp", "write a scenario as an SSP archive (SSP 1.0 + FMI 2.0 by default)"),
     "export-fmu": ("export_fmu", "write a scenario as one co-simulation FMU (an FMU container)"),
     "logs": ("logs", "inspect, export or import logs"),
+    "completion": ("completion", "print the shell completion script (bash, zsh)"),
 }
 #: what ``frictwin --version`` says frictwin imports: FMI version -> interfaces (as
 #: ``cosim.slaves.loading.SLAVES`` has them, which imports too much to be read here)
@@ -135,16 +136,16 @@ def _output_options(p: argparse.ArgumentParser, top: bool) -> None:
                 _output_options(sub, False)
 
 
-def parser(command: str | None = None) -> argparse.ArgumentParser:
+def parser(command: str | None = None, every: bool = False) -> argparse.ArgumentParser:
     """The command line's parser, with the options of ``command`` alone (the others' modules are
-    not imported: ``frictwin --help`` lists the commands from the table)."""
+    not imported: ``frictwin --help`` lists the commands from the table), or of ``every`` one."""
     p = _Parser(prog="frictwin", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action=_Version, help="show the versions and what frictwin imports, and exit")
     _output_options(p, True)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (_, text) in COMMANDS.items():
         sp = sub.add_parser(name, help=text)
-        if name == command:
+        if every or name == command:
             module = command_module(name)
             module.add_arguments(sp)
             sp.set_defaults(func=module.run)

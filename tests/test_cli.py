@@ -573,3 +573,56 @@ def test_progress_lines_as_tqdm_bars_have_them(capsys, monkeypatch):
     lines.update(15.0)
     assert lines.line(lines.start + 3.2) == "s: 15/60 s simulated (25 %), 00:03 elapsed, 00:09 remaining"
     assert progress.clock(3725) == "1:02:05" and progress.clock(59.9) == "00:59"
+
+
+# -- shell completion -------------------------------------------------------------------------------
+
+
+def _options(p: argparse.ArgumentParser, path: tuple[str, ...] = ()) -> dict[tuple[str, ...], set[str]]:
+    """Every (sub)command's option strings, from the parser itself."""
+    out = {path: {s for a in p._actions for s in a.option_strings}}
+    for action in p._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                out.update(_options(sub, (*path, name)))
+    return out
+
+
+@pytest.mark.parametrize("shell", ["bash", "zsh"])
+def test_the_completion_script_names_every_command_and_option(shell):
+    pytest.importorskip("shtab")
+    proc = frictwin("completion", shell)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    words = set(re.findall(r"[\w.-]+", proc.stdout))
+    options = _options(cli.parser(every=True))
+    commands = {path[0] for path in options if path}
+    assert commands == set(cli.COMMANDS) and commands <= words
+    assert {"info", "export", "recover", "import"} <= words
+    missing = {(path, o) for path, opts in options.items() for o in opts if o not in words}
+    assert not missing
+
+
+def _complete(script: str, *words: str) -> list[str]:
+    """What bash offers after ``frictwin WORDS`` (the last word being typed), through the script."""
+    line = " ".join(["frictwin", *words])
+    program = (
+        f"{script}\n"
+        f"COMP_WORDS=(frictwin {' '.join(words)}); COMP_CWORD={len(words)}; COMP_LINE={line!r}; "
+        f"COMP_POINT={len(line)}\n"
+        '$(complete -p frictwin | sed -E "s/.*-F ([^ ]+) .*/\\1/") frictwin "${COMP_WORDS[-1]}" '
+        '"${COMP_WORDS[-2]}"\nprintf "%s\\n" "${COMPREPLY[@]}"\n'
+    )
+    done = subprocess.run(["bash", "-c", program], capture_output=True, text=True, timeout=30)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.split()
+
+
+@pytest.mark.skipif(not Path("/bin/bash").exists(), reason="no bash here")
+def test_bash_completes_commands_and_options_with_the_script():
+    pytest.importorskip("shtab")
+    script = frictwin("completion", "bash").stdout
+    assert _complete(script, "ru") == ["run"]
+    assert set(_complete(script, "c")) == {"check", "compare", "calibrate", "completion"}
+    assert _complete(script, "logs", "export", "x.mcap", "--pa") == ["--parquet"]
+    assert "--encoding" in _complete(script, "run", "t2.toml", "--en")
+    assert set(_complete(script, "run", "t2.toml", "--encoding", "")) == {"json", "cdr"}
