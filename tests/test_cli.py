@@ -602,7 +602,7 @@ def test_the_completion_script_names_every_command_and_option(shell):
     assert not missing
 
 
-def _complete(script: str, *words: str) -> list[str]:
+def _complete(script: str, *words: str, cwd: Path | None = None) -> list[str]:
     """What bash offers after ``frictwin WORDS`` (the last word being typed), through the script."""
     line = " ".join(["frictwin", *words])
     program = (
@@ -612,7 +612,7 @@ def _complete(script: str, *words: str) -> list[str]:
         '$(complete -p frictwin | sed -E "s/.*-F ([^ ]+) .*/\\1/") frictwin "${COMP_WORDS[-1]}" '
         '"${COMP_WORDS[-2]}"\nprintf "%s\\n" "${COMPREPLY[@]}"\n'
     )
-    done = subprocess.run(["bash", "-c", program], capture_output=True, text=True, timeout=30)
+    done = subprocess.run(["bash", "-c", program], capture_output=True, text=True, timeout=30, cwd=cwd)
     assert done.returncode == 0, done.stderr
     return done.stdout.split()
 
@@ -626,3 +626,22 @@ def test_bash_completes_commands_and_options_with_the_script():
     assert _complete(script, "logs", "export", "x.mcap", "--pa") == ["--parquet"]
     assert "--encoding" in _complete(script, "run", "t2.toml", "--en")
     assert set(_complete(script, "run", "t2.toml", "--encoding", "")) == {"json", "cdr"}
+
+
+@pytest.mark.skipif(not Path("/bin/bash").exists(), reason="no bash here")
+def test_bash_completes_the_shipped_names_and_files(tmp_path):
+    """A command's first argument: the shipped names (the data folder's files) and the files here."""
+    pytest.importorskip("shtab")
+    script = frictwin("completion", "bash").stdout
+    (tmp_path / "t2-mine.toml").write_text("")
+    stems = {kind: {p.stem for p in (DATA_DIR / kind).glob("*.toml")} for kind in ("scenarios", "studies", "sweeps")}
+    assert set(_complete(script, "run", "t2-", cwd=tmp_path)) == {
+        s for s in stems["scenarios"] if s.startswith("t2-")
+    } | {"t2-mine.toml"}
+    assert set(_complete(script, "export-ssp", "hydro-1", cwd=tmp_path)) == {
+        s for s in stems["scenarios"] if s.startswith("hydro-1")
+    }
+    assert set(_complete(script, "study", "", cwd=tmp_path)) == stems["studies"] | {"all", "t2-mine.toml"}
+    assert set(_complete(script, "sweep", "h", cwd=tmp_path)) == {s for s in stems["sweeps"] if s.startswith("h")}
+    calibrations = {p.stem for p in (DATA_DIR / "calibrations").glob("stribeck-r*.toml") if "-data" not in p.stem}
+    assert set(_complete(script, "calibrate", "stribeck-r", cwd=tmp_path)) == calibrations >= {"stribeck-rig"}
