@@ -84,7 +84,7 @@ def test_fmus_are_unpacked_once_into_the_cache(tmp_path):
 # -- the command line's help and version: nothing heavy, at once -----------------------------------
 
 #: what ``--help``, ``--version`` and a command's ``--help`` must not import (each a module tree
-#: of its own, 20 to 300 modules, tens to hundreds of ms)
+#: of its own, costing tens to hundreds of ms)
 HEAVY_FOR_HELP = (
     "numpy",
     "scipy",
@@ -105,8 +105,7 @@ HEAVY_FOR_HELP = (
 )
 HELPS = [["--help"], ["--version"], *([c, "--help"] for c in cli.COMMANDS), ["logs", "export", "--help"]]
 #: modules a --help or --version may import beyond a bare interpreter's: argparse, pathlib,
-#: dataclasses and what they pull in, our cli and one command (40 seen; study's 53). numpy alone
-#: brings ~120, importlib.metadata ~60 (which --version does without)
+#: dataclasses, our cli and one command; numpy or importlib.metadata alone would exceed it
 HELP_MODULES = 75
 
 
