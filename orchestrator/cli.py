@@ -72,7 +72,7 @@ def _normal(name: str) -> str:
 
 def installed_versions(*names: str) -> dict[str, str]:
     """The versions of installed distributions, from their ``NAME-VERSION.dist-info`` folders on
-    sys.path (one look at a few folders: importlib.metadata, the fallback, imports ~60 modules)."""
+    sys.path (one look at a few folders; importlib.metadata, the fallback, imports far more)."""
     wanted = {_normal(name): name for name in names}
     found: dict[str, str] = {}
     for entry in sys.path:

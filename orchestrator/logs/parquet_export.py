@@ -18,7 +18,7 @@ from orchestrator.logs.reader import Log
 from orchestrator.logs.source import Problem
 from orchestrator.logs.tables import arrow_table, descriptions, require
 
-ROWS_PER_GROUP = 1 << 16  # rows of a row group (a log's blocks are ~1,000 rows: too small for one)
+ROWS_PER_GROUP = 1 << 16  # rows of a row group (a log's blocks are far smaller: too small for one)
 
 
 def parquet_name(topic: str) -> str:

@@ -60,7 +60,7 @@ def descriptions(schema: dict) -> dict[str, str]:
 
 def _values(pa, column: np.ndarray):
     """One column's values as an Arrow array: numbers and booleans from their buffers (no copy of
-    numbers; pa.array would import pandas, 0.7 s), other objects by pyarrow's inference (None is
+    numbers; pa.array would import pandas), other objects by pyarrow's inference (None is
     null), what it cannot type as JSON text."""
     if column.dtype.kind in "fiu":
         column = np.ascontiguousarray(column)
