@@ -6,6 +6,7 @@ import argparse
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -645,3 +646,20 @@ def test_bash_completes_the_shipped_names_and_files(tmp_path):
     assert set(_complete(script, "sweep", "h", cwd=tmp_path)) == {s for s in stems["sweeps"] if s.startswith("h")}
     calibrations = {p.stem for p in (DATA_DIR / "calibrations").glob("stribeck-r*.toml") if "-data" not in p.stem}
     assert set(_complete(script, "calibrate", "stribeck-r", cwd=tmp_path)) == calibrations >= {"stribeck-rig"}
+
+
+@pytest.mark.skipif(shutil.which("zsh") is None, reason="no zsh here")
+def test_zsh_loads_the_completion_script_from_its_fpath(tmp_path):
+    """The zsh script parses (zsh -n) and compinit, finding it as _frictwin on the fpath, makes it
+    frictwin's completion (what zsh offers is not checked: that needs a terminal)."""
+    pytest.importorskip("shtab")
+    script = frictwin("completion", "zsh").stdout
+    (tmp_path / "fpath").mkdir()
+    (tmp_path / "fpath" / "_frictwin").write_text(script)
+    assert subprocess.run(["zsh", "-n", tmp_path / "fpath" / "_frictwin"], capture_output=True).returncode == 0
+    program = (
+        f"fpath=({tmp_path / 'fpath'} $fpath); autoload -U compinit; compinit -u -d {tmp_path / 'dump'}; "
+        "print -r -- ${_comps[frictwin]}"
+    )
+    done = subprocess.run(["zsh", "-f", "-c", program], capture_output=True, text=True, timeout=30)
+    assert done.stdout.splitlines() == ["_frictwin"], done.stderr
