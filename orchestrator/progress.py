@@ -53,7 +53,7 @@ class Lines:
 
     def __init__(self, desc: str, unit: str, total: float | None = None, show: bool = True, count: str = "") -> None:
         self.desc, self.unit, self.total = desc, unit, total
-        self.count = count or ("{n}/{total} {unit}s" if total is not None else "{n} {unit}s")
+        self.count = count or ("{n}/{total} {unit}{s}" if total is not None else "{n} {unit}{s}")
         self.n: float = 0
         self.postfix = ""
         self.start = time.monotonic()
@@ -67,7 +67,8 @@ class Lines:
     def line(self, now: float | None = None) -> str:
         """The progress line at ``now`` (a ``time.monotonic()``; default: now)."""
         elapsed = (time.monotonic() if now is None else now) - self.start
-        text = f"{self.desc}: {self.count.format(n=self.n, total=self.total, unit=self.unit)}"
+        plural = "" if self.n == 1 and self.total is None else "s"  # "1 simulation", "1/4 runs"
+        text = f"{self.desc}: {self.count.format(n=self.n, total=self.total, unit=self.unit, s=plural)}"
         if self.total:
             text += f" ({100 * min(self.n / self.total, 1):.0f} %)"
         text += f", {clock(elapsed)} elapsed"

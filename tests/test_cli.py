@@ -526,7 +526,7 @@ def test_a_study_in_a_pipe_counts_its_tasks(tmp_path):
     found = [LINE.fullmatch(line) for line in proc.stderr.splitlines()]
     assert found and all(found), proc.stderr
     assert {m["desc"] for m in found} == {"study"} and {m["unit"] for m in found} == {"tasks"}
-    assert all(m["postfix"].startswith("t1-sine/") for m in found)
+    assert all(m["postfix"].startswith("t1-sine/") for m in found if int(m["n"]) > 0)  # the last task done
     runs, figures = len(study_definitions.load("t1-sine").runs), len(study_definitions.load("t1-sine").all_figures())
     assert {int(m["total"]) for m in found} == {runs + figures}
 
@@ -554,7 +554,7 @@ def test_progress_lines_as_tqdm_bars_have_them(capsys, monkeypatch):
         bar.set_postfix_str("cost 1.5")
         time.sleep(0.08)
     first = capsys.readouterr().err.splitlines()
-    assert first and first[0] == "calibrate c: 1 simulations, 00:00 elapsed; cost 1.5", first
+    assert first and first[0] == "calibrate c: 1 simulation, 00:00 elapsed; cost 1.5", first
     bar = progress.counter("x", "run", 4)
     time.sleep(0.05 * (progress.HEARTBEAT + 1.5))  # nothing moved: one heartbeat line
     bar.close()
