@@ -531,6 +531,25 @@ def test_a_study_in_a_pipe_counts_its_tasks(tmp_path):
     assert {int(m["total"]) for m in found} == {runs + figures}
 
 
+CALIBRATION_LINE = re.compile(
+    r"calibrate stribeck-rig-330: (?P<n>\d+) simulations?, \d\d:\d\d elapsed; cost (?P<cost>[\d.e+-]+)"
+)
+
+
+@pytest.mark.slow
+def test_a_calibration_in_a_pipe_counts_its_simulations(tmp_path):
+    """No total is known: the count of simulations and the best cost so far, which only falls."""
+    env = {**os.environ, "FRICTWIN_PROGRESS_SECONDS": "0.3"}
+    proc = frictwin("calibrate", "stribeck-rig-330", "-o", tmp_path, env=env)
+    assert proc.returncode == 0, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if not line.startswith("frictwin: warning: ")]
+    found = [CALIBRATION_LINE.fullmatch(line) for line in lines]
+    assert len(found) >= 2 and all(found), proc.stderr
+    counts, costs = [int(m["n"]) for m in found], [float(m["cost"]) for m in found]
+    assert counts == sorted(counts) and costs == sorted(costs, reverse=True)
+    assert counts[-1] <= int(re.search(r"; (\d+) simulations \(nfev", proc.stdout)[1])  # the summary's count
+
+
 def test_v_adds_the_debug_log_on_stderr(tmp_path):
     proc = frictwin("-v", "run", T2, "--stop-time", "0.5", "-o", tmp_path / "a.mcap")
     assert proc.returncode == 0
