@@ -72,20 +72,25 @@ def ros2msg(fields: list[str], signals=()) -> bytes:
     return "".join(lines).encode()
 
 
-def ros2msg_units(text: bytes) -> dict[str, str]:
-    """Field -> unit (``t`` aside) of a ros2msg definition whose field comments end in ``[unit]``."""
-    units = {}
+def ros2msg_notes(text: bytes) -> dict[str, str]:
+    """Field -> its comment (``t`` aside) in a ros2msg definition: what ``ros2msg`` writes, the
+    description and ``[unit]``."""
+    notes = {}
     try:
         lines = text.decode().splitlines()
     except UnicodeDecodeError:
-        return units
+        return notes
     for line in lines:
         code, _, comment = line.partition("#")
         parts = code.split()
-        found = _UNIT.search(comment)
-        if len(parts) >= 2 and parts[1] != "t" and "=" not in code and found:
-            units[parts[1]] = found.group(1)
-    return units
+        if len(parts) >= 2 and parts[1] != "t" and "=" not in code and comment.strip():
+            notes[parts[1]] = comment.strip()
+    return notes
+
+
+def ros2msg_units(text: bytes) -> dict[str, str]:
+    """Field -> unit (``t`` aside) of a ros2msg definition whose field comments end in ``[unit]``."""
+    return {name: found.group(1) for name, note in ros2msg_notes(text).items() if (found := _UNIT.search(note))}
 
 
 def ros2msg_fields(text: bytes) -> list[str] | None:
@@ -182,6 +187,16 @@ def schema_units(schema: dict, prefix: str = "", legacy: bool | None = None) -> 
         elif found:
             units[name] = found.group(1)
     return units
+
+
+def schema_descriptions(schema: dict) -> dict[str, str]:
+    """Field -> description (``t`` aside) of a jsonschema object's properties."""
+    props = schema.get("properties") if isinstance(schema, dict) else None
+    return {
+        k: p["description"]
+        for k, p in (props.items() if isinstance(props, dict) else ())
+        if isinstance(p, dict) and isinstance(p.get("description"), str) and k != "t"
+    }
 
 
 def channel_schema(instance: str, model: str, signals, cdr: tuple[str, ...] = ()) -> tuple[str, str, bytes, str]:

@@ -160,7 +160,15 @@ def _decoded(name: str, model: str, schema: dict, times: np.ndarray, messages: l
     record = Schema(id=1, name=layout.schema_name(model), encoding=layout.SCHEMA_ENCODING, data=data)
     decoder = ChannelDecoder(name, channel, record)
     stamps, fields = decoder.decode(np.array(times), messages)
-    return Topic(name, stamps, fields or decoder.empty(), decoder.schema, decoder.fields(), units=decoder.units)
+    return Topic(
+        name,
+        stamps,
+        fields or decoder.empty(),
+        decoder.schema,
+        decoder.fields(),
+        units=decoder.units,
+        descriptions=decoder.descriptions,
+    )
 
 
 _SCHEMAS: dict[tuple, dict] = {}  # an instance's channel -> its parsed jsonschema, the same every run

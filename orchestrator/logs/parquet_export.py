@@ -16,7 +16,7 @@ from orchestrator.logs.alignment import Side
 from orchestrator.logs.csv_export import csv_name
 from orchestrator.logs.reader import Log
 from orchestrator.logs.source import Problem
-from orchestrator.logs.tables import arrow_table, descriptions, require
+from orchestrator.logs.tables import arrow_table, require
 
 ROWS_PER_GROUP = 1 << 16  # rows of a row group (a log's blocks are far smaller: too small for one)
 
@@ -70,9 +70,9 @@ def _meta(side: Side, topic: str) -> tuple[dict[str, str], dict[str, str]]:
     """(units, descriptions) of a topic of the log."""
     if side.log is not None:
         t = side.log.topics[topic]
-        return t.units, descriptions(t.schema)
+        return t.units, t.descriptions
     d = next(d for d in side.decoders.values() if d.topic == topic)
-    return d.units, descriptions(d.schema)
+    return d.units, d.descriptions
 
 
 def _empty(side: Side, topic: str) -> dict[str, np.ndarray]:

@@ -40,10 +40,13 @@ class Topic:
     encoding: str = READABLE_ENCODING  # the channel's message encoding
     decodable: bool | None = None  # whether frictwin read its fields (None: when it is JSON)
     units: dict[str, str] | None = None  # field -> unit (None: the schema's, ``layout.schema_units``)
+    descriptions: dict[str, str] | None = None  # field -> description (None: the schema's)
 
     def __post_init__(self) -> None:
         if self.units is None:
             self.units = layout.schema_units(self.schema)
+        if self.descriptions is None:
+            self.descriptions = layout.schema_descriptions(self.schema)
 
     @property
     def t(self) -> np.ndarray:
@@ -176,6 +179,7 @@ class ChannelDecoder:
                 self.problems["schema"] = Problem(f"{topic}: its jsonschema is not JSON; fields taken from the data")
         self.declared = payloads.specs_from_schema(self.schema) if isinstance(self.schema, dict) else {}
         self.units = layout.schema_units(self.schema)
+        self.descriptions = layout.schema_descriptions(self.schema)
         self.numbers = bool(self.declared) and all(  # every field a float (frictwin's): orjson parses it
             s.kind == "number" or (s.kind == "array" and s.element == "number") for s in self.declared.values()
         )
@@ -192,6 +196,7 @@ class ChannelDecoder:
                 self.cdr = layout.cdr_dtype(names)
                 self.specs = {n: FieldSpec(n, (n,), "number") for n in names if n != "t"}
                 self.units = layout.ros2msg_units(schema.data)
+                self.descriptions = layout.ros2msg_notes(schema.data)
 
     @property
     def readable(self) -> bool:
@@ -319,6 +324,7 @@ def read_log(path: Path, topics: list[str] | None = None) -> Log:
                 dec.encoding,
                 dec.readable,
                 dec.units,
+                dec.descriptions,
             )
         problems = source.problems + [p for d in decs.values() for p in d.problems.values()]
         _log.debug(

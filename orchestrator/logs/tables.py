@@ -36,6 +36,7 @@ class Topic(Protocol):
     schema: dict
     specs: dict[str, FieldSpec]
     units: dict[str, str]
+    descriptions: dict[str, str]
 
 
 def require(module: str):
@@ -47,15 +48,6 @@ def require(module: str):
     except ImportError:
         top = module.split(".")[0]
         raise ImportError(f"frictwin's tables need {top}, which is not installed: {INSTALL[top]}") from None
-
-
-def descriptions(schema: dict) -> dict[str, str]:
-    props = schema.get("properties") if isinstance(schema, dict) else None
-    return {
-        k: p["description"]
-        for k, p in (props.items() if isinstance(props, dict) else ())
-        if isinstance(p, dict) and isinstance(p.get("description"), str) and k != "t"
-    }
 
 
 def _values(pa, column: np.ndarray):
@@ -106,7 +98,7 @@ def arrow_table(
 def to_arrow(topic: Topic) -> pa.Table:
     """A topic (``Log.topic``, readable) as an Arrow table."""
     specs = topic.specs or {n: spec_of(n, c) for n, c in topic.fields.items()}
-    return arrow_table(topic.name, topic.times_ns, topic.fields, specs, topic.units, descriptions(topic.schema))
+    return arrow_table(topic.name, topic.times_ns, topic.fields, specs, topic.units, topic.descriptions)
 
 
 def to_pandas(topic: Topic) -> pd.DataFrame:

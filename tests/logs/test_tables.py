@@ -261,3 +261,19 @@ def test_run_scenario_without_a_file_gives_the_log_read_log_would(tmp_path):
     pd = pytest.importorskip("pandas")
     frame = memory.log.topic("/plant").to_pandas()
     assert isinstance(frame, pd.DataFrame) and frame["x1"].tolist() == x1.tolist()
+
+
+def test_a_cdr_log_gives_the_json_logs_tables_metadata_too(t2, tmp_path):
+    """The same run in CDR: its Parquet files equal the JSON log's, the units and descriptions of
+    the ros2msg comments as field metadata (schemas compared with their metadata)."""
+    cdr = tmp_path / "t2-cdr.mcap"
+    assert main(["run", str(T2), "-o", str(cdr), "--stop-time", "2", "--encoding", "cdr", "-q"]) == 0
+    for log, out in ((t2, "json"), (cdr, "cdr")):
+        assert main(["logs", "export", str(log), "--parquet", str(tmp_path / out)]) == 0
+    names = sorted(p.name for p in (tmp_path / "json").iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "cdr").iterdir()) and len(names) == 5
+    for name in names:
+        a, b = pq.read_table(tmp_path / "json" / name), pq.read_table(tmp_path / "cdr" / name)
+        assert a.schema.equals(b.schema, check_metadata=True) and a.equals(b), name
+    plant = read_log(cdr).topic("/plant")
+    assert plant.descriptions["x2"] == "Angular speed [rad/s]" and plant.units["x2"] == "rad/s"
