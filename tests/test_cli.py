@@ -682,3 +682,19 @@ def test_zsh_loads_the_completion_script_from_its_fpath(tmp_path):
     )
     done = subprocess.run(["zsh", "-f", "-c", program], capture_output=True, text=True, timeout=30)
     assert done.stdout.splitlines() == ["_frictwin"], done.stderr
+
+
+def test_completion_without_shtab_is_one_line_naming_it():
+    program = (
+        "import sys\n"
+        "class NotInstalled:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.partition('.')[0] == 'shtab':\n"
+        "            raise ModuleNotFoundError(name, name=name)\n"
+        "sys.meta_path.insert(0, NotInstalled())\n"
+        "from orchestrator.cli import main\n"
+        "sys.exit(main(['completion', 'bash']))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr == "frictwin: error: completion needs the package shtab: pip install shtab\n"
