@@ -51,17 +51,17 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    if not (args.csv or args.parquet):
+    if args.csv is None and args.parquet is None:
         raise UserError("logs export: give --csv DIR, --parquet DIR or both")
     for folder, option in ((args.csv, "--csv"), (args.parquet, "--parquet")):
-        if folder:
+        if folder is not None:
             output_folder(folder, option)  # both checked before either is written
     problems = []
-    if args.csv:
+    if args.csv is not None:
         from orchestrator.logs.csv_export import export_csv
 
         problems = _exported(*export_csv(Path(args.file), Path(args.csv)))
-    if args.parquet:
+    if args.parquet is not None:
         from orchestrator.logs.parquet_export import export_parquet
 
         try:

@@ -277,3 +277,15 @@ def test_a_cdr_log_gives_the_json_logs_tables_metadata_too(t2, tmp_path):
         assert a.schema.equals(b.schema, check_metadata=True) and a.equals(b), name
     plant = read_log(cdr).topic("/plant")
     assert plant.descriptions["x2"] == "Angular speed [rad/s]" and plant.units["x2"] == "rad/s"
+
+
+def test_parquet_into_a_file_is_refused_before_anything_is_written(t2, tmp_path, capsys):
+    """Both folders are checked first: a --parquet that is a file leaves no CSV folder behind."""
+    (tmp_path / "file").write_text("")
+    code = main(["logs", "export", str(t2), "--csv", str(tmp_path / "csv"), "--parquet", str(tmp_path / "file")])
+    assert code == 2 and not (tmp_path / "csv").exists()
+    assert (
+        capsys.readouterr().err == f"frictwin: error: --parquet {tmp_path / 'file'}: is a regular file, not a folder\n"
+    )
+    assert main(["logs", "export", str(t2), "--parquet", ""]) == 2
+    assert capsys.readouterr().err.startswith('frictwin: error: --parquet "": an empty name')
