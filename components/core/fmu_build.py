@@ -1,6 +1,7 @@
 """Build native FMI 2.0 / 3.0 co-simulation FMUs from declarations, incrementally.
 
-Each FMU holds its modelDescription, its C sources (shared runtime plus the generated
+Each FMU holds its modelDescription, its documentation (documentation/index.html: what an
+importer must do to reproduce our runs), its C sources (shared runtime plus the generated
 model.c) and the binary for this platform, compiled with fmpy's CMake settings
 (``fmpy.build.create_cmake_settings``) and the system cmake. An FMU whose inputs (sources,
 model description, compiler flags, fmpy version) are unchanged is not rebuilt.
@@ -28,8 +29,8 @@ from components.core.fmi import C_FLAGS, FMPY_SCHEMA_LOCK, c_header
 from components.core.version import package_version
 
 RUNTIME_FILES = {
-    2: ["fw_runtime.h", "fw_runtime.c", "fw_state.c", "fw_integrators.c", "fw_fmi2.c"],
-    3: ["fw_runtime.h", "fw_runtime.c", "fw_state.c", "fw_integrators.c", "fw_fmi3.c"],
+    2: ["fw_runtime.h", "fw_runtime.c", "fw_state.c", "fw_integrators.c", "fw_model_exchange.c", "fw_fmi2.c"],
+    3: ["fw_runtime.h", "fw_runtime.c", "fw_state.c", "fw_integrators.c", "fw_model_exchange.c", "fw_fmi3.c"],
 }
 #: generated next to the runtime: the tables it shares with the Python stepper
 TABLES_HEADER = "fw_fmi.h"
@@ -64,6 +65,8 @@ def stage(component: Component, fmi: int, directory: Path) -> list[str]:
     (sources_dir / TABLES_HEADER).write_text(c_header())
     (sources_dir / "model.c").write_text(gen.c_source())
     model_description.write(gen, fmi, package_version(), directory / "modelDescription.xml", compiled)
+    (directory / "documentation").mkdir()
+    (directory / "documentation" / "index.html").write_text(model_description.documentation(gen))
     if fmi == 3:
         model_description.write_build_description(gen, sources_dir / "buildDescription.xml", compiled, C_FLAGS)
     return compiled

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from orchestrator.calibration.definition import SHIPPED
 from orchestrator.files import output_folder
-from orchestrator.paths import ROOT
+from orchestrator.paths import RESULTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
     from orchestrator.calibration.calibrate import FIGURE, calibrate
 
     cal = definition.load(args.file)
-    out = Path(args.output) if args.output else ROOT / "results" / "calibrations" / cal.name
+    out = Path(args.output) if args.output else RESULTS / "calibrations" / cal.name
     content, result = calibrate(cal, out)
     print("\n".join(summary(content)))
     for line in report.warnings(result):
