@@ -48,7 +48,7 @@ def test_export_of_thousands_of_topics_under_a_low_open_files_limit(tmp_path):
     assert len(files) == 2000 and not list(out.glob("*.part"))
     with open(out / "t1234.csv", newline="") as f:
         assert list(csv.reader(f)) == [
-            ["t", "x", "y"],
+            ["t [s]", "x", "y"],
             ["0.0", "0.0", "-0.0"],
             ["0.001", "0.125", "-1.0"],
             ["0.002", "0.25", "-2.0"],
@@ -119,7 +119,7 @@ def test_a_schema_nested_thousands_deep_is_not_recursed_into(tmp_path):
     proc = frictwin("logs", "export", log, "--csv", tmp_path / "csv")
     assert proc.returncode == 1
     assert "its jsonschema is not JSON of at most 64 levels; fields taken from the data" in one_line(proc.stderr)
-    assert (tmp_path / "csv" / "a.csv").read_text().splitlines()[:2] == ["t,x,y", "0.0,0.0,-0.0"]
+    assert (tmp_path / "csv" / "a.csv").read_text().splitlines()[:2] == ["t [s],x,y", "0.0,0.0,-0.0"]
 
 
 def test_export_of_a_truncated_log_writes_what_it_read_and_exits_1(tmp_path):
