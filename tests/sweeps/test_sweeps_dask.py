@@ -363,7 +363,7 @@ def test_ctrl_c_keeps_the_finished_rows_and_resume_completes_the_sweep(files):
     # a terminal's Ctrl-C: SIGINT to the whole process group (the local workers too); SIGINT as a
     # terminal leaves it (a shell without job control starts background jobs with it ignored)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "orchestrator", "sweep", str(files["long"]), "-o", str(out), "--workers", "2", "-q"],
+        [sys.executable, "-m", "orchestrator", "sweep", str(files["long"]), "-o", str(out), "--workers", "2"],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
