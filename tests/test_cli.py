@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -340,9 +342,9 @@ def test_compare_logs_info_and_csv_export(tmp_path):
     assert export.returncode == 0
     lines = (tmp_path / "csv" / "observer.csv").read_text().splitlines()
     header = lines[0].split(",")
-    assert header[0] == "t" and "x2_hat" in header and len(lines) == 2002
+    assert header[0] == "t [s]" and "x2_hat [m/s]" in header and len(lines) == 2002
     log = read_log(tmp_path / "a.mcap")
-    assert float(lines[-1].split(",")[header.index("x2_hat")]) == log.topic("observer")["x2_hat"][-1]
+    assert float(lines[-1].split(",")[header.index("x2_hat [m/s]")]) == log.topic("observer")["x2_hat"][-1]
 
 
 def test_an_output_that_cannot_be_written_is_a_user_error(tmp_path):
@@ -485,3 +487,214 @@ def test_an_observer_that_overrides_nothing_works_in_a_run(tmp_path):
     for topic in a.topics:
         for field in a.topics[topic].fields:
             assert np.array_equal(a.topics[topic][field], b.topics[topic][field]), (topic, field)
+
+
+# -- batch-friendly output: progress lines off a terminal, -q, -v ---------------------------------
+
+LINE = re.compile(
+    r"(?P<desc>[\w-]+): (?P<n>\d+)/(?P<total>\d+) (?P<unit>.+?) \((?P<pct>\d+) %\), (?P<elapsed>\d\d:\d\d) elapsed"
+    r"(, (?P<remaining>\d\d:\d\d) remaining)?(; (?P<postfix>.*))?"
+)
+
+
+def test_a_run_in_a_pipe_prints_progress_lines_and_q_silences_them(tmp_path):
+    """stderr a pipe: a line every FRICTWIN_PROGRESS_SECONDS (done/total, elapsed, remaining), no
+    bar; -q: none, the summary stays; the log is the same either way."""
+    env = {**os.environ, "FRICTWIN_PROGRESS_SECONDS": "0.15"}
+    args = ["run", T2, "--stop-time", "3", "--realtime", "4"]
+    loud = frictwin(*args, "-o", tmp_path / "a.mcap", env=env)
+    assert loud.returncode == 0, loud.stderr
+    lines = loud.stderr.splitlines()
+    found = [LINE.fullmatch(line) for line in lines]
+    assert len(lines) >= 3 and all(found) and "\r" not in loud.stderr, loud.stderr
+    done = [int(m["n"]) for m in found]
+    assert done == sorted(done) and done[0] < 3 and {m["total"] for m in found} == {"3"}
+    assert {m["desc"] for m in found} == {"t2-tracking-ii"} and {m["unit"] for m in found} == {"s simulated"}
+    assert all(m["remaining"] for m in found if int(m["n"]) > 0)
+    quiet = frictwin(*args, "-o", tmp_path / "b.mcap", "-q", env=env)
+    assert quiet.returncode == 0 and quiet.stderr.startswith("realtime") is False
+    assert not any(LINE.fullmatch(line) for line in quiet.stderr.splitlines()), quiet.stderr
+    assert quiet.stdout.startswith("completed in ") and "realtime 4x" in quiet.stdout
+    a, b = read_log(tmp_path / "a.mcap"), read_log(tmp_path / "b.mcap")
+    assert np.array_equal(a.signal("plant.x1")[1], b.signal("plant.x1")[1])
+
+
+def test_a_study_in_a_pipe_counts_its_tasks(tmp_path):
+    env = {**os.environ, "FRICTWIN_PROGRESS_SECONDS": "0.2"}
+    proc = frictwin("study", "t1-sine", "-o", tmp_path, "--stop-time", "2", "--jobs", "1", env=env)
+    assert proc.returncode == 0, proc.stderr
+    found = [LINE.fullmatch(line) for line in proc.stderr.splitlines()]
+    assert found and all(found), proc.stderr
+    assert {m["desc"] for m in found} == {"study"} and {m["unit"] for m in found} == {"tasks"}
+    assert all(m["postfix"].startswith("t1-sine/") for m in found if int(m["n"]) > 0)  # the last task done
+    runs, figures = len(study_definitions.load("t1-sine").runs), len(study_definitions.load("t1-sine").all_figures())
+    assert {int(m["total"]) for m in found} == {runs + figures}
+
+
+CALIBRATION_LINE = re.compile(
+    r"calibrate stribeck-rig-330: (?P<n>\d+) simulations?, \d\d:\d\d elapsed; cost (?P<cost>[\d.e+-]+)"
+)
+
+
+@pytest.mark.slow
+def test_a_calibration_in_a_pipe_counts_its_simulations(tmp_path):
+    """No total is known: the count of simulations and the best cost so far, which only falls."""
+    env = {**os.environ, "FRICTWIN_PROGRESS_SECONDS": "0.3"}
+    proc = frictwin("calibrate", "stribeck-rig-330", "-o", tmp_path, env=env)
+    assert proc.returncode == 0, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if not line.startswith("frictwin: warning: ")]
+    found = [CALIBRATION_LINE.fullmatch(line) for line in lines]
+    assert len(found) >= 2 and all(found), proc.stderr
+    counts, costs = [int(m["n"]) for m in found], [float(m["cost"]) for m in found]
+    assert counts == sorted(counts) and costs == sorted(costs, reverse=True)
+    assert counts[-1] <= int(re.search(r"; (\d+) simulations \(nfev", proc.stdout)[1])  # the summary's count
+
+
+def test_v_adds_the_debug_log_on_stderr(tmp_path):
+    proc = frictwin("-v", "run", T2, "--stop-time", "0.5", "-o", tmp_path / "a.mcap")
+    assert proc.returncode == 0
+    debug = [line for line in proc.stderr.splitlines() if line.startswith("frictwin: DEBUG ")]
+    assert len(debug) == len(proc.stderr.splitlines()) >= 3, proc.stderr
+    assert "orchestrator.cosim.run.loop: stepping: " in proc.stderr
+    assert debug[-1].endswith("orchestrator.cli: run ended in " + debug[-1].split(" ended in ")[1])
+    assert "exit code 0" in debug[-1]
+    plain = frictwin("run", T2, "--stop-time", "0.5", "-o", tmp_path / "b.mcap")
+    assert plain.returncode == 0 and plain.stderr == "", plain.stderr
+
+
+def test_progress_lines_as_tqdm_bars_have_them(capsys, monkeypatch):
+    """``Lines`` in-process: a line once an interval passed and the count moved, a heartbeat when
+    it did not, none before the first interval or after close; its write() stays with -q."""
+    from orchestrator import progress
+
+    monkeypatch.setenv("FRICTWIN_PROGRESS_SECONDS", "0.05")
+    with progress.counter("calibrate c", "simulation") as bar:  # no total: no percentage, no remaining
+        bar.update()
+        bar.set_postfix_str("cost 1.5")
+        time.sleep(0.08)
+    first = capsys.readouterr().err.splitlines()
+    assert first and first[0] == "calibrate c: 1 simulation, 00:00 elapsed; cost 1.5", first
+    bar = progress.counter("x", "run", 4)
+    time.sleep(0.05 * (progress.HEARTBEAT + 1.5))  # nothing moved: one heartbeat line
+    bar.close()
+    time.sleep(0.1)
+    assert capsys.readouterr().err.splitlines() == ["x: 0/4 runs (0 %), 00:00 elapsed"]
+    progress.configure(quiet=True)
+    try:
+        bar = progress.counter("x", "run", 4)
+        bar.update(2)
+        time.sleep(0.12)
+        bar.write("frictwin: r1: not run: lost")
+        bar.close()
+    finally:
+        progress.configure(quiet=False)
+    assert capsys.readouterr().err == "frictwin: r1: not run: lost\n"
+    lines = progress.Lines("s", "s", 60.0, show=False, count="{n:.0f}/{total:.0f} s simulated")
+    lines.update(15.0)
+    assert lines.line(lines.start + 3.2) == "s: 15/60 s simulated (25 %), 00:03 elapsed, 00:09 remaining"
+    assert progress.clock(3725) == "1:02:05" and progress.clock(59.9) == "00:59"
+
+
+# -- shell completion -------------------------------------------------------------------------------
+
+
+def _options(p: argparse.ArgumentParser, path: tuple[str, ...] = ()) -> dict[tuple[str, ...], set[str]]:
+    """Every (sub)command's option strings, from the parser itself."""
+    out = {path: {s for a in p._actions for s in a.option_strings}}
+    for action in p._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                out.update(_options(sub, (*path, name)))
+    return out
+
+
+@pytest.mark.parametrize("shell", ["bash", "zsh"])
+def test_the_completion_script_names_every_command_and_option(shell):
+    pytest.importorskip("shtab")
+    proc = frictwin("completion", shell)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    words = set(re.findall(r"[\w.-]+", proc.stdout))
+    options = _options(cli.parser(every=True))
+    commands = {path[0] for path in options if path}
+    assert commands == set(cli.COMMANDS) and commands <= words
+    assert {"info", "export", "recover", "import"} <= words
+    missing = {(path, o) for path, opts in options.items() for o in opts if o not in words}
+    assert not missing
+
+
+def _complete(script: str, *words: str, cwd: Path | None = None) -> list[str]:
+    """What bash offers after ``frictwin WORDS`` (the last word being typed), through the script."""
+    line = " ".join(["frictwin", *words])
+    program = (
+        f"{script}\n"
+        f"COMP_WORDS=(frictwin {' '.join(words)}); COMP_CWORD={len(words)}; COMP_LINE={line!r}; "
+        f"COMP_POINT={len(line)}\n"
+        '$(complete -p frictwin | sed -E "s/.*-F ([^ ]+) .*/\\1/") frictwin "${COMP_WORDS[-1]}" '
+        '"${COMP_WORDS[-2]}"\nprintf "%s\\n" "${COMPREPLY[@]}"\n'
+    )
+    done = subprocess.run(["bash", "-c", program], capture_output=True, text=True, timeout=30, cwd=cwd)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.split()
+
+
+@pytest.mark.skipif(not Path("/bin/bash").exists(), reason="no bash here")
+def test_bash_completes_commands_and_options_with_the_script():
+    pytest.importorskip("shtab")
+    script = frictwin("completion", "bash").stdout
+    assert _complete(script, "ru") == ["run"]
+    assert set(_complete(script, "c")) == {"check", "compare", "calibrate", "completion"}
+    assert _complete(script, "logs", "export", "x.mcap", "--pa") == ["--parquet"]
+    assert "--encoding" in _complete(script, "run", "t2.toml", "--en")
+    assert set(_complete(script, "run", "t2.toml", "--encoding", "")) == {"json", "cdr"}
+
+
+@pytest.mark.skipif(not Path("/bin/bash").exists(), reason="no bash here")
+def test_bash_completes_the_shipped_names_and_files(tmp_path):
+    """A command's first argument: the shipped names (the data folder's files) and the files here."""
+    pytest.importorskip("shtab")
+    script = frictwin("completion", "bash").stdout
+    (tmp_path / "t2-mine.toml").write_text("")
+    stems = {kind: {p.stem for p in (DATA_DIR / kind).glob("*.toml")} for kind in ("scenarios", "studies", "sweeps")}
+    assert set(_complete(script, "run", "t2-", cwd=tmp_path)) == {
+        s for s in stems["scenarios"] if s.startswith("t2-")
+    } | {"t2-mine.toml"}
+    assert set(_complete(script, "export-ssp", "hydro-1", cwd=tmp_path)) == {
+        s for s in stems["scenarios"] if s.startswith("hydro-1")
+    }
+    assert set(_complete(script, "study", "", cwd=tmp_path)) == stems["studies"] | {"all", "t2-mine.toml"}
+    assert set(_complete(script, "sweep", "h", cwd=tmp_path)) == {s for s in stems["sweeps"] if s.startswith("h")}
+    calibrations = {p.stem for p in (DATA_DIR / "calibrations").glob("stribeck-r*.toml") if "-data" not in p.stem}
+    assert set(_complete(script, "calibrate", "stribeck-r", cwd=tmp_path)) == calibrations >= {"stribeck-rig"}
+
+
+@pytest.mark.skipif(shutil.which("zsh") is None, reason="no zsh here")
+def test_zsh_loads_the_completion_script_from_its_fpath(tmp_path):
+    """The zsh script parses (zsh -n) and compinit, finding it as _frictwin on the fpath, makes it
+    frictwin's completion (what zsh offers is not checked: that needs a terminal)."""
+    pytest.importorskip("shtab")
+    script = frictwin("completion", "zsh").stdout
+    (tmp_path / "fpath").mkdir()
+    (tmp_path / "fpath" / "_frictwin").write_text(script)
+    assert subprocess.run(["zsh", "-n", tmp_path / "fpath" / "_frictwin"], capture_output=True).returncode == 0
+    program = (
+        f"fpath=({tmp_path / 'fpath'} $fpath); autoload -U compinit; compinit -u -d {tmp_path / 'dump'}; "
+        "print -r -- ${_comps[frictwin]}"
+    )
+    done = subprocess.run(["zsh", "-f", "-c", program], capture_output=True, text=True, timeout=30)
+    assert done.stdout.splitlines() == ["_frictwin"], done.stderr
+
+
+def test_completion_without_shtab_is_one_line_naming_it():
+    program = (
+        "import sys\n"
+        "class NotInstalled:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.partition('.')[0] == 'shtab':\n"
+        "            raise ModuleNotFoundError(name, name=name)\n"
+        "sys.meta_path.insert(0, NotInstalled())\n"
+        "from orchestrator.cli import main\n"
+        "sys.exit(main(['completion', 'bash']))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr == "frictwin: error: completion needs the package shtab: pip install shtab\n"

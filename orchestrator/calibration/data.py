@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.calibration.definition import Calibration
+from orchestrator.cosim.tables.table import column_name
 from orchestrator.cosim.timebase import MAX_NS, NS
 from orchestrator.errors import UserError
 from orchestrator.files import open_input
@@ -153,7 +154,7 @@ def _from_csv(path: Path, f, columns: dict[str, str]) -> dict[str, Series]:
     """The columns used of the CSV stream ``f``, read row by row (the others are not kept)."""
     reader = csv.reader(io.TextIOWrapper(f, encoding="utf-8-sig", newline=""))
     try:
-        header = [h.strip() for h in next(reader, [])]
+        header = [column_name(h) for h in next(reader, [])]  # "y [rad]" is the column y
         if not header:
             raise UserError(f"data: {path}: expected a header (time, then column names) and data rows")
         missing = [(c, where) for c, where in columns.items() if c not in header[1:]]

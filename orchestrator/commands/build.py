@@ -66,7 +66,7 @@ def _build(out: Path, args: argparse.Namespace) -> list:
     from orchestrator.progress import counter
 
     total = len(all_components()) * len(VERSIONS)
-    with counter("build", "fmu", total) as bar:
+    with counter("build", "FMU", total) as bar:
         return build_all(out, force=args.force, jobs=args.jobs, progress=lambda b: bar.update())
 
 

@@ -10,6 +10,8 @@ their log times but no fields. ``ChannelDecoder`` streams one channel block by b
 from __future__ import annotations
 
 import json
+import logging
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,6 +26,7 @@ from orchestrator.logs.source import LogSource, Problem, seconds
 
 READABLE_ENCODING = "json"
 READS = "json, and cdr of float64 fields"  # what frictwin reads, in words
+_log = logging.getLogger(__name__)
 _EMPTY = {"number": np.float64, "integer": np.int64, "boolean": np.bool_}
 
 
@@ -36,10 +39,41 @@ class Topic:
     specs: dict[str, FieldSpec] = field(default_factory=dict)
     encoding: str = READABLE_ENCODING  # the channel's message encoding
     decodable: bool | None = None  # whether frictwin read its fields (None: when it is JSON)
+    units: dict[str, str] | None = None  # field -> unit (None: the schema's, ``layout.schema_units``)
+    descriptions: dict[str, str] | None = None  # field -> description (None: the schema's)
+
+    def __post_init__(self) -> None:
+        if self.units is None:
+            self.units = layout.schema_units(self.schema)
+        if self.descriptions is None:
+            self.descriptions = layout.schema_descriptions(self.schema)
 
     @property
     def t(self) -> np.ndarray:
         return self.times_ns / NS
+
+    def to_arrow(self):
+        """The topic as a ``pyarrow.Table``: ``t_ns`` (int64), then every field, units and
+        descriptions as field metadata (``logs.tables``; needs pyarrow: ``frictwin[sweep]``)."""
+        from orchestrator.logs import tables
+
+        self._check_readable()
+        return tables.to_arrow(self)
+
+    def to_pandas(self):
+        """The topic as a ``pandas.DataFrame`` indexed by ``t`` (seconds): ``t_ns``, then every
+        field (an array field one column per element, ``x[1]``, ...); ``attrs["units"]``."""
+        from orchestrator.logs import tables
+
+        self._check_readable()
+        return tables.to_pandas(self)
+
+    def _check_readable(self) -> None:
+        if not self.readable:
+            raise UserError(
+                f"topic {self.name} has message encoding {self.encoding!r}, which frictwin cannot read "
+                f"(it reads {READS})"
+            )
 
     @property
     def readable(self) -> bool:
@@ -150,6 +184,8 @@ class ChannelDecoder:
                     "fields taken from the data"
                 )
         self.declared = payloads.specs_from_schema(self.schema) if isinstance(self.schema, dict) else {}
+        self.units = layout.schema_units(self.schema)
+        self.descriptions = layout.schema_descriptions(self.schema)
         self.numbers = bool(self.declared) and all(  # every field a float (frictwin's): orjson parses it
             s.kind == "number" or (s.kind == "array" and s.element == "number") for s in self.declared.values()
         )
@@ -165,6 +201,8 @@ class ChannelDecoder:
             if names is not None:
                 self.cdr = layout.cdr_dtype(names)
                 self.specs = {n: FieldSpec(n, (n,), "number") for n in names if n != "t"}
+                self.units = layout.ros2msg_units(schema.data)
+                self.descriptions = layout.ros2msg_notes(schema.data)
 
     @property
     def readable(self) -> bool:
@@ -254,7 +292,7 @@ def decoders(source: LogSource) -> dict[int, ChannelDecoder]:
 
 def read_log(path: Path, topics: list[str] | None = None) -> Log:
     """Every message of every (or the given) topic as arrays; UserError if unreadable."""
-    path = Path(path)
+    path, start = Path(path), time.perf_counter()
     wanted = None if topics is None else {layout.topic(t) for t in topics}
     with LogSource(path) as source:
         ids = None
@@ -285,9 +323,25 @@ def read_log(path: Path, topics: list[str] | None = None) -> Log:
             columns = {n: c if c is not None else empty[n] for n, c in columns.items()} if stamps else empty
             times = np.concatenate(stamps) if stamps else np.empty(0, np.int64)
             result[dec.topic] = Topic(
-                dec.topic, times, columns if dec.readable else {}, dec.schema, dec.fields(), dec.encoding, dec.readable
+                dec.topic,
+                times,
+                columns if dec.readable else {},
+                dec.schema,
+                dec.fields(),
+                dec.encoding,
+                dec.readable,
+                dec.units,
+                dec.descriptions,
             )
         problems = source.problems + [p for d in decs.values() for p in d.problems.values()]
+        _log.debug(
+            "read %s: %d topics, %d messages in %.3f s%s",
+            path,
+            len(result),
+            sum(len(t.times_ns) for t in result.values()),
+            time.perf_counter() - start,
+            f"; {len(problems)} problems" if problems else "",
+        )
         return Log(
             path,
             result,

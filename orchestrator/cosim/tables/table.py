@@ -173,6 +173,13 @@ def read_table(
 
 # -- CSV ---------------------------------------------------------------------------------------
 
+_UNIT = re.compile(r"\s+\[[^\[\]]*\]$")  # " [rad]" after a name: the unit `frictwin logs export` writes
+
+
+def column_name(header: str) -> str:
+    """A CSV column's name without the unit it may carry: ``x1 [rad]`` -> ``x1`` (``v[2]`` is kept)."""
+    return _UNIT.sub("", header.strip())
+
 
 class _Hashed(io.RawIOBase):
     """A binary stream read through, every byte added to ``digest``."""
@@ -230,7 +237,7 @@ class _Numbers:
 def _header(first: tuple[int, list[str]] | None, path: Path, where: str) -> list[str]:
     if first is None:
         raise UserError(f"{where}: {path}: empty (expected a header line: time, then the column names)")
-    names = [h.strip() for h in first[1]]
+    names = [column_name(h) for h in first[1]]
     if len(names) < 2:
         raise UserError(f"{where}: {path}: line 1: expected a time column and at least one named column")
     seen = {names[0]}
