@@ -179,7 +179,9 @@ def why_not(algorithm) -> str:
         return "realtime pacing or run controls"
     for slave in algorithm.system.slaves.values():
         if type(slave) not in (Fmi1Slave, Fmi2Slave, Fmi3Slave, TableSlave):
-            return f"instance '{slave.name}' is no FMI co-simulation FMU ({slave.kind or 'Python'}, {slave.interface})"
+            what = f"is no FMI co-simulation FMU ({slave.kind or 'Python'}, {slave.interface})"
+            what = "runs in its own process (isolated)" if getattr(slave, "isolated", False) else what
+            return f"instance '{slave.name}' {what}"
     for x in algorithm.actions:
         action = x.action
         if action.type != FLOAT64:

@@ -24,6 +24,7 @@ from orchestrator.cosim.run.reuse import Session
 from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.cosim.run.system import System
 from orchestrator.cosim.slaves import SlaveError
+from orchestrator.cosim.slaves.isolated import TIMEOUT_SHARE
 from orchestrator.cosim.status import RunStatus
 from orchestrator.cosim.supervision import guard
 from orchestrator.cosim.supervision.controls import RunControls, hooked_exchange
@@ -89,6 +90,9 @@ class Master:
                 system = System(s, self.session)
             except UserError as exc:
                 raise UserError(f"{s.label}: {exc}") from None
+            for slave in system.slaves.values():  # an isolated child answers within the step timeout
+                if getattr(slave, "isolated", False) and self.step_timeout is not None:
+                    slave.call_timeout = self.step_timeout * TIMEOUT_SHARE
             try:
                 return self._execute(system, notes)
             finally:

@@ -68,7 +68,8 @@ def instance_key(inst, scenario, resolved: dict | None = None, models: dict | No
         return (inst.name, "python", inst.model, inst.tolerance)
     path = inst.fmu if inst.fmu is not None else _model_fmu(inst.model, inst.fmi_version, models)
     version = None if inst.fmu is not None else inst.fmi_version
-    return (inst.name, "fmu", _file(path, resolved), version, inst.interface, inst.tolerance, inst.validate)
+    options = (inst.interface, inst.tolerance, inst.validate, inst.process)
+    return (inst.name, "fmu", _file(path, resolved), version, *options)
 
 
 class Session:

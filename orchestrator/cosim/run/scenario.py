@@ -24,6 +24,7 @@ from orchestrator.paths import ROOT
 COUPLINGS = ("ordered", "jacobi")
 INTERPOLATIONS = ("linear", "hold")
 INTERFACES = ("co-simulation", "model-exchange", "scheduled-execution")
+PROCESSES = ("in-process", "isolated")
 _CONNECTION = re.compile(r"^\s*([A-Za-z_]\w*)\.(\S+)\s*->\s*([A-Za-z_]\w*)\.(\S+)\s*$")
 
 
@@ -38,6 +39,7 @@ class Instance:
     interface: str | None = None  # None: co-simulation when the FMU has it, else model exchange
     tolerance: float | None = None  # passed to the FMU (CS) or the integrator (ME); None: theirs
     validate: bool = True  # False: an FMU failing the FMI schema runs (what the run needs is still checked)
+    process: str = "in-process"  # "isolated": the FMU runs in a child process (cosim.slaves.isolated)
     table: Path | None = None  # an input table: a CSV file or an MCAP log (cosim.tables), or a Table made in memory
     topic: str | None = None  # the log's topic whose fields a table's columns are
     interpolation: str = "linear"  # a table's: "linear" or "hold"
@@ -127,6 +129,7 @@ _INSTANCE = {
     "interface",
     "tolerance",
     "validate",
+    "process",
     "ssp_name",
 }
 _TABLE = {"table", "topic", "interpolation", "types"}
@@ -220,9 +223,19 @@ def _instance(name: str, spec, base: Path, default_fmi: int) -> Instance:
         inst.validate = spec["validate"]
         if not isinstance(inst.validate, bool):
             raise UserError(f"{where}.validate: expected true or false, got {inst.validate!r}")
+    inst.process = _process(spec.get("process", "in-process"), inst, f"{where}.process")
     if "ssp_name" in spec:
         inst.ssp_name = string(spec, "ssp_name", where)
     return inst
+
+
+def _process(value, inst: Instance, where: str) -> str:
+    """``process``: "in-process", or "isolated" (an FMU in a child process)."""
+    if value not in PROCESSES:
+        raise UserError(f"{where}: expected one of {', '.join(PROCESSES)}, got {value!r}")
+    if inst.implementation == "python" and value != "in-process":
+        raise UserError(f"{where}: the Python implementation runs in process only (an FMU can be isolated)")
+    return value
 
 
 def _table_instance(name: str, spec: dict, base: Path, where: str) -> Instance:

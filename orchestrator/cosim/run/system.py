@@ -31,6 +31,7 @@ from orchestrator.cosim.fmi.variables import (
 )
 from orchestrator.cosim.run.scenario import Connection, Scenario
 from orchestrator.cosim.slaves import PythonSlave, Slave
+from orchestrator.cosim.slaves.isolated import open_isolated
 from orchestrator.cosim.slaves.loading import open_fmu, open_table
 from orchestrator.cosim.slaves.values import ObjectTable, reader, writer
 from orchestrator.errors import UserError
@@ -147,15 +148,16 @@ class System:
             return PythonSlave(inst.name, inst.model, f"{where}.model", inst.tolerance)
         options = {k: v for k, v in (("interface", inst.interface), ("tolerance", inst.tolerance)) if v is not None}
         options["validate"] = inst.validate
+        opened = open_fmu if inst.process == "in-process" else open_isolated
         if inst.fmu is not None:
-            return open_fmu(inst.name, inst.fmu, f"{where}.fmu", None, **options)
+            return opened(inst.name, inst.fmu, f"{where}.fmu", None, **options)
         path = model_fmu(inst.model, inst.fmi_version)
         if not path.exists():
             from components import all_components
 
             if inst.model not in all_components():
                 raise UserError(f"{where}.model: unknown model {inst.model!r} (known: {', '.join(all_components())})")
-        return open_fmu(inst.name, path, f"{where}.model", inst.fmi_version, **options)
+        return opened(inst.name, path, f"{where}.model", inst.fmi_version, **options)
 
     def _parameters(self, name: str, slave: Slave) -> dict[str, object]:
         """The scenario's values for an instance, checked against the variables' types; the
