@@ -194,13 +194,16 @@ def test_an_fmu_that_cannot_be_opened_is_refused_from_its_child(tmp_path):
     assert type(info.value).__name__ == "UserError" and "\n" not in str(info.value)
 
 
-REFERENCE = [("BouncingBall", 3), ("Stair", 2), ("Stair", 3), ("Feedthrough", 3), ("Dahlquist", 2)]
+CS, ME = "co-simulation", "model-exchange"
+REFERENCE = [("BouncingBall", 3, CS), ("Stair", 2, CS), ("Stair", 3, CS), ("Feedthrough", 3, CS)]
+REFERENCE += [("Dahlquist", 2, CS), ("VanDerPol", 2, ME)]
 
 
 @pytest.mark.skipif(not REFERENCE_DIR.exists(), reason=f"the Reference FMUs are not at {REFERENCE_DIR}")
-@pytest.mark.parametrize(("model", "fmi"), REFERENCE, ids=[f"{m}-fmi{v}" for m, v in REFERENCE])
-def test_reference_fmus_isolated_give_the_same_bits(model, fmi):
-    text = scenario(fmu_path(model, fmi), STOP_TIMES[model] if model == "Stair" else 1.0)  # Stair stops at 9 s
+@pytest.mark.parametrize(("model", "fmi", "interface"), REFERENCE, ids=[f"{m}-fmi{v}-{i}" for m, v, i in REFERENCE])
+def test_reference_fmus_isolated_give_the_same_bits(model, fmi, interface):
+    stop = STOP_TIMES[model] if model == "Stair" else 1.0  # Stair asks to stop at 9 s
+    text = scenario(fmu_path(model, fmi), stop, interface=interface)
     ours, theirs = _run(text), _run(_isolated(text, "m"))
     assert (ours[0].status, ours[0].message) == (theirs[0].status, theirs[0].message)
     assert ours[0].status == (RunStatus.TERMINATED if model == "Stair" else RunStatus.COMPLETED)
@@ -263,3 +266,27 @@ def test_a_session_resets_its_isolated_child_and_runs_the_same_again(fmus):
     assert outcomes[1] == outcomes[3] and session.reused == 2
     assert outcomes[0][0] == outcomes[2][0] == RunStatus.COMPLETED
     assert np.array_equal(outcomes[0][1], outcomes[2][1]) and outcomes[0][1].shape[0] == 31
+
+
+def test_ctrl_c_to_the_process_group_interrupts_the_run_not_the_child(fmus, tmp_path):
+    import signal
+    import time
+
+    path, log = tmp_path / "long.toml", tmp_path / "long.mcap"
+    path.write_text(_crash_scenario(fmus, "segfault", at=1e6, stop=1e5))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "orchestrator", "run", str(path), "-o", str(log)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        start_new_session=True,  # a process group of its own, as a shell gives a command
+    )
+    deadline = time.monotonic() + 60
+    while not log.with_name(log.name + ".part").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "isolated process" not in err

@@ -2,8 +2,8 @@
 
 Started by ``isolated.IsolatedSlave`` as ``python -m orchestrator.cosim.slaves.isolated_server
 R W`` (the fds it reads requests from and writes replies to); the frames are ``isolated``'s. It
-dies with its parent (PR_SET_PDEATHSIG), ignores Ctrl-C (the parent stops the run), writes no
-core file, and exits when the request pipe closes.
+dies with its parent (PR_SET_PDEATHSIG), ignores Ctrl-C and SIGTERM (the parent stops the run),
+writes no core file, and exits when the request pipe closes.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ _FORWARDED = ("instantiate", "start", "exit_initialization", "stop_requested", "
 
 
 def _detach() -> None:
-    """Die with the parent, leave Ctrl-C to it, write no core file."""
+    """Die with the parent, leave Ctrl-C and SIGTERM to it (it stops the run), write no core file."""
     import resource
 
     try:
@@ -46,6 +46,7 @@ def _detach() -> None:
     if os.getppid() == 1:
         sys.exit(0)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
 
 
