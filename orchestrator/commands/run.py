@@ -12,7 +12,7 @@ from orchestrator.commands import options
 from orchestrator.errors import UserError
 from orchestrator.files import output_file
 from orchestrator.live import options as live_options
-from orchestrator.paths import ROOT
+from orchestrator.paths import RESULTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     output_file(args.output, "-o", "log file")  # a regular file or nothing yet (not "", a FIFO, a device)
     options.apply_no_compile(args)
-    out = Path(args.output) if args.output else ROOT / "results" / f"{Path(args.scenario).stem}.mcap"
+    out = Path(args.output) if args.output else RESULTS / f"{Path(args.scenario).stem}.mcap"
     if out.suffix != ".mcap":
         raise UserError(f"-o {out}: the log must be an .mcap file")
     if out.is_dir():

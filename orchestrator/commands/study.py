@@ -17,7 +17,7 @@ from pathlib import Path
 
 from orchestrator.errors import UserError
 from orchestrator.files import output_folder
-from orchestrator.paths import ROOT
+from orchestrator.paths import RESULTS
 from orchestrator.studies.definitions import ORDER, SHIPPED
 
 
@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--stop-time: expected a positive time, got {args.stop_time!r}")
     every = "all" in args.study
     studies = [load(s) for s in (SHIPPED.names() if every else args.study)]
-    out = Path(args.output) if args.output else ROOT / "results"
+    out = Path(args.output) if args.output else RESULTS
     for sig in (signal.SIGINT, signal.SIGTERM):  # also when started with SIGINT ignored (a background job)
         signal.signal(sig, _stop)
     start = time.perf_counter()
