@@ -47,6 +47,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "by Foxglove and by every frictwin command; --live serves the same",
     )
     options.add_no_compile(parser)
+    _add_state_options(parser)
+
+
+def _add_state_options(parser: argparse.ArgumentParser) -> None:
+    """--save-state, --from-state, --save-state-every (``cosim.run.state``)."""
+    parser.add_argument(
+        "--save-state",
+        metavar="FILE",
+        help="write the whole execution state at the stop time (or where the run was interrupted) to FILE",
+    )
+    parser.add_argument(
+        "--from-state",
+        metavar="FILE",
+        help="continue from a state --save-state wrote (same scenario; the log starts at the state's time)",
+    )
+    parser.add_argument(
+        "--save-state-every",
+        type=float,
+        metavar="SECONDS",
+        help="with --save-state: also keep the state of the run so far in FILE, every SECONDS of simulated time",
+    )
+
+
+def _state_options(args: argparse.Namespace) -> dict:
+    if args.save_state_every is not None and not args.save_state:
+        raise UserError("--save-state-every: needs --save-state FILE (where the last state is kept)")
+    if args.save_state and Path(args.save_state).is_dir():
+        raise UserError(f"--save-state {args.save_state}: is a folder, not a file")
+    return {"from_state": args.from_state, "save_state": args.save_state, "save_every": args.save_state_every}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,13 +94,14 @@ def run(args: argparse.Namespace) -> int:
     from orchestrator.progress import Progress
 
     s = options.scenario(args)
+    state = _state_options(args)
     watch = Watch(s, args.realtime, args.live)  # --realtime / --live: pacing, live view (nothing without them)
     if watch.server is not None:
         watch.server.encoding = args.encoding  # the live view serves the log's encoding
     try:
-        recorder = McapRecorder(out, events=watch.events, encoding=args.encoding)
+        recorder = McapRecorder(out, events=watch.events or bool(args.from_state), encoding=args.encoding)
         observers = [recorder, *watch.observers, Progress(Path(args.scenario).stem)]
-        result = master.run(s, observers, step_timeout=timeout, **watch.options)
+        result = master.run(s, observers, step_timeout=timeout, **watch.options, **state)
     finally:
         watch.close()
     where = recorder.kept()

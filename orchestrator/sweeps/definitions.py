@@ -14,6 +14,7 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from orchestrator.definitions import Shipped
 from orchestrator.errors import UserError
@@ -28,6 +29,9 @@ from orchestrator.fields import (
     window,
 )
 from orchestrator.paths import DATA_DIR, SCENARIO_DIR
+
+if TYPE_CHECKING:
+    from orchestrator.cosim.run.state import SavedState
 
 SHIPPED = Shipped("sweep", DATA_DIR / "sweeps")
 METHODS = ("random", "lhs", "sobol")
@@ -67,6 +71,7 @@ class Arm:
     step: float | None
     window: tuple[float, float]
     excitation_window: float
+    from_state: SavedState | None = None  # every run continues this state (``cosim.run.state``)
 
     @property
     def names(self) -> list[str]:
@@ -119,8 +124,9 @@ _TOP = {
     "arms",
     "grid",
     "sample",
+    "from_state",
 }
-_ARM = {"scenario", "label", "set", "stop_time", "step", "window", "excitation_window", "grid", "sample"}
+_ARM = {"scenario", "label", "set", "stop_time", "step", "window", "excitation_window", "grid", "sample", "from_state"}
 
 
 def _sweep(data: dict, path: Path, text: str) -> Sweep:
@@ -135,6 +141,7 @@ def _sweep(data: dict, path: Path, text: str) -> Sweep:
         "excitation_window": positive(
             data.get("excitation_window", 1.0), "excitation_window", "a positive duration in seconds"
         ),
+        "from_state": string(data, "from_state", "top level") if "from_state" in data else None,
     }
     scales = {}
     for key, members in table(data.get("scales", {}), "scales").items():
@@ -337,4 +344,36 @@ def _arm(name: str, spec, path: Path, grid: dict, sample: Sample | None, scales:
     fixed = sorted(set(sets) & set(swept))
     if fixed:
         raise UserError(f'{where}.set."{fixed[0]}": the name is also swept')
+    given = (string(spec, "from_state", where), f"{where}.from_state") if "from_state" in spec else None
+    if given is None and defaults["from_state"] is not None:
+        given = (defaults["from_state"], "from_state")
+    if given is not None:
+        arm.from_state = _from_state(arm, path.parent / given[0], given[1], scales)
     return arm
+
+
+def _from_state(arm: Arm, file: Path, where: str, scales: dict[str, list[str]]) -> SavedState:
+    """The state every run of the arm continues, checked against the arm's scenario (with its
+    stop time and step) and its names: only tunable parameters and inputs can change in it."""
+    from orchestrator.cosim.run import scenario as sc
+    from orchestrator.cosim.run import state
+
+    try:
+        saved = state.read(file.resolve())
+        s = sc.load(arm.scenario)
+        sc.apply_overrides(s, stop_time=arm.stop_time, step=arm.step)
+        state.check_scenario(saved, s)
+    except UserError as exc:
+        raise UserError(f"{where}: {exc}") from None
+    instances = saved.manifest["instances"]
+    for name in [*arm.sets, *arm.names]:
+        for member in scales.get(name, [name]):
+            inst, _, var = member.partition(".")
+            settable = instances.get(inst, {}).get("settable")
+            if settable is not None and var not in settable:
+                raise UserError(
+                    f'{where}: "{name}": {member} is not a tunable parameter or input of '
+                    f"{instances[inst]['model']}, and a run from a saved state changes only those "
+                    f"(tunable: {', '.join(settable) or 'none'})"
+                )
+    return saved

@@ -15,7 +15,8 @@ import itertools
 import json
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,6 +24,9 @@ from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.errors import UserError
 from orchestrator.sweeps.definitions import Sample, Sweep
 from orchestrator.sweeps.probe import ArmModel
+
+if TYPE_CHECKING:
+    from orchestrator.cosim.run.state import SavedState
 
 
 @dataclass(frozen=True)
@@ -34,6 +38,7 @@ class Point:
     seed: int
     values: dict[str, float]  # swept name -> value
     index: int  # position in the sweep's order
+    from_state: SavedState | None = field(default=None, compare=False)  # the arm's (one object: pickled once a task)
 
 
 def unit_sample(sample: Sample) -> np.ndarray:
@@ -82,7 +87,7 @@ def expand(sweep: Sweep) -> list[Point]:
             for extra in sampled:
                 values = {**g, **extra}
                 points += [
-                    Point(run_id(arm.name, values, seed), arm.name, seed, values, len(points) + i)
+                    Point(run_id(arm.name, values, seed), arm.name, seed, values, len(points) + i, arm.from_state)
                     for i, seed in enumerate(sweep.seeds)
                 ]
     seen: dict[str, Point] = {}

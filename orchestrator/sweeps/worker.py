@@ -114,7 +114,8 @@ def simulate(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool = F
     master_s = math.nan
     call = time.perf_counter()
     try:
-        result = run_master(scenario, [memory], session=None if fresh else session_for(scenario))
+        session = None if fresh else session_for(scenario)
+        result = run_master(scenario, [memory], session=session, from_state=point.from_state)
         status, message, master_s = str(result.status), result.message, result.wall_seconds
     except Exception as exc:  # a mistake the probe could not see: this run's failure, not the sweep's
         status, message = str(RunStatus.ERROR), f"{type(exc).__name__}: {exc}"

@@ -57,6 +57,10 @@ class Execution:
         self.times = np.empty(self.rows, dtype=np.int64)
         self.row = 0  # rows of the current batch not yet flushed
         self.k = 0  # the communication point being worked on
+        # the points it runs; ``resume``: point ``first`` is exchanged already, the bus holds its
+        # sample ("record": the first row, "continue": recorded before), the run steps from it
+        self.first, self.last, self.resume = 0, s.n_steps, ""
+        self.checkpoint = None  # called with k where the loop pauses after point k (``cosim.run.state``)
         self.recording = algorithm.marker.recording
         self.path = ""  # "kernel" or "python", once running
         self._observing = threading.RLock()  # held while observers take a batch beside a stepping kernel
@@ -71,9 +75,10 @@ class Execution:
         a, s = self.algorithm, self.algorithm.scenario
         before, step, after = a.before, a.step, a.after
         bus, buf, times, rows, stop = a.bus_np, self.buf, self.times, self.rows, self.stop
-        n, step_ns = s.n_steps, s.step_ns
-        t_ns, row = s.start_ns, 0
-        for k in range(n + 1):
+        n, step_ns, checkpoint = self.last, s.step_ns, self.checkpoint
+        first = self._resumed(step, after)
+        t_ns, row = s.start_ns + first * step_ns, self.row
+        for k in range(first, n + 1):
             self.k = k
             t = t_ns / NS
             before(k, t)
@@ -84,6 +89,8 @@ class Execution:
             if row == rows:
                 row = self.row = 0
                 self.flush(rows)
+                if checkpoint is not None and k < n:
+                    checkpoint(k)
             if k == n:
                 break
             if stop[0]:
@@ -94,6 +101,37 @@ class Execution:
             t_ns += step_ns
         self.flush(row)
         self.row = 0
+
+    def _resumed(self, step, after) -> int:
+        """A resumed run's first point (its sample recorded as it is, if asked) and the step from
+        it; the point whose exchange comes next (``first`` when not resumed)."""
+        k = self.k = self.first
+        if not self.resume:
+            return k
+        s = self.algorithm.scenario
+        t_ns = s.start_ns + k * s.step_ns
+        if self.resume == "record":
+            self.sample(t_ns)
+        if k == self.last:
+            return k + 1
+        if self.stop[0]:
+            raise KeyboardInterrupt
+        step(t_ns / NS)
+        if after is not None:
+            after(k + 1, (t_ns + s.step_ns) / NS)
+        return k + 1
+
+    def _kernel_start(self, plan: kernel.Plan) -> bool | None:
+        """Where the kernel starts: from point ``first`` (its sample recorded first when resumed
+        to record); True to step from it, False to exchange it, None when there is nothing to run."""
+        r = plan.run
+        r.k, r.last_k = self.first, self.last
+        if self.resume == "record":
+            self.sample(self.algorithm.scenario.start_ns + self.first * self.algorithm.scenario.step_ns)
+        r.row = self.row
+        if self.resume and self.first == self.last:
+            return None
+        return bool(self.resume)
 
     def _run_kernel(self, plan: kernel.Plan) -> None:
         try:
@@ -113,10 +151,9 @@ class Execution:
     def _run_serial(self, plan: kernel.Plan) -> None:
         """The loop of ``run`` in C: a call per batch (or per 20 ms), between which Python
         flushes, checks ``stop`` and turns the kernel's failures into the Python path's."""
-        r, rows, n, stop = plan.run, self.rows, self.algorithm.scenario.n_steps, self.stop
-        r.k = r.row = 0
-        from_step = False
-        while True:
+        r, rows, n, stop = plan.run, self.rows, self.last, self.stop
+        from_step = self._kernel_start(plan)
+        while from_step is not None:
             code = plan.call(from_step)
             plan.sync(code)
             self.k, self.row = r.k, r.row
@@ -129,6 +166,8 @@ class Execution:
                 break
             if stop[0]:
                 raise KeyboardInterrupt
+            if self.checkpoint is not None:
+                self.checkpoint(r.k)
             from_step = True
         self.flush(self.row)
         self.row = 0
@@ -141,14 +180,18 @@ class Execution:
         on the worker waits for that flush to end (``frictwin_kernel_chain`` and
         ``_exit_after_flush``), so the log keeps every batch flushed before, as without a worker.
         Main thread only: the crash handlers are the process's."""
-        r, rows, n, stop = plan.run, self.rows, self.algorithm.scenario.n_steps, self.stop
+        r, rows, n, stop = plan.run, self.rows, self.last, self.stop
         spare = np.empty_like(self.buf), np.empty_like(self.times)
         r.rest_label = self.recording
+        from_step = self._kernel_start(plan)
+        if from_step is None:
+            self.flush(self.row)
+            self.row = 0
+            return
         lib = kernel.library()
         restore = self._exit_after_flush()
         lib.frictwin_kernel_chain(1)
-        r.k = r.row = 0
-        plan.start(False)
+        plan.start(from_step)
         running = True
         try:
             while True:
@@ -168,6 +211,8 @@ class Execution:
                     if k == n:
                         break
                     raise KeyboardInterrupt
+                if self.checkpoint is not None:  # the kernel waits: the slaves are at point k
+                    self.checkpoint(k)
                 if full is None:
                     plan.start(True)
                     running = True

@@ -10,6 +10,7 @@ ended. What the main thread cannot stop (a call that never returns, one longer t
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import sys
@@ -17,6 +18,7 @@ import threading
 import time
 from dataclasses import replace
 
+from orchestrator.cosim.run import state
 from orchestrator.cosim.run.algorithm import AFTER_STEP, AFTER_TRANSFER, Algorithm, Terminated
 from orchestrator.cosim.run.loop import Execution, NonFinite
 from orchestrator.cosim.run.observers import Observer, Result, RunInfo
@@ -26,7 +28,7 @@ from orchestrator.cosim.run.system import System
 from orchestrator.cosim.slaves import SlaveError
 from orchestrator.cosim.status import RunStatus
 from orchestrator.cosim.supervision import guard
-from orchestrator.cosim.supervision.controls import RunControls, hooked_exchange
+from orchestrator.cosim.supervision.controls import Change, RunControls, hooked_exchange
 from orchestrator.cosim.supervision.pacing import Pacer
 from orchestrator.cosim.supervision.watchdog import Watchdog
 from orchestrator.cosim.timebase import NS
@@ -45,7 +47,10 @@ class Master:
     parameter changes asked for there at the next communication point (``cosim.controls``);
     ``batch_ns``: the observers' batch length (default one simulated second); ``session``: reuse
     the slaves it keeps from earlier runs, reset, and keep this run's for the next
-    (``cosim.reuse``)."""
+    (``cosim.reuse``). ``from_state``: continue from a saved state (a ``state.SavedState`` or its
+    file); ``save_state``: write the state there at the stop time (or where the run was
+    interrupted) and, with ``save_every`` (simulated seconds), at the first pause after each
+    multiple of it (``cosim.run.state``)."""
 
     def __init__(
         self,
@@ -58,6 +63,9 @@ class Master:
         controls: RunControls | None = None,
         batch_ns: int | None = None,
         session: Session | None = None,
+        from_state: state.SavedState | str | os.PathLike | None = None,
+        save_state: str | os.PathLike | None = None,
+        save_every: float | None = None,
     ) -> None:
         self.scenario = scenario
         self.session = session
@@ -66,6 +74,18 @@ class Master:
         self.step_timeout = step_timeout
         self.pacer = None if realtime is None else Pacer(realtime, scenario.step_ns, scenario.n_steps + 1)
         self.controls, self.batch_ns = controls, batch_ns
+        if from_state is not None and not isinstance(from_state, state.SavedState):
+            from_state = state.read(from_state)
+        if from_state is not None:
+            state.check_scenario(from_state, scenario)  # before anything is loaded
+        self.from_state, self.save_state = from_state, save_state
+        self.save_every = None
+        if save_every is not None:
+            if save_state is None or not 0 < save_every < math.inf:
+                raise UserError(
+                    f"--save-state-every: expected a positive number of seconds with --save-state, got {save_every!r}"
+                )
+            self.save_every = max(1, round(save_every * NS / scenario.step_ns))  # in steps
         self.marker = guard.CallMarker()
         self._stop = [False]
         self._ending = threading.Lock()  # held while the run ends, by the main thread or the watchdog
@@ -115,10 +135,15 @@ class Master:
         self._stop[0] = True
 
     def _execute(self, system: System, notes: list[str]) -> Result:
+        if self.save_state is not None:
+            state.refuse_unsaveable(system)
         algorithm = Algorithm(system, self.scenario, self.sample, self.marker)
+        restoring = None if self.from_state is None else state.Restoring(self.from_state, algorithm)
         info = RunInfo(self.scenario, system, algorithm.columns)
-        result = self._result = Result(notes=list(system.notes) + notes)
+        result = self._result = Result(notes=list(system.notes) + notes + (restoring.notes if restoring else []))
         execution = Execution(algorithm, self.observers, result, self._stop, self.batch_ns)
+        if restoring is not None:
+            info.metadata.update(from_state=restoring.saved.source, from_state_time=repr(restoring.saved.time_ns / NS))
         self._clock = time.perf_counter()
         for i, obs in enumerate(self.observers):
             try:
@@ -132,22 +157,19 @@ class Master:
         failure = None
         try:
             algorithm.initialize()
+            if restoring is not None:
+                self._restore(restoring, execution, system)
             self._hook(algorithm, system)
+            if restoring is not None and restoring.saved.pending:
+                self.controls.requeue(restoring.saved.pending)
+            if self.save_every is not None:
+                execution.checkpoint = self._checkpointer(algorithm, execution.first)
             execution.run()
-        except Terminated as exc:
-            self._terminated(result, exc, algorithm, execution)
-        except KeyboardInterrupt:
-            self._end(result, RunStatus.INTERRUPTED, f"interrupted at step {execution.k}", execution)
-        except NonFinite as exc:
-            result.status, result.message = RunStatus.DIVERGED, str(exc)
-        except SlaveError as exc:
-            self._end(result, RunStatus.DIVERGED if exc.diverged else RunStatus.ERROR, str(exc), execution)
-        except Exception as exc:  # an observer that cannot write, or a fault of ours: the log still ends
-            failure = exc
-            result.status, result.message = (
-                RunStatus.ERROR,
-                f"{type(exc).__name__}: {exc}" if not isinstance(exc, UserError) else str(exc),
-            )
+            self._save(algorithm, execution.k, result)
+        except BaseException as exc:  # noqa: BLE001 - each ending is a status (``settle``)
+            failure = settle(result, exc, algorithm, execution)
+            if result.status == RunStatus.INTERRUPTED and failure is None:
+                failure = self._saved_or_failure(algorithm, execution.k, result)
         self.marker.view[0] = guard.IDLE
         result.wall_seconds = time.perf_counter() - self._clock
         if self.pacer is not None:
@@ -170,6 +192,52 @@ class Master:
                 failure = exc
         return failure
 
+    def _restore(self, restoring: state.Restoring, execution: Execution, system: System) -> None:
+        """The saved state put back, its changed parameters set and heard of by every observer;
+        the pacer counts from the state's point; live changes that were waiting will apply at
+        the next point (run controls are made for them)."""
+        k, t_ns = restoring.saved.k, restoring.saved.time_ns
+        for change, old, error in restoring.apply(execution):
+            record = Change(t_ns, k, k, t_ns, f"{change.instance}.{change.name}", old, change.value, error)
+            if error:
+                raise UserError(f"{record.name}: the instance refused {change.value!r} at t={t_ns / NS:g} s: {error}")
+            for obs in self.observers:
+                obs.changed(record)
+        if self.pacer is not None:
+            self.pacer = _Shifted(self.pacer, k)
+        if restoring.saved.pending and self.controls is None:
+            self.controls = RunControls()
+
+    def _checkpointer(self, algorithm: Algorithm, first: int):
+        """What the loop calls where it pauses: the state written at the first pause after each
+        multiple of ``save_every`` steps."""
+        every, due = self.save_every, [(first // self.save_every + 1) * self.save_every]
+
+        def checkpoint(k: int) -> None:
+            if k >= due[0]:
+                due[0] = (k // every + 1) * every
+                state.write(state.capture(algorithm, k, self._waiting()), self.save_state)
+
+        return checkpoint
+
+    def _waiting(self) -> list:
+        return self.controls.waiting() if self.controls is not None else []
+
+    def _save(self, algorithm: Algorithm, k: int, result: Result) -> None:
+        """The state at point k into ``save_state`` (when asked), said in the result's notes."""
+        if self.save_state is None:
+            return
+        state.write(state.capture(algorithm, k, self._waiting()), self.save_state)
+        t = (self.scenario.start_ns + k * self.scenario.step_ns) / NS
+        result.notes.append(f"state at t={t:g} s saved: {self.save_state}")
+
+    def _saved_or_failure(self, algorithm: Algorithm, k: int, result: Result) -> Exception | None:
+        try:
+            self._save(algorithm, k, result)
+        except Exception as exc:  # noqa: BLE001 - the run's log still ends
+            return exc
+        return None
+
     def _hook(self, algorithm: Algorithm, system: System) -> None:
         """Realtime pacing and run controls: the exchange of every point first waits for its wall
         time and applies the parameter changes asked for (nothing changes without them)."""
@@ -179,10 +247,13 @@ class Master:
             algorithm.before, self.scenario, self._stop, self.pacer, self.controls, self.observers, self.marker
         )
 
-    def _terminated(self, result: Result, exc: Terminated, algorithm: Algorithm, execution: Execution) -> None:
+    # -- ends the main thread reaches ---------------------------------------------------
+
+    @staticmethod
+    def _terminated(result: Result, exc: Terminated, algorithm: Algorithm, execution: Execution) -> None:
         """Slaves asked to stop in the step from point k: the run ends at point k + 1 (sampled there
         if every one of them reached it), status terminated."""
-        s, k = self.scenario, execution.k + 1
+        s, k = algorithm.scenario, execution.k + 1
         t_ns = s.start_ns + k * s.step_ns
         names = ", ".join(f"'{n}' ({algorithm.system.slaves[n].model})" for n in exc.stopped)
         at = min(exc.stopped.values())
@@ -195,7 +266,7 @@ class Master:
                 message += f"; the sample at t={t_ns / NS:.9g} s could not be taken ({err})"
         else:
             message += f", within the step from t={exc.t:.9g} s: the log ends there"
-        self._end(result, RunStatus.TERMINATED, message, execution)
+        Master._end(result, RunStatus.TERMINATED, message, execution)
 
     @staticmethod
     def _end(result: Result, status: RunStatus, message: str, execution: Execution) -> None:
@@ -236,6 +307,41 @@ class Master:
     def _exited(self, code: int) -> None:
         """An FMU called exit() during its call (the native guard's callback)."""
         self._give_up(RunStatus.ERROR, f"{self.marker.describe() or 'an FMU'} called exit({code})")
+
+
+def settle(result: Result, exc: BaseException, algorithm: Algorithm, execution: Execution) -> Exception | None:
+    """How a run's loop ended, ``exc`` being what it raised, as ``result``'s status and message;
+    the exception to raise once the observers have ended (None: a failing model, not ours)."""
+    if isinstance(exc, Terminated):
+        Master._terminated(result, exc, algorithm, execution)
+    elif isinstance(exc, KeyboardInterrupt):
+        Master._end(result, RunStatus.INTERRUPTED, f"interrupted at step {execution.k}", execution)
+    elif isinstance(exc, NonFinite):
+        result.status, result.message = RunStatus.DIVERGED, str(exc)
+    elif isinstance(exc, SlaveError):
+        Master._end(result, RunStatus.DIVERGED if exc.diverged else RunStatus.ERROR, str(exc), execution)
+    elif isinstance(exc, Exception):  # an observer that cannot write, or a fault of ours: the log still ends
+        result.status, result.message = (
+            RunStatus.ERROR,
+            f"{type(exc).__name__}: {exc}" if not isinstance(exc, UserError) else str(exc),
+        )
+        return exc
+    else:
+        raise exc
+    return None
+
+
+class _Shifted:
+    """A pacer for a run that starts at point ``first``: point k waits as point k - first would."""
+
+    def __init__(self, pacer: Pacer, first: int) -> None:
+        self.pacer, self.first = pacer, first
+
+    def wait(self, k: int, stop: list[bool] | None = None) -> None:
+        self.pacer.wait(k - self.first, stop)
+
+    def statistics(self) -> dict[str, float]:
+        return self.pacer.statistics()
 
 
 def run(

@@ -154,6 +154,32 @@ class Slave:
         (the session then makes a new slave); this base class cannot."""
         raise NotImplementedError(f"a {type(self).__name__} cannot be reset")
 
+    # -- its state, for saved runs and forks (``cosim.run.state``) --------------------------
+
+    def state_refusal(self, serialize: bool = True) -> str:
+        """Why its state cannot be kept and restored exactly ('' when it can); ``serialize``:
+        also written to a file."""
+        return f"a {type(self).__name__} cannot save its state"
+
+    def snapshot(self) -> object:
+        """Its whole state now, kept in memory (an FMU's: fmi2GetFMUstate / fmi3GetFMUState)."""
+        raise NotImplementedError(self.state_refusal())
+
+    def restore(self, snapshot: object) -> None:
+        """Back to a state ``snapshot`` took (of this slave, or ``deserialize`` made)."""
+        raise NotImplementedError(self.state_refusal())
+
+    def release(self, snapshot: object) -> None:
+        """Free a snapshot (never raises)."""
+
+    def serialize(self, snapshot: object) -> bytes:
+        """A snapshot as bytes, which ``deserialize`` of an instance of the same model reads."""
+        raise NotImplementedError(self.state_refusal())
+
+    def deserialize(self, data: bytes) -> object:
+        """A snapshot from ``serialize``'s bytes; SlaveError when the slave refuses them."""
+        raise NotImplementedError(self.state_refusal())
+
     def _forget(self) -> None:
         """What a run left on the slave: messages (the same list), divergence, failing statuses."""
         self.messages.clear()

@@ -187,6 +187,9 @@ class Clocked:
     clocked_slave = True
     rebinds_after_reset = False
 
+    def state_refusal(self, serialize: bool = True) -> str:
+        return "an FMU with Clocks: the master's schedule of its ticks is not part of a saved state"
+
     def _setup_clocks(self, path: Path, md) -> None:
         self.clock_decls = declarations(path, md)
         self.clocked = {n: cs for n, cs in clocked_by(md).items() if n in self.variables or n in self.clock_decls}

@@ -78,6 +78,9 @@ class Fmi1Fmu(FmuSlave):
                 self.variables[output].dependencies = [n for n in names if n in inputs]
         self._touched: set[str] = set()  # what start() set in this run (reset restores it)
 
+    def state_refusal(self, serialize: bool = True) -> str:
+        return "FMI 1.0 has no FMU state to save (fmi2GetFMUstate came with FMI 2.0)"
+
     def _element(self):
         return self.md.coSimulation if self.INTERFACE == "co-simulation" else self.md.modelExchange
 

@@ -43,6 +43,14 @@ class Fmi3Slave(FmuSlave):
     PREFIX = "fmi3"
     CTYPES = _C
     FUNCTIONS = {t: ("Int64" if t == "Enumeration" else t) for t in TYPES}
+    STATE = (
+        "GetFMUState",
+        "SetFMUState",
+        "FreeFMUState",
+        "SerializedFMUStateSize",
+        "SerializeFMUState",
+        "DeserializeFMUState",
+    )
 
     def __new__(cls, *args, **kwargs):
         md = args[2] if len(args) > 2 else kwargs.get("md")

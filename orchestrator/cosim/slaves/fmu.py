@@ -41,6 +41,15 @@ class FmuSlave(Slave):
     PREFIX = ""
     CTYPES: dict = {}
     FUNCTIONS: dict[str, str] = {}
+    #: the FMU-state functions after the prefix: get, set, free, size, serialize, deserialize
+    STATE = (
+        "GetFMUstate",
+        "SetFMUstate",
+        "FreeFMUstate",
+        "SerializedFMUstateSize",
+        "SerializeFMUstate",
+        "DeSerializeFMUstate",
+    )
 
     def __init__(self, name: str, path: Path, md, tolerance: float | None = None) -> None:
         super().__init__(name)
@@ -180,6 +189,52 @@ class FmuSlave(Slave):
         for name, value in zip(names, values, strict=True):
             groups.setdefault(self.variables[name].type, []).append((name, value))
         return groups
+
+    # -- its state (``cosim.run.state``) ---------------------------------------------------
+
+    def state_refusal(self, serialize: bool = True) -> str:
+        """'' when the FMU declares it can get and set (``serialize``: and serialize) its state."""
+        element = self.md.coSimulation
+        wanted = ["canGetAndSetFMUstate"] + (["canSerializeFMUstate"] if serialize else [])
+        missing = [flag for flag in wanted if not getattr(element, flag, False)]
+        if missing:
+            return f"the FMU does not declare {' and '.join(missing)}"
+        return ""
+
+    def _state_call(self, i: int, *args) -> None:
+        name = f"{self.PREFIX}{self.STATE[i]}"
+        if (status := self._function(name)(self._component, *args)) > LAST_SUCCESS:
+            self.note_status(status)
+            raise SlaveError(f"instance '{self.name}' ({self.model}): {name} failed: {self.last_message()}")
+
+    def snapshot(self) -> ctypes.c_void_p:
+        state = ctypes.c_void_p()
+        self._state_call(0, ctypes.byref(state))
+        return state
+
+    def restore(self, snapshot: ctypes.c_void_p) -> None:
+        self._state_call(1, snapshot)
+
+    def release(self, snapshot: ctypes.c_void_p) -> None:
+        if snapshot and self.fmu is not None and self.worst < FmiStatus.FATAL:
+            try:
+                self._state_call(2, ctypes.byref(snapshot))
+            except Exception:  # noqa: BLE001 - release never raises
+                pass
+
+    def serialize(self, snapshot: ctypes.c_void_p) -> bytes:
+        size = ctypes.c_size_t()
+        self._state_call(3, snapshot, ctypes.byref(size))
+        buf = ctypes.create_string_buffer(size.value)
+        self._state_call(4, snapshot, buf, size)
+        return buf.raw
+
+    def deserialize(self, data: bytes) -> ctypes.c_void_p:
+        state = ctypes.c_void_p()
+        self._state_call(
+            5, ctypes.create_string_buffer(data, len(data)), ctypes.c_size_t(len(data)), ctypes.byref(state)
+        )
+        return state
 
     def reset(self) -> None:
         """fmi2Reset / fmi3Reset: the instance as instantiated (fmpy raises on a failing status);

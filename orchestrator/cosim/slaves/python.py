@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
+
 from orchestrator.cosim.fmi.variables import FMI2_NAMES, TYPES, VarInfo
-from orchestrator.cosim.slaves.base import Slave
+from orchestrator.cosim.slaves.base import Slave, SlaveError
 from orchestrator.cosim.slaves.values import Buffer
 from orchestrator.cosim.status import FmiStatus
 from orchestrator.errors import UserError
@@ -100,6 +102,34 @@ class PythonSlave(Slave):
             do_step(t.value, h.value)
 
         return self._guard, (step,)
+
+    def state_refusal(self, serialize: bool = True) -> str:
+        return ""
+
+    def snapshot(self) -> tuple:
+        return self.stepper_.get_state()
+
+    def restore(self, snapshot: tuple) -> None:
+        self.stepper_.set_state(snapshot)
+
+    def serialize(self, snapshot: tuple) -> bytes:
+        """The value array (numbers, and str for String variables), the mode and the dirty flag
+        as JSON: floats by repr, so they come back bit for bit."""
+        values, mode, dirty = snapshot
+        return json.dumps({"model": self.model, "v": values, "mode": int(mode), "dirty": bool(dirty)}).encode()
+
+    def deserialize(self, data: bytes) -> tuple:
+        from components.core.fmi import Mode
+
+        try:
+            state = json.loads(data)
+            values, mode, dirty = state["v"], Mode(state["mode"]), bool(state["dirty"])
+            ok = state["model"] == self.model and len(values) == len(self.stepper_.v)
+        except (ValueError, KeyError, TypeError):
+            ok = False
+        if not ok:
+            raise SlaveError(f"instance '{self.name}' ({self.model}): not a serialized state of this model")
+        return values, mode, dirty
 
     def reset(self) -> None:
         self.stepper_.reset()

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.cosim.fmi.variables import VarInfo
-from orchestrator.cosim.slaves.base import Slave
+from orchestrator.cosim.slaves.base import Slave, SlaveError
 from orchestrator.cosim.slaves.values import Buffer
 from orchestrator.cosim.status import FmiStatus
 from orchestrator.cosim.tables.table import Table, read_table
@@ -77,6 +77,25 @@ class TableSlave(Slave):
         if parameters:
             raise ValueError(f"a table has no parameters (got {', '.join(parameters)})")
         self.k = 0
+
+    def state_refusal(self, serialize: bool = True) -> str:
+        return ""
+
+    def snapshot(self) -> int:
+        """Its position: the step count, the row its gets copy (the table itself is the file's)."""
+        return self.k
+
+    def restore(self, snapshot: int) -> None:
+        self.k = snapshot
+
+    def serialize(self, snapshot: int) -> bytes:
+        return int(snapshot).to_bytes(8, "little")
+
+    def deserialize(self, data: bytes) -> int:
+        k = int.from_bytes(data, "little") if len(data) == 8 else -1
+        if not 0 <= k <= self.n_steps:
+            raise SlaveError(f"instance '{self.name}': position {k} is outside the {self.n_steps} steps of this run")
+        return k
 
     def reset(self) -> None:
         self.k = 0

@@ -158,6 +158,17 @@ class RunControls:
             self.pending.value = 1
         return checked
 
+    def waiting(self) -> list[tuple[str, object, int]]:
+        """The requests not applied yet, (name, value, received point): part of a saved state."""
+        with self._lock:
+            return list(self._queue)
+
+    def requeue(self, requests: list[tuple[str, object, int]]) -> None:
+        """Requests of a saved state, applied at the next point as if received before it."""
+        with self._lock:
+            self._queue[:0] = [tuple(r) for r in requests]
+            self.pending.value = int(bool(self._queue))
+
     def apply(self, k: int, t_ns: int) -> list[Change]:
         """Set every waiting value (called by the master before point k's exchange)."""
         with self._lock:

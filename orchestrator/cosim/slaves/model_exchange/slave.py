@@ -51,6 +51,12 @@ class ModelExchangeSlave(FmuSlave):
     interface = "model-exchange"
     rebinds_after_reset = False  # its getters and setters serve an integrator that reset makes anew
 
+    def state_refusal(self, serialize: bool = True) -> str:
+        return (
+            "a Model Exchange instance: CVODE's step history cannot be restored, so its continuation "
+            "would not be exact (run it as co-simulation)"
+        )
+
     def __new__(cls, name: str, path: Path, md, tolerance: float | None = None):
         if cls is ModelExchangeSlave:
             cls = Fmi2ModelExchangeSlave if major(md) == 2 else Fmi3ModelExchangeSlave
