@@ -6,7 +6,6 @@ share its instances, each going on with its own parameter changes into its own l
         for branch, kp in zip(twin.fork(2), (1600.0, 3200.0)):
             branch.set("controller.kp", kp)
             branch.run(observers=[MemoryLog()])  # 10 s .. the stop time, its log starting at 10 s
-
 The twin that steps holds the slaves; a switch keeps the other's state in memory (fmi2GetFMUstate).
 """
 
