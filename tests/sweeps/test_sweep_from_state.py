@@ -3,13 +3,17 @@
 Each row is checked against an independent path: the point that keeps the scenario's gains
 against the same sweep from t = 0 (the uninterrupted run: its metrics over [5, 10] s bit for
 bit), a changed point against a fork of a run paused at 5 s in this process (``cosim.run.fork``,
-FMU get/set state in memory, no state file) scored by the studies' metric code; then the sweep
+FMU get/set state in memory, no state file) scored by the studies' metric code; ``frictwin
+sweep`` on 2 Dask workers (the state travels with the runs) gives the same rows; then the sweep
 file's refusals, one line each.
 """
 
 from __future__ import annotations
 
+import csv
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -19,7 +23,7 @@ from orchestrator.cosim.run import scenario as sc
 from orchestrator.cosim.run.fork import start
 from orchestrator.errors import UserError
 from orchestrator.logs.memory_log import MemoryLog
-from orchestrator.paths import SCENARIO_DIR
+from orchestrator.paths import ROOT, SCENARIO_DIR
 from orchestrator.studies import metrics
 from orchestrator.sweeps import definitions, probe
 from orchestrator.sweeps.points import expand, scenario_for
@@ -84,6 +88,26 @@ def test_every_run_continues_the_state_as_a_run_from_t0_and_a_fork_would(saved):
     assert {k: from_state[3200.0][k] for k in METRICS} == {k: expected[k] for k in METRICS}
     assert from_state[3200.0]["rms_tracking_error"] != from_zero[3200.0]["rms_tracking_error"]
     assert not math.isnan(from_state[3200.0]["rms_tracking_error"])
+
+
+@pytest.mark.slow
+def test_the_sweep_command_on_dask_workers_gives_the_same_rows(saved):
+    path = sweep_file(saved, "t2-5s.state")
+    out = saved / "out"
+    done = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "sweep", str(path), "-o", str(out), "--workers", "2"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    with open(out / "results.csv", newline="") as f:
+        got = {float(r["controller.kp"]): r for r in csv.DictReader(f)}
+    expected = rows(path)
+    assert set(got) == set(expected) == {1600.0, 3200.0}
+    for kp, row in expected.items():
+        assert [float(got[kp][m]) for m in METRICS] == [row[m] for m in METRICS], kp
 
 
 @pytest.mark.parametrize(
