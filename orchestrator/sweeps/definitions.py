@@ -348,32 +348,10 @@ def _arm(name: str, spec, path: Path, grid: dict, sample: Sample | None, scales:
     if given is None and defaults["from_state"] is not None:
         given = (defaults["from_state"], "from_state")
     if given is not None:
-        arm.from_state = _from_state(arm, path.parent / given[0], given[1], scales)
+        from orchestrator.sweeps import from_state
+
+        overrides = {"stop_time": arm.stop_time, "step": arm.step}
+        arm.from_state = from_state.check(
+            path.parent / given[0], given[1], arm.scenario, overrides, [*arm.sets, *arm.names], scales
+        )
     return arm
-
-
-def _from_state(arm: Arm, file: Path, where: str, scales: dict[str, list[str]]) -> SavedState:
-    """The state every run of the arm continues, checked against the arm's scenario (with its
-    stop time and step) and its names: only tunable parameters and inputs can change in it."""
-    from orchestrator.cosim.run import scenario as sc
-    from orchestrator.cosim.run import state
-
-    try:
-        saved = state.read(file.resolve())
-        s = sc.load(arm.scenario)
-        sc.apply_overrides(s, stop_time=arm.stop_time, step=arm.step)
-        state.check_scenario(saved, s)
-    except UserError as exc:
-        raise UserError(f"{where}: {exc}") from None
-    instances = saved.manifest["instances"]
-    for name in [*arm.sets, *arm.names]:
-        for member in scales.get(name, [name]):
-            inst, _, var = member.partition(".")
-            settable = instances.get(inst, {}).get("settable")
-            if settable is not None and var not in settable:
-                raise UserError(
-                    f'{where}: "{name}": {member} is not a tunable parameter or input of '
-                    f"{instances[inst]['model']}, and a run from a saved state changes only those "
-                    f"(tunable: {', '.join(settable) or 'none'})"
-                )
-    return saved
