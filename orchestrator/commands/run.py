@@ -68,8 +68,7 @@ def _add_state_options(parser: argparse.ArgumentParser) -> None:
 def _state_options(args: argparse.Namespace) -> dict:
     if args.save_state_every is not None and not args.save_state:
         raise UserError("--save-state-every: needs --save-state FILE (where the last state is kept)")
-    if args.save_state and Path(args.save_state).is_dir():
-        raise UserError(f"--save-state {args.save_state}: is a folder, not a file")
+    output_file(args.save_state, "--save-state", "state file")  # never over a folder, FIFO, device
     return {"from_state": args.from_state, "save_state": args.save_state, "save_every": args.save_state_every}
 
 

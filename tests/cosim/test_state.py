@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -366,9 +367,13 @@ def test_refusals_are_one_line_naming_what_is_wrong(tmp_path):
 def test_the_command_line_refuses_in_one_line_with_exit_code_2(tmp_path):
     path = tmp_path / "t2.state"
     master.run(scenario(stop=1.0), [], save_state=path)
-    out = tmp_path / "x.mcap"
+    out, fifo = tmp_path / "x.mcap", tmp_path / "fifo.state"
+    os.mkfifo(fifo)  # would block a reader or a writer that opened it
     for args, expected in (
         (["--from-state", path, "--stop-time", 2, "--set", "plant.x2_start=1"], "plant.x2_start: a fixed parameter"),
+        (["--from-state", fifo, "--stop-time", 2], f"{fifo}: is a FIFO (named pipe), not a state file"),
+        (["--save-state", fifo], f"--save-state {fifo}: is a FIFO (named pipe), not a state file"),
+        (["--save-state", tmp_path], f"--save-state {tmp_path}: is a folder, not a state file"),
         (["--save-state-every", 1], "--save-state-every: needs --save-state FILE"),
         (["--from-state", tmp_path / "none.state"], f"{tmp_path / 'none.state'}: no such state file"),
     ):

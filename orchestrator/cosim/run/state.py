@@ -13,12 +13,14 @@ import ctypes
 import hashlib
 import json
 import os
+import stat
 import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from orchestrator import files
 from orchestrator.cosim.fmi import cache as fmu_cache
 from orchestrator.cosim.fmi.variables import coerce, start_value
 from orchestrator.cosim.supervision.controls import _tunable, read_value, write_value
@@ -263,6 +265,9 @@ def read(path: Path) -> SavedState:
     path = Path(path)
     where = str(path)
     try:
+        mode = os.stat(path).st_mode
+        if not stat.S_ISREG(mode) and not stat.S_ISDIR(mode):  # a FIFO would block zipfile's open
+            raise UserError(f"{where}: is {files.kind(mode)}, not a state file")
         with zipfile.ZipFile(path) as z:
             try:
                 manifest = json.loads(z.read(MANIFEST))
