@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 from orchestrator.errors import UserError
 from orchestrator.files import output_folder
-from orchestrator.paths import ROOT
+from orchestrator.paths import RESULTS
 from orchestrator.sweeps.definitions import SHIPPED
 
 if TYPE_CHECKING:
@@ -66,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
 def _checked(args: argparse.Namespace, stop: Interrupts) -> int:
     """The sweep checked (its file, its models, the cluster's address), then run in its folder."""
     output_folder(args.output)  # a folder or nothing yet (not "", a file, a FIFO)
+    import pyarrow.parquet  # noqa: F401  (results.parquet is written at the end: a missing extra is said first)
+
     from orchestrator.sweeps import definitions, execution, folder_lock, probe
     from orchestrator.sweeps.points import check_distinct
 
@@ -79,7 +81,7 @@ def _checked(args: argparse.Namespace, stop: Interrupts) -> int:
     check_distinct(sweep)
     if args.scheduler:
         execution.check_scheduler(args.scheduler)
-    out = Path(args.output) if args.output else ROOT / "results" / "sweeps" / sweep.name
+    out = Path(args.output) if args.output else RESULTS / "sweeps" / sweep.name
     with folder_lock.held(out) as note:
         if note:
             print(f"frictwin: {note}", file=sys.stderr, flush=True)
