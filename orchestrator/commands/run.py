@@ -44,6 +44,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     options.add_no_compile(parser)
     options.add_no_unit_check(parser)
+    _add_state_options(parser)
+
+
+def _add_state_options(parser: argparse.ArgumentParser) -> None:
+    """--save-state, --from-state, --save-state-every (``cosim.run.state``)."""
+    parser.add_argument(
+        "--save-state",
+        metavar="FILE",
+        help="write the whole execution state at the stop time (or where the run was interrupted) to FILE",
+    )
+    parser.add_argument(
+        "--from-state",
+        metavar="FILE",
+        help="continue from a state --save-state wrote (same scenario; the log starts at the state's time)",
+    )
+    parser.add_argument(
+        "--save-state-every",
+        type=float,
+        metavar="SECONDS",
+        help="with --save-state: also keep the state of the run so far in FILE, every SECONDS of simulated time",
+    )
+
+
+def _state_options(args: argparse.Namespace) -> dict:
+    if args.save_state_every is not None and not args.save_state:
+        raise UserError("--save-state-every: needs --save-state FILE (where the last state is kept)")
+    output_file(args.save_state, "--save-state", "state file")  # never over a folder, FIFO, device
+    return {"from_state": args.from_state, "save_state": args.save_state, "save_every": args.save_state_every}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -73,13 +101,14 @@ def run(args: argparse.Namespace) -> int:
         out,
         args.encoding,
     )
+    state = _state_options(args)
     watch = Watch(s, args.realtime, args.live, tune=args.live_tune, origins=args.live_origin)  # pacing, live view
     if watch.server is not None:
         watch.server.encoding = args.encoding  # the live view serves the log's encoding
     try:
-        recorder = McapRecorder(out, events=watch.events, encoding=args.encoding)
+        recorder = McapRecorder(out, events=watch.events or bool(args.from_state), encoding=args.encoding)
         observers = [recorder, *watch.observers, Progress(Path(args.scenario).stem)]
-        result = master.run(s, observers, step_timeout=timeout, **watch.options)
+        result = master.run(s, observers, step_timeout=timeout, **watch.options, **state)
     finally:
         watch.close()
     where = recorder.kept()

@@ -14,6 +14,7 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from orchestrator.definitions import Shipped
 from orchestrator.errors import UserError
@@ -28,6 +29,9 @@ from orchestrator.fields import (
     window,
 )
 from orchestrator.paths import DATA_DIR, SCENARIO_DIR
+
+if TYPE_CHECKING:
+    from orchestrator.cosim.run.state import SavedState
 
 SHIPPED = Shipped("sweep", DATA_DIR / "sweeps")
 METHODS = ("random", "lhs", "sobol")
@@ -70,6 +74,7 @@ class Arm:
     step: float | None
     window: tuple[float, float]
     excitation_window: float
+    from_state: SavedState | None = None  # every run continues this state (``cosim.run.state``)
 
     @property
     def names(self) -> list[str]:
@@ -124,8 +129,9 @@ _TOP = {
     "arms",
     "grid",
     "sample",
+    "from_state",
 }
-_ARM = {"scenario", "label", "set", "stop_time", "step", "window", "excitation_window", "grid", "sample"}
+_ARM = {"scenario", "label", "set", "stop_time", "step", "window", "excitation_window", "grid", "sample", "from_state"}
 
 
 def _sweep(data: dict, path: Path, text: str) -> Sweep:
@@ -140,6 +146,7 @@ def _sweep(data: dict, path: Path, text: str) -> Sweep:
         "excitation_window": positive(
             data.get("excitation_window", 1.0), "excitation_window", "a positive duration in seconds"
         ),
+        "from_state": string(data, "from_state", "top level") if "from_state" in data else None,
     }
     scales = {}
     for key, members in table(data.get("scales", {}), "scales").items():
@@ -374,4 +381,14 @@ def _arm(name: str, spec, path: Path, grid: dict, sample: Sample | None, scales:
     fixed = sorted(set(sets) & set(swept))
     if fixed:
         raise UserError(f'{where}.set."{fixed[0]}": the name is also swept')
+    given = (string(spec, "from_state", where), f"{where}.from_state") if "from_state" in spec else None
+    if given is None and defaults["from_state"] is not None:
+        given = (defaults["from_state"], "from_state")
+    if given is not None:
+        from orchestrator.sweeps import from_state
+
+        overrides = {"stop_time": arm.stop_time, "step": arm.step}
+        arm.from_state = from_state.check(
+            path.parent / given[0], given[1], arm.scenario, overrides, [*arm.sets, *arm.names], scales
+        )
     return arm

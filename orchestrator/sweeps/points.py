@@ -12,7 +12,8 @@ import hashlib
 import itertools
 import json
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,6 +22,9 @@ from orchestrator.errors import UserError
 from orchestrator.sweeps.definitions import Sweep, runs
 from orchestrator.sweeps.probe import ArmModel
 from orchestrator.sweeps.sampling import sample_matrix
+
+if TYPE_CHECKING:
+    from orchestrator.cosim.run.state import SavedState
 
 
 @dataclass(frozen=True)
@@ -32,6 +36,7 @@ class Point:
     seed: int
     values: dict[str, float]  # swept name -> value
     index: int  # position in the sweep's order
+    from_state: SavedState | None = field(default=None, compare=False)  # the arm's (one object: pickled once a task)
 
 
 def run_id(arm: str, values: dict[str, float], seed: int) -> str:
@@ -72,7 +77,7 @@ def points(sweep: Sweep) -> Iterator[Point]:
                     grid_pairs + [(n, k, json.dumps(repr(v))) for (n, k), v in zip(skeys, extra, strict=True)]
                 )
                 for seed in sweep.seeds:
-                    yield Point(f"{arm.name}-{digest}-s{seed}", arm.name, seed, values, index)
+                    yield Point(f"{arm.name}-{digest}-s{seed}", arm.name, seed, values, index, arm.from_state)
                     index += 1
 
 

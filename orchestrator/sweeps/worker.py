@@ -130,10 +130,11 @@ def _simulate(scenario: Scenario, point: Point, scoring: Scoring, fresh: bool, j
     try:
         session = None if fresh else session_for(scenario)
         if job is None:
-            result = run_master(scenario, [memory], session=session)
+            result = run_master(scenario, [memory], session=session, from_state=point.from_state)
         else:
             job.memory = memory
-            result = _SweepMaster(job, scenario, [memory], step_timeout=scoring.step_timeout, session=session).run()
+            options = {"step_timeout": scoring.step_timeout, "session": session, "from_state": point.from_state}
+            result = _SweepMaster(job, scenario, [memory], **options).run()
         status, message, master_s = str(result.status), result.message, result.wall_seconds
     except Exception as exc:  # a mistake the probe could not see: this run's failure, not the sweep's
         status, message = str(RunStatus.ERROR), f"{type(exc).__name__}: {exc}"
