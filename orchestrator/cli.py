@@ -12,6 +12,7 @@ import importlib
 import os
 import re
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
@@ -199,7 +200,26 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _guarded(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
-    """The command's exit code, its errors as one line each."""
+    """The command's exit code, its errors as one line each; Ctrl-C and SIGTERM as ``_Interrupts``
+    say when ``main`` is the process's command line (no ``argv``: ``cosim.supervision.interrupts``)."""
+    interrupts = None
+    if argv is None and threading.current_thread() is threading.main_thread():
+        from orchestrator.cosim.supervision.interrupts import CommandLine
+
+        interrupts = CommandLine()
+    try:
+        try:
+            return _answered(args, argv)
+        finally:
+            if interrupts is not None:
+                interrupts.end()
+    except KeyboardInterrupt:
+        print("frictwin: interrupted", file=sys.stderr)
+        return 130
+
+
+def _answered(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
+    """The command's exit code, its errors (but KeyboardInterrupt) as one line each."""
     try:
         return _run(args, argv)
     except UserError as exc:
@@ -215,9 +235,6 @@ def _guarded(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"frictwin: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("frictwin: interrupted", file=sys.stderr)
-        return 130
     except ModuleNotFoundError as exc:  # an optional dependency: name the extra that brings it
         extra = EXTRAS.get((exc.name or "").partition(".")[0])
         if extra is None:

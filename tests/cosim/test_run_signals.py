@@ -101,6 +101,30 @@ def test_ctrl_c_twice_within_milliseconds_finishes_the_log(tmp_path, env, gap):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signals_until_the_process_has_gone_end_nothing_more(tmp_path, env, sig):
+    """A signal every half millisecond from the first to the process's end: the later ones
+    come while the log is finished, the run gives its handler back, the command returns and the
+    interpreter shuts down (which once set SIGINT back to SIG_DFL: killed, -2, in 10 of 10 tries)."""
+    for i in range(4):
+        out = tmp_path / f"t2-{i}.mcap"
+        proc = start("run", T2, "-o", out, "--stop-time", "600", env=env)
+        wait_for_samples(proc, out.with_name(f"t2-{i}.mcap.part"), 1000)
+        sent = 0
+        while proc.poll() is None and sent < 20_000:
+            proc.send_signal(sig)
+            sent += 1
+            time.sleep(0.0005)
+        _, err = proc.communicate(timeout=30)
+        assert proc.returncode == 130, (i, sent, err)
+        lines = err.splitlines()
+        assert len(lines) == 2 and lines[0].startswith("frictwin: run interrupted: interrupted at step"), err
+        result = finished(out)
+        assert lines[1].startswith(f"log kept: {result['samples']} samples up to t=") and lines[1].endswith(f"in {out}")
+        assert result["status"] == "interrupted" and int(result["samples"]) >= 1000
+        assert len(read_log(out).topic("plant").times_ns) == int(result["samples"])
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_hung_fmu_is_given_up_two_seconds_after_the_signal(tmp_path, env, fmus, sig):
     out = tmp_path / "hang.mcap"
     proc = start("run", scenario_with(fmus["hang", 2], tmp_path), "-o", out, "--stop-time", "10", env=env)

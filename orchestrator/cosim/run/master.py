@@ -28,7 +28,7 @@ from orchestrator.cosim.run.system import System
 from orchestrator.cosim.slaves import SlaveError
 from orchestrator.cosim.slaves.isolated import TIMEOUT_SHARE
 from orchestrator.cosim.status import RunStatus
-from orchestrator.cosim.supervision import guard
+from orchestrator.cosim.supervision import guard, interrupts
 from orchestrator.cosim.supervision.controls import Change, RunControls, hooked_exchange
 from orchestrator.cosim.supervision.pacing import Pacer
 from orchestrator.cosim.supervision.watchdog import Watchdog
@@ -135,8 +135,10 @@ class Master:
 
     def _request_stop(self, signum, frame) -> None:
         """Ctrl-C or SIGTERM: stop at the end of the current step (never raises: the log must be
-        finished; the watchdog ends a run that does not stop)."""
+        finished; the watchdog ends a run that does not stop). Its repeats once the run has ended
+        end nothing more on the command line (``interrupts``)."""
         self._stop[0] = True
+        interrupts.taken()
 
     def _execute(self, system: System, notes: list[str]) -> Result:
         if self.save_state is not None:
