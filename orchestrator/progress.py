@@ -10,11 +10,13 @@ import os
 import sys
 import threading
 import time
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from orchestrator.cosim.run.observers import Observer, Result, RunInfo
 from orchestrator.cosim.timebase import NS
+
+if TYPE_CHECKING:
+    import numpy as np
 
 EVERY = 5.0  # seconds between two lines (``$FRICTWIN_PROGRESS_SECONDS`` changes it)
 HEARTBEAT = 6  # a line at least every HEARTBEAT * EVERY seconds, also when nothing advanced

@@ -39,10 +39,10 @@ class Interrupts:
     @contextmanager
     def installed(self) -> Iterator[None]:
         """From the start of the command: SIGINT and SIGTERM blocked in this thread, and so in every
-        thread started later (numpy's, Dask's, the watchdog's), and taken by one of ours
-        (``sigwait``), which hands them to the main thread; SIGINT ignored meanwhile, which the
-        cluster's worker processes keep, so a terminal's Ctrl-C to the process group is ours alone,
-        also while the cluster starts."""
+        thread started later (numpy's, Dask's, the watchdog's; none may run before, so ``-q``
+        imports no numpy), and taken by one of ours (``sigwait``), which hands them to the main
+        thread; SIGINT ignored meanwhile, which the cluster's worker processes keep, so a
+        terminal's Ctrl-C to the process group is ours alone, also while the cluster starts."""
         mask = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
         previous = {signal.SIGINT: signal.signal(signal.SIGINT, signal.SIG_IGN)}
         previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, self._handle)

@@ -358,12 +358,14 @@ def wait_for_rows(path: Path, n: int, proc: subprocess.Popen, timeout: float = 3
     raise AssertionError(f"no {n} rows in {path} after {timeout} s")
 
 
-def test_ctrl_c_keeps_the_finished_rows_and_resume_completes_the_sweep(files):
-    out = files["tmp"] / "interrupted"
-    # a terminal's Ctrl-C: SIGINT to the whole process group (the local workers too); SIGINT as a
-    # terminal leaves it (a shell without job control starts background jobs with it ignored)
+def ctrl_c(sweep: Path, out: Path, *options: str) -> tuple[int, str, float]:
+    """The sweep interrupted as a terminal's Ctrl-C does once it has 4 rows: its exit code, its
+    stderr and the seconds it took to end after the signal."""
+    # SIGINT to the whole process group (the local workers too); SIGINT as a terminal leaves it
+    # (a shell without job control starts background jobs with it ignored)
+    command = [sys.executable, "-m", "orchestrator", *options, "sweep", str(sweep), "-o", str(out), "--workers", "2"]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "orchestrator", "sweep", str(files["long"]), "-o", str(out), "--workers", "2"],
+        command,
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -373,8 +375,15 @@ def test_ctrl_c_keeps_the_finished_rows_and_resume_completes_the_sweep(files):
     )
     wait_for_rows(out / "results.csv", 4, proc)
     os.killpg(proc.pid, signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == 130, stderr
+    sent = time.monotonic()
+    _, stderr = proc.communicate(timeout=120)
+    return proc.returncode, stderr, time.monotonic() - sent
+
+
+def test_ctrl_c_keeps_the_finished_rows_and_resume_completes_the_sweep(files):
+    out = files["tmp"] / "interrupted"
+    code, stderr, _ = ctrl_c(files["long"], out)
+    assert code == 130, stderr
     assert "Traceback" not in stderr and stderr.count("\n") == 1 and "--resume continues" in stderr, stderr
     kept = read_rows(out / "results.csv")
     assert 4 <= len(kept) < LONG_ROWS and all(r["status"] and r["wall_s"] for r in kept)
@@ -389,6 +398,21 @@ def test_ctrl_c_keeps_the_finished_rows_and_resume_completes_the_sweep(files):
     killed = files["tmp"] / "killed" / "results.csv"
     if killed.exists():  # the same sweep on 3, then 2 TCP workers: the same values, in the same order
         assert values(rows) == values(read_rows(killed))
+
+
+def test_ctrl_c_ends_a_quiet_sweep_too(files):
+    """``frictwin -q`` imports the progress module before the sweep blocks SIGINT in every thread:
+    were a thread started then (numpy's BLAS pool, of one thread per CPU), the kernel could hand it
+    the Ctrl-C, lost."""
+    imported = "import sys; from orchestrator import cli, progress; print('numpy' in sys.modules)"
+    assert (
+        subprocess.run([sys.executable, "-c", imported], capture_output=True, text=True, cwd=ROOT).stdout == "False\n"
+    )
+    out = files["tmp"] / "quiet"
+    code, stderr, took = ctrl_c(files["long"], out, "-q")
+    assert code == 130 and took < 10, (code, took, stderr)
+    assert stderr.startswith("frictwin: interrupted: ") and stderr.count("\n") == 1, stderr
+    assert 4 <= len(read_rows(out / "results.csv")) < LONG_ROWS
 
 
 def _malloc_environment() -> dict[str, str | None]:

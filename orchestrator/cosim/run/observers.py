@@ -12,12 +12,12 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from orchestrator.cosim.status import RunStatus
 from orchestrator.cosim.timebase import NS
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from orchestrator.cosim.run.scenario import Scenario
     from orchestrator.cosim.run.system import System
     from orchestrator.cosim.supervision.controls import Change
