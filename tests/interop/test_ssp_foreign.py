@@ -37,6 +37,15 @@ def third_party(path: Path) -> Path:
     return path
 
 
+def third_party_system(folder: Path) -> Path:
+    """A system folder of the corpus, skipped unless its SystemStructure.ssd and every file that
+    names (FMUs, .ssv, nested .ssd) are all there: a corpus being gathered may hold only some."""
+    ssd = third_party(folder / "SystemStructure.ssd")
+    for source in etree.parse(str(ssd)).xpath("//@source"):
+        third_party(folder / source)
+    return folder
+
+
 def frictwin(*args) -> subprocess.CompletedProcess:
     return subprocess.run([*FRICTWIN, *map(str, args)], capture_output=True, text=True, cwd=ROOT)
 
@@ -363,8 +372,7 @@ def test_omsimulators_dc_motor_reaches_its_analytic_steady_state(tmp_path):
     Dymola 2024x Model Exchange FMUs, SSV values with units. The motor (U = 12 V, R = 0.5 Ohm,
     k = 0.1 N.m/A, d = 0.001 N.m.s/rad, load -0.5 N.m) settles at w = (kU/R - 0.5)/(k^2/R + d),
     I = (U - k w)/R; its time constant J/(k^2/R + d) = 0.095 s is 1/30 of the run."""
-    folder = third_party(OMS / "dcmotor")
-    third_party(folder / "resources" / "edrive_mass.fmu")
+    folder = third_party_system(OMS / "dcmotor")
     log = simulate(folder, tmp_path / "m.mcap", stop_time=3.0)
     assert log.run["SuT_edrive_mass.ssp_name"] == "SuT.edrive_mass"
     assert log.run["SuT_edrive_mass.interface"] == "model-exchange"
@@ -380,14 +388,14 @@ def test_omsimulators_parameters_through_system_connectors(tmp_path):
     Input_cref = -20, which its connections feed to addP.k1 and addP.u1 (overriding the .ssv's
     addP.k1 = 10): y = k1 u1 + k2 u2 = 30 * -20. toplevelparameter1: the system's addP.k1 = -200
     overrides the component's own .ssv (k1 = 10)."""
-    log = simulate(third_party(OMS / "import_export_parameters1"), tmp_path / "p.mcap", stop_time=0.01)
+    log = simulate(third_party_system(OMS / "import_export_parameters1"), tmp_path / "p.mcap", stop_time=0.01)
     assert np.all(log.signal("addP.y")[1] == -600.0)
     assert tomllib.loads(log.attachments[0].data.decode())["instances"]["addP"]["parameters"] == {
         "k2": -1.0,
         "k1": 30.0,
         "u1": -20.0,
     }
-    s = load_scenario(third_party(OMS / "toplevelparameter1"))
+    s = load_scenario(third_party_system(OMS / "toplevelparameter1"))
     assert s.instances["addP"].parameters == {"k1": -200.0, "k2": -300.0}
 
 
@@ -421,7 +429,7 @@ DP_NAMES = {
 def test_the_dp_ship_demo_runs_from_its_folder_and_zipped_alike(tmp_path):
     """Five FMI 1.0 FMUs (20-sim and others; DPController.fmu fails the FMI schema, so it runs
     with validate = false), component names with spaces, step 0.04 s from the OSP annotation."""
-    third_party(DP_SHIP)
+    third_party_system(DP_SHIP)
     archive = zipped(DP_SHIP, tmp_path / "dp-ship.ssp")
     logs = []
     for path in (DP_SHIP, archive):
@@ -455,7 +463,7 @@ def test_the_dp_ship_demo_matches_ecos_and_libcosim(tmp_path, record_property):
         reason = engines.missing(engine)
         if reason:
             pytest.skip(reason)
-    third_party(DP_SHIP)
+    third_party_system(DP_SHIP)
     archive = zipped(DP_SHIP, tmp_path / "dp-ship.ssp")
     proc = frictwin("run", archive, "-o", tmp_path / "ours.mcap", "--stop-time", "10")
     assert proc.returncode == 0, proc.stderr
