@@ -121,13 +121,13 @@ def bad_inputs(tmp: Path) -> list[tuple[list, str]]:
             [
                 write(
                     tmp,
-                    BASE.replace(
-                        '"source.u -> observer.u",', '"source.u -> observer.u", "sensor.y -> sensor.x",'
-                    ).replace('"plant.x1 -> sensor.x",', ""),
+                    BASE.replace('"source.u -> observer.u",', '"source.u -> observer.u", "sensor.y -> sensor.x",')
+                    .replace('"plant.x1 -> sensor.x",', "")
+                    .replace("step = 0.001", "step = 0.001\nloop_iterations = 0"),
                     "loop.toml",
                 )
             ],
-            "loop.toml: connections: algebraic loop (direct feedthrough cycle): sensor.y -> sensor.x -> sensor.y",
+            "loop.toml: loop_iterations: expected a positive integer, got 0",
         ),
         (
             [

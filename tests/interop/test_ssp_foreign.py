@@ -411,8 +411,11 @@ def test_libcosims_crane_runs_with_its_binding_and_the_osp_jacobi_coupling(tmp_p
         log = simulate(archive, tmp_path / "c.mcap", stop_time=0.01, sets=sets)
         limit = log.signal("KnuckleBoomCrane.Act_Limits[1]")[1]
         assert limit[0] == expected and np.allclose(limit, expected, rtol=1e-9, atol=0)
-    with pytest.raises(UserError, match=r"algebraic loop \(direct feedthrough cycle\): \w+\.(Act_Limits|p_Crane)"):
-        run_scenario(archive, None, coupling="ordered")
+    # ordered coupling solves its loop (Act_Limits, p_Crane.f) by iteration: the same binding comes through
+    log = simulate(archive, tmp_path / "o.mcap", stop_time=0.01, coupling="ordered")
+    assert int(log.result["loop_points"]) > 0
+    limit = log.signal("KnuckleBoomCrane.Act_Limits[1]")[1]
+    assert limit[0] == 69.0 and np.allclose(limit, 69.0, rtol=1e-9, atol=0)
 
 
 # -- the OSP dp-ship demo ------------------------------------------------------------------

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from functools import partial
 from typing import NamedTuple
 
+from orchestrator.cosim.run import loops
 from orchestrator.cosim.run.scenario import Scenario
 from orchestrator.cosim.run.system import SET, Action, System, Transfer
 from orchestrator.cosim.slaves import Slave, SlaveError
@@ -113,6 +114,9 @@ class Algorithm:
         self.marker = marker = marker if marker is not None else CallMarker()
         self.jacobi = scenario.coupling == "jacobi"
         plan, self.bus, self.bus_np = system.bound(self.jacobi, scenario.n_steps + 1)
+        self.loop = (
+            None if self.jacobi or not system.tears else loops.solver(system, plan, self.bus, scenario, _transfer)
+        )
         self.columns: dict[str, list[tuple[str, int]]] = {}
         for inst, name in system.recorded:
             self.columns.setdefault(inst, []).append((name, system.slot[(inst, name)]))
@@ -148,6 +152,8 @@ class Algorithm:
             name: marker.label(partial(_label, slave, "", "", at), NO_TIME) for name, slave in system.slaves.items()
         }
         self.before = self.plain_before = self._exchanger(self._before)  # the master may hook ``before``
+        if self.loop is not None:
+            self.before = partial(self.loop.solve, self.plain_before)  # the kernel declines it (``why_not``)
         self.after = self._exchanger(self._after) if self._after else None
         self.step = self._stepper()
 
@@ -260,7 +266,10 @@ class Algorithm:
                     f"instance '{slave.name}' ({slave.model}): initialisation failed: "
                     f"{slave.last_message() if slave.messages else exc}"
                 ) from None
-        self._exchanger(self._initial(t0))(0, t0)
+        if self.loop is None:
+            self._exchanger(self._initial(t0))(0, t0)
+        else:
+            self.loop.solve(self._exchanger(self._initial(t0)), 0, t0)
         for slave in self.system.slaves.values():
             mark[0] = self._setup[slave.name]
             try:

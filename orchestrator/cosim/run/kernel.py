@@ -176,7 +176,7 @@ def why_not(algorithm) -> str:
     if library() is None:
         return "not built (frictwin build)"
     if algorithm.before is not algorithm.plain_before:
-        return "realtime pacing or run controls"
+        return "realtime pacing or run controls" if algorithm.loop is None else "an algebraic loop, solved by iteration"
     for slave in algorithm.system.slaves.values():
         if type(slave) not in (Fmi1Slave, Fmi2Slave, Fmi3Slave, TableSlave):
             what = f"is no FMI co-simulation FMU ({slave.kind or 'Python'}, {slave.interface})"

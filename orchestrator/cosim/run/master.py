@@ -180,6 +180,8 @@ class Master:
         result.wall_seconds = time.perf_counter() - self._clock
         if self.pacer is not None:
             result.timing.update(self.pacer.statistics())
+        if algorithm.loop is not None:
+            result.timing.update(algorithm.loop.statistics())
         with self._ending:
             self._ended = True
             failure = self._end_observers(self.observers, result) or failure

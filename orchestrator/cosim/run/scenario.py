@@ -78,6 +78,8 @@ class Scenario:
     stop_ns: int = 10 * NS
     step_ns: int = 1_000_000
     coupling: str = "ordered"
+    loop_tolerance: float = 1e-10  # an algebraic loop's residual bound, relative to 1 + |value|
+    loop_iterations: int = 50  # and its iterations at most, per communication point
     seed: int = 1
     instances: dict[str, Instance] = field(default_factory=dict)
     connections: list[Connection] = field(default_factory=list)
@@ -117,6 +119,8 @@ _TOP = {
     "stop_time",
     "step",
     "coupling",
+    "loop_tolerance",
+    "loop_iterations",
     "seed",
     "fmi_version",
     "instances",
@@ -155,6 +159,10 @@ def from_dict(data: dict, path: Path | None = None, text: str = "") -> Scenario:
     s.coupling = data.get("coupling", "ordered")
     if s.coupling not in COUPLINGS:
         raise UserError(f"coupling: expected one of {', '.join(COUPLINGS)}, got {s.coupling!r}")
+    s.loop_tolerance = positive(data.get("loop_tolerance", 1e-10), "loop_tolerance", "a positive number")
+    s.loop_iterations = number(data.get("loop_iterations", 50), "loop_iterations", integer=True)
+    if s.loop_iterations < 1:
+        raise UserError(f"loop_iterations: expected a positive integer, got {s.loop_iterations}")
     s.seed = noise_seed(data.get("seed", 1), "seed")
     default_fmi = _fmi_version(data.get("fmi_version", 2), "fmi_version")
     instances = table(data.get("instances", {}), "instances")

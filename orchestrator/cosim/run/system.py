@@ -31,6 +31,7 @@ from orchestrator.cosim.fmi.variables import (
 )
 from orchestrator.cosim.run import units
 from orchestrator.cosim.run.scenario import Connection, Scenario
+from orchestrator.cosim.run.tearing import cut, tears
 from orchestrator.cosim.slaves import PythonSlave, Slave
 from orchestrator.cosim.slaves.isolated import open_isolated
 from orchestrator.cosim.slaves.loading import open_fmu, open_table
@@ -88,6 +89,7 @@ class Layout:
     recorded: list[tuple[str, str]]
     notes: list[str]  # what ``_recorded`` said
     bound: dict[bool, tuple[list[Action], ctypes.Array, dict]] = field(default_factory=dict)
+    tears: list[Node] = field(default_factory=list)
 
 
 @dataclass
@@ -115,6 +117,7 @@ class System:
         self._into: dict | None = None  # input -> (index, connection) of the scenario's connections
         self._plans: dict[bool, list[Action]] = {}  # the plans by coupling (Jacobi: True), see ``_plan``
         self._loop = ""  # a feedthrough cycle, which Jacobi coupling runs and ordered cannot
+        self.tears: list[Node] = []  # ordered coupling: the inputs of a loop it iterates (``loops``)
         try:
             for name, inst in scenario.instances.items():
                 opened = partial(self._open, name, inst)
@@ -337,6 +340,7 @@ class System:
             kept = memo.get(key)
             if kept is not None:
                 self.levels, self.recorded, self._layout_kept = kept.levels, kept.recorded, kept
+                self.tears = kept.tears
                 self.notes += kept.notes
                 return
         self._check_connections()
@@ -347,7 +351,12 @@ class System:
             if len(memo) >= 16:
                 memo.clear()
             self._layout_kept = memo[key] = Layout(
-                self.levels, self._plans.get(False), self._plans[True], self.recorded, self.notes[said:]
+                self.levels,
+                self._plans.get(False),
+                self._plans[True],
+                self.recorded,
+                self.notes[said:],
+                tears=self.tears,
             )
             self._plans = {}  # the kept ones stay unbound: this run binds copies
 
@@ -386,9 +395,12 @@ class System:
             self.levels = _levels(deps)
             self._plans[False] = self._ordered(deps)
         except UserError as loop:  # Jacobi gets every value of the last step before any set: no loop
-            if self.scenario.coupling != "jacobi":
-                raise
-            self.levels, self._loop = {}, str(loop)
+            if self.scenario.coupling == "jacobi":
+                self.levels, self._loop = {}, str(loop)
+            else:  # ordered: the loop's tear inputs, set from a guess its iteration refines (``loops``)
+                torn = self._torn(deps, str(loop))
+                self.levels = _levels(torn)
+                self._plans[False] = self._ordered(torn)
         # Jacobi: every get (values after the last step), then every set
         grouped: dict[tuple[str, str, str], list[str]] = defaultdict(list)
         order = {name: i for i, name in enumerate(self.slaves)}
@@ -397,6 +409,25 @@ class System:
         self._plans[True] = [
             Action(kind, self.slaves[inst], names, [], type=t) for (kind, inst, t), names in grouped.items()
         ]
+
+    def _torn(self, deps: dict[Node, set[Node]], loop: str) -> dict[Node, set[Node]]:
+        """The graph with the tear inputs' dependencies cut (``tears``); UserError (``loop``, and the
+        instance) when an instance of a loop cannot get and set its state."""
+        self.tears = tears(deps, {n for n in deps if n.kind == SET})
+        for n in self.tears:
+            var = self.slaves[n.instance].variables[n.name]
+            if var.type != FLOAT64 or var.dims:
+                raise UserError(
+                    f"{loop}; ordered coupling solves a loop of scalar Float64 inputs only, not {var.label()}"
+                )
+        for inst in dict.fromkeys(n.instance for n in self.tears):
+            why = self.slaves[inst].state_refusal(serialize=False)
+            if why:
+                raise UserError(
+                    f"{loop}; ordered coupling solves a loop only on instances that can get and set their "
+                    f"state: instance '{inst}' ({self.slaves[inst].model}) cannot ({why})"
+                )
+        return cut(deps, set(self.tears))
 
     def _ordered(self, deps: dict[Node, set[Node]]) -> list[Action]:
         """Gets as early as their inputs allow (one call per instance, level and type); each set
