@@ -24,7 +24,7 @@ pytestmark = pytest.mark.skipif(not REF.exists(), reason=f"the Reference FMUs ar
 OUT, IN = "Float64_continuous_output", "Float64_continuous_input"
 
 
-def loop(a: float, b: float, c: float, d: float, fmu_a: Path | None = None, **top) -> dict:
+def loop(a: float, b: float, c: float, d: float, fmu_a: Path | None = None, fmu_b: Path | None = None, **top) -> dict:
     return {
         "name": "loop",
         "stop_time": 0.05,
@@ -32,7 +32,7 @@ def loop(a: float, b: float, c: float, d: float, fmu_a: Path | None = None, **to
         **top,
         "instances": {
             "fa": {"fmu": str(fmu_a or REF / "fmi2" / "Feedthrough.fmu")},
-            "fb": {"fmu": str(REF / "fmi3" / "Feedthrough.fmu"), "fmi_version": 3},
+            "fb": {"fmu": str(fmu_b or REF / "fmi3" / "Feedthrough.fmu"), "fmi_version": 3},
         },
         "connections": [
             {"from": f"fa.{OUT}", "to": f"fb.{IN}", "factor": a, "offset": b},
@@ -107,21 +107,27 @@ def test_too_few_iterations_fail_and_three_suffice_for_a_linear_loop(tmp_path):
     assert run.status == "completed", run.message
 
 
-def test_an_fmu_without_state_get_and_set_is_refused_naming_it(tmp_path):
+@pytest.mark.parametrize(
+    ("instance", "fmi", "flag"), [("fa", 2, "canGetAndSetFMUstate"), ("fb", 3, "canGetAndSetFMUState")]
+)
+def test_an_fmu_without_state_get_and_set_is_refused_naming_it(tmp_path, instance, fmi, flag):
+    """Either instance of the loop: fa holds its tear input, fb does not (it is saved all the same)."""
     plain = tmp_path / "Feedthrough-nostate.fmu"
-    with zipfile.ZipFile(REF / "fmi2" / "Feedthrough.fmu") as src, zipfile.ZipFile(plain, "w") as dst:
+    with zipfile.ZipFile(REF / f"fmi{fmi}" / "Feedthrough.fmu") as src, zipfile.ZipFile(plain, "w") as dst:
         for item in src.infolist():
             data = src.read(item)
             if item.filename == "modelDescription.xml":
-                data = data.replace(b'canGetAndSetFMUstate="true"', b'canGetAndSetFMUstate="false"')
+                assert f'{flag}="true"'.encode() in data
+                data = data.replace(f'{flag}="true"'.encode(), f'{flag}="false"'.encode())
             dst.writestr(item, data)
+    fmus = {"fmu_a" if instance == "fa" else "fmu_b": plain}
     with pytest.raises(UserError) as err:
-        run_scenario(sc.from_dict(loop(0.5, 1.0, -3.0, 2.0, fmu_a=plain)), tmp_path / "l.mcap")
+        run_scenario(sc.from_dict(loop(0.5, 1.0, -3.0, 2.0, **fmus)), tmp_path / "l.mcap")
     text = str(err.value)
     assert "\n" not in text and "algebraic loop (direct feedthrough cycle)" in text
-    assert "instance 'fa'" in text and "canGetAndSetFMUstate" in text
+    assert f"instance '{instance}'" in text and flag.lower() in text.lower()  # the slaves spell it as FMI 2.0 does
     # Jacobi coupling still runs it as a one-step delay
-    run = run_scenario(sc.from_dict(loop(0.5, 1.0, -3.0, 2.0, fmu_a=plain, coupling="jacobi")), tmp_path / "j.mcap")
+    run = run_scenario(sc.from_dict(loop(0.5, 1.0, -3.0, 2.0, coupling="jacobi", **fmus)), tmp_path / "j.mcap")
     assert run.status == "completed"
 
 

@@ -31,9 +31,10 @@ def solver(system, plan, bus, scenario, transfer) -> Solver:
         ends += [(tr.source, tr.target, tr) for tr in action.special if tr.target in slots]
         action.plain[:] = [p for p in action.plain if p[1] not in slots]
         action.special[:] = [tr for tr in action.special if tr.target not in slots]
-    instances = dict.fromkeys(n.instance for n in system.tears)
     labels = [f"{n.instance}.{n.name}" for n in system.tears]
-    solver = Solver(bus, ends, [system.slaves[i] for i in instances], scenario.loop_tolerance, scenario.loop_iterations)
+    solver = Solver(
+        bus, ends, [system.slaves[i] for i in system.looped], scenario.loop_tolerance, scenario.loop_iterations
+    )
     solver.labels, solver.transfer = labels, transfer
     return solver
 

@@ -31,7 +31,7 @@ from orchestrator.cosim.fmi.variables import (
 )
 from orchestrator.cosim.run import units
 from orchestrator.cosim.run.scenario import Connection, Scenario
-from orchestrator.cosim.run.tearing import cut, tears
+from orchestrator.cosim.run.tearing import cut, cyclic, tears
 from orchestrator.cosim.slaves import PythonSlave, Slave
 from orchestrator.cosim.slaves.isolated import open_isolated
 from orchestrator.cosim.slaves.loading import open_fmu, open_table
@@ -90,6 +90,7 @@ class Layout:
     notes: list[str]  # what ``_recorded`` said
     bound: dict[bool, tuple[list[Action], ctypes.Array, dict]] = field(default_factory=dict)
     tears: list[Node] = field(default_factory=list)
+    looped: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -118,6 +119,7 @@ class System:
         self._plans: dict[bool, list[Action]] = {}  # the plans by coupling (Jacobi: True), see ``_plan``
         self._loop = ""  # a feedthrough cycle, which Jacobi coupling runs and ordered cannot
         self.tears: list[Node] = []  # ordered coupling: the inputs of a loop it iterates (``loops``)
+        self.looped: list[str] = []  # and the instances in its loops, saved and restored there
         try:
             for name, inst in scenario.instances.items():
                 opened = partial(self._open, name, inst)
@@ -340,7 +342,7 @@ class System:
             kept = memo.get(key)
             if kept is not None:
                 self.levels, self.recorded, self._layout_kept = kept.levels, kept.recorded, kept
-                self.tears = kept.tears
+                self.tears, self.looped = kept.tears, kept.looped
                 self.notes += kept.notes
                 return
         self._check_connections()
@@ -357,6 +359,7 @@ class System:
                 self.recorded,
                 self.notes[said:],
                 tears=self.tears,
+                looped=self.looped,
             )
             self._plans = {}  # the kept ones stay unbound: this run binds copies
 
@@ -420,7 +423,8 @@ class System:
                 raise UserError(
                     f"{loop}; ordered coupling solves a loop of scalar Float64 inputs only, not {var.label()}"
                 )
-        for inst in dict.fromkeys(n.instance for n in self.tears):
+        self.looped = list(dict.fromkeys(n.instance for component in cyclic(deps) for n in sorted(component)))
+        for inst in self.looped:
             why = self.slaves[inst].state_refusal(serialize=False)
             if why:
                 raise UserError(
