@@ -1,7 +1,7 @@
 """Cost per FMI call of an isolated instance (``process = "isolated"``) against the same FMU in process.
 
 In one process: the FMI 2.0 Pendulum opened in process (``loading.open_fmu``) and in a child
-process (``isolated.open_isolated``), each initialised, then ``--calls`` of each bound call as
+process (``isolated.IsolatedSlave``), each initialised, then ``--calls`` of each bound call as
 the master makes them: doStep (1 ms), get real (x1, x2, u_applied), set real (u). Then the whole
 run of 60 s of t2-tracking-ii at 1 ms (no log) with the plant isolated, against the run in
 process on the Python loop and on the kernel; the isolated run's rows are checked equal, bit for
@@ -22,7 +22,7 @@ import numpy as np
 from orchestrator.cosim.run import kernel
 from orchestrator.cosim.run import scenario as sc
 from orchestrator.cosim.run.master import Observer, run
-from orchestrator.cosim.slaves.isolated import open_isolated
+from orchestrator.cosim.slaves.isolated import IsolatedSlave
 from orchestrator.cosim.slaves.loading import open_fmu
 from orchestrator.paths import SCENARIO_DIR, model_fmu
 
@@ -45,7 +45,7 @@ def _bound(slave):
 def per_call(calls: int, repeat: int) -> dict[str, tuple[float, float]]:
     """call -> (in-process µs, isolated µs), the fastest of ``repeat`` rounds of ``calls``."""
     path = model_fmu("Pendulum", 2)
-    slaves = [open_fmu("plant", path, "bench"), open_isolated("plant", path, "bench")]
+    slaves = [open_fmu("plant", path, "bench"), IsolatedSlave("plant", path, "bench")]
     try:
         bound = [_bound(s) for s in slaves]
         out = {}

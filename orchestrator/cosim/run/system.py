@@ -33,7 +33,7 @@ from orchestrator.cosim.run import units
 from orchestrator.cosim.run.scenario import Connection, Scenario
 from orchestrator.cosim.run.tearing import cut, cyclic, tears
 from orchestrator.cosim.slaves import PythonSlave, Slave
-from orchestrator.cosim.slaves.isolated import open_isolated
+from orchestrator.cosim.slaves.isolated import IsolatedSlave
 from orchestrator.cosim.slaves.loading import open_fmu, open_table
 from orchestrator.cosim.slaves.values import ObjectTable, reader, writer
 from orchestrator.errors import UserError
@@ -154,7 +154,7 @@ class System:
             return PythonSlave(inst.name, inst.model, f"{where}.model", inst.tolerance)
         options = {k: v for k, v in (("interface", inst.interface), ("tolerance", inst.tolerance)) if v is not None}
         options["validate"] = inst.validate
-        opened = open_fmu if inst.process == "in-process" else open_isolated
+        opened = open_fmu if inst.process == "in-process" else IsolatedSlave
         if inst.fmu is not None:
             return opened(inst.name, inst.fmu, f"{where}.fmu", None, **options)
         path = model_fmu(inst.model, inst.fmi_version)

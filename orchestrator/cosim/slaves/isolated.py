@@ -350,16 +350,3 @@ class IsolatedSlave(Slave):
                 pass
         self._stop()
         self.state = FmiState.LOADED
-
-
-def open_isolated(
-    name: str,
-    path: Path,
-    where: str,
-    fmi_version: int | None = None,
-    interface: str | None = None,
-    tolerance: float | None = None,
-    validate: bool = True,
-) -> IsolatedSlave:
-    """``loading.open_fmu`` in a child process."""
-    return IsolatedSlave(name, path, where, fmi_version, interface, tolerance, validate)
