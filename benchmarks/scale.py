@@ -100,6 +100,10 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if any(size < 5 or size % 5 for size in args.sizes):
+        parser.error(f"--sizes: multiples of 5 instances (copies of T2's 5 FMUs), got {args.sizes}")
+    if not 0 < args.stop_time < 1e6 or args.repeat < 1:
+        parser.error("--stop-time: between 0 and 1e6 s; --repeat: at least 1")
     if args.one:
         print(json.dumps(one_size(args.one, args.stop_time, args.repeat)))
         return
