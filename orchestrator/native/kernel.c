@@ -61,6 +61,7 @@ typedef struct {
     int64_t special0, special_n;  /* and its transforms */
     const char *table;     /* a table's get: row k of ``table`` (``width`` bytes) into values */
     int64_t width;
+    int64_t every;         /* at points k with k % every == 0 only (a slave of a longer step) */
 } action;
 
 typedef struct {
@@ -76,6 +77,8 @@ typedef struct {
     int64_t label;
     bool *event, *terminate, *early;  /* FMI 3.0 out-arguments (the slave's own cells) */
     double *last;
+    double h;              /* its communication step: every times the run's */
+    int64_t every;         /* it steps from points k with k % every == 0 only */
 } step;
 
 typedef struct {
@@ -125,6 +128,7 @@ static int64_t exchange(run *r, const action *actions, int64_t n, int64_t k) {
     double *bus = r->bus;
     for (int64_t i = 0; i < n; i++) {
         const action *a = &actions[i];
+        if (a->every > 1 && k % a->every) continue;
         mark(r, a->label);
         if (a->is_set) {
             const int64_t *p = r->plain + 2 * a->plain0;
@@ -173,10 +177,11 @@ static int run_batch(run *r, int from_step) {
             for (int64_t i = 0; i < r->n_steps; i++) {
                 const step *s = &r->steps[i];
                 if (s->fmi3 == 2) continue; /* a table counts its steps: Python sets its k */
+                if (s->every > 1 && k % s->every) continue;
                 mark(r, s->label);
-                int status = s->fmi3 ? ((fmi3_step)s->fn)(s->instance, t, r->h, s->no_set_prior != 0, s->event,
+                int status = s->fmi3 ? ((fmi3_step)s->fn)(s->instance, t, s->h, s->no_set_prior != 0, s->event,
                                                           s->terminate, s->early, s->last)
-                                     : ((fmi2_step)s->fn)(s->instance, t, r->h, s->no_set_prior);
+                                     : ((fmi2_step)s->fn)(s->instance, t, s->h, s->no_set_prior);
                 if (status > LAST_SUCCESS) {
                     r->k = k, r->row = row, r->index = i, r->status = status;
                     return K_STEP;
@@ -375,4 +380,4 @@ void frictwin_kernel_hold(int on) {
 }
 
 /* The version of this interface, checked by the loader. */
-int frictwin_kernel_version(void) { return 3; }
+int frictwin_kernel_version(void) { return 4; }

@@ -24,6 +24,7 @@ from orchestrator.cosim.slaves import Slave, SlaveError
 from orchestrator.cosim.status import LAST_SUCCESS, FmiStatus
 from orchestrator.cosim.supervision.guard import NO_TIME, POINT_TIME, STEP_TIME, CallMarker
 from orchestrator.cosim.timebase import NS
+from orchestrator.errors import UserError
 
 AFTER_STEP, AFTER_TRANSFER = "after_step", "after_transfer"  # where a Jacobi sample is taken
 
@@ -40,15 +41,19 @@ class Exchange(NamedTuple):
     args: tuple
     action: Action
     label: int
+    every: int = 1  # run at points k with k % every == 0 only (its slave's own, longer step)
 
 
 class Step(NamedTuple):
-    """A slave's step, bound: ``f(*args)`` steps it from the time cell and returns the status."""
+    """A slave's step, bound: ``f(*args)`` steps it from the time cell and returns the status;
+    ``every``: at points k with k % every == 0 only, over its ``h`` (every scenario steps)."""
 
     f: Callable[..., int]
     args: tuple
     slave: Slave
     label: int
+    every: int = 1
+    h: ctypes.c_double | None = None
 
 
 class Terminated(Exception):
@@ -102,8 +107,10 @@ def _transfer(bus, tr: Transfer, k: int) -> float:
 
 
 class Algorithm:
-    """Binds a system's plan to its bus; ``before(k, t)``, ``step(t)`` and ``after(k, t)`` (None
-    for ordered coupling) are the per-step work, plain functions for the execution loop."""
+    """Binds a system's plan to its bus; ``before(k, t)``, ``step(k, t)`` and ``after(k, t)`` (None
+    for ordered coupling) are the per-step work, plain functions for the execution loop. A slave
+    with a step of its own (``every`` scenario steps) has its sets, gets and steps at the points k
+    with k % every == 0 only: its inputs sampled there and held, its outputs held on the bus."""
 
     def __init__(
         self, system: System, scenario: Scenario, sample: str = AFTER_STEP, marker: CallMarker | None = None
@@ -120,6 +127,7 @@ class Algorithm:
         self.columns: dict[str, list[tuple[str, int]]] = {}
         for inst, name in system.recorded:
             self.columns.setdefault(inst, []).append((name, system.slot[(inst, name)]))
+        every = {name: scenario.every(name) if name in scenario.instances else 1 for name in system.slaves}
         self.actions = [
             Exchange(
                 a.kind == SET,
@@ -128,6 +136,7 @@ class Algorithm:
                 *a.call,
                 a,
                 marker.label(partial(_label, a.slave, a.kind, a.type, " at t="), POINT_TIME),
+                every[a.slave.name],
             )
             for a in plan
         ]
@@ -139,14 +148,25 @@ class Algorithm:
             self._before, self._after = self.actions, []
         self._t, self._h = ctypes.c_double(), ctypes.c_double(scenario.step_ns / NS)
         marker.watch_time(self._t, self._h)
+        hs = {m: ctypes.c_double(m * scenario.step_ns / NS) for m in set(every.values()) if m > 1}
         self._steps = [
             Step(
-                *slave.stepper(self._t, self._h),
+                *slave.stepper(self._t, hs.get(every[name], self._h)),
                 slave,
                 marker.label(partial(_label, slave, "step", "Float64", " in the step from t="), STEP_TIME),
+                every[name],
+                hs.get(every[name], self._h),
             )
-            for slave in system.slaves.values()
+            for name, slave in system.slaves.items()
         ]
+        self.multirate = any(m > 1 for m in every.values())
+        if self.loop is not None and any(every[name] > 1 for name in system.looped):
+            name = next(name for name in system.looped if every[name] > 1)
+            raise UserError(
+                f"instances.{name}.step: instance '{name}' is in an algebraic loop "
+                f"({', '.join(self.loop.labels)}), which is solved at the scenario's every step: "
+                f"leave its step out"
+            )
         at = f" at t={scenario.start_ns / NS!r} s"
         self._setup = {
             name: marker.label(partial(_label, slave, "", "", at), NO_TIME) for name, slave in system.slaves.items()
@@ -160,9 +180,30 @@ class Algorithm:
     def _exchanger(self, actions: list[Exchange]):
         bus, mark, last = self.bus, self.marker.view, int(LAST_SUCCESS)  # a plain int compares faster
         actions = [tuple(x) for x in actions]  # exact tuples: CPython unpacks a subclass through its iterator
+        if any(x[-1] > 1 for x in actions):
+            return self._exchanger_multirate(actions)
 
         def exchange(k: int, t: float) -> None:
-            for is_set, plain, special, f, args, action, label in actions:
+            for is_set, plain, special, f, args, action, label, _ in actions:
+                mark[0] = label
+                if is_set:
+                    for src, dst in plain:
+                        bus[dst] = bus[src]
+                    for tr in special:
+                        bus[tr.target] = _transfer(bus, tr, k)
+                if (status := f(*args)) > last:
+                    raise failure(action.slave, "set" if is_set else "get", t, status)
+
+        return exchange
+
+    def _exchanger_multirate(self, actions: list[tuple]):
+        """``_exchanger``'s exchange, an action skipped at the points that are not its slave's."""
+        bus, mark, last = self.bus, self.marker.view, int(LAST_SUCCESS)
+
+        def exchange(k: int, t: float) -> None:
+            for is_set, plain, special, f, args, action, label, every in actions:
+                if every > 1 and k % every:
+                    continue
                 mark[0] = label
                 if is_set:
                     for src, dst in plain:
@@ -176,36 +217,50 @@ class Algorithm:
 
     def _stepper(self):
         t_cell, mark, last = self._t, self.marker.view, int(LAST_SUCCESS)
-        steps = [tuple(s) for s in self._steps]  # exact tuples, as in ``_exchanger``
+        steps = [tuple(s)[:5] for s in self._steps]  # exact tuples, as in ``_exchanger``
         flags = [s.slave.stop_flag for s in self._steps if s.slave.stop_flag is not None]
         me = weakref.proxy(self)  # the step is this object's attribute: no cycle for the collector to free
 
-        def step(t: float) -> None:
+        def step(k: int, t: float) -> None:
             t_cell.value = t
-            for f, args, slave, label in steps:
+            for f, args, slave, label, _ in steps:
                 mark[0] = label
                 if (status := f(*args)) > last:
-                    me._failed(slave, status, t)
+                    me._failed(slave, status, t, k)
 
-        def step_flagged(t: float) -> None:  # FMI 3.0 slaves may ask to stop after a good step
+        def step_multirate(k: int, t: float) -> None:  # slaves of their own steps at their points only
             t_cell.value = t
-            for f, args, slave, label in steps:
+            for f, args, slave, label, every in steps:
+                if every > 1 and k % every:
+                    continue
                 mark[0] = label
                 if (status := f(*args)) > last:
-                    me._failed(slave, status, t)
+                    me._failed(slave, status, t, k)
             for flag in flags:
                 if flag.value:
-                    me._failed(None, FmiStatus.OK, t)
+                    me._failed(None, FmiStatus.OK, t, k)
 
-        return step_flagged if flags else step
+        def step_flagged(k: int, t: float) -> None:  # FMI 3.0 slaves may ask to stop after a good step
+            t_cell.value = t
+            for f, args, slave, label, _ in steps:
+                mark[0] = label
+                if (status := f(*args)) > last:
+                    me._failed(slave, status, t, k)
+            for flag in flags:
+                if flag.value:
+                    me._failed(None, FmiStatus.OK, t, k)
 
-    def _failed(self, failed: Slave | None, status: int, t: float) -> None:
-        """A step returned ``status`` (None: every step succeeded but a stop flag is set): an
-        error, or, when every slave that failed returned DISCARD or set its flag and asks to stop
-        (``stop_requested``), Terminated once the others have finished the step."""
+        return step_multirate if self.multirate else step_flagged if flags else step
+
+    def _failed(self, failed: Slave | None, status: int, t: float, k: int) -> None:
+        """A step from point k returned ``status`` (None: every step succeeded but a stop flag is
+        set): an error, or, when every slave that failed returned DISCARD or set its flag and asks
+        to stop (``stop_requested``), Terminated once the others have finished the step."""
         stopped: dict[str, float] = {}
         after = False
-        for f, args, slave, label in self._steps:
+        for f, args, slave, label, every, _ in self._steps:
+            if every > 1 and k % every:
+                continue
             if slave is failed:
                 after, code = True, status
             elif after:

@@ -23,7 +23,7 @@ from orchestrator.cosim.slaves.table import TableSlave
 from orchestrator.native import KERNEL_LIBRARY, load
 
 ENABLED = [os.environ.get("FRICTWIN_KERNEL", "1") not in ("0", "off", "no")]
-_VERSION = 3  # frictwin_kernel_version() of the sources this module speaks to
+_VERSION = 4  # frictwin_kernel_version() of the sources this module speaks to
 BUDGET_NS = 20_000_000  # wall time per kernel call: Python checks its signals between calls
 
 # what frictwin_kernel_run returned for (kernel.c)
@@ -49,6 +49,7 @@ class _Action(ctypes.Structure):
         ("special_n", _i64),
         ("table", _p),
         ("width", _i64),
+        ("every", _i64),
     ]
 
 
@@ -74,6 +75,8 @@ class _Step(ctypes.Structure):
         ("terminate", _p),
         ("early", _p),
         ("last", _p),
+        ("h", ctypes.c_double),
+        ("every", _i64),
     ]
 
 
@@ -191,11 +194,11 @@ def why_not(algorithm) -> str:
                 return f"instance '{action.slave.name}': a table getter of another kind"
         elif x.f is not (action.slave._set if x.is_set else action.slave._get):
             return f"instance '{action.slave.name}' has its own {action.kind} call"
-    for f, args, slave, _ in algorithm._steps:
+    for f, args, slave, _, _, h in algorithm._steps:
         if isinstance(slave, TableSlave):
             if f.__qualname__ != "TableSlave.stepper.<locals>.step":
                 return f"instance '{slave.name}': a table stepper of another kind"
-        elif f is not slave._step or args[1] is not algorithm._t or args[2] is not algorithm._h:
+        elif f is not slave._step or args[1] is not algorithm._t or args[2] is not h:
             return f"instance '{slave.name}' has its own stepper"
     return ""
 
@@ -211,6 +214,7 @@ def _table_get(f) -> dict | None:
 def _actions(entries: list[Exchange], plain: list, special: list, keep: list) -> ctypes.Array:
     out = (_Action * max(1, len(entries)))()
     for a, x in zip(out, entries, strict=False):
+        a.every = x.every
         if isinstance(x.action.slave, TableSlave):  # row k of its samples, copied into the bus
             cells = _table_get(x.f)
             a.fmi3, a.label, a.values, a.table, a.width = 2, x.label, cells["dst"], cells["src"], cells["width"]
@@ -234,6 +238,7 @@ def _steps(algorithm) -> ctypes.Array:
     out = (_Step * len(algorithm._steps))()
     for s, step in zip(out, algorithm._steps, strict=True):
         args = step.args
+        s.every, s.h = step.every, step.h.value
         if isinstance(step.slave, TableSlave):
             s.fmi3, s.label = 2, step.label
             continue

@@ -95,7 +95,7 @@ class Execution:
                 break
             if stop[0]:
                 raise KeyboardInterrupt
-            step(t)
+            step(k, t)
             if after is not None:
                 after(k + 1, (t_ns + step_ns) / NS)
             t_ns += step_ns
@@ -116,7 +116,7 @@ class Execution:
             return k + 1
         if self.stop[0]:
             raise KeyboardInterrupt
-        step(t_ns / NS)
+        step(k, t_ns / NS)
         if after is not None:
             after(k + 1, (t_ns + s.step_ns) / NS)
         return k + 1
@@ -268,9 +268,9 @@ class Execution:
             at = t if code == kernel.BEFORE else (s.start_ns + (r.k + 1) * s.step_ns) / NS
             raise failure(entry.action.slave, "set" if entry.is_set else "get", at, int(r.status))
         elif code == kernel.STEP:
-            a._failed(a._steps[r.index].slave, int(r.status), t)
+            a._failed(a._steps[r.index].slave, int(r.status), t, r.k)
         elif code == kernel.FLAG:
-            a._failed(None, FmiStatus.OK, t)
+            a._failed(None, FmiStatus.OK, t, r.k)
         raise RuntimeError(f"stepping kernel: unexpected return {code} at point {r.k}")
 
     def flush(self, upto: int, buf: np.ndarray | None = None, times: np.ndarray | None = None) -> None:

@@ -46,6 +46,7 @@ class Instance:
     interpolation: str = "linear"  # a table's: "linear" or "hold"
     types: dict[str, str] = field(default_factory=dict)  # a table's declared column types
     ssp_name: str | None = None  # its component's name in the SSP it came from, when not the instance name
+    step_ns: int | None = None  # its own communication step, a multiple of the scenario's; None: the scenario's
 
 
 @dataclass
@@ -94,6 +95,11 @@ class Scenario:
     def label(self) -> str:
         return str(self.path) if self.path else self.name
 
+    def every(self, name: str) -> int:
+        """How many of the scenario's steps make one of instance ``name``'s (1: it steps at every point)."""
+        own = self.instances[name].step_ns
+        return 1 if own is None else own // self.step_ns
+
 
 def parse_connection(text: str, where: str) -> tuple[tuple[str, str], tuple[str, str]]:
     match = _CONNECTION.match(text) if isinstance(text, str) else None
@@ -138,6 +144,7 @@ _INSTANCE = {
     "validate",
     "process",
     "ssp_name",
+    "step",
 }
 _TABLE = {"table", "topic", "interpolation", "types"}
 _TRANSFER = ("factor", "offset", "noise_variance", "quantum")
@@ -237,7 +244,15 @@ def _instance(name: str, spec, base: Path, default_fmi: int) -> Instance:
     inst.process = _process(spec.get("process", "in-process"), inst, f"{where}.process")
     if "ssp_name" in spec:
         inst.ssp_name = string(spec, "ssp_name", where)
+    inst.step_ns = _own_step(spec, where)
     return inst
+
+
+def _own_step(spec: dict, where: str) -> int | None:
+    """An instance's ``step`` in ns (a multiple of the scenario's, checked in ``check_times``)."""
+    if "step" not in spec:
+        return None
+    return seconds_to_ns(positive(spec["step"], f"{where}.step", "a positive step"), f"{where}.step")
 
 
 def _process(value, inst: Instance, where: str) -> str:
@@ -316,6 +331,19 @@ def check_times(s: Scenario, stop: str = "stop_time", step: str = "step") -> Non
             f"{stop}: the run of {(s.stop_ns - s.start_ns) / NS!r} s is not a "
             f"whole number of {s.step_ns / NS!r} s steps"
         )
+    for name, inst in s.instances.items():
+        if inst.step_ns is None:
+            continue
+        if inst.step_ns % s.step_ns:
+            raise UserError(
+                f"instances.{name}.step: {inst.step_ns / NS!r} s is not a whole multiple of the "
+                f"{step} ({s.step_ns / NS!r} s)"
+            )
+        if (s.stop_ns - s.start_ns) % inst.step_ns:
+            raise UserError(
+                f"{stop}: the run of {(s.stop_ns - s.start_ns) / NS!r} s is not a whole number of "
+                f"{inst.step_ns / NS!r} s steps (instances.{name}.step)"
+            )
 
 
 def apply_overrides(

@@ -90,6 +90,7 @@ def structure(s: Scenario) -> dict:
                 "interpolation": i.interpolation,
                 "types": dict(sorted(i.types.items())),
             }
+            | ({} if i.step_ns is None else {"step_ns": i.step_ns})  # older states keep their hash
             for name, i in s.instances.items()
         },
         "connections": [
