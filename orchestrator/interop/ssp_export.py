@@ -3,10 +3,10 @@
 ``export`` writes ``SystemStructure.ssd`` (validated against the standard's XSD; identifiers for
 names, the scenario's name in descriptions), the FMUs under ``resources/``, the units of the
 connectors with their SI definitions, the step in the annotations libcosim, OMSimulator and frictwin
-read (the coupling and the seed in ours), and the parameters bound per component
-(``resources/<instance>.ssv``, what libcosim and Ecos apply) and for the system
-(``resources/params.ssv``, what fmpy's ``simulate_ssp`` takes). SSP 1.0 with FMI 2.0 FMUs by
-default; SSP 2.0 with FMI 3.0 on request.
+read (the coupling and the seed in ours, an instance's own step as OSP's step size hint), the
+parameters bound per component (``resources/<instance>.ssv``, what libcosim and Ecos apply) and
+for the system (``resources/params.ssv``, what fmpy's ``simulate_ssp`` takes). SSP 1.0 with FMI
+2.0 FMUs by default; SSP 2.0 with FMI 3.0 on request.
 """
 
 from __future__ import annotations
@@ -254,6 +254,9 @@ def _component(elements, scenario: Scenario, name: str, fmus: _Fmus, used: dict)
         params.append((k, fmus.variables[name][k][1], v))
     if params:
         _binding(comp, f"resources/{name}.ssv")
+    if inst.step_ns is not None:  # libcosim's step of a component (its decimation factor: step / base step)
+        note = etree.SubElement(etree.SubElement(comp, q(SSD, "Annotations")), q(SSC, "Annotation"), type=OSP_TYPE)
+        etree.SubElement(note, q(OSP, "StepSizeHint"), value=repr(inst.step_ns / NS))
     return params
 
 

@@ -29,6 +29,7 @@ from orchestrator.interop.ssp_format import (
     FRICTWIN_TYPE,
     OMS,
     OSP,
+    OSP_TYPE,
     PARAMETER_SET_TYPE,
     SSC,
     SSD,
@@ -56,6 +57,7 @@ class SspSystem:
     interfaces: dict[str, str | None] = field(default_factory=dict)  # instance -> interface (None: any)
     outputs: dict[str, list[str]] = field(default_factory=dict)  # instance -> its output connectors
     connector_units: dict[str, dict[str, str]] = field(default_factory=dict)  # instance -> connector -> unit
+    steps: dict[str, float] = field(default_factory=dict)  # instance -> its step size hint (OSP)
     parameters: dict[str, dict[str, Value]] = field(default_factory=dict)
     connections: list[dict] = field(default_factory=list)  # scenario.from_dict connection tables
     where: list[str] = field(default_factory=list)  # per connection, for messages
@@ -109,6 +111,7 @@ class _Component:
     parameters: dict[str, Value]
     where: str
     units: dict[str, str] = field(default_factory=dict)  # connector -> the unit its type element names
+    step: float | None = None  # OSP's step size hint: the component's own communication step
 
 
 @dataclass
@@ -212,6 +215,7 @@ class _Reader:
         outputs = [c.get("name") for c in connectors if c.get("kind") == "output"]
         typed = [(c.get("name", ""), next((t for t in c if isinstance(t.tag, str)), None)) for c in connectors]
         declared = {n: t.get("unit") for n, t in typed if t is not None and t.get("unit")}
+        hint = el.find(f"{{{SSD}}}Annotations/{{{SSC}}}Annotation[@type='{OSP_TYPE}']/{{{OSP}}}StepSizeHint")
         self.components[path + (name,)] = _Component(
             path + (name,),
             source,
@@ -220,6 +224,7 @@ class _Reader:
             self.bindings(el, base, here),
             here,
             declared,
+            None if hint is None else _float(hint.get("value"), f"{here}: osp:StepSizeHint value"),
         )
 
     def assign(self, path: tuple, key: str, value: Value) -> None:
@@ -365,6 +370,8 @@ def _read(package: Package) -> SspSystem:
         inst = by_path[p]
         s.components[inst], s.names[inst], s.interfaces[inst] = comp.source, ".".join(p), comp.interface
         s.outputs[inst], s.parameters[inst], s.connector_units[inst] = comp.outputs, comp.parameters, comp.units
+        if comp.step is not None:
+            s.steps[inst] = comp.step
     if not s.components:
         raise UserError(f"{package.ssd}: the system has no FMU component")
     _experiment(root, s, package.ssd)
@@ -452,11 +459,16 @@ def load(path: Path) -> Scenario:
     except UserError as exc:
         raise UserError(f"{label}: {exc}") from None
     common = steps.pop() if len(steps) == 1 else None
+    base = s.step or common or 1e-3
+    for inst, hint in s.steps.items():  # libcosim's decimation: the whole number of base steps, at least one
+        every = max(1, round(hint * 1e9) // round(base * 1e9))
+        if every > 1:
+            instances[inst]["step"] = every * round(base * 1e9) / 1e9
     data = {
         "name": s.name,
         "description": s.description or f"imported from {Path(label).name}",
         "start_time": s.start_time,
-        "step": s.step or common or 1e-3,
+        "step": base,
         "coupling": s.coupling or "ordered",
         "instances": instances,
         "connections": s.connections,

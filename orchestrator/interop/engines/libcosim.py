@@ -76,6 +76,14 @@ def run(ssp_path: Path, stop_time: float | None = None) -> Results:
     ok = execution.simulate_until(target_time=round(stop * NS))
     meta["wall_seconds"] = f"{time.perf_counter() - clock:.3f}"
     status, message = (RunStatus.COMPLETED, "") if ok else (RunStatus.ERROR, get_last_error_message())
-    series = {key: _samples(observer, slave, vr, n + 5) for key, slave, vr in signals}  # same time points
-    times = next(iter(series.values()))[0] if series else np.empty(0, np.int64)
-    return Results(times, {key: values for key, (_, values) in series.items()}, meta, status, message)
+    series = {key: _samples(observer, slave, vr, n + 5) for key, slave, vr in signals}
+    times = max((t for t, _ in series.values()), key=len, default=np.empty(0, np.int64))
+    return Results(times, {key: _held(t, v, times) for key, (t, v) in series.items()}, meta, status, message)
+
+
+def _held(points: np.ndarray, values: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """A slave's samples on the run's time points: a slave of a longer step (a decimation factor
+    above 1) is sampled after its own steps only, its value held in between."""
+    if len(points) == len(times):
+        return values
+    return values[np.maximum(np.searchsorted(points, times, side="right") - 1, 0)]

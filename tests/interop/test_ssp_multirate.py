@@ -1,0 +1,60 @@
+"""An instance's own step through SSP: written as OSP's step size hint, read back as the
+instance's step; libcosim (its decimation) runs the exported system as our Jacobi master."""
+
+from __future__ import annotations
+
+import zipfile
+
+import pytest
+from lxml import etree
+
+from orchestrator.cosim.run.master import run
+from orchestrator.interop import engines, ssp_export, ssp_import
+from orchestrator.interop.ssp_format import OSP
+from orchestrator.logs.recorder import McapRecorder
+from tests.cosim.test_kernel import Rows
+from tests.cosim.test_multirate import t1
+from tests.interop.test_engines import max_rel, need
+
+
+def test_an_ssp_carries_the_instance_step_there_and_back(tmp_path):
+    """Exported as OSP's step size hint on the component, imported as the instance's step; the
+    imported archive runs as the scenario, bit for bit."""
+    archive = ssp_export.export(t1(), tmp_path / "t1.ssp")
+    with zipfile.ZipFile(archive) as z:
+        root = etree.fromstring(z.read("SystemStructure.ssd"))
+    hints = {
+        el.getparent().getparent().getparent().get("name"): el.get("value")
+        for el in root.iter(f"{{{OSP}}}StepSizeHint")
+    }
+    assert hints == {"observer": "0.01"}
+    back = ssp_import.load(archive)
+    assert {n: i.step_ns for n, i in back.instances.items()} == {
+        "source": None,
+        "plant": None,
+        "sensor": None,
+        "observer": 10_000_000,
+    }
+    ours, theirs = Rows(), Rows()
+    run(t1(), [ours])
+    run(back, [theirs])
+    assert theirs.all.tobytes() == ours.all.tobytes()
+
+
+@pytest.mark.slow
+@pytest.mark.engines
+def test_libcosim_runs_the_exported_multirate_system_as_our_jacobi_master(tmp_path, record_property):
+    """libcosim (its decimation factor from the step size hint) against our master under Jacobi
+    with its sampling, on the same FMU files: within 1e-9 of each signal's range."""
+    need("libcosim")
+    archive = ssp_export.export(t1(coupling="jacobi"), tmp_path / "t1.ssp")
+    results = engines.run("libcosim", archive, None)
+    assert results.status == "completed", results.message
+    theirs = engines.to_log(results, tmp_path / "libcosim.mcap", archive)
+    s = ssp_import.load(archive)
+    assert s.instances["observer"].step_ns == 10_000_000
+    ours = tmp_path / "ours.mcap"
+    run(s, [McapRecorder(ours)], sample=engines.SAMPLE["libcosim"])
+    diffs = max_rel(theirs, ours)
+    record_property("max_rel", max(diffs.values()))
+    assert diffs and max(diffs.values()) <= 1e-9, diffs
