@@ -54,6 +54,12 @@ def export_fmu(scenario: Scenario, out: Path) -> Path:
                 f"{scenario.label}: {c.where}: the FMU container passes values unchanged; "
                 f"factor, offset, noise and quantum on a connection are not supported"
             )
+    for name, inst in scenario.instances.items():
+        if inst.step_ns is not None:
+            raise UserError(
+                f"{scenario.label}: instances.{name}.step: the FMU container steps every FMU at the "
+                f"scenario's step; an instance of its own step is not supported (export-ssp keeps it)"
+            )
     components, variables = _components(scenario)
     _check_units(scenario, components)
     container_vars, mappings = _container_variables(scenario, components, variables)

@@ -58,3 +58,13 @@ def test_libcosim_runs_the_exported_multirate_system_as_our_jacobi_master(tmp_pa
     diffs = max_rel(theirs, ours)
     record_property("max_rel", max(diffs.values()))
     assert diffs and max(diffs.values()) <= 1e-9, diffs
+
+
+def test_export_fmu_refuses_an_instance_of_its_own_step_in_one_line(tmp_path):
+    """fmpy's FMU container steps every FMU at one step: it could not honour the observer's."""
+    from orchestrator.errors import UserError
+    from orchestrator.interop.container import export_fmu
+
+    with pytest.raises(UserError, match=r"instances\.observer\.step: the FMU container steps every FMU"):
+        export_fmu(t1(), tmp_path / "t1.fmu")
+    assert not (tmp_path / "t1.fmu").exists()
