@@ -121,7 +121,7 @@ def _column(rows: Rows, info_columns: dict, key: str) -> np.ndarray:
 class Columns(Rows):
     def begin(self, info):
         super().begin(info)
-        self.columns = info.columns
+        self.columns, self.info = info.columns, info
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
@@ -137,6 +137,7 @@ def test_t1_observer_at_10_ms_equals_a_hand_written_loop(fmi):
         got = _column(rows, rows.columns, key)
         assert got.shape == values.shape
         assert got.tobytes() == values.tobytes(), key
+    assert rows.info.metadata["observer.step_size"] == "0.01" and "plant.step_size" not in rows.info.metadata
     # the observer's outputs hold between its points, and the plant's do not
     xhat = _column(rows, rows.columns, "observer.x2_hat")
     assert (xhat[1:EVERY] == xhat[0]).all() and xhat[EVERY] != xhat[EVERY - 1]

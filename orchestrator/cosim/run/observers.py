@@ -144,4 +144,6 @@ def run_description(scenario: Scenario, system: System) -> dict[str, str]:
         meta[f"{name}.parameters"] = json.dumps(s.instances[name].parameters)
         if s.instances[name].ssp_name:
             meta[f"{name}.ssp_name"] = s.instances[name].ssp_name
+        if s.instances[name].step_ns is not None:  # an instance of its own step
+            meta[f"{name}.step_size"] = repr(s.instances[name].step_ns / NS)
     return meta
