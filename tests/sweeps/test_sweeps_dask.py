@@ -12,6 +12,7 @@ import csv
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -66,6 +67,7 @@ set = { "plant.theta1" = -1000.0 }   # negative friction: the run diverges at t 
 """
 ROWS = 2 * 2 * 2 + 2 * 2 + 2 * 2 * 2 + 2 * 2  # ii, sm, mc, unstable
 LONG_ROWS = 3 * ROWS // 2  # with seeds = 3
+PROGRESS = re.compile(r"^\S+: \d+/\d+ runs \(\d+ %\), \d\d:\d\d elapsed")  # orchestrator.progress's line
 
 
 def frictwin(*args, **kw) -> subprocess.CompletedProcess:
@@ -377,6 +379,8 @@ def ctrl_c(sweep: Path, out: Path, *options: str) -> tuple[int, str, float]:
     os.killpg(proc.pid, signal.SIGINT)
     sent = time.monotonic()
     _, stderr = proc.communicate(timeout=120)
+    # a loaded machine may reach the progress lines (every 5 s off a terminal) before 4 rows
+    stderr = "".join(line for line in stderr.splitlines(keepends=True) if not PROGRESS.match(line))
     return proc.returncode, stderr, time.monotonic() - sent
 
 
