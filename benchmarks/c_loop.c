@@ -12,8 +12,9 @@
  *   steps n step_ns  n steps of step_ns nanoseconds from t = 0
  *   actions A        then A lines: get|set instance nvr vr... slot0 npairs src dst ...
  *
- * It prints the seconds from setupExperiment to the last step, and an XOR of the bits of every
- * value of the row buffer (master_speed.py checks it against our master's rows).
+ * It prints the seconds from setupExperiment to the last step, and the XOR over the row buffer
+ * of each value's bits times (2 slot + 1) modulo 2^64, so that equal values in other slots (the
+ * copies of a generated system) do not cancel (master_speed.py checks it against our master's rows).
  *
  *   cc -O2 -o c_loop c_loop.c -ldl && ./c_loop < plan.txt
  */
@@ -165,7 +166,7 @@ int main(void) {
     for (long i = 0; i < (n_steps + 1) * bus_len; i++) {
         uint64_t u;
         memcpy(&u, &rows[i], sizeof u);
-        bits ^= u;
+        bits ^= u * (2 * (uint64_t)(i % bus_len) + 1);
     }
     printf("%.9f %016" PRIx64 "\n", (double)(t1.tv_sec - t0.tv_sec) + (double)(t1.tv_nsec - t0.tv_nsec) / 1e9, bits);
     for (int i = 0; i < n_inst; i++) {

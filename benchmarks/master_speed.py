@@ -107,13 +107,16 @@ def c_run(exe: Path, text: str) -> tuple[float, str]:
 
 
 class Bits(Observer):
-    """An observer: the XOR of the bits of every recorded row (as c_loop.c prints it)."""
+    """An observer: the XOR of the bits of every recorded row, each value's times (2 slot + 1)
+    modulo 2^64 (as c_loop.c prints it: equal values in other slots do not cancel)."""
 
     def begin(self, info):
         self.xor = np.uint64(0)
 
     def samples(self, times_ns, values):
-        self.xor ^= np.bitwise_xor.reduce(np.ascontiguousarray(values).view(np.uint64), axis=None)
+        bits = np.ascontiguousarray(values).view(np.uint64)
+        weights = 2 * np.arange(bits.shape[1], dtype=np.uint64) + np.uint64(1)
+        self.xor ^= np.bitwise_xor.reduce(bits * weights, axis=None)
 
     def end(self, result):
         pass
