@@ -119,12 +119,10 @@ static int is_set_by_importer(char kind) {
     return kind == FW_KIND_INPUT || kind == FW_KIND_FIXED || kind == FW_KIND_TUNABLE;
 }
 
-/* the numbers check_values looks at, listed once: set_by_importer 1 (inputs and parameters) or
- * 0 (the computed outputs and locals); 0 if the list could not be allocated */
-static int list_checked(FwInstance *inst, int set_by_importer) {
+/* the numbers check_values looks at, listed once into `list` (room for n_declared): set_by_importer
+ * 1 (inputs and parameters) or 0 (the computed outputs and locals) */
+static void list_checked(FwInstance *inst, int set_by_importer, unsigned *list) {
     size_t i, n = 0;
-    unsigned *list = (unsigned *)malloc((M->n_declared + 1) * sizeof(unsigned));
-    if (!list) return 0;
     for (i = 0; i < M->n_declared; i++) { /* der(x) and event indicators are computed when read */
         const FwVariable *var = &M->variables[i];
         if (is_set_by_importer(var->kind) == set_by_importer && var->kind != FW_KIND_TIME &&
@@ -133,43 +131,47 @@ static int list_checked(FwInstance *inst, int set_by_importer) {
     }
     inst->checked[set_by_importer] = list;
     inst->n_checked[set_by_importer] = n;
-    return 1;
 }
 
+/* One allocation per instance, what a step touches first: the instance, v[], the integrator's
+ * scratch, the lists check_values walks; then the strings' pointers and the name. */
 FwInstance *fw_instantiate(const char *name, FwLogFunction log, void *env, void *callbacks,
                            int logging_on) {
     const FwModel *model = &fw_model;
-    FwInstance *inst = (FwInstance *)calloc(1, sizeof(FwInstance));
+    const char *given = name ? name : "";
+    const size_t n_work = 10 * model->n_states + model->n_indicators + 1;
+    const size_t n_list = model->n_declared + 1;
+    char *block = (char *)calloc(1, sizeof(FwInstance) + (model->n_values + n_work) * sizeof(double) +
+                                        model->n_variables * sizeof(char *) + 2 * n_list * sizeof(unsigned) +
+                                        strlen(given) + 1);
+    FwInstance *inst = (FwInstance *)block;
+    unsigned *lists;
     if (!inst) return NULL;
     inst->model = model;
     inst->log = log;
     inst->env = env;
     inst->callbacks = callbacks;
     inst->logging_on = logging_on;
-    inst->name = (char *)malloc(strlen(name ? name : "") + 1);
-    inst->v = (double *)calloc(model->n_values, sizeof(double));
-    inst->text = (const char **)calloc(model->n_variables, sizeof(char *));
-    inst->work = (double *)calloc(10 * model->n_states + model->n_indicators + 1, sizeof(double));
-    if (!inst->name || !inst->v || !inst->text || !inst->work || !list_checked(inst, 0) ||
-        !list_checked(inst, 1) || !clear(inst)) {
+    inst->v = (double *)(block + sizeof(FwInstance));
+    inst->work = inst->v + model->n_values;
+    inst->text = (const char **)(inst->work + n_work);
+    lists = (unsigned *)(inst->text + model->n_variables);
+    inst->name = (char *)(lists + 2 * n_list);
+    strcpy(inst->name, given);
+    list_checked(inst, 0, lists);
+    list_checked(inst, 1, lists + n_list);
+    if (!clear(inst)) {
         fw_free(inst);
         return NULL;
     }
-    strcpy(inst->name, name ? name : "");
     return inst;
 }
 
 void fw_free(FwInstance *inst) {
     size_t i;
     if (!inst) return;
-    for (i = 0; inst->text && i < M->n_variables; i++)
+    for (i = 0; i < M->n_variables; i++)
         if (fw_owns_text(&M->variables[i])) free((void *)inst->text[i]);
-    free((void *)inst->text);
-    free(inst->name);
-    free(inst->v);
-    free(inst->work);
-    free(inst->checked[0]);
-    free(inst->checked[1]);
     free(inst);
 }
 
