@@ -23,9 +23,11 @@
 #if defined(__GNUC__) || defined(__clang__)
 #define FW_HIDDEN __attribute__((visibility("hidden")))
 #define FW_PRINTF(fmt, first) __attribute__((format(printf, fmt, first)))
+#define FW_COLD __attribute__((cold)) /* error paths: laid out away from the step's code */
 #else
 #define FW_HIDDEN
 #define FW_PRINTF(fmt, first)
+#define FW_COLD
 #endif
 
 typedef enum { FW_OK = 0, FW_WARNING = 1, FW_DISCARD = 2, FW_ERROR = 3, FW_FATAL = 4 } FwStatus;
@@ -133,7 +135,7 @@ FW_HIDDEN FwStatus fw_me_get_indicators(FwInstance *inst, double z[], size_t n);
 FW_HIDDEN FwStatus fw_me_get_nominals(FwInstance *inst, double x[], size_t n);
 FW_HIDDEN FwStatus fw_me_completed_step(FwInstance *inst);
 /* shared with fw_model_exchange.c */
-FW_HIDDEN FwStatus fw_fail(FwInstance *inst, const char *category, const char *fmt, ...) FW_PRINTF(3, 4);
+FW_HIDDEN FwStatus fw_fail(FwInstance *inst, const char *category, const char *fmt, ...) FW_PRINTF(3, 4) FW_COLD;
 FW_HIDDEN FwStatus fw_check_values(FwInstance *inst, const char *what, int set_by_importer);
 FW_HIDDEN void fw_initial_values(FwInstance *inst);
 /* advance x (the continuous states) from s = 0 to s = H of the step from t0; 0 on success */
@@ -145,7 +147,7 @@ FW_HIDDEN void fw_state_free(FwState *state);
 FW_HIDDEN size_t fw_state_size(const FwInstance *inst, const FwState *state);
 FW_HIDDEN FwStatus fw_state_serialize(FwInstance *inst, const FwState *state, unsigned char *out, size_t size);
 FW_HIDDEN FwStatus fw_state_deserialize(FwInstance *inst, const unsigned char *in, size_t size, FwState **state);
-FW_HIDDEN FwStatus fw_not_supported(FwInstance *inst, const char *function);
+FW_HIDDEN FwStatus fw_not_supported(FwInstance *inst, const char *function) FW_COLD;
 
 /* helpers called by generated equations (same definitions in components/core/pyruntime.py) */
 FW_HIDDEN double fw_sign(double x);
