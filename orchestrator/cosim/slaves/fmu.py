@@ -64,7 +64,7 @@ class FmuSlave(Slave):
         self.unzipdir = str(folder)
         self.variables = from_model_description(md)
         self._keep: list = []  # ctypes objects the FMU may point to
-        self._dll = None
+        self._dll: dict | None = None  # name -> C function, from ``_raw`` on
         self.fmu = None  # the fmpy FMU object, from ``instantiate`` on
         self.state = FmiState.LOADED
 
@@ -73,22 +73,26 @@ class FmuSlave(Slave):
 
     # -- C functions ---------------------------------------------------------------------
 
-    def _raw(self) -> ctypes.CDLL:
-        """The FMU's library again, without argtypes: the per-step calls pass ready-made ctypes
-        objects, which halves the cost of a call (fmpy's own function objects keep theirs)."""
+    def _raw(self) -> None:
+        """The instance's pointer, and its functions bound anew without argtypes: the per-step
+        calls pass ready-made ctypes objects, which halves the cost of a call (fmpy's own
+        function objects keep theirs)."""
         self._component = ctypes.c_void_p(self.fmu.component)
-        self._dll = ctypes.CDLL(self.fmu.dll._name, handle=self.fmu.dll._handle)
-        return self._dll
+        self._dll = {}
 
     def _function(self, name: str):
+        """The C function ``name`` of the instance's library, the same object on every use."""
         if self._dll is None:
             self._raw()
-        try:
-            return getattr(self._dll, name)
-        except AttributeError:
-            raise fmi_library.MissingFunction(
-                f"instance '{self.name}' ({self.model}): the FMU does not export {name}, which this run calls"
-            ) from None
+        f = self._dll.get(name)
+        if f is None:
+            f = fmi_library.exported(self.fmu.dll, name)
+            if f is None:
+                raise fmi_library.MissingFunction(
+                    f"instance '{self.name}' ({self.model}): the FMU does not export {name}, which this run calls"
+                )
+            self._dll[name] = f
+        return f
 
     @property
     def _get(self):

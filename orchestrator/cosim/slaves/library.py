@@ -10,8 +10,6 @@ those the master calls in every run and those of every capability the modelDescr
 from __future__ import annotations
 
 import ctypes
-import inspect
-import threading
 from collections.abc import Callable
 from functools import cache
 
@@ -33,50 +31,71 @@ class _Missing:
         raise MissingFunction(f"the FMU does not export {self.name}")
 
 
-class _Exports:
-    """The library as fmpy's ``_loadFunctions`` reads it: a missing symbol becomes a ``_Missing``."""
+class _Prototype:
+    """What fmpy's ``_loadFunctions`` sets on one C function, recorded instead of bound."""
 
-    def __init__(self, dll: ctypes.CDLL, missing: list[str]) -> None:
-        self._dll, self._missing = dll, missing
+    def __init__(self, name: str) -> None:
+        self.__name__ = name
 
-    def __getattr__(self, name: str):
+
+class _Recorder:
+    """A library whose every symbol is a ``_Prototype``: fmpy's reading of its signatures, kept."""
+
+    def __getattr__(self, name: str) -> _Prototype:
+        return _Prototype(name)
+
+
+#: (fmpy class, model identifier) -> {fmpy's name: (C symbol, argnames, argtypes, restype)}
+_PROTOTYPES: dict[tuple[type, str], dict[str, tuple]] = {}
+
+
+def _prototypes(cls: type, fmu) -> dict[str, tuple]:
+    """The prototypes fmpy gives the functions of ``cls``, read once per class and identifier
+    (FMI 1.0 symbols carry it): fmpy reads every signature again for each instance it loads."""
+    key = (cls, fmu.modelIdentifier)
+    if key not in _PROTOTYPES:
+        dll, fmu.dll = fmu.dll, _Recorder()
         try:
-            return getattr(self._dll, name)
-        except AttributeError:
-            self._missing.append(name)
-            return _Missing(name)
+            cls._loadFunctions(fmu)
+        finally:
+            fmu.dll = dll
+        _PROTOTYPES[key] = {
+            name: (f.__name__, tuple(f.argnames), tuple(f.argtypes), f.restype) for name, f in fmu._functions.items()
+        }
+    return _PROTOTYPES[key]
 
 
-_SIGNATURE, _SIGNATURE_LOCK = inspect.signature, threading.Lock()
+class _Functions(dict):
+    """fmpy's table of one instance's C functions, each bound from its prototype on first use
+    (a run calls a few of them through fmpy; bound ctypes functions weigh on the garbage
+    collector); a ``_Missing`` for what the library does not export."""
+
+    def __init__(self, dll: ctypes.CDLL, prototypes: dict[str, tuple]) -> None:
+        super().__init__()
+        self._dll, self._prototypes = dll, prototypes
+
+    def __missing__(self, name: str):
+        symbol, argnames, argtypes, restype = self._prototypes[name]
+        f = exported(self._dll, symbol)
+        if f is None:
+            f = _Missing(symbol)
+        f.argnames, f.argtypes, f.restype = argnames, argtypes, restype
+        self[name] = f
+        return f
 
 
-@cache
-def _bound_signature(function) -> inspect.Signature:
-    signature = _SIGNATURE(function)
-    return signature.replace(parameters=list(signature.parameters.values())[1:])
-
-
-def _signature(f, **kwargs) -> inspect.Signature:
-    """``inspect.signature``, read once per method: fmpy reads the signature of every FMI function
-    for every instance it loads, most of the time an instance takes to load."""
-    function = getattr(f, "__func__", None)
-    return _SIGNATURE(f, **kwargs) if function is None or kwargs else _bound_signature(function)
+def exported(dll: ctypes.CDLL, name: str):
+    """A new function object of ``name`` in ``dll`` (none cached on it), None if it does not export it."""
+    try:
+        return dll._FuncPtr((name, dll))
+    except AttributeError:
+        return None
 
 
 @cache
 def _tolerant(cls: type) -> type:
     def _loadFunctions(self) -> None:  # noqa: N802 - fmpy's name
-        dll, self.missing = self.dll, []
-        self.dll = _Exports(dll, self.missing)
-        try:
-            with _SIGNATURE_LOCK:
-                inspect.signature = _signature
-                try:
-                    cls._loadFunctions(self)
-                finally:
-                    inspect.signature = _SIGNATURE
-        finally:
-            self.dll = dll
+        self._functions = _Functions(self.dll, _prototypes(cls, self))
 
     return type(cls.__name__, (cls,), {"_loadFunctions": _loadFunctions})
 
@@ -86,7 +105,7 @@ _FATAL: set[tuple[str, str]] = set()
 
 
 def load(cls: type, **kwargs):
-    """``cls(**kwargs)`` (an fmpy FMU class) with its missing functions in ``.missing``; UserError
+    """``cls(**kwargs)`` (an fmpy FMU class), its functions bound on first use; UserError
     for an FMU that returned fmiFatal earlier in this process (its library stays loaded, and the
     standard allows no further call to any of its instances)."""
     if (kwargs["unzipDirectory"], kwargs["modelIdentifier"]) in _FATAL:
@@ -206,19 +225,16 @@ def _c_name(name: str, identifier: str) -> str:
 def check_functions(fmu, version: int, interface: str, element, where: str) -> None:
     """UserError naming the first function the master needs, or a declared capability promises,
     that the library does not export (``element``: the modelDescription's interface element)."""
-    missing = set(getattr(fmu, "missing", ()))
-    if not missing:
-        return
     identifier = element.modelIdentifier
     for name in _ALWAYS[(version, interface)]:
-        if _c_name(name, identifier) in missing:
+        if exported(fmu.dll, _c_name(name, identifier)) is None:
             raise UserError(
                 f"{where}: the FMU does not export {_c_name(name, identifier)}, which every {interface} run calls"
             )
     for capability, names in _CAPABILITIES.get(version, {}).items():
         if getattr(element, capability, False):
             for name in names:
-                if name in missing:
+                if exported(fmu.dll, name) is None:
                     raise UserError(f'{where}: the FMU declares {capability}="true" but does not export {name}')
 
 
