@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import stat
 import subprocess
 import sys
@@ -154,3 +155,70 @@ def test_the_trust_rules_are_checked_on_every_use(private):
         cache.unpack(SENSOR)
     private.chmod(0o700)
     assert unpacked().parent == private
+
+
+# -- checked once per process while the files' stat stays (cache._INTACT, cache._KEYS) -------------
+
+
+@pytest.fixture
+def settled(private, monkeypatch):
+    """``wait()`` makes what was written so far old enough to be checked once (``SETTLE_NS``
+    shortened: this filesystem keeps nanosecond timestamps), and ``hashed`` counts the files read."""
+    import time
+
+    monkeypatch.setattr(cache, "SETTLE_NS", 100_000_000)
+    hashed = []
+    real = cache.digest
+    monkeypatch.setattr(cache, "digest", lambda path: hashed.append(path) or real(path))
+    return lambda: time.sleep(0.15), hashed
+
+
+def test_a_settled_entry_is_hashed_once_and_a_change_in_place_is_still_seen(settled):
+    wait, hashed = settled
+    folder = unpacked()
+    wait()
+    unpacked()  # hashed, and now remembered
+    hashed.clear()
+    assert unpacked() == folder and hashed == []  # neither the FMU file nor the entry read again
+    md = folder / "modelDescription.xml"
+    original = md.read_bytes()
+    with open(md, "r+b") as f:  # same size, same inode: only the content (and ctime) changes
+        f.write(b"<" * 16)
+    assert md.stat().st_size == len(original) and not cache.intact(folder, folder.name)
+    assert unpacked() == folder and md.read_bytes() == original
+
+
+def test_a_settled_entry_replaced_by_a_planted_one_is_refused(settled, tmp_path):
+    wait, _ = settled
+    folder = unpacked()
+    wait()
+    assert cache.intact(folder, folder.name)  # remembered
+    planted = tmp_path / "planted"
+    shutil.copytree(folder, planted)
+    (planted / "modelDescription.xml").write_text("<fmiModelDescription/>")  # the manifest says otherwise
+    os.rename(folder, tmp_path / "away")
+    os.rename(planted, folder)  # the same names, sizes and manifest, other files
+    assert not cache.intact(folder, folder.name)
+    assert unpacked() == folder
+    assert (folder / "modelDescription.xml").read_bytes() == zipfile.ZipFile(SENSOR).read("modelDescription.xml")
+
+
+def test_an_fmu_file_changed_in_place_between_two_uses_is_read_again(settled, tmp_path):
+    wait, _ = settled
+    fmu = tmp_path / "Sensor.fmu"
+    fmu.write_bytes(SENSOR.read_bytes())
+    first = unpacked(fmu)
+    wait()
+    assert unpacked(fmu) == first  # remembered
+    data = bytearray(fmu.read_bytes())
+    with zipfile.ZipFile(fmu) as zf:
+        offset = zf.getinfo("modelDescription.xml").header_offset + 10  # its local header's time
+    data[offset] ^= 0x01  # the same size and inode, still a valid archive, another sha256
+    with open(fmu, "r+b") as f:
+        f.write(data)
+    second = unpacked(fmu)
+    assert second.name == hashlib.sha256(bytes(data)).hexdigest() != first.name
+    with open(fmu, "r+b") as f:
+        f.write(b"not a zip".ljust(len(data), b"\0"))
+    with pytest.raises(UserError, match="not an FMU"):
+        cache.unpack(fmu)

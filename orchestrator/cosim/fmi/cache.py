@@ -2,11 +2,11 @@
 
 An FMU is unpacked once, into ``<cache>/<sha256 of the FMU file>/`` (``cache_dir``), through a
 temporary folder renamed into place, with a manifest of its files' sha256 (``MANIFEST``) checked
-before every use: a damaged entry is unpacked again. The cache folder is created mode 0700 and
-refused unless it is this user's and writable by nobody else (``trusted``). Two instances of one
-FMU in one process get copies ``<sha256>.2``, ... (a library is loaded once per path). An FMU
-with sources but no binary for this platform is compiled into its entry once (``fmi.compile``;
-``COMPILE = False`` refuses it instead).
+before every use (hashed once per process while their stat stays): a damaged entry is unpacked
+again. The cache folder is created mode 0700 and refused unless it is this user's and writable
+by nobody else (``trusted``). Two instances of one FMU in one process get copies ``<sha256>.2``,
+... (a library is loaded once per path). An FMU with sources but no binary for this platform is
+compiled into its entry once (``fmi.compile``; ``COMPILE = False`` refuses it instead).
 """
 
 from __future__ import annotations
@@ -36,6 +36,11 @@ MANIFEST = ".frictwin-manifest.json"
 _STALE_SECONDS = 3600  # an unpacking folder this old was left by a killed process
 _lock = threading.Lock()
 _in_use: set[str] = set()  # copies this process's instances use
+#: a file changed this long before it was checked is not checked again while its stat stays the
+#: same: a later change gets a newer ctime, even on filesystems with 1 s or 2 s timestamps
+SETTLE_NS = 2_000_000_000
+_INTACT: dict[str, tuple[str, list[str], list[tuple]]] = {}  # entry -> (key, its files, their stat)
+_KEYS: dict[str, tuple[tuple, str]] = {}  # FMU file -> (its stat, sha256) after check_archive
 
 
 def cache_dir() -> Path:
@@ -89,7 +94,8 @@ def trusted(folder: Path) -> str:
         return (
             f"it is writable by {'others' if st.st_mode & 0o002 else 'its group'} (mode {stat.S_IMODE(st.st_mode):o})"
         )
-    for parent in Path(os.path.realpath(folder)).parents:
+    parent = os.path.realpath(folder)
+    while parent != (parent := os.path.dirname(parent)):
         ps = os.stat(parent)
         if ps.st_uid not in (me, 0):
             return f"{parent} belongs to uid {ps.st_uid}, who could replace it"
@@ -116,28 +122,74 @@ def _write_manifest(folder: Path, key: str) -> None:
     (folder / MANIFEST).write_text(json.dumps({"fmu": key, "files": files}, indent=0))
 
 
+def _signature(st: os.stat_result) -> tuple:
+    return st.st_dev, st.st_ino, st.st_mode, st.st_size, st.st_mtime_ns, st.st_ctime_ns
+
+
+def _settled(signatures, since_ns: int) -> bool:
+    """Every file last changed ``SETTLE_NS`` before ``since_ns``: a later change gets a newer ctime."""
+    return all(sig[5] < since_ns - SETTLE_NS for sig in signatures)
+
+
 def intact(folder: Path, key: str) -> bool:
     """True when ``folder`` is a complete entry of the FMU whose sha256 is ``key``: its manifest
-    names that FMU and every file it lists is there, a regular file with that content."""
+    names that FMU and every file it lists is there, a regular file with that content. Checked
+    once per process while its manifest and files keep their inode, size, mtime and ctime."""
+    folder = os.fspath(folder)
+    known = _INTACT.get(folder)
+    if known is not None and known[0] == key:
+        try:
+            if [_signature(os.lstat(p)) for p in known[1]] == known[2]:
+                return True
+        except OSError:
+            pass
+    _INTACT.pop(folder, None)
+    since = time.time_ns()
     try:
-        manifest = json.loads((folder / MANIFEST).read_text())
+        paths = [os.path.join(folder, MANIFEST)]
+        signatures = [_signature(os.lstat(paths[0]))]
+        with open(paths[0], "rb") as f:
+            manifest = json.loads(f.read())
         if manifest.get("fmu") != key or not isinstance(manifest.get("files"), dict):
             return False
         for name, sha in manifest["files"].items():
-            path = folder / name
-            if not stat.S_ISREG(os.lstat(path).st_mode) or digest(path) != sha:
+            paths.append(path := os.path.join(folder, name))
+            st = os.lstat(path)
+            signatures.append(_signature(st))
+            if not stat.S_ISREG(st.st_mode) or digest(path) != sha:
                 return False
     except (OSError, ValueError, AttributeError, TypeError):
         return False
+    if _settled(signatures, since):
+        _INTACT[folder] = (key, paths, signatures)
     return True
+
+
+def _key(path: Path) -> str:
+    """The sha256 of an FMU file after ``check_archive``, once per process while the file keeps
+    its inode, size, mtime and ctime."""
+    name = os.path.abspath(path)
+    try:
+        st = os.stat(name)
+    except OSError:
+        st = None
+    known = _KEYS.get(name)
+    if st is not None and known is not None and known[0] == _signature(st):
+        return known[1]
+    _KEYS.pop(name, None)
+    since = time.time_ns()
+    check_archive(path)
+    key = digest(path)
+    if st is not None and _settled([_signature(st)], since):
+        _KEYS[name] = (_signature(st), key)
+    return key
 
 
 def unpack(path: Path) -> tuple[Path, Callable[[], None]]:
     """The unpacked folder of an FMU (unpacked now if it is not in the cache yet) and the
     function that hands it back when the instance is freed."""
     path = Path(path)
-    check_archive(path)
-    key = digest(path)
+    key = _key(path)
     with _lock:
         n = 1
         while (name := key if n == 1 else f"{key}.{n}") in _in_use:
