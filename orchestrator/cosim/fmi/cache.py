@@ -11,6 +11,7 @@ compiled into its entry once (``fmi.compile``; ``COMPILE = False`` refuses it in
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -50,9 +51,7 @@ def cache_dir() -> Path:
     if os.environ.get("FRICTWIN_CACHE"):
         folder = Path(os.environ["FRICTWIN_CACHE"]).absolute()
     else:
-        import platformdirs
-
-        folder = Path(platformdirs.user_cache_dir("frictwin", appauthor=False)).absolute() / "fmus"
+        folder = _default(os.environ.get("XDG_CACHE_HOME"), os.environ.get("HOME"))
     if not folder.exists():
         try:
             if not os.environ.get("FRICTWIN_CACHE"):
@@ -66,6 +65,14 @@ def cache_dir() -> Path:
     if problem:
         raise UserError(f"{folder}: refusing the FMU cache: {problem} (set FRICTWIN_CACHE to a folder of your own)")
     return folder
+
+
+@functools.lru_cache(maxsize=8)
+def _default(xdg_cache_home: str | None, home: str | None) -> Path:
+    """The default cache folder for these environment variables (platformdirs reads them)."""
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("frictwin", appauthor=False)).absolute() / "fmus"
 
 
 def _mkdir(folder: Path) -> None:

@@ -115,7 +115,7 @@ class Unvalidated(NamedTuple):
         )
 
 
-#: (path, size, mtime, validate) -> what ``describe`` returned: one reading per FMU file
+#: (device, inode, size, mtime, ctime, validate) -> what ``describe`` returned: one reading per FMU file
 _READ: dict[tuple, object] = {}
 
 
@@ -124,10 +124,12 @@ def describe(path: Path, where: str, validate: bool = True):
     UserError names ``where`` and the file for anything wrong with it. ``validate=False`` reads
     an FMU that fails the FMI schema (fmpy's structural reading still checks the variables,
     their types and value references) and returns ``Unvalidated(md, problems)`` when it fails.
-    A file read before (same size and modification time) is not parsed again."""
+    A file read before (the same inode, size, mtime and ctime) is not parsed again."""
     try:
-        st = os.stat(Path(path, "modelDescription.xml") if os.path.isdir(path) else path)
-        key = (os.path.realpath(path), st.st_size, st.st_mtime_ns, validate)
+        st = os.stat(path)
+        if stat.S_ISDIR(st.st_mode):
+            st = os.stat(os.path.join(path, "modelDescription.xml"))
+        key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns, validate)
     except OSError:
         return _describe(path, where, validate)
     if key not in _READ:
