@@ -119,10 +119,7 @@ def test_two_instances_of_a_source_fmu_share_one_compilation(tmp_path):
     )
     assert run.returncode == 0 and run.stderr.count("compiled from its sources") == 1, run.stderr
     key = fmu_cache.digest(source)
-    assert entries(cache, source) == [key, f"{key}.2"]
-    assert (cache / f"{key}.2" / "binaries" / "linux64" / "Pendulum.so").read_bytes() == (
-        cache / key / "binaries" / "linux64" / "Pendulum.so"
-    ).read_bytes()
+    assert entries(cache, source) == [key]  # one entry, one library, for both instances
     twin = read_log(tmp_path / "o.mcap").topic("twin")["x1"]
     assert twin[0] == 0.5 and np.all(np.isfinite(twin)) and not np.all(twin == 0.5)
 

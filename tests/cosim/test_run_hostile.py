@@ -486,8 +486,8 @@ def test_fmus_are_unpacked_once_into_the_content_addressed_cache(tmp_path):
     assert all(p.wait(timeout=120) == 0 for p in procs), [p.stderr.read() for p in procs]
     key = fmu_cache.digest(SENSOR)
     names = sorted(p.name for p in cache.iterdir())
-    assert key in names and f"{key}.2" in names  # the second Sensor instance of a process has its own copy
-    assert len(names) == 5 and not [n for n in names if n.startswith(".")]  # 4 models, no half-unpacked folder
+    assert key in names and f"{key}.2" not in names  # the two Sensor instances of a process share one library
+    assert len(names) == 4 and not [n for n in names if n.startswith(".")]  # 4 models, no half-unpacked folder
     assert (cache / key / "modelDescription.xml").read_bytes() == zipfile.ZipFile(SENSOR).read("modelDescription.xml")
     run_meta = read_log(tmp_path / "0.mcap").run
     assert run_meta["s2.path"] == run_meta["sensor.path"] == str(SENSOR)

@@ -4,9 +4,10 @@ An FMU is unpacked once, into ``<cache>/<sha256 of the FMU file>/`` (``cache_dir
 temporary folder renamed into place, with a manifest of its files' sha256 (``MANIFEST``) checked
 before every use (hashed once per process while their stat stays): a damaged entry is unpacked
 again. The cache folder is created mode 0700 and refused unless it is this user's and writable
-by nobody else (``trusted``). Two instances of one FMU in one process get copies ``<sha256>.2``,
-... (a library is loaded once per path). An FMU with sources but no binary for this platform is
-compiled into its entry once (``fmi.compile``; ``COMPILE = False`` refuses it instead).
+by nobody else (``trusted``). The instances of an FMU share its entry (one library); an FMU that
+can be instantiated only once per process gets a copy ``<sha256>.2``, ... per further instance.
+An FMU with sources but no binary for this platform is compiled into its entry once
+(``fmi.compile``; ``COMPILE = False`` refuses it instead).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ MANIFEST = ".frictwin-manifest.json"
 
 _STALE_SECONDS = 3600  # an unpacking folder this old was left by a killed process
 _lock = threading.Lock()
-_in_use: set[str] = set()  # copies this process's instances use
+_in_use: dict[str, int] = {}  # the folders this process's instances use, and how many use each
 #: a file changed this long before it was checked is not checked again while its stat stays the
 #: same: a later change gets a newer ctime, even on filesystems with 1 s or 2 s timestamps
 SETTLE_NS = 2_000_000_000
@@ -192,20 +193,26 @@ def _key(path: Path) -> str:
     return key
 
 
-def unpack(path: Path) -> tuple[Path, Callable[[], None]]:
+def unpack(path: Path, own_copy: bool = False) -> tuple[Path, Callable[[], None]]:
     """The unpacked folder of an FMU (unpacked now if it is not in the cache yet) and the
-    function that hands it back when the instance is freed."""
+    function that hands it back when the instance is freed. The instances of one FMU share its
+    folder, so its library is loaded once; ``own_copy`` (an FMU that can be instantiated only
+    once per process) gives the instance a copy no other instance uses, and so its own library."""
     path = Path(path)
     key = _key(path)
     with _lock:
         n = 1
-        while (name := key if n == 1 else f"{key}.{n}") in _in_use:
+        while own_copy and _in_use.get(name := key if n == 1 else f"{key}.{n}"):
             n += 1
-        _in_use.add(name)
+        name = key if n == 1 else f"{key}.{n}"
+        _in_use[name] = _in_use.get(name, 0) + 1
 
     def release() -> None:
         with _lock:
-            _in_use.discard(name)
+            if _in_use.get(name, 0) > 1:
+                _in_use[name] -= 1
+            else:
+                _in_use.pop(name, None)
 
     try:
         root = cache_dir()

@@ -60,7 +60,12 @@ class FmuSlave(Slave):
         self.kind = f"fmi{md.fmiMajorVersion}"
         if tolerance is not None:
             self.tolerance = tolerance
-        folder, self._release = fmu_cache.unpack(path)  # unpacked once, content-addressed
+        # a library of its own per instance for an FMU that says it needs one, and for FMI 1.0 (whose
+        # capabilities fmpy does not read): the others share one, as the standard allows
+        once = md.fmiMajorVersion == 1 or any(
+            getattr(i, "canBeInstantiatedOnlyOncePerProcess", False) for i in (md.coSimulation, md.modelExchange)
+        )
+        folder, self._release = fmu_cache.unpack(path, own_copy=once)  # unpacked once, content-addressed
         self.unzipdir = str(folder)
         self.variables = from_model_description(md)
         self._keep: list = []  # ctypes objects the FMU may point to
