@@ -22,7 +22,7 @@ SENSOR = FMU_DIR / "fmi2" / "Sensor.fmu"
 
 @pytest.fixture
 def entries():
-    """Unpacked folders of the Sensor FMU, one per instance (each its own copy of the library)."""
+    """The unpacked folder of the Sensor FMU, handed to each instance (one library, shared)."""
     held = []
 
     def entry() -> str:
@@ -51,7 +51,7 @@ def test_functions_are_bound_on_first_use_with_fmpys_own_prototypes(entries):
         assert (f.argnames, f.argtypes, f.restype) == (*map(tuple, (theirs.argnames, theirs.argtypes)), theirs.restype)
         address = ctypes.cast(f, ctypes.c_void_p).value
         assert address == ctypes.cast(getattr(symbols, theirs.__name__), ctypes.c_void_p).value, name
-        assert address != ctypes.cast(theirs, ctypes.c_void_p).value  # the other copy's library
+        assert address == ctypes.cast(theirs, ctypes.c_void_p).value  # the one library both instances share
     for fmu in (plain, ours):  # both run: instantiate, initialise, one step, free
         fmu.instantiate()
         fmu.setupExperiment(startTime=0.0)
@@ -65,7 +65,7 @@ def test_functions_are_bound_on_first_use_with_fmpys_own_prototypes(entries):
 def test_two_instances_of_one_fmu_share_no_function_object(entries):
     a = library.load(FMU2Slave, **options(entries(), "a"))
     b = library.load(FMU2Slave, **options(entries(), "b"))
-    assert a.dll._handle != b.dll._handle and a._functions is not b._functions
+    assert a.dll._handle == b.dll._handle and a._functions is not b._functions  # one library, own functions
     fa, fb = a._functions["fmi2DoStep"], b._functions["fmi2DoStep"]
     assert fa is not fb and fa.argtypes == fb.argtypes
     fa.argtypes = ()  # changing one instance's function leaves the other's

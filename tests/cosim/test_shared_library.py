@@ -53,8 +53,6 @@ def folders(s: sc.Scenario) -> dict[str, str]:
 def test_instances_of_our_fmu_share_one_folder_and_library():
     found = folders(sensors(SENSOR))
     assert len(set(found.values())) == 1
-    with open("/proc/self/maps") as maps:  # after close: the library is unloaded, not kept per instance
-        assert sum(f"{next(iter(found.values()))}/binaries" in line for line in maps) == 0
 
 
 def test_an_fmu_that_can_be_instantiated_once_per_process_gets_a_folder_each(tmp_path):

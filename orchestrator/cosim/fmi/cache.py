@@ -4,10 +4,9 @@ An FMU is unpacked once, into ``<cache>/<sha256 of the FMU file>/`` (``cache_dir
 temporary folder renamed into place, with a manifest of its files' sha256 (``MANIFEST``) checked
 before every use (hashed once per process while their stat stays): a damaged entry is unpacked
 again. The cache folder is created mode 0700 and refused unless it is this user's and writable
-by nobody else (``trusted``). The instances of an FMU share its entry (one library); an FMU that
-can be instantiated only once per process gets a copy ``<sha256>.2``, ... per further instance.
-An FMU with sources but no binary for this platform is compiled into its entry once
-(``fmi.compile``; ``COMPILE = False`` refuses it instead).
+by nobody else (``trusted``). The instances of an FMU share its entry (one library); one that can
+be instantiated only once per process gets a copy ``<sha256>.2``, ... per further instance. An FMU
+with sources but no binary is compiled into its entry once (``fmi.compile``).
 """
 
 from __future__ import annotations
