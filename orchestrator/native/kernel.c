@@ -11,6 +11,11 @@
  * ``budget_ns`` of wall time (so Python checks its signals between calls). Python does the
  * rest: failures, termination, flushing, observers.
  *
+ * With ``threads = N`` (``frictwin_kernel_pool``) the doSteps of a point, independent once its
+ * exchange is done, run in N contiguous groups: the calling thread takes one, N - 1 pool threads
+ * the others, a barrier per point; every step of the point is taken and the first failing one
+ * in order is reported, the statuses of all of them in ``statuses``.
+ *
  * A worker thread (``frictwin_kernel_worker``/``start``/``wait``/``free``) runs the batches
  * while the main thread hands the previous one to the observers; a crash on it waits for that
  * hand-over (``frictwin_kernel_chain``/``hold``) before the native guard names it.
@@ -19,9 +24,12 @@
  * into fused multiply-adds: built with -ffp-contract=off), so both paths give the same bits.
  */
 #define _GNU_SOURCE
+#include <limits.h>
+#include <linux/futex.h>
 #include <math.h>
 #include <pthread.h>
 #include <signal.h>
+#include <stdatomic.h>
 #include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -78,6 +86,8 @@ typedef struct {
     double *last;
 } step;
 
+typedef struct pool pool;
+
 typedef struct {
     double *bus;
     int64_t bus_len;
@@ -100,6 +110,8 @@ typedef struct {
     /* state, in and out */
     int64_t k, row;        /* the point being worked on; rows of the batch filled */
     int64_t index, status; /* what failed */
+    pool *pool;            /* the threads stepping a point's groups (frictwin_kernel_pool), or NULL */
+    int64_t *statuses;     /* with a pool: each step's status at the point it returned at */
 } run;
 
 static inline void mark(const run *r, int64_t label) {
@@ -153,6 +165,28 @@ static int64_t now_ns(void) {
 }
 
 static int run_batch(run *r, int from_step);
+static int step_parallel(run *r, int64_t k, double t);
+
+/* The doSteps of point k from t: K_PAUSE when each succeeded, else K_STEP (r->index the step,
+ * r->status its status) or K_FLAG (an FMI 3.0 slave set terminateSimulation). */
+static inline int step_point(run *r, int64_t k, double t) {
+    if (r->pool) return step_parallel(r, k, t);
+    bool flagged = false;
+    for (int64_t i = 0; i < r->n_steps; i++) {
+        const step *s = &r->steps[i];
+        if (s->fmi3 == 2) continue; /* a table counts its steps: Python sets its k */
+        mark(r, s->label);
+        int status = s->fmi3 ? ((fmi3_step)s->fn)(s->instance, t, r->h, s->no_set_prior != 0, s->event, s->terminate,
+                                                  s->early, s->last)
+                             : ((fmi2_step)s->fn)(s->instance, t, r->h, s->no_set_prior);
+        if (status > LAST_SUCCESS) {
+            r->index = i, r->status = status;
+            return K_STEP;
+        }
+        if (s->fmi3 == 1 && *s->terminate) flagged = true;
+    }
+    return flagged ? K_FLAG : K_PAUSE;
+}
 
 /* Run from r->k: its exchange and sample first (``from_step`` 0), or the step from it (point
  * r->k recorded already). Returns one of K_*; r->k, r->row, r->index, r->status say where. */
@@ -169,23 +203,10 @@ static int run_batch(run *r, int from_step) {
         if (from_step) {
             const double t = (double)(r->start_ns + k * r->step_ns) / 1e9;
             *(volatile double *)r->t_cell = t;
-            bool flagged = false;
-            for (int64_t i = 0; i < r->n_steps; i++) {
-                const step *s = &r->steps[i];
-                if (s->fmi3 == 2) continue; /* a table counts its steps: Python sets its k */
-                mark(r, s->label);
-                int status = s->fmi3 ? ((fmi3_step)s->fn)(s->instance, t, r->h, s->no_set_prior != 0, s->event,
-                                                          s->terminate, s->early, s->last)
-                                     : ((fmi2_step)s->fn)(s->instance, t, r->h, s->no_set_prior);
-                if (status > LAST_SUCCESS) {
-                    r->k = k, r->row = row, r->index = i, r->status = status;
-                    return K_STEP;
-                }
-                if (s->fmi3 == 1 && *s->terminate) flagged = true;
-            }
-            if (flagged) {
+            int code = step_point(r, k, t);
+            if (code != K_PAUSE) {
                 r->k = k, r->row = row;
-                return K_FLAG;
+                return code;
             }
             if (r->n_after && (failed = exchange(r, r->after, r->n_after, k + 1)) >= 0) {
                 r->k = k, r->row = row, r->index = failed;
@@ -227,11 +248,23 @@ typedef struct {
 
 enum { W_IDLE, W_ASKED, W_DONE, W_QUIT };
 
-static void *work(void *arg) {
-    worker *w = arg;
-    /* the native guard's handlers run on an alternate stack: this thread needs its own */
+/* the native guard's handlers run on an alternate stack: each of our threads needs its own */
+static void *altstack_on(void) {
     stack_t ss = {.ss_sp = malloc(1 << 16), .ss_size = 1 << 16, .ss_flags = 0};
     if (ss.ss_sp) sigaltstack(&ss, NULL);
+    return ss.ss_sp;
+}
+
+static void altstack_off(void *sp) {
+    if (!sp) return;
+    stack_t off = {.ss_flags = SS_DISABLE};
+    sigaltstack(&off, NULL);
+    free(sp);
+}
+
+static void *work(void *arg) {
+    worker *w = arg;
+    void *altstack = altstack_on();
     pthread_mutex_lock(&w->lock);
     for (;;) {
         while (w->state != W_ASKED && w->state != W_QUIT) pthread_cond_wait(&w->cond, &w->lock);
@@ -245,22 +278,13 @@ static void *work(void *arg) {
         pthread_cond_broadcast(&w->cond);
     }
     pthread_mutex_unlock(&w->lock);
-    if (ss.ss_sp) {
-        stack_t off = {.ss_flags = SS_DISABLE};
-        sigaltstack(&off, NULL);
-        free(ss.ss_sp);
-    }
+    altstack_off(altstack);
     return NULL;
 }
 
-/* A worker for run r (its thread blocks every asynchronous signal: they reach the main
- * thread); NULL when no thread can be started. */
-worker *frictwin_kernel_worker(run *r) {
-    worker *w = calloc(1, sizeof *w);
-    if (!w) return NULL;
-    w->r = r;
-    pthread_mutex_init(&w->lock, NULL);
-    pthread_cond_init(&w->cond, NULL);
+/* Start fn(arg) on a thread that blocks every asynchronous signal (they reach the main thread);
+ * 0 when started. */
+static int spawn(pthread_t *thread, void *(*fn)(void *), void *arg) {
     sigset_t all, was;
     sigfillset(&all);
     const int synchronous[] = {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT};
@@ -272,10 +296,20 @@ worker *frictwin_kernel_worker(run *r) {
     pthread_attr_setstacksize(&attr, 8u << 20);
     pthread_attr_setguardsize(&attr, 1u << 20);
     pthread_sigmask(SIG_BLOCK, &all, &was);
-    int failed = pthread_create(&w->thread, &attr, work, w);
+    int failed = pthread_create(thread, &attr, fn, arg);
     pthread_sigmask(SIG_SETMASK, &was, NULL);
     pthread_attr_destroy(&attr);
-    if (failed) {
+    return failed;
+}
+
+/* A worker for run r; NULL when no thread can be started. */
+worker *frictwin_kernel_worker(run *r) {
+    worker *w = calloc(1, sizeof *w);
+    if (!w) return NULL;
+    w->r = r;
+    pthread_mutex_init(&w->lock, NULL);
+    pthread_cond_init(&w->cond, NULL);
+    if (spawn(&w->thread, work, w)) {
         pthread_mutex_destroy(&w->lock);
         pthread_cond_destroy(&w->cond);
         free(w);
@@ -317,6 +351,212 @@ void frictwin_kernel_free(worker *w) {
     free(w);
 }
 
+/* -- a pool: the doSteps of a point on several threads ------------------------------------ */
+
+typedef struct {
+    pthread_t thread;
+    pool *pool;
+    int64_t lo, hi;         /* its group: steps[lo, hi) */
+    volatile int64_t label; /* the label of the step it is in (-1: none) */
+} member;
+
+struct pool {
+    run *r;
+    int n;                  /* groups: m[0] the calling thread's, m[1 ..] the pool threads' */
+    int started;            /* pool threads running */
+    member *m;
+    int64_t spin;           /* pause iterations a thread spins before it sleeps on the futex */
+    _Atomic uint32_t go;    /* one more per point: the pool threads step their groups */
+    _Atomic uint32_t left;  /* pool threads not done with the point */
+    _Atomic int32_t sleepers, waiting, quit;
+    double t;
+    int64_t timed;          /* points timed for the balance (BALANCE: balanced) */
+    int64_t *cost;          /* each step's nanoseconds over them */
+};
+
+enum { BALANCE = 16 }; /* points timed before the groups are balanced by their cost */
+
+/* set by a thread stepping a group, so a crash on it names its own step (on_fatal) */
+static __thread const run *group_run;
+static __thread int64_t group_label = -1;
+
+static inline void relax(void) {
+#if defined(__x86_64__) || defined(__i386__)
+    __builtin_ia32_pause();
+#elif defined(__aarch64__)
+    __asm__ volatile("yield");
+#endif
+}
+
+static void futex_wait(_Atomic uint32_t *word, uint32_t value) {
+    syscall(SYS_futex, word, FUTEX_WAIT_PRIVATE, value, NULL, NULL, 0);
+}
+
+static void futex_wake(_Atomic uint32_t *word, int n) { syscall(SYS_futex, word, FUTEX_WAKE_PRIVATE, n, NULL, NULL, 0); }
+
+static void step_group(pool *p, member *m) {
+    run *r = p->r;
+    const double t = p->t, h = r->h;
+    const bool timing = p->timed < BALANCE;
+    group_run = r;
+    for (int64_t i = m->lo; i < m->hi; i++) {
+        const step *s = &r->steps[i];
+        if (s->fmi3 == 2) {
+            r->statuses[i] = 0;
+            continue;
+        }
+        m->label = group_label = s->label;
+        mark(r, s->label);
+        const int64_t t0 = timing ? now_ns() : 0;
+        r->statuses[i] = s->fmi3 ? ((fmi3_step)s->fn)(s->instance, t, h, s->no_set_prior != 0, s->event, s->terminate,
+                                                      s->early, s->last)
+                                 : ((fmi2_step)s->fn)(s->instance, t, h, s->no_set_prior);
+        if (timing) p->cost[i] += now_ns() - t0;
+    }
+    m->label = group_label = -1;
+}
+
+/* A thread done with its group while others step theirs names one of those (a hang's call). */
+static void mark_busy(pool *p) {
+    for (int j = 1; j < p->n; j++) {
+        int64_t label = p->m[j].label;
+        if (label >= 0) {
+            mark(p->r, label);
+            return;
+        }
+    }
+}
+
+static void *pool_work(void *arg) {
+    member *m = arg;
+    pool *p = m->pool;
+    void *altstack = altstack_on();
+    uint32_t seen = 0;
+    for (;;) {
+        uint32_t go;
+        for (int64_t spins = 0; (go = atomic_load(&p->go)) == seen;) {
+            if (++spins < p->spin) {
+                relax();
+                continue;
+            }
+            atomic_fetch_add(&p->sleepers, 1);
+            while ((go = atomic_load(&p->go)) == seen) futex_wait(&p->go, seen);
+            atomic_fetch_sub(&p->sleepers, 1);
+            break;
+        }
+        seen = go;
+        if (atomic_load(&p->quit)) break;
+        step_group(p, m);
+        if (atomic_fetch_sub(&p->left, 1) == 1) {
+            if (atomic_load(&p->waiting)) futex_wake(&p->left, 1);
+        } else {
+            mark_busy(p);
+        }
+    }
+    altstack_off(altstack);
+    return NULL;
+}
+
+/* Contiguous groups of about equal cost: by count of the called steps, or by p->cost. */
+static void partition(pool *p, bool by_cost) {
+    const run *r = p->r;
+    double total = 0.0;
+    for (int64_t i = 0; i < r->n_steps; i++)
+        total += r->steps[i].fmi3 == 2 ? 0.0 : by_cost ? (double)p->cost[i] + 1.0 : 1.0;
+    double sum = 0.0;
+    int g = 0;
+    p->m[0].lo = 0;
+    for (int64_t i = 0; i < r->n_steps && g < p->n - 1; i++) {
+        double cost = r->steps[i].fmi3 == 2 ? 0.0 : by_cost ? (double)p->cost[i] + 1.0 : 1.0;
+        double cut = total * (g + 1) / p->n;
+        if (sum + cost / 2 > cut && i > p->m[g].lo) { /* step i starts the next group */
+            p->m[g].hi = p->m[g + 1].lo = i;
+            g++;
+        }
+        sum += cost;
+    }
+    for (; g < p->n - 1; g++) p->m[g].hi = p->m[g + 1].lo = r->n_steps;
+    p->m[p->n - 1].hi = r->n_steps;
+}
+
+static int step_parallel(run *r, int64_t k, double t) {
+    pool *p = r->pool;
+    (void)k;
+    p->t = t;
+    atomic_store(&p->left, (uint32_t)(p->n - 1));
+    atomic_fetch_add(&p->go, 1);
+    if (atomic_load(&p->sleepers)) futex_wake(&p->go, INT_MAX);
+    step_group(p, &p->m[0]);
+    if (atomic_load(&p->left)) {
+        mark_busy(p);
+        uint32_t left;
+        for (int64_t spins = 0; (left = atomic_load(&p->left)) != 0;) {
+            if (++spins < p->spin) {
+                relax();
+                continue;
+            }
+            atomic_store(&p->waiting, 1);
+            while ((left = atomic_load(&p->left)) != 0) futex_wait(&p->left, left);
+            atomic_store(&p->waiting, 0);
+            break;
+        }
+    }
+    if (p->timed < BALANCE && ++p->timed == BALANCE) partition(p, true);
+    bool flagged = false;
+    for (int64_t i = 0; i < r->n_steps; i++) {
+        if (r->statuses[i] > LAST_SUCCESS) {
+            r->index = i, r->status = r->statuses[i];
+            return K_STEP;
+        }
+        if (r->steps[i].fmi3 == 1 && *r->steps[i].terminate) flagged = true;
+    }
+    return flagged ? K_FLAG : K_PAUSE;
+}
+
+static void pool_end(pool *p) {
+    atomic_store(&p->quit, 1);
+    atomic_fetch_add(&p->go, 1);
+    futex_wake(&p->go, INT_MAX);
+    for (int j = 1; j <= p->started; j++) pthread_join(p->m[j].thread, NULL);
+    free(p->cost);
+    free(p->m);
+    free(p);
+}
+
+/* Step run r's points on n threads (the caller's and n - 1 more), each spinning ``spin`` pause
+ * iterations before it sleeps; sets r->pool (NULL when threads cannot be started: one thread).
+ * r->statuses must hold r->n_steps cells. Returns the threads stepping. */
+int frictwin_kernel_pool(run *r, int n, int64_t spin) {
+    r->pool = NULL;
+    if (n < 2) return 1;
+    pool *p = calloc(1, sizeof *p);
+    if (!p) return 1;
+    p->r = r, p->n = n, p->spin = spin;
+    p->m = calloc((size_t)n, sizeof *p->m);
+    p->cost = calloc((size_t)(r->n_steps > 0 ? r->n_steps : 1), sizeof *p->cost);
+    if (!p->m || !p->cost) {
+        pool_end(p);
+        return 1;
+    }
+    partition(p, false);
+    for (int j = 0; j < n; j++) p->m[j].pool = p, p->m[j].label = -1;
+    for (int j = 1; j < n; j++) {
+        if (spawn(&p->m[j].thread, pool_work, &p->m[j])) {
+            pool_end(p);
+            return 1;
+        }
+        p->started = j;
+    }
+    r->pool = p;
+    return n;
+}
+
+/* End run r's pool threads (between calls of frictwin_kernel_run). */
+void frictwin_kernel_pool_free(run *r) {
+    if (r->pool) pool_end(r->pool);
+    r->pool = NULL;
+}
+
 /* -- crashes on the worker thread wait for the batch being handed over ------------------ */
 
 /* A crash on the worker (an FMU's SIGSEGV, abort ...) while the main thread hands the previous
@@ -331,6 +571,7 @@ static volatile sig_atomic_t holding; /* the main thread is handing a batch over
 static volatile pid_t holder;
 
 static void on_fatal(int sig, siginfo_t *info, void *context) {
+    if (group_run && group_label >= 0) mark(group_run, group_label); /* a point's group on this thread */
     if (holding && (pid_t)syscall(SYS_gettid) != holder) {
         struct timespec ms = {0, 1000000};
         for (int i = 0; i < 60000 && holding; i++) nanosleep(&ms, NULL);
@@ -375,4 +616,4 @@ void frictwin_kernel_hold(int on) {
 }
 
 /* The version of this interface, checked by the loader. */
-int frictwin_kernel_version(void) { return 3; }
+int frictwin_kernel_version(void) { return 4; }

@@ -156,6 +156,7 @@ class Algorithm:
             self.before = partial(self.loop.solve, self.plain_before)  # the kernel declines it (``why_not``)
         self.after = self._exchanger(self._after) if self._after else None
         self.step = self._stepper()
+        self.stepped = None  # each step's status at the point, when the kernel's threads took them all
 
     def _exchanger(self, actions: list[Exchange]):
         bus, mark, last = self.bus, self.marker.view, int(LAST_SUCCESS)  # a plain int compares faster
@@ -202,12 +203,18 @@ class Algorithm:
     def _failed(self, failed: Slave | None, status: int, t: float) -> None:
         """A step returned ``status`` (None: every step succeeded but a stop flag is set): an
         error, or, when every slave that failed returned DISCARD or set its flag and asks to stop
-        (``stop_requested``), Terminated once the others have finished the step."""
+        (``stop_requested``), Terminated once the others have finished the step (``stepped``:
+        they have, on the kernel's threads, with these statuses)."""
         stopped: dict[str, float] = {}
-        after = False
-        for f, args, slave, label in self._steps:
+        after, stepped = False, self.stepped
+        for i, step in enumerate(self._steps if stepped is not None else ()):
+            if stepped[i] > LAST_SUCCESS and step.slave is not failed:
+                step.slave.note_status(stepped[i])  # stepped beside it and failed too: cleaned up as such
+        for i, (f, args, slave, label) in enumerate(self._steps):
             if slave is failed:
                 after, code = True, status
+            elif after and stepped is not None:
+                code = stepped[i]  # stepped already, beside the failed one (the kernel's threads)
             elif after:
                 self.marker.view[0] = label
                 code = f(*args)  # the slaves after the failed one finish the step

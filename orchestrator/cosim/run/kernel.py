@@ -3,7 +3,8 @@
 ``prepare(execution)`` hands the kernel an algorithm's plan when it can run it (``why_not``:
 FMI co-simulation FMUs and input tables exchanging Float64, no pacing or run controls): the very
 C functions and arguments the Python loop calls, the transfers with their noise draws, the
-call-marker and time cells and the batch buffer; nothing is loaded again. Otherwise the run takes
+call-marker and time cells and the batch buffer; nothing is loaded again; a scenario's
+``threads`` steps each point's FMUs on that many threads (``Plan.pool``). Otherwise the run takes
 the Python loop; both give the same bits (tests/cosim/test_kernel.py). Without the library
 (``frictwin build``), or with ``FRICTWIN_KERNEL=0``, every run takes the Python loop.
 """
@@ -23,8 +24,9 @@ from orchestrator.cosim.slaves.table import TableSlave
 from orchestrator.native import KERNEL_LIBRARY, load
 
 ENABLED = [os.environ.get("FRICTWIN_KERNEL", "1") not in ("0", "off", "no")]
-_VERSION = 3  # frictwin_kernel_version() of the sources this module speaks to
+_VERSION = 4  # frictwin_kernel_version() of the sources this module speaks to
 BUDGET_NS = 20_000_000  # wall time per kernel call: Python checks its signals between calls
+SPIN = 50  # pause iterations a stepping thread spins at the point's barrier before it sleeps
 
 # what frictwin_kernel_run returned for (kernel.c)
 PAUSE, BEFORE, AFTER, STEP, FLAG, NONFINITE = range(6)
@@ -108,6 +110,8 @@ class Run(ctypes.Structure):
         ("row", _i64),
         ("index", _i64),
         ("status", _i64),
+        ("pool", _p),
+        ("statuses", _p),
     ]
 
 
@@ -127,6 +131,9 @@ def library() -> ctypes.CDLL | None:
     lib.frictwin_kernel_free.argtypes = [_p]
     lib.frictwin_kernel_chain.argtypes = [ctypes.c_int]
     lib.frictwin_kernel_hold.argtypes = [ctypes.c_int]
+    lib.frictwin_kernel_pool.argtypes = [ctypes.POINTER(Run), ctypes.c_int, ctypes.c_int64]
+    lib.frictwin_kernel_pool.restype = ctypes.c_int
+    lib.frictwin_kernel_pool_free.argtypes = [ctypes.POINTER(Run)]
     return lib
 
 
@@ -134,18 +141,35 @@ class Plan:
     """A run bound for the kernel; ``call(from_step)`` runs it on from ``run.k``. With a worker
     (``thread()``), ``start(from_step)`` runs it on the worker's thread and ``wait()`` returns
     what ``call`` would have; ``close()`` ends the thread. ``keep``: the arrays the run points
-    into; ``tables``: (slave, its index among the steps) of the input tables."""
+    into; ``tables``: (slave, its index among the steps) of the input tables. ``pool(n, a)``
+    steps each point on n threads, ``threads`` of them (1: none)."""
 
     def __init__(self, run: Run, keep: tuple, tables: tuple = ()) -> None:
         self.run, self.keep, self.tables = run, keep, tables
         self.worker: int | None = None
+        self.threads, self._algorithm = 1, None
+
+    def pool(self, n: int, algorithm) -> int:
+        """Step on up to ``n`` threads (at most one per FMU step); a failing step's algorithm
+        then finds every step's status in ``algorithm.stepped`` (``Algorithm._failed``)."""
+        r = self.run
+        n = min(n, r.n_steps - len(self.tables))
+        if n < 2:
+            return 1
+        statuses = (_i64 * r.n_steps)()
+        r.statuses = ctypes.addressof(statuses)
+        self.threads = library().frictwin_kernel_pool(ctypes.byref(r), n, SPIN)
+        if self.threads > 1:
+            self.keep += (statuses,)
+            self._algorithm, algorithm.stepped = algorithm, statuses
+        return self.threads
 
     def sync(self, code: int) -> None:
         """Set each table's step count where the kernel returned (``code``): k after point k's
         exchange; k + 1 once it has stepped from k (a failing step: the tables before it)."""
         r = self.run
         for slave, i in self.tables:
-            stepped = code in (AFTER, FLAG) or (code == STEP and i < r.index)
+            stepped = code in (AFTER, FLAG) or (code == STEP and (i < r.index or self.threads > 1))
             slave.k = r.k + 1 if stepped else r.k
 
     def call(self, from_step: bool) -> int:
@@ -163,10 +187,13 @@ class Plan:
         return library().frictwin_kernel_wait(self.worker)
 
     def close(self) -> None:
-        """Wait for a started batch and end the worker's thread."""
+        """Wait for a started batch and end the worker's and the pool's threads."""
         if self.worker:
             library().frictwin_kernel_free(self.worker)
         self.worker = None
+        if self.threads > 1:
+            library().frictwin_kernel_pool_free(ctypes.byref(self.run))
+            self._algorithm.stepped, self.threads = None, 1
 
 
 def why_not(algorithm) -> str:
@@ -285,4 +312,7 @@ def prepare(execution) -> Plan | None:
         rest_label=-1,
     )
     tables = tuple((step.slave, i) for i, step in enumerate(a._steps) if isinstance(step.slave, TableSlave))
-    return Plan(r, tuple(keep), tables=tables)
+    plan = Plan(r, tuple(keep), tables=tables)
+    if s.threads > 1:
+        plan.pool(s.threads, a)
+    return plan

@@ -81,6 +81,7 @@ class Scenario:
     loop_tolerance: float = 1e-10  # an algebraic loop's residual bound, relative to 1 + |value|
     loop_iterations: int = 50  # and its iterations at most, per communication point
     seed: int = 1
+    threads: int = 1  # the kernel steps the instances of a point on this many threads
     instances: dict[str, Instance] = field(default_factory=dict)
     connections: list[Connection] = field(default_factory=list)
     record: dict[str, list[str]] | None = None  # None: every output of every instance
@@ -122,6 +123,7 @@ _TOP = {
     "loop_tolerance",
     "loop_iterations",
     "seed",
+    "threads",
     "fmi_version",
     "instances",
     "connections",
@@ -164,6 +166,9 @@ def from_dict(data: dict, path: Path | None = None, text: str = "") -> Scenario:
     if s.loop_iterations < 1:
         raise UserError(f"loop_iterations: expected a positive integer, got {s.loop_iterations}")
     s.seed = noise_seed(data.get("seed", 1), "seed")
+    s.threads = number(data.get("threads", 1), "threads", integer=True)
+    if s.threads < 1:
+        raise UserError(f"threads: expected a positive integer, got {s.threads}")
     default_fmi = _fmi_version(data.get("fmi_version", 2), "fmi_version")
     instances = table(data.get("instances", {}), "instances")
     if not instances:
