@@ -418,7 +418,7 @@ static void step_group(pool *p, member *m) {
 
 /* A thread done with its group while others step theirs names one of those (a hang's call). */
 static void mark_busy(pool *p) {
-    for (int j = 1; j < p->n; j++) {
+    for (int j = 0; j < p->n; j++) {
         int64_t label = p->m[j].label;
         if (label >= 0) {
             mark(p->r, label);
@@ -447,11 +447,8 @@ static void *pool_work(void *arg) {
         seen = go;
         if (atomic_load(&p->quit)) break;
         step_group(p, m);
-        if (atomic_fetch_sub(&p->left, 1) == 1) {
-            if (atomic_load(&p->waiting)) futex_wake(&p->left, 1);
-        } else {
-            mark_busy(p);
-        }
+        mark_busy(p);
+        if (atomic_fetch_sub(&p->left, 1) == 1 && atomic_load(&p->waiting)) futex_wake(&p->left, 1);
     }
     altstack_off(altstack);
     return NULL;

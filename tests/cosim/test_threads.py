@@ -220,3 +220,51 @@ def test_a_stop_request_ends_the_run_alike_on_one_two_and_four_threads(fmi, stop
     assert_same(one, ran(with_sensor(stoppers[fmi]), 2, caplog))
     assert_same(one, ran(with_sensor(stoppers[fmi]), 4, caplog))
     assert pools == [1, 2, 4]
+
+
+@pytest.fixture(scope="module")
+def crash(tmp_path_factory) -> Path:
+    """The crash FMU of tests/cosim/test_isolated.py (a mode chooses how its doStep fails)."""
+    import zipfile
+
+    import fmpy
+
+    from tests.cosim.test_isolated import _CRASH_MD, CRASH_SOURCE
+
+    folder = tmp_path_factory.mktemp("crash-threads")
+    include = Path(fmpy.__file__).parent / "c-code"
+    library = folder / "crash.so"
+    subprocess.run(
+        ["gcc", "-shared", "-fPIC", "-O1", "-I", str(include), "-o", str(library), str(CRASH_SOURCE)], check=True
+    )
+    with zipfile.ZipFile(folder / "crash.fmu", "w") as zf:
+        zf.writestr("modelDescription.xml", _CRASH_MD)
+        zf.write(library, "binaries/linux64/crash.so")
+    return folder / "crash.fmu"
+
+
+@pytest.mark.parametrize(
+    ("culprit", "mode", "said"),
+    [
+        ("d", 1, "fatal: SIGSEGV (segmentation fault) in instance 'd' (Crash): fmi2DoStep in the step from t=0.5 s"),
+        ("a", 1, "fatal: SIGSEGV (segmentation fault) in instance 'a' (Crash): fmi2DoStep in the step from t=0.5 s"),
+        ("a", 3, "instance 'a' (Crash): fmi2DoStep in the step from t=0.5 s did not return within the step timeout"),
+        ("d", 3, "instance 'd' (Crash): fmi2DoStep in the step from t=0.5 s did not return within the step timeout"),
+    ],
+    ids=["segfault-pool", "segfault-caller", "hang-caller", "hang-pool"],
+)
+def test_a_crash_or_hang_on_either_thread_names_its_instance(culprit, mode, said, crash, tmp_path):
+    """Four crash FMUs on two threads (a, b on the calling thread, c, d on the pool's): a crash
+    or hang in one of them names it, as on one thread."""
+    text = "stop_time = 1.0\nstep = 0.001\nthreads = 2\n[record]\n" + "".join(f'{n} = ["y"]\n' for n in "abcd")
+    for n in "abcd":
+        text += f'[instances.{n}]\nfmu = "{crash}"\nparameters = {{ mode = {mode if n == culprit else 0}, at = 0.5 }}\n'
+    (tmp_path / "crash.toml").write_text(text)
+    proc = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "run", "crash.toml", "-o", "crash.mcap", "--step-timeout", "0.5"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=tmp_path,
+    )
+    assert proc.returncode != 0 and said in proc.stderr, proc.stderr
