@@ -6,7 +6,7 @@ rows of both checked bit for bit (a SHA-256 of every batch), no log:
 * the machine's own ceiling: two threads of a multiply-add loop against the same loops in turn
   (a C program compiled here with ``cc``): on a shared machine the other load caps any speed-up;
 * copies of T2's closed loop (benchmarks/scale.py, FMUs of 0.1-0.5 us a step): the cheap side;
-* a ring of 8 busy FMUs (tests/support/busy_fmu.c) swept over their cost per step (1 ... 100 us,
+* a ring of 8 busy FMUs (benchmarks/busy_fmu.c) swept over their cost per step (1 ... 100 us,
   its ``work`` calibrated here), to find the cost where 2 threads start to pay;
 * third-party FMUs of the corpus at a step size where a doStep costs tens of us, when present.
 
@@ -22,12 +22,12 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+from benchmarks import busy_fmu
 from benchmarks.scale import generated
 from orchestrator.cosim.run import kernel
 from orchestrator.cosim.run import scenario as sc
 from orchestrator.cosim.run.master import Observer, run
 from orchestrator.paths import ROOT
-from tests.support import busy_fmu
 
 CORPUS = ROOT.parent / "shared" / "third-party-fmus"
 THIRD_PARTY = [  # (label, file under the corpus, step in s)

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from benchmarks import busy_fmu
 from benchmarks.scale import generated
 from orchestrator.cosim.run import kernel
 from orchestrator.cosim.run import loop as execution
@@ -24,7 +25,7 @@ from orchestrator.cosim.run import scenario as sc
 from orchestrator.cosim.run.master import Observer, run
 from orchestrator.errors import UserError
 from orchestrator.paths import ROOT
-from tests.support import busy_fmu, strict_fmu
+from tests.support import strict_fmu
 
 pytestmark = pytest.mark.skipif(kernel.library() is None, reason="the stepping kernel is not built (frictwin build)")
 

@@ -162,6 +162,8 @@ class Plan:
         if self.threads > 1:
             self.keep += (statuses,)
             self._algorithm, algorithm.stepped = algorithm, statuses
+        else:
+            r.statuses = None
         return self.threads
 
     def sync(self, code: int) -> None:
