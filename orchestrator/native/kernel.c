@@ -69,6 +69,7 @@ typedef struct {
     int64_t special0, special_n;  /* and its transforms */
     const char *table;     /* a table's get: row k of ``table`` (``width`` bytes) into values */
     int64_t width;
+    int64_t every;         /* at points k with k % every == 0 only (a slave of a longer step) */
 } action;
 
 typedef struct {
@@ -84,6 +85,8 @@ typedef struct {
     int64_t label;
     bool *event, *terminate, *early;  /* FMI 3.0 out-arguments (the slave's own cells) */
     double *last;
+    double h;              /* its communication step: every times the run's */
+    int64_t every;         /* it steps from points k with k % every == 0 only */
 } step;
 
 typedef struct pool pool;
@@ -137,6 +140,7 @@ static int64_t exchange(run *r, const action *actions, int64_t n, int64_t k) {
     double *bus = r->bus;
     for (int64_t i = 0; i < n; i++) {
         const action *a = &actions[i];
+        if (a->every > 1 && k % a->every) continue;
         mark(r, a->label);
         if (a->is_set) {
             const int64_t *p = r->plain + 2 * a->plain0;
@@ -175,10 +179,11 @@ static inline int step_point(run *r, int64_t k, double t) {
     for (int64_t i = 0; i < r->n_steps; i++) {
         const step *s = &r->steps[i];
         if (s->fmi3 == 2) continue; /* a table counts its steps: Python sets its k */
+        if (s->every > 1 && k % s->every) continue;
         mark(r, s->label);
-        int status = s->fmi3 ? ((fmi3_step)s->fn)(s->instance, t, r->h, s->no_set_prior != 0, s->event, s->terminate,
+        int status = s->fmi3 ? ((fmi3_step)s->fn)(s->instance, t, s->h, s->no_set_prior != 0, s->event, s->terminate,
                                                   s->early, s->last)
-                             : ((fmi2_step)s->fn)(s->instance, t, r->h, s->no_set_prior);
+                             : ((fmi2_step)s->fn)(s->instance, t, s->h, s->no_set_prior);
         if (status > LAST_SUCCESS) {
             r->index = i, r->status = status;
             return K_STEP;
@@ -370,6 +375,7 @@ struct pool {
     _Atomic uint32_t left;  /* pool threads not done with the point */
     _Atomic int32_t sleepers, waiting, quit;
     double t;
+    int64_t k;              /* the point stepped from, at t */
     int64_t timed;          /* points timed for the balance (BALANCE: balanced) */
     int64_t *cost;          /* each step's nanoseconds over them */
 };
@@ -396,21 +402,22 @@ static void futex_wake(_Atomic uint32_t *word, int n) { syscall(SYS_futex, word,
 
 static void step_group(pool *p, member *m) {
     run *r = p->r;
-    const double t = p->t, h = r->h;
+    const double t = p->t;
+    const int64_t k = p->k;
     const bool timing = p->timed < BALANCE;
     group_run = r;
     for (int64_t i = m->lo; i < m->hi; i++) {
         const step *s = &r->steps[i];
-        if (s->fmi3 == 2) {
+        if (s->fmi3 == 2 || (s->every > 1 && k % s->every)) {
             r->statuses[i] = 0;
             continue;
         }
         m->label = group_label = s->label;
         mark(r, s->label);
         const int64_t t0 = timing ? now_ns() : 0;
-        r->statuses[i] = s->fmi3 ? ((fmi3_step)s->fn)(s->instance, t, h, s->no_set_prior != 0, s->event, s->terminate,
-                                                      s->early, s->last)
-                                 : ((fmi2_step)s->fn)(s->instance, t, h, s->no_set_prior);
+        r->statuses[i] = s->fmi3 ? ((fmi3_step)s->fn)(s->instance, t, s->h, s->no_set_prior != 0, s->event,
+                                                      s->terminate, s->early, s->last)
+                                 : ((fmi2_step)s->fn)(s->instance, t, s->h, s->no_set_prior);
         if (timing) p->cost[i] += now_ns() - t0;
     }
     m->label = group_label = -1;
@@ -478,8 +485,7 @@ static void partition(pool *p, bool by_cost) {
 
 static int step_parallel(run *r, int64_t k, double t) {
     pool *p = r->pool;
-    (void)k;
-    p->t = t;
+    p->t = t, p->k = k;
     atomic_store(&p->left, (uint32_t)(p->n - 1));
     atomic_fetch_add(&p->go, 1);
     if (atomic_load(&p->sleepers)) futex_wake(&p->go, INT_MAX);
@@ -505,7 +511,8 @@ static int step_parallel(run *r, int64_t k, double t) {
             r->index = i, r->status = r->statuses[i];
             return K_STEP;
         }
-        if (r->steps[i].fmi3 == 1 && *r->steps[i].terminate) flagged = true;
+        const step *s = &r->steps[i];
+        if (s->fmi3 == 1 && (s->every <= 1 || k % s->every == 0) && *s->terminate) flagged = true;
     }
     return flagged ? K_FLAG : K_PAUSE;
 }
@@ -613,4 +620,4 @@ void frictwin_kernel_hold(int on) {
 }
 
 /* The version of this interface, checked by the loader. */
-int frictwin_kernel_version(void) { return 4; }
+int frictwin_kernel_version(void) { return 5; }

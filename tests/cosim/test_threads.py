@@ -269,3 +269,22 @@ def test_a_crash_or_hang_on_either_thread_names_its_instance(culprit, mode, said
         cwd=tmp_path,
     )
     assert proc.returncode != 0 and said in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize("coupling", ["ordered", "jacobi"])
+def test_instances_of_their_own_step_give_the_same_bits_on_two_and_four_threads(coupling, tmp_path, caplog, pools):
+    """Copies of T2 whose observers and controllers step every 10th and 5th point: the threads
+    step each instance at its own points only, as one thread does."""
+    path = generated(2, 1.2, tmp_path)
+    runs = []
+    for threads in (1, 2, 4):
+        s = sc.load(path)
+        s.coupling = coupling
+        for name, inst in s.instances.items():
+            if name.endswith("observer") or name.endswith("controller"):
+                inst.step_ns = 10_000_000 if name.endswith("observer") else 5_000_000
+        runs.append(ran(s, threads, caplog))
+    assert runs[0][0].samples == 1201 or runs[0][0].status == "diverged"
+    assert_same(runs[0], runs[1])
+    assert_same(runs[0], runs[2])
+    assert pools == [1, 2, 4]
