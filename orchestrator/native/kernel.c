@@ -382,9 +382,11 @@ struct pool {
 
 enum { BALANCE = 16 }; /* points timed before the groups are balanced by their cost */
 
-/* set by a thread stepping a group, so a crash on it names its own step (on_fatal) */
-static __thread const run *group_run;
-static __thread int64_t group_label = -1;
+/* set by a thread stepping a group, so a crash on it names its own step (on_fatal); static
+ * TLS, so reading it in a signal handler allocates nothing */
+#define STATIC_TLS __thread __attribute__((tls_model("initial-exec")))
+static STATIC_TLS const run *group_run;
+static STATIC_TLS int64_t group_label = -1;
 
 static inline void relax(void) {
 #if defined(__x86_64__) || defined(__i386__)
