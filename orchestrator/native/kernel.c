@@ -415,6 +415,7 @@ static void step_group(pool *p, member *m) {
             continue;
         }
         m->label = group_label = s->label;
+        atomic_thread_fence(memory_order_release); /* its label before the marker's (mark_busy) */
         mark(r, s->label);
         const int64_t t0 = timing ? now_ns() : 0;
         r->statuses[i] = s->fmi3 ? ((fmi3_step)s->fn)(s->instance, t, s->h, s->no_set_prior != 0, s->event,
@@ -427,6 +428,7 @@ static void step_group(pool *p, member *m) {
 
 /* A thread done with its group while others step theirs names one of those (a hang's call). */
 static void mark_busy(pool *p) {
+    atomic_thread_fence(memory_order_seq_cst); /* this thread's last mark before it reads the labels */
     for (int j = 0; j < p->n; j++) {
         int64_t label = p->m[j].label;
         if (label >= 0) {

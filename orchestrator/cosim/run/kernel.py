@@ -26,7 +26,7 @@ from orchestrator.native import KERNEL_LIBRARY, load
 ENABLED = [os.environ.get("FRICTWIN_KERNEL", "1") not in ("0", "off", "no")]
 _VERSION = 5  # frictwin_kernel_version() of the sources this module speaks to
 BUDGET_NS = 20_000_000  # wall time per kernel call: Python checks its signals between calls
-SPIN = 50  # pause iterations a stepping thread spins at the point's barrier before it sleeps
+SPIN = 2_000  # pause iterations a stepping thread spins at the point's barrier before it sleeps
 
 # what frictwin_kernel_run returned for (kernel.c)
 PAUSE, BEFORE, AFTER, STEP, FLAG, NONFINITE = range(6)
@@ -161,7 +161,8 @@ class Plan:
             return 1
         statuses = (_i64 * r.n_steps)()
         r.statuses = ctypes.addressof(statuses)
-        self.threads = library().frictwin_kernel_pool(ctypes.byref(r), n, SPIN)
+        spin = SPIN if n <= (os.cpu_count() or 1) else 0  # more threads than CPUs: spinning takes their time
+        self.threads = library().frictwin_kernel_pool(ctypes.byref(r), n, spin)
         if self.threads > 1:
             self.keep += (statuses,)
             self._algorithm, algorithm.stepped = algorithm, statuses
