@@ -26,4 +26,7 @@ def run(args: argparse.Namespace) -> int:
         f"{ssp.export(s, out, fmi=fmi, version=version)}: SSP {version}, FMI {fmi}.0, "
         f"{len(s.instances)} components, {len(s.connections)} connections"
     )
+    own = [f"{name} ({inst.step_ns / 1e9!r} s)" for name, inst in s.instances.items() if inst.step_ns is not None]
+    if own:  # OMSimulator reads no step size hint: there every component steps at the system's step
+        print(f"note: own steps as libcosim's step size hints, which OMSimulator does not read: {', '.join(own)}")
     return 0

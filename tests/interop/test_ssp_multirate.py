@@ -68,3 +68,39 @@ def test_export_fmu_refuses_an_instance_of_its_own_step_in_one_line(tmp_path):
     with pytest.raises(UserError, match=r"instances\.observer\.step: the FMU container steps every FMU"):
         export_fmu(t1(), tmp_path / "t1.fmu")
     assert not (tmp_path / "t1.fmu").exists()
+
+
+def test_export_ssp_says_which_steps_omsimulator_will_not_read(tmp_path):
+    import subprocess
+    import sys
+
+    from orchestrator.paths import ROOT, SCENARIO_DIR
+
+    text = (SCENARIO_DIR / "t1-sine-ii.toml").read_text()
+    scenario = tmp_path / "t1.toml"
+    scenario.write_text(text.replace('model = "IIObserverPendulum"', 'model = "IIObserverPendulum"\nstep = 0.01'))
+    out = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "export-ssp", str(scenario), "-o", str(tmp_path / "t1.ssp")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.splitlines()[1] == (
+        "note: own steps as libcosim's step size hints, which OMSimulator does not read: observer (0.01 s)"
+    )
+    plain = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "orchestrator",
+            "export-ssp",
+            str(SCENARIO_DIR / "t1-sine-ii.toml"),
+            "-o",
+            str(tmp_path / "p.ssp"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert plain.returncode == 0 and "note:" not in plain.stdout
