@@ -229,7 +229,9 @@ class Algorithm:
                 if (status := f(*args)) > last:
                     me._failed(slave, status, t, k)
 
-        def step_multirate(k: int, t: float) -> None:  # slaves of their own steps at their points only
+        def step_checked(k: int, t: float) -> None:
+            """``step`` with the slaves of their own steps at their points only, and the FMI 3.0
+            slaves' requests to stop after a good step."""
             t_cell.value = t
             for f, args, slave, label, every in steps:
                 if every > 1 and k % every:
@@ -241,17 +243,7 @@ class Algorithm:
                 if flag.value:
                     me._failed(None, FmiStatus.OK, t, k)
 
-        def step_flagged(k: int, t: float) -> None:  # FMI 3.0 slaves may ask to stop after a good step
-            t_cell.value = t
-            for f, args, slave, label, _ in steps:
-                mark[0] = label
-                if (status := f(*args)) > last:
-                    me._failed(slave, status, t, k)
-            for flag in flags:
-                if flag.value:
-                    me._failed(None, FmiStatus.OK, t, k)
-
-        return step_multirate if self.multirate else step_flagged if flags else step
+        return step_checked if self.multirate or flags else step
 
     def _failed(self, failed: Slave | None, status: int, t: float, k: int) -> None:
         """A step from point k returned ``status`` (None: every step succeeded but a stop flag is
