@@ -23,8 +23,9 @@ from orchestrator.cosim.run import kernel
 from orchestrator.cosim.run import loop as execution
 from orchestrator.cosim.run import scenario as sc
 from orchestrator.cosim.run.algorithm import AFTER_TRANSFER
-from orchestrator.cosim.run.master import Observer, run
+from orchestrator.cosim.run.master import run
 from orchestrator.paths import FMU_DIR, SCENARIO_DIR
+from tests.support.rows import Rows
 
 pytestmark = pytest.mark.skipif(kernel.library() is None, reason="the stepping kernel is not built (frictwin build)")
 
@@ -95,21 +96,6 @@ def failing(tmp_path_factory) -> dict[tuple[str, int], Path]:
     folder = tmp_path_factory.mktemp("kernel-fmus")
     with ThreadPoolExecutor(max_workers=2) as pool:
         return dict(zip(PATCHES, pool.map(lambda key: _build(*key, folder), PATCHES), strict=True))
-
-
-class Rows(Observer):
-    """Every batch an observer receives, kept."""
-
-    def begin(self, info):
-        self.times, self.values = [], []
-
-    def samples(self, times_ns, values):
-        self.times.append(times_ns.copy())
-        self.values.append(values.copy())
-
-    def end(self, result):
-        self.t_ns = np.concatenate(self.times) if self.times else np.empty(0, np.int64)
-        self.all = np.concatenate(self.values) if self.values else np.empty((0, 0))
 
 
 def both(s: sc.Scenario, caplog, **options) -> dict[str, tuple]:

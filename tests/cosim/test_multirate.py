@@ -16,8 +16,9 @@ from orchestrator.cosim.run import scenario as sc
 from orchestrator.cosim.run.master import run
 from orchestrator.errors import UserError
 from orchestrator.paths import SCENARIO_DIR
-from tests.cosim.test_kernel import Rows, assert_same, both
+from tests.cosim.test_kernel import assert_same, both
 from tests.support.harness import Fmu
+from tests.support.rows import Rows
 
 EVERY = 10  # the observer steps every 10th point: 10 ms against the scenario's 1 ms
 STOP = 2.0
@@ -118,18 +119,12 @@ def _column(rows: Rows, info_columns: dict, key: str) -> np.ndarray:
     return rows.all[:, dict(info_columns[inst])[name]]
 
 
-class Columns(Rows):
-    def begin(self, info):
-        super().begin(info)
-        self.columns, self.info = info.columns, info
-
-
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_t1_observer_at_10_ms_equals_a_hand_written_loop(fmi):
     s = t1()
     for inst in s.instances.values():
         inst.fmi_version = fmi
-    rows = Columns()
+    rows = Rows()
     result = run(s, [rows])
     assert result.completed, result.message
     expected = _by_hand(fmi)
@@ -147,7 +142,7 @@ def test_t1_observer_at_10_ms_equals_a_hand_written_loop(fmi):
 
 def test_a_slower_observer_differs_from_the_1_ms_one():
     """Negative control: the 10 ms observer is not the 1 ms one (the step reaches the FMU)."""
-    slow, fast = Columns(), Columns()
+    slow, fast = Rows(), Rows()
     run(t1(), [slow])
     run(t1(observer_step=None), [fast])
     a, b = (_column(r, r.columns, "observer.x2_hat") for r in (slow, fast))
@@ -164,7 +159,7 @@ def test_kernel_and_python_loop_give_the_same_bits(caplog, coupling):
 
 def test_jacobi_equals_a_hand_written_loop():
     s = t1(coupling="jacobi")
-    rows = Columns()
+    rows = Rows()
     assert run(s, [rows]).completed
     for key, values in _by_hand(2, "jacobi").items():
         assert _column(rows, rows.columns, key).tobytes() == values.tobytes(), key

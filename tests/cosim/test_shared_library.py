@@ -11,7 +11,7 @@ from orchestrator.cosim.run import scenario as sc
 from orchestrator.cosim.run.master import run
 from orchestrator.cosim.run.system import System
 from orchestrator.paths import FMU_DIR
-from tests.cosim.test_kernel import Rows
+from tests.support.rows import Rows
 
 SENSOR = FMU_DIR / "fmi2" / "Sensor.fmu"
 
@@ -71,18 +71,12 @@ def test_instances_sharing_a_library_keep_their_own_state():
         instances = {n: {"fmu": str(pendulum), "parameters": {"x1_start": x}} for n, x in names}
         return sc.from_dict({"name": "pendulums", "stop_time": 1.0, "instances": instances})
 
-    together = Columns()
+    together = Rows()
     assert run(system([(f"p{i}", x) for i, x in enumerate(starts)]), [together]).completed
     assert len(set(folders(system([(f"p{i}", x) for i, x in enumerate(starts)])).values())) == 1
     for i, x in enumerate(starts):
-        alone = Columns()
+        alone = Rows()
         assert run(system([(f"p{i}", x)]), [alone]).completed
         mine = dict(together.columns[f"p{i}"])["x1"]
         assert together.all[:, mine].tobytes() == alone.all[:, dict(alone.columns[f"p{i}"])["x1"]].tobytes()
         assert together.all[0, mine] == x
-
-
-class Columns(Rows):
-    def begin(self, info):
-        super().begin(info)
-        self.columns = info.columns

@@ -22,29 +22,16 @@ from benchmarks.scale import generated
 from orchestrator.cosim.run import kernel
 from orchestrator.cosim.run import loop as execution
 from orchestrator.cosim.run import scenario as sc
-from orchestrator.cosim.run.master import Observer, run
+from orchestrator.cosim.run.master import run
 from orchestrator.errors import UserError
 from orchestrator.paths import ROOT
 from tests.support import strict_fmu
+from tests.support.rows import Rows
 
 pytestmark = pytest.mark.skipif(kernel.library() is None, reason="the stepping kernel is not built (frictwin build)")
 
 REF = ROOT.parent / "shared" / "reference-fmus"
 CORPUS = ROOT.parent / "shared" / "third-party-fmus"
-
-
-class Rows(Observer):
-    """Every batch an observer receives, kept."""
-
-    def begin(self, info):
-        self.times, self.values = [], []
-
-    def samples(self, times_ns, values):
-        self.times.append(times_ns.copy())
-        self.values.append(values.copy())
-
-    def end(self, result):
-        self.all = np.concatenate(self.values) if self.values else np.empty((0, 0))
 
 
 @pytest.fixture

@@ -12,9 +12,9 @@ from orchestrator.cosim.run.master import run
 from orchestrator.interop import engines, ssp_export, ssp_import
 from orchestrator.interop.ssp_format import OSP
 from orchestrator.logs.recorder import McapRecorder
-from tests.cosim.test_kernel import Rows
 from tests.cosim.test_multirate import t1
 from tests.interop.test_engines import max_rel, need
+from tests.support.rows import Rows
 
 
 def test_an_ssp_carries_the_instance_step_there_and_back(tmp_path):
